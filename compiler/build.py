@@ -144,18 +144,18 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
 
 def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = None,
                    settings: dict | None = None) -> NetworkArrays:
-    """Exact answers of ``model`` over the extended space, ready for the writer."""
-    from graspaff.compiler.affordances import known_slice, pda
-    from graspaff.compiler.inference import pea_table, stability_table, support_table
+    """Exact answers of ``model``, each over the axes it depends on, ready for the writer.
 
-    schema = data.schema
-    stab = stability_table(model)
-    n_obj = len(schema.object_vars)
-    known = stab[(slice(None),) * n_obj + known_slice(schema)[n_obj:]]
-    known = known.reshape(known.shape[:n_obj] + (-1, known.shape[-1]))
+    Cost in proportion to what is stored: every answer is computed by variable elimination
+    over its own axes (:mod:`graspaff.compiler.inference`), never over the whole space.
+    """
+    from graspaff.compiler.inference import (pda_compact, pea_compact, stability_compact,
+                                             support_compact)
+
+    stab = stability_compact(model)
     return NetworkArrays(name=name, method=getattr(model, "method", name), stability=stab,
-                         support=support_table(model, data), pda=pda(known, schema.weights),
-                         pea=pea_table(model), structure=structure or {},
+                         support=support_compact(model, data), pda=pda_compact(model, stab=stab),
+                         pea=pea_compact(model), structure=structure or {},
                          settings=settings or {})
 
 
@@ -202,31 +202,62 @@ def build_table(data: Dataset, arrays: Sequence[NetworkArrays], *, default: str,
     return BuildResult(data=blob, table=table, arrays=tuple(arrays), payload=payload)
 
 
-def verify_table(table: Table, arrays: Sequence[NetworkArrays]) -> dict[str, float]:
-    """Every runtime answer against the exact arrays, over the whole extended space.
+def _points(shape) -> np.ndarray:
+    """Every index of an array of ``shape``, one row each (C order)."""
+    if not shape:
+        return np.zeros((1, 0), dtype=np.int64)
+    return np.stack(np.unravel_index(np.arange(int(np.prod(shape))), shape), axis=-1)
 
+
+def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0) -> dict[str, float]:
+    """Every stored answer of every network against the exact one, through the runtime.
+
+    In proportion to what is stored: each compact answer is checked at every point of its
+    own axes, the other axes set to seeded random codes (unknown included), so the check
+    also proves that the answer really does not move along the axes stored with stride 0.
     Returns the largest deviation per network (in probability); :class:`BuildError` if one
     exceeds the table's resolution or a support count differs.
     """
+    schema = table.schema.to_schema()
     tol = table.resolution + 1e-9
+    rng = np.random.default_rng(seed)
+    ext = [c + 1 for c in table.schema.object_cards] + [c + 1 for c in table.schema.action_cards]
+    n_obj = len(table.schema.object_cards)
+    o_st = table.object_strides
+    a_st = table.action_strides
     worst = {}
     for arr in arrays:
         k = table.network_index(arr.name)
-        no, na = table.n_object_points, table.n_action_points
-        stab = np.array([[table.stability_raw(o, a, k) for a in range(na)] for o in range(no)],
-                        dtype=np.float64) / table.scale
-        sup = np.array([[table.support_raw(o, a, k) for a in range(na)] for o in range(no)])
-        pda = np.array([table.pda_raw(o, k) for o in range(no)], dtype=np.float64) / table.scale
-        pea = np.array([table.pea_raw(o, k) for o in range(no)], dtype=np.float64) / table.scale
-        errs = {"stability": np.abs(stab - arr.stability.reshape(no, na, -1)).max(),
-                "pda": np.abs(pda - arr.pda.reshape(no, -1)).max(),
-                "pea": np.abs(pea - arr.pea.reshape(no, -1)).max()}
+        errs = {}
+        for kind in ("stability", "support", "pda", "pea"):
+            comp = arr.compact(kind, schema)
+            pts = _points(comp.values.shape[:len(comp.axes)])
+            full = np.stack([rng.integers(0, e, size=len(pts)) for e in ext[:comp.n_axes]], axis=-1) \
+                if len(pts) else np.zeros((0, comp.n_axes), dtype=np.int64)
+            for j, a in enumerate(comp.axes):
+                full[:, a] = pts[:, j]
+            o_idx = full[:, :n_obj] @ np.asarray(o_st, dtype=np.int64)
+            if kind in ("stability", "support"):
+                a_idx = full[:, n_obj:] @ np.asarray(a_st, dtype=np.int64)
+            exact = comp.values.reshape(len(pts), -1)
+            if kind == "support":
+                got = np.array([table.support_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)])
+                if not np.array_equal(got, exact[:, 0]):
+                    raise BuildError(f"network {arr.name!r}: the new table's support counts "
+                                     f"differ from the exact ones")
+                continue
+            if kind == "stability":
+                got = [table.stability_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)]
+            elif kind == "pda":
+                got = [table.pda_raw(int(o), k) for o in o_idx]
+            else:
+                got = [table.pea_raw(int(o), k) for o in o_idx]
+            got = np.asarray(got, dtype=np.float64).reshape(exact.shape) / table.scale
+            errs[kind] = float(np.abs(got - exact).max(initial=0.0))
         for what, e in errs.items():
             if not e <= tol:
                 raise BuildError(f"network {arr.name!r}: a {what} entry of the new table is "
                                  f"{e:.3g} from the exact value (resolution {table.resolution:.3g})")
-        if not np.array_equal(sup, np.asarray(arr.support).reshape(no, na)):
-            raise BuildError(f"network {arr.name!r}: the new table's support counts differ from the exact ones")
         worst[arr.name] = float(max(errs.values()))
     return worst
 

@@ -1,44 +1,63 @@
-"""Exact inference over the whole query space, as dense numpy arrays.
+"""Exact answers over the extended query space, computed only over the axes they depend on.
 
-The grasp domain's joint has 5184 cells, so instead of running a junction tree per query we
-build the joint once (one einsum over the CPTs) and read every answer off it. The query
-space is *extended*: each object feature and each action variable gets one extra index,
-``card``, meaning "unknown". An unknown variable is summed out of the joint, i.e.
-marginalised under the network's own distribution given the known evidence — exact
-conditioning, never a uniform guess. Effects other than the goal are always summed out.
+The query space is *extended*: each object feature and each action variable gets one extra
+index, ``card``, meaning "unknown". An unknown variable is summed out, i.e. marginalised
+under the network's own distribution given the known evidence — exact conditioning, never a
+uniform guess. Effects other than the goal are always summed out.
 
-Axis order of every table here: object variables (schema order), action variables (schema
-order), then the goal's states. Flattened actions are mixed radix over the action
-variables in schema order (C order: for the grasp schema ``grasp * n_probe + probe``).
+Cost in proportion to what is stored: each answer is a :class:`Compact` — an array over the
+extended cards of the few axes it depends on (:mod:`graspaff.compiler.relevance`), computed
+by variable elimination (:mod:`graspaff.compiler.elimination`) of ``P(goal, R)`` and one
+"sum" slice appended per axis (the unknown value). Nothing here builds the joint over the
+whole schema, except :func:`joint` (for small schemas, tests and link strengths) and the
+dense ``*_table`` views, which broadcast a compact answer to the full extended shape and
+refuse (:class:`ModelTooLargeError`) where that would be too large.
+
+Axis order of every dense table here: object variables (schema order), action variables
+(schema order), then the row (goal states, actions). Flattened actions are mixed radix over
+the action variables in schema order (C order: for the grasp schema ``grasp * n_probe +
+probe``).
 
 An :class:`~graspaff.compiler.params.Ensemble` (BMA) answers with the weighted average of
-its members' conditionals, ``Σ_G P(G|D) P(s | e, G, D)``. The weights are not updated by the
-query's evidence: object and action are set by the experimenter, not observed.
+its members' conditionals, ``Σ_G P(G|D) P(s | e, G, D)``, over the union of their axes. The
+weights are not updated by the query's evidence: object and action are set by the
+experimenter, not observed.
 
-pgmpy's junction tree (BeliefPropagation) is the reference in the tests.
+pgmpy's variable elimination / junction tree is the reference in the tests.
 """
 
 from __future__ import annotations
 
-import string
-from typing import Mapping
+from dataclasses import dataclass
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.elimination import marginal_joint, plan_elimination
 from graspaff.compiler.params import Ensemble, Network, family_counts, rows_for_node
+from graspaff.compiler.relevance import pea_object_vars, stability_vars
 from graspaff.errors import GraspaffError
 
-__all__ = ["MAX_JOINT_CELLS", "ModelTooLargeError", "ext_shape", "goal_distribution",
-           "joint", "novelty_table", "pea_table", "query_axes", "stability_table",
+__all__ = ["Compact", "MAX_DENSE_CELLS", "MAX_FACTOR_CELLS", "MAX_JOINT_CELLS",
+           "ModelTooLargeError", "PEA_PRIORS", "answer_vars", "ext_shape",
+           "goal_distribution", "joint", "novelty_table", "pea_compact", "pea_table",
+           "query_axes", "stability_compact", "stability_table", "support_compact",
            "support_table"]
 
-# A dense joint above this size would need hundreds of MB; such schemas need a junction tree.
+# The dense joint of joint(): above this it would need hundreds of MB.
 MAX_JOINT_CELLS = 20_000_000
+# Any factor built by variable elimination, and any compact answer (float64 cells): 2**24
+# cells are 128 MiB, so a build stays well inside a controller-class machine's memory.
+MAX_FACTOR_CELLS = 1 << 24
+# The dense *_table views (evaluation, report) — the whole extended space times the row.
+MAX_DENSE_CELLS = 20_000_000
+PEA_PRIORS = ("design", "uniform")
 
 
 class ModelTooLargeError(GraspaffError):
-    """The schema's joint distribution is too large to tabulate densely."""
+    """An answer would need more memory than the compiler allows; the message says which
+    network, which axes and what to change."""
 
 
 def query_axes(schema) -> tuple[int, ...]:
@@ -51,38 +70,82 @@ def ext_shape(schema) -> tuple[int, ...]:
     return tuple(schema.cards[v] + 1 for v in query_axes(schema))
 
 
-def joint(net: Network) -> np.ndarray:
-    """The full joint ``P(x)`` as an array of shape ``schema.cards`` (schema order)."""
-    cards = net.schema.cards
-    cells = int(np.prod(cards, dtype=np.int64))
-    if cells > MAX_JOINT_CELLS:
+@dataclass(frozen=True, eq=False)
+class Compact:
+    """An answer over the extended space that varies along ``axes`` only.
+
+    Attributes:
+        axes: positions in :func:`query_axes` (ascending) the answer depends on.
+        values: shape ``(*[ext card of each axis], *row)``; every other axis is implied
+            (the answer is the same for each of its values, unknown included).
+        n_axes: how many leading query axes the domain has (all of them for stability and
+            support; the object axes for PDA and PEA).
+    """
+
+    axes: tuple[int, ...]
+    values: np.ndarray
+    n_axes: int
+
+    @property
+    def row_shape(self) -> tuple[int, ...]:
+        return self.values.shape[len(self.axes):]
+
+    def dense(self, ext: Sequence[int]) -> np.ndarray:
+        """Broadcast to the full domain ``ext`` (the first ``n_axes`` extended cards)."""
+        ext = tuple(ext)[:self.n_axes]
+        cells = int(np.prod(ext, dtype=np.int64)) * int(np.prod(self.row_shape, dtype=np.int64))
+        if cells > MAX_DENSE_CELLS:
+            raise ModelTooLargeError(
+                f"a dense view of {cells} cells is above the limit of {MAX_DENSE_CELLS}; "
+                f"use the compact answers (graspaff build does)")
+        shape = [1] * self.n_axes
+        for k, a in enumerate(self.axes):
+            shape[a] = self.values.shape[k]
+        v = self.values.reshape(tuple(shape) + self.row_shape)
+        return np.broadcast_to(v, ext + self.row_shape)
+
+    def at(self, point: Sequence[int]) -> np.ndarray:
+        """The row at an extended point (one code per domain axis)."""
+        return self.values[tuple(int(point[a]) for a in self.axes)]
+
+    def on_axes(self, axes: Sequence[int]) -> np.ndarray:
+        """``values`` broadcast onto a superset ``axes`` of :attr:`axes` (ascending)."""
+        axes = tuple(axes)
+        shape = [1] * len(axes)
+        for k, a in enumerate(self.axes):
+            shape[axes.index(a)] = self.values.shape[k]
+        return self.values.reshape(tuple(shape) + self.row_shape)
+
+
+def _describe(schema, vars_) -> str:
+    return ", ".join(f"{schema.names[v]} ({schema.cards[v]})" for v in vars_) or "none"
+
+
+def _guard(what: str, model, schema, vars_, cells: int, advice: str) -> None:
+    if cells > MAX_FACTOR_CELLS:
         raise ModelTooLargeError(
-            f"schema {net.schema.name!r} has a joint of {cells} cells; dense exact inference "
-            f"supports at most {MAX_JOINT_CELLS} (fewer variables or states)")
-    if net.schema.n > len(string.ascii_letters):
-        raise ModelTooLargeError(f"too many variables ({net.schema.n}) for dense inference")
-    letters = string.ascii_letters[:net.schema.n]
-    operands, subs = [], []
-    for i, pa in enumerate(net.parents):
-        operands.append(net.cpts[i])
-        subs.append("".join(letters[p] for p in pa) + letters[i])
-    return np.einsum(",".join(subs) + "->" + letters, *operands, optimize=True)
+            f"network {model.name!r}: {what} needs {cells:,} cells "
+            f"(~{cells * 8 / 2**20:,.0f} MiB; the limit is {MAX_FACTOR_CELLS:,}) because it "
+            f"depends on {len(vars_)} variables: {_describe(schema, vars_)}; {advice}")
 
 
-def _query_joint(net: Network) -> np.ndarray:
-    """Unnormalised ``P(o_ext, a_ext, goal)``: axes query_axes(schema) + goal, unknown = sum."""
+_ADVICE = ("lower --max-parents, use layering, or drop or merge object features the goal "
+           "depends on")
+
+
+def _joint_over(net: Network, keep: Sequence[int], what: str) -> np.ndarray:
+    """``P(keep)`` by variable elimination, after checking its cost."""
     schema = net.schema
-    g = schema.goal_index
-    axes = query_axes(schema)
-    full = joint(net)
-    other = tuple(v for v in range(schema.n) if v not in axes and v != g)
-    if other:
-        full = full.sum(axis=other)
-    kept = [v for v in range(schema.n) if v not in other]  # remaining axes, schema order
-    full = np.transpose(full, [kept.index(v) for v in axes] + [kept.index(g)])
-    for k in range(len(axes)):
-        full = np.concatenate([full, full.sum(axis=k, keepdims=True)], axis=k)
-    return full
+    plan = plan_elimination(net.parents, schema.cards, keep)
+    _guard(what, net, schema, keep, plan.max_cells, _ADVICE)
+    return marginal_joint(net.parents, net.cpts, schema.cards, keep, plan)
+
+
+def _extend(arr: np.ndarray, n: int) -> np.ndarray:
+    """Append the "unknown" slice (the sum) along each of the first ``n`` axes."""
+    for k in range(n):
+        arr = np.concatenate([arr, arr.sum(axis=k, keepdims=True)], axis=k)
+    return arr
 
 
 def _normalise(a: np.ndarray, axis: int) -> np.ndarray:
@@ -94,33 +157,179 @@ def _normalise(a: np.ndarray, axis: int) -> np.ndarray:
     return out
 
 
-def stability_table(model: Network | Ensemble) -> np.ndarray:
-    """``P(goal | object, action)`` over the extended space.
+def answer_vars(model: Network | Ensemble, what: str = "stability") -> tuple[int, ...]:
+    """Variables (schema order) the ``stability`` or ``pea`` answer of ``model`` depends on;
+    for an ensemble, the union over its members."""
+    nets = [m for _, m in model.members] if isinstance(model, Ensemble) else [model]
+    fn = stability_vars if what == "stability" else pea_object_vars
+    found: set[int] = set()
+    for net in nets:
+        found.update(fn(net.schema, net.parents))
+    return tuple(sorted(found))
 
-    Returns float64 of shape ``(*[c+1 for object cards], *[c+1 for action cards], r_goal)``;
-    index ``card`` on an axis means that variable is unknown (marginalised exactly).
+
+def _positions(schema, vars_) -> tuple[int, ...]:
+    q = query_axes(schema)
+    return tuple(q.index(v) for v in vars_)
+
+
+def _check_stored(model, schema, vars_, row: int, what: str) -> None:
+    cells = row
+    for v in vars_:
+        cells *= schema.cards[v] + 1
+    _guard(what, model, schema, vars_, cells, _ADVICE)
+
+
+def stability_compact(model: Network | Ensemble) -> Compact:
+    """``P(goal | object, action)`` over the axes it depends on (unknown = index ``card``).
+
+    ``values`` has shape ``(*[c + 1 for each axis], r_goal)``; rows sum to 1.
     """
-    if isinstance(model, Ensemble):
-        return sum(w * stability_table(m) for w, m in model.members)
-    return _normalise(_query_joint(model), axis=-1)
-
-
-def pea_table(model: Network | Ensemble) -> np.ndarray:
-    """``P(a | o, goal = goal_state)`` (thesis eq. 5) for every extended object point.
-
-    Returns shape ``(*[c+1 for object cards], n_actions)``, actions flattened mixed radix
-    (known actions only). ``P(a | o)`` comes from the network itself, so with root actions
-    chosen by the experimenter this is ∝ ``P(stable | a, o) · P(a)``.
-    """
-    if isinstance(model, Ensemble):
-        return sum(w * pea_table(m) for w, m in model.members)
     schema = model.schema
-    q = _query_joint(model)
+    n_q = len(query_axes(schema))
+    r = schema.cards[schema.goal_index]
+    if isinstance(model, Ensemble):
+        vars_ = answer_vars(model)
+        _check_stored(model, schema, vars_, r, "P(goal | object, action)")
+        axes = _positions(schema, vars_)
+        total = None
+        for w, m in model.members:
+            part = w * stability_compact(m).on_axes(axes)
+            total = part if total is None else total + part
+        shape = tuple(schema.cards[v] + 1 for v in vars_) + (r,)
+        return Compact(axes, np.ascontiguousarray(np.broadcast_to(total, shape)), n_q)
+    vars_ = stability_vars(schema, model.parents)
+    _check_stored(model, schema, vars_, r, "P(goal | object, action)")
+    j = _joint_over(model, (*vars_, schema.goal_index), "P(goal, object, action)")
+    return Compact(_positions(schema, vars_), _normalise(_extend(j, len(vars_)), -1), n_q)
+
+
+def _known_actions(schema, comp: Compact) -> np.ndarray:
+    """From a stability compact: ``(*ext object axes of comp, n_actions, r)`` over the known
+    actions (broadcast along the action variables the answer does not depend on)."""
     n_obj = len(schema.object_vars)
-    known = (slice(None),) * n_obj + tuple(slice(0, schema.cards[v]) for v in schema.action_vars)
-    sel = q[known + (schema.goal_state,)]
-    sel = sel.reshape(sel.shape[:n_obj] + (-1,))
-    return _normalise(sel, axis=-1)
+    obj_k = [k for k, a in enumerate(comp.axes) if a < n_obj]
+    act = [a - n_obj for a in comp.axes if a >= n_obj]
+    v = comp.values
+    # known states only on the action axes
+    idx = tuple(slice(None) if comp.axes[k] < n_obj
+                else slice(0, schema.cards[schema.action_vars[comp.axes[k] - n_obj]])
+                for k in range(len(comp.axes)))
+    v = v[idx]
+    a_cards = [schema.cards[v_] for v_ in schema.action_vars]
+    shape = [v.shape[k] for k in obj_k] + [1] * len(a_cards)
+    for j, a in enumerate(act):
+        shape[len(obj_k) + a] = a_cards[a]
+    v = v.reshape(tuple(shape) + comp.row_shape)
+    v = np.broadcast_to(v, tuple(shape[:len(obj_k)]) + tuple(a_cards) + comp.row_shape)
+    return v.reshape(tuple(shape[:len(obj_k)]) + (-1,) + comp.row_shape)
+
+
+def pda_compact(model: Network | Ensemble, weights: Sequence[float] | None = None,
+                stab: Compact | None = None) -> Compact:
+    """PDA (eq. 4 with the shift) over the object axes it depends on:
+    ``(*ext object axes, n_actions)``."""
+    from graspaff.compiler.affordances import pda
+    schema = model.schema
+    stab = stab or stability_compact(model)
+    n_obj = len(schema.object_vars)
+    known = _known_actions(schema, stab)
+    w = schema.weights if weights is None else weights
+    return Compact(tuple(a for a in stab.axes if a < n_obj), pda(known, w), n_obj)
+
+
+def pea_compact(model: Network | Ensemble, prior: str = "design",
+                stab: Compact | None = None) -> Compact:
+    """``P(a | o, goal = goal_state)`` (thesis eq. 5) over the object axes it depends on:
+    values ``(*ext object axes, n_actions)``, known actions only.
+
+    ``prior`` is P(a | o) in Bayes' rule: ``design`` — the network's own (with root actions
+    chosen by the experimenter, the design's action frequencies); ``uniform`` — every action
+    equally likely, so PEA ranks actions by ``P(goal_state | a, o)`` alone.
+    """
+    if prior not in PEA_PRIORS:
+        raise ValueError(f"PEA prior must be one of {', '.join(PEA_PRIORS)}, got {prior!r}")
+    schema = model.schema
+    n_obj = len(schema.object_vars)
+    if prior == "uniform":
+        stab = stab or stability_compact(model)
+        known = _known_actions(schema, stab)[..., schema.goal_state]
+        return Compact(tuple(a for a in stab.axes if a < n_obj), _normalise(known, -1), n_obj)
+    if isinstance(model, Ensemble):
+        vars_ = answer_vars(model, "pea")
+        axes = _positions(schema, vars_)
+        total = None
+        for w, m in model.members:
+            part = w * pea_compact(m, prior).on_axes(axes)
+            total = part if total is None else total + part
+        shape = tuple(schema.cards[v] + 1 for v in vars_) + (schema.n_actions(),)
+        return Compact(axes, np.ascontiguousarray(np.broadcast_to(total, shape)), n_obj)
+    vars_ = pea_object_vars(schema, model.parents)
+    _check_stored(model, schema, vars_, schema.n_actions(), "P(action | object, goal)")
+    keep = (*vars_, *schema.action_vars, schema.goal_index)
+    j = _joint_over(model, keep, "P(goal, action, object)")[..., schema.goal_state]
+    j = _extend(j, len(vars_))
+    j = j.reshape(j.shape[:len(vars_)] + (-1,))
+    return Compact(_positions(schema, vars_), _normalise(j, -1), n_obj)
+
+
+def support_compact(model: Network | Ensemble, data: Dataset) -> Compact:
+    """Training trials behind each answer: the rows used for the goal's CPT (see
+    :func:`~graspaff.compiler.params.rows_for_node`) that agree with the query on every
+    *known* object/action variable the answer depends on (:func:`answer_vars`; for an
+    ensemble the union over its members). Zero means the answer rests on the prior alone
+    (thesis 5.3: "the BN has never been exposed to a similar object").
+
+    Values: int64 of shape ``(*[c + 1 for each axis])``.
+    """
+    schema = data.schema
+    g = schema.goal_index
+    vars_ = answer_vars(model)
+    _check_stored(model, schema, vars_, 1, "the support counts")
+    net = model.map_member if isinstance(model, Ensemble) else model
+    rows = rows_for_node(data, g, net.settings.get("counts", "design"))
+    if vars_:
+        counts = family_counts(data, vars_[-1], list(vars_[:-1]), rows)
+    else:
+        counts = np.asarray(int(rows.sum()))
+    counts = _extend(np.asarray(counts, dtype=np.int64), len(vars_))
+    return Compact(_positions(schema, vars_), counts, len(query_axes(schema)))
+
+
+# --- dense views (evaluation, report, small schemas) ---------------------------------------
+
+def stability_table(model: Network | Ensemble) -> np.ndarray:
+    """``P(goal | object, action)`` over the whole extended space: float64 of shape
+    ``(*[c+1 for object cards], *[c+1 for action cards], r_goal)``; index ``card`` on an
+    axis means that variable is unknown (marginalised exactly)."""
+    return np.ascontiguousarray(stability_compact(model).dense(ext_shape(model.schema)))
+
+
+def pea_table(model: Network | Ensemble, prior: str = "design") -> np.ndarray:
+    """``P(a | o, goal = goal_state)`` for every extended object point: shape
+    ``(*[c+1 for object cards], n_actions)``, known actions only (see :func:`pea_compact`)."""
+    return np.ascontiguousarray(pea_compact(model, prior).dense(ext_shape(model.schema)))
+
+
+def support_table(model: Network | Ensemble, data: Dataset) -> np.ndarray:
+    """:func:`support_compact` over the whole extended space (``ext_shape``), int64."""
+    return np.ascontiguousarray(support_compact(model, data).dense(ext_shape(data.schema)))
+
+
+def novelty_table(model: Network | Ensemble, data: Dataset) -> np.ndarray:
+    """True where the prediction rests on the prior alone (``support == 0``)."""
+    return support_table(model, data) == 0
+
+
+def joint(net: Network) -> np.ndarray:
+    """The full joint ``P(x)`` as an array of shape ``schema.cards`` (schema order); for
+    small schemas only (:data:`MAX_JOINT_CELLS`)."""
+    cells = int(np.prod(net.schema.cards, dtype=np.int64))
+    if cells > MAX_JOINT_CELLS:
+        raise ModelTooLargeError(
+            f"schema {net.schema.name!r} has a joint of {cells} cells; a dense joint "
+            f"supports at most {MAX_JOINT_CELLS} (fewer variables or states)")
+    return marginal_joint(net.parents, net.cpts, net.schema.cards, tuple(range(net.schema.n)))
 
 
 def goal_distribution(model: Network | Ensemble, evidence: Mapping[int, int] | None = None,
@@ -137,55 +346,9 @@ def goal_distribution(model: Network | Ensemble, evidence: Mapping[int, int] | N
     evidence = dict(evidence or {})
     if t in evidence:
         raise ValueError(f"{schema.names[t]} is both the target and evidence")
-    idx = []
-    for v in range(schema.n):
-        if v in evidence:
-            s = int(evidence[v])
-            if not 0 <= s < schema.cards[v]:
-                raise ValueError(f"state {s} out of range for {schema.names[v]} (0..{schema.cards[v] - 1})")
-            idx.append(slice(s, s + 1))
-        else:
-            idx.append(slice(None))
-    sub = joint(model)[tuple(idx)]
-    other = tuple(v for v in range(schema.n) if v != t)
-    return _normalise(sub.sum(axis=other), axis=0)
-
-
-def support_table(model: Network | Ensemble, data: Dataset) -> np.ndarray:
-    """Training trials behind each prediction, over the extended space.
-
-    For a query, the count of rows used to fit the goal's CPT (see
-    :func:`~graspaff.compiler.params.rows_for_node`) whose values on the goal's parents match
-    the query — on the known parents only where the query leaves a parent unknown; parents
-    that are not object or action variables always match. Shape ``(*ext object cards,
-    *ext action cards)``, int64. Zero means the prediction rests on the prior alone
-    (thesis 5.3: "the BN has never been exposed to a similar object").
-
-    For an :class:`Ensemble` the support of its MAP member (largest weight) is reported:
-    a single, interpretable parent configuration, rather than a blend of several.
-    """
-    net = model.map_member if isinstance(model, Ensemble) else model
-    schema = net.schema
-    g = schema.goal_index
-    pa = list(net.parents[g])
-    rows = rows_for_node(data, g, net.settings.get("counts", "design"))
-    counts = family_counts(data, g, pa, rows).sum(axis=-1)  # over parent configurations
-    axes = query_axes(schema)
-    drop = tuple(k for k, p in enumerate(pa) if p not in axes)
-    if drop:
-        counts = counts.sum(axis=drop)
-    pa = [p for p in pa if p in axes]
-    for k in range(len(pa)):
-        counts = np.concatenate([counts, counts.sum(axis=k, keepdims=True)], axis=k)
-    # Move the parent axes into query order and broadcast over the non-parent query axes.
-    order = sorted(range(len(pa)), key=lambda k: axes.index(pa[k]))
-    counts = np.transpose(counts, order)
-    shape = [1] * len(axes)
-    for p in pa:
-        shape[axes.index(p)] = schema.cards[p] + 1
-    return np.broadcast_to(counts.reshape(shape), ext_shape(schema)).astype(np.int64)
-
-
-def novelty_table(model: Network | Ensemble, data: Dataset) -> np.ndarray:
-    """True where the prediction rests on the prior alone (``support == 0``)."""
-    return support_table(model, data) == 0
+    for v, s in evidence.items():
+        if not 0 <= int(s) < schema.cards[v]:
+            raise ValueError(f"state {s} out of range for {schema.names[v]} (0..{schema.cards[v] - 1})")
+    ev = sorted(evidence)
+    j = _joint_over(model, (*ev, t), f"P({schema.names[t]} | evidence)")
+    return _normalise(j[tuple(int(evidence[v]) for v in ev)], axis=0)

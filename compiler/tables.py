@@ -31,7 +31,7 @@ import numpy as np
 from graspaff.runtime import format as fmt
 from graspaff.schema import Schema
 
-__all__ = ["NetworkArrays", "block_bytes", "network_sizes", "project", "quantize",
+__all__ = ["NetworkArrays", "as_compact", "block_bytes", "network_sizes", "project", "quantize",
            "table_bytes", "table_payload"]
 
 
@@ -48,16 +48,54 @@ class NetworkArrays:
         support: ``(*ext object cards, *ext action cards)`` non-negative int.
         pda: ``(*ext object cards, n_actions)`` float, rows sum to 1.
         pea: ``(*ext object cards, n_actions)`` float, rows sum to 1.
+
+    Each answer is either a dense array of that shape or a
+    :class:`~graspaff.compiler.inference.Compact` over the axes it depends on (what
+    ``graspaff build`` hands over: the writer never needs the dense form).
     """
 
     name: str
     method: str
-    stability: np.ndarray
-    support: np.ndarray
-    pda: np.ndarray
-    pea: np.ndarray
+    stability: object
+    support: object
+    pda: object
+    pea: object
     structure: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+
+    def compact(self, kind: str, schema: Schema):
+        """The answer ``kind`` as a :class:`~graspaff.compiler.inference.Compact`."""
+        return as_compact(getattr(self, kind), kind, schema)
+
+    def dense(self, kind: str, schema: Schema) -> np.ndarray:
+        """The answer ``kind`` over the whole extended domain (small schemas, tests)."""
+        return np.asarray(self.compact(kind, schema).dense(_domain(kind, schema)[0]))
+
+
+def _domain(kind: str, schema: Schema) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """``(extended domain shape, row shape)`` of a block kind."""
+    ext_o = tuple(schema.cards[i] + 1 for i in schema.object_vars)
+    ext_a = tuple(schema.cards[i] + 1 for i in schema.action_vars)
+    return {"stability": (ext_o + ext_a, (schema.cards[schema.goal_index],)),
+            "support": (ext_o + ext_a, ()),
+            "pda": (ext_o, (schema.n_actions(),)),
+            "pea": (ext_o, (schema.n_actions(),))}[kind]
+
+
+def as_compact(value, kind: str, schema: Schema):
+    """A dense array of the full domain shape, or a Compact, as a checked Compact."""
+    from graspaff.compiler.inference import Compact
+    ext, row = _domain(kind, schema)
+    if isinstance(value, Compact):
+        want = tuple(ext[a] for a in value.axes) + row
+        if value.values.shape != want or value.n_axes != len(ext):
+            raise ValueError(f"{kind}: compact values of shape {value.values.shape} over axes "
+                             f"{value.axes}, expected {want}")
+        return value
+    arr = np.asarray(value)
+    if arr.shape != ext + row:
+        raise ValueError(f"{kind} has shape {arr.shape}, expected {ext + row}")
+    return Compact(tuple(range(len(ext))), arr, len(ext))
 
 
 def quantize(p: np.ndarray, scale: int = fmt.SCALE) -> np.ndarray:
@@ -108,11 +146,14 @@ def project(q: np.ndarray, n_axes: int) -> tuple[list[int], np.ndarray]:
     return kept, reduced
 
 
-def _block(kind: str, q: np.ndarray, n_axes: int) -> dict:
-    axes, reduced = project(q, n_axes)
-    ext = q.shape[:n_axes]
-    kept = fmt.c_strides([ext[a] for a in axes])
-    strides = [0] * n_axes
+def _block(kind: str, comp, values: np.ndarray) -> dict:
+    """A block from the (quantised) values of a compact answer: its constant axes dropped
+    as well, stride 0 along every axis it does not keep."""
+    kept_k, reduced = project(values, len(comp.axes))
+    axes = [comp.axes[k] for k in kept_k]
+    ext = values.shape[:len(comp.axes)]
+    kept = fmt.c_strides([ext[k] for k in kept_k])
+    strides = [0] * comp.n_axes
     for a, st in zip(axes, kept):
         strides[a] = st
     if kind == "support":
@@ -134,18 +175,16 @@ def space(schema: Schema) -> dict:
             "n_actions": schema.n_actions(), "n_outcomes": schema.cards[schema.goal_index]}
 
 
-def _check_shapes(schema: Schema, net: NetworkArrays) -> None:
-    ext_o = tuple(schema.cards[i] + 1 for i in schema.object_vars)
-    ext_a = tuple(schema.cards[i] + 1 for i in schema.action_vars)
-    want = {"stability": ext_o + ext_a + (schema.cards[schema.goal_index],),
-            "support": ext_o + ext_a, "pda": ext_o + (schema.n_actions(),),
-            "pea": ext_o + (schema.n_actions(),)}
-    for kind, shape in want.items():
-        got = np.shape(getattr(net, kind))
-        if got != shape:
-            raise ValueError(f"network {net.name!r}: {kind} has shape {got}, expected {shape}")
-    if (np.asarray(net.support) < 0).any():
+def _compacts(schema: Schema, net: NetworkArrays) -> dict:
+    out = {}
+    for kind in ("stability", "support", "pda", "pea"):
+        try:
+            out[kind] = net.compact(kind, schema)
+        except ValueError as exc:
+            raise ValueError(f"network {net.name!r}: {exc}") from None
+    if (np.asarray(out["support"].values) < 0).any():
         raise ValueError(f"network {net.name!r}: negative support")
+    return out
 
 
 def table_payload(schema: Schema, networks: Sequence[NetworkArrays], *, default: int | str = 0,
@@ -159,7 +198,6 @@ def table_payload(schema: Schema, networks: Sequence[NetworkArrays], *, default:
     d = names.index(default) if default in names else default
     if isinstance(d, str) or not 0 <= d < len(networks):
         raise ValueError(f"default network {default!r} is not one of {names}")
-    n_obj, n_act = len(schema.object_vars), len(schema.action_vars)
     blocks: list[dict] = []
     index: dict[tuple, int] = {}
 
@@ -172,13 +210,13 @@ def table_payload(schema: Schema, networks: Sequence[NetworkArrays], *, default:
 
     nets = []
     for net in networks:
-        _check_shapes(schema, net)
+        c = _compacts(schema, net)
+        sup = np.asarray(c["support"].values, dtype=np.int64)[..., None]
         refs = {
-            "stability": add(_block("stability", quantize(net.stability), n_obj + n_act)),
-            "support": add(_block("support", np.asarray(net.support, dtype=np.int64)[..., None],
-                                  n_obj + n_act)),
-            "pda": add(_block("pda", quantize(net.pda), n_obj)),
-            "pea": add(_block("pea", quantize(net.pea), n_obj)),
+            "stability": add(_block("stability", c["stability"], quantize(c["stability"].values))),
+            "support": add(_block("support", c["support"], sup)),
+            "pda": add(_block("pda", c["pda"], quantize(c["pda"].values))),
+            "pea": add(_block("pea", c["pea"], quantize(c["pea"].values))),
         }
         nets.append({"name": net.name, "method": net.method, "structure": dict(net.structure),
                      "settings": dict(net.settings), "blocks": refs})

@@ -75,6 +75,14 @@ class TableSchema:
     def action_names(self) -> tuple[str, ...]:
         return tuple(self.names[i] for i in self.action_vars)
 
+    @property
+    def object_cards(self) -> tuple[int, ...]:
+        return tuple(self.cards[i] for i in self.object_vars)
+
+    @property
+    def action_cards(self) -> tuple[int, ...]:
+        return tuple(self.cards[i] for i in self.action_vars)
+
     def code(self, var: int, value: object, field: str) -> int:
         """0-based code of ``value`` for variable ``var``; ``card`` for unknown.
 

@@ -1,9 +1,13 @@
 """A compiled table in memory, and the loaders (bytes → file object → path).
 
-Queries are index operations on lists built once at load time: a spec (object, action,
-network; parsed by :class:`~graspaff.runtime.spec.SpecParser`, the base class) becomes an
-extended index, and each answer is a list element. No answer depends on the table's size;
-custom PDA weights cost ``n_actions × r_goal`` multiplications on the stored
+Memory and load time in proportion to the file: the loader keeps each stored block's rows
+as they are and, per block, one small generated *locator* that maps an extended index to
+the block's row, ``Σ stride_k · code_k`` over the axes the block keeps (FORMAT.md); axes
+with stride 0 cost nothing. Nothing is built per point of the extended space, so a table
+over 16 features loads as fast as its bytes decode. A spec (object, action, network; parsed
+by :class:`~graspaff.runtime.spec.SpecParser`, the base class) becomes an extended index,
+and each answer is a few integer operations and one tuple index, independent of the
+table's size; custom PDA weights cost ``n_actions × r_goal`` multiplications on the stored
 ``P(s | a, o)`` rows.
 
 Standard library and msgpack only.
@@ -20,7 +24,7 @@ from typing import IO, Mapping, NamedTuple, Sequence
 from graspaff.runtime import format as fmt
 from graspaff.runtime.errors import (QueryError, TableError, TableReadError, UnknownNetwork,
                                      ValueOutOfRange)
-from graspaff.runtime.spec import SpecParser, TableSchema, offsets
+from graspaff.runtime.spec import SpecParser, TableSchema
 
 __all__ = ["Stability", "Table", "TableSchema", "default_table_path", "load_table",
            "load_table_file", "loads_table"]
@@ -65,49 +69,47 @@ class Table(SpecParser):
         self.default_network = int(p["default_network"])
         self._net_meta = tuple(MappingProxyType(n) for n in nets)
         self._init_space(s, p["space"])
-        n_o, n_a = self.n_object_points, self.n_action_points
+        self.object_strides, self.action_strides = self._obj_strides, self._act_strides
         n_obj_axes = len(self._obj_ext)
-        cache: dict[int, object] = {}
+        o_top = self._obj_strides[0] if self._obj_strides else 0
+        a_top = self._act_strides[0] if self._act_strides else 0
+        cache: dict[int, tuple] = {}
 
-        def expand(ref: int, kind: str):
-            # Per extended point, the stored row it reads: (raw rows, float rows, best
-            # actions). Everything is computed once per *stored* row and shared by every
-            # point (and network) that maps to it.
+        def block(ref: int):
+            # Per *stored* block, once (shared by every network that refers to it): its rows,
+            # float rows, best action per row, and the locator extended index -> row.
             if ref in cache:
                 return cache[ref]
-            block, rows = p["blocks"][ref], contents.rows[ref]
-            st = block["strides"]
-            o_off = offsets(self._obj_ext, st[:n_obj_axes])
-            if kind == "support":
-                a_off = offsets(self._act_ext, st[n_obj_axes:])
-                val = (tuple(tuple(rows[o + a] for a in a_off) for o in o_off),)
-            else:
-                f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
-                if kind == "stability":
-                    a_off = offsets(self._act_ext, st[n_obj_axes:])
-                    val = (tuple(tuple(rows[o + a] for a in a_off) for o in o_off),
-                           tuple(tuple(f_rows[o + a] for a in a_off) for o in o_off))
-                else:
-                    best = tuple(_argmax(r) for r in rows)
-                    val = (tuple(rows[o] for o in o_off), tuple(f_rows[o] for o in o_off),
-                           tuple(best[o] for o in o_off))
-            cache[ref] = val
-            return val
+            b, rows = p["blocks"][ref], contents.rows[ref]
+            st = b["strides"]
+            o_terms = _terms(self._obj_ext, self._obj_strides, st[:n_obj_axes])
+            a_terms = (_terms(self._act_ext, self._act_strides, st[n_obj_axes:])
+                       if b["kind"] in ("stability", "support") else None)
 
-        blocks = {kind: [expand(n["blocks"][kind], kind) for n in nets]
-                  for kind in ("stability", "support", "pda", "pea")}
-        # Per network, per extended object point (and action point): raw rows, float rows,
-        # and the best action (lowest index on ties) of PDA and PEA rows.
-        self._stab = tuple(b[0] for b in blocks["stability"])
-        self._stab_f = tuple(b[1] for b in blocks["stability"])
-        self._sup = tuple(b[0] for b in blocks["support"])
-        self._pda = tuple(b[0] for b in blocks["pda"])
-        self._pda_f = tuple(b[1] for b in blocks["pda"])
-        self._best = tuple(b[2] for b in blocks["pda"])
-        self._pea = tuple(b[0] for b in blocks["pea"])
-        self._pea_f = tuple(b[1] for b in blocks["pea"])
-        self._pea_best = tuple(b[2] for b in blocks["pea"])
-        assert len(self._stab[0]) == n_o and len(self._stab[0][0]) == n_a
+            def loc(values):
+                return _locator(values, o_terms, a_terms, o_top, a_top)
+            get, f_rows, best = loc(rows), None, None
+            if b["kind"] != "support":
+                f_rows = loc(tuple(tuple(x / self.scale for x in r) for r in rows))
+            if b["kind"] in ("pda", "pea"):
+                best = loc(tuple(_argmax(r) for r in rows))
+            cache[ref] = (get, f_rows, best, len(rows))
+            return cache[ref]
+
+        by_kind = {kind: [block(n["blocks"][kind]) for n in nets]
+                   for kind in ("stability", "support", "pda", "pea")}
+        # Per network: callables extended index(es) -> stored row (raw ints, floats) and the
+        # best action of PDA and PEA rows (lowest index on ties). Memory is the stored rows.
+        self._stab = tuple(b[0] for b in by_kind["stability"])
+        self._stab_f = tuple(b[1] for b in by_kind["stability"])
+        self._sup = tuple(b[0] for b in by_kind["support"])
+        self._pda = tuple(b[0] for b in by_kind["pda"])
+        self._pda_f = tuple(b[1] for b in by_kind["pda"])
+        self._best = tuple(b[2] for b in by_kind["pda"])
+        self._pea = tuple(b[0] for b in by_kind["pea"])
+        self._pea_f = tuple(b[1] for b in by_kind["pea"])
+        self._pea_best = tuple(b[2] for b in by_kind["pea"])
+        self.stored_rows = sum(b[3] for b in cache.values())
 
     # --- raw lookups (the protocol's hot path; arguments are extended indices) --------------
     # Spelled out one by one on purpose: a shared helper would add a call to every lookup.
@@ -115,7 +117,7 @@ class Table(SpecParser):
         if not (isinstance(net, int) and 0 <= net < len(self.networks)):
             return UnknownNetwork("no such network", field="network", value=net,
                                   allowed=f"0..{len(self.networks) - 1}")
-        if not (isinstance(obj_ext, int) and 0 <= obj_ext < self.n_object_points):
+        if not (type(obj_ext) is int and 0 <= obj_ext < self.n_object_points):
             return ValueOutOfRange("object index out of range", field="object", value=obj_ext,
                                    allowed=f"0..{self.n_object_points - 1}")
         return ValueOutOfRange("action index out of range", field="action", value=action_ext,
@@ -123,54 +125,56 @@ class Table(SpecParser):
 
     def stability_raw(self, obj_ext: int, action_ext: int, net: int) -> tuple[int, ...]:
         """Fixed-point ``P(goal | o, a)`` row (sums to ``scale``)."""
-        if obj_ext >= 0 and action_ext >= 0 and net >= 0:
+        if (type(obj_ext) is int and type(action_ext) is int and 0 <= net
+                and 0 <= obj_ext < self.n_object_points and 0 <= action_ext < self.n_action_points):
             try:
-                return self._stab[net][obj_ext][action_ext]
+                return self._stab[net](obj_ext, action_ext)
             except (IndexError, TypeError):
                 pass
         raise self._range(obj_ext, action_ext, net)
 
     def support_raw(self, obj_ext: int, action_ext: int, net: int) -> int:
         """Training trials behind the answer at ``(obj_ext, action_ext)``."""
-        if obj_ext >= 0 and action_ext >= 0 and net >= 0:
+        if (type(obj_ext) is int and type(action_ext) is int and 0 <= net
+                and 0 <= obj_ext < self.n_object_points and 0 <= action_ext < self.n_action_points):
             try:
-                return self._sup[net][obj_ext][action_ext]
+                return self._sup[net](obj_ext, action_ext)
             except (IndexError, TypeError):
                 pass
         raise self._range(obj_ext, action_ext, net)
 
     def pda_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
         """Fixed-point PDA over the known actions (sums to ``scale``)."""
-        if obj_ext >= 0 and net >= 0:
+        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
             try:
-                return self._pda[net][obj_ext]
+                return self._pda[net](obj_ext)
             except (IndexError, TypeError):
                 pass
         raise self._range(obj_ext, 0, net)
 
     def pea_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
         """Fixed-point ``P(a | o, goal state)`` over the known actions."""
-        if obj_ext >= 0 and net >= 0:
+        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
             try:
-                return self._pea[net][obj_ext]
+                return self._pea[net](obj_ext)
             except (IndexError, TypeError):
                 pass
         raise self._range(obj_ext, 0, net)
 
     def best_raw(self, obj_ext: int, net: int) -> tuple[int, int]:
         """``(action index, fixed-point PDA)`` of the best action (lowest index on ties)."""
-        if obj_ext >= 0 and net >= 0:
+        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
             try:
-                return self._best[net][obj_ext]
+                return self._best[net](obj_ext)
             except (IndexError, TypeError):
                 pass
         raise self._range(obj_ext, 0, net)
 
     def pea_best_raw(self, obj_ext: int, net: int) -> tuple[int, int]:
         """``(action index, fixed-point P(a | o, goal))`` of PEA's action."""
-        if obj_ext >= 0 and net >= 0:
+        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
             try:
-                return self._pea_best[net][obj_ext]
+                return self._pea_best[net](obj_ext)
             except (IndexError, TypeError):
                 pass
         raise self._range(obj_ext, 0, net)
@@ -180,13 +184,13 @@ class Table(SpecParser):
         """``P(goal | object, action)`` with its support and novelty flag."""
         net = self.network_index(network)
         o, a = self.object_index(obj), self.action_index(action)
-        sup = self._sup[net][o][a]
-        return Stability(self._stab_f[net][o][a], self._stab[net][o][a], sup, sup == 0)
+        sup = self._sup[net](o, a)
+        return Stability(self._stab_f[net](o, a), self._stab[net](o, a), sup, sup == 0)
 
     def support(self, obj, action=None, network: int | str | None = None) -> int:
         """Training trials behind the answer (``action=None``: any action)."""
         net = self.network_index(network)
-        return self._sup[net][self.object_index(obj)][self.action_index(action)]
+        return self._sup[net](self.object_index(obj), self.action_index(action))
 
     def novel(self, obj, action=None, network: int | str | None = None) -> bool:
         """True when the answer rests on the prior alone (no supporting trial)."""
@@ -201,10 +205,10 @@ class Table(SpecParser):
         net = self.network_index(network)
         o = self.object_index(obj)
         if weights is None:
-            return self._pda_f[net][o]
+            return self._pda_f[net](o)
         w = self._weights(weights)
-        rows = self._stab[net][o]
-        scores = [sum(wk * x for wk, x in zip(w, rows[a])) / self.scale
+        get = self._stab[net]
+        scores = [sum(wk * x for wk, x in zip(w, get(o, a))) / self.scale
                   for a in self._known_actions]
         lo = min(scores)
         shifted = [sc - lo for sc in scores]
@@ -235,22 +239,22 @@ class Table(SpecParser):
 
     def pea(self, obj, network: int | str | None = None) -> tuple[int, float]:
         """PEA (eq. 5): ``(action index, P(a | o, goal state))`` of the most likely action."""
-        i, raw = self._pea_best[self.network_index(network)][self.object_index(obj)]
+        i, raw = self._pea_best[self.network_index(network)](self.object_index(obj))
         return i, raw / self.scale
 
     def pea_probs(self, obj, network: int | str | None = None) -> tuple[float, ...]:
         """``P(a | o, goal state)`` over the known actions."""
-        return self._pea_f[self.network_index(network)][self.object_index(obj)]
+        return self._pea_f[self.network_index(network)](self.object_index(obj))
 
     def best_action(self, obj, network: int | str | None = None) -> tuple[int, float]:
         """``(action index, PDA)`` of the recommended action (lowest index on ties)."""
-        i, raw = self._best[self.network_index(network)][self.object_index(obj)]
+        i, raw = self._best[self.network_index(network)](self.object_index(obj))
         return i, raw / self.scale
 
     def best_actions(self, obj, network: int | str | None = None) -> tuple[int, ...]:
         """Every action whose PDA is within one fixed-point unit of the best; all of them
         means the thesis's "ALL" (no action is better than another)."""
-        row = self._pda[self.network_index(network)][self.object_index(obj)]
+        row = self._pda[self.network_index(network)](self.object_index(obj))
         top = max(row)
         return tuple(i for i, x in enumerate(row) if x >= top - 1)
 
@@ -261,6 +265,44 @@ class Table(SpecParser):
     def __repr__(self) -> str:
         return (f"<Table {self.schema.name!r} v{self.format_version} networks={list(self.networks)} "
                 f"default={self.networks[self.default_network]!r} sha256={self.checksum.hex()[:12]}>")
+
+
+def _terms(ext: Sequence[int], ext_strides: Sequence[int],
+           block_strides: Sequence[int]) -> tuple[tuple[int, int, int], ...]:
+    """``(extended stride, extended card, block stride)`` of every axis the block keeps."""
+    return tuple((int(es), int(ec), int(bs))
+                 for ec, es, bs in zip(ext, ext_strides, block_strides) if bs)
+
+
+def _expr(var: str, terms, top: int) -> str:
+    # The row of a point is Σ block_stride · code, and code = (ext // ext_stride) % ext_card;
+    # the % is not needed on the slowest axis (the index is in range), the // not on the
+    # fastest. Only the kept axes appear: stride 0 costs nothing.
+    parts = []
+    for es, ec, bs in terms:
+        code = var if es == 1 else f"({var} // {es})"
+        if es != top:
+            code = f"({code} % {ec})"
+        parts.append(code if bs == 1 else f"{code} * {bs}")
+    return " + ".join(parts)
+
+
+def _locator(rows: Sequence, o_terms, a_terms, o_top: int, a_top: int = 0):
+    """A function ``(o[, a]) -> rows[Σ stride_k · code_k]`` specialised for one block.
+
+    Generated once per stored block (from validated integers only), so a lookup is a few
+    integer operations and one index — no per-point structure, whatever the space's size.
+    ``o_top``/``a_top`` are the extended strides of the space's slowest axes.
+    """
+    o_expr = _expr("o", o_terms, o_top)
+    if a_terms is None:
+        src = f"def get(o):\n    return R[{o_expr or '0'}]\n"
+    else:
+        body = " + ".join(e for e in (o_expr, _expr("a", a_terms, a_top)) if e) or "0"
+        src = f"def get(o, a):\n    return R[{body}]\n"
+    ns: dict = {"R": rows}
+    exec(compile(src, "<graspaff table locator>", "exec"), ns)
+    return ns["get"]
 
 
 def _argmax(row: Sequence[int]) -> tuple[int, int]:

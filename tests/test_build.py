@@ -92,16 +92,16 @@ def test_a_failed_build_leaves_the_old_table_alone(tmp_path, capsys, monkeypatch
 def test_verify_table_catches_a_wrong_entry(schema, bundled_csv):
     result, _ = B.rebuild("unused", data=bundled_csv, networks=("k2",), default="k2", write=False)
     arr = result.arrays[0]
-    stab = arr.stability.copy()
+    stab = arr.dense("stability", schema).copy()
     stab[0, 0, 0, 0, 0, 0, 0] += [3e-4, -3e-4, 0]
     with pytest.raises(B.BuildError, match="stability entry"):
-        B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, stab, arr.support,
-                                                    arr.pda, arr.pea)])
-    sup = arr.support.copy()
+        B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, stab, arr.dense("support", schema),
+                                                    arr.dense("pda", schema), arr.dense("pea", schema))])
+    sup = arr.dense("support", schema).copy()
     sup[1, 1, 1, 1, 1, 1, 1] += 1
     with pytest.raises(B.BuildError, match="support"):
-        B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, arr.stability, sup,
-                                                    arr.pda, arr.pea)])
+        B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, arr.dense("stability", schema), sup,
+                                                    arr.dense("pda", schema), arr.dense("pea", schema))])
     assert B.verify_table(result.table, [arr])["k2"] <= result.table.resolution
 
 
@@ -213,9 +213,9 @@ def test_another_schema_builds_and_answers_exactly(tmp_path, capsys):
                           write=False)
     for arr in result.arrays:
         k = t.network_index(arr.name)
-        stab = arr.stability.reshape(12, 4, 2)
+        stab = arr.dense("stability", t.schema.to_schema()).reshape(12, 4, 2)
         for o in range(12):
             for a in range(4):
                 assert np.abs(np.array(t.stability_raw(o, a, k)) / t.scale - stab[o, a]).max() <= 1 / 65535 + 1e-9
-            assert np.abs(np.array(t.pda_raw(o, k)) / t.scale - arr.pda.reshape(12, 3)[o]).max() <= 1 / 65535 + 1e-9
+            assert np.abs(np.array(t.pda_raw(o, k)) / t.scale - arr.dense("pda", t.schema.to_schema()).reshape(12, 3)[o]).max() <= 1 / 65535 + 1e-9
     assert t.stability("box", [2], "en").probs == t.stability(["heavy", "flat"], {"push": "high"}, "en").probs

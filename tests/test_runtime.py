@@ -54,10 +54,10 @@ def _check_full_space(result):
     s = t.schema
     for arr in result.arrays:
         k = t.network_index(arr.name)
-        stab = arr.stability.reshape(t.n_object_points, t.n_action_points, -1)
-        sup = arr.support.reshape(t.n_object_points, t.n_action_points)
-        pda = arr.pda.reshape(t.n_object_points, -1)
-        pea = arr.pea.reshape(t.n_object_points, -1)
+        stab = arr.dense("stability", s.to_schema()).reshape(t.n_object_points, t.n_action_points, -1)
+        sup = arr.dense("support", s.to_schema()).reshape(t.n_object_points, t.n_action_points)
+        pda = arr.dense("pda", s.to_schema()).reshape(t.n_object_points, -1)
+        pea = arr.dense("pea", s.to_schema()).reshape(t.n_object_points, -1)
         for o in range(t.n_object_points):
             for a in range(t.n_action_points):
                 raw = t.stability_raw(o, a, k)
@@ -110,8 +110,8 @@ def test_high_level_api_indexes_the_same_entries_as_numpy(dense_build, schema):
         for act in acts:
             ai = tuple(c if c is not None else card for c, card in zip(act, act_cards))
             st = t.stability(list(obj), list(act), network="dep")
-            assert np.abs(np.array(st.probs) - arr.stability[oi + ai]).max() <= TOL
-            assert st.support == arr.support[oi + ai] and st.novel == (st.support == 0)
+            assert np.abs(np.array(st.probs) - arr.dense("stability", schema)[oi + ai]).max() <= TOL
+            assert st.support == arr.dense("support", schema)[oi + ai] and st.novel == (st.support == 0)
 
 
 def test_runtime_agrees_with_pgmpy_variable_elimination(dense_build, schema):
@@ -145,7 +145,7 @@ def test_custom_weights_from_stored_rows(default_build, schema):
     t = result.table
     arr = result.arrays[result.table.network_index("en")]
     n_obj = len(schema.object_vars)
-    known = arr.stability[(slice(None),) * n_obj + known_slice(schema)[n_obj:]]
+    known = arr.dense("stability", schema)[(slice(None),) * n_obj + known_slice(schema)[n_obj:]]
     known = known.reshape(known.shape[:n_obj] + (t.n_actions, -1)).reshape(t.n_object_points, t.n_actions, -1)
     for w in ([3, -1, -4], [1, 0, 0], [0.5, 2, -7.25]):
         exact = exact_pda(known, w)

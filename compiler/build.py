@@ -38,13 +38,22 @@ from graspaff.schema import Schema
 
 __all__ = ["BuildError", "BuildResult", "DEFAULT_NETWORKS", "NETWORK_METHODS", "build_table",
            "built_at_from", "describe_action", "describe_object", "diff_summary",
-           "learn_models", "load_previous", "network_arrays", "verify_table", "write_table"]
+           "estimate_structure", "learn_models", "load_previous", "network_arrays",
+           "protocol_problem", "rebuild", "verify_table", "write_table"]
 
 # Table network name -> structure method; "bma" averages the DP+MCMC sample.
 NETWORK_METHODS = {"dp": "dp", "dpmcmc": "dpmcmc", "k2": "k2", "en": "en", "bma": "dpmcmc"}
 DEFAULT_NETWORKS = ("dp", "dpmcmc", "k2", "en", "bma")
 
 Progress = Callable[[str], None]
+
+# What a build may use before it refuses (estimated before any heavy work): exact DP keeps
+# O(n·2^n) float64 cells per node set; measured here at ~48 bytes and ~1.7 µs per n·2^n cell
+# (19 variables: ~0.5 GB and ~17 s per DP run).
+MAX_BUILD_BYTES = 4 << 30
+_DP_BYTES_PER_CELL = 48
+_DP_SECONDS_PER_CELL = 1.7e-6
+_DP_METHODS = {"dp", "dpmcmc"}
 
 
 class BuildError(GraspaffError):
@@ -94,6 +103,41 @@ def _throttled(say: Progress, method: str, every: float = 2.0):
             last[0] = now
             say(f"  {method}: {stage} {done}/{total}")
     return progress
+
+
+def protocol_problem(schema: Schema) -> str | None:
+    """Why a table of ``schema`` cannot travel over the CAN/socket protocol (PROTOCOL.md's
+    limits: 4-bit codes, at most 10 object + action variables, 48 actions in a PDA answer,
+    255 catalog objects, 2..6 goal states), or ``None`` if it can."""
+    from graspaff.runtime.wire import Layout
+    try:
+        Layout.from_schema(schema)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def estimate_structure(schema: Schema, networks: Sequence[str], *,
+                       max_bytes: int = MAX_BUILD_BYTES) -> list[str]:
+    """Check, before learning, that the structure learners fit the budget: exact DP (dp,
+    dpmcmc, bma) costs ~n·2^n cells in memory and time. Returns lines describing the
+    estimate; :class:`BuildError` naming the network, the cause and what to change if a
+    learner would exceed ``max_bytes`` or the DP's hard limit of 26 variables."""
+    n = schema.n
+    uses_dp = sorted({name for name in networks if NETWORK_METHODS.get(name) in _DP_METHODS})
+    if not uses_dp:
+        return []
+    cells = n * 2 ** n
+    mem, secs = cells * _DP_BYTES_PER_CELL, cells * _DP_SECONDS_PER_CELL
+    what = (f"exact DP for {', '.join(uses_dp)} over {n} variables "
+            f"({len(schema.object_vars)} object, {len(schema.action_vars)} action, "
+            f"{len(schema.effect_vars)} effect)")
+    if n > 26 or mem > max_bytes:
+        raise BuildError(
+            f"{what} needs ~{mem / 2**20:,.0f} MiB and ~{secs:,.0f} s per run "
+            f"(limit {max_bytes / 2**20:,.0f} MiB; DP holds at most 26 variables); build "
+            f"without them (--networks k2,en) or with fewer object features")
+    return [f"{what}: ~{mem / 2**20:,.0f} MiB, ~{secs:,.1f} s per run"]
 
 
 def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
@@ -195,6 +239,8 @@ def build_table(data: Dataset, arrays: Sequence[NetworkArrays], *, default: str,
     provenance = {"trials_sha256": data.sha256(), "n_trials": data.n_rows,
                   "compiler_version": __version__, "params": _plain(params), "seed": int(seed),
                   "built_at": int(built_at), "schema_sha256": data.schema.sha256()}
+    if params.get("protocol") is False:
+        provenance["protocol"] = False
     payload = table_payload(data.schema, arrays, default=default, provenance=provenance)
     blob = fmt.encode_table(payload)
     table = loads_table(blob, source="<new table>")
@@ -303,13 +349,18 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             schema: Schema | None = None, networks: Sequence[str] = DEFAULT_NETWORKS,
             default: str = "dp", seed: int = 0, ess: float | None = None,
             structure_ess: float = 10.0, layering: bool = True, built_at: int | None = None,
-            write: bool = True, progress: Progress | None = None) -> tuple[BuildResult, list[str]]:
+            write: bool = True, progress: Progress | None = None,
+            protocol: bool = True) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 
     ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
     one found with interventional data *and* layering, with edges only into the effect.
     Without it, the families of the always-intervened object features have no data and
     their structure is left to the prior alone.
+
+    ``protocol``: the table must fit the CAN/socket protocol (:func:`protocol_problem`),
+    else :class:`BuildError`; with ``False`` it is built for in-process use and marked so
+    (``provenance.protocol = false``; ``graspaff serve`` refuses it).
     """
     say = progress or (lambda msg: None)
     if default not in networks:
@@ -318,6 +369,12 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     if len(set(networks)) != len(networks):
         raise BuildError(f"a network is listed twice: {', '.join(networks)}")
     trials, schema = load_trials(data, schema)
+    problem = protocol_problem(schema)
+    if problem and protocol:
+        raise BuildError(f"schema {schema.name!r} cannot be served over CAN or sockets: "
+                         f"{problem}; build with --no-protocol for in-process use only")
+    for line in estimate_structure(schema, networks):
+        say(line)
     if not trials:
         raise BuildError("no trials to learn from")
     ds = Dataset.from_trials(trials, schema)
@@ -329,6 +386,8 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
               for n, (m, st, se) in models.items()]
     params = {"networks": list(networks), "default": default, "ess": ess,
               "structure_ess": structure_ess, "layering": layering}
+    if not protocol:
+        params["protocol"] = False
     say("encoding and verifying the table")
     result = build_table(ds, arrays, default=default, seed=seed, params=params,
                          built_at=built_at_from([t.recorded_at for t in trials], built_at))

@@ -36,6 +36,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="learn without the schema's layers (default: layering on, thesis Fig. 12a)")
     p.add_argument("--built-at", type=int, default=None, metavar="UNIX",
                    help="build time to record (default: SOURCE_DATE_EPOCH, else the newest trial)")
+    p.add_argument("--no-protocol", dest="protocol", action="store_false",
+                   help="build a table the CAN/socket protocol cannot carry (too many variables, "
+                        "states, actions or catalog objects) for in-process use only; it is "
+                        "marked so and 'graspaff serve' refuses it")
     p.add_argument("--dry-run", action="store_true",
                    help="build, verify and summarise, but do not write the table")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
@@ -61,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
                             networks=networks, default=args.default, seed=args.seed,
                             ess=args.ess, structure_ess=args.structure_ess,
                             layering=args.layering, built_at=args.built_at,
-                            write=not args.dry_run, progress=progress)
+                            write=not args.dry_run, progress=progress,
+                            protocol=args.protocol)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(args.out))
     for line in lines:
         print(line)

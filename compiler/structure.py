@@ -22,9 +22,9 @@ Choices (DESIGN.md asks to write them down):
   several nats over the next family; the parameter learner's ESS (10 % of the rows) is a
   different, separate setting.
 * ``max_parents`` default: the largest k ≤ n − 1 for which the number of families to score,
-  Σ_i Σ_{j ≤ k} C(|allowed parents of i|, j), stays within :data:`FAMILY_BUDGET` (2¹⁸), and
+  Σ_i Σ_{j ≤ k} C(|allowed parents of i|, j), stays within :data:`FAMILY_BUDGET` (2¹⁶), and
   at least min(n − 1, 3). The 8-variable grasp schema gets 7 (no limit); 20 free variables
-  get 4. Give it explicitly to trade time for fan-in.
+  get 3; the goal of a layered schema with 16 object features (18 candidate parents) gets 7. Give it explicitly to trade time for fan-in.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ __all__ = ["DEFAULT_ESS", "DP_MAX_VARS", "FAMILY_BUDGET", "METHODS", "StructureE
 
 METHODS = ("dp", "dpmcmc", "k2", "en")
 DEFAULT_ESS = 10.0
-FAMILY_BUDGET = 1 << 18
+FAMILY_BUDGET = 1 << 16  # families scored per learner: ~6 s at 758 rows; see max_parents above
 # 2^n subsets × n nodes of float64 (α, best parents) must fit: 24 variables ≈ 3 GiB each.
 DP_MAX_VARS = 24
 _MCMC_OPTIONS = {"samples": 5000, "burn_in": 500, "thin": 1, "global_fraction": 0.1,

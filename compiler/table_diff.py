@@ -2,7 +2,9 @@
 
 Used by :func:`graspaff.compiler.build.rebuild` (which re-exports these names) to compare
 the new table against the file it replaces. Everything is read through the runtime's
-:class:`~graspaff.runtime.table.Table` API, over the whole extended space.
+:class:`~graspaff.runtime.table.Table` API. In proportion to what is stored: the two tables
+are compared over the axes either one's blocks vary along, and every other axis is
+accounted for by multiplicity (both answers are constant along it).
 
 Standard library and msgpack only (the runtime's loader).
 """
@@ -50,6 +52,23 @@ def _codes_label(table: Table, action: int) -> str:
     return ",".join(str(c + 1) for c in table.action_codes(action))
 
 
+def _grid(table: Table, axes, n_obj: int):
+    """``(object ext index, action ext index, multiplicity)`` over every combination of the
+    extended values of ``axes`` (domain axes; the others at code 0)."""
+    import itertools
+    s = table.schema
+    ext = [c + 1 for c in s.object_cards] + [c + 1 for c in s.action_cards]
+    strides = list(table.object_strides) + list(table.action_strides)
+    mult = 1
+    for k, e in enumerate(ext):
+        if k not in axes:
+            mult *= e
+    for codes in itertools.product(*(range(ext[a]) for a in axes)):
+        o = sum(strides[a] * c for a, c in zip(axes, codes) if a < n_obj)
+        act = sum(strides[a] * c for a, c in zip(axes, codes) if a >= n_obj)
+        yield o, act, mult
+
+
 def diff_summary(old: Table | None, new: Table, *, note: str = "", sizes: dict | None = None,
                  examples: int = 3) -> list[str]:
     """A one-screen account of what changed from ``old`` to ``new``.
@@ -83,29 +102,32 @@ def diff_summary(old: Table | None, new: Table, *, note: str = "", sizes: dict |
     removed = [n for n in old.networks if n not in new.networks]
     if added or removed:
         lines.append(f"networks added: {', '.join(added) or '-'}; removed: {', '.join(removed) or '-'}")
-    no, na, scale = new.n_object_points, new.n_action_points, new.scale
+    no, scale = new.n_object_points, new.scale
+    n_obj = len(new.schema.object_vars)
     catalog = {ext: name for name, ext in ((n, new.object_index(n)) for n in new.schema.catalog)}
     for name in new.networks:
         if name not in old.networks:
             continue
         k, j = new.network_index(name), old.network_index(name)
         changed, named = 0, []
-        for o in range(no):
-            bn, bo = new.best_raw(o, k)[0], old.best_raw(o, j)[0]
-            if bn != bo:
-                changed += 1
-                if o in catalog:
-                    named.append((catalog[o], bo, bn))
-        d_stab, at_stab = 0, (0, 0)
+        obj_axes = tuple(sorted(set(new.block_axes("pda", k)) | set(old.block_axes("pda", j))))
         d_pda, at_pda = 0, 0
-        for o in range(no):
-            for a in range(na):
-                d = max(abs(x - y) for x, y in zip(new.stability_raw(o, a, k), old.stability_raw(o, a, j)))
-                if d > d_stab:
-                    d_stab, at_stab = d, (o, a)
+        for o, _, mult in _grid(new, obj_axes, n_obj):
+            if new.best_raw(o, k)[0] != old.best_raw(o, j)[0]:
+                changed += mult
             d = max(abs(x - y) for x, y in zip(new.pda_raw(o, k), old.pda_raw(o, j)))
             if d > d_pda:
                 d_pda, at_pda = d, o
+        for cat_o, cat_name in catalog.items():
+            bn, bo = new.best_raw(cat_o, k)[0], old.best_raw(cat_o, j)[0]
+            if bn != bo:
+                named.append((cat_name, bo, bn))
+        d_stab, at_stab = 0, (0, 0)
+        both = tuple(sorted(set(new.block_axes("stability", k)) | set(old.block_axes("stability", j))))
+        for o, a, _ in _grid(new, both, n_obj):
+            d = max(abs(x - y) for x, y in zip(new.stability_raw(o, a, k), old.stability_raw(o, a, j)))
+            if d > d_stab:
+                d_stab, at_stab = d, (o, a)
         if not changed and not d_stab and not d_pda:
             lines.append(f"  {name}: unchanged")
             continue

@@ -62,10 +62,28 @@ def tied(row) -> bool:
 
 
 def rescale(values, scale: int, target: int) -> tuple[int, ...]:
-    """Fixed point from the table's ``scale`` to the wire's ``target`` (clamped, rounded)."""
+    """Fixed point from the table's ``scale`` to the wire's ``target``.
+
+    A distribution row (its values sum to ``scale``) keeps summing exactly to ``target``:
+    largest-remainder rounding, as the compiler's writer does (lower index first on ties),
+    so a u8 goal row on the wire is as exact a distribution as the u16 row it came from.
+    Any other sequence (one probability) is rounded entry by entry and clamped.
+    """
     if scale == target:
         return tuple(int(v) for v in values)
-    return tuple(min(target, max(0, round(v * target / scale))) for v in values)
+    vals = [int(v) for v in values]
+    if len(vals) > 1 and sum(vals) == scale:
+        floors, rems = [], []
+        for v in vals:
+            q, r = divmod(v * target, scale)
+            floors.append(q)
+            rems.append(r)
+        short = target - sum(floors)            # 0 .. len(vals) - 1
+        order = sorted(range(len(vals)), key=lambda k: (-rems[k], k))
+        for k in order[:short]:
+            floors[k] += 1
+        return tuple(floors)
+    return tuple(min(target, max(0, round(v * target / scale))) for v in vals)
 
 
 def _shift(spec, name: str) -> int:

@@ -24,6 +24,7 @@ from typing import IO, Mapping, NamedTuple, Sequence
 from graspaff.runtime import format as fmt
 from graspaff.runtime.errors import (QueryError, TableError, TableReadError, UnknownNetwork,
                                      ValueOutOfRange)
+from graspaff.runtime._locate import index_expr, locator, raw_lookup
 from graspaff.runtime.spec import SpecParser, TableSchema
 
 __all__ = ["Stability", "Table", "TableSchema", "default_table_path", "load_table",
@@ -71,45 +72,60 @@ class Table(SpecParser):
         self._init_space(s, p["space"])
         self.object_strides, self.action_strides = self._obj_strides, self._act_strides
         n_obj_axes = len(self._obj_ext)
-        o_top = self._obj_strides[0] if self._obj_strides else 0
-        a_top = self._act_strides[0] if self._act_strides else 0
         cache: dict[int, tuple] = {}
 
         def block(ref: int):
             # Per *stored* block, once (shared by every network that refers to it): its rows,
-            # float rows, best action per row, and the locator extended index -> row.
+            # float rows and best action per row, and the expression extended index -> row.
             if ref in cache:
                 return cache[ref]
             b, rows = p["blocks"][ref], contents.rows[ref]
             st = b["strides"]
-            o_terms = _terms(self._obj_ext, self._obj_strides, st[:n_obj_axes])
-            a_terms = (_terms(self._act_ext, self._act_strides, st[n_obj_axes:])
-                       if b["kind"] in ("stability", "support") else None)
-
-            def loc(values):
-                return _locator(values, o_terms, a_terms, o_top, a_top)
-            get, f_rows, best = loc(rows), None, None
+            o_expr = index_expr("o", self._obj_ext, self._obj_strides, st[:n_obj_axes])
+            a_expr = (index_expr("a", self._act_ext, self._act_strides, st[n_obj_axes:])
+                      if b["kind"] in ("stability", "support") else None)
+            f_rows = best = None
             if b["kind"] != "support":
-                f_rows = loc(tuple(tuple(x / self.scale for x in r) for r in rows))
+                f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
             if b["kind"] in ("pda", "pea"):
-                best = loc(tuple(_argmax(r) for r in rows))
-            cache[ref] = (get, f_rows, best, len(rows))
+                best = tuple(_argmax(r) for r in rows)
+            axes = tuple(k for k, x in enumerate(st) if x)
+            cache[ref] = (rows, f_rows, best, o_expr, a_expr, axes)
             return cache[ref]
 
         by_kind = {kind: [block(n["blocks"][kind]) for n in nets]
                    for kind in ("stability", "support", "pda", "pea")}
+        self.stored_rows = sum(len(b[0]) for b in cache.values())
+        self._axes = {kind: tuple(b[5] for b in blocks) for kind, blocks in by_kind.items()}
+
+        def per_net(kind: str, which: int):
+            return [(b[which], b[3], b[4]) for b in by_kind[kind]]
+
+        def locators(kind: str, which: int):
+            return tuple(locator(rows, o, a) for rows, o, a in per_net(kind, which))
+
         # Per network: callables extended index(es) -> stored row (raw ints, floats) and the
         # best action of PDA and PEA rows (lowest index on ties). Memory is the stored rows.
-        self._stab = tuple(b[0] for b in by_kind["stability"])
-        self._stab_f = tuple(b[1] for b in by_kind["stability"])
-        self._sup = tuple(b[0] for b in by_kind["support"])
-        self._pda = tuple(b[0] for b in by_kind["pda"])
-        self._pda_f = tuple(b[1] for b in by_kind["pda"])
-        self._best = tuple(b[2] for b in by_kind["pda"])
-        self._pea = tuple(b[0] for b in by_kind["pea"])
-        self._pea_f = tuple(b[1] for b in by_kind["pea"])
-        self._pea_best = tuple(b[2] for b in by_kind["pea"])
-        self.stored_rows = sum(b[3] for b in cache.values())
+        self._stab, self._stab_f = locators("stability", 0), locators("stability", 1)
+        self._sup = locators("support", 0)
+        self._pda, self._pda_f, self._best = (locators("pda", 0), locators("pda", 1),
+                                              locators("pda", 2))
+        self._pea, self._pea_f, self._pea_best = (locators("pea", 0), locators("pea", 1),
+                                                  locators("pea", 2))
+        # The raw lookups (protocol hot path): one generated, range-checked function each,
+        # bound on the instance so that a call is a plain function call (no bound method).
+        n_o, n_a = self.n_object_points, self.n_action_points
+        self.stability_raw = raw_lookup(per_net("stability", 0), n_o, n_a, self._range)
+        self.support_raw = raw_lookup(per_net("support", 0), n_o, n_a, self._range)
+        self.pda_raw = raw_lookup(per_net("pda", 0), n_o, None, self._range)
+        self.pea_raw = raw_lookup(per_net("pea", 0), n_o, None, self._range)
+        self.best_raw = raw_lookup(per_net("pda", 2), n_o, None, self._range)
+        self.pea_best_raw = raw_lookup(per_net("pea", 2), n_o, None, self._range)
+
+    def block_axes(self, kind: str, network: int | str | None = None) -> tuple[int, ...]:
+        """Domain axes (object axes, then action axes) the ``kind`` block of a network varies
+        along; along every other axis its answer is the same (stride 0)."""
+        return self._axes[kind][self.network_index(network)]
 
     # --- raw lookups (the protocol's hot path; arguments are extended indices) --------------
     # Spelled out one by one on purpose: a shared helper would add a call to every lookup.
@@ -117,67 +133,37 @@ class Table(SpecParser):
         if not (isinstance(net, int) and 0 <= net < len(self.networks)):
             return UnknownNetwork("no such network", field="network", value=net,
                                   allowed=f"0..{len(self.networks) - 1}")
-        if not (type(obj_ext) is int and 0 <= obj_ext < self.n_object_points):
+        if not (isinstance(obj_ext, int) and 0 <= obj_ext < self.n_object_points):
             return ValueOutOfRange("object index out of range", field="object", value=obj_ext,
                                    allowed=f"0..{self.n_object_points - 1}")
         return ValueOutOfRange("action index out of range", field="action", value=action_ext,
                                allowed=f"0..{self.n_action_points - 1}")
 
+    # The six methods below document the raw API; __init__ replaces each on the instance by
+    # a function generated for this table (runtime/_locate.py), which is what gets called.
     def stability_raw(self, obj_ext: int, action_ext: int, net: int) -> tuple[int, ...]:
         """Fixed-point ``P(goal | o, a)`` row (sums to ``scale``)."""
-        if (type(obj_ext) is int and type(action_ext) is int and 0 <= net
-                and 0 <= obj_ext < self.n_object_points and 0 <= action_ext < self.n_action_points):
-            try:
-                return self._stab[net](obj_ext, action_ext)
-            except (IndexError, TypeError):
-                pass
-        raise self._range(obj_ext, action_ext, net)
+        return self.__dict__["stability_raw"](obj_ext, action_ext, net)
 
     def support_raw(self, obj_ext: int, action_ext: int, net: int) -> int:
         """Training trials behind the answer at ``(obj_ext, action_ext)``."""
-        if (type(obj_ext) is int and type(action_ext) is int and 0 <= net
-                and 0 <= obj_ext < self.n_object_points and 0 <= action_ext < self.n_action_points):
-            try:
-                return self._sup[net](obj_ext, action_ext)
-            except (IndexError, TypeError):
-                pass
-        raise self._range(obj_ext, action_ext, net)
+        return self.__dict__["support_raw"](obj_ext, action_ext, net)
 
     def pda_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
         """Fixed-point PDA over the known actions (sums to ``scale``)."""
-        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
-            try:
-                return self._pda[net](obj_ext)
-            except (IndexError, TypeError):
-                pass
-        raise self._range(obj_ext, 0, net)
+        return self.__dict__["pda_raw"](obj_ext, net)
 
     def pea_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
         """Fixed-point ``P(a | o, goal state)`` over the known actions."""
-        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
-            try:
-                return self._pea[net](obj_ext)
-            except (IndexError, TypeError):
-                pass
-        raise self._range(obj_ext, 0, net)
+        return self.__dict__["pea_raw"](obj_ext, net)
 
     def best_raw(self, obj_ext: int, net: int) -> tuple[int, int]:
         """``(action index, fixed-point PDA)`` of the best action (lowest index on ties)."""
-        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
-            try:
-                return self._best[net](obj_ext)
-            except (IndexError, TypeError):
-                pass
-        raise self._range(obj_ext, 0, net)
+        return self.__dict__["best_raw"](obj_ext, net)
 
     def pea_best_raw(self, obj_ext: int, net: int) -> tuple[int, int]:
         """``(action index, fixed-point P(a | o, goal))`` of PEA's action."""
-        if type(obj_ext) is int and 0 <= net and 0 <= obj_ext < self.n_object_points:
-            try:
-                return self._pea_best[net](obj_ext)
-            except (IndexError, TypeError):
-                pass
-        raise self._range(obj_ext, 0, net)
+        return self.__dict__["pea_best_raw"](obj_ext, net)
 
     # --- the query API ------------------------------------------------------------------------
     def stability(self, obj, action, network: int | str | None = None) -> Stability:
@@ -258,6 +244,22 @@ class Table(SpecParser):
         top = max(row)
         return tuple(i for i, x in enumerate(row) if x >= top - 1)
 
+    @property
+    def in_process_only(self) -> bool:
+        """True if the table was built with ``--no-protocol`` (not for CAN or sockets)."""
+        return self.provenance.get("protocol", True) is False
+
+    def protocol_problem(self) -> str | None:
+        """Why this table cannot be served over the CAN/socket protocol, or ``None``."""
+        if self.in_process_only:
+            return "it was built with --no-protocol, for in-process use only"
+        from graspaff.runtime.wire import Layout   # stdlib only; not needed in process
+        try:
+            Layout.from_schema(self.schema)
+        except ValueError as exc:
+            return f"its schema {self.schema.name!r} does not fit the protocol: {exc}"
+        return None
+
     def network_info(self, network: int | str | None = None) -> Mapping:
         """Name, method, structure and settings of a network, as stored."""
         return self._net_meta[self.network_index(network)]
@@ -265,44 +267,6 @@ class Table(SpecParser):
     def __repr__(self) -> str:
         return (f"<Table {self.schema.name!r} v{self.format_version} networks={list(self.networks)} "
                 f"default={self.networks[self.default_network]!r} sha256={self.checksum.hex()[:12]}>")
-
-
-def _terms(ext: Sequence[int], ext_strides: Sequence[int],
-           block_strides: Sequence[int]) -> tuple[tuple[int, int, int], ...]:
-    """``(extended stride, extended card, block stride)`` of every axis the block keeps."""
-    return tuple((int(es), int(ec), int(bs))
-                 for ec, es, bs in zip(ext, ext_strides, block_strides) if bs)
-
-
-def _expr(var: str, terms, top: int) -> str:
-    # The row of a point is Σ block_stride · code, and code = (ext // ext_stride) % ext_card;
-    # the % is not needed on the slowest axis (the index is in range), the // not on the
-    # fastest. Only the kept axes appear: stride 0 costs nothing.
-    parts = []
-    for es, ec, bs in terms:
-        code = var if es == 1 else f"({var} // {es})"
-        if es != top:
-            code = f"({code} % {ec})"
-        parts.append(code if bs == 1 else f"{code} * {bs}")
-    return " + ".join(parts)
-
-
-def _locator(rows: Sequence, o_terms, a_terms, o_top: int, a_top: int = 0):
-    """A function ``(o[, a]) -> rows[Σ stride_k · code_k]`` specialised for one block.
-
-    Generated once per stored block (from validated integers only), so a lookup is a few
-    integer operations and one index — no per-point structure, whatever the space's size.
-    ``o_top``/``a_top`` are the extended strides of the space's slowest axes.
-    """
-    o_expr = _expr("o", o_terms, o_top)
-    if a_terms is None:
-        src = f"def get(o):\n    return R[{o_expr or '0'}]\n"
-    else:
-        body = " + ".join(e for e in (o_expr, _expr("a", a_terms, a_top)) if e) or "0"
-        src = f"def get(o, a):\n    return R[{body}]\n"
-    ns: dict = {"R": rows}
-    exec(compile(src, "<graspaff table locator>", "exec"), ns)
-    return ns["get"]
 
 
 def _argmax(row: Sequence[int]) -> tuple[int, int]:

@@ -176,8 +176,8 @@ def test_default_fan_in_follows_the_family_budget(schema):
     assert default_max_parents(np.array(schema.allowed_edges(False))) == 7     # no limit at n = 8
     assert default_max_parents(np.array(schema.allowed_edges(True))) == 7
     assert default_max_parents(~np.eye(12, dtype=bool)) == 11
-    assert default_max_parents(~np.eye(16, dtype=bool)) == 7                   # 16 · 2^14 families
-    assert default_max_parents(~np.eye(20, dtype=bool)) == 4
+    assert default_max_parents(~np.eye(16, dtype=bool)) == 4      # 16 · Σ C(15, ≤4) = 31 056
+    assert default_max_parents(~np.eye(20, dtype=bool)) == 3      # 20 · Σ C(19, ≤3) = 23 200
 
 
 def test_k2_order_is_a_parameter(trials):

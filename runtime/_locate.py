@@ -1,0 +1,87 @@
+"""Generated lookups: extended index → stored row, specialised per block (private).
+
+Why generated code: a block keeps a few axes of the extended space, and the row of a point
+is ``Σ stride_k · code_k`` over them (FORMAT.md), with ``code_k = (ext // ext_stride_k) %
+ext_card_k``. Written as a generic loop that is ~1 µs per lookup in CPython; written out for
+the block's own constants it is a handful of integer operations. Consecutive kept axes fold
+into one term — their block strides are their extended strides divided by the last one's —
+so the bundled DP block (height, rigidity, texture) costs one ``//`` and one ``%``.
+
+Only integers validated by the loader are formatted into the source, and the one name the
+code reads (``R``, the block's rows) is bound in its own namespace.
+
+Standard library only.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+__all__ = ["index_expr", "locator", "raw_lookup"]
+
+
+def index_expr(var: str, ext_cards: Sequence[int], ext_strides: Sequence[int],
+               block_strides: Sequence[int]) -> str:
+    """Python expression of the block row contributed by extended index ``var`` ("0" if the
+    block keeps none of these axes). ``ext_strides`` are C-order over ``ext_cards``."""
+    kept = [k for k, b in enumerate(block_strides) if b]
+    runs: list[list[int]] = []
+    for k in kept:
+        if runs and runs[-1][-1] == k - 1:
+            runs[-1].append(k)
+        else:
+            runs.append([k])
+    parts = []
+    for run in runs:
+        first, last = run[0], run[-1]
+        es_last = int(ext_strides[last])
+        span = 1
+        for k in run:
+            span *= int(ext_cards[k])
+        code = var if es_last == 1 else f"({var} // {es_last})"
+        if first != 0:                     # the slowest axis needs no %: the index is in range
+            code = f"({code} % {span})"
+        bs = int(block_strides[last])
+        parts.append(code if bs == 1 else f"{code} * {bs}")
+    return " + ".join(parts) or "0"
+
+
+def _compile(src: str, namespace: dict) -> Callable:
+    exec(compile(src, "<graspaff table lookup>", "exec"), namespace)
+    return namespace["f"]
+
+
+def locator(rows: Sequence, o_expr: str, a_expr: str | None) -> Callable:
+    """``f(o[, a]) -> rows[row of the point]`` for one block (no range check)."""
+    if a_expr is None:
+        return _compile(f"def f(o):\n    return R[{o_expr}]\n", {"R": rows})
+    return _compile(f"def f(o, a):\n    return R[{o_expr} + {a_expr}]\n", {"R": rows})
+
+
+def _dispatch(exprs: Sequence[str], lo: int, hi: int, indent: str) -> list[str]:
+    """A binary if-tree on ``net`` over networks ``lo..hi-1``: log2(n) comparisons."""
+    if hi - lo == 1:
+        return [f"{indent}if net == {lo}:\n", f"{indent}    return R{lo}[{exprs[lo]}]\n"]
+    mid = (lo + hi) // 2
+    return ([f"{indent}if net < {mid}:\n"] + _dispatch(exprs, lo, mid, indent + "    ")
+            + [f"{indent}else:\n"] + _dispatch(exprs, mid, hi, indent + "    "))
+
+
+def raw_lookup(per_network: Sequence[tuple[Sequence, str, str | None]], n_object: int,
+               n_action: int | None, error: Callable) -> Callable:
+    """One checked lookup over every network: ``f(o, a, net)`` (or ``f(o, net)`` when
+    ``n_action`` is None) returns the stored row; any bad argument raises ``error(o, a,
+    net)``. The networks are a binary if-tree on constants, so a lookup is one call."""
+    ns: dict = {"E": error}
+    two = n_action is not None
+    exprs = []
+    for k, (rows, o_expr, a_expr) in enumerate(per_network):
+        ns[f"R{k}"] = rows
+        exprs.append(f"{o_expr} + {a_expr}" if two else o_expr)
+    args = "o, a, net" if two else "o, net"
+    cond = (f"0 <= o < {n_object} and 0 <= a < {n_action}" if two else f"0 <= o < {n_object}")
+    lines = [f"def f({args}):\n", "    try:\n", f"        if {cond} and net >= 0:\n"]
+    lines += _dispatch(exprs, 0, len(exprs), "            ")
+    lines.append("    except (TypeError, IndexError):\n        pass\n")
+    lines.append("    raise E(o, a, net)\n" if two else "    raise E(o, 0, net)\n")
+    return _compile("".join(lines), ns)

@@ -140,6 +140,23 @@ def estimate_structure(schema: Schema, networks: Sequence[str], *,
     return [f"{what}: ~{mem / 2**20:,.0f} MiB, ~{secs:,.1f} s per run"]
 
 
+def check_families(name: str, schema: Schema, parents) -> None:
+    """Refuse, before any CPT is allocated, a structure with a conditional table too large
+    for memory (a node with many parents: Π parent cards × card float64 cells)."""
+    from graspaff.compiler.inference import MAX_FACTOR_CELLS
+    for i, pa in enumerate(parents):
+        cells = schema.cards[i]
+        for p in pa:
+            cells *= schema.cards[p]
+        if cells > MAX_FACTOR_CELLS:
+            names = ", ".join(f"{schema.names[p]} ({schema.cards[p]})" for p in pa)
+            raise BuildError(
+                f"network {name!r}: the CPT of {schema.names[i]} needs {cells:,} cells "
+                f"(~{cells * 8 / 2**20:,.0f} MiB; the limit is {MAX_FACTOR_CELLS:,}) for its "
+                f"{len(pa)} parents: {names}; give it fewer parents (the schema's "
+                f"[structure.engineered], --max-parents) or fewer states")
+
+
 def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
                  ess: float | None = None, structure_ess: float = 10.0, layering: bool = True,
                  progress: Progress | None = None) -> dict[str, tuple[object, dict, dict]]:
@@ -171,12 +188,15 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
         if name == "bma":
             if not res.samples:
                 raise BuildError("the DP+MCMC run returned no structure samples to average")
+            for member, _ in res.samples:
+                check_families(name, data.schema, member)
             model = fit_ensemble(data, res.samples, ess=ess)
             structure = {"kind": "ensemble", "members": [
                 {"weight": float(w), "parents": [list(p) for p in m.parents]}
                 for w, m in model.members]}
             settings["params"] = _plain(model.settings)
         else:
+            check_families(name, data.schema, res.parents)
             model = fit_network(data, res.parents, name=name, method=method, ess=ess)
             structure = {"kind": "dag", "parents": [list(p) for p in model.parents]}
             settings["params"] = _plain(model.settings)

@@ -294,10 +294,23 @@ def load_table_file(fh: IO[bytes], *, source: str | None = None,
     """A :class:`Table` from a binary file object (reads at most the size limit + 1 byte)."""
     src = source or getattr(fh, "name", None) or "<file>"
     try:
-        data = fh.read(limits.max_file_bytes + 1)
+        data = _read_at_most(fh, limits.max_file_bytes + 1)
     except OSError as exc:
         raise TableReadError(f"cannot read the table: {exc.strerror or exc}", source=str(src)) from None
     return loads_table(data, source=str(src), limits=limits)
+
+
+def _read_at_most(fh: IO[bytes], limit: int) -> bytes:
+    """Up to ``limit`` bytes. ``fh.read(limit)`` would allocate the whole limit (16 MiB) up
+    front whatever the file's size; read in chunks instead, so memory follows the file."""
+    chunks, total = [], 0
+    while total < limit:
+        chunk = fh.read(min(1 << 16, limit - total))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        total += len(chunk)
+    return b"".join(chunks)
 
 
 def load_table(path: str | os.PathLike, *, limits: fmt.Limits = fmt.DEFAULT_LIMITS) -> Table:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Callable, Sequence
 
-__all__ = ["index_expr", "locator", "raw_lookup"]
+__all__ = ["index_expr", "locator", "raw_lookup", "stability_answer"]
 
 
 def index_expr(var: str, ext_cards: Sequence[int], ext_strides: Sequence[int],
@@ -56,6 +56,19 @@ def locator(rows: Sequence, o_expr: str, a_expr: str | None) -> Callable:
     if a_expr is None:
         return _compile(f"def f(o):\n    return R[{o_expr}]\n", {"R": rows})
     return _compile(f"def f(o, a):\n    return R[{o_expr} + {a_expr}]\n", {"R": rows})
+
+
+def stability_answer(stab: tuple[Sequence, Sequence, str, str],
+                     support: tuple[Sequence, str, str], make: Callable) -> Callable:
+    """``f(o, a) -> make(float row, raw row, support, novel)`` for one network: both block
+    rows located in one call (the query API's :meth:`Table.stability`)."""
+    raw, flt, so, sa = stab
+    rows, uo, ua = support
+    src = ("def f(o, a):\n"
+           f"    r = {so} + {sa}\n"
+           f"    s = S[{uo} + {ua}]\n"
+           "    return M(F[r], R[r], s, s == 0)\n")
+    return _compile(src, {"R": raw, "F": flt, "S": rows, "M": make})
 
 
 def _dispatch(exprs: Sequence[str], lo: int, hi: int, indent: str) -> list[str]:

@@ -24,7 +24,7 @@ from typing import IO, Mapping, NamedTuple, Sequence
 from graspaff.runtime import format as fmt
 from graspaff.runtime.errors import (QueryError, TableError, TableReadError, UnknownNetwork,
                                      ValueOutOfRange)
-from graspaff.runtime._locate import index_expr, locator, raw_lookup
+from graspaff.runtime._locate import index_expr, locator, raw_lookup, stability_answer
 from graspaff.runtime.spec import SpecParser, TableSchema
 
 __all__ = ["Stability", "Table", "TableSchema", "default_table_path", "load_table",
@@ -112,6 +112,9 @@ class Table(SpecParser):
                                               locators("pda", 2))
         self._pea, self._pea_f, self._pea_best = (locators("pea", 0), locators("pea", 1),
                                                   locators("pea", 2))
+        self._answer = tuple(
+            stability_answer((st[0], st[1], st[3], st[4]), (su[0], su[3], su[4]), Stability)
+            for st, su in zip(by_kind["stability"], by_kind["support"]))
         # The raw lookups (protocol hot path): one generated, range-checked function each,
         # bound on the instance so that a call is a plain function call (no bound method).
         n_o, n_a = self.n_object_points, self.n_action_points
@@ -170,8 +173,7 @@ class Table(SpecParser):
         """``P(goal | object, action)`` with its support and novelty flag."""
         net = self.network_index(network)
         o, a = self.object_index(obj), self.action_index(action)
-        sup = self._sup[net](o, a)
-        return Stability(self._stab_f[net](o, a), self._stab[net](o, a), sup, sup == 0)
+        return self._answer[net](o, a)
 
     def support(self, obj, action=None, network: int | str | None = None) -> int:
         """Training trials behind the answer (``action=None``: any action)."""

@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
     "learn": ("graspaff.compiler.cmd_learn", "compiler", "learn a network structure (dp, dpmcmc, k2, en)"),
     "report": ("graspaff.compiler.cmd_report", "compiler", "the thesis's evaluation as report.md + figures"),
     "build": ("graspaff.compiler.cmd_build", "compiler", "rebuild the compiled tables (tables/*.msgpack)"),
+    "export-c": ("graspaff.compiler.cmd_export_c", None, "a compiled table as C99 for a microcontroller (header + source)"),
     "query": ("graspaff.runtime.cmd_query", None, "ask a compiled table a question"),
     "serve": ("graspaff.runtime.cmd_serve", None, "serve a table over CAN and/or sockets"),
     "client": ("graspaff.runtime.cmd_client", None, "reference client for the CAN and socket protocol"),

@@ -141,7 +141,8 @@ int gx_action_codes(unsigned action, uint8_t codes[GX_N_ACTION_VARS]);
 /* ---- lookups: net = index or GX_NET_DEFAULT; values as stored (raw fixed point) ---- */
 int gx_row_ext(unsigned net, unsigned kind, uint32_t obj_ext, uint32_t act_ext,
                uint32_t *out, unsigned n_out);
-unsigned gx_row_len(unsigned kind);
+unsigned gx_row_len(unsigned kind);        /* values per row of a kind, 0 = no such kind */
+int gx_kind_by_action(unsigned kind);      /* 1: the kind varies over (object, action) */
 @KINDS@
 /* best action by PDA / PEA's action: argmax of the row, lowest index on ties */
 int gx_best_ext(unsigned net, uint32_t obj_ext, gx_choice *out);

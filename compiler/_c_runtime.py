@@ -95,6 +95,11 @@ unsigned gx_row_len(unsigned kind)
     return kind < GX_N_KINDS ? gx_kind_row_len[kind] : 0u;
 }
 
+int gx_kind_by_action(unsigned kind)
+{
+    return kind < GX_N_KINDS && gx_kind_has_action[kind];
+}
+
 /* ---- codes -> extended indices ----------------------------------------------------------- */
 
 int gx_object_index(const uint8_t codes[GX_N_OBJECT_VARS], uint32_t *ext)

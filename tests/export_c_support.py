@@ -195,3 +195,95 @@ def random_frames(table, base_id: int, n: int, seed: int):
                 nibbles.append(rng.randrange(cards[k]))
         out.append((can_id, dlc, _frame(rng.randrange(256), net, oid, nibbles)))
     return out
+
+
+# --- block kinds beyond format 1 (interval, and one the runtime has never heard of) ----------
+
+def with_extra_kinds(contents, seed: int = 0):
+    """``contents`` plus an ``interval`` block (rows of 2 u16 lo <= hi over object x action,
+    every network) and a ``mystery`` block (rows of 2 u32 over the object axes but the
+    first, dropped; network 0 only), as format 2 may add them."""
+    import copy
+    import dataclasses
+    rng = random.Random(seed)
+    p = copy.deepcopy(contents.payload)
+    sp = p["space"]
+    n_o, n_a = sp["n_object_points"], sp["n_action_points"]
+    st = [s * n_a for s in sp["object_strides"]] + list(sp["action_strides"])
+    iv = []
+    for _ in range(n_o * n_a):
+        lo = rng.randrange(65536)
+        iv.append((lo, rng.randrange(lo, 65536)))
+    kept = sp["object_strides"][0]          # rows over the object axes but the first
+    m_st = [0] + list(sp["object_strides"][1:])
+    mystery = tuple((rng.randrange(1 << 32), rng.randrange(70000)) for _ in range(kept))
+    ref_iv, ref_m = len(p["blocks"]), len(p["blocks"]) + 1
+    p["blocks"].append({"kind": "interval", "dtype": "u16", "strides": st, "data": b""})
+    p["blocks"].append({"kind": "mystery", "dtype": "u32", "strides": m_st, "data": b""})
+    for k, net in enumerate(p["networks"]):
+        net["blocks"]["interval"] = ref_iv
+        if k == 0:
+            net["blocks"]["mystery"] = ref_m
+    return dataclasses.replace(contents, payload=p, rows=contents.rows + (tuple(iv), mystery))
+
+
+def expected_rows(contents, kinds) -> bytes:
+    """What the harness's ``rows`` section writes, from the payload's strides and rows."""
+    p = contents.payload
+    sp = p["space"]
+    n_obj = len(sp["object_strides"])
+    obj_ext = _ext_cards(sp["n_object_points"], sp["object_strides"])
+    act_ext = _ext_cards(sp["n_action_points"], sp["action_strides"])
+    out = bytearray()
+    for net in p["networks"]:
+        for kind in kinds:
+            ref = net["blocks"].get(kind)
+            if ref is None:
+                out += struct.pack("<I", 0xFFFFFFFF)
+                continue
+            st = p["blocks"][ref]["strides"]
+            rows = contents.rows[ref]
+            acts = [()] if len(st) == n_obj else list(itertools.product(*map(range, act_ext)))
+            for oc in itertools.product(*map(range, obj_ext)):
+                for ac in acts:
+                    row = rows[sum(s * c for s, c in zip(st, oc + ac))]
+                    row = row if isinstance(row, tuple) else (row,)
+                    out += struct.pack(f"<{len(row)}I", *row)
+    return bytes(out)
+
+
+def _ext_cards(n_points: int, strides) -> list[int]:
+    cards, above = [], n_points
+    for s in strides:
+        cards.append(above // s)
+        above = s
+    return cards
+
+
+def interval_answers(table, contents, frames, base_id: int) -> list[list[tuple[int, bytes]]]:
+    """The INTERVAL message as the lead specified it (request = STABILITY's layout; answer on
+    0x16: seq, status, lo u16, hi u16, support u16 saturating), built from the bridge's own
+    STABILITY answer to the same payload (its checks and status) and the interval rows."""
+    p = contents.payload
+    stab = python_answers(table, [(base_id, d, data) for _, d, data in frames], base_id)
+    out = []
+    for (_, _, data), ans in zip(frames, stab):
+        (can_id, payload), = ans
+        if can_id == base_id + 0x1F:          # the same refusal, about request 6
+            out.append([(can_id, payload[:2] + b"\x06" + payload[3:])])
+            continue
+        w = int.from_bytes(data, "little")
+        net = table.default_network if data[1] == NONE_U8 else data[1]
+        if data[2] != NONE_U8:
+            o = table.object_index(table.schema.catalog[list(table.schema.catalog)[data[2]]])
+        else:
+            o = table.object_index([None if (w >> (24 + 4 * k)) & 15 == UNKNOWN else (w >> (24 + 4 * k)) & 15
+                                    for k in range(len(table.schema.object_vars))])
+        n_obj = len(table.schema.object_vars)
+        a = table.action_index([None if (w >> (24 + 4 * (n_obj + k))) & 15 == UNKNOWN
+                                else (w >> (24 + 4 * (n_obj + k))) & 15
+                                for k in range(len(table.schema.action_vars))])
+        lo, hi = contents.rows[p["networks"][net]["blocks"]["interval"]][o * table.n_action_points + a]
+        sup = min(table.support_raw(o, a, net), 0xFFFF)
+        out.append([(base_id + 0x16, struct.pack("<BBHHH", data[0], payload[1], lo, hi, sup))])
+    return out

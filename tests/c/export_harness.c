@@ -6,6 +6,7 @@
               extended index and then by codes
      frames   each 11-byte record on stdin (id u16, dlc u8, 8 data bytes) through
               handle_frame: a count byte, then per frame id u16, dlc u8, 8 data bytes
+     rows     every row of every kind of every network through the generic row_ext
      errors   one line "name value" per refused or edge-case call
      bench N  answers per second of stability_ext over N pseudo-random precomputed points */
 #define _POSIX_C_SOURCE 199309L
@@ -91,6 +92,31 @@ static void points(int by_codes)
     }
 }
 
+/* every kind through the generic accessor: per network, per kind, per point its row */
+static void rows(void)
+{
+    unsigned net, kind, k, n;
+    uint32_t o, a, n_act, row[256];
+    int r;
+    for (net = 0; net < M(N_NETWORKS); ++net) {
+        for (kind = 0; kind < M(N_KINDS); ++kind) {
+            n = F(row_len)(kind);
+            n_act = F(kind_by_action)(kind) ? M(N_ACTION_POINTS) : 1u;
+            if (F(row_ext)(net, kind, 0, 0, row, 256) == M(E_NO_BLOCK)) {
+                put32(0xFFFFFFFFu);   /* this network has no block of this kind */
+                continue;
+            }
+            for (o = 0; o < M(N_OBJECT_POINTS); ++o) {
+                for (a = 0; a < n_act; ++a) {
+                    r = F(row_ext)(net, kind, o, a, row, 256);
+                    if (r) fail("row_ext", r);
+                    for (k = 0; k < n; ++k) put32(row[k]);
+                }
+            }
+        }
+    }
+}
+
 static void frames(void)
 {
     unsigned char rec[11];
@@ -114,7 +140,7 @@ static void errors(void)
     uint8_t oc[M(N_OBJECT_VARS)], ac[M(N_ACTION_VARS)], digest[32], data[8] = {0};
     uint32_t e = 0, sup;
     F(frame) out[M(MAX_FRAMES)];
-    uint32_t rows[16];
+    uint32_t vals[16];
     int r;
     memset(oc, 0, sizeof oc);
     memset(ac, 0, sizeof ac);
@@ -134,7 +160,7 @@ static void errors(void)
     printf("known_action_past_end %d\n", F(known_action_index)(M(N_ACTIONS), &e));
     r = F(known_action_index)(M(N_ACTIONS) - 1, &e);   /* separate: argument order is unspecified */
     printf("known_action_last %d %lu\n", r, (unsigned long)e);
-    printf("row_bad_kind %d\n", F(row_ext)(0, M(N_KINDS), 0, 0, rows, 16));
+    printf("row_bad_kind %d\n", F(row_ext)(0, M(N_KINDS), 0, 0, vals, 16));
     printf("row_len_bad_kind %u\n", F(row_len)(M(N_KINDS)));
     memcpy(digest, F(schema_sha256), 32);
     printf("schema_matches %d\n", F(schema_matches)(digest));
@@ -187,6 +213,8 @@ int main(int argc, char **argv)
     if (argc >= 2 && strcmp(argv[1], "points") == 0) {
         points(0);
         points(1);
+    } else if (argc >= 2 && strcmp(argv[1], "rows") == 0) {
+        rows();
     } else if (argc >= 2 && strcmp(argv[1], "frames") == 0) {
         frames();
     } else if (argc >= 2 && strcmp(argv[1], "errors") == 0) {
@@ -194,7 +222,7 @@ int main(int argc, char **argv)
     } else if (argc >= 4 && strcmp(argv[1], "bench") == 0) {
         bench(atol(argv[2]), atol(argv[3]));
     } else {
-        fprintf(stderr, "usage: harness points|frames|errors|bench N REPS\n");
+        fprintf(stderr, "usage: harness points|rows|frames|errors|bench N REPS\n");
         return 2;
     }
     return fflush(stdout) == 0 ? 0 : 1;

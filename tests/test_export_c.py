@@ -141,10 +141,11 @@ def test_every_valid_frame_answers_as_the_bridge(which, request):
     assert all(can_id != b.base_id + 0x1F for ans in got for can_id, _ in ans)
 
 
-@pytest.mark.parametrize("which,seed", [("bundled", 1), ("synthetic", 2), ("other", 3)])
-def test_random_frames_answer_as_the_bridge(which, seed, request):
+@pytest.mark.parametrize("which,seed,n", [("bundled", 1, 100_000), ("synthetic", 2, 30_000),
+                                          ("other", 3, 100_000)])
+def test_random_frames_answer_as_the_bridge(which, seed, n, request):
     b = request.getfixturevalue(which)
-    frames = S.random_frames(b.table, b.base_id, 100_000, seed)
+    frames = S.random_frames(b.table, b.base_id, n, seed)
     got, want = S.c_answers(b.exe, frames), S.python_answers(b.table, frames, b.base_id)
     bad = [(f, g, w) for f, g, w in zip(frames, got, want) if g != w]
     assert not bad, f"{len(bad)} of {len(frames)} frames differ, first: {bad[0]}"

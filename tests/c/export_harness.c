@@ -8,6 +8,7 @@
               handle_frame: a count byte, then per frame id u16, dlc u8, 8 data bytes
      rows     every row of every kind of every network through the generic row_ext
      errors   one line "name value" per refused or edge-case call
+     bench_frames REPS  answers per second of handle_frame over the frames on stdin
      bench N  answers per second of stability_ext over N pseudo-random precomputed points */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -208,6 +209,30 @@ static void bench(long n, long reps)
     free(act);
 }
 
+/* answers per second of handle_frame over the frames on stdin (records as for "frames"),
+   held in memory, asked reps times; prints seconds, answers and a checksum */
+static void bench_frames(long reps)
+{
+    static unsigned char recs[200000][11];
+    F(frame) out[M(MAX_FRAMES)];
+    long n = 0, i, r;
+    uint32_t acc = 0u;
+    double t0, t1;
+    while (n < 200000 && fread(recs[n], 1, 11, stdin) == 11) {
+        ++n;
+    }
+    t0 = now();
+    for (r = 0; r < reps; ++r) {
+        for (i = 0; i < n; ++i) {
+            int k = F(handle_frame)((uint32_t)(recs[i][0] | recs[i][1] << 8), recs[i] + 3, recs[i][2],
+                                    out, M(MAX_FRAMES));
+            acc += (uint32_t)k + out[0].data[2];
+        }
+    }
+    t1 = now();
+    printf("%.6f %ld %lu\n", t1 - t0, n * reps, (unsigned long)acc);
+}
+
 int main(int argc, char **argv)
 {
     if (argc >= 2 && strcmp(argv[1], "points") == 0) {
@@ -219,10 +244,12 @@ int main(int argc, char **argv)
         frames();
     } else if (argc >= 2 && strcmp(argv[1], "errors") == 0) {
         errors();
+    } else if (argc >= 3 && strcmp(argv[1], "bench_frames") == 0) {
+        bench_frames(atol(argv[2]));
     } else if (argc >= 4 && strcmp(argv[1], "bench") == 0) {
         bench(atol(argv[2]), atol(argv[3]));
     } else {
-        fprintf(stderr, "usage: harness points|rows|frames|errors|bench N REPS\n");
+        fprintf(stderr, "usage: harness points|rows|frames|errors|bench N REPS|bench_frames REPS\n");
         return 2;
     }
     return fflush(stdout) == 0 ? 0 : 1;

@@ -24,8 +24,10 @@ __all__ = ["ARM_FLAGS", "HOST_FLAGS", "STRICT", "Toolchain", "ToolchainError", "
 # The issue's bar: warning-free as C99 with every common warning, pedantic.
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 # Cortex-M4, optimised for size, one section per function and array (what a firmware build
-# with --gc-sections keeps).
-ARM_FLAGS = STRICT + ("-mcpu=cortex-m4", "-mthumb", "-Os", "-ffunction-sections", "-fdata-sections")
+# with --gc-sections keeps); freestanding, as on bare metal: no C library is needed, only
+# the compiler's own <stdint.h>.
+ARM_FLAGS = STRICT + ("-ffreestanding", "-mcpu=cortex-m4", "-mthumb", "-Os", "-ffunction-sections",
+                     "-fdata-sections")
 HOST_FLAGS = STRICT + ("-O2",)
 
 

@@ -19,23 +19,21 @@ Standard library only (plus the runtime); the fixed C lives in :mod:`._c_runtime
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from graspaff import __version__
 from graspaff.atomic import atomic_write_text
 from graspaff.compiler._c_text import Namer, check_prefix, ident
 from graspaff.errors import GraspaffError, describe
 
-__all__ = ["CExport", "ExportError", "default_prefix", "export_c", "generate", "write_export"]
+__all__ = ["CExport", "ExportError", "default_prefix", "export_c", "generate", "info_frames",
+           "write_export"]
 
 # The kinds the frame handler gives a meaning to; every other kind is exported generically.
 HANDLER_KINDS = ("stability", "support", "pda", "pea")
 INTERVAL_KIND = "interval"
-_WIDTH_TYPES = {1: "uint8_t", 2: "uint16_t", 4: "uint32_t"}
 # names the generated API already uses (a block kind may not take them)
 _RESERVED_KIND_NAMES = {"row", "object_index", "action_index", "catalog_index", "action_codes",
                         "known_action_index", "schema_matches", "best", "pea_best",
@@ -56,6 +54,7 @@ class _Block:
     row_len: int
     strides: tuple[int, ...]
     users: tuple[str, ...]   # networks that read it
+    has_action: bool         # varies over (object, action), not objects alone
 
 
 @dataclass(frozen=True)
@@ -182,35 +181,9 @@ def generate(contents, prefix: str | None = None, networks: Sequence[str] | None
         if any(k not in n["blocks"] for n in net_meta):
             raise ExportError(f"network without a {k!r} block; the frame handler needs "
                               f"{', '.join(HANDLER_KINDS)}")
-    n_obj = len(layout.object_names)
-    n_axes = n_obj + len(layout.action_names)
-
-    refs: dict[int, int] = {}
-    blocks: list[_Block] = []
-    for ni, n in zip(nets, net_meta):
-        for kind in order:
-            ref = n["blocks"].get(kind)
-            if ref is None or ref in refs:
-                continue
-            values, row_len = _flat(contents.rows[ref])
-            st = tuple(payload["blocks"][ref]["strides"])
-            refs[ref] = len(blocks)
-            users = tuple(table.networks[j] for j in nets
-                          if payload["networks"][j]["blocks"].get(kind) == ref)
-            blocks.append(_Block(len(blocks), kind, values, _width(values), row_len,
-                                 st + (0,) * (n_axes - len(st)), users))
-    kinds = []
-    namer = Namer()
-    for k in order:
-        bs = [b for b in blocks if b.kind == k]
-        lens = {b.row_len for b in bs}
-        if len(lens) != 1:
-            raise ExportError(f"blocks of kind {k!r} have different row lengths {sorted(lens)}")
-        cname = namer(ident(k).lower())
-        if cname in _RESERVED_KIND_NAMES:
-            raise ExportError(f"block kind {k!r} would shadow the generated function {cname!r}")
-        has_action = len(payload["blocks"][next(r for r, i in refs.items() if blocks[i].kind == k)]["strides"]) == n_axes
-        kinds.append(_Kind(k, cname, lens.pop(), has_action, _kind_ctype(k, bs)))
+    n_axes = len(layout.object_names) + len(layout.action_names)
+    blocks, refs = _collect_blocks(contents, table, nets, order, n_axes)
+    kinds = _describe_kinds(order, blocks, layout)
     has_interval = any(k.name == INTERVAL_KIND for k in kinds)
     info = info_frames(table, payload, nets, default, has_interval)
     net_blocks = [[refs[n["blocks"][k.name]] if k.name in n["blocks"] else 255 for k in kinds]
@@ -224,6 +197,53 @@ def generate(contents, prefix: str | None = None, networks: Sequence[str] | None
                    kinds=tuple(k.name for k in kinds),
                    data_bytes=sum(len(b.values) * b.width for b in blocks), blocks=len(blocks),
                    notes=notes)
+
+
+def _collect_blocks(contents, table, nets, order, n_axes) -> tuple[list[_Block], dict[int, int]]:
+    """The blocks the exported networks read, each once, in order of first use; and the map
+    table block index -> exported block index."""
+    payload = contents.payload
+    refs: dict[int, int] = {}
+    blocks: list[_Block] = []
+    for i in nets:
+        for kind in order:
+            ref = payload["networks"][i]["blocks"].get(kind)
+            if ref is None or ref in refs:
+                continue
+            values, row_len = _flat(contents.rows[ref])
+            st = tuple(payload["blocks"][ref]["strides"])
+            refs[ref] = len(blocks)
+            users = tuple(table.networks[j] for j in nets
+                          if payload["networks"][j]["blocks"].get(kind) == ref)
+            blocks.append(_Block(len(blocks), kind, values, _width(values), row_len,
+                                 st + (0,) * (n_axes - len(st)), users, len(st) == n_axes))
+    if len(blocks) > 254:    # the network -> block map is u8, 255 = none
+        raise ExportError(f"{len(blocks)} distinct blocks; the C export holds at most 254")
+    return blocks, refs
+
+
+def _describe_kinds(order, blocks: list[_Block], layout) -> list[_Kind]:
+    """One :class:`_Kind` per kind; the kinds the protocol reads must have its row shapes."""
+    expect = {"stability": (len(layout.goal_states), True), "support": (1, True),
+              "pda": (layout.n_actions, False), "pea": (layout.n_actions, False),
+              INTERVAL_KIND: (2, True)}
+    kinds, namer = [], Namer()
+    for k in order:
+        bs = [b for b in blocks if b.kind == k]
+        shapes = {(b.row_len, b.has_action) for b in bs}
+        if len(shapes) != 1:
+            raise ExportError(f"blocks of kind {k!r} differ in row length or domain: {sorted(shapes)}")
+        shape = shapes.pop()
+        if k in expect and shape != expect[k]:
+            raise ExportError(f"blocks of kind {k!r} have rows of {shape[0]} over "
+                              f"{'object x action' if shape[1] else 'objects'}; the protocol "
+                              f"reads {expect[k][0]} over "
+                              f"{'object x action' if expect[k][1] else 'objects'}")
+        cname = namer(ident(k).lower())
+        if cname in _RESERVED_KIND_NAMES:
+            raise ExportError(f"block kind {k!r} would shadow the generated function {cname!r}")
+        kinds.append(_Kind(k, cname, shape[0], shape[1], _kind_ctype(k, bs)))
+    return kinds
 
 
 @dataclass
@@ -295,8 +315,3 @@ def write_export(result: CExport, out_dir: str | os.PathLike) -> list[Path]:
     except OSError as exc:
         raise ExportError(describe(f"cannot write: {exc.strerror or exc}", "--out", str(out))) from None
     return paths
-
-
-def digest_of(result: CExport) -> str:
-    """SHA-256 of the two generated files (a reproducibility check for tests and CI)."""
-    return hashlib.sha256(result.header.encode() + b"\0" + result.source.encode()).hexdigest()

@@ -18,24 +18,18 @@ that travels as u8, a second effect), served on another base id.
 from __future__ import annotations
 
 import random
-import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import export_c_support as S
-from graspaff.compiler import c_toolchain as T
-from graspaff.compiler.export_c import ExportError, export_c, generate
+from graspaff.compiler.export_c import generate
 from graspaff.runtime import format as fmt
-from graspaff.runtime.table import Table, default_table_path, load_table, loads_table
+from graspaff.runtime.table import Table, default_table_path
 from helpers import schema_toml
 
 HOST = S.compiler()
-needs_gcc = pytest.mark.skipif(HOST is None, reason="no host C compiler (gcc) on this machine")
-ARM = T.arm()
-needs_arm = pytest.mark.skipif(ARM is None, reason="arm-none-eabi-gcc not installed "
-                               "(Debian: apt-get install gcc-arm-none-eabi)")
 
 OTHER_SCHEMA = schema_toml(
     "push3",

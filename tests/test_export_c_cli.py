@@ -98,11 +98,11 @@ def test_a_failed_write_leaves_the_previous_export(tmp_path, capsys, monkeypatch
 
 def test_a_schema_the_protocol_cannot_carry_is_refused(tmp_path):
     """More than 10 object + action variables do not fit a frame: refused, named."""
-    from graspaff.compiler.tables import NetworkArrays  # noqa: F401  (the compiler is installed)
-    from helpers import schema_from
     import numpy as np
-    from graspaff.compiler.tables import table_bytes
+
+    from graspaff.compiler.tables import NetworkArrays, table_bytes
     from graspaff.runtime import format as fmt
+    from helpers import schema_from
     variables = [(f"f{k}", "object", ["a", "b"]) for k in range(10)] + [
         ("act", "action", ["x", "y"]), ("out", "effect", ["ok", "bad"])]
     schema = schema_from("wide", variables, goal="out", state="ok")

@@ -176,9 +176,13 @@ static void errors(void)
 
 static double now(void)
 {
+#ifdef CLOCK_MONOTONIC
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
+#else   /* a bare-metal C library (newlib under an emulator): processor time */
+    return (double)clock() / CLOCKS_PER_SEC;
+#endif
 }
 
 /* answers per second of stability_ext over n points drawn like the Python benchmark's:
@@ -213,11 +217,12 @@ static void bench(long n, long reps)
    held in memory, asked reps times; prints seconds, answers and a checksum */
 static void bench_frames(long reps)
 {
-    static unsigned char recs[200000][11];
+    unsigned char (*recs)[11] = malloc(200000 * sizeof *recs);
     F(frame) out[M(MAX_FRAMES)];
     long n = 0, i, r;
     uint32_t acc = 0u;
     double t0, t1;
+    if (recs == 0) fail("malloc", 0);
     while (n < 200000 && fread(recs[n], 1, 11, stdin) == 11) {
         ++n;
     }
@@ -231,6 +236,7 @@ static void bench_frames(long reps)
     }
     t1 = now();
     printf("%.6f %ld %lu\n", t1 - t0, n * reps, (unsigned long)acc);
+    free(recs);
 }
 
 int main(int argc, char **argv)

@@ -55,13 +55,20 @@ def flash_report(contents, result, networks) -> list[str]:
             for n in result.networks:
                 s = T.measure_object(tc, build(f"n-{result.networks.index(n)}", [n]))
                 lines.append(f"  {n:<{width}}  {s.flash:>7} B  (this network alone)")
-        obj = build("all", None, ("-fcallgraph-info=su",))
+        try:
+            obj = build("all", None, ("-fcallgraph-info=su",))
+        except T.ToolchainError:          # a compiler without gcc's call-graph dump
+            obj = build("all", None)
         s = T.measure_object(tc, obj)
-        lines.append(f"  {label:<{width}}  {s.flash:>7} B  (text {s.text} + rodata {s.rodata}; "
-                     f"blocks shared by networks stored once)")
-        stack = T.worst_stack(obj.with_suffix(".ci")).get(f"{result.prefix}_handle_frame")
-        lines.append(f"RAM: {s.ram} B static; stack of {result.prefix}_handle_frame at most "
-                     f"{stack} B (call graph, no recursion)")
+        shared = "; blocks shared by networks stored once" if len(result.networks) > 1 else ""
+        lines.append(f"  {label:<{width}}  {s.flash:>7} B  (text {s.text} + rodata {s.rodata}{shared})")
+        ci = obj.with_suffix(".ci")
+        if ci.exists():
+            stack = T.worst_stack(ci).get(f"{result.prefix}_handle_frame")
+            lines.append(f"RAM: {s.ram} B static; stack of {result.prefix}_handle_frame at most "
+                         f"{stack} B (call graph, no recursion)")
+        else:
+            lines.append(f"RAM: {s.ram} B static; stack not measured ({tc.cc} has no -fcallgraph-info)")
     return lines
 
 

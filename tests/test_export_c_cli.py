@@ -38,6 +38,18 @@ def test_writes_header_and_source_and_reports_flash(tmp_path, capsys):
     assert re.search(r"RAM: 0 B static; stack of grasp_handle_frame at most \d+ B", out)
 
 
+def test_without_the_arm_compiler_the_host_measures_and_says_so(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(T, "arm", lambda: None)
+    if T.host() is not None:
+        code, out, _ = run(capsys, "--out", str(tmp_path), "--networks", "k2")
+        assert code == 0 and "this machine, not the MCU" in out and "  k2 " in out
+    monkeypatch.setattr(T, "host", lambda *a, **k: None)
+    code, out, _ = run(capsys, "--out", str(tmp_path), "--networks", "k2")
+    assert code == 0
+    assert "flash not measured: no C compiler found (apt-get install gcc-arm-none-eabi); " \
+           "the table's arrays alone take 160 B" in out
+
+
 def test_prefix_networks_and_no_measure(tmp_path, capsys):
     code, out, err = run(capsys, "--table", str(default_table_path()), "--out", str(tmp_path),
                          "--prefix", "Hand2", "--networks", "k2, en", "--no-measure")

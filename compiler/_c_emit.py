@@ -278,7 +278,7 @@ def _block_arrays(c) -> str:
         kept = [a for a, s in zip(axes, b.strides) if s]
         n_rows = len(b.values) // b.row_len
         out.append(f"/* block {b.index}: {c_comment(b.kind)} of {c_comment(', '.join(b.users))}; "
-                   f"varies over {c_comment(', '.join(kept) or 'nothing')}; {n_rows} rows of {b.row_len} */\n"
+                   f"varies over {c_comment(', '.join(kept) or 'nothing')}; {n_rows} row{'s' if n_rows != 1 else ''} of {b.row_len} */\n"
                    f"static const {_ctype(b.width)} {p}_block_{b.index}[{len(b.values)}] = {{\n"
                    f"{c_array(b.values)}\n}};\n")
     rows = []

@@ -21,7 +21,7 @@ from typing import Sequence
 __all__ = ["ARM_FLAGS", "HOST_FLAGS", "STRICT", "Toolchain", "ToolchainError", "arm", "host",
            "measure_object"]
 
-# The bar: warning-free as C99 with every common warning, pedantic.
+# The bar: warning-free as C99 with every common warning, pedantic.
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 # Cortex-M4, optimised for size, one section per function and array (what a firmware build
 # with --gc-sections keeps); freestanding, as on bare metal: no C library is needed, only

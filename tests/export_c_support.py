@@ -5,8 +5,9 @@ The references are the runtime itself: :class:`~graspaff.runtime.table.Table`'s 
 and its by-codes API for the points, and the CAN bridge's frame handler
 (:class:`~graspaff.runtime.can_bridge.BridgeCore` around a :class:`Responder`) for the
 frames — except valid INFO requests, which the C answers in the two-frame INFO_RESP layout
-the lead fixed for the protocol change (issue 12 implements it in Python concurrently), so
-they are compared against :func:`info_reference`, written here from that specification.
+of the protocol change that comes with table format 2 (the Python codec's side of that
+change lands separately), so they are compared against :func:`info_reference`, written here
+from that specification.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ def expected_points(table, *, by_codes: bool) -> bytes:
 # --- frames ---------------------------------------------------------------------------------
 
 def info_reference(table, seq: int) -> list[tuple[int, bytes]]:
-    """INFO_RESP as two frames, from the lead's protocol change (HELPER-RULES.md):
+    """INFO_RESP as two frames, as the format-2 protocol change specifies them:
     frame 0: seq, format version (bits 0-3, saturating) | 0 << 4, networks, default network,
     built_at u32; frame 1: seq, flags (bit 0 intervals, bit 1 in-process only) | 1 << 4,
     schema sha256[0:4], table payload sha256[0:2]."""
@@ -261,7 +262,7 @@ def _ext_cards(n_points: int, strides) -> list[int]:
 
 
 def interval_answers(table, contents, frames, base_id: int) -> list[list[tuple[int, bytes]]]:
-    """The INTERVAL message as the lead specified it (request = STABILITY's layout; answer on
+    """The INTERVAL message as the format-2 protocol change specifies it (request = STABILITY's layout; answer on
     0x16: seq, status, lo u16, hi u16, support u16 saturating), built from the bridge's own
     STABILITY answer to the same payload (its checks and status) and the interval rows."""
     p = contents.payload

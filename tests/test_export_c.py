@@ -6,8 +6,8 @@ The C harness (``tests/c/export_harness.c``) is compiled once per table (module 
 and only calls the generated API; the references are the runtime's own lookups, its query
 API by codes, and :class:`~graspaff.runtime.can_bridge.BridgeCore` over a
 :class:`~graspaff.runtime.responder.Responder`. INFO is compared against a reference written
-from the lead's two-frame INFO_RESP specification (``export_c_support.info_reference``),
-since the Python side of that change lands in a parallel branch.
+from the two-frame INFO_RESP specification of the format-2 protocol change
+(``export_c_support.info_reference``), since the Python side of that change lands separately.
 
 Tables: the shipped grasp table (5 networks), the protocol tests' synthetic grasp table
 (every flag: ties, novel points), and a non-grasp schema built here by the compiler
@@ -218,7 +218,7 @@ def test_other_schema_uses_its_own_layout(other):
 
 
 def test_generic_kinds_and_interval(extended):
-    """Kinds beyond format 1: an interval block is served on request 0x06 (the lead's INTERVAL
+    """Kinds beyond format 1: an interval block is served on request 0x06 (the format-2
     layout) and announced in INFO; an unknown kind is still exported and readable."""
     b = extended
     assert b.export.kinds == ("stability", "support", "pda", "pea", "interval", "mystery")

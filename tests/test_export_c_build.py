@@ -21,7 +21,7 @@ ARM = T.arm()
 needs_gcc = pytest.mark.skipif(HOST is None, reason="no host C compiler (gcc) on this machine")
 needs_arm = pytest.mark.skipif(ARM is None, reason="arm-none-eabi-gcc not installed "
                                "(Debian: apt-get install gcc-arm-none-eabi)")
-# beyond the issue's -Wall -Wextra -pedantic: what firmware projects commonly turn on
+# beyond -Wall -Wextra -pedantic: what firmware projects commonly turn on
 EXTRA_WARNINGS = ("-Wconversion", "-Wsign-conversion", "-Wshadow", "-Wstrict-prototypes",
                   "-Wmissing-prototypes", "-Wcast-align=strict", "-Wcast-qual", "-Wundef",
                   "-Wredundant-decls", "-Wswitch-default", "-Wdouble-promotion", "-Wvla")

@@ -83,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {paths[1]} and {paths[0]}: {len(result.networks)} network(s) "
           f"({', '.join(result.networks)}; default {result.default_network}), {result.blocks} "
           f"blocks, {result.data_bytes} B of table data")
+    print(f"schema {result.schema_name!r} sha256 {result.schema_sha256} (check it at start-up: "
+          f"{result.prefix}_schema_matches, docs/embedded.md)")
     for note in result.notes:
         print(f"note: {note}")
     if args.measure:

@@ -80,6 +80,8 @@ class CExport:
     kinds: tuple[str, ...]
     data_bytes: int                      # the blocks' arrays, each block once
     blocks: int
+    schema_name: str = ""
+    schema_sha256: str = ""              # hex, as in the header
     notes: list[str] = field(default_factory=list)
 
 
@@ -196,6 +198,7 @@ def generate(contents, prefix: str | None = None, networks: Sequence[str] | None
                    default_network=table.networks[nets[default]],
                    kinds=tuple(k.name for k in kinds),
                    data_bytes=sum(len(b.values) * b.width for b in blocks), blocks=len(blocks),
+                   schema_name=table.schema.name, schema_sha256=_schema_sha256(table).hex(),
                    notes=notes)
 
 

@@ -25,6 +25,8 @@ def test_writes_header_and_source_and_reports_flash(tmp_path, capsys):
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "fw").iterdir()) == ["grasp.c", "grasp.h"]
     assert "5 network(s) (dp, dpmcmc, k2, en, bma; default dp)" in out
+    digest = re.search(r"schema 'grasp' sha256 ([0-9a-f]{64})", out).group(1)
+    assert f'GRASP_SCHEMA_SHA256_HEX "{digest}"' in (tmp_path / "fw" / "grasp.h").read_text()
     if T.arm() is None and T.host() is None:
         assert "flash not measured" in out
         return

@@ -7,6 +7,10 @@ command needs is checked and a missing one is named (``pip install 'graspaff[ext
 
 Errors graspaff raises on purpose (:class:`~graspaff.errors.GraspaffError`; the runtime's,
 compiler's and TUI's exception modules derive from it) are printed as one line on stderr with exit status 2; no traceback.
+So are the operating system's refusals (a path that cannot be written, a folder where a
+file belongs), a SQLite failure and a module of a missing extra imported late.
+
+Global options (before the subcommand): ``--log-level`` and ``-v`` (INFO; ``-vv`` DEBUG).
 """
 
 from __future__ import annotations
@@ -18,8 +22,9 @@ import sys
 from typing import Sequence
 
 from graspaff import __version__
+from graspaff.console import LOG_LEVELS, setup_logging
 
-__all__ = ["COMMANDS", "EXTRAS", "main"]
+__all__ = ["COMMANDS", "EXAMPLES", "EXTRAS", "main"]
 
 # name -> (module, extra it needs or None, one-line help)
 COMMANDS: dict[str, tuple[str, str | None, str]] = {
@@ -33,6 +38,23 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
     "serve": ("graspaff.runtime.cmd_serve", None, "serve a table over CAN and/or sockets"),
     "client": ("graspaff.runtime.cmd_client", None, "reference client for the CAN and socket protocol"),
     "tui": ("graspaff.tui.cmd_tui", "tui", "the operator's terminal UI for labelling trials"),
+}
+
+# name -> examples shown at the end of its --help (the docs use the same commands)
+EXAMPLES: dict[str, str] = {
+    "demo": "graspaff demo --workdir /tmp/graspaff-demo",
+    "simulate": "graspaff simulate --out trials.csv --seed 7 --trials 400",
+    "store": ("graspaff store import trials.csv --store trials.sqlite\n"
+              "  graspaff store export copy.csv --store trials.sqlite --names\n"
+              "  graspaff store info trials.sqlite"),
+    "learn": "graspaff learn --data trials.sqlite --method k2 --plot edges.png",
+    "report": "graspaff report --data trials.sqlite --out report/ --no-figures",
+    "build": "graspaff build --data trials.sqlite --networks dp,en --table my.msgpack",
+    "query": ("graspaff query dvd --action large-power,rotate\n"
+              "  graspaff query 2,2,?,1,2 --network 2\n  graspaff query --info"),
+    "serve": "graspaff serve --tcp 127.0.0.1:7600 --udp 127.0.0.1:7600",
+    "client": "graspaff client --tcp 127.0.0.1:7600 stability dvd large-power rotate",
+    "tui": "graspaff tui --store trials.sqlite --operator ana",
 }
 
 # extra -> modules that must be importable for it
@@ -69,10 +91,16 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
         "Learn which grasp fits which object from robot trials (Bayesian networks), compile "
         "the answers into small tables, and serve them to a robot in constant time."))
     p.add_argument("--version", action="version", version=f"graspaff {__version__}")
+    p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default=None,
+                   help="log level of every command (default WARNING; serve: INFO)")
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="more log output: -v INFO, -vv DEBUG")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     modules = {}
     for name, (modname, extra, help_) in COMMANDS.items():
-        sp = sub.add_parser(name, help=help_, description=help_)
+        epilog = f"example:\n  {EXAMPLES[name]}" if name in EXAMPLES else None
+        sp = sub.add_parser(name, help=help_, description=help_, epilog=epilog,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -96,6 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"graspaff: '{args.command}' is not available in this build", file=sys.stderr)
         return 2
     _, extra, _ = COMMANDS[args.command]
+    setup_logging(args.log_level, args.verbose)
     try:
         if extra:
             require_extra(args.command, extra)
@@ -103,11 +132,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     except GraspaffError as exc:  # the runtime's and compiler's trees derive from it
         print(f"graspaff {args.command}: {exc}", file=sys.stderr)
         return 2
+    except ModuleNotFoundError as exc:  # an extra's module imported late (e.g. python-can)
+        print(f"graspaff {args.command}: {_missing_module_text(args.command, exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the OS refused a path: one line naming it, never a traceback
+        print(f"graspaff {args.command}: {_os_error_text(exc)}", file=sys.stderr)
+        return 2
+    except _sqlite_error() as exc:
+        print(f"graspaff {args.command}: the trial store failed: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"graspaff {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
+
+
+def _os_error_text(exc: OSError) -> str:
+    """``path: reason`` for an OS error (both paths for a rename)."""
+    what = exc.strerror or str(exc)
+    paths = [str(p) for p in (exc.filename, exc.filename2) if p is not None]
+    hint = {IsADirectoryError: " (a folder is where a file should be)",
+            NotADirectoryError: " (a file is where a folder should be)",
+            PermissionError: " (no permission)"}.get(type(exc), "")
+    return (" -> ".join(paths) + ": " if paths else "") + what + hint
+
+
+def _missing_module_text(command: str, exc: ModuleNotFoundError) -> str:
+    name = (exc.name or "").split(".")[0]
+    for extra, mods in EXTRAS.items():
+        if name in mods:
+            from graspaff.errors import MissingExtraError
+            return str(MissingExtraError(command, extra, name))
+    return f"a module is missing: {exc}"
+
+
+def _sqlite_error():
+    """sqlite3.Error when sqlite3 is loaded (a command that never opened a store never
+    imports it), else an exception class nothing raises."""
+    mod = sys.modules.get("sqlite3")
+    return mod.Error if mod is not None else _Never
+
+
+class _Never(Exception):
+    pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -23,6 +23,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import sqlite3
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -30,7 +31,7 @@ from graspaff.errors import StoreError
 from graspaff.schema import Schema, parse_schema
 from graspaff.trials import Trial, read_trials_csv, write_trials_csv
 
-__all__ = ["STORE_VERSION", "TrialStore", "utc_now"]
+__all__ = ["ImportResult", "STORE_VERSION", "TrialStore", "utc_now"]
 
 STORE_VERSION = 1
 
@@ -70,6 +71,17 @@ CREATE TABLE IF NOT EXISTS plan_items (
     UNIQUE (plan, position));
 CREATE INDEX IF NOT EXISTS trials_plan_item ON trials(plan_item);
 """
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """What :meth:`TrialStore.import_trials` did: trials added, trials already present."""
+
+    new: int
+    present: int
+
+    def __str__(self) -> str:
+        return f"{self.present} already present, {self.new} new"
 
 
 def utc_now() -> str:
@@ -120,17 +132,28 @@ class TrialStore:
         if "meta" not in tables:
             if schema is None:
                 raise StoreError(f"{self.path}: empty store and no schema given")
-            with self._tx():
-                for stmt in _DDL.split(";"):
-                    if stmt.strip():
-                        self._db.execute(stmt)
-                meta = {"store_version": str(STORE_VERSION), "schema_name": schema.name,
-                        "schema_sha256": schema.sha256(),
-                        "schema_json": json.dumps(schema.to_dict(), sort_keys=True),
-                        "schema_toml": schema.source, "created_at": utc_now()}
-                self._db.executemany("INSERT INTO meta VALUES (?, ?)", meta.items())
-            return schema
-        meta = dict(self._db.execute("SELECT key, value FROM meta"))
+            # Several processes may create one store at once: the check above can race, so
+            # the DDL is idempotent and only the first writer (under BEGIN IMMEDIATE) fills
+            # meta; the others then read and check what it recorded, as for any store.
+            try:
+                with self._tx():
+                    for stmt in _DDL.split(";"):
+                        if stmt.strip():
+                            self._db.execute(stmt)
+                    if not self._db.execute("SELECT 1 FROM meta LIMIT 1").fetchone():
+                        meta = {"store_version": str(STORE_VERSION), "schema_name": schema.name,
+                                "schema_sha256": schema.sha256(),
+                                "schema_json": json.dumps(schema.to_dict(), sort_keys=True),
+                                "schema_toml": schema.source, "created_at": utc_now()}
+                        self._db.executemany("INSERT INTO meta VALUES (?, ?)", meta.items())
+            except sqlite3.Error as exc:
+                raise StoreError(f"{self.path}: cannot create the trial store ({exc})") from None
+        try:
+            meta = dict(self._db.execute("SELECT key, value FROM meta"))
+        except sqlite3.Error as exc:
+            raise StoreError(f"{self.path}: not a usable trial store ({exc})") from None
+        if "schema_json" not in meta:
+            raise StoreError(f"{self.path}: not a graspaff trial store (its meta table has no schema)")
         version = meta.get("store_version")
         if version != str(STORE_VERSION):
             raise StoreError(f"{self.path}: store version {version}, this graspaff reads "
@@ -215,6 +238,40 @@ class TrialStore:
                     (t.trial_id if keep_ids else None, t.object, cj, t.operator,
                      t.recorded_at or utc_now(), t.note))
         return len(rows)
+
+    def import_trials(self, trials: Iterable[Trial], *, new_ids: bool = False) -> "ImportResult":
+        """Add trials idempotently by trial id, in one transaction (all or nothing).
+
+        A trial whose id is already in the store with the same object and codes is counted
+        as already present and skipped, so importing one file twice adds it once. The same
+        id with other values is a conflict (:class:`StoreError`, nothing written): the file
+        is not the one imported before; ``new_ids=True`` adds every trial under a new id.
+        A trial without an id is always new.
+        """
+        rows = list(trials)
+        new = present = 0
+        with self._tx():
+            for t in rows:
+                cj = self._codes_json(t.codes)
+                if not new_ids and t.trial_id is not None:
+                    old = self._db.execute("SELECT object, codes FROM trials WHERE id=?",
+                                           (t.trial_id,)).fetchone()
+                    if old is not None:
+                        if old[0] == t.object and json.loads(old[1]) == json.loads(cj):
+                            present += 1
+                            continue
+                        raise StoreError(
+                            f"trial id {t.trial_id} is already in {self.path} with other values "
+                            f"(object {old[0]!r}, {old[1]}); nothing was imported — import the "
+                            f"file under new ids with --new-ids if it holds other trials")
+                self._ensure_object(t.object, t.codes)
+                self._db.execute(
+                    "INSERT INTO trials (id, object, codes, operator, recorded_at, note) "
+                    "VALUES (?, ?, ?, ?, ?, ?)",
+                    (None if new_ids else t.trial_id, t.object, cj, t.operator,
+                     t.recorded_at or utc_now(), t.note))
+                new += 1
+        return ImportResult(new=new, present=present)
 
     def retract(self, trial_id: int, *, reason: str = "", operator: str = "") -> None:
         """Retract a trial's label (undo). The trial row stays; it is no longer effective."""

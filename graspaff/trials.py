@@ -1,4 +1,4 @@
-"""Trial records and the trial CSV (DESIGN.md, "Conventions").
+"""Trial records and the trial CSV (format: docs/schema.md, "The trial CSV").
 
 A trial CSV has a header row; a column per schema variable (1-based codes or state names)
 and optionally ``trial`` (a unique integer id), ``object`` (a name), ``operator``,
@@ -19,7 +19,7 @@ from graspaff.atomic import atomic_write_text
 from graspaff.errors import TrialDataError
 from graspaff.schema import RESERVED_COLUMNS, Schema
 
-__all__ = ["Trial", "format_trials_csv", "parse_trials_csv", "read_trials_csv",
+__all__ = ["Trial", "catalog_warnings", "format_trials_csv", "parse_trials_csv", "read_trials_csv",
            "write_trials_csv"]
 
 
@@ -142,6 +142,41 @@ def format_trials_csv(trials: Iterable[Trial], schema: Schema, *, names: bool = 
     return buf.getvalue()
 
 
-def write_trials_csv(path: str | Path, trials: Iterable[Trial], schema: Schema, **kw) -> None:
-    """Atomically write trials as CSV (see :func:`format_trials_csv` for options)."""
-    atomic_write_text(path, format_trials_csv(trials, schema, **kw))
+def write_trials_csv(path: str | Path, trials: Iterable[Trial], schema: Schema, *,
+                     parents: bool = False, **kw) -> None:
+    """Atomically write trials as CSV (see :func:`format_trials_csv` for options).
+
+    The folder must exist unless ``parents``: a mistyped path is refused, not created."""
+    atomic_write_text(path, format_trials_csv(trials, schema, **kw), parents=parents)
+
+
+def catalog_warnings(trials: Sequence[Trial], schema: Schema) -> list[str]:
+    """Warnings on trials that name objects the catalog does not know (with a did-you-mean)
+    or whose object features contradict the catalog's; one line per object name.
+
+    Nothing here stops an import: a new object is legitimate, a misspelt one usually not.
+    """
+    if not schema.catalog:
+        return []
+    from graspaff.runtime.humane import did_you_mean
+    catalog = {o.name: o.features for o in schema.catalog}
+    ov = schema.object_vars
+    seen: dict[str, list[int]] = {}
+    for t in trials:
+        if t.object:
+            seen.setdefault(t.object, []).append(t.trial_id or 0)
+    out = []
+    for name in sorted(seen):
+        if name not in catalog:
+            hint = did_you_mean(name, list(catalog))
+            out.append(f"object {name!r} ({len(seen[name])} trials) is not in the schema's "
+                       f"catalog" + (f"; {hint}" if hint else ""))
+    for name, feats in catalog.items():
+        bad = [t for t in trials if t.object == name and tuple(t.codes[i] for i in ov) != feats]
+        if bad:
+            got = tuple(bad[0].codes[i] + 1 for i in ov)
+            ident = f"trial {bad[0].trial_id}" if bad[0].trial_id is not None else "the first"
+            out.append(f"object {name!r}: {len(bad)} trials have features that contradict the "
+                       f"catalog ({ident} has {','.join(map(str, got))}, the catalog "
+                       f"{','.join(str(c + 1) for c in feats)})")
+    return out

@@ -1,0 +1,58 @@
+"""Words for people, shared by every command: build times, close names, network choices.
+
+One rendering of a table's build time (``unrecorded`` for 0, ISO-8601 UTC otherwise), one
+"did you mean" for a misspelt name, and one reading of ``--network`` (a name or a 1-based
+index, as every other code on the command line). Standard library only.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import difflib
+from typing import Sequence
+
+__all__ = ["built_at_text", "close_names", "did_you_mean", "network_from_arg"]
+
+
+def built_at_text(built_at: int | float | None) -> str:
+    """``2026-12-15T18:32:13Z``, or ``unrecorded`` when the table records no time (0)."""
+    if not built_at:
+        return "unrecorded"
+    try:
+        when = _dt.datetime.fromtimestamp(int(built_at), _dt.timezone.utc)
+    except (OverflowError, OSError, ValueError):
+        return f"unrecorded (bad value {built_at!r})"
+    return when.strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def close_names(word: str, choices: Sequence[str], n: int = 3) -> list[str]:
+    """Up to ``n`` of ``choices`` that look like ``word`` (case-insensitive)."""
+    lower = {c.lower(): c for c in choices}
+    hits = difflib.get_close_matches(word.lower(), list(lower), n=n, cutoff=0.6)
+    return [lower[h] for h in hits]
+
+
+def did_you_mean(word: str, choices: Sequence[str]) -> str:
+    """``"did you mean 'dvd'?"`` (or two or three names), or ``""`` when nothing is close."""
+    hits = close_names(word, choices)
+    if not hits:
+        return ""
+    return "did you mean " + " or ".join(repr(h) for h in hits) + "?"
+
+
+def network_from_arg(text: str | None, networks: Sequence[str]) -> int | None:
+    """``--network``: a name or a 1-based index → the 0-based index (``None``: default).
+
+    Raises :class:`~graspaff.runtime.errors.UnknownNetwork` naming what is allowed.
+    """
+    if text is None:
+        return None
+    t = text.strip()
+    if t in networks:
+        return list(networks).index(t)
+    if t.isdigit() and 1 <= int(t) <= len(networks):
+        return int(t) - 1
+    from graspaff.runtime.errors import UnknownNetwork
+    hint = did_you_mean(t, networks)
+    allowed = (", ".join(networks) + f" or 1..{len(networks)}") + (f" ({hint})" if hint else "")
+    raise UnknownNetwork("no such network", field="--network", value=text, allowed=allowed)

@@ -1,0 +1,89 @@
+"""Where the compiled table is: one rule for every command that reads or writes one.
+
+``build``, ``query``, ``serve``, ``tui`` and ``demo`` all ask this module, so a table that
+``build`` wrote is the table ``query`` answers from, whatever the working directory:
+
+1. ``--table FILE`` (``build`` also takes ``--out``), if given;
+2. else the ``GRASPAFF_TABLE`` environment variable, if set and not empty;
+3. else the per-user data directory, ``$XDG_DATA_HOME/graspaff/table.msgpack``
+   (``~/.local/share/graspaff/table.msgpack`` when ``XDG_DATA_HOME`` is unset) — where
+   ``build`` writes by default; a reader uses it when it exists;
+4. else (readers only) the table shipped inside the package.
+
+Every command prints the :class:`TableLocation` it used (path and which rule chose it).
+Standard library only: the controller runtime uses it.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["ENV_VAR", "TableLocation", "table_for_reading", "table_for_writing",
+           "user_table_path"]
+
+ENV_VAR = "GRASPAFF_TABLE"
+USER_FILE = "table.msgpack"
+
+
+@dataclass(frozen=True)
+class TableLocation:
+    """A table path and the rule that chose it (``--table``, ``GRASPAFF_TABLE``,
+    ``user data dir`` or ``shipped``)."""
+
+    path: Path
+    source: str
+
+    def __str__(self) -> str:
+        return f"{self.path} (from {self.source})"
+
+
+def user_table_path() -> Path:
+    """``$XDG_DATA_HOME/graspaff/table.msgpack`` (XDG default: ``~/.local/share``)."""
+    base = os.environ.get("XDG_DATA_HOME") or ""
+    root = Path(base) if os.path.isabs(base) else Path.home() / ".local" / "share"
+    return root / "graspaff" / USER_FILE
+
+
+def _explicit(explicit: str | os.PathLike | None, flag: str) -> TableLocation | None:
+    if explicit:
+        return TableLocation(Path(explicit), flag)
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return TableLocation(Path(env), ENV_VAR)
+    return None
+
+
+def table_for_reading(explicit: str | os.PathLike | None = None, *,
+                      flag: str = "--table") -> TableLocation:
+    """The table a reader uses: ``--table``, ``GRASPAFF_TABLE``, the user's table if it
+    exists, else the shipped one (which may itself be missing in a stripped install)."""
+    loc = _explicit(explicit, flag)
+    if loc is not None:
+        return loc
+    user = user_table_path()
+    if user.is_file():
+        return TableLocation(user, "user data dir")
+    from graspaff.runtime.table import default_table_path
+    return TableLocation(Path(default_table_path()), "shipped")
+
+
+def table_for_writing(explicit: str | os.PathLike | None = None, *,
+                      flag: str = "--table") -> TableLocation:
+    """The table a writer replaces: ``--table``, ``GRASPAFF_TABLE``, else the user's table.
+
+    Only the per-user data directory is created when missing; an explicit path's folder
+    must exist (a typo should not silently make folders)."""
+    loc = _explicit(explicit, flag)
+    if loc is not None:
+        return loc
+    user = user_table_path()
+    try:
+        user.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        from graspaff.errors import InputError
+        raise InputError(f"cannot create the per-user data directory: {exc.strerror or exc}",
+                         file=str(user.parent),
+                         allowed=f"a writable XDG_DATA_HOME, or --table FILE / {ENV_VAR}") from None
+    return TableLocation(user, "user data dir")

@@ -3,16 +3,16 @@
 The new table is written atomically and only after it has been loaded back through the
 runtime and checked entry by entry against the exact inference; the old file stays in
 place until then. Same inputs, parameters and seed give a byte-identical file. A summary of
-what changed against the previous table goes to stdout; progress to stderr.
+what changed against the previous table goes to stdout; progress to stderr (a terminal only).
+
+Where the table goes follows the one rule of :mod:`graspaff.runtime.locate`: ``--table``
+(or ``--out``), else ``GRASPAFF_TABLE``, else the per-user data directory, so ``query``,
+``serve`` and ``tui`` answer from the table just built, from any working directory.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-import time
-
-DEFAULT_OUT = "tables/grasp.msgpack"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -22,11 +22,13 @@ def configure(p: argparse.ArgumentParser) -> None:
     src.add_argument("--store", metavar="FILE", help="trial store (.sqlite); same as --data")
     p.add_argument("--schema", metavar="FILE",
                    help="schema TOML (default: the store's, or the bundled grasp schema)")
-    p.add_argument("--out", metavar="FILE", default=DEFAULT_OUT,
-                   help=f"table to write (default: {DEFAULT_OUT})")
+    p.add_argument("--table", "--out", dest="out", metavar="FILE", default=None,
+                   help="table to write (default: $GRASPAFF_TABLE, else "
+                        "$XDG_DATA_HOME/graspaff/table.msgpack, the table query/serve/tui read)")
     p.add_argument("--networks", default="dp,dpmcmc,k2,en,bma",
                    help="comma-separated networks: dp, dpmcmc, k2, en, bma (default: all)")
-    p.add_argument("--default", default="dp", help="the network queries use by default (dp)")
+    p.add_argument("--default", default="dp",
+                   help="name of the network queries use by default (default dp)")
     p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default 0)")
     p.add_argument("--ess", type=float, default=None,
                    help="parameter prior ESS (default: 10%% of the trials, thesis 4.4)")
@@ -38,31 +40,31 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="build time to record (default: SOURCE_DATE_EPOCH, else the newest trial)")
     p.add_argument("--dry-run", action="store_true",
                    help="build, verify and summarise, but do not write the table")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress on stderr (it is shown on a terminal only)")
 
 
 def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.build import BuildError, rebuild
-    from graspaff.schema import load_schema
 
     networks = [n.strip() for n in args.networks.split(",") if n.strip()]
     if not networks:
         raise BuildError("--networks: no network given; allowed: dp, dpmcmc, k2, en, bma")
     if args.ess is not None and not args.ess > 0:
         raise BuildError(f"--ess must be positive (got {args.ess})")
-    start = time.monotonic()
+    from graspaff.console import message_progress
+    from graspaff.runtime.locate import table_for_writing
+    from graspaff.sources import resolve_schema
 
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"[{time.monotonic() - start:5.1f}s] {msg}", file=sys.stderr, flush=True)
-
-    schema = load_schema(args.schema) if args.schema else None
-    result, lines = rebuild(args.out, data=args.store or args.data, schema=schema,
-                            networks=networks, default=args.default, seed=args.seed,
-                            ess=args.ess, structure_ess=args.structure_ess,
-                            layering=args.layering, built_at=args.built_at,
-                            write=not args.dry_run, progress=progress)
-    print(("dry run, not written: " if args.dry_run else "wrote ") + str(args.out))
+    data = args.store or args.data
+    schema = resolve_schema(args.schema, data) if args.schema else None
+    where = table_for_writing(args.out)
+    with message_progress("build", quiet=args.quiet) as say:
+        result, lines = rebuild(where.path, data=data, schema=schema, networks=networks,
+                                default=args.default, seed=args.seed, ess=args.ess,
+                                structure_ess=args.structure_ess, layering=args.layering,
+                                built_at=args.built_at, write=not args.dry_run, progress=say)
+    print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:
         print(line)
     return 0

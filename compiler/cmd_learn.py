@@ -2,19 +2,19 @@
 
 ``--json`` prints exactly one JSON object on stdout (``StructureResult.to_json()``);
 otherwise a readable summary. ``--plot FILE`` writes the edge-marginal heat map (Fig. 13).
-Progress of the DP+MCMC sampler goes to stderr.
+A progress bar goes to stderr on a terminal (not with ``--quiet``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="trial CSV or trial store (.sqlite)")
-    p.add_argument("--schema", help="schema TOML (default: the bundled grasp schema)")
+    p.add_argument("--schema", help="schema TOML (default: the store's schema for a .sqlite "
+                                    "--data, else the bundled grasp schema)")
     p.add_argument("--method", default="dp", choices=("dp", "dpmcmc", "k2", "en"),
                    help="structure learner (default %(default)s)")
     p.add_argument("--observational", action="store_true",
@@ -35,20 +35,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="K2 node order, comma-separated (default: the schema's)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", metavar="FILE", help="write the edge-marginal heat map (PNG)")
-
-
-def _progress_printer(stream):
-    last = {"pct": -1}
-
-    def show(stage: str, done: int, total: int) -> None:
-        if stage != "mcmc":
-            return
-        pct = 100 * done // max(total, 1)
-        if pct != last["pct"] and (pct % 10 == 0 or done == total):
-            last["pct"] = pct
-            end = "\r" if stream.isatty() and done < total else "\n"
-            print(f"dpmcmc: step {done}/{total} ({pct}%)", end=end, file=stream, flush=True)
-    return show
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bar (it is shown on a terminal only)")
 
 
 def summary(result, threshold: float = 0.5) -> str:
@@ -73,9 +61,10 @@ def summary(result, threshold: float = 0.5) -> str:
 def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.dataset import load_dataset
     from graspaff.compiler.structure import learn_structure
-    from graspaff.schema import default_schema, load_schema
+    from graspaff.console import progress
+    from graspaff.sources import resolve_schema
 
-    schema = load_schema(args.schema) if args.schema else default_schema()
+    schema = resolve_schema(args.schema, args.data)
     data = load_dataset(args.data, schema)
     opts = {}
     if args.method == "dpmcmc":
@@ -83,10 +72,11 @@ def run(args: argparse.Namespace) -> int:
                     global_fraction=args.global_fraction)
     elif args.method == "k2" and args.k2_order:
         opts = dict(order=[x.strip() for x in args.k2_order.split(",") if x.strip()])
-    result = learn_structure(data, args.method, layering=args.layering,
-                             observational=args.observational, ess=args.ess,
-                             max_parents=args.max_parents, seed=args.seed,
-                             progress=_progress_printer(sys.stderr), **opts)
+    with progress(f"learn {args.method}", quiet=args.quiet) as bar:
+        result = learn_structure(data, args.method, layering=args.layering,
+                                 observational=args.observational, ess=args.ess,
+                                 max_parents=args.max_parents, seed=args.seed,
+                                 progress=bar, **opts)
     if args.plot:
         from graspaff.compiler.heatmap import plot_edge_marginals
         title = f"{args.method.upper()} edge marginals ({result.settings['treatment']})"

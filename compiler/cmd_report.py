@@ -6,8 +6,6 @@ Heavy imports (numpy, pgmpy, matplotlib) happen inside :func:`run` only.
 from __future__ import annotations
 
 import argparse
-import sys
-import time
 
 __all__ = ["configure", "run"]
 
@@ -17,7 +15,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", metavar="FILE", default=None,
                         help="trial CSV or trial store (.sqlite); default: the bundled simulated trials")
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.md, figures, networks")
-    parser.add_argument("--schema", metavar="FILE", default=None, help="schema TOML (default: bundled grasp schema)")
+    parser.add_argument("--schema", metavar="FILE", default=None,
+                        help="schema TOML (default: the store's schema for a .sqlite --data, "
+                             "else the bundled grasp schema)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the DP+MCMC sampler (default 0)")
     parser.add_argument("--ess", type=_positive, default=None,
                         help="BDeu equivalent sample size for the parameters (default: 10%% of the training trials)")
@@ -32,7 +32,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="re-learn every structure in each cross-validation fold "
                              "(default: as the thesis, structure from all data, parameters per fold)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
-    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress bar (it is shown on a terminal only)")
 
 
 def _positive(text: str) -> float:
@@ -64,53 +65,23 @@ def _unit(text: str) -> float:
     return v
 
 
-class _Progress:
-    """One status line per stage on stderr; counters update in place on a terminal."""
-
-    def __init__(self, stream=None):
-        stream = stream or sys.stderr  # looked up at call time: tests swap sys.stderr
-        self.stream, self.tty = stream, stream.isatty()
-        self.last, self.t0, self.shown = None, time.perf_counter(), -1.0
-
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        now = time.perf_counter()
-        pct = 100.0 * done / total if total else 100.0
-        if stage != self.last:
-            if self.last is not None and self.tty:
-                self.stream.write("\n")
-            self.last, self.shown = stage, -1.0
-        elif pct - self.shown < 10.0 and done != total:
-            return  # throttle: every 10 %
-        self.shown = pct
-        line = f"[report {now - self.t0:6.1f}s] {stage}: {done}/{total}"
-        self.stream.write(("\r" + line) if self.tty else line + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self.last is not None:
-            self.stream.write("\n")
-
-
 def run(args: argparse.Namespace) -> int:
     """Build the report; print where it went."""
     from graspaff.compiler.dataset import load_dataset
     from graspaff.compiler.report import build_report
-    from graspaff.schema import default_schema, load_schema
     from pathlib import Path
     from importlib import resources
 
-    schema = load_schema(args.schema) if args.schema else default_schema()
+    from graspaff.sources import resolve_schema
+    schema = resolve_schema(args.schema, args.data)
     data_path = Path(args.data) if args.data else Path(str(resources.files("graspaff") / "data" / "trials.csv"))
     data = load_dataset(data_path, schema)
-    progress = None if args.quiet else _Progress()
-    try:
+    from graspaff.console import progress as progress_bar
+    with progress_bar("report", quiet=args.quiet) as progress:
         ctx = build_report(data, args.out, data_label=str(data_path), seed=args.seed, ess=args.ess,
                            samples=args.samples, burn_in=args.burn_in, bma_mass=args.bma_mass,
                            figures=not args.no_figures, relearn=args.relearn, layering=args.layering,
                            progress=progress)
-    finally:
-        if progress:
-            progress.close()
     held = sum(1 for h in ctx.facts["holds"] if h["holds"])
     print(f"wrote {Path(args.out) / 'report.md'} ({len(ctx.figures)} figures, {len(ctx.exports)} "
           f"network files) in {ctx.elapsed:.1f} s; {held}/{len(ctx.facts['holds'])} thesis findings hold")

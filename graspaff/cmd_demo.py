@@ -1,9 +1,11 @@
 """``graspaff demo`` — the main job on the embedded defaults, end to end, in one command.
 
 1. The bundled simulated trials go into a fresh SQLite trial store and are read back.
-2. The compiled table: the shipped one is reused when it was built from exactly these
-   trials (its provenance records their digest); otherwise — or with ``--rebuild`` — it is
-   rebuilt from the store (needs the ``[compiler]`` extra).
+2. The compiled table, found by the one location rule (``--table``, ``GRASPAFF_TABLE``, the
+   per-user data directory, the shipped table; see :mod:`graspaff.runtime.locate`), is
+   reused when it was built from exactly these trials (its provenance records their
+   digest); otherwise — or with ``--rebuild`` — a table is built from the store into the
+   work folder (needs the ``[compiler]`` extra).
 3. The table is served in-process: the CAN bridge on python-can's virtual bus and the
    socket server on loopback (TCP and UDP).
 4. A handful of real questions go through each transport, exactly as a robot controller
@@ -25,19 +27,26 @@ DEMO_OBJECTS = ("dvd", "cube", "pump", "marker", "softball", "spindle")
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workdir", help="folder for the demo's store and table (default: a temporary folder)")
-    p.add_argument("--rebuild", action="store_true", help="rebuild the table even if the shipped one matches")
-    p.add_argument("--objects", default=",".join(DEMO_OBJECTS), help="catalog objects to ask about")
+    p.add_argument("--table", metavar="FILE",
+                   help="table to try first (default: $GRASPAFF_TABLE, else the one 'graspaff build' "
+                        "wrote in $XDG_DATA_HOME/graspaff, else the shipped table)")
+    p.add_argument("--rebuild", action="store_true", help="rebuild the table even if the found one matches")
+    p.add_argument("--objects", default=",".join(DEMO_OBJECTS),
+                   help="comma-separated catalog objects to ask about (default %(default)s)")
 
 
-def _table_for(store_path: Path, work: Path, rebuild: bool, say) -> Path:
-    """The shipped table if it was built from these trials, else a fresh build in ``work``."""
-    from graspaff.runtime.table import default_table_path, load_table
-    shipped = Path(default_table_path())
+def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str | None = None) -> Path:
+    """The located table if it was built from these trials, else a fresh build in ``work``."""
+    from graspaff.runtime.locate import table_for_reading
+    from graspaff.runtime.table import load_table
+    where = table_for_reading(table_arg)
+    say(f"    table: {where}")
+    shipped = where.path
     have_compiler = all(importlib.util.find_spec(m) for m in ("numpy", "scipy", "pgmpy"))
     if shipped.exists() and not rebuild:
         table = load_table(shipped)
         if not have_compiler:
-            say(f"    shipped table {shipped.name} (cannot check its trials: the [compiler] extra is "
+            say(f"    using {shipped.name} (cannot check its trials: the [compiler] extra is "
                 f"not installed)")
             return shipped
         from graspaff.compiler.build import load_trials
@@ -48,7 +57,7 @@ def _table_for(store_path: Path, work: Path, rebuild: bool, say) -> Path:
             say(f"    reusing {shipped} — built from exactly these {len(trials)} trials "
                 f"(sha256 {digest[:12]}), networks {', '.join(table.networks)}")
             return shipped
-        say("    the shipped table was built from other trials: rebuilding")
+        say(f"    {shipped.name} was built from other trials: building one from them")
     if not have_compiler:
         from graspaff.errors import MissingExtraError
         raise MissingExtraError("demo --rebuild", "compiler", "numpy, scipy, pgmpy")
@@ -81,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"    imported {n} trials into SQLite (WAL)")
         print(summary(str(store_path)))
         print("[2] compiled table")
-        table_path = _table_for(store_path, work, args.rebuild, print)
+        table_path = _table_for(store_path, work, args.rebuild, print, getattr(args, "table", None))
         objects = [o.strip() for o in args.objects.split(",") if o.strip()]
         return _serve_and_ask(table_path, objects)
 
@@ -98,8 +107,10 @@ def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
     layout = P.Layout.from_schema(table.schema)
     unknown = [o for o in objects if o not in table.schema.catalog]
     if unknown:
-        raise InputError("not a catalog object", column="--objects", value=unknown[0],
-                         allowed=", ".join(table.schema.catalog))
+        from graspaff.runtime.humane import did_you_mean
+        hint = did_you_mean(unknown[0], list(table.schema.catalog))
+        raise InputError("not a catalog object" + (f"; {hint}" if hint else ""), column="--objects",
+                         value=unknown[0], allowed=", ".join(table.schema.catalog))
     announced: list = []
     server = ServerThread(SocketServer(holder, ServerConfig(tcp_port=0, udp_port=0),
                                        on_announce=announced.append)).start()

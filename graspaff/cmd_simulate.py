@@ -11,20 +11,32 @@ from graspaff import simulate as sim
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="trial CSV to write (atomically)")
     p.add_argument("--store", help="also (or instead) import the trials into this SQLite store")
-    p.add_argument("--schema", help="schema TOML (default: the bundled grasp schema)")
+    p.add_argument("--schema", help="schema TOML (default: the --store's schema if it exists, "
+                                    "else the bundled grasp schema)")
     p.add_argument("--seed", type=int, default=sim.DEFAULT_SEED, help="random seed (default %(default)s)")
     p.add_argument("--trials", type=int, default=sim.DEFAULT_TRIALS,
                    help="total number of trials (default %(default)s, as in the thesis)")
-    p.add_argument("--min-reps", type=int, default=3, help="fewest repetitions per object x action")
-    p.add_argument("--max-reps", type=int, default=10, help="most repetitions per object x action")
+    p.add_argument("--min-reps", type=int, default=3,
+                   help="fewest repetitions per object x action (default %(default)s, >= 1)")
+    p.add_argument("--max-reps", type=int, default=10,
+                   help="most repetitions per object x action (default %(default)s, >= --min-reps)")
     p.add_argument("--names", action="store_true", help="write state names instead of 1-based codes")
     p.add_argument("--print-truth", action="store_true", help="print the ground-truth network and exit")
 
 
 def run(args: argparse.Namespace) -> int:
-    from graspaff.schema import default_schema, load_schema
+    from graspaff.errors import InputError
+    from graspaff.sources import resolve_schema
     from graspaff.trials import write_trials_csv
-    schema = load_schema(args.schema) if args.schema else default_schema()
+    if args.min_reps < 1:
+        raise InputError("must be at least 1", column="--min-reps", value=args.min_reps)
+    if args.min_reps > args.max_reps:
+        raise InputError("--min-reps is larger than --max-reps", column="--min-reps",
+                         value=f"{args.min_reps} > {args.max_reps}",
+                         allowed="--min-reps <= --max-reps")
+    if args.trials < 1:
+        raise InputError("must be at least 1", column="--trials", value=args.trials)
+    schema = resolve_schema(args.schema, args.store)
     truth = sim.grasp_ground_truth(schema)
     if args.print_truth:
         print(truth.describe(schema))
@@ -42,6 +54,6 @@ def run(args: argparse.Namespace) -> int:
     if args.store:
         from graspaff.store import TrialStore
         with TrialStore(args.store, schema) as store:
-            n = store.add_trials(trials)
+            n = store.add_trials(trials)  # new ids: simulated ids carry no identity
         print(f"stored {n} trials in {args.store}")
     return 0

@@ -8,33 +8,50 @@ from collections import Counter
 
 def configure(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="store_command", metavar="ACTION", required=True)
-    imp = sub.add_parser("import", help="validate a trial CSV and add it to a store (all or nothing)")
-    imp.add_argument("csv")
+    imp = sub.add_parser("import", help="validate a trial CSV and add it to a store (all or nothing)",
+                         description="Validate a trial CSV, then add it to a store in one transaction. "
+                                     "Idempotent by trial id: trials already in the store are "
+                                     "counted and skipped.",
+                         epilog="example:\n  graspaff store import trials.csv --store trials.sqlite",
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    imp.add_argument("csv", help="trial CSV to import (header row, one column per schema variable)")
     imp.add_argument("--store", required=True, help="SQLite store file (created if missing)")
-    imp.add_argument("--schema", help="schema TOML (default: the bundled grasp schema)")
-    imp.add_argument("--keep-ids", action="store_true", help="keep the CSV's trial ids")
-    exp = sub.add_parser("export", help="write the store's effective trials as CSV (atomically)")
-    exp.add_argument("csv")
-    exp.add_argument("--store", required=True)
+    imp.add_argument("--schema", help="schema TOML (default: the store's, else the bundled grasp schema)")
+    imp.add_argument("--new-ids", action="store_true",
+                     help="add every trial under a new id (no duplicate check); default: keep the "
+                          "CSV's trial ids and skip those already present")
+    imp.add_argument("--keep-ids", action="store_true",
+                     help="keep the CSV's trial ids (the default; kept for old scripts)")
+    exp = sub.add_parser("export", help="write the store's effective trials as CSV (atomically)",
+                         epilog="example:\n  graspaff store export copy.csv --store trials.sqlite",
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    exp.add_argument("csv", help="CSV file to write; its folder must exist")
+    exp.add_argument("--store", required=True, help="SQLite store file to read")
     exp.add_argument("--all", action="store_true", help="include retracted trials")
     exp.add_argument("--names", action="store_true", help="state names instead of codes")
-    info = sub.add_parser("info", help="summarise a store or a trial CSV")
+    info = sub.add_parser("info", help="summarise a store or a trial CSV",
+                          epilog="example:\n  graspaff store info trials.sqlite",
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
     info.add_argument("path", help="a .sqlite store or a trial .csv")
     info.add_argument("--schema", help="schema TOML for a CSV (default: bundled grasp schema)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from graspaff.schema import default_schema, load_schema
+    import sys
+
+    from graspaff.sources import resolve_schema
     from graspaff.store import TrialStore
     if args.store_command == "import":
-        schema = load_schema(args.schema) if args.schema else default_schema()
-        from graspaff.trials import read_trials_csv
+        schema = resolve_schema(args.schema, args.store)
+        from graspaff.trials import catalog_warnings, read_trials_csv
         trials = read_trials_csv(args.csv, schema)  # validate fully before touching the store
+        for w in catalog_warnings(trials, schema):
+            print(f"graspaff store import: warning: {args.csv}: {w}", file=sys.stderr)
         with TrialStore(args.store, schema) as store:
-            n = store.add_trials(trials, keep_ids=args.keep_ids)
+            res = store.import_trials(trials, new_ids=args.new_ids)
             c = store.count()
-        print(f"imported {n} trials from {args.csv}; {args.store} now holds "
-              f"{c['effective']} effective trials")
+        print(f"imported {args.csv}: {res}; {args.store} now holds {c['effective']} "
+              f"effective trials")
         return 0
     if args.store_command == "export":
         with TrialStore.open(args.store) as store:

@@ -241,9 +241,8 @@ def describe_answer(answer: Answer, layout: Layout) -> str:
     if isinstance(first, (PeaResponse, BestActionResponse)):
         return f"{layout.action_name(first.action)}  p={first.p:.4f}" + _flag_text(first.status)
     if isinstance(first, InfoResponse):
-        import datetime as dt
-        when = (dt.datetime.fromtimestamp(first.built_at, dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%SZ")
-                if first.built_at else "at an unrecorded time")
+        from graspaff.runtime.humane import built_at_text
+        when = built_at_text(first.built_at)
         return (f"table format {first.format_version}, {first.n_networks} network(s), "
-                f"sha256 {first.checksum_hex}…, built {when}")
+                f"sha256 {first.checksum_hex}…, built at {when}")
     return "acknowledged"

@@ -31,13 +31,14 @@ def configure(p: argparse.ArgumentParser) -> None:
     t.add_argument("--can", action="store_true", help="CAN with python-can's own config file/env")
     p.add_argument("--base-id", type=lambda s: int(s, 0), default=0x600, help="CAN base id (default 0x600)")
     p.add_argument("--schema", help="schema TOML the server's table uses (default: bundled grasp)")
-    p.add_argument("--network", help="network index (default: the table's default)")
+    p.add_argument("--network", help="1-based network index, as 'graspaff query --info' lists "
+                                     "them (default: the table's default)")
     p.add_argument("--by-id", action="store_true", help="send catalog objects by catalog id")
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for an answer")
     p.add_argument("--count", type=int, default=1, help="ask N times; print rate and latency")
     p.add_argument("--pipeline", type=int, default=1, help="TCP: requests in flight (1..255)")
     p.add_argument("--json", action="store_true", help="print answers as JSON")
-    p.add_argument("query", choices=_QUERIES)
+    p.add_argument("query", choices=_QUERIES, help="what to ask: " + ", ".join(_QUERIES))
     p.add_argument("object", nargs="?", help="catalog name, codes or feature=state pairs")
     p.add_argument("action", nargs="*", help="one state per action variable (stability, announce)")
 
@@ -78,7 +79,10 @@ def parse_object(text: str | None, layout, *, by_id: bool = False) -> dict:
         return {"features": tuple(feats)}
     parts = text.split(",")
     if len(parts) != len(layout.object_names):
-        raise InputError("not a catalog object, and not one code per feature", column="object",
+        from graspaff.runtime.humane import did_you_mean
+        hint = did_you_mean(text, names)
+        raise InputError("not a catalog object, and not one code per feature"
+                         + (f"; {hint}" if hint else ""), column="object",
                          value=text, allowed="catalog: " + ", ".join(names))
     return {"features": tuple(_code(t, n, s, field=f"object.{n}") for t, n, s in
                               zip(parts, layout.object_names, layout.object_states))}
@@ -128,10 +132,10 @@ def run(args: argparse.Namespace) -> int:
         layout = Layout.default()
     network = None
     if args.network is not None:
-        if not args.network.isdigit() or int(args.network) > 254:
-            raise InputError("network must be an index", column="--network", value=args.network,
-                             allowed="0..254")
-        network = int(args.network)
+        if not args.network.isdigit() or not 1 <= int(args.network) <= 255:
+            raise InputError("the client names a network by its 1-based index", column="--network",
+                             value=args.network, allowed="1..255 ('graspaff query --info' lists them)")
+        network = int(args.network) - 1
     req = build_request(args.query, args.object, args.action, layout, network=network, by_id=args.by_id)
     bus = None
     try:
@@ -140,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
         elif args.udp:
             client = UdpClient(*parse_hostport(args.udp), layout, timeout=args.timeout)
         else:
+            from graspaff.cli import require_extra
+            require_extra("client --can", "can")
             import can
             from graspaff.runtime.can_bridge import CanClient
             kw = {k: v for k, v in (("interface", args.can_interface), ("channel", args.can_channel),

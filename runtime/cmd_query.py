@@ -7,26 +7,31 @@ names, ``?`` for unknown::
     graspaff query 2,2,?,1,2 --action 4,1          # codes per feature; grasp 4, probe 1
     graspaff query shape=long-wide,texture=smooth  # missing features are unknown
     graspaff query bottle --action 1,? --network en
+    graspaff query bottle --network 2              # networks by name or 1-based index
     graspaff query --info                          # what the table holds
 
-Standard library and msgpack only: this runs on the controller.
+The table follows the one location rule (:mod:`graspaff.runtime.locate`); the answer
+names it. Tables print with rich on a terminal when it is installed, plain
+otherwise. Standard library and msgpack only: this runs on the controller.
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 
 from graspaff.runtime.errors import QueryError, UnknownVariable, ValueOutOfRange
+from graspaff.runtime.humane import built_at_text
 
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("object", nargs="?",
                    help="catalog name, 1-based codes per feature (2,2,?,1,2) or "
                         "feature=state pairs (shape=long-wide,height=?)")
-    p.add_argument("--table", metavar="FILE", help="table file (default: the shipped table)")
-    p.add_argument("--network", help="network name or index (default: the table's default)")
+    p.add_argument("--table", metavar="FILE",
+                   help="table file (default: $GRASPAFF_TABLE, else the one 'graspaff build' "
+                        "wrote in $XDG_DATA_HOME/graspaff, else the shipped table)")
+    p.add_argument("--network", help="network name or 1-based index (default: the table's default)")
     p.add_argument("--action", help="one action: 1-based codes (4,1; ? = unknown) or "
                                     "grasp=...,probe=... (default: every action)")
     p.add_argument("--weights", help="custom PDA weights per goal state, e.g. "
@@ -78,7 +83,12 @@ def _object(table, text: str):
         return text
     if "," in text or "=" in text or len(table.schema.object_vars) == 1:
         return parse_spec(table, text, "object")
-    return text  # a name: the table raises UnknownObject listing the catalog
+    from graspaff.runtime.errors import UnknownObject
+    from graspaff.runtime.humane import did_you_mean
+    names = sorted(table.schema.catalog)
+    hint = did_you_mean(text, names)
+    raise UnknownObject("not in the table's catalog" + (f"; {hint}" if hint else ""),
+                        field="object", value=text, allowed=", ".join(names) or "(empty catalog)")
 
 
 def _weights(table, text: str | None):
@@ -111,43 +121,47 @@ def info(table) -> dict:
             parents = [table.schema.names[j] for j in st["parents"][g]]
         else:
             parents = f"ensemble of {len(st.get('members', []))} DAGs"
-        nets.append({"index": i, "name": name, "method": meta["method"],
+        nets.append({"index": i + 1, "name": name, "method": meta["method"],
                      "goal_parents": parents, "default": i == table.default_network})
     return {"source": table.source, "format_version": table.format_version,
             "sha256": table.checksum.hex(), "size": table.size,
-            "built_at": table.built_at, "schema": table.schema.name,
+            "built_at": table.built_at, "built_at_text": built_at_text(table.built_at),
+            "schema": table.schema.name,
             "n_trials": p["n_trials"], "trials_sha256": p["trials_sha256"],
             "compiler_version": p["compiler_version"], "seed": p["seed"],
             "scale": table.scale, "networks": nets, "catalog": sorted(table.schema.catalog)}
 
 
 def _print_info(d: dict) -> None:
-    when = _dt.datetime.fromtimestamp(d["built_at"], _dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%SZ")
-    print(f"{d['source']}: table format v{d['format_version']}, {d['size']} bytes, sha256 "
+    from graspaff.console import print_table
+    print(f"{d['source']} (from {d.get('table_rule', '--table')}): table format v{d['format_version']}, {d['size']} bytes, sha256 "
           f"{d['sha256'][:16]}…")
-    print(f"schema {d['schema']!r}; {d['n_trials']} trials; built at {when} by graspaff "
-          f"{d['compiler_version']} (seed {d['seed']}); fixed point 1/{d['scale']}")
+    print(f"schema {d['schema']!r}; {d['n_trials']} trials; built at {d['built_at_text']} by "
+          f"graspaff {d['compiler_version']} (seed {d['seed']}); fixed point 1/{d['scale']}")
+    rows = []
     for n in d["networks"]:
         pa = n["goal_parents"] if isinstance(n["goal_parents"], str) else ", ".join(n["goal_parents"]) or "none"
-        mark = "*" if n["default"] else " "
-        print(f" {mark}{n['index']} {n['name']:8s} {n['method']:7s} goal parents: {pa}")
+        rows.append([n["index"], n["name"] + (" (default)" if n["default"] else ""), n["method"], pa])
+    print_table(["#", "network", "method", "goal parents"], rows, align="rlll")
     print("catalog: " + " ".join(d["catalog"]))
 
 
 def run(args: argparse.Namespace) -> int:
-    from graspaff.runtime.table import default_table_path, load_table
+    from graspaff.runtime.humane import network_from_arg
+    from graspaff.runtime.locate import table_for_reading
+    from graspaff.runtime.table import load_table
 
-    table = load_table(args.table or default_table_path())
+    where = table_for_reading(args.table)
+    table = load_table(where.path)
     if args.info:
         d = info(table)
+        d["table_rule"] = where.source
         print(json.dumps(d, indent=2)) if args.json else _print_info(d)
         return 0
     if not args.object:
         raise QueryError("give an object (catalog name, codes or feature=state pairs) or --info",
                          field="object", allowed=", ".join(sorted(table.schema.catalog)))
-    network = args.network
-    if network is not None and network.isdigit():
-        network = int(network)
+    network = network_from_arg(args.network, table.networks)
     net = table.network_index(network)
     obj = _object(table, args.object)
     weights = _weights(table, args.weights)
@@ -172,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
         best_p = pda[best]
     pea_a, pea_p = table.pea(obj, net)
     ties = table.best_actions(obj, net) if weights is None else ()
-    out = {"object": args.object, "network": table.networks[net], "rows": rows,
+    out = {"table": str(where.path), "table_rule": where.source,
+           "object": args.object, "network": table.networks[net], "rows": rows,
            "best_action": table.action_label(best), "best_pda": best_p,
            "pea_action": table.action_label(pea_a), "pea": pea_p,
            "all_tied": len(ties) == table.n_actions,
@@ -180,15 +195,16 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
+    print(f"table: {where}")
     print(f"{args.object} — network {table.networks[net]} (goal {s.goal})")
-    head = "".join(f"{st[:9]:>10s}" for st in s.goal_states)
-    print(f"  {'action':32s}{head}{'support':>9s}{'PDA':>8s}{'PEA':>8s}")
+    from graspaff.console import print_table
+    body = []
     for r in rows:
-        probs = "".join(f"{p:10.4f}" for p in r["probs"].values())
-        mark = " novel" if r["novel"] else ""
-        pda_s = f"{r['pda']:8.4f}" if r["pda"] is not None else f"{'':8s}"
-        pea_s = f"{r['pea']:8.4f}" if r["pea"] is not None else f"{'':8s}"
-        print(f"  {r['action']:32s}{probs}{r['support']:9d}{pda_s}{pea_s}{mark}")
+        body.append([r["action"], *(f"{p:.4f}" for p in r["probs"].values()), r["support"],
+                     "" if r["pda"] is None else f"{r['pda']:.4f}",
+                     "" if r["pea"] is None else f"{r['pea']:.4f}", "novel" if r["novel"] else ""])
+    print_table(["action", *s.goal_states, "support", "PDA", "PEA", ""], body,
+                align="l" + "r" * (len(s.goal_states) + 3) + "l")
     tie = " (all actions tie: ALL)" if out["all_tied"] else ""
     print(f"best action (PDA): {out['best_action']}  {best_p:.4f}{tie}")
     print(f"PEA: {out['pea_action']}  P(a | o, {s.goal_states[s.goal_state]}) = {pea_p:.4f}")

@@ -20,7 +20,8 @@ import time
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--table", help="compiled table (default: the shipped tables/grasp.msgpack)")
+    p.add_argument("--table", help="compiled table (default: $GRASPAFF_TABLE, else the one "
+                                   "'graspaff build' wrote in $XDG_DATA_HOME/graspaff, else the shipped one)")
     c = p.add_argument_group("CAN bridge")
     c.add_argument("--can-interface", help="python-can interface (virtual, socketcan, pcan, ...)")
     c.add_argument("--can-channel", help="python-can channel (can0, PCAN_USBBUS1, a virtual name)")
@@ -31,13 +32,18 @@ def configure(p: argparse.ArgumentParser) -> None:
     s = p.add_argument_group("socket server")
     s.add_argument("--tcp", metavar="HOST:PORT", help="TCP (binary frames; JSON lines too)")
     s.add_argument("--udp", metavar="HOST:PORT", help="UDP, one frame per datagram")
-    s.add_argument("--max-connections", type=int, default=256)
-    s.add_argument("--idle-timeout", type=float, default=60.0, help="seconds")
+    s.add_argument("--max-connections", type=int, default=256,
+                   help="TCP connections served at once (default 256)")
+    s.add_argument("--idle-timeout", type=float, default=60.0,
+                   help="seconds before an idle TCP connection is closed (default 60)")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
     p.add_argument("--reload-interval", type=float, default=1.0,
                    help="seconds between checks of the table file (0: never reload)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
-    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    # SUPPRESS: without it the subcommand's default would override the global --log-level.
+    p.add_argument("--log-level", default=argparse.SUPPRESS, type=str.upper,
+                   choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                   help="log level (default INFO; same as the global --log-level)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,10 +52,11 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.runtime.dbc import check_base_id
     from graspaff.runtime.reload import TableHolder
     from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
-    from graspaff.runtime.table import default_table_path
 
-    logging.basicConfig(level=getattr(logging, args.log_level),
+    level = getattr(args, "log_level", None) or ("DEBUG" if getattr(args, "verbose", 0) >= 2 else "INFO")
+    logging.basicConfig(level=getattr(logging, level),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger().setLevel(getattr(logging, level))  # also when the CLI set up logging
     log = logging.getLogger("graspaff.serve")
     try:
         check_base_id(args.base_id)
@@ -62,7 +69,10 @@ def run(args: argparse.Namespace) -> int:
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
-    path = args.table or str(default_table_path())
+    from graspaff.runtime.locate import table_for_reading
+    where = table_for_reading(args.table)
+    print(f"table: {where}", flush=True)
+    path = str(where.path)
     holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"))
     t = holder.table
     log.info("serving %s: %s", path, t)

@@ -11,6 +11,15 @@ from graspaff.schema import Schema, default_schema
 from graspaff.store import TrialStore
 
 
+@pytest.fixture(autouse=True)
+def _private_table_location(monkeypatch, tmp_path_factory):
+    """Every test gets its own per-user data directory and no GRASPAFF_TABLE: a test's
+    ``graspaff build`` never writes into the real user's data, and a table built there
+    never changes what another test's ``query`` answers from (subprocesses inherit it)."""
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path_factory.mktemp("xdg-data")))
+    monkeypatch.delenv("GRASPAFF_TABLE", raising=False)
+
+
 @pytest.fixture(scope="session")
 def schema() -> Schema:
     """The bundled thesis grasp schema."""

@@ -252,7 +252,7 @@ def test_cli_client_against_the_server(server, table, capsys):
                  "shape=short-narrow,height=short"]) == 0
     assert "answers/s" in capsys.readouterr().out
     uh, up = server.server.udp_address
-    assert main(["client", "--udp", f"{uh}:{up}", "--by-id", "--network", "0", "pea", "cube"]) == 0
+    assert main(["client", "--udp", f"{uh}:{up}", "--by-id", "--network", "1", "pea", "cube"]) == 0
     assert table.action_label(table.pea("cube", network=0)[0]) in capsys.readouterr().out
     assert main(["client", "--tcp", f"{host}:{port}", "--network", "9", "pda", "cube"]) == 1
     assert "UNKNOWN_NETWORK" in capsys.readouterr().out

@@ -30,7 +30,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("plan", "suggest"), default="plan",
                    help="start with the fixed plan or with suggestions (key m toggles)")
     p.add_argument("--table", help="compiled table for predictions; rebuilds write here "
-                   "(default: <store>.msgpack next to the store if it exists, else the shipped table)")
+                   "(default: $GRASPAFF_TABLE, else $XDG_DATA_HOME/graspaff/table.msgpack as "
+                   "'graspaff build' writes, else the shipped table)")
     p.add_argument("--network", help="the table's network to show predictions from "
                    "(default: the table's default network)")
     p.add_argument("--warn-below", type=float, default=0.1,
@@ -92,9 +93,14 @@ def open_session(args: argparse.Namespace):
             note = f"resumed plan #{plan.id}"
         table_path = initial_table_path(store_path, args.table)
         table, table_note = try_load_table(table_path, store.schema)
-        if args.network and table is not None and args.network not in table.networks:
-            raise TuiError(f"--network {args.network!r}: the table {table_path} has "
-                           f"{', '.join(table.networks)}")
+        if args.network and table is not None:
+            from graspaff.errors import GraspaffError
+            from graspaff.runtime.humane import network_from_arg
+            try:  # a name or a 1-based index, as on every command line
+                args.network = table.networks[network_from_arg(args.network, table.networks)]
+            except GraspaffError:
+                raise TuiError(f"--network {args.network!r}: the table {table_path} has "
+                               f"{', '.join(table.networks)} (or 1..{len(table.networks)})") from None
         session = Session(store, plan, operator=args.operator or _login(), table=table,
                           mode=args.mode, low=args.warn_below, high=args.warn_above,
                           alpha=args.alpha, network=args.network,

@@ -4,9 +4,10 @@ Plain Python, no Textual. The runtime (stdlib + msgpack) loads tables at start-u
 compiler (numpy, pgmpy: seconds to import) is imported only inside the rebuild callable,
 which the app runs in a thread worker.
 
-Where tables live: ``--table FILE`` if given; else ``<store>.msgpack`` next to the store
-(what a rebuild writes), falling back at start-up to the table shipped with graspaff when
-no rebuilt table exists yet.
+Where tables live: the one rule of every command (:mod:`graspaff.runtime.locate`):
+``--table FILE``, else ``GRASPAFF_TABLE``, else the per-user data directory (what a rebuild
+writes, and what ``graspaff build`` writes), falling back at start-up to the table shipped
+with graspaff when no table was built yet.
 """
 
 from __future__ import annotations
@@ -22,21 +23,16 @@ __all__ = ["REBUILD_NETWORKS", "goal_pool", "initial_table_path", "make_rebuilde
 
 
 def rebuild_target(store_path: Path, table_arg: str | None) -> Path:
-    """Where a rebuild writes its table."""
-    return Path(table_arg) if table_arg else store_path.with_suffix(".msgpack")
+    """Where a rebuild writes its table (``store_path`` is kept for callers' symmetry)."""
+    from graspaff.runtime.locate import table_for_writing
+    return table_for_writing(table_arg).path
 
 
 def initial_table_path(store_path: Path, table_arg: str | None) -> Path | None:
     """The table to load at start-up (``None``: none available)."""
-    target = rebuild_target(store_path, table_arg)
-    if target.exists() or table_arg:
-        return target
-    try:
-        from graspaff.runtime import default_table_path
-    except ImportError:
-        return None
-    path = Path(default_table_path())
-    return path if path.exists() else None
+    from graspaff.runtime.locate import table_for_reading
+    loc = table_for_reading(table_arg)
+    return loc.path if loc.path.exists() or loc.source != "shipped" else None
 
 
 def table_mismatch(table: Any, schema: Schema) -> str | None:

@@ -25,7 +25,7 @@ def test_two_builds_are_byte_identical(tmp_path, capsys):
     assert run(capsys, "--out", str(a))[0] == 0
     code, out, err = run(capsys, "--out", str(b))
     assert code == 0 and a.read_bytes() == b.read_bytes()
-    assert "learning the dp structure" in err and "wrote" in err  # progress on stderr
+    assert err == ""  # progress is shown on a terminal only (tests/test_console.py)
     assert "new table: sha256" in out and "bytes per network" in out
 
 
@@ -34,7 +34,7 @@ def test_the_shipped_table_is_the_build_of_the_bundled_trials(tmp_path, capsys):
     assert run(capsys, "--out", str(out), "-q")[0] == 0
     shipped = default_table_path().read_bytes()
     assert shipped == out.read_bytes(), (
-        "tables/grasp.msgpack is stale: rebuild it with 'graspaff build' in the repository root")
+        "tables/grasp.msgpack is stale: rebuild it with 'graspaff build --table tables/grasp.msgpack' in the repository root")
     t = load_table(default_table_path())
     assert t.provenance["n_trials"] == 758 and t.networks[t.default_network] == "dp"
 

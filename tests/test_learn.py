@@ -143,13 +143,13 @@ def test_cli_json_is_one_object(bundled_csv, capsys):
     assert doc["settings"]["ess"] == 10.0 and doc["settings"]["method"] == "dp"
 
 
-def test_cli_dpmcmc_json_progress_on_stderr(bundled_csv, capsys):
+def test_cli_dpmcmc_json_is_one_object_and_quiet_off_a_terminal(bundled_csv, capsys):
     rc = main(["learn", "--data", str(bundled_csv), "--method", "dpmcmc", "--samples", "300",
                "--burn-in", "30", "--seed", "3", "--layering", "--json"])
     assert rc == 0
     cap = capsys.readouterr()
     doc = json.loads(cap.out)
-    assert "dpmcmc: step 330/330" in cap.err
+    assert cap.err == ""  # the progress bar needs a terminal (tests/test_console.py)
     assert sum(x["count"] for x in doc["samples"]) == 300
     assert doc["settings"]["seed"] == 3 and doc["settings"]["layering"] is True
 

@@ -2,7 +2,7 @@
 
 PDA turns ``P(s | o, a)`` into a distribution over actions. Eq. 4 as printed divides the
 weighted scores by their sum, which is not a distribution when scores are negative (the
-weights are +3 / −1 / −4). As DESIGN.md fixes it, the weighted score of each action is
+weights are +3 / −1 / −4). As docs/method.md fixes it, the weighted score of each action is
 shifted so that the worst action scores 0, then normalised over the actions; if every
 action scores the same the answer is uniform (the thesis's "ALL"). Only the shift makes
 dvd's PDA of 1.0000 in Table 10 possible: one action better than several equally bad

@@ -4,7 +4,7 @@ Myllymäki 2006).
 Model. Order-modular prior (Koivisto & Sood 2004): a node order ≺ is uniform, and given ≺
 each node i picks a parent set G_i among its predecessors U_i with weight
 ρ_i(G_i) = 1 / C(n−1, |G_i|) if the family is allowed and |G_i| ≤ max fan-in, else 0 — not
-renormalised (DESIGN.md). With β_i(G) = ρ_i(G) · p(D_i | G) (the BDeu local likelihood):
+renormalised (docs/method.md). With β_i(G) = ρ_i(G) · p(D_i | G) (the BDeu local likelihood):
 
     α_i(U)   = Σ_{G ⊆ U, |G| ≤ k} β_i(G)                          (truncated zeta transform)
     L(S)     = Σ_{i ∈ S} L(S \\ i) · α_i(S \\ i),   L(∅) = 1         (orders of S placed first)

@@ -6,7 +6,7 @@ CPT per variable as a plain numpy array: ``cpts[i]`` has shape
 the child last — and its last axis sums to 1. Every state of the schema is present in every
 CPT, observed or not, because the shape comes from the schema, never from the data.
 
-The estimate is the BDeu posterior mean (thesis 4.4, DESIGN.md):
+The estimate is the BDeu posterior mean (thesis 4.4, docs/method.md):
 ``θ_ijk = (N_ijk + α_ijk) / (N_ij + α_ij)`` with ``α_ijk = ESS / (q_i·r_i)`` and
 ``α_ij = ESS / q_i``; ESS defaults to 10 % of the rows.
 

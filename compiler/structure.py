@@ -15,7 +15,7 @@ schema's intervened variables are left out of their own family counts), interven
 plus layering (``layering=True``: the schema's layer mask), or purely observational
 (``observational=True``: no row counts as intervened).
 
-Choices (DESIGN.md asks to write them down):
+Choices (written down where the thesis leaves them open):
 
 * ESS = 10 by default for *structure* scores. At this value the bundled 758 simulated
   trials identify stability's true parents (height, rigidity, texture, grasp) with a margin of

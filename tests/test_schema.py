@@ -32,7 +32,7 @@ def test_bundled_schema_is_the_thesis(schema: Schema):
     assert schema.engineered_parents() == {
         "stability": ("shape", "height", "rigidity", "texture", "grasp", "probe")}
     assert schema.k2_node_order()[-3:] == ("probe", "grasp", "stability")
-    # Objects and actions intervened, the effect observed (DESIGN.md).
+    # Objects and actions intervened, the effect observed (docs/schema.md).
     assert [v.intervened for v in schema.variables] == [True] * 7 + [False]
 
 

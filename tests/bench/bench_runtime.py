@@ -1,6 +1,6 @@
 """Benchmark: the runtime's table lookups beside pgmpy and beside a bare Python list index.
 
-Run: /work/venv/bin/python tests/bench/bench_runtime.py [--queries N] [--pgmpy-queries M]
+Run: .venv/bin/python tests/bench/bench_runtime.py [--queries N] [--pgmpy-queries M]
 
 One run, side by side, on the shipped table (built from the bundled simulated trials):
 

@@ -59,6 +59,9 @@ def run(args: argparse.Namespace) -> int:
     data = args.store or args.data
     schema = resolve_schema(args.schema, data) if args.schema else None
     where = table_for_writing(args.out)
+    if where.source != "user data dir" and not args.dry_run:
+        from graspaff.atomic import check_writable_file
+        check_writable_file(where.path)  # a mistyped path fails now, not after the build
     with message_progress("build", quiet=args.quiet) as say:
         result, lines = rebuild(where.path, data=data, schema=schema, networks=networks,
                                 default=args.default, seed=args.seed, ess=args.ess,

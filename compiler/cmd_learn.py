@@ -64,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.console import progress
     from graspaff.sources import resolve_schema
 
+    if args.plot:
+        from graspaff.atomic import check_writable_file
+        check_writable_file(args.plot)  # before the learning, not after it
     schema = resolve_schema(args.schema, args.data)
     data = load_dataset(args.data, schema)
     opts = {}

@@ -9,12 +9,14 @@ older than an hour).
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "remove_stale_temporaries"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "check_writable_file",
+           "remove_stale_temporaries"]
 
 
 def _umask() -> int:
@@ -67,6 +69,19 @@ def remove_stale_temporaries(target: str | os.PathLike) -> list[Path]:
     return removed
 
 
+def check_writable_file(path: str | os.PathLike) -> Path:
+    """Refuse, before any long work, an output file whose folder does not exist or is not
+    writable, or that is a folder: the same :class:`OSError` the write would raise."""
+    target = Path(path)
+    if target.is_dir():
+        raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(target))
+    if not target.parent.is_dir():
+        raise FileNotFoundError(errno.ENOENT, "the folder does not exist", str(target.parent))
+    if not os.access(target.parent, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(target.parent))
+    return target
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, parents: bool = True) -> None:
     """Write ``data`` to ``path`` via a fsynced temporary file in the same folder + rename.
 
@@ -81,9 +96,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, parents: bool = 
         if parents:
             target.parent.mkdir(parents=True, exist_ok=True)
         elif not target.parent.is_dir():
-            raise FileNotFoundError(2, "the folder does not exist", str(target.parent))
+            raise FileNotFoundError(errno.ENOENT, "the folder does not exist", str(target.parent))
         if target.is_dir():
-            raise IsADirectoryError(21, "is a folder, not a file", str(target))
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(target))
         try:
             mode = target.stat().st_mode & 0o7777
         except FileNotFoundError:

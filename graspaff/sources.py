@@ -34,8 +34,9 @@ def resolve_schema(schema_arg: str | os.PathLike | None,
     """``--schema`` if given, else an existing store's recorded schema, else the default."""
     if schema_arg:
         return load_schema(schema_arg)
-    if is_store(data) and Path(data).is_file():
+    if is_store(data):
         from graspaff.store import TrialStore
-        with TrialStore.open(data) as store:
-            return store.schema
+        recorded = TrialStore.recorded_schema(data)
+        if recorded is not None:
+            return recorded
     return default_schema()

@@ -118,6 +118,29 @@ class TrialStore:
             self._db.close()
             raise
 
+    @staticmethod
+    def recorded_schema(path: str | Path) -> Schema | None:
+        """The schema a store at ``path`` records; ``None`` when there is no store yet (no
+        file, or a file another process is creating right now)."""
+        p = Path(path)
+        if not p.is_file():
+            return None
+        try:
+            with TrialStore.open(p) as store:
+                return store.schema
+        except StoreError:
+            try:  # an empty file or one without meta yet is "no store yet"; a bad one is not
+                db = sqlite3.connect(f"file:{p}?mode=ro", uri=True, timeout=30.0)
+                try:
+                    has_meta = db.execute("SELECT 1 FROM sqlite_master WHERE name='meta'").fetchone()
+                finally:
+                    db.close()
+            except sqlite3.Error:
+                has_meta = True
+            if has_meta:
+                raise
+            return None
+
     @classmethod
     def open(cls, path: str | Path, **kw) -> "TrialStore":
         """Open an existing store with the schema it records."""

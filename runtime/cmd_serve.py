@@ -71,9 +71,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
     from graspaff.runtime.locate import table_for_reading
     where = table_for_reading(args.table)
-    print(f"table: {where}", flush=True)
     path = str(where.path)
     holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"))
+    print(f"table: {where}", flush=True)
     t = holder.table
     log.info("serving %s: %s", path, t)
     stop = threading.Event()

@@ -84,3 +84,65 @@ def test_schema_mismatch_and_version(schema, tmp_path):
     (tmp_path / "junk.sqlite").write_bytes(b"not a database at all" * 100)
     with pytest.raises(StoreError, match="not a usable SQLite"):
         TrialStore.open(tmp_path / "junk.sqlite")
+
+
+# --- idempotent import, catalog warnings (graspaff store import) ----------------------------
+
+def test_reimport_reports_duplicates_and_adds_nothing(bundled_csv, tmp_path, capsys):
+    from graspaff.cli import main
+    db = str(tmp_path / "s.sqlite")
+    assert main(["store", "import", str(bundled_csv), "--store", db]) == 0
+    assert "0 already present, 758 new" in capsys.readouterr().out
+    assert main(["store", "import", str(bundled_csv), "--store", db]) == 0
+    out = capsys.readouterr().out
+    assert "758 already present, 0 new" in out and "holds 758 effective" in out
+    with TrialStore.open(db) as s:
+        assert s.count()["trials"] == 758
+    # --new-ids adds the file again under fresh ids (an operator's second session).
+    assert main(["store", "import", str(bundled_csv), "--store", db, "--new-ids"]) == 0
+    assert "0 already present, 758 new" in capsys.readouterr().out
+
+
+def test_same_id_with_other_values_is_refused_whole(schema, bundled_csv, tmp_path, capsys):
+    from graspaff.cli import main
+    db = str(tmp_path / "s.sqlite")
+    assert main(["store", "import", str(bundled_csv), "--store", db]) == 0
+    lines = bundled_csv.read_text().splitlines()
+    head, first = lines[0], lines[1].split(",")
+    first[-1] = "1" if first[-1] != "1" else "2"  # trial 1 with another outcome
+    extra = f"999999,{','.join(first[1:])}"
+    other = tmp_path / "other.csv"
+    other.write_text("\n".join([head, extra, ",".join(first)]) + "\n")
+    capsys.readouterr()
+    assert main(["store", "import", str(other), "--store", db]) == 2
+    err = capsys.readouterr().err
+    assert "trial id 1 is already in" in err and "--new-ids" in err
+    with TrialStore.open(db) as s:
+        assert s.count()["trials"] == 758  # all or nothing: trial 999999 was not added
+
+
+def test_import_warns_on_unknown_and_contradicting_objects(bundled_csv, tmp_path, capsys):
+    from graspaff.cli import main
+    lines = bundled_csv.read_text().splitlines()
+    rows = [r.split(",") for r in lines[1:4]]
+    rows[0][1] = "dvdd"                      # a typo of dvd
+    rows[1][1], rows[1][2] = "bottle", "4"  # bottle's shape is 2 in the catalog
+    rows[2][1] = "teapot"                    # a new object: warned, nothing close
+    path = tmp_path / "t.csv"
+    path.write_text("\n".join([lines[0]] + [",".join(r) for r in rows]) + "\n")
+    assert main(["store", "import", str(path), "--store", str(tmp_path / "s.sqlite")]) == 0
+    err = capsys.readouterr().err
+    assert "'dvdd' (1 trials) is not in the schema's catalog; did you mean 'dvd'?" in err
+    assert "'teapot' (1 trials) is not in the schema's catalog\n" in err
+    assert "object 'bottle': 1 trials have features that contradict the catalog" in err
+    assert "the catalog 2,2,2,1,2" in err
+
+
+def test_import_trials_api(schema, tmp_path):
+    from graspaff.trials import Trial
+    with TrialStore(tmp_path / "s.sqlite", schema) as s:
+        t = Trial(codes=(0,) * schema.n, object="x", trial_id=5)
+        assert (s.import_trials([t, Trial(codes=(1,) * schema.n)]).new,
+                s.import_trials([t]).present) == (2, 1)
+        assert str(s.import_trials([t])) == "1 already present, 0 new"
+        assert [x.trial_id for x in s.all_trials()][0] == 5

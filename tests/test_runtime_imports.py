@@ -7,7 +7,7 @@ import json
 import subprocess
 import sys
 
-HEAVY = ("numpy", "scipy", "pgmpy", "textual", "can", "pandas", "matplotlib", "networkx")
+HEAVY = ("numpy", "scipy", "pgmpy", "textual", "can", "pandas", "matplotlib", "networkx", "rich")
 
 USE_RUNTIME = r"""
 import json, sys

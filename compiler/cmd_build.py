@@ -28,7 +28,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--networks", default="dp,dpmcmc,k2,en,bma",
                    help="comma-separated networks: dp, dpmcmc, k2, en, bma (default: all)")
     p.add_argument("--default", default="dp",
-                   help="name of the network queries use by default (default dp)")
+                   help="the network queries use by default: a name or a 1-based index into "
+                        "--networks (default dp)")
     p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default 0)")
     p.add_argument("--ess", type=float, default=None,
                    help="parameter prior ESS (default: 10%% of the trials, thesis 4.4)")
@@ -48,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.build import BuildError, rebuild
 
     networks = [n.strip() for n in args.networks.split(",") if n.strip()]
+    if args.default.isdigit() and 1 <= int(args.default) <= len(networks):
+        args.default = networks[int(args.default) - 1]  # 1-based, as every code on the line
     if not networks:
         raise BuildError("--networks: no network given; allowed: dp, dpmcmc, k2, en, bma")
     if args.ess is not None and not args.ess > 0:
@@ -61,7 +64,11 @@ def run(args: argparse.Namespace) -> int:
     where = table_for_writing(args.out)
     if where.source != "user data dir" and not args.dry_run:
         from graspaff.atomic import check_writable_file
-        check_writable_file(where.path)  # a mistyped path fails now, not after the build
+        try:  # a mistyped path fails now, not after the build
+            check_writable_file(where.path)
+        except OSError as exc:
+            raise BuildError(f"{exc.filename}: cannot write the table ({exc.strerror}); "
+                             f"nothing was built") from None
     with message_progress("build", quiet=args.quiet) as say:
         result, lines = rebuild(where.path, data=data, schema=schema, networks=networks,
                                 default=args.default, seed=args.seed, ess=args.ess,

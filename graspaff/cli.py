@@ -33,7 +33,7 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
     "store": ("graspaff.cmd_store", None, "trial store: import / export / info"),
     "learn": ("graspaff.compiler.cmd_learn", "compiler", "learn a network structure (dp, dpmcmc, k2, en)"),
     "report": ("graspaff.compiler.cmd_report", "compiler", "the thesis's evaluation as report.md + figures"),
-    "build": ("graspaff.compiler.cmd_build", "compiler", "rebuild the compiled tables (tables/*.msgpack)"),
+    "build": ("graspaff.compiler.cmd_build", "compiler", "compile trials into a table (where query/serve/tui read it)"),
     "query": ("graspaff.runtime.cmd_query", None, "ask a compiled table a question"),
     "serve": ("graspaff.runtime.cmd_serve", None, "serve a table over CAN and/or sockets"),
     "client": ("graspaff.runtime.cmd_client", None, "reference client for the CAN and socket protocol"),
@@ -89,7 +89,10 @@ def require_extra(command: str, extra: str) -> None:
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     p = argparse.ArgumentParser(prog="graspaff", description=(
         "Learn which grasp fits which object from robot trials (Bayesian networks), compile "
-        "the answers into small tables, and serve them to a robot in constant time."))
+        "the answers into small tables, and serve them to a robot in constant time."),
+        epilog="example:\n  graspaff demo\n\nEvery command has --help with an example; the "
+               "documentation is in docs/ (docs/README.md).",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"graspaff {__version__}")
     p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default=None,
                    help="log level of every command (default WARNING; serve: INFO)")

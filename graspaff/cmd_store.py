@@ -58,12 +58,26 @@ def run(args: argparse.Namespace) -> int:
             n = store.export_csv(args.csv, include_retracted=args.all, names=args.names)
         print(f"exported {n} trials to {args.csv}")
         return 0
-    print(summary(args.path, args.schema))
+    from graspaff.console import print_table
+    head, headers, rows = summary_parts(args.path, args.schema)
+    print("\n".join(head))
+    print_table(headers, rows)
     return 0
 
 
 def summary(path: str, schema_path: str | None = None) -> str:
     """A few lines on a store or CSV: counts per object and per goal outcome."""
+    head, headers, rows = summary_parts(path, schema_path)
+    width = max([len(r[0]) for r in rows] + [6])
+    lines = list(head)
+    lines.append(f"{'object':<{width}}  trials  " + "  ".join(f"{h:>8}" for h in headers[2:]))
+    for r in rows:
+        lines.append(f"{r[0]:<{width}}  {r[1]:>6}  " + "  ".join(f"{c:>8}" for c in r[2:]))
+    return "\n".join(lines)
+
+
+def summary_parts(path: str, schema_path: str | None = None):
+    """``(head lines, table headers, table rows)`` of :func:`summary`."""
     from graspaff.schema import default_schema, load_schema
     if path.endswith((".sqlite", ".sqlite3", ".db")):
         from graspaff.store import TrialStore
@@ -85,10 +99,7 @@ def summary(path: str, schema_path: str | None = None) -> str:
     by_obj: dict[str, Counter] = {}
     for t in trials:
         by_obj.setdefault(t.object or "(unnamed)", Counter())[t.codes[g]] += 1
-    width = max(len(o) for o in by_obj) if by_obj else 6
-    lines.append(f"{'object':<{width}}  trials  " + "  ".join(f"{s.name:>8}" for s in gv.states))
-    for o in sorted(by_obj):
-        c = by_obj[o]
-        lines.append(f"{o:<{width}}  {sum(c.values()):>6}  " +
-                     "  ".join(f"{c.get(k, 0):>8}" for k in range(gv.card)))
-    return "\n".join(lines)
+    headers = ["object", "trials", *(s.name for s in gv.states)]
+    rows = [[o, sum(c.values()), *(c.get(k, 0) for k in range(gv.card))]
+            for o, c in sorted(by_obj.items())]
+    return lines, headers, rows

@@ -146,3 +146,27 @@ def test_import_trials_api(schema, tmp_path):
                 s.import_trials([t]).present) == (2, 1)
         assert str(s.import_trials([t])) == "1 already present, 0 new"
         assert [x.trial_id for x in s.all_trials()][0] == 5
+
+
+def test_store_boundaries_pinned(schema, tmp_path):
+    """Survivors of the mutation run: the code range, the objects' features, close()."""
+    import sqlite3
+
+    import pytest
+
+    from graspaff.errors import StoreError
+    s = TrialStore(tmp_path / "b.sqlite", schema)
+    assert s.connection.execute("PRAGMA busy_timeout").fetchone()[0] == 30000
+    top = tuple(v.card - 1 for v in schema.variables)
+    s.add_trial(top, object="edge")  # the last state of every variable is allowed
+    with pytest.raises(StoreError, match="out of range"):
+        s.add_trial(tuple(v.card for v in schema.variables))  # one past it is not
+    assert s.objects() == {"edge": tuple(top[i] for i in schema.object_vars)}
+    assert s.effective_trials()[0].codes == top
+    s.close()
+    with pytest.raises(sqlite3.ProgrammingError):
+        s.count()
+    with TrialStore.open(tmp_path / "b.sqlite") as again:
+        pass
+    with pytest.raises(sqlite3.ProgrammingError):
+        again.count()  # __exit__ closes

@@ -73,9 +73,8 @@ def run(args: argparse.Namespace) -> int:
     where = table_for_reading(args.table)
     path = str(where.path)
     holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"))
-    print(f"table: {where}", flush=True)
     t = holder.table
-    log.info("serving %s: %s", path, t)
+    log.info("serving %s: %s", where, t)
     stop = threading.Event()
     previous = _stop_on_sigterm(stop)
     bridge = server = None
@@ -107,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         if bridge:
             print(f"CAN bridge: {bridge.kwargs or 'python-can config'}, ids 0x{args.base_id:03X}.."
                   f"0x{args.base_id + 0x1F:03X}", flush=True)
+        print(f"table: {where}", flush=True)  # after the addresses: scripts read those first
         _reload_loop(holder, stop, args.reload_interval, args.duration)
     except KeyboardInterrupt:
         pass

@@ -58,7 +58,10 @@ def parse_spec(table, text: str, role: str) -> list[int | None]:
         for c, st in enumerate(s.states[v]):
             if st.lower() == token.lower():
                 return c
-        raise ValueOutOfRange(f"not a state of {names[k]}", field=f"{role}.{names[k]}",
+        from graspaff.runtime.humane import did_you_mean
+        hint = did_you_mean(token, s.states[v])
+        raise ValueOutOfRange(f"not a state of {names[k]}" + (f"; {hint}" if hint else ""),
+                              field=f"{role}.{names[k]}",
                               value=token, allowed=f"1..{s.cards[v]}, "
                               + ", ".join(s.states[v]) + " or ? for unknown")
 
@@ -68,8 +71,10 @@ def parse_spec(table, text: str, role: str) -> list[int | None]:
             key, sep, val = part.partition("=")
             key = key.strip()
             if not sep or key not in names:
-                raise UnknownVariable(f"not an {role} variable", field=role, value=key,
-                                      allowed=", ".join(names))
+                from graspaff.runtime.humane import did_you_mean
+                hint = did_you_mean(key, names)
+                raise UnknownVariable(f"not an {role} variable" + (f"; {hint}" if hint else ""),
+                                      field=role, value=key, allowed=", ".join(names))
             codes[names.index(key)] = one(names.index(key), val)
         return codes
     if len(parts) != len(vars_):

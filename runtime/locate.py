@@ -39,11 +39,16 @@ class TableLocation:
         return f"{self.path} (from {self.source})"
 
 
-def user_table_path() -> Path:
-    """``$XDG_DATA_HOME/graspaff/table.msgpack`` (XDG default: ``~/.local/share``)."""
+def user_table_path() -> Path | None:
+    """``$XDG_DATA_HOME/graspaff/table.msgpack`` (XDG default: ``~/.local/share``);
+    ``None`` when neither ``XDG_DATA_HOME`` nor a home folder is known (a service account)."""
     base = os.environ.get("XDG_DATA_HOME") or ""
-    root = Path(base) if os.path.isabs(base) else Path.home() / ".local" / "share"
-    return root / "graspaff" / USER_FILE
+    if os.path.isabs(base):  # XDG: a relative value is invalid and ignored
+        return Path(base) / "graspaff" / USER_FILE
+    try:
+        return Path.home() / ".local" / "share" / "graspaff" / USER_FILE
+    except (RuntimeError, KeyError):
+        return None
 
 
 def _explicit(explicit: str | os.PathLike | None, flag: str) -> TableLocation | None:
@@ -63,7 +68,7 @@ def table_for_reading(explicit: str | os.PathLike | None = None, *,
     if loc is not None:
         return loc
     user = user_table_path()
-    if user.is_file():
+    if user is not None and user.is_file():
         return TableLocation(user, "user data dir")
     from graspaff.runtime.table import default_table_path
     return TableLocation(Path(default_table_path()), "shipped")
@@ -79,10 +84,13 @@ def table_for_writing(explicit: str | os.PathLike | None = None, *,
     if loc is not None:
         return loc
     user = user_table_path()
+    from graspaff.errors import InputError
+    if user is None:
+        raise InputError("no per-user data directory (no XDG_DATA_HOME and no home folder)",
+                         allowed=f"--table FILE or {ENV_VAR}")
     try:
         user.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        from graspaff.errors import InputError
         raise InputError(f"cannot create the per-user data directory: {exc.strerror or exc}",
                          file=str(user.parent),
                          allowed=f"a writable XDG_DATA_HOME, or --table FILE / {ENV_VAR}") from None

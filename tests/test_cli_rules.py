@@ -210,3 +210,21 @@ def test_global_log_level_reaches_serve():
     assert args.log_level == "ERROR"
     args = parser.parse_args(["-vv", "query", "dvd"])
     assert args.verbose == 2 and args.log_level is None
+
+
+def test_query_suggests_close_state_and_variable_names(capsys):
+    assert main(["query", "dvd", "--action", "large-powr,rotate"]) == 2
+    assert "did you mean 'large-power'" in capsys.readouterr().err
+    assert main(["query", "shap=long-wide"]) == 2
+    assert "did you mean 'shape'?" in capsys.readouterr().err
+
+
+def test_no_home_and_no_xdg(monkeypatch, tmp_path):
+    monkeypatch.delenv("XDG_DATA_HOME")
+    monkeypatch.setattr(Path, "home", classmethod(lambda cls: (_ for _ in ()).throw(RuntimeError())))
+    assert user_table_path() is None
+    assert table_for_reading().source == "shipped"
+    from graspaff.errors import InputError
+    with pytest.raises(InputError, match="--table FILE or GRASPAFF_TABLE"):
+        table_for_writing()
+    assert table_for_writing(tmp_path / "t.msgpack").source == "--table"

@@ -244,5 +244,5 @@ def describe_answer(answer: Answer, layout: Layout) -> str:
         from graspaff.runtime.humane import built_at_text
         when = built_at_text(first.built_at)
         return (f"table format {first.format_version}, {first.n_networks} network(s), "
-                f"sha256 {first.checksum_hex}…, built at {when}")
+                f"sha256 {first.checksum_hex}…, build time {when}")
     return "acknowledged"

@@ -141,7 +141,7 @@ def _print_info(d: dict) -> None:
     from graspaff.console import print_table
     print(f"{d['source']} (from {d.get('table_rule', '--table')}): table format v{d['format_version']}, {d['size']} bytes, sha256 "
           f"{d['sha256'][:16]}…")
-    print(f"schema {d['schema']!r}; {d['n_trials']} trials; built at {d['built_at_text']} by "
+    print(f"schema {d['schema']!r}; {d['n_trials']} trials; build time {d['built_at_text']}; "
           f"graspaff {d['compiler_version']} (seed {d['seed']}); fixed point 1/{d['scale']}")
     rows = []
     for n in d["networks"]:
@@ -203,13 +203,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"table: {where}")
     print(f"{args.object} — network {table.networks[net]} (goal {s.goal})")
     from graspaff.console import print_table
+    novel = any(r["novel"] for r in rows)  # the note column only when it says something
     body = []
     for r in rows:
         body.append([r["action"], *(f"{p:.4f}" for p in r["probs"].values()), r["support"],
                      "" if r["pda"] is None else f"{r['pda']:.4f}",
-                     "" if r["pea"] is None else f"{r['pea']:.4f}", "novel" if r["novel"] else ""])
-    print_table(["action", *s.goal_states, "support", "PDA", "PEA", ""], body,
-                align="l" + "r" * (len(s.goal_states) + 3) + "l")
+                     "" if r["pea"] is None else f"{r['pea']:.4f}"]
+                    + (["novel" if r["novel"] else ""] if novel else []))
+    print_table(["action", *s.goal_states, "support", "PDA", "PEA"] + (["note"] if novel else []),
+                body, align="l" + "r" * (len(s.goal_states) + 3) + "l")
     tie = " (all actions tie: ALL)" if out["all_tied"] else ""
     print(f"best action (PDA): {out['best_action']}  {best_p:.4f}{tie}")
     print(f"PEA: {out['pea_action']}  P(a | o, {s.goal_states[s.goal_state]}) = {pea_p:.4f}")

@@ -150,10 +150,10 @@ def test_built_at_has_one_rendering(capsys):
         text = describe_answer(_Answer(), P.Layout.default())
     except Exception:  # the INFO frames are being reshaped (two frames): skip, not fail
         pytest.skip("InfoResponse has another shape in this build")
-    assert "built at unrecorded" in text
+    assert "build time unrecorded" in text
     assert main(["query", "--info"]) == 0
     out = capsys.readouterr().out
-    assert "1970" not in out and "built at " in out
+    assert "1970" not in out and "build time unrecorded" in out
 
 
 def test_query_suggests_close_object_names(capsys):

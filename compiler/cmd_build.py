@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         raise BuildError("--networks: no network given; allowed: dp, dpmcmc, k2, en, bma")
     if args.ess is not None and not args.ess > 0:
         raise BuildError(f"--ess must be positive (got {args.ess})")
-    from graspaff.console import message_progress
+    from graspaff.console import stage_progress
     from graspaff.runtime.locate import table_for_writing
     from graspaff.sources import resolve_schema
 
@@ -69,7 +69,11 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise BuildError(f"{exc.filename}: cannot write the table ({exc.strerror}); "
                              f"nothing was built") from None
-    with message_progress("build", quiet=args.quiet) as say:
+    from graspaff.compiler.build import NETWORK_METHODS
+    methods = {NETWORK_METHODS.get(n, n) for n in networks}
+    # The stages rebuild() announces: the data, each structure, inference, encoding, writing.
+    stages = 1 + len(methods) + 2 + (not args.dry_run)
+    with stage_progress("build", stages, quiet=args.quiet) as say:
         result, lines = rebuild(where.path, data=data, schema=schema, networks=networks,
                                 default=args.default, seed=args.seed, ess=args.ess,
                                 structure_ess=args.structure_ess, layering=args.layering,

@@ -14,7 +14,8 @@ import sys
 from contextlib import contextmanager
 from typing import Callable, Iterator, Sequence
 
-__all__ = ["LOG_LEVELS", "print_table", "progress", "setup_logging", "use_rich"]
+__all__ = ["LOG_LEVELS", "print_table", "progress", "setup_logging", "stage_progress",
+           "use_rich"]
 
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
@@ -82,34 +83,35 @@ def progress(title: str, *, quiet: bool = False, stream=None) -> Iterator[Progre
         yield update
 
 
-def message_progress(title: str, *, quiet: bool = False, stream=None):
-    """A context manager giving ``say(message)`` for stage messages: a rich status line on a
-    terminal, nothing otherwise."""
+@contextmanager
+def stage_progress(title: str, stages: int, *, quiet: bool = False, stream=None
+                   ) -> Iterator[Callable[[str], None]]:
+    """A ``say(message)`` callback drawn as one bar over ``stages`` steps: a message starts
+    the next step, an indented message (a step's own progress) only updates the text.
+    Nothing when ``quiet`` or not a terminal (or rich is missing)."""
     stream = stream or sys.stderr
-    return _MessageProgress(title, quiet or not use_rich(stream), stream)
+    if quiet or not use_rich(stream):
+        yield lambda message: None
+        return
+    from rich.console import Console
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress as Bar, SpinnerColumn,
+                               TextColumn, TimeElapsedColumn)
+    bar = Bar(SpinnerColumn(), TextColumn(f"[bold]{title}[/]"), BarColumn(), MofNCompleteColumn(),
+              TimeElapsedColumn(), TextColumn("{task.description}"),
+              console=Console(file=stream, log_path=False))
+    task = bar.add_task("", total=max(int(stages), 1))
+    started = [0]
 
+    def say(message: str) -> None:
+        if not message.startswith(" "):
+            started[0] += 1
+            bar.update(task, completed=max(started[0] - 1, 0), description=message)
+        else:
+            bar.update(task, description=message.strip())
 
-class _MessageProgress:
-    def __init__(self, title: str, silent: bool, stream):
-        self.title, self.silent, self.stream, self._status = title, silent, stream, None
-
-    def __enter__(self):
-        if not self.silent:
-            from rich.console import Console
-            self._console = Console(file=self.stream)
-            self._status = self._console.status(f"[bold]{self.title}[/] starting")
-            self._status.__enter__()
-        return self
-
-    def __call__(self, message: str) -> None:
-        if self._status is not None:
-            self._console.log(f"{self.title}: {message}")
-            self._status.update(f"[bold]{self.title}[/] {message}")
-
-    def __exit__(self, *exc):
-        if self._status is not None:
-            self._status.__exit__(*exc)
-        return False
+    with bar:
+        yield say
+        bar.update(task, completed=max(int(stages), 1))
 
 
 def print_table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, title: str = "",

@@ -64,4 +64,5 @@ def test_build_shows_its_stages_on_a_terminal(tmp_path, monkeypatch):
     assert main(["build", "--networks", "k2", "--default", "k2", "--table",
                  str(tmp_path / "t.msgpack")]) == 0
     text = tty.getvalue()
-    assert "learning the k2 structure" in text and "encoding and verifying" in text
+    # One bar over the data, the k2 structure, inference, encoding and writing: 5 steps.
+    assert "build" in text and "5/5" in text and "wrote" in text

@@ -61,6 +61,7 @@ def test_build_shows_its_stages_on_a_terminal(tmp_path, monkeypatch):
     pytest.importorskip("rich")
     tty = Tty()
     monkeypatch.setattr(sys, "stderr", tty)
+    monkeypatch.setenv("COLUMNS", "250")  # room for the long temporary path
     assert main(["build", "--networks", "k2", "--default", "k2", "--table",
                  str(tmp_path / "t.msgpack")]) == 0
     text = tty.getvalue()

@@ -138,6 +138,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ModuleNotFoundError as exc:  # an extra's module imported late (e.g. python-can)
         print(f"graspaff {args.command}: {_missing_module_text(args.command, exc)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into head & co.: not an error (before OSError)
+        return 0
     except OSError as exc:  # the OS refused a path: one line naming it, never a traceback
         print(f"graspaff {args.command}: {_os_error_text(exc)}", file=sys.stderr)
         return 2
@@ -147,8 +149,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"graspaff {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        return 0
 
 
 def _os_error_text(exc: OSError) -> str:

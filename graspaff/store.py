@@ -15,6 +15,10 @@ retraction and a new trial that ``supersedes`` the old one, both in one transact
 compiler reads :meth:`TrialStore.effective_trials`. Every write is its own committed
 transaction, so once a call returns the label is on disk (synchronous FULL).
 
+Importing is idempotent by trial id (:meth:`TrialStore.import_trials`): a file imported
+twice is added once. Several processes may create one store at the same moment: the first
+writes its meta table, the others find and check it.
+
 Standard library only: the TUI's data layer and the compiler both use it.
 """
 
@@ -130,7 +134,7 @@ class TrialStore:
                 return store.schema
         except StoreError:
             try:  # an empty file or one without meta yet is "no store yet"; a bad one is not
-                db = sqlite3.connect(f"file:{p}?mode=ro", uri=True, timeout=30.0)
+                db = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=30.0)
                 try:
                     has_meta = db.execute("SELECT 1 FROM sqlite_master WHERE name='meta'").fetchone()
                 finally:

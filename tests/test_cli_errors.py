@@ -63,7 +63,7 @@ def _store(tmp_path: Path) -> Path:
 
 # (argv with {p} for the bad path, which kinds apply). Outputs first, then inputs.
 CASES = [
-    ("simulate --out {p}", "unwritable under-a-file a-folder"),
+    ("simulate --out {p}", "unwritable under-a-file a-folder missing"),
     ("simulate --store {p}", "unwritable under-a-file a-folder"),
     ("simulate --out x.csv --schema {p}", "under-a-file a-folder missing"),
     ("store import {trials} --store {p}", "unwritable under-a-file a-folder"),

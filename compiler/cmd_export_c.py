@@ -76,9 +76,11 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.c_toolchain import ToolchainError
     from graspaff.compiler.export_c import ExportError, export_c
     from graspaff.runtime import format as fmt
-    from graspaff.runtime.table import default_table_path
+    from graspaff.runtime.locate import table_for_reading
 
-    table = Path(args.table) if args.table else default_table_path()
+    where = table_for_reading(args.table)       # the one table rule (docs/cli.md)
+    table = Path(where.path)
+    print(f"table: {where}")
     result, paths = export_c(table, args.out, prefix=args.prefix, networks=_split(args.networks))
     print(f"wrote {paths[1]} and {paths[0]}: {len(result.networks)} network(s) "
           f"({', '.join(result.networks)}; default {result.default_network}), {result.blocks} "

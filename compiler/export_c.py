@@ -138,10 +138,9 @@ def _schema_sha256(table) -> bytes:
 
 
 def _in_process_only(payload) -> bool:
-    """INFO flag bit 1. The marker is not fixed by format 1; a table that carries one says so
-    in its provenance (``in_process_only`` / ``no_protocol``)."""
-    prov = payload.get("provenance", {})
-    return bool(prov.get("in_process_only") or prov.get("no_protocol"))
+    """Marked for in-process use only: built with ``--no-protocol`` (provenance
+    ``protocol: false``, as :attr:`graspaff.runtime.table.Table.in_process_only` reads it)."""
+    return payload.get("provenance", {}).get("protocol", True) is False
 
 
 def info_frames(table, payload, nets: list[int], default: int, has_interval: bool) -> list[bytes]:

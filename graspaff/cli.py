@@ -56,6 +56,7 @@ EXAMPLES: dict[str, str] = {
     "serve": "graspaff serve --tcp 127.0.0.1:7600 --udp 127.0.0.1:7600",
     "client": "graspaff client --tcp 127.0.0.1:7600 stability dvd large-power rotate",
     "tui": "graspaff tui --store trials.sqlite --operator ana",
+    "export-c": "graspaff export-c --out firmware/graspaff --prefix grasp --networks dp,k2",
 }
 
 # extra -> modules that must be importable for it

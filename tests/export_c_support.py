@@ -96,7 +96,7 @@ def info_reference(table, seq: int) -> list[tuple[int, bytes]]:
     f0 += built.to_bytes(4, "little")
     has_interval = any("interval" in table.network_info(n)["blocks"] for n in range(len(table.networks)))
     prov = table.provenance
-    flags = int(has_interval) | (2 if prov.get("in_process_only") or prov.get("no_protocol") else 0)
+    flags = int(has_interval) | (2 if prov.get("protocol", True) is False else 0)
     schema = prov.get("schema_sha256") or table.schema.to_schema().sha256()
     f1 = bytes((seq, flags | 1 << 4)) + bytes.fromhex(schema)[:4] + bytes(table.checksum)[:2]
     return [(INFO + 0x10, f0), (INFO + 0x10, f1)]

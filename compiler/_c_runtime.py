@@ -40,6 +40,38 @@ static uint32_t gx_value(const gx_block *b, uint32_t i)
     }
 }
 
+#if GX_N_OUTCOMES > 3
+/* A goal row from the table's u16 fixed point (sums to 65535) to the wire's u8 (sums to
+   exactly 255): floor, then the missing units to the largest remainders, lower index first
+   on ties -- the Python runtime's rescale(), integer only. */
+static void gx_row_u8(const gx_block *b, uint32_t at, uint8_t *dst)
+{
+    uint32_t q[GX_N_OUTCOMES], rem[GX_N_OUTCOMES], total = 0u, v;
+    unsigned k, j, best, given;
+    uint8_t used[GX_N_OUTCOMES];
+    for (k = 0u; k < GX_N_OUTCOMES; ++k) {
+        v = gx_value(b, at + k) * 255u;
+        q[k] = v / 65535u;
+        rem[k] = v % 65535u;
+        total += q[k];
+        used[k] = 0u;
+    }
+    for (given = 0u; total + given < 255u && given < GX_N_OUTCOMES; ++given) {
+        best = GX_N_OUTCOMES;
+        for (j = 0u; j < GX_N_OUTCOMES; ++j) {
+            if (!used[j] && (best == GX_N_OUTCOMES || rem[j] > rem[best])) {
+                best = j;
+            }
+        }
+        used[best] = 1u;
+        q[best] += 1u;
+    }
+    for (k = 0u; k < GX_N_OUTCOMES; ++k) {
+        dst[k] = (uint8_t)q[k];
+    }
+}
+#endif
+
 /* The block of a kind in a network and the index of the first value of the row of
    (obj_ext, act_ext); act_ext is ignored by object-only kinds. */
 static int gx_locate(unsigned net, unsigned kind, uint32_t obj_ext, uint32_t act_ext,
@@ -358,7 +390,7 @@ int gx_handle_frame(uint32_t id, const uint8_t data[8], uint8_t dlc, gx_frame ou
 {
     const gx_block *b;
     gx_choice ch;
-    uint32_t o = 0u, a = GX_N_ACTION_POINTS - 1u, at, v, support;
+    uint32_t o = 0u, a = GX_N_ACTION_POINTS - 1u, at, support;
     unsigned off, k, c, f, seq, net, field0, flags = 0u;
     uint8_t codes[GX_N_ACTION_VARS];
 
@@ -453,15 +485,13 @@ int gx_handle_frame(uint32_t id, const uint8_t data[8], uint8_t dlc, gx_frame ou
             break;
         }
         gx_put(out, GX_OFF_STABILITY + GX_OFF_RESPONSE, seq)->data[1] = (uint8_t)flags;
-        for (k = 0u; k < GX_N_OUTCOMES; ++k) {
-            v = gx_value(b, at + k);
 #if GX_N_OUTCOMES <= 3
-            gx_put16(&out->data[2u + 2u * k], v);
-#else
-            /* u8 on the wire: round(v * 255 / 65535), never an exact half (65535 = 255 * 257) */
-            out->data[2u + k] = (uint8_t)((v * 510u + 65535u) / 131070u);
-#endif
+        for (k = 0u; k < GX_N_OUTCOMES; ++k) {
+            gx_put16(&out->data[2u + 2u * k], gx_value(b, at + k));
         }
+#else
+        gx_row_u8(b, at, &out->data[2u]);
+#endif
         return 1;
     case GX_OFF_PDA:
         if (gx_locate(net, GX_KIND_PDA, o, a, &b, &at) != GX_OK) {

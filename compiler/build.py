@@ -207,8 +207,12 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
 
 
 def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = None,
-                   settings: dict | None = None) -> NetworkArrays:
-    """Exact answers of ``model``, each over the axes it depends on, ready for the writer.
+                   settings: dict | None = None, intervals: bool = False,
+                   interval_level: float = 0.9, interval_draws: int | None = None,
+                   seed: int = 0) -> NetworkArrays:
+    """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
+    with ``intervals`` also the credible interval of the desired goal state
+    (:mod:`graspaff.compiler.uncertainty`).
 
     Cost in proportion to what is stored: every answer is computed by variable elimination
     over its own axes (:mod:`graspaff.compiler.inference`), never over the whole space.
@@ -217,10 +221,18 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                                              support_compact)
 
     stab = stability_compact(model)
+    settings = dict(settings or {})
+    interval = None
+    if intervals:
+        from graspaff.compiler.uncertainty import DEFAULT_DRAWS, interval_compact
+        iv = interval_compact(model, level=interval_level, seed=seed, mean=stab,
+                              draws=DEFAULT_DRAWS if interval_draws is None else interval_draws)
+        interval = iv.compact
+        settings["interval"] = iv.settings()
     return NetworkArrays(name=name, method=getattr(model, "method", name), stability=stab,
                          support=support_compact(model, data), pda=pda_compact(model, stab=stab),
                          pea=pea_compact(model), structure=structure or {},
-                         settings=settings or {})
+                         settings=settings, interval=interval)
 
 
 def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
@@ -295,7 +307,8 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
     for arr in arrays:
         k = table.network_index(arr.name)
         errs = {}
-        for kind in ("stability", "support", "pda", "pea"):
+        kinds = ("stability", "support", "pda", "pea") + (("interval",) if arr.interval is not None else ())
+        for kind in kinds:
             comp = arr.compact(kind, schema)
             pts = _points(comp.values.shape[:len(comp.axes)])
             full = np.stack([rng.integers(0, e, size=len(pts)) for e in ext[:comp.n_axes]], axis=-1) \
@@ -311,6 +324,16 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
                 if not np.array_equal(got, exact[:, 0]):
                     raise BuildError(f"network {arr.name!r}: the new table's support counts "
                                      f"differ from the exact ones")
+                continue
+            if kind == "interval":
+                got = np.asarray([table.interval_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)],
+                                 dtype=np.float64) / table.scale
+                # stored outwards: lo at or below the exact one, hi at or above, within 1 unit
+                bad = ((got[:, 0] > exact[:, 0] + 1e-9) | (got[:, 1] < exact[:, 1] - 1e-9)
+                       | (np.abs(got - exact).max(axis=1, initial=0) > tol))
+                if bad.any():
+                    raise BuildError(f"network {arr.name!r}: a stored credible interval does "
+                                     f"not enclose the computed one within the resolution")
                 continue
             if kind == "stability":
                 got = [table.stability_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)]
@@ -370,7 +393,8 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             default: str = "dp", seed: int = 0, ess: float | None = None,
             structure_ess: float = 10.0, layering: bool = True, built_at: int | None = None,
             write: bool = True, progress: Progress | None = None,
-            protocol: bool = True) -> tuple[BuildResult, list[str]]:
+            protocol: bool = True, intervals: bool = True,
+            interval_level: float = 0.9) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 
     ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
@@ -402,10 +426,16 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     models = learn_models(ds, networks, seed=seed, ess=ess, structure_ess=structure_ess,
                           layering=layering, progress=say)
     say("exact inference over the extended space")
-    arrays = [network_arrays(n, m, ds, structure=st, settings=se)
+    if intervals:
+        say(f"credible intervals ({interval_level:.0%}) of P({schema.goal} = "
+            f"{schema.variables[schema.goal_index].state_names[schema.goal_state]} | action, object)")
+    arrays = [network_arrays(n, m, ds, structure=st, settings=se, intervals=intervals,
+                             interval_level=interval_level, seed=seed)
               for n, (m, st, se) in models.items()]
     params = {"networks": list(networks), "default": default, "ess": ess,
               "structure_ess": structure_ess, "layering": layering}
+    if intervals:
+        params["interval_level"] = interval_level
     if not protocol:
         params["protocol"] = False
     say("encoding and verifying the table")

@@ -43,6 +43,11 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="build a table the CAN/socket protocol cannot carry (too many variables, "
                         "states, actions or catalog objects) for in-process use only; it is "
                         "marked so and 'graspaff serve' refuses it")
+    p.add_argument("--no-intervals", dest="intervals", action="store_false",
+                   help="do not store the 90%% credible interval of P(goal state | action, "
+                        "object) per entry (smaller, faster build)")
+    p.add_argument("--interval-level", type=float, default=0.9, metavar="P",
+                   help="credible level of the stored intervals (default 0.9)")
     p.add_argument("--dry-run", action="store_true",
                    help="build, verify and summarise, but do not write the table")
     p.add_argument("-q", "--quiet", action="store_true",
@@ -82,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
                                 default=args.default, seed=args.seed, ess=args.ess,
                                 structure_ess=args.structure_ess, layering=args.layering,
                                 built_at=args.built_at, write=not args.dry_run, progress=say,
-                                protocol=args.protocol)
+                                protocol=args.protocol, intervals=args.intervals,
+                                interval_level=args.interval_level)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:
         print(line)

@@ -80,8 +80,8 @@ def run(args: argparse.Namespace) -> int:
 
     where = table_for_reading(args.table)       # the one table rule (docs/cli.md)
     table = Path(where.path)
-    print(f"table: {where}")
     result, paths = export_c(table, args.out, prefix=args.prefix, networks=_split(args.networks))
+    print(f"table: {where}")
     print(f"wrote {paths[1]} and {paths[0]}: {len(result.networks)} network(s) "
           f"({', '.join(result.networks)}; default {result.default_network}), {result.blocks} "
           f"blocks, {result.data_bytes} B of table data")

@@ -60,6 +60,9 @@ class Network:
         parents: one tuple of parent indices per variable, schema order.
         cpts: ``cpts[i]`` of shape ``(*[cards[p] for p in parents[i]], cards[i])``.
         settings: what was used (ESS, count policy, rows, ...), JSON-safe.
+        posteriors: the Dirichlet posterior of every CPT row, ``N_ijk + α_ijk``, same shapes
+            as ``cpts`` (``cpts`` is its mean); ``None`` for a hand-made network. The
+            credible intervals (:mod:`graspaff.compiler.uncertainty`) sample from it.
     """
 
     name: str
@@ -68,6 +71,7 @@ class Network:
     parents: tuple[tuple[int, ...], ...]
     cpts: tuple[np.ndarray, ...]
     settings: dict = field(default_factory=dict)
+    posteriors: tuple[np.ndarray, ...] | None = None
 
     def __post_init__(self):
         cards = self.schema.cards
@@ -203,7 +207,7 @@ def fit_network(data: Dataset, parents: Sequence[Sequence[int]], *, name: str, m
     if not ess_val > 0:
         raise ValueError(f"the equivalent sample size must be positive, got {ess_val}")
     pa = tuple(tuple(int(p) for p in ps) for ps in parents)
-    cpts = []
+    cpts, posts = [], []
     for i in range(schema.n):
         eff = effective_parents(data, i, pa[i], counts)
         n_ijk = family_counts(data, i, eff, rows_for_node(data, i, counts)).astype(np.float64)
@@ -212,10 +216,11 @@ def fit_network(data: Dataset, parents: Sequence[Sequence[int]], *, name: str, m
         post = n_ijk + alpha
         cpts.append(_broadcast_parents(post / post.sum(axis=-1, keepdims=True), eff, pa[i],
                                        schema.cards, schema.cards[i]))
+        posts.append(_broadcast_parents(post, eff, pa[i], schema.cards, schema.cards[i]))
     settings = {"ess": ess_val, "counts": counts, "n_rows": data.n_rows,
                 "data_sha256": data.sha256()}
     return Network(name=name, method=method, schema=schema, parents=pa, cpts=tuple(cpts),
-                   settings=settings)
+                   settings=settings, posteriors=tuple(posts))
 
 
 def fit_ensemble(data: Dataset, samples: Sequence[tuple[Sequence[Sequence[int]], int]], *,

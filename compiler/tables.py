@@ -62,6 +62,7 @@ class NetworkArrays:
     pea: object
     structure: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    interval: object = None   # optional: (lo, hi) of P(goal state | a, o), see uncertainty.py
 
     def compact(self, kind: str, schema: Schema):
         """The answer ``kind`` as a :class:`~graspaff.compiler.inference.Compact`."""
@@ -77,6 +78,7 @@ def _domain(kind: str, schema: Schema) -> tuple[tuple[int, ...], tuple[int, ...]
     ext_o = tuple(schema.cards[i] + 1 for i in schema.object_vars)
     ext_a = tuple(schema.cards[i] + 1 for i in schema.action_vars)
     return {"stability": (ext_o + ext_a, (schema.cards[schema.goal_index],)),
+            "interval": (ext_o + ext_a, (2,)),
             "support": (ext_o + ext_a, ()),
             "pda": (ext_o, (schema.n_actions(),)),
             "pea": (ext_o, (schema.n_actions(),))}[kind]
@@ -146,6 +148,16 @@ def project(q: np.ndarray, n_axes: int) -> tuple[list[int], np.ndarray]:
     return kept, reduced
 
 
+def quantize_interval(lo_hi: np.ndarray, scale: int = fmt.SCALE) -> np.ndarray:
+    """``(lo, hi)`` rows in probability → fixed point, rounded outwards (lo down, hi up) so
+    the stored interval always contains the exact one."""
+    x = np.asarray(lo_hi, dtype=np.float64)
+    if not np.isfinite(x).all() or (x[..., 0] > x[..., 1] + 1e-12).any():
+        raise ValueError("an interval is not finite or has lo > hi")
+    y = np.round(np.clip(x, 0.0, 1.0) * scale, 6)   # float noise first, as quantize() does
+    return np.stack([np.floor(y[..., 0]), np.ceil(y[..., 1])], axis=-1).astype(np.int64)
+
+
 def _block(kind: str, comp, values: np.ndarray) -> dict:
     """A block from the (quantised) values of a compact answer: its constant axes dropped
     as well, stride 0 along every axis it does not keep."""
@@ -180,6 +192,11 @@ def _compacts(schema: Schema, net: NetworkArrays) -> dict:
     for kind in ("stability", "support", "pda", "pea"):
         try:
             out[kind] = net.compact(kind, schema)
+        except ValueError as exc:
+            raise ValueError(f"network {net.name!r}: {exc}") from None
+    if net.interval is not None:
+        try:
+            out["interval"] = net.compact("interval", schema)
         except ValueError as exc:
             raise ValueError(f"network {net.name!r}: {exc}") from None
     if (np.asarray(out["support"].values) < 0).any():
@@ -218,6 +235,9 @@ def table_payload(schema: Schema, networks: Sequence[NetworkArrays], *, default:
             "pda": add(_block("pda", c["pda"], quantize(c["pda"].values))),
             "pea": add(_block("pea", c["pea"], quantize(c["pea"].values))),
         }
+        if "interval" in c:
+            refs["interval"] = add(_block("interval", c["interval"],
+                                          quantize_interval(c["interval"].values)))
         nets.append({"name": net.name, "method": net.method, "structure": dict(net.structure),
                      "settings": dict(net.settings), "blocks": refs})
     return {"schema": schema.to_dict(), "space": space(schema),

@@ -16,11 +16,14 @@ from dataclasses import dataclass
 from graspaff.runtime.errors import CorruptTableError
 
 __all__ = ["BLOCK_KINDS", "DEFAULT_LIMITS", "FORMAT_NAME", "FORMAT_VERSION", "NETWORK_BLOCKS",
+           "OPTIONAL_BLOCKS",
            "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "Limits", "c_strides", "decode_rows",
            "encode_rows"]
 
 FORMAT_NAME = "graspaff-table"
-FORMAT_VERSION = 1
+# 2: optional per-network `interval` blocks (credible intervals), support over the axes the
+# answer depends on, provenance `protocol`, `unknown` and `pea_prior` settings.
+FORMAT_VERSION = 2
 # Fixed point: unsigned 16-bit, every probability row sums to exactly SCALE, so one unit is
 # 1/65535 and every stored probability is within one unit of the exact value.
 PROB_DTYPE = "u16"
@@ -32,8 +35,10 @@ BLOCK_KINDS = {
     "support": ("object+action", ("u16", "u32")),  # trials behind the answer: rows of 1
     "pda": ("object", ("u16",)),                 # PDA over the known actions (eq. 4)
     "pea": ("object", ("u16",)),                 # P(a | o, goal state) (eq. 5)
+    "interval": ("object+action", ("u16",)),     # (lo, hi) of P(goal state | o, a): rows of 2
 }
-NETWORK_BLOCKS = ("stability", "support", "pda", "pea")
+NETWORK_BLOCKS = ("stability", "support", "pda", "pea")   # every network has these
+OPTIONAL_BLOCKS = ("interval",)                            # and may have these
 _DTYPES = {"u16": ("H", 2, 0xFFFF), "u32": ("I", 4, 0xFFFFFFFF)}
 
 # Options for packing; the container and payload are packed with the same ones.

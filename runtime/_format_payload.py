@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 
 from graspaff.runtime._format_layout import (_DTYPES, BLOCK_KINDS, DEFAULT_LIMITS,
-                                             NETWORK_BLOCKS, PROB_DTYPE, ROLES, Limits,
-                                             c_strides, decode_rows)
+                                             NETWORK_BLOCKS, OPTIONAL_BLOCKS, PROB_DTYPE,
+                                             ROLES, Limits, c_strides, decode_rows)
 from graspaff.runtime.errors import (CorruptTableError, MissingBlockError,
                                      StrideMismatchError, TableLimitError)
 
@@ -166,8 +166,14 @@ def _check_block(b, k: int, ext_obj, ext_act, n_actions: int, r: int, scale: int
     if n_rows > limits.max_block_rows:
         raise TableLimitError(f"{where}: {n_rows} rows, the loader accepts at most "
                               f"{limits.max_block_rows}")
-    row = {"stability": r, "support": 1, "pda": n_actions, "pea": n_actions}[kind]
-    return decode_rows(b, n_rows, row, None if kind == "support" else scale, where)
+    row = {"stability": r, "support": 1, "pda": n_actions, "pea": n_actions, "interval": 2}[kind]
+    rows = decode_rows(b, n_rows, row, None if kind in ("support", "interval") else scale, where)
+    if kind == "interval":
+        for k, (lo, hi) in enumerate(rows):
+            if not lo <= hi <= scale:
+                raise CorruptTableError(f"{where}: row {k} is the interval [{lo}, {hi}]; "
+                                        f"expected 0 <= lo <= hi <= {scale}")
+    return rows
 
 
 def validate_payload(p, limits: Limits = DEFAULT_LIMITS) -> tuple:
@@ -215,7 +221,11 @@ def validate_payload(p, limits: Limits = DEFAULT_LIMITS) -> tuple:
         _field(net, "structure", dict, where)
         _field(net, "settings", dict, where)
         refs = _field(net, "blocks", dict, where)
-        for kind in NETWORK_BLOCKS:
+        unknown = sorted(set(refs) - set(NETWORK_BLOCKS) - set(OPTIONAL_BLOCKS))
+        if unknown:
+            raise CorruptTableError(f"{where}.blocks: unknown block kind {unknown[0]!r}; allowed "
+                                    f"{', '.join(NETWORK_BLOCKS + OPTIONAL_BLOCKS)}")
+        for kind in NETWORK_BLOCKS + tuple(k for k in OPTIONAL_BLOCKS if k in refs):
             ref = _field(refs, kind, int, f"{where}.blocks")
             if not 0 <= ref < len(blocks):
                 raise MissingBlockError(f"{where}.blocks.{kind} refers to block {ref}; the "

@@ -181,7 +181,9 @@ def run(args: argparse.Namespace) -> int:
         st = table.stability(obj, a, net)
         label = (table.action_label(a) if isinstance(a, int) else
                  "/".join("?" if c is None else s.states[v][c] for v, c in zip(s.action_vars, a)))
+        iv = table.interval(obj, a, net)
         rows.append({"action": label, "probs": dict(zip(s.goal_states, st.probs)),
+                     "interval": list(iv) if iv is not None else None,
                      "support": st.support, "novel": st.novel,
                      "pda": pda[a] if isinstance(a, int) else None,
                      "pea": table.pea_probs(obj, net)[a] if isinstance(a, int) else None})
@@ -204,14 +206,24 @@ def run(args: argparse.Namespace) -> int:
     print(f"{args.object} — network {table.networks[net]} (goal {s.goal})")
     from graspaff.console import print_table
     novel = any(r["novel"] for r in rows)  # the note column only when it says something
+    has_iv = any(r["interval"] is not None for r in rows)
+    desired = s.goal_states[s.goal_state]
+    level = f"{table.interval_level:.0%}"
     body = []
     for r in rows:
-        body.append([r["action"], *(f"{p:.4f}" for p in r["probs"].values()), r["support"],
+        iv = ([f"{r['interval'][0]:.3f}–{r['interval'][1]:.3f}" if r["interval"] else ""]
+              if has_iv else [])
+        body.append([r["action"], *(f"{p:.4f}" for p in r["probs"].values()), *iv, r["support"],
                      "" if r["pda"] is None else f"{r['pda']:.4f}",
                      "" if r["pea"] is None else f"{r['pea']:.4f}"]
                     + (["novel" if r["novel"] else ""] if novel else []))
-    print_table(["action", *s.goal_states, "support", "PDA", "PEA"] + (["note"] if novel else []),
-                body, align="l" + "r" * (len(s.goal_states) + 3) + "l")
+    head = ["action", *s.goal_states] + ([f"{desired} {level} interval"] if has_iv else [])
+    print_table(head + ["support", "PDA", "PEA"] + (["note"] if novel else []), body,
+                align="l" + "r" * (len(s.goal_states) + 3 + has_iv) + "l")
+    if has_iv:
+        print(f"interval: the {level} credible interval of P({desired} | action, object) under the "
+              f"posterior of the network's parameters; support: trials that match the query on "
+              f"every variable the answer depends on")
     tie = " (all actions tie: ALL)" if out["all_tied"] else ""
     print(f"best action (PDA): {out['best_action']}  {best_p:.4f}{tie}")
     print(f"PEA: {out['pea_action']}  P(a | o, {s.goal_states[s.goal_state]}) = {pea_p:.4f}")

@@ -83,7 +83,7 @@ class Table(SpecParser):
             st = b["strides"]
             o_expr = index_expr("o", self._obj_ext, self._obj_strides, st[:n_obj_axes])
             a_expr = (index_expr("a", self._act_ext, self._act_strides, st[n_obj_axes:])
-                      if b["kind"] in ("stability", "support") else None)
+                      if b["kind"] in ("stability", "support", "interval") else None)
             f_rows = best = None
             if b["kind"] != "support":
                 f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
@@ -95,6 +95,9 @@ class Table(SpecParser):
 
         by_kind = {kind: [block(n["blocks"][kind]) for n in nets]
                    for kind in ("stability", "support", "pda", "pea")}
+        # Optional per network (format 2): the credible interval of the desired goal state.
+        self._has_interval = tuple("interval" in n["blocks"] for n in nets)
+        intervals = [block(n["blocks"]["interval"]) for n in nets if "interval" in n["blocks"]]
         self.stored_rows = sum(len(b[0]) for b in cache.values())
         self._axes = {kind: tuple(b[5] for b in blocks) for kind, blocks in by_kind.items()}
 
@@ -124,6 +127,11 @@ class Table(SpecParser):
         self.pea_raw = raw_lookup(per_net("pea", 0), n_o, None, self._range)
         self.best_raw = raw_lookup(per_net("pda", 2), n_o, None, self._range)
         self.pea_best_raw = raw_lookup(per_net("pea", 2), n_o, None, self._range)
+        if all(self._has_interval):
+            self.interval_raw = raw_lookup([(b[0], b[3], b[4]) for b in intervals], n_o, n_a,
+                                           self._range)
+        self._interval = tuple(locator(b[0], b[3], b[4]) for b in intervals)
+        self.interval_level = float(self.provenance.get("params", {}).get("interval_level", 0.9))
 
     def block_axes(self, kind: str, network: int | str | None = None) -> tuple[int, ...]:
         """Domain axes (object axes, then action axes) the ``kind`` block of a network varies
@@ -167,6 +175,35 @@ class Table(SpecParser):
     def pea_best_raw(self, obj_ext: int, net: int) -> tuple[int, int]:
         """``(action index, fixed-point P(a | o, goal))`` of PEA's action."""
         return self.__dict__["pea_best_raw"](obj_ext, net)
+
+    def interval_raw(self, obj_ext: int, action_ext: int, net: int) -> tuple[int, int]:
+        """Fixed-point ``(lo, hi)`` credible interval of ``P(goal state | o, a)``; replaced on
+        the instance when every network stores intervals."""
+        net_ok = isinstance(net, int) and 0 <= net < len(self.networks)
+        if net_ok and not self._has_interval[net]:
+            raise QueryError("this network stores no credible intervals (built before format 2 "
+                             "or with --no-intervals)", field="network", value=net,
+                             allowed=", ".join(n for n, h in zip(self.networks, self._has_interval) if h)
+                             or "none in this table")
+        k = sum(self._has_interval[:net]) if net_ok else net
+        if (net_ok and type(obj_ext) is int and type(action_ext) is int
+                and 0 <= obj_ext < self.n_object_points and 0 <= action_ext < self.n_action_points):
+            return self._interval[k](obj_ext, action_ext)
+        raise self._range(obj_ext, action_ext, net)
+
+    @property
+    def has_intervals(self) -> bool:
+        """True when every network stores credible intervals."""
+        return all(self._has_interval)
+
+    def interval(self, obj, action, network: int | str | None = None) -> tuple[float, float] | None:
+        """The credible interval (``interval_level``, 0.9) of ``P(goal state | o, a)``, or
+        ``None`` when the network stores none."""
+        net = self.network_index(network)
+        if not self._has_interval[net]:
+            return None
+        lo, hi = self.interval_raw(self.object_index(obj), self.action_index(action), net)
+        return lo / self.scale, hi / self.scale
 
     # --- the query API ------------------------------------------------------------------------
     def stability(self, obj, action, network: int | str | None = None) -> Stability:

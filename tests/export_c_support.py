@@ -71,6 +71,10 @@ def expected_points(table, *, by_codes: bool) -> bytes:
                     out += stab_fmt.pack(*s.raw, table.support(obj_codes[o], act_codes[a], net))
                 else:
                     out += stab_fmt.pack(*table.stability_raw(o, a, net), table.support_raw(o, a, net))
+                if table.has_intervals:
+                    oi = table.object_index(obj_codes[o]) if by_codes else o
+                    ai = table.action_index(act_codes[a]) if by_codes else a
+                    out += struct.pack("<2H", *table.interval_raw(oi, ai, net))
         for o in range(table.n_object_points):
             oi = table.object_index(obj_codes[o]) if by_codes else o
             pda, pea = table.pda_raw(oi, net), table.pea_raw(oi, net)

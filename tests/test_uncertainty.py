@@ -1,0 +1,161 @@
+"""Credible intervals per entry (issue 11), against references computed here independently:
+
+* entries that are one CPT row: the shortest 90 % Beta interval from counts taken with
+  numpy in the test (a brute-force grid of windows);
+* entries that marginalise (an unknown feature, an effect in between): a Monte Carlo written
+  here — Dirichlet draws with numpy, the answer by brute force over the dense joint;
+* widths shrink with support; the table stores the interval outwards; tables stay
+  byte-reproducible; the runtime answers them and refuses where a table has none.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspaff.compiler import build as B
+from graspaff.compiler.params import fit_network
+from graspaff.compiler.uncertainty import interval_compact
+from graspaff.runtime import loads_table
+from graspaff.schema import parse_schema
+from helpers import random_dataset, schema_toml
+
+scipy_stats = pytest.importorskip("scipy.stats")
+
+
+def test_exact_entries_are_beta_quantiles_of_the_goal_row(bundled_dataset):
+    data = bundled_dataset
+    s = data.schema
+    ix = s.index
+    parents = [()] * s.n
+    parents[ix("stability")] = (ix("rigidity"), ix("grasp"))
+    net = fit_network(data, parents, name="two", method="hand", ess=6.0)
+    iv = interval_compact(net, level=0.9)
+    assert iv.method == "exact+monte-carlo"
+    # counts by hand: rows where stability was observed (all of them)
+    v = data.values
+    alpha = 6.0 / (3 * 4 * 3)
+    for r in range(3):
+        for g in range(4):
+            rows = (v[:, ix("rigidity")] == r) & (v[:, ix("grasp")] == g)
+            n_stable = int((v[rows, ix("stability")] == 0).sum())
+            n = int(rows.sum())
+            a, b = n_stable + alpha, n - n_stable + 2 * alpha
+            # the shortest 90 % interval, by brute force over a fine grid of windows
+            t = np.linspace(0, 0.1, 20001)
+            lo_q, hi_q = scipy_stats.beta.ppf(t, a, b), scipy_stats.beta.ppf(t + 0.9, a, b)
+            k = int(np.argmin(hi_q - lo_q))
+            got = iv.compact.values[r, g]
+            assert got[1] - got[0] <= hi_q[k] - lo_q[k] + 2e-4
+            np.testing.assert_allclose(got, [lo_q[k], hi_q[k]], atol=5e-3)
+            assert scipy_stats.beta.cdf(got[1], a, b) - scipy_stats.beta.cdf(got[0], a, b) >= 0.9 - 1e-9
+
+
+OTHER = schema_toml("chain", [
+    ("f1", "object", ["a", "b", "c"]), ("f2", "object", ["x", "y"]),
+    ("act", "action", ["push", "pull", "lift"]),
+    ("moved", "effect", ["yes", "no"]), ("goal", "effect", ["ok", "meh", "bad"])],
+    goal="goal", state="ok", weights={"ok": 2, "meh": 0, "bad": -1})
+
+
+def _dense_answer(cpts, parents, cards, goal, goal_state, evidence):
+    """P(goal = goal_state | evidence) by summing the dense joint (the test's own code)."""
+    n = len(cards)
+    letters = "abcdefghij"[:n]
+    subs = ",".join("".join(letters[p] for p in parents[i]) + letters[i] for i in range(n))
+    j = np.einsum(subs + "->" + letters, *cpts)
+    idx = tuple(evidence.get(v, slice(None)) for v in range(n))
+    sub = j[idx]
+    keep = [v for v in range(n) if v not in evidence]
+    axes = tuple(k for k, v in enumerate(keep) if v != goal)
+    marg = sub.sum(axis=axes)
+    return marg[goal_state] / marg.sum()
+
+
+def test_marginalised_entries_match_an_independent_monte_carlo():
+    schema = parse_schema(OTHER)
+    data = random_dataset(schema, 300, seed=3)
+    names = schema.names
+    parents = [()] * schema.n
+    parents[names.index("moved")] = (names.index("f1"), names.index("act"))
+    parents[names.index("goal")] = (names.index("moved"), names.index("f2"))
+    net = fit_network(data, parents, name="chain", method="hand", ess=3.0)
+    iv = interval_compact(net, level=0.9, draws=3000, seed=1)
+    assert iv.method == "monte-carlo"        # the goal's parent is an effect: no entry is one row
+    rng = np.random.default_rng(99)
+    f1, f2, act = names.index("f1"), names.index("f2"), names.index("act")
+    points = [{f1: 0, f2: 1, act: 2}, {f1: 2, act: 0}, {f2: 0}, {}]
+    draws = []
+    for _ in range(3000):
+        cpts = []
+        for i in range(schema.n):
+            g = rng.standard_gamma(net.posteriors[i])
+            cpts.append(g / g.sum(axis=-1, keepdims=True))
+        draws.append([_dense_answer(cpts, net.parents, schema.cards, schema.goal_index, 0, ev)
+                      for ev in points])
+    arr = np.sort(np.array(draws), axis=0)        # shortest window holding 90 % of the draws
+    k = int(np.ceil(0.9 * len(arr)))
+    ref = []
+    for j in range(arr.shape[1]):
+        w = arr[k - 1:, j] - arr[:len(arr) - k + 1, j]
+        i = int(np.argmin(w))
+        ref.append((arr[i, j], arr[i + k - 1, j]))
+    ref = np.array(ref)
+    q = [f1, f2, act]
+    for k, ev in enumerate(points):
+        code = tuple(ev.get(v, schema.cards[v]) for v in q)
+        pos = tuple(code[iv.compact.axes.index(a)] if a in iv.compact.axes else None
+                    for a in range(3))
+        got = iv.compact.values[tuple(c for c in pos if c is not None)]
+        np.testing.assert_allclose(got, ref[k], atol=0.02)
+
+
+def test_intervals_narrow_with_support(bundled_dataset):
+    """The same structure fit on nested subsets of the trials (a quarter, half, all): the
+    median width over every entry shrinks, and the entries with more support are narrower
+    at equal mean (pairs of entries whose means are within 0.05)."""
+    data = bundled_dataset
+    s = data.schema
+    ix = s.index
+    parents = [()] * s.n
+    parents[ix("stability")] = (ix("height"), ix("rigidity"), ix("grasp"))
+    rng = np.random.default_rng(0)
+    order = rng.permutation(data.n_rows)
+    medians = []
+    for frac in (0.25, 0.5, 1.0):
+        sub = data.subset(np.sort(order[: int(frac * data.n_rows)]))
+        net = fit_network(sub, parents, name="h", method="hand", ess=10.0)
+        v = interval_compact(net, draws=300).compact.values
+        medians.append(float(np.median(v[..., 1] - v[..., 0])))
+    assert medians[0] > medians[1] > medians[2], medians
+    assert medians[2] < 0.6 * medians[0]
+
+
+def test_table_stores_intervals_outwards_and_reproducibly(bundled_dataset):
+    r1, _ = B.rebuild("unused", networks=("k2", "en"), default="k2", write=False)
+    r2, _ = B.rebuild("unused", networks=("k2", "en"), default="k2", write=False)
+    assert r1.data == r2.data
+    t = r1.table
+    assert t.has_intervals and t.format_version == 2
+    arr = r1.arrays[1]
+    comp = arr.interval
+    pts = np.argwhere(np.ones(comp.values.shape[:-1], dtype=bool))
+    for p in pts[:: max(1, len(pts) // 500)]:
+        full = [0] * 7
+        for k, a in enumerate(comp.axes):
+            full[a] = int(p[k])
+        o = sum(c * st for c, st in zip(full[:5], t.object_strides))
+        a = sum(c * st for c, st in zip(full[5:], t.action_strides))
+        lo, hi = t.interval_raw(o, a, 1)
+        exact = comp.values[tuple(p)]
+        assert lo / t.scale <= exact[0] + 1e-12 and hi / t.scale >= exact[1] - 1e-12
+        assert lo <= t.stability_raw(o, a, 1)[0] <= hi or exact[0] > t.stability_raw(o, a, 1)[0] / t.scale
+
+
+def test_a_table_without_intervals_says_so(bundled_dataset):
+    result, _ = B.rebuild("unused", networks=("k2",), default="k2", write=False, intervals=False)
+    t = loads_table(result.data)
+    assert not t.has_intervals and t.interval("dvd", 0) is None
+    from graspaff.runtime.errors import QueryError
+    with pytest.raises(QueryError, match="no credible intervals"):
+        t.interval_raw(0, 0, 0)

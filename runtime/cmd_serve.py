@@ -8,7 +8,8 @@
 
 Without a transport option it serves TCP on 127.0.0.1:7600. The table file is watched
 (``--reload-interval``): a new, valid file is swapped in between two requests, a bad one is
-refused and the old table keeps serving. Stops on Ctrl-C or after ``--duration`` seconds.
+refused and the old table keeps serving. Stops on Ctrl-C (exit 130), SIGTERM or after
+``--duration`` seconds (exit 0).
 """
 
 from __future__ import annotations
@@ -32,7 +33,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     s.add_argument("--tcp", metavar="HOST:PORT", help="TCP (binary frames; JSON lines too)")
     s.add_argument("--udp", metavar="HOST:PORT", help="UDP, one frame per datagram")
     s.add_argument("--max-connections", type=int, default=256)
-    s.add_argument("--idle-timeout", type=float, default=60.0, help="seconds")
+    s.add_argument("--max-per-peer", type=int, default=64, help="connections per client address")
+    s.add_argument("--idle-timeout", type=float, default=60.0,
+                   help="seconds without a complete frame before a connection is closed")
+    s.add_argument("--frame-timeout", type=float, default=2.0,
+                   help="seconds a frame may take from its first byte to its last")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
     p.add_argument("--reload-interval", type=float, default=1.0,
                    help="seconds between checks of the table file (0: never reload)")
@@ -69,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = _stop_on_sigterm(stop)
     bridge = server = None
+    rc = 0
     try:
         if use_can:
             from graspaff.cli import require_extra
@@ -86,8 +92,9 @@ def run(args: argparse.Namespace) -> int:
             host = (tcp or udp)[0]
             cfg = ServerConfig(host=host, tcp_port=tcp[1] if tcp else None,
                                udp_port=udp[1] if udp else None,
-                               max_connections=args.max_connections, idle_timeout=args.idle_timeout,
-                               json_lines=not args.no_json)
+                               max_connections=args.max_connections,
+                               max_per_peer=args.max_per_peer, idle_timeout=args.idle_timeout,
+                               frame_timeout=args.frame_timeout, json_lines=not args.no_json)
             try:
                 server = ServerThread(SocketServer(holder, cfg, logger=logging.getLogger("graspaff.server"))).start()
             except OSError as exc:
@@ -99,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
                   f"0x{args.base_id + 0x1F:03X}", flush=True)
         _reload_loop(holder, stop, args.reload_interval, args.duration)
     except KeyboardInterrupt:
-        pass
+        rc = 130  # the shell's convention for "stopped by SIGINT"
     finally:
         stop.set()
         if server:
@@ -109,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         if previous is not None:
             import signal
             signal.signal(signal.SIGTERM, previous)
-    return 0
+    return rc
 
 
 def _stop_on_sigterm(stop: threading.Event):

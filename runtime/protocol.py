@@ -296,3 +296,8 @@ class StreamDecoder:
     def pending(self) -> int:
         """Bytes received but not yet returned as frames."""
         return len(self._buf) - self._pos
+
+    def ready(self) -> bool:
+        """Whether a complete frame is waiting (:meth:`next` would return one)."""
+        buf, pos = self._buf, self._pos
+        return pos < len(buf) and (buf[pos] == 0 or pos + 1 + buf[pos] <= len(buf))

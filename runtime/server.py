@@ -7,16 +7,36 @@ per connection): every connection is a small state machine driven by the event l
   pipeline any number of requests and gets the answers in order. A connection whose first
   byte is ``{`` speaks JSON lines instead (``jsonlines.py``); a binary frame can never start
   with 0x7B because ``n`` <= 9 for any well-formed request.
-* **UDP**: one frame per datagram, ``[u8 id offset][payload]`` (no length byte); a PDA answer
-  is several datagrams. A datagram starting with ``{`` is one JSON request.
+* **UDP** (``datagrams.py``): one frame per datagram, ``[u8 id offset][payload]`` (no length
+  byte); a PDA answer is several datagrams. A datagram starting with ``{`` is one JSON
+  request. At most ``udp_budget`` datagrams per loop iteration; a peer refused more than
+  ``udp_refusals_per_second`` times in a second is ignored for the rest of it.
 
-Bounds, so a slow or malicious client cannot stall others or grow memory: at most
-``max_connections`` (further ones are closed at once); a connection idle for
-``idle_timeout`` seconds is closed; answers wait in the kernel and a per-connection write
-buffer — when it passes ``write_buffer`` bytes the connection stops reading (back pressure),
-and if the client does not drain it within ``write_timeout`` seconds the connection is
-dropped. Unparsed input is bounded by one read (256 KiB) plus one partial frame; a JSON line
-longer than ``MAX_LINE`` is refused. Binds 127.0.0.1 by default.
+Why it is built this way: no client may stall another, hold a slot it does not use, or
+flood the log (PROTOCOL.md promises the first).
+
+* **Fairness.** A connection answers at most ``frame_budget`` frames (``line_budget`` JSON
+  lines) per event-loop iteration, then yields (``call_soon``) so every other connection,
+  UDP and the timers get their turn; while it still has unanswered input it does not read
+  more (back pressure on the client, not a queue in the server). It stops answering the
+  moment its transport is closing (the peer reset it) or its write buffer passes
+  ``write_buffer`` bytes; a client that does not drain its answers within ``write_timeout``
+  seconds is dropped. So input is bounded by one read (256 KiB) plus one partial frame per
+  connection, and pending output by the write buffer plus one budget of answers.
+* **Slots.** At most ``max_connections`` connections and ``max_per_peer`` per peer address.
+  A frame (or JSON line) must be complete within ``frame_timeout`` seconds of its first
+  byte, and a connection with no complete frame for ``idle_timeout`` seconds is closed —
+  dripping a byte at a time resets neither clock. When a limit is reached, a new connection
+  evicts the stalest one in that scope rather than being turned away: first one that has not
+  completed a frame ``evict_grace`` seconds after it was accepted, else one that has not read
+  its answers for ``evict_grace`` seconds, else one idle for ``evict_idle`` seconds; only if
+  there is none is the newcomer refused.
+* **Logs.** Client misbehaviour (refused frames, dropped and refused connections) goes to
+  a :class:`ClientLog`: one line per peer per ``log_interval`` with counts. Nothing is ever
+  written into a closing transport, so asyncio's "socket.send() raised exception." cannot
+  repeat either.
+
+Binds 127.0.0.1 by default.
 """
 
 from __future__ import annotations
@@ -24,31 +44,48 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass
 
+from graspaff.runtime.clientlog import ClientLog
+from graspaff.runtime.datagrams import UdpEndpoint
 from graspaff.runtime.jsonlines import MAX_LINE, handle_json_line
-from graspaff.runtime.protocol import StreamDecoder
+from graspaff.runtime.protocol import ERROR, StreamDecoder
 from graspaff.runtime.responder import Responder
 
 __all__ = ["ServerConfig", "ServerStats", "ServerThread", "SocketServer"]
 
 _LOG = logging.getLogger("graspaff.runtime.server")
 _BRACE = 0x7B
+_JSON_REFUSED = b'"ok":false'
 
 
 @dataclass(frozen=True, kw_only=True)
 class ServerConfig:
-    """Where to listen and the bounds. A port of 0 picks a free one; ``None`` disables."""
+    """Where to listen and the bounds. A port of 0 picks a free one; ``None`` disables.
+    Times are seconds; see the module docstring for what each bound does."""
 
     host: str = "127.0.0.1"
     tcp_port: int | None = 7600
     udp_port: int | None = None
     max_connections: int = 256
+    max_per_peer: int = 64
     idle_timeout: float = 60.0
+    frame_timeout: float = 2.0
+    evict_grace: float = 0.5
+    evict_idle: float = 10.0
     write_buffer: int = 64 * 1024
     write_timeout: float = 5.0
+    frame_budget: int = 32
+    accept_budget: int = 16
+    udp_budget: int = 256
+    udp_refusals_per_second: int = 200
+    listen_backlog: int = 512
+    read_size: int = 16 * 1024
+    line_budget: int = 16
+    log_interval: float = 10.0
     json_lines: bool = True
     kernel_send_buffer: int | None = None  # SO_SNDBUF per connection (None: the OS default)
 
@@ -60,128 +97,127 @@ class ServerStats:
     connections: int = 0
     accepted: int = 0
     rejected: int = 0
+    evicted: int = 0
     idle_closed: int = 0
+    deadline_closed: int = 0   # a frame not completed within frame_timeout
     slow_dropped: int = 0
-    frames: int = 0          # request frames answered over TCP
+    frames: int = 0            # request frames answered over TCP
+    refused_frames: int = 0    # ... of which answered with ERROR
     json_lines: int = 0
     datagrams: int = 0
     udp_dropped: int = 0
 
 
 class _TcpConnection(asyncio.Protocol):
-    def __init__(self, server: "SocketServer"):
-        self.srv = server
-        self.cfg = server.config
-        self.t: asyncio.Transport | None = None
+    def __init__(self, server: "SocketServer", peer: str):
+        self.server = server
+        self.config = server.config
+        self.transport: asyncio.Transport | None = None
+        self.closed = False                   # its slot is released (or it never got one)
+        self.peer = peer
         self.mode: str | None = None          # "binary" | "json"
-        self.dec = StreamDecoder()
+        self.decoder = StreamDecoder()
         self.lines = bytearray()
         self.skipping = False                 # discarding an over-long JSON line
         self.write_paused = False
         self.read_paused = False
-        self.last = time.monotonic()
-        self.timers: list[asyncio.TimerHandle] = []
+        self.scheduled = False                # a _run() is queued on the loop
+        now = time.monotonic()
+        self.opened = self.progress = now     # progress: the last complete frame
+        self.completed = 0                    # frames (lines) answered
+        self.partial_since: float | None = None
+        self.stall_since: float | None = None
 
     # --- lifecycle ---------------------------------------------------------------------
     def connection_made(self, transport):
-        self.t = transport
-        st = self.srv.stats
-        if st.connections >= self.cfg.max_connections:
-            st.rejected += 1
+        if self.closed:  # evicted between accept() and now
             transport.abort()
-            self.t = None
             return
-        st.connections += 1
-        st.accepted += 1
-        self.srv._conns.add(self)
-        transport.set_write_buffer_limits(high=self.cfg.write_buffer, low=self.cfg.write_buffer // 4)
-        sock = transport.get_extra_info("socket")
-        if sock is not None:
-            try:
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                if self.cfg.kernel_send_buffer:
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.cfg.kernel_send_buffer)
-            except OSError:
-                pass
-        self._arm_idle()
+        self.transport = transport
+        if hasattr(transport, "max_size"):
+            # asyncio reads up to 256 KiB per call: a burst would be copied in only to be
+            # answered over hundreds of loop iterations. Smaller reads leave the rest in the
+            # kernel (dropped there if the peer resets) and bound what a connection holds.
+            transport.max_size = self.config.read_size
+        transport.set_write_buffer_limits(high=self.config.write_buffer,
+                                          low=self.config.write_buffer // 4)
 
     def connection_lost(self, exc):
-        if self.t is None:
-            return
-        self.t = None
-        self.srv.stats.connections -= 1
-        self.srv._conns.discard(self)
-        for h in self.timers:
-            h.cancel()
+        self.transport = None
+        if not self.closed:
+            self.closed = True
+            self.server._release(self)
 
-    def _arm_idle(self):
-        loop = self.srv.loop
-        self.timers.append(loop.call_later(self.cfg.idle_timeout, self._idle_check))
-
-    def _idle_check(self):
-        if self.t is None:
+    def close(self, counter: str | None = None, why: str | None = None) -> None:
+        """Abort the connection now (its slot is free at once), counting why."""
+        if self.closed:
             return
-        if time.monotonic() - self.last >= self.cfg.idle_timeout and not self.write_paused:
-            self.srv.stats.idle_closed += 1
-            self.t.close()
-        else:
-            self._arm_idle()
+        self.closed = True
+        self.server._release(self)
+        if counter:
+            setattr(self.server.stats, counter, getattr(self.server.stats, counter) + 1)
+        if why:
+            self.server.client_log.note(self.peer, why)
+        t, self.transport = self.transport, None
+        if t is not None:
+            t.abort()
 
     # --- flow control -------------------------------------------------------------------
     def pause_writing(self):
         self.write_paused = True
-        self.timers.append(self.srv.loop.call_later(self.cfg.write_timeout, self._stall_check))
+        self.stall_since = time.monotonic()
 
     def resume_writing(self):
         self.write_paused = False
-        self._process()
+        self.stall_since = None
+        self._schedule()
 
-    def _stall_check(self):
-        if self.t is not None and self.write_paused:
-            self.srv.stats.slow_dropped += 1
-            _LOG.info("dropping a client that does not read its answers")
-            self.t.abort()
+    def _schedule(self):
+        if not self.scheduled and self.transport is not None:
+            self.scheduled = True
+            self.server.loop.call_soon(self._run)
+
+    def _run(self):
+        self.scheduled = False
+        self._process()
 
     # --- input --------------------------------------------------------------------------
     def data_received(self, data: bytes):
-        if self.t is None:
+        if self.transport is None:
             return
-        self.last = time.monotonic()
         if self.mode is None:
-            self.mode = "json" if data[0] == _BRACE and self.cfg.json_lines else "binary"
+            self.mode = "json" if data[0] == _BRACE and self.config.json_lines else "binary"
         if self.mode == "binary":
-            self.dec.push(data)
+            self.decoder.push(data)
         else:
             self.lines += data
         self._process()
 
     def _process(self):
-        t = self.t
-        if t is None:
-            return
-        if self.mode == "binary":
-            handle, nxt = self.srv.responder.handle, self.dec.next
-            while not self.write_paused:
-                # answer up to 128 pipelined requests per write: one syscall, not 128
-                out, n = [], 0
-                for n in range(128):
-                    frame = nxt()
-                    if frame is None:
-                        break
-                    for off, payload in handle(*frame):
-                        out += (bytes((len(payload) + 1, off)), payload)  # joined below
-                else:
-                    n = 128
-                self.srv.stats.frames += n
-                if not out:
-                    break
-                t.write(b"".join(out))
-            backlog = self.dec.pending() > 512
+        t = self.transport
+        if t is None or t.is_closing():
+            return  # never write into a dead connection
+        if self.write_paused:
+            done, more = 0, True
+        elif self.mode == "binary":
+            done, more = self._answer_frames(t)
         else:
-            self._process_json(t)
-            backlog = len(self.lines) > MAX_LINE
-        # Stop reading while answers are not being drained (or input is backed up).
-        if self.write_paused or backlog:
+            done, more = self._answer_lines(t)
+        now = time.monotonic()
+        partial = (self.decoder.pending() if self.mode == "binary" else len(self.lines)) > 0
+        if done:
+            self.completed += done
+            self.progress = now
+        if more or not partial:
+            self.partial_since = None  # complete frames wait for us, not for the client
+        elif done or self.partial_since is None:
+            self.partial_since = now   # a frame started: it must be complete by the deadline
+        if self.transport is None or t.is_closing():
+            return
+        if more and not self.write_paused:
+            self._schedule()  # yield: the others get their turn before the next budget
+        # Read only when everything read so far is answered and the answers are draining.
+        if more or self.write_paused:
             if not self.read_paused:
                 t.pause_reading()
                 self.read_paused = True
@@ -189,17 +225,44 @@ class _TcpConnection(asyncio.Protocol):
             t.resume_reading()
             self.read_paused = False
 
-    def _process_json(self, t):
-        while not self.write_paused and self.t is not None:
+    def _answer_frames(self, t) -> tuple[int, bool]:
+        handle, nxt = self.server.responder.handle, self.decoder.next
+        out: list[bytes] = []
+        done = refused = 0
+        for done in range(self.config.frame_budget):
+            frame = nxt()
+            if frame is None:
+                break
+            answers = handle(*frame)
+            if answers[0][0] == ERROR:
+                refused += 1
+            for off, payload in answers:
+                out += (bytes((len(payload) + 1, off)), payload)  # joined below: one write
+        else:
+            done = self.config.frame_budget
+        stats = self.server.stats
+        stats.frames += done
+        if refused:
+            stats.refused_frames += refused
+            self.server.client_log.note(self.peer, "refused frames", refused)
+        if out:
+            t.write(b"".join(out))
+        return done, self.decoder.ready()
+
+    def _answer_lines(self, t) -> tuple[int, bool]:
+        done = refused = 0
+        responder = self.server.responder
+        while done < self.config.line_budget and not self.write_paused and not t.is_closing():
             nl = self.lines.find(b"\n")
             if nl < 0:
                 if len(self.lines) > MAX_LINE:  # refuse the line, skip to its end
                     if not self.skipping:
                         t.write(b'{"ok":false,"error":"bad_length","message":"line longer than '
                                 + str(MAX_LINE).encode() + b' bytes"}\n')
+                        refused += 1
                     self.skipping = True
                     self.lines.clear()
-                return
+                break
             line = bytes(self.lines[:nl])
             del self.lines[:nl + 1]
             if self.skipping:
@@ -207,36 +270,27 @@ class _TcpConnection(asyncio.Protocol):
                 continue
             if not line.strip():
                 continue
-            self.srv.stats.json_lines += 1
+            done += 1
             if len(line) > MAX_LINE:
-                t.write(b'{"ok":false,"error":"bad_length","message":"line too long"}\n')
-                continue
-            t.write(handle_json_line(line, self.srv.responder))
+                answer = b'{"ok":false,"error":"bad_length","message":"line too long"}\n'
+            else:
+                answer = handle_json_line(line, responder)
+            if _JSON_REFUSED in answer:
+                refused += 1
+            t.write(answer)
+        self.server.stats.json_lines += done
+        if refused:
+            self.server.client_log.note(self.peer, "refused JSON lines", refused)
+        return done, b"\n" in self.lines
 
 
-class _Udp(asyncio.DatagramProtocol):
-    def __init__(self, server: "SocketServer"):
-        self.srv = server
-        self.t = None
-
-    def connection_made(self, transport):
-        self.t = transport
-
-    def datagram_received(self, data: bytes, addr):
-        st = self.srv.stats
-        st.datagrams += 1
-        if self.t.get_write_buffer_size() > self.srv.config.write_buffer:
-            st.udp_dropped += 1  # the kernel is not taking answers: shed load
-            return
-        if data[:1] == b"{" and self.srv.config.json_lines and len(data) <= MAX_LINE:
-            self.t.sendto(handle_json_line(data, self.srv.responder), addr)
-            return
-        offset = data[0] if data else None
-        for off, payload in self.srv.responder.handle(offset, data[1:]):
-            self.t.sendto(bytes((off,)) + payload, addr)
-
-    def error_received(self, exc):
-        _LOG.debug("UDP error: %s", exc)
+def _reset(sock: socket.socket) -> None:
+    """Close with an RST (SO_LINGER 0): a refused client learns at once, and no TIME_WAIT."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    except OSError:
+        pass
+    sock.close()
 
 
 class SocketServer:
@@ -248,40 +302,170 @@ class SocketServer:
         self.config = config or ServerConfig()
         self.log = logger or _LOG
         self.responder = responder or Responder(source, on_announce=on_announce, logger=self.log)
+        self.client_log = ClientLog(self.log, interval=self.config.log_interval)
         self.stats = ServerStats()
         self.loop: asyncio.AbstractEventLoop | None = None
-        self._tcp: asyncio.base_events.Server | None = None
-        self._udp = None
+        self._listener: socket.socket | None = None
+        self._attaching: set[asyncio.Task] = set()
+        self._udp: UdpEndpoint | None = None
         self._conns: set[_TcpConnection] = set()
+        self._by_peer: dict[str, set[_TcpConnection]] = {}
+        self._sweeper: asyncio.TimerHandle | None = None
         self.tcp_address: tuple[str, int] | None = None
         self.udp_address: tuple[str, int] | None = None
 
+    # --- accepting ----------------------------------------------------------------------------
+    # The server accepts by itself rather than through loop.create_server, which accepts up
+    # to its whole backlog per wake-up and builds a transport before the protocol may refuse
+    # it: under a connection flood that is hundreds of transports in one loop iteration.
+    # Here at most accept_budget connections are taken per iteration, and a refused one is
+    # reset on the bare socket, before any transport exists.
+    def _listen(self, host: str, port: int) -> socket.socket:
+        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                                                          flags=socket.AI_PASSIVE)[0]
+        sock = socket.socket(family, kind, proto)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind(addr)
+            sock.listen(self.config.listen_backlog)
+            sock.setblocking(False)
+        except OSError:
+            sock.close()
+            raise
+        return sock
+
+    def _accept_ready(self) -> None:
+        for _ in range(self.config.accept_budget):
+            try:
+                sock, addr = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # out of file descriptors, ...: try again next iteration
+                self.client_log.note("(server)", f"accept() failures ({exc.strerror or exc})")
+                return
+            conn = _TcpConnection(self, str(addr[0]))
+            if not self._admit(conn):
+                _reset(sock)
+                continue
+            try:
+                sock.setblocking(False)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                if self.config.kernel_send_buffer:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.config.kernel_send_buffer)
+            except OSError:
+                pass
+            task = self.loop.create_task(self._attach(conn, sock))
+            self._attaching.add(task)   # a strong reference until it is done
+            task.add_done_callback(self._attaching.discard)
+
+    async def _attach(self, conn: _TcpConnection, sock: socket.socket) -> None:
+        try:
+            await self.loop.connect_accepted_socket(lambda: conn, sock)
+        except OSError:
+            conn.close()
+            sock.close()
+
+    # --- slots ------------------------------------------------------------------------------
+    def _admit(self, conn: _TcpConnection) -> bool:
+        """Take a slot for ``conn``, evicting a stale connection if a limit is reached."""
+        cfg, st = self.config, self.stats
+        mine = self._by_peer.get(conn.peer, set())
+        scope, why = None, None
+        if len(mine) >= cfg.max_per_peer:
+            scope, why = mine, "per-peer limit"
+        elif len(self._conns) >= cfg.max_connections:
+            scope, why = self._conns, "connection limit"
+        if scope is not None:
+            victim = self._stalest(scope)
+            if victim is None:
+                st.rejected += 1
+                self.client_log.note(conn.peer, f"connections refused ({why})")
+                return False
+            victim.close("evicted", f"stale connections evicted ({why})")
+        st.connections += 1
+        st.accepted += 1
+        self._conns.add(conn)
+        self._by_peer.setdefault(conn.peer, set()).add(conn)
+        return True
+
+    def _stalest(self, conns) -> _TcpConnection | None:
+        """The connection to evict: the oldest that never completed a frame within
+        ``evict_grace``, else the one longest not reading its answers (for ``evict_grace``),
+        else the one idle longest if idle for ``evict_idle``; or None."""
+        now, cfg = time.monotonic(), self.config
+        fresh = [c for c in conns if c.completed == 0 and now - c.opened >= cfg.evict_grace]
+        if fresh:
+            return min(fresh, key=lambda c: c.opened)
+        stalled = [c for c in conns if c.stall_since is not None and now - c.stall_since >= cfg.evict_grace]
+        if stalled:   # not reading its answers: it will be dropped at write_timeout anyway
+            return min(stalled, key=lambda c: c.stall_since)
+        idle = [c for c in conns if now - c.progress >= cfg.evict_idle]
+        return min(idle, key=lambda c: c.progress) if idle else None
+
+    def _release(self, conn: _TcpConnection) -> None:
+        if conn in self._conns:
+            self._conns.discard(conn)
+            self.stats.connections -= 1
+            mine = self._by_peer.get(conn.peer)
+            if mine is not None:
+                mine.discard(conn)
+                if not mine:
+                    del self._by_peer[conn.peer]
+
+    def _sweep(self) -> None:
+        """Housekeeping, a few times a second: the deadlines of every connection, and the
+        client log's periodic lines. One timer for all connections, not one each."""
+        now, cfg = time.monotonic(), self.config
+        for c in list(self._conns):
+            if c.write_paused and c.stall_since is not None and now - c.stall_since >= cfg.write_timeout:
+                c.close("slow_dropped", "connections dropped (not reading their answers)")
+            elif c.partial_since is not None and now - c.partial_since >= cfg.frame_timeout:
+                c.close("deadline_closed",
+                        f"connections dropped (a frame not complete within {cfg.frame_timeout:g} s)")
+            elif not c.write_paused and now - c.progress >= cfg.idle_timeout:
+                c.close("idle_closed")
+        self.client_log.flush()
+        self._sweeper = self.loop.call_later(self._sweep_every(), self._sweep)
+
+    def _sweep_every(self) -> float:
+        cfg = self.config
+        return max(0.01, min(0.25, cfg.frame_timeout / 4, cfg.idle_timeout / 4, cfg.write_timeout / 4))
+
+    # --- start and stop ---------------------------------------------------------------------
     async def start(self) -> "SocketServer":
         self.loop = asyncio.get_running_loop()
         cfg = self.config
         if cfg.tcp_port is not None:
-            self._tcp = await self.loop.create_server(lambda: _TcpConnection(self), cfg.host,
-                                                      cfg.tcp_port, backlog=512)
-            self.tcp_address = self._tcp.sockets[0].getsockname()[:2]
+            self._listener = self._listen(cfg.host, cfg.tcp_port)
+            self.tcp_address = self._listener.getsockname()[:2]
+            self.loop.add_reader(self._listener, self._accept_ready)
             self.log.info("TCP server on %s:%d", *self.tcp_address)
         if cfg.udp_port is not None:
-            self._udp, _ = await self.loop.create_datagram_endpoint(
-                lambda: _Udp(self), local_addr=(cfg.host, cfg.udp_port))
-            self.udp_address = self._udp.get_extra_info("sockname")[:2]
+            self._udp = UdpEndpoint(self, cfg.host, cfg.udp_port)
+            self.udp_address = self._udp.address
             self.log.info("UDP server on %s:%d", *self.udp_address)
+        self._sweeper = self.loop.call_later(self._sweep_every(), self._sweep)
         return self
 
     async def stop(self) -> None:
-        if self._tcp is not None:
-            self._tcp.close()
-            for c in list(self._conns):
-                if c.t is not None:
-                    c.t.abort()
-            await self._tcp.wait_closed()
-            self._tcp = None
+        if self._sweeper is not None:
+            self._sweeper.cancel()
+            self._sweeper = None
+        if self._listener is not None:
+            self.loop.remove_reader(self._listener)
+            self._listener.close()
+            self._listener = None
+        for c in list(self._conns):
+            c.close()
+        for task in list(self._attaching):
+            task.cancel()
+        if self._attaching:
+            await asyncio.gather(*self._attaching, return_exceptions=True)
         if self._udp is not None:
             self._udp.close()
             self._udp = None
+        await asyncio.sleep(0)  # let the aborted transports run their connection_lost
+        self.client_log.flush(force=True)
 
 
 class ServerThread:
@@ -306,6 +490,12 @@ class ServerThread:
         self._started.set()
         self._loop.run_forever()
         self._loop.run_until_complete(self.server.stop())
+        # nothing may be left pending when the loop closes ("Task was destroyed ...")
+        pending = [t for t in asyncio.all_tasks(self._loop) if not t.done()]
+        for t in pending:
+            t.cancel()
+        if pending:
+            self._loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
         self._loop.close()
 
     def start(self, timeout: float = 5.0) -> "ServerThread":

@@ -6,9 +6,11 @@ thousands of lines and hide everything else. :class:`ClientLog` keeps, per peer 
 address), a count per kind of event: the first event of a quiet peer is logged at once (an
 operator sees trouble start), every later one is only counted, and :meth:`flush` — called by
 the server's housekeeping timer — writes one line per peer per ``interval`` with the counts
-("client 10.0.0.7: in the last 10 s: 3 814 refused frames, 20 connections refused (per-peer
-limit)"). At most ``max_peers`` peers are tracked; the rest share one entry ("other peers"),
-so spoofed UDP source addresses cannot grow memory either. No I/O besides the logger; the
+("client 10.0.0.7: in the last 10 s: 3814 refused frames, 20 connections refused (per-peer
+limit)"). Many peers at once (a distributed attack) cannot multiply the lines either: the
+busiest few get a line each and the rest share one, so an interval has at most
+``max_lines`` lines. At most ``max_peers`` peers are tracked; the rest share one entry
+("other peers"), so spoofed UDP source addresses cannot grow memory. No I/O besides the logger; the
 clock is injectable for tests.
 """
 
@@ -25,50 +27,68 @@ _OTHERS = "other peers"
 
 
 class ClientLog:
-    """Counts client errors per peer and logs them at most once per peer per ``interval``.
+    """Counts client errors per peer; writes at most ``max_lines`` lines per ``interval``.
 
     Args:
         logger: where the lines go (INFO level).
-        interval: seconds a peer's counts are gathered before they are written.
+        interval: seconds over which counts are gathered before they are written.
         max_peers: peers tracked individually; further ones are counted under "other peers".
+        max_lines: lines per interval at most: the first events of up to ``max_lines // 2``
+            quiet peers at once, then at the interval's end one line per peer for the
+            busiest peers and one line for all the others together.
         clock: monotonic seconds (``time.monotonic`` unless a test needs another).
     """
 
     def __init__(self, logger: logging.Logger, *, interval: float = 10.0, max_peers: int = 256,
-                 clock: Callable[[], float] = time.monotonic):
+                 max_lines: int = 8, clock: Callable[[], float] = time.monotonic):
         self.log, self.interval, self.max_peers, self.clock = logger, interval, max_peers, clock
-        # peer -> (start of its current interval, counts by event kind)
-        self._peers: dict[str, tuple[float, Counter]] = {}
+        self.max_lines = max(2, max_lines)
+        self._counts: dict[str, Counter] = {}   # peer -> counts by event kind, this interval
+        self._start = clock()
+        self._immediate = 0                       # first-event lines written this interval
         self.lines = 0   # lines written so far (the load test reports lines per MiB)
 
     def note(self, peer: str, what: str, n: int = 1) -> None:
         """Record ``n`` events of kind ``what`` (a plural noun phrase) from ``peer``."""
-        entry = self._peers.get(peer)
-        if entry is None:
-            if len(self._peers) >= self.max_peers:
+        counts = self._counts.get(peer)
+        if counts is None:
+            if len(self._counts) >= self.max_peers:
                 peer = _OTHERS
-                entry = self._peers.get(peer)
-            if entry is None:
-                # a quiet peer's first trouble is shown at once; the rest waits for flush()
-                self._peers[peer] = (self.clock(), Counter())
-                self._write(peer, f"{n} {what}")
-                return
-        entry[1][what] += n
+                counts = self._counts.get(peer)
+            if counts is None:
+                counts = self._counts[peer] = Counter()
+                if self._immediate < self.max_lines // 2:
+                    # a quiet peer's first trouble is shown at once; the rest waits for flush()
+                    self._immediate += 1
+                    self._write(peer, f"{n} {what}")
+                    return
+        counts[what] += n
 
     def flush(self, *, force: bool = False) -> None:
-        """Write one line for every peer whose interval is over (all of them if ``force``);
-        forget peers that stayed quiet for a whole interval."""
+        """At the end of an interval (or now, if ``force``): one line per peer with counts for
+        the busiest ``max_lines - 1`` peers, one line for the rest; then start afresh."""
         now = self.clock()
-        for peer, (start, counts) in list(self._peers.items()):
-            if not force and now - start < self.interval:
-                continue
-            if counts:
-                parts = ", ".join(f"{n} {what}" for what, n in counts.most_common())
-                self._write(peer, f"in the last {now - start:.0f} s: {parts}")
-                self._peers[peer] = (now, Counter())
-            else:
-                del self._peers[peer]
+        if not force and now - self._start < self.interval:
+            return
+        busy = sorted(((sum(c.values()), p, c) for p, c in self._counts.items() if c),
+                      key=lambda x: (-x[0], x[1]))
+        span = f"in the last {now - self._start:.0f} s"
+        for _, peer, counts in busy[:self.max_lines - 1]:
+            self._write(peer, f"{span}: {_parts(counts)}")
+        rest = busy[self.max_lines - 1:]
+        if rest:
+            total: Counter = Counter()
+            for _, _, counts in rest:
+                total.update(counts)
+            self.lines += 1
+            self.log.info("%d more clients %s: %s", len(rest), span, _parts(total))
+        self._counts.clear()
+        self._start, self._immediate = now, 0
 
     def _write(self, peer: str, text: str) -> None:
         self.lines += 1
         self.log.info("client %s: %s", peer, text)
+
+
+def _parts(counts: Counter) -> str:
+    return ", ".join(f"{n} {what}" for what, n in counts.most_common())

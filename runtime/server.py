@@ -28,9 +28,10 @@ flood the log (PROTOCOL.md promises the first).
   byte, and a connection with no complete frame for ``idle_timeout`` seconds is closed —
   dripping a byte at a time resets neither clock. When a limit is reached, a new connection
   evicts the stalest one in that scope rather than being turned away: first one that has not
-  completed a frame ``evict_grace`` seconds after it was accepted, else one that has not read
-  its answers for ``evict_grace`` seconds, else one idle for ``evict_idle`` seconds; only if
-  there is none is the newcomer refused.
+  completed a frame ``evict_grace`` seconds after it was accepted (the oldest such: a real
+  client sends its question at once, so it is never the oldest for long), else one that has
+  not read its answers for ``evict_stalled`` seconds, else one idle for ``evict_idle``
+  seconds; only if there is none is the newcomer refused.
 * **Logs.** Client misbehaviour (refused frames, dropped and refused connections) goes to
   a :class:`ClientLog`: one line per peer per ``log_interval`` with counts. Nothing is ever
   written into a closing transport, so asyncio's "socket.send() raised exception." cannot
@@ -74,7 +75,8 @@ class ServerConfig:
     max_per_peer: int = 64
     idle_timeout: float = 60.0
     frame_timeout: float = 2.0
-    evict_grace: float = 0.5
+    evict_grace: float = 0.01
+    evict_stalled: float = 1.0
     evict_idle: float = 10.0
     write_buffer: int = 64 * 1024
     write_timeout: float = 5.0
@@ -390,13 +392,13 @@ class SocketServer:
 
     def _stalest(self, conns) -> _TcpConnection | None:
         """The connection to evict: the oldest that never completed a frame within
-        ``evict_grace``, else the one longest not reading its answers (for ``evict_grace``),
+        ``evict_grace``, else the one longest not reading its answers (for ``evict_stalled``),
         else the one idle longest if idle for ``evict_idle``; or None."""
         now, cfg = time.monotonic(), self.config
         fresh = [c for c in conns if c.completed == 0 and now - c.opened >= cfg.evict_grace]
         if fresh:
             return min(fresh, key=lambda c: c.opened)
-        stalled = [c for c in conns if c.stall_since is not None and now - c.stall_since >= cfg.evict_grace]
+        stalled = [c for c in conns if c.stall_since is not None and now - c.stall_since >= cfg.evict_stalled]
         if stalled:   # not reading its answers: it will be dropped at write_timeout anyway
             return min(stalled, key=lambda c: c.stall_since)
         idle = [c for c in conns if now - c.progress >= cfg.evict_idle]

@@ -344,9 +344,9 @@ def report(title: str, res: dict) -> None:
     print(f"\n== {title}")
     for p in res["probes"]:
         print("   " + p.summary())
-    per = len(res["lines"]) / mib if mib else 0.0
+    per = f"{len(res['lines']) / mib:.2f} per MiB" if mib >= 1 else f"{res['bytes']} bytes"
     print(f"   attacker sent {mib:8.2f} MiB; server log lines {len(res['lines'])} "
-          f"({per:.2f} per MiB); shutdown on SIGINT {res['shutdown'] * 1e3:.0f} ms, exit {res['rc']}")
+          f"({per}); shutdown on SIGINT {res['shutdown'] * 1e3:.0f} ms, exit {res['rc']}")
     bad = [x for x in res["lines"] if "Task was destroyed" in x or "Traceback" in x]
     if bad:
         print("   !! " + "\n   !! ".join(bad[:5]))

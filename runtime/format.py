@@ -143,6 +143,31 @@ def _unpack(data: bytes, *, str_len: int, bin_len: int, array_len: int, map_len:
     return obj
 
 
+def _check_header(box: Any) -> None:
+    """The container's ``format`` and ``version``. A key of the wrong *type* is damage (a
+    writer never stores one), not a table of another kind or version, and is reported so."""
+    if not isinstance(box, dict):
+        raise NotATableError(f"not a graspaff table (format field {type(box).__name__!r}, "
+                             f"expected {FORMAT_NAME!r})")
+    name = box.get("format")
+    if name is not None and not isinstance(name, str):
+        raise CorruptTableError(f"container field 'format' is {type(name).__name__} {name!r:.40}, "
+                                f"not a string (the file is damaged)")
+    if name != FORMAT_NAME:
+        raise NotATableError(f"not a graspaff table (format field {name!r}, expected {FORMAT_NAME!r})")
+    version = box.get("version")
+    if version is None:
+        raise MissingBlockError("the container has no 'version' field (the file is damaged)")
+    if type(version) is not int:
+        raise CorruptTableError(f"container field 'version' is {type(version).__name__} "
+                                f"{version!r:.40}, not an integer (the file is damaged)")
+    if version != FORMAT_VERSION:
+        hint = ("rebuild it with 'graspaff build'" if version < FORMAT_VERSION else
+                "it was written by a newer graspaff: upgrade this runtime, or rebuild the table")
+        raise TableVersionError(f"table format version {version}; this runtime reads version "
+                                f"{FORMAT_VERSION} only ({hint})")
+
+
 def decode_table(data: bytes, limits: Limits = DEFAULT_LIMITS) -> TableContents:
     """Decode and validate table bytes; raise the :class:`~graspaff.runtime.errors.TableError`
     subclass that says what is wrong. Nothing is returned unless all of it is valid."""
@@ -156,13 +181,8 @@ def decode_table(data: bytes, limits: Limits = DEFAULT_LIMITS) -> TableContents:
                               f"{limits.max_file_bytes}")
     box = _unpack(data, str_len=64, bin_len=limits.max_file_bytes, array_len=16, map_len=16,
                   what="table")
-    if not isinstance(box, dict) or box.get("format") != FORMAT_NAME:
-        got = box.get("format") if isinstance(box, dict) else type(box).__name__
-        raise NotATableError(f"not a graspaff table (format field {got!r}, expected {FORMAT_NAME!r})")
-    version = box.get("version")
-    if type(version) is not int or version != FORMAT_VERSION:
-        raise TableVersionError(f"table format version {version!r}; this runtime reads version "
-                                f"{FORMAT_VERSION} only (rebuild it with 'graspaff build')")
+    _check_header(box)
+    version = box["version"]
     digest, body = box.get("sha256"), box.get("payload")
     for key, val in (("sha256", digest), ("payload", body)):
         if val is None:

@@ -16,6 +16,7 @@ protocol's error codes in lower case. Pure: no I/O (the socket server moves the 
 from __future__ import annotations
 
 import json
+import math
 
 from graspaff.runtime.client import Answer
 from graspaff.runtime.protocol import (
@@ -134,12 +135,26 @@ def _flags(bits: int) -> dict:
             "tie": bool(bits & Status.TIE), "default_network": bool(bits & Status.DEFAULT_NETWORK)}
 
 
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not JSON (RFC 8259 has no NaN or Infinity)")
+
+
+def _finite_float(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):  # 1e400 parses as inf
+        raise ValueError(f"number {text[:40]} is out of the range of a double")
+    return x
+
+
 def handle_json_line(line: bytes, responder) -> bytes:
-    """Answer one JSON request line with one JSON answer line (never raises)."""
+    """Answer one JSON request line with one JSON answer line (never raises).
+
+    Strict JSON both ways: ``NaN``, ``Infinity`` and numbers beyond a double are refused
+    (``bad_json``), so an answer line never contains them either."""
     table, layout, _ = responder.current()
     ident = None
     try:
-        obj = json.loads(line)
+        obj = json.loads(line, parse_constant=_no_constant, parse_float=_finite_float)
         if isinstance(obj, dict):
             ident = obj.get("id")
             if not (ident is None or isinstance(ident, (str, int, float, bool))):
@@ -152,4 +167,8 @@ def handle_json_line(line: bytes, responder) -> bytes:
         out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
     if ident is not None:
         out = {"id": ident, **out}
-    return (json.dumps(out, separators=(",", ":")) + "\n").encode()
+    try:
+        text = json.dumps(out, separators=(",", ":"), allow_nan=False)
+    except ValueError:  # cannot happen for parsed input; never emit invalid JSON if it does
+        text = '{"ok":false,"error":"internal","message":"answer not representable as JSON"}'
+    return (text + "\n").encode()

@@ -84,12 +84,28 @@ def test_not_a_table():
 
 def test_wrong_version(payload):
     body = msgpack.packb(payload, use_bin_type=True)
-    refused(container(body, version=2), E.TableVersionError, "version 2")
-    refused(container(body, version="1"), E.TableVersionError)
-    refused(container(body, version=True), E.TableVersionError)
-    refused(container(body, version=1.0), E.TableVersionError)
+    newer, older = fmt.FORMAT_VERSION + 1, fmt.FORMAT_VERSION - 1
+    err = refused(container(body, version=newer), E.TableVersionError, f"version {newer};")
+    assert "newer graspaff" in str(err) and "damaged" not in str(err)
+    assert "rebuild it" in str(refused(container(body, version=older), E.TableVersionError))
     # The version is read before the checksum: a future file is not called "damaged".
-    refused(container(body, version=2, digest=b"\x00" * 32), E.TableVersionError)
+    refused(container(body, version=newer, digest=b"\x00" * 32), E.TableVersionError)
+
+
+def test_a_damaged_version_or_format_key_is_damage_not_a_mismatch(payload):
+    body = msgpack.packb(payload, use_bin_type=True)
+    for bad, shown in (("1", "str '1'"), (True, "bool True"), (1.0, "float 1.0"), (b"\x01", "bytes"),
+                       ([1], "list [1]")):
+        err = refused(container(body, version=bad), E.CorruptTableError, "'version' is " + shown)
+        assert "damaged" in str(err) and "rebuild" not in str(err)
+    box = msgpack.unpackb(container(body), raw=False)
+    del box["version"]
+    refused(msgpack.packb(box, use_bin_type=True), E.MissingBlockError, "no 'version' field")
+    for bad, shown in ((7, "int 7"), (b"graspaff-table", "bytes"), ([fmt.FORMAT_NAME], "list")):
+        err = refused(container(body, fmt_name=bad), E.CorruptTableError, "'format' is " + shown)
+        assert "damaged" in str(err)
+    # a string naming another format is another kind of file, not damage
+    refused(container(body, fmt_name="graspaff-tablf"), E.NotATableError, "'graspaff-tablf'")
 
 
 def test_wrong_checksum(good, payload):

@@ -135,7 +135,7 @@ def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
                   f"      {describe_answer(pda, layout)}")
             info = ask(P.InfoRequest(seq=0))
             row("", "table info", describe_answer(info, layout),
-                info.responses[0].checksum_hex == table.checksum.hex()[:4])
+                info.identity is not None and info.identity.table_hex == table.checksum.hex()[:4])
 
         def best_then_stability(label, ask):
             print(f"[4] over {label}: the best action by PDA, then P(stability) under it")

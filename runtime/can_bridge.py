@@ -35,7 +35,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from graspaff.runtime.client import Answer, Correlator
+from graspaff.runtime.client import Answer, Correlator, SchemaCheck
 from graspaff.runtime.dbc import check_base_id
 from graspaff.runtime.protocol import DEFAULT_BASE_ID, RESPONSE_OFFSET, Layout, ProtocolError, Request
 from graspaff.runtime.responder import Responder
@@ -286,16 +286,23 @@ class CanBridge:
             self._thread.join(timeout)
 
 
-class CanClient:
-    """Reference CAN client on an existing bus: send a request, collect its answer frames."""
+class CanClient(SchemaCheck):
+    """Reference CAN client on an existing bus: send a request, collect its answer frames.
+    Checks the schema once before its first question (``check_schema=False`` skips it)."""
 
-    def __init__(self, bus, layout: Layout, *, base_id: int = DEFAULT_BASE_ID, timeout: float = 1.0):
+    def __init__(self, bus, layout: Layout, *, base_id: int = DEFAULT_BASE_ID, timeout: float = 1.0,
+                 check_schema: bool = True):
         self.bus, self.layout, self.timeout = bus, layout, timeout
         self.base_id = check_base_id(base_id)
         self.corr = Correlator(layout)
+        self.check_schema = check_schema
 
     def ask(self, req: Request) -> Answer:
         """Send ``req`` and wait (at most ``timeout``) for every frame of its answer."""
+        self._ensure_checked()
+        return self._ask_one(req)
+
+    def _ask_one(self, req: Request) -> Answer:
         import can
         req, off, payload = self.corr.prepare(req)
         self.bus.send(can.Message(arbitration_id=self.base_id + off, data=payload, is_extended_id=False))

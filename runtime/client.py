@@ -4,7 +4,8 @@
 what is outstanding, and turns response frames into :class:`Answer` objects once complete
 (one frame, or every frame of a PDA answer, or an ERROR). :class:`TcpClient` and
 :class:`UdpClient` only move bytes between a socket and a correlator; the CAN client lives in
-``can_bridge.py`` (python-can is imported there only).
+``can_bridge.py`` (python-can is imported there only). Every client checks, before its first
+question, that the server's table is for the schema it encodes with (:class:`SchemaCheck`).
 """
 
 from __future__ import annotations
@@ -15,12 +16,14 @@ import time
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
+from graspaff.runtime.identity import check_schema
 from graspaff.runtime.protocol import (
-    PROB_MAX, ErrorResponse, Layout, PdaFrame, PdaRequest, ProtocolError, Request, Response,
-    StreamDecoder, decode_response, encode_request, stream_frame)
+    INFO_FRAMES, PROB_MAX, ErrorResponse, InfoIdentity, InfoRequest, InfoResponse, Layout,
+    PdaFrame, PdaRequest, ProtocolError, Request, Response, StreamDecoder, decode_response,
+    encode_request, stream_frame)
 
-__all__ = ["Answer", "Correlator", "TcpClient", "UdpClient", "describe_answer", "frames_expected",
-           "parse_hostport"]
+__all__ = ["Answer", "Correlator", "SchemaCheck", "TcpClient", "UdpClient", "describe_answer",
+           "frames_expected", "parse_hostport"]
 
 
 @dataclass(frozen=True)
@@ -48,10 +51,22 @@ class Answer:
     def pda(self) -> tuple[float, ...]:
         return tuple(v / PROB_MAX for v in self.pda_values)
 
+    @property
+    def info(self) -> InfoResponse | None:
+        """Frame 0 of an INFO answer (format version, networks, build time)."""
+        return next((r for r in self.responses if isinstance(r, InfoResponse)), None)
+
+    @property
+    def identity(self) -> InfoIdentity | None:
+        """Frame 1 of an INFO answer (flags, schema and table digest prefixes)."""
+        return next((r for r in self.responses if isinstance(r, InfoIdentity)), None)
+
 
 def frames_expected(req: Request, layout: Layout) -> int:
     """How many response frames answer ``req`` when it is not refused."""
-    return layout.pda_frames if isinstance(req, PdaRequest) else 1
+    if isinstance(req, PdaRequest):
+        return layout.pda_frames
+    return INFO_FRAMES if isinstance(req, InfoRequest) else 1
 
 
 class Correlator:
@@ -87,7 +102,8 @@ class Correlator:
             self.stray += 1
             return None
         req, t0, got = entry
-        if isinstance(resp, PdaFrame) and any(g.index == resp.index for g in got):
+        if any(type(g) is type(resp) and getattr(g, "index", 0) == getattr(resp, "index", 0)
+               for g in got):
             self.stray += 1  # duplicate frame
             return None
         got.append(resp)
@@ -115,13 +131,43 @@ def parse_hostport(text: str, default_host: str = "127.0.0.1") -> tuple[str, int
     return (host.strip("[]") or default_host), p
 
 
-class _SocketClient:
-    """What the TCP and UDP clients share: a socket, a :class:`Correlator` for ``layout``,
-    :meth:`close`, and use as a context manager (closes the socket on exit)."""
+class SchemaCheck:
+    """The schema check every client runs once, before its first question (the TCP, UDP
+    and CAN clients mix it in): one INFO, its identity frame compared with ``layout``'s
+    schema digest; :class:`~graspaff.runtime.errors.SchemaMismatch` if they differ. A server
+    with no table yet cannot be checked and is asked again before the next question.
+    ``check_schema=False`` (the CLI's ``--no-check``) skips it."""
 
-    def __init__(self, sock: socket.socket, layout: Layout):
+    layout: Layout
+    check_schema: bool = True
+    known_schemas: dict[str, str] | None = None   # hex digest -> name, for the message
+    _checked: bool = False
+
+    def verify_schema(self) -> InfoIdentity | None:
+        """Ask INFO and check the schema now; the identity frame (None: no table)."""
+        a = self._ask_one(InfoRequest(seq=0))
+        ident = a.identity
+        if ident is not None:
+            self._checked = True
+            check_schema(ident, self.layout, known=self.known_schemas)
+        return ident
+
+    def _ensure_checked(self) -> None:
+        if self.check_schema and not self._checked:
+            self.verify_schema()
+
+    def _ask_one(self, req: Request) -> Answer:  # pragma: no cover - each client has its own
+        raise NotImplementedError
+
+
+class _SocketClient(SchemaCheck):
+    """What the TCP and UDP clients share: a socket, a :class:`Correlator` for ``layout``,
+    the schema check, :meth:`close`, and use as a context manager (closes the socket)."""
+
+    def __init__(self, sock: socket.socket, layout: Layout, check_schema: bool = True):
         self.sock, self.layout = sock, layout
         self.corr = Correlator(layout)
+        self.check_schema = check_schema
 
     def close(self) -> None:
         self.sock.close()
@@ -136,8 +182,10 @@ class _SocketClient:
 class TcpClient(_SocketClient):
     """Blocking TCP client: length-prefixed frames, pipelining with :meth:`ask_many`."""
 
-    def __init__(self, host: str, port: int, layout: Layout, *, timeout: float = 5.0):
-        super().__init__(socket.create_connection((host, port), timeout=timeout), layout)
+    def __init__(self, host: str, port: int, layout: Layout, *, timeout: float = 5.0,
+                 check_schema: bool = True):
+        super().__init__(socket.create_connection((host, port), timeout=timeout), layout,
+                         check_schema)
         self.timeout = timeout
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._dec = StreamDecoder()
@@ -159,8 +207,15 @@ class TcpClient(_SocketClient):
         """Send one request and wait for its answer."""
         return self.ask_many([req], window=1)[0]
 
+    def _ask_one(self, req: Request) -> Answer:
+        return self._pipeline([req], 1)[0]
+
     def ask_many(self, reqs: Iterable[Request], *, window: int = 64) -> list[Answer]:
         """Pipeline ``reqs`` with at most ``window`` outstanding; answers in request order."""
+        self._ensure_checked()
+        return self._pipeline(reqs, window)
+
+    def _pipeline(self, reqs: Iterable[Request], window: int) -> list[Answer]:
         window = max(1, min(window, 255))
         todo = list(reqs)
         answers: dict[int, Answer] = {}
@@ -183,15 +238,20 @@ class TcpClient(_SocketClient):
 class UdpClient(_SocketClient):
     """Blocking UDP client: one frame per datagram (``[offset][payload]``), retries on loss."""
 
-    def __init__(self, host: str, port: int, layout: Layout, *, timeout: float = 1.0, retries: int = 2):
+    def __init__(self, host: str, port: int, layout: Layout, *, timeout: float = 1.0, retries: int = 2,
+                 check_schema: bool = True):
         super().__init__(socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET,
-                                       socket.SOCK_DGRAM), layout)
+                                       socket.SOCK_DGRAM), layout, check_schema)
         self.timeout, self.retries = timeout, retries
         self.addr = (host, port)
         self.sock.settimeout(timeout)
 
     def ask(self, req: Request) -> Answer:
         """Send ``req``; resend up to ``retries`` times if no complete answer arrives in time."""
+        self._ensure_checked()
+        return self._ask_one(req)
+
+    def _ask_one(self, req: Request) -> Answer:
         req, off, payload = self.corr.prepare(req)
         for _attempt in range(self.retries + 1):
             self.sock.sendto(bytes((off,)) + payload, self.addr)
@@ -222,8 +282,7 @@ def _flag_text(bits: int) -> str:
 
 def describe_answer(answer: Answer, layout: Layout) -> str:
     """One readable line for an answer (the CLI client's and the demo's output)."""
-    from graspaff.runtime.protocol import (BestActionResponse, InfoResponse, PeaResponse,
-                                           StabilityResponse)
+    from graspaff.runtime.protocol import BestActionResponse, PeaResponse, StabilityResponse
     first = answer.responses[0]
     if isinstance(first, ErrorResponse):
         where = f" field {first.field} value {first.value}" if first.field != 255 else ""
@@ -240,10 +299,18 @@ def describe_answer(answer: Answer, layout: Layout) -> str:
         return parts + _flag_text(first.flags)
     if isinstance(first, (PeaResponse, BestActionResponse)):
         return f"{layout.action_name(first.action)}  p={first.p:.4f}" + _flag_text(first.status)
-    if isinstance(first, InfoResponse):
+    if isinstance(first, (InfoResponse, InfoIdentity)):
         import datetime as dt
-        when = (dt.datetime.fromtimestamp(first.built_at, dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%SZ")
-                if first.built_at else "at an unrecorded time")
-        return (f"table format {first.format_version}, {first.n_networks} network(s), "
-                f"sha256 {first.checksum_hex}…, built {when}")
+        info, ident = answer.info, answer.identity
+        parts = []
+        if info is not None:
+            when = (dt.datetime.fromtimestamp(info.built_at, dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%SZ")
+                    if info.built_at else "at an unrecorded time")
+            parts.append(f"table format {info.format_version}, {info.n_networks} network(s) "
+                         f"(default {info.default_network}), built {when}")
+        if ident is not None:
+            flags = [n for f, n in ((1, "intervals"), (2, "in-process only")) if ident.flags & f]
+            parts.append(f"schema sha256 {ident.schema_hex}…, table sha256 {ident.table_hex}…"
+                         + (f" ({', '.join(flags)})" if flags else ""))
+        return "; ".join(parts)
     return "acknowledged"

@@ -18,7 +18,8 @@
     │   ├── UnknownVariable            not a variable of the schema (or of that role)
     │   ├── ValueOutOfRange            a code, state, action or weight outside what is allowed
     │   └── UnknownNetwork             no network of that name or index
-    └── ProtocolError                  a frame cannot be decoded; carries its wire error code
+    ├── ProtocolError                  a frame cannot be decoded; carries its wire error code
+    └── SchemaMismatch                 the server's table is for another schema than the client's
 
 Every class carries a short machine ``code`` (the socket/CAN protocol sends it) and a
 message naming the field, the bad value and what is allowed. Table errors name the file
@@ -30,7 +31,7 @@ from __future__ import annotations
 from graspaff.errors import GraspaffError, describe
 
 __all__ = ["ChecksumError", "CorruptTableError", "MissingBlockError", "NotATableError",
-           "ProtocolError", "QueryError", "StrideMismatchError", "TableError", "TableLimitError",
+           "ProtocolError", "QueryError", "SchemaMismatch", "StrideMismatchError", "TableError", "TableLimitError",
            "TableReadError", "TableVersionError", "TruncatedTableError", "UnknownNetwork",
            "UnknownObject", "UnknownVariable", "ValueOutOfRange"]
 
@@ -154,3 +155,15 @@ class ProtocolError(GraspaffError):
         self.field_index, self.value = field_index, value
         super().__init__(message)
 
+
+
+class SchemaMismatch(GraspaffError):
+    """The server answers from a table of another schema than the one the client encodes
+    with: its answers would be read with the wrong variables and states. ``ours`` and
+    ``theirs`` are the two schemas' descriptions (name and/or digest prefix)."""
+
+    code = "schema_mismatch"
+
+    def __init__(self, message: str, *, ours: str = "", theirs: str = ""):
+        self.ours, self.theirs = ours, theirs
+        super().__init__(message)

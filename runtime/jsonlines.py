@@ -9,6 +9,9 @@ The same requests and answers as the binary protocol, by name instead of by code
 a map feature -> state name (a missing or null feature is unknown); action variables are
 top-level keys (or an ``"action"`` map), state names or null (unknown). ``network`` is an
 index or a network name, null or absent for the default. ``id`` (any JSON scalar) is echoed.
+``schema`` (optional, any request): the schema the client speaks, by name or by a prefix of
+its sha256 (8+ hex digits); a request for another schema than the table's is refused
+(``schema_mismatch``) — the JSON form of the schema check (PROTOCOL.md).
 Refusals are ``{"ok": false, "error": "<code name>", "message": "..."}`` with the binary
 protocol's error codes in lower case. Pure: no I/O (the socket server moves the lines).
 """
@@ -19,9 +22,10 @@ import json
 import math
 
 from graspaff.runtime.client import Answer
+from graspaff.runtime.identity import describe_schema, table_schema_sha256
 from graspaff.runtime.protocol import (
     PROB_MAX, Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorCode,
-    ErrorResponse, InfoRequest, InfoResponse, Layout, PdaFrame, PdaRequest, PeaRequest,
+    ErrorResponse, InfoFlag, InfoIdentity, InfoRequest, InfoResponse, Layout, PdaFrame, PdaRequest, PeaRequest,
     PeaResponse, ProtocolError, Request, StabilityRequest, StabilityResponse, Status)
 
 __all__ = ["MAX_LINE", "answer_to_json", "handle_json_line", "request_from_json"]
@@ -121,18 +125,42 @@ def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
     elif isinstance(first, (PeaResponse, BestActionResponse)):
         out.update(action=layout.action_name(first.action), index=first.action,
                    p=first.probability / PROB_MAX, raw=first.probability)
-    elif isinstance(first, InfoResponse):
-        out.update(format_version=first.format_version, n_networks=first.n_networks,
-                   checksum=first.checksum_hex, built_at=first.built_at)
+    elif isinstance(first, (InfoResponse, InfoIdentity)):
+        info, ident = answer.info, answer.identity
+        if info is not None:
+            out.update(format_version=info.format_version, n_networks=info.n_networks,
+                       default_network=info.default_network, built_at=info.built_at)
+        if ident is not None:
+            out.update(checksum=ident.table_hex, schema_digest=ident.schema_hex,
+                       intervals=bool(ident.flags & InfoFlag.INTERVALS),
+                       in_process_only=bool(ident.flags & InfoFlag.IN_PROCESS_ONLY))
         if table is not None:
             out.update(networks=list(table.networks), sha256=bytes(table.checksum).hex(),
-                       default_network=table.default_network, schema=layout.schema_name)
+                       schema=layout.schema_name, schema_sha256=table_schema_sha256(table, layout))
     return out
 
 
 def _flags(bits: int) -> dict:
     return {"novel": bool(bits & Status.NOVEL), "marginal": bool(bits & Status.MARGINAL),
             "tie": bool(bits & Status.TIE), "default_network": bool(bits & Status.DEFAULT_NETWORK)}
+
+
+def _schema_mismatch(obj, table, layout: Layout) -> str | None:
+    """The refusal if the request names a ``schema`` (a name, or a hex digest prefix of at
+    least 8 characters) that is not the served table's; None if it matches or is absent."""
+    if not isinstance(obj, dict) or "schema" not in obj or table is None:
+        return None
+    want = obj["schema"]
+    if not isinstance(want, str) or not want:
+        raise _refuse("'schema' must be the schema's name or a prefix of its sha256 (8+ hex digits)")
+    digest = table_schema_sha256(table, layout)
+    w = want.strip().lower()
+    is_digest = len(w) >= 8 and all(c in "0123456789abcdef" for c in w)
+    if want == layout.schema_name or (is_digest and digest.startswith(w)):
+        return None
+    asked = describe_schema(None, w) if is_digest else repr(want)
+    return (f"schema mismatch: this server's table is for schema "
+            f"{describe_schema(layout.schema_name, digest)}, the request is for {asked}")
 
 
 def _no_constant(name: str):
@@ -159,12 +187,18 @@ def handle_json_line(line: bytes, responder) -> bytes:
             ident = obj.get("id")
             if not (ident is None or isinstance(ident, (str, int, float, bool))):
                 ident = None
-        req = request_from_json(obj, layout, tuple(table.networks) if table is not None else ())
+        # the schema first: a request for another schema fails in confusing ways otherwise
+        mismatch = _schema_mismatch(obj, table, layout)
+        req = None if mismatch else request_from_json(
+            obj, layout, tuple(table.networks) if table is not None else ())
     except (ProtocolError, ValueError, TypeError, RecursionError) as exc:  # bad JSON too
         code = exc.code.name.lower() if isinstance(exc, ProtocolError) else "bad_json"
         out = {"ok": False, "error": code, "message": str(exc)[:300]}
     else:
-        out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
+        if req is None:
+            out = {"ok": False, "error": "schema_mismatch", "message": mismatch}
+        else:
+            out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
     if ident is not None:
         out = {"id": ident, **out}
     try:

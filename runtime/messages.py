@@ -9,11 +9,12 @@ features). Codes are 0-based; ``None`` is "unknown" and travels as the nibble 0x
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from graspaff.runtime.wire import NONE_U8, PROB_MAX, ErrorCode, Status
 
 __all__ = ["Announce", "AnnounceAck", "BestActionRequest", "BestActionResponse", "ErrorResponse",
-           "InfoRequest", "InfoResponse", "Message", "ObjectQuery", "PdaFrame", "PdaRequest",
+           "InfoIdentity", "InfoRequest", "InfoResponse", "Message", "ObjectQuery", "PdaFrame", "PdaRequest",
            "PeaRequest", "PeaResponse", "Request", "Response", "StabilityRequest",
            "StabilityResponse"]
 
@@ -220,26 +221,57 @@ class BestActionResponse(_ActionAnswer):
 
 @dataclass(frozen=True, kw_only=True)
 class InfoResponse(Message):
-    """Table format version and network count (each saturating at 15), the table's sha256
-    prefix and the build time in unix seconds. ``checksum`` is little-endian like every field:
-    ``sha256[0] | sha256[1] << 8``, so the frame's bytes 2-3 are the digest's first two bytes
-    (:attr:`checksum_hex` is them as hex, comparable with the digest's hex prefix)."""
+    """Frame 0 of an INFO answer: the table's format version (saturating at 15), its number
+    of networks (saturating at 255), the default network's index and the build time in unix
+    seconds. Frame 1 is :class:`InfoIdentity`."""
 
+    index: ClassVar[int] = 0
     format_version: int = 0
     n_networks: int = 0
-    checksum: int = 0
+    default_network: int = 0
     built_at: int = 0
 
     def __post_init__(self):
         super().__post_init__()
         _uint("format_version", self.format_version, 4)
-        _uint("n_networks", self.n_networks, 4)
-        _uint("checksum", self.checksum, 16)
+        _uint("n_networks", self.n_networks, 8)
+        _uint("default_network", self.default_network, 8)
         _uint("built_at", self.built_at, 32)
+
+
+@dataclass(frozen=True, kw_only=True)
+class InfoIdentity(Message):
+    """Frame 1 of an INFO answer: which table, for which schema. ``flags`` are
+    :class:`~graspaff.runtime.wire.InfoFlag` bits; ``schema_digest`` is the first 4 bytes of
+    the schema's SHA-256 and ``table_digest`` the first 2 of the table payload's, both in
+    digest order (so ``schema_hex`` compares with the hex digest's first 8 characters)."""
+
+    index: ClassVar[int] = 1
+    flags: int = 0
+    schema_digest: bytes = bytes(4)
+    table_digest: bytes = bytes(2)
+
+    def __post_init__(self):
+        super().__post_init__()
+        _uint("flags", self.flags, 4)
+        for name, n in (("schema_digest", 4), ("table_digest", 2)):
+            v = getattr(self, name)
+            if not isinstance(v, (bytes, bytearray)) or len(v) != n:
+                raise ValueError(f"{name} must be {n} bytes, got {v!r}")
+            object.__setattr__(self, name, bytes(v))
+
+    @property
+    def schema_hex(self) -> str:
+        return self.schema_digest.hex()
+
+    @property
+    def table_hex(self) -> str:
+        return self.table_digest.hex()
 
     @property
     def checksum_hex(self) -> str:
-        return self.checksum.to_bytes(2, "little").hex()
+        """The table digest prefix as hex (the name the one-frame INFO used)."""
+        return self.table_digest.hex()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -266,4 +298,4 @@ class ErrorResponse(Message):
 
 
 Response = (StabilityResponse | PdaFrame | PeaResponse | BestActionResponse | InfoResponse
-            | AnnounceAck | ErrorResponse)
+            | InfoIdentity | AnnounceAck | ErrorResponse)

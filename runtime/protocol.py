@@ -15,23 +15,23 @@ length prefix that carries the same frames over TCP.
 from __future__ import annotations
 
 from graspaff.runtime.messages import (
-    Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorResponse, InfoRequest,
-    InfoResponse, Message, ObjectQuery, PdaFrame, PdaRequest, PeaRequest, PeaResponse, Request,
+    Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorResponse, InfoIdentity,
+    InfoRequest, InfoResponse, Message, ObjectQuery, PdaFrame, PdaRequest, PeaRequest, PeaResponse, Request,
     Response, StabilityRequest, StabilityResponse)
 from graspaff.runtime.wire import (
-    ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, INFO, NONE_U8, PDA, PEA, PROB_MAX,
-    RESPONSE_OFFSET, STABILITY, UNKNOWN, ErrorCode, Field, Layout, MessageSpec, ProtocolError,
-    Status, message_specs, pack, unpack)
+    ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, INFO, INFO_FRAMES, INTERVAL, NONE_U8, PDA,
+    PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY, UNKNOWN, ErrorCode, Field, InfoFlag, Layout,
+    MessageSpec, ProtocolError, Status, message_specs, pack, signal_values, unpack)
 
 __all__ = [
     "ANNOUNCE", "Announce", "AnnounceAck", "BEST", "BestActionRequest", "BestActionResponse",
     "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "ErrorResponse", "FRAME_LEN", "Field", "INFO",
-    "InfoRequest", "InfoResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec",
+    "INFO_FRAMES", "INTERVAL", "InfoFlag", "InfoIdentity", "InfoRequest", "InfoResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec",
     "NONE_U8", "ObjectQuery", "PDA", "PEA", "PROB_MAX", "PdaFrame", "PdaRequest", "PeaRequest",
     "PeaResponse", "ProtocolError", "REQUEST_TYPES", "RESPONSE_OFFSET", "RESPONSE_TYPES",
     "Request", "Response", "STABILITY", "StabilityRequest", "StabilityResponse", "Status",
     "StreamDecoder", "UNKNOWN", "decode_request", "decode_response", "encode_request",
-    "encode_response", "message_specs", "offset_of", "request_seq", "stream_frame",
+    "encode_response", "message_specs", "offset_of", "request_seq", "signal_values", "stream_frame",
 ]
 
 # offset -> message class, both directions (the inverse is looked up by type)
@@ -43,6 +43,7 @@ RESPONSE_TYPES: dict[int, type] = {
     INFO + RESPONSE_OFFSET: InfoResponse, ANNOUNCE + RESPONSE_OFFSET: AnnounceAck,
     ERROR: ErrorResponse}
 _OFFSET_OF = {cls: off for off, cls in (REQUEST_TYPES | RESPONSE_TYPES).items()}
+_OFFSET_OF[InfoIdentity] = INFO + RESPONSE_OFFSET  # frame 1 of the INFO answer
 
 
 def offset_of(message: Message) -> int:
@@ -190,8 +191,12 @@ def encode_response(resp: Response, layout: Layout) -> tuple[int, bytes]:
         v.update(status=resp.status, action=resp.action, probability=resp.probability)
         v.update(zip(layout.action_names, layout.action_codes(resp.action)))
     elif isinstance(resp, InfoResponse):
-        v.update(format_version=resp.format_version, n_networks=resp.n_networks,
-                 checksum=resp.checksum, built_at=resp.built_at)
+        v.update(format_version=resp.format_version, frame_index=0, n_networks=resp.n_networks,
+                 default_network=resp.default_network, built_at=resp.built_at)
+    elif isinstance(resp, InfoIdentity):
+        v.update(info_flags=resp.flags, frame_index=1,
+                 schema_digest=int.from_bytes(resp.schema_digest, "little"),
+                 table_digest=int.from_bytes(resp.table_digest, "little"))
     elif isinstance(resp, AnnounceAck):
         v["status"] = resp.status
     elif isinstance(resp, ErrorResponse):
@@ -224,9 +229,16 @@ def decode_response(offset: int, data: bytes, layout: Layout) -> Response:
             return RESPONSE_TYPES[offset](seq=seq, status=v["status"], action=a,
                                           probability=v["probability"])
         if offset == INFO + RESPONSE_OFFSET:
-            return InfoResponse(seq=seq, format_version=v["format_version"],
-                                n_networks=v["n_networks"], checksum=v["checksum"],
-                                built_at=v["built_at"])
+            index = v["frame_index"]
+            if index == 0:
+                return InfoResponse(seq=seq, format_version=v["format_version"],
+                                    n_networks=v["n_networks"],
+                                    default_network=v["default_network"], built_at=v["built_at"])
+            if index == 1:
+                return InfoIdentity(seq=seq, flags=v["info_flags"],
+                                    schema_digest=v["schema_digest"].to_bytes(4, "little"),
+                                    table_digest=v["table_digest"].to_bytes(2, "little"))
+            raise _bad(spec, "frame_index", index, seq, f"allowed 0..{INFO_FRAMES - 1}")
         if offset == ANNOUNCE + RESPONSE_OFFSET:
             return AnnounceAck(seq=seq, status=v["status"])
         code = v["code"]

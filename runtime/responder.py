@@ -26,9 +26,10 @@ from collections import Counter
 from typing import Callable
 
 from graspaff.runtime.fastpath import AnswerPlan, compile_plan, rescale, tied
+from graspaff.runtime.identity import info_frames
 from graspaff.runtime.protocol import (
     ANNOUNCE, ERROR, NONE_U8, PROB_MAX, Announce, AnnounceAck, BestActionResponse, ErrorCode,
-    ErrorResponse, InfoRequest, InfoResponse, Layout, ObjectQuery, PdaFrame, PdaRequest,
+    ErrorResponse, InfoRequest, Layout, ObjectQuery, PdaFrame, PdaRequest,
     PeaRequest, PeaResponse, ProtocolError, REQUEST_TYPES, Request, Response, StabilityRequest,
     StabilityResponse, Status, decode_request, encode_response, message_specs, offset_of)
 
@@ -254,11 +255,7 @@ class Responder:
             raise ProtocolError(ErrorCode.NO_TABLE, "no table loaded", seq=req.seq,
                                 request=offset_of(req))
         if isinstance(req, InfoRequest):
-            cs = bytes(table.checksum)[:2]
-            return [InfoResponse(seq=req.seq, format_version=min(int(table.format_version), 15),
-                                 n_networks=min(len(table.networks), 15),
-                                 checksum=cs[0] | cs[1] << 8,
-                                 built_at=min(max(int(table.built_at), 0), 0xFFFFFFFF))]
+            return info_frames(req.seq, table, layout)
         assert isinstance(req, ObjectQuery)
         flags = 0
         if req.network is None:

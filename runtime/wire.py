@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import enum
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping, Sequence
 
@@ -28,8 +28,9 @@ from graspaff.runtime.errors import ProtocolError  # re-exported: its home is er
 
 __all__ = [
     "ANNOUNCE", "BEST", "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "FRAME_LEN", "Field", "INFO",
-    "Layout", "MessageSpec", "NONE_U8", "PDA", "PEA", "PROB_MAX", "ProtocolError",
-    "RESPONSE_OFFSET", "STABILITY", "Status", "UNKNOWN", "message_specs", "pack", "unpack",
+    "INFO_FRAMES", "INTERVAL", "InfoFlag", "Layout", "MessageSpec", "NONE_U8", "PDA", "PEA",
+    "PROB_MAX", "ProtocolError", "RESPONSE_OFFSET", "STABILITY", "Status", "UNKNOWN",
+    "message_specs", "pack", "signal_values", "unpack",
 ]
 
 DEFAULT_BASE_ID = 0x600
@@ -41,6 +42,7 @@ RESPONSE_OFFSET = 0x10   # response offset = request offset + 0x10
 
 # Request offsets (controller -> graspaff); the response to request k is k + 0x10.
 STABILITY, PDA, PEA, BEST, INFO, ANNOUNCE = 0x00, 0x01, 0x02, 0x03, 0x04, 0x05
+INTERVAL = 0x06          # reserved for the INTERVAL message (90 % credible interval; to come)
 ERROR = 0x1F
 
 
@@ -86,6 +88,9 @@ class Layout:
     goal_name: str
     goal_states: tuple[str, ...]
     catalog: tuple[tuple[str, tuple[int, ...]], ...] = ()
+    # hex SHA-256 of the schema (``Schema.sha256()``), "" if unknown; INFO carries its first
+    # 4 bytes so that a client can check it encodes with the server's schema
+    schema_sha256: str = field(default="", compare=False)
 
     def __post_init__(self):
         if len(self.object_names) != len(self.object_states) or not self.object_names:
@@ -125,9 +130,14 @@ class Layout:
             names = schema.names
             states = tuple(v.state_names for v in schema.variables)
             catalog = tuple((o.name, tuple(o.features)) for o in schema.catalog)
+            digest = schema.sha256()
         else:  # graspaff.runtime.table.TableSchema: catalog is a mapping name -> codes
             names, states = schema.names, schema.states
             catalog = tuple((n, tuple(c)) for n, c in schema.catalog.items())
+            try:
+                digest = schema.to_schema().sha256()
+            except Exception:  # a schema map the core cannot rebuild: no digest to offer
+                digest = ""
         return cls(
             schema_name=schema.name,
             object_names=tuple(names[i] for i in schema.object_vars),
@@ -136,7 +146,7 @@ class Layout:
             action_states=tuple(tuple(states[i]) for i in schema.action_vars),
             goal_name=names[schema.goal_index],
             goal_states=tuple(states[schema.goal_index]),
-            catalog=catalog)
+            catalog=catalog, schema_sha256=digest)
 
     @classmethod
     @functools.cache
@@ -209,6 +219,9 @@ class Field:
     choices: tuple[tuple[int, str], ...] = ()
     mux: int | None = None        # multiplexed signal: present when the multiplexer == mux
     comment: str = ""
+    # (name, first bit within the field, bits): a field of flags that the DBC shows as one
+    # signal per flag (the codec packs the field whole)
+    parts: tuple[tuple[str, int, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -246,9 +259,36 @@ def _code_fields(names, states, start: int, what: str) -> list[Field]:
     return out
 
 
+_FLAG_PARTS = (("NOVEL", 0, 1), ("MARGINAL", 1, 1), ("TIE", 2, 1), ("DEFAULT_NETWORK", 3, 1))
+STATUS_PARTS = _FLAG_PARTS + (("generation", 4, 4),)
+INFO_FLAG_PARTS = (("INTERVALS", 0, 1), ("IN_PROCESS_ONLY", 1, 1))
+INFO_FRAMES = 2          # an INFO answer is two frames, multiplexed by frame_index
+
+
+class InfoFlag(enum.IntFlag):
+    """Flags of INFO_RESP frame 1 (byte 1, bits 0-3)."""
+
+    INTERVALS = 0x01         # the table stores credible intervals (the INTERVAL message)
+    IN_PROCESS_ONLY = 0x02   # the table is marked for in-process use only, not the protocol
+
+
 def _status(start: int) -> Field:
     return Field("status", start, 8, comment="bit0 novel, bit1 marginal, bit2 tie, "
-                 "bit3 default network; bits 4-7 table generation")
+                 "bit3 default network; bits 4-7 table generation", parts=STATUS_PARTS)
+
+
+def signal_values(spec: "MessageSpec", values: Mapping[str, int]) -> dict[str, int]:
+    """The DBC's signals from the codec's field values: a field with ``parts`` becomes one
+    value per part (what cantools decodes from the same frame)."""
+    out: dict[str, int] = {}
+    by_name = {f.name: f for f in spec.fields}
+    for name, v in values.items():
+        f = by_name.get(name)
+        if f is not None and f.parts:
+            out.update({p: (v >> lo) & ((1 << bits) - 1) for p, lo, bits in f.parts})
+        else:
+            out[name] = v
+    return out
 
 
 def message_specs(layout: Layout) -> Mapping[int, MessageSpec]:
@@ -276,7 +316,8 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
         (INFO, "INFO_REQ"), (ANNOUNCE, "ANNOUNCE"), (NONE_U8, "none")))
     rb = layout.prob_bits
     rscale = (1 << rb) - 1
-    pda_fields = [seq, Field("flags", 8, 4, comment="bit0 novel, bit1 marginal, bit2 tie, bit3 default network"),
+    pda_fields = [seq, Field("flags", 8, 4, comment="bit0 novel, bit1 marginal, bit2 tie, bit3 default network",
+                             parts=_FLAG_PARTS),
                   Field("frame_index", 12, 4, "mux", comment=f"frame {{0..{layout.pda_frames - 1}}}")]
     for a in range(layout.n_actions):
         frame, slot = divmod(a, layout.pda_per_frame)
@@ -296,7 +337,7 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
         MessageSpec(BEST, "BEST_REQ", "CONTROLLER", (seq, net, obj, *feats),
                     "best action by PDA: one BEST_RESP frame", BEST + RESPONSE_OFFSET),
         MessageSpec(INFO, "INFO_REQ", "CONTROLLER", (seq,),
-                    "table information: one INFO_RESP frame", INFO + RESPONSE_OFFSET),
+                    "table information and identity: two INFO_RESP frames", INFO + RESPONSE_OFFSET),
         MessageSpec(ANNOUNCE, "ANNOUNCE", "CONTROLLER", (seq, obj, *feats, *acts),
                     "the controller is executing this object and action (listeners follow it); "
                     "the bridge acknowledges with ANNOUNCE_ACK", ANNOUNCE + RESPONSE_OFFSET),
@@ -311,11 +352,20 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
         MessageSpec(BEST + RESPONSE_OFFSET, "BEST_RESP", "GRASPAFF", tuple(action_out),
                     "best action by PDA and its PDA probability"),
         MessageSpec(INFO + RESPONSE_OFFSET, "INFO_RESP", "GRASPAFF", (
-            seq, Field("format_version", 8, 4, comment="table format version (15 = 15 or more)"),
-            Field("n_networks", 12, 4, comment="networks in the table (15 = 15 or more)"),
-            Field("checksum", 16, 16, comment="sha256[0] + 256*sha256[1]: bytes 2-3 are the digest prefix"),
-            Field("built_at", 32, 32, comment="build time, unix seconds UTC")),
-            "table format version, checksum prefix, number of networks, build time"),
+            seq,
+            Field("format_version", 8, 4, mux=0, comment="table format version (15 = 15 or more)"),
+            Field("info_flags", 8, 4, mux=1, parts=INFO_FLAG_PARTS,
+                  comment="bit0 the table stores intervals, bit1 in-process only"),
+            Field("frame_index", 12, 4, "mux", comment="frame 0: the table; frame 1: its identity"),
+            Field("n_networks", 16, 8, mux=0, comment="networks in the table (255 = 255 or more)"),
+            Field("default_network", 24, 8, mux=0, comment="index of the default network"),
+            Field("built_at", 32, 32, mux=0, comment="build time, unix seconds UTC"),
+            Field("schema_digest", 16, 32, mux=1,
+                  comment="first 4 bytes of the schema's sha256, in digest order (bytes 2-5)"),
+            Field("table_digest", 48, 16, mux=1,
+                  comment="first 2 bytes of the table payload's sha256, in digest order (bytes 6-7)")),
+            "INFO answer, frame 0: format version, networks, default network, build time; "
+            "frame 1: flags, schema digest prefix, table digest prefix"),
         MessageSpec(ANNOUNCE + RESPONSE_OFFSET, "ANNOUNCE_ACK", "GRASPAFF", (seq, _status(8)),
                     "acknowledges an ANNOUNCE"),
         MessageSpec(ERROR, "ERROR", "GRASPAFF", (

@@ -16,6 +16,7 @@ from graspaff.runtime.announce import AnnounceListener  # noqa: E402
 from graspaff.runtime.can_bridge import (  # noqa: E402
     BridgeCore, BridgeThread, BusFailed, CanBridge, CanClient, serve_bus)
 from graspaff.runtime.protocol import ErrorCode, Layout  # noqa: E402
+from graspaff.schema import default_schema  # noqa: E402
 from graspaff.runtime.responder import Responder  # noqa: E402
 
 from proto_support import (  # noqa: E402
@@ -69,9 +70,12 @@ def test_answers_equal_the_runtime_in_process(bridge, table):
         best = bridge.client.ask(P.BestActionRequest(seq=0, features=feats)).responses[0]
         act, p = table.best_action(name)
         assert best.action == act and abs(best.p - p) <= 0.5 / 65535
-    info = bridge.client.ask(P.InfoRequest(seq=0)).responses[0]
-    assert (info.format_version, info.n_networks, info.built_at) == (1, 2, 1_750_000_000)
-    assert info.checksum_hex == table.checksum.hex()[:4]
+    answer = bridge.client.ask(P.InfoRequest(seq=0))
+    info, ident = answer.responses
+    assert (info.format_version, info.n_networks, info.default_network, info.built_at) == (
+        1, 2, 1, 1_750_000_000)
+    assert ident.table_hex == table.checksum.hex()[:4]
+    assert ident.schema_hex == default_schema().sha256()[:8] and ident.flags == 0
 
 
 def test_unknown_features_marginalise(bridge, table):
@@ -319,6 +323,7 @@ class BrokenTable:
 
 def test_runtime_failures_are_internal_errors_and_the_bridge_keeps_serving(table, monkeypatch, caplog):
     r = Running(BrokenTable(table))
+    r.client.check_schema = False  # its INFO would be cached: the one below must be encoded
     try:
         a = r.client.ask(P.StabilityRequest(seq=0, object_id=1, action=(0, 0)))
         assert a.error.code is ErrorCode.INTERNAL

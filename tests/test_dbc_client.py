@@ -18,7 +18,7 @@ can = pytest.importorskip("can")
 from graspaff.runtime import protocol as P  # noqa: E402
 from graspaff.runtime.can_bridge import BridgeThread  # noqa: E402
 from graspaff.runtime.dbc import render_dbc, shipped_dbc_path  # noqa: E402
-from graspaff.runtime.protocol import Layout, message_specs, unpack  # noqa: E402
+from graspaff.runtime.protocol import Layout, Status, message_specs, signal_values, unpack  # noqa: E402
 
 from proto_support import synthetic_table, unique_channel  # noqa: E402
 from test_protocol import requests, responses  # noqa: E402
@@ -44,7 +44,10 @@ def test_dbc_lists_every_message_once(db):
     for m in db.messages:
         spec = specs[m.frame_id - 0x600]
         assert m.name == spec.name and m.length == 8
-        assert sorted(s.name for s in m.signals) == sorted(f.name for f in spec.fields)
+        names = []
+        for f in spec.fields:   # a field of flags is one signal per flag
+            names += [p[0] for p in f.parts] if f.parts else [f.name]
+        assert sorted(s.name for s in m.signals) == sorted(names)
 
 
 @settings(max_examples=400, deadline=None)
@@ -55,9 +58,41 @@ def test_cantools_decodes_responses_like_the_codec(resp):
     got = db.decode_message(0x600 + off, data, decode_choices=False, scaling=False)
     spec = message_specs(L)[off]
     want = unpack(spec, data)
-    if isinstance(resp, P.PdaFrame):  # multiplexed: only the frame's own signals are present
+    if any(f.kind == "mux" for f in spec.fields):  # only the frame's own signals are present
         want = {f.name: want[f.name] for f in spec.fields if f.mux in (None, resp.index)}
-    assert got == want
+    assert got == signal_values(spec, want)
+
+
+@pytest.mark.parametrize("name", ["STABILITY_RESP", "PEA_RESP", "BEST_RESP", "ANNOUNCE_ACK", "PDA_RESP"])
+def test_cantools_decodes_the_status_flags_as_separate_signals(db, name):
+    msg = db.get_message_by_name(name)
+    for status in range(256 if name != "PDA_RESP" else 16):
+        data = bytearray(8)
+        data[1] = status
+        got = msg.decode(bytes(data), decode_choices=False)
+        # the reference: the flag enum's bits, independently of the DBC renderer
+        for flag in Status:
+            assert got[flag.name] == bool(status & flag), (name, status, flag)
+        if name != "PDA_RESP":
+            assert got["generation"] == status >> 4
+
+
+def test_cantools_decodes_both_info_frames(db):
+    ident = P.InfoIdentity(seq=7, flags=0b01, schema_digest=bytes.fromhex("407a7688"),
+                           table_digest=bytes.fromhex("abcd"))
+    info = P.InfoResponse(seq=7, format_version=1, n_networks=5, default_network=3, built_at=1765584000)
+    d0 = db.decode_message(0x614, P.encode_response(info, L)[1], decode_choices=False)
+    d1 = db.decode_message(0x614, P.encode_response(ident, L)[1], decode_choices=False)
+    assert d0 == {"seq": 7, "frame_index": 0, "format_version": 1, "n_networks": 5,
+                  "default_network": 3, "built_at": 1765584000}
+    assert d1 == {"seq": 7, "frame_index": 1, "INTERVALS": 1, "IN_PROCESS_ONLY": 0,
+                  "schema_digest": 0x88767A40, "table_digest": 0xCDAB}
+
+
+def test_dbc_comment_names_the_schema_and_its_digest(db):
+    text = shipped_dbc_path().read_text()
+    assert f"schema grasp sha256 {L.schema_sha256}," in text
+    assert "0x88767A40" in text and L.schema_sha256.startswith("407a7688")
 
 
 @settings(max_examples=400, deadline=None)
@@ -142,7 +177,7 @@ def test_dbc_client_gets_the_runtime_answers_for_every_object_and_action(db, mak
         cl = DbcClient(db, client_bus)
         states = {s.name: s.choices for s in db.get_message_by_name("STABILITY_REQ").signals}
         goal = [s.name for s in sorted(db.get_message_by_name("STABILITY_RESP").signals,
-                                       key=lambda s: s.start)][2:]
+                                       key=lambda s: s.start) if s.name.startswith("P_")]
         # action index -> name from the value table of PEA_RESP.action; PDA signals are P_<name>
         act_choices = db.get_message_by_name("PEA_RESP").get_signal_by_name("action").choices
         pda_names = ["P_" + str(act_choices[k]) for k in sorted(act_choices)]
@@ -158,6 +193,8 @@ def test_dbc_client_gets_the_runtime_answers_for_every_object_and_action(db, mak
                 ans = cl.stability(obj, action)
                 want = table.stability(obj, {a: v for a, v in action.items()})
                 assert all(abs(ans[g] - p) <= HALF_UNIT for g, p in zip(goal, want.probs)), (obj, action)
+                # the flags are signals of their own: no masking in a DBC-only client
+                assert (ans["NOVEL"], ans["MARGINAL"], ans["DEFAULT_NETWORK"]) == (want.novel, 0, 1)
             feats = {f: str(states[f][c]) for f, c in zip(cl.features, codes)}
             ans = cl.stability_by_features(feats, actions[-1])
             want = table.stability(obj, {a: v for a, v in actions[-1].items()})
@@ -206,11 +243,13 @@ mug = [2]
     db = cantools.database.load_string(render_dbc(lay, 0x100), database_format="dbc")
     assert {m.frame_id for m in db.messages} == {0x100 + o for o in message_specs(lay)}
     resp = db.get_message_by_name("STABILITY_RESP")
-    assert [s.length for s in sorted(resp.signals, key=lambda s: s.start)][2:] == [8] * 5  # u8 beyond 3 states
+    assert [s.length for s in sorted(resp.signals, key=lambda s: s.start)][6:] == [8] * 5  # u8 beyond 3 states
     pda = db.get_message_by_name("PDA_RESP")
     assert pda.is_multiplexed() and len([s for s in pda.signals if s.name.startswith("P_")]) == 6
     off, data = P.encode_response(P.PdaFrame(seq=9, index=1, flags=0, values=(1, 2, 3)), lay)
     assert db.decode_message(0x100 + off, data, scaling=False) == {
-        "seq": 9, "flags": 0, "frame_index": 1, "P_b_y": 1, "P_c_x": 2, "P_c_y": 3}
+        "seq": 9, "NOVEL": 0, "MARGINAL": 0, "TIE": 0, "DEFAULT_NETWORK": 0, "frame_index": 1,
+        "P_b_y": 1, "P_c_x": 2, "P_c_y": 3}
+    assert f"schema cups sha256 {lay.schema_sha256}," in render_dbc(lay, 0x100)
     with pytest.raises(ValueError):
         render_dbc(lay, 0x7F0)

@@ -69,7 +69,10 @@ def _n_answers(cid, data, flags, table) -> int:
     off = cid - BASE
     if flags or not 0 <= off < 0x10:
         return 0
-    return 1 if _oracle(off, data, table)[0] == "error" or off != P.PDA else 3
+    return 1 if _oracle(off, data, table)[0] == "error" else _FRAMES.get(off, 1)
+
+
+_FRAMES = {P.PDA: 3, P.INFO: P.INFO_FRAMES}   # answers of more than one frame
 
 
 def _check_answer(cid, data, flags, out, table):
@@ -84,7 +87,7 @@ def _check_answer(cid, data, flags, out, table):
         err = P.decode_response(0x1F, out[0][1], L)
         assert (err.seq, int(err.code), err.field, err.value) == (seq, *want[1:]), (hex(cid), data.hex())
         return "error"
-    n = 3 if off == P.PDA else 1
+    n = _FRAMES.get(off, 1)
     assert [c for c, _ in out] == [BASE + 0x10 + off] * n, (hex(cid), data.hex(), out)
     resps = [P.decode_response(c - BASE, d, L) for c, d in out]
     assert all(r.seq == seq for r in resps)
@@ -130,13 +133,13 @@ def test_random_frames_on_the_virtual_bus_then_valid_questions(table):
         n_expected = sum(_n_answers(cid, data, flags, table) for cid, data, flags in expected)
         client_bus.send(can.Message(arbitration_id=BASE + 4, data=bytes([0xEE] + [0] * 7), is_extended_id=False))
         got, deadline = [], time.monotonic() + 30
-        while len(got) < n_expected + 1 and time.monotonic() < deadline:
+        while len(got) < n_expected + 2 and time.monotonic() < deadline:
             m = client_bus.recv(timeout=1.0)
             if m is not None:
                 got.append((m.arbitration_id, bytes(m.data)))
-        assert len(got) == n_expected + 1, "the bridge did not answer everything"
-        assert got[-1][0] == BASE + 0x14 and got[-1][1][0] == 0xEE
-        got = got[:-1]
+        assert len(got) == n_expected + 2, "the bridge did not answer everything"
+        assert [(c, d[0], d[1] >> 4) for c, d in got[-2:]] == [(BASE + 0x14, 0xEE, 0), (BASE + 0x14, 0xEE, 1)]
+        got = got[:-2]
         assert client_bus.recv(timeout=0.1) is None  # and nothing more
         # replay the expectation frame by frame against the received stream
         pos = 0
@@ -145,7 +148,7 @@ def test_random_frames_on_the_virtual_bus_then_valid_questions(table):
             if flags or not 0 <= off < 0x10:
                 continue
             want = _oracle(off, data, table)
-            n = 1 if want[0] == "error" else (3 if off == P.PDA else 1)
+            n = 1 if want[0] == "error" else _FRAMES.get(off, 1)
             _check_answer(cid, data, flags, got[pos:pos + n], table)
             pos += n
         assert pos == len(got)
@@ -178,7 +181,9 @@ def _split_stream(data: bytes):
 
 def test_random_tcp_streams_get_the_documented_answers(table):
     from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
-    srv = ServerThread(SocketServer(table, ServerConfig(tcp_port=0, udp_port=0))).start()
+    # every refusal is answered here: no flood muting (tested in test_server_attacks.py)
+    srv = ServerThread(SocketServer(table, ServerConfig(tcp_port=0, udp_port=0,
+                                                       udp_refusals_per_second=10**9))).start()
     rng = random.Random(99)
     total_frames = 0
     try:
@@ -211,16 +216,16 @@ def test_random_tcp_streams_get_the_documented_answers(table):
                 n_expected = sum(1 if off is None or off >= 0x10 else _n_answers(BASE + off, p, {}, table)
                                  for off, p in frames2)
                 buf, got = b"", []
-                while len(got) < n_expected + 1:
+                while len(got) < n_expected + 2:
                     chunk = sock.recv(65536)
                     assert chunk, "server closed a fuzzed connection"
                     buf += chunk
                     got, rest = _split_stream(buf)
-                assert rest == 0 and len(got) == n_expected + 1
-                assert got[-1][0] == 0x14 and got[-1][1][0] == 0xEE
+                assert rest == 0 and len(got) == n_expected + 2
+                assert [(o, d[0], d[1] >> 4) for o, d in got[-2:]] == [(0x14, 0xEE, 0), (0x14, 0xEE, 1)]
             finally:
                 sock.close()
-            got = got[:-1]
+            got = got[:-2]
             pos = 0
             for off, payload in frames2:
                 total_frames += 1
@@ -230,7 +235,7 @@ def test_random_tcp_streams_get_the_documented_answers(table):
                     pos += 1
                     continue
                 want = _oracle(off, payload, table) if off < 0x10 else ("error", 1, 255, off)
-                n_ans = 1 if want[0] == "error" else (3 if off == P.PDA else 1)
+                n_ans = 1 if want[0] == "error" else _FRAMES.get(off, 1)
                 out = [(BASE + o, d) for o, d in got[pos:pos + n_ans]]
                 _check_answer(BASE + off if off < 0x10 else BASE + 0x0F, payload, {}, out, table) \
                     if off < 0x10 else None

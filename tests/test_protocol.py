@@ -49,9 +49,11 @@ responses = st.one_of(
               st.integers(0, 255), st.integers(0, L.n_actions - 1), _u16),
     st.builds(lambda s, stt, a, p: P.BestActionResponse(seq=s, status=stt, action=a, probability=p),
               _seq, st.integers(0, 255), st.integers(0, L.n_actions - 1), _u16),
-    st.builds(lambda s, v, n, c, b: P.InfoResponse(seq=s, format_version=v, n_networks=n, checksum=c,
-                                                   built_at=b), _seq, st.integers(0, 15),
-              st.integers(0, 15), _u16, st.integers(0, 2**32 - 1)),
+    st.builds(lambda s, v, n, d, b: P.InfoResponse(seq=s, format_version=v, n_networks=n,
+                                                   default_network=d, built_at=b), _seq,
+              st.integers(0, 15), st.integers(0, 255), st.integers(0, 255), st.integers(0, 2**32 - 1)),
+    st.builds(lambda s, f, sd, td: P.InfoIdentity(seq=s, flags=f, schema_digest=sd, table_digest=td),
+              _seq, st.integers(0, 15), st.binary(min_size=4, max_size=4), st.binary(min_size=2, max_size=2)),
     st.builds(lambda s, stt: P.AnnounceAck(seq=s, status=stt), _seq, st.integers(0, 255)),
     st.builds(lambda s, c, r, f, v: P.ErrorResponse(seq=s, code=c, request=r, field=f, value=v), _seq,
               st.sampled_from(list(ErrorCode)), st.integers(0, 255), st.integers(0, 255), st.integers(0, 255)),
@@ -151,6 +153,10 @@ def test_unknown_nibbles_decode_to_none_and_catalog_ids_to_the_object():
     lambda: P.PdaFrame(seq=0, index=0, values=()),
     lambda: P.StabilityResponse(seq=0, probs=(70000, 0, 0)),
     lambda: P.InfoResponse(seq=0, format_version=16),
+    lambda: P.InfoResponse(seq=0, n_networks=256),
+    lambda: P.InfoIdentity(seq=0, schema_digest=b"abc"),
+    lambda: P.InfoIdentity(seq=0, table_digest=b"abc"),
+    lambda: P.InfoIdentity(seq=0, flags=16),
     lambda: P.ErrorResponse(seq=0, code=99),
 ])
 def test_messages_refuse_bad_values_on_construction(make):
@@ -269,15 +275,15 @@ def test_protocol_md_examples_decode():
     for cid, hexbytes in frames:
         off, data = int(cid, 16) - 0x600, bytes.fromhex(hexbytes)
         seen.add(off)
-        if off < 0x10:
-            try:
-                req = P.decode_request(off, data, L)
-            except ProtocolError:
-                continue  # the error examples
+        if off < 0x10:  # every request example is valid (the refused ones are in tables)
+            req = P.decode_request(off, data, L)
             assert P.encode_request(req, L) == (off, data)
         else:
             assert P.encode_response(P.decode_response(off, data, L), L) == (off, data)
     assert {0, 1, 2, 3, 4, 5, 0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x1F} <= seen
+    info = [P.decode_response(int(c, 16) - 0x600, bytes.fromhex(h), L) for c, h in frames if c == "0x614"]
+    assert [type(i) for i in info] == [P.InfoResponse, P.InfoIdentity]
+    assert info[1].schema_hex == L.schema_sha256[:8]   # the example names the bundled schema
 
 
 def test_protocol_modules_export_sorted_complete_all():

@@ -57,8 +57,11 @@ def test_tcp_answers_every_question_like_the_runtime(server, table):
         assert [a.responses[0].probs for a in answers] == want
         pda = c.ask(P.PdaRequest(seq=0, features=L.catalog[4][1], network=0))
         assert pda.pda_values == table.pda_raw(table.object_index(L.catalog[4][0]), 0)
-        info = c.ask(P.InfoRequest(seq=0)).responses[0]
-        assert info.n_networks == 2 and info.checksum_hex == table.checksum.hex()[:4]
+        info = c.ask(P.InfoRequest(seq=0))
+        assert [r.index for r in info.responses] == [0, 1]
+        assert info.info.n_networks == 2 and info.info.default_network == table.default_network
+        assert info.identity.table_hex == table.checksum.hex()[:4]
+        assert info.identity.schema_hex == table.provenance.get("schema_sha256", L.schema_sha256)[:8]
 
 
 def test_tcp_pipelined_answers_come_in_request_order(server):
@@ -223,11 +226,11 @@ def test_reload_and_no_table(tmp_path):
     s = _serve(holder)
     try:
         with TcpClient(*s.server.tcp_address, L) as c:
-            before = c.ask(P.InfoRequest(seq=0)).responses[0]
+            before = c.ask(P.InfoRequest(seq=0)).identity
             assert replace_synthetic_table(holder, seed=5)
-            after = c.ask(P.InfoRequest(seq=0)).responses[0]
-            assert before.checksum != after.checksum
-            assert after.checksum_hex == holder.table.checksum.hex()[:4]
+            after = c.ask(P.InfoRequest(seq=0)).identity
+            assert before.table_digest != after.table_digest
+            assert after.table_hex == holder.table.checksum.hex()[:4]
     finally:
         s.stop()
     s = _serve(None)

@@ -7,7 +7,9 @@ Ask one question and read the answer::
     graspaff client --udp 127.0.0.1:7600 best "shape=short-narrow,height=short,rigidity=?"
 
 or ask it many times and print the rate and latency (``--count N``, ``--pipeline K`` over
-TCP). OBJECT is a catalog name, 1-based codes (``2,1,2,1,3``, ``?`` = unknown) or
+TCP). Before the first question it checks, with one INFO, that the server's table is for the
+schema it encodes with (``--schema``, default the bundled grasp schema) and refuses to ask
+otherwise (exit 2) unless ``--no-check``. OBJECT is a catalog name, 1-based codes (``2,1,2,1,3``, ``?`` = unknown) or
 ``feature=state`` pairs; action variables are state names, 1-based codes or ``?``.
 """
 
@@ -37,6 +39,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--count", type=int, default=1, help="ask N times; print rate and latency")
     p.add_argument("--pipeline", type=int, default=1, help="TCP: requests in flight (1..255)")
     p.add_argument("--json", action="store_true", help="print answers as JSON")
+    p.add_argument("--no-check", action="store_true",
+                   help="skip the check that the server's table is for --schema's schema")
     p.add_argument("query", choices=_QUERIES)
     p.add_argument("object", nargs="?", help="catalog name, codes or feature=state pairs")
     p.add_argument("action", nargs="*", help="one state per action variable (stability, announce)")
@@ -126,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         layout = Layout.from_schema(load_schema(args.schema))
     else:
         layout = Layout.default()
+    check = not args.no_check
     network = None
     if args.network is not None:
         if not args.network.isdigit() or int(args.network) > 254:
@@ -136,9 +141,11 @@ def run(args: argparse.Namespace) -> int:
     bus = None
     try:
         if args.tcp:
-            client = TcpClient(*parse_hostport(args.tcp), layout, timeout=args.timeout)
+            client = TcpClient(*parse_hostport(args.tcp), layout, timeout=args.timeout,
+                               check_schema=check)
         elif args.udp:
-            client = UdpClient(*parse_hostport(args.udp), layout, timeout=args.timeout)
+            client = UdpClient(*parse_hostport(args.udp), layout, timeout=args.timeout,
+                               check_schema=check)
         else:
             import can
             from graspaff.runtime.can_bridge import CanClient
@@ -148,9 +155,12 @@ def run(args: argparse.Namespace) -> int:
                 bus = can.Bus(**kw)
             except (can.CanError, ImportError, TypeError) as exc:
                 raise InputError(f"cannot open the CAN bus {kw or '(python-can config)'}: {exc}") from None
-            client = CanClient(bus, layout, base_id=args.base_id, timeout=args.timeout)
+            client = CanClient(bus, layout, base_id=args.base_id, timeout=args.timeout,
+                               check_schema=check)
     except (OSError, ValueError) as exc:
         raise InputError(f"cannot connect: {exc}") from None
+    # to name the server's schema when the wire gives only its digest
+    client.known_schemas = {Layout.default().schema_sha256: Layout.default().schema_name}
     try:
         t0 = time.perf_counter()
         if args.tcp and args.pipeline > 1:

@@ -41,6 +41,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
     p.add_argument("--reload-interval", type=float, default=1.0,
                    help="seconds between checks of the table file (0: never reload)")
+    p.add_argument("--allow-schema-change", action="store_true",
+                   help="reload a table of another schema too (default: refuse it: clients "
+                        "encode with the schema they checked at start-up)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
 
@@ -68,9 +71,11 @@ def run(args: argparse.Namespace) -> int:
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
     path = args.table or str(default_table_path())
-    holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"))
+    holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"),
+                         accept=None if args.allow_schema_change else _same_schema)
     t = holder.table
-    log.info("serving %s: %s", path, t)
+    log.info("serving %s: %s; schema %s", path, t, schema_of(t))
+    holder.on_swap = lambda new: log.info("reloaded %s: %s; schema %s", path, new, schema_of(new))
     stop = threading.Event()
     previous = _stop_on_sigterm(stop)
     bridge = server = None
@@ -117,6 +122,23 @@ def run(args: argparse.Namespace) -> int:
             import signal
             signal.signal(signal.SIGTERM, previous)
     return rc
+
+
+def schema_of(table) -> str:
+    """``'grasp' (sha256 407a76889c55…)``: what ``serve`` logs for every table it serves."""
+    from graspaff.runtime.identity import table_schema_sha256
+    digest = table_schema_sha256(table)
+    return f"{table.schema.name!r} (sha256 {digest[:12] or 'unknown'}…)"
+
+
+def _same_schema(current, new) -> str | None:
+    """Refuse a reload to a table of another schema: clients checked the schema once."""
+    from graspaff.runtime.identity import table_schema_sha256
+    if table_schema_sha256(current) == table_schema_sha256(new):
+        return None
+    return (f"its schema {schema_of(new)} is not the served schema {schema_of(current)}; "
+            f"clients encode with the schema they checked at start-up (restart the server, or "
+            f"serve with --allow-schema-change)")
 
 
 def _stop_on_sigterm(stop: threading.Event):

@@ -41,6 +41,9 @@ class TableHolder:
         path: the table file to serve and watch.
         logger: where refusals and swaps are logged (default ``graspaff.runtime.reload``).
         on_swap: called with the new table after every successful swap.
+        accept: called with ``(current, new)`` before a swap; a string it returns refuses the
+            new table with that reason, like a bad file (``graspaff serve`` refuses a table
+            of another schema this way unless ``--allow-schema-change``).
         min_interval: seconds between two looks at the file; :meth:`maybe_reload` calls in
             between return False without a ``stat`` (so it can run before every request).
 
@@ -55,12 +58,14 @@ class TableHolder:
     """
 
     def __init__(self, path: str | os.PathLike, *, logger: logging.Logger | None = None,
-                 on_swap: Callable[[Table], None] | None = None, min_interval: float = 0.0):
+                 on_swap: Callable[[Table], None] | None = None, min_interval: float = 0.0,
+                 accept: Callable[[Table, Table], str | None] | None = None):
         self.path = os.fspath(path)
         self.min_interval = float(min_interval)
         self._next_look = 0.0
         self.log = logger or _LOG
         self.on_swap = on_swap
+        self.accept = accept
         self._lock = threading.Lock()
         self.last_error: TableError | None = None
         self._seen = _signature(self.path)
@@ -108,6 +113,13 @@ class TableHolder:
             # look again next time.
             self._seen = sig if after == sig else None
             if new.checksum == self.table.checksum:
+                return False
+            refusal = self.accept(self.table, new) if self.accept is not None else None
+            if refusal:
+                self.last_error = TableError(refusal, source=self.path)
+                self._seen = sig   # refused once; looked at again when the file changes
+                self.log.warning("refused new table %s: %s; still serving sha256 %s",
+                                 self.path, refusal, self.table.checksum.hex()[:12])
                 return False
             old, self.table = self.table, new
             self.generation += 1

@@ -23,11 +23,15 @@ def unique_channel(prefix: str = "gaff") -> str:
     return f"{prefix}-{os.getpid()}-{threading.get_ident()}-{next(_counter)}"
 
 
-def synthetic_table_bytes(seed: int = 0, n_networks: int = 2, built_at: int = 1_750_000_000) -> bytes:
+def synthetic_table_bytes(seed: int = 0, n_networks: int = 2, built_at: int = 1_750_000_000,
+                          schema=None, record_schema_digest: bool = False) -> bytes:
+    """``schema`` defaults to the bundled grasp schema; ``record_schema_digest`` writes
+    ``schema_sha256`` into the provenance as ``graspaff build`` does (otherwise the runtime
+    derives it from the stored schema)."""
     import numpy as np
 
     from graspaff.compiler.tables import NetworkArrays, table_bytes
-    schema = default_schema()
+    schema = schema or default_schema()
     rng = np.random.default_rng(seed)
     ext_o = tuple(schema.cards[i] + 1 for i in schema.object_vars)
     ext_a = tuple(schema.cards[i] + 1 for i in schema.action_vars)
@@ -44,10 +48,11 @@ def synthetic_table_bytes(seed: int = 0, n_networks: int = 2, built_at: int = 1_
         pea.reshape(-1, schema.n_actions())[::13, 2:] = 0.0
         nets.append(NetworkArrays(name=f"net{k}", method="en", stability=stab, support=support,
                                   pda=pda, pea=pea))
-    return table_bytes(schema, nets, default=n_networks - 1,
-                       provenance={"built_at": built_at, "trials_sha256": "0" * 64, "n_trials": 0,
-                                   "compiler_version": "test", "params": {"synthetic_seed": seed},
-                                   "seed": seed})
+    prov = {"built_at": built_at, "trials_sha256": "0" * 64, "n_trials": 0,
+            "compiler_version": "test", "params": {"synthetic_seed": seed}, "seed": seed}
+    if record_schema_digest:
+        prov["schema_sha256"] = schema.sha256()
+    return table_bytes(schema, nets, default=n_networks - 1, provenance=prov)
 
 
 def write_synthetic_table(path: Path, seed: int = 0, **kw) -> Path:

@@ -51,16 +51,13 @@ import time
 from dataclasses import dataclass
 
 from graspaff.runtime.clientlog import ClientLog
+from graspaff.runtime.connection import TcpConnection
 from graspaff.runtime.datagrams import UdpEndpoint
-from graspaff.runtime.jsonlines import MAX_LINE, handle_json_line
-from graspaff.runtime.protocol import ERROR, StreamDecoder
 from graspaff.runtime.responder import Responder
 
 __all__ = ["ServerConfig", "ServerStats", "ServerThread", "SocketServer"]
 
 _LOG = logging.getLogger("graspaff.runtime.server")
-_BRACE = 0x7B
-_JSON_REFUSED = b'"ok":false'
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -110,182 +107,6 @@ class ServerStats:
     udp_dropped: int = 0
 
 
-class _TcpConnection(asyncio.Protocol):
-    def __init__(self, server: "SocketServer", peer: str):
-        self.server = server
-        self.config = server.config
-        self.transport: asyncio.Transport | None = None
-        self.closed = False                   # its slot is released (or it never got one)
-        self.peer = peer
-        self.mode: str | None = None          # "binary" | "json"
-        self.decoder = StreamDecoder()
-        self.lines = bytearray()
-        self.skipping = False                 # discarding an over-long JSON line
-        self.write_paused = False
-        self.read_paused = False
-        self.scheduled = False                # a _run() is queued on the loop
-        now = time.monotonic()
-        self.opened = self.progress = now     # progress: the last complete frame
-        self.completed = 0                    # frames (lines) answered
-        self.partial_since: float | None = None
-        self.stall_since: float | None = None
-
-    # --- lifecycle ---------------------------------------------------------------------
-    def connection_made(self, transport):
-        if self.closed:  # evicted between accept() and now
-            transport.abort()
-            return
-        self.transport = transport
-        if hasattr(transport, "max_size"):
-            # asyncio reads up to 256 KiB per call: a burst would be copied in only to be
-            # answered over hundreds of loop iterations. Smaller reads leave the rest in the
-            # kernel (dropped there if the peer resets) and bound what a connection holds.
-            transport.max_size = self.config.read_size
-        transport.set_write_buffer_limits(high=self.config.write_buffer,
-                                          low=self.config.write_buffer // 4)
-
-    def connection_lost(self, exc):
-        self.transport = None
-        if not self.closed:
-            self.closed = True
-            self.server._release(self)
-
-    def close(self, counter: str | None = None, why: str | None = None) -> None:
-        """Abort the connection now (its slot is free at once), counting why."""
-        if self.closed:
-            return
-        self.closed = True
-        self.server._release(self)
-        if counter:
-            setattr(self.server.stats, counter, getattr(self.server.stats, counter) + 1)
-        if why:
-            self.server.client_log.note(self.peer, why)
-        t, self.transport = self.transport, None
-        if t is not None:
-            t.abort()
-
-    # --- flow control -------------------------------------------------------------------
-    def pause_writing(self):
-        self.write_paused = True
-        self.stall_since = time.monotonic()
-
-    def resume_writing(self):
-        self.write_paused = False
-        self.stall_since = None
-        self._schedule()
-
-    def _schedule(self):
-        if not self.scheduled and self.transport is not None:
-            self.scheduled = True
-            self.server.loop.call_soon(self._run)
-
-    def _run(self):
-        self.scheduled = False
-        self._process()
-
-    # --- input --------------------------------------------------------------------------
-    def data_received(self, data: bytes):
-        if self.transport is None:
-            return
-        if self.mode is None:
-            self.mode = "json" if data[0] == _BRACE and self.config.json_lines else "binary"
-        if self.mode == "binary":
-            self.decoder.push(data)
-        else:
-            self.lines += data
-        self._process()
-
-    def _process(self):
-        t = self.transport
-        if t is None or t.is_closing():
-            return  # never write into a dead connection
-        if self.write_paused:
-            done, more = 0, True
-        elif self.mode == "binary":
-            done, more = self._answer_frames(t)
-        else:
-            done, more = self._answer_lines(t)
-        now = time.monotonic()
-        partial = (self.decoder.pending() if self.mode == "binary" else len(self.lines)) > 0
-        if done:
-            self.completed += done
-            self.progress = now
-        if more or not partial:
-            self.partial_since = None  # complete frames wait for us, not for the client
-        elif done or self.partial_since is None:
-            self.partial_since = now   # a frame started: it must be complete by the deadline
-        if self.transport is None or t.is_closing():
-            return
-        if more and not self.write_paused:
-            self._schedule()  # yield: the others get their turn before the next budget
-        # Read only when everything read so far is answered and the answers are draining.
-        if more or self.write_paused:
-            if not self.read_paused:
-                t.pause_reading()
-                self.read_paused = True
-        elif self.read_paused:
-            t.resume_reading()
-            self.read_paused = False
-
-    def _answer_frames(self, t) -> tuple[int, bool]:
-        handle, nxt = self.server.responder.handle, self.decoder.next
-        out: list[bytes] = []
-        done = refused = 0
-        for done in range(self.config.frame_budget):
-            frame = nxt()
-            if frame is None:
-                break
-            answers = handle(*frame)
-            if answers[0][0] == ERROR:
-                refused += 1
-            for off, payload in answers:
-                out += (bytes((len(payload) + 1, off)), payload)  # joined below: one write
-        else:
-            done = self.config.frame_budget
-        stats = self.server.stats
-        stats.frames += done
-        if refused:
-            stats.refused_frames += refused
-            self.server.client_log.note(self.peer, "refused frames", refused)
-        if out:
-            t.write(b"".join(out))
-        return done, self.decoder.ready()
-
-    def _answer_lines(self, t) -> tuple[int, bool]:
-        done = refused = 0
-        responder = self.server.responder
-        while done < self.config.line_budget and not self.write_paused and not t.is_closing():
-            nl = self.lines.find(b"\n")
-            if nl < 0:
-                if len(self.lines) > MAX_LINE:  # refuse the line, skip to its end
-                    if not self.skipping:
-                        t.write(b'{"ok":false,"error":"bad_length","message":"line longer than '
-                                + str(MAX_LINE).encode() + b' bytes"}\n')
-                        refused += 1
-                    self.skipping = True
-                    self.lines.clear()
-                break
-            line = bytes(self.lines[:nl])
-            del self.lines[:nl + 1]
-            if self.skipping:
-                self.skipping = False
-                continue
-            if not line.strip():
-                continue
-            done += 1
-            if len(line) > MAX_LINE:
-                answer = b'{"ok":false,"error":"bad_length","message":"line too long"}\n'
-            else:
-                answer = handle_json_line(line, responder)
-            if _JSON_REFUSED in answer:
-                refused += 1
-            t.write(answer)
-        self.server.stats.json_lines += done
-        if refused:
-            self.server.client_log.note(self.peer, "refused JSON lines", refused)
-        return done, b"\n" in self.lines
-
-
 def _reset(sock: socket.socket) -> None:
     """Close with an RST (SO_LINGER 0): a refused client learns at once, and no TIME_WAIT."""
     try:
@@ -310,8 +131,8 @@ class SocketServer:
         self._listener: socket.socket | None = None
         self._attaching: set[asyncio.Task] = set()
         self._udp: UdpEndpoint | None = None
-        self._conns: set[_TcpConnection] = set()
-        self._by_peer: dict[str, set[_TcpConnection]] = {}
+        self._conns: set[TcpConnection] = set()
+        self._by_peer: dict[str, set[TcpConnection]] = {}
         self._sweeper: asyncio.TimerHandle | None = None
         self.tcp_address: tuple[str, int] | None = None
         self.udp_address: tuple[str, int] | None = None
@@ -345,7 +166,7 @@ class SocketServer:
             except OSError as exc:  # out of file descriptors, ...: try again next iteration
                 self.client_log.note("(server)", f"accept() failures ({exc.strerror or exc})")
                 return
-            conn = _TcpConnection(self, str(addr[0]))
+            conn = TcpConnection(self, str(addr[0]))
             if not self._admit(conn):
                 _reset(sock)
                 continue
@@ -360,7 +181,7 @@ class SocketServer:
             self._attaching.add(task)   # a strong reference until it is done
             task.add_done_callback(self._attaching.discard)
 
-    async def _attach(self, conn: _TcpConnection, sock: socket.socket) -> None:
+    async def _attach(self, conn: TcpConnection, sock: socket.socket) -> None:
         try:
             await self.loop.connect_accepted_socket(lambda: conn, sock)
         except OSError:
@@ -368,7 +189,7 @@ class SocketServer:
             sock.close()
 
     # --- slots ------------------------------------------------------------------------------
-    def _admit(self, conn: _TcpConnection) -> bool:
+    def _admit(self, conn: TcpConnection) -> bool:
         """Take a slot for ``conn``, evicting a stale connection if a limit is reached."""
         cfg, st = self.config, self.stats
         mine = self._by_peer.get(conn.peer, set())
@@ -390,7 +211,7 @@ class SocketServer:
         self._by_peer.setdefault(conn.peer, set()).add(conn)
         return True
 
-    def _stalest(self, conns) -> _TcpConnection | None:
+    def _stalest(self, conns) -> TcpConnection | None:
         """The connection to evict: the oldest that never completed a frame within
         ``evict_grace``, else the one longest not reading its answers (for ``evict_stalled``),
         else the one idle longest if idle for ``evict_idle``; or None."""
@@ -404,7 +225,7 @@ class SocketServer:
         idle = [c for c in conns if now - c.progress >= cfg.evict_idle]
         return min(idle, key=lambda c: c.progress) if idle else None
 
-    def _release(self, conn: _TcpConnection) -> None:
+    def _release(self, conn: TcpConnection) -> None:
         if conn in self._conns:
             self._conns.discard(conn)
             self.stats.connections -= 1

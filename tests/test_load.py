@@ -106,7 +106,8 @@ def test_200_concurrent_clients(tmp_path):
     path = write_synthetic_table(tmp_path / "t.msgpack", seed=21)
     proc = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--table", str(path),
                              "--tcp", "127.0.0.1:0", "--duration", "120", "--log-level", "WARNING",
-                             "--max-connections", str(CLIENTS + 10)],
+                             "--max-connections", str(CLIENTS + 10),
+                             "--max-per-peer", str(CLIENTS + 10)],   # all from 127.0.0.1
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

@@ -1,0 +1,205 @@
+"""One TCP connection of the socket server: a small state machine driven by the event loop.
+
+A connection whose first byte is ``{`` speaks JSON lines (``jsonlines.py``), any other
+binary frames ``[u8 n][u8 id offset][n - 1 payload bytes]`` (a well-formed request has
+``n`` <= 9, so it never starts with 0x7B). Why it is built this way — the budgets, the back
+pressure, the deadlines' clocks — is in ``server.py``'s docstring; this module keeps, per
+connection, what those need: the unanswered input, whether reading and writing are paused,
+when the current partial frame started, when the last complete frame was answered. It never
+writes into a closing transport. The server owns the slots (``_admit``, ``_release``) and
+the clocks' sweep.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from graspaff.runtime.jsonlines import MAX_LINE, handle_json_line
+from graspaff.runtime.protocol import ERROR, StreamDecoder
+
+__all__ = ["TcpConnection"]
+
+_BRACE = 0x7B
+_JSON_REFUSED = b'"ok":false'
+
+
+class TcpConnection(asyncio.Protocol):
+    """One TCP connection of a :class:`~graspaff.runtime.server.SocketServer`: binary frames
+    or JSON lines, answered a budget at a time (module docstring)."""
+
+    def __init__(self, server: "SocketServer", peer: str):
+        self.server = server
+        self.config = server.config
+        self.transport: asyncio.Transport | None = None
+        self.closed = False                   # its slot is released (or it never got one)
+        self.peer = peer
+        self.mode: str | None = None          # "binary" | "json"
+        self.decoder = StreamDecoder()
+        self.lines = bytearray()
+        self.skipping = False                 # discarding an over-long JSON line
+        self.write_paused = False
+        self.read_paused = False
+        self.scheduled = False                # a _run() is queued on the loop
+        now = time.monotonic()
+        self.opened = self.progress = now     # progress: the last complete frame
+        self.completed = 0                    # frames (lines) answered
+        self.partial_since: float | None = None
+        self.stall_since: float | None = None
+
+    # --- lifecycle ---------------------------------------------------------------------
+    def connection_made(self, transport):
+        if self.closed:  # evicted between accept() and now
+            transport.abort()
+            return
+        self.transport = transport
+        if hasattr(transport, "max_size"):
+            # asyncio reads up to 256 KiB per call: a burst would be copied in only to be
+            # answered over hundreds of loop iterations. Smaller reads leave the rest in the
+            # kernel (dropped there if the peer resets) and bound what a connection holds.
+            transport.max_size = self.config.read_size
+        transport.set_write_buffer_limits(high=self.config.write_buffer,
+                                          low=self.config.write_buffer // 4)
+
+    def connection_lost(self, exc):
+        self.transport = None
+        if not self.closed:
+            self.closed = True
+            self.server._release(self)
+
+    def close(self, counter: str | None = None, why: str | None = None) -> None:
+        """Abort the connection now (its slot is free at once), counting why."""
+        if self.closed:
+            return
+        self.closed = True
+        self.server._release(self)
+        if counter:
+            setattr(self.server.stats, counter, getattr(self.server.stats, counter) + 1)
+        if why:
+            self.server.client_log.note(self.peer, why)
+        t, self.transport = self.transport, None
+        if t is not None:
+            t.abort()
+
+    # --- flow control -------------------------------------------------------------------
+    def pause_writing(self):
+        self.write_paused = True
+        self.stall_since = time.monotonic()
+
+    def resume_writing(self):
+        self.write_paused = False
+        self.stall_since = None
+        self._schedule()
+
+    def _schedule(self):
+        if not self.scheduled and self.transport is not None:
+            self.scheduled = True
+            self.server.loop.call_soon(self._run)
+
+    def _run(self):
+        self.scheduled = False
+        self._process()
+
+    # --- input --------------------------------------------------------------------------
+    def data_received(self, data: bytes):
+        if self.transport is None:
+            return
+        if self.mode is None:
+            self.mode = "json" if data[0] == _BRACE and self.config.json_lines else "binary"
+        if self.mode == "binary":
+            self.decoder.push(data)
+        else:
+            self.lines += data
+        self._process()
+
+    def _process(self):
+        t = self.transport
+        if t is None or t.is_closing():
+            return  # never write into a dead connection
+        if self.write_paused:
+            done, more = 0, True
+        elif self.mode == "binary":
+            done, more = self._answer_frames(t)
+        else:
+            done, more = self._answer_lines(t)
+        now = time.monotonic()
+        # an over-long JSON line being skipped is still a partial frame: its deadline runs
+        partial = (self.decoder.pending() if self.mode == "binary"
+                   else len(self.lines) or self.skipping) > 0
+        if done:
+            self.completed += done
+            self.progress = now
+        if more or not partial:
+            self.partial_since = None  # complete frames wait for us, not for the client
+        elif done or self.partial_since is None:
+            self.partial_since = now   # a frame started: it must be complete by the deadline
+        if self.transport is None or t.is_closing():
+            return
+        if more and not self.write_paused:
+            self._schedule()  # yield: the others get their turn before the next budget
+        # Read only when everything read so far is answered and the answers are draining.
+        if more or self.write_paused:
+            if not self.read_paused:
+                t.pause_reading()
+                self.read_paused = True
+        elif self.read_paused:
+            t.resume_reading()
+            self.read_paused = False
+
+    def _answer_frames(self, t) -> tuple[int, bool]:
+        handle, nxt = self.server.responder.handle, self.decoder.next
+        out: list[bytes] = []
+        done = refused = 0
+        for done in range(self.config.frame_budget):
+            frame = nxt()
+            if frame is None:
+                break
+            answers = handle(*frame)
+            if answers[0][0] == ERROR:
+                refused += 1
+            for off, payload in answers:
+                out += (bytes((len(payload) + 1, off)), payload)  # joined below: one write
+        else:
+            done = self.config.frame_budget
+        stats = self.server.stats
+        stats.frames += done
+        if refused:
+            stats.refused_frames += refused
+            self.server.client_log.note(self.peer, "refused frames", refused)
+        if out:
+            t.write(b"".join(out))
+        return done, self.decoder.ready()
+
+    def _answer_lines(self, t) -> tuple[int, bool]:
+        done = refused = 0
+        responder = self.server.responder
+        while done < self.config.line_budget and not self.write_paused and not t.is_closing():
+            nl = self.lines.find(b"\n")
+            if nl < 0:
+                if len(self.lines) > MAX_LINE:  # refuse the line, skip to its end
+                    if not self.skipping:
+                        t.write(b'{"ok":false,"error":"bad_length","message":"line longer than '
+                                + str(MAX_LINE).encode() + b' bytes"}\n')
+                        refused += 1
+                    self.skipping = True
+                    self.lines.clear()
+                break
+            line = bytes(self.lines[:nl])
+            del self.lines[:nl + 1]
+            if self.skipping:
+                self.skipping = False
+                continue
+            if not line.strip():
+                continue
+            done += 1
+            if len(line) > MAX_LINE:
+                answer = b'{"ok":false,"error":"bad_length","message":"line too long"}\n'
+            else:
+                answer = handle_json_line(line, responder)
+            if _JSON_REFUSED in answer:
+                refused += 1
+            t.write(answer)
+        self.server.stats.json_lines += done
+        if refused:
+            self.server.client_log.note(self.peer, "refused JSON lines", refused)
+        return done, b"\n" in self.lines

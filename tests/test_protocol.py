@@ -183,17 +183,41 @@ def test_encode_request_checks_the_layout():
     assert ei.value.code is ErrorCode.UNKNOWN_OBJECT
 
 
+def _refusal(fn, *args):
+    with pytest.raises(ProtocolError) as ei:
+        fn(*args)
+    e = ei.value
+    return e.code, e.seq, e.request, e.field_index, e.value
+
+
 def test_decode_response_refuses_malformed_frames():
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x11, bytes.fromhex("0130000000000000"), L)  # PDA frame index 3 of 3
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x12, bytes.fromhex("0100080000000000"), L)  # action 8 of 8
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x12, bytes.fromhex("0100030000001000"), L)  # codes disagree with index
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x1F, bytes.fromhex("0063000000000000"), L)  # error code 99
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x00, bytes(8), L)                           # a request id
+    pda, pea = P.message_specs(L)[0x11], P.message_specs(L)[0x12]
+    VOR = ErrorCode.VALUE_OUT_OF_RANGE
+    # PDA frame index 3 of 3: the refusal names the frame_index field and its value
+    assert _refusal(P.decode_response, 0x11, bytes.fromhex("0130000000000000"), L) == (
+        VOR, 1, 0x11, pda.field_index("frame_index"), 3)
+    assert _refusal(P.decode_response, 0x12, bytes.fromhex("0200080000000000"), L) == (
+        VOR, 2, 0x12, pea.field_index("action"), 8)                    # action 8 of 8
+    assert _refusal(P.decode_response, 0x12, bytes.fromhex("0300030000001000"), L)[:3] == (
+        VOR, 3, 0x12)                                                  # codes disagree with index
+    assert _refusal(P.decode_response, 0x1F, bytes.fromhex("0463000000000000"), L)[:2] == (VOR, 4)
+    assert _refusal(P.decode_response, 0x14, bytes.fromhex("0520000000000000"), L) == (
+        VOR, 5, 0x14, P.message_specs(L)[0x14].field_index("frame_index"), 2)   # INFO frame 2
+    # a request id, or an undefined one, is an unknown message; the ERROR frame's request and
+    # value bytes are the offset
+    assert _refusal(P.decode_response, 0x00, bytes(8), L)[:3] == (ErrorCode.UNKNOWN_MESSAGE, 0, 0x00)
+    assert _refusal(P.decode_request, 0x07, bytes([9] + [0] * 7), L) == (
+        ErrorCode.UNKNOWN_MESSAGE, 9, 0x07, 255, 0x07)
+    assert _refusal(P.decode_request, P.INTERVAL, bytes([8] + [0] * 7), L)[:3] == (
+        ErrorCode.UNKNOWN_MESSAGE, 8, 0x06)                            # reserved, not defined yet
+
+
+def test_encode_response_refuses_an_action_beyond_the_schema():
+    last = L.n_actions - 1
+    off, data = P.encode_response(P.PeaResponse(seq=0, action=last, probability=1), L)
+    assert P.decode_response(off, data, L).action == last
+    with pytest.raises(ValueError, match=f"action {L.n_actions} beyond the {L.n_actions} actions"):
+        P.encode_response(P.PeaResponse(seq=0, action=L.n_actions, probability=1), L)
 
 
 # --- the layout ------------------------------------------------------------------------------------
@@ -299,3 +323,19 @@ def test_protocol_modules_export_sorted_complete_all():
     assert set(messages.__all__) - {"Message", "ObjectQuery", "Request", "Response"} <= set(P.__all__)
     assert set(wire.__all__) - {"pack", "unpack"} <= set(P.__all__) | {"FRAME_LEN"}
     assert issubclass(ProtocolError, __import__("graspaff.errors").errors.GraspaffError)
+
+
+def test_layout_allows_255_catalog_objects_and_no_more():
+    import dataclasses
+    obj = L.catalog[0][1]
+    ok = dataclasses.replace(L, catalog=tuple((f"o{k}", obj) for k in range(255)))
+    assert P.decode_request(*P.encode_request(P.PdaRequest(seq=0, object_id=254), ok), ok).object_id == 254
+    with pytest.raises(ValueError, match="at most 255 catalog objects"):
+        dataclasses.replace(L, catalog=tuple((f"o{k}", obj) for k in range(256)))
+
+
+def test_layout_carries_the_schema_digest_without_changing_equality():
+    import dataclasses
+    from graspaff.schema import default_schema
+    assert L.schema_sha256 == default_schema().sha256()
+    assert dataclasses.replace(L, schema_sha256="") == L   # the codec's layout is the same

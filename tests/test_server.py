@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import threading
 import time
@@ -177,14 +178,20 @@ def test_max_connections_rejects_the_extra_one(table):
         s.stop()
 
 
-def test_idle_connections_are_closed(table):
+def test_idle_connections_are_closed_and_active_ones_kept(table):
     s = _serve(table, idle_timeout=0.3)
     try:
-        sock = socket.create_connection(s.server.tcp_address, timeout=5)
-        t0 = time.monotonic()
-        assert sock.recv(16) == b""            # closed by the server
-        assert 0.25 <= time.monotonic() - t0 < 4
-        sock.close()
+        idle = socket.create_connection(s.server.tcp_address, timeout=5)
+        with TcpClient(*s.server.tcp_address, L, check_schema=False) as active:
+            end = time.monotonic() + 10
+            while s.server.stats.idle_closed == 0 and time.monotonic() < end:
+                assert active.ask(P.InfoRequest(seq=0)).error is None  # a frame every ~50 ms
+                time.sleep(0.05)
+            assert idle.recv(16) == b""        # closed by the server ...
+            assert s.server.stats.idle_closed == 1
+            time.sleep(0.2)
+            assert active.ask(P.InfoRequest(seq=0)).error is None   # ... the active one is not
+        idle.close()
         assert s.server.stats.idle_closed == 1
     finally:
         s.stop()
@@ -253,7 +260,10 @@ def test_cli_client_against_the_server(server, table, capsys):
     assert doc["raw"] == list(table.pda_raw(table.object_index([1, 0, 1, 0, None]), table.default_network))
     assert main(["client", "--tcp", f"{host}:{port}", "--count", "300", "--pipeline", "16", "best",
                  "shape=short-narrow,height=short"]) == 0
-    assert "answers/s" in capsys.readouterr().out
+    first, rate = capsys.readouterr().out.splitlines()
+    best = table.best_action({"shape": "short-narrow", "height": "short"})[0]
+    assert first.startswith(f"best shape=short-narrow,height=short: {table.action_label(best)}  p=")
+    assert re.fullmatch(r"300 answers in [0-9.]+ s: [0-9,]+ answers/s; latency p50 \d+ us, p99 \d+ us", rate)
     uh, up = server.server.udp_address
     assert main(["client", "--udp", f"{uh}:{up}", "--by-id", "--network", "0", "pea", "cube"]) == 0
     assert table.action_label(table.pea("cube", network=0)[0]) in capsys.readouterr().out

@@ -1,24 +1,26 @@
 """The socket server under hostile clients, on loopback: what a well-behaved client sees.
 
-``graspaff serve`` runs in its own process (TCP + UDP), the attackers in another, and the
-well-behaved probes here; each attack runs for a bounded time:
+``graspaff serve`` runs in its own process (TCP + UDP), the attacker in another (from
+127.0.0.2, another peer than the probes), and the well-behaved probes in this one; each
+attack runs for a bounded time (``--seconds``):
 
+0. **baseline**: the same probes with no attack, for scale.
 1. **burst + reset**: 20 connections each send 256 KiB of pipelined requests and reset
-   (SO_LINGER 0), over and over. At the end the server is stopped with SIGINT *during* the
-   attack: the shutdown time and exit code are measured.
+   (SO_LINGER 0), over and over.
 2. **slow drip**: 254 connections from 254 source addresses (127.0.0.2 ..) send one byte a
-   second and reconnect when dropped, against ``--max-connections 254``; new clients open
-   a fresh connection for every question.
+   second and reconnect when dropped, against ``--max-connections 254`` (every slot).
+   ``drip1``: the same from one address, against the default ``--max-per-peer``.
 3. **garbage**: random bytes as fast as possible over 4 TCP connections (two read their
-   answers, two never do), 2 JSON-lines connections of random lines, and a UDP datagram
-   flood.
-4. For scale, the same probes with no attack (the baseline of this run).
+   answers, two never do), 2 JSON-lines connections of random lines, and a UDP flood.
 
-Per attack it prints the probes' p50 / p99 / max latency and success rate (a probe that
-times out after 1 s or gets a wrong answer fails), the attacker's bytes, and the server's
-log lines per MiB of attacker input. Targets (issue 12): p99 < 50 ms and max < 100 ms
-under burst + reset, shutdown < 1 s, >= 99 % served under slow drip, < 10 log lines per
-MiB.
+Probes, one question at a time, each answer checked against the table: TCP, UDP and JSON
+lines on a kept connection (a controller), and TCP on a new connection per question (under
+slow drip: TCP and JSON lines on new connections, TCP on a kept one). A probe that times
+out after 1 s or gets a wrong answer fails. Per attack: the probes' p50 / p99 / max latency
+and success rate, the attacker's bytes, the server's log lines (per MiB of attacker input),
+and the server's shutdown time on SIGINT *during* the attack with its exit code. Targets
+(issue 12): under burst + reset p99 < 50 ms and max < 100 ms, shutdown < 1 s; >= 99 %
+served under slow drip; < 10 log lines per MiB.
 
 Run: ``.venv/bin/python tests/bench/bench_attacks.py [--seconds 5]``.
 """
@@ -97,15 +99,15 @@ def attack_burst(port: int, seconds: float, sent: list) -> None:
         t.join()
 
 
-def attack_drip(port: int, seconds: float, sent: list) -> None:
+def attack_drip(port: int, seconds: float, sent: list, one_address: bool = False) -> None:
     end = time.monotonic() + seconds
-    addrs = [f"127.0.0.{k}" for k in range(2, 256)]
-    socks: dict[str, socket.socket | None] = {a: None for a in addrs}
+    addrs = [(ATTACKER, k) if one_address else (f"127.0.0.{k}", 0) for k in range(2, 256)]
+    socks: dict[tuple, socket.socket | None] = {a: None for a in addrs}
 
     def connect(a):
         s = socket.socket()
         s.settimeout(0.5)
-        s.bind((a, 0))
+        s.bind((a[0], 0))
         s.connect(("127.0.0.1", port))
         s.setblocking(False)
         return s
@@ -185,7 +187,8 @@ def _drain(s: socket.socket, end: float) -> None:
 
 def run_attacker(kind: str, port: int, seconds: float) -> None:
     sent: list = []
-    {"burst": attack_burst, "drip": attack_drip, "garbage": attack_garbage}[kind](port, seconds, sent)
+    {"burst": attack_burst, "drip": attack_drip, "garbage": attack_garbage,
+     "drip1": lambda p, s, out: attack_drip(p, s, out, one_address=True)}[kind](port, seconds, sent)
     print(json.dumps({"bytes": sum(sent)}), flush=True)
 
 
@@ -319,8 +322,9 @@ def run_attack(kind: str | None, seconds: float, server_args=(), probes=_PROBES)
     if kind is not None:
         att = subprocess.Popen([sys.executable, __file__, "--attack", kind, "--port", str(port),
                                 "--seconds", str(seconds)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-        time.sleep(min(2.0, seconds / 3) if kind == "drip" else 0.3)  # let the attack take hold
-    until = time.monotonic() + (seconds - (0.6 if kind else 0) - (min(2.0, seconds / 3) if kind == "drip" else 0))
+        time.sleep(min(2.0, seconds / 3) if kind.startswith("drip") else 0.3)  # let it take hold
+    until = time.monotonic() + (seconds - (0.6 if kind else 0)
+                                - (min(2.0, seconds / 3) if kind and kind.startswith("drip") else 0))
     ps = [Probe(port, k, reconnect=r) for k, r in probes]
     threads = [threading.Thread(target=p.run, args=(until,)) for p in ps]
     for t in threads:
@@ -357,7 +361,7 @@ def report(title: str, res: dict) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=6.0, help="per attack")
-    ap.add_argument("--only", choices=("baseline", "burst", "drip", "garbage"), action="append",
+    ap.add_argument("--only", choices=("baseline", "burst", "drip", "drip1", "garbage"), action="append",
                     help="run only these (repeatable)")
     ap.add_argument("--attack", help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
@@ -365,7 +369,7 @@ def main() -> int:
     if args.attack:
         run_attacker(args.attack, args.port, args.seconds)
         return 0
-    s, only = args.seconds, set(args.only or ("baseline", "burst", "drip", "garbage"))
+    s, only = args.seconds, set(args.only or ("baseline", "burst", "drip", "drip1", "garbage"))
     if "baseline" in only:
         report("baseline: no attack", run_attack(None, min(s, 3.0)))
     if "burst" in only:
@@ -374,6 +378,9 @@ def main() -> int:
         report("slow drip: 254 connections, 1 byte/s, --max-connections 254",
                run_attack("drip", s + 2, ("--max-connections", "254"),
                           probes=(("tcp", True), ("json", True), ("tcp", False))))
+    if "drip1" in only:
+        report("slow drip: 254 connections from one address, 1 byte/s, default --max-per-peer",
+               run_attack("drip1", s + 2, probes=(("tcp", True), ("json", True), ("tcp", False))))
     if "garbage" in only:
         report("garbage flood: TCP, JSON lines, UDP", run_attack("garbage", s))
     return 0

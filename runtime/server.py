@@ -77,8 +77,8 @@ class ServerConfig:
     evict_idle: float = 10.0
     write_buffer: int = 64 * 1024
     write_timeout: float = 5.0
-    frame_budget: int = 32
-    accept_budget: int = 64
+    frame_budget: int = 16
+    accept_budget: int = 32
     udp_budget: int = 256
     udp_refusals_per_second: int = 200
     listen_backlog: int = 512

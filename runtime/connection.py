@@ -137,8 +137,12 @@ class TcpConnection(asyncio.Protocol):
             return
         if more and not self.write_paused:
             self._schedule()  # yield: the others get their turn before the next budget
-        # Read only when everything read so far is answered and the answers are draining.
-        if more or self.write_paused:
+        # Back pressure: stop reading while the answers are not draining or more than one
+        # read of input waits unanswered (bounded memory, and a burst waits in the kernel,
+        # where a reset drops it); below that, keep reading, so that a pipelining client is
+        # not paused and resumed — two system calls — every budget.
+        backlog = (self.decoder.pending() if self.mode == "binary" else len(self.lines))
+        if self.write_paused or (more and backlog > self.config.read_size):
             if not self.read_paused:
                 t.pause_reading()
                 self.read_paused = True
@@ -147,10 +151,14 @@ class TcpConnection(asyncio.Protocol):
             self.read_paused = False
 
     def _answer_frames(self, t) -> tuple[int, bool]:
+        # A turn ends after frame_budget frames or turn_time seconds, whichever comes first
+        # (the clock is read every 16 frames): cheap frames (cached refusals) get more per
+        # turn than expensive ones, and no turn holds the loop for long.
         handle, nxt = self.server.responder.handle, self.decoder.next
+        budget, until = self.config.frame_budget, time.perf_counter() + self.config.turn_time
         out: list[bytes] = []
         done = refused = 0
-        for done in range(self.config.frame_budget):
+        while done < budget:
             frame = nxt()
             if frame is None:
                 break
@@ -159,8 +167,9 @@ class TcpConnection(asyncio.Protocol):
                 refused += 1
             for off, payload in answers:
                 out += (bytes((len(payload) + 1, off)), payload)  # joined below: one write
-        else:
-            done = self.config.frame_budget
+            done += 1
+            if not done & 15 and time.perf_counter() >= until:
+                break
         stats = self.server.stats
         stats.frames += done
         if refused:
@@ -173,7 +182,9 @@ class TcpConnection(asyncio.Protocol):
     def _answer_lines(self, t) -> tuple[int, bool]:
         done = refused = 0
         responder = self.server.responder
-        while done < self.config.line_budget and not self.write_paused and not t.is_closing():
+        until = time.perf_counter() + self.config.turn_time
+        while (done < self.config.line_budget and not self.write_paused and not t.is_closing()
+               and (not done or time.perf_counter() < until)):
             nl = self.lines.find(b"\n")
             if nl < 0:
                 if len(self.lines) > MAX_LINE:  # refuse the line, skip to its end

@@ -16,9 +16,10 @@ Why it is built this way: no client may stall another, hold a slot it does not u
 flood the log (PROTOCOL.md promises the first).
 
 * **Fairness.** A connection answers at most ``frame_budget`` frames (``line_budget`` JSON
-  lines) per event-loop iteration, then yields (``call_soon``) so every other connection,
-  UDP and the timers get their turn; while it still has unanswered input it does not read
-  more (back pressure on the client, not a queue in the server). It stops answering the
+  lines) and for at most ``turn_time`` seconds per event-loop iteration, then yields
+  (``call_soon``) so every other connection, UDP and the timers get their turn; while more
+  than one read of its input is unanswered it does not read more (back pressure on the
+  client, not a queue in the server). It stops answering the
   moment its transport is closing (the peer reset it) or its write buffer passes
   ``write_buffer`` bytes; a client that does not drain its answers within ``write_timeout``
   seconds is dropped. So input is bounded by one read (256 KiB) plus one partial frame per
@@ -77,7 +78,8 @@ class ServerConfig:
     evict_idle: float = 10.0
     write_buffer: int = 64 * 1024
     write_timeout: float = 5.0
-    frame_budget: int = 16
+    frame_budget: int = 128
+    turn_time: float = 0.00025
     accept_budget: int = 32
     udp_budget: int = 256
     udp_refusals_per_second: int = 200

@@ -273,13 +273,23 @@ class Probe:
             raise
         return tuple(json.loads(buf)["raw"])
 
-    def summary(self) -> str:
+    @property
+    def label(self) -> str:
+        return f"{self.kind}{' (new conn.)' if self.reconnect else ''}"
+
+    def p99(self) -> float:
+        xs = sorted(self.lat) or [0.0]
+        return xs[min(len(xs) - 1, int(0.99 * len(xs)))] * 1e3
+
+    def summary(self, baseline: dict | None = None) -> str:
         xs = sorted(self.lat) or [0.0]
         pct = lambda q: xs[min(len(xs) - 1, int(q * len(xs)))] * 1e3  # noqa: E731
         n = self.ok + self.failed
-        return (f"{self.kind:<4}{' (new conn.)' if self.reconnect else '':<12} n={n:>5}  "
+        base = (baseline or {}).get(self.label)
+        ratio = f"  (p99 {self.p99() / base:5.1f}x the baseline's)" if base else ""
+        return (f"{self.label:<16} n={n:>5}  "
                 f"ok {100 * self.ok / max(n, 1):6.2f} %  p50 {pct(0.5):6.2f} ms  p99 {pct(0.99):6.2f} ms  "
-                f"max {xs[-1] * 1e3:7.2f} ms")
+                f"max {xs[-1] * 1e3:7.2f} ms{ratio}")
 
 
 # --- orchestration ----------------------------------------------------------------------------
@@ -343,11 +353,14 @@ def run_attack(kind: str | None, seconds: float, server_args=(), probes=_PROBES)
     return {"probes": ps, "bytes": attacked, "lines": noise, "shutdown": shutdown, "rc": rc}
 
 
+BASELINE: dict[str, float] = {}   # probe label -> p99 ms with no attack, this run
+
+
 def report(title: str, res: dict) -> None:
     mib = res["bytes"] / 2**20
     print(f"\n== {title}")
     for p in res["probes"]:
-        print("   " + p.summary())
+        print("   " + p.summary(BASELINE))
     per = f"{len(res['lines']) / mib:.2f} per MiB" if mib >= 1 else f"{res['bytes']} bytes"
     print(f"   attacker sent {mib:8.2f} MiB; server log lines {len(res['lines'])} "
           f"({per}); shutdown on SIGINT {res['shutdown'] * 1e3:.0f} ms, exit {res['rc']}")
@@ -371,7 +384,9 @@ def main() -> int:
         return 0
     s, only = args.seconds, set(args.only or ("baseline", "burst", "drip", "drip1", "garbage"))
     if "baseline" in only:
-        report("baseline: no attack", run_attack(None, min(s, 3.0)))
+        res = run_attack(None, min(s, 3.0), probes=_PROBES + (("json", True),))
+        report("baseline: no attack", res)
+        BASELINE.update((p.label, p.p99()) for p in res["probes"])
     if "burst" in only:
         report("burst 256 KiB + reset, 20 connections", run_attack("burst", s))
     if "drip" in only:

@@ -18,12 +18,12 @@ flood the log (PROTOCOL.md promises the first).
 * **Fairness.** A connection answers at most ``frame_budget`` frames (``line_budget`` JSON
   lines) and for at most ``turn_time`` seconds per event-loop iteration, then yields
   (``call_soon``) so every other connection, UDP and the timers get their turn; while more
-  than one read of its input is unanswered it does not read more (back pressure on the
-  client, not a queue in the server). It stops answering the
-  moment its transport is closing (the peer reset it) or its write buffer passes
-  ``write_buffer`` bytes; a client that does not drain its answers within ``write_timeout``
-  seconds is dropped. So input is bounded by one read (256 KiB) plus one partial frame per
-  connection, and pending output by the write buffer plus one budget of answers.
+  than one read (``read_size``) of its input is unanswered it does not read more (back
+  pressure on the client, not a queue in the server). It stops answering the moment its
+  transport is closing (the peer reset it) or its write buffer passes ``write_buffer``
+  bytes; a client that does not drain its answers within ``write_timeout`` seconds is
+  dropped. So unanswered input is bounded by two reads per connection, and pending output
+  by the write buffer plus one turn of answers.
 * **Slots.** At most ``max_connections`` connections and ``max_per_peer`` per peer address.
   A frame (or JSON line) must be complete within ``frame_timeout`` seconds of its first
   byte, and a connection with no complete frame for ``idle_timeout`` seconds is closed —
@@ -69,25 +69,29 @@ class ServerConfig:
     host: str = "127.0.0.1"
     tcp_port: int | None = 7600
     udp_port: int | None = None
+    json_lines: bool = True
+    # slots
     max_connections: int = 256
     max_per_peer: int = 64
-    idle_timeout: float = 60.0
-    frame_timeout: float = 2.0
-    evict_grace: float = 0.01
-    evict_stalled: float = 1.0
-    evict_idle: float = 10.0
-    write_buffer: int = 64 * 1024
-    write_timeout: float = 5.0
-    frame_budget: int = 128
-    turn_time: float = 0.00025
-    accept_budget: int = 32
-    udp_budget: int = 256
-    udp_refusals_per_second: int = 200
     listen_backlog: int = 512
-    read_size: int = 16 * 1024
+    accept_budget: int = 32         # connections accepted per loop iteration
+    evict_grace: float = 0.01       # a connection without a complete frame is evictable after
+    evict_stalled: float = 1.0      # ... one not reading its answers after
+    evict_idle: float = 10.0        # ... one without a complete frame for
+    # deadlines
+    idle_timeout: float = 60.0      # no complete frame for this long: closed
+    frame_timeout: float = 2.0      # first byte to last byte of one frame or JSON line
+    write_timeout: float = 5.0      # answers not drained for this long: dropped
+    # one connection's turn of the event loop
+    frame_budget: int = 128
     line_budget: int = 16
-    log_interval: float = 10.0
-    json_lines: bool = True
+    turn_time: float = 0.00025
+    read_size: int = 16 * 1024      # bytes per read; more unanswered input pauses reading
+    write_buffer: int = 64 * 1024   # answers waiting for the client beyond this: stop answering
+    # UDP
+    udp_budget: int = 256           # datagrams per loop iteration
+    udp_refusals_per_second: int = 200
+    log_interval: float = 10.0      # the client log's interval
     kernel_send_buffer: int | None = None  # SO_SNDBUF per connection (None: the OS default)
 
 

@@ -110,7 +110,8 @@ class TcpConnection(asyncio.Protocol):
             self.decoder.push(data)
         else:
             self.lines += data
-        self._process()
+        if not self.scheduled:  # else its turn is already queued: one turn per iteration
+            self._process()
 
     def _process(self):
         t = self.transport

@@ -116,8 +116,7 @@ class TableHolder:
                 return False
             refusal = self.accept(self.table, new) if self.accept is not None else None
             if refusal:
-                self.last_error = TableError(refusal, source=self.path)
-                self._seen = sig   # refused once; looked at again when the file changes
+                self.last_error = TableError(refusal, source=self.path)  # until the file changes
                 self.log.warning("refused new table %s: %s; still serving sha256 %s",
                                  self.path, refusal, self.table.checksum.hex()[:12])
                 return False

@@ -25,6 +25,13 @@ def table():
     return synthetic_table(seed=3)
 
 
+def _wait_for(cond, timeout=10.0) -> bool:
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        time.sleep(0.005)
+    return cond()
+
+
 def _serve(source, **cfg):
     cfg = {"tcp_port": 0, "udp_port": 0, **cfg}
     return ServerThread(SocketServer(source, ServerConfig(**cfg))).start()
@@ -161,16 +168,15 @@ def test_max_connections_rejects_the_extra_one(table):
             c = TcpClient(*s.server.tcp_address, L)
             assert c.ask(P.InfoRequest(seq=0)).error is None
             socks.append(c)
-        extra = socket.create_connection(s.server.tcp_address, timeout=3)
+        # the refused connection is reset at once: at connect, send or receive, whichever
+        # the reset reaches first; it never gets an answer
         try:
-            try:
+            with socket.create_connection(s.server.tcp_address, timeout=3) as extra:
                 extra.sendall(P.stream_frame(*P.encode_request(P.InfoRequest(seq=0), L)))
                 assert extra.recv(64) == b""
-            except ConnectionResetError:
-                pass
-        finally:
-            extra.close()
-        assert s.server.stats.rejected == 1
+        except ConnectionResetError:
+            pass
+        assert _wait_for(lambda: s.server.stats.rejected == 1)
         assert socks[0].ask(P.InfoRequest(seq=0)).error is None   # the others are unaffected
     finally:
         for c in socks:

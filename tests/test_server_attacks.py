@@ -186,10 +186,14 @@ def test_per_peer_limit_and_eviction_of_connections_that_never_asked(table):
         asker2 = _connect_from(addr, "127.0.0.2")       # now silent[1] goes ...
         asker2.sendall(P.stream_frame(*P.encode_request(P.InfoRequest(seq=3), L)))
         assert asker2.recv(64)[:3] == bytes((9, 0x14, 3))
-        third = _connect_from(addr, "127.0.0.2")        # ... and both slots are busy clients
-        assert _closed_by_server(third)
-        assert s.server.stats.rejected == 1 and s.server.stats.evicted == 2
-        for c in silent + [asker, asker2, third]:
+        try:                                            # ... and both slots are busy clients:
+            third = _connect_from(addr, "127.0.0.2")    # refused (reset, maybe at connect)
+            assert _closed_by_server(third)
+            third.close()
+        except ConnectionResetError:
+            pass
+        assert _wait(lambda: s.server.stats.rejected == 1) and s.server.stats.evicted == 2
+        for c in silent + [asker, asker2]:
             c.close()
     finally:
         s.stop()

@@ -12,6 +12,8 @@ attack runs for a bounded time (``--seconds``):
    ``drip1``: the same from one address, against the default ``--max-per-peer``.
 3. **garbage**: random bytes as fast as possible over 4 TCP connections (two read their
    answers, two never do), 2 JSON-lines connections of random lines, and a UDP flood.
+4. **lag**: the server's own event-loop lag under burst + reset, with its thread's CPU time
+   during the worst stalls (to tell the server's work from a loaded machine's scheduling).
 
 Probes, one question at a time, each answer checked against the table: TCP, UDP and JSON
 lines on a kept connection (a controller), and TCP on a new connection per question (under
@@ -371,10 +373,41 @@ def report(title: str, res: dict) -> None:
         print("   log: " + x[:150])
 
 
+def loop_lag(kind: str, seconds: float) -> None:
+    """The server's event loop itself under an attack: the server runs in this process (no
+    probes), a 2 ms timer records how late it fires and how much CPU the server's thread used
+    meanwhile. A late timer with little CPU is the OS not running the server (a loaded
+    machine), not the server holding its loop."""
+    from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
+    from graspaff.runtime.table import load_table
+    port = _free_port()
+    srv = ServerThread(SocketServer(load_table(ROOT / "tables" / "grasp.msgpack"),
+                                    ServerConfig(tcp_port=port, udp_port=port))).start()
+    lags: list[tuple[float, float]] = []
+    end = time.monotonic() + seconds
+
+    def tick(expected: float, cpu0: float) -> None:
+        lags.append((time.monotonic() - expected, time.thread_time() - cpu0))
+        if time.monotonic() < end:
+            srv._loop.call_later(0.002, tick, time.monotonic() + 0.002, time.thread_time())
+    srv.call(tick, time.monotonic(), time.thread_time())
+    subprocess.run([sys.executable, __file__, "--attack", kind, "--port", str(port), "--seconds",
+                    str(seconds)], cwd=ROOT, stdout=subprocess.DEVNULL, timeout=seconds + 30)
+    srv.stop()
+    xs = sorted(lags)
+    pct = lambda q: xs[min(len(xs) - 1, int(q * len(xs)))][0] * 1e3  # noqa: E731
+    print(f"\n== event-loop lag under '{kind}' (server in this process, {len(xs)} ticks; "
+          f"load average {os.getloadavg()[0]:.1f})")
+    print(f"   lag p50 {pct(0.5):.1f} ms, p99 {pct(0.99):.1f} ms, max {xs[-1][0] * 1e3:.1f} ms")
+    worst = ", ".join(f"{lag * 1e3:.0f} ms ({cpu * 1e3:.0f} ms CPU)" for lag, cpu in xs[-5:])
+    print(f"   the 5 worst, with the server thread's CPU time during each: {worst}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=6.0, help="per attack")
-    ap.add_argument("--only", choices=("baseline", "burst", "drip", "drip1", "garbage"), action="append",
+    ap.add_argument("--only", choices=("baseline", "burst", "drip", "drip1", "garbage", "lag"),
+                    action="append",
                     help="run only these (repeatable)")
     ap.add_argument("--attack", help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
@@ -382,7 +415,7 @@ def main() -> int:
     if args.attack:
         run_attacker(args.attack, args.port, args.seconds)
         return 0
-    s, only = args.seconds, set(args.only or ("baseline", "burst", "drip", "drip1", "garbage"))
+    s, only = args.seconds, set(args.only or ("baseline", "burst", "drip", "drip1", "garbage", "lag"))
     if "baseline" in only:
         res = run_attack(None, min(s, 3.0), probes=_PROBES + (("json", True),))
         report("baseline: no attack", res)
@@ -398,6 +431,8 @@ def main() -> int:
                run_attack("drip1", s + 2, probes=(("tcp", True), ("json", True), ("tcp", False))))
     if "garbage" in only:
         report("garbage flood: TCP, JSON lines, UDP", run_attack("garbage", s))
+    if "lag" in only:
+        loop_lag("burst", s)
     return 0
 
 

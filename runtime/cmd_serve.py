@@ -8,7 +8,8 @@
 
 Without a transport option it serves TCP on 127.0.0.1:7600. The table file is watched
 (``--reload-interval``): a new, valid file is swapped in between two requests, a bad one is
-refused and the old table keeps serving. Stops on Ctrl-C or after ``--duration`` seconds.
+refused and the old table keeps serving. Stops on Ctrl-C (exit 130), SIGTERM or after
+``--duration`` seconds (exit 0).
 """
 
 from __future__ import annotations
@@ -34,11 +35,18 @@ def configure(p: argparse.ArgumentParser) -> None:
     s.add_argument("--udp", metavar="HOST:PORT", help="UDP, one frame per datagram")
     s.add_argument("--max-connections", type=int, default=256,
                    help="TCP connections served at once (default 256)")
+    s.add_argument("--max-per-peer", type=int, default=64,
+                   help="TCP connections per client address (default 64)")
     s.add_argument("--idle-timeout", type=float, default=60.0,
-                   help="seconds before an idle TCP connection is closed (default 60)")
+                   help="seconds without a complete frame before a connection is closed (default 60)")
+    s.add_argument("--frame-timeout", type=float, default=2.0,
+                   help="seconds a frame may take from its first byte to its last (default 2)")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
     p.add_argument("--reload-interval", type=float, default=1.0,
                    help="seconds between checks of the table file (0: never reload)")
+    p.add_argument("--allow-schema-change", action="store_true",
+                   help="reload a table of another schema too (default: refuse it: clients "
+                        "encode with the schema they checked at start-up)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     # SUPPRESS: without it the subcommand's default would override the global --log-level.
     p.add_argument("--log-level", default=argparse.SUPPRESS, type=str.upper,
@@ -72,12 +80,18 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.runtime.locate import table_for_reading
     where = table_for_reading(args.table)
     path = str(where.path)
-    holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"))
+    holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"),
+                         accept=None if args.allow_schema_change else _same_schema)
     t = holder.table
-    log.info("serving %s: %s", where, t)
+    problem = t.protocol_problem()
+    if problem:
+        raise InputError(f"{where}: cannot serve this table over CAN or sockets: {problem}")
+    log.info("serving %s: %s; schema %s", where, t, schema_of(t))
+    holder.on_swap = lambda new: log.info("reloaded %s: %s; schema %s", path, new, schema_of(new))
     stop = threading.Event()
     previous = _stop_on_sigterm(stop)
     bridge = server = None
+    rc = 0
     try:
         if use_can:
             from graspaff.cli import require_extra
@@ -95,8 +109,9 @@ def run(args: argparse.Namespace) -> int:
             host = (tcp or udp)[0]
             cfg = ServerConfig(host=host, tcp_port=tcp[1] if tcp else None,
                                udp_port=udp[1] if udp else None,
-                               max_connections=args.max_connections, idle_timeout=args.idle_timeout,
-                               json_lines=not args.no_json)
+                               max_connections=args.max_connections,
+                               max_per_peer=args.max_per_peer, idle_timeout=args.idle_timeout,
+                               frame_timeout=args.frame_timeout, json_lines=not args.no_json)
             try:
                 server = ServerThread(SocketServer(holder, cfg, logger=logging.getLogger("graspaff.server"))).start()
             except OSError as exc:
@@ -109,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"table: {where}", flush=True)  # after the addresses: scripts read those first
         _reload_loop(holder, stop, args.reload_interval, args.duration)
     except KeyboardInterrupt:
-        pass
+        rc = 130  # the shell's convention for "stopped by SIGINT"
     finally:
         stop.set()
         if server:
@@ -119,7 +134,24 @@ def run(args: argparse.Namespace) -> int:
         if previous is not None:
             import signal
             signal.signal(signal.SIGTERM, previous)
-    return 0
+    return rc
+
+
+def schema_of(table) -> str:
+    """``'grasp' (sha256 407a76889c55…)``: what ``serve`` logs for every table it serves."""
+    from graspaff.runtime.identity import table_schema_sha256
+    digest = table_schema_sha256(table)
+    return f"{table.schema.name!r} (sha256 {digest[:12] or 'unknown'}…)"
+
+
+def _same_schema(current, new) -> str | None:
+    """Refuse a reload to a table of another schema: clients checked the schema once."""
+    from graspaff.runtime.identity import table_schema_sha256
+    if table_schema_sha256(current) == table_schema_sha256(new):
+        return None
+    return (f"its schema {schema_of(new)} is not the served schema {schema_of(current)}; "
+            f"clients encode with the schema they checked at start-up (restart the server, or "
+            f"serve with --allow-schema-change)")
 
 
 def _stop_on_sigterm(stop: threading.Event):

@@ -49,9 +49,11 @@ responses = st.one_of(
               st.integers(0, 255), st.integers(0, L.n_actions - 1), _u16),
     st.builds(lambda s, stt, a, p: P.BestActionResponse(seq=s, status=stt, action=a, probability=p),
               _seq, st.integers(0, 255), st.integers(0, L.n_actions - 1), _u16),
-    st.builds(lambda s, v, n, c, b: P.InfoResponse(seq=s, format_version=v, n_networks=n, checksum=c,
-                                                   built_at=b), _seq, st.integers(0, 15),
-              st.integers(0, 15), _u16, st.integers(0, 2**32 - 1)),
+    st.builds(lambda s, v, n, d, b: P.InfoResponse(seq=s, format_version=v, n_networks=n,
+                                                   default_network=d, built_at=b), _seq,
+              st.integers(0, 15), st.integers(0, 255), st.integers(0, 255), st.integers(0, 2**32 - 1)),
+    st.builds(lambda s, f, sd, td: P.InfoIdentity(seq=s, flags=f, schema_digest=sd, table_digest=td),
+              _seq, st.integers(0, 15), st.binary(min_size=4, max_size=4), st.binary(min_size=2, max_size=2)),
     st.builds(lambda s, stt: P.AnnounceAck(seq=s, status=stt), _seq, st.integers(0, 255)),
     st.builds(lambda s, c, r, f, v: P.ErrorResponse(seq=s, code=c, request=r, field=f, value=v), _seq,
               st.sampled_from(list(ErrorCode)), st.integers(0, 255), st.integers(0, 255), st.integers(0, 255)),
@@ -151,6 +153,10 @@ def test_unknown_nibbles_decode_to_none_and_catalog_ids_to_the_object():
     lambda: P.PdaFrame(seq=0, index=0, values=()),
     lambda: P.StabilityResponse(seq=0, probs=(70000, 0, 0)),
     lambda: P.InfoResponse(seq=0, format_version=16),
+    lambda: P.InfoResponse(seq=0, n_networks=256),
+    lambda: P.InfoIdentity(seq=0, schema_digest=b"abc"),
+    lambda: P.InfoIdentity(seq=0, table_digest=b"abc"),
+    lambda: P.InfoIdentity(seq=0, flags=16),
     lambda: P.ErrorResponse(seq=0, code=99),
 ])
 def test_messages_refuse_bad_values_on_construction(make):
@@ -177,17 +183,41 @@ def test_encode_request_checks_the_layout():
     assert ei.value.code is ErrorCode.UNKNOWN_OBJECT
 
 
+def _refusal(fn, *args):
+    with pytest.raises(ProtocolError) as ei:
+        fn(*args)
+    e = ei.value
+    return e.code, e.seq, e.request, e.field_index, e.value
+
+
 def test_decode_response_refuses_malformed_frames():
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x11, bytes.fromhex("0130000000000000"), L)  # PDA frame index 3 of 3
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x12, bytes.fromhex("0100080000000000"), L)  # action 8 of 8
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x12, bytes.fromhex("0100030000001000"), L)  # codes disagree with index
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x1F, bytes.fromhex("0063000000000000"), L)  # error code 99
-    with pytest.raises(ProtocolError):
-        P.decode_response(0x00, bytes(8), L)                           # a request id
+    pda, pea = P.message_specs(L)[0x11], P.message_specs(L)[0x12]
+    VOR = ErrorCode.VALUE_OUT_OF_RANGE
+    # PDA frame index 3 of 3: the refusal names the frame_index field and its value
+    assert _refusal(P.decode_response, 0x11, bytes.fromhex("0130000000000000"), L) == (
+        VOR, 1, 0x11, pda.field_index("frame_index"), 3)
+    assert _refusal(P.decode_response, 0x12, bytes.fromhex("0200080000000000"), L) == (
+        VOR, 2, 0x12, pea.field_index("action"), 8)                    # action 8 of 8
+    assert _refusal(P.decode_response, 0x12, bytes.fromhex("0300030000001000"), L)[:3] == (
+        VOR, 3, 0x12)                                                  # codes disagree with index
+    assert _refusal(P.decode_response, 0x1F, bytes.fromhex("0463000000000000"), L)[:2] == (VOR, 4)
+    assert _refusal(P.decode_response, 0x14, bytes.fromhex("0520000000000000"), L) == (
+        VOR, 5, 0x14, P.message_specs(L)[0x14].field_index("frame_index"), 2)   # INFO frame 2
+    # a request id, or an undefined one, is an unknown message; the ERROR frame's request and
+    # value bytes are the offset
+    assert _refusal(P.decode_response, 0x00, bytes(8), L)[:3] == (ErrorCode.UNKNOWN_MESSAGE, 0, 0x00)
+    assert _refusal(P.decode_request, 0x07, bytes([9] + [0] * 7), L) == (
+        ErrorCode.UNKNOWN_MESSAGE, 9, 0x07, 255, 0x07)
+    assert _refusal(P.decode_request, P.INTERVAL, bytes([8] + [0] * 7), L)[:3] == (
+        ErrorCode.UNKNOWN_MESSAGE, 8, 0x06)                            # reserved, not defined yet
+
+
+def test_encode_response_refuses_an_action_beyond_the_schema():
+    last = L.n_actions - 1
+    off, data = P.encode_response(P.PeaResponse(seq=0, action=last, probability=1), L)
+    assert P.decode_response(off, data, L).action == last
+    with pytest.raises(ValueError, match=f"action {L.n_actions} beyond the {L.n_actions} actions"):
+        P.encode_response(P.PeaResponse(seq=0, action=L.n_actions, probability=1), L)
 
 
 # --- the layout ------------------------------------------------------------------------------------
@@ -269,15 +299,15 @@ def test_protocol_md_examples_decode():
     for cid, hexbytes in frames:
         off, data = int(cid, 16) - 0x600, bytes.fromhex(hexbytes)
         seen.add(off)
-        if off < 0x10:
-            try:
-                req = P.decode_request(off, data, L)
-            except ProtocolError:
-                continue  # the error examples
+        if off < 0x10:  # every request example is valid (the refused ones are in tables)
+            req = P.decode_request(off, data, L)
             assert P.encode_request(req, L) == (off, data)
         else:
             assert P.encode_response(P.decode_response(off, data, L), L) == (off, data)
     assert {0, 1, 2, 3, 4, 5, 0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x1F} <= seen
+    info = [P.decode_response(int(c, 16) - 0x600, bytes.fromhex(h), L) for c, h in frames if c == "0x614"]
+    assert [type(i) for i in info] == [P.InfoResponse, P.InfoIdentity]
+    assert info[1].schema_hex == L.schema_sha256[:8]   # the example names the bundled schema
 
 
 def test_protocol_modules_export_sorted_complete_all():
@@ -293,3 +323,19 @@ def test_protocol_modules_export_sorted_complete_all():
     assert set(messages.__all__) - {"Message", "ObjectQuery", "Request", "Response"} <= set(P.__all__)
     assert set(wire.__all__) - {"pack", "unpack"} <= set(P.__all__) | {"FRAME_LEN"}
     assert issubclass(ProtocolError, __import__("graspaff.errors").errors.GraspaffError)
+
+
+def test_layout_allows_255_catalog_objects_and_no_more():
+    import dataclasses
+    obj = L.catalog[0][1]
+    ok = dataclasses.replace(L, catalog=tuple((f"o{k}", obj) for k in range(255)))
+    assert P.decode_request(*P.encode_request(P.PdaRequest(seq=0, object_id=254), ok), ok).object_id == 254
+    with pytest.raises(ValueError, match="at most 255 catalog objects"):
+        dataclasses.replace(L, catalog=tuple((f"o{k}", obj) for k in range(256)))
+
+
+def test_layout_carries_the_schema_digest_without_changing_equality():
+    import dataclasses
+    from graspaff.schema import default_schema
+    assert L.schema_sha256 == default_schema().sha256()
+    assert dataclasses.replace(L, schema_sha256="") == L   # the codec's layout is the same

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import threading
 import time
@@ -22,6 +23,13 @@ L = Layout.default()
 @pytest.fixture(scope="module")
 def table():
     return synthetic_table(seed=3)
+
+
+def _wait_for(cond, timeout=10.0) -> bool:
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        time.sleep(0.005)
+    return cond()
 
 
 def _serve(source, **cfg):
@@ -57,8 +65,11 @@ def test_tcp_answers_every_question_like_the_runtime(server, table):
         assert [a.responses[0].probs for a in answers] == want
         pda = c.ask(P.PdaRequest(seq=0, features=L.catalog[4][1], network=0))
         assert pda.pda_values == table.pda_raw(table.object_index(L.catalog[4][0]), 0)
-        info = c.ask(P.InfoRequest(seq=0)).responses[0]
-        assert info.n_networks == 2 and info.checksum_hex == table.checksum.hex()[:4]
+        info = c.ask(P.InfoRequest(seq=0))
+        assert [r.index for r in info.responses] == [0, 1]
+        assert info.info.n_networks == 2 and info.info.default_network == table.default_network
+        assert info.identity.table_hex == table.checksum.hex()[:4]
+        assert info.identity.schema_hex == table.provenance.get("schema_sha256", L.schema_sha256)[:8]
 
 
 def test_tcp_pipelined_answers_come_in_request_order(server):
@@ -157,16 +168,15 @@ def test_max_connections_rejects_the_extra_one(table):
             c = TcpClient(*s.server.tcp_address, L)
             assert c.ask(P.InfoRequest(seq=0)).error is None
             socks.append(c)
-        extra = socket.create_connection(s.server.tcp_address, timeout=3)
+        # the refused connection is reset at once: at connect, send or receive, whichever
+        # the reset reaches first; it never gets an answer
         try:
-            try:
+            with socket.create_connection(s.server.tcp_address, timeout=3) as extra:
                 extra.sendall(P.stream_frame(*P.encode_request(P.InfoRequest(seq=0), L)))
                 assert extra.recv(64) == b""
-            except ConnectionResetError:
-                pass
-        finally:
-            extra.close()
-        assert s.server.stats.rejected == 1
+        except ConnectionResetError:
+            pass
+        assert _wait_for(lambda: s.server.stats.rejected == 1)
         assert socks[0].ask(P.InfoRequest(seq=0)).error is None   # the others are unaffected
     finally:
         for c in socks:
@@ -174,14 +184,20 @@ def test_max_connections_rejects_the_extra_one(table):
         s.stop()
 
 
-def test_idle_connections_are_closed(table):
+def test_idle_connections_are_closed_and_active_ones_kept(table):
     s = _serve(table, idle_timeout=0.3)
     try:
-        sock = socket.create_connection(s.server.tcp_address, timeout=5)
-        t0 = time.monotonic()
-        assert sock.recv(16) == b""            # closed by the server
-        assert 0.25 <= time.monotonic() - t0 < 4
-        sock.close()
+        idle = socket.create_connection(s.server.tcp_address, timeout=5)
+        with TcpClient(*s.server.tcp_address, L, check_schema=False) as active:
+            end = time.monotonic() + 10
+            while s.server.stats.idle_closed == 0 and time.monotonic() < end:
+                assert active.ask(P.InfoRequest(seq=0)).error is None  # a frame every ~50 ms
+                time.sleep(0.05)
+            assert idle.recv(16) == b""        # closed by the server ...
+            assert s.server.stats.idle_closed == 1
+            time.sleep(0.2)
+            assert active.ask(P.InfoRequest(seq=0)).error is None   # ... the active one is not
+        idle.close()
         assert s.server.stats.idle_closed == 1
     finally:
         s.stop()
@@ -223,11 +239,11 @@ def test_reload_and_no_table(tmp_path):
     s = _serve(holder)
     try:
         with TcpClient(*s.server.tcp_address, L) as c:
-            before = c.ask(P.InfoRequest(seq=0)).responses[0]
+            before = c.ask(P.InfoRequest(seq=0)).identity
             assert replace_synthetic_table(holder, seed=5)
-            after = c.ask(P.InfoRequest(seq=0)).responses[0]
-            assert before.checksum != after.checksum
-            assert after.checksum_hex == holder.table.checksum.hex()[:4]
+            after = c.ask(P.InfoRequest(seq=0)).identity
+            assert before.table_digest != after.table_digest
+            assert after.table_hex == holder.table.checksum.hex()[:4]
     finally:
         s.stop()
     s = _serve(None)
@@ -250,7 +266,10 @@ def test_cli_client_against_the_server(server, table, capsys):
     assert doc["raw"] == list(table.pda_raw(table.object_index([1, 0, 1, 0, None]), table.default_network))
     assert main(["client", "--tcp", f"{host}:{port}", "--count", "300", "--pipeline", "16", "best",
                  "shape=short-narrow,height=short"]) == 0
-    assert "answers/s" in capsys.readouterr().out
+    first, rate = capsys.readouterr().out.splitlines()
+    best = table.best_action({"shape": "short-narrow", "height": "short"})[0]
+    assert first.startswith(f"best shape=short-narrow,height=short: {table.action_label(best)}  p=")
+    assert re.fullmatch(r"300 answers in [0-9.]+ s: [0-9,]+ answers/s; latency p50 \d+ us, p99 \d+ us", rate)
     uh, up = server.server.udp_address
     assert main(["client", "--udp", f"{uh}:{up}", "--by-id", "--network", "1", "pea", "cube"]) == 0
     assert table.action_label(table.pea("cube", network=0)[0]) in capsys.readouterr().out

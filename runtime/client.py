@@ -282,8 +282,12 @@ def _flag_text(bits: int) -> str:
 
 def describe_answer(answer: Answer, layout: Layout) -> str:
     """One readable line for an answer (the CLI client's and the demo's output)."""
-    from graspaff.runtime.protocol import BestActionResponse, PeaResponse, StabilityResponse
+    from graspaff.runtime.protocol import (BestActionResponse, IntervalResponse, PeaResponse,
+                                           StabilityResponse)
     first = answer.responses[0]
+    if isinstance(first, IntervalResponse):
+        return (f"credible interval {first.lo / PROB_MAX:.4f}..{first.hi / PROB_MAX:.4f}, "
+                f"support {first.support}" + _flag_text(first.status))
     if isinstance(first, ErrorResponse):
         where = f" field {first.field} value {first.value}" if first.field != 255 else ""
         return f"refused: {first.code.name}{where}"

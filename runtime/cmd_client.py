@@ -20,7 +20,7 @@ import json
 import sys
 import time
 
-_QUERIES = ("stability", "pda", "pea", "best", "info", "announce")
+_QUERIES = ("stability", "interval", "pda", "pea", "best", "info", "announce")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -100,7 +100,7 @@ def build_request(query: str, obj: str | None, action: list[str], layout, *,
     if query == "info":
         return P.InfoRequest(seq=0)
     kw = parse_object(obj, layout, by_id=by_id)
-    if query in ("stability", "announce"):
+    if query in ("stability", "interval", "announce"):
         if len(action) != len(layout.action_names):
             raise InputError(f"expected {len(layout.action_names)} action values", column="action",
                              value=" ".join(action), allowed=", ".join(layout.action_names))
@@ -110,8 +110,8 @@ def build_request(query: str, obj: str | None, action: list[str], layout, *,
             if None in kw["action"]:
                 raise InputError("an announcement names every action variable", column="action")
             return P.Announce(seq=0, **kw)
-    cls = {"stability": P.StabilityRequest, "pda": P.PdaRequest, "pea": P.PeaRequest,
-           "best": P.BestActionRequest}[query]
+    cls = {"stability": P.StabilityRequest, "interval": P.IntervalRequest, "pda": P.PdaRequest,
+           "pea": P.PeaRequest, "best": P.BestActionRequest}[query]
     return cls(seq=0, network=network, **kw)
 
 

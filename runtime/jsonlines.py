@@ -26,13 +26,15 @@ from graspaff.runtime.identity import describe_schema, table_schema_sha256
 from graspaff.runtime.protocol import (
     PROB_MAX, Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorCode,
     ErrorResponse, InfoFlag, InfoIdentity, InfoRequest, InfoResponse, Layout, PdaFrame, PdaRequest, PeaRequest,
-    PeaResponse, ProtocolError, Request, StabilityRequest, StabilityResponse, Status)
+    PeaResponse, ProtocolError, Request, StabilityRequest, StabilityResponse, Status,
+    IntervalRequest, IntervalResponse)
 
 __all__ = ["MAX_LINE", "answer_to_json", "handle_json_line", "request_from_json"]
 
 MAX_LINE = 4096
 _QUERIES = {"stability": StabilityRequest, "pda": PdaRequest, "pea": PeaRequest,
-            "best": BestActionRequest, "info": InfoRequest, "announce": Announce}
+            "best": BestActionRequest, "info": InfoRequest, "announce": Announce,
+            "interval": IntervalRequest}
 
 
 def _refuse(message: str, code: ErrorCode = ErrorCode.VALUE_OUT_OF_RANGE) -> ProtocolError:
@@ -87,7 +89,7 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
         if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
             raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
         kw["network"] = net
-    if cls in (StabilityRequest, Announce):
+    if cls in (StabilityRequest, IntervalRequest, Announce):
         act = obj.get("action", obj)
         if not isinstance(act, dict):
             raise _refuse("'action' must be a map action variable -> state")
@@ -111,8 +113,12 @@ def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
                            + (f" (field {first.field}, value {first.value})" if first.field != 255 else ""))
         return out
     out["ok"] = True
-    if isinstance(first, (StabilityResponse, PeaResponse, BestActionResponse, AnnounceAck)):
+    if isinstance(first, (StabilityResponse, IntervalResponse, PeaResponse, BestActionResponse,
+                          AnnounceAck)):
         out.update(_flags(first.status & 0x0F), generation=first.status >> 4)
+    if isinstance(first, IntervalResponse):
+        out.update(lo=first.lo / PROB_MAX, hi=first.hi / PROB_MAX, support=first.support,
+                   raw=[first.lo, first.hi])
     if isinstance(first, StabilityResponse):
         scale = (1 << layout.prob_bits) - 1
         out["p"] = {s: v / scale for s, v in zip(layout.goal_states, first.probs)}

@@ -15,6 +15,7 @@ from graspaff.runtime.wire import NONE_U8, PROB_MAX, ErrorCode, Status
 
 __all__ = ["Announce", "AnnounceAck", "BestActionRequest", "BestActionResponse", "ErrorResponse",
            "InfoIdentity", "InfoRequest", "InfoResponse", "Message", "ObjectQuery", "PdaFrame", "PdaRequest",
+           "IntervalRequest", "IntervalResponse",
            "PeaRequest", "PeaResponse", "Request", "Response", "StabilityRequest",
            "StabilityResponse"]
 
@@ -94,6 +95,12 @@ class StabilityRequest(ObjectQuery):
 
 
 @dataclass(frozen=True, kw_only=True)
+class IntervalRequest(StabilityRequest):
+    """The credible interval of P(goal = desired state | object, action) and its support;
+    the same fields as :class:`StabilityRequest`."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class PdaRequest(ObjectQuery):
     """The PDA distribution over every action (thesis eq. 4)."""
 
@@ -137,7 +144,8 @@ class Announce(Message):
             raise ValueError("an announcement needs the action's codes")
 
 
-Request = StabilityRequest | PdaRequest | PeaRequest | BestActionRequest | InfoRequest | Announce
+Request = (StabilityRequest | IntervalRequest | PdaRequest | PeaRequest | BestActionRequest
+           | InfoRequest | Announce)
 
 
 # --- responses (graspaff -> controller) ----------------------------------------------------
@@ -173,6 +181,23 @@ class StabilityResponse(_WithStatus):
             raise ValueError("probs must not be empty")
         for k, p in enumerate(self.probs):
             _uint(f"probs[{k}]", p, 16)
+
+
+@dataclass(frozen=True, kw_only=True)
+class IntervalResponse(_WithStatus):
+    """``lo``/``hi``: the credible interval in u16 fixed point (value / 65535); ``support``:
+    the trials behind the answer, saturating at 65535."""
+
+    lo: int = 0
+    hi: int = 0
+    support: int = 0
+
+    def __post_init__(self):
+        super().__post_init__()
+        for name in ("lo", "hi", "support"):
+            _uint(name, getattr(self, name), 16)
+        if self.lo > self.hi:
+            raise ValueError(f"lo {self.lo} > hi {self.hi}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -297,5 +322,5 @@ class ErrorResponse(Message):
         _uint("value", self.value, 8)
 
 
-Response = (StabilityResponse | PdaFrame | PeaResponse | BestActionResponse | InfoResponse
+Response = (StabilityResponse | IntervalResponse | PdaFrame | PeaResponse | BestActionResponse | InfoResponse
             | InfoIdentity | AnnounceAck | ErrorResponse)

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 from graspaff.runtime.messages import (
     Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorResponse, InfoIdentity,
-    InfoRequest, InfoResponse, Message, ObjectQuery, PdaFrame, PdaRequest, PeaRequest, PeaResponse, Request,
-    Response, StabilityRequest, StabilityResponse)
+    InfoRequest, InfoResponse, IntervalRequest, IntervalResponse, Message, ObjectQuery, PdaFrame,
+    PdaRequest, PeaRequest, PeaResponse, Request, Response, StabilityRequest, StabilityResponse)
 from graspaff.runtime.wire import (
     ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, INFO, INFO_FRAMES, INTERVAL, NONE_U8, PDA,
     PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY, UNKNOWN, ErrorCode, Field, InfoFlag, Layout,
@@ -26,7 +26,8 @@ from graspaff.runtime.wire import (
 __all__ = [
     "ANNOUNCE", "Announce", "AnnounceAck", "BEST", "BestActionRequest", "BestActionResponse",
     "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "ErrorResponse", "FRAME_LEN", "Field", "INFO",
-    "INFO_FRAMES", "INTERVAL", "InfoFlag", "InfoIdentity", "InfoRequest", "InfoResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec",
+    "INFO_FRAMES", "INTERVAL", "InfoFlag", "InfoIdentity", "InfoRequest", "InfoResponse",
+    "IntervalRequest", "IntervalResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec",
     "NONE_U8", "ObjectQuery", "PDA", "PEA", "PROB_MAX", "PdaFrame", "PdaRequest", "PeaRequest",
     "PeaResponse", "ProtocolError", "REQUEST_TYPES", "RESPONSE_OFFSET", "RESPONSE_TYPES",
     "Request", "Response", "STABILITY", "StabilityRequest", "StabilityResponse", "Status",
@@ -36,12 +37,13 @@ __all__ = [
 
 # offset -> message class, both directions (the inverse is looked up by type)
 REQUEST_TYPES: dict[int, type] = {STABILITY: StabilityRequest, PDA: PdaRequest, PEA: PeaRequest,
-                                  BEST: BestActionRequest, INFO: InfoRequest, ANNOUNCE: Announce}
+                                  BEST: BestActionRequest, INFO: InfoRequest, ANNOUNCE: Announce,
+                                  INTERVAL: IntervalRequest}
 RESPONSE_TYPES: dict[int, type] = {
     STABILITY + RESPONSE_OFFSET: StabilityResponse, PDA + RESPONSE_OFFSET: PdaFrame,
     PEA + RESPONSE_OFFSET: PeaResponse, BEST + RESPONSE_OFFSET: BestActionResponse,
     INFO + RESPONSE_OFFSET: InfoResponse, ANNOUNCE + RESPONSE_OFFSET: AnnounceAck,
-    ERROR: ErrorResponse}
+    INTERVAL + RESPONSE_OFFSET: IntervalResponse, ERROR: ErrorResponse}
 _OFFSET_OF = {cls: off for off, cls in (REQUEST_TYPES | RESPONSE_TYPES).items()}
 _OFFSET_OF[InfoIdentity] = INFO + RESPONSE_OFFSET  # frame 1 of the INFO answer
 
@@ -59,7 +61,8 @@ def request_seq(payload: bytes) -> int:
 def _frame_checks(offset: int, data: bytes, types: dict[int, type], layout: Layout) -> MessageSpec:
     seq = request_seq(data)
     spec = message_specs(layout).get(offset)
-    if offset not in types or spec is None:
+    if (offset not in types or spec is None
+            or (offset == INTERVAL and types is REQUEST_TYPES and not layout.intervals)):
         raise ProtocolError(ErrorCode.UNKNOWN_MESSAGE, f"unknown message id offset 0x{offset:02x}",
                             seq=seq, request=offset & 0xFF, value=offset & 0xFF)
     if len(data) != FRAME_LEN:
@@ -121,9 +124,9 @@ def decode_request(offset: int, data: bytes, layout: Layout) -> Request:
         act = _codes_from(spec, v, layout.action_names, layout.action_cards, seq, unknown_ok=False)
         return Announce(seq=seq, action=act, **obj)
     net = None if v["network"] == NONE_U8 else v["network"]
-    if offset == STABILITY:
+    if offset in (STABILITY, INTERVAL):
         act = _codes_from(spec, v, layout.action_names, layout.action_cards, seq, unknown_ok=True)
-        return StabilityRequest(seq=seq, network=net, action=act, **obj)
+        return REQUEST_TYPES[offset](seq=seq, network=net, action=act, **obj)
     return REQUEST_TYPES[offset](seq=seq, network=net, **obj)
 
 
@@ -179,6 +182,8 @@ def encode_response(resp: Response, layout: Layout) -> tuple[int, bytes]:
             raise ValueError(f"{len(resp.probs)} probabilities for a {len(probs)}-state goal")
         v["status"] = resp.status
         v.update({f.name: p for f, p in zip(probs, resp.probs)})
+    elif isinstance(resp, IntervalResponse):
+        v.update(status=resp.status, lo=resp.lo, hi=resp.hi, support=resp.support)
     elif isinstance(resp, PdaFrame):
         slots = [f for f in spec.fields if f.mux == resp.index]
         if len(slots) != len(resp.values):
@@ -213,6 +218,9 @@ def decode_response(offset: int, data: bytes, layout: Layout) -> Response:
         if offset == STABILITY + RESPONSE_OFFSET:
             return StabilityResponse(seq=seq, status=v["status"],
                                      probs=tuple(v[f.name] for f in spec.fields if f.kind == "prob"))
+        if offset == INTERVAL + RESPONSE_OFFSET:
+            return IntervalResponse(seq=seq, status=v["status"], lo=v["lo"], hi=v["hi"],
+                                    support=v["support"])
         if offset == PDA + RESPONSE_OFFSET:
             index = v["frame_index"]
             if index >= layout.pda_frames:

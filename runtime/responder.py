@@ -30,6 +30,7 @@ from graspaff.runtime.identity import info_frames
 from graspaff.runtime.protocol import (
     ANNOUNCE, ERROR, NONE_U8, PROB_MAX, Announce, AnnounceAck, BestActionResponse, ErrorCode,
     ErrorResponse, InfoRequest, Layout, ObjectQuery, PdaFrame, PdaRequest,
+    IntervalRequest, IntervalResponse,
     PeaRequest, PeaResponse, ProtocolError, REQUEST_TYPES, Request, Response, StabilityRequest,
     StabilityResponse, Status, decode_request, encode_response, message_specs, offset_of)
 
@@ -45,8 +46,12 @@ _NOVEL, _MARGINAL, _TIE, _DEFAULT_NETWORK = (int(Status.NOVEL), int(Status.MARGI
 
 
 def layout_of_table(table) -> Layout:
-    """The wire layout of ``table``'s schema."""
-    return Layout.from_schema(table.schema)
+    """The wire layout of ``table``'s schema (INTERVAL a request iff the table stores them)."""
+    import dataclasses
+    layout = Layout.from_schema(table.schema)
+    if getattr(table, "has_intervals", False):
+        layout = dataclasses.replace(layout, intervals=True)
+    return layout
 
 
 def error_for_exception(exc: BaseException) -> ErrorCode:
@@ -274,6 +279,18 @@ class Responder:
             if None in req.features:
                 flags |= _MARGINAL
             o_ext = table.object_index(req.features)
+        if isinstance(req, IntervalRequest):
+            if None in req.action:
+                flags |= _MARGINAL
+            a_ext = table.action_index(req.action)
+            lo, hi = table.interval_raw(o_ext, a_ext, net)
+            support = table.support_raw(o_ext, a_ext, net)
+            if support == 0:
+                flags |= _NOVEL
+            return [IntervalResponse(seq=req.seq, status=gen | flags,
+                                     lo=rescale((lo,), table.scale, PROB_MAX)[0],
+                                     hi=rescale((hi,), table.scale, PROB_MAX)[0],
+                                     support=min(support, 0xFFFF))]
         if isinstance(req, StabilityRequest):
             if None in req.action:
                 flags |= _MARGINAL

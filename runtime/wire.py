@@ -41,8 +41,7 @@ PROB_MAX = 0xFFFF        # probabilities are u16 fixed point, value / 65535
 RESPONSE_OFFSET = 0x10   # response offset = request offset + 0x10
 
 # Request offsets (controller -> graspaff); the response to request k is k + 0x10.
-STABILITY, PDA, PEA, BEST, INFO, ANNOUNCE = 0x00, 0x01, 0x02, 0x03, 0x04, 0x05
-INTERVAL = 0x06          # reserved for the INTERVAL message (90 % credible interval; to come)
+STABILITY, PDA, PEA, BEST, INFO, ANNOUNCE, INTERVAL = 0x00, 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 ERROR = 0x1F
 
 
@@ -91,6 +90,9 @@ class Layout:
     # hex SHA-256 of the schema (``Schema.sha256()``), "" if unknown; INFO carries its first
     # 4 bytes so that a client can check it encodes with the server's schema
     schema_sha256: str = field(default="", compare=False)
+    # INTERVAL (0x06) is a request only for a table that stores credible intervals; for any
+    # other it is an unknown message, as on a controller built from such a table.
+    intervals: bool = field(default=False, compare=False)
 
     def __post_init__(self):
         if len(self.object_names) != len(self.object_states) or not self.object_names:
@@ -313,7 +315,7 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
     action_choices = tuple((i, _ident(layout.action_name(i))) for i in range(layout.n_actions))
     err_req = tuple((o, n) for o, n in (
         (STABILITY, "STABILITY_REQ"), (PDA, "PDA_REQ"), (PEA, "PEA_REQ"), (BEST, "BEST_REQ"),
-        (INFO, "INFO_REQ"), (ANNOUNCE, "ANNOUNCE"), (NONE_U8, "none")))
+        (INFO, "INFO_REQ"), (ANNOUNCE, "ANNOUNCE"), (INTERVAL, "INTERVAL_REQ"), (NONE_U8, "none")))
     rb = layout.prob_bits
     rscale = (1 << rb) - 1
     pda_fields = [seq, Field("flags", 8, 4, comment="bit0 novel, bit1 marginal, bit2 tie, bit3 default network",
@@ -341,6 +343,16 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
         MessageSpec(ANNOUNCE, "ANNOUNCE", "CONTROLLER", (seq, obj, *feats, *acts),
                     "the controller is executing this object and action (listeners follow it); "
                     "the bridge acknowledges with ANNOUNCE_ACK", ANNOUNCE + RESPONSE_OFFSET),
+        MessageSpec(INTERVAL, "INTERVAL_REQ", "CONTROLLER", (seq, net, obj, *feats, *acts),
+                    f"credible interval of P({layout.goal_name} = the desired state | object, "
+                    f"action) and its support: one INTERVAL_RESP frame (tables that store "
+                    f"intervals only)", INTERVAL + RESPONSE_OFFSET),
+        MessageSpec(INTERVAL + RESPONSE_OFFSET, "INTERVAL_RESP", "GRASPAFF", (
+            seq, _status(8),
+            Field("lo", 16, 16, "prob", scale=PROB_MAX, comment="lower end of the credible interval"),
+            Field("hi", 32, 16, "prob", scale=PROB_MAX, comment="upper end of the credible interval"),
+            Field("support", 48, 16, comment="trials behind the answer (65535 = 65535 or more)")),
+            "credible interval (the table's level, 90 % by default) and support"),
         MessageSpec(STABILITY + RESPONSE_OFFSET, "STABILITY_RESP", "GRASPAFF", (seq, _status(8), *[
             Field(f"P_{_ident(s)}", 16 + rb * k, rb, "prob", scale=rscale,
                   comment=f"P({layout.goal_name} = {s})") for k, s in enumerate(layout.goal_states)]),

@@ -168,8 +168,8 @@ def test_info_is_the_two_frame_layout(bundled):
     """INFO_RESP per the protocol change, spelled out byte by byte for the shipped table."""
     (ans,) = S.c_answers(bundled.exe, [(0x604, 8, bytes((0x40, 1, 2, 3, 4, 5, 6, 7)))])
     schema = bytes.fromhex(bundled.table.provenance["schema_sha256"])
-    assert ans == [(0x614, bytes((0x40, 0x01, 5, 0, 0, 0, 0, 0))),          # version 1, 5 nets, default 0, built 0
-                   (0x614, bytes((0x40, 0x10)) + schema[:4] + bundled.table.checksum[:2])]
+    assert ans == [(0x614, bytes((0x40, 0x02, 5, 0, 0, 0, 0, 0))),          # version 2, 5 nets, default 0, built 0
+                   (0x614, bytes((0x40, 0x11)) + schema[:4] + bundled.table.checksum[:2])]  # intervals
     assert schema[:4] == bytes.fromhex("407a7688")
     (short,) = S.c_answers(bundled.exe, [(0x604, 3, bytes((0x41, 0, 0)))])
     assert short == [(0x61F, bytes((0x41, 2, 4, 0xFF, 3, 0, 0, 0)))]
@@ -214,7 +214,9 @@ def test_other_schema_uses_its_own_layout(other):
     # a 4-state goal travels as u8: round(raw * 255 / 65535), from the bridge's own answer above
     (ans,) = S.c_answers(other.exe, [(0x100, 8, bytes((7, 0xFF, 0, 0xFF, 0xFF, 0xFF, 0, 0)))])
     raw = t.stability_raw(t.object_index("box"), t.action_index(0), t.default_network)
-    assert ans[0][1][2:6] == bytes(round(v * 255 / 65535) for v in raw)
+    u8 = bytes(ans[0][1][2:6])
+    assert sum(u8) == 255                          # a distribution on the wire too
+    assert all(abs(c - v * 255 / 65535) < 1 for c, v in zip(u8, raw))
 
 
 def test_generic_kinds_and_interval(extended):

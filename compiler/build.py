@@ -28,6 +28,7 @@ import numpy as np
 from graspaff import __version__
 from graspaff.atomic import atomic_write_bytes
 from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.settings import DEFAULT_SETTINGS
 from graspaff.compiler.table_diff import (describe_action, describe_object, diff_summary,
                                           load_previous)
 from graspaff.compiler.tables import NetworkArrays, network_sizes, table_payload
@@ -97,7 +98,8 @@ def _throttled(say: Progress, method: str, every: float = 2.0):
 
 
 def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
-                 ess: float | None = None, structure_ess: float = 10.0, layering: bool = True,
+                 ess: float | None = None, structure_ess: float = DEFAULT_SETTINGS.structure_ess,
+                 layering: bool = DEFAULT_SETTINGS.layering,
                  progress: Progress | None = None) -> dict[str, tuple[object, dict, dict]]:
     """Learn each requested network: name → ``(model, structure, settings)``.
 
@@ -271,7 +273,8 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
 def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             schema: Schema | None = None, networks: Sequence[str] = DEFAULT_NETWORKS,
             default: str = "dp", seed: int = 0, ess: float | None = None,
-            structure_ess: float = 10.0, layering: bool = True, built_at: int | None = None,
+            structure_ess: float = DEFAULT_SETTINGS.structure_ess,
+            layering: bool = DEFAULT_SETTINGS.layering, built_at: int | None = None,
             write: bool = True, progress: Progress | None = None) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 

@@ -30,10 +30,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default 0)")
     p.add_argument("--ess", type=float, default=None,
                    help="parameter prior ESS (default: 10%% of the trials, thesis 4.4)")
-    p.add_argument("--structure-ess", type=float, default=10.0,
-                   help="BDeu score ESS for structure learning (default 10)")
+    from graspaff.compiler.settings import DEFAULT_SETTINGS, LAYERING_HELP
+    p.add_argument("--structure-ess", type=float, default=DEFAULT_SETTINGS.structure_ess,
+                   help=f"BDeu score ESS for structure learning (default {DEFAULT_SETTINGS.structure_ess:g})")
     p.add_argument("--no-layering", dest="layering", action="store_false",
-                   help="learn without the schema's layers (default: layering on, thesis Fig. 12a)")
+                   default=DEFAULT_SETTINGS.layering, help=LAYERING_HELP)
     p.add_argument("--built-at", type=int, default=None, metavar="UNIX",
                    help="build time to record (default: SOURCE_DATE_EPOCH, else the newest trial)")
     p.add_argument("--dry-run", action="store_true",

@@ -19,15 +19,18 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="structure learner (default %(default)s)")
     p.add_argument("--observational", action="store_true",
                    help="treat every variable as observed (ignore interventions, thesis 4.3.4)")
-    p.add_argument("--layering", action="store_true",
-                   help="allow only edges from lower to higher schema layers")
+    from graspaff.compiler.settings import DEFAULT_SETTINGS, LAYERING_HELP, add_mcmc_arguments
+    lay = p.add_mutually_exclusive_group()
+    lay.add_argument("--layering", dest="layering", action="store_true",
+                     default=DEFAULT_SETTINGS.layering, help=LAYERING_HELP)
+    lay.add_argument("--no-layering", dest="layering", action="store_false",
+                     help="learn without the schema's layers")
     p.add_argument("--ess", type=float, default=10.0,
                    help="BDeu equivalent sample size of the structure score (default %(default)s)")
     p.add_argument("--max-parents", type=int, default=None,
                    help="fan-in bound (default: as large as a 2^18-family budget allows)")
     p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default %(default)s)")
-    p.add_argument("--samples", type=int, default=5000, help="DP+MCMC kept samples (default %(default)s)")
-    p.add_argument("--burn-in", type=int, default=500, help="DP+MCMC burn-in steps (default %(default)s)")
+    add_mcmc_arguments(p)
     p.add_argument("--thin", type=int, default=1, help="DP+MCMC steps per kept sample (default %(default)s)")
     p.add_argument("--global-fraction", type=float, default=0.1,
                    help="DP+MCMC share of global proposals (default %(default)s)")
@@ -64,6 +67,14 @@ def summary(result, threshold: float = 0.5) -> str:
     lines += ["", "chosen DAG (parents):"]
     for i, pa in enumerate(result.parents):
         lines.append(f"  {names[i]:>{width}} <- {', '.join(names[j] for j in pa) or '(none)'}")
+    if result.spread is not None:
+        st = result.settings
+        verdict = ("converged" if st.get("converged") else
+                   "NOT converged: the bound on samples per chain was hit" if st.get("bound_hit")
+                   else "fixed sample size")
+        lines += ["", f"DP+MCMC: {st.get('chains')} chains x {st.get('samples_per_chain')} samples, "
+                      f"largest between-chain spread of an edge frequency "
+                      f"{float(result.spread.max()):.4f} (target < {st.get('tol')}; {verdict})"]
     lines += ["", "settings:"]
     for k, v in result.settings.items():
         lines.append(f"  {k}: {v}")
@@ -79,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
     data = load_dataset(args.data, schema)
     opts = {}
     if args.method == "dpmcmc":
-        opts = dict(samples=args.samples, burn_in=args.burn_in, thin=args.thin,
+        from graspaff.compiler.settings import mcmc_options_from_args
+        opts = dict(mcmc_options_from_args(args).mcmc_options(), thin=args.thin,
                     global_fraction=args.global_fraction)
     elif args.method == "k2" and args.k2_order:
         opts = dict(order=[x.strip() for x in args.k2_order.split(",") if x.strip()])

@@ -19,6 +19,12 @@ both are Metropolis–Hastings kernels that leave π invariant, so their mixture
 
 Graphs are parent bitmasks per node; reachability is the transitive closure of the
 adjacency matrix (n ≤ ~20, so O(n³) numpy per step is cheap next to Python overhead).
+
+Convergence (:func:`run_chains`): several chains with independent seeds — the first starts
+at the DP's MAP DAG, the others at a DAG drawn from the global proposal — are extended in doubling rounds until
+the *between-chain spread* of every edge frequency (largest minus smallest chain estimate)
+is below ``tol``, or the per-chain bound ``max_samples`` is reached (the result says which).
+The pooled estimate averages the chains (equal sample counts).
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MCMCResult", "dag_log_score", "legal_moves", "run_mcmc"]
+__all__ = ["ChainsResult", "MCMCResult", "chain_spread", "dag_log_score", "legal_moves",
+           "run_chains", "run_mcmc"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,11 +100,136 @@ def _to_parents(masks, n) -> tuple[tuple[int, ...], ...]:
     return tuple(tuple(j for j in range(n) if m >> j & 1) for m in masks)
 
 
+class _Chain:
+    """One Metropolis–Hastings chain that can be extended (see the module docstring)."""
+
+    def __init__(self, lookup, allowed, max_parents, edge_probs, *, burn_in, thin,
+                 global_fraction, eps, rng, init):
+        allowed = np.asarray(allowed, dtype=bool).copy()
+        self.n = n = allowed.shape[0]
+        np.fill_diagonal(allowed, False)
+        self.lookup, self.allowed, self.max_parents = lookup, allowed, max_parents
+        self.burn_in, self.thin, self.global_fraction, self.rng = burn_in, thin, global_fraction, rng
+        self.p = np.where(allowed, np.clip(edge_probs, eps, 1.0 - eps), 0.0)
+        self.log_p = np.log(np.where(allowed, self.p, 1.0))
+        self.log_1p = np.log(np.where(allowed, 1.0 - self.p, 1.0))
+        A = np.zeros((n, n), dtype=bool)
+        if init is not None:
+            for i, pa in enumerate(init):
+                A[list(pa), i] = True
+        self.masks = list(_to_masks(A))
+        self.local = [lookup[i].get(self.masks[i]) for i in range(n)]
+        self.R = _closure(A)
+        if any(s is None for s in self.local) or self.R.diagonal().any():
+            raise ValueError("the initial DAG is cyclic or has a family that is not allowed")
+        self.A = A
+        self.moves = legal_moves(A, allowed, max_parents, self.R)
+        self.score = float(sum(self.local))
+        self.best_score, self.best_masks = self.score, tuple(self.masks)
+        self.stats: Counter = Counter()
+        self.kept: Counter = Counter()
+        self.freq = np.zeros((n, n))
+        self.n_kept = 0
+        self.step_no = 0
+
+    def _log_q(self, A) -> float:
+        return float(np.where(A, self.log_p, self.log_1p)[self.allowed].sum())
+
+    def _global(self) -> None:
+        st, rng, lookup = self.stats, self.rng, self.lookup
+        st["global_proposed"] += 1
+        B = (rng.random((self.n, self.n)) < self.p) & self.allowed
+        new_masks = _to_masks(B)
+        RB = _closure(B)
+        if RB.diagonal().any():
+            st["global_cyclic"] += 1
+            return
+        new_local = [lookup[i].get(new_masks[i]) for i in range(self.n)]
+        if any(s is None for s in new_local):
+            st["global_fanin"] += 1
+            return
+        new_score = float(sum(new_local))
+        log_ratio = new_score - self.score + self._log_q(self.A) - self._log_q(B)
+        if np.log(rng.random()) < log_ratio:
+            st["global_accepted"] += 1
+            self.A, self.R, self.masks, self.local, self.score = B, RB, list(new_masks), new_local, new_score
+            self.moves = legal_moves(B, self.allowed, self.max_parents, RB)
+
+    def _local(self) -> None:
+        st, rng, moves = self.stats, self.rng, self.moves
+        st["local_proposed"] += 1
+        sizes = [len(m) for m in moves]
+        nbd = sum(sizes)
+        if not nbd:
+            return
+        k = int(rng.integers(nbd))
+        kind = 0 if k < sizes[0] else (1 if k < sizes[0] + sizes[1] else 2)
+        j, i = moves[kind][k - sum(sizes[:kind])]
+        B = self.A.copy()
+        if kind == 0:
+            B[j, i] = True
+        elif kind == 1:
+            B[j, i] = False
+        else:
+            B[j, i] = False
+            B[i, j] = True
+        new_masks = list(self.masks)
+        new_local = list(self.local)
+        for node in ((i,) if kind < 2 else (i, j)):
+            new_masks[node] = self.masks[node] ^ (1 << int(j if node == i else i))
+            new_local[node] = self.lookup[node][new_masks[node]]
+        new_score = float(sum(new_local))
+        RB = _closure(B)
+        new_moves = legal_moves(B, self.allowed, self.max_parents, RB)
+        new_nbd = sum(len(m) for m in new_moves)
+        log_ratio = new_score - self.score + np.log(nbd) - np.log(new_nbd)
+        if np.log(rng.random()) < log_ratio:
+            st["local_accepted"] += 1
+            self.A, self.R, self.masks, self.local, self.score, self.moves = \
+                B, RB, new_masks, new_local, new_score, new_moves
+
+    def run(self, steps: int, tick=None) -> None:
+        """Advance ``steps`` steps; ``tick()`` is called after each one."""
+        for _ in range(steps):
+            self.step_no += 1
+            if self.rng.random() < self.global_fraction:
+                self._global()
+            else:
+                self._local()
+            if self.score > self.best_score:
+                self.best_score, self.best_masks = self.score, tuple(self.masks)
+            t = self.step_no - self.burn_in
+            if t > 0 and t % self.thin == 0:
+                self.kept[tuple(self.masks)] += 1
+                self.freq += self.A
+                self.n_kept += 1
+            if tick is not None:
+                tick()
+
+    def steps_for(self, kept: int) -> int:
+        """Steps still needed until ``kept`` samples are kept."""
+        return self.burn_in + kept * self.thin - self.step_no
+
+    def edges(self) -> np.ndarray:
+        return self.freq / max(self.n_kept, 1)
+
+
+def _check(samples, burn_in, thin, global_fraction):
+    if samples < 1 or burn_in < 0 or thin < 1:
+        raise ValueError("need samples ≥ 1, burn_in ≥ 0, thin ≥ 1")
+    if not 0.0 <= global_fraction <= 1.0:
+        raise ValueError("global_fraction must lie in [0, 1]")
+
+
+def _ordered(kept: Counter, n: int):
+    return [(_to_parents(m, n), c) for m, c in sorted(kept.items(), key=lambda kv: (-kv[1], kv[0]))]
+
+
 def run_mcmc(lookup: list[dict[int, float]], allowed: np.ndarray, max_parents: int,
              edge_probs: np.ndarray, *, samples: int = 5000, burn_in: int = 500, thin: int = 1,
              global_fraction: float = 0.1, eps: float = 1e-3, seed: int = 0,
              init: tuple[tuple[int, ...], ...] | None = None, progress=None) -> MCMCResult:
-    """Sample DAGs from p(G | D) under a uniform graph prior.
+    """Sample DAGs from p(G | D) under a uniform graph prior (one chain).
 
     Args:
         lookup: per node, parent bitmask → ln p(D_i | Pa) for every allowed family.
@@ -111,95 +243,128 @@ def run_mcmc(lookup: list[dict[int, float]], allowed: np.ndarray, max_parents: i
         init: starting DAG (default: the empty graph).
         progress: optional ``callable("mcmc", step, total)``.
     """
-    if samples < 1 or burn_in < 0 or thin < 1:
-        raise ValueError("need samples ≥ 1, burn_in ≥ 0, thin ≥ 1")
-    if not 0.0 <= global_fraction <= 1.0:
-        raise ValueError("global_fraction must lie in [0, 1]")
-    allowed = np.asarray(allowed, dtype=bool).copy()
-    n = allowed.shape[0]
-    np.fill_diagonal(allowed, False)
-    rng = np.random.default_rng(seed)
-    p = np.where(allowed, np.clip(edge_probs, eps, 1.0 - eps), 0.0)
-    log_p = np.log(np.where(allowed, p, 1.0))
-    log_1p = np.log(np.where(allowed, 1.0 - p, 1.0))
-
-    def log_q(A):
-        return float(np.where(A, log_p, log_1p)[allowed].sum())
-
-    A = np.zeros((n, n), dtype=bool)
-    if init is not None:
-        for i, pa in enumerate(init):
-            A[list(pa), i] = True
-    masks = list(_to_masks(A))
-    local = [lookup[i].get(masks[i]) for i in range(n)]
-    R = _closure(A)
-    if any(s is None for s in local) or R.diagonal().any():
-        raise ValueError("the initial DAG is cyclic or has a family that is not allowed")
-    moves = legal_moves(A, allowed, max_parents, R)
-    score = float(sum(local))
-    best_score, best_masks = score, tuple(masks)
-    stats = Counter()
-    kept: Counter = Counter()
-    freq = np.zeros((n, n))
+    _check(samples, burn_in, thin, global_fraction)
+    ch = _Chain(lookup, allowed, max_parents, edge_probs, burn_in=burn_in, thin=thin,
+                global_fraction=global_fraction, eps=eps, rng=np.random.default_rng(seed),
+                init=init)
     total = burn_in + samples * thin
-    tick = max(1, total // 100)
-    for step in range(1, total + 1):
-        if rng.random() < global_fraction:
-            stats["global_proposed"] += 1
-            B = (rng.random((n, n)) < p) & allowed
-            new_masks = _to_masks(B)
-            RB = _closure(B)
-            if RB.diagonal().any():
-                stats["global_cyclic"] += 1
-            else:
-                new_local = [lookup[i].get(new_masks[i]) for i in range(n)]
-                if any(s is None for s in new_local):
-                    stats["global_fanin"] += 1
-                else:
-                    new_score = float(sum(new_local))
-                    log_ratio = new_score - score + log_q(A) - log_q(B)
-                    if np.log(rng.random()) < log_ratio:
-                        stats["global_accepted"] += 1
-                        A, R, masks, local, score = B, RB, list(new_masks), new_local, new_score
-                        moves = legal_moves(A, allowed, max_parents, R)
-        else:
-            stats["local_proposed"] += 1
-            sizes = [len(m) for m in moves]
-            nbd = sum(sizes)
-            if nbd:
-                k = int(rng.integers(nbd))
-                kind = 0 if k < sizes[0] else (1 if k < sizes[0] + sizes[1] else 2)
-                j, i = moves[kind][k - sum(sizes[:kind])]
-                B = A.copy()
-                if kind == 0:
-                    B[j, i] = True
-                elif kind == 1:
-                    B[j, i] = False
-                else:
-                    B[j, i] = False
-                    B[i, j] = True
-                new_masks = list(masks)
-                new_local = list(local)
-                for node in ((i,) if kind < 2 else (i, j)):
-                    new_masks[node] = masks[node] ^ (1 << int(j if node == i else i))
-                    new_local[node] = lookup[node][new_masks[node]]
-                new_score = float(sum(new_local))
-                RB = _closure(B)
-                new_moves = legal_moves(B, allowed, max_parents, RB)
-                new_nbd = sum(len(m) for m in new_moves)
-                log_ratio = new_score - score + np.log(nbd) - np.log(new_nbd)
-                if np.log(rng.random()) < log_ratio:
-                    stats["local_accepted"] += 1
-                    A, R, masks, local, score, moves = B, RB, new_masks, new_local, new_score, new_moves
-        if score > best_score:
-            best_score, best_masks = score, tuple(masks)
-        if step > burn_in and (step - burn_in) % thin == 0:
-            kept[tuple(masks)] += 1
-            freq += A
-        if progress is not None and (step % tick == 0 or step == total):
-            progress("mcmc", step, total)
-    ordered = sorted(kept.items(), key=lambda kv: (-kv[1], kv[0]))
-    return MCMCResult(edges=freq / samples,
-                      samples=[(_to_parents(m, n), c) for m, c in ordered],
-                      best_parents=_to_parents(best_masks, n), best_score=best_score,
-                      stats=dict(sorted(stats.items())))
+    ch.run(total, _ticker(progress, total, 0))
+    return MCMCResult(edges=ch.freq / samples, samples=_ordered(ch.kept, ch.n),
+                      best_parents=_to_parents(ch.best_masks, ch.n), best_score=ch.best_score,
+                      stats=dict(sorted(ch.stats.items())))
+
+
+def _ticker(progress, total: int, done0: int):
+    if progress is None:
+        return None
+    tick_every = max(1, total // 100)
+    state = {"done": done0}
+
+    def tick():
+        state["done"] += 1
+        d = state["done"]
+        if d % tick_every == 0 or d == total:
+            progress("mcmc", d, total)
+    return tick
+
+
+def chain_spread(per_chain: np.ndarray) -> np.ndarray:
+    """Between-chain spread of each edge frequency: largest minus smallest chain estimate."""
+    per_chain = np.asarray(per_chain)
+    return per_chain.max(axis=0) - per_chain.min(axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainsResult(MCMCResult):
+    """:class:`MCMCResult` pooled over chains, with the convergence diagnostics.
+
+    Attributes (besides those of :class:`MCMCResult`, pooled):
+        chain_edges: ``(chains, n, n)`` edge frequency of each chain.
+        spread: ``(n, n)`` between-chain spread (:func:`chain_spread`).
+        samples_per_chain: kept samples of each chain.
+        converged: every spread is below ``tol``; False when the bound stopped sampling.
+        rounds: (samples per chain, largest spread) after each round.
+    """
+
+    chain_edges: np.ndarray = None
+    spread: np.ndarray = None
+    samples_per_chain: int = 0
+    converged: bool = False
+    rounds: tuple = ()
+
+
+def _chain_rng(seed: int, c: int) -> np.random.Generator:
+    # chain 0 reproduces run_mcmc(seed=seed); the others get independent streams
+    if c == 0:
+        return np.random.default_rng(seed)
+    return np.random.default_rng(np.random.SeedSequence([abs(int(seed)), int(seed < 0), c]))
+
+
+def _proposal_start(lookup, allowed, max_parents, edge_probs, eps, rng, fallback):
+    """A starting DAG drawn from the global proposal (the clipped DP marginals): spread out
+    where the DP is unsure, near its answer where it is sure. Falls back to ``fallback``."""
+    allowed = np.asarray(allowed, dtype=bool).copy()
+    np.fill_diagonal(allowed, False)
+    p = np.where(allowed, np.clip(edge_probs, eps, 1.0 - eps), 0.0)
+    n = allowed.shape[0]
+    for _ in range(200):
+        B = (rng.random((n, n)) < p) & allowed
+        masks = _to_masks(B)
+        if not _closure(B).diagonal().any() and all(lookup[i].get(masks[i]) is not None
+                                                      for i in range(n)):
+            return _to_parents(masks, n)
+    return fallback
+
+
+def run_chains(lookup: list[dict[int, float]], allowed: np.ndarray, max_parents: int,
+               edge_probs: np.ndarray, *, chains: int = 4, samples: int = 5000,
+               max_samples: int = 160_000, tol: float = 0.01, burn_in: int = 500,
+               thin: int = 1, global_fraction: float = 0.1, eps: float = 1e-3, seed: int = 0,
+               init: tuple[tuple[int, ...], ...] | None = None, progress=None) -> ChainsResult:
+    """Several seeded chains, sampled until the between-chain spread of every edge frequency
+    is below ``tol`` (see the module docstring).
+
+    ``samples`` kept samples per chain first; while the largest spread is ≥ ``tol`` every
+    chain is extended to twice as many, up to ``max_samples`` per chain. ``tol=0`` samples
+    exactly ``samples`` per chain. Same arguments and seed give the same result.
+    """
+    _check(samples, burn_in, thin, global_fraction)
+    if chains < 1:
+        raise ValueError("need chains ≥ 1")
+    if max_samples < samples:
+        raise ValueError("need max_samples ≥ samples")
+    if not tol >= 0:
+        raise ValueError("tol must be ≥ 0")
+    runs = []
+    for c in range(chains):
+        rng = _chain_rng(seed, c)
+        start = init if c == 0 else _proposal_start(lookup, allowed, max_parents, edge_probs,
+                                                    eps, rng, init)
+        runs.append(_Chain(lookup, allowed, max_parents, edge_probs, burn_in=burn_in, thin=thin,
+                           global_fraction=global_fraction, eps=eps, rng=rng, init=start))
+    target, rounds = samples, []
+    while True:
+        total = sum(ch.steps_for(target) for ch in runs)
+        tick = _ticker(progress, total, 0)
+        for ch in runs:
+            ch.run(ch.steps_for(target), tick)
+        per = np.array([ch.edges() for ch in runs])
+        spread = chain_spread(per)
+        worst = float(spread.max()) if spread.size else 0.0
+        rounds.append((target, worst))
+        converged = chains > 1 and worst < tol
+        if converged or tol == 0 or target >= max_samples:
+            break
+        target = min(2 * target, max_samples)
+    n = runs[0].n
+    kept: Counter = Counter()
+    stats: Counter = Counter()
+    for ch in runs:
+        kept.update(ch.kept)
+        stats.update(ch.stats)
+    best = max(runs, key=lambda ch: ch.best_score)  # first chain wins ties
+    return ChainsResult(edges=per.mean(axis=0), samples=_ordered(kept, n),
+                        best_parents=_to_parents(best.best_masks, n), best_score=best.best_score,
+                        stats=dict(sorted(stats.items())), chain_edges=per, spread=spread,
+                        samples_per_chain=target, converged=bool(converged),
+                        rounds=tuple(rounds))

@@ -35,18 +35,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.settings import DEFAULT_SETTINGS
 from graspaff.errors import GraspaffError
 
 __all__ = ["DEFAULT_ESS", "DP_MAX_VARS", "FAMILY_BUDGET", "METHODS", "StructureError",
            "StructureResult", "default_max_parents", "learn_structure"]
 
 METHODS = ("dp", "dpmcmc", "k2", "en")
-DEFAULT_ESS = 10.0
+DEFAULT_ESS = DEFAULT_SETTINGS.structure_ess
 FAMILY_BUDGET = 1 << 18
 # 2^n subsets × n nodes of float64 (α, best parents) must fit: 24 variables ≈ 3 GiB each.
 DP_MAX_VARS = 24
-_MCMC_OPTIONS = {"samples": 5000, "burn_in": 500, "thin": 1, "global_fraction": 0.1,
-                 "eps": 1e-3}
+# DP+MCMC defaults: the shared learning settings' convergence rule (compiler/settings.py).
+_MCMC_OPTIONS = {**DEFAULT_SETTINGS.mcmc_options(), "thin": 1, "global_fraction": 0.1, "eps": 1e-3}
 
 
 class StructureError(GraspaffError):
@@ -63,7 +64,9 @@ class StructureResult:
         edges: ``(n, n)`` float, ``edges[j, i] = P(j → i)`` (0/1 adjacency for k2 and en).
         parents: the chosen DAG, per variable, sorted parent indices.
         settings: what was used (JSON-safe).
-        samples: DP+MCMC only — distinct sampled DAGs with their counts, count descending.
+        samples: DP+MCMC only — distinct sampled DAGs with their counts, count descending
+            (pooled over the chains).
+        spread: DP+MCMC only — ``(n, n)`` between-chain spread of each edge frequency.
     """
 
     method: str
@@ -72,6 +75,7 @@ class StructureResult:
     parents: tuple[tuple[int, ...], ...]
     settings: dict = field(default_factory=dict)
     samples: list | None = None
+    spread: np.ndarray | None = None
 
     def parent_names(self) -> dict[str, tuple[str, ...]]:
         """The chosen DAG as child name → parent names."""
@@ -80,7 +84,8 @@ class StructureResult:
     def to_json(self) -> dict:
         """JSON-safe dict: ``method``, ``vars``, ``edges`` (``edges[j][i]`` = P(j → i)),
         ``dag`` (per variable in ``vars`` order, the list of its parents' names),
-        ``settings`` and, for dpmcmc, ``samples`` (``[{"dag": ..., "count": ...}]``)."""
+        ``settings`` and, for dpmcmc, ``samples`` (``[{"dag": ..., "count": ...}]``) and
+        ``spread`` (between-chain spread of each edge frequency, same layout as ``edges``)."""
         def dag(parents):
             return [[self.names[j] for j in pa] for pa in parents]
         out = {"method": self.method, "vars": list(self.names),
@@ -88,6 +93,8 @@ class StructureResult:
                "dag": dag(self.parents), "settings": self.settings}
         if self.samples is not None:
             out["samples"] = [{"dag": dag(p), "count": int(c)} for p, c in self.samples]
+        if self.spread is not None:
+            out["spread"] = [[float(x) for x in row] for row in self.spread]
         return out
 
 
@@ -125,8 +132,12 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
         max_parents: fan-in bound; default :func:`default_max_parents`.
         seed: DP+MCMC seed.
         progress: optional ``callable(stage, done, total)``; stages ``scores``, ``dp``, ``mcmc``.
-        **method_options: dpmcmc — ``samples`` (5000), ``burn_in`` (500), ``thin`` (1),
-            ``global_fraction`` (0.1), ``eps`` (1e-3, clipping of proposal probabilities);
+        **method_options: dpmcmc — ``chains`` (4), ``samples`` (5000 per chain, first
+            round), ``max_samples`` (160 000 per chain), ``tol`` (0.01: sample until the
+            between-chain spread of every edge frequency is below it; 0: exactly
+            ``samples``), ``burn_in`` (500), ``thin`` (1), ``global_fraction`` (0.1),
+            ``eps`` (1e-3, clipping of proposal probabilities) — see
+            :func:`~graspaff.compiler.mcmc.run_chains`;
             k2 — ``order`` (variable names; default ``schema.k2_node_order()``).
     """
     if method not in METHODS:
@@ -187,16 +198,22 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
     if method == "dp":
         return StructureResult(method, schema.names, dp.edges, dp.map_parents, settings)
 
-    from graspaff.compiler.mcmc import run_mcmc
+    from graspaff.compiler.mcmc import run_chains
     opts = {**_MCMC_OPTIONS, **method_options}
+    opts["max_samples"] = max(int(opts["max_samples"]), int(opts["samples"]))
     try:
-        mc = run_mcmc(table.lookup(), allowed, max_parents, dp.edges, seed=int(seed),
-                      init=dp.map_parents, progress=progress, **opts)
+        mc = run_chains(table.lookup(), allowed, max_parents, dp.edges, seed=int(seed),
+                        init=dp.map_parents, progress=progress, **opts)
     except ValueError as exc:
         raise StructureError(f"dpmcmc: {exc}") from None
     settings.update(prior="uniform", seed=int(seed), **opts, best_log_score=mc.best_score,
-                    distinct_dags=len(mc.samples), moves=mc.stats)
-    return StructureResult(method, schema.names, mc.edges, mc.best_parents, settings, mc.samples)
+                    distinct_dags=len(mc.samples), moves=mc.stats,
+                    samples_per_chain=mc.samples_per_chain, converged=mc.converged,
+                    bound_hit=(not mc.converged) and opts["tol"] > 0,
+                    max_spread=float(mc.spread.max()) if mc.spread.size else 0.0,
+                    rounds=[[int(a), float(b)] for a, b in mc.rounds])
+    return StructureResult(method, schema.names, mc.edges, mc.best_parents, settings,
+                           mc.samples, spread=mc.spread)
 
 
 def _adjacency_result(method, names, parents, settings) -> StructureResult:

@@ -26,7 +26,8 @@ def runs(trials):
         "dp": learn_structure(trials, "dp"),
         "dp_layer": learn_structure(trials, "dp", layering=True),
         "dp_obs": learn_structure(trials, "dp", observational=True),
-        "mc": learn_structure(trials, "dpmcmc", seed=1),
+        # without layering the sample spreads over prior-only edges: a fixed-size run here
+        "mc": learn_structure(trials, "dpmcmc", seed=1, chains=2, tol=0.0),
         "mc_layer": learn_structure(trials, "dpmcmc", layering=True, seed=1),
         "k2": learn_structure(trials, "k2"),
     }
@@ -55,7 +56,9 @@ def test_dp_methods_find_the_true_parents_of_stability(runs, schema, key):
 def test_dpmcmc_output_is_a_sample(runs):
     res = runs["mc"]
     assert res.settings["samples"] == 5000 and res.settings["burn_in"] == 500
-    assert sum(c for _, c in res.samples) == 5000
+    assert res.settings["chains"] == 2 and res.settings["samples_per_chain"] == 5000
+    assert sum(c for _, c in res.samples) == 2 * 5000
+    assert res.spread.shape == res.edges.shape and not res.settings["bound_hit"]
     assert res.settings["prior"] == "uniform"
     # the DAG reported is the best seen; the most frequent samples share its stability family
     s = res.names.index("stability")
@@ -149,8 +152,11 @@ def test_cli_dpmcmc_json_progress_on_stderr(bundled_csv, capsys):
     assert rc == 0
     cap = capsys.readouterr()
     doc = json.loads(cap.out)
-    assert "dpmcmc: step 330/330" in cap.err
-    assert sum(x["count"] for x in doc["samples"]) == 300
+    # 4 chains of 300 samples after 30 burn-in steps; the layered posterior is one DAG,
+    # so the chains agree at once and sampling stops after the first round
+    assert "dpmcmc: step 1320/1320" in cap.err
+    assert sum(x["count"] for x in doc["samples"]) == 4 * 300
+    assert doc["settings"]["converged"] is True and max(map(max, doc["spread"])) < 0.01
     assert doc["settings"]["seed"] == 3 and doc["settings"]["layering"] is True
 
 

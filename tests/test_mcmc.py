@@ -182,3 +182,35 @@ def test_legal_moves_match_brute_force():
                     B[j, i] = False
                     B[i, j] = True
                     assert ((j, i) in rev) == ok(B)
+
+
+def test_chains_sample_until_the_spread_is_below_tol(four):
+    from graspaff.compiler.mcmc import chain_spread, run_chains
+    table, dp, exact = four
+    r = run_chains(table.lookup(), table.allowed, 3, dp.edges, chains=4, samples=1000,
+                   max_samples=64000, tol=0.06, burn_in=200, seed=11, init=dp.map_parents)
+    assert r.converged and r.spread.max() < 0.06
+    assert r.chain_edges.shape == (4, 4, 4)
+    np.testing.assert_allclose(r.spread, chain_spread(r.chain_edges))
+    np.testing.assert_allclose(r.edges, r.chain_edges.mean(axis=0))
+    # more than one round was needed (1000 samples leave a larger spread) ...
+    assert len(r.rounds) > 1 and r.rounds[0][1] >= 0.06 and r.rounds[-1][1] < 0.06
+    assert r.samples_per_chain == r.rounds[-1][0]
+    assert sum(c for _, c in r.samples) == 4 * r.samples_per_chain
+    # ... and the pooled frequencies are near the exact uniform-prior posterior
+    assert np.abs(r.edges - exact).max() < 0.06
+
+
+def test_chains_are_deterministic_and_say_when_the_bound_is_hit(four):
+    from graspaff.compiler.mcmc import run_chains
+    table, dp, _ = four
+    kw = dict(chains=3, samples=200, max_samples=400, tol=1e-9, burn_in=20, seed=5)
+    a = run_chains(table.lookup(), table.allowed, 3, dp.edges, **kw)
+    b = run_chains(table.lookup(), table.allowed, 3, dp.edges, **kw)
+    assert not a.converged and a.samples_per_chain == 400 and [x for x, _ in a.rounds] == [200, 400]
+    assert a.samples == b.samples and np.array_equal(a.chain_edges, b.chain_edges)
+    c = run_chains(table.lookup(), table.allowed, 3, dp.edges, **{**kw, "seed": 6})
+    assert not np.array_equal(a.chain_edges, c.chain_edges)
+    # tol = 0: exactly the samples asked for, one round
+    d = run_chains(table.lookup(), table.allowed, 3, dp.edges, **{**kw, "tol": 0.0})
+    assert d.samples_per_chain == 200 and len(d.rounds) == 1

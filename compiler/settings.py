@@ -1,0 +1,107 @@
+"""The learning settings shared by ``graspaff learn``, ``report`` and ``build``.
+
+One object, :data:`DEFAULT_SETTINGS`, holds every default that decides which networks come
+out of the trials: the structure score's ESS, layering, the parameter prior's ESS and the
+DP+MCMC convergence rule. The report and the table builder both learn through it, so the
+report evaluates the networks the table ships (its header says so, and names any setting
+given differently on the command line).
+
+* ``layering`` is on: the thesis's DP topology (Figure 12a, 4.3.1) was found with
+  interventional data *and* layering; without it the always-intervened object features have
+  no data for their own families and their edges are left to the prior, which spreads the
+  DP+MCMC sample over thousands of DAGs that predict alike.
+* DP+MCMC runs ``mcmc_chains`` seeded chains of ``mcmc_samples`` kept samples each, doubled
+  until the between-chain spread of every edge frequency is below ``mcmc_tol`` or a chain
+  holds ``mcmc_max_samples`` (then the result says the bound was hit).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, dataclass, replace
+
+__all__ = ["DEFAULT_SETTINGS", "LAYERING_HELP", "LearningSettings", "add_mcmc_arguments",
+           "mcmc_options_from_args"]
+
+
+@dataclass(frozen=True)
+class LearningSettings:
+    """Everything that shapes the learned networks (see the module docstring)."""
+
+    structure_ess: float = 10.0
+    layering: bool = True
+    param_ess: float | None = None          # None: 10 % of the training rows (thesis 4.4)
+    mcmc_chains: int = 4
+    mcmc_samples: int = 5000                 # kept samples per chain in the first round
+    mcmc_max_samples: int = 160_000          # bound per chain
+    mcmc_tol: float = 0.01                   # target between-chain spread of edge frequencies
+    mcmc_burn_in: int = 500
+
+    def mcmc_options(self) -> dict:
+        """The ``dpmcmc`` options of :func:`~graspaff.compiler.structure.learn_structure`."""
+        return {"chains": self.mcmc_chains, "samples": self.mcmc_samples,
+                "max_samples": self.mcmc_max_samples, "tol": self.mcmc_tol,
+                "burn_in": self.mcmc_burn_in}
+
+    def replace(self, **changes) -> "LearningSettings":
+        """A copy with ``changes`` (None values are ignored: "not given on the command line")."""
+        return replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def differences(self, other: "LearningSettings") -> dict:
+        """Fields where ``self`` differs from ``other``: name → (self, other)."""
+        a, b = asdict(self), asdict(other)
+        return {k: (a[k], b[k]) for k in a if a[k] != b[k]}
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+DEFAULT_SETTINGS = LearningSettings()
+
+LAYERING_HELP = ("layering is ON by default in learn, report and build (thesis 4.3.1, Fig. 12a: "
+                 "edges only between schema layers); --no-layering turns it off")
+
+
+def add_mcmc_arguments(p: argparse.ArgumentParser, *, samples_flag: str = "--samples") -> None:
+    """The DP+MCMC convergence options (defaults from :data:`DEFAULT_SETTINGS`)."""
+    d = DEFAULT_SETTINGS
+    p.add_argument("--chains", type=_whole(1), default=None,
+                   help=f"DP+MCMC: independent seeded chains (default {d.mcmc_chains})")
+    p.add_argument(samples_flag, dest="samples", type=_whole(1), default=None,
+                   help=f"DP+MCMC: kept samples per chain in the first round (default "
+                        f"{d.mcmc_samples}); doubled until converged")
+    p.add_argument("--max-samples", type=_whole(1), default=None,
+                   help=f"DP+MCMC: bound on the samples per chain (default {d.mcmc_max_samples})")
+    p.add_argument("--mcmc-tol", type=_nonneg, default=None,
+                   help=f"DP+MCMC: sample until the between-chain spread of every edge "
+                        f"frequency is below this (default {d.mcmc_tol}; 0: exactly --samples)")
+    p.add_argument("--burn-in", type=_whole(0), default=None,
+                   help=f"DP+MCMC: burn-in steps per chain (default {d.mcmc_burn_in})")
+
+
+def mcmc_options_from_args(args: argparse.Namespace, base: LearningSettings = DEFAULT_SETTINGS) -> LearningSettings:
+    """``base`` with the DP+MCMC options given on the command line."""
+    s = base.replace(mcmc_chains=args.chains, mcmc_samples=args.samples,
+                     mcmc_max_samples=args.max_samples, mcmc_tol=args.mcmc_tol,
+                     mcmc_burn_in=args.burn_in)
+    if s.mcmc_max_samples < s.mcmc_samples:
+        s = replace(s, mcmc_max_samples=s.mcmc_samples)
+    return s
+
+
+def _whole(lo: int):
+    def parse(text: str) -> int:
+        if not text.strip().isdigit() or int(text) < lo:
+            raise argparse.ArgumentTypeError(f"must be a whole number >= {lo}, got {text!r}")
+        return int(text)
+    return parse
+
+
+def _nonneg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return v

@@ -28,8 +28,9 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.inference import pea_table, stability_table, support_table
 from graspaff.compiler.params import Ensemble, Network, refit
 
-__all__ = ["CVResult", "FoldResult", "affordance_table", "friedman", "kl_bits", "loo",
-           "medians", "pea_pda_differences", "rank_counts", "uniform_share"]
+__all__ = ["CVResult", "FoldResult", "affordance_table", "calibration", "friedman", "kl_bits", "loo",
+           "medians", "pea_pda_differences", "rank_counts", "truth_predictor", "uniform_predictor",
+           "uniform_share"]
 
 Model = Network | Ensemble
 Progress = Callable[[str, int, int], None]
@@ -219,3 +220,66 @@ def pea_pda_differences(rows: Sequence[dict]) -> dict:
             "std": float(d.std(ddof=1)) if len(d) > 1 else float("nan"),
             "mean_pea": float(np.mean(confident)) if confident else float("nan"),
             "n_pea": len(confident), "baseline": baseline}
+
+
+# --- calibration of the held-out predictions --------------------------------------------
+
+Predictor = Callable[[FoldResult], np.ndarray]
+CALIBRATION_BINS = 10
+_FLOOR = 1e-12  # a zero probability on an observed outcome would make the log loss infinite
+
+
+def calibration(cv: CVResult, predictors: Mapping[str, Predictor], bins: int = CALIBRATION_BINS) -> dict:
+    """Per predictor, scores of its held-out predictions, averaged over held-out *trials*.
+
+    ``predictors`` maps a name to ``fold → (k, r)`` predicted distributions for the fold's
+    (features, action) groups (a network: ``lambda fr: fr.q[name]``). Returns per name:
+    ``log_loss`` (bits per trial, −log₂ q(observed)), ``brier`` (Σ_s (q_s − y_s)² per
+    trial), ``trials`` and ``reliability``: per probability bin the trial-weighted mean
+    predicted probability, the observed frequency and the weight (each (trial, state) pair
+    counts once).
+    """
+    out = {}
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    for name, predict in predictors.items():
+        ll = br = total = 0.0
+        pred_sum, obs_sum, weight = np.zeros(bins), np.zeros(bins), np.zeros(bins)
+        for fr in cv.folds:
+            q = np.asarray(predict(fr), dtype=np.float64)
+            counts = fr.p * fr.n[:, None]               # held-out outcome counts per group
+            ll += float(-(counts * np.log2(np.maximum(q, _FLOOR))).sum())
+            br += float((fr.n * (q ** 2).sum(axis=1) - 2 * (counts * q).sum(axis=1) + fr.n).sum())
+            total += float(fr.n.sum())
+            b = np.clip(np.digitize(q, edges[1:-1]), 0, bins - 1)
+            w = np.broadcast_to(fr.n[:, None], q.shape)
+            np.add.at(weight, b, w)
+            np.add.at(pred_sum, b, w * q)
+            np.add.at(obs_sum, b, counts)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel = (pred_sum / weight, obs_sum / weight, weight)
+        out[name] = {"log_loss": ll / total, "brier": br / total, "trials": int(total),
+                     "reliability": rel}
+    return out
+
+
+def uniform_predictor(fr: FoldResult) -> np.ndarray:
+    """The uniform distribution for every held-out group."""
+    return np.full(fr.p.shape, 1.0 / fr.p.shape[1])
+
+
+def truth_predictor(schema, truth) -> Predictor:
+    """The generating distribution of a :class:`~graspaff.simulate.GroundTruth` (its effect
+    must be the schema's goal) as a predictor of the held-out groups."""
+    if truth.effect != schema.goal:
+        raise ValueError(f"the ground truth is for {truth.effect!r}, the goal is {schema.goal!r}")
+    pidx = [schema.index(p) for p in truth.parents]
+    acards = [schema.cards[v] for v in schema.action_vars]
+
+    def predict(fr: FoldResult) -> np.ndarray:
+        rows = []
+        for a in fr.actions:
+            code = dict(zip(schema.object_vars, fr.features))
+            code.update(zip(schema.action_vars, (int(c) for c in np.unravel_index(int(a), acards))))
+            rows.append(truth.cpt[tuple(code[i] for i in pidx)])
+        return np.array(rows, dtype=np.float64)
+    return predict

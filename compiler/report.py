@@ -33,13 +33,15 @@ import numpy as np
 from graspaff.atomic import atomic_write_text
 from graspaff.compiler.affordances import influential_actions, pda
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.evaluate import (CVResult, affordance_table, friedman, loo, medians,
-                                        pea_pda_differences, rank_counts, uniform_share)
+from graspaff.compiler.evaluate import (CVResult, affordance_table, calibration, friedman, loo,
+                                        medians, pea_pda_differences, rank_counts,
+                                        truth_predictor, uniform_predictor, uniform_share)
 from graspaff.compiler.inference import stability_table
 from graspaff.compiler.linkstrength import link_strengths, uncertainty_reduction
 from graspaff.compiler.params import Ensemble, Network, fit_ensemble, fit_network
 from graspaff.compiler.report_findings import (ORDER, REFERENCE_GRASPS, THESIS, THESIS_THREE,
-                                               thesis_findings)
+                                               is_thesis_schema, thesis_findings)
+from graspaff.compiler.settings import DEFAULT_SETTINGS, LearningSettings
 from graspaff.errors import GraspaffError
 
 __all__ = ["REFERENCE_GRASPS", "THESIS", "ReportContext", "ReportError", "build_report"]
@@ -62,25 +64,31 @@ class ReportContext:
     cv: CVResult | None = None
     facts: dict = field(default_factory=dict)
     figures: list = field(default_factory=list)        # (caption, relative path)
+    learning: LearningSettings = DEFAULT_SETTINGS
+    simulated: bool = False
+    sensitivity: object = None                         # report_sensitivity.Sensitivity
     exports: list = field(default_factory=list)        # relative paths
     elapsed: float = 0.0
+    truth: object = None                               # simulate.GroundTruth, if known
 
 
-def _learn(data: Dataset, seed: int, samples: int, burn_in: int, progress: Progress | None,
-           observational: bool = True, layering: bool = False):
+def _learn(data: Dataset, ls: LearningSettings, seed: int, progress: Progress | None,
+           observational: bool = True):
     from graspaff.compiler.structure import learn_structure
     out = {}
-    plan = [("DP", "dp", {}), ("DP+MCMC", "dpmcmc", {"samples": samples, "burn_in": burn_in}),
-            ("K2", "k2", {}), ("EN", "en", {})]
+    plan = [("DP", "dp", {}), ("DP+MCMC", "dpmcmc", ls.mcmc_options()), ("K2", "k2", {}),
+            ("EN", "en", {})]
     for k, (name, method, opts) in enumerate(plan):
         if progress:
             progress(f"structure {name}", k, len(plan) + 1)
         out[name] = learn_structure(data, method, seed=seed, progress=progress,
-                                    layering=layering and method != "en", **opts)
+                                    layering=ls.layering and method != "en",
+                                    ess=ls.structure_ess, **opts)
     if observational:
         if progress:
             progress("structure DP (observational, Figure 13b)", len(plan), len(plan) + 1)
-        out["DP observational"] = learn_structure(data, "dp", observational=True, seed=seed)
+        out["DP observational"] = learn_structure(data, "dp", observational=True, seed=seed,
+                                                  ess=ls.structure_ess)
     return out
 
 
@@ -128,8 +136,7 @@ def _compute(ctx: ReportContext, progress: Progress | None) -> None:
         st = ctx.settings
 
         def relearn(train: Dataset):
-            return _fit(train, _learn(train, st["seed"], st["mcmc_samples"], st["mcmc_burn_in"],
-                                      None, observational=False, layering=st["layering"]),
+            return _fit(train, _learn(train, ctx.learning, st["seed"], None, observational=False),
                         st["ess_arg"], st["bma_mass"], st["bma_max_members"])
     ctx.cv = cv = loo(data, models, ess=ctx.settings["ess_arg"], relearn=relearn, progress=progress)
     kl = cv.kl_matrix(ORDER)
@@ -154,7 +161,25 @@ def _compute(ctx: ReportContext, progress: Progress | None) -> None:
                     for m in ORDER for s in ("all", "cv")}
     f["keep"] = {m: [schema.names[v] for v in influential_actions(stability_table(models[m]), schema)]
                  for m in ORDER}
+    f["pda_uniform_cv"] = {m: sum(1 for _, a in f["aff_cv"][m] if a["pda_uniform"]) for m in ORDER}
+    f["mcmc"] = _mcmc_facts(ctx.structures["DP+MCMC"])
+    predictors = {m: (lambda fr, m=m: fr.q[m]) for m in ORDER}
+    predictors["uniform"] = uniform_predictor
+    if ctx.truth is not None:
+        predictors["true distribution"] = truth_predictor(schema, ctx.truth)
+    f["calibration"] = calibration(cv, predictors)
     thesis_findings(f, models["DP"], schema)
+
+
+def _mcmc_facts(res) -> dict:
+    st, spread = res.settings, res.spread
+    names = res.names
+    worst = np.unravel_index(int(np.argmax(spread)), spread.shape) if spread is not None else (0, 0)
+    return {"chains": st.get("chains"), "samples_per_chain": st.get("samples_per_chain"),
+            "tol": st.get("tol"), "converged": st.get("converged"), "bound_hit": st.get("bound_hit"),
+            "max_spread": float(spread.max()) if spread is not None else float("nan"),
+            "worst_edge": f"{names[worst[0]]} → {names[worst[1]]}", "rounds": st.get("rounds"),
+            "spread": spread.tolist() if spread is not None else None}
 
 
 def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
@@ -234,9 +259,23 @@ def _json_facts(ctx: ReportContext) -> dict:
         "table7": f["table7"],
         "table12": {f"{m}/{s}": v for (m, s), v in f["table12"].items()},
         "reference": {f"{m}/{o}": v for (m, o), v in f["reference"].items()},
-        "holds": f["holds"], "bma": f["bma"],
+        "holds": f["holds"], "bma": f["bma"], "mcmc": f["mcmc"],
+        "learning_settings": ctx.learning.to_json(), "simulated": ctx.simulated,
+        "calibration": {m: {k: v for k, v in c.items() if k != "reliability"}
+                        for m, c in f["calibration"].items()},
+        "sensitivity": _sens_json(ctx),
         "goal_family_posterior": [[list(k), v] for k, v in f["goal_family_posterior"]],
     }
+
+
+def _sens_json(ctx) -> dict | None:
+    sens = ctx.sensitivity
+    if sens is None:
+        return None
+    from graspaff.compiler.report_sensitivity import summarise
+    return {"grid": list(sens.grid),
+            "points": {f"{e:g}/{p}": v for (e, p), v in sens.points.items()},
+            "findings": summarise(sens)}
 
 
 class ReportError(GraspaffError):
@@ -255,30 +294,51 @@ def _check(data: Dataset, label: str) -> None:
 
 
 def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", seed: int = 0,
-                 ess: float | None = None, samples: int = 5000, burn_in: int = 500,
-                 bma_mass: float = 0.99, bma_max: int = 50, bma_export: int = 10,
-                 figures: bool = True, relearn: bool = False, layering: bool = False,
+                 settings: LearningSettings = DEFAULT_SETTINGS, ess: float | None = None,
+                 samples: int | None = None, burn_in: int | None = None,
+                 layering: bool | None = None, bma_mass: float = 0.99, bma_max: int = 50,
+                 bma_export: int = 10, figures: bool = True, relearn: bool = False,
+                 truth=None, simulated: bool = False, sensitivity_grid=None,
                  progress: Progress | None = None) -> ReportContext:
     """Run the whole evaluation on ``data`` and write the report into ``out_dir``.
 
-    Same data, options and seed give byte-identical ``report.md``, ``report.json`` and
-    network files (the run time is returned in ``ctx.elapsed``, not written).
-    ``figures=False`` skips the PNGs (the slowest part). ``relearn=True`` learns every
-    structure again in each cross-validation fold instead of re-fitting parameters only.
-    ``layering=True`` adds the schema's layer mask to DP, DP+MCMC and K2 (thesis 4.3.1).
+    Learning follows ``settings`` (by default the same :data:`DEFAULT_SETTINGS` as
+    ``graspaff build``); ``ess`` (parameters), ``samples``/``burn_in`` (DP+MCMC, per chain)
+    and ``layering`` override single fields. Same data, options and seed give byte-identical
+    ``report.md``, ``report.json`` and network files (the run time is returned in
+    ``ctx.elapsed``, not written). ``figures=False`` skips the PNGs (the slowest part).
+    ``relearn=True`` learns every structure again in each cross-validation fold.
+    ``truth`` (a :class:`~graspaff.simulate.GroundTruth`) adds the generating distribution
+    to the calibration; ``simulated`` says that the trials came from the simulator, whose
+    truth was written from the thesis. ``sensitivity_grid``: structure ESS values of the
+    sensitivity section (default :data:`~graspaff.compiler.report_sensitivity.ESS_GRID`;
+    an empty tuple leaves the section out).
     """
+    from graspaff.compiler.report_sensitivity import ESS_GRID, run_sensitivity
     t0 = time.perf_counter()
     _check(data, data_label or "trials")
+    ls = settings.replace(param_ess=ess, mcmc_samples=samples, mcmc_burn_in=burn_in,
+                          layering=layering)
+    if ls.mcmc_max_samples < ls.mcmc_samples:
+        ls = ls.replace(mcmc_max_samples=ls.mcmc_samples)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    settings = {"seed": seed, "ess": "10% of the training rows" if ess is None else ess,
-                "ess_arg": ess, "mcmc_samples": samples, "mcmc_burn_in": burn_in,
-                "bma_mass": bma_mass, "bma_max_members": bma_max, "rows": data.n_rows,
-                "relearn": bool(relearn), "layering": bool(layering)}
-    ctx = ReportContext(data=data, data_label=data_label, settings=settings)
-    ctx.structures = _learn(data, seed, samples, burn_in, progress, layering=layering)
-    ctx.models = _fit(data, ctx.structures, ess, bma_mass, bma_max)
+    settings_d = {"seed": seed, "ess": "10% of the training rows" if ls.param_ess is None else ls.param_ess,
+                  "ess_arg": ls.param_ess, "structure_ess": ls.structure_ess,
+                  "mcmc_samples": ls.mcmc_samples, "mcmc_burn_in": ls.mcmc_burn_in,
+                  "mcmc_chains": ls.mcmc_chains, "mcmc_tol": ls.mcmc_tol,
+                  "mcmc_max_samples": ls.mcmc_max_samples,
+                  "bma_mass": bma_mass, "bma_max_members": bma_max, "rows": data.n_rows,
+                  "relearn": bool(relearn), "layering": bool(ls.layering)}
+    ctx = ReportContext(data=data, data_label=data_label, settings=settings_d, learning=ls,
+                        simulated=bool(simulated or truth is not None))
+    ctx.truth = truth
+    ctx.structures = _learn(data, ls, seed, progress)
+    ctx.models = _fit(data, ctx.structures, ls.param_ess, bma_mass, bma_max)
     _compute(ctx, progress)
+    grid = ESS_GRID if sensitivity_grid is None else tuple(sensitivity_grid)
+    if grid:
+        ctx.sensitivity = run_sensitivity(data, ls, grid=grid, progress=progress)
     if figures:
         _figures(ctx, out, progress)
     _exports(ctx, out, bma_export)

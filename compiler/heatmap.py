@@ -49,7 +49,7 @@ def render_edge_marginals(edges: np.ndarray, names: Sequence[str], *, title: str
         for j in range(n):
             for i in range(n):
                 if j != i:
-                    ax.text(i, j, f"{e[j, i]:.2f}", ha="center", va="center", fontsize=7,
+                    ax.text(i, j, f"{e[j, i]:.2f}", ha="center", va="center", fontsize=9,
                             color="black" if e[j, i] > 0.6 else "white")
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="P(parent → child)")
     fig.tight_layout()

@@ -192,7 +192,7 @@ def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
             ("DP observational", "fig13b_edges_dp_observational.png",
              "Figure 13b: edge marginals, DP, all variables observational"),
             ("DP+MCMC", "fig13c_edges_dpmcmc.png", "Edge marginals, DP+MCMC (sample frequencies)")]
-    jobs = len(heat) + len(ORDER) + 3
+    jobs = len(heat) + len(ORDER) + 4
     k = 0
     for name, fn, cap in heat:
         plot_edge_marginals(ctx.structures[name].edges, list(schema.names), fig_dir / fn, title=cap)
@@ -203,8 +203,8 @@ def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
     numbers = {"DP": "14", "K2": "15", "EN": "16"}
     for m in ORDER:
         fn = (f"fig{numbers[m]}_" if m in numbers else "fig_") + f"inference_{FILE_TAG[m]}.png"
-        cap = (f"Figure {numbers[m]}: " if m in numbers else "") + f"inference in the {m} network " \
-              "(left: held-out MLE, right: inferred)"
+        cap = (f"Figure {numbers[m]}: " if m in numbers else "") + \
+            f"{schema.goal} inferred by the {m} network per held-out object (left: held-out MLE, right: inferred)"
         figures.plot_inference(ctx.cv, m, schema, fig_dir / fn, cap)
         ctx.figures.append((cap, f"figures/{fn}"))
         k += 1
@@ -218,6 +218,9 @@ def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
         k += 1
         if progress:
             progress("figures", k, jobs)
+    cap = f"Calibration of the held-out predictions of {schema.goal}: reliability per predictor"
+    figures.plot_reliability(ctx.facts["calibration"], schema, fig_dir / "fig_calibration.png", cap)
+    ctx.figures.append((cap, "figures/fig_calibration.png"))
 
 
 def _exports(ctx: ReportContext, out: Path, bma_export: int) -> None:

@@ -11,7 +11,7 @@ import pytest
 from graspaff.cli import main
 from tests.conftest import listing
 
-FAST = ["--samples", "400", "--burn-in", "100", "--seed", "3"]
+FAST = ["--samples", "400", "--burn-in", "100", "--seed", "3", "--ess-grid", "8,10"]
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +51,8 @@ def test_report_has_the_thesis_tables(report_dir, schema):
     # every figure the report links exists
     for link in re.findall(r"\]\((figures/[^)]+)\)", md):
         assert (report_dir / link).is_file(), link
-    holds = md.split("## Does it hold?")[1].split("## Figures")[0]
-    assert holds.count("**yes**") + holds.count("**no**") >= 8
+    holds = md.split("## Does it hold?")[1].split("## Sensitivity")[0]
+    assert holds.count("**holds**") + holds.count("**does not hold**") >= 30
 
 
 def test_json_numbers_are_consistent(report_dir, schema, bundled_csv):
@@ -129,8 +129,9 @@ def test_other_schema_runs_without_thesis_specific_parts(tmp_path):
     vals = np.stack([obj, rng.integers(2, size=n), rng.integers(3, size=n),
                      rng.integers(2, size=n), (obj + rng.integers(2, size=n)) % 2], axis=1)
     d = dataset_from(sch, vals, tuple(["small", "mid", "big"][o] for o in obj))
-    ctx = build_report(d, tmp_path, data_label="synthetic", samples=200, burn_in=20, figures=False)
+    ctx = build_report(d, tmp_path, data_label="synthetic", samples=200, burn_in=20, figures=False,
+                       sensitivity_grid=(2.0, 10.0))
     md = (tmp_path / "report.md").read_text()
     assert "### Table 4" in md and "### Table 10" in md and "### Table 7" not in md
-    assert len(ctx.facts["holds"]) == 4
+    assert ctx.facts["holds"] == [] and "## Does it hold?" not in md
     assert len(ctx.cv.folds) == 3

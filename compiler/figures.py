@@ -141,12 +141,13 @@ def plot_affordances(rows: Sequence[tuple[str, np.ndarray]], schema, path: str |
         ax.set_title(name)
         if k % cols == 0:
             ax.set_ylabel("P(A | o)")
+        if k + cols >= len(rows):                  # lowest panel of its column
+            ax.set_xlabel(avars[0].name)
     fig.suptitle(title, fontsize=12)
     if n_inner > 1:
         handles, labels = axes[0][0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside right upper",
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(n_inner, 4),
                    title=" / ".join(v.name for v in avars[1:]))
-    fig.supxlabel(avars[0].name, fontsize=10)
     save_figure(fig, path)
 
 

@@ -189,6 +189,9 @@ def _check_figure_text(fig):
     for ax in fig.axes:
         titles += [t for t in (ax.title, ax._left_title, ax._right_title) if t.get_text().strip()]
     boxes = [t.get_window_extent(r) for t in titles]
+    for leg in fig.legends:                       # figure legends must not cover a title either
+        titles.append(leg.get_title())
+        boxes.append(leg.get_window_extent(r))
     for (a, ta), (b, tb) in itertools.combinations(zip(boxes, titles), 2):
         assert not a.overlaps(b), (ta.get_text(), tb.get_text())
 

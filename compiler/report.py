@@ -12,12 +12,16 @@
 * ``networks/*.bif`` and ``*.xmlbif`` — every learned network (and the BMA's members), for
   pgmpy, GeNIe, SamIam.
 
-Networks: DP (MAP DAG of the exact DP), DP+MCMC (the DAG the sampler chose), K2, EN, and
-BMA (the DP+MCMC posterior sample, :func:`~graspaff.compiler.params.fit_ensemble`).
+Networks: DP (MAP DAG of the exact DP), DP+MCMC (the best DAG the converged chains visited),
+K2, EN, and BMA (the pooled DP+MCMC sample, :func:`~graspaff.compiler.params.fit_ensemble`),
+all learned with the :mod:`~graspaff.compiler.settings` that ``graspaff build`` uses.
 Structures are learned once on all data; cross-validation re-fits parameters per fold, as
-the thesis did. The comparison with the thesis's own numbers is
-:mod:`graspaff.compiler.report_findings`; the markdown is rendered by
-:mod:`graspaff.compiler.report_md`.
+the thesis did; :mod:`graspaff.compiler.report_sensitivity` repeats the evaluation over a
+grid of structure ESS values and with structures re-learned per fold. Held-out predictions
+are also scored for calibration (log loss, Brier, reliability) against the uniform predictor
+and, on simulated trials, the true distribution. The comparison with the thesis's own
+numbers (only on the thesis's schema) is :mod:`graspaff.compiler.report_findings`; the
+markdown is rendered by :mod:`graspaff.compiler.report_md`.
 """
 
 from __future__ import annotations

@@ -17,10 +17,13 @@ plus layering (``layering=True``: the schema's layer mask), or purely observatio
 
 Choices (DESIGN.md asks to write them down):
 
-* ESS = 10 by default for *structure* scores. At this value the bundled 758 simulated
-  trials identify stability's true parents (height, rigidity, texture, grasp) with a margin of
-  several nats over the next family; the parameter learner's ESS (10 % of the rows) is a
-  different, separate setting.
+* ESS = 10 by default for *structure* scores (:mod:`graspaff.compiler.settings`). On the
+  bundled 758 simulated trials this sits on a knife edge: at ESS ≤ 8 DP finds only
+  {rigidity, texture} (as K2), from 10 on the true parents (height, rigidity, texture,
+  grasp); ``graspaff report``'s sensitivity section shows what every finding does across
+  ESS 1–75.8. The parameter learner's ESS (10 % of the rows) is a separate setting.
+* DP+MCMC runs several seeded chains until the between-chain spread of every edge
+  frequency is below 0.01, bounded (:func:`~graspaff.compiler.mcmc.run_chains`).
 * ``max_parents`` default: the largest k ≤ n − 1 for which the number of families to score,
   Σ_i Σ_{j ≤ k} C(|allowed parents of i|, j), stays within :data:`FAMILY_BUDGET` (2¹⁸), and
   at least min(n − 1, 3). The 8-variable grasp schema gets 7 (no limit); 20 free variables

@@ -93,7 +93,7 @@ def test_deterministic_without_figures(report_dir, tmp_path, bundled_csv):
     assert main(["report", "--data", str(bundled_csv), "--out", str(out), "--quiet",
                  "--no-figures", *FAST]) == 0
     for name in ("report.json", "networks/dp.bif", "networks/en.xmlbif",
-                 "networks/bma/weights.json", "networks/bma/member_03.xmlbif"):
+                 "networks/bma/weights.json", "networks/bma/member_00.xmlbif"):
         assert (out / name).read_bytes() == (report_dir / name).read_bytes(), name
 
     def text(p):  # the report without its figure links

@@ -129,8 +129,12 @@ def _headline(ctx) -> str:
             out.append(f"- Never hold on this data: {_ids(sens, never)}.")
     cal = f["calibration"]
     nets = [m for m in ORDER if m in cal]
-    out.append(f"- Best held-out log loss: {min(nets, key=lambda m: cal[m]['log_loss'])}; best "
-               f"Brier score: {min(nets, key=lambda m: cal[m]['brier'])} (section Calibration).")
+
+    def best(key):
+        lo = min(cal[m][key] for m in nets)
+        return " = ".join(m for m in nets if cal[m][key] <= lo + 1e-12)
+    out.append(f"- Best held-out log loss: {best('log_loss')}; best Brier score: {best('brier')} "
+               "(section Calibration).")
     mc = f["mcmc"]
     out.append(f"- DP+MCMC: {mc['chains']} chains × {mc['samples_per_chain']} samples, largest "
                f"between-chain spread {mc['max_spread']:.4f} — " +
@@ -332,6 +336,15 @@ def _affordances(ctx) -> str:
                     "\"ALL\": every action ties.",
                     md_table(["object", f"{pair[0]} PEA", "P", f"{pair[0]} PDA", "P",
                               f"{pair[1]} PEA", "P", f"{pair[1]} PDA", "P"], rows, "llrlrlrlr")]
+        if thesis:
+            from graspaff.compiler.report_thesis_tables import compare_rows
+            rows, counts = compare_rows(f, s, setting)
+            agree = ", ".join(f"{m} {w.upper()} {a}/{n}" for (m, w), (a, n) in counts.items())
+            out += [f"The thesis's Table {num}, its codes written as state names, and whether "
+                    "our cell above agrees (✓: the two sets of best actions share an action; a DP "
+                    f"cell naming a grasp stands for both probes). Agreement: {agree}.",
+                    md_table(["object", "thesis DP PEA", "", "thesis DP PDA", "", "thesis EN PEA",
+                              "", "thesis EN PDA", ""], rows, "llclclclc")]
     rows = []
     for m in ORDER:
         for setting, label in (("all", "all data"), ("cv", "cross validation")):
@@ -355,15 +368,19 @@ def _calibration(ctx) -> str:
     g = ctx.data.schema.goal
     names = list(cal)
     nets = [m for m in ORDER if m in cal]
-    best_ll = min(nets, key=lambda m: cal[m]["log_loss"])
-    best_br = min(nets, key=lambda m: cal[m]["brier"])
-    best_kl = min(nets, key=lambda m: f["median_kl"][m])
+    def tied(key, score):
+        lo = min(score(m) for m in nets)
+        return [m for m in nets if score(m) <= lo + 1e-12]
+    win_ll = tied("log_loss", lambda m: cal[m]["log_loss"])
+    win_br = tied("brier", lambda m: cal[m]["brier"])
+    best_ll, best_br = " = ".join(win_ll), " = ".join(win_br)
+    best_kl = " = ".join(tied("kl", lambda m: f["median_kl"][m]))
     thesis = _thesis(ctx)
     rows = []
     for m in names:
         c = cal[m]
-        rows.append((m, f"{c['log_loss']:.4f}" + (" **best**" if m == best_ll else ""),
-                     f"{c['brier']:.4f}" + (" **best**" if m == best_br else ""),
+        rows.append((m, f"{c['log_loss']:.4f}" + (" **best**" if m in win_ll else ""),
+                     f"{c['brier']:.4f}" + (" **best**" if m in win_br else ""),
                      _f(f["median_kl"][m]) if m in f["median_kl"] else "—",
                      *([_f(THESIS["median_kl"][m]) if m in THESIS["median_kl"] else "—"] if thesis else [])))
     head = ["predictor", "log loss (bits / trial)", "Brier (per trial)", "median KL (Table 4)",

@@ -245,3 +245,28 @@ def test_catalogs_of_2_to_40_objects_lay_out(tmp_path, checked_figures, n_object
     rows = [(o, rng.dirichlet(np.ones(8))) for o in objs]
     figures.plot_affordances(rows, data.schema, tmp_path / "a.png", "P(A | o) of a long title")
     assert checked_figures and (tmp_path / "a.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_thesis_tables_10_and_11_side_by_side(schema):
+    from graspaff.compiler.report_thesis_tables import (THESIS_TABLE10, THESIS_TABLE11,
+                                                        compare_rows, thesis_cell_names)
+    assert len(THESIS_TABLE10) == len(THESIS_TABLE11) == 21
+    assert THESIS_TABLE10["softball"][("EN", "pda")] == ("3,2", 0.2073)
+    assert thesis_cell_names(schema, "1,1;3,2") == "large-power / rotate; large-precision / up-down"
+    g, p = schema.index("grasp"), schema.index("probe")
+
+    def aff(best, keep):
+        n = int(np.prod([schema.cards[v] for v in keep]))
+        return {"keep": keep, "pea_best": best, "pda_best": best, "pea": np.zeros(n), "pda": np.zeros(n)}
+    # DP over grasps only: the large power grasp (index 0) for every object
+    f = {"aff_all": {"DP": [(o, aff([0], (g,))) for o in THESIS_TABLE10],
+                     "EN": [(o, aff(list(range(8)), (g, p))) for o in THESIS_TABLE10]}}
+    rows, counts = compare_rows(f, schema, "all")
+    want_dp_pea = sum(1 for c in THESIS_TABLE10.values() if c[("DP", "pea")][0] == "1")
+    assert counts[("DP", "pea")] == [want_dp_pea, 21]
+    # an all-tied EN cell agrees with no thesis cell of Table 10 (none of which is ALL) ...
+    assert counts[("EN", "pda")] == [0, 21]
+    # ... but with every ALL cell of Table 11
+    f["aff_cv"] = f["aff_all"]
+    _, counts = compare_rows(f, schema, "cv")
+    assert counts[("EN", "pda")][0] == sum(1 for c in THESIS_TABLE11.values() if c[("EN", "pda")][0] == "ALL")

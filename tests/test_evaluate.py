@@ -107,6 +107,10 @@ def test_cv_summary_shapes_and_results(cv):
     tied_objects = int(((kl <= best + 1e-9).sum(axis=1) > 1).sum())
     # every object has either one strictly best network or a tie for the best
     assert smaller.sum() + tied_objects == 21
+    # and the strict winners are those of a plain loop over the objects
+    for j in range(3):
+        want = sum(1 for row in kl if all(row[j] < row[k] - 1e-9 for k in range(3) if k != j))
+        assert smaller[j] == want
 
 
 def test_affordance_table_and_table12(schema, models):

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from graspaff.cli import main
-from tests.conftest import listing
+
+
+def listing(folder):
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
 
 FAST = ["--samples", "400", "--burn-in", "100", "--seed", "3", "--ess-grid", "8,10"]
 
@@ -52,7 +55,13 @@ def test_report_has_the_thesis_tables(report_dir, schema):
     for link in re.findall(r"\]\((figures/[^)]+)\)", md):
         assert (report_dir / link).is_file(), link
     holds = md.split("## Does it hold?")[1].split("## Sensitivity")[0]
-    assert holds.count("**holds**") + holds.count("**does not hold**") >= 30
+    facts = json.loads((report_dir / "report.json").read_text())
+    # one table row per verdict, and the printed count is the rows' count
+    n = {st: sum(1 for h in facts["holds"] if h["status"] == st)
+         for st in ("holds", "does not hold", "not comparable")}
+    assert holds.count("| **holds** |") == n["holds"] and holds.count("| **does not hold** |") == n["does not hold"]
+    assert f"**{n['holds']} hold, {n['does not hold']} do not hold, {n['not comparable']} not comparable.**" in holds
+    assert sum(n.values()) == len(facts["holds"]) >= 30
 
 
 def test_json_numbers_are_consistent(report_dir, schema, bundled_csv):
@@ -64,11 +73,19 @@ def test_json_numbers_are_consistent(report_dir, schema, bundled_csv):
     # K2 is the sparsest, EN has the engineered six parents of stability
     assert facts["goal_parents"]["EN"] == list(schema.engineered_parents()["stability"])
     assert facts["edges"]["K2"] < facts["edges"]["DP"] < facts["edges"]["EN"]
-    smaller = sum(v[0] for v in facts["table5_three"].values())
-    assert smaller <= 21
-    assert 0 <= facts["friedman_three"][1] <= 1
-    by_name = {h["finding"]: h["holds"] for h in facts["holds"]}
-    assert any(k.startswith("DP has the lowest median KL") for k in by_name)
+    # Friedman and Table 5 recomputed from the per-object KLs with scipy / a plain loop
+    from scipy.stats import friedmanchisquare
+    three = ("DP", "EN", "K2")
+    cols = [[kl[o][m] for o in sorted(kl)] for m in three]
+    ref = friedmanchisquare(*cols)
+    assert facts["friedman_three"] == pytest.approx([ref.statistic, ref.pvalue])
+    for k, m in enumerate(three):
+        strict = sum(1 for o in kl if all(kl[o][m] < kl[o][x] - 1e-9 for x in three if x != m))
+        assert facts["table5_three"][m][0] == strict, m
+    verdict = {h["id"]: h["status"] for h in facts["holds"]}
+    med = facts["median_kl"]
+    assert verdict["kl_dp_best"] == ("holds" if med["DP"] < min(med["EN"], med["K2"]) else "does not hold")
+    assert verdict["friedman"] == ("holds" if ref.pvalue < 0.05 else "does not hold")
 
 
 def test_exports_open_in_pgmpy_and_match_the_network(report_dir, schema, bundled_csv):
@@ -121,7 +138,7 @@ def test_other_schema_runs_without_thesis_specific_parts(tmp_path):
     from graspaff.compiler.report import build_report
     from graspaff.schema import parse_schema
     from helpers import dataset_from
-    from tests.test_inference import TWO_EFFECTS
+    from test_inference import TWO_EFFECTS
     sch = parse_schema(TWO_EFFECTS + "\n[objects]\nsmall = [1]\nmid = [2]\nbig = [3]\n")
     rng = np.random.default_rng(3)
     n = 300

@@ -122,6 +122,10 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
             say(f"learning the {method} structure")
             results[method] = learn_structure(data, method, layering=layering, ess=structure_ess,
                                               seed=seed, progress=_throttled(say, method))
+            st = results[method].settings
+            if st.get("bound_hit"):  # recorded in the table's settings too
+                say(f"  {method}: NOT converged: between-chain edge spread {st['max_spread']:.3f} "
+                    f"≥ {st['tol']} after {st['samples_per_chain']} samples per chain (the bound)")
         res = results[method]
         g = data.schema.goal_index
         settings = {"structure": _plain(res.settings), "structure_ess": structure_ess,

@@ -28,6 +28,7 @@ import numpy as np
 from graspaff import __version__
 from graspaff.atomic import atomic_write_bytes
 from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.settings import DEFAULT_SETTINGS
 from graspaff.compiler.table_diff import (describe_action, describe_object, diff_summary,
                                           load_previous)
 from graspaff.compiler.tables import NetworkArrays, network_sizes, table_payload
@@ -158,7 +159,8 @@ def check_families(name: str, schema: Schema, parents) -> None:
 
 
 def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
-                 ess: float | None = None, structure_ess: float = 10.0, layering: bool = True,
+                 ess: float | None = None, structure_ess: float = DEFAULT_SETTINGS.structure_ess,
+                 layering: bool = DEFAULT_SETTINGS.layering,
                  progress: Progress | None = None) -> dict[str, tuple[object, dict, dict]]:
     """Learn each requested network: name → ``(model, structure, settings)``.
 
@@ -181,6 +183,10 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
             say(f"learning the {method} structure")
             results[method] = learn_structure(data, method, layering=layering, ess=structure_ess,
                                               seed=seed, progress=_throttled(say, method))
+            st = results[method].settings
+            if st.get("bound_hit"):  # recorded in the table's settings too
+                say(f"  {method}: NOT converged: between-chain edge spread {st['max_spread']:.3f} "
+                    f"≥ {st['tol']} after {st['samples_per_chain']} samples per chain (the bound)")
         res = results[method]
         g = data.schema.goal_index
         settings = {"structure": _plain(res.settings), "structure_ess": structure_ess,
@@ -391,7 +397,8 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
 def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             schema: Schema | None = None, networks: Sequence[str] = DEFAULT_NETWORKS,
             default: str = "dp", seed: int = 0, ess: float | None = None,
-            structure_ess: float = 10.0, layering: bool = True, built_at: int | None = None,
+            structure_ess: float = DEFAULT_SETTINGS.structure_ess,
+            layering: bool = DEFAULT_SETTINGS.layering, built_at: int | None = None,
             write: bool = True, progress: Progress | None = None,
             protocol: bool = True, intervals: bool = True,
             interval_level: float = 0.9) -> tuple[BuildResult, list[str]]:

@@ -207,20 +207,24 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
 
 
 def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = None,
-                   settings: dict | None = None) -> NetworkArrays:
+                   settings: dict | None = None, unknown: str | None = None,
+                   pea_prior: str | None = None) -> NetworkArrays:
     """Exact answers of ``model``, each over the axes it depends on, ready for the writer.
 
     Cost in proportion to what is stored: every answer is computed by variable elimination
     over its own axes (:mod:`graspaff.compiler.inference`), never over the whole space.
+    ``unknown`` and ``pea_prior`` as in :func:`rebuild`; what was built is recorded in the
+    network's settings (``unknown``: the meaning, its fallback reason if any, the PEA prior).
     """
-    from graspaff.compiler.inference import (pda_compact, pea_compact, stability_compact,
-                                             support_compact)
+    from graspaff.compiler.inference import support_compact
+    from graspaff.compiler.unknowns import DEFAULT_UNKNOWN, answers, resolve_pea_prior
 
-    stab = stability_compact(model)
-    return NetworkArrays(name=name, method=getattr(model, "method", name), stability=stab,
-                         support=support_compact(model, data), pda=pda_compact(model, stab=stab),
-                         pea=pea_compact(model), structure=structure or {},
-                         settings=settings or {})
+    ans = answers(model, data, unknown=unknown or DEFAULT_UNKNOWN,
+                  pea_prior=resolve_pea_prior(data.schema, pea_prior))
+    return NetworkArrays(name=name, method=getattr(model, "method", name), stability=ans.stability,
+                         support=support_compact(model, data), pda=ans.pda, pea=ans.pea,
+                         structure=structure or {},
+                         settings={**(settings or {}), "unknown": _plain(ans.record)})
 
 
 def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
@@ -370,7 +374,8 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             default: str = "dp", seed: int = 0, ess: float | None = None,
             structure_ess: float = 10.0, layering: bool = True, built_at: int | None = None,
             write: bool = True, progress: Progress | None = None,
-            protocol: bool = True) -> tuple[BuildResult, list[str]]:
+            protocol: bool = True, unknown: str | None = None,
+            pea_prior: str | None = None) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 
     ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
@@ -381,8 +386,17 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     ``protocol``: the table must fit the CAN/socket protocol (:func:`protocol_problem`),
     else :class:`BuildError`; with ``False`` it is built for in-process use and marked so
     (``provenance.protocol = false``; ``graspaff serve`` refuses it).
+
+    ``unknown``: what an unknown object feature means, ``independent`` or ``catalog``
+    (:mod:`graspaff.compiler.unknowns`; default its ``DEFAULT_UNKNOWN``); ``pea_prior``:
+    PEA's P(a), ``design`` or ``uniform`` (default: the schema's ``[goal] pea_prior``, else
+    ``DEFAULT_PEA_PRIOR``). Both are recorded in the table.
     """
+    from graspaff.compiler.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
     say = progress or (lambda msg: None)
+    unknown = unknown or DEFAULT_UNKNOWN
+    if unknown not in UNKNOWN_MEANINGS:
+        raise BuildError(f"--unknown {unknown!r}: allowed: {', '.join(UNKNOWN_MEANINGS)}")
     if default not in networks:
         raise BuildError(f"default network {default!r} is not among the networks to build "
                          f"({', '.join(networks)})")
@@ -401,18 +415,27 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     say(f"{ds.n_rows} trials, schema {schema.name!r}")
     models = learn_models(ds, networks, seed=seed, ess=ess, structure_ess=structure_ess,
                           layering=layering, progress=say)
+    try:
+        pea_prior = resolve_pea_prior(schema, pea_prior)
+    except ValueError as exc:
+        raise BuildError(f"--pea-prior: {exc}") from None
     say("exact inference over the extended space")
-    arrays = [network_arrays(n, m, ds, structure=st, settings=se)
-              for n, (m, st, se) in models.items()]
+    arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
+                             pea_prior=pea_prior) for n, (m, st, se) in models.items()]
+    fallbacks = [f"{a.settings['unknown']['fallback']}; it answers with unknown = independent"
+                 for a in arrays if "fallback" in a.settings["unknown"]]
+    for line in fallbacks:
+        say(line)
     params = {"networks": list(networks), "default": default, "ess": ess,
-              "structure_ess": structure_ess, "layering": layering}
+              "structure_ess": structure_ess, "layering": layering, "unknown": unknown,
+              "pea_prior": pea_prior}
     if not protocol:
         params["protocol"] = False
     say("encoding and verifying the table")
     result = build_table(ds, arrays, default=default, seed=seed, params=params,
                          built_at=built_at_from([t.recorded_at for t in trials], built_at))
     old, note = load_previous(out)
-    lines = diff_summary(old, result.table, note=note, sizes=result.sizes())
+    lines = fallbacks + diff_summary(old, result.table, note=note, sizes=result.sizes())
     if write:
         write_table(out, result.data)
         say(f"wrote {out}")

@@ -43,6 +43,14 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="build a table the CAN/socket protocol cannot carry (too many variables, "
                         "states, actions or catalog objects) for in-process use only; it is "
                         "marked so and 'graspaff serve' refuses it")
+    p.add_argument("--unknown", choices=("independent", "catalog"), default=None,
+                   help="what an unknown object feature means: independent (the network's own "
+                        "marginal) or catalog (the trials' objects sharing the known features); "
+                        "default: the measured better one, see docs/method.md")
+    p.add_argument("--pea-prior", choices=("uniform", "design"), default=None,
+                   help="PEA's P(a): uniform (rank by P(goal state | o, a)) or design (the "
+                        "trials' action frequencies); default: the schema's [goal] pea_prior, "
+                        "else uniform")
     p.add_argument("--dry-run", action="store_true",
                    help="build, verify and summarise, but do not write the table")
     p.add_argument("-q", "--quiet", action="store_true",
@@ -82,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
                                 default=args.default, seed=args.seed, ess=args.ess,
                                 structure_ess=args.structure_ess, layering=args.layering,
                                 built_at=args.built_at, write=not args.dry_run, progress=say,
-                                protocol=args.protocol)
+                                protocol=args.protocol, unknown=args.unknown,
+                                pea_prior=args.pea_prior)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:
         print(line)

@@ -24,10 +24,12 @@ from typing import Iterable, Mapping
 
 from graspaff.errors import SchemaError
 
-__all__ = ["ROLES", "RESERVED_COLUMNS", "CatalogObject", "Schema", "State", "Variable",
+__all__ = ["PEA_PRIORS", "ROLES", "RESERVED_COLUMNS", "CatalogObject", "Schema", "State", "Variable",
            "default_schema", "default_schema_path", "load_schema", "parse_schema"]
 
 ROLES = ("object", "action", "effect")
+# PEA's P(a) in Bayes' rule (thesis eq. 5): the design's action frequencies, or uniform.
+PEA_PRIORS = ("design", "uniform")
 # Column names the trial CSV uses for its own bookkeeping; a variable may not take them.
 RESERVED_COLUMNS = ("trial", "object", "operator", "recorded_at", "note")
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
@@ -104,6 +106,7 @@ class Schema:
     within_layer_edges: bool = False
     forbidden_edges: tuple[tuple[str, str], ...] = ()
     description: str = ""
+    pea_prior: str | None = None
     source: str = field(default="", compare=False, repr=False)
 
     # --- lookups -----------------------------------------------------------------------
@@ -221,7 +224,7 @@ class Schema:
             "engineered": {k: list(v) for k, v in self.engineered.items()},
             "within_layer_edges": self.within_layer_edges,
             "forbidden_edges": [list(e) for e in self.forbidden_edges],
-        }
+        } | ({"pea_prior": self.pea_prior} if self.pea_prior is not None else {})
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "Schema":
@@ -238,7 +241,8 @@ class Schema:
             k2_order=tuple(d.get("k2_order", ())),
             engineered={k: tuple(v) for k, v in d.get("engineered", {}).items()},
             within_layer_edges=bool(d.get("within_layer_edges", False)),
-            forbidden_edges=tuple(tuple(e) for e in d.get("forbidden_edges", ())))
+            forbidden_edges=tuple(tuple(e) for e in d.get("forbidden_edges", ())),
+            pea_prior=d.get("pea_prior"))
 
     def sha256(self) -> str:
         """Digest of the semantic content (not the file's comments or layout)."""
@@ -359,6 +363,10 @@ def _build(doc: dict, text: str, src: str) -> Schema:
                   allowed="at least one object, one action and one effect variable")
 
     goal_t = doc.get("goal", {})
+    goal_keys = ("variable", "state", "weights", "pea_prior")
+    for key in goal_t:
+        if key not in goal_keys:
+            _fail(src, f"goal.{key}", "unknown key in [goal]", key, ", ".join(goal_keys))
     effects = [v.name for v in variables if v.role == "effect"]
     goal = goal_t.get("variable", effects[0])
     if goal not in effects:
@@ -378,6 +386,10 @@ def _build(doc: dict, text: str, src: str) -> Schema:
         if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in wt.values()):
             _fail(src, "goal.weights", "weights must be numbers", wt)
         weights = tuple(float(wt[s]) for s in gv.state_names)
+    pea_prior = goal_t.get("pea_prior")
+    if pea_prior is not None and pea_prior not in PEA_PRIORS:
+        _fail(src, "goal.pea_prior", "unknown PEA action prior", pea_prior,
+              " or ".join(f'"{p}"' for p in PEA_PRIORS))
 
     st = doc.get("structure", {})
     k2_order = tuple(st.get("k2_order", ()))
@@ -427,7 +439,8 @@ def _build(doc: dict, text: str, src: str) -> Schema:
     return Schema(name=name, description=str(head.get("description", "")),
                   variables=tuple(variables), goal=goal, goal_state=gcode, weights=weights,
                   catalog=tuple(catalog), k2_order=k2_order, engineered=engineered,
-                  within_layer_edges=within, forbidden_edges=tuple(forbidden), source=text)
+                  within_layer_edges=within, forbidden_edges=tuple(forbidden),
+                  pea_prior=pea_prior, source=text)
 
 
 def iter_points(cards: Iterable[int]):

@@ -114,9 +114,27 @@ def _weights(table, text: str | None):
     return out
 
 
+def answer_settings(table) -> dict:
+    """What an unknown object feature means and PEA's action prior, as the table was built
+    (``provenance.params``; a table from before these settings existed was built with
+    ``independent`` and ``design``)."""
+    params = table.provenance.get("params") or {}
+    return {"unknown": params.get("unknown", "independent"),
+            "pea_prior": params.get("pea_prior", "design")}
+
+
+def _network_settings(table, net: int) -> dict:
+    """``unknown`` and ``pea_prior`` of one network (its own record, else the table's)."""
+    rec = (table.network_info(net).get("settings") or {}).get("unknown") or {}
+    wide = answer_settings(table)
+    return {"unknown": rec.get("unknown", wide["unknown"]),
+            "pea_prior": rec.get("pea_prior", wide["pea_prior"])}
+
+
 def info(table) -> dict:
     """Plain-data description of a table (what ``--info`` prints)."""
     p = table.provenance
+    table_wide = answer_settings(table)
     nets = []
     for i, name in enumerate(table.networks):
         meta = table.network_info(i)
@@ -126,15 +144,24 @@ def info(table) -> dict:
             parents = [table.schema.names[j] for j in st["parents"][g]]
         else:
             parents = f"ensemble of {len(st.get('members', []))} DAGs"
+        rec = (meta.get("settings") or {}).get("unknown") or {}
         nets.append({"index": i + 1, "name": name, "method": meta["method"],
-                     "goal_parents": parents, "default": i == table.default_network})
+                     "goal_parents": parents, "default": i == table.default_network,
+                     **_network_settings(table, i), "unknown_fallback": rec.get("fallback")})
     return {"source": table.source, "format_version": table.format_version,
             "sha256": table.checksum.hex(), "size": table.size,
             "built_at": table.built_at, "built_at_text": built_at_text(table.built_at),
             "schema": table.schema.name,
             "n_trials": p["n_trials"], "trials_sha256": p["trials_sha256"],
             "compiler_version": p["compiler_version"], "seed": p["seed"],
-            "scale": table.scale, "networks": nets, "catalog": sorted(table.schema.catalog)}
+            "scale": table.scale, **table_wide, "networks": nets,
+            "catalog": sorted(table.schema.catalog)}
+
+
+_UNKNOWN_TEXT = {"independent": "marginalised under the network's own distribution",
+                 "catalog": "over the trials' objects that share the known features"}
+_PEA_TEXT = {"uniform": "ranks actions by P(goal state | o, a)",
+             "design": "weighs actions by how often the trials tried them"}
 
 
 def _print_info(d: dict) -> None:
@@ -143,11 +170,17 @@ def _print_info(d: dict) -> None:
           f"{d['sha256'][:16]}…")
     print(f"schema {d['schema']!r}; {d['n_trials']} trials; build time {d['built_at_text']}; "
           f"graspaff {d['compiler_version']} (seed {d['seed']}); fixed point 1/{d['scale']}")
+    print(f"unknown features: {d['unknown']} ({_UNKNOWN_TEXT.get(d['unknown'], '?')}); "
+          f"PEA prior: {d['pea_prior']} ({_PEA_TEXT.get(d['pea_prior'], '?')})")
     rows = []
     for n in d["networks"]:
         pa = n["goal_parents"] if isinstance(n["goal_parents"], str) else ", ".join(n["goal_parents"]) or "none"
-        rows.append([n["index"], n["name"] + (" (default)" if n["default"] else ""), n["method"], pa])
-    print_table(["#", "network", "method", "goal parents"], rows, align="rlll")
+        rows.append([n["index"], n["name"] + (" (default)" if n["default"] else ""), n["method"], pa,
+                     n["unknown"] + (" (fallback)" if n["unknown_fallback"] else "")])
+    print_table(["#", "network", "method", "goal parents", "unknown"], rows, align="rllll")
+    for n in d["networks"]:
+        if n["unknown_fallback"]:
+            print(f"{n['name']}: {n['unknown_fallback']}; answers with unknown = independent")
     print("catalog: " + " ".join(d["catalog"]))
 
 
@@ -196,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
            "best_action": table.action_label(best), "best_pda": best_p,
            "pea_action": table.action_label(pea_a), "pea": pea_p,
            "all_tied": len(ties) == table.n_actions,
-           "support": table.support(obj, None, net)}
+           "support": table.support(obj, None, net), **_network_settings(table, net)}
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -215,6 +248,8 @@ def run(args: argparse.Namespace) -> int:
     tie = " (all actions tie: ALL)" if out["all_tied"] else ""
     print(f"best action (PDA): {out['best_action']}  {best_p:.4f}{tie}")
     print(f"PEA: {out['pea_action']}  P(a | o, {s.goal_states[s.goal_state]}) = {pea_p:.4f}")
+    print(f"unknown features: {out['unknown']}; PEA prior: {out['pea_prior']} "
+          f"(graspaff query --info explains)")
     if out["support"] == 0:
         print("novel: no training trial supports this object; the answer rests on the prior")
     return 0

@@ -16,12 +16,16 @@ Which rows count for node i (``counts=`` of :func:`fit_network`):
   (perfect interventions, Cooper & Yoo) — except for a variable the experimenter set in
   *every* row. Such a variable (all object features and actions of the grasp schema) has no
   observational rows at all, so its CPT would be the flat prior; we count all rows instead,
-  i.e. the CPT models the experimental design (how often each object and action was
-  chosen, and which object features come together in the catalog). That is what "the
-  network's own distribution" of an unknown object feature means when the full-space table
-  marginalises it, what P(a) means in PEA (eq. 5), and what the link strengths of 4.4
-  average over. A design CPT depends only on parents that are themselves always set: the
-  trials cannot say how an outcome would change what the experimenter chose, so an edge
+  i.e. the CPT models the experimental design: how often each value of a feature and each
+  action was chosen. It captures which features come together in the tried objects only
+  through edges between object features; with layering (the default) there are none —
+  every feature is an independent root — so the CPTs say nothing about which feature values
+  occur together (the ``catalog`` meaning of unknown in :mod:`graspaff.compiler.unknowns`
+  uses the trials' objects for that). These CPTs are what "the network's own distribution"
+  of an unknown object feature means under the ``independent`` meaning, what P(a) means in
+  PEA's ``design`` prior (eq. 5), and what the link strengths of 4.4 average over. A
+  design CPT depends only on parents that are themselves always set: the trials cannot
+  say how an outcome would change what the experimenter chose, so an edge
   from an observed variable into a chosen one (which the interventional score leaves
   unconstrained, and DP+MCMC therefore samples freely) is given no influence — the CPT is
   estimated on the always-set parents and repeated along the other parents' axes. For the

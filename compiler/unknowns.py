@@ -69,7 +69,7 @@ UNKNOWN_MEANINGS = ("independent", "catalog")
 # independent is better for every network in both readings: with ~20 objects the catalog
 # matches one or two objects, and their outcomes are a confident guess about a new object
 # (masking texture: 1.22 against 0.93 for dp), while the independent marginal hedges. The
-# catalog meaning also stores every object axis (the dp table grows ~20×).
+# catalog meaning also stores every object axis: dp 4.3 KB → 61 KB, the file 46 → 197 KB.
 DEFAULT_UNKNOWN = "independent"
 # PEA as a statement about the object (docs/method.md, "PEA"): the design's action
 # frequencies are a property of the experiment, not of the object.

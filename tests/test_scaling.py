@@ -56,12 +56,34 @@ def answer_digests(t) -> dict:
     return out
 
 
+# The v1 tables were built with PEA's design prior (issue 11 made uniform the default);
+# unknown features meant "independent" then and still do by default.
+_PEA_KINDS = ("pea", "pea_best")
+
+
 def test_new_runtime_and_compiler_give_the_v1_answers(default_build):
     """Built from the bundled trials with the defaults, every answer equals the one the v1
-    runtime gave on the v1 shipped table (stability, support, PDA, PEA, best, PEA best)."""
+    runtime gave on the v1 shipped table (stability, support, PDA, best); PEA and its best
+    action too when built as v1 was, below."""
+    from graspaff.compiler.unknowns import DEFAULT_UNKNOWN
+    assert DEFAULT_UNKNOWN == "independent", "the v1 stability answers assume independent"
     result, _ = default_build
     want = json.loads(GOLDEN.read_text())
     got = answer_digests(result.table)
+    for name in want:
+        for kind in want[name]:
+            if kind not in _PEA_KINDS:
+                assert got[name][kind] == want[name][kind], (name, kind)
+
+
+def test_built_with_the_v1_settings_every_answer_is_the_v1_one(tmp_path, capsys):
+    """``--pea-prior design --unknown independent``: PEA and PEA best as well."""
+    out = tmp_path / "v1.msgpack"
+    assert main(["build", "--out", str(out), "--pea-prior", "design", "--unknown",
+                 "independent", "-q"]) == 0
+    capsys.readouterr()
+    want = json.loads(GOLDEN.read_text())
+    got = answer_digests(load_table(out))
     for name in want:
         for kind in want[name]:
             assert got[name][kind] == want[name][kind], (name, kind)
@@ -69,10 +91,17 @@ def test_new_runtime_and_compiler_give_the_v1_answers(default_build):
 
 def test_shipped_table_gives_the_v1_answers():
     from graspaff.runtime import default_table_path
+    t = load_table(default_table_path())
+    params = t.provenance.get("params") or {}
     want = json.loads(GOLDEN.read_text())
-    got = answer_digests(load_table(default_table_path()))
+    got = answer_digests(t)
+    # what the table's own settings leave as v1 built it (a catalog table changes them all;
+    # tests/test_runtime.py checks the shipped table against exact inference either way)
+    kinds = [] if params.get("unknown", "independent") != "independent" else \
+        ["stability", "pda", "best"] + (list(_PEA_KINDS) if params.get("pea_prior", "design")
+                                        == "design" else [])
     for name in want:
-        for kind in ("stability", "pda", "pea", "best", "pea_best"):
+        for kind in kinds:
             assert got[name][kind] == want[name][kind], (name, kind)
 
 

@@ -46,7 +46,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--unknown", choices=("independent", "catalog"), default=None,
                    help="what an unknown object feature means: independent (the network's own "
                         "marginal) or catalog (the trials' objects sharing the known features); "
-                        "default: the measured better one, see docs/method.md")
+                        "default independent, the better one on held-out objects (docs/method.md)")
     p.add_argument("--pea-prior", choices=("uniform", "design"), default=None,
                    help="PEA's P(a): uniform (rank by P(goal state | o, a)) or design (the "
                         "trials' action frequencies); default: the schema's [goal] pea_prior, "

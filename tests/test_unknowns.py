@@ -409,3 +409,24 @@ def test_masked_loo_prefers_catalog_where_the_catalog_carries_the_feature():
     assert res.better() == "catalog" and res.matched.all()
     row = res.rows()[0]
     assert row[0] == "f2" and row[2] > row[3]
+
+
+def test_build_options_offer_exactly_the_meanings_and_priors(capsys):
+    import argparse
+
+    from graspaff.compiler import cmd_build
+    from graspaff.compiler.unknowns import PEA_PRIORS as PRIORS
+    from graspaff.compiler.unknowns import UNKNOWN_MEANINGS
+    p = argparse.ArgumentParser()
+    cmd_build.configure(p)
+    acts = {a.dest: a for a in p._actions}
+    assert set(acts["unknown"].choices) == set(UNKNOWN_MEANINGS)
+    assert set(acts["pea_prior"].choices) == set(PRIORS)
+    assert f"default {DEFAULT_UNKNOWN}" in acts["unknown"].help
+    assert f"else {DEFAULT_PEA_PRIOR}" in acts["pea_prior"].help
+    with pytest.raises(B.BuildError, match="--unknown 'maybe': allowed: independent, catalog"):
+        B.rebuild("unused", unknown="maybe", write=False)
+    with pytest.raises(SystemExit) as exc:     # argparse's own refusal, before any work
+        main(["build", "--unknown", "maybe", "--dry-run"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "argument --unknown: invalid choice: 'maybe'" in err

@@ -186,9 +186,10 @@ def catalog_stability(model: Model, catalog: TrialCatalog,
     m = len(schema.object_vars)
     act = tuple(a for a in indep.axes if a >= m)
     r = schema.cards[schema.goal_index]
-    why = catalog_budget(schema, act, r)
-    if why:
-        raise ModelTooLargeError(f"network {model.name!r}: the catalog answer needs {why}")
+    for what, why in (("answer", catalog_budget(schema, act, r)),
+                      ("PDA and PEA", catalog_budget(schema, (), schema.n_actions()))):
+        if why:  # PDA and PEA come from this answer, so they must fit too
+            raise ModelTooLargeError(f"network {model.name!r}: the catalog {what} needs {why}")
     if not len(catalog):
         raise ValueError("the catalog meaning needs trials (no object to marginalise over)")
     axes = tuple(range(m)) + act

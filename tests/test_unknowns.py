@@ -430,3 +430,21 @@ def test_build_options_offer_exactly_the_meanings_and_priors(capsys):
         main(["build", "--unknown", "maybe", "--dry-run"])
     err = capsys.readouterr().err
     assert exc.value.code == 2 and "argument --unknown: invalid choice: 'maybe'" in err
+
+
+def test_pda_rows_over_the_limit_refuse_the_catalog_too():
+    """Few goal-relevant action axes but many actions: the stability block would fit, the
+    PDA/PEA rows (every object point × every action) would not."""
+    schema = parse_schema(schema_toml("acts", [
+        *[(f"f{k}", "object", ["a", "b", "c"]) for k in range(8)],
+        *[(f"a{k}", "action", ["x", "y", "z"]) for k in range(5)],
+        ("out", "effect", ["ok", "bad"])]))
+    rng = np.random.default_rng(1)
+    data = dataset_from(schema, rng.integers(0, 2, size=(40, schema.n)), "o")
+    parents = [()] * schema.n
+    parents[schema.goal_index] = (schema.index("f0"), schema.index("a0"))
+    net = fit_network(data, parents, name="few", method="hand")
+    assert catalog_budget(schema, (8,), 2) is None              # 4^8 · 4 · 2 cells
+    assert catalog_budget(schema, (), 3 ** 5) is not None       # 4^8 · 243 cells
+    rec = answers(net, data, unknown="catalog").record
+    assert rec["unknown"] == "independent" and "the catalog PDA and PEA needs" in rec["fallback"]

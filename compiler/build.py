@@ -403,6 +403,10 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     if len(set(networks)) != len(networks):
         raise BuildError(f"a network is listed twice: {', '.join(networks)}")
     trials, schema = load_trials(data, schema)
+    try:
+        pea_prior = resolve_pea_prior(schema, pea_prior)
+    except ValueError as exc:
+        raise BuildError(f"--pea-prior: {exc}") from None
     problem = protocol_problem(schema)
     if problem and protocol:
         raise BuildError(f"schema {schema.name!r} cannot be served over CAN or sockets: "
@@ -415,10 +419,6 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     say(f"{ds.n_rows} trials, schema {schema.name!r}")
     models = learn_models(ds, networks, seed=seed, ess=ess, structure_ess=structure_ess,
                           layering=layering, progress=say)
-    try:
-        pea_prior = resolve_pea_prior(schema, pea_prior)
-    except ValueError as exc:
-        raise BuildError(f"--pea-prior: {exc}") from None
     say("exact inference over the extended space")
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior) for n, (m, st, se) in models.items()]

@@ -448,3 +448,12 @@ def test_pda_rows_over_the_limit_refuse_the_catalog_too():
     assert catalog_budget(schema, (), 3 ** 5) is not None       # 4^8 · 243 cells
     rec = answers(net, data, unknown="catalog").record
     assert rec["unknown"] == "independent" and "the catalog PDA and PEA needs" in rec["fallback"]
+
+
+def test_a_bad_pea_prior_is_refused_before_learning(monkeypatch):
+    def never(*a, **k):
+        raise AssertionError("learned before checking the PEA prior")
+    monkeypatch.setattr(B, "learn_models", never)
+    with pytest.raises(B.BuildError, match="--pea-prior: PEA prior must be one of design, "
+                                           "uniform, got 'flat'"):
+        B.rebuild("unused", pea_prior="flat", write=False)

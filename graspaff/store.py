@@ -10,6 +10,12 @@ Tables (store version 1)::
     plans        id, created_at, seed, settings (JSON), active
     plan_items   plan, position, object, action (JSON {variable: 1-based code})
 
+Added in store version 2 (a version-1 store is migrated when opened writable)::
+
+    plan_state   plan, state (JSON: mode, trial on screen, skips), updated_at — the TUI's
+                 resume point, written in the same transaction as the label that moved it
+    label_flags  trial, warning — a label that contradicted the table when it was recorded
+
 A label is never edited or deleted: undo writes a retraction, a correction writes a
 retraction and a new trial that ``supersedes`` the old one, both in one transaction. The
 compiler reads :meth:`TrialStore.effective_trials`. Every write is its own committed
@@ -23,6 +29,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import sqlite3
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -30,9 +37,9 @@ from graspaff.errors import StoreError
 from graspaff.schema import Schema, parse_schema
 from graspaff.trials import Trial, read_trials_csv, write_trials_csv
 
-__all__ = ["STORE_VERSION", "TrialStore", "utc_now"]
+__all__ = ["LabelRecord", "STORE_VERSION", "TrialStore", "utc_now"]
 
-STORE_VERSION = 1
+STORE_VERSION = 2
 
 _DDL = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -71,13 +78,182 @@ CREATE TABLE IF NOT EXISTS plan_items (
 CREATE INDEX IF NOT EXISTS trials_plan_item ON trials(plan_item);
 """
 
+# Version 2: what the TUI needs to resume exactly and to keep its warnings (see the
+# "plan state and label flags" section). Run on creation and by the 1 -> 2 migration.
+_DDL_V2 = """
+CREATE TABLE IF NOT EXISTS plan_state (
+    plan INTEGER PRIMARY KEY REFERENCES plans(id),
+    state TEXT NOT NULL,
+    updated_at TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS label_flags (
+    trial INTEGER PRIMARY KEY REFERENCES trials(id),
+    warning TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS trials_operator ON trials(operator, id);
+"""
+
+
+@dataclass(frozen=True)
+class LabelRecord:
+    """One trial row with what the TUI needs around it (see :meth:`TrialStore.record`)."""
+
+    trial: Trial
+    plan_item: int | None
+    supersedes: int | None
+    retracted: bool
+    warning: str | None
+
 
 def utc_now() -> str:
     """ISO-8601 UTC timestamp with microseconds (sorts as text)."""
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds")
 
 
-class TrialStore:
+# Store version 2 reads: "effective" as a correlated NOT EXISTS (walks the id index backwards).
+_EFFECTIVE = "NOT EXISTS (SELECT 1 FROM retractions r WHERE r.trial = t.id)"
+_RECORD_SQL = ("SELECT t.id, t.object, t.codes, t.operator, t.recorded_at, t.note, t.plan_item, "
+               "t.supersedes, EXISTS (SELECT 1 FROM retractions r WHERE r.trial = t.id), {flag} "
+               "FROM trials t ")
+
+
+class _LabelStateMixin:
+    """Store version 2: the TUI's resume point and lasting warning marks, plus the reads the
+    TUI needs per label at a cost independent of the store size (``ORDER BY id DESC LIMIT``).
+
+    Kept apart from the core API of :class:`TrialStore`: only the TUI uses these. A label
+    and the plan state it leads to are committed in one transaction, so the resume point
+    can never disagree with the labels after a crash.
+    """
+
+    read_only_v1 = False  # a version-1 file opened read-only (no migration possible)
+
+    def _migrate_from_1(self) -> str:
+        """Bring a version-1 store to version 2 (new tables only; no existing row changes).
+
+        A read-only version-1 file still opens for reading (the compiler, export); its plan
+        state methods then raise :class:`StoreError`."""
+        try:
+            with self._tx():
+                for stmt in _DDL_V2.split(";"):
+                    if stmt.strip():
+                        self._db.execute(stmt)
+                self._db.execute("UPDATE meta SET value = ? WHERE key = 'store_version'",
+                                 (str(STORE_VERSION),))
+        except sqlite3.OperationalError:
+            self.read_only_v1 = True
+            return "1"
+        return str(STORE_VERSION)
+
+    def _need_v2(self) -> None:
+        if self.read_only_v1:
+            raise StoreError(f"{self.path}: store version 1 opened read-only; open it writable "
+                             f"once to upgrade it to version {STORE_VERSION}")
+
+    def check_usable(self) -> None:
+        """Raise :class:`StoreError` unless the store passes SQLite's quick check and takes a
+        write (probed inside a transaction that is rolled back, so nothing changes)."""
+        try:
+            rows = [r[0] for r in self._db.execute("PRAGMA quick_check(5)")]
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.path}: the store is damaged ({exc}); restore a backup "
+                             f"or export what is readable") from None
+        if rows != ["ok"]:
+            raise StoreError(f"{self.path}: the store is damaged (quick check: {rows[0]}); "
+                             f"restore a backup or export what is readable")
+        try:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                self._db.execute("INSERT OR REPLACE INTO meta VALUES ('write_probe', ?)", (utc_now(),))
+            finally:
+                self._db.execute("ROLLBACK")
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.path}: the store cannot be written ({exc}); labels could "
+                             f"not be recorded — check the file's and folder's permissions") from None
+
+    def _state_row(self, plan_state: tuple[int, dict] | None) -> None:
+        if plan_state is not None:
+            plan, state = plan_state
+            self._db.execute("INSERT OR REPLACE INTO plan_state (plan, state, updated_at) "
+                             "VALUES (?, ?, ?)", (int(plan), json.dumps(state, sort_keys=True),
+                                                  utc_now()))
+
+    def save_plan_state(self, plan: int, state: dict) -> None:
+        """Store the TUI's resume point for ``plan`` (JSON-able ``state``); committed on return."""
+        self._need_v2()
+        with self._tx():
+            self._state_row((plan, state))
+
+    def load_plan_state(self, plan: int) -> dict | None:
+        """The resume point saved for ``plan``, or ``None``."""
+        if self.read_only_v1:
+            return None
+        row = self._db.execute("SELECT state FROM plan_state WHERE plan = ?", (plan,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def add_label(self, codes: Sequence[int], *, object: str = "", operator: str = "",
+                  note: str = "", plan_item: int | None = None, warning: str | None = None,
+                  plan_state: tuple[int, dict] | None = None) -> int:
+        """:meth:`add_trial` plus its contradiction ``warning`` and the plan state it leads to,
+        in one transaction; returns the trial id once committed."""
+        self._need_v2()
+        cj = self._codes_json(codes)
+        with self._tx():
+            self._ensure_object(object, codes)
+            cur = self._db.execute(
+                "INSERT INTO trials (object, codes, operator, recorded_at, note, plan_item) "
+                "VALUES (?, ?, ?, ?, ?, ?)", (object, cj, operator, utc_now(), note, plan_item))
+            tid = int(cur.lastrowid)
+            if warning:
+                self._db.execute("INSERT INTO label_flags VALUES (?, ?)", (tid, warning))
+            self._state_row(plan_state)
+        return tid
+
+    def retract_label(self, trial_id: int, *, reason: str = "", operator: str = "",
+                      plan_state: tuple[int, dict] | None = None) -> None:
+        """:meth:`retract` plus the plan state it leads to, in one transaction."""
+        self._need_v2()
+        with self._tx():
+            self._retract(trial_id, reason, operator)
+            self._state_row(plan_state)
+
+    def flag_label(self, trial_id: int, warning: str) -> None:
+        """Attach (or replace) the warning mark of a trial (a correction keeps its mark)."""
+        self._need_v2()
+        with self._tx():
+            self._db.execute("INSERT OR REPLACE INTO label_flags VALUES (?, ?)", (trial_id, warning))
+
+    def _flag_col(self) -> str:
+        return ("NULL" if self.read_only_v1 else
+                "(SELECT warning FROM label_flags f WHERE f.trial = t.id)")
+
+    def _record(self, row) -> LabelRecord:
+        return LabelRecord(self._decode(row[:6]), None if row[6] is None else int(row[6]),
+                           None if row[7] is None else int(row[7]), bool(row[8]), row[9])
+
+    def record(self, trial_id: int) -> LabelRecord:
+        """Trial ``trial_id`` with its plan item, what it supersedes, retraction and warning."""
+        row = self._db.execute(_RECORD_SQL.format(flag=self._flag_col()) + "WHERE t.id = ?",
+                               (trial_id,)).fetchone()
+        if row is None:
+            raise StoreError(f"no trial with id {trial_id}")
+        return self._record(row)
+
+    def latest_labels(self, n: int) -> list[LabelRecord]:
+        """The ``n`` newest effective trials, newest first (cost independent of the store size:
+        the primary key is walked backwards)."""
+        rows = self._db.execute(_RECORD_SQL.format(flag=self._flag_col()) + f"WHERE {_EFFECTIVE} "
+                                "ORDER BY t.id DESC LIMIT ?", (int(n),))
+        return [self._record(r) for r in rows]
+
+    def last_label_by(self, operator: str, *, below: int | None = None) -> int | None:
+        """Id of the newest effective trial recorded by ``operator`` (below id ``below``)."""
+        row = self._db.execute(
+            f"SELECT t.id FROM trials t WHERE t.operator = ? AND t.id < ? AND {_EFFECTIVE} "
+            "ORDER BY t.id DESC LIMIT 1",
+            (operator, (1 << 62) if below is None else int(below))).fetchone()
+        return None if row is None else int(row[0])
+
+
+class TrialStore(_LabelStateMixin):
     """An open trial store bound to one schema.
 
     ``TrialStore(path, schema)`` creates the file if needed; opening an existing store with a
@@ -121,7 +297,7 @@ class TrialStore:
             if schema is None:
                 raise StoreError(f"{self.path}: empty store and no schema given")
             with self._tx():
-                for stmt in _DDL.split(";"):
+                for stmt in (_DDL + _DDL_V2).split(";"):
                     if stmt.strip():
                         self._db.execute(stmt)
                 meta = {"store_version": str(STORE_VERSION), "schema_name": schema.name,
@@ -132,7 +308,9 @@ class TrialStore:
             return schema
         meta = dict(self._db.execute("SELECT key, value FROM meta"))
         version = meta.get("store_version")
-        if version != str(STORE_VERSION):
+        if version == "1":
+            version = self._migrate_from_1()
+        if version != str(STORE_VERSION) and not (version == "1" and self.read_only_v1):
             raise StoreError(f"{self.path}: store version {version}, this graspaff reads "
                              f"version {STORE_VERSION}")
         recorded = Schema.from_dict(json.loads(meta["schema_json"]))
@@ -298,3 +476,4 @@ class TrialStore:
         write_trials_csv(path, trials, self.schema, names=names,
                          extra=("trial", "object", "operator", "recorded_at", "note"))
         return len(trials)
+

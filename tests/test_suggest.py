@@ -94,7 +94,8 @@ def test_suggestion_picks_the_uncertain_cell(schema):
     assert best.predictive == pytest.approx((2 / 5, 1 / 5, 2 / 5))
     assert best.gain == pytest.approx(expected_information_gain((2, 1, 2)))
     assert "cup" in best.reason and "large-precision/up-down" in best.reason
-    assert "stable 1, lost 1" in best.reason and "the most of 16 cells" in best.reason
+    assert "stable 1, lost 1" in best.reason and "least certain of 16 cases" in best.reason
+    assert "disagree" in best.reason and "nats" not in best.reason
     assert all(s.gain <= best.gain for s in ranked)
     # An unseen cell beats everything: 0 labels is the least certain.
     ranked = suggest(schema, trials, cands + [Candidate("pump", schema.catalog_object("pump")
@@ -115,7 +116,8 @@ def test_pooling_by_goal_parents_shares_labels(schema):
     pooled = suggest(schema, trials, cands, pool=no_color)
     assert pooled[0].counts == pooled[1].counts == (6, 0, 0)
     assert pooled[0].candidate.object == "cube"  # tie → candidate order
-    assert "pooled over" in pooled[0].reason and "color" not in pooled[0].reason.split("over")[1]
+    assert "differ only in color)" in pooled[0].reason
+    assert "differ only" not in full[0].reason and "never tried" in full[0].reason
 
 
 def test_ties_follow_candidate_order_and_bad_alpha(schema):

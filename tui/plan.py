@@ -12,8 +12,10 @@ restarts; opening the store again resumes the active plan. An item is *done* whe
 effective trial (not retracted) references it through ``trials.plan_item``; undoing a label
 therefore makes its item pending again without any bookkeeping of its own.
 
-"Not executed" (a robot fault) does not touch the store: the session counts deferrals in
-memory and :meth:`Plan.next_item` orders by them (see there). Plain Python, no Textual.
+"Not executed" (a robot fault) writes no label: the session counts deferrals, keeps them in
+the store's plan state (with the mode and the trial on screen, see
+:meth:`graspaff.tui.session.Session.state`) and :meth:`Plan.next_item` orders by them.
+Plain Python, no Textual.
 """
 
 from __future__ import annotations
@@ -224,6 +226,10 @@ class Plan:
 
     def item(self, item_id: int) -> PlanItem:
         return self._by_id[item_id]
+
+    def has_item(self, item_id: int | None) -> bool:
+        """Whether ``item_id`` is an item of this plan (a label may link an older plan's)."""
+        return item_id in self._by_id
 
     def pending_item_for(self, obj: str, action: int, done: Mapping[int, int] | set[int]
                          ) -> PlanItem | None:

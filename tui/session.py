@@ -5,34 +5,36 @@ tests drive the same object, so the behaviour the operator sees is tested withou
 
 Rules this module keeps:
 
-* A label is written with :meth:`TrialStore.add_trial`, which commits (WAL, synchronous
-  FULL) before it returns; :meth:`Session.label` returns the trial id only after that, and
-  the UI says "recorded #id" only with that id in hand.
-* Undo writes a retraction (never a delete) for the newest label of this session; the
-  undone trial becomes the current one again so it can be relabelled.
-* Notes: a note typed before the label key goes with that label (one row, one commit).
-  A note for a label already recorded is a correction — :meth:`TrialStore.correct` with the
-  same codes and the note (retraction + new row in one transaction), since labels are never
-  edited in place.
-* "Not executed" (robot fault) writes nothing; the plan item stays pending and is deferred
-  (see :meth:`graspaff.tui.plan.Plan.next_item`).
-* Everything shown (done items, counts, latest labels) is re-read from the store after each
-  write, so the screen never shows a state the store does not hold.
+* A label is written with :meth:`TrialStore.add_label`, which commits (WAL, synchronous
+  FULL) the trial *and the plan state it leads to* before it returns; :meth:`Session.label`
+  returns the trial id only after that, and the UI says "recorded #id" only with that id.
+* Resume is exact: mode, the trial on screen, skips and deferrals are the store's plan state
+  (:meth:`state`), written with every change, so a restart shows the trial that was shown.
+* Undo writes a retraction (never a delete): this session's newest label first, then the
+  newest label of an earlier session by the same operator; the undone trial becomes the
+  current one again. Redo records an undone label again (a new row, same codes and note).
+* A pending note belongs to the trial on screen when it was typed; when the trial changes
+  it is dropped (and :attr:`dropped_note` says so), never carried to another trial. A note
+  for a label already recorded is a correction (retraction + new row, one transaction).
+* "Not executed" (robot fault) writes no label; the plan item stays pending and is deferred.
+* Per-label work does not grow with the store: counts, done items and the latest labels
+  are read once at start and then updated with each write (the latest labels are a
+  ``LIMIT n`` read by primary key).
 """
 
 from __future__ import annotations
 
-import json
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 from graspaff.errors import GraspaffError, StoreError
-from graspaff.store import TrialStore
+from graspaff.store import LabelRecord, TrialStore
+from graspaff.tui.guard import KeyGuard
 from graspaff.tui.plan import Plan, PlanItem, Progress, action_codes, action_index
 from graspaff.tui.suggest import Candidate, Suggestion, suggest
 
-__all__ = ["LabelRow", "MODES", "Prediction", "Recorded", "Session", "TrialSpec"]
+__all__ = ["LabelRow", "MODES", "Prediction", "Recorded", "Session", "TrialSpec", "UndoTarget"]
 
 MODES = ("plan", "suggest")
 
@@ -48,6 +50,11 @@ class TrialSpec:
     source: str
     reason: str = ""
 
+    @property
+    def key(self) -> tuple[str, int, int | None]:
+        """What makes it the same trial (the reason text may differ)."""
+        return (self.object, self.action, self.plan_item)
+
 
 @dataclass(frozen=True)
 class Prediction:
@@ -60,7 +67,8 @@ class Prediction:
 
 @dataclass(frozen=True)
 class Recorded:
-    """A label the store holds (committed). ``warning`` is set when it contradicts the table."""
+    """A label the store holds (committed). ``warning`` is set when it contradicts the table;
+    ``prediction`` is what the table said (shown after the fact in blind mode)."""
 
     trial_id: int
     object: str
@@ -69,11 +77,14 @@ class Recorded:
     note: str
     plan_item: int | None
     warning: str | None = None
+    prediction: Prediction | None = None
+    earlier_session: bool = False
+    redo_of: int | None = None
 
 
 @dataclass(frozen=True)
 class LabelRow:
-    """One line of the latest-labels view."""
+    """One line of the latest-labels view (``warning``: the lasting ⚠ mark)."""
 
     trial_id: int
     object: str
@@ -81,55 +92,93 @@ class LabelRow:
     state: int
     note: str
     operator: str
+    warning: str | None = None
+
+
+@dataclass(frozen=True)
+class UndoTarget:
+    """The label ``z`` would retract now; ``earlier_session``: not labelled in this run."""
+
+    record: LabelRecord
+    earlier_session: bool
 
 
 class Session:
     """One operator's labelling session on a store and its active plan.
 
-    ``table`` is anything with ``stability(obj, action)`` returning an object with
+    ``table`` is anything with ``stability(obj, action, network)`` returning an object with
     ``probs``, ``support`` and ``novel`` (a :class:`graspaff.runtime` table); ``None`` means
-    no predictions; ``network`` names the table's network to ask (``None``: its default; a
-    table without that network gives no predictions). A label contradicts the table when the table gave the labelled outcome
-    less than ``low`` while another outcome had at least ``high``.
+    no predictions; ``network`` names the table's network to ask (``None``: its default).
+    A label contradicts the table when the table gave the labelled outcome less than ``low``
+    while another outcome had at least ``high``. ``mode=None`` resumes the stored mode
+    (plan when there is none); ``blind`` hides predictions until the label is recorded;
+    ``guard`` holds the debounce (see :mod:`graspaff.tui.guard`).
     """
 
     def __init__(self, store: TrialStore, plan: Plan, *, operator: str = "",
-                 table: Any = None, mode: str = "plan", low: float = 0.1, high: float = 0.7,
-                 alpha: float = 1.0, latest: int = 8, pool: Sequence[int] | None = None,
-                 network: str | None = None):
-        if mode not in MODES:
+                 table: Any = None, mode: str | None = None, low: float = 0.1,
+                 high: float = 0.7, alpha: float = 1.0, latest: int = 8,
+                 pool: Sequence[int] | None = None, network: str | None = None,
+                 guard: KeyGuard | None = None, blind: bool = False, resume: bool = True):
+        if mode is not None and mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.store, self.plan, self.schema = store, plan, store.schema
-        self.operator, self.mode = operator, mode
+        self.operator, self.blind = operator, blind
         self.low, self.high, self.alpha, self.n_latest = low, high, alpha, latest
         self.table, self.pool, self.network = table, pool, network
+        self.guard = guard or KeyGuard()
         self.goal = self.schema.variables[self.schema.goal_index]
         self.pending_note = ""
+        self._note_for: tuple | None = None
+        self.dropped_note = ""   # a pending note dropped by the last change of trial
         self.current: TrialSpec | None = None
         self.suggestion: Suggestion | None = None
         self._undo: list[int] = []
+        self._redo: list[LabelRecord] = []
         self._deferrals: dict[int, int] = {}
         self._skipped: set[tuple[str, int]] = set()  # suggestion mode: skipped since last label
         # Catalog features win over what a store row once recorded under the same name.
         self._features = dict(store.objects())
         self._features.update({o.name: o.features for o in self.schema.catalog})
-        self.refresh()
-        self.advance()
+        self._load_counts()
+        saved = store.load_plan_state(plan.id) if resume else None
+        self.mode = mode or (saved or {}).get("mode", "plan")
+        if self.mode not in MODES:
+            self.mode = "plan"
+        self.resumed = bool(saved) and self._restore(saved)
+        if not self.resumed:
+            self._set_current(self._choose(), "start")
+        self.guard.changed("resumed" if self.resumed else "start")
 
-    # --- reading the store ---------------------------------------------------------------
-    def refresh(self) -> None:
-        """Re-read done items, counts and the latest labels from the store."""
+    # --- reading the store (once) and keeping it current ----------------------------------
+    def _load_counts(self) -> None:
+        """Done items, counts and the latest labels: one pass over the store at start-up."""
         self.done = self.plan.done_items(self.store)
-        trials = self.store.effective_trials()
-        self._trials = trials
+        self._counts: dict[tuple[str, int], Counter] = {}
+        self._cells: Counter = Counter()  # role codes (others 0) → effective labels, for suggest
+        for t in self.store.effective_trials():
+            self._count(t.object, t.codes, +1)
+        self._read_latest()
+
+    def _count(self, obj: str, codes: Sequence[int], k: int) -> None:
         g = self.schema.goal_index
-        counts: dict[tuple[str, int], Counter] = {}
-        for t in trials:
-            a = self._action_of(t.codes)
-            counts.setdefault((t.object, a), Counter())[t.codes[g]] += 1
-        self._counts = counts
-        self.latest = [LabelRow(t.trial_id, t.object, self._action_of(t.codes), t.codes[g],
-                                t.note, t.operator) for t in reversed(trials[-self.n_latest:])]
+        c = self._counts.setdefault((obj, self._action_of(codes)), Counter())
+        c[codes[g]] += k
+        self._cells[self._role_codes(codes)] += k
+
+    def _role_codes(self, codes: Sequence[int]) -> tuple[int, ...]:
+        keep = set(self.schema.object_vars) | set(self.schema.action_vars) | {self.schema.goal_index}
+        return tuple(int(c) if i in keep else 0 for i, c in enumerate(codes))
+
+    def _read_latest(self) -> None:
+        g = self.schema.goal_index
+        self.latest = [LabelRow(r.trial.trial_id, r.trial.object, self._action_of(r.trial.codes),
+                                r.trial.codes[g], r.trial.note, r.trial.operator, r.warning)
+                       for r in self.store.latest_labels(self.n_latest)]
+
+    def refresh(self) -> None:
+        """Re-read everything from the store (another tool wrote to it; not per label)."""
+        self._load_counts()
 
     def _action_of(self, codes: Sequence[int]) -> int:
         return action_index(self.schema, [codes[i] for i in self.schema.action_vars])
@@ -140,16 +189,28 @@ class Session:
 
     def count_matrix(self) -> tuple[list[str], list[list[int]]]:
         """Objects (plan order, then others in the store) × actions: effective label counts."""
+        objs, m = self.outcome_matrix()
+        return objs, [[sum(cell) for cell in row] for row in m]
+
+    def outcome_matrix(self) -> tuple[list[str], list[list[tuple[int, ...]]]]:
+        """Objects × actions × goal states: effective label counts split by outcome."""
         objs = list(dict.fromkeys(it.object for it in self.plan.items))
         objs += sorted({o for o, _ in self._counts} - set(objs) - {""})
-        n_act = self.schema.n_actions()
-        return objs, [[sum(self._counts.get((o, a), Counter()).values()) for a in range(n_act)]
+        return objs, [[self.outcome_counts(o, a) for a in range(self.schema.n_actions())]
                       for o in objs]
 
     def outcome_counts(self, obj: str, action: int) -> tuple[int, ...]:
         """Effective labels of (object, action) per goal state."""
         c = self._counts.get((obj, action), Counter())
         return tuple(c.get(k, 0) for k in range(self.goal.card))
+
+    def outcome_totals(self) -> tuple[int, ...]:
+        """Effective labels per goal state, over the whole store."""
+        g = self.schema.goal_index
+        out = [0] * self.goal.card
+        for codes, n in self._cells.items():
+            out[codes[g]] += n
+        return tuple(out)
 
     # --- words -----------------------------------------------------------------------------
     def action_words(self, action: int, *, short: bool = False) -> list[tuple[str, str]]:
@@ -167,7 +228,10 @@ class Session:
         return [(self.schema.variables[i].name, self.schema.variables[i].states[c].label)
                 for i, c in zip(self.schema.object_vars, features)]
 
-    # --- choosing the trial ------------------------------------------------------------------
+    def trial_text(self, spec: TrialSpec | None) -> str:
+        return "nothing" if spec is None else f"{spec.object} · {self.action_text(spec.action)}"
+
+    # --- choosing the trial (pure) and making it current --------------------------------------
     def _spec_for(self, item: PlanItem, source: str = "plan", reason: str = "") -> TrialSpec:
         return TrialSpec(item.object, self._features[item.object], item.action_index, item.id,
                          source, reason or f"plan item {item.position + 1} of {len(self.plan.items)}")
@@ -178,33 +242,83 @@ class Session:
         return [Candidate(o, self._features[o], a) for o in objs
                 for a in range(self.schema.n_actions())]
 
-    def advance(self) -> TrialSpec | None:
-        """Choose the current trial from the plan or the suggestion, by mode."""
+    def _choose(self) -> TrialSpec | None:
+        """The trial the mode asks for next; changes nothing but :attr:`suggestion`."""
         if self.mode == "suggest":
             cands = [c for c in self.candidates() if (c.object, c.action) not in self._skipped]
-            ranked = suggest(self.schema, self._trials, cands or self.candidates(),
-                             alpha=self.alpha, pool=self.pool, describe=lambda c:
-                             self.action_text(c.action))
+            ranked = suggest(self.schema, (), cands or self.candidates(), counts=self._cells,
+                             alpha=self.alpha, pool=self.pool,
+                             describe=lambda c: self.action_text(c.action))
             self.suggestion = ranked[0] if ranked else None
             if self.suggestion is None:
-                self.current = None
-            else:
-                c = self.suggestion.candidate
-                item = self.plan.pending_item_for(c.object, c.action, self.done)
-                self.current = TrialSpec(c.object, c.features, c.action,
-                                         item.id if item else None, "suggest",
-                                         self.suggestion.reason)
-            return self.current
+                return None
+            c = self.suggestion.candidate
+            item = self.plan.pending_item_for(c.object, c.action, self.done)
+            return TrialSpec(c.object, c.features, c.action, item.id if item else None,
+                             "suggest", self.suggestion.reason)
         cur = self.current.object if self.current else None
         item = self.plan.next_item(self.done, deferrals=self._deferrals, current_object=cur)
-        self.current = None if item is None else self._spec_for(item)
+        return None if item is None else self._spec_for(item)
+
+    def _set_current(self, spec: TrialSpec | None, why: str, at: float | None = None) -> None:
+        """Make ``spec`` current; a different trial starts the debounce and drops a note."""
+        old = self.current
+        self.current = spec
+        if (old.key if old else None) != (spec.key if spec else None):
+            self.guard.changed(why, at)
+            if self.pending_note and self._note_for != (spec.key if spec else None):
+                self.dropped_note = self.pending_note
+                self.pending_note, self._note_for = "", None
+
+    def advance(self) -> TrialSpec | None:
+        """Choose the current trial from the plan or the suggestion, by mode."""
+        self._set_current(self._choose(), "next trial")
         return self.current
+
+    # --- plan state (the resume point) ---------------------------------------------------------
+    def state(self, current: TrialSpec | None = None, *, use_current: bool = True) -> dict:
+        """What a restart needs to show the same trial: JSON-able."""
+        spec = self.current if use_current else current
+        return {"mode": self.mode,
+                "current": None if spec is None else {
+                    "object": spec.object, "action": spec.action, "plan_item": spec.plan_item,
+                    "source": spec.source, "reason": spec.reason},
+                "deferrals": {str(k): v for k, v in sorted(self._deferrals.items())},
+                "skipped": sorted([o, a] for o, a in self._skipped)}
+
+    def _save(self) -> None:
+        self.store.save_plan_state(self.plan.id, self.state())
+
+    def _restore(self, saved: dict) -> bool:
+        """Take the saved state if it still names a trial that can be labelled."""
+        try:
+            self._deferrals = {int(k): int(v) for k, v in saved.get("deferrals", {}).items()
+                               if int(k) not in self.done}
+            self._skipped = {(str(o), int(a)) for o, a in saved.get("skipped", [])}
+            cur = saved.get("current")
+            if cur is None:
+                self.current = self._choose()
+                return True
+            obj, action, item = cur["object"], int(cur["action"]), cur.get("plan_item")
+            if obj not in self._features or not 0 <= action < self.schema.n_actions():
+                return False
+            if item is not None and (int(item) in self.done or
+                                     self.plan.item(int(item)).object != obj):
+                return False  # labelled meanwhile (another tool): choose afresh
+            self.current = TrialSpec(obj, tuple(self._features[obj]), action,
+                                     None if item is None else int(item),
+                                     str(cur.get("source", "plan")), str(cur.get("reason", "")))
+            return True
+        except (KeyError, TypeError, ValueError):
+            return False
 
     def set_mode(self, mode: str) -> TrialSpec | None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
-        return self.advance()
+        self._set_current(self._choose(), f"mode: {mode}")
+        self._save()
+        return self.current
 
     def toggle_mode(self) -> TrialSpec | None:
         return self.set_mode("suggest" if self.mode == "plan" else "plan")
@@ -215,6 +329,7 @@ class Session:
 
         ``obj`` is a catalog name or ``None``; ``features`` (0-based) identify the object when
         no name is given — a catalog object with exactly these features lends its name.
+        Raises :class:`StoreError` saying why an announcement cannot be followed.
         """
         if obj is not None and obj not in self._features:
             raise StoreError(f"announced object {obj!r} is not in the catalog")
@@ -231,7 +346,9 @@ class Session:
         if not 0 <= action < self.schema.n_actions():
             raise StoreError(f"announced action {action} out of range 0..{self.schema.n_actions() - 1}")
         item = self.plan.pending_item_for(obj, action, self.done)
-        self.current = TrialSpec(obj, feats, action, item.id if item else None, "robot", reason)
+        self._set_current(TrialSpec(obj, feats, action, item.id if item else None, "robot",
+                                    reason), "robot announcement")
+        self._save()
         return self.current
 
     # --- predictions -------------------------------------------------------------------------
@@ -255,9 +372,10 @@ class Session:
             return None
         return Prediction(probs, int(st.support), bool(st.novel))
 
-    def contradiction(self, spec: TrialSpec, state: int) -> str | None:
+    def contradiction(self, spec: TrialSpec, state: int,
+                      pred: Prediction | None = None) -> str | None:
         """A warning if ``state`` contradicts a confident prediction for ``spec``."""
-        pred = self.prediction(spec)
+        pred = pred or self.prediction(spec)
         if pred is None:
             return None
         best = max(range(len(pred.probs)), key=lambda k: pred.probs[k])
@@ -278,30 +396,63 @@ class Session:
         codes[self.schema.goal_index] = state
         return tuple(codes)
 
-    def label(self, state: int) -> Recorded:
-        """Record the current trial with goal state ``state`` (0-based); committed on return."""
-        spec = self.current
-        if spec is None:
-            raise StoreError("nothing to label: the plan is complete")
-        if not 0 <= state < self.goal.card:
-            raise StoreError(f"{self.goal.name}: state {state} out of range 0..{self.goal.card - 1}")
+    def _write_label(self, spec: TrialSpec, codes: tuple[int, ...], note: str,
+                     warning: str | None) -> tuple[int, int | None]:
+        """Record a label and the plan state after it in one transaction; (id, plan item)."""
         item = spec.plan_item if spec.plan_item is not None and spec.plan_item not in self.done \
             else None
         if item is None:
             found = self.plan.pending_item_for(spec.object, spec.action, self.done)
             item = found.id if found else None
-        warning = self.contradiction(spec, state)
-        note = self.pending_note
-        tid = self.store.add_trial(self._codes(spec, state), object=spec.object,
-                                   operator=self.operator, note=note, plan_item=item)
-        self.pending_note = ""
-        self._undo.append(tid)
+        # The state after the label is chosen first, so that both commit together; on a
+        # failed write the in-memory bookkeeping is put back as it was.
+        saved = (dict(self._deferrals), set(self._skipped), self.suggestion)
         if item is not None:
+            self.done[item] = 0
             self._deferrals.pop(item, None)
         self._skipped.clear()
-        self.refresh()
-        self.advance()
-        return Recorded(tid, spec.object, spec.action, state, note, item, warning)
+        self._count(spec.object, codes, +1)
+        try:
+            nxt = self._choose()
+            tid = self.store.add_label(codes, object=spec.object, operator=self.operator,
+                                       note=note, plan_item=item, warning=warning,
+                                       plan_state=(self.plan.id, self.state(nxt, use_current=False)))
+        except BaseException:
+            self._count(spec.object, codes, -1)
+            if item is not None:
+                del self.done[item]
+            self._deferrals, self._skipped, self.suggestion = saved
+            raise
+        if item is not None:
+            self.done[item] = tid
+        self.current = nxt  # the label's own debounce covers the change
+        self._read_latest()
+        return tid, item
+
+    def label(self, state: int, *, at: float | None = None) -> Recorded:
+        """Record the current trial with goal state ``state`` (0-based); committed on return.
+
+        No debounce here (:meth:`refuse_key` is the screen's check before calling this)."""
+        spec = self.current
+        if spec is None:
+            raise StoreError("nothing to label: the plan is complete")
+        if not 0 <= state < self.goal.card:
+            raise StoreError(f"{self.goal.name}: state {state} out of range 0..{self.goal.card - 1}")
+        pred = self.prediction(spec)
+        warning = self.contradiction(spec, state, pred)
+        note = self.pending_note if self._note_for in (None, spec.key) else ""
+        tid, item = self._write_label(spec, self._codes(spec, state), note, warning)
+        self.pending_note, self._note_for = "", None
+        self._undo.append(tid)
+        self._redo.clear()
+        self.guard.labelled(at)
+        return Recorded(tid, spec.object, spec.action, state, note, item, warning, pred)
+
+    def refuse_key(self, at: float | None = None) -> str | None:
+        """Why a label key pressed at monotonic time ``at`` is not recorded, or ``None``."""
+        if self.current is None:
+            return "nothing to label: the plan is complete (m: suggestions)"
+        return self.guard.refuse(at)
 
     def not_executed(self) -> TrialSpec | None:
         """The robot could not run the current trial: no label; defer it and move on."""
@@ -311,50 +462,105 @@ class Session:
         if spec.plan_item is not None:
             self._deferrals[spec.plan_item] = self._deferrals.get(spec.plan_item, 0) + 1
         self._skipped.add((spec.object, spec.action))
-        return self.advance()
+        self._set_current(self._choose(), f"not executed: {self.trial_text(spec)}")
+        self._save()
+        return self.current
 
-    def _trial(self, tid: int):
-        """(object, 0-based codes, note, plan_item) of trial ``tid``."""
-        row = self.store.connection.execute(
-            "SELECT object, codes, note, plan_item FROM trials WHERE id = ?", (tid,)).fetchone()
-        d = json.loads(row[1])
-        return row[0], tuple(int(d[n]) - 1 for n in self.schema.names), row[2], row[3]
-
-    def undo(self) -> Recorded | None:
-        """Retract this session's newest label; its trial becomes current again."""
+    # --- undo / redo -----------------------------------------------------------------------------
+    def undo_target(self) -> UndoTarget | None:
+        """What ``z`` would retract: this session's newest label still in effect, else the
+        newest effective label of an earlier session by the same operator."""
         while self._undo:
-            tid = self._undo.pop()
-            try:
-                self.store.retract(tid, reason="undo", operator=self.operator)
-            except StoreError:
-                continue  # already retracted elsewhere (another tool): undo the one before
-            obj, codes, note, item = self._trial(tid)
-            self.refresh()
-            action = self._action_of(codes)
-            feats = tuple(codes[i] for i in self.schema.object_vars)
-            self.current = TrialSpec(obj, feats, action, item, "undo",
-                                     f"undone #{tid}: run it and label it again")
-            return Recorded(tid, obj, action, codes[self.schema.goal_index], note, item)
-        return None
+            rec = self.store.record(self._undo[-1])
+            if not rec.retracted:
+                return UndoTarget(rec, False)
+            self._undo.pop()  # retracted elsewhere (another tool): look at the one before
+        tid = self.store.last_label_by(self.operator)
+        return None if tid is None else UndoTarget(self.store.record(tid), True)
+
+    def undo_needs_confirmation(self, at: float | None = None) -> bool:
+        """A further undo within a few seconds of the previous one asks first."""
+        return self.guard.undo_needs_confirmation(at)
+
+    def _recorded(self, rec: LabelRecord, **kw) -> Recorded:
+        t = rec.trial
+        return Recorded(t.trial_id, t.object, self._action_of(t.codes),
+                        t.codes[self.schema.goal_index], t.note, rec.plan_item, rec.warning, **kw)
+
+    def undo(self, target: UndoTarget | None = None, *, at: float | None = None) -> Recorded | None:
+        """Retract ``target`` (default :meth:`undo_target`); its trial becomes current again."""
+        target = target or self.undo_target()
+        if target is None:
+            return None
+        rec = target.record
+        t = rec.trial
+        action = self._action_of(t.codes)
+        feats = tuple(t.codes[i] for i in self.schema.object_vars)
+        item = rec.plan_item if self.plan.has_item(rec.plan_item) else None
+        spec = TrialSpec(t.object, feats, action, item, "undo",
+                         f"undone #{t.trial_id}: run it and label it again")
+        self.store.retract_label(t.trial_id, reason="undo", operator=self.operator,
+                                 plan_state=(self.plan.id, self.state(spec, use_current=False)))
+        if self._undo and self._undo[-1] == t.trial_id:
+            self._undo.pop()
+        self._count(t.object, t.codes, -1)
+        if item is not None and self.done.get(item) == t.trial_id:
+            del self.done[item]
+        self._redo.append(rec)
+        self._read_latest()
+        self._set_current(spec, f"undo of #{t.trial_id}", at)
+        self.guard.undone(at)
+        return self._recorded(rec, earlier_session=target.earlier_session)
 
     @property
+    def redo_target(self) -> LabelRecord | None:
+        return self._redo[-1] if self._redo else None
+
+    def redo(self, *, at: float | None = None) -> Recorded | None:
+        """Record the most recently undone label again (a new row: same codes and note)."""
+        if not self._redo:
+            return None
+        rec = self._redo[-1]
+        t = rec.trial
+        action = self._action_of(t.codes)
+        feats = tuple(t.codes[i] for i in self.schema.object_vars)
+        spec = TrialSpec(t.object, feats, action, rec.plan_item, "redo")
+        tid, item = self._write_label(spec, tuple(t.codes), t.note, rec.warning)
+        self._redo.pop()
+        self._undo.append(tid)
+        self.guard.labelled(at)
+        return Recorded(tid, t.object, action, t.codes[self.schema.goal_index], t.note, item,
+                        rec.warning, redo_of=t.trial_id)
+
+    # --- notes ---------------------------------------------------------------------------------
+    @property
     def last_label(self) -> int | None:
-        """Id of this session's newest label still in effect (what undo and N act on)."""
-        return self._undo[-1] if self._undo else None
+        """Id of the label undo and N act on (see :meth:`undo_target`)."""
+        target = self.undo_target()
+        return None if target is None else target.record.trial.trial_id
 
     def set_note(self, text: str) -> None:
-        """A note for the next label (empty text clears it)."""
+        """A note for the next label of the trial on screen now (empty text clears it)."""
         self.pending_note = text.strip()
+        self._note_for = self.current.key if self.pending_note and self.current else None
+        self.dropped_note = ""
 
     def annotate_last(self, text: str) -> Recorded:
-        """Attach a note to this session's newest label (a correction with the same codes)."""
-        if not self._undo:
-            raise StoreError("no label recorded in this session to attach a note to")
-        old = self._undo[-1]
-        obj, codes, _, item = self._trial(old)
-        new = self.store.correct(old, codes, operator=self.operator, note=text.strip(),
-                                 reason="note added")
-        self._undo[-1] = new
-        self.refresh()
-        return Recorded(new, obj, self._action_of(codes), codes[self.schema.goal_index],
-                        text.strip(), item)
+        """Set the note of the newest label (a correction with the same codes and mark)."""
+        target = self.undo_target()
+        if target is None:
+            raise StoreError("no label recorded by this operator to attach a note to")
+        rec = target.record
+        old = rec.trial.trial_id
+        new = self.store.correct(old, rec.trial.codes, operator=self.operator,
+                                 note=text.strip(), reason="note changed")
+        if rec.warning:
+            self.store.flag_label(new, rec.warning)
+        if self._undo and self._undo[-1] == old:
+            self._undo[-1] = new
+        else:
+            self._undo.append(new)
+        if rec.plan_item is not None and self.done.get(rec.plan_item) == old:
+            self.done[rec.plan_item] = new
+        self._read_latest()
+        return replace(self._recorded(self.store.record(new)), note=text.strip())

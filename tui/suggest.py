@@ -24,14 +24,15 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 from graspaff.schema import Schema
 from graspaff.trials import Trial
 from graspaff.tui.plan import action_codes
 
 __all__ = ["Candidate", "Suggestion", "digamma", "dirichlet_entropy",
-           "expected_information_gain", "expected_information_gain_direct", "suggest"]
+           "expected_information_gain", "expected_information_gain_direct", "plain_reason",
+           "suggest"]
 
 
 def digamma(x: float) -> float:
@@ -97,13 +98,35 @@ class Suggestion:
     reason: str
 
 
+def plain_reason(schema: Schema, what: str, counts: Sequence[int], *,
+                 ignored: Sequence[str] = (), best: bool = False, n_cells: int = 0) -> str:
+    """Why a trial is worth running, in words an operator reads at a glance (no nats).
+
+    ``ignored``: variables the pooled cell does not tell apart (named in the sentence)."""
+    goal = schema.variables[schema.goal_index]
+    total = sum(counts)
+    seen = ", ".join(f"{s.name} {k}" for s, k in zip(goal.states, counts) if k)
+    similar = (f" (counting trials that differ only in {', '.join(ignored)})"
+               if ignored else "")
+    if total == 0:
+        why = f"{what}: never tried yet{similar} — any outcome is possible"
+    elif sum(1 for k in counts if k) > 1:
+        why = (f"{what}: the {total} label{'s' * (total != 1)} so far disagree ({seen})"
+               f"{similar} — one more shows which outcome is usual")
+    else:
+        why = (f"{what}: only {total} label{'s' * (total != 1)} so far ({seen}){similar} — "
+               f"not yet sure it always ends this way")
+    return why + (f"; the least certain of {n_cells} cases" if best and n_cells > 1 else "")
+
+
 def _cell(schema: Schema, pool: Sequence[int], codes: Sequence[int]) -> tuple[int, ...]:
     return tuple(int(codes[i]) for i in pool)
 
 
 def suggest(schema: Schema, trials: Iterable[Trial], candidates: Sequence[Candidate], *,
             alpha: float = 1.0, pool: Sequence[int] | None = None,
-            describe=None) -> list[Suggestion]:
+            describe=None, counts: Mapping[tuple[int, ...], int] | None = None
+            ) -> list[Suggestion]:
     """Score every candidate by the EIG of its cell; best first (ties: candidate order).
 
     ``alpha`` is the symmetric Dirichlet prior per goal state (1 = uniform, Laplace).
@@ -112,6 +135,8 @@ def suggest(schema: Schema, trials: Iterable[Trial], candidates: Sequence[Candid
     the current network to pool cells the model cannot tell apart. Variables outside the
     object and action roles are ignored (a label gives no value for them). ``describe(c)``
     names a candidate's action in the reason (default: state names joined by '/').
+    ``counts`` (0-based codes → number of trials) may replace ``trials``: the session keeps
+    them up to date label by label, so a suggestion costs the same at any store size.
     """
     if alpha <= 0:
         raise ValueError(f"alpha must be > 0, got {alpha}")
@@ -119,9 +144,11 @@ def suggest(schema: Schema, trials: Iterable[Trial], candidates: Sequence[Candid
     goal = schema.variables[g]
     allowed = set(schema.object_vars) | set(schema.action_vars)
     pool = tuple(sorted(allowed if pool is None else (set(pool) & allowed)))
-    counts: dict[tuple[int, ...], Counter] = {}
-    for t in trials:
-        counts.setdefault(_cell(schema, pool, t.codes), Counter())[t.codes[g]] += 1
+    weighted = ((t.codes, 1) for t in trials) if counts is None else counts.items()
+    by_cell: dict[tuple[int, ...], Counter] = {}
+    for codes, k in weighted:
+        if k:
+            by_cell.setdefault(_cell(schema, pool, codes), Counter())[codes[g]] += k
     scored = []
     cache: dict[tuple[int, ...], tuple[tuple[int, ...], tuple[float, ...], float]] = {}
     for order, c in enumerate(candidates):
@@ -132,7 +159,7 @@ def suggest(schema: Schema, trials: Iterable[Trial], candidates: Sequence[Candid
             codes[i] = a
         cell = _cell(schema, pool, codes)
         if cell not in cache:
-            n = tuple(counts.get(cell, Counter()).get(k, 0) for k in range(goal.card))
+            n = tuple(by_cell.get(cell, Counter()).get(k, 0) for k in range(goal.card))
             post = [alpha + x for x in n]
             total = sum(post)
             cache[cell] = (n, tuple(p / total for p in post), expected_information_gain(post))
@@ -145,13 +172,8 @@ def suggest(schema: Schema, trials: Iterable[Trial], candidates: Sequence[Candid
         what = describe(c) if describe else "/".join(
             schema.variables[i].states[a].name
             for i, a in zip(schema.action_vars, action_codes(schema, c.action)))
-        seen = ", ".join(f"{s.name} {k}" for s, k in zip(goal.states, n) if k) or "none"
-        pooled = "" if len(pool) == len(allowed) else (
-            " (cell pooled over " + ", ".join(schema.names[i] for i in pool) + ")")
-        spread = " ".join(f"{s.name} {p:.2f}" for s, p in zip(goal.states, pred))
-        reason = (f"{c.object} × {what}: {sum(n)} labels in its cell{pooled} ({seen}); "
-                  f"posterior mean {spread}; one label is expected to tell "
-                  f"{gain:.3f} nats about P({goal.name} | cell)"
-                  + (f", the most of {n_cells} cells" if rank == 0 else ""))
+        reason = plain_reason(schema, f"{c.object} × {what}", n,
+                              ignored=[schema.names[i] for i in sorted(allowed - set(pool))],
+                              best=rank == 0, n_cells=n_cells)
         out.append(Suggestion(c, n, pred, gain, cell, reason))
     return out

@@ -13,6 +13,7 @@ from textual.command import CommandPalette  # noqa: E402
 
 from graspaff.tui.app import GraspaffApp  # noqa: E402
 from graspaff.tui.dialogs import ErrorDialog, NoteDialog  # noqa: E402
+from graspaff.tui.guard import KeyGuard  # noqa: E402
 from graspaff.tui.plan import Plan, PlanSettings  # noqa: E402
 from graspaff.tui.screens import CountsScreen, HelpScreen  # noqa: E402
 from graspaff.tui.session import Session  # noqa: E402
@@ -23,9 +24,11 @@ SIZE = (80, 24)
 CONFIDENT = (0.95, 0.04, 0.01)   # the table the tests label against: stable 0.95, support 9
 
 
-def make_app(store, objects=("cup",), reps=1, table=None, **kw):
+def make_app(store, objects=("cup",), reps=1, table=None, debounce=0.0, session_kw=None, **kw):
+    """The app on a new plan; ``debounce`` 0 unless a test is about it (keys come fast)."""
     plan = Plan.create(store, PlanSettings(objects, reps, reps, seed=2))
-    return GraspaffApp(Session(store, plan, operator="ann", table=table), **kw)
+    return GraspaffApp(Session(store, plan, operator="ann", table=table,
+                               guard=KeyGuard(debounce=debounce), **(session_kw or {})), **kw)
 
 
 def text(app, selector: str) -> str:
@@ -76,8 +79,9 @@ async def test_undo_and_not_executed(store):
         assert text(app, "#status").startswith("undone #1")
         assert app.session.current.plan_item == first.plan_item
         assert store.retracted_ids() == {1} and store.count()["trials"] == 1
-        await pilot.press("backspace")
-        assert "nothing to undo" in text(app, "#status")
+        await pilot.press("backspace")  # not an undo key any more (too easy to hit)
+        assert text(app, "#status").startswith("undone #1")
+        assert store.retracted_ids() == {1}
         # Not executed: nothing written, the next item comes, the skipped one stays planned.
         await pilot.press("x")
         assert store.count()["trials"] == 1
@@ -201,7 +205,7 @@ async def test_suggestion_mode_picks_the_uncertain_trial(schema, store):
         panel = text(app, "#trial")
         assert "suggestion" in app.label_screen.query_one("#trial").border_title
         assert "small precision grasp" in panel and "rotation of the forearm" in panel
-        assert "stable 1, lost 1" in panel and "nats" in panel
+        assert "stable 1, lost 1" in panel and "disagree" in panel and "nats" not in panel
         assert "mode: suggest" in text(app, "#progress")
         await pilot.press("2")  # labelled in suggestion mode, linked to the plan item
         assert store.effective_trials()[-1].object == "dvd"
@@ -237,7 +241,7 @@ async def test_help_palette_and_counts(store):
         table = app.screen.query_one("#counts")
         assert table.row_count == 1
         row = table.get_row_at(0)
-        assert row[0] == "cup" and row[-1] == "1/8" and "1" in row[1:-1]
+        assert row[0] == "cup" and row[-1] == "1/8" and "1/0/0" in row[1:-1]
         await pilot.press("escape")
         # The command palette runs our commands.
         await pilot.press("ctrl+p")
@@ -272,7 +276,7 @@ async def test_follow_the_robot_over_udp(schema, store):
             await wait_for(pilot, lambda: app.announcements == 1)
             cur = app.session.current
             assert (cur.object, cur.action, cur.source) == ("dvd", 5, "robot")
-            assert "robot: now running dvd · large-precision/up-down" in text(app, "#status")
+            assert "robot: NEW TRIAL dvd · large-precision/up-down" in text(app, "#status")
             assert "announced by the robot (seq 7)" in text(app, "#trial")
             await pilot.press("1")
             last = store.effective_trials()[-1]
@@ -282,12 +286,19 @@ async def test_follow_the_robot_over_udp(schema, store):
             assert last.object == "dvd" and (linked.object, linked.action_index) == ("dvd", 5)
             # By features (a catalog object's), then garbage that must be ignored.
             announce(8, features=schema.catalog_object("cup").features, action=(0, 0))
-            tx.sendto(b"\x05garbage!", follow.address)
             await wait_for(pilot, lambda: app.announcements == 2)
             assert (app.session.current.object, app.session.current.action) == ("cup", 0)
+            # Garbage is shown (what arrived, why refused), not dropped silently.
+            tx.sendto(b"\x05garbage!", follow.address)
+            await wait_for(pilot, lambda: app.refused_announcements == 1)
+            status = text(app, "#status")
+            assert "announcement REFUSED — frame 67 61 72 62 61 67 65 21" in status
+            assert "still cup · large-power/rotate" in status
             announce(9, features=(0, 0, 0, 0, 0), action=(0, 0))  # no such catalog object
             await wait_for(pilot, lambda: app.announcements == 3)
-            assert "announcement ignored" in text(app, "#status")
+            status = text(app, "#status")
+            assert "REFUSED — features (0, 0, 0, 0, 0), action 0" in status
+            assert "match no catalog object" in status
             assert app.session.current.object == "cup"
     finally:
         tx.close()

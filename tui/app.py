@@ -9,11 +9,17 @@ can replace them with fakes and the real ones live outside the UI code (``cmd_tu
 from it; it returns the new table and the suggestion's pooling (or raises, in which case
 the old table stays and a dialog says why). ``follow(deliver, stopped)`` runs in a thread
 until ``stopped()`` is true, calling ``deliver(object, features, action, text)`` for each
-announcement.
+announcement; a third argument ``rejected(text)``, when the follower takes it, reports
+what arrived and could not be decoded.
+
+Announcements reach the session through :meth:`GraspaffApp._announced` on the event loop;
+a label key already pressed keeps its own timestamp, and the session's debounce refuses it
+if it was pressed before (or just after) the announcement moved the trial.
 """
 
 from __future__ import annotations
 
+import inspect
 import threading
 from typing import Any, Callable, Iterable
 
@@ -36,6 +42,9 @@ class GraspaffApp(App):
     """The operator's labelling UI on one :class:`~graspaff.tui.session.Session`."""
 
     TITLE = "graspaff"
+    CSS = """
+    .-refused { display: none; color: $error; text-style: bold; }
+    """
     BINDINGS = [
         Binding("r", "rebuild", "rebuild"),
         Binding("question_mark", "help", "help", key_display="?"),
@@ -43,7 +52,8 @@ class GraspaffApp(App):
     ]
 
     def __init__(self, session: Session, *, rebuild: Rebuild | None = None,
-                 follow: Follow | None = None, subtitle: str = "", notice: str = ""):
+                 follow: Follow | None = None, subtitle: str = "", notice: str = "",
+                 operator_note: str = ""):
         super().__init__()
         self.session = session
         self._rebuild = rebuild
@@ -51,8 +61,10 @@ class GraspaffApp(App):
         self._stop = threading.Event()
         self.rebuilding = False
         self.sub_title = subtitle
-        self.label_screen = LabelScreen(session, notice)
+        self.label_screen = LabelScreen(session, notice, operator_note)
+        self.label_keys = self.label_screen.label_keys
         self.announcements = 0
+        self.refused_announcements = 0
 
     def get_default_screen(self) -> Screen:
         return self.label_screen
@@ -74,13 +86,13 @@ class GraspaffApp(App):
         yield SystemCommand("Toggle plan / suggestion",
                             "Switch between the fixed plan and the most informative trial",
                             ls.action_toggle_mode)
-        yield SystemCommand("Undo last label", "Retract this session's newest label",
-                            ls.action_undo)
+        yield SystemCommand("Undo last label", "Retract your newest label (z)", ls.action_undo)
+        yield SystemCommand("Redo", "Record the label just undone again (Z)", ls.action_redo)
         yield SystemCommand("Not executed", "Robot fault: no label, the trial stays planned",
                             ls.action_not_executed)
         yield SystemCommand("Note for the next label", "Attach a note to the next label",
                             ls.action_note)
-        yield SystemCommand("Note for the last label", "Attach a note to the newest label",
+        yield SystemCommand("Note for the last label", "Show and edit the newest label's note",
                             ls.action_note_last)
         yield SystemCommand("Count matrix", "Labels so far per object and action",
                             lambda: self.push_screen(CountsScreen(self.session)))
@@ -140,8 +152,17 @@ class GraspaffApp(App):
 
         def deliver(obj, features, action, text=""):
             self.call_from_thread(self._announced, obj, features, action, text)
+
+        def rejected(text: str) -> None:
+            self.call_from_thread(self._refused, text)
+        def stopped() -> bool:
+            return self._stop.is_set() or worker.is_cancelled
         try:
-            self._follow(deliver, lambda: self._stop.is_set() or worker.is_cancelled)
+            n_args = len(inspect.signature(self._follow).parameters)
+        except (TypeError, ValueError):
+            n_args = 2
+        try:
+            self._follow(*((deliver, stopped, rejected) if n_args >= 3 else (deliver, stopped)))
         except Exception as exc:  # noqa: BLE001
             self.call_from_thread(self.label_screen.status.say,
                                   f"robot link stopped: {exc}", "error")
@@ -149,12 +170,22 @@ class GraspaffApp(App):
     def _announced(self, obj, features, action, text: str = "") -> None:
         self.announcements += 1
         ls = self.label_screen
+        s = self.session
         try:
-            spec = self.session.follow(obj, features, action,
-                                       reason=text or "announced by the robot")
+            spec = s.follow(obj, features, action, reason=text or "announced by the robot")
         except GraspaffError as exc:
-            ls.status.say(f"robot announcement ignored: {exc}", "warning")
+            what = obj if obj is not None else f"features {tuple(features or ())}"
+            self._refused(f"{what}, action {action}{f' ({text})' if text else ''}: {exc}")
             return
-        ls.status.say(f"robot: now running {spec.object} · "
-                      f"{self.session.action_text(spec.action)}")
+        ls.status.say(f"robot: NEW TRIAL {s.trial_text(spec)} — label keys wait "
+                      f"{s.guard.debounce:g} s")
         ls.refresh_view()
+        ls.trial_changed()
+
+    def _refused(self, text: str) -> None:
+        """An announcement that cannot be followed: say what arrived and why, keep the trial."""
+        self.refused_announcements += 1
+        self.bell()
+        self.label_screen.status.say(
+            f"robot announcement REFUSED — {text}; the trial on screen is still "
+            f"{self.session.trial_text(self.session.current)}", "error")

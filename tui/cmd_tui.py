@@ -19,7 +19,13 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="SQLite trial store (created if missing; default %(default)s)")
     p.add_argument("--schema", help="schema TOML for a new store (default: the bundled grasp "
                    "schema); an existing store must have been made with it")
-    p.add_argument("--operator", help="name recorded with every label (default: login name)")
+    p.add_argument("--operator", help="name recorded with every label (default: the login "
+                   "name, shown with a warning)")
+    p.add_argument("--debounce", type=float, default=0.4, metavar="SECONDS",
+                   help="label keys within this time of a label or of a change of trial are "
+                   "not recorded (default %(default)s; allowed 0..10)")
+    p.add_argument("--blind", action="store_true",
+                   help="hide the table's prediction until the label is recorded")
     g = p.add_argument_group("plan (used when the store has no active plan, or with --new-plan)")
     g.add_argument("--objects", help="comma-separated catalog objects (default: the whole catalog)")
     g.add_argument("--reps-min", type=int, help="fewest repetitions per object × action (default 3)")
@@ -27,8 +33,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, help="seed of the plan's draws and shuffles (default 0)")
     g.add_argument("--new-plan", action="store_true",
                    help="make a new plan even if the store has an active one")
-    p.add_argument("--mode", choices=("plan", "suggest"), default="plan",
-                   help="start with the fixed plan or with suggestions (key m toggles)")
+    p.add_argument("--mode", choices=("plan", "suggest"),
+                   help="start with the fixed plan or with suggestions (key m toggles; "
+                   "default: the mode the store's plan was left in, else plan)")
     p.add_argument("--table", help="compiled table for predictions; rebuilds write here "
                    "(default: <store>.msgpack next to the store if it exists, else the shipped table)")
     p.add_argument("--network", help="the table's network to show predictions from "
@@ -53,7 +60,19 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def open_session(args: argparse.Namespace):
-    """Store, plan, table and session from the command line (no Textual involved)."""
+    """Store, plan, table and session from the command line (no Textual involved).
+
+    The store is checked first (SQLite quick check, a rolled-back write): a damaged or
+    read-only store is one line and exit 2 before any screen appears."""
+    import sqlite3
+    try:
+        return _open_session(args)
+    except sqlite3.DatabaseError as exc:  # anything the checks did not foresee
+        from graspaff.tui.errors import TuiError
+        raise TuiError(f"{args.store}: the trial store cannot be used ({exc})") from None
+
+
+def _open_session(args: argparse.Namespace):
     from graspaff.schema import default_schema, load_schema
     from graspaff.store import TrialStore
     from graspaff.tui.errors import TuiError
@@ -67,12 +86,16 @@ def open_session(args: argparse.Namespace):
             raise TuiError(f"--{name.replace('_', '-')} {v}: allowed 0..1")
     if args.alpha <= 0:
         raise TuiError(f"--alpha {args.alpha}: allowed > 0")
+    debounce = getattr(args, "debounce", 0.4)
+    if not 0 <= debounce <= 10:
+        raise TuiError(f"--debounce {debounce}: allowed 0..10 seconds")
     store_path = Path(args.store)
     schema = load_schema(args.schema) if args.schema else None
     if not store_path.exists():
         schema = schema or default_schema()
     store = TrialStore(store_path, schema)
     try:
+        store.check_usable()
         plan = None if args.new_plan else Plan.active(store)
         objects = tuple(o.strip() for o in args.objects.split(",") if o.strip()) \
             if args.objects else tuple(o.name for o in store.schema.catalog)
@@ -95,7 +118,10 @@ def open_session(args: argparse.Namespace):
         if args.network and table is not None and args.network not in table.networks:
             raise TuiError(f"--network {args.network!r}: the table {table_path} has "
                            f"{', '.join(table.networks)}")
+        from graspaff.tui.guard import KeyGuard
         session = Session(store, plan, operator=args.operator or _login(), table=table,
+                          guard=KeyGuard(debounce=debounce),
+                          blind=getattr(args, "blind", False),
                           mode=args.mode, low=args.warn_below, high=args.warn_above,
                           alpha=args.alpha, network=args.network,
                           pool=goal_pool(table, store.schema, args.network)
@@ -132,8 +158,9 @@ def run(args: argparse.Namespace) -> int:
             networks = (*networks, args.network)  # a rebuild must keep the network shown
         rebuild = make_rebuilder(Path(args.store), target, session.schema, networks=networks,
                                  pool=args.pool_by_parents, network=args.network)
-        app = GraspaffApp(session, rebuild=rebuild,
-                          follow=follow, subtitle=str(args.store), notice=note)
+        operator_note = "" if args.operator else "login name — give --operator NAME"
+        app = GraspaffApp(session, rebuild=rebuild, follow=follow, subtitle=str(args.store),
+                          notice=note, operator_note=operator_note)
         app.run()
     finally:
         session.store.close()

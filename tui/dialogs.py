@@ -2,7 +2,8 @@
 
 A focused :class:`~textual.widgets.Input` swallows key bindings, so the note is typed in a
 modal of its own: the labelling keys cannot fire while the operator types, and Enter /
-Escape are the only ways out.
+Escape are the only ways out. The other dialogs take no text: a label key pressed in them
+is answered with "not recorded — close the dialog" (:class:`RefusesLabelKeys`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,30 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Button, Input, Label, Static
 
-__all__ = ["ErrorDialog", "NoteDialog"]
+__all__ = ["ConfirmDialog", "ErrorDialog", "NoteDialog", "RefusesLabelKeys"]
+
+
+class RefusesLabelKeys:
+    """For screens and dialogs over the labelling screen: a label key pressed here is not
+    lost silently — the dialog says "not recorded — close the dialog" and so does the
+    labelling screen's status line (the old "recorded #id" line must not stay as if the key
+    had worked)."""
+
+    def on_key(self, event) -> None:
+        keys = getattr(self.app, "label_keys", {})
+        if event.key not in keys:
+            return
+        event.stop()
+        event.prevent_default()
+        self.app.bell()
+        msg = f"key {event.key} NOT recorded — close the dialog first (Esc)"
+        for w in self.query(".-refused"):
+            w.update(msg)
+            w.display = True
+        ls = getattr(self.app, "label_screen", None)
+        if ls is not None and ls.is_mounted:
+            ls.status.say(f"key {event.key} NOT recorded: it was pressed while a dialog was "
+                          f"open", "error")
 
 
 class NoteDialog(ModalScreen[str | None]):
@@ -46,7 +70,7 @@ class NoteDialog(ModalScreen[str | None]):
         self.dismiss(None)
 
 
-class ErrorDialog(ModalScreen[None]):
+class ErrorDialog(RefusesLabelKeys, ModalScreen[None]):
     """Say what went wrong; Enter, Escape or the button closes it."""
 
     DEFAULT_CSS = """
@@ -65,6 +89,7 @@ class ErrorDialog(ModalScreen[None]):
         with Vertical():
             yield Label(f"[b]{self._title}[/b]", id="error-title")
             yield Static(self._message, id="error-message", markup=False)
+            yield Static(classes="-refused")
             yield Button("OK", variant="error", id="error-ok")
 
     def on_mount(self) -> None:
@@ -75,3 +100,27 @@ class ErrorDialog(ModalScreen[None]):
 
     def action_close(self) -> None:
         self.dismiss(None)
+
+
+class ConfirmDialog(RefusesLabelKeys, ModalScreen[bool]):
+    """A yes/no question: ``y`` or Enter → ``True``; ``n`` or Escape → ``False``."""
+
+    DEFAULT_CSS = """
+    ConfirmDialog { align: center middle; }
+    ConfirmDialog > Vertical { width: 72; height: auto; border: thick $warning; padding: 1 2;
+                               background: $surface; }
+    """
+    BINDINGS = [Binding("y,enter", "answer(True)", "yes"), Binding("n,escape", "answer(False)", "no")]
+
+    def __init__(self, title: str, question: str):
+        super().__init__()
+        self._title, self._question = title, question
+
+    def compose(self) -> ComposeResult:
+        with Vertical():
+            yield Label(f"[b]{self._title}[/b]", id="confirm-title")
+            yield Static(self._question, id="confirm-question", markup=False)
+            yield Static(classes="-refused")
+
+    def action_answer(self, yes: bool) -> None:
+        self.dismiss(yes)

@@ -37,6 +37,25 @@ def parse_can(text: str) -> tuple[str, str]:
     return iface, channel
 
 
+def _reporting(listener_cls):
+    """The runtime's listener, plus a note of every announcement frame it cannot decode
+    (what arrived, why refused): the operator must see those, not lose them silently."""
+    from graspaff.runtime.protocol import ANNOUNCE, ProtocolError, decode_request
+
+    class ReportingListener(listener_cls):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            self.rejections: list[str] = []
+
+        def _decode(self, payload: bytes):
+            try:
+                return decode_request(ANNOUNCE, payload, self.layout)
+            except ProtocolError as exc:
+                self.rejections.append(f"frame {payload.hex(' ')}: {exc}")
+            return super()._decode(payload)  # counts it as invalid, as before
+    return ReportingListener
+
+
 class Follower:
     """Runs an announcement listener until told to stop; ``address`` is the UDP address."""
 
@@ -44,14 +63,25 @@ class Follower:
         self.listener, self.layout, self._bus = listener, layout, bus
         self.address = listener.address
 
-    def __call__(self, deliver: Callable[..., None], stopped: Callable[[], bool]) -> None:
+    def __call__(self, deliver: Callable[..., None], stopped: Callable[[], bool],
+                 rejected: Callable[[str], None] | None = None) -> None:
         from graspaff.runtime.announce import object_of
+        pending = getattr(self.listener, "rejections", [])
         try:
             while not stopped():
                 ann = self.listener.receive(timeout=POLL)
+                while pending:
+                    text = pending.pop(0)
+                    if rejected is not None:
+                        rejected(text)
                 if ann is None:
                     continue
-                name, feats = object_of(ann, self.layout)
+                try:
+                    name, feats = object_of(ann, self.layout)
+                except (IndexError, KeyError, ValueError) as exc:
+                    if rejected is not None:
+                        rejected(f"announcement seq {ann.seq}: no such object ({exc})")
+                    continue
                 deliver(name, tuple(feats), self.layout.action_index(ann.action),
                         f"announced by the robot (seq {ann.seq})")
         finally:
@@ -80,7 +110,7 @@ def make_follower(schema: Schema, *, udp: str | None = None, can: str | None = N
     if udp is not None:
         host, port = parse_udp(udp)
         try:
-            return Follower(AnnounceListener.udp(port, host, layout=layout), layout)
+            return Follower(_reporting(AnnounceListener).udp(port, host, layout=layout), layout)
         except OSError as exc:
             raise LinkError(f"--follow-udp {udp}: cannot listen on {host}:{port} "
                             f"({exc.strerror or exc})") from None
@@ -93,6 +123,6 @@ def make_follower(schema: Schema, *, udp: str | None = None, can: str | None = N
         bus = pycan.Bus(interface=iface, channel=channel)
     except Exception as exc:  # noqa: BLE001 — python-can raises many kinds
         raise LinkError(f"--follow-can {can}: cannot open the bus ({exc})") from None
-    listener = AnnounceListener.can(bus, base_id=DEFAULT_BASE_ID if base_id is None else base_id,
+    listener = _reporting(AnnounceListener).can(bus, base_id=DEFAULT_BASE_ID if base_id is None else base_id,
                                     layout=layout)
     return Follower(listener, layout, bus)

@@ -158,11 +158,11 @@ class Session:
         self._cells: Counter = Counter()  # role codes (others 0) → effective labels, for suggest
         for t in self.store.effective_trials():
             self._count(t.object, t.codes, +1)
-        self._read_latest()
+        self.refresh_latest()
 
     def _count(self, obj: str, codes: Sequence[int], k: int) -> None:
         g = self.schema.goal_index
-        c = self._counts.setdefault((obj, self._action_of(codes)), Counter())
+        c = self._counts.setdefault((obj, self.action_of(codes)), Counter())
         c[codes[g]] += k
         self._cells[self._role_codes(codes)] += k
 
@@ -170,9 +170,10 @@ class Session:
         keep = set(self.schema.object_vars) | set(self.schema.action_vars) | {self.schema.goal_index}
         return tuple(int(c) if i in keep else 0 for i, c in enumerate(codes))
 
-    def _read_latest(self) -> None:
+    def refresh_latest(self) -> None:
+        """Re-read the newest :attr:`n_latest` labels (a ``LIMIT`` read, not the whole store)."""
         g = self.schema.goal_index
-        self.latest = [LabelRow(r.trial.trial_id, r.trial.object, self._action_of(r.trial.codes),
+        self.latest = [LabelRow(r.trial.trial_id, r.trial.object, self.action_of(r.trial.codes),
                                 r.trial.codes[g], r.trial.note, r.trial.operator, r.warning)
                        for r in self.store.latest_labels(self.n_latest)]
 
@@ -180,7 +181,8 @@ class Session:
         """Re-read everything from the store (another tool wrote to it; not per label)."""
         self._load_counts()
 
-    def _action_of(self, codes: Sequence[int]) -> int:
+    def action_of(self, codes: Sequence[int]) -> int:
+        """Action index of a trial's 0-based codes."""
         return action_index(self.schema, [codes[i] for i in self.schema.action_vars])
 
     @property
@@ -426,7 +428,7 @@ class Session:
         if item is not None:
             self.done[item] = tid
         self.current = nxt  # the label's own debounce covers the change
-        self._read_latest()
+        self.refresh_latest()
         return tid, item
 
     def label(self, state: int, *, at: float | None = None) -> Recorded:
@@ -484,7 +486,7 @@ class Session:
 
     def _recorded(self, rec: LabelRecord, **kw) -> Recorded:
         t = rec.trial
-        return Recorded(t.trial_id, t.object, self._action_of(t.codes),
+        return Recorded(t.trial_id, t.object, self.action_of(t.codes),
                         t.codes[self.schema.goal_index], t.note, rec.plan_item, rec.warning, **kw)
 
     def undo(self, target: UndoTarget | None = None, *, at: float | None = None) -> Recorded | None:
@@ -494,7 +496,7 @@ class Session:
             return None
         rec = target.record
         t = rec.trial
-        action = self._action_of(t.codes)
+        action = self.action_of(t.codes)
         feats = tuple(t.codes[i] for i in self.schema.object_vars)
         item = rec.plan_item if self.plan.has_item(rec.plan_item) else None
         spec = TrialSpec(t.object, feats, action, item, "undo",
@@ -507,7 +509,7 @@ class Session:
         if item is not None and self.done.get(item) == t.trial_id:
             del self.done[item]
         self._redo.append(rec)
-        self._read_latest()
+        self.refresh_latest()
         self._set_current(spec, f"undo of #{t.trial_id}", at)
         self.guard.undone(at)
         return self._recorded(rec, earlier_session=target.earlier_session)
@@ -522,7 +524,7 @@ class Session:
             return None
         rec = self._redo[-1]
         t = rec.trial
-        action = self._action_of(t.codes)
+        action = self.action_of(t.codes)
         feats = tuple(t.codes[i] for i in self.schema.object_vars)
         spec = TrialSpec(t.object, feats, action, rec.plan_item, "redo")
         tid, item = self._write_label(spec, tuple(t.codes), t.note, rec.warning)
@@ -562,5 +564,5 @@ class Session:
             self._undo.append(new)
         if rec.plan_item is not None and self.done.get(rec.plan_item) == old:
             self.done[rec.plan_item] = new
-        self._read_latest()
+        self.refresh_latest()
         return replace(self._recorded(self.store.record(new)), note=text.strip())

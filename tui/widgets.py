@@ -9,11 +9,17 @@ from __future__ import annotations
 from rich.text import Text
 from textual.widgets import DataTable, Static
 
+from graspaff.tui import bigtext
 from graspaff.tui.session import Prediction, Recorded, Session, TrialSpec
 
-__all__ = ["CountMatrix", "LatestLabels", "ProgressLine", "StatusLine", "TrialPanel"]
+__all__ = ["CountMatrix", "InfoLine", "LatestLabels", "ProgressLine", "StatusLine",
+           "TrialPanel"]
 
-_SOURCE = {"plan": "plan", "suggest": "suggestion", "robot": "robot", "undo": "undone"}
+_SOURCE = {"plan": "plan", "suggest": "suggestion", "robot": "robot", "undo": "undone",
+           "redo": "redone"}
+
+#: The banner uses block letters from this terminal height on (rows left for the rest).
+BIG_FROM_HEIGHT = 40
 
 
 def bar(done: int, planned: int, width: int = 20) -> str:
@@ -22,12 +28,45 @@ def bar(done: int, planned: int, width: int = 20) -> str:
     return "█" * full + "░" * (width - full)
 
 
+def trial_number(session: Session, spec: TrialSpec) -> str:
+    """``item 5/16`` for a plan item, ``off plan`` otherwise."""
+    if spec.plan_item is not None and session.plan.has_item(spec.plan_item):
+        return f"item {session.plan.item(spec.plan_item).position + 1}/{len(session.plan.items)}"
+    return "off plan"
+
+
 class TrialPanel(Static):
-    """The trial to run now: object and features, action in words, the table's prediction."""
+    """The trial to run now: a banner (object, action, number; block letters on a large
+    terminal), the features, the action in words, the table's prediction, why this trial.
+
+    Fields that differ from the previous trial are marked ``◀ changed``, and the banner is
+    highlighted (class ``-changed``) while label keys are held back after a change."""
 
     DEFAULT_CSS = """
     TrialPanel { border: round $accent; padding: 0 1; height: auto; }
+    TrialPanel.-changed { border: heavy $warning; }
     """
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self._previous: TrialSpec | None = None
+        self._shown: TrialSpec | None = None
+
+    def _banner(self, session: Session, spec: TrialSpec, t: Text, changed: set[str]) -> None:
+        words = [spec.object or "?"] + [w for _, w in session.action_words(spec.action, short=True)]
+        big_ok = self.app.size.height >= BIG_FROM_HEIGHT
+        width = max(20, self.app.size.width - 6)
+        rows = [bigtext.render(w, width) for w in words] if big_ok else []
+        head = Text(f" TRIAL {trial_number(session, spec)} ", style="bold reverse")
+        head.append(f"  {' · '.join(words)}", style="bold")
+        if changed:
+            head.append("   ◀ NEW TRIAL", style="bold reverse yellow")
+        t.append_text(head)
+        t.append("\n")
+        if rows and all(rows):
+            for w, block in zip(words, rows):
+                for line in block:
+                    t.append(line + "\n", style="bold yellow" if w in changed else "bold")
 
     def show(self, session: Session, spec: TrialSpec | None, pred: Prediction | None) -> None:
         if spec is None:
@@ -35,17 +74,37 @@ class TrialPanel(Static):
             self.update(Text("The plan is complete. Press m for suggestions or q to quit.",
                              style="bold green"))
             return
+        if self._shown is None or self._shown.key != spec.key:
+            self._previous, self._shown = self._shown, spec
+        prev = self._previous
         self.border_title = f"Trial — {_SOURCE.get(spec.source, spec.source)}"
+        changed: set[str] = set()
+        prev_words: dict[str, str] = {}
+        if prev is not None and prev.key != spec.key:
+            prev_words = dict(session.action_words(prev.action))
+            if prev.object != spec.object:
+                changed.add(spec.object)
+            for (var, label), (_, short) in zip(session.action_words(spec.action),
+                                                session.action_words(spec.action, short=True)):
+                if prev_words.get(var) != label:
+                    changed.add(short)
         t = Text()
+        self._banner(session, spec, t, changed if prev is not None else set())
         feats = " · ".join(label for _, label in session.feature_words(spec.features))
         t.append(f"{'object':<8} ", style="dim")
         t.append(spec.object or "(unnamed)", style="bold")
-        t.append(f"  {feats}\n")
+        t.append(f"  {feats}")
+        t.append("  ◀ changed\n" if prev is not None and prev.object != spec.object else "\n",
+                 style="bold yellow")
         for var, label in session.action_words(spec.action):
             t.append(f"{var:<8} ", style="dim")
-            t.append(label + "\n", style="bold cyan")
+            t.append(label, style="bold cyan")
+            t.append("  ◀ changed\n" if prev_words and prev_words.get(var) != label else "\n",
+                     style="bold yellow")
         t.append(f"{'table':<8} ", style="dim")
-        if pred is None:
+        if session.blind and pred is not None:
+            t.append("hidden (blind mode): shown once the label is recorded\n", style="italic")
+        elif pred is None:
             t.append("no prediction (no table loaded)\n", style="italic")
         else:
             best = max(range(len(pred.probs)), key=lambda k: pred.probs[k])
@@ -67,7 +126,8 @@ class TrialPanel(Static):
 
 
 class StatusLine(Static):
-    """The last thing that happened: "recorded #id ...", undo, skip, errors."""
+    """The last thing that happened ("recorded #id", undo, skip, errors) and, below it, a
+    key that was not recorded — so an ignored key never hides the last recorded label."""
 
     DEFAULT_CSS = """
     StatusLine { height: auto; padding: 0 1; }
@@ -75,23 +135,47 @@ class StatusLine(Static):
     StatusLine.-error { background: $error 40%; }
     """
 
+    def on_mount(self) -> None:
+        self._main: Text = Text(str(self.content))
+        self._extra: Text | None = None
+
+    def _draw(self) -> None:
+        t = self._main.copy()
+        if self._extra is not None:
+            t.append("\n")
+            t.append_text(self._extra)
+        self.update(t)
+
     def recorded(self, session: Session, rec: Recorded) -> None:
         t = Text()
         t.append(f"recorded #{rec.trial_id}", style="bold green")
         t.append(f" {session.goal.states[rec.state].name} — {rec.object} · "
                  f"{session.action_text(rec.action)}")
+        if rec.redo_of is not None:
+            t.append(f" (redo of #{rec.redo_of})")
         if rec.note:
             t.append(f" · note: {rec.note}", style="italic")
+        if session.blind and rec.prediction is not None:
+            t.append(" · the table said " + " ".join(
+                f"{s.name} {p:.2f}" for s, p in zip(session.goal.states, rec.prediction.probs)),
+                style="dim")
         if rec.warning:
             t.append(f"\n⚠ #{rec.trial_id} {rec.warning}", style="bold")
         self.set_class(bool(rec.warning), "-warning")
         self.remove_class("-error")
-        self.update(t)
+        self._main, self._extra = t, None
+        self._draw()
 
     def say(self, text: str, kind: str = "") -> None:
         self.set_class(kind == "warning", "-warning")
         self.set_class(kind == "error", "-error")
-        self.update(text)
+        self._main, self._extra = Text(text), None
+        self._draw()
+
+    def also(self, text: str, style: str = "bold") -> None:
+        """A second line under the last message (an ignored key, a dropped note)."""
+        self._extra = Text(text, style=style)
+        self._draw()
 
 
 class ProgressLine(Static):
@@ -106,31 +190,55 @@ class ProgressLine(Static):
         if obj in p.per_object:
             d, n = p.per_object[obj]
             line += f"  {obj} {d}/{n}"
-        line += f"  mode: {session.mode}"
+        line += f"  mode: {session.mode}" + (" (blind)" if session.blind else "")
         if rebuild:
             line += f"  │ {rebuild}"
         self.update(line)
 
 
+class InfoLine(Static):
+    """Who is labelling (a warning when it is only the login name) and the labels by outcome."""
+
+    DEFAULT_CSS = """
+    InfoLine { height: 1; padding: 0 1; }
+    """
+
+    def show(self, session: Session, operator_note: str = "") -> None:
+        t = Text()
+        t.append("operator ", style="dim")
+        t.append(session.operator or "(none)", style="bold")
+        if operator_note:
+            t.append(f" ⚠ {operator_note}", style="bold yellow")
+        t.append("  labels ", style="dim")
+        t.append(" · ".join(f"{s.name} {n}" for s, n in
+                            zip(session.goal.states, session.outcome_totals())))
+        self.update(t)
+
+
 class LatestLabels(DataTable, can_focus=False):
-    """The newest effective labels, newest first (never focused: keys go to the screen)."""
+    """The newest effective labels, newest first, ⚠ on those that contradicted the table
+    (the mark is stored, so it lasts). Never focused: keys go to the screen."""
 
     DEFAULT_CSS = "LatestLabels { height: 1fr; border: round $primary; }"
 
     def on_mount(self) -> None:
         self.border_title = "Latest labels"
         self.cursor_type = "none"
-        self.add_columns("#", "object", "action", "label", "note")
+        self.add_columns("#", "object", "action", "label", "⚠", "note")
 
     def show(self, session: Session) -> None:
         self.clear()
         for r in session.latest:
             self.add_row(str(r.trial_id), r.object, session.action_text(r.action),
-                         session.goal.states[r.state].name, r.note[:24])
+                         session.goal.states[r.state].name, "⚠" if r.warning else "",
+                         r.note[:24])
 
 
 class CountMatrix(DataTable):
-    """Object × action counts of effective labels, with the plan's done / planned."""
+    """Object × action counts of effective labels split by outcome (``3/1/0`` in state
+    order, ``·`` for none), with the plan's done / planned."""
+
+    DEFAULT_CSS = "CountMatrix { height: auto; max-height: 1fr; }"
 
     def show(self, session: Session) -> None:
         self.clear(columns=True)
@@ -139,8 +247,9 @@ class CountMatrix(DataTable):
         for a in range(n):
             self.add_column(f"A{a + 1}")
         self.add_column("plan")
-        objs, matrix = session.count_matrix()
+        objs, matrix = session.outcome_matrix()
         prog = session.progress.per_object
         for o, row in zip(objs, matrix):
             d, p = prog.get(o, (0, 0))
-            self.add_row(o, *[str(c) if c else "·" for c in row], f"{d}/{p}" if p else "")
+            self.add_row(o, *["/".join(map(str, c)) if sum(c) else "·" for c in row],
+                         f"{d}/{p}" if p else "")

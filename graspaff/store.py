@@ -157,8 +157,12 @@ class _LabelStateMixin:
             raise StoreError(f"{self.path}: the store is damaged ({exc}); restore a backup "
                              f"or export what is readable") from None
         if rows != ["ok"]:
-            raise StoreError(f"{self.path}: the store is damaged (quick check: {rows[0]}); "
-                             f"restore a backup or export what is readable")
+            problems = [ln.strip() for r in rows for ln in str(r).splitlines()
+                        if ln.strip() and not ln.startswith("***")]
+            more = f" and {len(problems) - 1} more" if len(problems) > 1 else ""
+            raise StoreError(f"{self.path}: the store is damaged (quick check: "
+                             f"{(problems or ['?'])[0]}{more}); restore a backup or export "
+                             f"what is readable")
         try:
             self._db.execute("BEGIN IMMEDIATE")
             try:

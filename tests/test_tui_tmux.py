@@ -1,85 +1,25 @@
 """The real program in a real terminal: tmux at 80×24, keys in, screen out, SIGKILL at
-chosen moments right after the screen says "recorded", restart, and every label the screen
-had shown as recorded must be in the store — which must open cleanly."""
+chosen moments right after the screen says "recorded" (and, with ``-m slow``, at random
+moments 30 times or more), restart, and every label the screen had shown as recorded must be
+in the store — which must open cleanly — and the trial on screen must come back."""
 
 from __future__ import annotations
 
 import os
-import re
-import shlex
-import shutil
-import signal
-import sqlite3
-import subprocess
+import random
 import sys
 import time
-import uuid
 
 import pytest
 
 from graspaff.store import TrialStore
 
-pytestmark = [
-    pytest.mark.tmux,
-    pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed"),
-    pytest.mark.skipif(pytest.importorskip("textual") is None, reason="textual missing"),
-]
+from tmux_term import Terminal, banner, check_store, needs_tmux, shown_ids, tui_argv
 
-TIMEOUT = 30.0  # generous: the machine is shared; polling returns as soon as text shows
+pytestmark = [*needs_tmux, pytest.mark.skipif(pytest.importorskip("textual") is None,
+                                              reason="textual missing")]
 
-
-class Terminal:
-    """A detached tmux session on a private server socket, 80×24, running one command."""
-
-    def __init__(self, workdir):
-        self.sock = f"graspaff-test-{uuid.uuid4().hex[:8]}"
-        self.name = "tui"
-        self.workdir = workdir
-        self._tmux("new-session", "-d", "-s", self.name, "-x", "80", "-y", "24")
-        self._tmux("set-option", "-t", self.name, "remain-on-exit", "on")
-
-    def _tmux(self, *args: str) -> str:
-        out = subprocess.run(["tmux", "-L", self.sock, *args], check=True,
-                             capture_output=True, text=True, timeout=20)
-        return out.stdout
-
-    def run(self, argv: list[str]) -> None:
-        cmd = f"cd {shlex.quote(str(self.workdir))} && exec {shlex.join(argv)}"
-        self._tmux("respawn-pane", "-k", "-t", self.name, cmd)
-
-    def screen(self) -> str:
-        return self._tmux("capture-pane", "-p", "-t", self.name)
-
-    def keys(self, *keys: str) -> None:
-        for k in keys:  # one at a time: an Escape followed by a key would read as alt+key
-            self._tmux("send-keys", "-t", self.name, k)
-
-    def wait_for(self, pattern: str, timeout: float = TIMEOUT) -> re.Match:
-        end = time.monotonic() + timeout
-        while True:
-            m = re.search(pattern, self.screen())
-            if m:
-                return m
-            if time.monotonic() > end:
-                raise AssertionError(f"{pattern!r} not on screen after {timeout} s:\n{self.screen()}")
-            time.sleep(0.03)
-
-    def pid(self) -> int:
-        return int(self._tmux("display-message", "-p", "-t", self.name, "#{pane_pid}").strip())
-
-    def dead(self) -> bool:
-        return self._tmux("display-message", "-p", "-t", self.name, "#{pane_dead}").strip() == "1"
-
-    def sigkill(self) -> None:
-        os.kill(self.pid(), signal.SIGKILL)
-        end = time.monotonic() + TIMEOUT
-        while not self.dead():
-            if time.monotonic() > end:
-                raise AssertionError("the TUI did not die")
-            time.sleep(0.02)
-
-    def close(self) -> None:
-        subprocess.run(["tmux", "-L", self.sock, "kill-server"], capture_output=True, timeout=20)
+GAP = 0.5  # seconds between label keys: more than the default debounce (0.4 s)
 
 
 @pytest.fixture()
@@ -91,36 +31,26 @@ def term(tmp_path):
         t.close()
 
 
-def _shown_ids(screen: str) -> set[int]:
-    """Every trial id the screen claims is recorded: the status line and the labels table."""
-    ids = {int(m) for m in re.findall(r"recorded #(\d+)", screen)}
-    in_table = re.search(r"Latest labels(.*?)╰", screen, re.S)
-    if in_table:
-        ids |= {int(m) for m in re.findall(r"│ (\d+)\s{2,}\S", in_table.group(1))}
-    return ids
+def _shown_ids(screen):
+    return shown_ids(screen)
 
 
-def _check_store(path, shown: set[int], retracted: set[int] = frozenset()) -> set[int]:
-    db = sqlite3.connect(path)
-    assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-    db.close()
-    with TrialStore.open(path) as store:  # opens cleanly after the kill
-        effective = {t.trial_id for t in store.effective_trials()}
-        assert shown - set(retracted) <= effective, (shown, effective)
+def _check_store(path, shown, retracted=frozenset()):
+    effective = check_store(path, set(shown))
+    with TrialStore.open(path) as store:
         assert set(retracted) <= store.retracted_ids()
     return effective
 
 
 def test_sigkill_right_after_recorded_loses_nothing(term, tmp_path):
     store = tmp_path / "trials.sqlite"
-    argv = [sys.executable, "-m", "graspaff", "tui", "--store", str(store), "--objects",
-            "cup,dvd", "--reps-min", "1", "--reps-max", "1", "--operator", "tmux",
-            "--table", str(tmp_path / "t.msgpack")]
+    argv = tui_argv(store)
     shown: set[int] = set()
 
     # Moment 1: the very first label, killed as soon as it is shown.
     term.run(argv)
     term.wait_for(r"plan item 1 of 16")
+    time.sleep(GAP)
     term.keys("1")
     term.wait_for(r"recorded #1\b")
     term.sigkill()
@@ -132,7 +62,11 @@ def test_sigkill_right_after_recorded_loses_nothing(term, tmp_path):
     term.run(argv)
     term.wait_for(r"resumed plan #1")
     term.wait_for(r"plan 1/16")
-    term.keys("2", "l")
+    time.sleep(GAP)  # a resume is a change of trial: keys wait the debounce
+    term.keys("2")
+    term.wait_for(r"recorded #2\b")
+    time.sleep(GAP)
+    term.keys("l")
     term.wait_for(r"recorded #3\b")
     term.sigkill()
     shown |= _shown_ids(term.screen())
@@ -146,7 +80,9 @@ def test_sigkill_right_after_recorded_loses_nothing(term, tmp_path):
     term.wait_for(r"Note for the next label")
     term.keys("slipped", "Enter")
     term.wait_for(r"note\s+slipped")
-    term.keys("r", "3")
+    term.keys("r")
+    time.sleep(GAP)
+    term.keys("3")
     term.wait_for(r"recorded #4\b.*note: slipped")
     term.sigkill()
     shown |= _shown_ids(term.screen())
@@ -174,6 +110,7 @@ def test_sigkill_right_after_recorded_loses_nothing(term, tmp_path):
     # Moment 4: undo, killed as soon as the screen says so; then a label and an instant kill.
     term.run(argv)
     term.wait_for(r"plan 4/16")
+    time.sleep(GAP)
     term.keys("1")
     term.wait_for(r"recorded #5\b")
     term.keys("z")
@@ -182,8 +119,66 @@ def test_sigkill_right_after_recorded_loses_nothing(term, tmp_path):
     _check_store(store, shown, retracted={5})
     term.run(argv)
     term.wait_for(r"plan 4/16")
+    time.sleep(GAP)
     term.keys("2")
     term.sigkill()  # no wait at all: whatever the screen showed must be stored
     shown_now = _shown_ids(term.screen())
     effective = _check_store(store, shown_now)
     assert {1, 2, 3, 4} <= effective and 5 not in effective
+
+
+@pytest.mark.slow
+def test_sigkill_at_random_moments_loses_nothing_and_resumes_exactly(term, tmp_path, request):
+    """≥ 30 SIGKILLs at random moments of a random session (labels with gaps and bursts,
+    faults, mode switches, undo with its confirmation, notes). After each: every label the
+    screen showed as recorded is in the store; after a kill on a settled screen the restart
+    shows the same trial."""
+    if "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("the random-kill sweep takes minutes: run it with -m slow")
+    kills = int(os.environ.get("GRASPAFF_KILLS", "30"))
+    rng = random.Random(int(os.environ.get("GRASPAFF_KILL_SEED", "13")))
+    store = tmp_path / "trials.sqlite"
+    argv = tui_argv(store, objects="cup,dvd,pump", reps=2)
+    shown: set[int] = set()
+    expect_banner = None
+    compared = 0
+    for cycle in range(kills):
+        term.run(argv)
+        term.wait_for(r"plan \d+/48")
+        screen = term.settled(0.2)
+        if expect_banner is not None:
+            assert banner(screen) == expect_banner, (cycle, expect_banner, screen)
+            compared += 1
+        time.sleep(GAP)
+        for _ in range(rng.randint(1, 6)):
+            what = rng.choices(["label", "burst", "x", "m", "z", "note"],
+                               weights=[6, 1, 1, 1, 1, 1])[0]
+            if what == "label":
+                term.keys(rng.choice("123sul"))
+            elif what == "burst":
+                term.burst("1", "1")
+            elif what in ("x", "m"):
+                term.keys(what)
+            elif what == "z":
+                term.keys("z")
+                time.sleep(0.3)
+                if "Undo another label?" in term.screen():
+                    term.keys(rng.choice("yn"))
+            else:
+                term.keys("n")
+                term.wait_for(r"Note for the next label|no trial on screen")
+                if "Note for the next label" in term.screen():
+                    term.keys("note", "Enter")
+            time.sleep(rng.choice([0.05, 0.2, GAP, GAP + 0.2]))
+        settled = rng.random() < 0.5
+        if settled:
+            screen = term.settled(0.3)
+        else:
+            time.sleep(rng.random() * 0.3)
+            screen = term.screen()
+        term.sigkill()
+        shown |= shown_ids(screen)
+        check_store(store, shown)
+        b = banner(screen)
+        expect_banner = b if settled and b and "Undo another" not in screen else None
+    assert len(shown) >= kills // 3 and compared >= kills // 6, (len(shown), compared)

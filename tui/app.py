@@ -23,6 +23,7 @@ import inspect
 import threading
 from typing import Any, Callable, Iterable
 
+from textual import events
 from textual.app import App, SystemCommand
 from textual.binding import Binding
 from textual.screen import Screen
@@ -65,6 +66,20 @@ class GraspaffApp(App):
         self.label_keys = self.label_screen.label_keys
         self.announcements = 0
         self.refused_announcements = 0
+        self.key_pressed = None
+
+    async def on_event(self, event: events.Event) -> None:
+        # Bindings run while the app handles a key; the key event (with the time it was
+        # read from the terminal) is kept meanwhile, so the label action can debounce on
+        # the time of the press rather than the time it is handled.
+        if not isinstance(event, events.Key):
+            await super().on_event(event)
+            return
+        self.key_pressed = event
+        try:
+            await super().on_event(event)
+        finally:
+            self.key_pressed = None
 
     def get_default_screen(self) -> Screen:
         return self.label_screen
@@ -73,6 +88,11 @@ class GraspaffApp(App):
         if self._follow is not None:
             self.run_worker(self._follow_work, thread=True, group="follow", name="follow",
                             exit_on_error=False)
+
+    def on_resize(self, event: events.Resize) -> None:
+        # The labelling screen must know at once when the terminal gets too small for it.
+        if self.label_screen.is_mounted:
+            self.label_screen.size_changed(event.size.width, event.size.height)
 
     def on_unmount(self) -> None:
         self._stop.set()

@@ -158,7 +158,13 @@ def run(args: argparse.Namespace) -> int:
             networks = (*networks, args.network)  # a rebuild must keep the network shown
         rebuild = make_rebuilder(Path(args.store), target, session.schema, networks=networks,
                                  pool=args.pool_by_parents, network=args.network)
-        operator_note = "" if args.operator else "login name — give --operator NAME"
+        operator_note = "" if args.operator else "login name: --operator NAME"
+        # shutil.get_terminal_size (which Textual asks) prefers COLUMNS/LINES over the
+        # terminal itself; exported by a shell or a parent they are stale, and the screen
+        # would be laid out for a size it does not have (and never notice it is too small).
+        import os
+        for name in ("COLUMNS", "LINES"):
+            os.environ.pop(name, None)
         app = GraspaffApp(session, rebuild=rebuild, follow=follow, subtitle=str(args.store),
                           notice=note, operator_note=operator_note)
         app.run()

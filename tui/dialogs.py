@@ -57,11 +57,14 @@ class NoteDialog(ModalScreen[str | None]):
     def compose(self) -> ComposeResult:
         with Vertical():
             yield Label(self._title)
+            # Not selected on focus: an existing note is edited, not replaced by a keystroke.
             yield Input(value=self._value, placeholder="note (Enter to keep, Esc to cancel)",
-                        id="note-input")
+                        id="note-input", select_on_focus=False)
 
     def on_mount(self) -> None:
-        self.query_one(Input).focus()
+        field = self.query_one(Input)
+        field.focus()
+        field.cursor_position = len(self._value)
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         self.dismiss(event.value)

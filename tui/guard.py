@@ -65,8 +65,8 @@ class KeyGuard:
             return (f"the trial changed {1000 * (t - self.last_change):.0f} ms ago "
                     f"({self.change_why}) — look at it, then press again")
         if t - self.last_label < self.debounce:
-            return (f"{1000 * (t - self.last_label):.0f} ms after the last label (a bounce or "
-                    f"key repeat?) — wait {self.debounce:g} s between labels")
+            return (f"{1000 * (t - self.last_label):.0f} ms after the last label (bounce or "
+                    f"key repeat?)")
         return None
 
     def undo_needs_confirmation(self, at: float | None = None) -> bool:

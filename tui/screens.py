@@ -45,10 +45,10 @@ def state_keys(states) -> list[list[str]]:
 class LabelScreen(Screen):
     """Label the current trial with one key; undo, redo, skip, note, mode, counts.
 
-    Label keys are taken in :meth:`on_key` rather than through the bindings (which are kept
-    for the footer and mouse clicks), because only the key event carries the time it was
-    pressed: the debounce compares that time, so a key pressed before an announcement
-    moved the trial is refused instead of labelling the new trial."""
+    A label key's action reads the key event's own timestamp (the app keeps the event being
+    dispatched): the debounce compares that time, so a key pressed before an announcement
+    moved the trial is refused instead of labelling the new trial. All keys go through the
+    bindings, so they act in the order they were pressed."""
 
     DEFAULT_CSS = """
     LabelScreen #too-small { display: none; width: 100%; height: 100%; content-align: center middle;
@@ -74,6 +74,7 @@ class LabelScreen(Screen):
         self.operator_note = operator_note
         self.rebuild_text = ""
         self.too_small = False
+        self._asking = False  # an undo confirmation is open
         # The outcome keys come from the schema; they go first so the footer shows them first.
         labels = BindingsMap()
         self.label_keys: dict[str, int] = {}
@@ -105,22 +106,22 @@ class LabelScreen(Screen):
 
     def on_resize(self, event) -> None:
         self._check_size()
-        latest = self.query_one(LatestLabels)
-        rows = max(1, latest.size.height - 3)  # border and header row
-        if rows != self.session.n_latest and not self.too_small:
-            self.session.n_latest = rows
-            self.session.refresh_latest()
-            latest.show(self.session)
         self.refresh_view()
 
-    def _check_size(self) -> None:
-        w, h = self.app.size
+    def size_changed(self, width: int, height: int) -> None:
+        """The terminal is now ``width`` × ``height`` (from the app's resize event)."""
+        self._check_size(width, height)
+        self.refresh_view()
+
+    def _check_size(self, w: int | None = None, h: int | None = None) -> None:
+        if w is None or h is None:
+            w, h = self.app.size
         self.too_small = w < MIN_SIZE[0] or h < MIN_SIZE[1]
         self.set_class(self.too_small, "-too-small")
         if self.too_small:
             self.query_one("#too-small", Static).update(
-                f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]}, have {w}×{h})\n"
-                f"no label is taken until it is larger")
+                f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]})\n"
+                f"it is {w}×{h}: no label is taken")
 
     def refresh_view(self) -> None:
         """Redraw everything from the session (after every call that changes it)."""
@@ -152,22 +153,18 @@ class LabelScreen(Screen):
             s.dropped_note = ""
 
     # --- label keys ------------------------------------------------------------------------
-    def on_key(self, event) -> None:
-        if event.key in self.label_keys:
-            event.stop()
-            event.prevent_default()
-            self.label_key(self.label_keys[event.key], event.key, event.time)
-
     def action_label(self, state: int) -> None:
-        """A click on the footer (no key event): the time is now."""
-        self.label_key(state, str(state + 1), None)
+        """A label key (or a click on the footer: then the time is now)."""
+        key = getattr(self.app, "key_pressed", None)
+        at = key.time if key is not None else None
+        self.label_key(state, key.key if key is not None else str(state + 1), at)
 
     def label_key(self, state: int, key: str, at: float | None) -> None:
         if self.too_small:
             self.app.bell()
             self.query_one("#too-small", Static).update(
-                f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]}, have "
-                f"{self.app.size.width}×{self.app.size.height})\nkey {key} NOT recorded")
+                f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]})\n"
+                f"it is {self.app.size.width}×{self.app.size.height}: key {key} NOT recorded")
             return
         why = self.session.refuse_key(at)
         if why:
@@ -214,9 +211,13 @@ class LabelScreen(Screen):
         if not s.undo_needs_confirmation():
             self._undo(target)
             return
+        if self._asking:
+            return  # the question is already open (keys queued before it appeared)
+        self._asking = True
         rec = target.record
 
         def done(yes: bool | None) -> None:
+            self._asking = False
             if yes:
                 self._undo(target)
             else:
@@ -351,15 +352,15 @@ not recorded (the screen says so): look at the new trial first.
 
 {states}
   x          not executed (robot fault): no label, stays planned
-  z          undo the last label (a retraction; the row is kept); reaches
-             your last label of an earlier session; a second undo within a
-             few seconds asks first
+  z          undo the last label (a retraction; the row is kept); it
+             reaches your last label of an earlier session; a second
+             undo within a few seconds asks first
   Z          redo: record the label just undone again
   n          note for the next label of the trial on screen
   N          show and edit the note of the last label (a correction)
   m          plan ⇄ suggestion (the trial that teaches the model most)
   r          rebuild the tables from the store (in the background)
-  c          count matrix (object × action)
+  c          count matrix (object × action, by outcome)
   ctrl+p     command palette
   ?          this help (Esc closes)
   q          quit (every label shown as recorded is already on disk)
@@ -371,7 +372,7 @@ class HelpScreen(RefusesLabelKeys, ModalScreen[None]):
 
     DEFAULT_CSS = """
     HelpScreen { align: center middle; }
-    HelpScreen > VerticalScroll { width: 78; height: auto; max-height: 22;
+    HelpScreen > VerticalScroll { width: 80; height: auto; max-height: 22;
                                   border: thick $accent; background: $surface; padding: 0 1; }
     """
     BINDINGS = [Binding("escape,q,question_mark", "app.pop_screen", "close")]

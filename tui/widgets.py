@@ -54,19 +54,30 @@ class TrialPanel(Static):
 
     def _banner(self, session: Session, spec: TrialSpec, t: Text, changed: set[str]) -> None:
         words = [spec.object or "?"] + [w for _, w in session.action_words(spec.action, short=True)]
-        big_ok = self.app.size.height >= BIG_FROM_HEIGHT
-        width = max(20, self.app.size.width - 6)
-        rows = [bigtext.render(w, width) for w in words] if big_ok else []
         head = Text(f" TRIAL {trial_number(session, spec)} ", style="bold reverse")
         head.append(f"  {' · '.join(words)}", style="bold")
         if changed:
             head.append("   ◀ NEW TRIAL", style="bold reverse yellow")
         t.append_text(head)
         t.append("\n")
-        if rows and all(rows):
-            for w, block in zip(words, rows):
-                for line in block:
-                    t.append(line + "\n", style="bold yellow" if w in changed else "bold")
+        if self.app.size.height < BIG_FROM_HEIGHT:
+            return
+        # Block letters, as many words per line as fit; a changed word in yellow.
+        width = max(20, self.app.size.width - 6)
+        lines: list[list[str]] = [[]]
+        for w in words:
+            if lines[-1] and bigtext.width("   ".join(lines[-1] + [w])) > width:
+                lines.append([])
+            lines[-1].append(w)
+        for line in lines:
+            blocks = [bigtext.render(w, width) for w in line]
+            if not all(blocks):
+                return  # a word wider than the terminal: the plain banner must do
+            for r in range(bigtext.HEIGHT):
+                for k, (w, b) in enumerate(zip(line, blocks)):
+                    t.append(("   " if k else "") + b[r],
+                             style="bold yellow" if w in changed else "bold")
+                t.append("\n")
 
     def show(self, session: Session, spec: TrialSpec | None, pred: Prediction | None) -> None:
         if spec is None:
@@ -210,7 +221,7 @@ class InfoLine(Static):
         if operator_note:
             t.append(f" ⚠ {operator_note}", style="bold yellow")
         t.append("  labels ", style="dim")
-        t.append(" · ".join(f"{s.name} {n}" for s, n in
+        t.append(" ".join(f"{s.name} {n}" for s, n in
                             zip(session.goal.states, session.outcome_totals())))
         self.update(t)
 
@@ -220,6 +231,15 @@ class LatestLabels(DataTable, can_focus=False):
     (the mark is stored, so it lasts). Never focused: keys go to the screen."""
 
     DEFAULT_CSS = "LatestLabels { height: 1fr; border: round $primary; }"
+
+    def on_resize(self, event) -> None:
+        # As many labels as the rows give (a large terminal shows more, not empty rows).
+        rows = max(1, self.size.height - 1)
+        session = getattr(self.screen, "session", None)
+        if session is not None and rows != session.n_latest:
+            session.n_latest = rows
+            session.refresh_latest()
+            self.show(session)
 
     def on_mount(self) -> None:
         self.border_title = "Latest labels"

@@ -1,0 +1,166 @@
+"""A real terminal for the TUI tests: a detached tmux session on a private server socket
+under the test's ``tmp_path`` (nothing left behind), keys in, screen text out, SIGKILL."""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from graspaff.store import TrialStore
+
+TIMEOUT = 30.0  # generous: the machine is shared; polling returns as soon as text shows
+
+needs_tmux = [
+    pytest.mark.tmux,
+    pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed"),
+]
+
+
+class Terminal:
+    """One tmux session (``width`` × ``height``) running one command at a time."""
+
+    def __init__(self, workdir, width: int = 80, height: int = 24):
+        self.sock = str(workdir / "tmux.sock")
+        self.name = "tui"
+        self.workdir = workdir
+        self._tmux("new-session", "-d", "-s", self.name, "-x", str(width), "-y", str(height))
+        self._tmux("set-option", "-t", self.name, "remain-on-exit", "on")
+
+    def _tmux(self, *args: str) -> str:
+        out = subprocess.run(["tmux", "-S", self.sock, *args], check=True,
+                             capture_output=True, text=True, timeout=20)
+        return out.stdout
+
+    def run(self, argv: list[str]) -> None:
+        # Without COLUMNS/LINES (pytest exports them): the program must ask the terminal.
+        cmd = (f"cd {shlex.quote(str(self.workdir))} && exec env -u COLUMNS -u LINES "
+               f"{shlex.join(argv)}")
+        self._tmux("respawn-pane", "-k", "-t", self.name, cmd)
+
+    def resize(self, width: int, height: int) -> None:
+        self._tmux("resize-window", "-t", self.name, "-x", str(width), "-y", str(height))
+
+    def screen(self, joined: bool = False) -> str:
+        """The visible text; ``joined``: lines the terminal wrapped are joined again."""
+        return self._tmux("capture-pane", "-p", *(["-J"] if joined else []), "-t", self.name)
+
+    def keys(self, *keys: str) -> None:
+        for k in keys:  # one at a time: an Escape followed by a key would read as alt+key
+            self._tmux("send-keys", "-t", self.name, k)
+
+    def burst(self, *keys: str) -> None:
+        """Several keys in one write (as a bouncing switch or key repeat delivers them)."""
+        self._tmux("send-keys", "-t", self.name, *keys)
+
+    def wait_for(self, pattern: str, timeout: float = TIMEOUT) -> re.Match:
+        end = time.monotonic() + timeout
+        while True:
+            m = re.search(pattern, self.screen())
+            if m:
+                return m
+            if time.monotonic() > end:
+                raise AssertionError(f"{pattern!r} not on screen after {timeout} s:\n{self.screen()}")
+            time.sleep(0.03)
+
+    def settled(self, quiet: float = 0.3, timeout: float = TIMEOUT) -> str:
+        """The screen once it stops changing for ``quiet`` seconds."""
+        end = time.monotonic() + timeout
+        last = self.screen()
+        while time.monotonic() < end:
+            time.sleep(quiet)
+            now = self.screen()
+            if now == last:
+                return now
+            last = now
+        return last
+
+    def pid(self) -> int:
+        return int(self._tmux("display-message", "-p", "-t", self.name, "#{pane_pid}").strip())
+
+    def dead(self) -> bool:
+        return self._tmux("display-message", "-p", "-t", self.name, "#{pane_dead}").strip() == "1"
+
+    def exit_status(self, timeout: float = TIMEOUT) -> int:
+        end = time.monotonic() + timeout
+        while True:
+            status = self._tmux("display-message", "-p", "-t", self.name,
+                                "#{pane_dead}:#{pane_dead_status}:#{pane_dead_signal}").strip()
+            dead, code, sig = (status.split(":") + ["", ""])[:3]
+            if dead == "1" and code:
+                return int(code)
+            if dead == "1" and sig:
+                return -int(sig)
+            if time.monotonic() > end:
+                raise AssertionError(f"still running ({status}):\n{self.screen()}")
+            time.sleep(0.05)
+
+    def sigkill(self) -> None:
+        os.kill(self.pid(), signal.SIGKILL)
+        end = time.monotonic() + TIMEOUT
+        while not self.dead():
+            if time.monotonic() > end:
+                raise AssertionError("the TUI did not die")
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        subprocess.run(["tmux", "-S", self.sock, "kill-server"], capture_output=True, timeout=20)
+        if os.path.exists(self.sock):
+            os.unlink(self.sock)
+
+
+def tui_argv(store, *extra: str, objects: str = "cup,dvd", reps: int = 1,
+             operator: str | None = "tmux") -> list[str]:
+    """``graspaff tui`` on ``store`` with a small plan and no table (unless ``extra`` says)."""
+    argv = [sys.executable, "-m", "graspaff", "tui", "--store", str(store), "--objects",
+            objects, "--reps-min", str(reps), "--reps-max", str(reps),
+            "--table", str(store.parent / "t.msgpack")]
+    if operator is not None:
+        argv += ["--operator", operator]
+    return argv + list(extra)
+
+
+def shown_ids(screen: str) -> set[int]:
+    """Every trial id the screen claims is recorded: the status line and the labels table."""
+    ids = {int(m) for m in re.findall(r"recorded #(\d+)", screen)}
+    in_table = re.search(r"Latest labels(.*?)╰", screen, re.S)
+    if in_table:
+        ids |= {int(m) for m in re.findall(r"│ (\d+)\s{2,}\S", in_table.group(1))}
+    return ids
+
+
+def banner(screen: str) -> list[str]:
+    """The trial's banner and its object/action lines (what a restart must show again)."""
+    out = []
+    for line in screen.splitlines():
+        m = re.search(r"TRIAL (item \d+/\d+|off plan)\s+(.*?)(\s+◀ NEW TRIAL)?\s*[│┃]", line)
+        if m:
+            out.append(f"{m.group(1)} {m.group(2)}")
+        m = re.match(r"[│┃] (object|grasp|probe)\s{2,}(.*?)\s*(◀ changed)?\s*[│┃]$", line)
+        if m:
+            out.append(f"{m.group(1)} {m.group(2)}")
+    return out
+
+
+def check_store(path, shown: set[int]) -> set[int]:
+    """The store opens cleanly and holds every label the screen showed as recorded: each is
+    effective, or was retracted on purpose (undo, or a note's correction)."""
+    db = sqlite3.connect(path)
+    assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    reasons = dict(db.execute("SELECT trial, reason FROM retractions"))
+    rows = {r[0] for r in db.execute("SELECT id FROM trials")}
+    db.close()
+    with TrialStore.open(path) as store:
+        effective = {t.trial_id for t in store.effective_trials()}
+    assert shown <= rows, ("shown as recorded but not in the store", shown - rows)
+    for tid in shown - effective:
+        assert reasons.get(tid) in ("undo", "note changed"), (tid, reasons.get(tid))
+    return effective

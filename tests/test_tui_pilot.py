@@ -103,10 +103,12 @@ async def test_note_goes_with_the_next_label_and_input_swallows_keys(store):
         assert "note: slid 1 cm" in text(app, "#status")
         assert store.effective_trials()[-1].note == "slid 1 cm"
         # A note on the last label: a correction with the same codes.
-        await pilot.press("N")
-        await pilot.press(*"wet", "enter")
+        await pilot.press("N")  # shows the existing note for editing, cursor at its end
+        assert isinstance(app.screen, NoteDialog)
+        assert app.screen.query_one("#note-input").value == "slid 1 cm"
+        await pilot.press(*", wet", "enter")
         eff = store.effective_trials()
-        assert len(eff) == 1 and eff[0].note == "wet" and eff[0].trial_id == 2
+        assert len(eff) == 1 and eff[0].note == "slid 1 cm, wet" and eff[0].trial_id == 2
         assert store.retracted_ids() == {1}
         # Escape cancels without changing anything.
         await pilot.press("n", "x", "escape")

@@ -226,11 +226,15 @@ class InfoLine(Static):
         self.update(t)
 
 
-class LatestLabels(DataTable, can_focus=False):
+class LatestLabels(Static):
     """The newest effective labels, newest first, ⚠ on those that contradicted the table
-    (the mark is stored, so it lasts). Never focused: keys go to the screen."""
+    (the mark is stored, so it lasts). Plain text in columns rather than a DataTable: it is
+    redrawn after every label and must cost little; it takes no focus, keys go to the screen."""
 
-    DEFAULT_CSS = "LatestLabels { height: 1fr; border: round $primary; }"
+    DEFAULT_CSS = "LatestLabels { height: 1fr; border: round $primary; padding: 0 1; }"
+
+    def on_mount(self) -> None:
+        self.border_title = "Latest labels"
 
     def on_resize(self, event) -> None:
         # As many labels as the rows give (a large terminal shows more, not empty rows).
@@ -241,17 +245,19 @@ class LatestLabels(DataTable, can_focus=False):
             session.refresh_latest()
             self.show(session)
 
-    def on_mount(self) -> None:
-        self.border_title = "Latest labels"
-        self.cursor_type = "none"
-        self.add_columns("#", "object", "action", "label", "⚠", "note")
-
     def show(self, session: Session) -> None:
-        self.clear()
-        for r in session.latest:
-            self.add_row(str(r.trial_id), r.object, session.action_text(r.action),
-                         session.goal.states[r.state].name, "⚠" if r.warning else "",
-                         r.note[:24])
+        rows = [(str(r.trial_id), r.object, session.action_text(r.action),
+                 session.goal.states[r.state].name, "⚠" if r.warning else "", r.note[:24])
+                for r in session.latest]
+        head = ("#", "object", "action", "label", "⚠", "note")
+        widths = [max([len(h)] + [len(r[k]) for r in rows]) for k, h in enumerate(head)]
+        t = Text()
+        t.append("  ".join(h.ljust(w) for h, w in zip(head, widths)).rstrip(), style="bold")
+        for r in rows:
+            t.append("\n")
+            line = "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()
+            t.append(line, style="bold yellow" if r[4] else "")
+        self.update(t)
 
 
 class CountMatrix(DataTable):

@@ -1,0 +1,285 @@
+"""Issue 13 in the data layer (no Textual): debounce, undo across sessions and redo, notes
+bound to their trial, exact resume from the store's plan state, counts kept incrementally
+(checked against a full recount), the store's 1 → 2 migration, another schema."""
+
+from __future__ import annotations
+
+import json
+import random
+import sqlite3
+from collections import Counter
+
+import pytest
+
+from graspaff.errors import StoreError
+from graspaff.schema import parse_schema
+from graspaff.store import STORE_VERSION, TrialStore
+from graspaff.tui.guard import KeyGuard
+from graspaff.tui.plan import Plan, PlanSettings
+from graspaff.tui.session import Session
+
+from helpers import FakeTable
+from test_schema import OTHER
+
+
+class Clock:
+    """A hand-moved monotonic clock."""
+
+    def __init__(self, t: float = 100.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _session(store, objects=("cup", "dvd"), reps=1, plan=None, operator="ann", **kw):
+    plan = plan or Plan.create(store, PlanSettings(objects, reps, reps, seed=5))
+    return Session(store, plan, operator=operator, **kw)
+
+
+def test_debounce_after_a_label_and_after_a_change_of_trial(store):
+    clock = Clock()
+    s = _session(store, guard=KeyGuard(debounce=0.4, clock=clock))
+    assert "the trial changed 0 ms ago (start)" in s.refuse_key()
+    clock.t += 0.41
+    assert s.refuse_key() is None
+    s.label(0)
+    clock.t += 0.1
+    assert s.refuse_key().startswith("100 ms after the last label")
+    clock.t += 0.31
+    assert s.refuse_key() is None
+    s.not_executed()  # a change of trial: keys wait again
+    assert "(not executed: cup" in s.refuse_key()
+    # A key pressed before the change but handled after it: refused, never retargeted.
+    assert s.refuse_key(at=clock.t - 0.01).startswith("key pressed before the trial changed")
+    clock.t += 0.5
+    s.follow("dvd", None, 3)
+    assert "(robot announcement)" in s.refuse_key()
+    clock.t += 0.5
+    s.toggle_mode()
+    assert "(mode: suggest)" in s.refuse_key()
+    with pytest.raises(ValueError, match="allowed 0..10"):
+        KeyGuard(debounce=11)
+
+
+def test_undo_confirmation_window(store):
+    clock = Clock()
+    s = _session(store, guard=KeyGuard(debounce=0, confirm_undo=5, clock=clock))
+    for k in range(3):
+        s.label(k)
+    assert not s.undo_needs_confirmation()
+    s.undo()
+    clock.t += 4.9
+    assert s.undo_needs_confirmation()
+    clock.t += 0.2
+    assert not s.undo_needs_confirmation()
+
+
+def test_undo_reaches_an_earlier_session_of_the_same_operator_and_redo(store):
+    first = _session(store, reps=1)
+    a = first.label(0)
+    b = first.label(2)
+    plan = first.plan
+    other = _session(store, plan=plan, operator="bob")
+    c = other.label(1)  # bob's label is newer, but ann's undo must not touch it
+    again = _session(store, plan=plan)  # a restart: ann's undo stack is gone
+    target = again.undo_target()
+    assert target.earlier_session and target.record.trial.trial_id == b.trial_id
+    rec = again.undo()
+    assert rec.trial_id == b.trial_id and rec.earlier_session and rec.state == 2
+    assert again.current.plan_item == b.plan_item and again.current.source == "undo"
+    assert store.retracted_ids() == {b.trial_id}
+    # Redo records it again (a new row, same codes) and the plan item is done again.
+    redo = again.redo()
+    assert redo.redo_of == b.trial_id and redo.state == 2 and redo.plan_item == b.plan_item
+    assert again.redo() is None
+    eff = {t.trial_id: t for t in store.effective_trials()}
+    assert set(eff) == {a.trial_id, c.trial_id, redo.trial_id}
+    assert eff[redo.trial_id].codes == store.record(b.trial_id).trial.codes
+    # Undo then walks back: the redone one, then a (never bob's c).
+    assert again.undo().trial_id == redo.trial_id
+    assert again.undo().trial_id == a.trial_id
+    assert again.undo() is None and c.trial_id in {t.trial_id for t in store.effective_trials()}
+
+
+def test_a_pending_note_belongs_to_its_trial(store):
+    s = _session(store)
+    s.set_note("slipped")
+    s.not_executed()
+    assert s.pending_note == "" and s.dropped_note == "slipped"
+    rec = s.label(0)
+    assert rec.note == "" and store.effective_trials()[-1].note == ""
+    s.set_note("wet")
+    s.toggle_mode()
+    s.toggle_mode()  # back on the same trial? only if the plan gives the same one
+    kept = s.pending_note
+    rec = s.label(1)
+    assert rec.note == kept
+    # Robot announcement of the trial already on screen: the note stays.
+    s.set_note("dusty")
+    s.follow(s.current.object, None, s.current.action)
+    assert s.pending_note == "dusty" and s.label(2).note == "dusty"
+
+
+def test_N_edits_the_note_of_the_last_label_keeping_its_warning(store):
+    s = _session(store, table=FakeTable((0.9, 0.08, 0.02)))
+    first = s.label(0)
+    rec = s.label(2)  # contradicts: a lasting mark
+    assert rec.warning and s.latest[0].warning == rec.warning
+    fixed = s.annotate_last("wet")
+    assert fixed.note == "wet" and fixed.warning == rec.warning
+    assert store.retracted_ids() == {rec.trial_id}  # the newest label, not the first
+    assert first.trial_id in {t.trial_id for t in store.effective_trials()}
+    assert s.latest[0].trial_id == fixed.trial_id and s.latest[0].warning == rec.warning
+    assert s.progress.done == 2
+    # A restart still shows the mark (it is in the store).
+    again = _session(store, plan=s.plan)
+    assert again.latest[0].warning == rec.warning and again.latest[0].note == "wet"
+
+
+def test_resume_is_exact_after_skips_mode_and_announcements(store):
+    s = _session(store, objects=("cup", "dvd", "pump"))
+    s.label(0)
+    s.not_executed()
+    s.not_executed()
+    s.toggle_mode()
+    s.toggle_mode()  # plan again, but the skips moved the position
+    shown = s.current
+    again = _session(store, plan=s.plan)
+    assert again.resumed and again.current == shown and again.mode == "plan"
+    assert again._deferrals == s._deferrals and again._skipped == s._skipped
+    s.toggle_mode()
+    shown = s.current
+    again = _session(store, plan=s.plan)
+    assert again.mode == "suggest" and again.current == shown
+    s.follow("pump", None, 6, reason="announced by the robot (seq 3)")
+    again = _session(store, plan=s.plan)
+    assert again.current == s.current and again.current.reason.endswith("(seq 3)")
+    # An explicit mode wins over the stored one.
+    assert _session(store, plan=s.plan, mode="plan").mode == "plan"
+
+
+def test_the_plan_state_commits_with_the_label(store):
+    s = _session(store)
+    s.label(1)
+    saved = store.load_plan_state(s.plan.id)
+    assert saved["current"]["plan_item"] == s.current.plan_item  # the trial shown after it
+    # A label the store refuses leaves memory and store as they were.
+    before = (dict(s.done), s.current, s.outcome_totals(), store.load_plan_state(s.plan.id))
+    store.connection.execute("CREATE TRIGGER nope BEFORE INSERT ON trials "
+                             "BEGIN SELECT RAISE(ABORT, 'disk full'); END")
+    with pytest.raises(sqlite3.DatabaseError, match="disk full"):
+        s.label(0)
+    assert (dict(s.done), s.current, s.outcome_totals(),
+            store.load_plan_state(s.plan.id)) == before
+
+
+def _recount(store, session):
+    """The counts from scratch: every effective trial decoded again (the reference)."""
+    g = store.schema.goal_index
+    c = Counter()
+    for t in store.effective_trials():
+        c[(t.object, session.action_of(t.codes), t.codes[g])] += 1
+    return c
+
+
+def test_incremental_counts_match_a_full_recount(schema, store):
+    rng = random.Random(3)
+    s = _session(store, objects=("cup", "dvd"), reps=3, table=FakeTable((0.9, 0.08, 0.02)),
+                 guard=KeyGuard(debounce=0))
+    for _ in range(80):
+        op = rng.choices(["label", "undo", "redo", "x", "m", "note", "follow"],
+                         [8, 2, 1, 1, 1, 1, 1])[0]
+        if op == "label" and s.current is not None:
+            s.label(rng.randrange(3))
+        elif op == "undo":
+            s.undo()
+        elif op == "redo":
+            s.redo()
+        elif op == "x":
+            s.not_executed()
+        elif op == "m":
+            s.toggle_mode()
+        elif op == "note" and s.last_label is not None:
+            s.annotate_last(f"n{rng.randrange(9)}")
+        elif op == "follow":
+            s.follow(rng.choice(["cup", "dvd"]), None, rng.randrange(8))
+    ref = _recount(store, s)
+    objs, m = s.outcome_matrix()
+    mine = Counter({(o, a, k): n for o, row in zip(objs, m) for a, cell in enumerate(row)
+                    for k, n in enumerate(cell) if n})
+    assert mine == ref
+    assert s.done == Plan.active(store).done_items(store)
+    fresh = _session(store, plan=s.plan)
+    assert [r.trial_id for r in s.latest] == [r.trial_id for r in fresh.latest]
+
+
+def test_store_migrates_from_version_1(schema, tmp_path):
+    path = tmp_path / "v1.sqlite"
+    with TrialStore(path, schema) as s:
+        tid = s.add_trial((0,) * schema.n, object="cup")
+    db = sqlite3.connect(path)  # make it a version-1 file, as graspaff 0.1 wrote them
+    db.executescript("DROP TABLE plan_state; DROP TABLE label_flags; DROP INDEX trials_operator;"
+                     "UPDATE meta SET value = '1' WHERE key = 'store_version';")
+    db.close()
+    with TrialStore.open(path) as s:
+        assert [t.trial_id for t in s.effective_trials()] == [tid]
+        plan = Plan.create(s, PlanSettings(("cup",), 1, 1))
+        s.save_plan_state(plan.id, {"mode": "plan"})
+    db = sqlite3.connect(path)
+    assert db.execute("SELECT value FROM meta WHERE key='store_version'").fetchone()[0] == \
+        str(STORE_VERSION) == "2"
+    assert json.loads(db.execute("SELECT state FROM plan_state").fetchone()[0]) == {"mode": "plan"}
+
+
+def test_check_usable_names_damage(schema, tmp_path):
+    path = tmp_path / "t.sqlite"
+    with TrialStore(path, schema) as s:
+        for _ in range(300):
+            s.add_trial((0,) * schema.n, object="cup")
+        s.connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        s.check_usable()  # healthy: no error
+    with open(path, "r+b") as f:
+        f.seek(4096 * 3)
+        f.write(b"\x5a" * 4096)
+    with pytest.raises(StoreError, match="the store is damaged"):
+        with TrialStore.open(path) as s:
+            s.check_usable()
+
+
+def test_another_schema_labels_resumes_and_suggests(tmp_path):
+    schema = parse_schema(OTHER, source="other.toml")
+    with TrialStore(tmp_path / "o.sqlite", schema) as store:
+        s = _session(store, objects=("ball", "brick"), reps=1, guard=KeyGuard(debounce=0))
+        assert s.goal.name == "moved" and len(s.plan.items) == 2 * schema.n_actions()
+        s.label(2)
+        s.not_executed()
+        s.toggle_mode()
+        assert s.current.source == "suggest" and "nats" not in s.current.reason
+        shown = s.current
+        again = _session(store, plan=s.plan)
+        assert again.current == shown and again.mode == "suggest"
+        assert again.outcome_totals() == (0, 0, 1)
+        assert again.undo().state == 2 and again.outcome_totals() == (0, 0, 0)
+
+
+def test_tui_start_imports_neither_pgmpy_nor_numpy():
+    import subprocess
+    import sys
+    code = ("import sys; import graspaff.tui.app, graspaff.tui.screens, graspaff.tui.cmd_tui; "
+            "bad = [m for m in ('numpy', 'pgmpy', 'scipy') if m in sys.modules]; "
+            "print(bad); sys.exit(1 if bad else 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_contradiction_thresholds_and_objects_outside_the_plan(schema, store):
+    # low = 0.1: an outcome given 0.10 is not a contradiction, one given 0.09 is.
+    s = _session(store, table=FakeTable((0.81, 0.09, 0.10)))
+    assert s.label(2).warning is None
+    assert "unstable only 0.09" in s.label(1).warning
+    # Labels of an object the plan does not visit still count (and are listed).
+    store.add_trial(tuple(schema.catalog_object("pump").features) + (0, 0, 1), object="pump")
+    s.refresh()
+    objs, matrix = s.count_matrix()
+    assert objs == ["cup", "dvd", "pump"] and matrix[2][0] == 1

@@ -1,0 +1,165 @@
+"""The labelling screen of issue 13 through Textual's pilot: keys that never vanish, the
+too-small screen, the trial banner, operator and counts, blind mode, help, another schema."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("textual")
+
+from graspaff.schema import parse_schema  # noqa: E402
+from graspaff.store import TrialStore  # noqa: E402
+from graspaff.tui.app import GraspaffApp  # noqa: E402
+from graspaff.tui.dialogs import ConfirmDialog, ErrorDialog  # noqa: E402
+from graspaff.tui.guard import KeyGuard  # noqa: E402
+from graspaff.tui.plan import Plan, PlanSettings  # noqa: E402
+from graspaff.tui.screens import CountsScreen, HelpScreen  # noqa: E402
+from graspaff.tui.session import Session  # noqa: E402
+
+from helpers import FakeTable  # noqa: E402
+from test_schema import OTHER  # noqa: E402
+
+SIZE = (80, 24)
+
+
+def make_app(store, objects=("cup", "dvd"), debounce=0.0, operator_note="", **kw):
+    plan = Plan.create(store, PlanSettings(objects, 1, 1, seed=2))
+    session = Session(store, plan, operator="ann", guard=KeyGuard(debounce=debounce), **kw)
+    return GraspaffApp(session, operator_note=operator_note)
+
+
+def text(app, selector: str) -> str:
+    content = app.label_screen.query_one(selector).content
+    return content.plain if hasattr(content, "plain") else str(content)
+
+
+async def test_label_keys_in_any_dialog_say_not_recorded(store):
+    app = make_app(store)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("1")
+        assert text(app, "#status").startswith("recorded #1")
+        for opener, kind in (("question_mark", HelpScreen), ("c", CountsScreen)):
+            await pilot.press(opener)
+            assert isinstance(app.screen, kind)
+            await pilot.press("2")
+            refused = app.screen.query_one(".-refused")
+            assert refused.display and "key 2 NOT recorded — close the dialog" in str(
+                refused.content)
+            await pilot.press("escape")
+            assert "key 2 NOT recorded: it was pressed while a dialog was open" in \
+                text(app, "#status")
+        app.push_screen(ErrorDialog("Rebuild failed — the old table stays", "boom"))
+        await pilot.pause()
+        await pilot.press("s")  # a state's letter key too
+        assert "key s NOT recorded" in str(app.screen.query_one(".-refused").content)
+        await pilot.press("escape")
+        assert store.count()["trials"] == 1
+
+
+async def test_second_undo_asks_and_y_confirms(store):
+    app = make_app(store)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("1", "2", "3")
+        await pilot.press("z", "z")
+        assert isinstance(app.screen, ConfirmDialog)
+        assert "Undo #2 too?" in str(app.screen.query_one("#confirm-question").content)
+        await pilot.press("1")  # a label key in the question: refused, not an answer
+        assert isinstance(app.screen, ConfirmDialog) and store.retracted_ids() == {3}
+        await pilot.press("y")
+        assert store.retracted_ids() == {2, 3}
+        assert text(app, "#status").startswith("undone #2")
+        await pilot.press("Z")
+        assert "(redo of #2)" in text(app, "#status")
+
+
+async def test_too_small_takes_no_label(store):
+    app = make_app(store)
+    async with app.run_test(size=(40, 12)) as pilot:
+        await pilot.pause()
+        assert app.label_screen.too_small
+        assert "terminal too small (need 80×24)" in str(
+            app.label_screen.query_one("#too-small").content)
+        await pilot.press("1")
+        assert store.count()["trials"] == 0
+        assert "key 1 NOT recorded" in str(app.label_screen.query_one("#too-small").content)
+        await pilot.resize_terminal(80, 24)
+        await pilot.pause()
+        assert not app.label_screen.too_small
+        await pilot.press("1")
+        assert store.count()["trials"] == 1
+
+
+async def test_banner_operator_counts_and_lasting_marks(store):
+    app = make_app(store, table=FakeTable((0.95, 0.04, 0.01), support=9),
+                   operator_note="login name: --operator NAME")
+    async with app.run_test(size=SIZE) as pilot:
+        panel = text(app, "#trial")
+        assert panel.startswith(" TRIAL item 1/16   cup · ")
+        assert "operator ann ⚠ login name" in text(app, "#info")
+        await pilot.press("3")  # contradicts the confident table
+        assert "◀ NEW TRIAL" in text(app, "#trial") and "◀ changed" in text(app, "#trial")
+        await pilot.press("1", "1")
+        assert "labels stable 2 unstable 0 lost 1" in text(app, "#info")
+        latest = text(app, "#latest").splitlines()
+        assert latest[0].split()[:4] == ["#", "object", "action", "label"]
+        marked = [ln for ln in latest[1:] if "⚠" in ln]
+        assert len(marked) == 1 and marked[0].startswith("1 ")  # the mark stays on #1
+        # Counts by outcome on the counts screen.
+        await pilot.press("c")
+        row = app.screen.query_one("#counts").get_row_at(0)
+        assert row[0] == "cup" and sorted(c for c in row[1:-1] if c != "·") == \
+            ["0/0/1", "1/0/0", "1/0/0"]
+
+
+async def test_large_terminal_shows_block_letters_and_more_labels(store):
+    for _ in range(30):
+        store.add_trial((0,) * store.schema.n, object="cup")
+    app = make_app(store)
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.pause()
+        panel = text(app, "#trial")
+        assert sum("██" in line for line in panel.splitlines()) >= 5
+        assert len(text(app, "#latest").splitlines()) > 15
+
+
+async def test_blind_mode_hides_the_prediction_until_recorded(store):
+    app = make_app(store, table=FakeTable((0.95, 0.04, 0.01), support=9), blind=True)
+    async with app.run_test(size=SIZE) as pilot:
+        assert "stable 0.95" not in text(app, "#trial")
+        assert "hidden (blind mode)" in text(app, "#trial")
+        await pilot.press("1")
+        assert "the table said stable 0.95" in text(app, "#status")
+        assert "(blind)" in text(app, "#progress")
+
+
+async def test_every_binding_is_in_the_footer_or_the_help(store):
+    from textual.widgets._footer import FooterKey
+    app = make_app(store)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        from graspaff.tui.screens import LabelScreen
+        footer = {k.key_display for k in app.screen.query(FooterKey)}
+        bindings = set(app.label_screen.label_keys)
+        bindings |= {k for b in LabelScreen.BINDINGS + GraspaffApp.BINDINGS
+                     for k in b.key.split(",")}
+        await pilot.press("question_mark")
+        help_text = str(app.screen.query(".-refused").first().parent.children[1].content)
+        in_help = {k.strip() for line in help_text.splitlines() if line.startswith("  ")
+                   for k in line[:13].split(",") if k.strip()}
+        for key in bindings:
+            shown = {"question_mark": "?"}.get(key, key)
+            assert shown in footer or shown in in_help, (key, in_help)
+        assert {"c", "N", "Z", "r", "q"} <= in_help
+
+
+async def test_another_schema_through_the_pilot(tmp_path):
+    schema = parse_schema(OTHER, source="other.toml")
+    with TrialStore(tmp_path / "o.sqlite", schema) as store:
+        app = make_app(store, objects=("ball", "brick"))
+        async with app.run_test(size=SIZE) as pilot:
+            assert "TRIAL item 1/24" in text(app, "#trial")
+            await pilot.press("3")  # the goal 'moved' has three states
+            assert text(app, "#status").startswith("recorded #1 far — ")
+            await pilot.press("x", "m")
+            assert app.session.current.source == "suggest"
+            assert "labels none 0 near 0 far 1" in text(app, "#info")

@@ -316,7 +316,7 @@ class TrialStore(_LabelStateMixin):
             version = self._migrate_from_1()
         if version != str(STORE_VERSION) and not (version == "1" and self.read_only_v1):
             raise StoreError(f"{self.path}: store version {version}, this graspaff reads "
-                             f"version {STORE_VERSION}")
+                             f"version {STORE_VERSION} (and upgrades version 1)")
         recorded = Schema.from_dict(json.loads(meta["schema_json"]))
         if meta.get("schema_toml"):
             recorded = parse_schema(meta["schema_toml"], source=f"{self.path} (recorded schema)")

@@ -248,6 +248,17 @@ class _LabelStateMixin:
                                 "ORDER BY t.id DESC LIMIT ?", (int(n),))
         return [self._record(r) for r in rows]
 
+    def effective_counts(self) -> dict[tuple[str, tuple[int, ...]], int]:
+        """(object, 0-based codes) → number of effective trials with them, grouped by SQLite
+        (the TUI's start-up: a few distinct rows come back rather than every trial)."""
+        names = self.schema.names
+        cols = ", ".join("json_extract(t.codes, ?)" for _ in names)
+        groups = ", ".join(str(k + 1) for k in range(len(names) + 1))
+        rows = self._db.execute(
+            f"SELECT t.object, {cols}, COUNT(*) FROM trials t WHERE {_EFFECTIVE} "
+            f"GROUP BY {groups}", ['$."' + n.replace('"', '""') + '"' for n in names])
+        return {(r[0], tuple(int(c) - 1 for c in r[1:-1])): int(r[-1]) for r in rows}
+
     def last_label_by(self, operator: str, *, below: int | None = None) -> int | None:
         """Id of the newest effective trial recorded by ``operator`` (below id ``below``)."""
         row = self._db.execute(

@@ -283,3 +283,14 @@ def test_contradiction_thresholds_and_objects_outside_the_plan(schema, store):
     s.refresh()
     objs, matrix = s.count_matrix()
     assert objs == ["cup", "dvd", "pump"] and matrix[2][0] == 1
+
+
+def test_effective_counts_group_what_effective_trials_list(schema, store):
+    rng = random.Random(1)
+    for _ in range(200):
+        codes = tuple(rng.randrange(v.card) for v in schema.variables)
+        tid = store.add_trial(codes, object=rng.choice(["cup", "dvd", ""]))
+        if rng.random() < 0.2:
+            store.retract(tid)
+    ref = Counter((t.object, t.codes) for t in store.effective_trials())
+    assert store.effective_counts() == dict(ref)

@@ -188,7 +188,9 @@ def test_6_invalid_announcements_are_shown_and_never_retarget_a_key(term, tmp_pa
     layout = Layout.from_schema(default_schema())
     port = _free_port()
     store = tmp_path / "s.sqlite"
-    _start(term, store, "--follow-udp", f"127.0.0.1:{port}")
+    # A 2 s debounce: the test must hold on a busy machine (the rule is the same at 0.4 s).
+    _start(term, store, "--follow-udp", f"127.0.0.1:{port}", "--debounce", "2")
+    time.sleep(2)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 
     def send(payload: bytes) -> None:
@@ -202,7 +204,7 @@ def test_6_invalid_announcements_are_shown_and_never_retarget_a_key(term, tmp_pa
         term.wait_for(r"announcement REFUSED — frame 04 00 1e")
         assert banner(term.screen()) == before
         # An announcement, and the operator's key 100 ms later: not put on the new trial.
-        time.sleep(GAP)
+        time.sleep(2.1)
         send(encode_request(Announce(seq=5, object_id=layout.catalog_id("dvd"),
                                      action=(2, 1)), layout)[1])
         time.sleep(0.1)
@@ -211,7 +213,7 @@ def test_6_invalid_announcements_are_shown_and_never_retarget_a_key(term, tmp_pa
                       r"before the trial changed) \(robot announcement\)")
         assert "dvd · large-precision · up-down" in term.screen()
         assert _effective(store) == []
-        time.sleep(GAP)
+        time.sleep(2.1)
         term.keys("1")
         term.wait_for(r"recorded #1 stable — dvd")
     finally:

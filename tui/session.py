@@ -156,11 +156,12 @@ class Session:
         self.done = self.plan.done_items(self.store)
         self._counts: dict[tuple[str, int], Counter] = {}
         self._cells: Counter = Counter()  # role codes (others 0) → effective labels, for suggest
-        for t in self.store.effective_trials():
-            self._count(t.object, t.codes, +1)
+        for (obj, codes), n in self.store.effective_counts().items():
+            self._count(obj, codes, n)
         self.refresh_latest()
 
     def _count(self, obj: str, codes: Sequence[int], k: int) -> None:
+        """Add ``k`` labels (negative: remove) of ``obj`` with ``codes`` to the counts."""
         g = self.schema.goal_index
         c = self._counts.setdefault((obj, self.action_of(codes)), Counter())
         c[codes[g]] += k

@@ -102,7 +102,7 @@ class LabelScreen(Screen):
         if self.session.resumed:
             self.status.also(f"resumed: {self.session.trial_text(self.session.current)} — the "
                              f"trial on screen when the TUI stopped", "bold yellow")
-        self.trial_changed()
+        self.trial_changed(resumed=self.session.resumed)
 
     def on_resize(self, event) -> None:
         self._check_size()
@@ -139,12 +139,13 @@ class LabelScreen(Screen):
         self.status.say(f"NOT recorded — {what} failed: {exc}", "error")
         self.app.push_screen(ErrorDialog(f"{what} failed", str(exc)))
 
-    def trial_changed(self) -> None:
-        """After any call that may change the trial: highlight it, report a dropped note."""
+    def trial_changed(self, resumed: bool = False) -> None:
+        """After any call that may change the trial: highlight it while label keys wait,
+        report a dropped note."""
         s = self.session
         panel = self.query_one(TrialPanel)
         held = s.guard.last_change + s.guard.debounce - s.guard.now()
-        if held > 0 or s.resumed:
+        if held > 0 or resumed:
             panel.add_class("-changed")
             self.set_timer(max(held, 0.05) + 1.0, lambda: panel.remove_class("-changed"))
         if s.dropped_note:

@@ -25,82 +25,19 @@ Rules this module keeps:
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any, Sequence
 
 from graspaff.errors import GraspaffError, StoreError
 from graspaff.store import LabelRecord, TrialStore
 from graspaff.tui.guard import KeyGuard
 from graspaff.tui.plan import Plan, PlanItem, Progress, action_codes, action_index
+from graspaff.tui.records import LabelRow, Prediction, Recorded, TrialSpec, UndoTarget
 from graspaff.tui.suggest import Candidate, Suggestion, suggest
 
 __all__ = ["LabelRow", "MODES", "Prediction", "Recorded", "Session", "TrialSpec", "UndoTarget"]
 
 MODES = ("plan", "suggest")
-
-
-@dataclass(frozen=True)
-class TrialSpec:
-    """The trial the operator is asked to run. ``source``: plan, suggest, robot or undo."""
-
-    object: str
-    features: tuple[int, ...]
-    action: int
-    plan_item: int | None
-    source: str
-    reason: str = ""
-
-    @property
-    def key(self) -> tuple[str, int, int | None]:
-        """What makes it the same trial (the reason text may differ)."""
-        return (self.object, self.action, self.plan_item)
-
-
-@dataclass(frozen=True)
-class Prediction:
-    """The current table's answer for a trial: goal-state probabilities and their support."""
-
-    probs: tuple[float, ...]
-    support: int
-    novel: bool
-
-
-@dataclass(frozen=True)
-class Recorded:
-    """A label the store holds (committed). ``warning`` is set when it contradicts the table;
-    ``prediction`` is what the table said (shown after the fact in blind mode)."""
-
-    trial_id: int
-    object: str
-    action: int
-    state: int
-    note: str
-    plan_item: int | None
-    warning: str | None = None
-    prediction: Prediction | None = None
-    earlier_session: bool = False
-    redo_of: int | None = None
-
-
-@dataclass(frozen=True)
-class LabelRow:
-    """One line of the latest-labels view (``warning``: the lasting ⚠ mark)."""
-
-    trial_id: int
-    object: str
-    action: int
-    state: int
-    note: str
-    operator: str
-    warning: str | None = None
-
-
-@dataclass(frozen=True)
-class UndoTarget:
-    """The label ``z`` would retract now; ``earlier_session``: not labelled in this run."""
-
-    record: LabelRecord
-    earlier_session: bool
 
 
 class Session:

@@ -249,7 +249,11 @@ async def test_help_palette_and_counts(store):
         await pilot.press("ctrl+p")
         assert isinstance(app.screen, CommandPalette)
         await pilot.press(*"undo last label")
-        await pilot.pause(0.3)
+        # Wait until the palette lists the command (its search runs in the background).
+        from textual.command import CommandList
+        await wait_for(pilot, lambda: app.screen.query_one(CommandList).option_count > 0
+                       and "Undo last label" in str(
+                           app.screen.query_one(CommandList).get_option_at_index(0).prompt))
         await pilot.press("enter")
         await wait_for(pilot, lambda: store.retracted_ids() == {1})
         assert text(app, "#status").startswith("undone #1")

@@ -42,8 +42,11 @@ class Terminal:
 
     def run(self, argv: list[str]) -> None:
         # Without COLUMNS/LINES (pytest exports them): the program must ask the terminal.
-        cmd = (f"cd {shlex.quote(str(self.workdir))} && exec env -u COLUMNS -u LINES "
-               f"{shlex.join(argv)}")
+        # The exit status is written to a file by a shell around it (tmux's own
+        # #{pane_dead_status} is sometimes never filled in).
+        self._status = self.workdir / f"exit-{time.monotonic_ns()}"
+        cmd = (f"cd {shlex.quote(str(self.workdir))} && env -u COLUMNS -u LINES "
+               f"{shlex.join(argv)}; echo $? > {shlex.quote(str(self._status))}")
         self._tmux("respawn-pane", "-k", "-t", self.name, cmd)
 
     def resize(self, width: int, height: int) -> None:
@@ -84,32 +87,48 @@ class Terminal:
         return last
 
     def pid(self) -> int:
-        return int(self._tmux("display-message", "-p", "-t", self.name, "#{pane_pid}").strip())
+        """The program's process id (the shell around it waits for it)."""
+        shell = self._tmux("display-message", "-p", "-t", self.name, "#{pane_pid}").strip()
+        end = time.monotonic() + TIMEOUT
+        while True:
+            kids = subprocess.run(["pgrep", "-P", shell], capture_output=True, text=True)
+            pids = [int(p) for p in kids.stdout.split()]
+            if pids:
+                return pids[0]
+            if time.monotonic() > end:
+                raise AssertionError(f"no program running in the pane:\n{self.screen()}")
+            time.sleep(0.02)
 
     def dead(self) -> bool:
         return self._tmux("display-message", "-p", "-t", self.name, "#{pane_dead}").strip() == "1"
 
     def exit_status(self, timeout: float = TIMEOUT) -> int:
+        """The exit status of the program started by :meth:`run`, once it has ended."""
         end = time.monotonic() + timeout
         while True:
-            status = self._tmux("display-message", "-p", "-t", self.name,
-                                "#{pane_dead}:#{pane_dead_status}:#{pane_dead_signal}").strip()
-            dead, code, sig = (status.split(":") + ["", ""])[:3]
-            if dead == "1" and code:
-                return int(code)
-            if dead == "1" and sig:
-                return -int(sig)
+            if self._status.exists() and self._status.read_text().strip():
+                return int(self._status.read_text())
             if time.monotonic() > end:
-                raise AssertionError(f"still running ({status}):\n{self.screen()}")
+                raise AssertionError(f"still running:\n{self.screen()}")
             time.sleep(0.05)
 
     def sigkill(self) -> None:
-        os.kill(self.pid(), signal.SIGKILL)
+        """SIGKILL the program (not the shell around it) and wait until it is gone."""
+        pid = self.pid()
+        os.kill(pid, signal.SIGKILL)
         end = time.monotonic() + TIMEOUT
-        while not self.dead():
+        while os.path.exists(f"/proc/{pid}") and not self._zombie(pid):
             if time.monotonic() > end:
                 raise AssertionError("the TUI did not die")
             time.sleep(0.02)
+
+    @staticmethod
+    def _zombie(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+        except OSError:
+            return True
 
     def close(self) -> None:
         subprocess.run(["tmux", "-S", self.sock, "kill-server"], capture_output=True, timeout=20)

@@ -368,6 +368,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
         (["--reps-min", "4", "--reps-max", "2"], "1 <= reps-min <= reps-max"),
         (["--networks", "en,magic"], "'magic' is not a network"),
         (["--warn-below", "2"], "--warn-below 2.0: allowed 0..1"),
+        (["--debounce", "20"], "--debounce 20.0: allowed 0..10 seconds"),
         (["--follow-udp", "notaport"], "allowed PORT or HOST:PORT"),
         (["--follow-can", "nochannel"], "allowed INTERFACE:CHANNEL"),
     ]

@@ -163,3 +163,25 @@ async def test_another_schema_through_the_pilot(tmp_path):
             await pilot.press("x", "m")
             assert app.session.current.source == "suggest"
             assert "labels none 0 near 0 far 1" in text(app, "#info")
+
+
+async def test_counts_legend_stays_on_screen_at_80x24(store):
+    plan = Plan.create(store, PlanSettings(tuple(o.name for o in store.schema.catalog)))
+    app = GraspaffApp(Session(store, plan, operator="ann", guard=KeyGuard(debounce=0)))
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("1", "c")
+        await pilot.pause()
+        legend = app.screen.query_one("#legend")
+        assert legend.region.height >= 3 and legend.region.bottom <= SIZE[1] - 1
+        assert "stable/unstable/lost labels" in str(legend.content)
+        assert app.screen.query_one("#counts").row_count == 21  # scrolls, all rows there
+
+
+async def test_a_bounced_x_skips_one_trial_only(store):
+    app = make_app(store, debounce=5.0)  # long: the presses are surely inside it
+    async with app.run_test(size=SIZE) as pilot:
+        app.session.guard.last_change = float("-inf")  # as if the start were long ago
+        first = app.session.current
+        await pilot.press("x", "x")
+        assert "x NOT taken" in text(app, "#status")
+        assert app.session._deferrals == {first.plan_item: 1}

@@ -188,6 +188,12 @@ class LabelScreen(Screen):
         spec = self.session.current
         if spec is None:
             return
+        key = getattr(self.app, "key_pressed", None)
+        why = self.session.guard.refuse(key.time if key is not None else None)
+        if why:  # a bounced x would skip a trial nobody looked at
+            self.app.bell()
+            self.status.also(f"x NOT taken: {why}", "bold red")
+            return
         try:
             self.session.not_executed()
         except (GraspaffError, sqlite3.Error) as exc:
@@ -321,6 +327,11 @@ class LabelScreen(Screen):
 class CountsScreen(RefusesLabelKeys, Screen):
     """The count matrix (object × action, split by outcome) with a legend of the actions."""
 
+    # The matrix scrolls in what the legend leaves: the legend is always on screen.
+    DEFAULT_CSS = """
+    CountsScreen #counts { height: 1fr; }
+    CountsScreen #legend { height: auto; padding: 0 1; }
+    """
     BINDINGS = [Binding("escape,c,q", "app.pop_screen", "back")]
 
     def __init__(self, session):
@@ -333,7 +344,7 @@ class CountsScreen(RefusesLabelKeys, Screen):
         names = [f"A{a + 1} {self.session.action_text(a)}"
                  for a in range(self.session.schema.n_actions())]
         width = max(map(len, names)) + 3
-        per_line = max(1, 76 // width)
+        per_line = max(1, 74 // width)
         legend = "\n".join("".join(n.ljust(width) for n in names[k:k + per_line])
                            for k in range(0, len(names), per_line))
         states = "/".join(st.name for st in self.session.goal.states)

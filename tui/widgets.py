@@ -264,8 +264,6 @@ class CountMatrix(DataTable):
     """Object × action counts of effective labels split by outcome (``3/1/0`` in state
     order, ``·`` for none), with the plan's done / planned."""
 
-    DEFAULT_CSS = "CountMatrix { height: auto; max-height: 1fr; }"
-
     def show(self, session: Session) -> None:
         self.clear(columns=True)
         n = session.schema.n_actions()

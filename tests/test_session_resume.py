@@ -294,3 +294,34 @@ def test_effective_counts_group_what_effective_trials_list(schema, store):
             store.retract(tid)
     ref = Counter((t.object, t.codes) for t in store.effective_trials())
     assert store.effective_counts() == dict(ref)
+
+
+def test_a_read_only_version_1_store_still_reads(schema, tmp_path):
+    import os
+    import subprocess
+    path = tmp_path / "v1.sqlite"
+    with TrialStore(path, schema) as s:
+        tid = s.add_trial((0,) * schema.n, object="cup")
+        s.connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    db = sqlite3.connect(path)
+    db.executescript("DROP TABLE plan_state; DROP TABLE label_flags; DROP INDEX trials_operator;"
+                     "UPDATE meta SET value = '1' WHERE key = 'store_version';"
+                     "PRAGMA wal_checkpoint(TRUNCATE);")
+    db.close()
+    if os.geteuid() != 0:
+        os.chmod(path, 0o444)
+        undo = lambda: os.chmod(path, 0o644)  # noqa: E731
+    elif subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode == 0:
+        undo = lambda: subprocess.run(["chattr", "-i", str(path)], check=True)  # noqa: E731
+    else:
+        pytest.skip("running as root without chattr +i: cannot make the store read-only")
+    try:
+        with TrialStore.open(path) as s:
+            assert s.read_only_v1 and [t.trial_id for t in s.effective_trials()] == [tid]
+            assert s.load_plan_state(1) is None and s.record(tid).warning is None
+            with pytest.raises(StoreError, match="store version 1 opened read-only"):
+                s.save_plan_state(1, {})
+            with pytest.raises(StoreError, match="cannot be written"):
+                s.check_usable()
+    finally:
+        undo()

@@ -13,11 +13,11 @@ from typing import ClassVar
 
 from graspaff.runtime.wire import NONE_U8, PROB_MAX, ErrorCode, Status
 
-__all__ = ["Announce", "AnnounceAck", "BestActionRequest", "BestActionResponse", "ErrorResponse",
-           "InfoIdentity", "InfoRequest", "InfoResponse", "Message", "ObjectQuery", "PdaFrame", "PdaRequest",
-           "IntervalRequest", "IntervalResponse",
-           "PeaRequest", "PeaResponse", "Request", "Response", "StabilityRequest",
-           "StabilityResponse"]
+__all__ = [
+    "Announce", "AnnounceAck", "BestActionRequest", "BestActionResponse", "ErrorResponse",
+    "InfoIdentity", "InfoRequest", "InfoResponse", "IntervalRequest", "IntervalResponse",
+    "Message", "ObjectQuery", "PdaFrame", "PdaRequest", "PeaRequest", "PeaResponse", "Request",
+    "Response", "StabilityRequest", "StabilityResponse"]
 
 
 def _uint(name: str, value: object, bits: int, *, allow_none: bool = False, top: int | None = None):

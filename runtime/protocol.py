@@ -27,13 +27,13 @@ __all__ = [
     "ANNOUNCE", "Announce", "AnnounceAck", "BEST", "BestActionRequest", "BestActionResponse",
     "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "ErrorResponse", "FRAME_LEN", "Field", "INFO",
     "INFO_FRAMES", "INTERVAL", "InfoFlag", "InfoIdentity", "InfoRequest", "InfoResponse",
-    "IntervalRequest", "IntervalResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec",
-    "NONE_U8", "ObjectQuery", "PDA", "PEA", "PROB_MAX", "PdaFrame", "PdaRequest", "PeaRequest",
-    "PeaResponse", "ProtocolError", "REQUEST_TYPES", "RESPONSE_OFFSET", "RESPONSE_TYPES",
-    "Request", "Response", "STABILITY", "StabilityRequest", "StabilityResponse", "Status",
-    "StreamDecoder", "UNKNOWN", "decode_request", "decode_response", "encode_request",
-    "encode_response", "message_specs", "offset_of", "request_seq", "signal_values", "stream_frame",
-]
+    "IntervalRequest", "IntervalResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message",
+    "MessageSpec", "NONE_U8", "ObjectQuery", "PDA", "PEA", "PROB_MAX", "PdaFrame",
+    "PdaRequest", "PeaRequest", "PeaResponse", "ProtocolError", "REQUEST_TYPES",
+    "RESPONSE_OFFSET", "RESPONSE_TYPES", "Request", "Response", "STABILITY",
+    "StabilityRequest", "StabilityResponse", "Status", "StreamDecoder", "UNKNOWN",
+    "decode_request", "decode_response", "encode_request", "encode_response", "message_specs",
+    "offset_of", "request_seq", "signal_values", "stream_frame"]
 
 # offset -> message class, both directions (the inverse is looked up by type)
 REQUEST_TYPES: dict[int, type] = {STABILITY: StabilityRequest, PDA: PdaRequest, PEA: PeaRequest,

@@ -63,9 +63,9 @@ def test_truncated(good):
 def test_corrupted_bytes():
     refused(b"\xc1", E.CorruptTableError, "not valid msgpack")           # reserved msgpack byte
     refused(b"\x81\xc1\x00", E.CorruptTableError)
-    refused(msgpack.packb({"format": fmt.FORMAT_NAME, "version": 1, "sha256": "x" * 32,
+    refused(msgpack.packb({"format": fmt.FORMAT_NAME, "version": fmt.FORMAT_VERSION, "sha256": "x" * 32,
                            "payload": b""}), E.CorruptTableError, "'sha256' must be binary")
-    refused(msgpack.packb({"format": fmt.FORMAT_NAME, "version": 1, "sha256": b"x" * 31,
+    refused(msgpack.packb({"format": fmt.FORMAT_NAME, "version": fmt.FORMAT_VERSION, "sha256": b"x" * 31,
                            "payload": b""}), E.CorruptTableError, "32")
 
 
@@ -155,7 +155,7 @@ def test_missing_blocks(payload):
     p = copy.deepcopy(payload)
     p["networks"] = []
     refused(signed(p), E.MissingBlockError, "no network")
-    refused(msgpack.packb({"format": fmt.FORMAT_NAME, "version": 1, "sha256": b"x" * 32}),
+    refused(msgpack.packb({"format": fmt.FORMAT_NAME, "version": fmt.FORMAT_VERSION, "sha256": b"x" * 32}),
             E.MissingBlockError, "'payload'")
 
 

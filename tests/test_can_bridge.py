@@ -73,7 +73,7 @@ def test_answers_equal_the_runtime_in_process(bridge, table):
     answer = bridge.client.ask(P.InfoRequest(seq=0))
     info, ident = answer.responses
     assert (info.format_version, info.n_networks, info.default_network, info.built_at) == (
-        1, 2, 1, 1_750_000_000)
+        2, 2, 1, 1_750_000_000)
     assert ident.table_hex == table.checksum.hex()[:4]
     assert ident.schema_hex == default_schema().sha256()[:8] and ident.flags == 0
 

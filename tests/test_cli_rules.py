@@ -143,13 +143,13 @@ def test_built_at_has_one_rendering(capsys):
     from graspaff.runtime import protocol as P
     from graspaff.runtime.client import describe_answer
 
+    info = P.InfoResponse(seq=0, format_version=2, n_networks=5, default_network=0, built_at=0)
+
     class _Answer:
-        responses = [P.InfoResponse(seq=0, format_version=1, n_networks=5, checksum=1,
-                                    built_at=0)]
-    try:
-        text = describe_answer(_Answer(), P.Layout.default())
-    except Exception:  # the INFO frames are being reshaped (two frames): skip, not fail
-        pytest.skip("InfoResponse has another shape in this build")
+        responses = [info]
+        identity = None
+    _Answer.info = info
+    text = describe_answer(_Answer(), P.Layout.default())
     assert "build time unrecorded" in text
     assert main(["query", "--info"]) == 0
     out = capsys.readouterr().out

@@ -49,7 +49,7 @@ def test_learn_shows_a_progress_bar_on_a_terminal_only(bundled_csv, monkeypatch,
     tty = Tty()
     monkeypatch.setattr(sys, "stderr", tty)
     assert main(argv) == 0
-    assert "learn dpmcmc" in tty.getvalue() and "220/220" in tty.getvalue()
+    assert "learn dpmcmc" in tty.getvalue() and "880/880" in tty.getvalue()
     tty2 = Tty()
     monkeypatch.setattr(sys, "stderr", tty2)
     assert main([*argv, "--quiet"]) == 0

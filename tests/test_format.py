@@ -118,7 +118,7 @@ def test_encode_decode_roundtrip_and_container_layout(schema):
     assert box["format"] == fmt.FORMAT_NAME and box["version"] == fmt.FORMAT_VERSION
     assert box["sha256"] == fmt.payload_digest(box["payload"])
     contents = fmt.decode_table(data)
-    assert contents.version == 1 and contents.sha256 == box["sha256"] and contents.size == len(data)
+    assert contents.version == fmt.FORMAT_VERSION == 2 and contents.sha256 == box["sha256"] and contents.size == len(data)
     assert contents.payload["default_network"] == 1
     # Same content -> same bytes; different content -> different bytes.
     assert table_bytes(schema, nets, default="b", provenance=PROV) == data

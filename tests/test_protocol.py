@@ -295,16 +295,18 @@ def test_protocol_md_examples_decode():
     text = (Path(P.__file__).parent / "PROTOCOL.md").read_text()
     frames = re.findall(r"^\s*(0x6[0-9A-F]{2})\s+((?:[0-9A-F]{2} ){7}[0-9A-F]{2})", text, re.M)
     assert len(frames) >= 12
+    import dataclasses
+    Li = dataclasses.replace(L, intervals=True)   # the shipped table stores intervals
     seen = set()
     for cid, hexbytes in frames:
         off, data = int(cid, 16) - 0x600, bytes.fromhex(hexbytes)
         seen.add(off)
         if off < 0x10:  # every request example is valid (the refused ones are in tables)
-            req = P.decode_request(off, data, L)
-            assert P.encode_request(req, L) == (off, data)
+            req = P.decode_request(off, data, Li)
+            assert P.encode_request(req, Li) == (off, data)
         else:
-            assert P.encode_response(P.decode_response(off, data, L), L) == (off, data)
-    assert {0, 1, 2, 3, 4, 5, 0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x1F} <= seen
+            assert P.encode_response(P.decode_response(off, data, Li), Li) == (off, data)
+    assert {0, 1, 2, 3, 4, 5, 6, 0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x16, 0x1F} <= seen
     info = [P.decode_response(int(c, 16) - 0x600, bytes.fromhex(h), L) for c, h in frames if c == "0x614"]
     assert [type(i) for i in info] == [P.InfoResponse, P.InfoIdentity]
     assert info[1].schema_hex == L.schema_sha256[:8]   # the example names the bundled schema

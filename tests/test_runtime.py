@@ -229,7 +229,7 @@ def test_table_attributes(default_build):
     result, _ = default_build
     t = result.table
     box = msgpack.unpackb(result.data, raw=False)
-    assert t.format_version == rt.FORMAT_VERSION == 1
+    assert t.format_version == rt.FORMAT_VERSION == 2
     assert t.checksum == hashlib.sha256(box["payload"]).digest()
     assert t.built_at == 1234567890 and t.scale == 65535 and t.resolution == pytest.approx(1 / 65535)
     assert t.networks[t.default_network] == "dp" and t.n_actions == 8
@@ -310,7 +310,7 @@ def test_query_command(capsys):
     import json
     t = rt.load_table(rt.default_table_path())
     code, out, _ = _query(capsys, "bottle")
-    assert code == 0 and "network dp" in out and out.count("\n") <= 14
+    assert code == 0 and "network dp" in out and out.count("\n") <= 16
     best, p = t.best_action("bottle")
     assert f"best action (PDA): {t.action_label(best)}  {p:.4f}" in out
     code, out, _ = _query(capsys, "2,2,2,1,2", "--json")  # bottle by 1-based codes

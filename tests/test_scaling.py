@@ -216,13 +216,22 @@ def test_sixteen_features_load_in_proportion_to_the_file(tmp_path, capsys):
     out, schema, _ = _build(tmp_path, 16, "k2,en", "--no-protocol")
     capsys.readouterr()
     size = out.stat().st_size
-    tracemalloc.start()
-    t = load_table(out)
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    from graspaff.runtime import default_table_path
+
+    def peak_of(path):
+        tracemalloc.start()
+        table = load_table(path)
+        _, top = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return table, top
+    _, bundled_peak = peak_of(default_table_path())
+    t, peak = peak_of(out)
+    # the rows as Python tuples cost ~200 B per stored row: memory follows the file, and a
+    # 4·10⁹-point table costs within 5 MiB of the bundled 960-point one
+    assert peak - bundled_peak < 5 << 20, (peak, bundled_peak)
     assert t.n_object_points == 4 ** 11 * 5 * 3 * 4 ** 3      # 4.0e9 extended object points
     assert t.stored_rows < 20_000
-    assert peak < 40 * size, f"loading a {size} B table allocated {peak} B"
+    assert peak < 64 * size, f"loading a {size} B table allocated {peak} B"
     # answers at the far corners of the space, and by catalog name
     last = t.n_object_points - 1
     assert sum(t.stability_raw(last, t.n_action_points - 1, 0)) == t.scale

@@ -33,8 +33,8 @@ from graspaff.compiler.table_diff import (describe_action, describe_object, diff
                                           load_previous)
 from graspaff.compiler.tables import NetworkArrays, network_sizes, table_payload
 from graspaff.errors import GraspaffError
-from graspaff.runtime import format as fmt
-from graspaff.runtime.table import Table, loads_table
+from graspaff.runtime.table import format as fmt
+from graspaff.runtime.table.lookup import Table, loads_table
 from graspaff.schema import Schema
 
 __all__ = ["BuildError", "BuildResult", "DEFAULT_NETWORKS", "NETWORK_METHODS", "build_table",
@@ -110,7 +110,7 @@ def protocol_problem(schema: Schema) -> str | None:
     """Why a table of ``schema`` cannot travel over the CAN/socket protocol (PROTOCOL.md's
     limits: 4-bit codes, at most 10 object + action variables, 48 actions in a PDA answer,
     255 catalog objects, 2..6 goal states), or ``None`` if it can."""
-    from graspaff.runtime.wire import Layout
+    from graspaff.runtime.protocol.wire import Layout
     try:
         Layout.from_schema(schema)
     except ValueError as exc:

@@ -5,7 +5,7 @@ runtime and checked entry by entry against the exact inference; the old file sta
 place until then. Same inputs, parameters and seed give a byte-identical file. A summary of
 what changed against the previous table goes to stdout; progress to stderr (a terminal only).
 
-Where the table goes follows the one rule of :mod:`graspaff.runtime.locate`: ``--table``
+Where the table goes follows the one rule of :mod:`graspaff.runtime.table.location`: ``--table``
 (or ``--out``), else ``GRASPAFF_TABLE``, else the per-user data directory, so ``query``,
 ``serve`` and ``tui`` answer from the table just built, from any working directory.
 """
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ess is not None and not args.ess > 0:
         raise BuildError(f"--ess must be positive (got {args.ess})")
     from graspaff.console import stage_progress
-    from graspaff.runtime.locate import table_for_writing
+    from graspaff.runtime.table.location import table_for_writing
     from graspaff.sources import resolve_schema
 
     data = args.store or args.data

@@ -75,8 +75,8 @@ def flash_report(contents, result, networks) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.c_toolchain import ToolchainError
     from graspaff.compiler.export_c import ExportError, export_c
-    from graspaff.runtime import format as fmt
-    from graspaff.runtime.locate import table_for_reading
+    from graspaff.runtime.table import format as fmt
+    from graspaff.runtime.table.location import table_for_reading
 
     where = table_for_reading(args.table)       # the one table rule (docs/cli.md)
     table = Path(where.path)

@@ -103,7 +103,7 @@ def _flat(rows) -> tuple[tuple[int, ...], int]:
 
 
 def _kind_ctype(kind: str, blocks: list[_Block]) -> str:
-    from graspaff.runtime import format as fmt
+    from graspaff.runtime.table import format as fmt
     dtypes = fmt.BLOCK_KINDS.get(kind, (None, ()))[1]
     if "u32" in dtypes or max(b.width for b in blocks) == 4:
         return "uint32_t"
@@ -139,7 +139,7 @@ def _schema_sha256(table) -> bytes:
 
 def _in_process_only(payload) -> bool:
     """Marked for in-process use only: built with ``--no-protocol`` (provenance
-    ``protocol: false``, as :attr:`graspaff.runtime.table.Table.in_process_only` reads it)."""
+    ``protocol: false``, as :attr:`graspaff.runtime.table.lookup.Table.in_process_only` reads it)."""
     return payload.get("provenance", {}).get("protocol", True) is False
 
 
@@ -154,9 +154,9 @@ def info_frames(table, payload, nets: list[int], default: int, has_interval: boo
 
 def generate(contents, prefix: str | None = None, networks: Sequence[str] | None = None) -> CExport:
     """The C export of decoded table ``contents`` (``format.decode_table``)."""
-    from graspaff.runtime import format as fmt
-    from graspaff.runtime.table import Table
-    from graspaff.runtime.wire import Layout
+    from graspaff.runtime.table import format as fmt
+    from graspaff.runtime.table.lookup import Table
+    from graspaff.runtime.protocol.wire import Layout
 
     table = Table(contents)
     payload = contents.payload
@@ -280,7 +280,7 @@ def _source(c: _Context) -> str:
 def export_c(table_path: str | os.PathLike, out_dir: str | os.PathLike, *,
              prefix: str | None = None, networks: Sequence[str] | None = None) -> tuple[CExport, list[Path]]:
     """Load ``table_path``, generate, and write ``out_dir/PREFIX.h`` and ``.c`` atomically."""
-    from graspaff.runtime import format as fmt
+    from graspaff.runtime.table import format as fmt
     from graspaff.runtime.errors import TableError
     path = Path(table_path)
     if not path.is_file():

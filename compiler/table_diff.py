@@ -2,7 +2,7 @@
 
 Used by :func:`graspaff.compiler.build.rebuild` (which re-exports these names) to compare
 the new table against the file it replaces. Everything is read through the runtime's
-:class:`~graspaff.runtime.table.Table` API. In proportion to what is stored: the two tables
+:class:`~graspaff.runtime.table.lookup.Table` API. In proportion to what is stored: the two tables
 are compared over the axes either one's blocks vary along, and every other axis is
 accounted for by multiplicity (both answers are constant along it).
 
@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 
 from graspaff.runtime.errors import TableError
-from graspaff.runtime.table import Table, load_table
+from graspaff.runtime.table.lookup import Table, load_table
 
 __all__ = ["describe_action", "describe_object", "diff_summary", "load_previous"]
 

@@ -2,7 +2,7 @@
 
 Input is plain arrays and metadata (:class:`NetworkArrays`), so the writer does not care how
 the numbers were obtained; :mod:`graspaff.compiler.build` feeds it from the learners and the
-exact inference. The container itself is :mod:`graspaff.runtime.format`'s business.
+exact inference. The container itself is :mod:`graspaff.runtime.table.format`'s business.
 
 Two steps make the tables small without giving up constant-time lookups:
 
@@ -28,7 +28,7 @@ from typing import Sequence
 
 import numpy as np
 
-from graspaff.runtime import format as fmt
+from graspaff.runtime.table import format as fmt
 from graspaff.schema import Schema
 
 __all__ = ["NetworkArrays", "as_compact", "block_bytes", "network_sizes", "project", "quantize",

@@ -48,7 +48,7 @@ from graspaff.compiler.inference import (MAX_FACTOR_CELLS, Compact, ModelTooLarg
                                          stability_compact)
 from graspaff.compiler.params import Ensemble, Network
 from graspaff.compiler.relevance import pea_object_vars
-from graspaff.runtime.format import DEFAULT_LIMITS
+from graspaff.runtime.table.format import DEFAULT_LIMITS
 from graspaff.schema import PEA_PRIORS
 
 __all__ = ["Answers", "DEFAULT_PEA_PRIOR", "DEFAULT_UNKNOWN", "PEA_PRIORS", "TrialCatalog",

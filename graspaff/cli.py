@@ -35,9 +35,9 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
     "report": ("graspaff.compiler.cmd_report", "compiler", "the thesis's evaluation as report.md + figures"),
     "build": ("graspaff.compiler.cmd_build", "compiler", "compile trials into a table (where query/serve/tui read it)"),
     "export-c": ("graspaff.compiler.cmd_export_c", None, "a compiled table as C99 for a microcontroller (header + source)"),
-    "query": ("graspaff.runtime.cmd_query", None, "ask a compiled table a question"),
-    "serve": ("graspaff.runtime.cmd_serve", None, "serve a table over CAN and/or sockets"),
-    "client": ("graspaff.runtime.cmd_client", None, "reference client for the CAN and socket protocol"),
+    "query": ("graspaff.runtime.commands.cmd_query", None, "ask a compiled table a question"),
+    "serve": ("graspaff.runtime.commands.cmd_serve", None, "serve a table over CAN and/or sockets"),
+    "client": ("graspaff.runtime.commands.cmd_client", None, "reference client for the CAN and socket protocol"),
     "tui": ("graspaff.tui.cmd_tui", "tui", "the operator's terminal UI for labelling trials"),
 }
 

@@ -2,7 +2,7 @@
 
 1. The bundled simulated trials go into a fresh SQLite trial store and are read back.
 2. The compiled table, found by the one location rule (``--table``, ``GRASPAFF_TABLE``, the
-   per-user data directory, the shipped table; see :mod:`graspaff.runtime.locate`), is
+   per-user data directory, the shipped table; see :mod:`graspaff.runtime.table.location`), is
    reused when it was built from exactly these trials (its provenance records their
    digest); otherwise — or with ``--rebuild`` — a table is built from the store into the
    work folder (needs the ``[compiler]`` extra).
@@ -37,8 +37,8 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str | None = None) -> Path:
     """The located table if it was built from these trials, else a fresh build in ``work``."""
-    from graspaff.runtime.locate import table_for_reading
-    from graspaff.runtime.table import load_table
+    from graspaff.runtime.table.location import table_for_reading
+    from graspaff.runtime.table.lookup import load_table
     where = table_for_reading(table_arg)
     say(f"    table: {where}")
     shipped = where.path
@@ -97,17 +97,17 @@ def run(args: argparse.Namespace) -> int:
 
 def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
     from graspaff.errors import InputError
-    from graspaff.runtime import protocol as P
-    from graspaff.runtime.client import TcpClient, UdpClient, describe_answer
-    from graspaff.runtime.reload import TableHolder
-    from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
+    from graspaff.runtime.protocol import codec as P
+    from graspaff.runtime.transport.client import TcpClient, UdpClient, describe_answer
+    from graspaff.runtime.table.reload import TableHolder
+    from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
     holder = TableHolder(table_path)
     table = holder.table
     layout = P.Layout.from_schema(table.schema)
     unknown = [o for o in objects if o not in table.schema.catalog]
     if unknown:
-        from graspaff.runtime.humane import did_you_mean
+        from graspaff.runtime.commands.humane import did_you_mean
         hint = did_you_mean(unknown[0], list(table.schema.catalog))
         raise InputError("not a catalog object" + (f"; {hint}" if hint else ""), column="--objects",
                          value=unknown[0], allowed=", ".join(table.schema.catalog))
@@ -217,8 +217,8 @@ def _json_question(addr, name: str) -> str:
 def _start_bridge(holder) -> dict:
     import can
 
-    from graspaff.runtime.can_bridge import BridgeThread, CanClient
-    from graspaff.runtime.protocol import Layout
+    from graspaff.runtime.transport.can_bridge import BridgeThread, CanClient
+    from graspaff.runtime.protocol.codec import Layout
     channel = f"graspaff-demo-{os.getpid()}"
     server_bus = can.Bus(interface="virtual", channel=channel)
     client_bus = can.Bus(interface="virtual", channel=channel)

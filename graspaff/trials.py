@@ -158,7 +158,7 @@ def catalog_warnings(trials: Sequence[Trial], schema: Schema) -> list[str]:
     """
     if not schema.catalog:
         return []
-    from graspaff.runtime.humane import did_you_mean
+    from graspaff.runtime.commands.humane import did_you_mean
     catalog = {o.name: o.features for o in schema.catalog}
     ov = schema.object_vars
     seen: dict[str, list[int]] = {}

@@ -11,15 +11,15 @@ Standard library and msgpack only; python-can is imported inside the CAN bridge 
     table.best_action([1, 1, None, 0, 1])     # (action index, PDA)
 
 :class:`TableHolder` serves a file and swaps in a new version when it changes (hot reload);
-:mod:`graspaff.runtime.errors` holds the exception tree; :mod:`graspaff.runtime.format` the
+:mod:`graspaff.runtime.errors` holds the exception tree; :mod:`graspaff.runtime.table.format` the
 file format (FORMAT.md).
 """
 
 from graspaff.runtime import errors
 from graspaff.runtime.errors import QueryError, TableError
-from graspaff.runtime.format import FORMAT_NAME, FORMAT_VERSION, Limits
-from graspaff.runtime.reload import TableHolder
-from graspaff.runtime.table import (Stability, Table, TableSchema, default_table_path,
+from graspaff.runtime.table.format import FORMAT_NAME, FORMAT_VERSION, Limits
+from graspaff.runtime.table.reload import TableHolder
+from graspaff.runtime.table.lookup import (Stability, Table, TableSchema, default_table_path,
                                     load_table, load_table_file, loads_table)
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "Limits", "QueryError", "Stability", "Table",

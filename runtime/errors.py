@@ -144,13 +144,13 @@ class UnknownNetwork(QueryError):
 
 class ProtocolError(GraspaffError):
     """A frame that the query protocol refuses; carries what the ERROR frame reports: the
-    :class:`~graspaff.runtime.wire.ErrorCode`, the request's seq and id offset, the index of
+    :class:`~graspaff.runtime.protocol.wire.ErrorCode`, the request's seq and id offset, the index of
     the offending field in the request's field list and its value (255 / 0: not applicable).
     Raised by the codec (``protocol.py``), answered as an ERROR frame by the responder."""
 
     def __init__(self, code, message: str, *, seq: int = 0, request: int = 0xFF,
                  field_index: int = 0xFF, value: int = 0):
-        from graspaff.runtime.wire import ErrorCode  # wire imports this module: import late
+        from graspaff.runtime.protocol.wire import ErrorCode  # wire imports this module: import late
         self.code, self.seq, self.request = ErrorCode(code), seq, request
         self.field_index, self.value = field_index, value
         super().__init__(message)

@@ -1,9 +1,9 @@
 """Helpers for the ``export-c`` tests and benchmark: build the C harness against an export,
 run it, and compute what the Python runtime answers for the same points and frames.
 
-The references are the runtime itself: :class:`~graspaff.runtime.table.Table`'s raw lookups
+The references are the runtime itself: :class:`~graspaff.runtime.table.lookup.Table`'s raw lookups
 and its by-codes API for the points, and the CAN bridge's frame handler
-(:class:`~graspaff.runtime.can_bridge.BridgeCore` around a :class:`Responder`) for the
+(:class:`~graspaff.runtime.transport.can_bridge.BridgeCore` around a :class:`Responder`) for the
 frames — except valid INFO requests, which the C answers in the two-frame INFO_RESP layout
 of the protocol change that comes with table format 2 (the Python codec's side of that
 change lands separately), so they are compared against :func:`info_reference`, written here
@@ -19,8 +19,8 @@ import subprocess
 from pathlib import Path
 
 from graspaff.compiler.c_toolchain import HOST_FLAGS, Toolchain, host
-from graspaff.runtime.fastpath import tied
-from graspaff.runtime.wire import INFO, NONE_U8, UNKNOWN, Layout
+from graspaff.runtime.protocol.fastpath import tied
+from graspaff.runtime.protocol.wire import INFO, NONE_U8, UNKNOWN, Layout
 
 HARNESS = Path(__file__).resolve().parent / "c" / "export_harness.c"
 RECORD = struct.Struct("<HB8s")     # a frame for the harness: id, dlc, data (padded)
@@ -108,8 +108,8 @@ def info_reference(table, seq: int) -> list[tuple[int, bytes]]:
 
 def python_answers(table, frames, base_id: int) -> list[list[tuple[int, bytes]]]:
     """The bridge's answer to every ``(id, dlc, data)`` frame; valid INFO from the reference."""
-    from graspaff.runtime.can_bridge import BridgeCore
-    from graspaff.runtime.responder import Responder
+    from graspaff.runtime.transport.can_bridge import BridgeCore
+    from graspaff.runtime.protocol.responder import Responder
     core = BridgeCore(Responder(table), base_id)
     out = []
     for can_id, dlc, data in frames:

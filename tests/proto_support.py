@@ -62,13 +62,13 @@ def write_synthetic_table(path: Path, seed: int = 0, **kw) -> Path:
 
 
 def synthetic_table(seed: int = 0, **kw):
-    from graspaff.runtime.table import loads_table
+    from graspaff.runtime.table.lookup import loads_table
     return loads_table(synthetic_table_bytes(seed, **kw))
 
 
 def synthetic_holder(path: Path, seed: int = 0, **kw):
     """A ``TableHolder`` serving a synthetic table written to ``path`` (for hot-reload tests)."""
-    from graspaff.runtime.reload import TableHolder
+    from graspaff.runtime.table.reload import TableHolder
     return TableHolder(write_synthetic_table(path, seed, **kw))
 
 

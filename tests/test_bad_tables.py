@@ -14,8 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from graspaff.runtime import errors as E
-from graspaff.runtime import format as fmt
-from graspaff.runtime.table import default_table_path, load_table, loads_table
+from graspaff.runtime.table import format as fmt
+from graspaff.runtime.table.lookup import default_table_path, load_table, loads_table
 
 
 @pytest.fixture(scope="module")

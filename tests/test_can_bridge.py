@@ -11,13 +11,13 @@ import pytest
 
 can = pytest.importorskip("can")
 
-from graspaff.runtime import protocol as P  # noqa: E402
-from graspaff.runtime.announce import AnnounceListener  # noqa: E402
-from graspaff.runtime.can_bridge import (  # noqa: E402
+from graspaff.runtime.protocol import codec as P  # noqa: E402
+from graspaff.runtime.transport.announce import AnnounceListener  # noqa: E402
+from graspaff.runtime.transport.can_bridge import (  # noqa: E402
     BridgeCore, BridgeThread, BusFailed, CanBridge, CanClient, serve_bus)
-from graspaff.runtime.protocol import ErrorCode, Layout  # noqa: E402
+from graspaff.runtime.protocol.codec import ErrorCode, Layout  # noqa: E402
 from graspaff.schema import default_schema  # noqa: E402
-from graspaff.runtime.responder import Responder  # noqa: E402
+from graspaff.runtime.protocol.responder import Responder  # noqa: E402
 
 from proto_support import (  # noqa: E402
     replace_synthetic_table, synthetic_holder, synthetic_table, unique_channel, write_synthetic_table)
@@ -272,8 +272,8 @@ def test_hot_reload_changes_answers_and_generation(tmp_path):
 
 
 def test_python_can_is_imported_lazily():
-    code = ("import sys; import graspaff.runtime.can_bridge, graspaff.runtime.server, "
-            "graspaff.runtime.announce, graspaff.runtime.cmd_serve, graspaff.runtime.cmd_client; "
+    code = ("import sys; import graspaff.runtime.transport.can_bridge, graspaff.runtime.transport.server, "
+            "graspaff.runtime.transport.announce, graspaff.runtime.commands.cmd_serve, graspaff.runtime.commands.cmd_client; "
             "print('can' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "False", out.stderr
@@ -329,7 +329,7 @@ def test_runtime_failures_are_internal_errors_and_the_bridge_keeps_serving(table
         assert a.error.code is ErrorCode.INTERNAL
         assert "disk on fire" in caplog.text
         assert len(r.client.ask(P.PdaRequest(seq=0, object_id=1)).responses) == 3
-        import graspaff.runtime.responder as R
+        import graspaff.runtime.protocol.responder as R
         monkeypatch.setattr(R, "encode_response", lambda *a: 1 / 0)   # the responder itself fails
         a = r.client.ask(P.InfoRequest(seq=0))
         assert a.error.code is ErrorCode.INTERNAL and a.request.seq == a.error.seq

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from graspaff.cli import COMMANDS, EXAMPLES, _parser, main
-from graspaff.runtime.humane import built_at_text, did_you_mean, network_from_arg
-from graspaff.runtime.locate import ENV_VAR, table_for_reading, table_for_writing, user_table_path
-from graspaff.runtime.table import default_table_path
+from graspaff.runtime.commands.humane import built_at_text, did_you_mean, network_from_arg
+from graspaff.runtime.table.location import ENV_VAR, table_for_reading, table_for_writing, user_table_path
+from graspaff.runtime.table.lookup import default_table_path
 
 # A small schema that is not the grasp one: 1 feature, 3 actions, 2 outcomes.
 MINI_TOML = """
@@ -140,8 +140,8 @@ def test_network_by_name_or_one_based_index(capsys):
 def test_built_at_has_one_rendering(capsys):
     assert built_at_text(0) == "unrecorded" and built_at_text(None) == "unrecorded"
     assert built_at_text(1767323045) == "2026-01-02T03:04:05Z"
-    from graspaff.runtime import protocol as P
-    from graspaff.runtime.client import describe_answer
+    from graspaff.runtime.protocol import codec as P
+    from graspaff.runtime.transport.client import describe_answer
 
     info = P.InfoResponse(seq=0, format_version=2, n_networks=5, default_network=0, built_at=0)
 
@@ -166,8 +166,8 @@ def test_query_suggests_close_object_names(capsys):
 
 def test_client_suggests_close_object_names():
     from graspaff.errors import InputError
-    from graspaff.runtime.cmd_client import parse_object
-    from graspaff.runtime.protocol import Layout
+    from graspaff.runtime.commands.cmd_client import parse_object
+    from graspaff.runtime.protocol.codec import Layout
     with pytest.raises(InputError, match="did you mean 'marker'"):
         parse_object("markr", Layout.default())
 

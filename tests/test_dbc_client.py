@@ -15,10 +15,10 @@ from hypothesis import given, settings
 cantools = pytest.importorskip("cantools")
 can = pytest.importorskip("can")
 
-from graspaff.runtime import protocol as P  # noqa: E402
-from graspaff.runtime.can_bridge import BridgeThread  # noqa: E402
-from graspaff.runtime.dbc import render_dbc, shipped_dbc_path  # noqa: E402
-from graspaff.runtime.protocol import Layout, Status, message_specs, signal_values, unpack  # noqa: E402
+from graspaff.runtime.protocol import codec as P  # noqa: E402
+from graspaff.runtime.transport.can_bridge import BridgeThread  # noqa: E402
+from graspaff.runtime.protocol.dbc import render_dbc, shipped_dbc_path  # noqa: E402
+from graspaff.runtime.protocol.codec import Layout, Status, message_specs, signal_values, unpack  # noqa: E402
 
 from proto_support import synthetic_table, unique_channel  # noqa: E402
 from test_protocol import requests, responses  # noqa: E402
@@ -35,7 +35,7 @@ def db():
 
 def test_shipped_dbc_is_the_rendering_of_the_message_table():
     assert shipped_dbc_path().read_text() == render_dbc(), \
-        "grasp.dbc is stale: python -m graspaff.runtime.dbc -o runtime/grasp.dbc"
+        "grasp.dbc is stale: python -m graspaff.runtime.protocol.dbc -o runtime/grasp.dbc"
 
 
 def test_dbc_lists_every_message_once(db):
@@ -159,7 +159,7 @@ class DbcClient:
 
 
 def _tables():
-    from graspaff.runtime.table import default_table_path, load_table
+    from graspaff.runtime.table.lookup import default_table_path, load_table
     out = [pytest.param(lambda: synthetic_table(seed=7), id="synthetic")]
     if Path(default_table_path()).exists():
         out.append(pytest.param(lambda: load_table(default_table_path()), id="shipped"))

@@ -4,8 +4,8 @@ installed, arm-none-eabi-gcc for Cortex-M4 -Os), uses no library call, no RAM, n
 
 The C harness (``tests/c/export_harness.c``) is compiled once per table (module fixtures)
 and only calls the generated API; the references are the runtime's own lookups, its query
-API by codes, and :class:`~graspaff.runtime.can_bridge.BridgeCore` over a
-:class:`~graspaff.runtime.responder.Responder`. INFO is compared against a reference written
+API by codes, and :class:`~graspaff.runtime.transport.can_bridge.BridgeCore` over a
+:class:`~graspaff.runtime.protocol.responder.Responder`. INFO is compared against a reference written
 from the two-frame INFO_RESP specification of the format-2 protocol change
 (``export_c_support.info_reference``), since the Python side of that change lands separately.
 
@@ -25,8 +25,8 @@ import pytest
 
 import export_c_support as S
 from graspaff.compiler.export_c import generate
-from graspaff.runtime import format as fmt
-from graspaff.runtime.table import Table, default_table_path
+from graspaff.runtime.table import format as fmt
+from graspaff.runtime.table.lookup import Table, default_table_path
 from helpers import schema_toml
 
 HOST = S.compiler()

@@ -13,8 +13,8 @@ import pytest
 
 from graspaff.compiler import c_toolchain as T
 from graspaff.compiler.export_c import generate, write_export
-from graspaff.runtime import format as fmt
-from graspaff.runtime.table import default_table_path
+from graspaff.runtime.table import format as fmt
+from graspaff.runtime.table.lookup import default_table_path
 
 HOST = T.host()
 ARM = T.arm()

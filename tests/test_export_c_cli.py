@@ -11,7 +11,7 @@ from conftest import listing
 from graspaff.cli import main
 from graspaff.compiler import c_toolchain as T
 from graspaff.compiler import export_c as E
-from graspaff.runtime.table import default_table_path
+from graspaff.runtime.table.lookup import default_table_path
 
 
 def run(capsys, *argv) -> tuple[int, str, str]:
@@ -115,7 +115,7 @@ def test_a_schema_the_protocol_cannot_carry_is_refused(tmp_path):
     import numpy as np
 
     from graspaff.compiler.tables import NetworkArrays, table_bytes
-    from graspaff.runtime import format as fmt
+    from graspaff.runtime.table import format as fmt
     from helpers import schema_from
     variables = [(f"f{k}", "object", ["a", "b"]) for k in range(10)] + [
         ("act", "action", ["x", "y"]), ("out", "effect", ["ok", "bad"])]

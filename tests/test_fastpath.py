@@ -14,11 +14,11 @@ import random
 
 import pytest
 
-from graspaff.runtime import fastpath as F
-from graspaff.runtime import protocol as P
-from graspaff.runtime import responder as R
-from graspaff.runtime.protocol import Layout
-from graspaff.runtime.responder import Responder
+from graspaff.runtime.protocol import fastpath as F
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.protocol import responder as R
+from graspaff.runtime.protocol.codec import Layout
+from graspaff.runtime.protocol.responder import Responder
 
 from proto_support import synthetic_table
 
@@ -32,7 +32,7 @@ def synthetic():
 
 @pytest.fixture(scope="module")
 def shipped():
-    from graspaff.runtime.table import default_table_path, load_table
+    from graspaff.runtime.table.lookup import default_table_path, load_table
     return load_table(default_table_path())
 
 

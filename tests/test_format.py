@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from graspaff.compiler.tables import NetworkArrays, project, quantize, table_bytes, table_payload
-from graspaff.runtime import format as fmt
-from graspaff.runtime.table import loads_table
+from graspaff.runtime.table import format as fmt
+from graspaff.runtime.table.lookup import loads_table
 
 PROV = {"trials_sha256": "0" * 64, "n_trials": 0, "compiler_version": "test", "params": {},
         "seed": 0, "built_at": 0}
@@ -163,7 +163,7 @@ def test_large_support_counts_switch_to_u32(schema):
 
 
 def test_format_md_matches_the_module():
-    text = (Path(fmt.__file__).parent / "FORMAT.md").read_text()
+    text = (Path(fmt.__file__).parents[1] / "FORMAT.md").read_text()
     assert f"`{fmt.FORMAT_NAME}`" in text and f"version {fmt.FORMAT_VERSION}" in text
     assert str(fmt.SCALE) in text and fmt.PROB_DTYPE in text
     for kind in fmt.BLOCK_KINDS:

@@ -15,10 +15,10 @@ import time
 
 import pytest
 
-from graspaff.runtime import protocol as P
-from graspaff.runtime.can_bridge import BridgeCore
-from graspaff.runtime.protocol import Layout
-from graspaff.runtime.responder import Responder
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.transport.can_bridge import BridgeCore
+from graspaff.runtime.protocol.codec import Layout
+from graspaff.runtime.protocol.responder import Responder
 
 import proto_oracle as O
 from proto_support import synthetic_table, unique_channel
@@ -113,7 +113,7 @@ def test_100k_random_frames_through_the_bridge_handler(table):
 
 def test_random_frames_on_the_virtual_bus_then_valid_questions(table):
     can = pytest.importorskip("can")
-    from graspaff.runtime.can_bridge import BridgeThread, CanClient
+    from graspaff.runtime.transport.can_bridge import BridgeThread, CanClient
     ch = unique_channel()
     server_bus = can.Bus(interface="virtual", channel=ch)
     client_bus = can.Bus(interface="virtual", channel=ch)
@@ -180,7 +180,7 @@ def _split_stream(data: bytes):
 
 
 def test_random_tcp_streams_get_the_documented_answers(table):
-    from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
+    from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
     # every refusal is answered here: no flood muting (tested in test_server_attacks.py)
     srv = ServerThread(SocketServer(table, ServerConfig(tcp_port=0, udp_port=0,
                                                        udp_refusals_per_second=10**9))).start()

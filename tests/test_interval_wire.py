@@ -10,9 +10,9 @@ import socket
 import pytest
 
 from graspaff.runtime import load_table
-from graspaff.runtime import protocol as P
-from graspaff.runtime.responder import Responder, layout_of_table
-from graspaff.runtime.table import default_table_path
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.protocol.responder import Responder, layout_of_table
+from graspaff.runtime.table.lookup import default_table_path
 
 
 @pytest.fixture(scope="module")
@@ -60,8 +60,8 @@ def test_a_table_without_intervals_refuses_interval_as_unknown(table):
 
 def test_interval_over_can_and_json(table):
     can = pytest.importorskip("can")
-    from graspaff.runtime.can_bridge import BridgeThread
-    from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
+    from graspaff.runtime.transport.can_bridge import BridgeThread
+    from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
     server_bus = can.Bus(interface="virtual", channel="iv-test")
     bridge = BridgeThread(server_bus, table).start()
     try:

@@ -19,8 +19,8 @@ import pytest
 
 psutil = pytest.importorskip("psutil")
 
-from graspaff.runtime import protocol as P  # noqa: E402
-from graspaff.runtime.protocol import Layout  # noqa: E402
+from graspaff.runtime.protocol import codec as P  # noqa: E402
+from graspaff.runtime.protocol.codec import Layout  # noqa: E402
 
 from proto_support import synthetic_table, write_synthetic_table  # noqa: E402
 

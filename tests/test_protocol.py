@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from graspaff.runtime import protocol as P
-from graspaff.runtime.protocol import ErrorCode, Layout, ProtocolError
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.protocol.codec import ErrorCode, Layout, ProtocolError
 
 import proto_oracle as O
 
@@ -292,7 +292,7 @@ def test_stream_decoder_parses_any_bytes_with_bounded_state(data):
 # --- the worked examples of PROTOCOL.md are real frames ----------------------------------------
 
 def test_protocol_md_examples_decode():
-    text = (Path(P.__file__).parent / "PROTOCOL.md").read_text()
+    text = (Path(P.__file__).parents[1] / "PROTOCOL.md").read_text()
     frames = re.findall(r"^\s*(0x6[0-9A-F]{2})\s+((?:[0-9A-F]{2} ){7}[0-9A-F]{2})", text, re.M)
     assert len(frames) >= 12
     import dataclasses
@@ -314,14 +314,15 @@ def test_protocol_md_examples_decode():
 
 def test_protocol_modules_export_sorted_complete_all():
     import importlib
-    for name in ("wire", "messages", "protocol", "responder", "dbc", "client", "jsonlines", "server",
-                 "announce", "can_bridge"):
+    for name in ("protocol.wire", "protocol.messages", "protocol.codec", "protocol.responder",
+                 "protocol.dbc", "transport.client", "protocol.jsonlines", "transport.server",
+                 "transport.announce", "transport.can_bridge"):
         mod = importlib.import_module(f"graspaff.runtime.{name}")
         assert mod.__all__ == sorted(mod.__all__), name
         for x in mod.__all__:
             assert hasattr(mod, x), (name, x)
     # the public face re-exports the wire layer and the messages
-    from graspaff.runtime import messages, wire
+    from graspaff.runtime.protocol import messages, wire
     assert set(messages.__all__) - {"Message", "ObjectQuery", "Request", "Response"} <= set(P.__all__)
     assert set(wire.__all__) - {"pack", "unpack"} <= set(P.__all__) | {"FRAME_LEN"}
     assert issubclass(ProtocolError, __import__("graspaff.errors").errors.GraspaffError)

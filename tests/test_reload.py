@@ -30,7 +30,7 @@ def test_holder_swaps_new_tables_and_refuses_bad_ones(default_build, tmp_path, c
     assert holder.table.checksum == rt.loads_table(second).checksum != old.checksum
     assert holder.generation == 2 and swapped == [holder.table]
 
-    caplog.set_level("WARNING", logger="graspaff.runtime.reload")
+    caplog.set_level("WARNING", logger="graspaff.runtime.table.reload")
     serving = holder.table
     _replace(path, second[: len(second) // 2])
     assert holder.maybe_reload() is False

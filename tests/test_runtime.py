@@ -285,7 +285,8 @@ def test_shipped_table_loads():
 
 
 def test_package_all_is_sorted_and_complete():
-    from graspaff.runtime import errors, reload, spec, table
+    from graspaff.runtime import errors
+    from graspaff.runtime.table import lookup as table, reload, spec
     assert rt.__all__ == sorted(rt.__all__)
     for name in rt.__all__:
         assert hasattr(rt, name), name

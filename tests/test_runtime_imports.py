@@ -12,7 +12,8 @@ HEAVY = ("numpy", "scipy", "pgmpy", "textual", "can", "pandas", "matplotlib", "n
 USE_RUNTIME = r"""
 import json, sys
 import graspaff.runtime as rt
-from graspaff.runtime import errors, format
+from graspaff.runtime import errors
+from graspaff.runtime.table import format
 t = rt.load_table(rt.default_table_path())
 assert t.stability("bottle", 0).probs
 t.stability([1, None, 0, None, 2], [None, 1], network="en")
@@ -50,11 +51,11 @@ def _heavy(mods: list[str]) -> list[str]:
 
 def test_runtime_queries_import_nothing_heavy():
     mods = _modules(USE_RUNTIME)
-    assert "msgpack" in mods and "graspaff.runtime.table" in mods  # the test really ran
+    assert "msgpack" in mods and "graspaff.runtime.table.lookup" in mods  # the test really ran
     assert _heavy(mods) == []
 
 
 def test_graspaff_query_imports_nothing_heavy():
     mods = _modules(USE_CLI)
-    assert "graspaff.runtime.cmd_query" in mods
+    assert "graspaff.runtime.commands.cmd_query" in mods
     assert _heavy(mods) == []

@@ -17,12 +17,12 @@ import time
 import pytest
 
 from graspaff.errors import GraspaffError
-from graspaff.runtime import protocol as P
-from graspaff.runtime.client import TcpClient, UdpClient
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.transport.client import TcpClient, UdpClient
 from graspaff.runtime.errors import SchemaMismatch
-from graspaff.runtime.protocol import Layout
-from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
-from graspaff.runtime.table import loads_table
+from graspaff.runtime.protocol.codec import Layout
+from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
+from graspaff.runtime.table.lookup import loads_table
 from graspaff.schema import default_schema
 
 from helpers import schema_toml
@@ -142,7 +142,7 @@ def test_cli_client_refuses_a_mismatch_unless_no_check(served, tmp_path, capsys)
 def test_can_client_refuses_a_mismatch_over_the_virtual_bus(mini_table, mini_schema, capsys):
     can = pytest.importorskip("can")
     from graspaff.cli import main
-    from graspaff.runtime.can_bridge import BridgeThread, CanClient
+    from graspaff.runtime.transport.can_bridge import BridgeThread, CanClient
     ch = unique_channel()
     server_bus = can.Bus(interface="virtual", channel=ch)
     client_bus = can.Bus(interface="virtual", channel=ch)
@@ -163,7 +163,7 @@ def test_can_client_refuses_a_mismatch_over_the_virtual_bus(mini_table, mini_sch
 
 
 def test_a_client_is_checked_once_not_per_question(mini_table, mini_schema):
-    from graspaff.runtime.responder import Responder
+    from graspaff.runtime.protocol.responder import Responder
     responder = Responder(mini_table, cache_size=0)   # every INFO is counted
     s = ServerThread(SocketServer(config=ServerConfig(tcp_port=0, udp_port=None),
                                   responder=responder)).start()
@@ -236,8 +236,8 @@ def test_serve_logs_the_schema_and_guards_reloads(tmp_path, caplog, mini_schema,
 def test_the_schema_guard_is_local_to_serve(tmp_path, mini_schema):
     """TableHolder itself accepts any valid table (the guard is serve's ``accept`` hook)."""
     from graspaff.atomic import atomic_write_bytes
-    from graspaff.runtime.cmd_serve import _same_schema
-    from graspaff.runtime.reload import TableHolder
+    from graspaff.runtime.commands.cmd_serve import _same_schema
+    from graspaff.runtime.table.reload import TableHolder
     path = tmp_path / "t.msgpack"
     atomic_write_bytes(path, synthetic_table_bytes(seed=1))
     plain, guarded = TableHolder(path), TableHolder(path, accept=_same_schema)

@@ -10,10 +10,10 @@ import time
 
 import pytest
 
-from graspaff.runtime import protocol as P
-from graspaff.runtime.client import TcpClient, UdpClient
-from graspaff.runtime.protocol import ErrorCode, Layout
-from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.transport.client import TcpClient, UdpClient
+from graspaff.runtime.protocol.codec import ErrorCode, Layout
+from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
 from proto_support import replace_synthetic_table, synthetic_holder, synthetic_table
 
@@ -289,7 +289,7 @@ def test_demo_runs_end_to_end(capsys, tmp_path):
 
 
 def test_announce_listener_on_udp():
-    from graspaff.runtime.announce import AnnounceListener
+    from graspaff.runtime.transport.announce import AnnounceListener
     with AnnounceListener.udp(0) as listen:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:

@@ -17,11 +17,11 @@ import time
 
 import pytest
 
-from graspaff.runtime import protocol as P
-from graspaff.runtime.client import TcpClient
-from graspaff.runtime.clientlog import ClientLog
-from graspaff.runtime.protocol import Layout
-from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.transport.client import TcpClient
+from graspaff.runtime.transport.clientlog import ClientLog
+from graspaff.runtime.protocol.codec import Layout
+from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
 from proto_support import synthetic_table
 

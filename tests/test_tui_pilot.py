@@ -262,7 +262,7 @@ async def test_help_palette_and_counts(store):
 async def test_follow_the_robot_over_udp(schema, store):
     import socket
 
-    from graspaff.runtime.protocol import ANNOUNCE, Announce, Layout, encode_request
+    from graspaff.runtime.protocol.codec import ANNOUNCE, Announce, Layout, encode_request
     from graspaff.tui.link import make_follower
 
     follow = make_follower(schema, udp="127.0.0.1:0")
@@ -312,7 +312,7 @@ async def test_follow_the_robot_over_udp(schema, store):
 
 async def test_follow_the_robot_over_a_virtual_can_bus(schema, store):
     can = pytest.importorskip("can")
-    from graspaff.runtime.protocol import ANNOUNCE, DEFAULT_BASE_ID, Announce, Layout, encode_request
+    from graspaff.runtime.protocol.codec import ANNOUNCE, DEFAULT_BASE_ID, Announce, Layout, encode_request
     from graspaff.tui.link import make_follower
 
     channel = f"tui-test-{id(store)}"

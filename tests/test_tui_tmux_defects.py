@@ -183,7 +183,7 @@ def _free_port() -> int:
 
 
 def test_6_invalid_announcements_are_shown_and_never_retarget_a_key(term, tmp_path):
-    from graspaff.runtime.protocol import ANNOUNCE, Announce, Layout, encode_request
+    from graspaff.runtime.protocol.codec import ANNOUNCE, Announce, Layout, encode_request
     layout = Layout.from_schema(default_schema())
     port = _free_port()
     store = tmp_path / "s.sqlite"

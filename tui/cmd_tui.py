@@ -118,7 +118,7 @@ def _open_session(args: argparse.Namespace):
         table, table_note = try_load_table(table_path, store.schema)
         if args.network and table is not None:
             from graspaff.errors import GraspaffError
-            from graspaff.runtime.humane import network_from_arg
+            from graspaff.runtime.commands.humane import network_from_arg
             try:  # a name or a 1-based index, as on every command line
                 args.network = table.networks[network_from_arg(args.network, table.networks)]
             except GraspaffError:

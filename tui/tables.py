@@ -4,7 +4,7 @@ Plain Python, no Textual. The runtime (stdlib + msgpack) loads tables at start-u
 compiler (numpy, pgmpy: seconds to import) is imported only inside the rebuild callable,
 which the app runs in a thread worker.
 
-Where tables live: the one rule of every command (:mod:`graspaff.runtime.locate`):
+Where tables live: the one rule of every command (:mod:`graspaff.runtime.table.location`):
 ``--table FILE``, else ``GRASPAFF_TABLE``, else the per-user data directory (what a rebuild
 writes, and what ``graspaff build`` writes), falling back at start-up to the table shipped
 with graspaff when no table was built yet.
@@ -24,13 +24,13 @@ __all__ = ["REBUILD_NETWORKS", "goal_pool", "initial_table_path", "make_rebuilde
 
 def rebuild_target(store_path: Path, table_arg: str | None) -> Path:
     """Where a rebuild writes its table (``store_path`` is kept for callers' symmetry)."""
-    from graspaff.runtime.locate import table_for_writing
+    from graspaff.runtime.table.location import table_for_writing
     return table_for_writing(table_arg).path
 
 
 def initial_table_path(store_path: Path, table_arg: str | None) -> Path | None:
     """The table to load at start-up (``None``: none available)."""
-    from graspaff.runtime.locate import table_for_reading
+    from graspaff.runtime.table.location import table_for_reading
     loc = table_for_reading(table_arg)
     return loc.path if loc.path.exists() or loc.source != "shipped" else None
 

@@ -57,7 +57,7 @@ def _free_port() -> int:
 # --- the attackers (run in a child process: python bench_attacks.py --attack KIND) ------------
 
 def _stability_frames(nbytes: int) -> bytes:
-    from graspaff.runtime import protocol as P
+    from graspaff.runtime.protocol import codec as P
     L = P.Layout.default()
     one = b"".join(P.stream_frame(*P.encode_request(
         P.StabilityRequest(seq=k % 256, object_id=k % len(L.catalog), action=L.action_codes(k % L.n_actions)), L))
@@ -201,8 +201,8 @@ class Probe:
 
     def __init__(self, port: int, kind: str, *, reconnect: bool = False):
         self.json_sock = self.json_buf = None
-        from graspaff.runtime import protocol as P
-        from graspaff.runtime.table import load_table
+        from graspaff.runtime.protocol import codec as P
+        from graspaff.runtime.table.lookup import load_table
         self.P, self.L = P, P.Layout.default()
         self.table = load_table(ROOT / "tables" / "grasp.msgpack")
         self.port, self.kind, self.reconnect = port, kind, reconnect
@@ -215,7 +215,7 @@ class Probe:
         return name, a, tuple(self.table.stability(name, a).raw)
 
     def run(self, until: float) -> None:
-        from graspaff.runtime.client import TcpClient, UdpClient
+        from graspaff.runtime.transport.client import TcpClient, UdpClient
         client, k = None, 0
         while time.monotonic() < until:
             name, a, want = self._question(k)
@@ -378,8 +378,8 @@ def loop_lag(kind: str, seconds: float) -> None:
     probes), a 2 ms timer records how late it fires and how much CPU the server's thread used
     meanwhile. A late timer with little CPU is the OS not running the server (a loaded
     machine), not the server holding its loop."""
-    from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
-    from graspaff.runtime.table import load_table
+    from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
+    from graspaff.runtime.table.lookup import load_table
     port = _free_port()
     srv = ServerThread(SocketServer(load_table(ROOT / "tables" / "grasp.msgpack"),
                                     ServerConfig(tcp_port=port, udp_port=port))).start()

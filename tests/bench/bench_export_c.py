@@ -34,9 +34,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import export_c_support as S  # noqa: E402
 from graspaff.compiler.export_c import generate, write_export  # noqa: E402
-from graspaff.runtime import format as fmt  # noqa: E402
-from graspaff.runtime.responder import Responder  # noqa: E402
-from graspaff.runtime.table import Table, default_table_path  # noqa: E402
+from graspaff.runtime.table import format as fmt  # noqa: E402
+from graspaff.runtime.protocol.responder import Responder  # noqa: E402
+from graspaff.runtime.table.lookup import Table, default_table_path  # noqa: E402
 
 
 def points(n: int, n_obj: int, n_act: int) -> list[tuple[int, int]]:

@@ -88,7 +88,7 @@ def main() -> int:
     from graspaff.compiler.dataset import load_dataset
     from graspaff.compiler.pgmpy_adapter import variable_elimination_queries
     from graspaff.compiler.tables import network_sizes
-    from graspaff.runtime import format as fmt
+    from graspaff.runtime.table import format as fmt
     from graspaff.schema import default_schema
 
     path = rt.default_table_path()

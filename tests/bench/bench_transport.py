@@ -42,7 +42,7 @@ class EchoCore:
     """The peer: answers every frame in the request range with its own payload, no codec."""
 
     def __init__(self, base_id=0x600):
-        from graspaff.runtime.can_bridge import BridgeStats
+        from graspaff.runtime.transport.can_bridge import BridgeStats
         self.base_id, self.stats = base_id, BridgeStats()
 
     def handle_message(self, msg):
@@ -69,8 +69,8 @@ class _BusPair:
 
         import can
 
-        from graspaff.runtime.can_bridge import BridgeThread
-        from graspaff.runtime.protocol import Layout, encode_request
+        from graspaff.runtime.transport.can_bridge import BridgeThread
+        from graspaff.runtime.protocol.codec import Layout, encode_request
         ch = f"bench-{os.getpid()}-{time.monotonic_ns()}"
         self.sb, self.cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
         self.serving = BridgeThread(self.sb, core=core, poll_interval=0.05).start()
@@ -101,9 +101,9 @@ class _BusPair:
 def bench_can(table, n: int) -> dict:
     """All responders run at once on their own channels; questions alternate between them,
     so load from the rest of the machine hits every row alike."""
-    from graspaff.runtime import protocol as P
-    from graspaff.runtime.can_bridge import BridgeCore
-    from graspaff.runtime.responder import Responder
+    from graspaff.runtime.protocol import codec as P
+    from graspaff.runtime.transport.can_bridge import BridgeCore
+    from graspaff.runtime.protocol.responder import Responder
     stab = P.StabilityRequest(seq=1, object_id=8, action=(0, 0))
     pda = P.PdaRequest(seq=2, object_id=8)
 
@@ -154,9 +154,9 @@ def bench_handler(table, n: int) -> dict:
     """µs per ``BridgeCore.handle_frame`` in a tight loop, per message: the compiled fast path
     (the default, answer cache off) against the codec's reference path (``fast_path=False``),
     measured in the same run; best of 5 repeats (the minimum is the least disturbed)."""
-    from graspaff.runtime import protocol as P
-    from graspaff.runtime.can_bridge import BridgeCore
-    from graspaff.runtime.responder import Responder
+    from graspaff.runtime.protocol import codec as P
+    from graspaff.runtime.transport.can_bridge import BridgeCore
+    from graspaff.runtime.protocol.responder import Responder
     lay = P.Layout.default()
     frames = {
         "STABILITY, catalog id": P.encode_request(P.StabilityRequest(seq=1, object_id=8, action=(0, 0)), lay),
@@ -196,7 +196,7 @@ def bench_handler(table, n: int) -> dict:
 
 def _echo_server_main(port_file: str) -> None:
     """Peer for the TCP benchmark: same framing, answers each frame with itself."""
-    from graspaff.runtime.protocol import StreamDecoder, stream_frame
+    from graspaff.runtime.protocol.codec import StreamDecoder, stream_frame
 
     class Echo(asyncio.Protocol):
         def connection_made(self, t):
@@ -222,7 +222,7 @@ def _tcp_load(port: int, seconds: float, window: int, frames_per_answer: int, re
     (exact per request at window 1, the worst request of its batch otherwise)."""
     import socket
 
-    from graspaff.runtime.protocol import Layout, StreamDecoder, encode_request, stream_frame
+    from graspaff.runtime.protocol.codec import Layout, StreamDecoder, encode_request, stream_frame
     off, data = encode_request(request, Layout.default())
     batch = stream_frame(off, data) * window
     sock = socket.create_connection(("127.0.0.1", port))
@@ -245,7 +245,7 @@ def _tcp_load(port: int, seconds: float, window: int, frames_per_answer: int, re
 
 
 def bench_tcp(table_path: str, seconds: float) -> dict:
-    from graspaff.runtime import protocol as P
+    from graspaff.runtime.protocol import codec as P
     procs = []
     try:
         serve = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--table", table_path,
@@ -288,9 +288,9 @@ def bench_tcp(table_path: str, seconds: float) -> dict:
 # --- 3. bus budget --------------------------------------------------------------------------------
 
 def bus_budget() -> None:
-    from graspaff.runtime.client import frames_expected
-    from graspaff.runtime.protocol import Layout, message_specs
-    from graspaff.runtime import protocol as P
+    from graspaff.runtime.transport.client import frames_expected
+    from graspaff.runtime.protocol.codec import Layout, message_specs
+    from graspaff.runtime.protocol import codec as P
     lay = Layout.default()
     specs = message_specs(lay)
     examples = {P.STABILITY: P.StabilityRequest(seq=0, object_id=0, action=(0, 0)),
@@ -314,7 +314,7 @@ def main() -> int:
     if args.echo_server:
         _echo_server_main(args.echo_server)
         return 0
-    from graspaff.runtime.table import default_table_path, load_table
+    from graspaff.runtime.table.lookup import default_table_path, load_table
     path = str(default_table_path())
     table = load_table(path)
     print(f"table {path}: {table}")

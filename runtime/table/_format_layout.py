@@ -1,8 +1,8 @@
 """The vocabulary of the compiled-table format: version, fixed point, roles, block kinds,
 loader limits, strides and the row codec (FORMAT.md).
 
-Private: import these through :mod:`graspaff.runtime.format`, the one public module of the
-format; this module and :mod:`graspaff.runtime._format_payload` are its implementation,
+Private: import these through :mod:`graspaff.runtime.table.format`, the one public module of the
+format; this module and :mod:`graspaff.runtime.table._format_payload` are its implementation,
 split so that the payload's validation reads apart from the container.
 
 Standard library only.

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from graspaff.runtime.wire import NONE_U8, PROB_MAX, ErrorCode, Status
+from graspaff.runtime.protocol.wire import NONE_U8, PROB_MAX, ErrorCode, Status
 
 __all__ = [
     "Announce", "AnnounceAck", "BestActionRequest", "BestActionResponse", "ErrorResponse",
@@ -267,7 +267,7 @@ class InfoResponse(Message):
 @dataclass(frozen=True, kw_only=True)
 class InfoIdentity(Message):
     """Frame 1 of an INFO answer: which table, for which schema. ``flags`` are
-    :class:`~graspaff.runtime.wire.InfoFlag` bits; ``schema_digest`` is the first 4 bytes of
+    :class:`~graspaff.runtime.protocol.wire.InfoFlag` bits; ``schema_digest`` is the first 4 bytes of
     the schema's SHA-256 and ``table_digest`` the first 2 of the table payload's, both in
     digest order (so ``schema_hex`` compares with the hex digest's first 8 characters)."""
 

@@ -70,7 +70,7 @@ def table_for_reading(explicit: str | os.PathLike | None = None, *,
     user = user_table_path()
     if user is not None and user.is_file():
         return TableLocation(user, "user data dir")
-    from graspaff.runtime.table import default_table_path
+    from graspaff.runtime.table.lookup import default_table_path
     return TableLocation(Path(default_table_path()), "shipped")
 
 

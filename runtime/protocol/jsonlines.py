@@ -21,9 +21,9 @@ from __future__ import annotations
 import json
 import math
 
-from graspaff.runtime.client import Answer
-from graspaff.runtime.identity import describe_schema, table_schema_sha256
-from graspaff.runtime.protocol import (
+from graspaff.runtime.transport.client import Answer
+from graspaff.runtime.protocol.identity import describe_schema, table_schema_sha256
+from graspaff.runtime.protocol.codec import (
     PROB_MAX, Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorCode,
     ErrorResponse, InfoFlag, InfoIdentity, InfoRequest, InfoResponse, Layout, PdaFrame, PdaRequest, PeaRequest,
     PeaResponse, ProtocolError, Request, StabilityRequest, StabilityResponse, Status,

@@ -51,14 +51,14 @@ import threading
 import time
 from dataclasses import dataclass
 
-from graspaff.runtime.clientlog import ClientLog
-from graspaff.runtime.connection import TcpConnection
-from graspaff.runtime.datagrams import UdpEndpoint
-from graspaff.runtime.responder import Responder
+from graspaff.runtime.transport.clientlog import ClientLog
+from graspaff.runtime.transport.connection import TcpConnection
+from graspaff.runtime.transport.datagrams import UdpEndpoint
+from graspaff.runtime.protocol.responder import Responder
 
 __all__ = ["ServerConfig", "ServerStats", "ServerThread", "SocketServer"]
 
-_LOG = logging.getLogger("graspaff.runtime.server")
+_LOG = logging.getLogger("graspaff.runtime.transport.server")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,12 +1,12 @@
 """The compiled-table file format: the one public module that knows it (see FORMAT.md).
 
 Its vocabulary (constants, :class:`Limits`, strides, the row codec) lives in
-:mod:`graspaff.runtime._format_layout` and the payload's validation in
-:mod:`graspaff.runtime._format_payload`; both are private and re-exported here, so the
+:mod:`graspaff.runtime.table._format_layout` and the payload's validation in
+:mod:`graspaff.runtime.table._format_payload`; both are private and re-exported here, so the
 writer and the loader import the format from this module alone.
 
 The compiler's writer (:mod:`graspaff.compiler.tables`) and the runtime's loader
-(:mod:`graspaff.runtime.table`) both go through :func:`encode_table` and
+(:mod:`graspaff.runtime.table.lookup`) both go through :func:`encode_table` and
 :func:`decode_table`, so a table the writer emits is by construction one the loader
 accepts: the encoder runs the decoder's full validation on its own output.
 
@@ -39,12 +39,12 @@ import msgpack
 
 # The format's vocabulary and the payload's validation live in two private modules; this
 # one is the public face that the writer and the loader import (FORMAT.md, "Modules").
-from graspaff.runtime._format_layout import (BLOCK_KINDS, DEFAULT_LIMITS, FORMAT_NAME,
+from graspaff.runtime.table._format_layout import (BLOCK_KINDS, DEFAULT_LIMITS, FORMAT_NAME,
                                              FORMAT_VERSION, NETWORK_BLOCKS, OPTIONAL_BLOCKS,
                                              PACK_OPTIONS,
                                              PROB_DTYPE, ROLES, SCALE, Limits, c_strides,
                                              decode_rows, encode_rows)
-from graspaff.runtime._format_payload import validate_payload
+from graspaff.runtime.table._format_payload import validate_payload
 from graspaff.runtime.errors import (ChecksumError, CorruptTableError, MissingBlockError,
                                      NotATableError, TableLimitError, TableVersionError,
                                      TruncatedTableError)

@@ -15,8 +15,8 @@ from __future__ import annotations
 import asyncio
 import time
 
-from graspaff.runtime.jsonlines import MAX_LINE, handle_json_line
-from graspaff.runtime.protocol import ERROR, StreamDecoder
+from graspaff.runtime.protocol.jsonlines import MAX_LINE, handle_json_line
+from graspaff.runtime.protocol.codec import ERROR, StreamDecoder
 
 __all__ = ["TcpConnection"]
 
@@ -25,7 +25,7 @@ _JSON_REFUSED = b'"ok":false'
 
 
 class TcpConnection(asyncio.Protocol):
-    """One TCP connection of a :class:`~graspaff.runtime.server.SocketServer`: binary frames
+    """One TCP connection of a :class:`~graspaff.runtime.transport.server.SocketServer`: binary frames
     or JSON lines, answered a budget at a time (module docstring)."""
 
     def __init__(self, server: "SocketServer", peer: str):

@@ -3,7 +3,7 @@ network specs into the extended indices the lookups use.
 
 :class:`TableSchema` is the schema as stored in a table (names, states, roles, catalog,
 goal), enough to parse and label queries without :mod:`graspaff.schema`.
-:class:`SpecParser` is the half of :class:`~graspaff.runtime.table.Table` that turns specs
+:class:`SpecParser` is the half of :class:`~graspaff.runtime.table.lookup.Table` that turns specs
 into indices: an object is a mixed-radix index over the extended object space
 (``unknown`` = a feature's ``card``), an action likewise over the extended action space.
 ``Table`` inherits from it, so a parse is one ordinary method call (no extra indirection).
@@ -124,7 +124,7 @@ def offsets(ext_cards: Sequence[int], strides: Sequence[int]) -> list[int]:
 class SpecParser:
     """Object, action and network specs → extended indices, and back to codes.
 
-    The base of :class:`~graspaff.runtime.table.Table`; :meth:`_init_space` lays out the
+    The base of :class:`~graspaff.runtime.table.lookup.Table`; :meth:`_init_space` lays out the
     extended space from the schema and the payload's validated ``space`` map.
     """
 

@@ -19,11 +19,11 @@ import time
 from typing import Callable
 
 from graspaff.runtime.errors import TableError
-from graspaff.runtime.table import Table, load_table
+from graspaff.runtime.table.lookup import Table, load_table
 
 __all__ = ["TableHolder"]
 
-_LOG = logging.getLogger("graspaff.runtime.reload")
+_LOG = logging.getLogger("graspaff.runtime.table.reload")
 
 
 def _signature(path: str) -> tuple[int, int, int, int] | None:
@@ -39,7 +39,7 @@ class TableHolder:
 
     Args:
         path: the table file to serve and watch.
-        logger: where refusals and swaps are logged (default ``graspaff.runtime.reload``).
+        logger: where refusals and swaps are logged (default ``graspaff.runtime.table.reload``).
         on_swap: called with the new table after every successful swap.
         accept: called with ``(current, new)`` before a swap; a string it returns refuses the
             new table with that reason, like a bad file (``graspaff serve`` refuses a table

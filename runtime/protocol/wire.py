@@ -133,7 +133,7 @@ class Layout:
             states = tuple(v.state_names for v in schema.variables)
             catalog = tuple((o.name, tuple(o.features)) for o in schema.catalog)
             digest = schema.sha256()
-        else:  # graspaff.runtime.table.TableSchema: catalog is a mapping name -> codes
+        else:  # graspaff.runtime.table.lookup.TableSchema: catalog is a mapping name -> codes
             names, states = schema.names, schema.states
             catalog = tuple((n, tuple(c)) for n, c in schema.catalog.items())
             try:

@@ -1,6 +1,6 @@
 """Validation of a decoded table payload: every invariant the loader relies on (FORMAT.md).
 
-Private: :func:`validate_payload` is part of :mod:`graspaff.runtime.format`, the one public
+Private: :func:`validate_payload` is part of :mod:`graspaff.runtime.table.format`, the one public
 module of the format, which runs it on every table it decodes and encodes.
 
 Standard library only.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from graspaff.runtime._format_layout import (_DTYPES, BLOCK_KINDS, DEFAULT_LIMITS,
+from graspaff.runtime.table._format_layout import (_DTYPES, BLOCK_KINDS, DEFAULT_LIMITS,
                                              NETWORK_BLOCKS, OPTIONAL_BLOCKS, PROB_DTYPE,
                                              ROLES, Limits, c_strides, decode_rows)
 from graspaff.runtime.errors import (CorruptTableError, MissingBlockError,

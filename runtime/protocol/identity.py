@@ -11,8 +11,8 @@ them with the digest of the schema it encodes with — once, at start-up (PROTOC
 from __future__ import annotations
 
 from graspaff.runtime.errors import SchemaMismatch
-from graspaff.runtime.messages import InfoIdentity, InfoResponse
-from graspaff.runtime.wire import InfoFlag, Layout
+from graspaff.runtime.protocol.messages import InfoIdentity, InfoResponse
+from graspaff.runtime.protocol.wire import InfoFlag, Layout
 
 __all__ = ["check_schema", "describe_schema", "info_frames", "table_info_flags",
            "table_schema_sha256"]

@@ -13,7 +13,7 @@ checked against the last layout (or the bundled grasp schema's) and then answere
 ``NO_TABLE``.
 
 Two paths give the same bytes: valid STABILITY/PDA/PEA/BEST frames are answered by the
-table's compiled :class:`~graspaff.runtime.fastpath.AnswerPlan` (~2-3 µs); everything else —
+table's compiled :class:`~graspaff.runtime.protocol.fastpath.AnswerPlan` (~2-3 µs); everything else —
 errors, INFO, ANNOUNCE, or ``fast_path=False`` — by the reference path through the codec's
 messages (~8-17 µs), which is also what :meth:`Responder.answer` runs.
 """
@@ -25,9 +25,9 @@ import threading
 from collections import Counter
 from typing import Callable
 
-from graspaff.runtime.fastpath import AnswerPlan, compile_plan, rescale, tied
-from graspaff.runtime.identity import info_frames
-from graspaff.runtime.protocol import (
+from graspaff.runtime.protocol.fastpath import AnswerPlan, compile_plan, rescale, tied
+from graspaff.runtime.protocol.identity import info_frames
+from graspaff.runtime.protocol.codec import (
     ANNOUNCE, ERROR, NONE_U8, PROB_MAX, Announce, AnnounceAck, BestActionResponse, ErrorCode,
     ErrorResponse, InfoRequest, Layout, ObjectQuery, PdaFrame, PdaRequest,
     IntervalRequest, IntervalResponse,
@@ -36,7 +36,7 @@ from graspaff.runtime.protocol import (
 
 __all__ = ["Responder", "error_for_exception", "layout_of_table"]
 
-_LOG = logging.getLogger("graspaff.runtime.responder")
+_LOG = logging.getLogger("graspaff.runtime.protocol.responder")
 _REQUEST_NAMES = {off: cls.__name__ for off, cls in REQUEST_TYPES.items()}
 
 

@@ -10,7 +10,7 @@ names, ``?`` for unknown::
     graspaff query bottle --network 2              # networks by name or 1-based index
     graspaff query --info                          # what the table holds
 
-The table follows the one location rule (:mod:`graspaff.runtime.locate`); the answer
+The table follows the one location rule (:mod:`graspaff.runtime.table.location`); the answer
 names it. Tables print with rich on a terminal when it is installed, plain
 otherwise. Standard library and msgpack only: this runs on the controller.
 """
@@ -21,7 +21,7 @@ import argparse
 import json
 
 from graspaff.runtime.errors import QueryError, UnknownVariable, ValueOutOfRange
-from graspaff.runtime.humane import built_at_text
+from graspaff.runtime.commands.humane import built_at_text
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -58,7 +58,7 @@ def parse_spec(table, text: str, role: str) -> list[int | None]:
         for c, st in enumerate(s.states[v]):
             if st.lower() == token.lower():
                 return c
-        from graspaff.runtime.humane import did_you_mean
+        from graspaff.runtime.commands.humane import did_you_mean
         hint = did_you_mean(token, s.states[v])
         raise ValueOutOfRange(f"not a state of {names[k]}" + (f"; {hint}" if hint else ""),
                               field=f"{role}.{names[k]}",
@@ -71,7 +71,7 @@ def parse_spec(table, text: str, role: str) -> list[int | None]:
             key, sep, val = part.partition("=")
             key = key.strip()
             if not sep or key not in names:
-                from graspaff.runtime.humane import did_you_mean
+                from graspaff.runtime.commands.humane import did_you_mean
                 hint = did_you_mean(key, names)
                 raise UnknownVariable(f"not an {role} variable" + (f"; {hint}" if hint else ""),
                                       field=role, value=key, allowed=", ".join(names))
@@ -89,7 +89,7 @@ def _object(table, text: str):
     if "," in text or "=" in text or len(table.schema.object_vars) == 1:
         return parse_spec(table, text, "object")
     from graspaff.runtime.errors import UnknownObject
-    from graspaff.runtime.humane import did_you_mean
+    from graspaff.runtime.commands.humane import did_you_mean
     names = sorted(table.schema.catalog)
     hint = did_you_mean(text, names)
     raise UnknownObject("not in the table's catalog" + (f"; {hint}" if hint else ""),
@@ -185,9 +185,9 @@ def _print_info(d: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from graspaff.runtime.humane import network_from_arg
-    from graspaff.runtime.locate import table_for_reading
-    from graspaff.runtime.table import load_table
+    from graspaff.runtime.commands.humane import network_from_arg
+    from graspaff.runtime.table.location import table_for_reading
+    from graspaff.runtime.table.lookup import load_table
 
     where = table_for_reading(args.table)
     table = load_table(where.path)

@@ -5,7 +5,7 @@ as they are and, per block, one small generated *locator* that maps an extended 
 the block's row, ``Σ stride_k · code_k`` over the axes the block keeps (FORMAT.md); axes
 with stride 0 cost nothing. Nothing is built per point of the extended space, so a table
 over 16 features loads as fast as its bytes decode. A spec (object, action, network; parsed
-by :class:`~graspaff.runtime.spec.SpecParser`, the base class) becomes an extended index,
+by :class:`~graspaff.runtime.table.spec.SpecParser`, the base class) becomes an extended index,
 and each answer is a few integer operations and one tuple index, independent of the
 table's size; custom PDA weights cost ``n_actions × r_goal`` multiplications on the stored
 ``P(s | a, o)`` rows.
@@ -21,11 +21,11 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import IO, Mapping, NamedTuple, Sequence
 
-from graspaff.runtime import format as fmt
+from graspaff.runtime.table import format as fmt
 from graspaff.runtime.errors import (QueryError, TableError, TableReadError, UnknownNetwork,
                                      ValueOutOfRange)
-from graspaff.runtime._locate import index_expr, locator, raw_lookup, stability_answer
-from graspaff.runtime.spec import SpecParser, TableSchema
+from graspaff.runtime.table._locate import index_expr, locator, raw_lookup, stability_answer
+from graspaff.runtime.table.spec import SpecParser, TableSchema
 
 __all__ = ["Stability", "Table", "TableSchema", "default_table_path", "load_table",
            "load_table_file", "loads_table"]
@@ -151,7 +151,7 @@ class Table(SpecParser):
                                allowed=f"0..{self.n_action_points - 1}")
 
     # The six methods below document the raw API; __init__ replaces each on the instance by
-    # a function generated for this table (runtime/_locate.py), which is what gets called.
+    # a function generated for this table (runtime/table/_locate.py), which is what gets called.
     def stability_raw(self, obj_ext: int, action_ext: int, net: int) -> tuple[int, ...]:
         """Fixed-point ``P(goal | o, a)`` row (sums to ``scale``)."""
         return self.__dict__["stability_raw"](obj_ext, action_ext, net)
@@ -292,7 +292,7 @@ class Table(SpecParser):
         """Why this table cannot be served over the CAN/socket protocol, or ``None``."""
         if self.in_process_only:
             return "it was built with --no-protocol, for in-process use only"
-        from graspaff.runtime.wire import Layout   # stdlib only; not needed in process
+        from graspaff.runtime.protocol.wire import Layout   # stdlib only; not needed in process
         try:
             Layout.from_schema(self.schema)
         except ValueError as exc:

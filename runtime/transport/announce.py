@@ -2,7 +2,7 @@
 
 The operator UI follows the robot with this: it listens on the CAN bus (next to the bridge,
 or alone) or on a UDP port the controller sends its announcements to, and gets decoded
-:class:`~graspaff.runtime.protocol.Announce` messages. Passive: a listener never answers
+:class:`~graspaff.runtime.protocol.codec.Announce` messages. Passive: a listener never answers
 (the bridge or the socket server sends the ANNOUNCE_ACK); frames that are not a valid
 ANNOUNCE are skipped and counted. Usage::
 
@@ -22,8 +22,8 @@ import threading
 import time
 from typing import Iterator
 
-from graspaff.runtime.dbc import check_base_id
-from graspaff.runtime.protocol import ANNOUNCE, DEFAULT_BASE_ID, Announce, Layout, ProtocolError, decode_request
+from graspaff.runtime.protocol.dbc import check_base_id
+from graspaff.runtime.protocol.codec import ANNOUNCE, DEFAULT_BASE_ID, Announce, Layout, ProtocolError, decode_request
 
 __all__ = ["AnnounceListener", "describe_announce", "object_of"]
 

@@ -14,11 +14,11 @@ length prefix that carries the same frames over TCP.
 
 from __future__ import annotations
 
-from graspaff.runtime.messages import (
+from graspaff.runtime.protocol.messages import (
     Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorResponse, InfoIdentity,
     InfoRequest, InfoResponse, IntervalRequest, IntervalResponse, Message, ObjectQuery, PdaFrame,
     PdaRequest, PeaRequest, PeaResponse, Request, Response, StabilityRequest, StabilityResponse)
-from graspaff.runtime.wire import (
+from graspaff.runtime.protocol.wire import (
     ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, INFO, INFO_FRAMES, INTERVAL, NONE_U8, PDA,
     PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY, UNKNOWN, ErrorCode, Field, InfoFlag, Layout,
     MessageSpec, ProtocolError, Status, message_specs, pack, signal_values, unpack)

@@ -2,8 +2,8 @@
 compiled once from the message table, so a valid request costs a few integer operations and
 one table lookup.
 
-Why it exists: the reference path (:func:`~graspaff.runtime.protocol.decode_request` into
-frozen, self-validating dataclasses, then :func:`~graspaff.runtime.protocol.encode_response`
+Why it exists: the reference path (:func:`~graspaff.runtime.protocol.codec.decode_request` into
+frozen, self-validating dataclasses, then :func:`~graspaff.runtime.protocol.codec.encode_response`
 through per-field dictionaries) costs ~16 µs per STABILITY frame in CPython, twice what
 python-can's virtual bus spends moving the request and its answer (~7 µs), and it made the
 bridge's round trip 2-3x a bare echo's. An :class:`AnswerPlan` answers the same frames in ~2-3 µs
@@ -13,16 +13,16 @@ valid frame of a table and on random frames).
 What it keeps from the design:
 
 * The message table stays the one source of truth: every bit position and width used here is
-  read from :func:`~graspaff.runtime.wire.message_specs` (fields looked up by name), every
+  read from :func:`~graspaff.runtime.protocol.wire.message_specs` (fields looked up by name), every
   constant answer part (the action codes of PEA/BEST) is encoded once with the
-  reference :func:`~graspaff.runtime.wire.pack`. No I/O, no state besides the compiled plan.
+  reference :func:`~graspaff.runtime.protocol.wire.pack`. No I/O, no state besides the compiled plan.
 * Validation still happens, and errors still come from the codec that documents them: the
   plan answers only frames that are *valid and answerable* (8 bytes, known network, catalog
   id within the catalog with every feature nibble 15, codes within their variables). For any
   other frame :meth:`AnswerPlan.answer` returns ``None`` and the responder takes the reference
   path, which produces the documented ERROR frame. INFO and ANNOUNCE always take the
   reference path: INFO is asked once per session, and ANNOUNCE's listener is handed a decoded
-  :class:`~graspaff.runtime.messages.Announce`.
+  :class:`~graspaff.runtime.protocol.messages.Announce`.
 
 How a frame is decoded without building codes: the table's object (and action) index is the
 extended mixed-radix index ``base + Σ_k contribution_k(code_k)`` (``spec.py``; unknown is
@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from graspaff.runtime.wire import (
+from graspaff.runtime.protocol.wire import (
     BEST, FRAME_LEN, NONE_U8, PDA, PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY,
     UNKNOWN, Layout, Status, message_specs, pack)
 

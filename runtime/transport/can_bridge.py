@@ -17,8 +17,8 @@ process, on the virtual bus::
 
     import can
     from graspaff.runtime import load_table
-    from graspaff.runtime.can_bridge import BridgeThread, CanClient
-    from graspaff.runtime.protocol import Layout, StabilityRequest
+    from graspaff.runtime.transport.can_bridge import BridgeThread, CanClient
+    from graspaff.runtime.protocol.codec import Layout, StabilityRequest
 
     table = load_table("tables/grasp.msgpack")
     server_bus = can.Bus(interface="virtual", channel="robot")
@@ -35,10 +35,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from graspaff.runtime.client import Answer, Correlator, SchemaCheck
-from graspaff.runtime.dbc import check_base_id
-from graspaff.runtime.protocol import DEFAULT_BASE_ID, RESPONSE_OFFSET, Layout, ProtocolError, Request
-from graspaff.runtime.responder import Responder
+from graspaff.runtime.transport.client import Answer, Correlator, SchemaCheck
+from graspaff.runtime.protocol.dbc import check_base_id
+from graspaff.runtime.protocol.codec import DEFAULT_BASE_ID, RESPONSE_OFFSET, Layout, ProtocolError, Request
+from graspaff.runtime.protocol.responder import Responder
 
 __all__ = ["BridgeCore", "BridgeStats", "BridgeThread", "BusFailed", "CanBridge", "CanClient",
            "serve_bus"]

@@ -19,8 +19,8 @@ from __future__ import annotations
 import socket
 import time
 
-from graspaff.runtime.jsonlines import MAX_LINE, handle_json_line
-from graspaff.runtime.protocol import ERROR
+from graspaff.runtime.protocol.jsonlines import MAX_LINE, handle_json_line
+from graspaff.runtime.protocol.codec import ERROR
 
 __all__ = ["UdpEndpoint"]
 

@@ -16,8 +16,8 @@ import time
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
-from graspaff.runtime.identity import check_schema
-from graspaff.runtime.protocol import (
+from graspaff.runtime.protocol.identity import check_schema
+from graspaff.runtime.protocol.codec import (
     INFO_FRAMES, PROB_MAX, ErrorResponse, InfoIdentity, InfoRequest, InfoResponse, Layout,
     PdaFrame, PdaRequest, ProtocolError, Request, Response, StreamDecoder, decode_response,
     encode_request, stream_frame)
@@ -274,7 +274,7 @@ class UdpClient(_SocketClient):
 
 
 def _flag_text(bits: int) -> str:
-    from graspaff.runtime.protocol import Status
+    from graspaff.runtime.protocol.codec import Status
     names = [n for f, n in ((Status.NOVEL, "novel: no trial here"), (Status.MARGINAL, "marginal"),
                             (Status.TIE, "tie: another action is as good")) if bits & f]
     return f"  ({', '.join(names)})" if names else ""
@@ -282,7 +282,7 @@ def _flag_text(bits: int) -> str:
 
 def describe_answer(answer: Answer, layout: Layout) -> str:
     """One readable line for an answer (the CLI client's and the demo's output)."""
-    from graspaff.runtime.protocol import (BestActionResponse, IntervalResponse, PeaResponse,
+    from graspaff.runtime.protocol.codec import (BestActionResponse, IntervalResponse, PeaResponse,
                                            StabilityResponse)
     first = answer.responses[0]
     if isinstance(first, IntervalResponse):
@@ -304,7 +304,7 @@ def describe_answer(answer: Answer, layout: Layout) -> str:
     if isinstance(first, (PeaResponse, BestActionResponse)):
         return f"{layout.action_name(first.action)}  p={first.p:.4f}" + _flag_text(first.status)
     if isinstance(first, (InfoResponse, InfoIdentity)):
-        from graspaff.runtime.humane import built_at_text
+        from graspaff.runtime.commands.humane import built_at_text
         info, ident = answer.info, answer.identity
         parts = []
         if info is not None:

@@ -83,7 +83,7 @@ def parse_object(text: str | None, layout, *, by_id: bool = False) -> dict:
         return {"features": tuple(feats)}
     parts = text.split(",")
     if len(parts) != len(layout.object_names):
-        from graspaff.runtime.humane import did_you_mean
+        from graspaff.runtime.commands.humane import did_you_mean
         hint = did_you_mean(text, names)
         raise InputError("not a catalog object, and not one code per feature"
                          + (f"; {hint}" if hint else ""), column="object",
@@ -96,7 +96,7 @@ def build_request(query: str, obj: str | None, action: list[str], layout, *,
                   network: int | None = None, by_id: bool = False):
     """The request message the command line asks for (seq 0; the client numbers it)."""
     from graspaff.errors import InputError
-    from graspaff.runtime import protocol as P
+    from graspaff.runtime.protocol import codec as P
     if query == "info":
         return P.InfoRequest(seq=0)
     kw = parse_object(obj, layout, by_id=by_id)
@@ -122,9 +122,9 @@ def _percentile(xs: list[float], q: float) -> float:
 
 def run(args: argparse.Namespace) -> int:
     from graspaff.errors import InputError
-    from graspaff.runtime.client import TcpClient, UdpClient, describe_answer, parse_hostport
-    from graspaff.runtime.jsonlines import answer_to_json
-    from graspaff.runtime.protocol import Layout
+    from graspaff.runtime.transport.client import TcpClient, UdpClient, describe_answer, parse_hostport
+    from graspaff.runtime.protocol.jsonlines import answer_to_json
+    from graspaff.runtime.protocol.codec import Layout
     chosen = [x for x in (args.tcp, args.udp, args.can_interface or args.can_channel or args.can) if x]
     if len(chosen) != 1:
         raise InputError("choose one transport", allowed="--tcp HOST:PORT, --udp HOST:PORT or "
@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
             from graspaff.cli import require_extra
             require_extra("client --can", "can")
             import can
-            from graspaff.runtime.can_bridge import CanClient
+            from graspaff.runtime.transport.can_bridge import CanClient
             kw = {k: v for k, v in (("interface", args.can_interface), ("channel", args.can_channel),
                                     ("bitrate", args.can_bitrate)) if v is not None}
             try:

@@ -56,10 +56,10 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from graspaff.errors import InputError
-    from graspaff.runtime.client import parse_hostport
-    from graspaff.runtime.dbc import check_base_id
-    from graspaff.runtime.reload import TableHolder
-    from graspaff.runtime.server import ServerConfig, ServerThread, SocketServer
+    from graspaff.runtime.transport.client import parse_hostport
+    from graspaff.runtime.protocol.dbc import check_base_id
+    from graspaff.runtime.table.reload import TableHolder
+    from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
     level = getattr(args, "log_level", None) or ("DEBUG" if getattr(args, "verbose", 0) >= 2 else "INFO")
     logging.basicConfig(level=getattr(logging, level),
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
-    from graspaff.runtime.locate import table_for_reading
+    from graspaff.runtime.table.location import table_for_reading
     where = table_for_reading(args.table)
     path = str(where.path)
     holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"),
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         if use_can:
             from graspaff.cli import require_extra
             require_extra("serve --can", "can")
-            from graspaff.runtime.can_bridge import CanBridge
+            from graspaff.runtime.transport.can_bridge import CanBridge
             bridge = CanBridge(holder, interface=args.can_interface, channel=args.can_channel,
                                bitrate=args.can_bitrate, base_id=args.base_id).start()
             deadline = time.monotonic() + 5  # a bus that cannot be configured fails the command
@@ -139,14 +139,14 @@ def run(args: argparse.Namespace) -> int:
 
 def schema_of(table) -> str:
     """``'grasp' (sha256 407a76889c55…)``: what ``serve`` logs for every table it serves."""
-    from graspaff.runtime.identity import table_schema_sha256
+    from graspaff.runtime.protocol.identity import table_schema_sha256
     digest = table_schema_sha256(table)
     return f"{table.schema.name!r} (sha256 {digest[:12] or 'unknown'}…)"
 
 
 def _same_schema(current, new) -> str | None:
     """Refuse a reload to a table of another schema: clients checked the schema once."""
-    from graspaff.runtime.identity import table_schema_sha256
+    from graspaff.runtime.protocol.identity import table_schema_sha256
     if table_schema_sha256(current) == table_schema_sha256(new):
         return None
     return (f"its schema {schema_of(new)} is not the served schema {schema_of(current)}; "

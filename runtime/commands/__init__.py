@@ -1,0 +1,2 @@
+"""The runtime's subcommands: ``graspaff query``, ``serve`` and ``client``, and the text
+helpers they share (``humane``)."""

@@ -107,16 +107,18 @@ def info_reference(table, seq: int) -> list[tuple[int, bytes]]:
 
 
 def python_answers(table, frames, base_id: int) -> list[list[tuple[int, bytes]]]:
-    """The bridge's answer to every ``(id, dlc, data)`` frame; valid INFO from the reference."""
+    """The bridge's answer to every ``(id, dlc, data)`` frame (INFO included: the Python
+    bridge's two INFO frames are the reference too; ``info_reference`` spells the same layout
+    out byte by byte for the test that pins it)."""
     from graspaff.runtime.transport.can_bridge import BridgeCore
     from graspaff.runtime.protocol.responder import Responder
     core = BridgeCore(Responder(table), base_id)
     out = []
     for can_id, dlc, data in frames:
-        if can_id == base_id + INFO and dlc == 8:
-            out.append([(base_id + off, p) for off, p in info_reference(table, data[0])])
-        else:
-            out.append(core.handle_frame(can_id, bytes(data[:dlc])))
+        got = core.handle_frame(can_id, bytes(data[:dlc]))
+        if can_id == base_id + INFO and dlc == 8:   # both references must agree
+            assert got == [(base_id + off, p) for off, p in info_reference(table, data[0])]
+        out.append(got)
     return out
 
 

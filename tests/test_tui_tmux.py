@@ -13,7 +13,7 @@ import pytest
 
 from graspaff.store import TrialStore
 
-from tmux_term import Terminal, banner, check_store, needs_tmux, shown_ids, tui_argv
+from tmux_term import term, Terminal, banner, check_store, needs_tmux, shown_ids, tui_argv  # noqa: F401 (term: fixture)
 
 pytestmark = [*needs_tmux, pytest.mark.skipif(pytest.importorskip("textual") is None,
                                               reason="textual missing")]
@@ -21,13 +21,6 @@ pytestmark = [*needs_tmux, pytest.mark.skipif(pytest.importorskip("textual") is 
 GAP = 0.5  # seconds between label keys: more than the default debounce (0.4 s)
 
 
-@pytest.fixture()
-def term(tmp_path):
-    t = Terminal(tmp_path)
-    try:
-        yield t
-    finally:
-        t.close()
 
 
 def _shown_ids(screen):

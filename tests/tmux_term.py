@@ -183,3 +183,13 @@ def check_store(path, shown: set[int]) -> set[int]:
     for tid in shown - effective:
         assert reasons.get(tid) in ("undo", "note changed"), (tid, reasons.get(tid))
     return effective
+
+
+@pytest.fixture()
+def term(tmp_path):
+    """A :class:`Terminal` (tmux server under ``tmp_path``), closed after the test."""
+    t = Terminal(tmp_path)
+    try:
+        yield t
+    finally:
+        t.close()

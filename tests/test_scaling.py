@@ -310,3 +310,37 @@ def test_compact_answers_never_touch_the_whole_space():
     with pytest.raises(ModelTooLargeError):
         joint(net)
     assert list(itertools.islice(comp.axes, 2)) == [3, 30]
+
+
+def test_serve_client_and_dbc_refuse_a_schema_past_the_wire_limits(tmp_path, capsys):
+    """One line and exit 2 from serve (on an in-process table), client and the DBC renderer."""
+    import subprocess
+    import sys
+    out, _, _ = _build(tmp_path, 16, "k2", "--no-protocol")
+    capsys.readouterr()
+    code = main(["serve", "--table", str(out), "--tcp", "127.0.0.1:0", "--duration", "1"])
+    line = _one_line(capsys)
+    assert code == 2 and "in-process use only" in line
+    code = main(["client", "--schema", str(tmp_path / "s.toml"), "--tcp", "127.0.0.1:9", "info"])
+    line = _one_line(capsys)
+    assert code == 2 and "18 object+action variables" in line and "--no-protocol" in line
+    p = subprocess.run([sys.executable, "-m", "graspaff.runtime.protocol.dbc", "--schema",
+                        str(tmp_path / "s.toml"), "-o", str(tmp_path / "x.dbc")],
+                       capture_output=True, text=True)
+    err = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(err) == 1 and "18 object+action variables" in err[0]
+    assert not (tmp_path / "x.dbc").exists()
+
+
+def test_u8_goal_rows_sum_exactly_to_255_on_the_wire():
+    """A 4-state goal travels as u8: largest remainder keeps each row a distribution."""
+    from graspaff.runtime.protocol.fastpath import rescale
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        p = rng.dirichlet(np.ones(4) * 0.3)
+        from graspaff.compiler.tables import quantize
+        raw = tuple(int(x) for x in quantize(p))
+        u8 = rescale(raw, 65535, 255)
+        assert sum(u8) == 255
+        assert all(abs(c - v * 255 / 65535) < 1 for c, v in zip(u8, raw))
+    assert rescale((65535,), 65535, 255) == (255,)      # a single probability: rounded

@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
                          "--can-interface/--can-channel (or --can)")
     if args.schema:
         from graspaff.schema import load_schema
-        layout = Layout.from_schema(load_schema(args.schema))
+        layout = Layout.for_protocol(load_schema(args.schema))
     else:
         layout = Layout.default()
     check = not args.no_check

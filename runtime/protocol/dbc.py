@@ -14,6 +14,7 @@ bridge, sends responses) and ``OPERATOR_UI`` (the TUI, listens to ANNOUNCE).
 from __future__ import annotations
 
 import argparse
+import sys
 from importlib import resources
 from pathlib import Path
 
@@ -129,16 +130,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--schema", help="schema TOML (default: the bundled grasp schema)")
     p.add_argument("-o", "--output", help="write here (atomically) instead of stdout")
     args = p.parse_args(argv)
-    layout = None
-    if args.schema:
-        from graspaff.schema import load_schema
-        layout = Layout.from_schema(load_schema(args.schema))
-    text = render_dbc(layout, args.base_id)
-    if args.output:
-        from graspaff.atomic import atomic_write_text
-        atomic_write_text(args.output, text)
-    else:
-        print(text, end="")
+    from graspaff.errors import GraspaffError
+    try:
+        layout = None
+        if args.schema:
+            from graspaff.schema import load_schema
+            layout = Layout.for_protocol(load_schema(args.schema))
+        text = render_dbc(layout, args.base_id)
+        if args.output:
+            from graspaff.atomic import atomic_write_text
+            atomic_write_text(args.output, text)
+        else:
+            print(text, end="")
+    except GraspaffError as exc:
+        print(f"graspaff dbc: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        print(f"graspaff dbc: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

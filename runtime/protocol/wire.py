@@ -151,6 +151,19 @@ class Layout:
             catalog=catalog, schema_sha256=digest)
 
     @classmethod
+    def for_protocol(cls, schema) -> "Layout":
+        """:meth:`from_schema`, with a schema past the protocol's limits refused by one
+        :class:`~graspaff.errors.InputError` that says which limit and what to do."""
+        try:
+            return cls.from_schema(schema)
+        except ValueError as exc:
+            from graspaff.errors import InputError
+            raise InputError(f"schema {schema.name!r} does not fit the CAN/socket protocol: {exc}",
+                             allowed="the limits of PROTOCOL.md ('Other schemas'); a table of "
+                                     "this schema is for in-process use only "
+                                     "(graspaff build --no-protocol)") from None
+
+    @classmethod
     @functools.cache
     def default(cls) -> "Layout":
         """Layout of the bundled grasp schema (the one ``grasp.dbc`` is rendered for)."""

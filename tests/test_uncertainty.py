@@ -159,3 +159,13 @@ def test_a_table_without_intervals_says_so(bundled_dataset):
     from graspaff.runtime.errors import QueryError
     with pytest.raises(QueryError, match="no credible intervals"):
         t.interval_raw(0, 0, 0)
+
+
+def test_a_bad_credible_level_is_one_line(tmp_path, capsys):
+    from graspaff.cli import main
+    for level in ("1.5", "0", "-0.2"):
+        assert main(["build", "--table", str(tmp_path / "t.msgpack"), "--interval-level", level,
+                     "-q"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "strictly between 0 and 1" in err[0]
+    assert not (tmp_path / "t.msgpack").exists()

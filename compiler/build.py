@@ -432,6 +432,9 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
                          f"({', '.join(networks)})")
     if len(set(networks)) != len(networks):
         raise BuildError(f"a network is listed twice: {', '.join(networks)}")
+    if intervals and not 0 < interval_level < 1:
+        raise BuildError(f"--interval-level {interval_level}: a credible level is a probability "
+                         f"strictly between 0 and 1 (e.g. 0.9)")
     trials, schema = load_trials(data, schema)
     try:
         pea_prior = resolve_pea_prior(schema, pea_prior)

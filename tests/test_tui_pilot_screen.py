@@ -185,3 +185,16 @@ async def test_a_bounced_x_skips_one_trial_only(store):
         await pilot.press("x", "x")
         assert "x NOT taken" in text(app, "#status")
         assert app.session._deferrals == {first.plan_item: 1}
+
+
+async def test_the_prediction_shows_its_credible_interval(store):
+    """With a table that stores intervals (format 2), the desired state's probability is
+    shown with its interval, exactly the table's."""
+    from graspaff.runtime import default_table_path, load_table
+    table = load_table(default_table_path())
+    app = make_app(store, table=table)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        spec = app.session.current
+        lo, hi = table.interval(tuple(spec.features), spec.action)
+        assert f"[{lo:.2f}–{hi:.2f}]" in text(app, "#trial")

@@ -32,11 +32,14 @@ class TrialSpec:
 
 @dataclass(frozen=True)
 class Prediction:
-    """The current table's answer for a trial: goal-state probabilities and their support."""
+    """The current table's answer for a trial: goal-state probabilities and their support;
+    ``interval`` is the table's credible interval of the desired state (``state``), if stored."""
 
     probs: tuple[float, ...]
     support: int
     novel: bool
+    interval: tuple[float, float] | None = None
+    state: int | None = None
 
 
 @dataclass(frozen=True)

@@ -310,7 +310,15 @@ class Session:
         probs = tuple(float(p) for p in st.probs)
         if len(probs) != self.goal.card:
             return None
-        return Prediction(probs, int(st.support), bool(st.novel))
+        interval, state = None, None
+        ask = getattr(self.table, "interval", None)    # tables of format 2 store intervals
+        if ask is not None:
+            try:
+                interval = ask(tuple(spec.features), spec.action, self.network)
+                state = self.table.schema.goal_state
+            except (GraspaffError, KeyError, ValueError, IndexError):
+                interval = None
+        return Prediction(probs, int(st.support), bool(st.novel), interval, state)
 
     def contradiction(self, spec: TrialSpec, state: int,
                       pred: Prediction | None = None) -> str | None:

@@ -121,6 +121,9 @@ class TrialPanel(Static):
             best = max(range(len(pred.probs)), key=lambda k: pred.probs[k])
             for k, (s, p) in enumerate(zip(session.goal.states, pred.probs)):
                 t.append(f"{s.name} {p:.2f}", style="bold" if k == best else "")
+                if pred.interval is not None and k == pred.state:
+                    # the credible interval: 0.70 from 3 trials and from 300 look different
+                    t.append(f" [{pred.interval[0]:.2f}–{pred.interval[1]:.2f}]", style="dim")
                 t.append("  ")
             t.append(f"support {pred.support}" + (" (novel)" if pred.novel else "") + "\n",
                      style="dim")

@@ -104,7 +104,8 @@ def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
 
     holder = TableHolder(table_path)
     table = holder.table
-    layout = P.Layout.from_schema(table.schema)
+    from graspaff.runtime.protocol.responder import layout_of_table
+    layout = layout_of_table(table)       # INTERVAL is a request when the table stores them
     unknown = [o for o in objects if o not in table.schema.catalog]
     if unknown:
         from graspaff.runtime.commands.humane import did_you_mean
@@ -174,6 +175,13 @@ def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
             st = ask(P.StabilityRequest(seq=0, features=tuple(feats), action=(0, 0)))
             row(name, f"{layout.object_names[-1]} unknown, {layout.action_name(0)}",
                 describe_answer(st, layout), st.responses[0].probs == table.stability(feats, 0).raw)
+            if table.has_intervals:    # how sure the answer is: credible interval and support
+                iv = ask(P.IntervalRequest(seq=0, object_id=layout.catalog_id(name), action=(0, 0)))
+                r, want = iv.responses[0], table.interval_raw(
+                    table.object_index(name), table.action_index(0), table.default_network)
+                row(name, f"interval of P({layout.goal_states[table.schema.goal_state]} | "
+                          f"{layout.action_name(0)})", describe_answer(iv, layout),
+                    (r.lo, r.hi, r.support) == (*want, table.support(name, 0)))
             ask_pda_info(ask)
 
         if bus_parts:

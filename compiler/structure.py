@@ -188,12 +188,8 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
     if n > DP_MAX_VARS:
         raise StructureError(f"exact DP holds at most {DP_MAX_VARS} variables; the schema has {n} "
                              f"(use k2, or fewer variables)")
-    from graspaff.compiler.bdeu import build_family_table
-    from graspaff.compiler.dp import exact_dp
     try:
-        table = build_family_table(d.values, d.intervened, schema.cards, ess=ess,
-                                   max_parents=max_parents, allowed=allowed, progress=progress)
-        dp = exact_dp(table, progress=progress)
+        table, dp = _scored_dp(d, ess, max_parents, allowed, progress)
     except ValueError as exc:  # e.g. a family with more configurations than can be indexed
         raise StructureError(f"{method}: {exc} (lower --max-parents)") from None
     settings.update(families=table.n_families, prior="order-modular",
@@ -217,6 +213,27 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
                     rounds=[[int(a), float(b)] for a, b in mc.rounds])
     return StructureResult(method, schema.names, mc.edges, mc.best_parents, settings,
                            mc.samples, spread=mc.spread)
+
+
+# The last (family table, exact DP) pair: `graspaff build` learns dp and dpmcmc (and bma)
+# from the same data and settings, and both start from the same scores and DP — at 19
+# variables that is ~5 s each. One entry, keyed by everything the pair depends on.
+_DP_CACHE: dict[tuple, tuple] = {}
+
+
+def _scored_dp(d, ess, max_parents, allowed, progress):
+    from graspaff.compiler.bdeu import build_family_table
+    from graspaff.compiler.dp import exact_dp
+    key = (d.sha256(), float(ess), int(max_parents), np.asarray(allowed, dtype=bool).tobytes())
+    hit = _DP_CACHE.get(key)
+    if hit is not None:
+        return hit
+    table = build_family_table(d.values, d.intervened, d.schema.cards, ess=ess,
+                               max_parents=max_parents, allowed=allowed, progress=progress)
+    dp = exact_dp(table, progress=progress)
+    _DP_CACHE.clear()
+    _DP_CACHE[key] = (table, dp)
+    return table, dp
 
 
 def _adjacency_result(method, names, parents, settings) -> StructureResult:

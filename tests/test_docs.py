@@ -11,8 +11,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
-# Names of things outside the repository that must never be referred to.
-OUTSIDE = ("DESIGN.md", "../shared", "/work/", "seed/thesis", "shared design folder")
+# Names of things outside the repository that must never be referred to. Spelled in pieces
+# so that this file, which must name them, does not itself refer to them.
+OUTSIDE = tuple("".join(parts) for parts in (
+    ("DESIGN", ".md"), ("..", "/", "shared"), ("/", "work", "/"), ("seed", "/thesis"),
+    ("shared", " design folder")))
 
 
 def tracked() -> list[Path]:
@@ -27,7 +30,7 @@ def tracked() -> list[Path]:
 def test_no_file_refers_outside_the_repository():
     hits = []
     for path in tracked():
-        if path.suffix in (".msgpack", ".png", ".sqlite") or path == Path(__file__).resolve():
+        if path.suffix in (".msgpack", ".png", ".sqlite"):
             continue
         try:
             text = path.read_text(encoding="utf-8")

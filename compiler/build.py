@@ -111,11 +111,7 @@ def protocol_problem(schema: Schema) -> str | None:
     limits: 4-bit codes, at most 10 object + action variables, 48 actions in a PDA answer,
     255 catalog objects, 2..6 goal states), or ``None`` if it can."""
     from graspaff.runtime.protocol.wire import Layout
-    try:
-        Layout.from_schema(schema)
-    except ValueError as exc:
-        return str(exc)
-    return None
+    return Layout.problem(schema)
 
 
 def estimate_structure(schema: Schema, networks: Sequence[str], *,

@@ -121,23 +121,20 @@ def _describe(schema, vars_) -> str:
     return ", ".join(f"{schema.names[v]} ({schema.cards[v]})" for v in vars_) or "none"
 
 
-def _guard(what: str, model, schema, vars_, cells: int, advice: str) -> None:
+def _guard(what: str, model, schema, vars_, cells: int) -> None:
     if cells > MAX_FACTOR_CELLS:
         raise ModelTooLargeError(
             f"network {model.name!r}: {what} needs {cells:,} cells "
             f"(~{cells * 8 / 2**20:,.0f} MiB; the limit is {MAX_FACTOR_CELLS:,}) because it "
-            f"depends on {len(vars_)} variables: {_describe(schema, vars_)}; {advice}")
-
-
-_ADVICE = ("lower --max-parents, use layering, or drop or merge object features the goal "
-           "depends on")
+            f"depends on {len(vars_)} variables: {_describe(schema, vars_)}; lower "
+            f"--max-parents, use layering, or drop or merge object features the goal depends on")
 
 
 def _joint_over(net: Network, keep: Sequence[int], what: str) -> np.ndarray:
     """``P(keep)`` by variable elimination, after checking its cost."""
     schema = net.schema
     plan = plan_elimination(net.parents, schema.cards, keep)
-    _guard(what, net, schema, keep, plan.max_cells, _ADVICE)
+    _guard(what, net, schema, keep, plan.max_cells)
     return marginal_joint(net.parents, net.cpts, schema.cards, keep, plan)
 
 
@@ -177,7 +174,17 @@ def _check_stored(model, schema, vars_, row: int, what: str) -> None:
     cells = row
     for v in vars_:
         cells *= schema.cards[v] + 1
-    _guard(what, model, schema, vars_, cells, _ADVICE)
+    _guard(what, model, schema, vars_, cells)
+
+
+def _mixture(model: Ensemble, vars_, row: int, n_axes: int, member_answer, what: str) -> Compact:
+    """BMA: the members' compact answers, weighted, over the union ``vars_`` of their axes."""
+    schema = model.schema
+    _check_stored(model, schema, vars_, row, what)
+    axes = _positions(schema, vars_)
+    total = sum(w * member_answer(m).on_axes(axes) for w, m in model.members)
+    shape = tuple(schema.cards[v] + 1 for v in vars_) + (row,)
+    return Compact(axes, np.ascontiguousarray(np.broadcast_to(total, shape)), n_axes)
 
 
 def stability_compact(model: Network | Ensemble) -> Compact:
@@ -189,15 +196,8 @@ def stability_compact(model: Network | Ensemble) -> Compact:
     n_q = len(query_axes(schema))
     r = schema.cards[schema.goal_index]
     if isinstance(model, Ensemble):
-        vars_ = answer_vars(model)
-        _check_stored(model, schema, vars_, r, "P(goal | object, action)")
-        axes = _positions(schema, vars_)
-        total = None
-        for w, m in model.members:
-            part = w * stability_compact(m).on_axes(axes)
-            total = part if total is None else total + part
-        shape = tuple(schema.cards[v] + 1 for v in vars_) + (r,)
-        return Compact(axes, np.ascontiguousarray(np.broadcast_to(total, shape)), n_q)
+        return _mixture(model, answer_vars(model), r, n_q, stability_compact,
+                        "P(goal | object, action)")
     vars_ = stability_vars(schema, model.parents)
     _check_stored(model, schema, vars_, r, "P(goal | object, action)")
     j = _joint_over(model, (*vars_, schema.goal_index), "P(goal, object, action)")
@@ -208,21 +208,17 @@ def _known_actions(schema, comp: Compact) -> np.ndarray:
     """From a stability compact: ``(*ext object axes of comp, n_actions, r)`` over the known
     actions (broadcast along the action variables the answer does not depend on)."""
     n_obj = len(schema.object_vars)
-    obj_k = [k for k, a in enumerate(comp.axes) if a < n_obj]
-    act = [a - n_obj for a in comp.axes if a >= n_obj]
-    v = comp.values
-    # known states only on the action axes
-    idx = tuple(slice(None) if comp.axes[k] < n_obj
-                else slice(0, schema.cards[schema.action_vars[comp.axes[k] - n_obj]])
-                for k in range(len(comp.axes)))
-    v = v[idx]
-    a_cards = [schema.cards[v_] for v_ in schema.action_vars]
-    shape = [v.shape[k] for k in obj_k] + [1] * len(a_cards)
-    for j, a in enumerate(act):
-        shape[len(obj_k) + a] = a_cards[a]
-    v = v.reshape(tuple(shape) + comp.row_shape)
-    v = np.broadcast_to(v, tuple(shape[:len(obj_k)]) + tuple(a_cards) + comp.row_shape)
-    return v.reshape(tuple(shape[:len(obj_k)]) + (-1,) + comp.row_shape)
+    a_cards = [schema.cards[v] for v in schema.action_vars]
+    # known states only on the action axes (the object axes keep "unknown")
+    idx = tuple(slice(None) if a < n_obj else slice(0, a_cards[a - n_obj]) for a in comp.axes)
+    v = comp.values[idx]
+    n_o = sum(a < n_obj for a in comp.axes)
+    shape = list(v.shape[:n_o]) + [1] * len(a_cards)
+    for a in comp.axes[n_o:]:
+        shape[n_o + a - n_obj] = a_cards[a - n_obj]
+    v = np.broadcast_to(v.reshape(tuple(shape) + comp.row_shape),
+                        tuple(shape[:n_o]) + tuple(a_cards) + comp.row_shape)
+    return v.reshape(tuple(shape[:n_o]) + (-1,) + comp.row_shape)
 
 
 def pda_compact(model: Network | Ensemble, weights: Sequence[float] | None = None,
@@ -256,14 +252,8 @@ def pea_compact(model: Network | Ensemble, prior: str = "design",
         known = _known_actions(schema, stab)[..., schema.goal_state]
         return Compact(tuple(a for a in stab.axes if a < n_obj), _normalise(known, -1), n_obj)
     if isinstance(model, Ensemble):
-        vars_ = answer_vars(model, "pea")
-        axes = _positions(schema, vars_)
-        total = None
-        for w, m in model.members:
-            part = w * pea_compact(m, prior).on_axes(axes)
-            total = part if total is None else total + part
-        shape = tuple(schema.cards[v] + 1 for v in vars_) + (schema.n_actions(),)
-        return Compact(axes, np.ascontiguousarray(np.broadcast_to(total, shape)), n_obj)
+        return _mixture(model, answer_vars(model, "pea"), schema.n_actions(), n_obj,
+                        lambda m: pea_compact(m, prior), "P(action | object, goal)")
     vars_ = pea_object_vars(schema, model.parents)
     _check_stored(model, schema, vars_, schema.n_actions(), "P(action | object, goal)")
     keep = (*vars_, *schema.action_vars, schema.goal_index)

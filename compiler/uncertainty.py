@@ -90,7 +90,7 @@ def _monte_carlo(model, mean: Compact, draws: int, level: float, rng) -> np.ndar
         net = members[picks[d]][1]
         nodes = ancestral_closure(net.parents, (schema.goal_index, *(q[a] for a in mean.axes)))
         comp = stability_compact(_draw_network(net, rng, sorted(nodes)))
-        samples[d] = comp.on_axes(mean.axes)[..., s] if comp.axes != mean.axes else comp.values[..., s]
+        samples[d] = comp.on_axes(mean.axes)[..., s]
     return _shortest_window(samples, level)
 
 

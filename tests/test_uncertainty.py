@@ -149,7 +149,8 @@ def test_table_stores_intervals_outwards_and_reproducibly(bundled_dataset):
         lo, hi = t.interval_raw(o, a, 1)
         exact = comp.values[tuple(p)]
         assert lo / t.scale <= exact[0] + 1e-12 and hi / t.scale >= exact[1] - 1e-12
-        assert lo <= t.stability_raw(o, a, 1)[0] <= hi or exact[0] > t.stability_raw(o, a, 1)[0] / t.scale
+        # outwards by less than one unit at each end: no wider than it must be
+        assert (hi - lo) / t.scale <= exact[1] - exact[0] + 2 / t.scale + 1e-12
 
 
 def test_a_table_without_intervals_says_so(bundled_dataset):

@@ -20,6 +20,7 @@ messages (~8-17 µs), which is also what :meth:`Responder.answer` runs.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 from collections import Counter
@@ -47,7 +48,6 @@ _NOVEL, _MARGINAL, _TIE, _DEFAULT_NETWORK = (int(Status.NOVEL), int(Status.MARGI
 
 def layout_of_table(table) -> Layout:
     """The wire layout of ``table``'s schema (INTERVAL a request iff the table stores them)."""
-    import dataclasses
     layout = Layout.from_schema(table.schema)
     if getattr(table, "has_intervals", False):
         layout = dataclasses.replace(layout, intervals=True)

@@ -151,17 +151,27 @@ class Layout:
             catalog=catalog, schema_sha256=digest)
 
     @classmethod
+    def problem(cls, schema) -> str | None:
+        """Which of the protocol's limits ``schema`` breaks (PROTOCOL.md, "Other schemas"),
+        or ``None`` when its tables can travel over CAN and sockets."""
+        try:
+            cls.from_schema(schema)
+        except ValueError as exc:
+            return str(exc)
+        return None
+
+    @classmethod
     def for_protocol(cls, schema) -> "Layout":
         """:meth:`from_schema`, with a schema past the protocol's limits refused by one
         :class:`~graspaff.errors.InputError` that says which limit and what to do."""
-        try:
-            return cls.from_schema(schema)
-        except ValueError as exc:
+        problem = cls.problem(schema)
+        if problem:
             from graspaff.errors import InputError
-            raise InputError(f"schema {schema.name!r} does not fit the CAN/socket protocol: {exc}",
-                             allowed="the limits of PROTOCOL.md ('Other schemas'); a table of "
-                                     "this schema is for in-process use only "
-                                     "(graspaff build --no-protocol)") from None
+            raise InputError(f"schema {schema.name!r} does not fit the CAN/socket protocol: "
+                             f"{problem}", allowed="the limits of PROTOCOL.md ('Other schemas'); "
+                             "a table of this schema is for in-process use only "
+                             "(graspaff build --no-protocol)")
+        return cls.from_schema(schema)
 
     @classmethod
     @functools.cache

@@ -109,12 +109,10 @@ class Table(SpecParser):
 
         # Per network: callables extended index(es) -> stored row (raw ints, floats) and the
         # best action of PDA and PEA rows (lowest index on ties). Memory is the stored rows.
-        self._stab, self._stab_f = locators("stability", 0), locators("stability", 1)
-        self._sup = locators("support", 0)
+        self._stab, self._sup = locators("stability", 0), locators("support", 0)
         self._pda, self._pda_f, self._best = (locators("pda", 0), locators("pda", 1),
                                               locators("pda", 2))
-        self._pea, self._pea_f, self._pea_best = (locators("pea", 0), locators("pea", 1),
-                                                  locators("pea", 2))
+        self._pea_f, self._pea_best = locators("pea", 1), locators("pea", 2)
         self._answer = tuple(
             stability_answer((st[0], st[1], st[3], st[4]), (su[0], su[3], su[4]), Stability)
             for st, su in zip(by_kind["stability"], by_kind["support"]))
@@ -130,7 +128,8 @@ class Table(SpecParser):
         if all(self._has_interval):
             self.interval_raw = raw_lookup([(b[0], b[3], b[4]) for b in intervals], n_o, n_a,
                                            self._range)
-        self._interval = tuple(locator(b[0], b[3], b[4]) for b in intervals)
+        else:   # some networks have none: the method below checks which, then looks up
+            self._interval = tuple(locator(b[0], b[3], b[4]) for b in intervals)
         self.interval_level = float(self.provenance.get("params", {}).get("interval_level", 0.9))
 
     def block_axes(self, kind: str, network: int | str | None = None) -> tuple[int, ...]:
@@ -139,7 +138,6 @@ class Table(SpecParser):
         return self._axes[kind][self.network_index(network)]
 
     # --- raw lookups (the protocol's hot path; arguments are extended indices) --------------
-    # Spelled out one by one on purpose: a shared helper would add a call to every lookup.
     def _range(self, obj_ext: int, action_ext: int | None, net: int) -> QueryError:
         if not (isinstance(net, int) and 0 <= net < len(self.networks)):
             return UnknownNetwork("no such network", field="network", value=net,
@@ -293,11 +291,8 @@ class Table(SpecParser):
         if self.in_process_only:
             return "it was built with --no-protocol, for in-process use only"
         from graspaff.runtime.protocol.wire import Layout   # stdlib only; not needed in process
-        try:
-            Layout.from_schema(self.schema)
-        except ValueError as exc:
-            return f"its schema {self.schema.name!r} does not fit the protocol: {exc}"
-        return None
+        problem = Layout.problem(self.schema)
+        return problem and f"its schema {self.schema.name!r} does not fit the protocol: {problem}"
 
     def network_info(self, network: int | str | None = None) -> Mapping:
         """Name, method, structure and settings of a network, as stored."""

@@ -3,7 +3,7 @@
 The steps of ``graspaff build``, as functions a test or the TUI's worker can call:
 
 1. :func:`learn_models` — structures (``dp``, ``dpmcmc``, ``k2``, ``en``) and BDeu
-   parameters; ``bma`` averages the DP+MCMC sample (:func:`~graspaff.compiler.params.fit_ensemble`).
+   parameters; ``bma`` averages the DP+MCMC sample (:func:`~graspaff.compiler.learn.params.fit_ensemble`).
 2. :func:`network_arrays` — exact full-space inference for one model.
 3. :func:`build_table` — the table bytes (deterministic: same trials, parameters and seed →
    the same bytes; ``built_at`` comes from the inputs, never from the clock).
@@ -12,7 +12,7 @@ The steps of ``graspaff build``, as functions a test or the TUI's worker can cal
 5. :func:`write_table` — atomic replace: the old file stays until the new one is complete.
 
 :func:`diff_summary` says what changed against the previous table (one screen); it and its
-helpers live in :mod:`graspaff.compiler.table_diff` and are re-exported here.
+helpers live in :mod:`graspaff.compiler.emit.table_diff` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ from graspaff import __version__
 from graspaff.atomic import atomic_write_bytes
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.settings import DEFAULT_SETTINGS
-from graspaff.compiler.table_diff import (describe_action, describe_object, diff_summary,
+from graspaff.compiler.emit.table_diff import (describe_action, describe_object, diff_summary,
                                           load_previous)
-from graspaff.compiler.tables import NetworkArrays, network_sizes, table_payload
+from graspaff.compiler.emit.tables import NetworkArrays, network_sizes, table_payload
 from graspaff.errors import GraspaffError
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import Table, loads_table
@@ -140,7 +140,7 @@ def estimate_structure(schema: Schema, networks: Sequence[str], *,
 def check_families(name: str, schema: Schema, parents) -> None:
     """Refuse, before any CPT is allocated, a structure with a conditional table too large
     for memory (a node with many parents: Π parent cards × card float64 cells)."""
-    from graspaff.compiler.inference import MAX_FACTOR_CELLS
+    from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS
     for i, pa in enumerate(parents):
         cells = schema.cards[i]
         for p in pa:
@@ -164,8 +164,8 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
     thesis 4.4); ``structure_ess`` the BDeu score's; ``layering`` as in :func:`rebuild`.
     ``structure``/``settings`` are plain data.
     """
-    from graspaff.compiler.params import fit_ensemble, fit_network
-    from graspaff.compiler.structure import learn_structure
+    from graspaff.compiler.learn.params import fit_ensemble, fit_network
+    from graspaff.compiler.learn.structure import learn_structure
 
     say = progress or (lambda msg: None)
     unknown = [n for n in networks if n not in NETWORK_METHODS]
@@ -215,22 +215,22 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                    seed: int = 0) -> NetworkArrays:
     """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
     with ``intervals`` also the credible interval of the desired goal state
-    (:mod:`graspaff.compiler.uncertainty`; under the ``independent`` meaning of unknown).
+    (:mod:`graspaff.compiler.infer.uncertainty`; under the ``independent`` meaning of unknown).
 
     Cost in proportion to what is stored: every answer is computed by variable elimination
-    over its own axes (:mod:`graspaff.compiler.inference`), never over the whole space.
+    over its own axes (:mod:`graspaff.compiler.infer.inference`), never over the whole space.
     ``unknown`` and ``pea_prior`` as in :func:`rebuild`; what was built is recorded in the
     network's settings (``unknown``: the meaning, its fallback reason if any, the PEA prior).
     """
-    from graspaff.compiler.inference import support_compact
-    from graspaff.compiler.unknowns import DEFAULT_UNKNOWN, answers, resolve_pea_prior
+    from graspaff.compiler.infer.inference import support_compact
+    from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, answers, resolve_pea_prior
 
     ans = answers(model, data, unknown=unknown or DEFAULT_UNKNOWN,
                   pea_prior=resolve_pea_prior(data.schema, pea_prior))
     settings = {**(settings or {}), "unknown": _plain(ans.record)}
     interval = None
     if intervals:
-        from graspaff.compiler.uncertainty import DEFAULT_DRAWS, interval_compact
+        from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
         iv = interval_compact(model, level=interval_level, seed=seed,
                               draws=DEFAULT_DRAWS if interval_draws is None else interval_draws)
         interval = iv.compact
@@ -414,11 +414,11 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     (``provenance.protocol = false``; ``graspaff serve`` refuses it).
 
     ``unknown``: what an unknown object feature means, ``independent`` or ``catalog``
-    (:mod:`graspaff.compiler.unknowns`; default its ``DEFAULT_UNKNOWN``); ``pea_prior``:
+    (:mod:`graspaff.compiler.infer.unknowns`; default its ``DEFAULT_UNKNOWN``); ``pea_prior``:
     PEA's P(a), ``design`` or ``uniform`` (default: the schema's ``[goal] pea_prior``, else
     ``DEFAULT_PEA_PRIOR``). Both are recorded in the table.
     """
-    from graspaff.compiler.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
+    from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
     say = progress or (lambda msg: None)
     unknown = unknown or DEFAULT_UNKNOWN
     if unknown not in UNKNOWN_MEANINGS:

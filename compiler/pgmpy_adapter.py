@@ -1,6 +1,6 @@
 """The one module that talks to pgmpy: conversions, BIF/XMLBIF export, reference answers.
 
-Everything downstream works on plain numpy arrays (:mod:`~graspaff.compiler.params`);
+Everything downstream works on plain numpy arrays (:mod:`~graspaff.compiler.learn.params`);
 pgmpy is used for what it is good at and trusted for — file formats other tools open
 (GeNIe, SamIam, pgmpy itself) and an independent implementation to check our parameters
 and inference against. pgmpy takes seconds to import, so it is imported inside the
@@ -15,7 +15,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.params import Network, effective_parents, rows_for_node
+from graspaff.compiler.learn.params import Network, effective_parents, rows_for_node
 from graspaff.errors import GraspaffError
 
 __all__ = ["ExportError", "bif_text", "cpt_from_pgmpy", "pgmpy_bdeu_cpts", "read_bif", "read_xmlbif", "reference_goal_queries",
@@ -134,9 +134,9 @@ def pgmpy_bdeu_cpts(data: Dataset, parents: Sequence[Sequence[int]], ess: float,
     """Each node's BDeu posterior mean from pgmpy's ``DiscreteBayesianEstimator``.
 
     pgmpy has no notion of per-row interventions, so each node is estimated on its own
-    family with exactly the rows :func:`~graspaff.compiler.params.rows_for_node` selects
+    family with exactly the rows :func:`~graspaff.compiler.learn.params.rows_for_node` selects
     (and, for a design CPT, only the parents
-    :func:`~graspaff.compiler.params.effective_parents` keeps).
+    :func:`~graspaff.compiler.learn.params.effective_parents` keeps).
     """
     import pandas as pd
     from pgmpy.models import DiscreteBayesianNetwork

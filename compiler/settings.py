@@ -38,7 +38,7 @@ class LearningSettings:
     mcmc_burn_in: int = 500
 
     def mcmc_options(self) -> dict:
-        """The ``dpmcmc`` options of :func:`~graspaff.compiler.structure.learn_structure`."""
+        """The ``dpmcmc`` options of :func:`~graspaff.compiler.learn.structure.learn_structure`."""
         return {"chains": self.mcmc_chains, "samples": self.mcmc_samples,
                 "max_samples": self.mcmc_max_samples, "tol": self.mcmc_tol,
                 "burn_in": self.mcmc_burn_in}

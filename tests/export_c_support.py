@@ -18,7 +18,7 @@ import struct
 import subprocess
 from pathlib import Path
 
-from graspaff.compiler.c_toolchain import HOST_FLAGS, Toolchain, host
+from graspaff.compiler.emit.c_toolchain import HOST_FLAGS, Toolchain, host
 from graspaff.runtime.protocol.fastpath import tied
 from graspaff.runtime.protocol.wire import INFO, NONE_U8, UNKNOWN, Layout
 

@@ -30,7 +30,7 @@ def synthetic_table_bytes(seed: int = 0, n_networks: int = 2, built_at: int = 1_
     derives it from the stored schema)."""
     import numpy as np
 
-    from graspaff.compiler.tables import NetworkArrays, table_bytes
+    from graspaff.compiler.emit.tables import NetworkArrays, table_bytes
     schema = schema or default_schema()
     rng = np.random.default_rng(seed)
     ext_o = tuple(schema.cards[i] + 1 for i in schema.object_vars)

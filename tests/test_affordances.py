@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graspaff.compiler.affordances import (action_codes, action_label, best_actions,
+from graspaff.compiler.infer.affordances import (action_codes, action_label, best_actions,
                                            influential_actions, object_affordance,
                                            outcome_summary, pda, pea, reduce_pea, tied_label)
 from graspaff.compiler.dataset import load_dataset
-from graspaff.compiler.inference import stability_table
-from graspaff.compiler.params import Network, fit_network
+from graspaff.compiler.infer.inference import stability_table
+from graspaff.compiler.learn.params import Network, fit_network
 from graspaff.schema import parse_schema
 from helpers import schema_toml
 

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from graspaff.compiler import bdeu
-from graspaff.compiler.bdeu import bdeu_local, build_family_table, compress, expand, family_count
+from graspaff.compiler.learn import bdeu
+from graspaff.compiler.learn.bdeu import bdeu_local, build_family_table, compress, expand, family_count
 
 
 def _data(seed, cards, N):

@@ -9,7 +9,7 @@ from conftest import listing
 from graspaff.cli import main
 from graspaff.compiler import build as B
 from graspaff.compiler.dataset import load_dataset
-from graspaff.compiler.tables import NetworkArrays
+from graspaff.compiler.emit.tables import NetworkArrays
 from graspaff.runtime import default_table_path, load_table
 from helpers import schema_toml
 

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from graspaff.compiler.bdeu import build_family_table
-from graspaff.compiler.dp import exact_dp, map_dag
+from graspaff.compiler.learn.bdeu import build_family_table
+from graspaff.compiler.learn.dp import exact_dp, map_dag
 
 
 def _data(seed, n, N, cards=None):

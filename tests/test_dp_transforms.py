@@ -7,8 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from graspaff.compiler import dp
-from graspaff.compiler.bdeu import build_family_table
+from graspaff.compiler.learn import dp
+from graspaff.compiler.learn.bdeu import build_family_table
 
 from test_dp import _by_orders, _check, _data
 

@@ -7,11 +7,11 @@ import pytest
 from scipy.stats import entropy, friedmanchisquare
 
 from graspaff.compiler.dataset import load_dataset
-from graspaff.compiler.evaluate import (affordance_table, friedman, kl_bits, loo, medians,
+from graspaff.compiler.evaluate.loo import (affordance_table, friedman, kl_bits, loo, medians,
                                         pea_pda_differences, rank_counts, uniform_share)
-from graspaff.compiler.inference import stability_table
-from graspaff.compiler.linkstrength import link_strengths, uncertainty_reduction
-from graspaff.compiler.params import fit_network
+from graspaff.compiler.infer.inference import stability_table
+from graspaff.compiler.evaluate.linkstrength import link_strengths, uncertainty_reduction
+from graspaff.compiler.learn.params import fit_network
 
 SPECS = {"DP": ("height", "rigidity", "texture", "grasp"), "K2": ("height", "grasp"),
          "EN": ("shape", "height", "rigidity", "texture", "grasp", "probe")}
@@ -134,7 +134,7 @@ def test_affordance_table_and_table12(schema, models):
 
 
 def test_link_strengths_by_hand(schema, data, models):
-    from graspaff.compiler.inference import joint
+    from graspaff.compiler.infer.inference import joint
     net = models["K2"]
     p = joint(net)
     # stability | height, grasp: I(height; S | grasp) from the joint by explicit sums

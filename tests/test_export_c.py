@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 import export_c_support as S
-from graspaff.compiler.export_c import generate
+from graspaff.compiler.emit.export_c import generate
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import Table, default_table_path
 from helpers import schema_toml
@@ -52,7 +52,7 @@ class Built:
         self.table = Table(self.contents)
         self.base_id, self.prefix = base_id, prefix
         self.export = generate(self.contents, prefix)
-        from graspaff.compiler.export_c import write_export
+        from graspaff.compiler.emit.export_c import write_export
         write_export(self.export, folder)
         self.folder = folder
         self.exe = S.build_harness(HOST, folder, prefix,

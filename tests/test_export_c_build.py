@@ -11,8 +11,8 @@ import subprocess
 
 import pytest
 
-from graspaff.compiler import c_toolchain as T
-from graspaff.compiler.export_c import generate, write_export
+from graspaff.compiler.emit import c_toolchain as T
+from graspaff.compiler.emit.export_c import generate, write_export
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import default_table_path
 

@@ -9,8 +9,8 @@ import pytest
 
 from conftest import listing
 from graspaff.cli import main
-from graspaff.compiler import c_toolchain as T
-from graspaff.compiler import export_c as E
+from graspaff.compiler.emit import c_toolchain as T
+from graspaff.compiler.emit import export_c as E
 from graspaff.runtime.table.lookup import default_table_path
 
 
@@ -114,7 +114,7 @@ def test_a_schema_the_protocol_cannot_carry_is_refused(tmp_path):
     """More than 10 object + action variables do not fit a frame: refused, named."""
     import numpy as np
 
-    from graspaff.compiler.tables import NetworkArrays, table_bytes
+    from graspaff.compiler.emit.tables import NetworkArrays, table_bytes
     from graspaff.runtime.table import format as fmt
     from helpers import schema_from
     variables = [(f"f{k}", "object", ["a", "b"]) for k in range(10)] + [

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from graspaff.compiler.tables import NetworkArrays, project, quantize, table_bytes, table_payload
+from graspaff.compiler.emit.tables import NetworkArrays, project, quantize, table_bytes, table_payload
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import loads_table
 

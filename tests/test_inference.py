@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from graspaff.compiler.dataset import load_dataset
-from graspaff.compiler.inference import (ext_shape, goal_distribution, joint, pea_table,
+from graspaff.compiler.infer.inference import (ext_shape, goal_distribution, joint, pea_table,
                                          stability_table, support_table)
-from graspaff.compiler.params import Ensemble, fit_network
+from graspaff.compiler.learn.params import Ensemble, fit_network
 from graspaff.schema import iter_points, parse_schema
 from helpers import random_dataset, schema_toml
 
@@ -41,7 +41,7 @@ LEARNED = ("learned-dp", "learned-k2", "learned-dp-observational")
 def nets(schema, data):
     # "linked" is fitted on observational rows so that its object-feature CPTs carry the
     # catalog's correlations.
-    from graspaff.compiler.structure import learn_structure
+    from graspaff.compiler.learn.structure import learn_structure
     out = {}
     for k, spec in TOPOLOGIES.items():
         d = data.observational() if k == "linked" else data

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.k2 import k2_search
-from graspaff.compiler.structure import learn_structure
+from graspaff.compiler.learn.k2 import k2_search
+from graspaff.compiler.learn.structure import learn_structure
 from graspaff.schema import parse_schema
 from helpers import dataset_from, schema_toml
 

@@ -9,7 +9,7 @@ import pytest
 
 from graspaff.cli import main
 from graspaff.compiler.dataset import Dataset, load_dataset
-from graspaff.compiler.structure import StructureError, default_max_parents, learn_structure
+from graspaff.compiler.learn.structure import StructureError, default_max_parents, learn_structure
 from graspaff.schema import parse_schema
 from graspaff.simulate import grasp_ground_truth
 

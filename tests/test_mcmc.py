@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from graspaff.compiler.bdeu import build_family_table
-from graspaff.compiler.dp import exact_dp
-from graspaff.compiler.mcmc import legal_moves, run_mcmc
+from graspaff.compiler.learn.bdeu import build_family_table
+from graspaff.compiler.learn.dp import exact_dp
+from graspaff.compiler.learn.mcmc import legal_moves, run_mcmc
 
 
 def _data(seed, n, N):
@@ -185,7 +185,7 @@ def test_legal_moves_match_brute_force():
 
 
 def test_chains_sample_until_the_spread_is_below_tol(four):
-    from graspaff.compiler.mcmc import chain_spread, run_chains
+    from graspaff.compiler.learn.mcmc import chain_spread, run_chains
     table, dp, exact = four
     r = run_chains(table.lookup(), table.allowed, 3, dp.edges, chains=4, samples=1000,
                    max_samples=64000, tol=0.06, burn_in=200, seed=11, init=dp.map_parents)
@@ -202,7 +202,7 @@ def test_chains_sample_until_the_spread_is_below_tol(four):
 
 
 def test_chains_are_deterministic_and_say_when_the_bound_is_hit(four):
-    from graspaff.compiler.mcmc import run_chains
+    from graspaff.compiler.learn.mcmc import run_chains
     table, dp, _ = four
     kw = dict(chains=3, samples=200, max_samples=400, tol=1e-9, burn_in=20, seed=5)
     a = run_chains(table.lookup(), table.allowed, 3, dp.edges, **kw)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from graspaff.compiler.dataset import load_dataset
-from graspaff.compiler.params import Ensemble, Network, fit_ensemble, fit_network, refit
+from graspaff.compiler.learn.params import Ensemble, Network, fit_ensemble, fit_network, refit
 from graspaff.schema import parse_schema
 from helpers import dataset_from, schema_toml
 
@@ -133,7 +133,7 @@ def test_refit_keeps_structure_and_changes_counts(schema, data):
 def test_design_cpt_ignores_observed_parents_of_chosen_variables(schema, data):
     """stability → color: the experimenter chose the color, so the trials cannot say how
     stability would change it; the edge is inert and P(color | texture) is the catalog's."""
-    from graspaff.compiler.inference import stability_table
+    from graspaff.compiler.infer.inference import stability_table
     spec = {"stability": ("height", "grasp"), "color": ("stability", "texture")}
     net = fit_network(data, parents_of(schema, spec), name="x", method="hand")
     cpt = net.cpts[schema.index("color")]

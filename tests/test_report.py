@@ -90,7 +90,7 @@ def test_json_numbers_are_consistent(report_dir, schema, bundled_csv):
 
 def test_exports_open_in_pgmpy_and_match_the_network(report_dir, schema, bundled_csv):
     from graspaff.compiler.dataset import load_dataset
-    from graspaff.compiler.params import fit_network
+    from graspaff.compiler.learn.params import fit_network
     from graspaff.compiler.pgmpy_adapter import cpt_from_pgmpy, read_bif, read_xmlbif
     data = load_dataset(bundled_csv, schema)
     facts = json.loads((report_dir / "report.json").read_text())
@@ -135,7 +135,7 @@ def test_user_errors_are_one_line_and_write_nothing(tmp_path, capsys, schema, bu
 def test_other_schema_runs_without_thesis_specific_parts(tmp_path):
     """A schema with three action variables, two effects and no grasp: the thesis-specific
     tables (7, reference grasps) are left out, the rest is computed."""
-    from graspaff.compiler.report import build_report
+    from graspaff.compiler.report.assemble import build_report
     from graspaff.schema import parse_schema
     from helpers import dataset_from
     from test_inference import TWO_EFFECTS

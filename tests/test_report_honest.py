@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from graspaff.cli import main
-from graspaff.compiler.report_findings import (FAILS, HOLDS, NOT_COMPARABLE, THESIS_PDA,
+from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, THESIS_PDA,
                                                THESIS_PEA, findings_rows, is_thesis_schema)
 
 
@@ -146,8 +146,8 @@ def test_calibration_numbers_by_brute_force(schema):
     """Log loss and Brier from the folds equal a per-trial loop over the held-out rows, and
     on freshly simulated trials the true distribution scores best."""
     from graspaff.compiler.dataset import Dataset
-    from graspaff.compiler.evaluate import calibration, loo, truth_predictor, uniform_predictor
-    from graspaff.compiler.params import fit_network
+    from graspaff.compiler.evaluate.loo import calibration, loo, truth_predictor, uniform_predictor
+    from graspaff.compiler.learn.params import fit_network
     from graspaff.simulate import grasp_ground_truth, simulate_trials
     truth = grasp_ground_truth(schema)
     data = Dataset.from_trials(simulate_trials(schema, seed=7, n_trials=600), schema)
@@ -198,7 +198,7 @@ def _check_figure_text(fig):
 
 @pytest.fixture()
 def checked_figures(monkeypatch):
-    from graspaff.compiler import figures
+    from graspaff.compiler.report.assemble import figures
     seen = []
     real = figures.save_figure
 
@@ -213,7 +213,7 @@ def checked_figures(monkeypatch):
 def test_non_grasp_schema_report_speaks_its_own_language(tmp_path, checked_figures):
     """3 actions, 4 effects, goal 'flow': no 'stability', no thesis, full variable names,
     figures with readable text and no overlapping titles."""
-    from graspaff.compiler.report import build_report
+    from graspaff.compiler.report.assemble import build_report
     from report_schemas import pour_data
     data = pour_data()
     from graspaff.compiler.settings import DEFAULT_SETTINGS
@@ -236,7 +236,7 @@ def test_non_grasp_schema_report_speaks_its_own_language(tmp_path, checked_figur
 
 @pytest.mark.parametrize("n_objects", [2, 4, 40])
 def test_catalogs_of_2_to_40_objects_lay_out(tmp_path, checked_figures, n_objects):
-    from graspaff.compiler import figures
+    from graspaff.compiler.report.assemble import figures
     from report_schemas import pour_data
     objs = {f"object-{k:02d}": [["glass", "metal", "plastic"][k % 3], ["low", "high"][k // 3 % 2]]
             for k in range(n_objects)}
@@ -248,7 +248,7 @@ def test_catalogs_of_2_to_40_objects_lay_out(tmp_path, checked_figures, n_object
 
 
 def test_thesis_tables_10_and_11_side_by_side(schema):
-    from graspaff.compiler.report_thesis_tables import (THESIS_TABLE10, THESIS_TABLE11,
+    from graspaff.compiler.report.thesis_tables import (THESIS_TABLE10, THESIS_TABLE11,
                                                         compare_rows, thesis_cell_names)
     assert len(THESIS_TABLE10) == len(THESIS_TABLE11) == 21
     assert THESIS_TABLE10["softball"][("EN", "pda")] == ("3,2", 0.2073)

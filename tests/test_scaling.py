@@ -27,10 +27,10 @@ import pytest
 from graspaff.cli import main
 from graspaff.compiler import build as B
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.inference import (ModelTooLargeError, joint, stability_compact,
+from graspaff.compiler.infer.inference import (ModelTooLargeError, joint, stability_compact,
                                          stability_table)
-from graspaff.compiler.params import fit_network
-from graspaff.compiler.relevance import pea_object_vars, stability_vars
+from graspaff.compiler.learn.params import fit_network
+from graspaff.compiler.infer.relevance import pea_object_vars, stability_vars
 from graspaff.runtime import load_table
 from graspaff.schema import load_schema, parse_schema
 from helpers import random_dataset, schema_toml
@@ -65,7 +65,7 @@ def test_new_runtime_and_compiler_give_the_v1_answers(default_build):
     """Built from the bundled trials with the defaults, every answer equals the one the v1
     runtime gave on the v1 shipped table (stability, support, PDA, best); PEA and its best
     action too when built as v1 was, below."""
-    from graspaff.compiler.unknowns import DEFAULT_UNKNOWN
+    from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN
     assert DEFAULT_UNKNOWN == "independent", "the v1 stability answers assume independent"
     result, _ = default_build
     want = json.loads(GOLDEN.read_text())
@@ -338,7 +338,7 @@ def test_u8_goal_rows_sum_exactly_to_255_on_the_wire():
     rng = np.random.default_rng(3)
     for _ in range(2000):
         p = rng.dirichlet(np.ones(4) * 0.3)
-        from graspaff.compiler.tables import quantize
+        from graspaff.compiler.emit.tables import quantize
         raw = tuple(int(x) for x in quantize(p))
         u8 = rescale(raw, 65535, 255)
         assert sum(u8) == 255

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from graspaff.compiler import build as B
-from graspaff.compiler.params import fit_network
-from graspaff.compiler.uncertainty import interval_compact
+from graspaff.compiler.learn.params import fit_network
+from graspaff.compiler.infer.uncertainty import interval_compact
 from graspaff.runtime import loads_table
 from graspaff.schema import parse_schema
 from helpers import random_dataset, schema_toml

@@ -15,11 +15,11 @@ import pytest
 
 from graspaff.cli import main
 from graspaff.compiler import build as B
-from graspaff.compiler.inference import (MAX_FACTOR_CELLS, PEA_PRIORS, ext_shape,
+from graspaff.compiler.infer.inference import (MAX_FACTOR_CELLS, PEA_PRIORS, ext_shape,
                                          stability_compact)
-from graspaff.compiler.params import Ensemble, fit_network
-from graspaff.compiler.unknown_eval import masked_loo
-from graspaff.compiler.unknowns import (DEFAULT_PEA_PRIOR, DEFAULT_UNKNOWN, TrialCatalog,
+from graspaff.compiler.learn.params import Ensemble, fit_network
+from graspaff.compiler.evaluate.unknown_eval import masked_loo
+from graspaff.compiler.infer.unknowns import (DEFAULT_PEA_PRIOR, DEFAULT_UNKNOWN, TrialCatalog,
                                         answers, catalog_budget)
 from graspaff.errors import SchemaError
 from graspaff.runtime import load_table
@@ -414,9 +414,9 @@ def test_masked_loo_prefers_catalog_where_the_catalog_carries_the_feature():
 def test_build_options_offer_exactly_the_meanings_and_priors(capsys):
     import argparse
 
-    from graspaff.compiler import cmd_build
-    from graspaff.compiler.unknowns import PEA_PRIORS as PRIORS
-    from graspaff.compiler.unknowns import UNKNOWN_MEANINGS
+    from graspaff.compiler.commands import cmd_build
+    from graspaff.compiler.infer.unknowns import PEA_PRIORS as PRIORS
+    from graspaff.compiler.infer.unknowns import UNKNOWN_MEANINGS
     p = argparse.ArgumentParser()
     cmd_build.configure(p)
     acts = {a.dest: a for a in p._actions}

@@ -5,7 +5,7 @@ Its vocabulary (constants, :class:`Limits`, strides, the row codec) lives in
 :mod:`graspaff.runtime.table._format_payload`; both are private and re-exported here, so the
 writer and the loader import the format from this module alone.
 
-The compiler's writer (:mod:`graspaff.compiler.tables`) and the runtime's loader
+The compiler's writer (:mod:`graspaff.compiler.emit.tables`) and the runtime's loader
 (:mod:`graspaff.runtime.table.lookup`) both go through :func:`encode_table` and
 :func:`decode_table`, so a table the writer emits is by construction one the loader
 accepts: the encoder runs the decoder's full validation on its own output.

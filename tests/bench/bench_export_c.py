@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import export_c_support as S  # noqa: E402
-from graspaff.compiler.export_c import generate, write_export  # noqa: E402
+from graspaff.compiler.emit.export_c import generate, write_export  # noqa: E402
 from graspaff.runtime.table import format as fmt  # noqa: E402
 from graspaff.runtime.protocol.responder import Responder  # noqa: E402
 from graspaff.runtime.table.lookup import Table, default_table_path  # noqa: E402

@@ -1,7 +1,7 @@
 """Benchmark: the full extended-space table per topology vs pgmpy VariableElimination.
 
 For each topology (DP, K2, EN learned on the bundled trials, and the simulator's ground
-truth) we time :func:`~graspaff.compiler.inference.stability_table` — every query of the
+truth) we time :func:`~graspaff.compiler.infer.inference.stability_table` — every query of the
 extended space, 960 object points × 15 action points = 14 400 — against issuing the same
 queries one by one through pgmpy's ``VariableElimination`` (one engine per network, built
 once). The answers are compared as well. Run:
@@ -20,10 +20,10 @@ import time
 import numpy as np
 
 from graspaff.compiler.dataset import load_dataset
-from graspaff.compiler.inference import ext_shape, query_axes, stability_table
-from graspaff.compiler.params import fit_network
+from graspaff.compiler.infer.inference import ext_shape, query_axes, stability_table
+from graspaff.compiler.learn.params import fit_network
 from graspaff.compiler.pgmpy_adapter import variable_elimination_queries
-from graspaff.compiler.structure import learn_structure
+from graspaff.compiler.learn.structure import learn_structure
 from graspaff.schema import default_schema, default_schema_path, iter_points
 
 

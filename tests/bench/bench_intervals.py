@@ -23,9 +23,9 @@ import numpy as np
 def main() -> int:
     from graspaff.compiler.build import learn_models
     from graspaff.compiler.dataset import Dataset
-    from graspaff.compiler.inference import support_compact
-    from graspaff.compiler.params import fit_network
-    from graspaff.compiler.uncertainty import interval_compact
+    from graspaff.compiler.infer.inference import support_compact
+    from graspaff.compiler.learn.params import fit_network
+    from graspaff.compiler.infer.uncertainty import interval_compact
     from graspaff.schema import default_schema
     from graspaff.simulate import grasp_ground_truth, simulate_trials
 

@@ -87,7 +87,7 @@ def main() -> int:
     from graspaff.compiler.build import learn_models
     from graspaff.compiler.dataset import load_dataset
     from graspaff.compiler.pgmpy_adapter import variable_elimination_queries
-    from graspaff.compiler.tables import network_sizes
+    from graspaff.compiler.emit.tables import network_sizes
     from graspaff.runtime.table import format as fmt
     from graspaff.schema import default_schema
 

@@ -21,8 +21,8 @@ import warnings
 
 import numpy as np
 
-from graspaff.compiler.bdeu import build_family_table
-from graspaff.compiler.dp import exact_dp, map_dag
+from graspaff.compiler.learn.bdeu import build_family_table
+from graspaff.compiler.learn.dp import exact_dp, map_dag
 
 ESS = 10.0
 

@@ -1,7 +1,7 @@
 """Benchmark: the two meanings of an unknown object feature, by held-out log loss.
 
 Leave one object out with one object feature masked at a time
-(:func:`graspaff.compiler.unknown_eval.masked_loo`): structures learned once on all trials
+(:func:`graspaff.compiler.evaluate.unknown_eval.masked_loo`): structures learned once on all trials
 (``graspaff build``'s defaults), parameters re-fit per fold; every held-out trial predicted
 with each of its object features unknown in turn, under ``independent`` and ``catalog``
 (the fold's training objects). Prints the mean log loss (nats) per network and meaning,
@@ -21,8 +21,8 @@ import time
 
 from graspaff.compiler.build import learn_models, load_trials
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.unknown_eval import masked_loo
-from graspaff.compiler.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS
+from graspaff.compiler.evaluate.unknown_eval import masked_loo
+from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS
 
 
 def main() -> None:

@@ -1,0 +1,118 @@
+"""``graspaff report``: the thesis's evaluation as ``report.md`` + figures + BIF/XMLBIF exports.
+
+Heavy imports (numpy, pgmpy, matplotlib) happen inside :func:`run` only.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["configure", "run"]
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Options of the ``report`` subcommand."""
+    parser.add_argument("--data", metavar="FILE", default=None,
+                        help="trial CSV or trial store (.sqlite); default: the bundled simulated trials")
+    parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.md, figures, networks")
+    parser.add_argument("--schema", metavar="FILE", default=None,
+                        help="schema TOML (default: the store's schema for a .sqlite --data, "
+                             "else the bundled grasp schema)")
+    from graspaff.compiler.settings import DEFAULT_SETTINGS, LAYERING_HELP, add_mcmc_arguments
+    parser.add_argument("--seed", type=int, default=0, help="seed of the DP+MCMC sampler (default 0)")
+    parser.add_argument("--ess", type=_positive, default=None,
+                        help="BDeu equivalent sample size for the parameters (default: 10%% of the training trials)")
+    parser.add_argument("--structure-ess", type=_positive, default=None,
+                        help=f"BDeu score ESS for structure learning (default "
+                             f"{DEFAULT_SETTINGS.structure_ess:g}, as graspaff build)")
+    add_mcmc_arguments(parser)
+    parser.add_argument("--bma-mass", type=_unit, default=0.99,
+                        help="BMA keeps the most frequent sampled DAGs up to this share of the samples (default 0.99)")
+    lay = parser.add_mutually_exclusive_group()
+    lay.add_argument("--layering", dest="layering", action="store_true",
+                     default=DEFAULT_SETTINGS.layering, help=LAYERING_HELP)
+    lay.add_argument("--no-layering", dest="layering", action="store_false",
+                     help="learn DP, DP+MCMC and K2 without the schema's layers")
+    parser.add_argument("--ess-grid", metavar="LIST", default=None,
+                        help="structure ESS values of the sensitivity section, comma-separated "
+                             "(default 1,2,5,8,10,20,50,75.8; 'none' leaves it out)")
+    parser.add_argument("--simulated", action="store_true",
+                        help="the trials come from 'graspaff simulate' (implied for the bundled "
+                             "trials): the report scores the simulator's true distribution too")
+    parser.add_argument("--relearn", action="store_true",
+                        help="re-learn every structure in each cross-validation fold "
+                             "(default: as the thesis, structure from all data, parameters per fold)")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress bar (it is shown on a terminal only)")
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def _unit(text: str) -> float:
+    v = _positive(text)
+    if v > 1:
+        raise argparse.ArgumentTypeError(f"must lie in (0, 1], got {text}")
+    return v
+
+
+def _grid(text):
+    if text is None:
+        return None
+    if text.strip().lower() == "none":
+        return ()
+    from graspaff.errors import GraspaffError
+    try:
+        vals = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise GraspaffError(f"--ess-grid: not a comma-separated list of numbers: {text!r}") from None
+    if not vals or any(not v > 0 for v in vals):
+        raise GraspaffError(f"--ess-grid: every ESS must be > 0 (got {text!r})")
+    return vals
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the report; print where it went."""
+    from graspaff.compiler.dataset import load_dataset
+    from graspaff.compiler.report.assemble import build_report
+    from graspaff.compiler.report.findings import is_thesis_schema, verdict_counts
+    from graspaff.compiler.settings import DEFAULT_SETTINGS, mcmc_options_from_args
+    from pathlib import Path
+    from importlib import resources
+
+    from graspaff.sources import resolve_schema
+    schema = resolve_schema(args.schema, args.data)
+    bundled = Path(str(resources.files("graspaff") / "data" / "trials.csv"))
+    data_path = Path(args.data) if args.data else bundled
+    grid = _grid(args.ess_grid)
+    data = load_dataset(data_path, schema)
+    simulated = args.simulated or (is_thesis_schema(schema) and data_path.is_file()
+                                   and data_path.read_bytes() == bundled.read_bytes())
+    truth = None
+    if simulated and is_thesis_schema(schema):
+        from graspaff.simulate import grasp_ground_truth
+        truth = grasp_ground_truth(schema)
+    settings = mcmc_options_from_args(args, DEFAULT_SETTINGS.replace(
+        structure_ess=args.structure_ess, param_ess=args.ess)).replace(layering=args.layering)
+    from graspaff.console import progress as progress_bar
+    with progress_bar("report", quiet=args.quiet) as progress:
+        ctx = build_report(data, args.out, data_label=str(data_path), seed=args.seed,
+                           settings=settings, bma_mass=args.bma_mass,
+                           figures=not args.no_figures, relearn=args.relearn, truth=truth,
+                           simulated=simulated, sensitivity_grid=grid, progress=progress)
+    tail = ""
+    if ctx.facts["holds"]:
+        c = verdict_counts(ctx.facts["holds"])
+        tail = (f"; thesis findings: {c['holds']} hold, {c['does not hold']} do not, "
+                f"{c['not comparable']} not comparable")
+    print(f"wrote {Path(args.out) / 'report.md'} ({len(ctx.figures)} figures, {len(ctx.exports)} "
+          f"network files) in {ctx.elapsed:.1f} s{tail}")
+    return 0

@@ -1,0 +1,369 @@
+"""The thesis's evaluation, end to end: learn, fit, cross-validate, export, write the report.
+
+:func:`build_report` runs chapters 4.3–6.3 of the thesis on a trial set and writes into
+``out_dir``:
+
+* ``report.md`` — tables laid out like the thesis's (Tables 4, 5, 7–12, link strengths, the
+  uncertainty reduction of 4.4) and a "Does it hold?" section that states each qualitative
+  finding of the thesis, the thesis's number beside ours, and whether it holds here;
+* ``report.json`` — the key numbers, machine-readable;
+* ``figures/*.png`` — Figure 13 (edge marginals), 14–16 (held-out MLE vs inferred) and
+  17–18 (P(A | o)) for our networks;
+* ``networks/*.bif`` and ``*.xmlbif`` — every learned network (and the BMA's members), for
+  pgmpy, GeNIe, SamIam.
+
+Networks: DP (MAP DAG of the exact DP), DP+MCMC (the best DAG the converged chains visited),
+K2, EN, and BMA (the pooled DP+MCMC sample, :func:`~graspaff.compiler.learn.params.fit_ensemble`),
+all learned with the :mod:`~graspaff.compiler.settings` that ``graspaff build`` uses.
+Structures are learned once on all data; cross-validation re-fits parameters per fold, as
+the thesis did; :mod:`graspaff.compiler.report.sensitivity` repeats the evaluation over a
+grid of structure ESS values and with structures re-learned per fold. Held-out predictions
+are also scored for calibration (log loss, Brier, reliability) against the uniform predictor
+and, on simulated trials, the true distribution. The comparison with the thesis's own
+numbers (only on the thesis's schema) is :mod:`graspaff.compiler.report.findings`; the
+markdown is rendered by :mod:`graspaff.compiler.report.markdown`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from graspaff.atomic import atomic_write_text
+from graspaff.compiler.infer.affordances import influential_actions, pda
+from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.evaluate.loo import (CVResult, affordance_table, calibration, friedman, loo,
+                                        medians, pea_pda_differences, rank_counts,
+                                        truth_predictor, uniform_predictor, uniform_share)
+from graspaff.compiler.infer.inference import stability_table
+from graspaff.compiler.evaluate.linkstrength import link_strengths, uncertainty_reduction
+from graspaff.compiler.learn.params import Ensemble, Network, fit_ensemble, fit_network
+from graspaff.compiler.report.findings import (ORDER, REFERENCE_GRASPS, THESIS, THESIS_THREE,
+                                               is_thesis_schema, thesis_findings)
+from graspaff.compiler.settings import DEFAULT_SETTINGS, LearningSettings
+from graspaff.errors import GraspaffError
+
+__all__ = ["REFERENCE_GRASPS", "THESIS", "ReportContext", "ReportError", "build_report"]
+
+Progress = Callable[[str, int, int], None]
+
+# File stem of each network's figures and exports.
+FILE_TAG = {"DP": "dp", "DP+MCMC": "dpmcmc", "K2": "k2", "EN": "en", "BMA": "bma"}
+
+
+@dataclass
+class ReportContext:
+    """Everything the markdown renderer needs."""
+
+    data: Dataset
+    data_label: str
+    settings: dict
+    structures: dict = field(default_factory=dict)     # name -> StructureResult
+    models: dict = field(default_factory=dict)         # name -> Network | Ensemble
+    cv: CVResult | None = None
+    facts: dict = field(default_factory=dict)
+    figures: list = field(default_factory=list)        # (caption, relative path)
+    learning: LearningSettings = DEFAULT_SETTINGS
+    simulated: bool = False
+    sensitivity: object = None                         # report_sensitivity.Sensitivity
+    exports: list = field(default_factory=list)        # relative paths
+    elapsed: float = 0.0
+    truth: object = None                               # simulate.GroundTruth, if known
+
+
+def _learn(data: Dataset, ls: LearningSettings, seed: int, progress: Progress | None,
+           observational: bool = True):
+    from graspaff.compiler.learn.structure import learn_structure
+    out = {}
+    plan = [("DP", "dp", {}), ("DP+MCMC", "dpmcmc", ls.mcmc_options()), ("K2", "k2", {}),
+            ("EN", "en", {})]
+    for k, (name, method, opts) in enumerate(plan):
+        if progress:
+            progress(f"structure {name}", k, len(plan) + 1)
+        out[name] = learn_structure(data, method, seed=seed, progress=progress,
+                                    layering=ls.layering and method != "en",
+                                    ess=ls.structure_ess, **opts)
+    if observational:
+        if progress:
+            progress("structure DP (observational, Figure 13b)", len(plan), len(plan) + 1)
+        out["DP observational"] = learn_structure(data, "dp", observational=True, seed=seed,
+                                                  ess=ls.structure_ess)
+    return out
+
+
+def _fit(data: Dataset, structures: dict, ess: float | None, bma_mass: float, bma_max: int):
+    models: dict[str, Network | Ensemble] = {}
+    for name in ("DP", "DP+MCMC", "K2", "EN"):
+        models[name] = fit_network(data, structures[name].parents, name=name,
+                                   method=FILE_TAG[name], ess=ess)
+    samples = structures["DP+MCMC"].samples
+    models["BMA"] = fit_ensemble(data, samples, name="BMA", ess=ess, mass=bma_mass,
+                                 max_members=bma_max)
+    return models
+
+
+def _full_pda(model, schema) -> list[tuple[str, np.ndarray]]:
+    stab = stability_table(model)
+    r = schema.cards[schema.goal_index]
+    acts = tuple(slice(0, schema.cards[v]) for v in schema.action_vars)
+    return [(o.name, pda(stab[o.features + acts].reshape(-1, r), schema.weights))
+            for o in schema.catalog]
+
+
+def _compute(ctx: ReportContext, progress: Progress | None) -> None:
+    data, schema, models = ctx.data, ctx.data.schema, ctx.models
+    f = ctx.facts
+    f["edges"] = {m: models[m].n_edges for m in ORDER if isinstance(models[m], Network)}
+    f["goal_parents"] = {m: [schema.names[p] for p in models[m].goal_parents()]
+                         for m in ORDER if isinstance(models[m], Network)}
+    f["link_strengths"] = {m: [(schema.names[l.parent], schema.names[l.child], l.bits, l.percent)
+                               for l in link_strengths(models[m])] for m in f["edges"]}
+    f["uncertainty_reduction"] = {m: uncertainty_reduction(models[m]) for m in f["edges"]}
+    fam: dict[tuple[str, ...], int] = {}
+    for pa, c in ctx.structures["DP+MCMC"].samples:
+        key = tuple(schema.names[p] for p in pa[schema.goal_index])
+        fam[key] = fam.get(key, 0) + int(c)
+    total = sum(fam.values())
+    f["goal_family_posterior"] = sorted(((k, c / total) for k, c in fam.items()),
+                                        key=lambda kv: (-kv[1], kv[0]))[:5]
+    bma = models["BMA"]
+    f["uncertainty_reduction"]["BMA"] = float(sum(w * uncertainty_reduction(n) for w, n in bma.members))
+    f["bma"] = dict(bma.settings)
+
+    relearn = None  # structures learned once from all data (thesis 5.1), unless asked
+    if ctx.settings["relearn"]:
+        st = ctx.settings
+
+        def relearn(train: Dataset):
+            return _fit(train, _learn(train, ctx.learning, st["seed"], None, observational=False),
+                        st["ess_arg"], st["bma_mass"], st["bma_max_members"])
+    ctx.cv = cv = loo(data, models, ess=ctx.settings["ess_arg"], relearn=relearn, progress=progress)
+    kl = cv.kl_matrix(ORDER)
+    three = [ORDER.index(m) for m in THESIS_THREE]
+    f["objects"] = [fr.object for fr in cv.folds]
+    f["median_kl"] = dict(zip(ORDER, medians(kl).tolist()))
+    f["friedman_three"] = friedman(kl[:, three])
+    f["friedman_all"] = friedman(kl)
+    sm, eq = rank_counts(kl[:, three])
+    f["table5_three"] = {m: (int(a), int(b)) for m, a, b in zip(THESIS_THREE, sm, eq)}
+    sm, eq = rank_counts(kl)
+    f["table5_all"] = {m: (int(a), int(b)) for m, a, b in zip(ORDER, sm, eq)}
+    f["uniform_share"] = {m: uniform_share(cv, m) for m in ORDER}
+    f["novel_share"] = {m: float(np.mean(np.concatenate([(fr.support[m] == 0) for fr in cv.folds])))
+                        for m in ORDER}
+
+    if progress:
+        progress("affordances", 0, 1)
+    f["aff_all"] = {m: affordance_table(models[m], schema) for m in ORDER}
+    f["aff_cv"] = {m: [(fr.object, fr.affordance[m]) for fr in cv.folds] for m in ORDER}
+    f["table12"] = {(m, s): pea_pda_differences([a for _, a in f[f"aff_{s}"][m]])
+                    for m in ORDER for s in ("all", "cv")}
+    f["keep"] = {m: [schema.names[v] for v in influential_actions(stability_table(models[m]), schema)]
+                 for m in ORDER}
+    f["pda_uniform_cv"] = {m: sum(1 for _, a in f["aff_cv"][m] if a["pda_uniform"]) for m in ORDER}
+    f["mcmc"] = _mcmc_facts(ctx.structures["DP+MCMC"])
+    predictors = {m: (lambda fr, m=m: fr.q[m]) for m in ORDER}
+    predictors["uniform"] = uniform_predictor
+    if ctx.truth is not None:
+        predictors["true distribution"] = truth_predictor(schema, ctx.truth)
+    f["calibration"] = calibration(cv, predictors)
+    thesis_findings(f, models["DP"], schema)
+
+
+def _mcmc_facts(res) -> dict:
+    st, spread = res.settings, res.spread
+    names = res.names
+    worst = np.unravel_index(int(np.argmax(spread)), spread.shape) if spread is not None else (0, 0)
+    return {"chains": st.get("chains"), "samples_per_chain": st.get("samples_per_chain"),
+            "tol": st.get("tol"), "converged": st.get("converged"), "bound_hit": st.get("bound_hit"),
+            "max_spread": float(spread.max()) if spread is not None else float("nan"),
+            "worst_edge": f"{names[worst[0]]} → {names[worst[1]]}", "rounds": st.get("rounds"),
+            "spread": spread.tolist() if spread is not None else None}
+
+
+def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
+    from graspaff.compiler.report.assemble import figures
+    from graspaff.compiler.report.heatmap import plot_edge_marginals
+    schema = ctx.data.schema
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    heat = [("DP", "fig13a_edges_dp.png", "Figure 13a: edge marginals, DP (interventional)"),
+            ("DP observational", "fig13b_edges_dp_observational.png",
+             "Figure 13b: edge marginals, DP, all variables observational"),
+            ("DP+MCMC", "fig13c_edges_dpmcmc.png", "Edge marginals, DP+MCMC (sample frequencies)")]
+    jobs = len(heat) + len(ORDER) + 4
+    k = 0
+    for name, fn, cap in heat:
+        plot_edge_marginals(ctx.structures[name].edges, list(schema.names), fig_dir / fn, title=cap)
+        ctx.figures.append((cap, f"figures/{fn}"))
+        k += 1
+        if progress:
+            progress("figures", k, jobs)
+    numbers = {"DP": "14", "K2": "15", "EN": "16"}
+    for m in ORDER:
+        fn = (f"fig{numbers[m]}_" if m in numbers else "fig_") + f"inference_{FILE_TAG[m]}.png"
+        cap = (f"Figure {numbers[m]}: " if m in numbers else "") + \
+            f"{schema.goal} inferred by the {m} network per held-out object (left: held-out MLE, right: inferred)"
+        figures.plot_inference(ctx.cv, m, schema, fig_dir / fn, cap)
+        ctx.figures.append((cap, f"figures/{fn}"))
+        k += 1
+        if progress:
+            progress("figures", k, jobs)
+    for m, num in (("DP", "17"), ("EN", "18"), ("BMA", None)):
+        fn = (f"fig{num}_" if num else "fig_") + f"affordances_{FILE_TAG[m]}.png"
+        cap = (f"Figure {num}: " if num else "") + f"P(A | o) predicted by the {m} network (PDA, all data)"
+        figures.plot_affordances(_full_pda(ctx.models[m], schema), schema, fig_dir / fn, cap)
+        ctx.figures.append((cap, f"figures/{fn}"))
+        k += 1
+        if progress:
+            progress("figures", k, jobs)
+    cap = f"Calibration of the held-out predictions of {schema.goal}: reliability per predictor"
+    figures.plot_reliability(ctx.facts["calibration"], schema, fig_dir / "fig_calibration.png", cap)
+    ctx.figures.append((cap, "figures/fig_calibration.png"))
+
+
+def _exports(ctx: ReportContext, out: Path, bma_export: int) -> None:
+    from graspaff.compiler.pgmpy_adapter import bif_text, xmlbif_text
+    net_dir = out / "networks"
+    for m in ORDER:
+        model = ctx.models[m]
+        if isinstance(model, Ensemble):
+            weights = []
+            for k, (w, member) in enumerate(model.members[:bma_export]):
+                stem = f"bma/member_{k:02d}"
+                _write_net(net_dir, stem, member, bif_text, xmlbif_text, ctx)
+                weights.append({"member": stem, "weight": w, "exported": True})
+            weights += [{"member": f"bma/member_{k:02d}", "weight": w, "exported": False}
+                        for k, (w, _) in enumerate(model.members) if k >= bma_export]
+            atomic_write_text(net_dir / "bma" / "weights.json", json.dumps(weights, indent=1) + "\n")
+            ctx.exports.append("networks/bma/weights.json")
+        else:
+            _write_net(net_dir, FILE_TAG[m], model, bif_text, xmlbif_text, ctx)
+
+
+def _write_net(net_dir: Path, stem: str, net, bif_text, xmlbif_text, ctx) -> None:
+    for ext, fn in (("bif", bif_text), ("xmlbif", xmlbif_text)):
+        path = net_dir / f"{stem}.{ext}"
+        atomic_write_text(path, fn(net))
+        ctx.exports.append(f"networks/{stem}.{ext}")
+
+
+def _json_facts(ctx: ReportContext) -> dict:
+    f = ctx.facts
+    return {
+        "data": ctx.data_label, "data_sha256": ctx.data.sha256(), "settings": ctx.settings,
+        "edges": f["edges"], "goal_parents": f["goal_parents"],
+        "median_kl": f["median_kl"], "friedman_three": list(f["friedman_three"]),
+        "friedman_all": list(f["friedman_all"]), "table5_three": f["table5_three"],
+        "table5_all": f["table5_all"], "uniform_share": f["uniform_share"],
+        "novel_share": f["novel_share"], "uncertainty_reduction": f["uncertainty_reduction"],
+        "kl": {fr.object: fr.kl for fr in ctx.cv.folds},
+        "table7": f["table7"],
+        "table12": {f"{m}/{s}": v for (m, s), v in f["table12"].items()},
+        "reference": {f"{m}/{o}": v for (m, o), v in f["reference"].items()},
+        "holds": f["holds"], "bma": f["bma"], "mcmc": f["mcmc"],
+        "learning_settings": ctx.learning.to_json(), "simulated": ctx.simulated,
+        "calibration": {m: {k: v for k, v in c.items() if k != "reliability"}
+                        for m, c in f["calibration"].items()},
+        "sensitivity": _sens_json(ctx),
+        "goal_family_posterior": [[list(k), v] for k, v in f["goal_family_posterior"]],
+    }
+
+
+def _sens_json(ctx) -> dict | None:
+    sens = ctx.sensitivity
+    if sens is None:
+        return None
+    from graspaff.compiler.report.sensitivity import summarise
+    return {"grid": list(sens.grid),
+            "points": {f"{e:g}/{p}": v for (e, p), v in sens.points.items()},
+            "findings": summarise(sens)}
+
+
+class ReportError(GraspaffError):
+    """The trial set cannot be evaluated as the thesis did (too few objects, no catalog)."""
+
+
+def _check(data: Dataset, label: str) -> None:
+    schema = data.schema
+    named = sorted({o for o in data.objects if o})
+    if len(named) < 2:
+        raise ReportError(f"{label}: leave-one-object-out needs trials of at least two named "
+                          f"objects (found {len(named)}); fill the 'object' column")
+    if data.n_rows == 0 or not schema.object_vars or not schema.action_vars:
+        raise ReportError(f"{label}: the report needs trials and a schema with object and "
+                          f"action variables")
+
+
+def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", seed: int = 0,
+                 settings: LearningSettings = DEFAULT_SETTINGS, ess: float | None = None,
+                 samples: int | None = None, burn_in: int | None = None,
+                 layering: bool | None = None, bma_mass: float = 0.99, bma_max: int = 50,
+                 bma_export: int = 10, figures: bool = True, relearn: bool = False,
+                 truth=None, simulated: bool = False, sensitivity_grid=None,
+                 progress: Progress | None = None) -> ReportContext:
+    """Run the whole evaluation on ``data`` and write the report into ``out_dir``.
+
+    Learning follows ``settings`` (by default the same :data:`DEFAULT_SETTINGS` as
+    ``graspaff build``); ``ess`` (parameters), ``samples``/``burn_in`` (DP+MCMC, per chain)
+    and ``layering`` override single fields. Same data, options and seed give byte-identical
+    ``report.md``, ``report.json`` and network files (the run time is returned in
+    ``ctx.elapsed``, not written). ``figures=False`` skips the PNGs (the slowest part).
+    ``relearn=True`` learns every structure again in each cross-validation fold.
+    ``truth`` (a :class:`~graspaff.simulate.GroundTruth`) adds the generating distribution
+    to the calibration; ``simulated`` says that the trials came from the simulator, whose
+    truth was written from the thesis. ``sensitivity_grid``: structure ESS values of the
+    sensitivity section (default :data:`~graspaff.compiler.report.sensitivity.ESS_GRID`;
+    an empty tuple leaves the section out).
+    """
+    from graspaff.compiler.report.sensitivity import ESS_GRID, run_sensitivity
+    t0 = time.perf_counter()
+    _check(data, data_label or "trials")
+    ls = settings.replace(param_ess=ess, mcmc_samples=samples, mcmc_burn_in=burn_in,
+                          layering=layering)
+    if ls.mcmc_max_samples < ls.mcmc_samples:
+        ls = ls.replace(mcmc_max_samples=ls.mcmc_samples)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    settings_d = {"seed": seed, "ess": "10% of the training rows" if ls.param_ess is None else ls.param_ess,
+                  "ess_arg": ls.param_ess, "structure_ess": ls.structure_ess,
+                  "mcmc_samples": ls.mcmc_samples, "mcmc_burn_in": ls.mcmc_burn_in,
+                  "mcmc_chains": ls.mcmc_chains, "mcmc_tol": ls.mcmc_tol,
+                  "mcmc_max_samples": ls.mcmc_max_samples,
+                  "bma_mass": bma_mass, "bma_max_members": bma_max, "rows": data.n_rows,
+                  "relearn": bool(relearn), "layering": bool(ls.layering)}
+    ctx = ReportContext(data=data, data_label=data_label, settings=settings_d, learning=ls,
+                        simulated=bool(simulated or truth is not None))
+    ctx.truth = truth
+    ctx.structures = _learn(data, ls, seed, progress)
+    ctx.models = _fit(data, ctx.structures, ls.param_ess, bma_mass, bma_max)
+    _compute(ctx, progress)
+    grid = ESS_GRID if sensitivity_grid is None else tuple(sensitivity_grid)
+    if grid:
+        ctx.sensitivity = run_sensitivity(data, ls, grid=grid, progress=progress)
+    if figures:
+        _figures(ctx, out, progress)
+    _exports(ctx, out, bma_export)
+    ctx.elapsed = time.perf_counter() - t0
+    from graspaff.compiler.report.markdown import render
+    atomic_write_text(out / "report.json",
+                      json.dumps(_json_facts(ctx), indent=1, sort_keys=True, default=_jsonable) + "\n")
+    atomic_write_text(out / "report.md", render(ctx))
+    return ctx
+
+
+def _jsonable(x):
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, tuple):
+        return list(x)
+    raise TypeError(type(x))

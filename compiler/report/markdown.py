@@ -1,0 +1,466 @@
+"""Markdown for the report: thesis-shaped tables from a :class:`~graspaff.compiler.report.assemble.ReportContext`.
+
+Pure formatting — every number was computed in :mod:`graspaff.compiler.report.assemble` and
+:mod:`graspaff.compiler.report.findings`. Tables keep the thesis's layout (rows, columns,
+1-based codes, action ``g,p`` notation, "ALL" for uniform PDA) so the two can be read side
+by side.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, ORDER,
+                                               REFERENCE_GRASPS, THESIS, THESIS_PEA, THESIS_THREE,
+                                               is_thesis_schema, verdict_counts)
+from graspaff.compiler.settings import DEFAULT_SETTINGS
+
+__all__ = ["md_table", "render"]
+
+
+def md_table(headers: Sequence[str], rows: Sequence[Sequence[object]], align: str | None = None) -> str:
+    """A GitHub-flavoured markdown table; ``align`` has one of ``l r c`` per column."""
+    align = align or "l" + "r" * (len(headers) - 1)
+    marks = {"l": ":--", "r": "--:", "c": ":-:"}
+    lines = ["| " + " | ".join(str(h) for h in headers) + " |",
+             "|" + "|".join(marks[a] for a in align) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _f(x: float, nd: int = 2) -> str:
+    return "—" if x != x else f"{x:.{nd}f}"
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f} %"
+
+
+def render(ctx) -> str:
+    """The whole ``report.md``."""
+    parts = [_head(ctx), _headline(ctx), _structures(ctx), _mcmc(ctx), _links(ctx),
+             _prediction(ctx), _calibration(ctx), _affordances(ctx), _holds(ctx),
+             _sensitivity(ctx), _files(ctx)]
+    return "\n\n".join(p for p in parts if p) + "\n"
+
+
+def _thesis(ctx) -> bool:
+    return is_thesis_schema(ctx.data.schema)
+
+
+def _head(ctx) -> str:
+    s, d, st, ls = ctx.data.schema, ctx.data, ctx.settings, ctx.learning
+    objs = len({o for o in d.objects if o})
+    diff = ls.differences(DEFAULT_SETTINGS)
+    same = ("These are the learning settings `graspaff build` uses by default, so the networks "
+            "evaluated here are the ones a default build ships."
+            if not diff else
+            "Differs from the default `graspaff build` settings in: " +
+            ", ".join(f"{k} = {a} (build: {b})" for k, (a, b) in sorted(diff.items())) +
+            " — the networks evaluated here are not exactly those a default build ships.")
+    title = ("# graspaff report: the thesis's evaluation on this trial set" if _thesis(ctx) else
+             f"# graspaff report: evaluation of the `{s.name}` networks")
+    lines = [title, ""]
+    if ctx.simulated and _thesis(ctx):
+        lines += ["> **What agreement means here.** These trials are *simulated*, and the "
+                  "simulator's ground truth was written from the thesis's findings (its parents of "
+                  f"{s.goal} are the thesis's DP parents; hand-set rows carry the dvd/cube, pump, "
+                  "brush and tailored-grasp results). A finding that holds on them shows that the "
+                  "pipeline *recovers* what was put into the data — a recovery check — not that "
+                  "the thesis's results replicate. Only real robot trials can replicate them.", ""]
+    elif ctx.simulated:
+        lines += ["> These trials are simulated: agreement with the generating distribution is a "
+                  "recovery check of the pipeline.", ""]
+    lines += [
+        f"Data: `{ctx.data_label}` — {d.n_rows} trials, {objs} objects, schema `{s.name}` "
+        f"(sha256 {d.sha256()[:12]}…). Goal: **{s.goal}**, desired state "
+        f"**{s.variable(s.goal).states[s.goal_state].name}**. Seed {st['seed']}.",
+        "",
+        f"Learning settings: structure score BDeu ESS {ls.structure_ess:g}; layering "
+        f"{'on' if ls.layering else 'off'}; parameters BDeu posterior mean, ESS {st['ess']}; "
+        f"DP+MCMC {ls.mcmc_chains} chains of ≥ {ls.mcmc_samples} samples after {ls.mcmc_burn_in} "
+        f"burn-in, doubled until the between-chain spread of every edge frequency is below "
+        f"{ls.mcmc_tol:g} (at most {ls.mcmc_max_samples} per chain); BMA keeps the most frequent "
+        f"sampled DAGs up to {100 * st['bma_mass']:.0f} % of the sample mass (at most "
+        f"{st['bma_max_members']}). {same}",
+        "",
+        ("Evaluation: in leave-one-object-out cross-validation every structure is learned "
+         "again from the trials of the other objects (stricter than the thesis). "
+         if st["relearn"] else
+         "Evaluation as in the thesis (5.1): structures learned once from all trials; in "
+         "leave-one-object-out cross-validation the parameters of every structure are re-fitted "
+         "on the trials of the other objects (the sensitivity section repeats it with structures "
+         "re-learned per fold). ") +
+        f"KL(P‖Q) in bits, P the held-out MLE of {s.goal}, Q the prediction, summed over the "
+        "object's actions."]
+    return "\n".join(lines)
+
+
+def _headline(ctx) -> str:
+    f = ctx.facts
+    out = ["## Headline", ""]
+    p1 = f["friedman_three"][1]
+    sens = ctx.sensitivity
+    if _thesis(ctx):
+        c = verdict_counts(f["holds"])
+        out.append(f"- Thesis findings checked row by row: **{c[HOLDS]} hold, {c[FAILS]} do not "
+                   f"hold, {c[NOT_COMPARABLE]} not comparable** (section \"Does it hold?\").")
+    best = min(THESIS_THREE, key=lambda m: f["median_kl"][m])
+    out.append(f"- Lowest median held-out KL of DP, EN, K2: {best}; Friedman p = {p1:.4g} "
+               "(structure learned once).")
+    if sens is not None:
+        from graspaff.compiler.report.sensitivity import friedman_range, summarise
+        e0 = ctx.learning.structure_ess
+        for proto in sens.protocols:
+            pt = sens.points.get((float(e0), proto))
+            lo, hi = friedman_range(sens, proto)
+            here = f"p = {pt['friedman'][1]:.4g} at ESS {e0:g}; " if pt else ""
+            out.append(f"- Friedman p, {_proto(proto)}: {here}{lo:.3g} – {hi:.3g} over the "
+                       f"structure ESS grid {', '.join(f'{e:g}' for e in sens.grid)}.")
+        if sens.findings:
+            summ = summarise(sens)
+            robust = [fid for fid, v in summ.items() if v["kind"] == "robust"]
+            fragile = [fid for fid, v in summ.items() if v["kind"] == "fragile"]
+            never = [fid for fid, v in summ.items() if v["kind"] == "never"]
+            out.append(f"- **Robust** (hold at every ESS and both protocols): "
+                       f"{_ids(sens, robust)}.")
+            out.append(f"- **Hang on the setting** (hold at some settings only): "
+                       f"{_ids(sens, fragile)}.")
+            out.append(f"- Never hold on this data: {_ids(sens, never)}.")
+    cal = f["calibration"]
+    nets = [m for m in ORDER if m in cal]
+
+    def best(key):
+        lo = min(cal[m][key] for m in nets)
+        return " = ".join(m for m in nets if cal[m][key] <= lo + 1e-12)
+    out.append(f"- Best held-out log loss: {best('log_loss')}; best Brier score: {best('brier')} "
+               "(section Calibration).")
+    mc = f["mcmc"]
+    out.append(f"- DP+MCMC: {mc['chains']} chains × {mc['samples_per_chain']} samples, largest "
+               f"between-chain spread {mc['max_spread']:.4f} — " +
+               ("converged." if mc["converged"] else
+                "**not converged: the bound on samples per chain was hit**." if mc["bound_hit"]
+                else "fixed sample size, no convergence target."))
+    return "\n".join(out)
+
+
+def _proto(p: str) -> str:
+    from graspaff.compiler.report.sensitivity import PROTOCOL_TEXT
+    return PROTOCOL_TEXT[p]
+
+
+def _ids(sens, ids) -> str:
+    return "; ".join(sens.findings[i] for i in ids) or "none"
+
+
+def _structures(ctx) -> str:
+    f, s = ctx.facts, ctx.data.schema
+    rows = [(m, f["edges"][m], ", ".join(f["goal_parents"][m]) or "—") for m in f["edges"]]
+    b = f["bma"]
+    rows.append(("BMA", f"{b['members']} DAGs", f"{b['distinct_dags']} distinct sampled, "
+                 f"{100 * b['covered_mass']:.1f} % of the samples kept"))
+    fams = "; ".join(f"{{{', '.join(k) or '∅'}}} {100 * v:.1f} %" for k, v in f["goal_family_posterior"])
+    return ("## Structures (4.3)\n\n" + md_table(["network", "edges", f"parents of {s.goal}"], rows, "lrl")
+            + f"\n\nDP+MCMC posterior of {s.goal}'s parent set (share of samples): {fams}. "
+            "Where the sampled DAGs agree on it and differ only in edges the interventional "
+            "trials cannot inform (between chosen variables, or into them), BMA predicts like "
+            "DP whenever the object is fully known, and differs only where features are unknown.")
+
+
+def _mcmc(ctx) -> str:
+    mc, names = ctx.facts["mcmc"], ctx.data.schema.names
+    spread = mc["spread"]
+    if spread is None:
+        return ""
+    rows = [(f"{names[j]} → {names[i]}", f"{ctx.structures['DP+MCMC'].edges[j][i]:.4f}",
+             f"{spread[j][i]:.4f}")
+            for j in range(len(names)) for i in range(len(names))
+            if j != i and (spread[j][i] > 0 or ctx.structures["DP+MCMC"].edges[j][i] > 0)]
+    rows.sort(key=lambda r: -float(r[2]))
+    rounds = ", ".join(f"{a}: {b:.4f}" for a, b in mc["rounds"] or [])
+    status = ("converged: every spread is below the target" if mc["converged"] else
+              "NOT converged: the bound on samples per chain was hit; the frequencies below are "
+              "uncertain by about the spread shown" if mc["bound_hit"] else
+              "fixed sample size (no target)")
+    return ("## DP+MCMC convergence\n\n"
+            f"{mc['chains']} chains with their own seeds (the first starts at the DP's MAP DAG, "
+            "the others at DAGs drawn from the DP edge marginals); spread = largest minus "
+            f"smallest chain estimate of an edge frequency. Target < {mc['tol']}; samples per "
+            f"chain and largest spread after each round: {rounds}. **{status}** (largest: "
+            f"{mc['worst_edge']}, {mc['max_spread']:.4f}).\n\n" +
+            (md_table(["edge", "pooled frequency", "between-chain spread"], rows[:40], "lrr")
+             + (f"\n\n({len(rows) - 40} more edges with a smaller spread in `report.json`.)"
+                if len(rows) > 40 else "")
+             if rows else "No edge was ever sampled."))
+
+
+def _links(ctx) -> str:
+    f = ctx.facts
+    rows = []
+    for m, links in f["link_strengths"].items():
+        for parent, child, bits, pct in links:
+            rows.append((m, f"{parent} → {child}", f"{bits:.4f}", f"{pct:.1f} %"))
+    t1 = md_table(["network", "edge", "I(X;Y|Z) bits", "% of H(Y|Z)"], rows, "llrr")
+    ur = f["uncertainty_reduction"]
+    sums = {m: sum(l[3] for l in links if l[1] == ctx.data.schema.goal)
+            for m, links in f["link_strengths"].items()}
+    rows2 = [(m, f"{ur[m]:.1f} %", f"{sums[m]:.1f} %" if m in sums else "—",
+              f"{THESIS['uncertainty_reduction'][m]:.2f} %" if m in THESIS["uncertainty_reduction"] else "—")
+             for m in ORDER]
+    g = ctx.data.schema.goal
+    if not _thesis(ctx):
+        rows2 = [r[:3] for r in rows2]
+    t2 = md_table(["network", f"1 − H({g} | rest) / H({g})", "Σ link strength %",
+                   *(["thesis"] if _thesis(ctx) else [])], rows2)
+    return ("## Link strengths and uncertainty reduction (4.4)\n\n"
+            "True average link strength (Ebert-Uphoff): I(X; Y | Z) under the network's own "
+            "distribution, Z the other parents of Y, and its share of H(Y | Z).\n\n" + t1 +
+            "\n\nHow much of the goal's uncertainty each network removes given every other "
+            "variable (BMA: weight-averaged over its members)." +
+            (" The thesis does not define its per-network percentage precisely; the sum of the "
+             "goal's edge percentages is shown beside it, without a verdict." if _thesis(ctx) else "")
+            + "\n\n" + t2)
+
+
+def _prediction(ctx) -> str:
+    f, cv, s = ctx.facts, ctx.cv, ctx.data.schema
+    feat_names = [s.names[v] for v in s.object_vars]
+    thesis = _thesis(ctx)
+    rows = []
+    for fr in cv.folds:
+        rows.append([fr.object, *[c + 1 for c in fr.features],
+                     *[_f(fr.kl[m]) + ("*" if fr.uniform[m] else "") for m in ORDER]])
+    med = f["median_kl"]
+    rows.append(["**median**", *[""] * len(feat_names), *[f"**{_f(med[m])}**" for m in ORDER]])
+    if thesis:
+        rows.append(["thesis median", *[""] * len(feat_names),
+                     *[_f(THESIS["median_kl"][m]) if m in THESIS["median_kl"] else "" for m in ORDER]])
+    t4 = md_table(["Object", *feat_names, *ORDER], rows, "l" + "c" * len(feat_names) + "r" * len(ORDER))
+    st3, p3 = f["friedman_three"]
+    st5, p5 = f["friedman_all"]
+    t5 = md_table(["Topology", "Smaller", "Equal", *(["thesis Smaller", "thesis Equal"] if thesis else [])],
+                  [(m, *f["table5_three"][m], *(THESIS["table5"][m] if thesis else ())) for m in THESIS_THREE])
+    t5b = md_table(["Topology", "Smaller", "Equal"], [(m, *f["table5_all"][m]) for m in ORDER])
+    us, nov = f["uniform_share"], f["novel_share"]
+    tu = md_table(["network", "uniform objects", "novel predictions", *(["thesis uniform"] if thesis else [])],
+                  [(m, _pct(us[m]), _pct(nov[m]),
+                    *([_pct(THESIS["uniform_share"][m]) if m in THESIS["uniform_share"] else "—"]
+                      if thesis else []))
+                   for m in ORDER])
+    figs = "\n".join(f"![{c}]({p})" for c, p in ctx.figures if "inference" in p)
+    return "\n\n".join([
+        f"## Predicting {s.goal} (5.2)",
+        "### Table 4: KL divergences, leave one object out",
+        "Object features as 1-based codes (" + "; ".join(
+            f"{s.names[v]}: " + ", ".join(f"{k + 1} {st.name}" for k, st in enumerate(s.variables[v].states))
+            for v in s.object_vars) + "). `*` marks an object whose predictions were all uniform "
+        "(no similar object in training).",
+        t4,
+        f"Friedman test (DP, EN, K2): χ² = {_f(st3)}, p = {p3:.4g}"
+        f"{' (thesis: p < 0.01457)' if thesis else ''}. "
+        f"Over all five networks: χ² = {_f(st5)}, p = {p5:.4g}.",
+        "### Table 5: ranking of topologies (DP, EN, K2)",
+        t5, "The same count over all five networks (DP and DP+MCMC often share a structure, "
+        "so they tie):", t5b,
+        "### Uniform predictions and novelty",
+        "Uniform: share of held-out objects whose predictions were uniform for all actions. "
+        "Novel: share of held-out (object, action) predictions with no training trial in "
+        "their parent configuration — the prediction rests on the prior alone.",
+        tu, figs])
+
+
+def _action_text(schema, aff: dict, which: str) -> str:
+    """The best action(s) by state name over the kept action variables; "ALL" if all tie."""
+    from graspaff.compiler.infer.affordances import action_codes
+    best, keep = aff[f"{which}_best"], aff["keep"]
+    if len(best) == len(aff[which]) and len(best) > 1:
+        return "ALL"
+    return "; ".join(" / ".join(schema.variables[v].states[c].name
+                                for v, c in zip(keep, action_codes(schema, i, keep))) for i in best)
+
+
+def _aff_cell(schema, aff: dict) -> tuple[str, str, str, str]:
+    return (_action_text(schema, aff, "pea"), f"{aff['pea_prob']:.4f}",
+            _action_text(schema, aff, "pda"), f"{aff['pda_prob']:.4f}")
+
+
+def _affordances(ctx) -> str:
+    f, s = ctx.facts, ctx.data.schema
+    thesis = _thesis(ctx)
+    goal_state = s.variable(s.goal).states[s.goal_state].name
+    out = ["## Affordances (6.3)",
+           f"PDA: the distribution over actions of eq. 4 from the predicted {s.goal} (weights "
+           + ", ".join(f"{st.name} {w:g}" for st, w in zip(s.variable(s.goal).states, s.weights))
+           + f"); PEA: P(action | object, {s.goal} = {goal_state}) (eq. 5)."]
+    if thesis and f["table7"]:
+        rows = []
+        for st in s.variable(s.goal).state_names:
+            r = [st]
+            for obj in ("brush", "pump"):
+                mu, sd = f["table7"][obj][st]
+                th = THESIS["table7"][obj].get(st, (float("nan"),) * 2)
+                r += [f"{mu:.3f}", f"{sd:.3f}", f"{th[0]:.3f} / {th[1]:.3f}"]
+            rows.append(r)
+        out += ["### Table 7: outcome means and STDs, DP network (large/small power, large "
+                "precision grasps)",
+                md_table(["Outcome", "brush mean", "brush STD", "thesis mean / STD", "pump mean",
+                          "pump STD", "thesis mean / STD"], rows, "lrrrrrr")]
+    ref = f["reference"]
+    for m, num in (("DP", 8), ("EN", 9), ("BMA", None)):
+        rows = []
+        for o, t in REFERENCE_GRASPS.items():
+            r = ref.get((m, o))
+            if not r:
+                continue
+            th = THESIS_PEA.get((m, o))
+            rows.append((o, r["pea_grasp"], f"{r['pea_prob']:.2f}",
+                         f"{th[0]} ({th[1]})" if th else "—", t, r["pda_grasp"], f"{r['pda_prob']:.3f}"))
+        if rows:
+            title = f"### Table {num}: grasps recommended by PEA for the {m} network" if num else \
+                f"### Grasps recommended for the {m} network"
+            out += [title, md_table(["object", "our PEA grasp", "P(a | e, o)", "thesis's PEA grasp",
+                                     "tailored grasp (Table 2)", "our PDA grasp", "PDA P(a | o)"],
+                                    rows, "llrlllr")]
+    if thesis and ref:
+        out.append("The thesis's \"matches?\" column compared its grasp with the tailored one; "
+                   "here the tailored grasp is shown for context only and the verdicts in \"Does "
+                   "it hold?\" compare with the thesis's own grasp.")
+    for setting, num, title in (("all", 10, "based on all available data"),
+                                ("cv", 11, "obtained with cross validation")):
+        out.append(f"### Table {num}: affordances {title}")
+        for pair in (("DP", "EN"), ("DP+MCMC", "BMA")):
+            a, b = (dict(f[f"aff_{setting}"][m]) for m in pair)
+            rows = [(o, *_aff_cell(s, a[o]), *_aff_cell(s, b[o])) for o in a]
+            keep = "; ".join(f"{m} over {', '.join(f['keep'][m]) or 'all actions'}" for m in pair)
+            out += [f"Actions by state name over the influential action variables ({keep}); "
+                    "\"ALL\": every action ties.",
+                    md_table(["object", f"{pair[0]} PEA", "P", f"{pair[0]} PDA", "P",
+                              f"{pair[1]} PEA", "P", f"{pair[1]} PDA", "P"], rows, "llrlrlrlr")]
+        if thesis:
+            from graspaff.compiler.report.thesis_tables import compare_rows
+            rows, counts = compare_rows(f, s, setting)
+            agree = ", ".join(f"{m} {w.upper()} {a}/{n}" for (m, w), (a, n) in counts.items())
+            out += [f"The thesis's Table {num}, its codes written as state names, and whether "
+                    "our cell above agrees (✓: the two sets of best actions share an action; a DP "
+                    f"cell naming a grasp stands for both probes). Agreement: {agree}.",
+                    md_table(["object", "thesis DP PEA", "", "thesis DP PDA", "", "thesis EN PEA",
+                              "", "thesis EN PDA", ""], rows, "llclclclc")]
+    rows = []
+    for m in ORDER:
+        for setting, label in (("all", "all data"), ("cv", "cross validation")):
+            t = f["table12"][(m, setting)]
+            th = THESIS["table12"].get((m, setting)) if thesis else None
+            rows.append((f"{m} {label}", _f(t["mean"], 3), _f(t["std"], 3), t["n"],
+                         *([f"{th[0]:.3f} / {th[1]:.3f}" if th else "—"] if thesis else []),
+                         _f(t["mean_pea"], 4), f"{t['baseline']:.3f}"))
+    out += ["### Table 12: PEA − PDA probability differences",
+            "Over objects whose PEA action equals the PDA action or lies in its tied set. The last "
+            "two columns: mean PEA probability over those objects with a non-uniform PDA, and the "
+            "random baseline (6.3.3).",
+            md_table(["", "Mean", "Std", "objects", *(["thesis mean / std"] if thesis else []),
+                      "mean PEA", "baseline"], rows)]
+    out += [f"![{c}]({p})" for c, p in ctx.figures if "affordances" in p]
+    return "\n\n".join(out)
+
+
+def _calibration(ctx) -> str:
+    cal, f = ctx.facts["calibration"], ctx.facts
+    g = ctx.data.schema.goal
+    names = list(cal)
+    nets = [m for m in ORDER if m in cal]
+    def tied(key, score):
+        lo = min(score(m) for m in nets)
+        return [m for m in nets if score(m) <= lo + 1e-12]
+    win_ll = tied("log_loss", lambda m: cal[m]["log_loss"])
+    win_br = tied("brier", lambda m: cal[m]["brier"])
+    best_ll, best_br = " = ".join(win_ll), " = ".join(win_br)
+    best_kl = " = ".join(tied("kl", lambda m: f["median_kl"][m]))
+    thesis = _thesis(ctx)
+    rows = []
+    for m in names:
+        c = cal[m]
+        rows.append((m, f"{c['log_loss']:.4f}" + (" **best**" if m in win_ll else ""),
+                     f"{c['brier']:.4f}" + (" **best**" if m in win_br else ""),
+                     _f(f["median_kl"][m]) if m in f["median_kl"] else "—",
+                     *([_f(THESIS["median_kl"][m]) if m in THESIS["median_kl"] else "—"] if thesis else [])))
+    head = ["predictor", "log loss (bits / trial)", "Brier (per trial)", "median KL (Table 4)",
+            *(["thesis median KL"] if thesis else [])]
+    truth = ("" if "true distribution" not in cal else
+             " The true distribution (the simulator's) is the floor no network can beat on average: "
+             f"log loss {cal['true distribution']['log_loss']:.4f}, Brier "
+             f"{cal['true distribution']['brier']:.4f}.")
+    figs = "\n\n".join(f"![{c}]({p})" for c, p in ctx.figures if "calibration" in p)
+    return ("## Calibration of the held-out predictions\n\n"
+            f"Every held-out trial of the leave-one-object-out folds scored by the prediction of "
+            f"its fold network for its object and action: log loss −log₂ Q({g} = observed) and "
+            f"Brier score Σ (Q − observed indicator)², both averaged over "
+            f"{cal[names[0]]['trials']} trials (lower is better), beside the uniform predictor"
+            + (" and the true generating distribution" if "true distribution" in cal else "")
+            + f". Best among the networks: log loss **{best_ll}**, Brier **{best_br}**, median KL "
+            f"**{best_kl}**.{truth}\n\n" + md_table(head, rows) + ("\n\n" + figs if figs else ""))
+
+
+def _holds(ctx) -> str:
+    rows_in = ctx.facts["holds"]
+    if not rows_in:
+        return ""
+    mark = {HOLDS: "**holds**", FAILS: "**does not hold**", NOT_COMPARABLE: "not comparable"}
+    rows = [(h["finding"], h["thesis"], h["here"], mark[h["status"]], h["reason"]) for h in rows_in]
+    c = verdict_counts(rows_in)
+    lead = ("Each result the thesis reports, compared with *its own* number or answer (never with "
+            "what it intended, e.g. the tailored grasp): holds / does not hold by the stated "
+            "criterion, or not comparable with the reason. Nothing was tuned to match; ")
+    lead += ("on these simulated trials a \"holds\" is a recovery check (see the top)."
+             if ctx.simulated else "the trials are not known to be simulated.")
+    return (f"## Does it hold?\n\n{lead}\n\n**{c[HOLDS]} hold, {c[FAILS]} do not hold, "
+            f"{c[NOT_COMPARABLE]} not comparable.**\n\n" +
+            md_table(["finding", "thesis", "here", "verdict", "reason"], rows, "lllcl"))
+
+
+def _sensitivity(ctx) -> str:
+    sens = ctx.sensitivity
+    if sens is None:
+        return ""
+    from graspaff.compiler.report.sensitivity import PROTOCOL_TEXT, median_winner, summarise
+    grid = [f"{e:g}" for e in sens.grid]
+    g = ctx.data.schema.goal
+    out = ["## Sensitivity: structure ESS and cross-validation protocol",
+           f"DP and K2 learned again at every structure ESS ({', '.join(grid)}; layering "
+           f"{'on' if ctx.learning.layering else 'off'}, EN is fixed), each evaluated with "
+           "structures learned once on all trials (thesis) and re-learned in every fold. "
+           "DP+MCMC and BMA are not repeated here."]
+    rows = []
+    for proto in sens.protocols:
+        for key, label in (("friedman", "Friedman p (DP, EN, K2)"), ("win", "lowest median KL"),
+                           ("dp", f"DP parents of {g}"), ("k2", f"K2 parents of {g}")):
+            cells = []
+            for e in sens.grid:
+                pt = sens.points[(e, proto)]
+                cells.append(f"{pt['friedman'][1]:.3g}" if key == "friedman" else
+                             median_winner(pt) if key == "win" else
+                             ", ".join(pt["dp_parents" if key == "dp" else "k2_parents"]) or "∅")
+            rows.append((f"{label}, {PROTOCOL_TEXT[proto]}", *cells))
+    out.append(md_table(["structure ESS", *grid], rows, "l" + "c" * len(grid)))
+    if sens.findings:
+        summ = summarise(sens)
+        sym = {HOLDS: "✓", FAILS: "✗", NOT_COMPARABLE: "–"}
+        rows = []
+        for fid, text in sens.findings.items():
+            v = summ[fid]
+            cells = ["".join(sym[sens.points[(e, p)]["status"].get(fid, NOT_COMPARABLE)]
+                             for p in sens.protocols) for e in sens.grid]
+            rows.append((text, *cells, v["kind"],
+                         "; ".join(f"{p}: {v['where'][p]}" for p in sens.protocols)))
+        out += ["Per thesis finding and structure ESS, the verdict under each protocol (first "
+                "symbol: structure once, second: re-learned per fold; ✓ holds, ✗ does not, – not "
+                "comparable). Robust: holds everywhere; fragile: holds at some settings only.",
+                md_table(["finding", *grid, "kind", "holds at ESS"], rows,
+                         "l" + "c" * len(grid) + "ll")]
+    return "\n\n".join(out)
+
+
+def _files(ctx) -> str:
+    figs = "\n".join(f"![{c}]({p})" for c, p in ctx.figures if "edges" in p)
+    ex = ", ".join(f"`{p}`" for p in ctx.exports)
+    return ("## Figures and files\n\n" + figs + "\n\nNetworks in BIF and XMLBIF (pgmpy, GeNIe, "
+            "SamIam open them): " + ex + ". Key numbers: `report.json`.")

@@ -6,7 +6,9 @@
     ├── InputError            a file the user gave is wrong; names file, line, column, value
     │   ├── SchemaError       the schema file
     │   └── TrialDataError    a trial CSV
-    ├── StoreError            the SQLite trial store (wrong version, other schema, ...)
+    ├── StoreError            the trial store (wrong version, other schema, ...)
+    │   ├── StoreUnavailable  the database cannot be reached now (network, server restart)
+    │   └── LeaseLost         another terminal took this store or station over
     └── MissingExtraError     a subcommand needs an extra that is not installed
 
 Every message says what was wrong and what would have been allowed; the CLI prints the
@@ -16,7 +18,7 @@ message and exits non-zero, never a traceback.
 from __future__ import annotations
 
 __all__ = ["GraspaffError", "InputError", "MissingExtraError", "SchemaError", "StoreError",
-           "TrialDataError", "describe"]
+           "LeaseLost", "StoreUnavailable", "TrialDataError", "describe"]
 
 
 def describe(message: str, where: str | None = None, value: object = None,
@@ -61,6 +63,17 @@ class TrialDataError(InputError):
 
 class StoreError(GraspaffError):
     """The trial store cannot be used as asked (version, schema mismatch, unknown trial)."""
+
+
+class StoreUnavailable(StoreError):
+    """The store's database cannot be reached right now; retrying later may succeed.
+
+    A write that raised this may or may not have been committed: writes carry
+    client-generated ids, so retrying them never duplicates."""
+
+
+class LeaseLost(StoreError):
+    """This terminal's lease on the store (or its station) was taken over by another one."""
 
 
 class MissingExtraError(GraspaffError):

@@ -214,13 +214,21 @@ def test_incremental_counts_match_a_full_recount(schema, store):
     assert [r.trial_id for r in s.latest] == [r.trial_id for r in fresh.latest]
 
 
+# What a version-3 store holds beyond version 1 (graspaff 0.1 wrote version-1 files).
+_TO_V1 = ("DROP TABLE plan_state; DROP TABLE label_flags; DROP INDEX trials_operator;"
+          "DROP TABLE stations; DROP TABLE station_state; DROP INDEX trials_uid;"
+          "ALTER TABLE trials DROP COLUMN uid; ALTER TABLE trials DROP COLUMN station;"
+          "ALTER TABLE plan_items DROP COLUMN lease_token;"
+          "ALTER TABLE plan_items DROP COLUMN lease_station;"
+          "ALTER TABLE plan_items DROP COLUMN lease_expires;")
+
+
 def test_store_migrates_from_version_1(schema, tmp_path):
     path = tmp_path / "v1.sqlite"
     with TrialStore(path, schema) as s:
         tid = s.add_trial((0,) * schema.n, object="cup")
     db = sqlite3.connect(path)  # make it a version-1 file, as graspaff 0.1 wrote them
-    db.executescript("DROP TABLE plan_state; DROP TABLE label_flags; DROP INDEX trials_operator;"
-                     "UPDATE meta SET value = '1' WHERE key = 'store_version';")
+    db.executescript(_TO_V1 + "UPDATE meta SET value = '1' WHERE key = 'store_version';")
     db.close()
     with TrialStore.open(path) as s:
         assert [t.trial_id for t in s.effective_trials()] == [tid]
@@ -228,7 +236,7 @@ def test_store_migrates_from_version_1(schema, tmp_path):
         s.save_plan_state(plan.id, {"mode": "plan"})
     db = sqlite3.connect(path)
     assert db.execute("SELECT value FROM meta WHERE key='store_version'").fetchone()[0] == \
-        str(STORE_VERSION) == "2"
+        str(STORE_VERSION) == "3"
     assert json.loads(db.execute("SELECT state FROM plan_state").fetchone()[0]) == {"mode": "plan"}
 
 
@@ -304,8 +312,7 @@ def test_a_read_only_version_1_store_still_reads(schema, tmp_path):
         tid = s.add_trial((0,) * schema.n, object="cup")
         s.connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     db = sqlite3.connect(path)
-    db.executescript("DROP TABLE plan_state; DROP TABLE label_flags; DROP INDEX trials_operator;"
-                     "UPDATE meta SET value = '1' WHERE key = 'store_version';"
+    db.executescript(_TO_V1 + "UPDATE meta SET value = '1' WHERE key = 'store_version';"
                      "PRAGMA wal_checkpoint(TRUNCATE);")
     db.close()
     if os.geteuid() != 0:

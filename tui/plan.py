@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 from graspaff.schema import Schema, iter_points
-from graspaff.store import TrialStore, utc_now
+from graspaff.store import TrialStore
 from graspaff.tui.errors import PlanError
 
 __all__ = ["Plan", "PlanItem", "PlanSettings", "Progress", "action_codes", "action_index",
@@ -158,44 +158,28 @@ class Plan:
         """Generate a plan, store it as the active one (older plans become inactive)."""
         items = generate_items(store.schema, settings)
         names = [store.schema.names[i] for i in store.schema.action_vars]
-        db = store.connection
-        db.execute("BEGIN IMMEDIATE")
-        try:
-            db.execute("UPDATE plans SET active = 0 WHERE active != 0")
-            cur = db.execute("INSERT INTO plans (created_at, seed, settings, active) "
-                             "VALUES (?, ?, ?, 1)", (utc_now(), settings.seed, settings.to_json()))
-            pid = int(cur.lastrowid)
-            db.executemany(
-                "INSERT INTO plan_items (plan, position, object, action) VALUES (?, ?, ?, ?)",
-                [(pid, k, obj, json.dumps({n: c + 1 for n, c in zip(names, a)}))
-                 for k, (obj, a) in enumerate(items)])
-            db.execute("COMMIT")
-        except BaseException:
-            db.execute("ROLLBACK")
-            raise
+        pid = store.create_plan(settings.seed, settings.to_json(),
+                                [(obj, json.dumps({n: c + 1 for n, c in zip(names, a)}))
+                                 for obj, a in items])
         return cls.load(store, pid)
 
     @classmethod
     def active(cls, store: TrialStore) -> "Plan | None":
         """The store's active plan (the newest if several are flagged), or ``None``."""
-        row = store.connection.execute(
-            "SELECT id FROM plans WHERE active != 0 ORDER BY id DESC LIMIT 1").fetchone()
-        return None if row is None else cls.load(store, int(row[0]))
+        pid = store.active_plan_id()
+        return None if pid is None else cls.load(store, pid)
 
     @classmethod
     def load(cls, store: TrialStore, plan_id: int) -> "Plan":
         """Read plan ``plan_id`` and its items back from the store."""
-        db, schema = store.connection, store.schema
-        row = db.execute("SELECT created_at, settings FROM plans WHERE id = ?",
-                         (plan_id,)).fetchone()
+        schema = store.schema
+        row = store.plan_row(plan_id)
         if row is None:
             raise PlanError(f"{store.path}: no plan with id {plan_id}")
         settings = PlanSettings.from_json(row[1])
         names = [schema.names[i] for i in schema.action_vars]
         items = []
-        for iid, pos, obj, action in db.execute(
-                "SELECT id, position, object, action FROM plan_items WHERE plan = ? "
-                "ORDER BY position", (plan_id,)):
+        for iid, pos, obj, action in store.plan_items(plan_id):
             d = json.loads(action)
             try:
                 codes = tuple(int(d[n]) - 1 for n in names)
@@ -208,11 +192,7 @@ class Plan:
     # --- state derived from the store -------------------------------------------------------
     def done_items(self, store: TrialStore) -> dict[int, int]:
         """Done items: item id → id of the effective trial that labels it (the latest)."""
-        rows = store.connection.execute(
-            "SELECT t.plan_item, MAX(t.id) FROM trials t JOIN plan_items p ON t.plan_item = p.id "
-            "WHERE p.plan = ? AND t.id NOT IN (SELECT trial FROM retractions) "
-            "GROUP BY t.plan_item", (self.id,))
-        return {int(i): int(t) for i, t in rows}
+        return store.done_items(self.id)
 
     def progress(self, done: Mapping[int, int] | set[int]) -> Progress:
         """Counts of done and planned items, overall and per object."""

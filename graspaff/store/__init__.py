@@ -1,0 +1,26 @@
+"""The trial store: every trial ever labelled, in one SQLite file or one PostgreSQL database.
+
+``TrialStore(where, schema)`` opens or creates it; ``where`` is a path (SQLite, WAL,
+synchronous FULL: the embedded default) or a ``postgresql://`` URL (several stations, one
+experiment; psycopg 3 from the ``[postgres]`` extra, imported only then). Both backends hold
+the same tables, run the same versioned migrations (:mod:`graspaff.store.migrations`) and
+answer the same API:
+
+* :mod:`~graspaff.store.core` — create/open, trials, retractions, corrections, idempotent
+  import by trial id, reads, CSV;
+* :mod:`~graspaff.store.labels` — the TUI's labels (client-generated uids: a retried commit
+  never duplicates), resume point, warnings, per-label reads;
+* :mod:`~graspaff.store.plans` — plan rows and done items;
+* :mod:`~graspaff.store.leases` — one writer per store / per station, plan-item leases;
+* :mod:`~graspaff.store.journal` — a station's local journal while the database is away.
+
+The standard library only on the SQLite path: the TUI's data layer and the compiler use it.
+"""
+
+from graspaff.store.core import TrialStore
+from graspaff.store.migrations import STORE_VERSION
+from graspaff.store.records import ImportResult, LabelRecord, Lease, StationInfo, utc_now
+from graspaff.store.url import is_url, shown
+
+__all__ = ["ImportResult", "LabelRecord", "Lease", "STORE_VERSION", "StationInfo", "TrialStore",
+           "is_url", "shown", "utc_now"]

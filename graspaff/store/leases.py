@@ -1,0 +1,172 @@
+"""Leases in the store itself: who may write, and which plan item each station holds.
+
+One mechanism for both cases:
+
+* **Writer lease** (table ``stations``): :meth:`LeasesMixin.claim` takes a row keyed ``*``
+  on a SQLite store (one writer per store) or by the station's name on PostgreSQL. A live
+  lease of another terminal refuses the claim with who holds it since when, unless
+  ``take_over``; the taken-over terminal's next write or heartbeat raises
+  :class:`LeaseLost`. A heartbeat moves ``expires`` on; a killed terminal's lease lapses
+  after ``ttl`` seconds and the next claim succeeds without ``take_over``.
+* **Item leases** (columns ``plan_items.lease_*``): :meth:`LeasesMixin.lease_item` takes the
+  first free item of a preference list under ``SELECT … FOR UPDATE SKIP LOCKED``, so two
+  stations are never offered the same item; a label releases its item in the transaction
+  that records it; the heartbeat extends it; a dead station's item lapses with its lease.
+
+Times are the database's clock (seconds since the epoch), so the stations' clocks do not
+matter.
+"""
+
+from __future__ import annotations
+
+import uuid
+from typing import Sequence
+
+from graspaff.errors import LeaseLost, StoreError
+from graspaff.store.records import EFFECTIVE, Lease, StationInfo, utc_now
+
+__all__ = ["LeasesMixin", "DEFAULT_TTL"]
+
+DEFAULT_TTL = 15.0  # seconds a lease outlives its last heartbeat
+
+
+class LeasesMixin:
+    """Writer and plan-item leases (see the module)."""
+
+    def _lease_key(self, station: str) -> str:
+        return station if self.multi_station else "*"
+
+    def claim(self, station: str = "", holder: str = "", *, take_over: bool = False,
+              ttl: float = DEFAULT_TTL) -> Lease:
+        """Take the writer lease of this store (SQLite) or of ``station`` (PostgreSQL).
+
+        Raises :class:`StoreError` naming the holder and since when if another terminal's
+        lease is live, unless ``take_over``."""
+        self._need_current()
+        if self.multi_station and not station.strip():
+            raise StoreError(f"{self.path}: a shared store needs a station name (--station NAME)")
+        key = self._lease_key(station)
+        with self._tx():
+            self._db.execute("INSERT INTO stations VALUES (?, '', '', '', 0, 0) "
+                             "ON CONFLICT DO NOTHING", (key,))
+            row = self._db.execute(
+                f"SELECT token, holder, since, expires > {self._db.now}, {self._db.now} - heartbeat "
+                f"FROM stations WHERE name = ?{self._db.lock}", (key,)).fetchone()
+            if row[0] and row[3] and not take_over:
+                what = "this store" if key == "*" else f"station {key!r}"
+                raise StoreError(f"{self.path}: {what} is in use by {row[1]} since {row[2][:19]} "
+                                 f"UTC (heartbeat {max(0.0, float(row[4])):.0f} s ago); start "
+                                 f"with --take-over to take it over (the other terminal then "
+                                 f"stops taking labels)")
+            token, since = uuid.uuid4().hex, utc_now()
+            self._db.execute(
+                f"UPDATE stations SET token = ?, holder = ?, since = ?, heartbeat = {self._db.now}, "
+                f"expires = {self._db.now} + ? WHERE name = ?", (token, holder, since, float(ttl), key))
+        return Lease(key, station, token, holder, since)
+
+    def _lost(self, lease: Lease) -> LeaseLost:
+        row = self._db.execute("SELECT token, holder, since FROM stations WHERE name = ?",
+                               (lease.key,)).fetchone()
+        if row is None or not row[0]:
+            return LeaseLost("this terminal's lease was released elsewhere: labels are not "
+                             "recorded here any more (restart to claim it again)")
+        return LeaseLost(f"taken over by {row[1]} at {row[2][:19]} UTC: this terminal no longer "
+                         f"records labels")
+
+    def _check_lease(self, lease: Lease) -> None:
+        """Inside a write transaction: raise :class:`LeaseLost` unless ``lease`` is still
+        ours (locks the row against a concurrent take-over until the write commits)."""
+        lock = " FOR SHARE" if self.multi_station else ""
+        row = self._db.execute(f"SELECT token FROM stations WHERE name = ?{lock}",
+                               (lease.key,)).fetchone()
+        if row is None or row[0] != lease.token:
+            raise self._lost(lease)
+
+    def heartbeat(self, lease: Lease, ttl: float = DEFAULT_TTL) -> None:
+        """Extend ``lease`` and the plan item it holds; :class:`LeaseLost` if taken over."""
+        with self._tx():
+            n = self._db.execute(
+                f"UPDATE stations SET heartbeat = {self._db.now}, expires = {self._db.now} + ? "
+                "WHERE name = ? AND token = ?", (float(ttl), lease.key, lease.token)).rowcount
+            if n != 1:
+                raise self._lost(lease)
+            self._db.execute(f"UPDATE plan_items SET lease_expires = {self._db.now} + ? "
+                             "WHERE lease_token = ?", (float(ttl), lease.token))
+
+    def release(self, lease: Lease) -> None:
+        """Give ``lease`` and its plan item back (at a clean exit)."""
+        with self._tx():
+            self._db.execute("UPDATE stations SET token = '', expires = 0 WHERE name = ? AND "
+                             "token = ?", (lease.key, lease.token))
+            self._db.execute("UPDATE plan_items SET lease_token = NULL, lease_station = NULL, "
+                             "lease_expires = NULL WHERE lease_token = ?", (lease.token,))
+
+    def holder(self, station: str = "") -> tuple[str, str, bool] | None:
+        """(holder, since, alive) of the writer lease, or ``None`` when nobody ever held it."""
+        row = self._db.execute(f"SELECT holder, since, token <> '' AND expires > {self._db.now} "
+                               "FROM stations WHERE name = ?", (self._lease_key(station),)).fetchone()
+        return None if row is None or not row[0] else (row[0], row[1], bool(row[2]))
+
+    def lease_item(self, plan: int, lease: Lease, preferred: Sequence[int],
+                   ttl: float = DEFAULT_TTL) -> int | None:
+        """Lease the first of ``preferred`` (item ids, best first) that is pending and not
+        held by another live station; this station's other item lease is released. Returns
+        the item, or ``None`` when none of them is free."""
+        ids = [int(i) for i in preferred][:64]
+        now = self._db.now
+        with self._tx():
+            self._check_lease(lease)
+            self._db.execute("UPDATE plan_items SET lease_token = NULL, lease_station = NULL, "
+                             "lease_expires = NULL WHERE lease_token = ?", (lease.token,))
+            if not ids:
+                return None
+            marks = ", ".join("?" * len(ids))
+            free = f"(lease_token IS NULL OR lease_token = ? OR lease_expires < {now})"
+            # Rows another station is leasing right now are skipped, never waited for.
+            locked = {int(r[0]) for r in self._db.execute(
+                f"SELECT id FROM plan_items WHERE plan = ? AND id IN ({marks}) AND {free}"
+                f"{self._db.skip_locked}", (plan, *ids, lease.token))}
+            if not locked:
+                return None
+            marks = ", ".join("?" * len(locked))
+            # Fresh reads after the locks: a lease or label committed meanwhile is seen.
+            still = {int(r[0]) for r in self._db.execute(
+                f"SELECT id FROM plan_items WHERE id IN ({marks}) AND {free}",
+                (*locked, lease.token))}
+            done = {int(r[0]) for r in self._db.execute(
+                f"SELECT t.plan_item FROM trials t WHERE t.plan_item IN ({marks}) AND {EFFECTIVE}",
+                tuple(locked))}
+            pick = next((i for i in ids if i in still and i not in done), None)
+            if pick is not None:
+                self._db.execute(f"UPDATE plan_items SET lease_token = ?, lease_station = ?, "
+                                 f"lease_expires = {now} + ? WHERE id = ?",
+                                 (lease.token, lease.station, float(ttl), pick))
+        return pick
+
+    def release_item(self, lease: Lease) -> None:
+        """Give back the plan item ``lease`` holds (the station moved off the plan)."""
+        with self._tx():
+            self._db.execute("UPDATE plan_items SET lease_token = NULL, lease_station = NULL, "
+                             "lease_expires = NULL WHERE lease_token = ?", (lease.token,))
+
+    def leased_items(self, plan: int) -> dict[int, str]:
+        """Items of ``plan`` held by a live lease now: item id → station."""
+        return {int(i): str(s) for i, s in self._db.execute(
+            f"SELECT id, lease_station FROM plan_items WHERE plan = ? AND lease_token IS NOT NULL "
+            f"AND lease_expires > {self._db.now}", (plan,))}
+
+    def stations_overview(self, plan: int) -> list[StationInfo]:
+        """Every station that ever held a lease: holder, since, alive, held item, and its
+        effective labels of ``plan`` (cost in proportion to the plan, not the store)."""
+        counts = {str(s): int(n) for s, n in self._db.execute(
+            "SELECT t.station, COUNT(*) FROM trials t JOIN plan_items p ON t.plan_item = p.id "
+            f"WHERE p.plan = ? AND {EFFECTIVE} GROUP BY t.station", (plan,))}
+        held = {s: i for i, s in self.leased_items(plan).items()}
+        out = []
+        for name, holder, since, alive in self._db.execute(
+                f"SELECT name, holder, since, token <> '' AND expires > {self._db.now} FROM stations "
+                "WHERE holder <> '' ORDER BY name"):
+            station = "" if name == "*" else name
+            out.append(StationInfo(station, holder, since, bool(alive), held.get(station),
+                                   counts.get(station, 0)))
+        return out

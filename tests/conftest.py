@@ -26,6 +26,30 @@ def schema() -> Schema:
     return default_schema()
 
 
+@pytest.fixture(scope="session")
+def pg_cluster():
+    """One throwaway PostgreSQL server for the whole session (tests/pg_cluster.py); skips
+    with the reason only where the server binaries are missing."""
+    import pg_cluster as pgc
+    why = pgc.missing()
+    if why:
+        pytest.skip(why)
+    cluster = pgc.Cluster()
+    try:
+        yield cluster
+    finally:
+        cluster.close()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store_where(request, tmp_path):
+    """Where a fresh store lives, once per backend: a SQLite path, then a new PostgreSQL
+    database's URL on the session's cluster."""
+    if request.param == "sqlite":
+        return tmp_path / "t.sqlite"
+    return request.getfixturevalue("pg_cluster").new_db()
+
+
 @pytest.fixture()
 def store(schema, tmp_path):
     """An empty trial store on the grasp schema, closed after the test."""

@@ -1,4 +1,4 @@
-"""The SQLite trial store: WAL, retractions never delete, CSV round trip, versions."""
+"""The trial store on SQLite and PostgreSQL (``store_where``): WAL, retractions never delete, CSV round trip, versions."""
 
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ def test_wal_and_synchronous_full(schema, tmp_path):
         assert db.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
 
 
-def test_retraction_and_correction_keep_rows(schema, tmp_path):
-    path = tmp_path / "t.sqlite"
+def test_retraction_and_correction_keep_rows(schema, store_where):
+    path = store_where
     with TrialStore(path, schema) as store:
         a = store.add_trial((2, 0, 1, 0, 0, 1, 0, 0), object="cube", operator="ann")
         b = store.add_trial((2, 0, 1, 0, 0, 0, 1, 2), object="cube", operator="ann")
@@ -38,13 +38,12 @@ def test_retraction_and_correction_keep_rows(schema, tmp_path):
         with pytest.raises(StoreError, match="out of range for grasp"):
             store.add_trial((2, 0, 1, 0, 0, 7, 1, 1))
     # A second connection (the compiler) sees the committed state.
-    raw = sqlite3.connect(path)
-    assert raw.execute("SELECT supersedes FROM trials WHERE id=?", (c,)).fetchone()[0] == b
-    raw.close()
+    with TrialStore.open(path) as again:
+        assert again.record(c).supersedes == b and again.record(a).retracted
 
 
-def test_csv_import_export_roundtrip(schema, bundled_csv, tmp_path):
-    store_path = tmp_path / "t.sqlite"
+def test_csv_import_export_roundtrip(schema, bundled_csv, tmp_path, store_where):
+    store_path = store_where
     with TrialStore(store_path, schema) as store:
         assert store.import_csv(bundled_csv, keep_ids=True) == 758
         store.retract(5)
@@ -60,8 +59,8 @@ def test_csv_import_export_roundtrip(schema, bundled_csv, tmp_path):
         assert len(store.objects()) == 21
 
 
-def test_import_is_all_or_nothing(schema, bundled_csv, tmp_path):
-    with TrialStore(tmp_path / "t.sqlite", schema) as store:
+def test_import_is_all_or_nothing(schema, bundled_csv, store_where):
+    with TrialStore(store_where, schema) as store:
         store.import_csv(bundled_csv, keep_ids=True)
         with pytest.raises(StoreError, match="trial id 1 is already"):
             store.import_csv(bundled_csv, keep_ids=True)
@@ -88,9 +87,9 @@ def test_schema_mismatch_and_version(schema, tmp_path):
 
 # --- idempotent import, catalog warnings (graspaff store import) ----------------------------
 
-def test_reimport_reports_duplicates_and_adds_nothing(bundled_csv, tmp_path, capsys):
+def test_reimport_reports_duplicates_and_adds_nothing(bundled_csv, store_where, capsys):
     from graspaff.cli import main
-    db = str(tmp_path / "s.sqlite")
+    db = str(store_where)
     assert main(["store", "import", str(bundled_csv), "--store", db]) == 0
     assert "0 already present, 758 new" in capsys.readouterr().out
     assert main(["store", "import", str(bundled_csv), "--store", db]) == 0
@@ -103,9 +102,10 @@ def test_reimport_reports_duplicates_and_adds_nothing(bundled_csv, tmp_path, cap
     assert "0 already present, 758 new" in capsys.readouterr().out
 
 
-def test_same_id_with_other_values_is_refused_whole(schema, bundled_csv, tmp_path, capsys):
+def test_same_id_with_other_values_is_refused_whole(schema, bundled_csv, tmp_path, capsys,
+                                                   store_where):
     from graspaff.cli import main
-    db = str(tmp_path / "s.sqlite")
+    db = str(store_where)
     assert main(["store", "import", str(bundled_csv), "--store", db]) == 0
     lines = bundled_csv.read_text().splitlines()
     head, first = lines[0], lines[1].split(",")
@@ -138,9 +138,9 @@ def test_import_warns_on_unknown_and_contradicting_objects(bundled_csv, tmp_path
     assert "the catalog 2,2,2,1,2" in err
 
 
-def test_import_trials_api(schema, tmp_path):
+def test_import_trials_api(schema, store_where):
     from graspaff.trials import Trial
-    with TrialStore(tmp_path / "s.sqlite", schema) as s:
+    with TrialStore(store_where, schema) as s:
         t = Trial(codes=(0,) * schema.n, object="x", trial_id=5)
         assert (s.import_trials([t, Trial(codes=(1,) * schema.n)]).new,
                 s.import_trials([t]).present) == (2, 1)

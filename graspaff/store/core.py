@@ -247,39 +247,46 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
         """After rows with explicit ids: PostgreSQL's id sequence must pass them."""
         if self.url:
             self._db.execute(
-                "SELECT setval(pg_get_serial_sequence('trials', 'id'), m) FROM "
-                "(SELECT MAX(id) AS m FROM trials) x WHERE m > (SELECT last_value FROM trials_id_seq)")
+                "SELECT setval(pg_get_serial_sequence('trials', 'id'), GREATEST(m, "
+                "(SELECT last_value FROM trials_id_seq)), true) FROM "
+                "(SELECT MAX(id) AS m FROM trials) x WHERE m IS NOT NULL")
 
     def _lock_ids(self) -> None:
         """Explicit ids and the id sequence must not interleave (PostgreSQL): stations'
         inserts wait for an import's commit, so their next ids come after its ids."""
         if self.url:
             self._db.execute("LOCK TABLE trials IN SHARE ROW EXCLUSIVE MODE")
+            self._top = int(self._db.execute("SELECT COALESCE(MAX(id), 0) FROM trials").fetchone()[0])
+
+    def _insert_trial(self, t: Trial, cj: str, trial_id: int | None) -> None:
+        """One imported row; an id-less row gets the next id after the largest, as SQLite
+        gives it (so both backends number an import alike)."""
+        if trial_id is None and self.url:
+            trial_id = self._top + 1
+        if trial_id is None:
+            self._db.insert("INSERT INTO trials (object, codes, operator, recorded_at, note) "
+                            "VALUES (?, ?, ?, ?, ?)",
+                            (t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
+            return
+        self._db.execute("INSERT INTO trials (id, object, codes, operator, recorded_at, note) "
+                         "VALUES (?, ?, ?, ?, ?, ?)",
+                         (trial_id, t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
+        if self.url:
+            self._top = max(self._top, int(trial_id))
 
     def add_trials(self, trials: Iterable[Trial], *, keep_ids: bool = False) -> int:
         """Insert many trials in one transaction; all or nothing. Returns how many."""
         rows = list(trials)
         with self._tx():
-            if keep_ids:
-                self._lock_ids()
+            self._lock_ids()
             for t in rows:
                 cj = self._codes_json(t.codes)
                 self._ensure_object(t.object, t.codes)
                 if keep_ids and t.trial_id is not None:
                     if self._db.execute("SELECT 1 FROM trials WHERE id=?", (t.trial_id,)).fetchone():
                         raise StoreError(f"trial id {t.trial_id} is already in {self.path}")
-                if keep_ids and t.trial_id is not None:
-                    self._db.execute(
-                        "INSERT INTO trials (id, object, codes, operator, recorded_at, note) "
-                        "VALUES (?, ?, ?, ?, ?, ?)",
-                        (t.trial_id, t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
-                else:
-                    self._db.insert(
-                        "INSERT INTO trials (object, codes, operator, recorded_at, note) "
-                        "VALUES (?, ?, ?, ?, ?)",
-                        (t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
-            if keep_ids:
-                self._bump_ids()
+                self._insert_trial(t, cj, t.trial_id if keep_ids else None)
+            self._bump_ids()
         return len(rows)
 
     def import_trials(self, trials: Iterable[Trial], *, new_ids: bool = False) -> "ImportResult":
@@ -294,8 +301,7 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
         rows = list(trials)
         new = present = 0
         with self._tx():
-            if not new_ids:
-                self._lock_ids()
+            self._lock_ids()
             for t in rows:
                 cj = self._codes_json(t.codes)
                 if not new_ids and t.trial_id is not None:
@@ -310,19 +316,9 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
                             f"(object {old[0]!r}, {old[1]}); nothing was imported — import the "
                             f"file under new ids with --new-ids if it holds other trials")
                 self._ensure_object(t.object, t.codes)
-                if not new_ids and t.trial_id is not None:
-                    self._db.execute(
-                        "INSERT INTO trials (id, object, codes, operator, recorded_at, note) "
-                        "VALUES (?, ?, ?, ?, ?, ?)",
-                        (t.trial_id, t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
-                else:
-                    self._db.insert(
-                        "INSERT INTO trials (object, codes, operator, recorded_at, note) "
-                        "VALUES (?, ?, ?, ?, ?)",
-                        (t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
+                self._insert_trial(t, cj, None if new_ids else t.trial_id)
                 new += 1
-            if not new_ids:
-                self._bump_ids()
+            self._bump_ids()
         return ImportResult(new=new, present=present)
 
     def retract(self, trial_id: int, *, reason: str = "", operator: str = "") -> None:

@@ -1,0 +1,96 @@
+"""A throwaway PostgreSQL cluster for the tests: initdb in a temporary folder, one server.
+
+The server refuses to run as root, so under root it runs as the unprivileged ``nobody``
+(``runuser``), with the data folder owned by it. It listens on 127.0.0.1 at a free port
+(password required: scram) and on a unix socket in the folder (trust, for the admin).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+BIN = Path(os.environ.get("GRASPAFF_PG_BIN", "/usr/lib/postgresql/15/bin"))
+ADMIN, ADMIN_PW = "graspaff_admin", "s3cret-admin-pw"
+
+
+def missing() -> str | None:
+    """Why no cluster can be started here, or ``None``."""
+    for tool in ("initdb", "pg_ctl", "postgres"):
+        if not (BIN / tool).exists():
+            return f"PostgreSQL server binaries not found in {BIN} (apt-get install postgresql)"
+    if os.geteuid() == 0 and not shutil.which("runuser"):
+        return "running as root without runuser: cannot start PostgreSQL as another user"
+    return None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Cluster:
+    """One server; :meth:`url` gives a database URL; :meth:`stop`/:meth:`start` for faults."""
+
+    def __init__(self):
+        self.dir = Path(tempfile.mkdtemp(prefix="graspaff-pg-"))
+        self.data = self.dir / "data"
+        self.port = _free_port()
+        self._as = []
+        if os.geteuid() == 0:
+            self._as = ["runuser", "-u", "nobody", "--"]
+            shutil.chown(self.dir, "nobody")
+        os.chmod(self.dir, 0o755)
+        pw = self.dir / "pw"
+        pw.write_text(ADMIN_PW)
+        if self._as:
+            shutil.chown(pw, "nobody")
+        self._run([str(BIN / "initdb"), "-D", str(self.data), "-U", ADMIN, "--pwfile", str(pw),
+                   "--auth-local=trust", "--auth-host=scram-sha-256", "-E", "UTF8",
+                   "--no-sync", "--locale=C"])
+        with open(self.data / "postgresql.conf", "a") as f:
+            f.write(f"\nport = {self.port}\nlisten_addresses = '127.0.0.1'\n"
+                    f"unix_socket_directories = '{self.dir}'\nfsync = off\n"
+                    "max_connections = 60\nshared_buffers = 16MB\n")
+        self.start()
+
+    def _run(self, cmd, check=True):
+        return subprocess.run(self._as + cmd, check=check, capture_output=True, text=True,
+                              cwd=self.dir)
+
+    def start(self) -> None:
+        self._run([str(BIN / "pg_ctl"), "-D", str(self.data), "-l", str(self.dir / "log"),
+                   "-w", "-t", "30", "start"])
+
+    def stop(self, mode: str = "fast") -> None:
+        self._run([str(BIN / "pg_ctl"), "-D", str(self.data), "-m", mode, "-w", "stop"],
+                  check=False)
+
+    def restart(self) -> None:
+        self.stop("immediate")
+        self.start()
+
+    def url(self, db: str = "postgres", user: str = ADMIN, password: str = ADMIN_PW) -> str:
+        return f"postgresql://{user}:{password}@127.0.0.1:{self.port}/{db}"
+
+    def admin(self, sql: str, db: str = "postgres") -> None:
+        """Run ``sql`` as the cluster's superuser (autocommit)."""
+        import psycopg
+        with psycopg.connect(self.url(db), autocommit=True) as c:
+            c.execute(sql)
+
+    def new_db(self, prefix: str = "t") -> str:
+        """A fresh empty database; its admin URL."""
+        name = f"{prefix}_{time.time_ns() % 10**12}_{os.getpid()}"
+        self.admin(f"CREATE DATABASE {name}")
+        return self.url(name)
+
+    def close(self) -> None:
+        self.stop("immediate")
+        shutil.rmtree(self.dir, ignore_errors=True)

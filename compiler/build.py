@@ -380,17 +380,18 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     from graspaff.trials import read_trials_csv
     if path is None:
         path = Path(str(resources.files("graspaff") / "data" / "trials.csv"))
-    p = Path(path)
-    if p.suffix.lower() in (".sqlite", ".sqlite3", ".db"):
+    from graspaff.sources import is_store
+    if is_store(path):
         from graspaff.store import TrialStore
-        with TrialStore.open(p) as store:
+        with TrialStore.open(path) as store:
+            p = store.path  # a URL without its password
             if schema is not None and schema.sha256() != store.schema.sha256():
                 from graspaff.errors import StoreError
                 raise StoreError(f"{p}: the store's schema {store.schema.name!r} is not the "
                                  f"schema given ({schema.name!r})")
             return store.effective_trials(), store.schema
     schema = schema or default_schema()
-    return read_trials_csv(p, schema), schema
+    return read_trials_csv(Path(path), schema), schema
 
 
 def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,

@@ -12,7 +12,7 @@ import json
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="trial CSV or trial store (.sqlite)")
+    p.add_argument("--data", required=True, help="trial CSV or trial store (.sqlite or postgresql:// URL)")
     p.add_argument("--schema", help="schema TOML (default: the store's schema for a .sqlite "
                                     "--data, else the bundled grasp schema)")
     p.add_argument("--method", default="dp", choices=("dp", "dpmcmc", "k2", "en"),

@@ -13,7 +13,7 @@ __all__ = ["configure", "run"]
 def configure(parser: argparse.ArgumentParser) -> None:
     """Options of the ``report`` subcommand."""
     parser.add_argument("--data", metavar="FILE", default=None,
-                        help="trial CSV or trial store (.sqlite); default: the bundled simulated trials")
+                        help="trial CSV or trial store (.sqlite or postgresql:// URL); default: the bundled simulated trials")
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for report.md, figures, networks")
     parser.add_argument("--schema", metavar="FILE", default=None,
                         help="schema TOML (default: the store's schema for a .sqlite --data, "
@@ -91,10 +91,13 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.sources import resolve_schema
     schema = resolve_schema(args.schema, args.data)
     bundled = Path(str(resources.files("graspaff") / "data" / "trials.csv"))
-    data_path = Path(args.data) if args.data else bundled
+    from graspaff.sources import is_store
+    from graspaff.store.url import shown
+    data_path = (args.data if is_store(args.data) else Path(args.data)) if args.data else bundled
     grid = _grid(args.ess_grid)
     data = load_dataset(data_path, schema)
-    simulated = args.simulated or (is_thesis_schema(schema) and data_path.is_file()
+    simulated = args.simulated or (is_thesis_schema(schema) and not isinstance(data_path, str)
+                                   and data_path.is_file()
                                    and data_path.read_bytes() == bundled.read_bytes())
     truth = None
     if simulated and is_thesis_schema(schema):
@@ -104,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         structure_ess=args.structure_ess, param_ess=args.ess)).replace(layering=args.layering)
     from graspaff.console import progress as progress_bar
     with progress_bar("report", quiet=args.quiet) as progress:
-        ctx = build_report(data, args.out, data_label=str(data_path), seed=args.seed,
+        ctx = build_report(data, args.out, data_label=shown(data_path), seed=args.seed,
                            settings=settings, bma_mass=args.bma_mass,
                            figures=not args.no_figures, relearn=args.relearn, truth=truth,
                            simulated=simulated, sensitivity_grid=grid, progress=progress)

@@ -89,12 +89,13 @@ class Dataset:
 
 
 def load_dataset(path: str | Path, schema: Schema) -> Dataset:
-    """A trial CSV or a trial store (``.sqlite`` / ``.db``) as a :class:`Dataset`.
+    """A trial CSV or a trial store (``.sqlite`` / ``.db`` / ``postgresql://``) as a :class:`Dataset`.
 
     A store yields its effective trials (retracted ones removed).
     """
-    p = Path(path)
-    if p.suffix.lower() in (".sqlite", ".sqlite3", ".db"):
+    from graspaff.sources import is_store
+    p = str(path) if is_store(path) else Path(path)
+    if is_store(path):
         from graspaff.store import TrialStore
         with TrialStore.open(p) as store:
             if store.schema.sha256() != schema.sha256():

@@ -31,6 +31,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="table to try first (default: $GRASPAFF_TABLE, else the one 'graspaff build' "
                         "wrote in $XDG_DATA_HOME/graspaff, else the shipped table)")
     p.add_argument("--rebuild", action="store_true", help="rebuild the table even if the found one matches")
+    p.add_argument("--store", metavar="STORE",
+                   help="put the trials into this store instead of a fresh SQLite file in the "
+                        "workdir: a .sqlite path or a postgresql:// URL (imported idempotently "
+                        "by trial id)")
     p.add_argument("--objects", default=",".join(DEMO_OBJECTS),
                    help="comma-separated catalog objects to ask about (default %(default)s)")
 
@@ -81,13 +85,21 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.workdir or tmp)
         work.mkdir(parents=True, exist_ok=True)
-        store_path = work / "demo-trials.sqlite"
-        for suffix in ("", "-wal", "-shm"):
-            Path(f"{store_path}{suffix}").unlink(missing_ok=True)
-        print(f"[1] trials: {csv_path} -> {store_path}")
-        with TrialStore(store_path, schema) as store:
-            n = store.import_csv(csv_path, keep_ids=True)
-        print(f"    imported {n} trials into SQLite (WAL)")
+        if getattr(args, "store", None):
+            store_path = args.store
+            from graspaff.trials import read_trials_csv
+            with TrialStore(store_path, schema) as store:
+                print(f"[1] trials: {csv_path} -> {store.path}")
+                res = store.import_trials(read_trials_csv(csv_path, schema))
+                print(f"    imported into the {store.kind} store: {res}")
+        else:
+            store_path = work / "demo-trials.sqlite"
+            for suffix in ("", "-wal", "-shm"):
+                Path(f"{store_path}{suffix}").unlink(missing_ok=True)
+            print(f"[1] trials: {csv_path} -> {store_path}")
+            with TrialStore(store_path, schema) as store:
+                n = store.import_csv(csv_path, keep_ids=True)
+            print(f"    imported {n} trials into SQLite (WAL)")
         print(summary(str(store_path)))
         print("[2] compiled table")
         table_path = _table_for(store_path, work, args.rebuild, print, getattr(args, "table", None))

@@ -15,7 +15,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                          epilog="example:\n  graspaff store import trials.csv --store trials.sqlite",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     imp.add_argument("csv", help="trial CSV to import (header row, one column per schema variable)")
-    imp.add_argument("--store", required=True, help="SQLite store file (created if missing)")
+    imp.add_argument("--store", required=True, help="store: a SQLite file (created if missing) or a postgresql:// URL")
     imp.add_argument("--schema", help="schema TOML (default: the store's, else the bundled grasp schema)")
     imp.add_argument("--new-ids", action="store_true",
                      help="add every trial under a new id (no duplicate check); default: keep the "
@@ -26,13 +26,13 @@ def configure(p: argparse.ArgumentParser) -> None:
                          epilog="example:\n  graspaff store export copy.csv --store trials.sqlite",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     exp.add_argument("csv", help="CSV file to write; its folder must exist")
-    exp.add_argument("--store", required=True, help="SQLite store file to read")
+    exp.add_argument("--store", required=True, help="store to read: a SQLite file or a postgresql:// URL")
     exp.add_argument("--all", action="store_true", help="include retracted trials")
     exp.add_argument("--names", action="store_true", help="state names instead of codes")
     info = sub.add_parser("info", help="summarise a store or a trial CSV",
                           epilog="example:\n  graspaff store info trials.sqlite",
                           formatter_class=argparse.RawDescriptionHelpFormatter)
-    info.add_argument("path", help="a .sqlite store or a trial .csv")
+    info.add_argument("path", help="a .sqlite store, a postgresql:// URL or a trial .csv")
     info.add_argument("--schema", help="schema TOML for a CSV (default: bundled grasp schema)")
 
 
@@ -50,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
         with TrialStore(args.store, schema) as store:
             res = store.import_trials(trials, new_ids=args.new_ids)
             c = store.count()
-        print(f"imported {args.csv}: {res}; {args.store} now holds {c['effective']} "
+            where = store.path  # a URL is shown without its password
+        print(f"imported {args.csv}: {res}; {where} now holds {c['effective']} "
               f"effective trials")
         return 0
     if args.store_command == "export":
@@ -79,10 +80,12 @@ def summary(path: str, schema_path: str | None = None) -> str:
 def summary_parts(path: str, schema_path: str | None = None):
     """``(head lines, table headers, table rows)`` of :func:`summary`."""
     from graspaff.schema import default_schema, load_schema
-    if path.endswith((".sqlite", ".sqlite3", ".db")):
+    from graspaff.sources import is_store
+    if is_store(path):
         from graspaff.store import TrialStore
         with TrialStore.open(path) as store:
             schema, trials, counts = store.schema, store.effective_trials(), store.count()
+            path = str(store.path)  # a URL without its password
         head = (f"{path}: store, schema {schema.name!r}, {counts['trials']} trial rows, "
                 f"{counts['retracted']} retracted, {counts['effective']} effective")
     else:

@@ -1,7 +1,7 @@
 """Which schema and which trials a command uses: one rule for every command.
 
 The schema: an explicit ``--schema FILE``; else, when the data is a trial store
-(``.sqlite``, ``.sqlite3``, ``.db``) that exists, the schema recorded in it; else the
+(``.sqlite``, ``.sqlite3``, ``.db``, or a ``postgresql://`` URL) that exists, the schema recorded in it; else the
 bundled grasp schema. An explicit schema that differs from a store's is an error (the codes
 would mean other things). Standard library only.
 """
@@ -20,8 +20,9 @@ STORE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 
 
 def is_store(path: str | os.PathLike | None) -> bool:
-    """True when ``path`` names a trial store by its suffix."""
-    return path is not None and Path(path).suffix.lower() in STORE_SUFFIXES
+    """True when ``path`` names a trial store: by its suffix, or a ``postgresql://`` URL."""
+    from graspaff.store.url import is_url
+    return path is not None and (is_url(str(path)) or Path(path).suffix.lower() in STORE_SUFFIXES)
 
 
 def bundled_trials_path() -> Path:

@@ -244,3 +244,25 @@ class Plan:
         if current_object not in objects_live:
             current_object = min(objects_live, key=lambda o: self._group_rank[o])
         return min((it for it in live if it.object == current_object), key=key)
+
+    def preference(self, done: Mapping[int, int] | set[int], *,
+                   deferrals: Mapping[int, int] | None = None,
+                   current_object: str | None = None, limit: int = 64) -> list[PlanItem]:
+        """Pending items best first: :meth:`next_item`'s choice, then the current object's
+        group, then the other groups in plan order (fewest deferrals, then position).
+
+        A station leases the first of these that no other station holds, so stations
+        sharing a plan spread over it in the order one station would have followed."""
+        deferrals = deferrals or {}
+        first = self.next_item(done, deferrals=deferrals, current_object=current_object)
+        if first is None:
+            return []
+        cur = first.object
+
+        def key(it: PlanItem) -> tuple:
+            d = deferrals.get(it.id, 0)
+            return (d > MAX_DEFERRALS_IN_GROUP, it.object != cur, self._group_rank[it.object],
+                    d, it.position)
+
+        rest = sorted((it for it in self.items if it.id not in done and it.id != first.id), key=key)
+        return [first, *rest[:max(0, limit - 1)]]

@@ -28,7 +28,7 @@ from collections import Counter
 from dataclasses import replace
 from typing import Any, Sequence
 
-from graspaff.errors import GraspaffError, StoreError
+from graspaff.errors import GraspaffError, LeaseLost, StoreError, StoreUnavailable
 from graspaff.store import LabelRecord, TrialStore
 from graspaff.tui.guard import KeyGuard
 from graspaff.tui.plan import Plan, PlanItem, Progress, action_codes, action_index
@@ -56,7 +56,8 @@ class Session:
                  table: Any = None, mode: str | None = None, low: float = 0.1,
                  high: float = 0.7, alpha: float = 1.0, latest: int = 8,
                  pool: Sequence[int] | None = None, network: str | None = None,
-                 guard: KeyGuard | None = None, blind: bool = False, resume: bool = True):
+                 guard: KeyGuard | None = None, blind: bool = False, resume: bool = True,
+                 station: Any = None):
         if mode is not None and mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.store, self.plan, self.schema = store, plan, store.schema
@@ -64,6 +65,9 @@ class Session:
         self.low, self.high, self.alpha, self.n_latest = low, high, alpha, latest
         self.table, self.pool, self.network = table, pool, network
         self.guard = guard or KeyGuard()
+        self.station = station      # graspaff.tui.station.Station: lease, heartbeat, journal
+        self.stations: list = []    # other stations of a shared store (refreshed by tick)
+        self._beats = -1
         self.goal = self.schema.variables[self.schema.goal_index]
         self.pending_note = ""
         self._note_for: tuple | None = None
@@ -78,7 +82,7 @@ class Session:
         self._features = dict(store.objects())
         self._features.update({o.name: o.features for o in self.schema.catalog})
         self._load_counts()
-        saved = store.load_plan_state(plan.id) if resume else None
+        saved = store.load_plan_state(plan.id, station=self._state_key) if resume else None
         self.mode = mode or (saved or {}).get("mode", "plan")
         if self.mode not in MODES:
             self.mode = "plan"
@@ -86,6 +90,41 @@ class Session:
         if not self.resumed:
             self._set_current(self._choose(), "start")
         self.guard.changed("resumed" if self.resumed else "start")
+
+    # --- the station: lease, shared plan, outages (graspaff.tui.station) ------------------
+    @property
+    def _state_key(self) -> str:
+        return self.station.state_key if self.station is not None else ""
+
+    @property
+    def _shared(self) -> bool:
+        return self.station is not None and self.station.shared
+
+    @property
+    def _lease(self):
+        return None if self.station is None else self.station.lease
+
+    def tick(self) -> str | None:
+        """Heartbeat of the station (call about once a second): renews the lease, uploads
+        the journal when the database is back, and on a shared store re-reads which items
+        the other stations have done. Returns a line for the operator, or ``None``."""
+        if self.station is None:
+            return None
+        said = self.station.tick()
+        if self._shared and self.station.beats != self._beats and not self.station.offline:
+            self._beats = self.station.beats
+            try:
+                fresh = self.store.done_items(self.plan.id)
+                self.stations = self.store.stations_overview(self.plan.id)
+            except StoreError:
+                return said
+            mine = {i: t for i, t in self.done.items() if t < 0}  # journaled, not up yet
+            self.done = {**fresh, **mine}
+        return said
+
+    def station_status(self) -> str:
+        """The station's line for the screen ('' without a station)."""
+        return "" if self.station is None else self.station.status()
 
     # --- reading the store (once) and keeping it current ----------------------------------
     def _load_counts(self) -> None:
@@ -110,10 +149,16 @@ class Session:
 
     def refresh_latest(self) -> None:
         """Re-read the newest :attr:`n_latest` labels (a ``LIMIT`` read, not the whole store)."""
+        if self.station is not None and self.station.offline:
+            return  # the database is away: the list waits for it
         g = self.schema.goal_index
+        try:
+            rows = self.store.latest_labels(self.n_latest)
+        except StoreUnavailable:
+            return
         self.latest = [LabelRow(r.trial.trial_id, r.trial.object, self.action_of(r.trial.codes),
                                 r.trial.codes[g], r.trial.note, r.trial.operator, r.warning)
-                       for r in self.store.latest_labels(self.n_latest)]
+                       for r in rows]
 
     def refresh(self) -> None:
         """Re-read everything from the store (another tool wrote to it; not per label)."""
@@ -198,6 +243,10 @@ class Session:
                              "suggest", self.suggestion.reason)
         cur = self.current.object if self.current else None
         item = self.plan.next_item(self.done, deferrals=self._deferrals, current_object=cur)
+        if item is not None and self._shared:  # the first item no other station holds
+            prefs = self.plan.preference(self.done, deferrals=self._deferrals, current_object=cur)
+            iid = self.station.take_item(self.plan.id, [p.id for p in prefs])
+            item = None if iid is None else self.plan.item(iid)
         return None if item is None else self._spec_for(item)
 
     def _set_current(self, spec: TrialSpec | None, why: str, at: float | None = None) -> None:
@@ -227,7 +276,17 @@ class Session:
                 "skipped": sorted([o, a] for o, a in self._skipped)}
 
     def _save(self) -> None:
-        self.store.save_plan_state(self.plan.id, self.state())
+        if self.station is not None:
+            if self.station.lost:
+                raise LeaseLost(self.station.lost)
+            if self.station.offline:
+                return  # saved with the next label or state change once the database is back
+        try:
+            self.store.save_plan_state(self.plan.id, self.state(), lease=self._lease)
+        except StoreUnavailable as exc:
+            if self.station is None or self.station.journal is None:
+                raise
+            self.station.offline = str(exc)
 
     def _restore(self, saved: dict) -> bool:
         """Take the saved state if it still names a trial that can be labelled."""
@@ -361,19 +420,35 @@ class Session:
         self._skipped.clear()
         self._count(spec.object, codes, +1)
         try:
-            nxt = self._choose()
-            tid = self.store.add_label(codes, object=spec.object, operator=self.operator,
-                                       note=note, plan_item=item, warning=warning,
-                                       plan_state=(self.plan.id, self.state(nxt, use_current=False)))
+            # A shared store leases the next item only once this label holds its own.
+            nxt = None if self._shared else self._choose()
+            state = None if self._shared else (self.plan.id, self.state(nxt, use_current=False))
+            if self.station is not None:
+                tid, linked = self.station.record(codes, object=spec.object,
+                                                  operator=self.operator, note=note,
+                                                  plan_item=item, warning=warning,
+                                                  plan_state=state)
+            else:
+                tid = self.store.add_label(codes, object=spec.object, operator=self.operator,
+                                           note=note, plan_item=item, warning=warning,
+                                           plan_state=state)
+                linked = item
         except BaseException:
             self._count(spec.object, codes, -1)
             if item is not None:
                 del self.done[item]
             self._deferrals, self._skipped, self.suggestion = saved
             raise
+        if linked != item:  # another station labelled the item first: recorded, unlinked
+            self.done.pop(item, None)
+            item = linked
         if item is not None:
             self.done[item] = tid
+        if self._shared:
+            nxt = self._choose()
         self.current = nxt  # the label's own debounce covers the change
+        if self._shared:
+            self._save()
         self.refresh_latest()
         return tid, item
 
@@ -418,8 +493,14 @@ class Session:
     def undo_target(self) -> UndoTarget | None:
         """What ``z`` would retract: this session's newest label still in effect, else the
         newest effective label of an earlier session by the same operator."""
+        if self.station is not None and self.station.offline:
+            return None  # nothing can be retracted while the database is away
         while self._undo:
-            rec = self.store.record(self._undo[-1])
+            tid = self.station.resolve(self._undo[-1]) if self.station else self._undo[-1]
+            if tid < 0:
+                return None  # still in the journal
+            self._undo[-1] = tid
+            rec = self.store.record(tid)
             if not rec.retracted:
                 return UndoTarget(rec, False)
             self._undo.pop()  # retracted elsewhere (another tool): look at the one before
@@ -437,6 +518,8 @@ class Session:
 
     def undo(self, target: UndoTarget | None = None, *, at: float | None = None) -> Recorded | None:
         """Retract ``target`` (default :meth:`undo_target`); its trial becomes current again."""
+        if self.station is not None:
+            self.station.writable("undo")
         target = target or self.undo_target()
         if target is None:
             return None
@@ -448,7 +531,8 @@ class Session:
         spec = TrialSpec(t.object, feats, action, item, "undo",
                          f"undone #{t.trial_id}: run it and label it again")
         self.store.retract_label(t.trial_id, reason="undo", operator=self.operator,
-                                 plan_state=(self.plan.id, self.state(spec, use_current=False)))
+                                 plan_state=(self.plan.id, self.state(spec, use_current=False)),
+                                 lease=self._lease)
         if self._undo and self._undo[-1] == t.trial_id:
             self._undo.pop()
         self._count(t.object, t.codes, -1)
@@ -495,6 +579,8 @@ class Session:
 
     def annotate_last(self, text: str) -> Recorded:
         """Set the note of the newest label (a correction with the same codes and mark)."""
+        if self.station is not None:
+            self.station.writable("a note")
         target = self.undo_target()
         if target is None:
             raise StoreError("no label recorded by this operator to attach a note to")

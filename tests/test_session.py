@@ -217,6 +217,7 @@ def test_command_line_resumes_the_active_plan(tmp_path):
 
     def start(*extra):
         session, note = open_session(p.parse_args(["--store", store, "--operator", "o", *extra]))
+        session.station.close()  # as run() does at exit: the next start needs no --take-over
         session.store.close()
         return session, note
 

@@ -16,7 +16,17 @@ __all__ = ["configure", "run"]
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--store", default="trials.sqlite",
-                   help="SQLite trial store (created if missing; default %(default)s)")
+                   help="trial store: a SQLite file (created if missing; default %(default)s) or "
+                   "a postgresql:// URL shared by several stations (docs/stations.md)")
+    g = p.add_argument_group("stations (one writer per store; several on PostgreSQL)")
+    g.add_argument("--station", help="this station's name on a shared store (default: the "
+                   "host name); recorded with every label")
+    g.add_argument("--take-over", action="store_true",
+                   help="take the store (SQLite) or the station (PostgreSQL) over from the "
+                   "terminal that holds it; that one then stops taking labels")
+    g.add_argument("--journal", metavar="FILE",
+                   help="shared store: local journal for labels taken while the database is "
+                   "unreachable (default: $XDG_STATE_HOME/graspaff/journal-STATION.sqlite)")
     p.add_argument("--schema", help="schema TOML for a new store (default: the bundled grasp "
                    "schema); an existing store must have been made with it")
     p.add_argument("--operator", help="name recorded with every label (default: the login "
@@ -70,7 +80,8 @@ def open_session(args: argparse.Namespace):
         return _open_session(args)
     except sqlite3.DatabaseError as exc:  # anything the checks did not foresee
         from graspaff.tui.errors import TuiError
-        raise TuiError(f"{args.store}: the trial store cannot be used ({exc})") from None
+        from graspaff.store import shown
+        raise TuiError(f"{shown(args.store)}: the trial store cannot be used ({exc})") from None
 
 
 def _open_session(args: argparse.Namespace):
@@ -90,13 +101,15 @@ def _open_session(args: argparse.Namespace):
     debounce = getattr(args, "debounce", 0.4)
     if not 0 <= debounce <= 10:
         raise TuiError(f"--debounce {debounce}: allowed 0..10 seconds")
-    store_path = Path(args.store)
+    store_path = _where(args.store)
     schema = load_schema(args.schema) if args.schema else None
-    if not store_path.exists():
+    if not _exists(store_path):
         schema = schema or default_schema()
     store = TrialStore(store_path, schema)
+    station = None
     try:
         store.check_usable()
+        station = _station(store, args)
         plan = None if args.new_plan else Plan.active(store)
         objects = tuple(o.strip() for o in args.objects.split(",") if o.strip()) \
             if args.objects else tuple(o.name for o in store.schema.catalog)
@@ -131,11 +144,43 @@ def _open_session(args: argparse.Namespace):
                           mode=args.mode, low=args.warn_below, high=args.warn_above,
                           alpha=args.alpha, network=args.network,
                           pool=goal_pool(table, store.schema, args.network)
-                          if args.pool_by_parents else None)
+                          if args.pool_by_parents else None, station=station)
     except BaseException:
+        if station is not None:
+            station.close()
         store.close()
         raise
     return session, f"{note}; {table_note}"
+
+
+def _where(store: str):
+    """A store argument as TrialStore takes it (a URL stays a string: Path would mangle it)."""
+    from graspaff.store import is_url
+    return store if is_url(store) else Path(store)
+
+
+def _exists(where) -> bool:
+    if isinstance(where, Path):
+        return where.exists()
+    from graspaff.store import TrialStore
+    return TrialStore.recorded_schema(where) is not None
+
+
+def _station(store, args):
+    """This terminal's writer lease (refused in one line if another terminal holds it)."""
+    import os
+    import socket
+    from graspaff.tui.station import Station
+    host = socket.gethostname() or "host"
+    name = (getattr(args, "station", None) or (host if store.multi_station else "")).strip()
+    holder = f"{args.operator or _login() or '?'}@{host} pid {os.getpid()}" + \
+        (f" (station {name})" if name else "")
+    journal = getattr(args, "journal", None)
+    if store.multi_station and not journal:
+        state = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
+        journal = str(state / "graspaff" / f"journal-{name}.sqlite")
+    return Station(store, name=name, holder=holder, take_over=getattr(args, "take_over", False),
+                   journal=journal if store.multi_station else None, host=host, pid=os.getpid())
 
 
 def _login() -> str:
@@ -159,10 +204,10 @@ def run(args: argparse.Namespace) -> int:
     session, note = open_session(args)
     try:
         follow = make_follower(session.schema, udp=args.follow_udp, can=args.follow_can)
-        target = rebuild_target(Path(args.store), args.table)
+        target = rebuild_target(_where(args.store), args.table)
         if args.network and args.network not in networks:
             networks = (*networks, args.network)  # a rebuild must keep the network shown
-        rebuild = make_rebuilder(Path(args.store), target, session.schema, networks=networks,
+        rebuild = make_rebuilder(_where(args.store), target, session.schema, networks=networks,
                                  pool=args.pool_by_parents, network=args.network)
         operator_note = "" if args.operator else "login name: --operator NAME"
         # shutil.get_terminal_size (which Textual asks) prefers COLUMNS/LINES over the
@@ -171,9 +216,12 @@ def run(args: argparse.Namespace) -> int:
         import os
         for name in ("COLUMNS", "LINES"):
             os.environ.pop(name, None)
-        app = GraspaffApp(session, rebuild=rebuild, follow=follow, subtitle=str(args.store),
+        from graspaff.store import shown
+        app = GraspaffApp(session, rebuild=rebuild, follow=follow, subtitle=shown(args.store),
                           notice=note, operator_note=operator_note)
         app.run()
     finally:
+        if session.station is not None:
+            session.station.close()
         session.store.close()
     return 0

@@ -18,6 +18,7 @@ from textual.widgets import Footer, Header, Static
 
 from graspaff.errors import GraspaffError
 from graspaff.tui.dialogs import ConfirmDialog, ErrorDialog, NoteDialog, RefusesLabelKeys
+from graspaff.tui.station_view import StationLine
 from graspaff.tui.widgets import (CountMatrix, InfoLine, LatestLabels, ProgressLine,
                                   StatusLine, TrialPanel)
 
@@ -89,6 +90,7 @@ class LabelScreen(Screen):
         yield TrialPanel(id="trial")
         yield StatusLine(self.notice or "ready: run the trial, then press its outcome key",
                          id="status")
+        yield StationLine(self.session, id="station")  # lease, outages, other stations
         yield ProgressLine(id="progress")
         yield InfoLine(id="info")
         yield LatestLabels(id="latest")

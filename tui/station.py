@@ -37,11 +37,12 @@ class Station:
     def __init__(self, store: TrialStore, *, name: str = "", holder: str = "",
                  take_over: bool = False, journal: str | None = None,
                  ttl: float = DEFAULT_TTL, beat: float | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, host: str = "", pid: int = 0):
         self.store, self.name, self.ttl = store, name.strip(), float(ttl)
         self.beat = float(beat if beat is not None else ttl / 5)
         self.clock = clock
-        self.lease = store.claim(self.name, holder, take_over=take_over, ttl=self.ttl)
+        self.lease = store.claim(self.name, holder, take_over=take_over, ttl=self.ttl,
+                                 host=host, pid=pid)
         self.journal = Journal(journal) if journal else None
         self.offline: str | None = None   # why the database is unreachable now
         self.lost: str | None = None      # why this terminal no longer holds its lease

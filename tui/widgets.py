@@ -162,7 +162,9 @@ class StatusLine(Static):
 
     def recorded(self, session: Session, rec: Recorded) -> None:
         t = Text()
-        t.append(f"recorded #{rec.trial_id}", style="bold green")
+        t.append(f"recorded #{rec.trial_id}" if rec.trial_id > 0 else
+                 f"journaled j{-rec.trial_id} (the database is away: uploaded when back)",
+                 style="bold green")
         t.append(f" {session.goal.states[rec.state].name} — {rec.object} · "
                  f"{session.action_text(rec.action)}")
         if rec.redo_of is not None:

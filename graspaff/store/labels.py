@@ -45,8 +45,8 @@ class LabelsMixin:
         try:
             self._db.begin()
             try:
-                self._db.execute("INSERT INTO stations VALUES ('probe', '', '', '', 0, 0) "
-                                 "ON CONFLICT DO NOTHING")
+                self._db.execute("INSERT INTO stations (name, token, holder, since, heartbeat, "
+                                 "expires) VALUES ('probe', '', '', '', 0, 0) ON CONFLICT DO NOTHING")
             finally:
                 self._db.end(False)
         except StoreError as exc:

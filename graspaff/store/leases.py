@@ -19,6 +19,7 @@ matter.
 
 from __future__ import annotations
 
+import os
 import uuid
 from typing import Sequence
 
@@ -30,6 +31,19 @@ __all__ = ["LeasesMixin", "DEFAULT_TTL"]
 DEFAULT_TTL = 15.0  # seconds a lease outlives its last heartbeat
 
 
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # it exists (another user's process)
+        return True
+    return True
+
+
 class LeasesMixin:
     """Writer and plan-item leases (see the module)."""
 
@@ -37,22 +51,25 @@ class LeasesMixin:
         return station if self.multi_station else "*"
 
     def claim(self, station: str = "", holder: str = "", *, take_over: bool = False,
-              ttl: float = DEFAULT_TTL) -> Lease:
+              ttl: float = DEFAULT_TTL, host: str = "", pid: int = 0) -> Lease:
         """Take the writer lease of this store (SQLite) or of ``station`` (PostgreSQL).
 
         Raises :class:`StoreError` naming the holder and since when if another terminal's
-        lease is live, unless ``take_over``."""
+        lease is live, unless ``take_over``. A lease whose holder ran on this ``host`` in a
+        process that no longer exists is dead at once (a SIGKILLed TUI restarted at once
+        resumes without waiting for the ttl)."""
         self._need_current()
         if self.multi_station and not station.strip():
             raise StoreError(f"{self.path}: a shared store needs a station name (--station NAME)")
         key = self._lease_key(station)
         with self._tx():
-            self._db.execute("INSERT INTO stations VALUES (?, '', '', '', 0, 0) "
-                             "ON CONFLICT DO NOTHING", (key,))
+            self._db.execute("INSERT INTO stations (name, token, holder, since, heartbeat, "
+                             "expires) VALUES (?, '', '', '', 0, 0) ON CONFLICT DO NOTHING", (key,))
             row = self._db.execute(
-                f"SELECT token, holder, since, expires > {self._db.now}, {self._db.now} - heartbeat "
-                f"FROM stations WHERE name = ?{self._db.lock}", (key,)).fetchone()
-            if row[0] and row[3] and not take_over:
+                f"SELECT token, holder, since, expires > {self._db.now}, {self._db.now} - heartbeat, "
+                f"host, pid FROM stations WHERE name = ?{self._db.lock}", (key,)).fetchone()
+            dead = bool(host) and row[5] == host and int(row[6]) != pid and not _alive(int(row[6]))
+            if row[0] and row[3] and not take_over and not dead:
                 what = "this store" if key == "*" else f"station {key!r}"
                 raise StoreError(f"{self.path}: {what} is in use by {row[1]} since {row[2][:19]} "
                                  f"UTC (heartbeat {max(0.0, float(row[4])):.0f} s ago); start "
@@ -61,7 +78,8 @@ class LeasesMixin:
             token, since = uuid.uuid4().hex, utc_now()
             self._db.execute(
                 f"UPDATE stations SET token = ?, holder = ?, since = ?, heartbeat = {self._db.now}, "
-                f"expires = {self._db.now} + ? WHERE name = ?", (token, holder, since, float(ttl), key))
+                f"expires = {self._db.now} + ?, host = ?, pid = ? WHERE name = ?",
+                (token, holder, since, float(ttl), host, int(pid), key))
         return Lease(key, station, token, holder, since)
 
     def _lost(self, lease: Lease) -> LeaseLost:

@@ -10,7 +10,8 @@ per store)::
     plan_items.lease_*   which station holds the item now (token, station, expiry on the
                      database's clock); taken with SELECT … FOR UPDATE SKIP LOCKED
     stations         one row per writer lease: on SQLite the single writer of the store,
-                     on PostgreSQL one per station name; a heartbeat moves ``expires`` on
+                     on PostgreSQL one per station name; a heartbeat moves ``expires`` on;
+                     host and pid let a start on the same host see that the holder died
     station_state    the resume point of each named station (plan_state stays the one of
                      the single-station store)
 
@@ -85,7 +86,9 @@ CREATE TABLE IF NOT EXISTS stations (
     holder TEXT NOT NULL,
     since TEXT NOT NULL,
     heartbeat {real} NOT NULL,
-    expires {real} NOT NULL);
+    expires {real} NOT NULL,
+    host TEXT NOT NULL DEFAULT '',
+    pid INTEGER NOT NULL DEFAULT 0);
 CREATE TABLE IF NOT EXISTS station_state (
     plan {int} NOT NULL REFERENCES plans(id),
     station TEXT NOT NULL,

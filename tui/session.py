@@ -114,13 +114,20 @@ class Session:
         if self._shared and self.station.beats != self._beats and not self.station.offline:
             self._beats = self.station.beats
             try:
-                fresh = self.store.done_items(self.plan.id)
+                self._refresh_done()
                 self.stations = self.store.stations_overview(self.plan.id)
             except StoreError:
                 return said
-            mine = {i: t for i, t in self.done.items() if t < 0}  # journaled, not up yet
-            self.done = {**fresh, **mine}
+            if self.current is None:   # waiting for items the others held: look again
+                self._set_current(self._choose(), "an item became free")
         return said
+
+    def _refresh_done(self) -> None:
+        """Done items as the store has them (other stations' labels), plus ours that are
+        still in the journal."""
+        fresh = self.store.done_items(self.plan.id)
+        mine = {i: t for i, t in self.done.items() if t < 0}
+        self.done = {**fresh, **mine}
 
     def station_status(self) -> str:
         """The station's line for the screen ('' without a station)."""
@@ -244,8 +251,15 @@ class Session:
         cur = self.current.object if self.current else None
         item = self.plan.next_item(self.done, deferrals=self._deferrals, current_object=cur)
         if item is not None and self._shared:  # the first item no other station holds
-            prefs = self.plan.preference(self.done, deferrals=self._deferrals, current_object=cur)
-            iid = self.station.take_item(self.plan.id, [p.id for p in prefs])
+            iid = None
+            for fresh in (False, True):
+                if fresh:  # maybe the others labelled all we knew of: look again
+                    self._refresh_done()
+                prefs = self.plan.preference(self.done, deferrals=self._deferrals,
+                                             current_object=cur)
+                iid = self.station.take_item(self.plan.id, [p.id for p in prefs])
+                if iid is not None or self.station.offline or not prefs:
+                    break
             item = None if iid is None else self.plan.item(iid)
         return None if item is None else self._spec_for(item)
 

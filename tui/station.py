@@ -50,6 +50,7 @@ class Station:
         self.uploaded = 0                 # journaled labels uploaded so far
         self.item: int | None = None      # plan item leased now (shared stores)
         self.beats = 0                    # heartbeats that reached the database
+        self.next_uid = uuid.uuid4().hex  # the id the next label will carry
         self.resolved: dict[int, int] = {}  # journal id (negative) → trial id once uploaded
         self._next_beat = clock() + self.beat
         if self.journal is not None and len(self.journal):
@@ -75,7 +76,7 @@ class Station:
         and its id is negative (``-seq``) until it is uploaded."""
         if self.lost:
             raise LeaseLost(self.lost)
-        uid = uuid.uuid4().hex
+        uid, self.next_uid = self.next_uid, uuid.uuid4().hex
         if self.offline is None:
             try:
                 tid, item = self.store.record_label(

@@ -235,12 +235,12 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
         When this returns, the row is committed: it survives a crash.
         """
         cj = self._codes_json(codes)
-        with self._tx():
-            self._ensure_object(object, codes)
+        with self._tx():  # trials before objects (see record_label)
             tid = self._db.insert(
                 "INSERT INTO trials (object, codes, operator, recorded_at, note, plan_item) "
                 "VALUES (?, ?, ?, ?, ?, ?)",
                 (object, cj, operator, recorded_at or utc_now(), note, plan_item))
+            self._ensure_object(object, codes)
         return int(tid)
 
     def _bump_ids(self) -> None:

@@ -155,7 +155,8 @@ class LabelsMixin:
             if old is not None:
                 return int(old[0]), None if old[1] is None else int(old[1])
             item = None if plan_item is None else self._linkable(int(plan_item), lease)
-            self._ensure_object(object, codes)
+            # trials before objects, as an import locks them: two writers never wait on
+            # each other in opposite orders (PostgreSQL would abort one: a deadlock)
             tid = self._db.insert(
                 "INSERT INTO trials (object, codes, operator, recorded_at, note, plan_item, uid, "
                 "station) VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (uid) DO NOTHING",
@@ -164,6 +165,7 @@ class LabelsMixin:
                 row = self._db.execute("SELECT id, plan_item FROM trials WHERE uid = ?",
                                        (uid,)).fetchone()
                 return int(row[0]), None if row[1] is None else int(row[1])
+            self._ensure_object(object, codes)
             if warning:
                 self._db.execute("INSERT INTO label_flags VALUES (?, ?)", (tid, warning))
             if item is not None:

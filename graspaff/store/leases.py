@@ -139,22 +139,25 @@ class LeasesMixin:
             if not ids:
                 return None
             marks = ", ".join("?" * len(ids))
-            free = f"(lease_token IS NULL OR lease_token = ? OR lease_expires < {now})"
-            # Rows another station is leasing right now are skipped, never waited for.
-            locked = {int(r[0]) for r in self._db.execute(
-                f"SELECT id FROM plan_items WHERE plan = ? AND id IN ({marks}) AND {free}"
-                f"{self._db.skip_locked}", (plan, *ids, lease.token))}
-            if not locked:
-                return None
-            marks = ", ".join("?" * len(locked))
-            # Fresh reads after the locks: a lease or label committed meanwhile is seen.
-            still = {int(r[0]) for r in self._db.execute(
-                f"SELECT id FROM plan_items WHERE id IN ({marks}) AND {free}",
-                (*locked, lease.token))}
-            done = {int(r[0]) for r in self._db.execute(
-                f"SELECT t.plan_item FROM trials t WHERE t.plan_item IN ({marks}) AND {EFFECTIVE}",
-                tuple(locked))}
-            pick = next((i for i in ids if i in still and i not in done), None)
+            order = "CASE id " + " ".join(f"WHEN ? THEN {k}" for k in range(len(ids))) + " END"
+            free = (f"(lease_token IS NULL OR lease_token = ? OR lease_expires < {now}) AND NOT "
+                    f"EXISTS (SELECT 1 FROM trials t WHERE t.plan_item = p.id AND {EFFECTIVE})")
+            pick, passed = None, set()
+            while pick is None and len(passed) < len(ids):
+                # The queue pattern: the best free row, skipping rows another station is
+                # locking right now (never waiting for them), and only that row locked.
+                skip = "".join(f" AND id <> {int(i)}" for i in passed)
+                row = self._db.execute(
+                    f"SELECT id FROM plan_items p WHERE plan = ? AND id IN ({marks}) AND {free}"
+                    f"{skip} ORDER BY {order} LIMIT 1{self._db.skip_locked}",
+                    (plan, *ids, lease.token, *ids)).fetchone()
+                if row is None:
+                    break
+                # A fresh read after the lock: a lease or label committed meanwhile is seen.
+                if self._db.execute(f"SELECT 1 FROM plan_items p WHERE id = ? AND {free}",
+                                    (int(row[0]), lease.token)).fetchone():
+                    pick = int(row[0])
+                passed.add(int(row[0]))
             if pick is not None:
                 self._db.execute(f"UPDATE plan_items SET lease_token = ?, lease_station = ?, "
                                  f"lease_expires = {now} + ? WHERE id = ?",

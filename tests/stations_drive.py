@@ -1,0 +1,111 @@
+"""Stations and an importer as processes against one PostgreSQL store, for the fault tests
+and the benchmark. Each process appends to its log: ``try UID`` before a label, ``ack UID``
+once the session returned it (recorded or journaled), so a checker knows exactly which labels
+were acknowledged.
+
+    python stations_drive.py station URL NAME JOURNAL LOG [PAUSE]
+    python stations_drive.py importer URL CSV LOG   (the file, three times)
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+def _log(f, line: str) -> None:
+    f.write(line + "\n")
+    f.flush()
+    os.fsync(f.fileno())
+
+
+def _retry(fn, deadline: float = 120.0):
+    from graspaff.errors import StoreUnavailable
+    t0 = time.monotonic()
+    while True:
+        try:
+            return fn()
+        except StoreUnavailable:
+            if time.monotonic() - t0 > deadline:
+                raise
+            time.sleep(0.3)
+
+
+def open_station(url: str, name: str, journal: str, *, beat: float = 0.5, ttl: float = 5.0):
+    """A session on the store's active plan under station ``name`` (retried while the
+    database is away)."""
+    import socket
+
+    from graspaff.store import TrialStore
+    from graspaff.tui.plan import Plan
+    from graspaff.tui.session import Session
+    from graspaff.tui.station import Station
+
+    def start():
+        store = TrialStore.open(url)
+        try:
+            st = Station(store, name=name, holder=f"{name} pid {os.getpid()}", journal=journal,
+                         beat=beat, ttl=ttl, host=socket.gethostname(), pid=os.getpid())
+            return Session(store, Plan.active(store), operator=name, station=st, mode="plan")
+        except BaseException:
+            store.close()
+            raise
+    return _retry(start)
+
+
+def station(url: str, name: str, journal: str, log: str, pause: float = 0.0) -> int:
+    rng = random.Random(f"{name}-{os.getpid()}")
+    s = open_station(url, name, journal)
+    g = s.schema.variables[s.schema.goal_index].card
+    with open(log, "a") as f:
+        _log(f, f"start {os.getpid()}")
+        while True:
+            s.tick()
+            if s.current is None:  # the others hold what is left, or the plan is done
+                if s.station.offline is None and s.progress.complete:
+                    break
+                time.sleep(0.2)
+                s.advance()
+                continue
+            uid = s.station.next_uid
+            _log(f, f"try {uid}")
+            rec = s.label(rng.randrange(g))
+            _log(f, f"ack {uid}")
+            if rec.trial_id < 0:
+                _log(f, f"journal {uid}")
+            if pause:
+                time.sleep(pause)
+        # The plan is done as far as this station knows: upload what is journaled.
+        while s.station.offline or (s.station.journal is not None and len(s.station.journal)):
+            s.station.tick(force=True)
+            time.sleep(0.3)
+        _log(f, "done")
+    return 0
+
+
+def importer(url: str, csv: str, log: str) -> int:
+    """Import ``csv`` three times, each a whole file in one transaction (idempotent by trial
+    id: the second and third find every trial present), retrying through faults."""
+    from graspaff.store import TrialStore
+    from graspaff.trials import read_trials_csv
+    store = _retry(lambda: TrialStore.open(url))
+    trials = read_trials_csv(csv, store.schema)
+    with open(log, "a") as f:
+        for k in range(3):
+            res = _retry(lambda: store.import_trials(trials))
+            _log(f, f"import {k} {res.new} {res.present}")
+            time.sleep(0.5)
+        _log(f, "done")
+    return 0
+
+
+if __name__ == "__main__":
+    cmd, *rest = sys.argv[1:]
+    if cmd == "station":
+        sys.exit(station(*rest[:4], *(float(x) for x in rest[4:5])))
+    sys.exit(importer(*rest))

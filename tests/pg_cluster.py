@@ -15,7 +15,17 @@ import tempfile
 import time
 from pathlib import Path
 
-BIN = Path(os.environ.get("GRASPAFF_PG_BIN", "/usr/lib/postgresql/15/bin"))
+def _bin() -> Path:
+    """PostgreSQL 15's server binaries (Debian's layout), else the newest installed."""
+    if os.environ.get("GRASPAFF_PG_BIN"):
+        return Path(os.environ["GRASPAFF_PG_BIN"])
+    found = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"),
+                   key=lambda p: (p.parent.parent.name != "15", -int(p.parent.parent.name)
+                                  if p.parent.parent.name.isdigit() else 0))
+    return found[0].parent if found else Path("/usr/lib/postgresql/15/bin")
+
+
+BIN = _bin()
 ADMIN, ADMIN_PW = "graspaff_admin", "s3cret-admin-pw"
 
 

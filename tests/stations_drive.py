@@ -75,7 +75,7 @@ def station(url: str, name: str, journal: str, log: str, pause: float = 0.0) -> 
             uid = s.station.next_uid
             _log(f, f"try {uid}")
             rec = s.label(rng.randrange(g))
-            _log(f, f"ack {uid}")
+            _log(f, f"ack {uid} {time.time():.6f}")
             if rec.trial_id < 0:
                 _log(f, f"journal {uid}")
             if pause:

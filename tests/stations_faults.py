@@ -105,7 +105,8 @@ def sweep(cluster, tmp: Path, schema, *, objects, reps: int, stations: int = 4,
     acked: dict[str, set] = {n: set() for n in names}
     for n in names:
         for line in logs[n].read_text().splitlines():
-            kind, _, uid = line.partition(" ")
+            kind, _, rest = line.partition(" ")
+            uid = rest.split(" ")[0]
             if kind == "try":
                 tried[n].add(uid)
             elif kind == "ack":

@@ -55,7 +55,7 @@ def test_markdown_links_resolve_inside_the_repository():
 def test_readme_links_every_user_page():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     for page in ("docs/tutorial.md", "docs/schema.md", "docs/method.md", "docs/cli.md",
-                 "docs/tui.md", "runtime/FORMAT.md", "runtime/PROTOCOL.md"):
+                 "docs/tui.md", "docs/stations.md", "runtime/FORMAT.md", "runtime/PROTOCOL.md"):
         assert f"({page})" in readme, page
 
 

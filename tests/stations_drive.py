@@ -37,8 +37,8 @@ def _retry(fn, deadline: float = 120.0):
 
 
 def open_station(url: str, name: str, journal: str, *, beat: float = 0.5, ttl: float = 5.0):
-    """A session on the store's active plan under station ``name`` (retried while the
-    database is away)."""
+    """A session on the store's active plan under station ``name``: the lease is claimed
+    once (retried while the database is away), then the session is opened (retried)."""
     import socket
 
     from graspaff.store import TrialStore
@@ -46,16 +46,12 @@ def open_station(url: str, name: str, journal: str, *, beat: float = 0.5, ttl: f
     from graspaff.tui.session import Session
     from graspaff.tui.station import Station
 
-    def start():
-        store = TrialStore.open(url)
-        try:
-            st = Station(store, name=name, holder=f"{name} pid {os.getpid()}", journal=journal,
-                         beat=beat, ttl=ttl, host=socket.gethostname(), pid=os.getpid())
-            return Session(store, Plan.active(store), operator=name, station=st, mode="plan")
-        except BaseException:
-            store.close()
-            raise
-    return _retry(start)
+    store = _retry(lambda: TrialStore.open(url))
+    st = _retry(lambda: Station(store, name=name, holder=f"{name} pid {os.getpid()}",
+                                journal=journal, beat=beat, ttl=ttl, host=socket.gethostname(),
+                                pid=os.getpid()))
+    return _retry(lambda: Session(store, Plan.active(store), operator=name, station=st,
+                                  mode="plan"))
 
 
 def station(url: str, name: str, journal: str, log: str, pause: float = 0.0) -> int:

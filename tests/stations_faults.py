@@ -62,6 +62,20 @@ def sweep(cluster, tmp: Path, schema, *, objects, reps: int, stations: int = 4,
     t0 = time.monotonic()
     procs = {n: _spawn(args[n], logs[n]) for n in names}
     imp = _spawn(["importer", url, str(csv), str(tmp / "importer.log")], tmp / "importer.log")
+    try:
+        return _run(cluster, url, tmp, names, logs, args, procs, imp, plan, imported, t0,
+                    kills=kills, restarts=restarts, outages=outages, outage_s=outage_s,
+                    seed=seed, gap=gap, timeout=timeout)
+    finally:
+        for p in [*procs.values(), imp]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def _run(cluster, url, tmp, names, logs, args, procs, imp, plan, imported, t0, *, kills,
+         restarts, outages, outage_s, seed, gap, timeout) -> SweepResult:
+    from graspaff.store import TrialStore
     # Faults start once every station is labelling (start-up is seconds on a busy machine).
     while not all(logs[n].exists() and logs[n].read_text().count("\nack ") >= 3 for n in names):
         assert time.monotonic() - t0 < 120, "the stations never started labelling"

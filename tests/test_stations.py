@@ -237,3 +237,30 @@ def test_missing_extra_is_one_line(tmp_path):
         "graspaff store: postgresql://u:***@127.0.0.1:1/x: a PostgreSQL store needs the "
         "[postgres] extra (psycopg is not installed); install it with: "
         "pip install 'graspaff[postgres]'"]
+
+
+def test_second_tui_is_refused_in_one_line_or_takes_over(tmp_path, capsys):
+    """Hazard 4 of issue 22 on the command line: ``graspaff tui`` on a store in use."""
+    import argparse
+
+    from graspaff.cli import main
+    from graspaff.tui.cmd_tui import configure, open_session
+    p = argparse.ArgumentParser()
+    configure(p)
+    store = str(tmp_path / "s.sqlite")
+    argv = ["--store", store, "--objects", "cup", "--reps-min", "1", "--reps-max", "1"]
+    first, _ = open_session(p.parse_args([*argv, "--operator", "ana"]))
+    try:
+        assert main(["tui", *argv, "--operator", "ben"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "this store is in use by ana@" in err[0], err
+        assert "since 20" in err[0] and "--take-over" in err[0]
+        second, _ = open_session(p.parse_args([*argv, "--operator", "ben", "--take-over"]))
+        with pytest.raises(LeaseLost, match="taken over by ben@"):
+            first.label(0)
+        assert second.label(0).trial_id > 0
+        assert first.store.count()["trials"] == 1
+        second.station.close()
+        second.store.close()
+    finally:
+        first.store.close()

@@ -17,7 +17,7 @@ def _check(res):
     assert res.acked > 0 and res.labels >= res.acked
 
 
-def _same_table_and_csv(url, tmp_path, networks):
+def _same_table_and_csv(url, tmp_path, networks, build=True, extra=()):
     from graspaff.cli import main
     from graspaff.store import TrialStore
     pg_csv, lite_csv, lite = tmp_path / "pg.csv", tmp_path / "lite.csv", tmp_path / "copy.sqlite"
@@ -26,11 +26,14 @@ def _same_table_and_csv(url, tmp_path, networks):
         s.import_csv(pg_csv, keep_ids=True)
     assert main(["store", "export", str(lite_csv), "--store", str(lite)]) == 0
     assert pg_csv.read_bytes() == lite_csv.read_bytes()
+    if not build:
+        return
     out = {}
     for name, where in (("pg", url), ("lite", str(lite))):
         out[name] = tmp_path / f"{name}.msgpack"
         assert main(["build", "--store", where, "--out", str(out[name]), "--networks", networks,
-                     "--default", networks.split(",")[0], "--built-at", "1700000000", "-q"]) == 0
+                     "--default", networks.split(",")[0], "--built-at", "1700000000", "-q",
+                     *extra]) == 0
     assert out["pg"].read_bytes() == out["lite"].read_bytes()
 
 
@@ -40,7 +43,19 @@ def test_a_few_faults_lose_nothing(schema, pg_cluster, tmp_path):
                 gap=(0.2, 0.5))
     _check(res)
     assert res.faults == {"kill": 1, "restart": 1, "outage": 1} and res.journaled_acks > 0
-    _same_table_and_csv(res.url, tmp_path, "k2")
+    _same_table_and_csv(res.url, tmp_path, "k2", build=False)
+
+
+def test_build_from_postgresql_is_byte_identical_to_sqlite(schema, pg_cluster, tmp_path,
+                                                           bundled_csv):
+    """Compile from either: the same trials give the same table and the same CSV."""
+    from graspaff.store import TrialStore
+    url = pg_cluster.new_db()
+    with TrialStore(url, schema) as s:
+        s.import_csv(bundled_csv, keep_ids=True)
+        s.retract(7)
+        s.add_trial((0,) * schema.n, object="cup")   # an id from the sequence, after the import
+    _same_table_and_csv(url, tmp_path, "k2", extra=("--no-intervals",))
 
 
 @pytest.mark.slow

@@ -8,7 +8,8 @@ Throughput: each round starts 4 station processes (tests/stations_drive.py, no p
 fresh database and plan, and counts acknowledged labels per second between the first and
 the last acknowledgement. Latency: per round, one in-process station labels ``--labels``
 plan items on PostgreSQL (over TCP on 127.0.0.1, the lease and item lease included), then
-the same on a SQLite store (with its writer lease). Worst case and spread over the rounds.
+the same on a SQLite store (with its writer lease), and on SQLite without any lease (the
+session as it was before stations: the baseline). Worst case and spread over the rounds.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ def throughput(cluster, schema, tmp: Path, items_per_station: int, stations: int
     return (len(times) - 1) / (times[-1] - times[0])
 
 
-def latency(where, schema, n: int, tmp: Path) -> list[float]:
+def latency(where, schema, n: int, tmp: Path, station: bool = True) -> list[float]:
     from graspaff.store import TrialStore
     from graspaff.tui.plan import Plan, PlanSettings
     from graspaff.tui.session import Session
@@ -57,14 +58,16 @@ def latency(where, schema, n: int, tmp: Path) -> list[float]:
     reps = max(1, -(-n // (schema.n_actions() * 2)))
     with TrialStore(where, schema) as s:
         plan = Plan.create(s, PlanSettings(tuple(objs[:2]), reps, reps))
-        st = Station(s, name="L", holder="bench", journal=str(tmp / "jl.sqlite"))
+        st = Station(s, name="L", holder="bench", journal=str(tmp / "jl.sqlite")) \
+            if station else None
         x = Session(s, plan, operator="bench", station=st)
         out = []
         for k in range(n):
             t0 = time.perf_counter()
             x.label(k % 3)
             out.append((time.perf_counter() - t0) * 1000)
-        st.close()
+        if st is not None:
+            st.close()
     return out
 
 
@@ -82,13 +85,14 @@ def main() -> int:
         return 0
     cluster = pg_cluster.Cluster()
     try:
-        rates, pg_med, lite_med, pg_all, lite_all = [], [], [], [], []
+        rates, pg_med, lite_med, pg_all, lite_all, bare_all = [], [], [], [], [], []
         for r in range(a.rounds):
             with tempfile.TemporaryDirectory() as d:
                 tmp = Path(d)
                 rates.append(throughput(cluster, schema, tmp, a.items))
                 pg = latency(cluster.new_db("lat"), schema, a.labels, tmp)
                 lite = latency(tmp / "lat.sqlite", schema, a.labels, tmp)
+                bare_all += latency(tmp / "bare.sqlite", schema, a.labels, tmp, station=False)
             pg_med.append(statistics.median(pg))
             lite_med.append(statistics.median(lite))
             pg_all += pg
@@ -108,6 +112,8 @@ def main() -> int:
     print(f"key→recorded SQLite:     median {statistics.median(lite_all):.2f} ms, p90 "
           f"{q(lite_all, .9):.2f}, worst {max(lite_all):.2f} (round medians {min(lite_med):.2f}–"
           f"{max(lite_med):.2f})")
+    print(f"key→recorded SQLite without a lease (the session before stations): median "
+          f"{statistics.median(bare_all):.2f} ms, p90 {q(bare_all, .9):.2f}, worst {max(bare_all):.2f}")
     print(f"ratio PostgreSQL / SQLite median latency: "
           f"{statistics.median(pg_all) / statistics.median(lite_all):.2f}")
     return 0

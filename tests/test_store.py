@@ -170,3 +170,15 @@ def test_store_boundaries_pinned(schema, tmp_path):
         pass
     with pytest.raises(sqlite3.ProgrammingError):
         again.count()  # __exit__ closes
+
+
+def test_add_trials_without_keep_ids_numbers_anew_and_close_ends_use(schema, store_where):
+    """Both backends: ``keep_ids=False`` ignores the file's ids; a closed store refuses."""
+    from graspaff.trials import Trial
+    s = TrialStore(store_where, schema)
+    s.add_trial((0,) * schema.n, object="cup")
+    assert s.add_trials([Trial(codes=(1,) * schema.n, object="cup", trial_id=1)]) == 1
+    assert [t.trial_id for t in s.all_trials()] == [1, 2]
+    s.close()
+    with pytest.raises((StoreError, sqlite3.ProgrammingError)):
+        s.count()

@@ -93,6 +93,7 @@ class PostgresDB:
         self.connect_timeout = connect_timeout
         self.conn = None
         self._in_tx = False
+        self._closed = False
         self._connect()
 
     def _say(self, exc: Exception) -> str:
@@ -124,6 +125,8 @@ class PostgresDB:
         self.conn, self._in_tx = None, False
 
     def execute(self, sql: str, params=()):
+        if self._closed:
+            raise StoreError(f"{self.where}: the store was closed")
         if self.conn is None or self.conn.closed:
             if self._in_tx:
                 raise StoreUnavailable(f"{self.where}: the connection was lost in a transaction")
@@ -171,3 +174,4 @@ class PostgresDB:
 
     def close(self) -> None:
         self._drop()
+        self._closed = True

@@ -55,5 +55,6 @@ def run(args: argparse.Namespace) -> int:
         from graspaff.store import TrialStore
         with TrialStore(args.store, schema) as store:
             n = store.add_trials(trials)  # new ids: simulated ids carry no identity
-        print(f"stored {n} trials in {args.store}")
+            where = store.path  # a URL is shown without its password
+        print(f"stored {n} trials in {where}")
     return 0

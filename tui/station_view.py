@@ -10,6 +10,8 @@ from __future__ import annotations
 from rich.text import Text
 from textual.widgets import Static
 
+from graspaff.errors import GraspaffError
+
 __all__ = ["StationLine"]
 
 
@@ -35,7 +37,10 @@ class StationLine(Static):
     def tick(self) -> None:
         s = self.session
         before = dict(s.done)
-        said = s.tick()
+        try:
+            said = s.tick()
+        except GraspaffError as exc:  # e.g. a journal upload the database refused
+            said = f"station: {exc}"
         if said:
             self.said = said
         self.show()

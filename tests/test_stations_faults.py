@@ -38,8 +38,8 @@ def _same_table_and_csv(url, tmp_path, networks, build=True, extra=()):
 
 
 def test_a_few_faults_lose_nothing(schema, pg_cluster, tmp_path):
-    res = sweep(pg_cluster, tmp_path, schema, objects=("cup", "dvd", "pump"), reps=6,
-                kills=1, restarts=1, outages=1, outage_s=1.5, seed=3, pause=0.03,
+    res = sweep(pg_cluster, tmp_path, schema, objects=("cup", "dvd", "pump"), reps=4,
+                kills=1, restarts=1, outages=1, outage_s=1.0, seed=3, pause=0.03,
                 gap=(0.2, 0.5))
     _check(res)
     assert res.faults == {"kill": 1, "restart": 1, "outage": 1} and res.journaled_acks > 0

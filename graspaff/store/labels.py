@@ -13,7 +13,7 @@ import uuid
 from collections import Counter
 from typing import Sequence
 
-from graspaff.errors import LeaseLost, StoreError
+from graspaff.errors import StoreError
 from graspaff.store.migrations import STORE_VERSION
 from graspaff.store.records import EFFECTIVE, RECORD_SQL, LabelRecord, Lease, utc_now
 
@@ -255,5 +255,3 @@ class LabelsMixin:
         return {str(s): int(n) for s, n in self._db.execute(
             f"SELECT t.station, COUNT(*) FROM trials t WHERE {EFFECTIVE} GROUP BY t.station")}
 
-
-_ = LeaseLost  # re-exported through graspaff.store for the stations

@@ -175,8 +175,9 @@ class Station:
             n = len(self.journal) if self.journal is not None else 0
             return (f"DATABASE UNREACHABLE: labels go to the local journal ({n} waiting), "
                     f"uploaded once it is back")
-        who = f"station {self.name}" if self.name else "this terminal"
-        return f"{who} holds the store's writer lease" + (
+        if not self.shared:
+            return "this terminal holds the store's writer lease"
+        return f"station {self.name} holds its lease" + (
             f" · plan item {self.item} leased" if self.shared and self.item is not None else "")
 
     def overview(self, plan: int) -> list[StationInfo]:

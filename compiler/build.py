@@ -383,7 +383,7 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     from graspaff.sources import is_store
     if is_store(path):
         from graspaff.store import TrialStore
-        with TrialStore.open(path) as store:
+        with TrialStore.open(path, read_only=True) as store:
             p = store.path  # a URL without its password
             if schema is not None and schema.sha256() != store.schema.sha256():
                 from graspaff.errors import StoreError

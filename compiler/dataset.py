@@ -97,7 +97,7 @@ def load_dataset(path: str | Path, schema: Schema) -> Dataset:
     p = str(path) if is_store(path) else Path(path)
     if is_store(path):
         from graspaff.store import TrialStore
-        with TrialStore.open(p) as store:
+        with TrialStore.open(p, read_only=True) as store:
             if store.schema.sha256() != schema.sha256():
                 from graspaff.errors import StoreError
                 raise StoreError(f"{p}: the store's schema {store.schema.name!r} is not the "

@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
               f"effective trials")
         return 0
     if args.store_command == "export":
-        with TrialStore.open(args.store) as store:
+        with TrialStore.open(args.store, read_only=True) as store:
             n = store.export_csv(args.csv, include_retracted=args.all, names=args.names)
         print(f"exported {n} trials to {args.csv}")
         return 0
@@ -83,7 +83,7 @@ def summary_parts(path: str, schema_path: str | None = None):
     from graspaff.sources import is_store
     if is_store(path):
         from graspaff.store import TrialStore
-        with TrialStore.open(path) as store:
+        with TrialStore.open(path, read_only=True) as store:
             schema, trials, counts = store.schema, store.effective_trials(), store.count()
             path = str(store.path)  # a URL without its password
         head = (f"{path}: store, schema {schema.name!r}, {counts['trials']} trial rows, "

@@ -182,3 +182,24 @@ def test_add_trials_without_keep_ids_numbers_anew_and_close_ends_use(schema, sto
     s.close()
     with pytest.raises((StoreError, sqlite3.ProgrammingError)):
         s.count()
+
+
+def test_reading_commands_open_the_store_without_writing(tmp_path, capsys):
+    """store info / export, learn and build read a store they may not write (a read-only
+    folder or file): opening for reading refuses writes and changes no byte of the store
+    (SQLite may add its -shm/-wal beside it where the folder is writable)."""
+    import hashlib
+    from graspaff.cli import main
+    from graspaff.store import TrialStore
+    assert main(["simulate", "--out", str(tmp_path / "t.csv"), "--store", str(tmp_path / "s.sqlite")]) == 0
+    db = tmp_path / "s.sqlite"
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    with TrialStore.open(db, read_only=True) as store:
+        n = len(store.effective_trials())
+        with pytest.raises(sqlite3.OperationalError, match="readonly"):
+            store.connection.execute("DELETE FROM trials")
+    assert n == 758
+    assert main(["store", "info", str(db)]) == 0
+    assert main(["learn", "--data", str(db), "--method", "k2", "-q"]) == 0
+    capsys.readouterr()
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before

@@ -31,11 +31,25 @@ class SqliteDB:
     types = {"id": "INTEGER PRIMARY KEY", "int": "INTEGER", "real": "REAL"}
     Error = sqlite3.Error
 
-    def __init__(self, path: Path, *, check_same_thread: bool = True):
+    def __init__(self, path: Path, *, check_same_thread: bool = True, read_only: bool = False):
         self.where = str(path)
-        self.conn = sqlite3.connect(str(path), timeout=30.0, isolation_level=None,
+        # A reading command opens read-only (``mode=ro``): it then works on a store in a
+        # folder or file it cannot write, and never switches the journal mode (a write).
+        target = Path(path).resolve().as_uri() + "?mode=ro" if read_only else str(path)
+        self.conn = sqlite3.connect(target, timeout=30.0, isolation_level=None, uri=read_only,
                                     check_same_thread=check_same_thread)
-        self.conn.execute("PRAGMA journal_mode=WAL")
+        if read_only:
+            try:
+                self.conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
+            except sqlite3.OperationalError:
+                # A WAL store whose folder we cannot write (no -shm can be made): nobody can
+                # write it there either, so read it as an immutable file.
+                self.conn.close()
+                self.conn = sqlite3.connect(Path(path).resolve().as_uri() + "?immutable=1",
+                                            timeout=30.0, isolation_level=None, uri=True,
+                                            check_same_thread=check_same_thread)
+        else:
+            self.conn.execute("PRAGMA journal_mode=WAL")
         self.conn.execute("PRAGMA synchronous=FULL")
         self.conn.execute("PRAGMA foreign_keys=ON")
         self.conn.execute("PRAGMA busy_timeout=30000")

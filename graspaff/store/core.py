@@ -45,7 +45,7 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
     read_only_version: int | None = None  # an older store opened read-only (not migrated)
 
     def __init__(self, path: str | Path, schema: Schema | None = None, *, create: bool = True,
-                 check_same_thread: bool = True):
+                 check_same_thread: bool = True, read_only: bool = False):
         if is_url(path):
             self.url = str(path)
             self.path = shown(path)   # what messages name: never the password
@@ -57,7 +57,8 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
                 raise StoreError(f"{self.path}: no trial store here (create one with "
                                  f"'graspaff store import' or 'graspaff simulate --store')")
             try:
-                self._db = SqliteDB(self.path, check_same_thread=check_same_thread)
+                self._db = SqliteDB(self.path, check_same_thread=check_same_thread,
+                                    read_only=read_only and not create)
             except sqlite3.DatabaseError as exc:
                 raise StoreError(f"{self.path}: not a usable SQLite trial store ({exc})") from None
         try:
@@ -93,7 +94,7 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
         if not p.is_file():
             return None
         try:
-            with TrialStore.open(p) as store:
+            with TrialStore.open(p, read_only=True) as store:
                 return store.schema
         except StoreError:
             try:  # an empty file or one without meta yet is "no store yet"; a bad one is not
@@ -109,9 +110,11 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
             return None
 
     @classmethod
-    def open(cls, path: str | Path, **kw) -> "TrialStore":
-        """Open an existing store with the schema it records."""
-        return cls(path, None, create=False, **kw)
+    def open(cls, path: str | Path, *, read_only: bool = False, **kw) -> "TrialStore":
+        """Open an existing store with the schema it records; ``read_only=True`` (the
+        reading commands: export, info, learn, build, report) opens a SQLite file without
+        writing to it or its folder, so a store on a read-only path still reads."""
+        return cls(path, None, create=False, read_only=read_only, **kw)
 
     # --- lifecycle -----------------------------------------------------------------------
     def _errors(self) -> tuple:

@@ -266,7 +266,7 @@ def test_another_schema_labels_resumes_and_suggests(tmp_path):
 def test_tui_start_imports_neither_pgmpy_nor_numpy():
     import subprocess
     import sys
-    code = ("import sys; import graspaff.tui.app, graspaff.tui.screens, graspaff.tui.cmd_tui; "
+    code = ("import sys; import graspaff.tui.app, graspaff.tui.view.screens, graspaff.tui.cmd_tui; "
             "bad = [m for m in ('numpy', 'pgmpy', 'scipy') if m in sys.modules]; "
             "print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

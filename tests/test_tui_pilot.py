@@ -12,10 +12,10 @@ pytest.importorskip("textual")
 from textual.command import CommandPalette  # noqa: E402
 
 from graspaff.tui.app import GraspaffApp  # noqa: E402
-from graspaff.tui.dialogs import ErrorDialog, NoteDialog  # noqa: E402
+from graspaff.tui.view.dialogs import ErrorDialog, NoteDialog  # noqa: E402
 from graspaff.tui.guard import KeyGuard  # noqa: E402
 from graspaff.tui.plan import Plan, PlanSettings  # noqa: E402
-from graspaff.tui.screens import CountsScreen, HelpScreen  # noqa: E402
+from graspaff.tui.view.screens import CountsScreen, HelpScreen  # noqa: E402
 from graspaff.tui.session import Session  # noqa: E402
 
 from helpers import FakeTable  # noqa: E402

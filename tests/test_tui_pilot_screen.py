@@ -10,10 +10,10 @@ pytest.importorskip("textual")
 from graspaff.schema import parse_schema  # noqa: E402
 from graspaff.store import TrialStore  # noqa: E402
 from graspaff.tui.app import GraspaffApp  # noqa: E402
-from graspaff.tui.dialogs import ConfirmDialog, ErrorDialog  # noqa: E402
+from graspaff.tui.view.dialogs import ConfirmDialog, ErrorDialog  # noqa: E402
 from graspaff.tui.guard import KeyGuard  # noqa: E402
 from graspaff.tui.plan import Plan, PlanSettings  # noqa: E402
-from graspaff.tui.screens import CountsScreen, HelpScreen  # noqa: E402
+from graspaff.tui.view.screens import CountsScreen, HelpScreen  # noqa: E402
 from graspaff.tui.session import Session  # noqa: E402
 
 from helpers import FakeTable  # noqa: E402
@@ -137,7 +137,7 @@ async def test_every_binding_is_in_the_footer_or_the_help(store):
     app = make_app(store)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.pause()
-        from graspaff.tui.screens import LabelScreen
+        from graspaff.tui.view.screens import LabelScreen
         footer = {k.key_display for k in app.screen.query(FooterKey)}
         bindings = set(app.label_screen.label_keys)
         bindings |= {k for b in LabelScreen.BINDINGS + GraspaffApp.BINDINGS

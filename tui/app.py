@@ -29,8 +29,8 @@ from textual.binding import Binding
 from textual.screen import Screen
 
 from graspaff.errors import GraspaffError
-from graspaff.tui.dialogs import ErrorDialog
-from graspaff.tui.screens import CountsScreen, HelpScreen, LabelScreen
+from graspaff.tui.view.dialogs import ErrorDialog
+from graspaff.tui.view.screens import CountsScreen, HelpScreen, LabelScreen
 from graspaff.tui.session import Session
 
 __all__ = ["GraspaffApp"]

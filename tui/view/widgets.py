@@ -9,7 +9,7 @@ from __future__ import annotations
 from rich.text import Text
 from textual.widgets import DataTable, Static
 
-from graspaff.tui import bigtext
+from graspaff.tui.view import bigtext
 from graspaff.tui.session import Prediction, Recorded, Session, TrialSpec
 
 __all__ = ["CountMatrix", "InfoLine", "LatestLabels", "ProgressLine", "StatusLine",

@@ -17,8 +17,8 @@ from textual.screen import ModalScreen, Screen
 from textual.widgets import Footer, Header, Static
 
 from graspaff.errors import GraspaffError
-from graspaff.tui.dialogs import ConfirmDialog, ErrorDialog, NoteDialog, RefusesLabelKeys
-from graspaff.tui.widgets import (CountMatrix, InfoLine, LatestLabels, ProgressLine,
+from graspaff.tui.view.dialogs import ConfirmDialog, ErrorDialog, NoteDialog, RefusesLabelKeys
+from graspaff.tui.view.widgets import (CountMatrix, InfoLine, LatestLabels, ProgressLine,
                                   StatusLine, TrialPanel)
 
 __all__ = ["CountsScreen", "HelpScreen", "LabelScreen", "MIN_SIZE", "state_keys"]

@@ -1,0 +1,1 @@
+"""The Textual side of the TUI: screens, widgets, dialogs (the data layer is next door)."""

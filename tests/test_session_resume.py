@@ -37,29 +37,63 @@ def _session(store, objects=("cup", "dvd"), reps=1, plan=None, operator="ann", *
     return Session(store, plan, operator=operator, **kw)
 
 
-def test_debounce_after_a_label_and_after_a_change_of_trial(store):
+def test_the_window_opens_when_drawn_and_every_store_change_closes_it(store):
     clock = Clock()
-    s = _session(store, guard=KeyGuard(debounce=0.4, clock=clock))
-    assert "the trial changed 0 ms ago (start)" in s.refuse_key()
-    clock.t += 0.41
-    assert s.refuse_key() is None
+    s = _session(store, guard=KeyGuard(debounce=0.4, repeat=0.7, clock=clock))
+    g = s.guard
+    assert "not on screen (not drawn yet after the change (start))" in s.refuse_key(key="1")
+    clock.t += 5
+    assert "not on screen" in s.refuse_key(key="2")  # time alone does not open it: drawing does
+    g.shown()
+    clock.t += 0.39
+    assert "on screen only 390 ms (start)" in s.refuse_key(key="3")
+    clock.t += 0.02
+    assert s.refuse_key(key="s") is None
     s.label(0)
-    clock.t += 0.1
-    assert s.refuse_key().startswith("100 ms after the last label")
-    clock.t += 0.31
-    assert s.refuse_key() is None
-    s.not_executed()  # a change of trial: keys wait again
-    assert "(not executed: cup" in s.refuse_key()
-    # A key pressed before the change but handled after it: refused, never retargeted.
-    assert s.refuse_key(at=clock.t - 0.01).startswith("key pressed before the trial changed")
+    g.shown()
     clock.t += 0.5
-    s.follow("dvd", None, 3)
-    assert "(robot announcement)" in s.refuse_key()
-    clock.t += 0.5
-    s.toggle_mode()
-    assert "(mode: suggest)" in s.refuse_key()
+    assert s.refuse_key(key="u") is None  # another key, after the window
+    s.label(1)
+    for change in (s.not_executed, lambda: s.follow("dvd", None, 3), s.toggle_mode,
+                   lambda: s.label(2), s.undo, s.redo):
+        g.shown()
+        clock.t += 1
+        change()  # each one closes the window until the new state is drawn
+        assert "not on screen" in s.refuse_key(key="1"), change
+        g.shown()
+        assert s.refuse_key(at=clock.t - 0.01, key="2").startswith("key pressed before the trial")
     with pytest.raises(ValueError, match="allowed 0..10"):
         KeyGuard(debounce=11)
+    with pytest.raises(ValueError, match="allowed 0..5"):
+        KeyGuard(repeat=6)
+
+
+@pytest.mark.parametrize("delay,rate", [(0.25, 30), (0.5, 30), (0.66, 25), (0.66, 30)])
+def test_a_held_key_is_one_press_at_any_common_repeat_cadence(delay, rate):
+    """A key held 3 s: one press, the repeats refused, each one extending the refusal."""
+    g = KeyGuard(debounce=0.4, repeat=0.7, clock=lambda: 0.0)
+    g.changed("start")
+    g.shown(at=0.0)
+    times = [1.0] + [1.0 + delay + k / rate for k in range(int((3 - delay) * rate))]
+    verdicts = []
+    for t in times:
+        why = g.check("1", t)
+        verdicts.append(why)
+        if why is None:  # a label: the next trial is drawn 30 ms later
+            g.changed("recorded")
+            g.shown(at=t + 0.03)
+    assert verdicts[0] is None and all(v and v.startswith("auto-repeat") for v in verdicts[1:])
+    # Released, pressed again after the repeat interval: a press.
+    assert g.check("1", times[-1] + 0.71) is None
+    # Another key is no repeat of the held one; after the window it counts.
+    assert g.check("2", times[-1] + 0.72) is None
+    # An overlay hides the trial; the time it was visible before still counts.
+    g.changed("x")
+    g.shown(at=10.0)
+    g.hidden("help is open", at=10.3)
+    assert "help is open" in g.check("3", 10.5)
+    g.shown(at=11.0)
+    assert "only 350 ms" in g.check("4", 11.05) and g.check("5", 11.11) is None
 
 
 def test_undo_confirmation_window(store):
@@ -186,7 +220,7 @@ def _recount(store, session):
 def test_incremental_counts_match_a_full_recount(schema, store):
     rng = random.Random(3)
     s = _session(store, objects=("cup", "dvd"), reps=3, table=FakeTable((0.9, 0.08, 0.02)),
-                 guard=KeyGuard(debounce=0))
+                 guard=KeyGuard(debounce=0, repeat=0))
     for _ in range(80):
         op = rng.choices(["label", "undo", "redo", "x", "m", "note", "follow"],
                          [8, 2, 1, 1, 1, 1, 1])[0]
@@ -250,7 +284,7 @@ def test_check_usable_names_damage(schema, tmp_path):
 def test_another_schema_labels_resumes_and_suggests(tmp_path):
     schema = parse_schema(OTHER, source="other.toml")
     with TrialStore(tmp_path / "o.sqlite", schema) as store:
-        s = _session(store, objects=("ball", "brick"), reps=1, guard=KeyGuard(debounce=0))
+        s = _session(store, objects=("ball", "brick"), reps=1, guard=KeyGuard(debounce=0, repeat=0))
         assert s.goal.name == "moved" and len(s.plan.items) == 2 * schema.n_actions()
         s.label(2)
         s.not_executed()

@@ -28,7 +28,7 @@ def make_app(store, objects=("cup",), reps=1, table=None, debounce=0.0, session_
     """The app on a new plan; ``debounce`` 0 unless a test is about it (keys come fast)."""
     plan = Plan.create(store, PlanSettings(objects, reps, reps, seed=2))
     return GraspaffApp(Session(store, plan, operator="ann", table=table,
-                               guard=KeyGuard(debounce=debounce), **(session_kw or {})), **kw)
+                               guard=KeyGuard(debounce=debounce, repeat=0), **(session_kw or {})), **kw)
 
 
 def text(app, selector: str) -> str:

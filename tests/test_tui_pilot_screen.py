@@ -24,7 +24,7 @@ SIZE = (80, 24)
 
 def make_app(store, objects=("cup", "dvd"), debounce=0.0, operator_note="", **kw):
     plan = Plan.create(store, PlanSettings(objects, 1, 1, seed=2))
-    session = Session(store, plan, operator="ann", guard=KeyGuard(debounce=debounce), **kw)
+    session = Session(store, plan, operator="ann", guard=KeyGuard(debounce=debounce, repeat=0), **kw)
     return GraspaffApp(session, operator_note=operator_note)
 
 
@@ -167,7 +167,7 @@ async def test_another_schema_through_the_pilot(tmp_path):
 
 async def test_counts_legend_stays_on_screen_at_80x24(store):
     plan = Plan.create(store, PlanSettings(tuple(o.name for o in store.schema.catalog)))
-    app = GraspaffApp(Session(store, plan, operator="ann", guard=KeyGuard(debounce=0)))
+    app = GraspaffApp(Session(store, plan, operator="ann", guard=KeyGuard(debounce=0, repeat=0)))
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("1", "c")
         await pilot.pause()

@@ -13,8 +13,14 @@ announcement; a third argument ``rejected(text)``, when the follower takes it, r
 what arrived and could not be decoded.
 
 Announcements reach the session through :meth:`GraspaffApp._announced` on the event loop;
-a label key already pressed keeps its own timestamp, and the session's debounce refuses it
-if it was pressed before (or just after) the announcement moved the trial.
+a label key already pressed keeps its own timestamp, and the key guard refuses it if it was
+pressed before the announced trial was drawn, or too soon after. An announced trial that the
+next announcement replaces before a label is kept and shown as "left unlabelled".
+
+The command palette offers no command that changes the store (label, not executed, undo,
+redo, mode): those are keys only, so they all pass the guard; a label key typed into the
+palette or a note is text, and the screen says it was NOT recorded. Quitting with a typed
+note that no label took asks first; the session summary is printed when the TUI ends.
 """
 
 from __future__ import annotations
@@ -26,12 +32,14 @@ from typing import Any, Callable, Iterable
 from textual import events
 from textual.app import App, SystemCommand
 from textual.binding import Binding
+from textual.command import CommandPalette
 from textual.screen import Screen
 
 from graspaff.errors import GraspaffError
-from graspaff.tui.view.dialogs import ErrorDialog
-from graspaff.tui.view.screens import CountsScreen, HelpScreen, LabelScreen
 from graspaff.tui.session import Session
+from graspaff.tui.view.dialogs import ConfirmDialog, ErrorDialog, NoteDialog
+from graspaff.tui.view.label import LabelScreen
+from graspaff.tui.view.screens import STORE_KEYS, CountsScreen, HelpScreen
 
 __all__ = ["GraspaffApp"]
 
@@ -64,6 +72,7 @@ class GraspaffApp(App):
         self.sub_title = subtitle
         self.label_screen = LabelScreen(session, notice, operator_note)
         self.label_keys = self.label_screen.label_keys
+        self.store_keys = STORE_KEYS
         self.announcements = 0
         self.refused_announcements = 0
         self.key_pressed = None
@@ -76,10 +85,24 @@ class GraspaffApp(App):
             await super().on_event(event)
             return
         self.key_pressed = event
+        typed_into = self.screen if isinstance(self.screen, (NoteDialog, CommandPalette)) else None
         try:
             await super().on_event(event)
         finally:
             self.key_pressed = None
+        if typed_into is not None and event.key in self.label_keys:
+            self._typed_label_key(typed_into, event.key)
+
+    def _typed_label_key(self, where: Screen, key: str) -> None:
+        """A label key typed as text (note, palette): visibly NOT a label."""
+        what = "the note" if isinstance(where, NoteDialog) else "the command palette"
+        if isinstance(where, NoteDialog):
+            where.typed(key)
+        else:
+            self.notify(f"“{key}” typed into {what} — NOT recorded as a label",
+                        severity="warning", timeout=4)
+        self.label_screen.status.also(f"key {key} NOT recorded: it was typed into {what}",
+                                      "bold red")
 
     def get_default_screen(self) -> Screen:
         return self.label_screen
@@ -99,17 +122,11 @@ class GraspaffApp(App):
 
     # --- palette -----------------------------------------------------------------------------
     def get_system_commands(self, screen: Screen) -> Iterable[SystemCommand]:
-        yield from super().get_system_commands(screen)
+        # Nothing here changes the store: labels, x, z, Z and m are keys only (the guard).
+        yield from super().get_system_commands(screen)  # its Quit is our action_quit
         ls = self.label_screen
         yield SystemCommand("Rebuild tables", "Rebuild the tables from the store (background)",
                             self.action_rebuild)
-        yield SystemCommand("Toggle plan / suggestion",
-                            "Switch between the fixed plan and the most informative trial",
-                            ls.action_toggle_mode)
-        yield SystemCommand("Undo last label", "Retract your newest label (z)", ls.action_undo)
-        yield SystemCommand("Redo", "Record the label just undone again (Z)", ls.action_redo)
-        yield SystemCommand("Not executed", "Robot fault: no label, the trial stays planned",
-                            ls.action_not_executed)
         yield SystemCommand("Note for the next label", "Attach a note to the next label",
                             ls.action_note)
         yield SystemCommand("Note for the last label", "Show and edit the newest label's note",
@@ -117,6 +134,28 @@ class GraspaffApp(App):
         yield SystemCommand("Count matrix", "Labels so far per object and action",
                             lambda: self.push_screen(CountsScreen(self.session)))
         yield SystemCommand("Keys", "Show the key bindings", self.action_help)
+
+    async def action_quit(self) -> None:
+        """Quit; a typed note that no label took is not dropped silently: ask first."""
+        note = self.session.pending_note
+        if not note:
+            self.exit()
+            return
+        if isinstance(self.screen, ConfirmDialog):
+            return
+
+        def done(yes: bool | None) -> None:
+            if yes:
+                self.session.tally.note_dropped_at_quit = note
+                self.exit()
+            else:
+                self.label_screen.status.say(f"still running: the note \"{note}\" waits for "
+                                             f"the next label")
+        self.push_screen(ConfirmDialog(
+            "Quit with a note no label took?",
+            f"The note \"{note}\" for {self.session.trial_text(self.session.current)} is not "
+            f"saved: it goes with the next label.\ny / Enter: quit without it · n / Esc: stay"),
+            done)
 
     def action_help(self) -> None:
         if not isinstance(self.screen, HelpScreen):
@@ -191,6 +230,7 @@ class GraspaffApp(App):
         self.announcements += 1
         ls = self.label_screen
         s = self.session
+        left = len(s.left_unlabelled)
         try:
             spec = s.follow(obj, features, action, reason=text or "announced by the robot")
         except GraspaffError as exc:
@@ -198,7 +238,11 @@ class GraspaffApp(App):
             self._refused(f"{what}, action {action}{f' ({text})' if text else ''}: {exc}")
             return
         ls.status.say(f"robot: NEW TRIAL {s.trial_text(spec)} — label keys wait "
-                      f"{s.guard.debounce:g} s")
+                      f"{s.guard.debounce:g} s once it is on screen")
+        if len(s.left_unlabelled) > left:
+            self.bell()
+            ls.status.also(f"⚠ {s.left_unlabelled[-1].text} was left UNLABELLED: the robot "
+                           f"announced the next trial first", "bold yellow")
         ls.refresh_view()
         ls.trial_changed()
 

@@ -22,8 +22,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--operator", help="name recorded with every label (default: the login "
                    "name, shown with a warning)")
     p.add_argument("--debounce", type=float, default=0.4, metavar="SECONDS",
-                   help="label keys within this time of a label or of a change of trial are "
-                   "not recorded (default %(default)s; allowed 0..10)")
+                   help="a key that changes the store (label, x, z, Z, m) acts only once the "
+                   "trial has been on screen this long (default %(default)s; allowed 0..10)")
+    p.add_argument("--repeat", type=float, default=0.7, metavar="SECONDS",
+                   help="the same key again within this time is auto-repeat and counts once: "
+                   "above the keyboard's repeat delay (default %(default)s; allowed 0..5)")
     p.add_argument("--blind", action="store_true",
                    help="hide the table's prediction until the label is recorded")
     g = p.add_argument_group("plan (used when the store has no active plan, or with --new-plan)")
@@ -90,6 +93,14 @@ def _open_session(args: argparse.Namespace):
     debounce = getattr(args, "debounce", 0.4)
     if not 0 <= debounce <= 10:
         raise TuiError(f"--debounce {debounce}: allowed 0..10 seconds")
+    repeat = getattr(args, "repeat", 0.7)
+    if not 0 <= repeat <= 5:
+        raise TuiError(f"--repeat {repeat}: allowed 0..5 seconds")
+    if args.operator is not None:
+        if not args.operator.strip():
+            raise TuiError(f"--operator {args.operator!r}: a name is needed, not only blanks "
+                           f"(leave the option out to use the login name)")
+        args.operator = args.operator.strip()
     store_path = Path(args.store)
     schema = load_schema(args.schema) if args.schema else None
     if not store_path.exists():
@@ -126,7 +137,7 @@ def _open_session(args: argparse.Namespace):
                                f"{', '.join(table.networks)} (or 1..{len(table.networks)})") from None
         from graspaff.tui.guard import KeyGuard
         session = Session(store, plan, operator=args.operator or _login(), table=table,
-                          guard=KeyGuard(debounce=debounce),
+                          guard=KeyGuard(debounce=debounce, repeat=repeat),
                           blind=getattr(args, "blind", False),
                           mode=args.mode, low=args.warn_below, high=args.warn_above,
                           alpha=args.alpha, network=args.network,
@@ -174,6 +185,8 @@ def run(args: argparse.Namespace) -> int:
         app = GraspaffApp(session, rebuild=rebuild, follow=follow, subtitle=str(args.store),
                           notice=note, operator_note=operator_note)
         app.run()
+        from graspaff.tui.summary import summary_lines
+        print("\n".join(summary_lines(session)))
     finally:
         session.store.close()
     return 0

@@ -17,6 +17,10 @@ Rules this module keeps:
   it is dropped (and :attr:`dropped_note` says so), never carried to another trial. A note
   for a label already recorded is a correction (retraction + new row, one transaction).
 * "Not executed" (robot fault) writes no label; the plan item stays pending and is deferred.
+* An announced trial replaced by the next announcement before it was labelled is kept in
+  :attr:`left_unlabelled` (the screen and the session summary show it).
+* Every store change and change of trial tells the guard (:meth:`KeyGuard.changed`): the
+  next store key waits until the new state has been on screen for the window.
 * Per-label work does not grow with the store: counts, done items and the latest labels
   are read once at start and then updated with each write (the latest labels are a
   ``LIMIT n`` read by primary key).
@@ -33,6 +37,7 @@ from graspaff.store import LabelRecord, TrialStore
 from graspaff.tui.guard import KeyGuard
 from graspaff.tui.plan import Plan, PlanItem, Progress, action_codes, action_index
 from graspaff.tui.records import LabelRow, Prediction, Recorded, TrialSpec, UndoTarget
+from graspaff.tui.summary import Tally, Unlabelled
 from graspaff.tui.suggest import Candidate, Suggestion, suggest
 
 __all__ = ["LabelRow", "MODES", "Prediction", "Recorded", "Session", "TrialSpec", "UndoTarget"]
@@ -74,6 +79,8 @@ class Session:
         self._redo: list[LabelRecord] = []
         self._deferrals: dict[int, int] = {}
         self._skipped: set[tuple[str, int]] = set()  # suggestion mode: skipped since last label
+        self.left_unlabelled: list[Unlabelled] = []   # announced, replaced before a label
+        self.tally = Tally()                          # what this session did (the summary)
         # Catalog features win over what a store row once recorded under the same name.
         self._features = dict(store.objects())
         self._features.update({o.name: o.features for o in self.schema.catalog})
@@ -258,6 +265,7 @@ class Session:
         self.mode = mode
         self._set_current(self._choose(), f"mode: {mode}")
         self._save()
+        self.guard.changed(f"mode: {mode}")
         return self.current
 
     def toggle_mode(self) -> TrialSpec | None:
@@ -286,8 +294,13 @@ class Session:
         if not 0 <= action < self.schema.n_actions():
             raise StoreError(f"announced action {action} out of range 0..{self.schema.n_actions() - 1}")
         item = self.plan.pending_item_for(obj, action, self.done)
-        self._set_current(TrialSpec(obj, feats, action, item.id if item else None, "robot",
-                                    reason), "robot announcement")
+        new = TrialSpec(obj, feats, action, item.id if item else None, "robot", reason)
+        old = self.current
+        if old is not None and old.source == "robot" and old.key != new.key:
+            # The robot moved on before anyone labelled what it announced: say so, keep it.
+            self.left_unlabelled.append(Unlabelled(old, self.trial_text(old), self.trial_text(new),
+                                                    new.key))
+        self._set_current(new, "robot announcement")
         self._save()
         return self.current
 
@@ -393,14 +406,16 @@ class Session:
         self.pending_note, self._note_for = "", None
         self._undo.append(tid)
         self._redo.clear()
-        self.guard.labelled(at)
+        self.tally.recorded.append(tid)
+        self.guard.changed(f"recorded #{tid}", at)
         return Recorded(tid, spec.object, spec.action, state, note, item, warning, pred)
 
-    def refuse_key(self, at: float | None = None) -> str | None:
-        """Why a label key pressed at monotonic time ``at`` is not recorded, or ``None``."""
+    def refuse_key(self, at: float | None = None, key: str = "1") -> str | None:
+        """Why label key ``key`` pressed at monotonic time ``at`` is not recorded, or ``None``
+        (the guard's rules: :meth:`KeyGuard.check`)."""
         if self.current is None:
             return "nothing to label: the plan is complete (m: suggestions)"
-        return self.guard.refuse(at)
+        return self.guard.check(key, at)
 
     def not_executed(self) -> TrialSpec | None:
         """The robot could not run the current trial: no label; defer it and move on."""
@@ -412,6 +427,8 @@ class Session:
         self._skipped.add((spec.object, spec.action))
         self._set_current(self._choose(), f"not executed: {self.trial_text(spec)}")
         self._save()
+        self.tally.skipped += 1
+        self.guard.changed(f"not executed: {self.trial_text(spec)}")
         return self.current
 
     # --- undo / redo -----------------------------------------------------------------------------
@@ -457,6 +474,8 @@ class Session:
         self._redo.append(rec)
         self.refresh_latest()
         self._set_current(spec, f"undo of #{t.trial_id}", at)
+        self.tally.undone.append(t.trial_id)
+        self.guard.changed(f"undo of #{t.trial_id}", at)
         self.guard.undone(at)
         return self._recorded(rec, earlier_session=target.earlier_session)
 
@@ -476,7 +495,8 @@ class Session:
         tid, item = self._write_label(spec, tuple(t.codes), t.note, rec.warning)
         self._redo.pop()
         self._undo.append(tid)
-        self.guard.labelled(at)
+        self.tally.recorded.append(tid)
+        self.guard.changed(f"redo: recorded #{tid}", at)
         return Recorded(tid, t.object, action, t.codes[self.schema.goal_index], t.note, item,
                         rec.warning, redo_of=t.trial_id)
 

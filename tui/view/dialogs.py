@@ -2,8 +2,10 @@
 
 A focused :class:`~textual.widgets.Input` swallows key bindings, so the note is typed in a
 modal of its own: the labelling keys cannot fire while the operator types, and Enter /
-Escape are the only ways out. The other dialogs take no text: a label key pressed in them
-is answered with "not recorded — close the dialog" (:class:`RefusesLabelKeys`).
+Escape are the only ways out; a label key typed there is text, and the dialog says it is NOT
+recorded (:meth:`NoteDialog.typed`). The other dialogs take no text: a label key or another
+store key pressed in them is answered with "NOT recorded — close the dialog"
+(:class:`RefusesLabelKeys`). Each names what it covers (``COVER``) for the key guard.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ class RefusesLabelKeys:
 
     def on_key(self, event) -> None:
         keys = getattr(self.app, "label_keys", {})
-        if event.key not in keys:
+        store = getattr(self.app, "store_keys", {})
+        if event.key not in keys and (event.key not in store or self._answers(event.key)):
             return
         event.stop()
         event.prevent_default()
@@ -39,6 +42,10 @@ class RefusesLabelKeys:
             ls.status.say(f"key {event.key} NOT recorded: it was pressed while a dialog was "
                           f"open", "error")
 
+    def _answers(self, key: str) -> bool:
+        """Keys the dialog itself binds (they are answers here, not store keys)."""
+        return any(key in b.key.split(",") for b in getattr(self, "BINDINGS", ()))
+
 
 class NoteDialog(ModalScreen[str | None]):
     """Ask for a note; dismisses with the text (Enter) or ``None`` (Escape)."""
@@ -49,6 +56,7 @@ class NoteDialog(ModalScreen[str | None]):
                             background: $surface; }
     """
     BINDINGS = [Binding("escape", "cancel", "cancel")]
+    COVER = "the note dialog is open"
 
     def __init__(self, title: str, value: str = ""):
         super().__init__()
@@ -60,6 +68,12 @@ class NoteDialog(ModalScreen[str | None]):
             # Not selected on focus: an existing note is edited, not replaced by a keystroke.
             yield Input(value=self._value, placeholder="note (Enter to keep, Esc to cancel)",
                         id="note-input", select_on_focus=False)
+            yield Static(id="typed", classes="-typed")
+
+    def typed(self, key: str) -> None:
+        """A label key went into the note as text: say it was not a label."""
+        self.query_one("#typed", Static).update(
+            f"“{key}” typed into the note — NOT recorded as a label")
 
     def on_mount(self) -> None:
         field = self.query_one(Input)
@@ -83,6 +97,7 @@ class ErrorDialog(RefusesLabelKeys, ModalScreen[None]):
     ErrorDialog Button { margin-top: 1; }
     """
     BINDINGS = [Binding("escape,enter", "close", "close")]
+    COVER = "an error dialog is open"
 
     def __init__(self, title: str, message: str):
         super().__init__()
@@ -114,6 +129,7 @@ class ConfirmDialog(RefusesLabelKeys, ModalScreen[bool]):
                                background: $surface; }
     """
     BINDINGS = [Binding("y,enter", "answer(True)", "yes"), Binding("n,escape", "answer(False)", "no")]
+    COVER = "a question is open"
 
     def __init__(self, title: str, question: str):
         super().__init__()

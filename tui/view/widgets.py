@@ -39,8 +39,10 @@ class TrialPanel(Static):
     """The trial to run now: a banner (object, action, number; block letters on a large
     terminal), the features, the action in words, the table's prediction, why this trial.
 
-    Fields that differ from the previous trial are marked ``◀ changed``, and the banner is
-    highlighted (class ``-changed``) while label keys are held back after a change."""
+    While the trial is one the operator has not seen yet (:attr:`fresh`, set and cleared by
+    the screen), the banner says ``◀ NEW TRIAL``, fields that differ from the previous trial
+    are marked ``◀ changed`` and the border is highlighted (class ``-changed``). In blind mode
+    nothing on the panel shows past outcomes of the trial (nor the table's prediction)."""
 
     DEFAULT_CSS = """
     TrialPanel { border: round $accent; padding: 0 1; height: auto; }
@@ -51,6 +53,7 @@ class TrialPanel(Static):
         super().__init__(*args, **kw)
         self._previous: TrialSpec | None = None
         self._shown: TrialSpec | None = None
+        self.fresh = False
 
     def _banner(self, session: Session, spec: TrialSpec, t: Text, changed: set[str]) -> None:
         words = [spec.object or "?"] + [w for _, w in session.action_words(spec.action, short=True)]
@@ -100,12 +103,15 @@ class TrialPanel(Static):
                 if prev_words.get(var) != label:
                     changed.add(short)
         t = Text()
+        if not self.fresh:
+            changed, prev_words = set(), {}
         self._banner(session, spec, t, changed if prev is not None else set())
         feats = " · ".join(label for _, label in session.feature_words(spec.features))
         t.append(f"{'object':<8} ", style="dim")
         t.append(spec.object or "(unnamed)", style="bold")
         t.append(f"  {feats}")
-        t.append("  ◀ changed\n" if prev is not None and prev.object != spec.object else "\n",
+        t.append("  ◀ changed\n" if self.fresh and prev is not None and prev.object != spec.object
+                 else "\n",
                  style="bold yellow")
         for var, label in session.action_words(spec.action):
             t.append(f"{var:<8} ", style="dim")
@@ -129,10 +135,20 @@ class TrialPanel(Static):
                      style="dim")
         seen = session.outcome_counts(spec.object, spec.action)
         t.append(f"{'so far':<8} ", style="dim")
-        t.append((", ".join(f"{s.name} {n}" for s, n in zip(session.goal.states, seen) if n)
-                  or "no labels yet") + "\n")
+        if session.blind:  # the number of labels, never their outcomes
+            t.append(f"{sum(seen)} label(s) (outcomes hidden: blind mode)\n" if sum(seen)
+                     else "no labels yet\n")
+        else:
+            t.append((", ".join(f"{s.name} {n}" for s, n in zip(session.goal.states, seen) if n)
+                      or "no labels yet") + "\n")
         t.append(f"{'why':<8} ", style="dim")
-        t.append(spec.reason)
+        t.append("the trial expected to teach the model most (why: hidden in blind mode)"
+                 if session.blind and spec.source == "suggest" else spec.reason)
+        left = session.left_unlabelled[-1] if session.left_unlabelled else None
+        if left is not None and left.by_key == spec.key:
+            t.append(f"\n{'before':<8} ", style="dim")
+            t.append(f"⚠ {left.text} was left UNLABELLED (the robot announced this one)",
+                     style="bold yellow")
         if session.pending_note:
             t.append(f"\n{'note':<8} ", style="dim")
             t.append(session.pending_note, style="italic yellow")
@@ -217,15 +233,20 @@ class InfoLine(Static):
     InfoLine { height: 1; padding: 0 1; }
     """
 
-    def show(self, session: Session, operator_note: str = "") -> None:
+    def show(self, session: Session, operator_note: str = "", store_writer: str = "") -> None:
         t = Text()
         t.append("operator ", style="dim")
         t.append(session.operator or "(none)", style="bold")
         if operator_note:
             t.append(f" ⚠ {operator_note}", style="bold yellow")
+        if store_writer:  # the store's writer (a lease), when the app is told one
+            t.append(f"  {store_writer}", style="bold")
         t.append("  labels ", style="dim")
-        t.append(" ".join(f"{s.name} {n}" for s, n in
-                            zip(session.goal.states, session.outcome_totals())))
+        totals = session.outcome_totals()
+        t.append(f"{sum(totals)} (blind)" if session.blind else
+                 " ".join(f"{s.name} {n}" for s, n in zip(session.goal.states, totals)))
+        if session.left_unlabelled:
+            t.append(f"  ⚠ {len(session.left_unlabelled)} left unlabelled", style="bold yellow")
         self.update(t)
 
 
@@ -249,8 +270,13 @@ class LatestLabels(Static):
             self.show(session)
 
     def show(self, session: Session) -> None:
+        cur = session.current
+        # Blind mode: the outcome of a row of the trial on screen is not shown.
+        hide = (lambda r: session.blind and cur is not None
+                and (r.object, r.action) == (cur.object, cur.action))
         rows = [(str(r.trial_id), r.object, session.action_text(r.action),
-                 session.goal.states[r.state].name, "⚠" if r.warning else "", r.note[:24])
+                 "(blind)" if hide(r) else session.goal.states[r.state].name,
+                 "⚠" if r.warning else "", r.note[:24])
                 for r in session.latest]
         head = ("#", "object", "action", "label", "⚠", "note")
         widths = [max([len(h)] + [len(r[k]) for r in rows]) for k, h in enumerate(head)]
@@ -265,7 +291,8 @@ class LatestLabels(Static):
 
 class CountMatrix(DataTable):
     """Object × action counts of effective labels split by outcome (``3/1/0`` in state
-    order, ``·`` for none), with the plan's done / planned."""
+    order, ``·`` for none), with the plan's done / planned. Blind mode: the number of labels
+    per cell only, never their outcomes."""
 
     def show(self, session: Session) -> None:
         self.clear(columns=True)
@@ -278,5 +305,7 @@ class CountMatrix(DataTable):
         prog = session.progress.per_object
         for o, row in zip(objs, matrix):
             d, p = prog.get(o, (0, 0))
-            self.add_row(o, *["/".join(map(str, c)) if sum(c) else "·" for c in row],
+            cells = [(str(sum(c)) if session.blind else "/".join(map(str, c))) if sum(c) else "·"
+                     for c in row]
+            self.add_row(o, *cells,
                          f"{d}/{p}" if p else "")

@@ -1,0 +1,394 @@
+"""The labelling screen: turns keys into session calls and shows the results.
+
+Every key that changes the store — a label key, ``x``, ``z``, ``Z``, ``m`` — goes through
+:meth:`LabelScreen._may_act`: nothing acts while the terminal is too small or something covers
+the panel, and the session's :class:`~graspaff.tui.guard.KeyGuard` must agree (the trial has
+been *drawn* for the window; a held key counts once). The window opens when the frame
+showing the trial has been painted: after each change the screen asks Textual to call
+:meth:`_painted` after the next refresh (``call_after_refresh`` runs once the compositor has
+written the frame), and only then tells the guard the trial is visible. A dialog, the
+palette or the too-small screen hides it again (``ScreenSuspend``, resize).
+"""
+
+from __future__ import annotations
+
+import sqlite3
+
+from textual.app import ComposeResult
+from textual.binding import Binding, BindingsMap
+from textual.screen import Screen
+from textual.widgets import Footer, Header, Static
+
+from graspaff.errors import GraspaffError
+from graspaff.tui.view.dialogs import ConfirmDialog, ErrorDialog, NoteDialog
+from graspaff.tui.view.screens import MIN_SIZE, CountsScreen, state_keys
+from graspaff.tui.view.widgets import (InfoLine, LatestLabels, ProgressLine, StatusLine,
+                                       TrialPanel)
+
+__all__ = ["LabelScreen"]
+
+
+class LabelScreen(Screen):
+    """Label the current trial with one key; undo, redo, skip, note, mode, counts.
+
+    A key's action reads the key event's own timestamp (the app keeps the event being
+    dispatched): the guard compares that time, so a key pressed before the trial was drawn
+    is refused instead of labelling a trial nobody saw. All keys go through the bindings, so
+    they act in the order they were pressed."""
+
+    DEFAULT_CSS = """
+    LabelScreen #too-small { display: none; width: 100%; height: 100%; content-align: center middle;
+                             background: $error 40%; text-style: bold; }
+    LabelScreen.-too-small > * { display: none; }
+    LabelScreen.-too-small > #too-small { display: block; }
+    """
+
+    BINDINGS = [
+        Binding("x", "not_executed", "fault"),  # not executed: robot fault
+        Binding("z", "undo", "undo"),
+        Binding("Z", "redo", "redo", show=False),
+        Binding("n", "note", "note"),
+        Binding("N", "note_last", "note last", show=False),
+        Binding("m", "toggle_mode", "mode"),
+        Binding("c", "counts", "counts", show=False),
+    ]
+
+    def __init__(self, session, notice: str = "", operator_note: str = ""):
+        super().__init__()
+        self.session = session
+        self.notice = notice
+        self.operator_note = operator_note
+        self.rebuild_text = ""
+        self.store_writer = ""  # hook: who writes to the store (a lease), shown on the info line
+        self.too_small = False
+        self._asking = False  # an undo confirmation is open
+        self._gen = 0         # bumps with every change: a stale paint callback is ignored
+        self._seen: set = set()  # trial keys that have been on screen for the window
+        self._last_shown: object = ()  # the key of the trial last put on the panel (): none yet
+        # The outcome keys come from the schema; they go first so the footer shows them first.
+        labels = BindingsMap()
+        self.label_keys: dict[str, int] = {}
+        for k, (state, keys) in enumerate(zip(session.goal.states, state_keys(session.goal.states))):
+            if keys:
+                labels.bind(",".join(keys), f"label({k})", state.name, key_display=keys[0])
+                self.label_keys.update({key: k for key in keys})
+        self._bindings = BindingsMap.merge([labels, self._bindings])
+
+    def compose(self) -> ComposeResult:
+        yield Header(show_clock=False)
+        yield TrialPanel(id="trial")
+        yield StatusLine(self.notice or "ready: run the trial, then press its outcome key",
+                         id="status")
+        yield ProgressLine(id="progress")
+        yield InfoLine(id="info")
+        yield LatestLabels(id="latest")
+        # No palette hint: the footer needs the room at 80 columns (ctrl+p still works).
+        yield Footer(compact=True, show_command_palette=False)
+        yield Static(id="too-small")
+
+    def on_mount(self) -> None:
+        self._check_size()
+        self.refresh_view()
+        if self.session.resumed:
+            self.status.also(f"resumed: {self.session.trial_text(self.session.current)} — the "
+                             f"trial on screen when the TUI stopped", "bold yellow")
+        self.trial_changed(resumed=self.session.resumed)
+
+    # --- what is visible ---------------------------------------------------------------------
+    def on_screen_suspend(self) -> None:
+        self.session.guard.hidden(getattr(self.app.screen, "COVER", "a dialog is open"))
+
+    def on_screen_resume(self) -> None:
+        self._arm()
+
+    def on_resize(self, event) -> None:
+        self._check_size()
+        self.refresh_view()
+
+    def size_changed(self, width: int, height: int) -> None:
+        """The terminal is now ``width`` × ``height`` (from the app's resize event)."""
+        self._check_size(width, height)
+        self.refresh_view()
+
+    def _check_size(self, w: int | None = None, h: int | None = None) -> None:
+        if w is None or h is None:
+            w, h = self.app.size
+        was = self.too_small
+        self.too_small = w < MIN_SIZE[0] or h < MIN_SIZE[1]
+        self.set_class(self.too_small, "-too-small")
+        if self.too_small:
+            self.session.guard.hidden("the terminal is too small")
+            self.query_one("#too-small", Static).update(
+                f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]})\n"
+                f"it is {w}×{h}: no label is taken")
+        elif was:
+            self._arm()
+
+    def _arm(self) -> None:
+        """The panel may show something new: the window opens once the frame is drawn."""
+        self._gen += 1
+        self.call_after_refresh(self._painted, self._gen)
+
+    def _painted(self, gen: int) -> None:
+        # Runs after the compositor wrote the frame (or at once when this screen is not the
+        # one drawn: then nothing is visible and the next resume arms again).
+        if gen != self._gen or not self.is_current or self.too_small:
+            return
+        guard = self.session.guard
+        guard.shown()
+        panel = self.query_one(TrialPanel)
+        if panel.fresh:
+            self.set_timer(guard.debounce + 1.0, lambda: self._unfresh(gen))
+
+    def _unfresh(self, gen: int) -> None:
+        """The NEW TRIAL mark goes once the trial has been on screen for the window."""
+        panel = self.query_one(TrialPanel)
+        guard = self.session.guard
+        if gen != self._gen or not panel.fresh:
+            return
+        if guard.seen_for() < guard.debounce:  # covered meanwhile: keep it a while longer
+            self.set_timer(guard.debounce + 0.5, lambda: self._unfresh(gen))
+            return
+        if self.session.current is not None:
+            self._seen.add(self.session.current.key)
+        panel.fresh = False
+        panel.remove_class("-changed")
+        self.refresh_view()
+
+    def refresh_view(self) -> None:
+        """Redraw everything from the session (after every call that changes it)."""
+        s = self.session
+        self.query_one(TrialPanel).show(s, s.current, s.prediction())
+        self.query_one(ProgressLine).show(s, self.rebuild_text)
+        self.query_one(InfoLine).show(s, self.operator_note, self.store_writer)
+        self.query_one(LatestLabels).show(s)
+
+    def show_store_writer(self, text: str) -> None:
+        """Hook for the store's writer lease: who holds it (shown on the info line)."""
+        self.store_writer = text
+        self.query_one(InfoLine).show(self.session, self.operator_note, self.store_writer)
+
+    @property
+    def status(self) -> StatusLine:
+        return self.query_one(StatusLine)
+
+    def _failed(self, what: str, exc: Exception) -> None:
+        self.status.say(f"NOT recorded — {what} failed: {exc}", "error")
+        self.app.push_screen(ErrorDialog(f"{what} failed", str(exc)))
+
+    def trial_changed(self, resumed: bool = False) -> None:
+        """After any call that may change the trial or the store: the window starts again once
+        drawn; ``◀ NEW TRIAL`` marks a trial the operator has not seen; a dropped note."""
+        s = self.session
+        panel = self.query_one(TrialPanel)
+        key = s.current.key if s.current else None
+        if key != self._last_shown:
+            first = self._last_shown == ()
+            panel.fresh = key is not None and (resumed or (not first and key not in self._seen))
+            panel.set_class(panel.fresh, "-changed")
+            self._last_shown = key
+            self.refresh_view()
+        self._arm()
+        if s.dropped_note:
+            self.status.also(f"note \"{s.dropped_note}\" dropped: it was for the trial before "
+                             f"(n to type it again)", "bold yellow")
+            s.dropped_note = ""
+
+    # --- the guard ---------------------------------------------------------------------------
+    def _may_act(self, key: str, word: str = "recorded") -> bool:
+        """Whether store key ``key`` (just pressed) may act; if not, say why, with a bell."""
+        if self.too_small:
+            self.app.bell()
+            self.query_one("#too-small", Static).update(
+                f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]})\n"
+                f"it is {self.app.size.width}×{self.app.size.height}: key {key} NOT {word}")
+            return False
+        event = getattr(self.app, "key_pressed", None)
+        s = self.session
+        at = s.guard.event_time(event.time if event is not None else None)
+        why = s.refuse_key(at, key) if key in self.label_keys else s.guard.check(key, at)
+        if why:
+            self.app.bell()
+            self.status.also(f"key {key} NOT {word}: {why}", "bold red")
+            return False
+        return True
+
+    def _key_name(self, default: str) -> str:
+        event = getattr(self.app, "key_pressed", None)
+        return event.key if event is not None else default
+
+    # --- label keys ------------------------------------------------------------------------
+    def action_label(self, state: int) -> None:
+        """A label key (or a click on the footer: then the time is now)."""
+        self.label_key(state, self._key_name(str(state + 1)))
+
+    def label_key(self, state: int, key: str) -> None:
+        if not self._may_act(key):
+            return
+        try:
+            rec = self.session.label(state)  # returns only after the commit
+        except (GraspaffError, sqlite3.Error) as exc:
+            self._failed("label", exc)
+            return
+        self.status.recorded(self.session, rec)
+        if rec.warning:
+            self.app.bell()  # the operator is watching the robot, not the screen
+        self.refresh_view()
+        self.trial_changed()
+
+    def on_key(self, event) -> None:
+        if event.key == "backspace":  # not an undo key: too easy to hit by accident
+            self.status.also("backspace does nothing here: z undoes the last label", "bold")
+
+    # --- other actions -----------------------------------------------------------------------
+    def action_not_executed(self) -> None:
+        spec = self.session.current
+        if spec is None or not self._may_act(self._key_name("x"), "taken"):
+            return
+        try:
+            self.session.not_executed()
+        except (GraspaffError, sqlite3.Error) as exc:
+            self._failed("not executed", exc)
+            return
+        self.status.say(f"not executed: {self.session.trial_text(spec)} stays planned (no "
+                        f"label written) — NEW TRIAL: {self.session.trial_text(self.session.current)}")
+        self.refresh_view()
+        self.trial_changed()
+
+    def action_undo(self) -> None:
+        s = self.session
+        if not self._may_act(self._key_name("z"), "taken"):
+            return
+        try:
+            target = s.undo_target()
+        except (GraspaffError, sqlite3.Error) as exc:
+            self._failed("undo", exc)
+            return
+        if target is None:
+            self.status.say(f"nothing to undo: no label by {s.operator or '(no operator)'} "
+                            f"in effect in this store", "warning")
+            return
+        if not s.undo_needs_confirmation():
+            self._undo(target)
+            return
+        if self._asking:
+            return  # the question is already open (keys queued before it appeared)
+        self._asking = True
+        rec = target.record
+        key = s.current.key if s.current else None
+
+        def done(yes: bool | None) -> None:
+            self._asking = False
+            if yes and (s.current.key if s.current else None) != key:
+                self.status.say(f"undo NOT taken: the trial changed while the question was "
+                                f"open; #{rec.trial.trial_id} stays recorded", "warning")
+            elif yes:
+                self._undo(target)
+            else:
+                self.status.say(f"undo cancelled: #{rec.trial.trial_id} stays recorded")
+        self.app.push_screen(ConfirmDialog(
+            "Undo another label?",
+            f"You just undid a label. Undo #{rec.trial.trial_id} too? "
+            f"({self._describe(rec)})\ny / Enter: undo it · n / Esc: keep it"), done)
+
+    def _describe(self, rec) -> str:
+        s, t = self.session, rec.trial
+        return (f"{s.goal.states[t.codes[s.schema.goal_index]].name} — {t.object} · "
+                f"{s.action_text(s.action_of(t.codes))}, recorded {t.recorded_at[:19]}")
+
+    def _undo(self, target) -> None:
+        try:
+            rec = self.session.undo(target)
+        except (GraspaffError, sqlite3.Error) as exc:
+            self._failed("undo", exc)
+            return
+        where = " from an earlier session" if rec.earlier_session else ""
+        self.status.say(f"undone #{rec.trial_id}{where} ({self.session.goal.states[rec.state].name}"
+                        f" — {rec.object} · {self.session.action_text(rec.action)}): "
+                        f"retracted, label it again (Z: redo)")
+        self.refresh_view()
+        self.trial_changed()
+
+    def action_redo(self) -> None:
+        if not self._may_act(self._key_name("Z"), "taken"):
+            return
+        try:
+            rec = self.session.redo()
+        except (GraspaffError, sqlite3.Error) as exc:
+            self._failed("redo", exc)
+            return
+        if rec is None:
+            self.status.say("nothing to redo", "warning")
+            return
+        self.status.recorded(self.session, rec)
+        self.refresh_view()
+        self.trial_changed()
+
+    def _small_refuses(self, key: str) -> bool:
+        if self.too_small:
+            self._may_act(key, "taken")
+        return self.too_small
+
+    def action_note(self) -> None:
+        spec = self.session.current
+        if self._small_refuses("n"):
+            return
+        if spec is None:
+            self.status.say("no trial on screen to attach a note to", "warning")
+            return
+
+        def done(text: str | None) -> None:
+            if text is not None:
+                if self.session.current is None or self.session.current.key != spec.key:
+                    self.status.say(f"note \"{text.strip()}\" dropped: the trial changed "
+                                    f"while it was typed", "warning")
+                else:
+                    self.session.set_note(text)
+                    self.status.say(f"note for {self.session.trial_text(spec)}: {text.strip()}"
+                                    if text.strip() else "note cleared")
+            self.refresh_view()
+        self.app.push_screen(NoteDialog(f"Note for the next label of "
+                                        f"{self.session.trial_text(spec)}:",
+                                        self.session.pending_note), done)
+
+    def action_note_last(self) -> None:
+        if self._small_refuses("N"):
+            return
+        target = self.session.undo_target()
+        if target is None:
+            self.status.say("no label recorded by this operator to attach a note to", "warning")
+            return
+        rec = target.record
+
+        def done(text: str | None) -> None:
+            if text is None or text.strip() == rec.trial.note:
+                self.status.say(f"note of #{rec.trial.trial_id} unchanged")
+                return
+            try:
+                new = self.session.annotate_last(text)
+            except (GraspaffError, sqlite3.Error) as exc:
+                self._failed("note", exc)
+                return
+            self.status.recorded(self.session, new)
+            self.refresh_view()
+        self.app.push_screen(NoteDialog(
+            f"Note of #{rec.trial.trial_id}, the last label ({self._describe(rec)}) — "
+            f"edit and Enter (recorded as a correction):", rec.trial.note), done)
+
+    def action_toggle_mode(self) -> None:
+        if not self._may_act(self._key_name("m"), "taken"):
+            return
+        try:
+            self.session.toggle_mode()
+        except (GraspaffError, sqlite3.Error) as exc:
+            self._failed("mode", exc)
+            return
+        self.status.say(f"mode: {self.session.mode}"
+                        + (" — the trial expected to teach the model most"
+                           if self.session.mode == "suggest" else " — the fixed plan")
+                        + f" — NEW TRIAL: {self.session.trial_text(self.session.current)}")
+        self.refresh_view()
+        self.trial_changed()
+
+    def action_counts(self) -> None:
+        self.app.push_screen(CountsScreen(self.session))

@@ -245,18 +245,16 @@ async def test_help_palette_and_counts(store):
         row = table.get_row_at(0)
         assert row[0] == "cup" and row[-1] == "1/8" and "1/0/0" in row[1:-1]
         await pilot.press("escape")
-        # The command palette runs our commands.
+        # The palette runs our commands (none that changes the store: test_tui_pilot_guard).
         await pilot.press("ctrl+p")
         assert isinstance(app.screen, CommandPalette)
-        await pilot.press(*"undo last label")
-        # Wait until the palette lists the command (its search runs in the background).
+        await pilot.press(*"count matrix")
         from textual.command import CommandList
         await wait_for(pilot, lambda: app.screen.query_one(CommandList).option_count > 0
-                       and "Undo last label" in str(
+                       and "Count matrix" in str(
                            app.screen.query_one(CommandList).get_option_at_index(0).prompt))
         await pilot.press("enter")
-        await wait_for(pilot, lambda: store.retracted_ids() == {1})
-        assert text(app, "#status").startswith("undone #1")
+        await wait_for(pilot, lambda: isinstance(app.screen, CountsScreen))
 
 
 async def test_follow_the_robot_over_udp(schema, store):

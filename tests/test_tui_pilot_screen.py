@@ -137,7 +137,7 @@ async def test_every_binding_is_in_the_footer_or_the_help(store):
     app = make_app(store)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.pause()
-        from graspaff.tui.view.screens import LabelScreen
+        from graspaff.tui.view.label import LabelScreen
         footer = {k.key_display for k in app.screen.query(FooterKey)}
         bindings = set(app.label_screen.label_keys)
         bindings |= {k for b in LabelScreen.BINDINGS + GraspaffApp.BINDINGS
@@ -178,12 +178,16 @@ async def test_counts_legend_stays_on_screen_at_80x24(store):
 
 
 async def test_a_bounced_x_skips_one_trial_only(store):
-    app = make_app(store, debounce=5.0)  # long: the presses are surely inside it
+    clock = [100.0]
+    plan = Plan.create(store, PlanSettings(("cup", "dvd"), 1, 1, seed=2))
+    app = GraspaffApp(Session(store, plan, operator="ann",
+                              guard=KeyGuard(debounce=0.4, clock=lambda: clock[0])))
     async with app.run_test(size=SIZE) as pilot:
-        app.session.guard.last_change = float("-inf")  # as if the start were long ago
+        await pilot.pause()
+        clock[0] += 1  # the start has been on screen a while
         first = app.session.current
-        await pilot.press("x", "x")
-        assert "x NOT taken" in text(app, "#status")
+        await pilot.press("x", "x")  # a bounce: the second x is a repeat
+        assert "key x NOT taken: auto-repeat" in text(app, "#status")
         assert app.session._deferrals == {first.plan_item: 1}
 
 

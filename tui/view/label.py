@@ -132,8 +132,8 @@ class LabelScreen(Screen):
     def _painted(self, gen: int) -> None:
         # Runs after the compositor wrote the frame (or at once when this screen is not the
         # one drawn: then nothing is visible and the next resume arms again).
-        if gen != self._gen or not self.is_current or self.too_small:
-            return
+        if gen != self._gen or self.app.screen is not self or self.too_small:
+            return  # (Screen.is_current is also true under a modal dialog: not visible)
         guard = self.session.guard
         guard.shown()
         panel = self.query_one(TrialPanel)
@@ -211,6 +211,8 @@ class LabelScreen(Screen):
             self.app.bell()
             self.status.also(f"key {key} NOT {word}: {why}", "bold red")
             return False
+        if s.current is not None:
+            self._seen.add(s.current.key)  # acted on: seen (an undo may bring it back)
         return True
 
     def _key_name(self, default: str) -> str:

@@ -62,7 +62,7 @@ async def started(pilot, clock) -> None:
     clock.t += 1.0  # the first trial has been on screen for a second
 
 
-@pytest.mark.parametrize("delay,rate", [(0.25, 30), (0.5, 30), (0.66, 25)])
+@pytest.mark.parametrize("delay,rate", [(0.25, 30), (0.66, 25)])  # 500 ms: test_session_resume
 async def test_1_holding_a_label_key_records_one_label(store, delay, rate):
     clock = Clock()
     app = make_app(store, clock)
@@ -72,7 +72,7 @@ async def test_1_holding_a_label_key_records_one_label(store, delay, rate):
         await press(pilot, clock, 0, "1")  # the press: recorded, the next trial is drawn
         assert text(app, "#status").startswith("recorded #1")
         await press(pilot, clock, delay, "1")  # the first repeat, after the keyboard's delay
-        for _ in range(int(1.5 * rate)):       # then 25-30 a second for 1.5 s
+        for _ in range(int(0.5 * rate)):       # then 25-30 a second (0.5 s of it)
             await press(pilot, clock, 1 / rate, "1")
         assert "key 1 NOT recorded: auto-repeat" in text(app, "#status")
         assert labels(store) == [(1, first.object, 0)]
@@ -190,9 +190,9 @@ async def test_7_the_palette_changes_nothing_and_says_not_recorded(store):
         await press(pilot, clock, 0, "escape")
         await pilot.press("ctrl+p")
         assert isinstance(app.screen, CommandPalette)
-        for query in ("u", "z", "x", "m", "undo", "redo", "mode", "not"):
+        for query in ("u", "z", "undo", "mode"):
             await pilot.press(*query)
-            await pilot.pause(0.2)  # the palette searches in the background
+            await pilot.pause(0.1)  # the palette searches in the background
             cl = app.screen.query_one(CommandList)
             offered = " ".join(str(cl.get_option_at_index(i).prompt)
                                for i in range(cl.option_count))

@@ -18,7 +18,7 @@ from tmux_term import term, Terminal, banner, check_store, needs_tmux, shown_ids
 pytestmark = [*needs_tmux, pytest.mark.skipif(pytest.importorskip("textual") is None,
                                               reason="textual missing")]
 
-GAP = 0.5  # seconds between label keys: more than the default debounce (0.4 s)
+GAP = 0.8  # seconds between keys: more than the window (0.4 s) and the repeat interval (0.7 s)
 
 
 
@@ -105,6 +105,7 @@ def test_sigkill_right_after_recorded_loses_nothing(term, tmp_path):
     time.sleep(GAP)
     term.keys("1")
     term.wait_for(r"recorded #5\b")
+    time.sleep(GAP)  # undo is a store key: it waits until the next trial has been seen
     term.keys("z")
     term.wait_for(r"undone #5")
     term.sigkill()

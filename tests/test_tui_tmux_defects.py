@@ -18,7 +18,7 @@ from tmux_term import term, Terminal, banner, needs_tmux, tui_argv  # noqa: F401
 pytestmark = [*needs_tmux, pytest.mark.skipif(pytest.importorskip("textual") is None,
                                               reason="textual missing")]
 
-GAP = 0.5  # more than the default debounce (0.4 s)
+GAP = 0.8  # more than the window (0.4 s) and the repeat interval (0.7 s)
 
 
 
@@ -40,15 +40,15 @@ def test_1_a_double_press_labels_one_trial_only(term, tmp_path):
     first = banner(term.screen())
     term.burst("1", "1")  # a bouncing switch: two presses in one write
     term.wait_for(r"recorded #1\b")
-    term.wait_for(r"key 1 NOT recorded: \d+ ms after the last label")
+    term.wait_for(r"key 1 NOT recorded: auto-repeat \(\d+ ms after the previous 1")
     assert [t[0] for t in _effective(store)] == [1]
     assert banner(term.screen()) != first  # the next trial is shown, not labelled
     assert "◀ NEW TRIAL" in term.screen()
     # After a change of trial (x) a key at once is refused too, and says why.
     time.sleep(GAP)
     term.burst("x", "2")
-    term.wait_for(r"key 2 NOT recorded: (the trial changed \d+ ms ago|key pressed before the "
-                  r"trial changed) \(not executed")
+    term.wait_for(r"key 2 NOT recorded: the trial (has been on screen only \d+ ms \(not|is not "
+                  r"on screen \(not drawn yet after the change)")
     assert [t[0] for t in _effective(store)] == [1]
     time.sleep(GAP)
     term.keys("2")
@@ -62,14 +62,20 @@ def test_2_undo_confirms_redoes_and_reaches_an_earlier_session(term, tmp_path):
         term.keys(k)
         term.wait_for(rf"recorded #{n}\b")
         time.sleep(GAP)
-    term.burst(*"zzzzzz")  # six fast presses: one undo, then a question
+    term.burst(*"zzzzzz")  # six fast presses: one undo, the rest auto-repeat
+    term.wait_for(r"undone #3")
+    term.wait_for(r"key z NOT taken: auto-repeat")
+    assert [t[0] for t in _effective(store)] == [1, 2]
+    time.sleep(GAP)
+    term.keys("z")  # a second undo within seconds: a question
     term.wait_for(r"Undo another label\?")
     term.wait_for(r"Undo #2 too\?")
     term.keys("n")
     term.wait_for(r"undo cancelled: #2 stays recorded")
     assert [t[0] for t in _effective(store)] == [1, 2]
-    term.keys("BSpace")  # Backspace is no undo key any more
-    time.sleep(0.3)
+    term.keys("BSpace")  # Backspace is no undo key any more, and says so
+    term.wait_for(r"z undoes the last label")
+    time.sleep(GAP)
     assert [t[0] for t in _effective(store)] == [1, 2]
     term.keys("Z")  # redo
     term.wait_for(r"recorded #4 lost .*\(redo of #3\)")
@@ -119,8 +125,10 @@ def test_4_kill_and_restart_show_the_trial_that_was_on_screen(term, tmp_path):
     time.sleep(GAP)
     term.keys("x")  # a skip (lives in the store now)
     term.wait_for(r"not executed")
+    time.sleep(GAP)  # m is a store key too: it waits until the new trial has been seen
     term.keys("m")
     term.wait_for(r"mode: suggest")
+    time.sleep(GAP)
     term.keys("m")
     term.wait_for(r"mode: plan")
     before = banner(term.settled())
@@ -201,8 +209,8 @@ def test_6_invalid_announcements_are_shown_and_never_retarget_a_key(term, tmp_pa
                                      action=(2, 1)), layout)[1])
         time.sleep(0.1)
         term.keys("1")
-        term.wait_for(r"key 1 NOT recorded: (the trial changed \d+ ms ago|key pressed "
-                      r"before the trial changed) \(robot announcement\)")
+        term.wait_for(r"key 1 NOT recorded: (the trial has been on screen only \d+ ms|key "
+                      r"pressed before the trial was on screen|the trial is not on screen)")
         assert "dvd · large-precision · up-down" in term.screen()
         assert _effective(store) == []
         time.sleep(2.1)

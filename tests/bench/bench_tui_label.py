@@ -2,6 +2,14 @@
 
 Run: .venv/bin/python tests/bench/bench_tui_label.py [--sizes 0,10000,300000] [--presses 30]
      [--old-commit 377cbc7 | --no-old]
+     .venv/bin/python tests/bench/bench_tui_label.py --tmux [--sizes 300000] [--busy 2]
+
+``--tmux`` (issue 22): the real program in a tmux terminal (80×24) on a store of that many
+trials, with ``--busy`` busy-looping processes beside it, the key guard on (defaults: the
+window 0.4 s, auto-repeat 0.7 s): keys ``1``/``2``/``3`` in turn, 0.8 s apart (each trial
+seen for the window), one ``tmux send-keys`` each; the time until ``capture-pane`` shows
+``recorded #<new id>`` is key→recorded. Median, p95 and max; beside it, in the same run and
+terminal, the floor of that loop: a key echoed by ``cat`` until it is on screen.
 
 For each store size a fresh SQLite store is filled with that many random trials of the
 grasp schema, a one-object plan is made, and the real app is driven by Textual's pilot at
@@ -68,7 +76,8 @@ async def _drive(store_path: Path, presses: int) -> dict:
     import inspect
     if "guard" in inspect.signature(Session).parameters:  # the new code: no debounce
         from graspaff.tui.guard import KeyGuard
-        kw["guard"] = KeyGuard(debounce=0.0)
+        off = {"repeat": 0.0} if "repeat" in inspect.signature(KeyGuard).parameters else {}
+        kw["guard"] = KeyGuard(debounce=0.0, **off)  # keys back to back: both rules off
     t0 = time.perf_counter()
     session = Session(store, plan, operator="bench", **kw)
     start = time.perf_counter() - t0
@@ -156,6 +165,94 @@ def run_side(size: int, presses: int, tmp: Path, pythonpath: Path | None, tag: s
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _tmux(sock: str, *args: str) -> str:
+    return subprocess.run(["tmux", "-S", sock, *args], check=True, capture_output=True,
+                          text=True, timeout=30).stdout
+
+
+def _until(sock: str, pattern: str, timeout: float = 120.0) -> float:
+    """Poll the pane until ``pattern`` shows; the time it did (perf_counter)."""
+    import re
+    end = time.perf_counter() + timeout
+    while True:
+        if re.search(pattern, _tmux(sock, "capture-pane", "-p", "-t", "b")):
+            return time.perf_counter()
+        if time.perf_counter() > end:
+            raise SystemExit(f"{pattern!r} not on screen:\n" + _tmux(sock, "capture-pane", "-p",
+                                                                     "-t", "b"))
+
+
+def tmux_side(size: int, presses: int, busy: int, tmp: Path) -> dict:
+    """key→recorded through tmux at ``size`` stored trials, ``busy`` busy processes beside."""
+    import shutil
+    if shutil.which("tmux") is None:
+        raise SystemExit("--tmux needs tmux")
+    store = tmp / f"tmux-{size}.sqlite"
+    t0 = time.perf_counter()
+    fill(store, size)
+    fill_s = time.perf_counter() - t0
+    sock = str(tmp / "tmux.sock")
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(busy)]
+    try:
+        _tmux(sock, "new-session", "-d", "-s", "b", "-x", "80", "-y", "24")
+        # The floor: tmux, send-keys and capture-pane polling around a program that only echoes.
+        _tmux(sock, "respawn-pane", "-k", "-t", "b", "env -u COLUMNS -u LINES cat")
+        time.sleep(0.5)
+        floor = []
+        for k in range(presses):
+            word = f"w{k}x"
+            t = time.perf_counter()
+            _tmux(sock, "send-keys", "-t", "b", word)
+            floor.append(_until(sock, word) - t)
+        argv = [sys.executable, "-m", "graspaff", "tui", "--store", str(store), "--operator",
+                "bench", "--table", str(tmp / "none.msgpack")]
+        _tmux(sock, "respawn-pane", "-k", "-t", "b", "env -u COLUMNS -u LINES " +
+              " ".join(argv))
+        t = time.perf_counter()
+        _until(sock, r"plan \d+/\d+")
+        start_s = time.perf_counter() - t
+        lat = []
+        import sqlite3
+        db = sqlite3.connect(store)
+        for k in range(presses):
+            time.sleep(0.8)  # the trial has been on screen for the window; no key repeats
+            before = db.execute("SELECT MAX(id) FROM trials").fetchone()[0] or 0
+            t = time.perf_counter()
+            _tmux(sock, "send-keys", "-t", "b", "123"[k % 3])
+            lat.append(_until(sock, rf"recorded #{before + 1}\b") - t)
+        db.close()
+    finally:
+        subprocess.run(["tmux", "-S", sock, "kill-server"], capture_output=True)
+        for h in hogs:
+            h.kill()
+            h.wait()
+
+    def q(xs, p):
+        xs = sorted(xs)
+        return xs[min(len(xs) - 1, int(round(p * (len(xs) - 1))))]
+    return {"median_ms": 1000 * statistics.median(lat), "p95_ms": 1000 * q(lat, 0.95),
+            "max_ms": 1000 * max(lat), "min_ms": 1000 * min(lat),
+            "floor_median_ms": 1000 * statistics.median(floor),
+            "floor_p95_ms": 1000 * q(floor, 0.95), "start_s": start_s, "fill_s": fill_s}
+
+
+def main_tmux(args) -> None:
+    sizes = [int(s) for s in args.sizes.split(",")]
+    print(f"key → 'recorded #id' on a tmux screen (80×24), guard on, {args.busy} busy "
+          f"processes, {args.presses} labels per size; floor: the same loop echoing a key "
+          f"through cat; target: median < 60 ms\n")
+    print(f"{'trials':>8}  {'median':>7} {'p95':>6} {'min':>6} {'max':>6}   {'floor':>6} "
+          f"{'p95':>6}   {'start':>6}   ratio")
+    with tempfile.TemporaryDirectory(prefix="bench-tui-tmux-") as d:
+        for n in sizes:
+            r = tmux_side(n, args.presses, args.busy, Path(d))
+            verdict = "ok" if r["median_ms"] < 60 else "ABOVE TARGET"
+            print(f"{n:>8}  {r['median_ms']:>4.0f} ms {r['p95_ms']:>6.0f} {r['min_ms']:>6.0f} "
+                  f"{r['max_ms']:>6.0f}   {r['floor_median_ms']:>6.0f} {r['floor_p95_ms']:>6.0f}"
+                  f"   {r['start_s']:>5.1f}s   {r['median_ms'] / r['floor_median_ms']:>4.1f}× "
+                  f"floor   {verdict}", flush=True)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", default="0,10000,300000")
@@ -164,12 +261,18 @@ def main() -> None:
                    help="labels measured on the old code (seconds each at 300 000)")
     p.add_argument("--old-commit", default="377cbc7")
     p.add_argument("--no-old", action="store_true")
+    p.add_argument("--tmux", action="store_true",
+                   help="issue 22: the real program through tmux, guard on, busy processes")
+    p.add_argument("--busy", type=int, default=2, help="busy processes beside it (--tmux)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--size", type=int, help=argparse.SUPPRESS)
     p.add_argument("--store", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
         worker(args)
+        return
+    if args.tmux:
+        main_tmux(args)
         return
     sizes = [int(s) for s in args.sizes.split(",")]
     with tempfile.TemporaryDirectory(prefix="bench-tui-") as d:

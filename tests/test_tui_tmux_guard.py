@@ -43,7 +43,7 @@ def test_holding_a_label_key_records_one_label(term, tmp_path, delay, rate):
     term.wait_for(r"plan \d+/\d+")
     time.sleep(GAP)
     sent = hold(term, "1", 2.0, delay, rate)
-    assert sent >= 30
+    assert sent >= 15  # (fewer than the rate gives when tmux itself is slow)
     term.wait_for(r"recorded #1\b")
     term.wait_for(r"key 1 NOT recorded: auto-repeat")
     time.sleep(0.5)  # anything still queued is handled

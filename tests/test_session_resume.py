@@ -359,3 +359,20 @@ def test_a_read_only_version_1_store_still_reads(schema, tmp_path):
                 s.check_usable()
     finally:
         undo()
+
+
+def test_survivors_pinned_note_on_the_newest_default_low_and_objects_off_plan(store):
+    """TEST-SURVIVORS (tui/session.py): a note goes to the newest of several labels; the
+    default ``low`` (0.1) is the warning's bound; the count matrix keeps objects that are
+    in the store but not in the plan."""
+    s = _session(store, objects=("cup",), reps=2, guard=KeyGuard(debounce=0, repeat=0),
+                 table=FakeTable((0.75, 0.2, 0.05), support=9))
+    first, second = s.label(1), s.label(2)
+    assert first.warning is None  # 0.2 is not below the default 0.1
+    new = s.annotate_last("wet")
+    eff = {t.trial_id: t.note for t in store.effective_trials()}
+    assert eff == {first.trial_id: "", new.trial_id: "wet"} and second.trial_id not in eff
+    store.add_trial(s._codes(s.current, 0)[:], object="dvd")
+    s.refresh()
+    objs, m = s.count_matrix()
+    assert objs == ["cup", "dvd"] and sum(m[1]) == 1

@@ -204,6 +204,7 @@ def tmux_side(size: int, presses: int, busy: int, tmp: Path) -> dict:
             t = time.perf_counter()
             _tmux(sock, "send-keys", "-t", "b", word)
             floor.append(_until(sock, word) - t)
+            _tmux(sock, "send-keys", "-t", "b", "Enter")  # short lines: no wrap
         argv = [sys.executable, "-m", "graspaff", "tui", "--store", str(store), "--operator",
                 "bench", "--table", str(tmp / "none.msgpack")]
         _tmux(sock, "respawn-pane", "-k", "-t", "b", "env -u COLUMNS -u LINES " +

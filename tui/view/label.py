@@ -187,7 +187,7 @@ class LabelScreen(Screen):
             panel.fresh = key is not None and (resumed or (not first and key not in self._seen))
             panel.set_class(panel.fresh, "-changed")
             self._last_shown = key
-            self.refresh_view()
+            panel.show(s, s.current, s.prediction())  # the mark (the rest is drawn already)
         self._arm()
         if s.dropped_note:
             self.status.also(f"note \"{s.dropped_note}\" dropped: it was for the trial before "

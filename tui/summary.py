@@ -31,7 +31,7 @@ class Tally:
 
 
 def summary_lines(session) -> list[str]:
-    """The session summary printed when the TUI ends (and shown by the palette's Summary)."""
+    """The session summary printed when the TUI ends."""
     t: Tally = session.tally
     rec = t.recorded
     ids = f" (#{rec[0]}–#{rec[-1]})" if len(rec) > 1 else (f" (#{rec[0]})" if rec else "")

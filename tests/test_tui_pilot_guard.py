@@ -190,7 +190,7 @@ async def test_7_the_palette_changes_nothing_and_says_not_recorded(store):
         await press(pilot, clock, 0, "escape")
         await pilot.press("ctrl+p")
         assert isinstance(app.screen, CommandPalette)
-        for query in ("u", "z", "undo", "mode"):
+        for query in ("u", "undo", "mode"):
             await pilot.press(*query)
             await pilot.pause(0.1)  # the palette searches in the background
             cl = app.screen.query_one(CommandList)

@@ -36,7 +36,8 @@ def hold(term, key: str, seconds: float, delay: float, rate: float) -> int:
     return sent
 
 
-@pytest.mark.parametrize("delay,rate", [(0.66, 25), (0.25, 30)])
+@pytest.mark.parametrize("delay,rate", [(0.66, 25),  # X.org's default
+                                        pytest.param(0.25, 30, marks=pytest.mark.slow)])
 def test_holding_a_label_key_records_one_label(term, tmp_path, delay, rate):
     store = tmp_path / "s.sqlite"
     term.run(tui_argv(store))

@@ -123,11 +123,14 @@ def test_6_a_burst_of_store_keys_changes_the_store_once(term, tmp_path, typed):
             time.sleep(0.08)
     else:
         term.burst(*"2x1z3m1")
-    term.wait_for(r"recorded #1\b")
-    time.sleep(1.0)
+    time.sleep(2.0)  # everything handled (the status line may show a later key's refusal)
     with TrialStore.open(store) as s:
+        # The first key labels; the rest of the burst comes before the next trial has been
+        # seen for the window: no undo, no second label. (Typed one by one on a slow
+        # machine, the m may come later than the window, and then it is a deliberate press.)
         assert [t.trial_id for t in s.effective_trials()] == [1] and not s.retracted_ids()
-    assert "mode: plan" in term.screen()
+    if not typed:
+        assert "mode: plan" in term.screen()
 
 
 def test_7_the_palette_runs_no_store_command_and_says_not_recorded(term, tmp_path):
@@ -140,18 +143,15 @@ def test_7_the_palette_runs_no_store_command_and_says_not_recorded(term, tmp_pat
     term.wait_for(r"Search for commands")
     term.keys("u")
     time.sleep(0.5)
-    assert "Undo" not in term.screen()
-    term.keys("Enter")  # whatever ran: nothing that changes the store
-    time.sleep(1.0)
-    if term.dead():
-        pass  # "Quit" matched "u": the TUI ended, the store is what it was
-    else:
-        term.keys("Escape")
-        term.keys("C-p")
-        term.wait_for(r"Search for commands")
-        term.keys("2")
-        term.wait_for(r"typed into the command palette — NOT recorded")
-        term.keys("Escape")
+    assert "Undo" not in term.screen() and "Not executed" not in term.screen()
+    term.keys("2")  # a label key typed into the palette: text, and said so
+    term.wait_for(r"key 2 NOT recorded: it was typed into the command palette")
+    term.keys("Escape")
+    time.sleep(GAP)
+    term.keys("C-p")
+    term.wait_for(r"Search for commands")
+    term.keys("u", "Enter")  # whatever runs (Quit matches "u"): nothing changes the store
+    time.sleep(2.0)
     assert _effective(store) == [(1, "cup")]
     with TrialStore.open(store) as s:
         assert not s.retracted_ids()

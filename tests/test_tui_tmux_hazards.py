@@ -125,12 +125,19 @@ def test_6_a_burst_of_store_keys_changes_the_store_once(term, tmp_path, typed):
         term.burst(*"2x1z3m1")
     time.sleep(2.0)  # everything handled (the status line may show a later key's refusal)
     with TrialStore.open(store) as s:
-        # The first key labels; the rest of the burst comes before the next trial has been
-        # seen for the window: no undo, no second label. (Typed one by one on a slow
-        # machine, the m may come later than the window, and then it is a deliberate press.)
-        assert [t.trial_id for t in s.effective_trials()] == [1] and not s.retracted_ids()
-    if not typed:
+        eff = s.effective_trials()
+        retracted = s.retracted_ids()
+    if not typed:  # one write: the first key labels, nothing else acts
+        assert [t.trial_id for t in eff] == [1] and not retracted
         assert "mode: plan" in term.screen()
+        return
+    # Typed one by one (each a tmux call: 80 ms and more on a loaded machine): a later key
+    # may act, but only once the trial after the previous change had been on screen for
+    # the window (so a label never lands within 0.4 s of the previous one).
+    import datetime as dt
+    at = [dt.datetime.fromisoformat(t.recorded_at) for t in eff]
+    assert {t.trial_id for t in eff} | retracted >= {1}
+    assert all((b - a).total_seconds() >= 0.4 for a, b in zip(at, at[1:])), at
 
 
 def test_7_the_palette_runs_no_store_command_and_says_not_recorded(term, tmp_path):

@@ -243,7 +243,6 @@ class GraspaffApp(App):
             self.bell()
             ls.status.also(f"⚠ {s.left_unlabelled[-1].text} was left UNLABELLED: the robot "
                            f"announced the next trial first", "bold yellow")
-        ls.refresh_view()
         ls.trial_changed()
 
     def _refused(self, text: str) -> None:

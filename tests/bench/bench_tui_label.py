@@ -83,17 +83,21 @@ async def _drive(store_path: Path, presses: int) -> dict:
     session = Session(store, plan, operator="bench", **kw)
     start = time.perf_counter() - t0
     app = GraspaffApp(session)
-    shown: list[float] = []  # when a frame went to the (headless) terminal
+    shown: list[tuple[float, str]] = []  # when a frame went to the terminal, with the status
     real_display = app._display
+    status = None
 
     def display(screen, renderable):
-        shown.append(time.perf_counter())
+        if status is not None:
+            shown.append((time.perf_counter(), str(getattr(status.content, "plain",
+                                                             status.content))))
         real_display(screen, renderable)
     app._display = display
     lat, via_pilot = [], []
     async with app.run_test(size=(80, 24)) as pilot:
         await pilot.pause()
         status = app.label_screen.query_one("#status")
+        shown.clear()
 
         def text() -> str:
             return str(getattr(status.content, "plain", status.content))
@@ -111,12 +115,10 @@ async def _drive(store_path: Path, presses: int) -> dict:
             key.set_sender(app)
             t0 = time.perf_counter()
             app._driver.send_message(key)
-            while not text().startswith(want):
+            # Done at the first frame drawn with the new status line.
+            while not any(t >= t0 and line.startswith(want) for t, line in shown[-8:]):
                 await asyncio.sleep(0.0005)
-            handled = time.perf_counter()
-            while not shown or shown[-1] < handled:
-                await asyncio.sleep(0.0005)
-            lat.append(shown[-1] - t0)
+            lat.append(next(t for t, line in shown if t >= t0 and line.startswith(want)) - t0)
             await pilot.pause()
     store.close()
     return {"median_ms": 1000 * statistics.median(lat), "max_ms": 1000 * max(lat),

@@ -88,7 +88,6 @@ class LabelScreen(Screen):
 
     def on_mount(self) -> None:
         self._check_size()
-        self.refresh_view()
         if self.session.resumed:
             self.status.also(f"resumed: {self.session.trial_text(self.session.current)} — the "
                              f"trial on screen when the TUI stopped", "bold yellow")
@@ -177,8 +176,9 @@ class LabelScreen(Screen):
         self.app.push_screen(ErrorDialog(f"{what} failed", str(exc)))
 
     def trial_changed(self, resumed: bool = False) -> None:
-        """After any call that may change the trial or the store: the window starts again once
-        drawn; ``◀ NEW TRIAL`` marks a trial the operator has not seen; a dropped note."""
+        """After any call that may change the trial or the store: redraw; the window starts
+        again once drawn; ``◀ NEW TRIAL`` marks a trial the operator has not seen; a dropped
+        note is reported."""
         s = self.session
         panel = self.query_one(TrialPanel)
         key = s.current.key if s.current else None
@@ -187,7 +187,7 @@ class LabelScreen(Screen):
             panel.fresh = key is not None and (resumed or (not first and key not in self._seen))
             panel.set_class(panel.fresh, "-changed")
             self._last_shown = key
-            panel.show(s, s.current, s.prediction())  # the mark (the rest is drawn already)
+        self.refresh_view()
         self._arm()
         if s.dropped_note:
             self.status.also(f"note \"{s.dropped_note}\" dropped: it was for the trial before "
@@ -235,7 +235,6 @@ class LabelScreen(Screen):
         self.status.recorded(self.session, rec)
         if rec.warning:
             self.app.bell()  # the operator is watching the robot, not the screen
-        self.refresh_view()
         self.trial_changed()
 
     def on_key(self, event) -> None:
@@ -254,7 +253,6 @@ class LabelScreen(Screen):
             return
         self.status.say(f"not executed: {self.session.trial_text(spec)} stays planned (no "
                         f"label written) — NEW TRIAL: {self.session.trial_text(self.session.current)}")
-        self.refresh_view()
         self.trial_changed()
 
     def action_undo(self) -> None:
@@ -308,7 +306,6 @@ class LabelScreen(Screen):
         self.status.say(f"undone #{rec.trial_id}{where} ({self.session.goal.states[rec.state].name}"
                         f" — {rec.object} · {self.session.action_text(rec.action)}): "
                         f"retracted, label it again (Z: redo)")
-        self.refresh_view()
         self.trial_changed()
 
     def action_redo(self) -> None:
@@ -323,7 +320,6 @@ class LabelScreen(Screen):
             self.status.say("nothing to redo", "warning")
             return
         self.status.recorded(self.session, rec)
-        self.refresh_view()
         self.trial_changed()
 
     def _small_refuses(self, key: str) -> bool:
@@ -389,7 +385,6 @@ class LabelScreen(Screen):
                         + (" — the trial expected to teach the model most"
                            if self.session.mode == "suggest" else " — the fixed plan")
                         + f" — NEW TRIAL: {self.session.trial_text(self.session.current)}")
-        self.refresh_view()
         self.trial_changed()
 
     def action_counts(self) -> None:

@@ -12,10 +12,10 @@ pytest.importorskip("textual")
 from textual.command import CommandPalette  # noqa: E402
 
 from graspaff.tui.app import GraspaffApp  # noqa: E402
-from graspaff.tui.dialogs import ErrorDialog, NoteDialog  # noqa: E402
+from graspaff.tui.view.dialogs import ErrorDialog, NoteDialog  # noqa: E402
 from graspaff.tui.guard import KeyGuard  # noqa: E402
 from graspaff.tui.plan import Plan, PlanSettings  # noqa: E402
-from graspaff.tui.screens import CountsScreen, HelpScreen  # noqa: E402
+from graspaff.tui.view.screens import CountsScreen, HelpScreen  # noqa: E402
 from graspaff.tui.session import Session  # noqa: E402
 
 from helpers import FakeTable  # noqa: E402
@@ -28,7 +28,7 @@ def make_app(store, objects=("cup",), reps=1, table=None, debounce=0.0, session_
     """The app on a new plan; ``debounce`` 0 unless a test is about it (keys come fast)."""
     plan = Plan.create(store, PlanSettings(objects, reps, reps, seed=2))
     return GraspaffApp(Session(store, plan, operator="ann", table=table,
-                               guard=KeyGuard(debounce=debounce), **(session_kw or {})), **kw)
+                               guard=KeyGuard(debounce=debounce, repeat=0), **(session_kw or {})), **kw)
 
 
 def text(app, selector: str) -> str:
@@ -245,18 +245,16 @@ async def test_help_palette_and_counts(store):
         row = table.get_row_at(0)
         assert row[0] == "cup" and row[-1] == "1/8" and "1/0/0" in row[1:-1]
         await pilot.press("escape")
-        # The command palette runs our commands.
+        # The palette runs our commands (none that changes the store: test_tui_pilot_guard).
         await pilot.press("ctrl+p")
         assert isinstance(app.screen, CommandPalette)
-        await pilot.press(*"undo last label")
-        # Wait until the palette lists the command (its search runs in the background).
+        await pilot.press(*"count matrix")
         from textual.command import CommandList
         await wait_for(pilot, lambda: app.screen.query_one(CommandList).option_count > 0
-                       and "Undo last label" in str(
+                       and "Count matrix" in str(
                            app.screen.query_one(CommandList).get_option_at_index(0).prompt))
         await pilot.press("enter")
-        await wait_for(pilot, lambda: store.retracted_ids() == {1})
-        assert text(app, "#status").startswith("undone #1")
+        await wait_for(pilot, lambda: isinstance(app.screen, CountsScreen))
 
 
 async def test_follow_the_robot_over_udp(schema, store):

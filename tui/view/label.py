@@ -1,55 +1,41 @@
-"""Screens: labelling (the main one), the count matrix, help.
+"""The labelling screen: turns keys into session calls and shows the results.
 
-The labelling screen turns keys into session calls and shows the results. The keys for the
-goal's states are made from the schema: ``1``..``r`` in state order, plus each state's first
-letter when it is unique and free (stable/unstable/lost → ``s``/``u``/``l``).
+Every key that changes the store — a label key, ``x``, ``z``, ``Z``, ``m`` — goes through
+:meth:`LabelScreen._may_act`: nothing acts while the terminal is too small or something covers
+the panel, and the session's :class:`~graspaff.tui.guard.KeyGuard` must agree (the trial has
+been *drawn* for the window; a held key counts once). The window opens when the frame
+showing the trial has been painted: after each change the screen asks Textual to call
+:meth:`_painted` after the next refresh (``call_after_refresh`` runs once the compositor has
+written the frame), and only then tells the guard the trial is visible. A dialog, the
+palette or the too-small screen hides it again (``ScreenSuspend``, resize).
 """
 
 from __future__ import annotations
 
 import sqlite3
 
-from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingsMap
-from textual.containers import VerticalScroll
-from textual.screen import ModalScreen, Screen
+from textual.screen import Screen
 from textual.widgets import Footer, Header, Static
 
 from graspaff.errors import GraspaffError
-from graspaff.tui.dialogs import ConfirmDialog, ErrorDialog, NoteDialog, RefusesLabelKeys
-from graspaff.tui.station_view import StationLine
-from graspaff.tui.widgets import (CountMatrix, InfoLine, LatestLabels, ProgressLine,
-                                  StatusLine, TrialPanel)
+from graspaff.tui.view.station_view import StationLine
+from graspaff.tui.view.dialogs import ConfirmDialog, ErrorDialog, NoteDialog
+from graspaff.tui.view.screens import MIN_SIZE, CountsScreen, state_keys
+from graspaff.tui.view.widgets import (InfoLine, LatestLabels, ProgressLine, StatusLine,
+                                       TrialPanel)
 
-__all__ = ["CountsScreen", "HelpScreen", "LabelScreen", "MIN_SIZE", "state_keys"]
-
-# Keys that other bindings use; a state's letter may not take them ('y' confirms an undo).
-_TAKEN = set("xzncmrq?hoy")
-
-#: Below this terminal size the screen says so and takes no label (the layout needs it).
-MIN_SIZE = (80, 24)
-
-
-def state_keys(states) -> list[list[str]]:
-    """Keys per goal state: its number, and its first letter when unique and free."""
-    firsts = [s.name[:1].lower() for s in states]
-    out = []
-    for k, f in enumerate(firsts):
-        keys = [str(k + 1)] if k < 9 else []
-        if f.isalpha() and firsts.count(f) == 1 and f not in _TAKEN:
-            keys.append(f)
-        out.append(keys)
-    return out
+__all__ = ["LabelScreen"]
 
 
 class LabelScreen(Screen):
     """Label the current trial with one key; undo, redo, skip, note, mode, counts.
 
-    A label key's action reads the key event's own timestamp (the app keeps the event being
-    dispatched): the debounce compares that time, so a key pressed before an announcement
-    moved the trial is refused instead of labelling the new trial. All keys go through the
-    bindings, so they act in the order they were pressed."""
+    A key's action reads the key event's own timestamp (the app keeps the event being
+    dispatched): the guard compares that time, so a key pressed before the trial was drawn
+    is refused instead of labelling a trial nobody saw. All keys go through the bindings, so
+    they act in the order they were pressed."""
 
     DEFAULT_CSS = """
     LabelScreen #too-small { display: none; width: 100%; height: 100%; content-align: center middle;
@@ -74,8 +60,12 @@ class LabelScreen(Screen):
         self.notice = notice
         self.operator_note = operator_note
         self.rebuild_text = ""
+        self.store_writer = ""  # hook: who writes to the store (a lease), shown on the info line
         self.too_small = False
         self._asking = False  # an undo confirmation is open
+        self._gen = 0         # bumps with every change: a stale paint callback is ignored
+        self._seen: set = set()  # trial keys that have been on screen for the window
+        self._last_shown: object = ()  # the key of the trial last put on the panel (): none yet
         # The outcome keys come from the schema; they go first so the footer shows them first.
         labels = BindingsMap()
         self.label_keys: dict[str, int] = {}
@@ -100,11 +90,17 @@ class LabelScreen(Screen):
 
     def on_mount(self) -> None:
         self._check_size()
-        self.refresh_view()
         if self.session.resumed:
             self.status.also(f"resumed: {self.session.trial_text(self.session.current)} — the "
                              f"trial on screen when the TUI stopped", "bold yellow")
         self.trial_changed(resumed=self.session.resumed)
+
+    # --- what is visible ---------------------------------------------------------------------
+    def on_screen_suspend(self) -> None:
+        self.session.guard.hidden(getattr(self.app.screen, "COVER", "a dialog is open"))
+
+    def on_screen_resume(self) -> None:
+        self._arm()
 
     def on_resize(self, event) -> None:
         self._check_size()
@@ -118,20 +114,60 @@ class LabelScreen(Screen):
     def _check_size(self, w: int | None = None, h: int | None = None) -> None:
         if w is None or h is None:
             w, h = self.app.size
+        was = self.too_small
         self.too_small = w < MIN_SIZE[0] or h < MIN_SIZE[1]
         self.set_class(self.too_small, "-too-small")
         if self.too_small:
+            self.session.guard.hidden("the terminal is too small")
             self.query_one("#too-small", Static).update(
                 f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]})\n"
                 f"it is {w}×{h}: no label is taken")
+        elif was:
+            self._arm()
+
+    def _arm(self) -> None:
+        """The panel may show something new: the window opens once the frame is drawn."""
+        self._gen += 1
+        self.call_after_refresh(self._painted, self._gen)
+
+    def _painted(self, gen: int) -> None:
+        # Runs after the compositor wrote the frame (or at once when this screen is not the
+        # one drawn: then nothing is visible and the next resume arms again).
+        if gen != self._gen or self.app.screen is not self or self.too_small:
+            return  # (Screen.is_current is also true under a modal dialog: not visible)
+        guard = self.session.guard
+        guard.shown()
+        panel = self.query_one(TrialPanel)
+        if panel.fresh:
+            self.set_timer(guard.debounce + 1.0, lambda: self._unfresh(gen))
+
+    def _unfresh(self, gen: int) -> None:
+        """The NEW TRIAL mark goes once the trial has been on screen for the window."""
+        panel = self.query_one(TrialPanel)
+        guard = self.session.guard
+        if gen != self._gen or not panel.fresh:
+            return
+        if guard.seen_for() < guard.debounce:  # covered meanwhile: keep it a while longer
+            self.set_timer(guard.debounce + 0.5, lambda: self._unfresh(gen))
+            return
+        if self.session.current is not None:
+            self._seen.add(self.session.current.key)
+        panel.fresh = False
+        panel.remove_class("-changed")
+        self.refresh_view()
 
     def refresh_view(self) -> None:
         """Redraw everything from the session (after every call that changes it)."""
         s = self.session
         self.query_one(TrialPanel).show(s, s.current, s.prediction())
         self.query_one(ProgressLine).show(s, self.rebuild_text)
-        self.query_one(InfoLine).show(s, self.operator_note)
+        self.query_one(InfoLine).show(s, self.operator_note, self.store_writer)
         self.query_one(LatestLabels).show(s)
+
+    def show_store_writer(self, text: str) -> None:
+        """Hook for the store's writer lease: who holds it (shown on the info line)."""
+        self.store_writer = text
+        self.query_one(InfoLine).show(self.session, self.operator_note, self.store_writer)
 
     @property
     def status(self) -> StatusLine:
@@ -142,59 +178,75 @@ class LabelScreen(Screen):
         self.app.push_screen(ErrorDialog(f"{what} failed", str(exc)))
 
     def trial_changed(self, resumed: bool = False) -> None:
-        """After any call that may change the trial: highlight it while label keys wait,
-        report a dropped note."""
+        """After any call that may change the trial or the store: redraw; the window starts
+        again once drawn; ``◀ NEW TRIAL`` marks a trial the operator has not seen; a dropped
+        note is reported."""
         s = self.session
         panel = self.query_one(TrialPanel)
-        held = s.guard.last_change + s.guard.debounce - s.guard.now()
-        if held > 0 or resumed:
-            panel.add_class("-changed")
-            self.set_timer(max(held, 0.05) + 1.0, lambda: panel.remove_class("-changed"))
+        key = s.current.key if s.current else None
+        if key != self._last_shown:
+            first = self._last_shown == ()
+            panel.fresh = key is not None and (resumed or (not first and key not in self._seen))
+            panel.set_class(panel.fresh, "-changed")
+            self._last_shown = key
+        self.refresh_view()
+        self._arm()
         if s.dropped_note:
             self.status.also(f"note \"{s.dropped_note}\" dropped: it was for the trial before "
                              f"(n to type it again)", "bold yellow")
             s.dropped_note = ""
 
-    # --- label keys ------------------------------------------------------------------------
-    def action_label(self, state: int) -> None:
-        """A label key (or a click on the footer: then the time is now)."""
-        key = getattr(self.app, "key_pressed", None)
-        at = key.time if key is not None else None
-        self.label_key(state, key.key if key is not None else str(state + 1), at)
-
-    def label_key(self, state: int, key: str, at: float | None) -> None:
+    # --- the guard ---------------------------------------------------------------------------
+    def _may_act(self, key: str, word: str = "recorded") -> bool:
+        """Whether store key ``key`` (just pressed) may act; if not, say why, with a bell."""
         if self.too_small:
             self.app.bell()
             self.query_one("#too-small", Static).update(
                 f"terminal too small (need {MIN_SIZE[0]}×{MIN_SIZE[1]})\n"
-                f"it is {self.app.size.width}×{self.app.size.height}: key {key} NOT recorded")
-            return
-        why = self.session.refuse_key(at)
+                f"it is {self.app.size.width}×{self.app.size.height}: key {key} NOT {word}")
+            return False
+        event = getattr(self.app, "key_pressed", None)
+        s = self.session
+        at = s.guard.event_time(event.time if event is not None else None)
+        why = s.refuse_key(at, key) if key in self.label_keys else s.guard.check(key, at)
         if why:
             self.app.bell()
-            self.status.also(f"key {key} NOT recorded: {why}", "bold red")
+            self.status.also(f"key {key} NOT {word}: {why}", "bold red")
+            return False
+        if s.current is not None:
+            self._seen.add(s.current.key)  # acted on: seen (an undo may bring it back)
+        return True
+
+    def _key_name(self, default: str) -> str:
+        event = getattr(self.app, "key_pressed", None)
+        return event.key if event is not None else default
+
+    # --- label keys ------------------------------------------------------------------------
+    def action_label(self, state: int) -> None:
+        """A label key (or a click on the footer: then the time is now)."""
+        self.label_key(state, self._key_name(str(state + 1)))
+
+    def label_key(self, state: int, key: str) -> None:
+        if not self._may_act(key):
             return
         try:
-            rec = self.session.label(state, at=at)  # returns only after the commit
+            rec = self.session.label(state)  # returns only after the commit
         except (GraspaffError, sqlite3.Error) as exc:
             self._failed("label", exc)
             return
         self.status.recorded(self.session, rec)
         if rec.warning:
             self.app.bell()  # the operator is watching the robot, not the screen
-        self.refresh_view()
         self.trial_changed()
+
+    def on_key(self, event) -> None:
+        if event.key == "backspace":  # not an undo key: too easy to hit by accident
+            self.status.also("backspace does nothing here: z undoes the last label", "bold")
 
     # --- other actions -----------------------------------------------------------------------
     def action_not_executed(self) -> None:
         spec = self.session.current
-        if spec is None:
-            return
-        key = getattr(self.app, "key_pressed", None)
-        why = self.session.guard.refuse(key.time if key is not None else None)
-        if why:  # a bounced x would skip a trial nobody looked at
-            self.app.bell()
-            self.status.also(f"x NOT taken: {why}", "bold red")
+        if spec is None or not self._may_act(self._key_name("x"), "taken"):
             return
         try:
             self.session.not_executed()
@@ -203,11 +255,12 @@ class LabelScreen(Screen):
             return
         self.status.say(f"not executed: {self.session.trial_text(spec)} stays planned (no "
                         f"label written) — NEW TRIAL: {self.session.trial_text(self.session.current)}")
-        self.refresh_view()
         self.trial_changed()
 
     def action_undo(self) -> None:
         s = self.session
+        if not self._may_act(self._key_name("z"), "taken"):
+            return
         try:
             target = s.undo_target()
         except (GraspaffError, sqlite3.Error) as exc:
@@ -224,10 +277,14 @@ class LabelScreen(Screen):
             return  # the question is already open (keys queued before it appeared)
         self._asking = True
         rec = target.record
+        key = s.current.key if s.current else None
 
         def done(yes: bool | None) -> None:
             self._asking = False
-            if yes:
+            if yes and (s.current.key if s.current else None) != key:
+                self.status.say(f"undo NOT taken: the trial changed while the question was "
+                                f"open; #{rec.trial.trial_id} stays recorded", "warning")
+            elif yes:
                 self._undo(target)
             else:
                 self.status.say(f"undo cancelled: #{rec.trial.trial_id} stays recorded")
@@ -251,10 +308,11 @@ class LabelScreen(Screen):
         self.status.say(f"undone #{rec.trial_id}{where} ({self.session.goal.states[rec.state].name}"
                         f" — {rec.object} · {self.session.action_text(rec.action)}): "
                         f"retracted, label it again (Z: redo)")
-        self.refresh_view()
         self.trial_changed()
 
     def action_redo(self) -> None:
+        if not self._may_act(self._key_name("Z"), "taken"):
+            return
         try:
             rec = self.session.redo()
         except (GraspaffError, sqlite3.Error) as exc:
@@ -264,11 +322,17 @@ class LabelScreen(Screen):
             self.status.say("nothing to redo", "warning")
             return
         self.status.recorded(self.session, rec)
-        self.refresh_view()
         self.trial_changed()
+
+    def _small_refuses(self, key: str) -> bool:
+        if self.too_small:
+            self._may_act(key, "taken")
+        return self.too_small
 
     def action_note(self) -> None:
         spec = self.session.current
+        if self._small_refuses("n"):
+            return
         if spec is None:
             self.status.say("no trial on screen to attach a note to", "warning")
             return
@@ -288,6 +352,8 @@ class LabelScreen(Screen):
                                         self.session.pending_note), done)
 
     def action_note_last(self) -> None:
+        if self._small_refuses("N"):
+            return
         target = self.session.undo_target()
         if target is None:
             self.status.say("no label recorded by this operator to attach a note to", "warning")
@@ -310,6 +376,8 @@ class LabelScreen(Screen):
             f"edit and Enter (recorded as a correction):", rec.trial.note), done)
 
     def action_toggle_mode(self) -> None:
+        if not self._may_act(self._key_name("m"), "taken"):
+            return
         try:
             self.session.toggle_mode()
         except (GraspaffError, sqlite3.Error) as exc:
@@ -319,86 +387,7 @@ class LabelScreen(Screen):
                         + (" — the trial expected to teach the model most"
                            if self.session.mode == "suggest" else " — the fixed plan")
                         + f" — NEW TRIAL: {self.session.trial_text(self.session.current)}")
-        self.refresh_view()
         self.trial_changed()
 
     def action_counts(self) -> None:
         self.app.push_screen(CountsScreen(self.session))
-
-
-class CountsScreen(RefusesLabelKeys, Screen):
-    """The count matrix (object × action, split by outcome) with a legend of the actions."""
-
-    # The matrix scrolls in what the legend leaves: the legend is always on screen.
-    DEFAULT_CSS = """
-    CountsScreen #counts { height: 1fr; }
-    CountsScreen #legend { height: auto; padding: 0 1; }
-    """
-    BINDINGS = [Binding("escape,c,q", "app.pop_screen", "back")]
-
-    def __init__(self, session):
-        super().__init__()
-        self.session = session
-
-    def compose(self) -> ComposeResult:
-        yield Header()
-        yield CountMatrix(id="counts")
-        names = [f"A{a + 1} {self.session.action_text(a)}"
-                 for a in range(self.session.schema.n_actions())]
-        width = max(map(len, names)) + 3
-        per_line = max(1, 74 // width)
-        legend = "\n".join("".join(n.ljust(width) for n in names[k:k + per_line])
-                           for k in range(0, len(names), per_line))
-        states = "/".join(st.name for st in self.session.goal.states)
-        yield Static(f"cells: {states} labels (· none)\n" + legend, id="legend")
-        yield Static(classes="-refused")
-        yield Footer()
-
-    def on_mount(self) -> None:
-        self.query_one(CountMatrix).show(self.session)
-
-
-HELP = """\
-Run the trial shown, then press the key of its outcome. The label is
-committed to the trial store before the screen says "recorded #id".
-A label key within {debounce} s of a label or of a change of trial is
-not recorded (the screen says so): look at the new trial first.
-
-{states}
-  x          not executed (robot fault): no label, stays planned
-  z          undo the last label (a retraction; the row is kept); it
-             reaches your last label of an earlier session; a second
-             undo within a few seconds asks first
-  Z          redo: record the label just undone again
-  n          note for the next label of the trial on screen
-  N          show and edit the note of the last label (a correction)
-  m          plan ⇄ suggestion (the trial that teaches the model most)
-  r          rebuild the tables from the store (in the background)
-  c          count matrix (object × action, by outcome)
-  ctrl+p     command palette
-  ?          this help (Esc closes)
-  q          quit (every label shown as recorded is already on disk)
-"""
-
-
-class HelpScreen(RefusesLabelKeys, ModalScreen[None]):
-    """The keys and what they do."""
-
-    DEFAULT_CSS = """
-    HelpScreen { align: center middle; }
-    HelpScreen > VerticalScroll { width: 80; height: auto; max-height: 22;
-                                  border: thick $accent; background: $surface; padding: 0 1; }
-    """
-    BINDINGS = [Binding("escape,q,question_mark", "app.pop_screen", "close")]
-
-    def __init__(self, states):
-        super().__init__()
-        self.states = states
-
-    def compose(self) -> ComposeResult:
-        lines = [f"  {', '.join(keys):<10} label {s.name}"
-                 for s, keys in zip(self.states, state_keys(self.states))]
-        debounce = getattr(self.app.session.guard, "debounce", 0.4)
-        with VerticalScroll():
-            yield Static(classes="-refused")
-            yield Static(Text(HELP.format(states="\n".join(lines), debounce=f"{debounce:g}")))

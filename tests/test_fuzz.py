@@ -183,7 +183,7 @@ def test_random_tcp_streams_get_the_documented_answers(table):
     from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
     # every refusal is answered here: no flood muting (tested in test_server_attacks.py)
     srv = ServerThread(SocketServer(table, ServerConfig(tcp_port=0, udp_port=0,
-                                                       udp_refusals_per_second=10**9))).start()
+                                                       udp_rate=None))).start()
     rng = random.Random(99)
     total_frames = 0
     try:
@@ -199,8 +199,8 @@ def test_random_tcp_streams_get_the_documented_answers(table):
                         junk += bytes((1 + len(data), (cid - BASE) & 0xFF)) + data
                     else:
                         junk += bytes(rng.getrandbits(8) for _ in range(rng.randrange(1, 12)))
-            if junk[0] == 0x7B:
-                junk[0] = 0x7A        # '{' would select JSON mode (tested below)
+            if junk[0] in (0x7B, 0xEF):
+                junk[0] = 0x7A        # '{' (or a BOM's 0xEF) would select JSON mode (tested below)
             frames, partial = _split_stream(bytes(junk))
             # complete the trailing partial frame with zeros, then a sentinel INFO request
             need = (junk[len(junk) - partial] + 1 - partial) if partial else 0

@@ -76,6 +76,7 @@ def test_a_socket_client_of_another_schema_is_refused(served, transport):
             c.ask(_stability(GRASP))
         msg = str(info.value)
         assert "'grasp'" in msg and default_schema().sha256()[:8] in msg
+        assert "'mini'" in msg   # the server's schema by name too (asked over JSON)
     mini_digest = served.server.responder.current()[1].schema_sha256[:8]
     assert mini_digest in msg and "--no-check" in msg
     with cls(*addr, GRASP, check_schema=False) as c:   # told not to check: it asks anyway

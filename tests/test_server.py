@@ -160,8 +160,34 @@ def test_overlong_json_line_is_refused_and_the_connection_recovers(server):
     assert out[0]["error"] == "bad_length" and out[1]["ok"]
 
 
-def test_max_connections_rejects_the_extra_one(table):
+def test_a_full_server_evicts_its_least_useful_connection(table):
+    """At max_connections a newcomer takes the slot of the connection with the fewest
+    answers per second (per byte held); the busier ones are untouched."""
     s = _serve(table, max_connections=3)
+    socks = []
+    try:
+        for asks in (20, 1, 8):
+            c = TcpClient(*s.server.tcp_address, L)
+            for _ in range(asks):
+                assert c.ask(P.InfoRequest(seq=0)).error is None
+            socks.append(c)
+        time.sleep(0.05)                   # older than evict_grace
+        with TcpClient(*s.server.tcp_address, L) as extra:
+            assert extra.ask(P.InfoRequest(seq=0)).error is None
+            assert _wait_for(lambda: s.server.stats.evicted == 1)
+            with pytest.raises(OSError):   # the one that asked once is gone ...
+                socks[1].ask(P.InfoRequest(seq=0))
+            for c in (socks[0], socks[2]):  # ... the others are unaffected
+                assert c.ask(P.InfoRequest(seq=0)).error is None
+        assert s.server.stats.rejected == 0
+    finally:
+        for c in socks:
+            c.close()
+        s.stop()
+
+
+def test_a_full_server_of_young_connections_rejects_the_extra_one(table):
+    s = _serve(table, max_connections=3, evict_grace=60)
     socks = []
     try:
         for _ in range(3):

@@ -13,13 +13,23 @@ index or a network name, null or absent for the default. ``id`` (any JSON scalar
 its sha256 (8+ hex digits); a request for another schema than the table's is refused
 (``schema_mismatch``) — the JSON form of the schema check (PROTOCOL.md).
 Refusals are ``{"ok": false, "error": "<code name>", "message": "..."}`` with the binary
-protocol's error codes in lower case. Pure: no I/O (the socket server moves the lines).
+protocol's error codes in lower case, plus two of JSON's own: ``bad_encoding`` (the line is
+not UTF-8: invalid bytes, NUL bytes as in UTF-16/32, or a byte order mark) and ``bad_json``
+(not one strict JSON object: syntax, a duplicate key, NaN/Infinity, a number beyond a
+double, a string with a lone surrogate such as ``"\ud800"``). A ``q`` that is not one of the
+names (a list, a number, ...) is ``unknown_message``.
+
+Names — ``q``, object and feature names, action variables, states, networks — follow one
+rule (:func:`match_name`): the exact name, else the one name equal to it ignoring case;
+nothing else (no stripped spaces, no prefixes). Pure: no I/O (the socket server moves the
+lines).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 
 from graspaff.runtime.transport.client import Answer
 from graspaff.runtime.protocol.identity import describe_schema, table_schema_sha256
@@ -29,7 +39,7 @@ from graspaff.runtime.protocol.codec import (
     PeaResponse, ProtocolError, Request, StabilityRequest, StabilityResponse, Status,
     IntervalRequest, IntervalResponse)
 
-__all__ = ["MAX_LINE", "answer_to_json", "handle_json_line", "request_from_json"]
+__all__ = ["MAX_LINE", "answer_to_json", "handle_json_line", "match_name", "request_from_json"]
 
 MAX_LINE = 4096
 _QUERIES = {"stability": StabilityRequest, "pda": PdaRequest, "pea": PeaRequest,
@@ -41,30 +51,59 @@ def _refuse(message: str, code: ErrorCode = ErrorCode.VALUE_OUT_OF_RANGE) -> Pro
     return ProtocolError(code, message)
 
 
+def match_name(names, token) -> int | None:
+    """Index of ``token`` in ``names`` under the one case rule of every JSON name: the exact
+    name, else the only name equal to it ignoring case (``str.casefold``); None if there is
+    none or the case-insensitive match is ambiguous (a schema with ``A`` and ``a``)."""
+    if not isinstance(token, str):
+        return None
+    names = list(names)
+    if token in names:
+        return names.index(token)
+    low = token.casefold()
+    hits = [i for i, n in enumerate(names) if n.casefold() == low]
+    return hits[0] if len(hits) == 1 else None
+
+
 def _state(layout_states, var: str, token) -> int | None:
     if token is None:
         return None
-    if isinstance(token, str):
-        for i, s in enumerate(layout_states):
-            if s.lower() == token.strip().lower():
-                return i
-    raise _refuse(f"{var} = {token!r}; allowed: {', '.join(layout_states)} or null (unknown)")
+    i = match_name(layout_states, token)
+    if i is None:
+        raise _refuse(f"{var} = {token!r}; allowed: {', '.join(layout_states)} or null (unknown)")
+    return i
+
+
+def _keyed(spec: dict, names, what: str) -> dict:
+    """``spec``'s values by the index of the name their key matches (keys that match no
+    name are left out); two keys naming one variable ("grasp", "Grasp") are refused."""
+    out: dict[int, object] = {}
+    seen: dict[int, str] = {}
+    for key, value in spec.items():
+        i = match_name(names, key)
+        if i is None:
+            continue
+        if i in out:
+            raise _refuse(f"{what} {names[i]!r} given twice ({seen[i]!r} and {key!r})")
+        out[i], seen[i] = value, key
+    return out
 
 
 def _object(spec, layout: Layout) -> dict:
     if isinstance(spec, str):
-        try:
-            return {"object_id": layout.catalog_id(spec)}
-        except KeyError:
+        i = match_name([n for n, _ in layout.catalog], spec)
+        if i is None:
             raise _refuse(f"unknown object {spec!r}; catalog: "
-                          f"{', '.join(n for n, _ in layout.catalog)}", ErrorCode.UNKNOWN_OBJECT) from None
+                          f"{', '.join(n for n, _ in layout.catalog)}", ErrorCode.UNKNOWN_OBJECT)
+        return {"object_id": i}
     if isinstance(spec, dict):
-        extra = set(spec) - set(layout.object_names)
+        extra = [k for k in spec if match_name(layout.object_names, k) is None]
         if extra:
             raise _refuse(f"unknown object feature {sorted(extra)[0]!r}; features: "
                           f"{', '.join(layout.object_names)}")
-        return {"features": tuple(_state(st, n, spec.get(n))
-                                  for n, st in zip(layout.object_names, layout.object_states))}
+        given = _keyed(spec, layout.object_names, "object feature")
+        return {"features": tuple(_state(st, n, given.get(i))
+                                  for i, (n, st) in enumerate(zip(layout.object_names, layout.object_states)))}
     raise _refuse("'object' must be a catalog name or a map feature -> state")
 
 
@@ -73,19 +112,21 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
     if not isinstance(obj, dict):
         raise _refuse("a request is a JSON object")
     q = obj.get("q")
-    if q not in _QUERIES:
-        raise _refuse(f"'q' = {q!r}; allowed: {', '.join(_QUERIES)}", ErrorCode.UNKNOWN_MESSAGE)
-    cls = _QUERIES[q]
+    k = match_name(_QUERIES, q)   # not a string (a list, a number): unknown_message too
+    if k is None:
+        raise _refuse(f"'q' = {_short(q)}; allowed: {', '.join(_QUERIES)}", ErrorCode.UNKNOWN_MESSAGE)
+    cls = _QUERIES[list(_QUERIES)[k]]
     if cls is InfoRequest:
         return InfoRequest(seq=0)
     kw = _object(obj.get("object"), layout)
     if cls is not Announce:
         net = obj.get("network")
         if isinstance(net, str):
-            if net not in networks:
+            i = match_name(networks, net)
+            if i is None:
                 raise _refuse(f"unknown network {net!r}; networks: {', '.join(networks)}",
                               ErrorCode.UNKNOWN_NETWORK)
-            net = networks.index(net)
+            net = i
         if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
             raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
         kw["network"] = net
@@ -93,8 +134,9 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
         act = obj.get("action", obj)
         if not isinstance(act, dict):
             raise _refuse("'action' must be a map action variable -> state")
-        kw["action"] = tuple(_state(st, n, act.get(n))
-                             for n, st in zip(layout.action_names, layout.action_states))
+        given = _keyed(act, layout.action_names, "action variable")
+        kw["action"] = tuple(_state(st, n, given.get(i))
+                             for i, (n, st) in enumerate(zip(layout.action_names, layout.action_states)))
         if cls is Announce and None in kw["action"]:
             raise _refuse("an announcement names every action variable: "
                           + ", ".join(layout.action_names))
@@ -169,6 +211,49 @@ def _schema_mismatch(obj, table, layout: Layout) -> str | None:
             f"{describe_schema(layout.schema_name, digest)}, the request is for {asked}")
 
 
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+_SURROGATE = re.compile("[\ud800-\udfff]")   # what is left after json pairs the escapes
+_BOM = b"\xef\xbb\xbf"
+
+
+class _BadEncoding(ValueError):
+    """The line is not UTF-8 text (answered ``bad_encoding``)."""
+
+
+def _text(line: bytes) -> str:
+    """The line as text, refusing what RFC 8259 (section 8.1) does not allow on a network:
+    anything but UTF-8, and a byte order mark. (``json.loads`` on bytes would guess UTF-16
+    or UTF-32 and skip a BOM.) NUL bytes are how UTF-16/32 text looks as UTF-8."""
+    if line.startswith(_BOM):
+        raise _BadEncoding("the line starts with a byte order mark (EF BB BF); send UTF-8 without one")
+    nul = line.find(0)
+    if nul >= 0:
+        raise _BadEncoding(f"NUL byte at offset {nul}: not UTF-8 (UTF-16 or UTF-32?); send UTF-8")
+    try:
+        return line.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise _BadEncoding(f"not UTF-8: byte {line[exc.start]:#04x} at offset {exc.start}") from None
+
+
+def _pairs(pairs: list) -> dict:
+    """A JSON object, refusing duplicate keys (``json`` would keep the last) and strings
+    that are not valid Unicode (a lone surrogate escape)."""
+    out: dict = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {_short(key)}")
+        if _SURROGATE.search(key) or (isinstance(value, str) and _SURROGATE.search(value)):
+            bad = key if _SURROGATE.search(key) else value
+            raise ValueError(f"{_short(key)}: string {ascii(bad)[:60]} is not valid Unicode "
+                             "(a lone surrogate)")
+        out[key] = value
+    return out
+
+
 def _no_constant(name: str):
     raise ValueError(f"{name} is not JSON (RFC 8259 has no NaN or Infinity)")
 
@@ -188,7 +273,8 @@ def handle_json_line(line: bytes, responder) -> bytes:
     table, layout, _ = responder.current()
     ident = None
     try:
-        obj = json.loads(line, parse_constant=_no_constant, parse_float=_finite_float)
+        obj = json.loads(_text(line), parse_constant=_no_constant, parse_float=_finite_float,
+                         object_pairs_hook=_pairs)
         if isinstance(obj, dict):
             ident = obj.get("id")
             if not (ident is None or isinstance(ident, (str, int, float, bool))):
@@ -198,7 +284,8 @@ def handle_json_line(line: bytes, responder) -> bytes:
         req = None if mismatch else request_from_json(
             obj, layout, tuple(table.networks) if table is not None else ())
     except (ProtocolError, ValueError, TypeError, RecursionError) as exc:  # bad JSON too
-        code = exc.code.name.lower() if isinstance(exc, ProtocolError) else "bad_json"
+        code = (exc.code.name.lower() if isinstance(exc, ProtocolError)
+                else "bad_encoding" if isinstance(exc, _BadEncoding) else "bad_json")
         out = {"ok": False, "error": code, "message": str(exc)[:300]}
     else:
         if req is None:

@@ -11,6 +11,7 @@ question, that the server's table is for the schema it encodes with (:class:`Sch
 from __future__ import annotations
 
 import dataclasses
+import json
 import socket
 import time
 from dataclasses import dataclass
@@ -149,8 +150,27 @@ class SchemaCheck:
         ident = a.identity
         if ident is not None:
             self._checked = True
-            check_schema(ident, self.layout, known=self.known_schemas)
+            ours, theirs = self.layout.schema_sha256, ident.schema_hex
+            name = None
+            if ours and theirs != "00000000" and ours[:8] != theirs:   # a mismatch: name it
+                name = next((n for d, n in (self.known_schemas or {}).items() if d[:8] == theirs),
+                            None) or self._server_schema_name()
+            check_schema(ident, self.layout, server_name=name, known=self.known_schemas)
         return ident
+
+    def _server_schema_name(self) -> str | None:
+        """The server's schema name, which the binary INFO answer does not carry (only a
+        digest prefix): asked once over JSON lines, for the mismatch message only. None if
+        the server does not answer JSON (``--no-json``) or the transport has none (CAN)."""
+        return None
+
+    @staticmethod
+    def _schema_of_json_info(data: bytes) -> str | None:
+        try:
+            name = json.loads(data.decode("utf-8")).get("schema")
+        except (ValueError, AttributeError):
+            return None
+        return name if isinstance(name, str) and name else None
 
     def _ensure_checked(self) -> None:
         if self.check_schema and not self._checked:
@@ -189,6 +209,21 @@ class TcpClient(_SocketClient):
         self.timeout = timeout
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._dec = StreamDecoder()
+
+    def _server_schema_name(self) -> str | None:
+        try:
+            with socket.create_connection(self.sock.getpeername()[:2],
+                                          timeout=min(self.timeout, 1.0)) as s:
+                s.sendall(b'{"q":"info"}\n')
+                buf = b""
+                while not buf.endswith(b"\n") and len(buf) < 1 << 16:
+                    chunk = s.recv(65536)
+                    if not chunk:
+                        break
+                    buf += chunk
+        except OSError:
+            return None
+        return self._schema_of_json_info(buf)
 
     def _recv_answers(self) -> list[Answer]:
         data = self.sock.recv(65536)
@@ -250,6 +285,16 @@ class UdpClient(_SocketClient):
         """Send ``req``; resend up to ``retries`` times if no complete answer arrives in time."""
         self._ensure_checked()
         return self._ask_one(req)
+
+    def _server_schema_name(self) -> str | None:
+        try:
+            with socket.socket(self.sock.family, socket.SOCK_DGRAM) as s:
+                s.settimeout(min(self.timeout, 1.0))
+                s.sendto(b'{"q":"info"}', self.addr)
+                data, _ = s.recvfrom(65536)
+        except OSError:
+            return None
+        return self._schema_of_json_info(data)
 
     def _ask_one(self, req: Request) -> Answer:
         req, off, payload = self.corr.prepare(req)

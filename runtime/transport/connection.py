@@ -13,6 +13,7 @@ the clocks' sweep.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 from graspaff.runtime.protocol.jsonlines import MAX_LINE, handle_json_line
@@ -21,6 +22,7 @@ from graspaff.runtime.protocol.codec import ERROR, StreamDecoder
 __all__ = ["TcpConnection"]
 
 _BRACE = 0x7B
+_BOM0 = 0xEF   # a UTF-8 byte order mark's first byte: JSON text, refused as bad_encoding
 _JSON_REFUSED = b'"ok":false'
 
 
@@ -44,6 +46,8 @@ class TcpConnection(asyncio.Protocol):
         now = time.monotonic()
         self.opened = self.progress = now     # progress: the last complete frame
         self.completed = 0                    # frames (lines) answered
+        self.score = 0.0                      # answers, decayed with time constant evict_window
+        self.score_at = now
         self.partial_since: float | None = None
         self.stall_since: float | None = None
 
@@ -81,6 +85,27 @@ class TcpConnection(asyncio.Protocol):
         if t is not None:
             t.abort()
 
+    def held(self) -> int:
+        """Bytes this connection holds in the server: unanswered input and unsent answers."""
+        t = self.transport
+        queued = self.decoder.pending() if self.mode != "json" else len(self.lines)
+        return queued + (t.get_write_buffer_size() if t is not None else 0)
+
+    def usefulness(self, now: float) -> float:
+        """What keeping this connection is worth, for eviction: its answers per second over
+        about the last ``evict_window`` seconds (an exponentially decayed count, divided by
+        the window it has actually had, so a young connection is not penalised for its
+        age), per byte held (a fixed 4 KiB for the socket and its buffers, plus
+        :meth:`held`). A connection that asked nothing is worth 0; one not reading its
+        answers is worth its rate over a large write buffer."""
+        if not self.score:
+            return 0.0
+        tau = self.config.evict_window
+        count = self.score * math.exp((self.score_at - now) / tau)
+        window = tau * -math.expm1((self.opened - now) / tau)
+        rate = count / max(window, 1e-3)
+        return rate / (4096 + self.held())
+
     # --- flow control -------------------------------------------------------------------
     def pause_writing(self):
         self.write_paused = True
@@ -105,7 +130,8 @@ class TcpConnection(asyncio.Protocol):
         if self.transport is None:
             return
         if self.mode is None:
-            self.mode = "json" if data[0] == _BRACE and self.config.json_lines else "binary"
+            # neither byte starts a well-formed binary frame (n <= 9): JSON lines
+            self.mode = "json" if data[0] in (_BRACE, _BOM0) and self.config.json_lines else "binary"
         if self.mode == "binary":
             self.decoder.push(data)
         else:
@@ -130,6 +156,8 @@ class TcpConnection(asyncio.Protocol):
         if done:
             self.completed += done
             self.progress = now
+            self.score = self.score * math.exp((self.score_at - now) / self.config.evict_window) + done
+            self.score_at = now
         if more or not partial:
             self.partial_since = None  # complete frames wait for us, not for the client
         elif done or self.partial_since is None:
@@ -169,7 +197,7 @@ class TcpConnection(asyncio.Protocol):
             for off, payload in answers:
                 out += (bytes((len(payload) + 1, off)), payload)  # joined below: one write
             done += 1
-            if not done & 15 and time.perf_counter() >= until:
+            if not done & 7 and time.perf_counter() >= until:
                 break
         stats = self.server.stats
         stats.frames += done
@@ -181,11 +209,14 @@ class TcpConnection(asyncio.Protocol):
         return done, self.decoder.ready()
 
     def _answer_lines(self, t) -> tuple[int, bool]:
-        done = refused = 0
+        # Every line is a unit of the turn's budget — answered, blank, or the tail of an
+        # over-long line — and the clock is read after each one: a stream of newlines costs
+        # a turn per line_budget of them like any other line, not a whole read per turn.
+        done = units = refused = 0
         responder = self.server.responder
+        budget = self.config.line_budget
         until = time.perf_counter() + self.config.turn_time
-        while (done < self.config.line_budget and not self.write_paused and not t.is_closing()
-               and (not done or time.perf_counter() < until)):
+        while units < budget and not self.write_paused and not t.is_closing():
             nl = self.lines.find(b"\n")
             if nl < 0:
                 if len(self.lines) > MAX_LINE:  # refuse the line, skip to its end
@@ -198,19 +229,20 @@ class TcpConnection(asyncio.Protocol):
                 break
             line = bytes(self.lines[:nl])
             del self.lines[:nl + 1]
+            units += 1
             if self.skipping:
                 self.skipping = False
-                continue
-            if not line.strip():
-                continue
-            done += 1
-            if len(line) > MAX_LINE:
-                answer = b'{"ok":false,"error":"bad_length","message":"line too long"}\n'
-            else:
-                answer = handle_json_line(line, responder)
-            if _JSON_REFUSED in answer:
-                refused += 1
-            t.write(answer)
+            elif line.strip():
+                done += 1
+                if len(line) > MAX_LINE:
+                    answer = b'{"ok":false,"error":"bad_length","message":"line too long"}\n'
+                else:
+                    answer = handle_json_line(line, responder)
+                if _JSON_REFUSED in answer:
+                    refused += 1
+                t.write(answer)
+            if time.perf_counter() >= until:
+                break
         self.server.stats.json_lines += done
         if refused:
             self.server.client_log.note(self.peer, "refused JSON lines", refused)

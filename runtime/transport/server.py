@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import random
 import socket
 import struct
 import threading
@@ -73,24 +74,34 @@ class ServerConfig:
     # slots
     max_connections: int = 256
     max_per_peer: int = 64
-    listen_backlog: int = 512
-    accept_budget: int = 32         # connections accepted per loop iteration
-    evict_grace: float = 0.01       # a connection without a complete frame is evictable after
-    evict_stalled: float = 1.0      # ... one not reading its answers after
-    evict_idle: float = 10.0        # ... one without a complete frame for
+    listen_backlog: int = 4096
+    accept_budget: int = 4096       # at most this many accepts per loop iteration ...
+    accept_time: float = 0.002      # ... or for this long: the queue is drained, not sipped
+    connect_rate: float | None = 500.0  # new connections per second per client address ...
+    connect_burst: float = 200.0    # ... (a token bucket); beyond it reset before any transport
+    evict_grace: float = 0.01       # a connection younger than this is never evicted
+    evict_window: float = 10.0      # answers are counted over about this many seconds
+    evict_sample: int = 64          # eviction compares at most this many connections
     # deadlines
     idle_timeout: float = 60.0      # no complete frame for this long: closed
     frame_timeout: float = 2.0      # first byte to last byte of one frame or JSON line
     write_timeout: float = 5.0      # answers not drained for this long: dropped
     # one connection's turn of the event loop
     frame_budget: int = 128
-    line_budget: int = 16
+    line_budget: int = 16           # JSON lines (blank ones included) per turn
     turn_time: float = 0.00025
     read_size: int = 16 * 1024      # bytes per read; more unanswered input pauses reading
     write_buffer: int = 64 * 1024   # answers waiting for the client beyond this: stop answering
-    # UDP
-    udp_budget: int = 256           # datagrams per loop iteration
-    udp_refusals_per_second: int = 200
+    # UDP (datagrams.py): a token bucket per (address, port) source
+    udp_budget: int = 256           # datagrams per loop iteration ...
+    udp_turn_time: float = 0.002    # ... or for this long
+    udp_rate: float | None = 1000.0  # tokens per second per source (None: no limit)
+    udp_burst: float = 100.0
+    udp_ip_rate: float = 2000.0     # one bucket per address for its sources not in good standing
+    udp_ip_burst: float = 200.0
+    udp_good_per_ip: int = 64       # sources of one address in good standing at once
+    udp_forget: float = 10.0        # a source silent this long is forgotten
+    udp_sources: int = 8192         # sources with a bucket of their own
     log_interval: float = 10.0      # the client log's interval
     kernel_send_buffer: int | None = None  # SO_SNDBUF per connection (None: the OS default)
 
@@ -139,6 +150,7 @@ class SocketServer:
         self._udp: UdpEndpoint | None = None
         self._conns: set[TcpConnection] = set()
         self._by_peer: dict[str, set[TcpConnection]] = {}
+        self._connects: dict[str, list[float]] = {}   # address -> [tokens, when] of new connections
         self._sweeper: asyncio.TimerHandle | None = None
         self.tcp_address: tuple[str, int] | None = None
         self.udp_address: tuple[str, int] | None = None
@@ -164,28 +176,63 @@ class SocketServer:
         return sock
 
     def _accept_ready(self) -> None:
-        for _ in range(self.config.accept_budget):
+        # Drain the accept queue (up to accept_budget, for at most accept_time): a queue
+        # left full makes the kernel drop the next SYN, and that client waits a whole
+        # SYN retransmission (1 s). Refusals are cheap (an RST on the bare socket), so a
+        # flood is taken off the queue faster than one process can connect.
+        cfg = self.config
+        until = time.perf_counter() + cfg.accept_time
+        accept = self._listener.accept
+        for k in range(cfg.accept_budget):
+            if k & 7 == 7 and time.perf_counter() >= until:
+                return
             try:
-                sock, addr = self._listener.accept()
+                sock, addr = accept()
             except (BlockingIOError, InterruptedError):
                 return
             except OSError as exc:  # out of file descriptors, ...: try again next iteration
                 self.client_log.note("(server)", f"accept() failures ({exc.strerror or exc})")
                 return
-            conn = TcpConnection(self, str(addr[0]))
+            peer = str(addr[0])
+            if not self._may_connect(peer):
+                self.stats.rejected += 1
+                self.client_log.note(peer, f"connections refused (over {cfg.connect_rate:g}/s)")
+                _reset(sock)
+                continue
+            conn = TcpConnection(self, peer)
             if not self._admit(conn):
                 _reset(sock)
                 continue
             try:
                 sock.setblocking(False)
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                if self.config.kernel_send_buffer:
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.config.kernel_send_buffer)
+                if cfg.kernel_send_buffer:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, cfg.kernel_send_buffer)
             except OSError:
                 pass
             task = self.loop.create_task(self._attach(conn, sock))
             self._attaching.add(task)   # a strong reference until it is done
             task.add_done_callback(self._attaching.discard)
+
+    def _may_connect(self, peer: str) -> bool:
+        """The per-address token bucket of new connections (``connect_rate``/s)."""
+        rate = self.config.connect_rate
+        if rate is None:
+            return True
+        now = time.monotonic()
+        b = self._connects.get(peer)
+        if b is None:
+            if len(self._connects) >= 4096:   # bounded bookkeeping: forget the full buckets
+                full = now - self.config.connect_burst / rate
+                self._connects = {p: v for p, v in self._connects.items() if v[1] > full}
+            b = self._connects[peer] = [self.config.connect_burst, now]
+        tokens = min(self.config.connect_burst, b[0] + (now - b[1]) * rate)
+        b[1] = now
+        if tokens < 1.0:
+            b[0] = tokens
+            return False
+        b[0] = tokens - 1.0
+        return True
 
     async def _attach(self, conn: TcpConnection, sock: socket.socket) -> None:
         try:
@@ -196,7 +243,7 @@ class SocketServer:
 
     # --- slots ------------------------------------------------------------------------------
     def _admit(self, conn: TcpConnection) -> bool:
-        """Take a slot for ``conn``, evicting a stale connection if a limit is reached."""
+        """Take a slot for ``conn``, evicting the least useful connection if a limit is reached."""
         cfg, st = self.config, self.stats
         mine = self._by_peer.get(conn.peer, set())
         scope, why = None, None
@@ -205,31 +252,36 @@ class SocketServer:
         elif len(self._conns) >= cfg.max_connections:
             scope, why = self._conns, "connection limit"
         if scope is not None:
-            victim = self._stalest(scope)
+            victim = self._least_useful(scope)
             if victim is None:
                 st.rejected += 1
                 self.client_log.note(conn.peer, f"connections refused ({why})")
                 return False
-            victim.close("evicted", f"stale connections evicted ({why})")
+            victim.close("evicted", f"connections evicted, least useful first ({why})")
         st.connections += 1
         st.accepted += 1
         self._conns.add(conn)
         self._by_peer.setdefault(conn.peer, set()).add(conn)
         return True
 
-    def _stalest(self, conns) -> TcpConnection | None:
-        """The connection to evict: the oldest that never completed a frame within
-        ``evict_grace``, else the one longest not reading its answers (for ``evict_stalled``),
-        else the one idle longest if idle for ``evict_idle``; or None."""
+    def _least_useful(self, conns) -> TcpConnection | None:
+        """The connection to evict: the lowest :meth:`TcpConnection.usefulness` (answers per
+        second over about ``evict_window`` seconds, per byte it holds), the oldest first
+        among equals; never one younger than ``evict_grace``; None if all are. Among more
+        than ``evict_sample`` connections a random sample is compared (the cost of an
+        admission stays bounded under a connection flood)."""
         now, cfg = time.monotonic(), self.config
-        fresh = [c for c in conns if c.completed == 0 and now - c.opened >= cfg.evict_grace]
-        if fresh:
-            return min(fresh, key=lambda c: c.opened)
-        stalled = [c for c in conns if c.stall_since is not None and now - c.stall_since >= cfg.evict_stalled]
-        if stalled:   # not reading its answers: it will be dropped at write_timeout anyway
-            return min(stalled, key=lambda c: c.stall_since)
-        idle = [c for c in conns if now - c.progress >= cfg.evict_idle]
-        return min(idle, key=lambda c: c.progress) if idle else None
+        pool = list(conns)
+        if len(pool) > cfg.evict_sample:
+            pool = random.sample(pool, cfg.evict_sample)
+        best, best_key = None, None
+        for c in pool:
+            if now - c.opened < cfg.evict_grace:
+                continue
+            key = (c.usefulness(now), c.opened)
+            if best_key is None or key < best_key:
+                best, best_key = c, key
+        return best
 
     def _release(self, conn: TcpConnection) -> None:
         if conn in self._conns:

@@ -133,7 +133,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if extra:
             require_extra(args.command, extra)
-        return int(modules[args.command].run(args) or 0)
+        rc = int(modules[args.command].run(args) or 0)
+        if argv is None and args.command == "serve":
+            _exit_now(rc)
+        return rc
     except GraspaffError as exc:  # the runtime's and compiler's trees derive from it
         print(f"graspaff {args.command}: {exc}", file=sys.stderr)
         return 2
@@ -151,6 +154,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"graspaff {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _exit_now(rc: int) -> None:
+    """End a ``serve`` process at once after its clean shutdown (the server stopped, every
+    connection closed, the log flushed): the interpreter's own teardown of the loaded table
+    would add ~100-200 ms to every stop. Only for the program itself (``argv`` None), never
+    when ``main`` is called in-process."""
+    import logging
+    import os
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)
 
 
 def _os_error_text(exc: OSError) -> str:

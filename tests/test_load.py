@@ -107,7 +107,8 @@ def test_200_concurrent_clients(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--table", str(path),
                              "--tcp", "127.0.0.1:0", "--duration", "120", "--log-level", "WARNING",
                              "--max-connections", str(CLIENTS + 10),
-                             "--max-per-peer", str(CLIENTS + 10)],   # all from 127.0.0.1
+                             "--max-per-peer", str(CLIENTS + 10),    # all from 127.0.0.1
+                             "--connect-rate", "0"],                 # all at once
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

@@ -24,6 +24,7 @@ __all__ = ["TcpConnection"]
 _BRACE = 0x7B
 _BOM0 = 0xEF   # a UTF-8 byte order mark's first byte: JSON text, refused as bad_encoding
 _JSON_REFUSED = b'"ok":false'
+_BLANK = (b"\n", b" ", b"\t", b"\r")
 
 
 class TcpConnection(asyncio.Protocol):
@@ -47,6 +48,9 @@ class TcpConnection(asyncio.Protocol):
         self.opened = self.progress = now     # progress: the last complete frame
         self.completed = 0                    # frames (lines) answered
         self.score = 0.0                      # answers, decayed with time constant evict_window
+        self.blank_tokens = float(self.config.blank_burst)   # blank lines it may still send
+        self.blank_at = now
+        self.throttled: asyncio.TimerHandle | None = None  # reading paused: too many blank lines
         self.score_at = now
         self.partial_since: float | None = None
         self.stall_since: float | None = None
@@ -67,6 +71,9 @@ class TcpConnection(asyncio.Protocol):
 
     def connection_lost(self, exc):
         self.transport = None
+        if self.throttled is not None:
+            self.throttled.cancel()
+            self.throttled = None
         if not self.closed:
             self.closed = True
             self.server._release(self)
@@ -81,6 +88,9 @@ class TcpConnection(asyncio.Protocol):
             setattr(self.server.stats, counter, getattr(self.server.stats, counter) + 1)
         if why:
             self.server.client_log.note(self.peer, why)
+        if self.throttled is not None:
+            self.throttled.cancel()
+            self.throttled = None
         t, self.transport = self.transport, None
         if t is not None:
             t.abort()
@@ -164,14 +174,14 @@ class TcpConnection(asyncio.Protocol):
             self.partial_since = now   # a frame started: it must be complete by the deadline
         if self.transport is None or t.is_closing():
             return
-        if more and not self.write_paused:
+        if more and not self.write_paused and self.throttled is None:
             self._schedule()  # yield: the others get their turn before the next budget
         # Back pressure: stop reading while the answers are not draining or more than one
         # read of input waits unanswered (bounded memory, and a burst waits in the kernel,
         # where a reset drops it); below that, keep reading, so that a pipelining client is
         # not paused and resumed — two system calls — every budget.
         backlog = (self.decoder.pending() if self.mode == "binary" else len(self.lines))
-        if self.write_paused or (more and backlog > self.config.read_size):
+        if self.write_paused or self.throttled is not None or (more and backlog > self.config.read_size):
             if not self.read_paused:
                 t.pause_reading()
                 self.read_paused = True
@@ -208,15 +218,65 @@ class TcpConnection(asyncio.Protocol):
             t.write(b"".join(out))
         return done, self.decoder.ready()
 
+    def _blank_allowance(self) -> float:
+        """Blank lines are no work for anyone: beyond ``blank_rate`` a second (``blank_burst``
+        at once) a connection's reading is paused until it may send more, so a newline flood
+        costs the server almost nothing instead of a busy core."""
+        now = time.monotonic()
+        cfg = self.config
+        self.blank_tokens = min(float(cfg.blank_burst), self.blank_tokens + (now - self.blank_at) * cfg.blank_rate)
+        self.blank_at = now
+        return self.blank_tokens
+
+    def _throttle(self) -> None:
+        if self.throttled is None and self.transport is not None:
+            delay = max(0.01, min(1.0, self.config.blank_burst / 4 / self.config.blank_rate))
+            self.throttled = self.server.loop.call_later(delay, self._unthrottle)
+
+    def _unthrottle(self) -> None:
+        self.throttled = None
+        self._process()
+
+    def _skip_blank(self, most: int) -> int:
+        """Drop the complete blank lines at the start of the input, at most ``most`` (each is
+        at least one byte, so they are all within the first ``most`` bytes); how many. 0 if
+        the whitespace is the start of a line that is not blank."""
+        head = self.lines[:most]
+        ws = len(head) - len(head.lstrip(b" \t\r\n"))
+        end = head.rfind(b"\n", 0, ws)       # the last newline in the leading whitespace
+        if end < 0:
+            return 0
+        n = head.count(b"\n", 0, end + 1)
+        del self.lines[:end + 1]
+        return n
+
     def _answer_lines(self, t) -> tuple[int, bool]:
         # Every line is a unit of the turn's budget — answered, blank, or the tail of an
-        # over-long line — and the clock is read after each one: a stream of newlines costs
-        # a turn per line_budget of them like any other line, not a whole read per turn.
+        # over-long line — and the clock is read after each one (after each run of blank
+        # lines): a stream of newlines costs a turn per blank_budget of them, and ends
+        # the turn like any other input, instead of escaping the budget.
         done = units = refused = 0
         responder = self.server.responder
         budget = self.config.line_budget
         until = time.perf_counter() + self.config.turn_time
+        blank_left = self.config.blank_budget
         while units < budget and not self.write_paused and not t.is_closing():
+            if self.lines[:1] in _BLANK and not self.skipping:
+                # A run of blank lines, dropped in one step (at C speed) but each one a unit
+                # of input: at most blank_budget of them per turn, the run itself one unit of
+                # line_budget (so blank runs between lines still end the turn), and the clock
+                # is read after it.
+                if self._blank_allowance() < 1:
+                    self._throttle()
+                    break
+                n = self._skip_blank(min(blank_left, int(self.blank_tokens)))
+                if n:
+                    self.blank_tokens -= n
+                    blank_left -= n
+                    units += 1
+                    if not blank_left or time.perf_counter() >= until:
+                        break
+                    continue
             nl = self.lines.find(b"\n")
             if nl < 0:
                 if len(self.lines) > MAX_LINE:  # refuse the line, skip to its end

@@ -28,7 +28,10 @@ multiplying it. At most ``udp_good_per_ip`` sources of one address are in good s
 once, first come first served, and standing is lost only by the source's own doing (its
 bucket in debt) or by ``udp_forget`` seconds of silence: a victim that was asking before
 the attack keeps its share whatever arrives from its address's other ports. State is kept
-for at most ``udp_sources`` sources; beyond that new sources share one bucket.
+for at most ``udp_sources`` sources; beyond that new sources share one bucket. While the
+address's shared bucket is empty, a new source still has ``udp_trial`` datagrams that are
+answered if they are valid questions (refusals are not sent): a client that starts during a
+spoofing attack on its address asks its first question and is in good standing.
 
 Answers are sent with a non-blocking ``sendto``; when the kernel will not take one, it is
 dropped (counted), never queued.
@@ -56,10 +59,10 @@ class _Bucket:
     """Tokens, refilled at ``rate``/s up to ``burst``; may go into debt (a cost is paid in
     full once the datagram was afforded)."""
 
-    __slots__ = ("tokens", "at", "good")
+    __slots__ = ("tokens", "at", "good", "trials")
 
     def __init__(self, burst: float, now: float):
-        self.tokens, self.at, self.good = burst, now, False
+        self.tokens, self.at, self.good, self.trials = burst, now, False, 0
 
     def refill(self, now: float, rate: float, burst: float) -> float:
         t = self.tokens + (now - self.at) * rate
@@ -163,16 +166,24 @@ class UdpEndpoint:
                 dropped[addr[0]] = dropped.get(addr[0], 0) + 1
                 continue
             ipb = None
+            trial = False
             if not src.good:
                 ipb = self._ips.get(addr[0])
                 if ipb is None:
                     ipb = self._ips[addr[0]] = _Bucket(ip_burst, now)
                 if ipb.refill(now, ip_rate, ip_burst) < 1.0:
-                    st.udp_dropped += 1
-                    dropped[addr[0]] = dropped.get(addr[0], 0) + 1
-                    continue
+                    # The address's shared bucket is empty (a spoofer on its other ports?):
+                    # a new source still gets udp_trial datagrams, answered only if they
+                    # are valid questions, so a client that starts during the attack gets
+                    # into good standing; refusals are not sent.
+                    if src.trials >= cfg.udp_trial:
+                        st.udp_dropped += 1
+                        dropped[addr[0]] = dropped.get(addr[0], 0) + 1
+                        continue
+                    src.trials += 1
+                    trial = True
             data = bytes(view[:n])
-            refused, is_json = self._answer(data, addr)
+            refused, is_json = self._answer(data, addr, quiet=trial)
             cost = (_JSON_COST if is_json else 1) * (_REFUSED_COST if refused else 1)
             src.tokens -= cost
             if ipb is not None:
@@ -185,23 +196,26 @@ class UdpEndpoint:
             elif src.tokens < 0:   # in debt: back to paying the address's bucket too
                 self._drop_standing(addr, src)
         for ip, k in dropped.items():
-            self.server.client_log.note(ip, f"datagrams dropped (over the per-source rate)", k)
+            self.server.client_log.note(ip, "datagrams dropped (over the per-source rate)", k)
 
-    def _answer(self, data: bytes, addr) -> tuple[bool, bool]:
-        """Answer one datagram; whether it was refused, and whether it was JSON."""
+    def _answer(self, data: bytes, addr, quiet: bool = False) -> tuple[bool, bool]:
+        """Answer one datagram (unless ``quiet`` and it is refused); whether it was refused,
+        and whether it was JSON."""
         srv = self.server
         if (data[:1] == b"{" or data[:3] == _BOM) and srv.config.json_lines and len(data) <= MAX_LINE:
             answer = handle_json_line(data, srv.responder)
-            self._send(answer, addr)
             refused = _JSON_REFUSED in answer
+            if not (quiet and refused):
+                self._send(answer, addr)
             if refused:
                 srv.client_log.note(str(addr[0]), "refused JSON datagrams")
             return refused, True
         offset = data[0] if data else None
         answers = srv.responder.handle(offset, data[1:])
-        for off, payload in answers:
-            self._send(bytes((off,)) + payload, addr)
         refused = answers[0][0] == ERROR
+        if not (quiet and refused):
+            for off, payload in answers:
+                self._send(bytes((off,)) + payload, addr)
         if refused:
             srv.client_log.note(str(addr[0]), "refused datagrams")
         return refused, False

@@ -77,18 +77,22 @@ class ServerConfig:
     listen_backlog: int = 4096
     accept_budget: int = 4096       # at most this many accepts per loop iteration ...
     accept_time: float = 0.002      # ... or for this long: the queue is drained, not sipped
-    connect_rate: float | None = 500.0  # new connections per second per client address ...
-    connect_burst: float = 200.0    # ... (a token bucket); beyond it reset before any transport
+    connect_rate: float | None = 100.0  # new connections per second per client address ...
+    connect_burst: float = 64.0     # ... (a token bucket); beyond it reset before any transport,
+    connect_pressure: float = 400.0  # when all addresses together connect faster than this
     evict_grace: float = 0.01       # a connection younger than this is never evicted
     evict_window: float = 10.0      # answers are counted over about this many seconds
-    evict_sample: int = 64          # eviction compares at most this many connections
+    evict_sample: int = 16          # eviction compares at most this many connections
     # deadlines
     idle_timeout: float = 60.0      # no complete frame for this long: closed
     frame_timeout: float = 2.0      # first byte to last byte of one frame or JSON line
     write_timeout: float = 5.0      # answers not drained for this long: dropped
     # one connection's turn of the event loop
     frame_budget: int = 128
-    line_budget: int = 16           # JSON lines (blank ones included) per turn
+    line_budget: int = 16           # JSON lines per turn (a run of blank lines counts one) ...
+    blank_budget: int = 4096        # ... and at most this many blank lines per turn;
+    blank_rate: float = 1000.0      # beyond this many a second (this many at once) reading
+    blank_burst: int = 4096         # pauses until the connection may send more
     turn_time: float = 0.00025
     read_size: int = 16 * 1024      # bytes per read; more unanswered input pauses reading
     write_buffer: int = 64 * 1024   # answers waiting for the client beyond this: stop answering
@@ -100,6 +104,7 @@ class ServerConfig:
     udp_ip_rate: float = 2000.0     # one bucket per address for its sources not in good standing
     udp_ip_burst: float = 200.0
     udp_good_per_ip: int = 64       # sources of one address in good standing at once
+    udp_trial: int = 2              # valid datagrams a new source may send past an empty address bucket
     udp_forget: float = 10.0        # a source silent this long is forgotten
     udp_sources: int = 8192         # sources with a bucket of their own
     log_interval: float = 10.0      # the client log's interval
@@ -151,6 +156,7 @@ class SocketServer:
         self._conns: set[TcpConnection] = set()
         self._by_peer: dict[str, set[TcpConnection]] = {}
         self._connects: dict[str, list[float]] = {}   # address -> [tokens, when] of new connections
+        self._accept_window = [0.0, 0, 0]   # [start, connections in this half second, in the last]
         self._sweeper: asyncio.TimerHandle | None = None
         self.tcp_address: tuple[str, int] | None = None
         self.udp_address: tuple[str, int] | None = None
@@ -194,7 +200,8 @@ class SocketServer:
                 self.client_log.note("(server)", f"accept() failures ({exc.strerror or exc})")
                 return
             peer = str(addr[0])
-            if not self._may_connect(peer):
+            pressure = self._under_pressure()       # counts every connection
+            if not self._may_connect(peer) and pressure:
                 self.stats.rejected += 1
                 self.client_log.note(peer, f"connections refused (over {cfg.connect_rate:g}/s)")
                 _reset(sock)
@@ -210,9 +217,34 @@ class SocketServer:
                     sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, cfg.kernel_send_buffer)
             except OSError:
                 pass
+            make = getattr(self.loop, "_make_socket_transport", None)
+            if make is not None:
+                # What the selector loop's own server does for each accepted socket: no
+                # task, coroutine and future per connection (connect_accepted_socket's
+                # wrapping), which under a connection flood is most of an admission's cost.
+                try:
+                    make(sock, conn)
+                except OSError:
+                    conn.close()
+                    sock.close()
+                continue
             task = self.loop.create_task(self._attach(conn, sock))
             self._attaching.add(task)   # a strong reference until it is done
             task.add_done_callback(self._attaching.discard)
+
+    def _under_pressure(self) -> bool:
+        """Whether new connections arrive faster than ``connect_pressure`` a second (over
+        the current and the last half second). Only then is the per-address rate enforced:
+        below it every connection is cheap enough to admit, and a client that shares its
+        address with a busy neighbour (or an attacker) is not refused for the neighbour's
+        connections; above it the addresses over their rate are reset before any work."""
+        now = time.monotonic()
+        if now - self._accept_window[0] >= 0.5:
+            self._accept_window = [now, 0, self._accept_window[1] if now - self._accept_window[0] < 1.0 else 0]
+        start, count, last = self._accept_window
+        self._accept_window[1] = count + 1
+        limit = self.config.connect_pressure * 0.5
+        return count + 1 > limit or last > limit
 
     def _may_connect(self, peer: str) -> bool:
         """The per-address token bucket of new connections (``connect_rate``/s)."""

@@ -1,30 +1,39 @@
 """The socket server under hostile clients, on loopback: what a well-behaved client sees.
 
-``graspaff serve`` runs in its own process (TCP + UDP), the attacker in another (from
-127.0.0.2, another peer than the probes), and the well-behaved probes in this one; each
-attack runs for a bounded time (``--seconds``):
+``graspaff serve`` runs in its own process (TCP + UDP on 127.0.0.1), each attacker in
+another process, and the well-behaved probes in this one. Every attack is bounded in time
+(``--seconds``) and in sockets (at most 320 at once), and only loopback is used.
 
-0. **baseline**: the same probes with no attack, for scale.
-1. **burst + reset**: 20 connections each send 256 KiB of pipelined requests and reset
-   (SO_LINGER 0), over and over.
-2. **slow drip**: 254 connections from 254 source addresses (127.0.0.2 ..) send one byte a
-   second and reconnect when dropped, against ``--max-connections 254`` (every slot).
-   ``drip1``: the same from one address, against the default ``--max-per-peer``.
-3. **garbage**: random bytes as fast as possible over 4 TCP connections (two read their
-   answers, two never do), 2 JSON-lines connections of random lines, and a UDP flood.
-4. **lag**: the server's own event-loop lag under burst + reset, with its thread's CPU time
-   during the worst stalls (to tell the server's work from a loaded machine's scheduling).
+Attacks (issue 23), each against a fresh server:
 
-Probes, one question at a time, each answer checked against the table: TCP, UDP and JSON
-lines on a kept connection (a controller), and TCP on a new connection per question (under
-slow drip: TCP and JSON lines on new connections, TCP on a kept one). A probe that times
-out after 1 s or gets a wrong answer fails. Per attack: the probes' p50 / p99 / max latency
-and success rate, the attacker's bytes, the server's log lines (per MiB of attacker input),
-and the server's shutdown time on SIGINT *during* the attack with its exit code. Targets
-(issue 12): under burst + reset p99 < 50 ms and max < 100 ms, shutdown < 1 s; >= 99 %
-served under slow drip; < 10 log lines per MiB.
+* **control**: no attack, the same probes, in the same run (the scale for the others).
+* **blank**: 20 connections (127.0.0.2) each send one valid JSON line, then newlines as
+  fast as the server takes them.
+* **udp-flood**: valid stability datagrams from one source (127.0.0.2) at the highest rate
+  one process can send.
+* **spoof**: refused datagrams at 2 000/s from the probes' own address (127.0.0.1) on 64
+  other ports — what a spoofer forging the victim's address can do.
+* **drip8**: 256 "smart" slow-drip connections from 8 addresses (127.0.0.2 .. 9), each
+  completing one valid frame every 2 s, a byte every 0.2 s (5 B/s), reading its answers and
+  reconnecting when dropped.
+* **drip-self**: the same 256 from the probes' own address (127.0.0.1; the per-peer limit
+  is shared with the good client).
+* **conn-flood**: connections as fast as 4 threads of one process can open them, from 8
+  addresses (127.0.0.2 .. 9), each held until 64 newer ones of its thread exist.
 
-Run: ``.venv/bin/python tests/bench/bench_attacks.py [--seconds 5]``.
+Probes (this process), each answer checked against the table: a binary TCP client on a kept
+connection and a UDP client, both asking one question at a time (2 ms apart); and new
+clients, a new TCP connection per question every 20 ms: connect time, and "served" = an
+answer within 1 s. A question unanswered after 1 s counts as lost.
+
+Reported per attack over ``--runs`` runs: the good clients' p50 / p99 and % answered, new
+clients' connect p99 and % served, server log lines per 10 s (all lines the server logged
+during the run, which is shorter than 10 s, so this bounds every 10 s window in it), and
+the shutdown time (SIGINT during the attack to process exit) — the worst run and the spread
+(min..max). Targets: p99 < 50 ms and >= 99 % answered; new clients >= 99 % with connect p99
+< 100 ms; <= 8 log lines / 10 s; shutdown < 200 ms.
+
+Run: ``.venv/bin/python tests/bench/bench_attacks.py [--seconds 6] [--runs 3] [--only blank]``.
 """
 
 from __future__ import annotations
@@ -32,10 +41,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
+import selectors
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import threading
@@ -43,139 +51,196 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+ATTACKS = ("blank", "udp-flood", "spoof", "drip8", "drip-self", "conn-flood")
+SETTLE = 0.5   # seconds the attack runs before the probes start
 
 
 def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as u:  # the UDP port must be free too
-        u.bind(("127.0.0.1", port))
-    return port
+    for _ in range(50):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        try:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as u:  # UDP on the same port
+                u.bind(("127.0.0.1", port))
+            return port
+        except OSError:
+            continue
+    raise SystemExit("no free port")
 
 
-# --- the attackers (run in a child process: python bench_attacks.py --attack KIND) ------------
-
-def _stability_frames(nbytes: int) -> bytes:
+def _layout():
     from graspaff.runtime.protocol import codec as P
-    L = P.Layout.default()
-    one = b"".join(P.stream_frame(*P.encode_request(
-        P.StabilityRequest(seq=k % 256, object_id=k % len(L.catalog), action=L.action_codes(k % L.n_actions)), L))
-        for k in range(256))
-    return (one * (nbytes // len(one) + 1))[:nbytes - nbytes % 10]
+    return P, P.Layout.default()
 
 
-ATTACKER = "127.0.0.2"   # another loopback address: the attacker is another peer than the probes
+def _stability(k: int) -> tuple[int, bytes]:
+    P, L = _layout()
+    return P.encode_request(P.StabilityRequest(seq=k % 256, object_id=k % len(L.catalog),
+                                               action=L.action_codes(k % L.n_actions)), L)
 
 
-def _connect(port: int, timeout: float) -> socket.socket:
-    s = socket.socket()
-    s.settimeout(timeout)
-    s.bind((ATTACKER, 0))
-    s.connect(("127.0.0.1", port))
-    return s
+# --- the attackers (each in a child process: bench_attacks.py --attack KIND) ------------------
 
-
-def _reset(sock: socket.socket) -> None:
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-    sock.close()
-
-
-def attack_burst(port: int, seconds: float, sent: list) -> None:
-    burst = _stability_frames(256 * 1024)
-    end = time.monotonic() + seconds
+def attack_blank(port: int, end: float, sent: list) -> None:
+    newlines = b"\n" * 65536
 
     def one():
         while time.monotonic() < end:
             try:
-                s = _connect(port, 2)
-                s.sendall(burst)
-                sent.append(len(burst))
-                _reset(s)
+                s = socket.socket()
+                s.bind(("127.0.0.2", 0))
+                s.settimeout(1)
+                s.connect(("127.0.0.1", port))
+                threading.Thread(target=_drain, args=(s, end), daemon=True).start()
+                s.sendall(b'{"q":"info"}\n')
+                while time.monotonic() < end:
+                    s.sendall(newlines)
+                    sent.append(len(newlines))
             except OSError:
                 time.sleep(0.01)
-    threads = [threading.Thread(target=one) for _ in range(20)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-
-
-def attack_drip(port: int, seconds: float, sent: list, one_address: bool = False) -> None:
-    end = time.monotonic() + seconds
-    addrs = [(ATTACKER, k) if one_address else (f"127.0.0.{k}", 0) for k in range(2, 256)]
-    socks: dict[tuple, socket.socket | None] = {a: None for a in addrs}
-
-    def connect(a):
-        s = socket.socket()
-        s.settimeout(0.5)
-        s.bind((a[0], 0))
-        s.connect(("127.0.0.1", port))
-        s.setblocking(False)
-        return s
-    while time.monotonic() < end:
-        t0 = time.monotonic()
-        for a in addrs:
-            s = socks[a]
-            try:
-                if s is None:
-                    s = socks[a] = connect(a)
-                s.send(b"\x09")   # one byte of a stability frame, one byte a second
-                sent.append(1)
-            except OSError:
-                if s is not None:
-                    s.close()
-                socks[a] = None   # dropped: reconnect on the next round
-        time.sleep(max(0.0, 1.0 - (time.monotonic() - t0)))
-    for s in socks.values():
-        if s is not None:
-            s.close()
-
-
-def attack_garbage(port: int, seconds: float, sent: list) -> None:
-    end = time.monotonic() + seconds
-    rng = random.Random(7)
-    junk = bytes(rng.randrange(256) for _ in range(1 << 16))
-    lines = b"".join(b'{"q":' + bytes(rng.choice(b'abc{}[]":,0123 ') for _ in range(40)) + b"\n"
-                     for _ in range(1500))
-
-    def tcp(payload: bytes, read: bool):
-        while time.monotonic() < end:
-            try:
-                s = _connect(port, 1)
-                if read:
-                    threading.Thread(target=_drain, args=(s, end), daemon=True).start()
-                while time.monotonic() < end:
-                    s.sendall(payload)
-                    sent.append(len(payload))
+            finally:
                 s.close()
-            except OSError:
-                time.sleep(0.05)
+    _threads(one, 20)
 
-    def udp():
-        u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        u.bind((ATTACKER, 0))
-        u.setblocking(False)
-        k = 0
-        while time.monotonic() < end:
-            d = junk[k % 60000: k % 60000 + 1 + k % 20]
-            k += 7
+
+def attack_udp_flood(port: int, end: float, sent: list) -> None:
+    off, payload = _stability(8)
+    d = bytes((off,)) + payload
+    u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    u.bind(("127.0.0.2", 0))
+    u.setblocking(False)
+    threading.Thread(target=_drain_udp, args=(u, end), daemon=True).start()
+    n, send, dst, t0 = 0, u.sendto, ("127.0.0.1", port), time.monotonic()
+    while time.monotonic() < end:
+        for _ in range(256):
             try:
-                u.sendto(d, ("127.0.0.1", port))
-                sent.append(len(d))
+                send(d, dst)
+                n += 1
             except BlockingIOError:
-                time.sleep(0.0005)
+                break
             except OSError:
                 pass
-            if k % 70 == 0:
-                time.sleep(0.0002)  # a flood, not a busy loop that starves our own probes
+    sent.append(n * len(d))
+    print(json.dumps({"datagrams_per_s": n / max(1e-9, time.monotonic() - t0)}), file=sys.stderr)
+
+
+def attack_spoof(port: int, end: float, sent: list) -> None:
+    socks = []
+    for _ in range(64):   # the victim's address, other ports
+        u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        u.bind(("127.0.0.1", 0))
+        u.setblocking(False)
+        socks.append(u)
+    d, dst, k = b"\x07garbage!", ("127.0.0.1", port), 0
+    t0 = time.monotonic()
+    while time.monotonic() < end:
+        due = int((time.monotonic() - t0) * 2000)   # 2 000 datagrams per second
+        while k < due:
+            try:
+                socks[k % 64].sendto(d, dst)
+                sent.append(len(d))
+            except OSError:
+                pass
+            k += 1
+        for u in socks[:4]:   # drain some answers so our buffers do not matter
+            try:
+                while u.recv(2048):
+                    pass
+            except OSError:
+                pass
+        time.sleep(0.002)
+    for u in socks:
         u.close()
-    threads = [threading.Thread(target=tcp, args=(junk, r)) for r in (True, True, False, False)]
-    threads += [threading.Thread(target=tcp, args=(lines, True)) for _ in range(2)]
-    threads.append(threading.Thread(target=udp))
-    for t in threads:
+
+
+def attack_drip(port: int, end: float, sent: list, addresses: list[str]) -> None:
+    """256 connections, each sending a valid 10-byte frame a byte every 0.2 s (a frame
+    every 2 s, within the 2 s frame deadline), reading answers, reconnecting when dropped
+    (at its next frame: a connection cycle every 2 s at most)."""
+    frames = [b"".join((bytes((1 + len(p), o)), p)) for o, p in (_stability(k) for k in range(256))]
+    sel = selectors.DefaultSelector()
+    conns: list[dict] = [{"sock": None, "pos": 0, "k": k, "addr": addresses[k % len(addresses)]}
+                         for k in range(256)]
+
+    def connect(c):
+        s = socket.socket()
+        s.setblocking(False)
+        s.bind((c["addr"], 0))
+        try:
+            s.connect(("127.0.0.1", port))
+        except BlockingIOError:
+            pass
+        c["sock"], c["pos"] = s, 0
+        sel.register(s, selectors.EVENT_READ, c)
+
+    def drop(c):
+        try:
+            sel.unregister(c["sock"])
+        except (KeyError, ValueError):
+            pass
+        c["sock"].close()
+        c["sock"] = None
+    tick = 0
+    while time.monotonic() < end:
+        t0 = time.monotonic()
+        for c in conns:
+            if c["sock"] is None:
+                if (tick - c["k"]) % 10 == 0:   # reconnect at its next frame
+                    connect(c)
+                continue
+            f = frames[c["k"]]
+            try:
+                c["sock"].send(f[c["pos"]:c["pos"] + 1])
+                sent.append(1)
+                c["pos"] = (c["pos"] + 1) % len(f)
+            except (BlockingIOError, InterruptedError):
+                pass
+            except OSError:
+                drop(c)
+        for key, _ in sel.select(0):
+            c = key.data
+            try:
+                if not c["sock"].recv(65536):
+                    drop(c)
+            except (BlockingIOError, InterruptedError):
+                pass
+            except OSError:
+                drop(c)
+        tick += 1
+        time.sleep(max(0.0, 0.2 - (time.monotonic() - t0)))
+    for c in conns:
+        if c["sock"] is not None:
+            c["sock"].close()
+
+
+def attack_conn_flood(port: int, end: float, sent: list) -> None:
+    def one(t):
+        held: list[socket.socket] = []
+        k = 0
+        while time.monotonic() < end:
+            s = socket.socket()
+            try:
+                s.bind((f"127.0.0.{2 + (k + t) % 8}", 0))
+                s.settimeout(1)
+                s.connect(("127.0.0.1", port))
+                sent.append(1)
+                held.append(s)
+            except OSError:
+                s.close()
+            k += 1
+            while len(held) > 64:
+                held.pop(0).close()
+        for s in held:
+            s.close()
+    _threads(one, 4, with_index=True)
+
+
+def _threads(fn, n, with_index=False):
+    ts = [threading.Thread(target=fn, args=((k,) if with_index else ())) for k in range(n)]
+    for t in ts:
         t.start()
-    for t in threads:
+    for t in ts:
         t.join()
 
 
@@ -187,130 +252,137 @@ def _drain(s: socket.socket, end: float) -> None:
         pass
 
 
+def _drain_udp(u: socket.socket, end: float) -> None:
+    while time.monotonic() < end:
+        try:
+            u.recv(2048)
+        except BlockingIOError:
+            time.sleep(0.001)
+        except OSError:
+            return
+
+
 def run_attacker(kind: str, port: int, seconds: float) -> None:
     sent: list = []
-    {"burst": attack_burst, "drip": attack_drip, "garbage": attack_garbage,
-     "drip1": lambda p, s, out: attack_drip(p, s, out, one_address=True)}[kind](port, seconds, sent)
-    print(json.dumps({"bytes": sum(sent)}), flush=True)
+    end = time.monotonic() + seconds
+    fn = {"blank": attack_blank, "udp-flood": attack_udp_flood, "spoof": attack_spoof,
+          "conn-flood": attack_conn_flood,
+          "drip8": lambda p, e, s: attack_drip(p, e, s, [f"127.0.0.{k}" for k in range(2, 10)]),
+          "drip-self": lambda p, e, s: attack_drip(p, e, s, ["127.0.0.1"])}[kind]
+    fn(port, end, sent)
+    print(json.dumps({"bytes": sum(sent), "units": len(sent)}), flush=True)
 
 
-# --- the probes (here) --------------------------------------------------------------------------
+# --- the probes (this process) ----------------------------------------------------------------
 
 class Probe:
-    """A well-behaved client asking one question at a time; records latency and success."""
+    """Asks one question at a time until ``until``; latencies and outcomes."""
 
-    def __init__(self, port: int, kind: str, *, reconnect: bool = False):
-        self.json_sock = self.json_buf = None
-        from graspaff.runtime.protocol import codec as P
+    def __init__(self, port: int, kind: str):
         from graspaff.runtime.table.lookup import load_table
-        self.P, self.L = P, P.Layout.default()
+        self.P, self.L = _layout()
         self.table = load_table(ROOT / "tables" / "grasp.msgpack")
-        self.port, self.kind, self.reconnect = port, kind, reconnect
-        self.lat: list[float] = []
+        self.port, self.kind = port, kind
+        self.lat: list[float] = []       # question to answer (answered ones)
+        self.connect: list[float] = []   # new clients: connect() time
         self.ok = self.failed = 0
 
     def _question(self, k: int):
         name, _ = self.L.catalog[k % len(self.L.catalog)]
         a = k % self.L.n_actions
-        return name, a, tuple(self.table.stability(name, a).raw)
+        req = self.P.StabilityRequest(seq=0, object_id=self.L.catalog_id(name), action=self.L.action_codes(a))
+        return req, tuple(self.table.stability(name, a).raw)
 
     def run(self, until: float) -> None:
         from graspaff.runtime.transport.client import TcpClient, UdpClient
         client, k = None, 0
         while time.monotonic() < until:
-            name, a, want = self._question(k)
+            req, want = self._question(k)
             k += 1
-            t0 = time.perf_counter()
+            good = False
             try:
-                if self.kind == "json":
-                    got = self._json(name, a)
+                if self.kind == "new":
+                    t0 = time.perf_counter()
+                    s = socket.create_connection(("127.0.0.1", self.port), timeout=1.0)
+                    self.connect.append(time.perf_counter() - t0)
+                    s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    with s:
+                        t1 = time.perf_counter()
+                        off, payload = self.P.encode_request(req, self.L)
+                        s.sendall(self.P.stream_frame(off, payload))
+                        buf = b""
+                        while len(buf) < 10:
+                            chunk = s.recv(64)
+                            if not chunk:
+                                raise OSError("closed")
+                            buf += chunk
+                    got = self.P.decode_response(buf[1], buf[2:10], self.L).probs
+                    dt = time.perf_counter() - t1
                 else:
-                    if client is None or self.reconnect:
-                        if client is not None:
-                            client.close()
-                        cls = TcpClient if self.kind == "tcp" else UdpClient
-                        client = (cls(*("127.0.0.1", self.port), self.L, timeout=1.0) if cls is TcpClient
-                                  else cls("127.0.0.1", self.port, self.L, timeout=1.0, retries=0))
-                    req = self.P.StabilityRequest(seq=0, object_id=self.L.catalog_id(name),
-                                                  action=self.L.action_codes(a))
-                    got = tuple(client.ask(req).responses[0].probs)
-                good = got == want
-            except (OSError, AttributeError, TimeoutError):
-                good = False
+                    if client is None:
+                        client = (TcpClient("127.0.0.1", self.port, self.L, timeout=1.0) if self.kind == "tcp"
+                                  else UdpClient("127.0.0.1", self.port, self.L, timeout=1.0, retries=0))
+                        client.verify_schema()
+                    t1 = time.perf_counter()
+                    got = client.ask(req).responses[0].probs
+                    dt = time.perf_counter() - t1
+                good = tuple(got) == want
+            except (OSError, AttributeError, TimeoutError, ValueError):
                 if client is not None:
                     client.close()
                 client = None
-            dt = time.perf_counter() - t0
-            self.lat.append(dt)
             if good:
                 self.ok += 1
+                self.lat.append(dt)
             else:
                 self.failed += 1
-            time.sleep(0.005)
+            time.sleep(0.002 if self.kind != "new" else 0.02)
         if client is not None:
             client.close()
-        if self.json_sock is not None:
-            self.json_sock.close()
 
-    def _json(self, name: str, a: int):
-        if self.json_sock is None or self.reconnect:
-            if self.json_sock is not None:
-                self.json_sock.close()
-            self.json_sock = socket.create_connection(("127.0.0.1", self.port), timeout=1.0)
-        s = self.json_sock
-        try:
-            line = {"q": "stability", "object": name}
-            line.update((n, st[c]) for n, st, c in zip(self.L.action_names, self.L.action_states,
-                                                       self.L.action_codes(a)))
-            s.sendall(json.dumps(line).encode() + b"\n")
-            buf = b""
-            while not buf.endswith(b"\n"):
-                chunk = s.recv(4096)
-                if not chunk:
-                    raise OSError("closed")
-                buf += chunk
-        except OSError:
-            s.close()
-            self.json_sock = None
-            raise
-        return tuple(json.loads(buf)["raw"])
-
-    @property
-    def label(self) -> str:
-        return f"{self.kind}{' (new conn.)' if self.reconnect else ''}"
-
-    def p99(self) -> float:
-        xs = sorted(self.lat) or [0.0]
-        return xs[min(len(xs) - 1, int(0.99 * len(xs)))] * 1e3
-
-    def summary(self, baseline: dict | None = None) -> str:
-        xs = sorted(self.lat) or [0.0]
-        pct = lambda q: xs[min(len(xs) - 1, int(q * len(xs)))] * 1e3  # noqa: E731
+    def figures(self) -> dict:
+        def pct(xs, q):
+            xs = sorted(xs)
+            return xs[min(len(xs) - 1, int(q * len(xs)))] * 1e3 if xs else float("nan")
         n = self.ok + self.failed
-        base = (baseline or {}).get(self.label)
-        ratio = f"  (p99 {self.p99() / base:5.1f}x the baseline's)" if base else ""
-        return (f"{self.label:<16} n={n:>5}  "
-                f"ok {100 * self.ok / max(n, 1):6.2f} %  p50 {pct(0.5):6.2f} ms  p99 {pct(0.99):6.2f} ms  "
-                f"max {xs[-1] * 1e3:7.2f} ms{ratio}")
+        out = {"n": n, "ok": 100.0 * self.ok / max(n, 1), "p50": pct(self.lat, 0.5),
+               "p99": pct(self.lat, 0.99)}
+        if self.kind == "new":
+            out["connect_p99"] = pct(self.connect, 0.99)
+        return out
 
 
 # --- orchestration ----------------------------------------------------------------------------
 
 class Server:
-    def __init__(self, port: int, *extra: str):
-        self.log = open(os.devnull if False else Path(os.environ.get("TMPDIR", "/tmp")) /
-                        f"bench-attacks-{os.getpid()}-{port}.log", "w+")
+    def __init__(self, port: int):
+        self.logpath = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-attacks-{os.getpid()}-{port}.log"
+        self.log = open(self.logpath, "w+")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "graspaff", "serve", "--tcp", f"127.0.0.1:{port}", "--udp",
-             f"127.0.0.1:{port}", "--reload-interval", "0", *extra],
+             f"127.0.0.1:{port}", "--reload-interval", "0"],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=self.log, text=True)
         line = self.proc.stdout.readline()
         if "listening" not in line:
             raise SystemExit(f"server did not start: {line!r}")
+        threading.Thread(target=self.proc.stdout.read, daemon=True).start()
 
-    def log_lines(self) -> list[str]:
-        self.log.flush()
-        return Path(self.log.name).read_text().splitlines()
+    def client_lines(self) -> list[str]:
+        """What the server logged about clients (and anything asyncio or a traceback said):
+        everything but the start-up and shutdown lines."""
+        if not self.log.closed:
+            self.log.flush()
+        return [x for x in self.logpath.read_text().splitlines()
+                if (" graspaff.server: " in x and " server on " not in x)
+                or " asyncio: " in x or "Traceback" in x]
+
+    def cpu(self) -> float:
+        """The server process's CPU seconds so far (user + system)."""
+        try:
+            f = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, IndexError, ValueError):
+            return float("nan")
 
     def stop(self) -> tuple[float, int]:
         t0 = time.monotonic()
@@ -320,119 +392,112 @@ class Server:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             rc = self.proc.wait()
-        return time.monotonic() - t0, rc
+        dt = time.monotonic() - t0
+        self.log.close()
+        return dt, rc
 
 
-_PROBES = (("tcp", False), ("udp", False), ("json", False), ("tcp", True))
+NICE = [10]
 
 
-def run_attack(kind: str | None, seconds: float, server_args=(), probes=_PROBES) -> dict:
+def run_once(kind: str | None, seconds: float) -> dict:
     port = _free_port()
-    srv = Server(port, *server_args)
-    before = len(srv.log_lines())
+    srv = Server(port)
     att = None
+    t_start = time.monotonic()
     if kind is not None:
         att = subprocess.Popen([sys.executable, __file__, "--attack", kind, "--port", str(port),
-                                "--seconds", str(seconds)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-        time.sleep(min(2.0, seconds / 3) if kind.startswith("drip") else 0.3)  # let it take hold
-    until = time.monotonic() + (seconds - (0.6 if kind else 0)
-                                - (min(2.0, seconds / 3) if kind and kind.startswith("drip") else 0))
-    ps = [Probe(port, k, reconnect=r) for k, r in probes]
-    threads = [threading.Thread(target=p.run, args=(until,)) for p in ps]
+                                "--seconds", str(seconds + 1.0), "--nice", str(NICE[0])], cwd=ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(SETTLE + (1.5 if kind.startswith("drip") else 0))   # let it take hold
+    until = time.monotonic() + seconds
+    cpu0, t0 = srv.cpu(), time.monotonic()
+    probes = [Probe(port, k) for k in ("tcp", "udp", "new")]
+    threads = [threading.Thread(target=p.run, args=(until,)) for p in probes]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    shutdown, rc = srv.stop()          # during the attack's last moments
-    attacked = 0
+    span = time.monotonic() - t_start
+    cpu = (srv.cpu() - cpu0) / (time.monotonic() - t0)
+    shutdown, rc = srv.stop()          # during the attack
+    lines_after = srv.client_lines()   # with what the shutdown flushed
+    srv.logpath.unlink()
+    sent = {}
     if att is not None:
-        out, _ = att.communicate(timeout=seconds + 30)
-        attacked = json.loads(out.strip().splitlines()[-1])["bytes"]
-    lines = srv.log_lines()[before:]
-    noise = [x for x in lines if "INFO graspaff.serve:" not in x and "TCP server on" not in x
-             and "UDP server on" not in x]
-    Path(srv.log.name).unlink()
-    return {"probes": ps, "bytes": attacked, "lines": noise, "shutdown": shutdown, "rc": rc}
+        out, err = att.communicate(timeout=seconds + 30)
+        sent = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
+        for x in err.splitlines():
+            if x.startswith("{"):
+                sent.update(json.loads(x))
+    f = {p.kind: p.figures() for p in probes}
+    return {"tcp": f["tcp"], "udp": f["udp"], "new": f["new"], "sent": sent,
+            "lines_per_10s": len(lines_after) * 10.0 / max(span, 10.0), "lines": len(lines_after),
+            "log_sample": lines_after[:3], "shutdown": shutdown * 1e3, "rc": rc, "cpu": 100 * cpu}
 
 
-BASELINE: dict[str, float] = {}   # probe label -> p99 ms with no attack, this run
+def _spread(xs, worst=max):
+    xs = [x for x in xs if x == x]
+    if not xs:
+        return "n/a"
+    return f"{worst(xs):7.2f} ({min(xs):.2f}..{max(xs):.2f})"
 
 
-def report(title: str, res: dict) -> None:
-    mib = res["bytes"] / 2**20
-    print(f"\n== {title}")
-    for p in res["probes"]:
-        print("   " + p.summary(BASELINE))
-    per = f"{len(res['lines']) / mib:.2f} per MiB" if mib >= 1 else f"{res['bytes']} bytes"
-    print(f"   attacker sent {mib:8.2f} MiB; server log lines {len(res['lines'])} "
-          f"({per}); shutdown on SIGINT {res['shutdown'] * 1e3:.0f} ms, exit {res['rc']}")
-    bad = [x for x in res["lines"] if "Task was destroyed" in x or "Traceback" in x]
-    if bad:
-        print("   !! " + "\n   !! ".join(bad[:5]))
-    for x in res["lines"][:4]:
-        print("   log: " + x[:150])
-
-
-def loop_lag(kind: str, seconds: float) -> None:
-    """The server's event loop itself under an attack: the server runs in this process (no
-    probes), a 2 ms timer records how late it fires and how much CPU the server's thread used
-    meanwhile. A late timer with little CPU is the OS not running the server (a loaded
-    machine), not the server holding its loop."""
-    from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
-    from graspaff.runtime.table.lookup import load_table
-    port = _free_port()
-    srv = ServerThread(SocketServer(load_table(ROOT / "tables" / "grasp.msgpack"),
-                                    ServerConfig(tcp_port=port, udp_port=port))).start()
-    lags: list[tuple[float, float]] = []
-    end = time.monotonic() + seconds
-
-    def tick(expected: float, cpu0: float) -> None:
-        lags.append((time.monotonic() - expected, time.thread_time() - cpu0))
-        if time.monotonic() < end:
-            srv._loop.call_later(0.002, tick, time.monotonic() + 0.002, time.thread_time())
-    srv.call(tick, time.monotonic(), time.thread_time())
-    subprocess.run([sys.executable, __file__, "--attack", kind, "--port", str(port), "--seconds",
-                    str(seconds)], cwd=ROOT, stdout=subprocess.DEVNULL, timeout=seconds + 30)
-    srv.stop()
-    xs = sorted(lags)
-    pct = lambda q: xs[min(len(xs) - 1, int(q * len(xs)))][0] * 1e3  # noqa: E731
-    print(f"\n== event-loop lag under '{kind}' (server in this process, {len(xs)} ticks; "
-          f"load average {os.getloadavg()[0]:.1f})")
-    print(f"   lag p50 {pct(0.5):.1f} ms, p99 {pct(0.99):.1f} ms, max {xs[-1][0] * 1e3:.1f} ms")
-    worst = ", ".join(f"{lag * 1e3:.0f} ms ({cpu * 1e3:.0f} ms CPU)" for lag, cpu in xs[-5:])
-    print(f"   the 5 worst, with the server thread's CPU time during each: {worst}")
+def report(title: str, runs: list[dict]) -> bool:
+    print(f"\n== {title}  ({len(runs)} runs; worst (min..max))")
+    ok = True
+    for probe, label in (("tcp", "good TCP client "), ("udp", "good UDP client ")):
+        p99 = [r[probe]["p99"] for r in runs]
+        ans = [r[probe]["ok"] for r in runs]
+        good = max(p99) < 50 and min(ans) >= 99
+        ok &= good
+        print(f"   {label} p50 {_spread([r[probe]['p50'] for r in runs])} ms  p99 {_spread(p99)} ms  "
+              f"answered {_spread(ans, min)} %  n={min(r[probe]['n'] for r in runs)}  {'ok' if good else 'MISSED'}")
+    cp, sv = [r["new"]["connect_p99"] for r in runs], [r["new"]["ok"] for r in runs]
+    good = max(cp) < 100 and min(sv) >= 99
+    ok &= good
+    print(f"   new clients      connect p99 {_spread(cp)} ms  served {_spread(sv, min)} %  "
+          f"answer p99 {_spread([r['new']['p99'] for r in runs])} ms  {'ok' if good else 'MISSED'}")
+    lines, shut = [r["lines_per_10s"] for r in runs], [r["shutdown"] for r in runs]
+    good = max(lines) <= 8 and max(shut) < 200 and all(r["rc"] == 130 for r in runs)
+    ok &= good
+    print(f"   log lines / 10 s {_spread(lines)}   shutdown {_spread(shut)} ms  exit "
+          f"{sorted({r['rc'] for r in runs})}  {'ok' if good else 'MISSED'}")
+    print(f"   server CPU       {_spread([r['cpu'] for r in runs])} % of one core")
+    sent = runs[-1]["sent"]
+    if sent:
+        extra = (f", {sent['datagrams_per_s']:.0f} datagrams/s" if "datagrams_per_s" in sent else "")
+        print(f"   attacker (last run): {sent.get('bytes', 0) / 2**20:.2f} MiB, "
+              f"{sent.get('units', 0)} sends{extra}")
+    for x in runs[-1]["log_sample"]:
+        print("   log: " + x[:160])
+    return ok
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=6.0, help="per attack")
-    ap.add_argument("--only", choices=("baseline", "burst", "drip", "drip1", "garbage", "lag"),
-                    action="append",
-                    help="run only these (repeatable)")
+    ap.add_argument("--seconds", type=float, default=6.0, help="probing time per run (< 10)")
+    ap.add_argument("--runs", type=int, default=3, help="runs per attack")
+    ap.add_argument("--only", choices=ATTACKS, action="append", help="only these attacks (repeatable)")
+    ap.add_argument("--nice", type=int, default=10,
+                    help="niceness of the attacker processes (default 10: on loopback they share "
+                         "the CPUs with the server and the probes, as they would not over a network; "
+                         "0 to let them compete)")
     ap.add_argument("--attack", help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.attack:
+        os.nice(args.nice)
         run_attacker(args.attack, args.port, args.seconds)
         return 0
-    s, only = args.seconds, set(args.only or ("baseline", "burst", "drip", "drip1", "garbage", "lag"))
-    if "baseline" in only:
-        res = run_attack(None, min(s, 3.0), probes=_PROBES + (("json", True),))
-        report("baseline: no attack", res)
-        BASELINE.update((p.label, p.p99()) for p in res["probes"])
-    if "burst" in only:
-        report("burst 256 KiB + reset, 20 connections", run_attack("burst", s))
-    if "drip" in only:
-        report("slow drip: 254 connections, 1 byte/s, --max-connections 254",
-               run_attack("drip", s + 2, ("--max-connections", "254"),
-                          probes=(("tcp", True), ("json", True), ("tcp", False))))
-    if "drip1" in only:
-        report("slow drip: 254 connections from one address, 1 byte/s, default --max-per-peer",
-               run_attack("drip1", s + 2, probes=(("tcp", True), ("json", True), ("tcp", False))))
-    if "garbage" in only:
-        report("garbage flood: TCP, JSON lines, UDP", run_attack("garbage", s))
-    if "lag" in only:
-        loop_lag("burst", s)
+    NICE[0] = args.nice
+    sys.setswitchinterval(0.0005)   # three probe threads: do not let one wait 5 ms for the GIL
+    seconds = min(args.seconds, 7.0)
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    ok = report("control: no attack", [run_once(None, seconds) for _ in range(args.runs)])
+    for kind in args.only or ATTACKS:
+        ok &= report(kind, [run_once(kind, seconds) for _ in range(args.runs)])
+    print(f"\nload average at end: {os.getloadavg()[0]:.1f}; all targets {'met' if ok else 'NOT met'}")
     return 0
 
 

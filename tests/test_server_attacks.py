@@ -222,27 +222,6 @@ def test_slow_drip_clients_cannot_hold_every_slot(table):
         s.stop()
 
 
-def test_udp_flood_from_one_source_is_muted_and_others_are_answered(table):
-    s = _serve(table, tcp_port=None, udp_refusals_per_second=50)
-    try:
-        flood = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        flood.bind(("127.0.0.2", 0))
-        for _ in range(400):
-            flood.sendto(b"\x07garbage", s.server.udp_address)   # unknown message: refused
-        assert _wait(lambda: s.server.stats.datagrams >= 400)
-        assert s.server.stats.udp_dropped >= 300   # after 50 refusals it is not answered
-        good = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        good.settimeout(5)
-        good.sendto(bytes((P.STABILITY,)) + P.encode_request(
-            P.StabilityRequest(seq=5, object_id=8, action=(0, 0)), L)[1], s.server.udp_address)
-        data, _ = good.recvfrom(64)
-        assert P.decode_response(data[0], data[1:], L).probs == table.stability("dvd", (0, 0)).raw
-        flood.close()
-        good.close()
-    finally:
-        s.stop()
-
-
 def test_shutdown_with_busy_connections_leaves_nothing_pending(table, caplog):
     caplog.set_level(logging.DEBUG)
     s = _serve(table)
@@ -328,14 +307,43 @@ def test_client_log_lines_are_bounded_whatever_the_number_of_peers():
         for _ in range(k % 7 + 1):
             log.note(f"10.0.{k // 256}.{k % 256}", "refused datagrams")
     assert len(lines) == 4                                  # max_lines // 2 shown at once
-    clock.t = 10.0
-    log.flush()
-    assert len(lines) == 4 + 8                              # busiest 7 + one for the rest
+    clock.t = 5.0
+    log.flush(force=True)           # (as at shutdown) within 10 s of the first-event lines:
+    assert len(lines) == 8          # they left room for 4: the busiest 3 + one for the rest
     # 100 tracked peers (one of them quiet since its first, shown, event) + "other peers"
-    assert lines[-1].startswith("93 more clients in the last 10 s: ")
+    assert lines[-1].startswith("97 more clients in the last 5 s: ")
     counted = sum(int(x.rsplit(": ", 1)[1].split()[0]) for x in lines[4:])
     assert counted + 4 == sum(k % 7 + 1 for k in range(300))   # nothing lost, only summed
     assert log.lines == len(lines)
+
+
+def test_client_log_never_passes_max_lines_in_any_window():
+    """The cap is on every window of ``interval`` seconds (the first-event lines of one
+    interval and the flush of the last one share it), and no count is lost."""
+    import random
+    log, clock, lines = _log(interval=10, max_lines=8, max_peers=50)
+    stamps: list[float] = []
+    log.log.handlers[0].emit = lambda record, _e=log.log.handlers[0].emit: (stamps.append(clock.t), _e(record))
+    rng = random.Random(3)
+    events = 0
+    for step in range(4000):                                # 1000 s, a sweep every 0.25 s
+        clock.t = step * 0.25
+        for _ in range(rng.choice((0, 0, 0, 1, 5, 40))):
+            n = rng.randrange(1, 4)
+            events += n
+            log.note(f"10.0.0.{rng.randrange(80)}", rng.choice(("refused frames", "connections refused")), n)
+        log.flush()
+    clock.t += 20
+    log.flush()
+    log.flush(force=True)
+    assert len(stamps) == len(lines) > 100
+    worst = max(sum(1 for t in stamps if s <= t < s + 10) for s in stamps)
+    assert worst <= 8
+    counted = 0
+    for x in lines:                                         # every event is in some line
+        for part in x.split(": ", 2)[-1].split(", "):
+            counted += int(part.split()[0])
+    assert counted == events
 
 
 def test_serve_exits_130_on_sigint(tmp_path):

@@ -5,38 +5,49 @@ per connection): every connection is a small state machine driven by the event l
 
 * **TCP**: frames are ``[u8 n][u8 id offset][n - 1 payload bytes]`` each way; a client may
   pipeline any number of requests and gets the answers in order. A connection whose first
-  byte is ``{`` speaks JSON lines instead (``jsonlines.py``); a binary frame can never start
-  with 0x7B because ``n`` <= 9 for any well-formed request.
+  byte is ``{`` (or 0xEF, a UTF-8 byte order mark's, refused as ``bad_encoding``) speaks JSON
+  lines instead (``jsonlines.py``); a well-formed binary request never starts with either,
+  because ``n`` <= 9.
 * **UDP** (``datagrams.py``): one frame per datagram, ``[u8 id offset][payload]`` (no length
   byte); a PDA answer is several datagrams. A datagram starting with ``{`` is one JSON
-  request. At most ``udp_budget`` datagrams per loop iteration; a peer refused more than
-  ``udp_refusals_per_second`` times in a second is ignored for the rest of it.
+  request. Every datagram, valid or not, is paid for from its (address, port) source's token
+  bucket; nothing is muted by address (the reasoning is in ``datagrams.py``).
 
 Why it is built this way: no client may stall another, hold a slot it does not use, or
 flood the log (PROTOCOL.md promises the first).
 
 * **Fairness.** A connection answers at most ``frame_budget`` frames (``line_budget`` JSON
-  lines) and for at most ``turn_time`` seconds per event-loop iteration, then yields
-  (``call_soon``) so every other connection, UDP and the timers get their turn; while more
-  than one read (``read_size``) of its input is unanswered it does not read more (back
-  pressure on the client, not a queue in the server). It stops answering the moment its
+  lines, a run of blank lines counting one and at most ``blank_budget`` blank lines) and for
+  at most ``turn_time`` seconds per event-loop iteration — every unit of input counts, and
+  the clock is read whatever was answered — then yields (``call_soon``) so every other
+  connection, UDP and the timers get their turn; while more than one read (``read_size``)
+  of its input is unanswered it does not read more (back pressure on the client, not a
+  queue in the server). Blank lines are no one's work: beyond ``blank_rate`` a second a
+  connection's reading pauses until it may send more. It stops answering the moment its
   transport is closing (the peer reset it) or its write buffer passes ``write_buffer``
   bytes; a client that does not drain its answers within ``write_timeout`` seconds is
   dropped. So unanswered input is bounded by two reads per connection, and pending output
   by the write buffer plus one turn of answers.
+* **Accepting.** Each wake-up of the listener drains the accept queue (``accept_budget``
+  connections or ``accept_time`` seconds): a full queue makes the kernel drop SYNs and a
+  client waits a whole retransmission (1 s). When all addresses together connect faster
+  than ``connect_pressure`` a second, an address past its own ``connect_rate`` (a token
+  bucket, ``connect_burst``) is reset before any transport exists — the cheapest answer;
+  below that pressure nobody is refused for a neighbour's rate.
 * **Slots.** At most ``max_connections`` connections and ``max_per_peer`` per peer address.
   A frame (or JSON line) must be complete within ``frame_timeout`` seconds of its first
   byte, and a connection with no complete frame for ``idle_timeout`` seconds is closed —
-  dripping a byte at a time resets neither clock. When a limit is reached, a new connection
-  evicts the stalest one in that scope rather than being turned away: first one that has not
-  completed a frame ``evict_grace`` seconds after it was accepted (the oldest such: a real
-  client sends its question at once, so it is never the oldest for long), else one that has
-  not read its answers for ``evict_stalled`` seconds, else one idle for ``evict_idle``
-  seconds; only if there is none is the newcomer refused.
+  dripping a byte at a time resets neither clock. When a limit is reached, a newcomer
+  evicts the *least useful* connection in that scope (:meth:`TcpConnection.usefulness`:
+  answers per second over about ``evict_window`` seconds, per byte it holds), never one
+  younger than ``evict_grace``; so a slot costs an attacker real questions at the rate of
+  the busiest clients, not 5 bytes a second. Only if every candidate is that young is the
+  newcomer refused. Among more than ``evict_sample`` connections a random sample is
+  compared, to bound an admission's cost.
 * **Logs.** Client misbehaviour (refused frames, dropped and refused connections) goes to
-  a :class:`ClientLog`: one line per peer per ``log_interval`` with counts. Nothing is ever
-  written into a closing transport, so asyncio's "socket.send() raised exception." cannot
-  repeat either.
+  a :class:`ClientLog`: at most 8 lines in any ``log_interval`` (10 s), with counts.
+  Nothing is ever written into a closing transport, so asyncio's "socket.send() raised
+  exception." cannot repeat either.
 
 Binds 127.0.0.1 by default.
 """
@@ -45,15 +56,14 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import random
 import socket
-import struct
 import threading
 import time
 from dataclasses import dataclass
 
 from graspaff.runtime.transport.clientlog import ClientLog
 from graspaff.runtime.transport.connection import TcpConnection
+from graspaff.runtime.transport.slots import SlotKeeper
 from graspaff.runtime.transport.datagrams import UdpEndpoint
 from graspaff.runtime.protocol.responder import Responder
 
@@ -129,16 +139,7 @@ class ServerStats:
     udp_dropped: int = 0
 
 
-def _reset(sock: socket.socket) -> None:
-    """Close with an RST (SO_LINGER 0): a refused client learns at once, and no TIME_WAIT."""
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-    except OSError:
-        pass
-    sock.close()
-
-
-class SocketServer:
+class SocketServer(SlotKeeper):
     """TCP and/or UDP server on one event loop. ``await start()`` / ``await stop()``."""
 
     def __init__(self, source=None, config: ServerConfig | None = None, *,
@@ -160,170 +161,6 @@ class SocketServer:
         self._sweeper: asyncio.TimerHandle | None = None
         self.tcp_address: tuple[str, int] | None = None
         self.udp_address: tuple[str, int] | None = None
-
-    # --- accepting ----------------------------------------------------------------------------
-    # The server accepts by itself rather than through loop.create_server, which accepts up
-    # to its whole backlog per wake-up and builds a transport before the protocol may refuse
-    # it: under a connection flood that is hundreds of transports in one loop iteration.
-    # Here at most accept_budget connections are taken per iteration, and a refused one is
-    # reset on the bare socket, before any transport exists.
-    def _listen(self, host: str, port: int) -> socket.socket:
-        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
-                                                          flags=socket.AI_PASSIVE)[0]
-        sock = socket.socket(family, kind, proto)
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.bind(addr)
-            sock.listen(self.config.listen_backlog)
-            sock.setblocking(False)
-        except OSError:
-            sock.close()
-            raise
-        return sock
-
-    def _accept_ready(self) -> None:
-        # Drain the accept queue (up to accept_budget, for at most accept_time): a queue
-        # left full makes the kernel drop the next SYN, and that client waits a whole
-        # SYN retransmission (1 s). Refusals are cheap (an RST on the bare socket), so a
-        # flood is taken off the queue faster than one process can connect.
-        cfg = self.config
-        until = time.perf_counter() + cfg.accept_time
-        accept = self._listener.accept
-        for k in range(cfg.accept_budget):
-            if k & 7 == 7 and time.perf_counter() >= until:
-                return
-            try:
-                sock, addr = accept()
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:  # out of file descriptors, ...: try again next iteration
-                self.client_log.note("(server)", f"accept() failures ({exc.strerror or exc})")
-                return
-            peer = str(addr[0])
-            pressure = self._under_pressure()       # counts every connection
-            if not self._may_connect(peer) and pressure:
-                self.stats.rejected += 1
-                self.client_log.note(peer, f"connections refused (over {cfg.connect_rate:g}/s)")
-                _reset(sock)
-                continue
-            conn = TcpConnection(self, peer)
-            if not self._admit(conn):
-                _reset(sock)
-                continue
-            try:
-                sock.setblocking(False)
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                if cfg.kernel_send_buffer:
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, cfg.kernel_send_buffer)
-            except OSError:
-                pass
-            make = getattr(self.loop, "_make_socket_transport", None)
-            if make is not None:
-                # What the selector loop's own server does for each accepted socket: no
-                # task, coroutine and future per connection (connect_accepted_socket's
-                # wrapping), which under a connection flood is most of an admission's cost.
-                try:
-                    make(sock, conn)
-                except OSError:
-                    conn.close()
-                    sock.close()
-                continue
-            task = self.loop.create_task(self._attach(conn, sock))
-            self._attaching.add(task)   # a strong reference until it is done
-            task.add_done_callback(self._attaching.discard)
-
-    def _under_pressure(self) -> bool:
-        """Whether new connections arrive faster than ``connect_pressure`` a second (over
-        the current and the last half second). Only then is the per-address rate enforced:
-        below it every connection is cheap enough to admit, and a client that shares its
-        address with a busy neighbour (or an attacker) is not refused for the neighbour's
-        connections; above it the addresses over their rate are reset before any work."""
-        now = time.monotonic()
-        if now - self._accept_window[0] >= 0.5:
-            self._accept_window = [now, 0, self._accept_window[1] if now - self._accept_window[0] < 1.0 else 0]
-        start, count, last = self._accept_window
-        self._accept_window[1] = count + 1
-        limit = self.config.connect_pressure * 0.5
-        return count + 1 > limit or last > limit
-
-    def _may_connect(self, peer: str) -> bool:
-        """The per-address token bucket of new connections (``connect_rate``/s)."""
-        rate = self.config.connect_rate
-        if rate is None:
-            return True
-        now = time.monotonic()
-        b = self._connects.get(peer)
-        if b is None:
-            if len(self._connects) >= 4096:   # bounded bookkeeping: forget the full buckets
-                full = now - self.config.connect_burst / rate
-                self._connects = {p: v for p, v in self._connects.items() if v[1] > full}
-            b = self._connects[peer] = [self.config.connect_burst, now]
-        tokens = min(self.config.connect_burst, b[0] + (now - b[1]) * rate)
-        b[1] = now
-        if tokens < 1.0:
-            b[0] = tokens
-            return False
-        b[0] = tokens - 1.0
-        return True
-
-    async def _attach(self, conn: TcpConnection, sock: socket.socket) -> None:
-        try:
-            await self.loop.connect_accepted_socket(lambda: conn, sock)
-        except OSError:
-            conn.close()
-            sock.close()
-
-    # --- slots ------------------------------------------------------------------------------
-    def _admit(self, conn: TcpConnection) -> bool:
-        """Take a slot for ``conn``, evicting the least useful connection if a limit is reached."""
-        cfg, st = self.config, self.stats
-        mine = self._by_peer.get(conn.peer, set())
-        scope, why = None, None
-        if len(mine) >= cfg.max_per_peer:
-            scope, why = mine, "per-peer limit"
-        elif len(self._conns) >= cfg.max_connections:
-            scope, why = self._conns, "connection limit"
-        if scope is not None:
-            victim = self._least_useful(scope)
-            if victim is None:
-                st.rejected += 1
-                self.client_log.note(conn.peer, f"connections refused ({why})")
-                return False
-            victim.close("evicted", f"connections evicted, least useful first ({why})")
-        st.connections += 1
-        st.accepted += 1
-        self._conns.add(conn)
-        self._by_peer.setdefault(conn.peer, set()).add(conn)
-        return True
-
-    def _least_useful(self, conns) -> TcpConnection | None:
-        """The connection to evict: the lowest :meth:`TcpConnection.usefulness` (answers per
-        second over about ``evict_window`` seconds, per byte it holds), the oldest first
-        among equals; never one younger than ``evict_grace``; None if all are. Among more
-        than ``evict_sample`` connections a random sample is compared (the cost of an
-        admission stays bounded under a connection flood)."""
-        now, cfg = time.monotonic(), self.config
-        pool = list(conns)
-        if len(pool) > cfg.evict_sample:
-            pool = random.sample(pool, cfg.evict_sample)
-        best, best_key = None, None
-        for c in pool:
-            if now - c.opened < cfg.evict_grace:
-                continue
-            key = (c.usefulness(now), c.opened)
-            if best_key is None or key < best_key:
-                best, best_key = c, key
-        return best
-
-    def _release(self, conn: TcpConnection) -> None:
-        if conn in self._conns:
-            self._conns.discard(conn)
-            self.stats.connections -= 1
-            mine = self._by_peer.get(conn.peer)
-            if mine is not None:
-                mine.discard(conn)
-                if not mine:
-                    del self._by_peer[conn.peer]
 
     def _sweep(self) -> None:
         """Housekeeping, a few times a second: the deadlines of every connection, and the

@@ -37,9 +37,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="TCP connections served at once (default 256)")
     s.add_argument("--max-per-peer", type=int, default=64,
                    help="TCP connections per client address (default 64)")
-    s.add_argument("--connect-rate", type=float, default=100.0,
+    s.add_argument("--connect-rate", type=float, default=50.0,
                    help="new TCP connections per second per client address, in bursts of up to "
-                        "64; beyond that they are reset at once (default 100; 0: no limit)")
+                        "64; beyond that they are reset at once (default 50; 0: no limit)")
     s.add_argument("--idle-timeout", type=float, default=60.0,
                    help="seconds without a complete frame before a connection is closed (default 60)")
     s.add_argument("--frame-timeout", type=float, default=2.0,

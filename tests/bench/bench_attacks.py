@@ -23,7 +23,7 @@ Attacks (issue 23), each against a fresh server:
 
 Probes (this process), each answer checked against the table: a binary TCP client on a kept
 connection and a UDP client, both asking one question at a time (2 ms apart); and new
-clients, a new TCP connection per question every 20 ms: connect time, and "served" = an
+clients, a new TCP connection per question every 40 ms: connect time, and "served" = an
 answer within 1 s. A question unanswered after 1 s counts as lost.
 
 Reported per attack over ``--runs`` runs: the good clients' p50 / p99 and % answered, new
@@ -336,7 +336,7 @@ class Probe:
                 self.lat.append(dt)
             else:
                 self.failed += 1
-            time.sleep(0.002 if self.kind != "new" else 0.02)
+            time.sleep(0.002 if self.kind != "new" else 0.04)
         if client is not None:
             client.close()
 

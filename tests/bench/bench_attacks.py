@@ -2,7 +2,10 @@
 
 ``graspaff serve`` runs in its own process (TCP + UDP on 127.0.0.1), each attacker in
 another process, and the well-behaved probes in this one. Every attack is bounded in time
-(``--seconds``) and in sockets (at most 320 at once), and only loopback is used.
+(``--seconds``) and in sockets (at most 320 at once), and only loopback is used. The
+attackers run at ``--nice 10`` by default: on loopback they share the machine's CPUs with
+the server and the probes, which over a network they would not, and the figures are meant
+to show what the *server* does under each attack; ``--nice 0`` lets them compete.
 
 Attacks (issue 23), each against a fresh server:
 
@@ -24,7 +27,8 @@ Attacks (issue 23), each against a fresh server:
 Probes (this process), each answer checked against the table: a binary TCP client on a kept
 connection and a UDP client, both asking one question at a time (2 ms apart); and new
 clients, a new TCP connection per question every 40 ms: connect time, and "served" = an
-answer within 1 s. A question unanswered after 1 s counts as lost.
+answer within 1 s. A question unanswered after 1 s counts as lost. The server's CPU use
+(user + system, from /proc) is shown too: an attack that keeps the server busy shows there.
 
 Reported per attack over ``--runs`` runs: the good clients' p50 / p99 and % answered, new
 clients' connect p99 and % served, server log lines per 10 s (all lines the server logged

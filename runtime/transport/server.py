@@ -119,6 +119,7 @@ class ServerConfig:
     udp_sources: int = 8192         # sources with a bucket of their own
     log_interval: float = 10.0      # the client log's interval
     kernel_send_buffer: int | None = None  # SO_SNDBUF per connection (None: the OS default)
+    kernel_recv_buffer: int | None = 256 * 1024  # SO_RCVBUF per connection (None: autotuned)
 
 
 @dataclass

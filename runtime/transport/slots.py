@@ -42,6 +42,10 @@ class SlotKeeper:
         sock = socket.socket(family, kind, proto)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if self.config.kernel_recv_buffer:
+                # inherited by every accepted socket: what the kernel may hold for one
+                # connection whose reading is paused (otherwise autotuned up to MiBs each)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.config.kernel_recv_buffer)
             sock.bind(addr)
             sock.listen(self.config.listen_backlog)
             sock.setblocking(False)
@@ -58,6 +62,7 @@ class SlotKeeper:
         cfg = self.config
         until = time.perf_counter() + cfg.accept_time
         accept = self._listener.accept
+        over_rate = f"connections refused (over {cfg.connect_rate or 0:g}/s)"
         for k in range(cfg.accept_budget):
             if k & 7 == 7 and time.perf_counter() >= until:
                 return
@@ -68,11 +73,11 @@ class SlotKeeper:
             except OSError as exc:  # out of file descriptors, ...: try again next iteration
                 self.client_log.note("(server)", f"accept() failures ({exc.strerror or exc})")
                 return
-            peer = str(addr[0])
+            peer = addr[0]
             pressure = self._under_pressure()       # counts every connection
             if not self._may_connect(peer) and pressure:
                 self.stats.rejected += 1
-                self.client_log.note(peer, f"connections refused (over {cfg.connect_rate:g}/s)")
+                self.client_log.note(peer, over_rate)
                 _reset(sock)
                 continue
             conn = TcpConnection(self, peer)

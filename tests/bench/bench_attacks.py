@@ -468,6 +468,11 @@ def report(title: str, runs: list[dict]) -> bool:
     print(f"   log lines / 10 s {_spread(lines)}   shutdown {_spread(shut)} ms  exit "
           f"{sorted({r['rc'] for r in runs})}  {'ok' if good else 'MISSED'}")
     print(f"   server CPU       {_spread([r['cpu'] for r in runs])} % of one core")
+    def met(r):
+        return (all(r[k]["p99"] < 50 and r[k]["ok"] >= 99 for k in ("tcp", "udp"))
+                and r["new"]["connect_p99"] < 100 and r["new"]["ok"] >= 99
+                and r["lines_per_10s"] <= 8 and r["shutdown"] < 200 and r["rc"] == 130)
+    print(f"   runs meeting every target: {sum(met(r) for r in runs)} of {len(runs)}")
     sent = runs[-1]["sent"]
     if sent:
         extra = (f", {sent['datagrams_per_s']:.0f} datagrams/s" if "datagrams_per_s" in sent else "")

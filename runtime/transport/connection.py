@@ -13,6 +13,7 @@ the clocks' sweep.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 from graspaff.runtime.protocol.jsonlines import MAX_LINE, handle_json_line
@@ -21,7 +22,9 @@ from graspaff.runtime.protocol.codec import ERROR, StreamDecoder
 __all__ = ["TcpConnection"]
 
 _BRACE = 0x7B
+_BOM0 = 0xEF   # a UTF-8 byte order mark's first byte: JSON text, refused as bad_encoding
 _JSON_REFUSED = b'"ok":false'
+_BLANK = (b"\n", b" ", b"\t", b"\r")
 
 
 class TcpConnection(asyncio.Protocol):
@@ -44,6 +47,11 @@ class TcpConnection(asyncio.Protocol):
         now = time.monotonic()
         self.opened = self.progress = now     # progress: the last complete frame
         self.completed = 0                    # frames (lines) answered
+        self.score = 0.0                      # answers, decayed with time constant evict_window
+        self.blank_tokens = float(self.config.blank_burst)   # blank lines it may still send
+        self.blank_at = now
+        self.throttled: asyncio.TimerHandle | None = None  # reading paused: too many blank lines
+        self.score_at = now
         self.partial_since: float | None = None
         self.stall_since: float | None = None
 
@@ -63,6 +71,9 @@ class TcpConnection(asyncio.Protocol):
 
     def connection_lost(self, exc):
         self.transport = None
+        if self.throttled is not None:
+            self.throttled.cancel()
+            self.throttled = None
         if not self.closed:
             self.closed = True
             self.server._release(self)
@@ -77,9 +88,33 @@ class TcpConnection(asyncio.Protocol):
             setattr(self.server.stats, counter, getattr(self.server.stats, counter) + 1)
         if why:
             self.server.client_log.note(self.peer, why)
+        if self.throttled is not None:
+            self.throttled.cancel()
+            self.throttled = None
         t, self.transport = self.transport, None
         if t is not None:
             t.abort()
+
+    def held(self) -> int:
+        """Bytes this connection holds in the server: unanswered input and unsent answers."""
+        t = self.transport
+        queued = self.decoder.pending() if self.mode != "json" else len(self.lines)
+        return queued + (t.get_write_buffer_size() if t is not None else 0)
+
+    def usefulness(self, now: float) -> float:
+        """What keeping this connection is worth, for eviction: its answers per second over
+        about the last ``evict_window`` seconds (an exponentially decayed count, divided by
+        the window it has actually had, so a young connection is not penalised for its
+        age), per byte held (a fixed 4 KiB for the socket and its buffers, plus
+        :meth:`held`). A connection that asked nothing is worth 0; one not reading its
+        answers is worth its rate over a large write buffer."""
+        if not self.score:
+            return 0.0
+        tau = self.config.evict_window
+        count = self.score * math.exp((self.score_at - now) / tau)
+        window = tau * -math.expm1((self.opened - now) / tau)
+        rate = count / max(window, 1e-3)
+        return rate / (4096 + self.held())
 
     # --- flow control -------------------------------------------------------------------
     def pause_writing(self):
@@ -105,7 +140,8 @@ class TcpConnection(asyncio.Protocol):
         if self.transport is None:
             return
         if self.mode is None:
-            self.mode = "json" if data[0] == _BRACE and self.config.json_lines else "binary"
+            # neither byte starts a well-formed binary frame (n <= 9): JSON lines
+            self.mode = "json" if data[0] in (_BRACE, _BOM0) and self.config.json_lines else "binary"
         if self.mode == "binary":
             self.decoder.push(data)
         else:
@@ -130,20 +166,22 @@ class TcpConnection(asyncio.Protocol):
         if done:
             self.completed += done
             self.progress = now
+            self.score = self.score * math.exp((self.score_at - now) / self.config.evict_window) + done
+            self.score_at = now
         if more or not partial:
             self.partial_since = None  # complete frames wait for us, not for the client
         elif done or self.partial_since is None:
             self.partial_since = now   # a frame started: it must be complete by the deadline
         if self.transport is None or t.is_closing():
             return
-        if more and not self.write_paused:
+        if more and not self.write_paused and self.throttled is None:
             self._schedule()  # yield: the others get their turn before the next budget
         # Back pressure: stop reading while the answers are not draining or more than one
         # read of input waits unanswered (bounded memory, and a burst waits in the kernel,
         # where a reset drops it); below that, keep reading, so that a pipelining client is
         # not paused and resumed — two system calls — every budget.
         backlog = (self.decoder.pending() if self.mode == "binary" else len(self.lines))
-        if self.write_paused or (more and backlog > self.config.read_size):
+        if self.write_paused or self.throttled is not None or (more and backlog > self.config.read_size):
             if not self.read_paused:
                 t.pause_reading()
                 self.read_paused = True
@@ -169,7 +207,7 @@ class TcpConnection(asyncio.Protocol):
             for off, payload in answers:
                 out += (bytes((len(payload) + 1, off)), payload)  # joined below: one write
             done += 1
-            if not done & 15 and time.perf_counter() >= until:
+            if not done & 7 and time.perf_counter() >= until:
                 break
         stats = self.server.stats
         stats.frames += done
@@ -180,12 +218,65 @@ class TcpConnection(asyncio.Protocol):
             t.write(b"".join(out))
         return done, self.decoder.ready()
 
+    def _blank_allowance(self) -> float:
+        """Blank lines are no work for anyone: beyond ``blank_rate`` a second (``blank_burst``
+        at once) a connection's reading is paused until it may send more, so a newline flood
+        costs the server almost nothing instead of a busy core."""
+        now = time.monotonic()
+        cfg = self.config
+        self.blank_tokens = min(float(cfg.blank_burst), self.blank_tokens + (now - self.blank_at) * cfg.blank_rate)
+        self.blank_at = now
+        return self.blank_tokens
+
+    def _throttle(self) -> None:
+        if self.throttled is None and self.transport is not None:
+            delay = max(0.01, min(1.0, self.config.blank_burst / 4 / self.config.blank_rate))
+            self.throttled = self.server.loop.call_later(delay, self._unthrottle)
+
+    def _unthrottle(self) -> None:
+        self.throttled = None
+        self._process()
+
+    def _skip_blank(self, most: int) -> int:
+        """Drop the complete blank lines at the start of the input, at most ``most`` (each is
+        at least one byte, so they are all within the first ``most`` bytes); how many. 0 if
+        the whitespace is the start of a line that is not blank."""
+        head = self.lines[:most]
+        ws = len(head) - len(head.lstrip(b" \t\r\n"))
+        end = head.rfind(b"\n", 0, ws)       # the last newline in the leading whitespace
+        if end < 0:
+            return 0
+        n = head.count(b"\n", 0, end + 1)
+        del self.lines[:end + 1]
+        return n
+
     def _answer_lines(self, t) -> tuple[int, bool]:
-        done = refused = 0
+        # Every line is a unit of the turn's budget — answered, blank, or the tail of an
+        # over-long line — and the clock is read after each one (after each run of blank
+        # lines): a stream of newlines costs a turn per blank_budget of them, and ends
+        # the turn like any other input, instead of escaping the budget.
+        done = units = refused = 0
         responder = self.server.responder
+        budget = self.config.line_budget
         until = time.perf_counter() + self.config.turn_time
-        while (done < self.config.line_budget and not self.write_paused and not t.is_closing()
-               and (not done or time.perf_counter() < until)):
+        blank_left = self.config.blank_budget
+        while units < budget and not self.write_paused and not t.is_closing():
+            if self.lines[:1] in _BLANK and not self.skipping:
+                # A run of blank lines, dropped in one step (at C speed) but each one a unit
+                # of input: at most blank_budget of them per turn, the run itself one unit of
+                # line_budget (so blank runs between lines still end the turn), and the clock
+                # is read after it.
+                if self._blank_allowance() < 1:
+                    self._throttle()
+                    break
+                n = self._skip_blank(min(blank_left, int(self.blank_tokens)))
+                if n:
+                    self.blank_tokens -= n
+                    blank_left -= n
+                    units += 1
+                    if not blank_left or time.perf_counter() >= until:
+                        break
+                    continue
             nl = self.lines.find(b"\n")
             if nl < 0:
                 if len(self.lines) > MAX_LINE:  # refuse the line, skip to its end
@@ -198,19 +289,20 @@ class TcpConnection(asyncio.Protocol):
                 break
             line = bytes(self.lines[:nl])
             del self.lines[:nl + 1]
+            units += 1
             if self.skipping:
                 self.skipping = False
-                continue
-            if not line.strip():
-                continue
-            done += 1
-            if len(line) > MAX_LINE:
-                answer = b'{"ok":false,"error":"bad_length","message":"line too long"}\n'
-            else:
-                answer = handle_json_line(line, responder)
-            if _JSON_REFUSED in answer:
-                refused += 1
-            t.write(answer)
+            elif line.strip():
+                done += 1
+                if len(line) > MAX_LINE:
+                    answer = b'{"ok":false,"error":"bad_length","message":"line too long"}\n'
+                else:
+                    answer = handle_json_line(line, responder)
+                if _JSON_REFUSED in answer:
+                    refused += 1
+                t.write(answer)
+            if time.perf_counter() >= until:
+                break
         self.server.stats.json_lines += done
         if refused:
             self.server.client_log.note(self.peer, "refused JSON lines", refused)

@@ -5,38 +5,49 @@ per connection): every connection is a small state machine driven by the event l
 
 * **TCP**: frames are ``[u8 n][u8 id offset][n - 1 payload bytes]`` each way; a client may
   pipeline any number of requests and gets the answers in order. A connection whose first
-  byte is ``{`` speaks JSON lines instead (``jsonlines.py``); a binary frame can never start
-  with 0x7B because ``n`` <= 9 for any well-formed request.
+  byte is ``{`` (or 0xEF, a UTF-8 byte order mark's, refused as ``bad_encoding``) speaks JSON
+  lines instead (``jsonlines.py``); a well-formed binary request never starts with either,
+  because ``n`` <= 9.
 * **UDP** (``datagrams.py``): one frame per datagram, ``[u8 id offset][payload]`` (no length
   byte); a PDA answer is several datagrams. A datagram starting with ``{`` is one JSON
-  request. At most ``udp_budget`` datagrams per loop iteration; a peer refused more than
-  ``udp_refusals_per_second`` times in a second is ignored for the rest of it.
+  request. Every datagram, valid or not, is paid for from its (address, port) source's token
+  bucket; nothing is muted by address (the reasoning is in ``datagrams.py``).
 
 Why it is built this way: no client may stall another, hold a slot it does not use, or
 flood the log (PROTOCOL.md promises the first).
 
 * **Fairness.** A connection answers at most ``frame_budget`` frames (``line_budget`` JSON
-  lines) and for at most ``turn_time`` seconds per event-loop iteration, then yields
-  (``call_soon``) so every other connection, UDP and the timers get their turn; while more
-  than one read (``read_size``) of its input is unanswered it does not read more (back
-  pressure on the client, not a queue in the server). It stops answering the moment its
+  lines, a run of blank lines counting one and at most ``blank_budget`` blank lines) and for
+  at most ``turn_time`` seconds per event-loop iteration — every unit of input counts, and
+  the clock is read whatever was answered — then yields (``call_soon``) so every other
+  connection, UDP and the timers get their turn; while more than one read (``read_size``)
+  of its input is unanswered it does not read more (back pressure on the client, not a
+  queue in the server). Blank lines are no one's work: beyond ``blank_rate`` a second a
+  connection's reading pauses until it may send more. It stops answering the moment its
   transport is closing (the peer reset it) or its write buffer passes ``write_buffer``
   bytes; a client that does not drain its answers within ``write_timeout`` seconds is
   dropped. So unanswered input is bounded by two reads per connection, and pending output
   by the write buffer plus one turn of answers.
+* **Accepting.** Each wake-up of the listener drains the accept queue (``accept_budget``
+  connections or ``accept_time`` seconds): a full queue makes the kernel drop SYNs and a
+  client waits a whole retransmission (1 s). When all addresses together connect faster
+  than ``connect_pressure`` a second, an address past its own ``connect_rate`` (a token
+  bucket, ``connect_burst``) is reset before any transport exists — the cheapest answer;
+  below that pressure nobody is refused for a neighbour's rate.
 * **Slots.** At most ``max_connections`` connections and ``max_per_peer`` per peer address.
   A frame (or JSON line) must be complete within ``frame_timeout`` seconds of its first
   byte, and a connection with no complete frame for ``idle_timeout`` seconds is closed —
-  dripping a byte at a time resets neither clock. When a limit is reached, a new connection
-  evicts the stalest one in that scope rather than being turned away: first one that has not
-  completed a frame ``evict_grace`` seconds after it was accepted (the oldest such: a real
-  client sends its question at once, so it is never the oldest for long), else one that has
-  not read its answers for ``evict_stalled`` seconds, else one idle for ``evict_idle``
-  seconds; only if there is none is the newcomer refused.
+  dripping a byte at a time resets neither clock. When a limit is reached, a newcomer
+  evicts the *least useful* connection in that scope (:meth:`TcpConnection.usefulness`:
+  answers per second over about ``evict_window`` seconds, per byte it holds), never one
+  younger than ``evict_grace``; so a slot costs an attacker real questions at the rate of
+  the busiest clients, not 5 bytes a second. Only if every candidate is that young is the
+  newcomer refused. Among more than ``evict_sample`` connections a random sample is
+  compared, to bound an admission's cost.
 * **Logs.** Client misbehaviour (refused frames, dropped and refused connections) goes to
-  a :class:`ClientLog`: one line per peer per ``log_interval`` with counts. Nothing is ever
-  written into a closing transport, so asyncio's "socket.send() raised exception." cannot
-  repeat either.
+  a :class:`ClientLog`: at most 8 lines in any ``log_interval`` (10 s), with counts.
+  Nothing is ever written into a closing transport, so asyncio's "socket.send() raised
+  exception." cannot repeat either.
 
 Binds 127.0.0.1 by default.
 """
@@ -46,13 +57,13 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
-import struct
 import threading
 import time
 from dataclasses import dataclass
 
 from graspaff.runtime.transport.clientlog import ClientLog
 from graspaff.runtime.transport.connection import TcpConnection
+from graspaff.runtime.transport.slots import SlotKeeper
 from graspaff.runtime.transport.datagrams import UdpEndpoint
 from graspaff.runtime.protocol.responder import Responder
 
@@ -73,26 +84,42 @@ class ServerConfig:
     # slots
     max_connections: int = 256
     max_per_peer: int = 64
-    listen_backlog: int = 512
-    accept_budget: int = 32         # connections accepted per loop iteration
-    evict_grace: float = 0.01       # a connection without a complete frame is evictable after
-    evict_stalled: float = 1.0      # ... one not reading its answers after
-    evict_idle: float = 10.0        # ... one without a complete frame for
+    listen_backlog: int = 4096
+    accept_budget: int = 4096       # at most this many accepts per loop iteration ...
+    accept_time: float = 0.002      # ... or for this long: the queue is drained, not sipped
+    connect_rate: float | None = 50.0   # new connections per second per client address ...
+    connect_burst: float = 64.0     # ... (a token bucket); beyond it reset before any transport,
+    connect_pressure: float = 400.0  # when all addresses together connect faster than this
+    evict_grace: float = 0.01       # a connection younger than this is never evicted
+    evict_window: float = 10.0      # answers are counted over about this many seconds
+    evict_sample: int = 16          # eviction compares at most this many connections
     # deadlines
     idle_timeout: float = 60.0      # no complete frame for this long: closed
     frame_timeout: float = 2.0      # first byte to last byte of one frame or JSON line
     write_timeout: float = 5.0      # answers not drained for this long: dropped
     # one connection's turn of the event loop
     frame_budget: int = 128
-    line_budget: int = 16
+    line_budget: int = 16           # JSON lines per turn (a run of blank lines counts one) ...
+    blank_budget: int = 4096        # ... and at most this many blank lines per turn;
+    blank_rate: float = 1000.0      # beyond this many a second (this many at once) reading
+    blank_burst: int = 4096         # pauses until the connection may send more
     turn_time: float = 0.00025
     read_size: int = 16 * 1024      # bytes per read; more unanswered input pauses reading
     write_buffer: int = 64 * 1024   # answers waiting for the client beyond this: stop answering
-    # UDP
-    udp_budget: int = 256           # datagrams per loop iteration
-    udp_refusals_per_second: int = 200
+    # UDP (datagrams.py): a token bucket per (address, port) source
+    udp_budget: int = 256           # datagrams per loop iteration ...
+    udp_turn_time: float = 0.002    # ... or for this long
+    udp_rate: float | None = 1000.0  # tokens per second per source (None: no limit)
+    udp_burst: float = 100.0
+    udp_ip_rate: float = 2000.0     # one bucket per address for its sources not in good standing
+    udp_ip_burst: float = 200.0
+    udp_good_per_ip: int = 64       # sources of one address in good standing at once
+    udp_trial: int = 2              # valid datagrams a new source may send past an empty address bucket
+    udp_forget: float = 10.0        # a source silent this long is forgotten
+    udp_sources: int = 8192         # sources with a bucket of their own
     log_interval: float = 10.0      # the client log's interval
     kernel_send_buffer: int | None = None  # SO_SNDBUF per connection (None: the OS default)
+    kernel_recv_buffer: int | None = 256 * 1024  # SO_RCVBUF per connection (None: autotuned)
 
 
 @dataclass
@@ -113,16 +140,7 @@ class ServerStats:
     udp_dropped: int = 0
 
 
-def _reset(sock: socket.socket) -> None:
-    """Close with an RST (SO_LINGER 0): a refused client learns at once, and no TIME_WAIT."""
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-    except OSError:
-        pass
-    sock.close()
-
-
-class SocketServer:
+class SocketServer(SlotKeeper):
     """TCP and/or UDP server on one event loop. ``await start()`` / ``await stop()``."""
 
     def __init__(self, source=None, config: ServerConfig | None = None, *,
@@ -139,107 +157,11 @@ class SocketServer:
         self._udp: UdpEndpoint | None = None
         self._conns: set[TcpConnection] = set()
         self._by_peer: dict[str, set[TcpConnection]] = {}
+        self._connects: dict[str, list[float]] = {}   # address -> [tokens, when] of new connections
+        self._accept_window = [0.0, 0, 0]   # [start, connections in this half second, in the last]
         self._sweeper: asyncio.TimerHandle | None = None
         self.tcp_address: tuple[str, int] | None = None
         self.udp_address: tuple[str, int] | None = None
-
-    # --- accepting ----------------------------------------------------------------------------
-    # The server accepts by itself rather than through loop.create_server, which accepts up
-    # to its whole backlog per wake-up and builds a transport before the protocol may refuse
-    # it: under a connection flood that is hundreds of transports in one loop iteration.
-    # Here at most accept_budget connections are taken per iteration, and a refused one is
-    # reset on the bare socket, before any transport exists.
-    def _listen(self, host: str, port: int) -> socket.socket:
-        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
-                                                          flags=socket.AI_PASSIVE)[0]
-        sock = socket.socket(family, kind, proto)
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.bind(addr)
-            sock.listen(self.config.listen_backlog)
-            sock.setblocking(False)
-        except OSError:
-            sock.close()
-            raise
-        return sock
-
-    def _accept_ready(self) -> None:
-        for _ in range(self.config.accept_budget):
-            try:
-                sock, addr = self._listener.accept()
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:  # out of file descriptors, ...: try again next iteration
-                self.client_log.note("(server)", f"accept() failures ({exc.strerror or exc})")
-                return
-            conn = TcpConnection(self, str(addr[0]))
-            if not self._admit(conn):
-                _reset(sock)
-                continue
-            try:
-                sock.setblocking(False)
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                if self.config.kernel_send_buffer:
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.config.kernel_send_buffer)
-            except OSError:
-                pass
-            task = self.loop.create_task(self._attach(conn, sock))
-            self._attaching.add(task)   # a strong reference until it is done
-            task.add_done_callback(self._attaching.discard)
-
-    async def _attach(self, conn: TcpConnection, sock: socket.socket) -> None:
-        try:
-            await self.loop.connect_accepted_socket(lambda: conn, sock)
-        except OSError:
-            conn.close()
-            sock.close()
-
-    # --- slots ------------------------------------------------------------------------------
-    def _admit(self, conn: TcpConnection) -> bool:
-        """Take a slot for ``conn``, evicting a stale connection if a limit is reached."""
-        cfg, st = self.config, self.stats
-        mine = self._by_peer.get(conn.peer, set())
-        scope, why = None, None
-        if len(mine) >= cfg.max_per_peer:
-            scope, why = mine, "per-peer limit"
-        elif len(self._conns) >= cfg.max_connections:
-            scope, why = self._conns, "connection limit"
-        if scope is not None:
-            victim = self._stalest(scope)
-            if victim is None:
-                st.rejected += 1
-                self.client_log.note(conn.peer, f"connections refused ({why})")
-                return False
-            victim.close("evicted", f"stale connections evicted ({why})")
-        st.connections += 1
-        st.accepted += 1
-        self._conns.add(conn)
-        self._by_peer.setdefault(conn.peer, set()).add(conn)
-        return True
-
-    def _stalest(self, conns) -> TcpConnection | None:
-        """The connection to evict: the oldest that never completed a frame within
-        ``evict_grace``, else the one longest not reading its answers (for ``evict_stalled``),
-        else the one idle longest if idle for ``evict_idle``; or None."""
-        now, cfg = time.monotonic(), self.config
-        fresh = [c for c in conns if c.completed == 0 and now - c.opened >= cfg.evict_grace]
-        if fresh:
-            return min(fresh, key=lambda c: c.opened)
-        stalled = [c for c in conns if c.stall_since is not None and now - c.stall_since >= cfg.evict_stalled]
-        if stalled:   # not reading its answers: it will be dropped at write_timeout anyway
-            return min(stalled, key=lambda c: c.stall_since)
-        idle = [c for c in conns if now - c.progress >= cfg.evict_idle]
-        return min(idle, key=lambda c: c.progress) if idle else None
-
-    def _release(self, conn: TcpConnection) -> None:
-        if conn in self._conns:
-            self._conns.discard(conn)
-            self.stats.connections -= 1
-            mine = self._by_peer.get(conn.peer)
-            if mine is not None:
-                mine.discard(conn)
-                if not mine:
-                    del self._by_peer[conn.peer]
 
     def _sweep(self) -> None:
         """Housekeeping, a few times a second: the deadlines of every connection, and the

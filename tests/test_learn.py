@@ -99,8 +99,12 @@ def test_observational_data_shows_edges_among_object_features(runs, schema):
 
 
 def test_dpmcmc_is_reproducible(trials):
-    a = learn_structure(trials, "dpmcmc", seed=5, samples=400, burn_in=50)
-    b = learn_structure(trials, "dpmcmc", seed=5, samples=400, burn_in=50)
+    # test-sized settings, honoured: at most 2 rounds of 400 (issue 24: this took 158 s when
+    # the doubling went on to the default bound of 160 000 per chain)
+    kw = dict(seed=5, samples=400, max_samples=800, burn_in=50, chains=2)
+    a = learn_structure(trials, "dpmcmc", **kw)
+    b = learn_structure(trials, "dpmcmc", **kw)
+    assert a.settings["samples_per_chain"] <= 800
     assert json.dumps(a.to_json()) == json.dumps(b.to_json())
 
 
@@ -148,12 +152,13 @@ def test_cli_json_is_one_object(bundled_csv, capsys):
 
 def test_cli_dpmcmc_json_is_one_object_and_quiet_off_a_terminal(bundled_csv, capsys):
     rc = main(["learn", "--data", str(bundled_csv), "--method", "dpmcmc", "--samples", "300",
-               "--burn-in", "30", "--seed", "3", "--layering", "--json"])
+               "--burn-in", "1000", "--seed", "3", "--layering", "--json"])
     assert rc == 0
     cap = capsys.readouterr()
     doc = json.loads(cap.out)
-    # 4 chains of 300 samples after 30 burn-in steps; the layered posterior is one DAG,
-    # so the chains agree at once and sampling stops after the first round
+    # 4 chains of 300 samples after 1000 burn-in steps; the layered posterior is one DAG,
+    # so the chains agree at once and sampling stops after the first round. (With 30
+    # burn-in steps a chain started at a random DAG is still on its way: not converged.)
     assert cap.err == ""  # the progress bar needs a terminal (tests/test_console.py)
     assert sum(x["count"] for x in doc["samples"]) == 4 * 300
     assert doc["settings"]["converged"] is True and max(map(max, doc["spread"])) < 0.01

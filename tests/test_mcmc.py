@@ -185,7 +185,7 @@ def test_legal_moves_match_brute_force():
 
 
 def test_chains_sample_until_the_spread_is_below_tol(four):
-    from graspaff.compiler.learn.mcmc import chain_spread, run_chains
+    from graspaff.compiler.learn.chains import chain_spread, run_chains
     table, dp, exact = four
     r = run_chains(table.lookup(), table.allowed, 3, dp.edges, chains=4, samples=1000,
                    max_samples=64000, tol=0.06, burn_in=200, seed=11, init=dp.map_parents)
@@ -202,12 +202,12 @@ def test_chains_sample_until_the_spread_is_below_tol(four):
 
 
 def test_chains_are_deterministic_and_say_when_the_bound_is_hit(four):
-    from graspaff.compiler.learn.mcmc import run_chains
+    from graspaff.compiler.learn.chains import run_chains
     table, dp, _ = four
     kw = dict(chains=3, samples=200, max_samples=400, tol=1e-9, burn_in=20, seed=5)
     a = run_chains(table.lookup(), table.allowed, 3, dp.edges, **kw)
     b = run_chains(table.lookup(), table.allowed, 3, dp.edges, **kw)
-    assert not a.converged and a.samples_per_chain == 400 and [x for x, _ in a.rounds] == [200, 400]
+    assert not a.converged and a.samples_per_chain == 400 and [x for x, *_ in a.rounds] == [200, 400]
     assert a.samples == b.samples and np.array_equal(a.chain_edges, b.chain_edges)
     c = run_chains(table.lookup(), table.allowed, 3, dp.edges, **{**kw, "seed": 6})
     assert not np.array_equal(a.chain_edges, c.chain_edges)

@@ -20,11 +20,7 @@ both are Metropolis–Hastings kernels that leave π invariant, so their mixture
 Graphs are parent bitmasks per node; reachability is the transitive closure of the
 adjacency matrix (n ≤ ~20, so O(n³) numpy per step is cheap next to Python overhead).
 
-Convergence (:func:`run_chains`): several chains with independent seeds — the first starts
-at the DP's MAP DAG, the others at a DAG drawn from the global proposal — are extended in doubling rounds until
-the *between-chain spread* of every edge frequency (largest minus smallest chain estimate)
-is below ``tol``, or the per-chain bound ``max_samples`` is reached (the result says which).
-The pooled estimate averages the chains (equal sample counts).
+Several chains and their convergence rule: :mod:`graspaff.compiler.learn.chains`.
 """
 
 from __future__ import annotations
@@ -34,8 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ChainsResult", "MCMCResult", "chain_spread", "dag_log_score", "legal_moves",
-           "run_chains", "run_mcmc"]
+__all__ = ["MCMCResult", "dag_log_score", "legal_moves", "run_mcmc"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,105 +261,3 @@ def _ticker(progress, total: int, done0: int):
         if d % tick_every == 0 or d == total:
             progress("mcmc", d, total)
     return tick
-
-
-def chain_spread(per_chain: np.ndarray) -> np.ndarray:
-    """Between-chain spread of each edge frequency: largest minus smallest chain estimate."""
-    per_chain = np.asarray(per_chain)
-    return per_chain.max(axis=0) - per_chain.min(axis=0)
-
-
-@dataclass(frozen=True, eq=False)
-class ChainsResult(MCMCResult):
-    """:class:`MCMCResult` pooled over chains, with the convergence diagnostics.
-
-    Attributes (besides those of :class:`MCMCResult`, pooled):
-        chain_edges: ``(chains, n, n)`` edge frequency of each chain.
-        spread: ``(n, n)`` between-chain spread (:func:`chain_spread`).
-        samples_per_chain: kept samples of each chain.
-        converged: every spread is below ``tol``; False when the bound stopped sampling.
-        rounds: (samples per chain, largest spread) after each round.
-    """
-
-    chain_edges: np.ndarray = None
-    spread: np.ndarray = None
-    samples_per_chain: int = 0
-    converged: bool = False
-    rounds: tuple = ()
-
-
-def _chain_rng(seed: int, c: int) -> np.random.Generator:
-    # chain 0 reproduces run_mcmc(seed=seed); the others get independent streams
-    if c == 0:
-        return np.random.default_rng(seed)
-    return np.random.default_rng(np.random.SeedSequence([abs(int(seed)), int(seed < 0), c]))
-
-
-def _proposal_start(lookup, allowed, max_parents, edge_probs, eps, rng, fallback):
-    """A starting DAG drawn from the global proposal (the clipped DP marginals): spread out
-    where the DP is unsure, near its answer where it is sure. Falls back to ``fallback``."""
-    allowed = np.asarray(allowed, dtype=bool).copy()
-    np.fill_diagonal(allowed, False)
-    p = np.where(allowed, np.clip(edge_probs, eps, 1.0 - eps), 0.0)
-    n = allowed.shape[0]
-    for _ in range(200):
-        B = (rng.random((n, n)) < p) & allowed
-        masks = _to_masks(B)
-        if not _closure(B).diagonal().any() and all(lookup[i].get(masks[i]) is not None
-                                                      for i in range(n)):
-            return _to_parents(masks, n)
-    return fallback
-
-
-def run_chains(lookup: list[dict[int, float]], allowed: np.ndarray, max_parents: int,
-               edge_probs: np.ndarray, *, chains: int = 4, samples: int = 5000,
-               max_samples: int = 160_000, tol: float = 0.01, burn_in: int = 500,
-               thin: int = 1, global_fraction: float = 0.1, eps: float = 1e-3, seed: int = 0,
-               init: tuple[tuple[int, ...], ...] | None = None, progress=None) -> ChainsResult:
-    """Several seeded chains, sampled until the between-chain spread of every edge frequency
-    is below ``tol`` (see the module docstring).
-
-    ``samples`` kept samples per chain first; while the largest spread is ≥ ``tol`` every
-    chain is extended to twice as many, up to ``max_samples`` per chain. ``tol=0`` samples
-    exactly ``samples`` per chain. Same arguments and seed give the same result.
-    """
-    _check(samples, burn_in, thin, global_fraction)
-    if chains < 1:
-        raise ValueError("need chains ≥ 1")
-    if max_samples < samples:
-        raise ValueError("need max_samples ≥ samples")
-    if not tol >= 0:
-        raise ValueError("tol must be ≥ 0")
-    runs = []
-    for c in range(chains):
-        rng = _chain_rng(seed, c)
-        start = init if c == 0 else _proposal_start(lookup, allowed, max_parents, edge_probs,
-                                                    eps, rng, init)
-        runs.append(_Chain(lookup, allowed, max_parents, edge_probs, burn_in=burn_in, thin=thin,
-                           global_fraction=global_fraction, eps=eps, rng=rng, init=start))
-    target, rounds = samples, []
-    while True:
-        total = sum(ch.steps_for(target) for ch in runs)
-        tick = _ticker(progress, total, 0)
-        for ch in runs:
-            ch.run(ch.steps_for(target), tick)
-        per = np.array([ch.edges() for ch in runs])
-        spread = chain_spread(per)
-        worst = float(spread.max()) if spread.size else 0.0
-        rounds.append((target, worst))
-        converged = chains > 1 and worst < tol
-        if converged or tol == 0 or target >= max_samples:
-            break
-        target = min(2 * target, max_samples)
-    n = runs[0].n
-    kept: Counter = Counter()
-    stats: Counter = Counter()
-    for ch in runs:
-        kept.update(ch.kept)
-        stats.update(ch.stats)
-    best = max(runs, key=lambda ch: ch.best_score)  # first chain wins ties
-    return ChainsResult(edges=per.mean(axis=0), samples=_ordered(kept, n),
-                        best_parents=_to_parents(best.best_masks, n), best_score=best.best_score,
-                        stats=dict(sorted(stats.items())), chain_edges=per, spread=spread,
-                        samples_per_chain=target, converged=bool(converged),
-                        rounds=tuple(rounds))

@@ -23,7 +23,7 @@ Choices (written down where the thesis leaves them open):
   grasp); ``graspaff report``'s sensitivity section shows what every finding does across
   ESS 1–75.8. The parameter learner's ESS (10 % of the rows) is a separate setting.
 * DP+MCMC runs several seeded chains until the between-chain spread of every edge
-  frequency is below 0.01, bounded (:func:`~graspaff.compiler.learn.mcmc.run_chains`).
+  frequency is below 0.01, bounded (:func:`~graspaff.compiler.learn.chains.run_chains`).
 * ``max_parents`` default: the largest k ≤ n − 1 for which the number of families to score,
   Σ_i Σ_{j ≤ k} C(|allowed parents of i|, j), stays within :data:`FAMILY_BUDGET` (2¹⁶), and
   at least min(n − 1, 3). The 8-variable grasp schema gets 7 (no limit); 20 free variables
@@ -51,6 +51,9 @@ FAMILY_BUDGET = 1 << 16  # families scored per learner: ~6 s at 758 rows; see ma
 DP_MAX_VARS = 24
 # DP+MCMC defaults: the shared learning settings' convergence rule (compiler/settings.py).
 _MCMC_OPTIONS = {**DEFAULT_SETTINGS.mcmc_options(), "thin": 1, "global_fraction": 0.1, "eps": 1e-3}
+# With ``samples`` given and no ``max_samples``, the bound is this many times ``samples``
+# (the defaults' ratio would be 2^k for k doublings).
+MCMC_DOUBLINGS_BOUND = max(1, DEFAULT_SETTINGS.mcmc_max_samples // DEFAULT_SETTINGS.mcmc_samples)
 
 
 class StructureError(GraspaffError):
@@ -136,18 +139,22 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
         seed: DP+MCMC seed.
         progress: optional ``callable(stage, done, total)``; stages ``scores``, ``dp``, ``mcmc``.
         **method_options: dpmcmc — ``chains`` (4), ``samples`` (5000 per chain, first
-            round), ``max_samples`` (160 000 per chain), ``tol`` (0.01: sample until the
+            round), ``max_samples`` (the settings' bound; with ``samples`` given and no
+            ``max_samples``, :data:`MCMC_DOUBLINGS_BOUND` × ``samples``), ``budget``
+            (seconds, a wall-clock bound; default none), ``on_round`` (called after each
+            round with round, samples per chain, spread, distance from the exact marginals),
+            ``tol`` (0.01: sample until the
             between-chain spread of every edge frequency is below it; 0: exactly
             ``samples``), ``burn_in`` (500), ``thin`` (1), ``global_fraction`` (0.1),
             ``eps`` (1e-3, clipping of proposal probabilities) — see
-            :func:`~graspaff.compiler.learn.mcmc.run_chains`;
+            :func:`~graspaff.compiler.learn.chains.run_chains`;
             k2 — ``order`` (variable names; default ``schema.k2_node_order()``).
     """
     if method not in METHODS:
         raise StructureError(f"unknown structure method {method!r}; allowed: {', '.join(METHODS)}")
     if not (isinstance(ess, (int, float)) and math.isfinite(ess) and ess > 0):
         raise StructureError(f"the equivalent sample size must be a positive number (got {ess!r})")
-    allowed_opts = {"dpmcmc": set(_MCMC_OPTIONS), "k2": {"order"}}.get(method, set())
+    allowed_opts = {"dpmcmc": set(_MCMC_OPTIONS) | {"budget", "on_round"}, "k2": {"order"}}.get(method, set())
     unknown = set(method_options) - allowed_opts
     if unknown:
         raise StructureError(f"unknown option {sorted(unknown)[0]!r} for method {method!r}; "
@@ -197,20 +204,36 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
     if method == "dp":
         return StructureResult(method, schema.names, dp.edges, dp.map_parents, settings)
 
-    from graspaff.compiler.learn.mcmc import run_chains
+    from graspaff.compiler.learn.chains import run_chains, worst_edge
     opts = {**_MCMC_OPTIONS, **method_options}
+    if "samples" in method_options and "max_samples" not in method_options:
+        # test-sized settings are honoured: the bound follows the first round as the
+        # defaults do (5 doublings), not the default 160 000 per chain
+        opts["max_samples"] = int(opts["samples"]) * MCMC_DOUBLINGS_BOUND
     opts["max_samples"] = max(int(opts["max_samples"]), int(opts["samples"]))
+    budget, on_round = opts.pop("budget", None), opts.pop("on_round", None)
     try:
         mc = run_chains(table.lookup(), allowed, max_parents, dp.edges, seed=int(seed),
-                        init=dp.map_parents, progress=progress, **opts)
+                        init=dp.map_parents, progress=progress, budget=budget,
+                        on_round=on_round, **opts)
     except ValueError as exc:
         raise StructureError(f"dpmcmc: {exc}") from None
+    worst = worst_edge(mc.spread, allowed)
+    dp_diff = np.where(allowed & ~np.eye(n, dtype=bool), np.abs(mc.edges - dp.edges), 0.0)
     settings.update(prior="uniform", seed=int(seed), **opts, best_log_score=mc.best_score,
                     distinct_dags=len(mc.samples), moves=mc.stats,
                     samples_per_chain=mc.samples_per_chain, converged=mc.converged,
                     bound_hit=(not mc.converged) and opts["tol"] > 0,
+                    stopped_by=mc.stopped_by, starts=list(mc.starts),
                     max_spread=float(mc.spread.max()) if mc.spread.size else 0.0,
-                    rounds=[[int(a), float(b)] for a, b in mc.rounds])
+                    worst_edge=None if worst is None else list(worst),
+                    exact_max_error=(None if mc.exact is None else
+                                     float(np.abs(mc.edges - mc.exact).max(initial=0.0))),
+                    dp_max_difference=float(dp_diff.max(initial=0.0)),
+                    rounds=[[int(a), float(b), None if c is None else float(c)]
+                            for a, b, c in mc.rounds])
+    if budget is not None:
+        settings["budget_seconds"] = float(budget)
     return StructureResult(method, schema.names, mc.edges, mc.best_parents, settings,
                            mc.samples, spread=mc.spread)
 

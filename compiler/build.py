@@ -39,7 +39,7 @@ from graspaff.schema import Schema
 
 __all__ = ["BuildError", "BuildResult", "DEFAULT_NETWORKS", "NETWORK_METHODS", "build_table",
            "built_at_from", "describe_action", "describe_object", "diff_summary",
-           "estimate_structure", "learn_models", "load_previous", "network_arrays",
+           "learn_models", "load_previous", "network_arrays",
            "protocol_problem", "rebuild", "verify_table", "write_table"]
 
 # Table network name -> structure method; "bma" averages the DP+MCMC sample.
@@ -47,15 +47,6 @@ NETWORK_METHODS = {"dp": "dp", "dpmcmc": "dpmcmc", "k2": "k2", "en": "en", "bma"
 DEFAULT_NETWORKS = ("dp", "dpmcmc", "k2", "en", "bma")
 
 Progress = Callable[[str], None]
-
-# What a build may use before it refuses (estimated before any heavy work): exact DP keeps
-# O(n·2^n) float64 cells per node set; measured here at ~48 bytes and ~1.7 µs per n·2^n cell
-# (19 variables: ~0.5 GB and ~17 s per DP run).
-MAX_BUILD_BYTES = 4 << 30
-_DP_BYTES_PER_CELL = 48
-_DP_SECONDS_PER_CELL = 1.7e-6
-_DP_METHODS = {"dp", "dpmcmc"}
-
 
 class BuildError(GraspaffError):
     """A table could not be built or failed its verification (nothing was written)."""
@@ -114,29 +105,6 @@ def protocol_problem(schema: Schema) -> str | None:
     return Layout.problem(schema)
 
 
-def estimate_structure(schema: Schema, networks: Sequence[str], *,
-                       max_bytes: int = MAX_BUILD_BYTES) -> list[str]:
-    """Check, before learning, that the structure learners fit the budget: exact DP (dp,
-    dpmcmc, bma) costs ~n·2^n cells in memory and time. Returns lines describing the
-    estimate; :class:`BuildError` naming the network, the cause and what to change if a
-    learner would exceed ``max_bytes`` or the DP's hard limit of 26 variables."""
-    n = schema.n
-    uses_dp = sorted({name for name in networks if NETWORK_METHODS.get(name) in _DP_METHODS})
-    if not uses_dp:
-        return []
-    cells = n * 2 ** n
-    mem, secs = cells * _DP_BYTES_PER_CELL, cells * _DP_SECONDS_PER_CELL
-    what = (f"exact DP for {', '.join(uses_dp)} over {n} variables "
-            f"({len(schema.object_vars)} object, {len(schema.action_vars)} action, "
-            f"{len(schema.effect_vars)} effect)")
-    if n > 26 or mem > max_bytes:
-        raise BuildError(
-            f"{what} needs ~{mem / 2**20:,.0f} MiB and ~{secs:,.0f} s per run "
-            f"(limit {max_bytes / 2**20:,.0f} MiB; DP holds at most 26 variables); build "
-            f"without them (--networks k2,en) or with fewer object features")
-    return [f"{what}: ~{mem / 2**20:,.0f} MiB, ~{secs:,.1f} s per run"]
-
-
 def check_families(name: str, schema: Schema, parents) -> None:
     """Refuse, before any CPT is allocated, a structure with a conditional table too large
     for memory (a node with many parents: Π parent cards × card float64 cells)."""
@@ -151,18 +119,22 @@ def check_families(name: str, schema: Schema, parents) -> None:
                 f"network {name!r}: the CPT of {schema.names[i]} needs {cells:,} cells "
                 f"(~{cells * 8 / 2**20:,.0f} MiB; the limit is {MAX_FACTOR_CELLS:,}) for its "
                 f"{len(pa)} parents: {names}; give it fewer parents (the schema's "
-                f"[structure.engineered], --max-parents) or fewer states")
+                f"[structure.engineered], or --max-parents for a learned network) or fewer states")
 
 
 def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
                  ess: float | None = None, structure_ess: float = DEFAULT_SETTINGS.structure_ess,
                  layering: bool = DEFAULT_SETTINGS.layering,
-                 progress: Progress | None = None) -> dict[str, tuple[object, dict, dict]]:
+                 progress: Progress | None = None, max_parents: int | None = None,
+                 mcmc: dict | None = None, check=None) -> dict[str, tuple[object, dict, dict]]:
     """Learn each requested network: name → ``(model, structure, settings)``.
 
     ``ess`` is the parameter prior's equivalent sample size (``None``: 10 % of the trials,
-    thesis 4.4); ``structure_ess`` the BDeu score's; ``layering`` as in :func:`rebuild`.
-    ``structure``/``settings`` are plain data.
+    thesis 4.4); ``structure_ess`` the BDeu score's; ``layering`` as in :func:`rebuild`;
+    ``max_parents`` the learners' fan-in (default: the family budget's); ``mcmc`` DP+MCMC
+    options (chains, samples, max_samples, burn_in, tol, budget). ``check(name, parents)``
+    is called with each learned structure before its parameters are fitted (the planner's
+    second look). ``structure``/``settings`` are plain data.
     """
     from graspaff.compiler.learn.params import fit_ensemble, fit_network
     from graspaff.compiler.learn.structure import learn_structure
@@ -177,12 +149,25 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
         method = NETWORK_METHODS[name]
         if method not in results:
             say(f"learning the {method} structure")
+            opts = {}
+            if method == "dpmcmc":
+                opts = dict(mcmc or {})
+                tol = opts.get("tol", DEFAULT_SETTINGS.mcmc_tol)
+
+                def on_round(k, per_chain, spread, err, _tol=tol):
+                    exact = "" if err is None else f", {err:.4f} from the exact marginals"
+                    say(f"  dpmcmc: round {k}: {per_chain:,} samples per chain, between-chain "
+                        f"spread {spread:.4f}{exact} (target < {_tol:g})")
+                opts["on_round"] = on_round
             results[method] = learn_structure(data, method, layering=layering, ess=structure_ess,
-                                              seed=seed, progress=_throttled(say, method))
+                                              seed=seed, progress=_throttled(say, method),
+                                              max_parents=max_parents, **opts)
             st = results[method].settings
             if st.get("bound_hit"):  # recorded in the table's settings too
+                why = ("the time budget, --mcmc-budget" if st.get("stopped_by") == "budget"
+                       else "the bound, --max-samples")
                 say(f"  {method}: NOT converged: between-chain edge spread {st['max_spread']:.3f} "
-                    f"≥ {st['tol']} after {st['samples_per_chain']} samples per chain (the bound)")
+                    f"≥ {st['tol']} after {st['samples_per_chain']} samples per chain ({why})")
         res = results[method]
         g = data.schema.goal_index
         settings = {"structure": _plain(res.settings), "structure_ess": structure_ess,
@@ -193,12 +178,19 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
             for member, _ in res.samples:
                 check_families(name, data.schema, member)
             model = fit_ensemble(data, res.samples, ess=ess)
+            if check is not None:
+                n = data.schema.n
+                union = [tuple(sorted({p for _, m in model.members for p in m.parents[i]}))
+                         for i in range(n)]
+                check(name, union)
             structure = {"kind": "ensemble", "members": [
                 {"weight": float(w), "parents": [list(p) for p in m.parents]}
                 for w, m in model.members]}
             settings["params"] = _plain(model.settings)
         else:
             check_families(name, data.schema, res.parents)
+            if check is not None and name != "en":
+                check(name, res.parents)
             model = fit_network(data, res.parents, name=name, method=method, ess=ess)
             structure = {"kind": "dag", "parents": [list(p) for p in model.parents]}
             settings["params"] = _plain(model.settings)
@@ -401,7 +393,10 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             write: bool = True, progress: Progress | None = None,
             protocol: bool = True, unknown: str | None = None,
             pea_prior: str | None = None, intervals: bool = True,
-            interval_level: float = 0.9) -> tuple[BuildResult, list[str]]:
+            interval_level: float = 0.9, max_parents: int | None = None,
+            mcmc: dict | None = None, mcmc_max_given: bool = False,
+            mcmc_budget: float | None = None, max_bytes: int | None = None,
+            max_seconds: float | None = None, plan_only: bool = False):
     """The whole of ``graspaff build``: returns the result and the change summary.
 
     ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
@@ -417,7 +412,18 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     (:mod:`graspaff.compiler.infer.unknowns`; default its ``DEFAULT_UNKNOWN``); ``pea_prior``:
     PEA's P(a), ``design`` or ``uniform`` (default: the schema's ``[goal] pea_prior``, else
     ``DEFAULT_PEA_PRIOR``). Both are recorded in the table.
+
+    Before any network is learned, :func:`graspaff.compiler.plan.plan_build` estimates every
+    stage; the plan goes to ``progress`` and a plan beyond ``max_bytes`` / ``max_seconds``
+    (default 1 GiB, 60 s) or a hard limit is refused with its one line (:class:`BuildError`).
+    ``plan_only``: return the :class:`~graspaff.compiler.plan.BuildPlan` without building.
+    ``max_parents``: the learners' fan-in; ``mcmc``: DP+MCMC options (``chains``,
+    ``samples``, ``max_samples``, ``burn_in``, ``tol``) with ``mcmc_max_given`` when
+    ``max_samples`` came from the user (else the plan picks the bound that fits the time
+    limit); ``mcmc_budget``: DP+MCMC's wall-clock bound in seconds (then its sample count
+    depends on the machine's speed).
     """
+    from graspaff.compiler.plan import DEFAULT_MAX_MEMORY, DEFAULT_MAX_SECONDS, plan_build, plan_network
     from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
     say = progress or (lambda msg: None)
     unknown = unknown or DEFAULT_UNKNOWN
@@ -437,17 +443,49 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     except ValueError as exc:
         raise BuildError(f"--pea-prior: {exc}") from None
     problem = protocol_problem(schema)
-    if problem and protocol:
+    if problem and protocol and not plan_only:
         raise BuildError(f"schema {schema.name!r} cannot be served over CAN or sockets: "
                          f"{problem}; build with --no-protocol for in-process use only")
-    for line in estimate_structure(schema, networks):
-        say(line)
     if not trials:
         raise BuildError("no trials to learn from")
+    unknown_nets = [n for n in networks if n not in NETWORK_METHODS]
+    if unknown_nets:
+        raise BuildError(f"unknown network {unknown_nets[0]!r}; allowed: {', '.join(NETWORK_METHODS)}")
     ds = Dataset.from_trials(trials, schema)
+    mcmc = {**DEFAULT_SETTINGS.mcmc_options(), **(mcmc or {})}
+    limits = dict(max_bytes=DEFAULT_MAX_MEMORY if max_bytes is None else int(max_bytes),
+                  max_seconds=DEFAULT_MAX_SECONDS if max_seconds is None else float(max_seconds))
+    plan = plan_build(schema, networks, ds.n_rows,
+                      rows_per_node=[int(x) for x in (~ds.intervened).sum(axis=0)],
+                      layering=layering, max_parents=max_parents, mcmc=mcmc,
+                      mcmc_max_given=mcmc_max_given, mcmc_budget=mcmc_budget,
+                      intervals=intervals, **limits)
+    refusal = plan.refusal()
+    if problem and protocol:
+        plan.notes.append(f"the schema cannot be served over CAN or sockets ({problem}): "
+                          f"build with --no-protocol for in-process use only")
+    if plan_only:
+        return plan
+    for line in plan.lines():
+        say(line)
+    if refusal:
+        raise BuildError(refusal)
+    if plan.mcmc_max_samples is not None:
+        mcmc["max_samples"] = plan.mcmc_max_samples
+    if mcmc_budget is not None:
+        mcmc["budget"] = float(mcmc_budget)
     say(f"{ds.n_rows} trials, schema {schema.name!r}")
+
+    def check(name, parents):
+        from graspaff.compiler.plan import BuildPlan
+        after = BuildPlan(plan_network(name, schema, parents, intervals=intervals), **limits,
+                          networks=tuple(networks))
+        line = after.refusal()
+        if line:
+            raise BuildError(line.replace("refused before learning", f"refused after learning {name}"))
     models = learn_models(ds, networks, seed=seed, ess=ess, structure_ess=structure_ess,
-                          layering=layering, progress=say)
+                          layering=layering, progress=say, max_parents=max_parents, mcmc=mcmc,
+                          check=check)
     say("exact inference over the extended space")
     if intervals:
         say(f"credible intervals ({interval_level:.0%}) of P({schema.goal} = "
@@ -463,6 +501,8 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     params = {"networks": list(networks), "default": default, "ess": ess,
               "structure_ess": structure_ess, "layering": layering, "unknown": unknown,
               "pea_prior": pea_prior}
+    if max_parents is not None:
+        params["max_parents"] = int(max_parents)
     if intervals:
         params["interval_level"] = interval_level
     if not protocol:

@@ -57,6 +57,21 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="PEA's P(a): uniform (rank by P(goal state | o, a)) or design (the "
                         "trials' action frequencies); default: the schema's [goal] pea_prior, "
                         "else uniform")
+    p.add_argument("--max-parents", type=int, default=None, metavar="K",
+                   help="fan-in of the learned networks (dp, dpmcmc, k2, bma); default: the "
+                        "largest whose families to score stay within 2^16 (docs/schema.md)")
+    from graspaff.compiler.settings import add_mcmc_arguments
+    add_mcmc_arguments(p)
+    p.add_argument("--mcmc-budget", type=float, default=None, metavar="SECONDS",
+                   help="DP+MCMC: start no doubling round that would end after SECONDS "
+                        "(default: no clock bound; the sample count then depends on the "
+                        "machine's speed, so the table is reproducible only without it)")
+    p.add_argument("--max-memory", type=float, default=1024, metavar="MIB",
+                   help="refuse, before learning, a build whose plan needs more (default 1024)")
+    p.add_argument("--max-time", type=float, default=60, metavar="SECONDS",
+                   help="refuse, before learning, a build whose plan takes longer (default 60)")
+    p.add_argument("--plan", action="store_true",
+                   help="print the plan (every stage's estimated time and memory) and exit")
     p.add_argument("--dry-run", action="store_true",
                    help="build, verify and summarise, but do not write the table")
     p.add_argument("-q", "--quiet", action="store_true",
@@ -73,6 +88,14 @@ def run(args: argparse.Namespace) -> int:
         raise BuildError("--networks: no network given; allowed: dp, dpmcmc, k2, en, bma")
     if args.ess is not None and not args.ess > 0:
         raise BuildError(f"--ess must be positive (got {args.ess})")
+    if args.max_parents is not None and args.max_parents < 0:
+        raise BuildError(f"--max-parents must be a whole number >= 0 (got {args.max_parents})")
+    for flag, v in (("--max-memory", args.max_memory), ("--max-time", args.max_time),
+                    ("--mcmc-budget", args.mcmc_budget)):
+        if v is not None and not v > 0:
+            raise BuildError(f"{flag} must be positive (got {v:g})")
+    from graspaff.compiler.settings import mcmc_options_from_args
+    mcmc = mcmc_options_from_args(args).mcmc_options()
     from graspaff.console import stage_progress
     from graspaff.runtime.table.location import table_for_writing
     from graspaff.sources import resolve_schema
@@ -91,6 +114,19 @@ def run(args: argparse.Namespace) -> int:
     methods = {NETWORK_METHODS.get(n, n) for n in networks}
     # The stages rebuild() announces: the data, each structure, inference, encoding, writing.
     stages = 1 + len(methods) + 2 + (not args.dry_run)
+    common = dict(data=data, schema=schema, networks=networks,
+                  default=args.default, layering=args.layering, protocol=args.protocol,
+                  intervals=args.intervals, max_parents=args.max_parents, mcmc=mcmc,
+                  mcmc_max_given=args.max_samples is not None, mcmc_budget=args.mcmc_budget,
+                  max_bytes=int(args.max_memory * 2**20), max_seconds=args.max_time)
+    if args.plan:
+        plan = rebuild(where.path, plan_only=True, **common)
+        for line in plan.lines():
+            print(line)
+        refusal = plan.refusal()
+        print(refusal if refusal else "the plan fits the limits")
+        return 0
+    del common
     with stage_progress("build", stages, quiet=args.quiet) as say:
         result, lines = rebuild(where.path, data=data, schema=schema, networks=networks,
                                 default=args.default, seed=args.seed, ess=args.ess,
@@ -98,7 +134,10 @@ def run(args: argparse.Namespace) -> int:
                                 built_at=args.built_at, write=not args.dry_run, progress=say,
                                 protocol=args.protocol, unknown=args.unknown,
                                 pea_prior=args.pea_prior, intervals=args.intervals,
-                                interval_level=args.interval_level)
+                                interval_level=args.interval_level, max_parents=args.max_parents,
+                                mcmc=mcmc, mcmc_max_given=args.max_samples is not None,
+                                mcmc_budget=args.mcmc_budget,
+                                max_bytes=int(args.max_memory * 2**20), max_seconds=args.max_time)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:
         print(line)

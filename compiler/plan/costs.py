@@ -1,0 +1,124 @@
+"""What each stage of a build costs, from its inputs alone: seconds and peak bytes.
+
+Every function here is arithmetic on sizes (no learning, no arrays), so the whole plan of a
+build takes milliseconds. The constants are per-unit costs measured on the project's
+2-core reference machine, idle (``tests/bench/bench_scaling.py`` prints estimate against
+measurement for every stage it can time; keep them within 2× there). A stage's memory is
+the *extra* peak it allocates above the interpreter with the compiler imported
+(:data:`BASE_BYTES`).
+
+The interval stage's model, :func:`interval_cost`, is the one to swap when the Monte Carlo
+of :mod:`graspaff.compiler.infer.uncertainty` changes shape (today it keeps every draw of
+every entry at once).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "answers_cost", "dp_cost", "encode_cost",
+           "interval_cost", "k2_cost", "mcmc_cost", "mcmc_step_seconds", "scores_cost",
+           "verify_cost"]
+
+# The interpreter with numpy, scipy and the compiler imported, and the time to get there and
+# to read a few thousand trials.
+BASE_BYTES = 110 << 20
+BASE_SECONDS = 1.5
+
+# BDeu scoring: per (family, row) the key arithmetic and the count; per family the fixed
+# cost of a batch row and the lgamma sums.
+_SCORE_S_PER_FAMILY_ROW = 0.22e-6
+_SCORE_S_PER_FAMILY = 30e-6
+_SCORE_BATCH_BYTES = 180 << 20        # (families × rows) key batches of 2^22 cells, counts
+_SCORE_BYTES_PER_FAMILY = 200         # masks, scores, and the sampler's lookup dicts
+# Exact DP: per n·2^n cell of the truncated transforms and order recursions.
+_DP_S_PER_CELL = 0.35e-6
+_DP_BYTES_PER_CELL = 10
+# One Metropolis–Hastings step: Python overhead, plus the O(n^2)–O(n^3) closure and moves.
+_MCMC_S_PER_STEP = 90e-6
+_MCMC_S_PER_STEP_N2 = 1.2e-6
+# Variable elimination of a compact answer, per stored float64 cell (all four answers).
+_ANSWER_S_PER_CELL = 0.6e-6
+_ANSWER_BYTES_PER_CELL = 8 * 6
+# Monte Carlo intervals: one posterior draw re-runs the elimination (and draws the CPTs).
+_MC_S_PER_DRAW_CELL = 0.45e-6
+_MC_S_PER_DRAW = 2e-3
+# Verification through the runtime: one Python lookup per stored point and kind.
+_VERIFY_S_PER_POINT = 4e-6
+# Encoding: quantising, msgpack, loading back; per stored cell.
+_ENCODE_S_PER_CELL = 0.5e-6
+_ENCODE_BYTES_PER_CELL = 40
+
+
+@dataclass(frozen=True)
+class Cost:
+    """Seconds and peak extra bytes of one stage."""
+
+    seconds: float
+    bytes: int
+
+    def __add__(self, other: "Cost") -> "Cost":
+        return Cost(self.seconds + other.seconds, max(self.bytes, other.bytes))
+
+
+def scores_cost(families: int, family_rows: int) -> Cost:
+    """BDeu scores of ``families`` families over ``family_rows`` (family, row) pairs."""
+    return Cost(families * _SCORE_S_PER_FAMILY + family_rows * _SCORE_S_PER_FAMILY_ROW,
+                min(_SCORE_BATCH_BYTES, 40 * max(family_rows, 1) + (16 << 20))
+                + families * _SCORE_BYTES_PER_FAMILY)
+
+
+def dp_cost(n: int, max_parents: int) -> Cost:
+    """Exact DP and the MAP DAG over ``n`` variables (O(k·n·2^n), memory n·2^(n−1) cells)."""
+    cells = n * 2 ** n
+    k = max(1, min(max_parents, n - 1))
+    return Cost(cells * _DP_S_PER_CELL * (1 + k) / 4, cells * _DP_BYTES_PER_CELL)
+
+
+def mcmc_step_seconds(n: int) -> float:
+    """Seconds per Metropolis–Hastings step over ``n`` variables."""
+    return _MCMC_S_PER_STEP + _MCMC_S_PER_STEP_N2 * n * n
+
+
+def mcmc_cost(n: int, chains: int, burn_in: int, samples: int, families: int) -> Cost:
+    """``chains`` chains of ``burn_in + samples`` steps (the lookup dicts stay resident)."""
+    steps = chains * (burn_in + samples)
+    return Cost(steps * mcmc_step_seconds(n), families * _SCORE_BYTES_PER_FAMILY + (8 << 20))
+
+
+def k2_cost(candidates_rows: int, max_parents: int) -> Cost:
+    """Greedy K2: per node at most ``max_parents + 1`` passes over its candidates' scores."""
+    return Cost(candidates_rows * (max_parents + 1) * _SCORE_S_PER_FAMILY_ROW * 2, 16 << 20)
+
+
+def answers_cost(cells: int) -> Cost:
+    """Stability, support, PDA and PEA over ``cells`` stored cells in all."""
+    return Cost(cells * _ANSWER_S_PER_CELL, cells * _ANSWER_BYTES_PER_CELL)
+
+
+def interval_cost(entries: int, mc_entries: int, draws: int, cells_per_draw: int) -> Cost:
+    """Credible intervals of ``entries`` stored entries, ``mc_entries`` of them by Monte
+    Carlo: ``draws`` re-computations of ``cells_per_draw`` cells, and (today) every draw of
+    every entry kept at once, then sorted (two arrays of draws × entries float64).
+
+    Swap this when the Monte Carlo streams in chunks: then memory is one chunk."""
+    if mc_entries <= 0 or draws <= 0:
+        return Cost(entries * 20e-6 / 50, entries * 16 * 4)
+    return Cost(draws * (_MC_S_PER_DRAW + cells_per_draw * _MC_S_PER_DRAW_CELL),
+                2 * draws * entries * 8 + cells_per_draw * 8 * 4)
+
+
+def verify_cost(points: int) -> Cost:
+    """Every stored point of every kind checked through the runtime's lookups."""
+    return Cost(points * _VERIFY_S_PER_POINT, points * 16)
+
+
+def encode_cost(cells: int) -> Cost:
+    """Quantise, pack, load back: proportional to the stored cells."""
+    return Cost(cells * _ENCODE_S_PER_CELL, cells * _ENCODE_BYTES_PER_CELL)
+
+
+def families(candidates: int, max_parents: int) -> int:
+    """Parent sets of at most ``max_parents`` among ``candidates``."""
+    return sum(math.comb(candidates, j) for j in range(min(max_parents, candidates) + 1))

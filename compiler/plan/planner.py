@@ -1,0 +1,295 @@
+"""The build plan: every stage's time and peak memory, known before any network is learned.
+
+:func:`plan_build` takes the requested networks, the learning settings, the schema and the
+number of trials, and estimates each stage (:mod:`.costs`): the structure scores, exact DP
+and DP+MCMC rounds shared by ``dp``/``dpmcmc``/``bma``, K2, and for every network whose
+structure is known in advance (``en``) its compact answers, intervals, verification and
+encoding. :meth:`BuildPlan.refusal` is the one line ``graspaff build`` refuses with when a
+stage breaks a hard limit (the table format's, the DP's, the factor limit) or the plan breaks
+the time or memory limit; it names the network, the stage, the estimate, the limit and what
+to change. Learned networks' answer stages depend on the structure found, so they are
+planned again right after learning (:func:`plan_network`) and refused then, before any
+answer is computed.
+
+DP+MCMC's doubling rule: when ``--max-samples`` is not given, the plan chooses the largest
+bound ``samples · 2^j`` (j ≤ 5, the settings' bound) whose worst case fits what the time
+limit leaves after the other stages, and says so in the plan; the choice is a function of
+the inputs only, so the table stays byte-reproducible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from graspaff.compiler.plan import costs
+from graspaff.compiler.plan.costs import Cost
+
+__all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "fmt_bytes",
+           "plan_build", "plan_network"]
+
+DEFAULT_MAX_MEMORY = 1 << 30        # bytes: a build stays within 1 GiB unless told otherwise
+DEFAULT_MAX_SECONDS = 60.0          # a default build is interactive; --max-time to allow more
+_DP_NETS = ("dp", "dpmcmc", "bma")
+
+
+def fmt_bytes(b: float) -> str:
+    if b >= 1 << 30:
+        return f"{b / 2**30:,.1f} GiB"
+    return f"{b / 2**20:,.0f} MiB"
+
+
+def _fmt_s(s: float) -> str:
+    return f"{s:,.0f} s" if s >= 10 else f"{s:.1f} s"
+
+
+@dataclass
+class Stage:
+    """One stage: who it is for, what it does, what it costs; ``problem`` if it cannot run."""
+
+    networks: tuple[str, ...]
+    name: str
+    cost: Cost
+    detail: str = ""
+    problem: str = ""          # a hard limit broken: "<estimate> (limit <limit>)"
+    fix: str = ""              # what to change
+    after_learning: bool = False
+
+    def line(self) -> str:
+        who = ", ".join(self.networks)
+        extra = f" — {self.detail}" if self.detail else ""
+        return (f"  {who}: {self.name}: ~{_fmt_s(self.cost.seconds)}, "
+                f"~{fmt_bytes(self.cost.bytes)}{extra}")
+
+
+@dataclass
+class BuildPlan:
+    """The stages of one build, the limits and the DP+MCMC bound chosen."""
+
+    stages: list[Stage]
+    max_bytes: int
+    max_seconds: float
+    networks: tuple[str, ...]
+    mcmc_max_samples: int | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def seconds(self) -> float:
+        return costs.BASE_SECONDS + sum(s.cost.seconds for s in self.stages)
+
+    @property
+    def peak_bytes(self) -> int:
+        return costs.BASE_BYTES + max((s.cost.bytes for s in self.stages), default=0)
+
+    def lines(self) -> list[str]:
+        """The plan as printed by ``--plan`` and at the start of progress."""
+        out = [f"plan: ~{_fmt_s(self.seconds)}, peak ~{fmt_bytes(self.peak_bytes)} "
+               f"(limits {_fmt_s(self.max_seconds)}, {fmt_bytes(self.max_bytes)}; "
+               f"--max-time, --max-memory)"]
+        out += [s.line() for s in self.stages]
+        out += [f"  {n}" for n in self.notes]
+        return out
+
+    def refusal(self, command: str = "build") -> str | None:
+        """One line naming what is too big and what to change, or ``None`` if the plan fits.
+
+        Hard limits first (the table format, the DP, the factor limit), then any stage whose
+        memory alone breaks ``max_bytes``, then — only if nothing else is wrong — the total
+        time, blamed on the largest stages until the rest would fit."""
+        for s in self.stages:
+            if not s.problem and costs.BASE_BYTES + s.cost.bytes > self.max_bytes:
+                s.problem = (f"~{fmt_bytes(costs.BASE_BYTES + s.cost.bytes)} "
+                             f"(limit {fmt_bytes(self.max_bytes)}, --max-memory)")
+        bad = [s for s in self.stages if s.problem]
+        if not bad and self.seconds > self.max_seconds:
+            total = self.seconds
+            for s in sorted(self.stages, key=lambda s: -s.cost.seconds):
+                s.problem = (f"~{_fmt_s(s.cost.seconds)} of a ~{_fmt_s(self.seconds)} build "
+                             f"(limit {_fmt_s(self.max_seconds)}, --max-time)")
+                bad.append(s)
+                total -= s.cost.seconds
+                if total <= self.max_seconds:
+                    break
+        if not bad:
+            return None
+        first: dict[tuple, Stage] = {}
+        for s in bad:                                   # one problem per network group
+            first.setdefault(s.networks, s)
+        bad = list(first.values())
+        parts = [f"network {', '.join(s.networks)}, stage {s.name}: {s.problem}" for s in bad]
+        fixes = list(dict.fromkeys(s.fix for s in bad if s.fix))
+        drop = {n for s in bad for n in s.networks}
+        keep = [n for n in self.networks if n not in drop and not (n == "bma" and "dpmcmc" in drop)]
+        if keep and drop:
+            nets = f"--networks {','.join(keep)}"
+            if "dp" in drop:
+                nets += f" --default {keep[0]}"
+            fixes.append(f"drop {', '.join(n for n in self.networks if n in drop)} ({nets})")
+        return (f"{command} refused before learning: " + "; ".join(parts)
+                + ("; to fit: " + ", or ".join(fixes) if fixes else ""))
+
+
+def _ext_points(schema, vars_) -> int:
+    return int(np.prod([schema.cards[v] + 1 for v in vars_], dtype=np.float64))
+
+
+def _answer_stages(name: str, schema, parents, *, intervals: bool, draws: int,
+                   after_learning: bool) -> list[Stage]:
+    """The stages of one network whose structure ``parents`` is known."""
+    from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS
+    from graspaff.compiler.infer.relevance import pea_object_vars, stability_vars
+    from graspaff.runtime.table.format import DEFAULT_LIMITS
+    g = schema.goal_index
+    r = schema.cards[g]
+    out = []
+    for i, pa in enumerate(parents):      # the CPTs (check_families' rule, before learning)
+        cpt = schema.cards[i] * int(np.prod([schema.cards[p] for p in pa], dtype=np.float64))
+        if cpt > MAX_FACTOR_CELLS:
+            return [Stage((name,), "parameters", Cost(0.0, cpt * 8),
+                             f"the CPT of {schema.names[i]} over {len(pa)} parents",
+                             problem=f"{cpt:,} cells (limit {MAX_FACTOR_CELLS:,})",
+                          fix=(f"fewer parents of {schema.names[i]} in the schema's "
+                               f"[structure.engineered], or fewer states") if name == "en"
+                          else "a smaller fan-in (--max-parents)",
+                          after_learning=after_learning)]
+    sv = stability_vars(schema, parents)
+    pv = pea_object_vars(schema, parents)
+    n_act = int(np.prod([schema.cards[a] for a in schema.action_vars]))
+    stab_pts = _ext_points(schema, sv)
+    obj_pts = _ext_points(schema, pv)
+    cells = stab_pts * r * 2 + obj_pts * (n_act + 2)          # stability, support, PDA, PEA
+    st = Stage((name,), "answers", costs.answers_cost(cells),
+               f"P({schema.goal} | …) over {len(sv)} axes, {stab_pts:,} points",
+               after_learning=after_learning)
+    if stab_pts * r > MAX_FACTOR_CELLS:
+        st.problem = f"{stab_pts * r:,} cells (limit {MAX_FACTOR_CELLS:,})"
+        st.fix = "fewer parents of the goal or fewer states"
+    elif stab_pts > DEFAULT_LIMITS.max_block_rows:
+        st.problem = f"{stab_pts:,} rows in one block (the table format's limit {DEFAULT_LIMITS.max_block_rows:,})"
+        st.fix = "fewer parents of the goal or fewer states"
+    out.append(st)
+    if st.problem:                  # nothing after an answer that cannot be computed
+        return out
+    if intervals:
+        known = int(np.prod([schema.cards[v] for v in sv], dtype=np.float64))
+        exact = (set(parents[g]) == set(sv))
+        mc = stab_pts - known if exact else stab_pts
+        iv = Stage((name,), "intervals", costs.interval_cost(stab_pts, mc, draws, stab_pts * r),
+                   f"{mc:,} of {stab_pts:,} entries by Monte Carlo × {draws} draws",
+                   after_learning=after_learning)
+        iv.fix = "--no-intervals"
+        out.append(iv)
+    points = stab_pts * (3 if intervals else 2) + 2 * obj_pts
+    out.append(Stage((name,), "verification", costs.verify_cost(points),
+                     f"{points:,} lookups", after_learning=after_learning))
+    out.append(Stage((name,), "encoding", costs.encode_cost(cells),
+                     f"~{fmt_bytes(cells * 2)} of table", after_learning=after_learning))
+    return out
+
+
+def plan_network(name: str, schema, parents, *, intervals: bool = True, draws: int = 400) -> list[Stage]:
+    """The answer stages of a network just learned (``parents``: its DAG, or for an
+    ensemble the union of its members' parent sets)."""
+    return _answer_stages(name, schema, parents, intervals=intervals, draws=draws,
+                          after_learning=True)
+
+
+def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=None,
+               layering: bool = True, max_parents: int | None = None, mcmc: dict | None = None,
+               mcmc_max_given: bool = False, mcmc_budget: float | None = None,
+               intervals: bool = True, draws: int = 400, max_bytes: int = DEFAULT_MAX_MEMORY,
+               max_seconds: float = DEFAULT_MAX_SECONDS) -> BuildPlan:
+    """The plan of ``graspaff build`` (see the module docstring).
+
+    ``rows_per_node``: rows each node's family counts use (default: ``n_rows`` for nodes the
+    schema does not intervene, else 0); ``mcmc``: the DP+MCMC options (chains, samples,
+    max_samples, burn_in); ``mcmc_max_given``: ``max_samples`` came from the user (never
+    lowered then, only checked).
+    """
+    from graspaff.compiler.learn.structure import DP_MAX_VARS, default_max_parents
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
+    from graspaff.runtime.table.format import DEFAULT_LIMITS
+    n = schema.n
+    mcmc = {**DEFAULT_SETTINGS.mcmc_options(), **(mcmc or {})}
+    if rows_per_node is None:
+        rows_per_node = [0 if v.intervened else n_rows for v in schema.variables]
+    allowed = np.array(schema.allowed_edges(layering), dtype=bool)
+    np.fill_diagonal(allowed, False)
+    k = default_max_parents(allowed) if max_parents is None else int(min(max_parents, n - 1))
+    cand = allowed.sum(axis=0)
+    stages: list[Stage] = []
+    notes: list[str] = []
+    fmt_problems = []
+    if n > DEFAULT_LIMITS.max_variables:
+        fmt_problems.append(f"{n} variables (a table holds at most {DEFAULT_LIMITS.max_variables})")
+    for v in schema.variables:
+        if v.card > DEFAULT_LIMITS.max_states:
+            fmt_problems.append(f"variable {v.name!r} has {v.card} states (a table holds at "
+                                f"most {DEFAULT_LIMITS.max_states})")
+    if len(networks) > DEFAULT_LIMITS.max_networks:
+        fmt_problems.append(f"{len(networks)} networks (at most {DEFAULT_LIMITS.max_networks})")
+    if fmt_problems:
+        stages.append(Stage(tuple(networks), "table format", Cost(0.0, 0),
+                            problem="; ".join(fmt_problems),
+                            fix="fewer variables or states in the schema"))
+    dp_nets = tuple(x for x in _DP_NETS if x in networks)
+    fams = sum(costs.families(int(c), k) for c in cand)
+    fam_rows = sum(costs.families(int(c), k) * int(rw) for c, rw in zip(cand, rows_per_node))
+    if dp_nets:
+        sc = Stage(dp_nets, "structure scores", costs.scores_cost(fams, fam_rows),
+                   f"{fams:,} families, {fam_rows:,} family-rows, fan-in {k}",
+                   fix=f"a smaller fan-in (--max-parents {max(1, k - 2)})")
+        stages.append(sc)
+        dp = Stage(dp_nets, "exact DP", costs.dp_cost(n, k), f"{n} variables, {n * 2 ** n:,} cells",
+                   fix="fewer object features")
+        if n > DP_MAX_VARS:
+            dp.problem = f"{n} variables (exact DP holds at most {DP_MAX_VARS})"
+        stages.append(dp)
+    if "k2" in networks:
+        stages.append(Stage(("k2",), "structure search",
+                            costs.k2_cost(int(sum(int(c) * int(rw) for c, rw in zip(cand, rows_per_node))), k),
+                            f"greedy, fan-in {k}"))
+    for name in networks:
+        if name == "en":
+            eng = schema.engineered_parents()
+            parents = [()] * n
+            for child, pas in eng.items():
+                parents[schema.index(child)] = tuple(sorted(schema.index(p) for p in pas))
+            stages.extend(_answer_stages("en", schema, parents, intervals=intervals, draws=draws,
+                                         after_learning=False))
+    learned = [x for x in networks if x in ("dp", "dpmcmc", "k2", "bma")]
+    if learned:
+        notes.append(f"{', '.join(learned)}: answers, intervals, verification and encoding "
+                     f"depend on the structure learned; planned again right after learning")
+    chosen = None
+    if "dpmcmc" in networks or "bma" in networks:
+        mc_nets = tuple(x for x in ("dpmcmc", "bma") if x in networks)
+        chains, burn, first = int(mcmc["chains"]), int(mcmc["burn_in"]), int(mcmc["samples"])
+        bound = max(int(mcmc["max_samples"]), first)
+        others = costs.BASE_SECONDS + sum(s.cost.seconds for s in stages if not s.problem)
+        left = max(0.0, max_seconds - others)
+        if mcmc_budget is not None:
+            left = min(left, mcmc_budget)
+        if mcmc_max_given or mcmc_budget is not None:
+            chosen = bound
+        else:
+            chosen = first
+            while chosen * 2 <= bound and costs.mcmc_cost(n, chains, burn, chosen * 2, fams).seconds <= left:
+                chosen *= 2
+            if chosen < bound and bound // first <= 32 and costs.mcmc_cost(n, chains, burn, bound, fams).seconds <= left:
+                chosen = bound
+        worst = costs.mcmc_cost(n, chains, burn, chosen, fams)
+        if mcmc_budget is not None:
+            worst = Cost(min(worst.seconds, mcmc_budget), worst.bytes)
+        rnd = costs.mcmc_cost(n, chains, burn, first, fams)
+        st = Stage(mc_nets, "DP+MCMC", worst,
+                   f"{chains} chains × {first:,} samples (round 1 ~{_fmt_s(rnd.seconds)}), doubled "
+                   f"while not converged up to {chosen:,}"
+                   + ("" if mcmc_max_given or mcmc_budget is not None or chosen == bound else
+                      f" (the bound that fits --max-time; --max-samples to choose)")
+                   + (f", at most {mcmc_budget:g} s (--mcmc-budget)" if mcmc_budget is not None else ""),
+                   fix=f"fewer samples per round (--samples {max(100, first // 4)})")
+        stages.append(st)
+    return BuildPlan(stages, int(max_bytes), float(max_seconds), tuple(networks), chosen, notes)

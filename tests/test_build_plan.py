@@ -1,0 +1,124 @@
+"""The build planner (issue 20): every stage estimated before learning; refusals in one line
+that name the network, the stage, the estimate, the limit and what to change."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from graspaff.cli import main
+from graspaff.compiler.plan import plan_build
+from graspaff.schema import load_schema, parse_schema
+from plan_schemas import generated
+
+
+@pytest.fixture(scope="module")
+def gen(tmp_path_factory):
+    """Generated schemas and trials (5, 8 and 20 object features) as files."""
+    d = tmp_path_factory.mktemp("gen")
+    out = {}
+    for n in (5, 8, 20):
+        toml, csv = generated(n, 0)
+        (d / f"s{n}.toml").write_text(toml)
+        (d / f"t{n}.csv").write_text(csv)
+        out[n] = (d / f"s{n}.toml", d / f"t{n}.csv")
+    return out
+
+
+def _no_learning(monkeypatch):
+    import graspaff.compiler.learn.structure as st
+
+    def boom(*a, **k):
+        raise AssertionError("a network was learned before the refusal")
+    monkeypatch.setattr(st, "learn_structure", boom)
+
+
+def test_plan_lists_every_stage_and_fits_for_the_bundled_schema(schema):
+    p = plan_build(schema, ["dp", "dpmcmc", "k2", "en", "bma"], 758)
+    names = {(s.networks, s.name) for s in p.stages}
+    assert {(("dp", "dpmcmc", "bma"), "structure scores"), (("dp", "dpmcmc", "bma"), "exact DP"),
+            (("dpmcmc", "bma"), "DP+MCMC"), (("k2",), "structure search"),
+            (("en",), "answers"), (("en",), "intervals"), (("en",), "verification"),
+            (("en",), "encoding")} <= names
+    assert p.refusal() is None and p.seconds < p.max_seconds and p.peak_bytes < p.max_bytes
+    assert p.lines()[0].startswith("plan: ~")
+
+
+def test_en_too_big_is_refused_before_learning_in_one_line(gen, monkeypatch, capsys):
+    _no_learning(monkeypatch)
+    s, t = gen[8]
+    rc = main(["build", "--schema", str(s), "--data", str(t), "--dry-run", "-q"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and err.startswith("graspaff build: build refused before learning")
+    assert "network en, stage answers" in err and "limit" in err
+    assert "--networks dp,dpmcmc,k2,bma" in err           # what to change, runnable as written
+    assert "Traceback" not in err and "payload." not in err
+
+
+def test_plan_prints_and_writes_nothing(gen, monkeypatch, capsys, tmp_path):
+    _no_learning(monkeypatch)
+    s, t = gen[8]
+    out = tmp_path / "x.msgpack"
+    assert main(["build", "--schema", str(s), "--data", str(t), "--out", str(out), "--plan"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("plan: ~") and "en: answers" in text
+    assert "refused before learning" in text.splitlines()[-1]
+    assert not out.exists()
+
+
+def test_dp_beyond_the_memory_limit_names_the_stage_and_the_fix(gen):
+    schema = load_schema(gen[20][0])
+    p = plan_build(schema, ["dp", "k2"], 3000)
+    line = p.refusal()
+    assert re.search(r"network dp, stage exact DP: ~[\d.,]+ GiB \(limit 1\.0 GiB, --max-memory\)", line)
+    assert "--networks k2 --default k2" in line
+    assert plan_build(schema, ["k2"], 3000).refusal() is None
+
+
+def test_time_limit_is_blamed_on_the_largest_stage(gen):
+    schema = load_schema(gen[5][0])
+    p = plan_build(schema, ["dp", "dpmcmc", "k2", "en", "bma"], 3000, max_seconds=5)
+    line = p.refusal()
+    assert "stage intervals" in line and "(limit 5.0 s, --max-time)" in line
+    assert "--no-intervals" in line
+
+
+def test_the_mcmc_bound_follows_the_time_limit_and_the_user(gen):
+    schema = load_schema(gen[5][0])
+    nets = ["dp", "dpmcmc", "bma"]
+    roomy = plan_build(schema, nets, 3000, max_seconds=10_000).mcmc_max_samples
+    tight = plan_build(schema, nets, 3000, max_seconds=15).mcmc_max_samples
+    assert roomy == 160_000 and 5000 <= tight < roomy
+    given = plan_build(schema, nets, 3000, max_seconds=15, mcmc={"max_samples": 80_000},
+                       mcmc_max_given=True)
+    assert given.mcmc_max_samples == 80_000                # never lowered behind the user's back
+
+
+def _wide_schema(n_vars: int, states: int = 3) -> str:
+    v = "".join(f'[[variable]]\nname = "f{k}"\nrole = "object"\nlayer = 1\n'
+                f'states = [{", ".join(chr(34) + f"s{j}" + chr(34) for j in range(states))}]\n'
+                for k in range(n_vars))
+    return ('[schema]\nname = "wide"\n[goal]\nvariable = "y"\nstate = "a"\n'
+            '[structure]\nwithin_layer_edges = false\n[structure.engineered]\ny = ["f0", "act"]\n'
+            + v + '[[variable]]\nname = "act"\nrole = "action"\nlayer = 1\nstates = ["p", "q"]\n'
+            '[[variable]]\nname = "y"\nrole = "effect"\nlayer = 2\nintervened = false\n'
+            'states = ["a", "b"]\n')
+
+
+def test_table_format_limits_are_checked_before_learning_by_name():
+    p = plan_build(parse_schema(_wide_schema(31)), ["k2", "en"], 100)
+    line = p.refusal()
+    assert "stage table format: 33 variables (a table holds at most 32)" in line
+    assert "payload" not in line
+    p = plan_build(parse_schema(_wide_schema(2, states=300)), ["en"], 100)
+    assert "variable 'f0' has 300 states (a table holds at most 255)" in p.refusal()
+
+
+def test_build_accepts_max_parents_and_records_it(bundled_csv, tmp_path, capsys):
+    out = tmp_path / "t.msgpack"
+    assert main(["build", "--data", str(bundled_csv), "--out", str(out), "--networks", "dp,k2",
+                 "--max-parents", "2", "--no-intervals", "-q"]) == 0
+    from graspaff.runtime.table.lookup import load_table
+    t = load_table(out)
+    assert t.provenance["params"]["max_parents"] == 2

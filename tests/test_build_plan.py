@@ -122,3 +122,23 @@ def test_build_accepts_max_parents_and_records_it(bundled_csv, tmp_path, capsys)
     from graspaff.runtime.table.lookup import load_table
     t = load_table(out)
     assert t.provenance["params"]["max_parents"] == 2
+
+
+def test_every_documented_limit_is_the_enforced_one():
+    from pathlib import Path
+
+    from graspaff.compiler.infer.inference import MAX_DENSE_CELLS, MAX_FACTOR_CELLS
+    from graspaff.compiler.learn.structure import DP_MAX_VARS, FAMILY_BUDGET
+    from graspaff.compiler.plan import DEFAULT_MAX_MEMORY, DEFAULT_MAX_SECONDS
+    from graspaff.runtime.table.format import DEFAULT_LIMITS
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "schema.md").read_text()
+    limits = doc[doc.index("## Limits"):doc.index("## The trial CSV")]
+    sup = str.maketrans("0123456789", "⁰¹²³⁴⁵⁶⁷⁸⁹")
+    assert f"at most {DEFAULT_LIMITS.max_variables} in a table" in limits
+    assert f"(`dp`, `dpmcmc`, `bma`) at most {DP_MAX_VARS} " in limits
+    assert f"2{str(MAX_FACTOR_CELLS.bit_length() - 1).translate(sup)} = {MAX_FACTOR_CELLS:,}" in limits
+    assert f"at most {DEFAULT_LIMITS.max_block_rows:,} points" in limits
+    assert f"stay within 2{str(FAMILY_BUDGET.bit_length() - 1).translate(sup)} " in limits
+    assert f"`--max-time` ({DEFAULT_MAX_SECONDS:g} s) and `--max-memory` ({DEFAULT_MAX_MEMORY >> 20} MiB)" in limits
+    assert f"at most {MAX_DENSE_CELLS:,} cells" in limits
+    assert "20,000,000 cells (exact dense inference)" not in limits

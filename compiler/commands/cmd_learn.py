@@ -28,7 +28,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ess", type=float, default=10.0,
                    help="BDeu equivalent sample size of the structure score (default %(default)s)")
     p.add_argument("--max-parents", type=int, default=None,
-                   help="fan-in bound (default: as large as a 2^18-family budget allows)")
+                   help="fan-in bound (default: as large as a 2^16-family budget allows)")
     p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default %(default)s)")
     add_mcmc_arguments(p)
     p.add_argument("--thin", type=int, default=1, help="DP+MCMC steps per kept sample (default %(default)s)")

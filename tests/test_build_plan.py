@@ -142,3 +142,16 @@ def test_every_documented_limit_is_the_enforced_one():
     assert f"`--max-time` ({DEFAULT_MAX_SECONDS:g} s) and `--max-memory` ({DEFAULT_MAX_MEMORY >> 20} MiB)" in limits
     assert f"at most {MAX_DENSE_CELLS:,} cells" in limits
     assert "20,000,000 cells (exact dense inference)" not in limits
+
+
+def test_report_refuses_a_dense_view_before_learning(gen, monkeypatch, capsys, tmp_path):
+    _no_learning(monkeypatch)
+    s, t = gen[20]
+    rc = main(["report", "--schema", str(s), "--data", str(t), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and err.startswith("graspaff report: report refused before learning")
+    assert "stage dense views: a dense view of" in err and "(limit 20,000,000)" in err
+    assert not (tmp_path / "r").exists()
+    assert main(["report", "--schema", str(s), "--data", str(t), "--out", str(tmp_path / "r"),
+                 "--plan"]) == 0
+    assert "dense views" in capsys.readouterr().out

@@ -43,6 +43,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="re-learn every structure in each cross-validation fold "
                              "(default: as the thesis, structure from all data, parameters per fold)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
+    parser.add_argument("--plan", action="store_true",
+                        help="print the plan (every stage's estimated time and memory) and exit")
+    parser.add_argument("--max-memory", type=_positive, default=1024, metavar="MIB",
+                        help="refuse, before learning, a report whose plan needs more (default 1024)")
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="no progress bar (it is shown on a terminal only)")
 
@@ -102,6 +106,21 @@ def run(args: argparse.Namespace) -> int:
         truth = grasp_ground_truth(schema)
     settings = mcmc_options_from_args(args, DEFAULT_SETTINGS.replace(
         structure_ess=args.structure_ess, param_ess=args.ess)).replace(layering=args.layering)
+    from graspaff.compiler.plan.report_plan import plan_report
+    plan = plan_report(schema, data.n_rows, len({o for o in data.objects if o}),
+                       grid=8 if grid is None else len(grid), layering=settings.layering,
+                       mcmc=settings.mcmc_options(),
+                       rows_per_node=[int(x) for x in (~data.intervened).sum(axis=0)],
+                       max_bytes=int(args.max_memory * 2**20))
+    refusal = plan.refusal("report")
+    if args.plan:
+        for line in plan.lines():
+            print(line)
+        print(refusal if refusal else "the plan fits the limits")
+        return 0
+    if refusal:
+        from graspaff.errors import GraspaffError
+        raise GraspaffError(refusal)
     from graspaff.console import progress as progress_bar
     with progress_bar("report", quiet=args.quiet) as progress:
         ctx = build_report(data, args.out, data_label=str(data_path), seed=args.seed,

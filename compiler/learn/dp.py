@@ -47,11 +47,8 @@ import numpy as np
 
 from graspaff.compiler.learn.bdeu import FamilyTable, compress, expand, popcount
 
-__all__ = ["DP_MAX_VARS", "DPResult", "exact_dp", "log_beta", "log_prior_size", "map_dag"]
+__all__ = ["DPResult", "exact_dp", "log_beta", "log_prior_size", "map_dag"]
 
-# 2^n subsets × n nodes of float64 (α, best parents) must fit: 24 variables ≈ 3 GiB each.
-# The one limit: structure learning and the build planner read it from here.
-DP_MAX_VARS = 24
 # A transform stage whose needed rows are at least this fraction of all rows updates the whole
 # view: gathering nearly every row costs more than the few rows it would skip.
 _ROWS_FULL = 0.75
@@ -280,6 +277,7 @@ def _order_sums(alpha: np.ndarray, layers: list[np.ndarray], n: int):
 
 def exact_dp(table: FamilyTable, *, with_map: bool = True, progress=None) -> DPResult:
     """Exact posterior edge marginals and (optionally) the MAP DAG of a family table."""
+    from graspaff.compiler.learn.structure import DP_MAX_VARS  # the one limit
     n = table.n
     if n > DP_MAX_VARS:
         raise ValueError(f"exact DP holds at most {DP_MAX_VARS} variables (2^n subsets), got {n}")

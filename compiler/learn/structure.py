@@ -47,7 +47,9 @@ __all__ = ["DEFAULT_ESS", "DP_MAX_VARS", "FAMILY_BUDGET", "METHODS", "StructureE
 METHODS = ("dp", "dpmcmc", "k2", "en")
 DEFAULT_ESS = DEFAULT_SETTINGS.structure_ess
 FAMILY_BUDGET = 1 << 16  # families scored per learner: ~6 s at 758 rows; see max_parents above
-from graspaff.compiler.learn.dp import DP_MAX_VARS  # noqa: E402  (the one limit, re-exported)
+# 2^n subsets × n nodes of float64 (α, best parents) must fit: 24 variables ≈ 3 GiB each.
+# The one limit: exact_dp, structure learning and the build planner read it from here.
+DP_MAX_VARS = 24
 # DP+MCMC defaults: the shared learning settings' convergence rule (compiler/settings.py).
 _MCMC_OPTIONS = {**DEFAULT_SETTINGS.mcmc_options(), "thin": 1, "global_fraction": 0.1, "eps": 1e-3}
 # With ``samples`` given and no ``max_samples``, the bound is this many times ``samples``

@@ -85,9 +85,12 @@ class BuildPlan:
 
     def lines(self) -> list[str]:
         """The plan as printed by ``--plan`` and at the start of progress."""
-        out = [f"plan: ~{_fmt_s(self.seconds)}, peak ~{fmt_bytes(self.peak_bytes)} "
-               f"(limits {_fmt_s(self.max_seconds)}, {fmt_bytes(self.max_bytes)}; "
-               f"--max-time, --max-memory)"]
+        if self.max_seconds == float("inf"):
+            limits = f"limit {fmt_bytes(self.max_bytes)}, --max-memory"
+        else:
+            limits = (f"limits {_fmt_s(self.max_seconds)}, {fmt_bytes(self.max_bytes)}; "
+                      f"--max-time, --max-memory")
+        out = [f"plan: ~{_fmt_s(self.seconds)}, peak ~{fmt_bytes(self.peak_bytes)} ({limits})"]
         out += [s.line() for s in self.stages]
         out += [f"  {n}" for n in self.notes]
         return out

@@ -72,7 +72,7 @@ def _build(args: list[str], timeout: float) -> dict:
         res["code"] = p.returncode
     res["clean"] = len(other) <= (1 if res["code"] else 0) and "Traceback" not in p.stderr
     res["outcome"] = ("built" if res["code"] == 0 else
-                      f"refused in {res['wall']:.1f} s: {other[-1][:160] if other else '?'}")
+                      f"refused in {res['wall']:.1f} s: {other[-1] if other else '?'}")
     return res
 
 

@@ -56,6 +56,7 @@ class Stage:
     problem: str = ""          # a hard limit broken: "<estimate> (limit <limit>)"
     fix: str = ""              # what to change
     after_learning: bool = False
+    worst: Cost | None = None  # when the cost depends on the run (DP+MCMC's doublings)
 
     def line(self) -> str:
         who = ", ".join(self.networks)
@@ -80,6 +81,11 @@ class BuildPlan:
         return costs.BASE_SECONDS + sum(s.cost.seconds for s in self.stages)
 
     @property
+    def worst_seconds(self) -> float:
+        """The time if every bounded stage runs to its bound (what the limit is checked on)."""
+        return costs.BASE_SECONDS + sum((s.worst or s.cost).seconds for s in self.stages)
+
+    @property
     def peak_bytes(self) -> int:
         return costs.BASE_BYTES + max((s.cost.bytes for s in self.stages), default=0)
 
@@ -90,7 +96,9 @@ class BuildPlan:
         else:
             limits = (f"limits {_fmt_s(self.max_seconds)}, {fmt_bytes(self.max_bytes)}; "
                       f"--max-time, --max-memory")
-        out = [f"plan: ~{_fmt_s(self.seconds)}, peak ~{fmt_bytes(self.peak_bytes)} ({limits})"]
+        worst = (f", at most ~{_fmt_s(self.worst_seconds)}"
+                 if self.worst_seconds > self.seconds * 1.05 else "")
+        out = [f"plan: ~{_fmt_s(self.seconds)}{worst}, peak ~{fmt_bytes(self.peak_bytes)} ({limits})"]
         out += [s.line() for s in self.stages]
         out += [f"  {n}" for n in self.notes]
         return out
@@ -106,13 +114,14 @@ class BuildPlan:
                 s.problem = (f"~{fmt_bytes(costs.BASE_BYTES + s.cost.bytes)} "
                              f"(limit {fmt_bytes(self.max_bytes)}, --max-memory)")
         bad = [s for s in self.stages if s.problem]
-        if not bad and self.seconds > self.max_seconds:
-            total = self.seconds
-            for s in sorted(self.stages, key=lambda s: -s.cost.seconds):
-                s.problem = (f"~{_fmt_s(s.cost.seconds)} of a ~{_fmt_s(self.seconds)} build "
+        if not bad and self.worst_seconds > self.max_seconds:
+            total = self.worst_seconds
+            for s in sorted(self.stages, key=lambda s: -(s.worst or s.cost).seconds):
+                sec = (s.worst or s.cost).seconds
+                s.problem = (f"~{_fmt_s(sec)} of a ~{_fmt_s(self.worst_seconds)} build "
                              f"(limit {_fmt_s(self.max_seconds)}, --max-time)")
                 bad.append(s)
-                total -= s.cost.seconds
+                total -= sec
                 if total <= self.max_seconds:
                     break
         if not bad:
@@ -287,12 +296,12 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=No
         if mcmc_budget is not None:
             worst = Cost(min(worst.seconds, mcmc_budget), worst.bytes)
         rnd = costs.mcmc_cost(n, chains, burn, first, fams)
-        st = Stage(mc_nets, "DP+MCMC", worst,
-                   f"{chains} chains × {first:,} samples (round 1 ~{_fmt_s(rnd.seconds)}), doubled "
-                   f"while not converged up to {chosen:,}"
+        st = Stage(mc_nets, "DP+MCMC", rnd,
+                   f"{chains} chains × {first:,} samples, doubled while not converged up to "
+                   f"{chosen:,} (then ~{_fmt_s(worst.seconds)})"
                    + ("" if mcmc_max_given or mcmc_budget is not None or chosen == bound else
                       f" (the bound that fits --max-time; --max-samples to choose)")
                    + (f", at most {mcmc_budget:g} s (--mcmc-budget)" if mcmc_budget is not None else ""),
-                   fix=f"fewer samples per round (--samples {max(100, first // 4)})")
+                   fix=f"fewer samples per round (--samples {max(100, first // 4)})", worst=worst)
         stages.append(st)
     return BuildPlan(stages, int(max_bytes), float(max_seconds), tuple(networks), chosen, notes)

@@ -10,7 +10,10 @@ networks the refusal suggests where it refuses for size — this runs
 * the build itself in a child process: wall time, peak RSS (``ru_maxrss``), exit code, and
   whether anything but the one-line refusal reached stderr (a warning or a traceback);
 
-and prints estimate / measured for both. A ratio within 0.5–2 is the planner's target.
+and prints estimate / measured for both, against wall time and against the child's CPU time
+(user + system: on a shared, loaded machine the CPU time is what an idle machine's wall time
+would be). A ratio within 0.5–2 is the planner's target; the estimate compared is the
+plan's expected time (DP+MCMC converging in its first round), not its bound.
 Run: ``.venv/bin/python tests/bench/bench_plan.py [--sizes 5,8] [--seeds 0]``.
 """
 
@@ -34,10 +37,11 @@ import resource, sys, time
 from graspaff.cli import main
 t0 = time.perf_counter()
 code = main(sys.argv[1:])
-print("BENCH", code, time.perf_counter() - t0,
-      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print("BENCH", code, time.perf_counter() - t0, ru.ru_maxrss, ru.ru_utime + ru.ru_stime,
+      file=sys.stderr)
 """
-_PLAN = re.compile(r"plan: ~([\d,.]+) s, peak ~([\d,.]+) (MiB|GiB)")
+_PLAN = re.compile(r"plan: ~([\d,.]+) s(?:, at most ~[\d,.]+ s)?, peak ~([\d,.]+) (MiB|GiB)")
 
 
 def _plan(args: list[str]) -> dict:
@@ -66,8 +70,8 @@ def _build(args: list[str], timeout: float) -> dict:
     bench = [x for x in lines if x.startswith("BENCH ")]
     other = [x for x in lines if not x.startswith("BENCH ")]
     if bench:
-        _, code, wall, rss = bench[-1].split()
-        res.update(code=int(code), wall=float(wall), mb=int(rss) / 1024)
+        _, code, wall, rss, cpu = bench[-1].split()
+        res.update(code=int(code), wall=float(wall), mb=int(rss) / 1024, cpu=float(cpu))
     else:
         res["code"] = p.returncode
     res["clean"] = len(other) <= (1 if res["code"] else 0) and "Traceback" not in p.stderr
@@ -113,14 +117,16 @@ def main() -> int:
                         ex = [x for x in extra if x not in ("--networks", "--default")]
                         more = ["--networks", m.group(1)] + (["--default", m.group(2)] if m.group(2) else [])
                         lines.append((f"{label} --networks {m.group(1)}".strip(), extra + more))
-    print("\nfeatures | seed | command line | plan s | build s | s ratio | plan MiB | peak MiB | "
-          "MiB ratio | plan latency s | outcome | stderr clean")
-    print("---|---|---|---|---|---|---|---|---|---|---|---")
+    print("\nfeatures | seed | command line | plan s | build wall s | build CPU s | plan/wall | "
+          "plan/CPU | plan MiB | peak MiB | MiB ratio | plan latency s | outcome | stderr clean")
+    print("---|---|---|---|---|---|---|---|---|---|---|---|---|---")
     for n, seed, label, pl, b in rows:
         built = b.get("code") == 0
         sr = f"{pl['est_s'] / b['wall']:.2f}" if built and "est_s" in pl else "—"
+        cr = f"{pl['est_s'] / b['cpu']:.2f}" if built and "est_s" in pl else "—"
         mr = f"{pl['est_mb'] / b['mb']:.2f}" if built and "est_mb" in pl and "mb" in b else "—"
-        print(f"{n} | {seed} | {label} | {pl.get('est_s', '—')} | {b['wall']:.1f} | {sr} | "
+        print(f"{n} | {seed} | {label} | {pl.get('est_s', '—')} | {b['wall']:.1f} | "
+              f"{b.get('cpu', 0):.1f} | {sr} | {cr} | "
               f"{pl.get('est_mb', '—')} | {b.get('mb', 0):.0f} | {mr} | {pl['latency']:.1f} | "
               f"{b['outcome']} | {'yes' if b.get('clean') else 'NO'}")
     return 0

@@ -281,7 +281,8 @@ def test_an_answer_too_large_for_memory_is_refused_before_heavy_work(tmp_path, c
     code = main(["build", "--schema", str(tmp_path / "w.toml"), "--data", str(tmp_path / "w.csv"),
                  "--out", str(out), "--networks", "en", "--default", "en", "--no-protocol", "-q"])
     line = _one_line(capsys)
-    assert code == 2 and "network 'en'" in line and "f23 (3)" in line and "MiB" in line
+    assert code == 2 and "network en, stage parameters: the CPT of out over 25 parents" in line
+    assert "GiB;" in line and "refused before learning" in line
     assert not out.exists()
 
 
@@ -293,7 +294,8 @@ def test_exact_dp_past_its_budget_is_refused_before_learning(tmp_path, capsys):
                  "--out", str(tmp_path / "w.msgpack"), "--networks", "dp,k2", "--default", "dp",
                  "--no-protocol", "-q"])
     line = _one_line(capsys)
-    assert code == 2 and "exact DP for dp over 28 variables" in line and "--networks k2,en" in line
+    assert code == 2 and "network dp, stage exact DP: 28 variables (exact DP holds at most 24)" in line
+    assert "--networks k2 --default k2" in line
 
 
 def test_compact_answers_never_touch_the_whole_space():

@@ -28,9 +28,9 @@ BASE_SECONDS = 1.5
 
 # BDeu scoring: per (family, row) the key arithmetic and the count; per family the fixed
 # cost of a batch row and the lgamma sums.
-_SCORE_S_PER_FAMILY_ROW = 0.22e-6
-_SCORE_S_PER_FAMILY = 30e-6
-_SCORE_BATCH_BYTES = 180 << 20        # (families × rows) key batches of 2^22 cells, counts
+_SCORE_S_PER_FAMILY_ROW = 0.15e-6
+_SCORE_S_PER_FAMILY = 20e-6
+_SCORE_BATCH_BYTES = 300 << 20        # (families × rows) key batches of 2^22 cells, counts
 _SCORE_BYTES_PER_FAMILY = 200         # masks, scores, and the sampler's lookup dicts
 # Exact DP: per n·2^n cell of the truncated transforms and order recursions.
 _DP_S_PER_CELL = 0.35e-6
@@ -39,11 +39,14 @@ _DP_BYTES_PER_CELL = 10
 _MCMC_S_PER_STEP = 90e-6
 _MCMC_S_PER_STEP_N2 = 1.2e-6
 # Variable elimination of a compact answer, per stored float64 cell (all four answers).
-_ANSWER_S_PER_CELL = 0.6e-6
+_ANSWER_S_PER_CELL = 0.15e-6
 _ANSWER_BYTES_PER_CELL = 8 * 6
 # Monte Carlo intervals: one posterior draw re-runs the elimination (and draws the CPTs).
-_MC_S_PER_DRAW_CELL = 0.45e-6
-_MC_S_PER_DRAW = 2e-3
+_MC_S_PER_DRAW_CELL = 60e-9
+_MC_S_PER_DRAW = 1e-3
+# Exact Beta intervals: 401 candidate windows of two scipy quantiles per entry.
+_BETA_S_PER_ENTRY = 0.65e-3
+_BETA_BYTES_PER_ENTRY = 32 << 10
 # Verification through the runtime: one Python lookup per stored point and kind.
 _VERIFY_S_PER_POINT = 4e-6
 # Encoding: quantising, msgpack, loading back; per stored cell.
@@ -99,14 +102,19 @@ def answers_cost(cells: int) -> Cost:
 
 def interval_cost(entries: int, mc_entries: int, draws: int, cells_per_draw: int) -> Cost:
     """Credible intervals of ``entries`` stored entries, ``mc_entries`` of them by Monte
-    Carlo: ``draws`` re-computations of ``cells_per_draw`` cells, and (today) every draw of
-    every entry kept at once, then sorted (two arrays of draws × entries float64).
+    Carlo and the others exact (a Beta's shortest interval, searched over 401 windows of
+    scipy quantiles: ~0.65 ms and ~32 KB per entry): ``draws`` re-computations of
+    ``cells_per_draw`` cells, and (today) every draw of every entry kept at once, then
+    sorted (two arrays of draws × entries float64).
 
     Swap this when the Monte Carlo streams in chunks: then memory is one chunk."""
-    if mc_entries <= 0 or draws <= 0:
-        return Cost(entries * 20e-6 / 50, entries * 16 * 4)
-    return Cost(draws * (_MC_S_PER_DRAW + cells_per_draw * _MC_S_PER_DRAW_CELL),
-                2 * draws * entries * 8 + cells_per_draw * 8 * 4)
+    exact = max(0, entries - mc_entries)
+    seconds = exact * _BETA_S_PER_ENTRY
+    peak = exact * _BETA_BYTES_PER_ENTRY
+    if mc_entries > 0 and draws > 0:
+        seconds += draws * (_MC_S_PER_DRAW + cells_per_draw * _MC_S_PER_DRAW_CELL)
+        peak = max(peak, 2 * draws * entries * 8 + cells_per_draw * 8 * 4)
+    return Cost(seconds, peak)
 
 
 def verify_cost(points: int) -> Cost:

@@ -161,7 +161,8 @@ def _answer_stages(name: str, schema, parents, *, intervals: bool, draws: int,
         if cpt > MAX_FACTOR_CELLS:
             return [Stage((name,), "parameters", Cost(0.0, cpt * 8),
                              f"the CPT of {schema.names[i]} over {len(pa)} parents",
-                             problem=f"{cpt:,} cells (limit {MAX_FACTOR_CELLS:,})",
+                             problem=(f"the CPT of {schema.names[i]} over {len(pa)} parents needs "
+                                      f"{cpt:,} cells (~{fmt_bytes(cpt * 8)}; limit {MAX_FACTOR_CELLS:,})"),
                           fix=(f"fewer parents of {schema.names[i]} in the schema's "
                                f"[structure.engineered], or fewer states") if name == "en"
                           else "a smaller fan-in (--max-parents)",
@@ -176,7 +177,8 @@ def _answer_stages(name: str, schema, parents, *, intervals: bool, draws: int,
                f"P({schema.goal} | …) over {len(sv)} axes, {stab_pts:,} points",
                after_learning=after_learning)
     if stab_pts * r > MAX_FACTOR_CELLS:
-        st.problem = f"{stab_pts * r:,} cells (limit {MAX_FACTOR_CELLS:,})"
+        st.problem = (f"{stab_pts * r:,} cells (~{fmt_bytes(stab_pts * r * 8)}; limit "
+                      f"{MAX_FACTOR_CELLS:,}) over {len(sv)} axes")
         st.fix = "fewer parents of the goal or fewer states"
     elif stab_pts > DEFAULT_LIMITS.max_block_rows:
         st.problem = f"{stab_pts:,} rows in one block (the table format's limit {DEFAULT_LIMITS.max_block_rows:,})"
@@ -273,8 +275,18 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=No
                                          after_learning=False))
     learned = [x for x in networks if x in ("dp", "dpmcmc", "k2", "bma")]
     if learned:
-        notes.append(f"{', '.join(learned)}: answers, intervals, verification and encoding "
-                     f"depend on the structure learned; planned again right after learning")
+        # A guess until the structure is known: the goal with the actions and the two object
+        # features of most states as parents (what a truth over a few features gives).
+        objs = sorted(schema.object_vars, key=lambda v: -schema.cards[v])[:2]
+        guess = [()] * n
+        guess[schema.goal_index] = tuple(sorted(list(objs) + list(schema.action_vars)))
+        one = _answer_stages("x", schema, guess, intervals=intervals, draws=draws,
+                             after_learning=True)
+        total = sum((st.cost for st in one), Cost(0.0, 0))
+        stages.append(Stage(tuple(learned), "answers … encoding (a guess)",
+                            Cost(total.seconds * len(learned), total.bytes),
+                            "the goal with the actions and 2 features as parents; planned "
+                            "again right after each structure is learned", after_learning=True))
     chosen = None
     if "dpmcmc" in networks or "bma" in networks:
         mc_nets = tuple(x for x in ("dpmcmc", "bma") if x in networks)

@@ -178,11 +178,12 @@ def _compute(ctx: ReportContext, progress: Progress | None) -> None:
 def _mcmc_facts(res) -> dict:
     st, spread = res.settings, res.spread
     names = res.names
-    worst = np.unravel_index(int(np.argmax(spread)), spread.shape) if spread is not None else (0, 0)
+    worst = st.get("worst_edge")   # an allowed edge, never a self-loop (learn/chains.worst_edge)
     return {"chains": st.get("chains"), "samples_per_chain": st.get("samples_per_chain"),
             "tol": st.get("tol"), "converged": st.get("converged"), "bound_hit": st.get("bound_hit"),
             "max_spread": float(spread.max()) if spread is not None else float("nan"),
-            "worst_edge": f"{names[worst[0]]} → {names[worst[1]]}", "rounds": st.get("rounds"),
+            "worst_edge": f"{names[worst[0]]} → {names[worst[1]]}" if worst else "none (no edge is allowed)",
+            "rounds": st.get("rounds"),
             "spread": spread.tolist() if spread is not None else None}
 
 

@@ -177,15 +177,18 @@ def _mcmc(ctx) -> str:
             for j in range(len(names)) for i in range(len(names))
             if j != i and (spread[j][i] > 0 or ctx.structures["DP+MCMC"].edges[j][i] > 0)]
     rows.sort(key=lambda r: -float(r[2]))
-    rounds = ", ".join(f"{a}: {b:.4f}" for a, b in mc["rounds"] or [])
+    rounds = ", ".join(f"{r[0]}: {r[1]:.4f}" + (f" ({r[2]:.4f} from exact)" if len(r) > 2 and r[2] is not None else "")
+                       for r in mc["rounds"] or [])
     status = ("converged: every spread is below the target" if mc["converged"] else
               "NOT converged: the bound on samples per chain was hit; the frequencies below are "
               "uncertain by about the spread shown" if mc["bound_hit"] else
               "fixed sample size (no target)")
     return ("## DP+MCMC convergence\n\n"
-            f"{mc['chains']} chains with their own seeds (the first starts at the DP's MAP DAG, "
-            "the others at DAGs drawn from the DP edge marginals); spread = largest minus "
-            f"smallest chain estimate of an edge frequency. Target < {mc['tol']}; samples per "
+            f"{mc['chains']} chains with their own seeds from dispersed starts (the DP's MAP DAG, "
+            "the empty graph, random DAGs), so a stuck chain shows as spread; spread = largest "
+            "minus smallest chain estimate of an allowed edge's frequency; where the edge mask "
+            "is acyclic the pooled frequencies are also compared with the exact uniform-prior "
+            f"marginals. Target < {mc['tol']}; samples per "
             f"chain and largest spread after each round: {rounds}. **{status}** (largest: "
             f"{mc['worst_edge']}, {mc['max_spread']:.4f}).\n\n" +
             (md_table(["edge", "pooled frequency", "between-chain spread"], rows[:40], "lrr")

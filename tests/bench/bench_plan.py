@@ -113,8 +113,7 @@ def main() -> int:
                     if "--no-protocol" in why and "--no-protocol" not in extra:
                         lines.append((label.replace("default", "") + " --no-protocol", extra + ["--no-protocol"]))
                     m = re.search(r"\(--networks ([\w,]+)(?: --default (\w+))?\)", why)
-                    if m:
-                        ex = [x for x in extra if x not in ("--networks", "--default")]
+                    if m and "--networks" not in extra:
                         more = ["--networks", m.group(1)] + (["--default", m.group(2)] if m.group(2) else [])
                         lines.append((f"{label} --networks {m.group(1)}".strip(), extra + more))
     print("\nfeatures | seed | command line | plan s | build wall s | build CPU s | plan/wall | "

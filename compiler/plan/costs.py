@@ -30,11 +30,11 @@ BASE_SECONDS = 1.5
 # cost of a batch row and the lgamma sums.
 _SCORE_S_PER_FAMILY_ROW = 0.15e-6
 _SCORE_S_PER_FAMILY = 20e-6
-_SCORE_BATCH_BYTES = 300 << 20        # (families × rows) key batches of 2^22 cells, counts
+_SCORE_BATCH_BYTES = 420 << 20        # (families × rows) key batches of 2^22 cells, counts
 _SCORE_BYTES_PER_FAMILY = 200         # masks, scores, and the sampler's lookup dicts
 # Exact DP: per n·2^n cell of the truncated transforms and order recursions.
-_DP_S_PER_CELL = 0.35e-6
-_DP_BYTES_PER_CELL = 10
+_DP_S_PER_CELL = 0.05e-6
+_DP_BYTES_PER_CELL = 5
 # One Metropolis–Hastings step: Python overhead, plus the O(n^2)–O(n^3) closure and moves.
 _MCMC_S_PER_STEP = 90e-6
 _MCMC_S_PER_STEP_N2 = 1.2e-6

@@ -37,7 +37,7 @@ _DP_NETS = ("dp", "dpmcmc", "bma")
 
 def fmt_bytes(b: float) -> str:
     if b >= 1 << 30:
-        return f"{b / 2**30:,.1f} GiB"
+        return f"{b / 2**30:,.2f} GiB"
     return f"{b / 2**20:,.0f} MiB"
 
 

@@ -71,7 +71,7 @@ def test_dp_beyond_the_memory_limit_names_the_stage_and_the_fix(gen):
     schema = load_schema(gen[20][0])
     p = plan_build(schema, ["dp", "k2"], 3000)
     line = p.refusal()
-    assert re.search(r"network dp, stage exact DP: ~[\d.,]+ GiB \(limit 1\.0 GiB, --max-memory\)", line)
+    assert re.search(r"network dp, stage exact DP: ~[\d.,]+ GiB \(limit 1\.00 GiB, --max-memory\)", line)
     assert "--networks k2 --default k2" in line
     assert plan_build(schema, ["k2"], 3000).refusal() is None
 
@@ -155,3 +155,26 @@ def test_report_refuses_a_dense_view_before_learning(gen, monkeypatch, capsys, t
     assert main(["report", "--schema", str(s), "--data", str(t), "--out", str(tmp_path / "r"),
                  "--plan"]) == 0
     assert "dense views" in capsys.readouterr().out
+
+
+def test_dpmcmc_rounds_appear_in_progress_and_the_plan_comes_first(bundled_csv):
+    from graspaff.compiler.build import rebuild
+    said = []
+    result, _ = rebuild("unused", data=bundled_csv, networks=["dpmcmc"], default="dpmcmc",
+                        mcmc={"samples": 200, "burn_in": 1000, "chains": 2}, intervals=False,
+                        write=False, progress=said.append)
+    assert said[0].startswith("plan: ~")
+    rounds = [s for s in said if "dpmcmc: round" in s]
+    assert rounds and re.search(r"round 1: 200 samples per chain, between-chain spread [\d.]+", rounds[0])
+    st = [a for a in result.arrays if a.name == "dpmcmc"][0].settings["structure"]
+    assert st["starts"] == ["dp-map", "empty"] and st["stopped_by"] in ("converged", "max_samples")
+
+
+def test_a_learned_network_too_big_is_refused_right_after_its_structure(gen):
+    from graspaff.compiler.plan import BuildPlan, plan_network
+    schema = load_schema(gen[8][0])
+    parents = [()] * schema.n
+    parents[schema.goal_index] = tuple(range(schema.n - 1))     # every feature and action
+    p = BuildPlan(plan_network("k2", schema, parents), 1 << 30, 60.0, ("k2", "dp"))
+    line = p.refusal()
+    assert "network k2, stage answers" in line and "--networks dp" in line

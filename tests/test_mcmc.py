@@ -95,7 +95,9 @@ def four():
 def test_four_variables_converge_to_uniform_prior_posterior(four, global_fraction):
     table, dp, exact = four
     assert np.any((exact > 0.15) & (exact < 0.85))     # a posterior worth sampling
-    freqs = _chains(table, dp.edges, 12, samples=2000, burn_in=200,
+    # 6 chains (was 12) where the kernel mixes well: the bound below is 4 standard errors of
+    # these chains (issue 24: fast MCMC tests); global-only proposals keep 12
+    freqs = _chains(table, dp.edges, 12 if global_fraction == 1.0 else 6, samples=2000, burn_in=200,
                     global_fraction=global_fraction, init=dp.map_parents)
     _assert_close(freqs, exact)
 
@@ -104,7 +106,7 @@ def test_sampler_removes_the_order_modular_bias(four):
     table, dp, exact = four
     # the DP's prior biases some marginal by more than the sampler's error ...
     assert np.abs(dp.edges - exact).max() > 0.05
-    freqs = _chains(table, dp.edges, 8, samples=2500, burn_in=250, global_fraction=0.1)
+    freqs = _chains(table, dp.edges, 4, samples=2500, burn_in=250, global_fraction=0.1)
     # ... and the sampler lands on the uniform-prior answer, not on the DP's
     mean = freqs.mean(axis=0)
     worst = np.unravel_index(np.abs(dp.edges - exact).argmax(), exact.shape)
@@ -121,7 +123,7 @@ def test_five_variables_with_mask_and_fan_in():
     exact, count = _exact_uniform(X, allowed, 2, 2.0)
     assert count > 1000
     dp = exact_dp(table)
-    freqs = _chains(table, dp.edges, 12, samples=2000, burn_in=200, global_fraction=0.2)
+    freqs = _chains(table, dp.edges, 6, samples=2000, burn_in=200, global_fraction=0.2)
     _assert_close(freqs, exact)
     assert np.all(freqs[:, ~allowed] == 0)
 

@@ -30,14 +30,18 @@ BASE_SECONDS = 1.5
 # cost of a batch row and the lgamma sums.
 _SCORE_S_PER_FAMILY_ROW = 0.15e-6
 _SCORE_S_PER_FAMILY = 20e-6
-_SCORE_BATCH_BYTES = 420 << 20        # (families × rows) key batches of 2^22 cells, counts
+# Peak of the counting batches: ~14 B per (family, row) until the batches are full, then a
+# plateau that grows with the families (measured 8–19 variables, 3 000 rows).
+_SCORE_BYTES_PER_FAMILY_ROW = 14
+_SCORE_BATCH_PLATEAU = 260 << 20
+_SCORE_PLATEAU_PER_FAMILY = 4096
 _SCORE_BYTES_PER_FAMILY = 200         # masks, scores, and the sampler's lookup dicts
 # Exact DP: per n·2^n cell of the truncated transforms and order recursions.
 _DP_S_PER_CELL = 0.05e-6
 _DP_BYTES_PER_CELL = 5
 # One Metropolis–Hastings step: Python overhead, plus the O(n^2)–O(n^3) closure and moves.
-_MCMC_S_PER_STEP = 90e-6
-_MCMC_S_PER_STEP_N2 = 1.2e-6
+_MCMC_S_PER_STEP = 70e-6
+_MCMC_S_PER_STEP_N2 = 0.8e-6
 # Variable elimination of a compact answer, per stored float64 cell (all four answers).
 _ANSWER_S_PER_CELL = 0.15e-6
 _ANSWER_BYTES_PER_CELL = 8 * 6
@@ -67,9 +71,10 @@ class Cost:
 
 def scores_cost(families: int, family_rows: int) -> Cost:
     """BDeu scores of ``families`` families over ``family_rows`` (family, row) pairs."""
+    batches = min(_SCORE_BYTES_PER_FAMILY_ROW * family_rows,
+                  _SCORE_BATCH_PLATEAU + _SCORE_PLATEAU_PER_FAMILY * families)
     return Cost(families * _SCORE_S_PER_FAMILY + family_rows * _SCORE_S_PER_FAMILY_ROW,
-                min(_SCORE_BATCH_BYTES, 40 * max(family_rows, 1) + (16 << 20))
-                + families * _SCORE_BYTES_PER_FAMILY)
+                (20 << 20) + batches + families * _SCORE_BYTES_PER_FAMILY)
 
 
 def dp_cost(n: int, max_parents: int) -> Cost:

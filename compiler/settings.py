@@ -71,7 +71,8 @@ def add_mcmc_arguments(p: argparse.ArgumentParser, *, samples_flag: str = "--sam
                    help=f"DP+MCMC: kept samples per chain in the first round (default "
                         f"{d.mcmc_samples}); doubled until converged")
     p.add_argument("--max-samples", type=_whole(1), default=None,
-                   help=f"DP+MCMC: bound on the samples per chain (default {d.mcmc_max_samples})")
+                   help=f"DP+MCMC: bound on the samples per chain (default {d.mcmc_max_samples}, "
+                        f"or {d.mcmc_max_samples // d.mcmc_samples} x --samples when that is given)")
     p.add_argument("--mcmc-tol", type=_nonneg, default=None,
                    help=f"DP+MCMC: sample until the between-chain spread of every edge "
                         f"frequency is below this (default {d.mcmc_tol}; 0: exactly --samples)")
@@ -81,8 +82,12 @@ def add_mcmc_arguments(p: argparse.ArgumentParser, *, samples_flag: str = "--sam
 
 def mcmc_options_from_args(args: argparse.Namespace, base: LearningSettings = DEFAULT_SETTINGS) -> LearningSettings:
     """``base`` with the DP+MCMC options given on the command line."""
+    bound = args.max_samples
+    if bound is None and args.samples is not None:
+        # test-sized settings are honoured: the bound follows --samples as the defaults' does
+        bound = args.samples * max(1, base.mcmc_max_samples // base.mcmc_samples)
     s = base.replace(mcmc_chains=args.chains, mcmc_samples=args.samples,
-                     mcmc_max_samples=args.max_samples, mcmc_tol=args.mcmc_tol,
+                     mcmc_max_samples=bound, mcmc_tol=args.mcmc_tol,
                      mcmc_burn_in=args.burn_in)
     if s.mcmc_max_samples < s.mcmc_samples:
         s = replace(s, mcmc_max_samples=s.mcmc_samples)

@@ -20,6 +20,8 @@ measured for that revision's code where it still runs within ``--old-timeout`` s
 with ``git archive`` into a temporary folder laid out as the installed package.
 
 Run: ``.venv/bin/python tests/bench/bench_scaling.py [--sizes 5,8,10] [--old none]``.
+The build planner's estimates against the measured builds (on generated schemas, default
+command lines): ``tests/bench/bench_plan.py``.
 """
 
 from __future__ import annotations

@@ -95,7 +95,9 @@ def four():
 def test_four_variables_converge_to_uniform_prior_posterior(four, global_fraction):
     table, dp, exact = four
     assert np.any((exact > 0.15) & (exact < 0.85))     # a posterior worth sampling
-    freqs = _chains(table, dp.edges, 12, samples=2000, burn_in=200,
+    # 6 chains (was 12) where the kernel mixes well: the bound below is 4 standard errors of
+    # these chains (issue 24: fast MCMC tests); global-only proposals keep 12
+    freqs = _chains(table, dp.edges, 12 if global_fraction == 1.0 else 6, samples=2000, burn_in=200,
                     global_fraction=global_fraction, init=dp.map_parents)
     _assert_close(freqs, exact)
 
@@ -104,7 +106,7 @@ def test_sampler_removes_the_order_modular_bias(four):
     table, dp, exact = four
     # the DP's prior biases some marginal by more than the sampler's error ...
     assert np.abs(dp.edges - exact).max() > 0.05
-    freqs = _chains(table, dp.edges, 8, samples=2500, burn_in=250, global_fraction=0.1)
+    freqs = _chains(table, dp.edges, 4, samples=2500, burn_in=250, global_fraction=0.1)
     # ... and the sampler lands on the uniform-prior answer, not on the DP's
     mean = freqs.mean(axis=0)
     worst = np.unravel_index(np.abs(dp.edges - exact).argmax(), exact.shape)
@@ -121,7 +123,7 @@ def test_five_variables_with_mask_and_fan_in():
     exact, count = _exact_uniform(X, allowed, 2, 2.0)
     assert count > 1000
     dp = exact_dp(table)
-    freqs = _chains(table, dp.edges, 12, samples=2000, burn_in=200, global_fraction=0.2)
+    freqs = _chains(table, dp.edges, 6, samples=2000, burn_in=200, global_fraction=0.2)
     _assert_close(freqs, exact)
     assert np.all(freqs[:, ~allowed] == 0)
 
@@ -185,7 +187,7 @@ def test_legal_moves_match_brute_force():
 
 
 def test_chains_sample_until_the_spread_is_below_tol(four):
-    from graspaff.compiler.learn.mcmc import chain_spread, run_chains
+    from graspaff.compiler.learn.chains import chain_spread, run_chains
     table, dp, exact = four
     r = run_chains(table.lookup(), table.allowed, 3, dp.edges, chains=4, samples=1000,
                    max_samples=64000, tol=0.06, burn_in=200, seed=11, init=dp.map_parents)
@@ -202,12 +204,12 @@ def test_chains_sample_until_the_spread_is_below_tol(four):
 
 
 def test_chains_are_deterministic_and_say_when_the_bound_is_hit(four):
-    from graspaff.compiler.learn.mcmc import run_chains
+    from graspaff.compiler.learn.chains import run_chains
     table, dp, _ = four
     kw = dict(chains=3, samples=200, max_samples=400, tol=1e-9, burn_in=20, seed=5)
     a = run_chains(table.lookup(), table.allowed, 3, dp.edges, **kw)
     b = run_chains(table.lookup(), table.allowed, 3, dp.edges, **kw)
-    assert not a.converged and a.samples_per_chain == 400 and [x for x, _ in a.rounds] == [200, 400]
+    assert not a.converged and a.samples_per_chain == 400 and [x for x, *_ in a.rounds] == [200, 400]
     assert a.samples == b.samples and np.array_equal(a.chain_edges, b.chain_edges)
     c = run_chains(table.lookup(), table.allowed, 3, dp.edges, **{**kw, "seed": 6})
     assert not np.array_equal(a.chain_edges, c.chain_edges)

@@ -277,9 +277,10 @@ def _order_sums(alpha: np.ndarray, layers: list[np.ndarray], n: int):
 
 def exact_dp(table: FamilyTable, *, with_map: bool = True, progress=None) -> DPResult:
     """Exact posterior edge marginals and (optionally) the MAP DAG of a family table."""
+    from graspaff.compiler.learn.structure import DP_MAX_VARS  # the one limit
     n = table.n
-    if n > 26:
-        raise ValueError(f"exact DP holds at most 26 variables (2^n subsets), got {n}")
+    if n > DP_MAX_VARS:
+        raise ValueError(f"exact DP holds at most {DP_MAX_VARS} variables (2^n subsets), got {n}")
     step, total = 0, 2 * n + 3                       # n α, L, R, n K, MAP
 
     def tick():

@@ -28,8 +28,8 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.infer.inference import pea_table, stability_table, support_table
 from graspaff.compiler.learn.params import Ensemble, Network, refit
 
-__all__ = ["CVResult", "FoldResult", "affordance_table", "calibration", "friedman", "kl_bits", "loo",
-           "medians", "pea_pda_differences", "rank_counts", "truth_predictor", "uniform_predictor",
+__all__ = ["CVResult", "FoldResult", "KL_TIE", "affordance_table", "calibration", "friedman", "kl_bits", "loo",
+           "medians", "pea_pda_differences", "rank_counts", "snap_ties", "truth_predictor", "uniform_predictor",
            "uniform_share"]
 
 Model = Network | Ensemble
@@ -110,10 +110,12 @@ def _held_out_mle(data: Dataset, rows: np.ndarray):
 
 def loo(data: Dataset, models: Mapping[str, Model], *, ess: float | None = None,
         relearn: Callable[[Dataset], Mapping[str, Model]] | None = None,
-        progress: Progress | None = None) -> CVResult:
+        progress: Progress | None = None, pea_prior: str = "design") -> CVResult:
     """Leave one object out for every named model; see the module docstring.
 
-    ``ess`` None = 10 % of each fold's training rows (the default of ``fit_network``).
+    ``ess`` None = 10 % of each fold's training rows (the default of ``fit_network``);
+    ``pea_prior``: P(a) of the folds' PEA (Table 11), ``design`` or ``uniform`` (the report
+    passes the one a default build ships).
     """
     s = data.schema
     groups = _object_groups(data)
@@ -129,7 +131,7 @@ def loo(data: Dataset, models: Mapping[str, Model], *, ess: float | None = None,
         fold_models = dict(relearn(train)) if relearn else {m: refit(models[m], train, ess=ess)
                                                             for m in names}
         tables = {m: stability_table(fold_models[m]) for m in names}
-        peas = {m: pea_table(fold_models[m]) for m in names}
+        peas = {m: pea_table(fold_models[m], pea_prior) for m in names}
         sups = {m: support_table(fold_models[m], train) for m in names}
         for fk, acts, p, n in _held_out_mle(data, rows):
             codes = np.array(np.unravel_index(acts, acards)).T
@@ -148,21 +150,46 @@ def loo(data: Dataset, models: Mapping[str, Model], *, ess: float | None = None,
     settings = {"procedure": "leave one object out",
                 "structure": "re-learned per fold" if relearn else "learned once on all data; "
                              "parameters re-fit per fold",
-                "ess": "10% of training rows" if ess is None else ess,
+                "ess": "10% of training rows" if ess is None else ess, "pea_prior": pea_prior,
                 "objects": len(groups)}
     return CVResult(names, folds, settings)
 
 
-def friedman(kl: np.ndarray) -> tuple[float, float]:
-    """Friedman test across the columns (models) of ``kl``: ``(statistic, p)``.
+KL_TIE = 1e-9  # bits: KLs closer than this are one value (sums of the same terms differ by ~1e-15)
 
-    NaN when fewer than three models or every row is tied (the statistic is undefined).
+
+def snap_ties(kl: np.ndarray, tol: float = KL_TIE) -> np.ndarray:
+    """``kl`` with the values of each row that lie within ``tol`` of their neighbour in sorted
+    order replaced by the smallest of their run, so that float noise cannot break a tie."""
+    out = np.array(kl, dtype=np.float64, copy=True)
+    for row in out:
+        order = np.argsort(row, kind="stable")
+        start = row[order[0]] if len(order) else 0.0
+        prev = start
+        for j in order:
+            if row[j] - prev > tol:
+                start = row[j]
+            prev = row[j]
+            row[j] = start
+    return out
+
+
+def friedman(kl: np.ndarray, tol: float = KL_TIE) -> tuple[float, float]:
+    """Friedman test across the columns (models) of ``kl``: ``(statistic, p)``, with values
+    within ``tol`` bits of each other ranked as ties (mid-ranks and the tie correction).
+
+    NaN when fewer than three models or two objects, or when every row is tied (the
+    statistic is undefined: the report says "all tied").
     """
     from scipy.stats import friedmanchisquare
     if kl.shape[1] < 3 or kl.shape[0] < 2:
         return float("nan"), float("nan")
+    snapped = snap_ties(kl, tol)
+    if all(np.ptp(r) == 0 for r in snapped):
+        return float("nan"), float("nan")
     try:
-        res = friedmanchisquare(*[kl[:, j] for j in range(kl.shape[1])])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            res = friedmanchisquare(*[snapped[:, j] for j in range(snapped.shape[1])])
     except ValueError:
         return float("nan"), float("nan")
     return float(res.statistic), float(res.pvalue)
@@ -173,7 +200,7 @@ def medians(kl: np.ndarray) -> np.ndarray:
     return np.median(kl, axis=0)
 
 
-def rank_counts(kl: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+def rank_counts(kl: np.ndarray, tol: float = KL_TIE) -> tuple[np.ndarray, np.ndarray]:
     """Table 5: per model, objects where it is strictly best and where it ties for best.
 
     "Smaller": its KL is below every other model's by more than ``tol``; "Equal": it attains
@@ -193,9 +220,10 @@ def uniform_share(cv: CVResult, name: str) -> float:
     return sum(by_obj.values()) / len(by_obj)
 
 
-def affordance_table(model: Model, schema) -> list[tuple[str, dict]]:
-    """Table 10: PEA and PDA of every catalog object under one (all-data) model."""
-    stab, peas = stability_table(model), pea_table(model)
+def affordance_table(model: Model, schema, pea_prior: str = "design") -> list[tuple[str, dict]]:
+    """Table 10: PEA (with the action prior ``pea_prior``) and PDA of every catalog object
+    under one (all-data) model."""
+    stab, peas = stability_table(model), pea_table(model, pea_prior)
     return [(o.name, object_affordance(model, o.features, stab=stab, pea_probs=peas))
             for o in schema.catalog]
 

@@ -6,6 +6,7 @@
 * ``report.md`` — tables laid out like the thesis's (Tables 4, 5, 7–12, link strengths, the
   uncertainty reduction of 4.4) and a "Does it hold?" section that states each qualitative
   finding of the thesis, the thesis's number beside ours, and whether it holds here;
+* ``report.html`` — the same, rendered, one self-contained page (figures embedded);
 * ``report.json`` — the key numbers, machine-readable;
 * ``figures/*.png`` — Figure 13 (edge marginals), 14–16 (held-out MLE vs inferred) and
   17–18 (P(A | o)) for our networks;
@@ -40,9 +41,10 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.evaluate.loo import (CVResult, affordance_table, calibration, friedman, loo,
                                         medians, pea_pda_differences, rank_counts,
                                         truth_predictor, uniform_predictor, uniform_share)
-from graspaff.compiler.infer.inference import stability_table
+from graspaff.compiler.infer.inference import pea_table, stability_table
 from graspaff.compiler.evaluate.linkstrength import link_strengths, uncertainty_reduction
 from graspaff.compiler.learn.params import Ensemble, Network, fit_ensemble, fit_network
+from graspaff.compiler.report import figures
 from graspaff.compiler.report.findings import (ORDER, REFERENCE_GRASPS, THESIS, THESIS_THREE,
                                                is_thesis_schema, thesis_findings)
 from graspaff.compiler.settings import DEFAULT_SETTINGS, LearningSettings
@@ -70,7 +72,8 @@ class ReportContext:
     figures: list = field(default_factory=list)        # (caption, relative path)
     learning: LearningSettings = DEFAULT_SETTINGS
     simulated: bool = False
-    sensitivity: object = None                         # report_sensitivity.Sensitivity
+    sensitivity: object = None                         # sensitivity.Sensitivity
+    robustness: object = None                          # robustness.Robustness
     exports: list = field(default_factory=list)        # relative paths
     elapsed: float = 0.0
     truth: object = None                               # simulate.GroundTruth, if known
@@ -142,7 +145,9 @@ def _compute(ctx: ReportContext, progress: Progress | None) -> None:
         def relearn(train: Dataset):
             return _fit(train, _learn(train, ctx.learning, st["seed"], None, observational=False),
                         st["ess_arg"], st["bma_mass"], st["bma_max_members"])
-    ctx.cv = cv = loo(data, models, ess=ctx.settings["ess_arg"], relearn=relearn, progress=progress)
+    prior = ctx.settings["pea_prior"]
+    ctx.cv = cv = loo(data, models, ess=ctx.settings["ess_arg"], relearn=relearn, progress=progress,
+                      pea_prior=prior)
     kl = cv.kl_matrix(ORDER)
     three = [ORDER.index(m) for m in THESIS_THREE]
     f["objects"] = [fr.object for fr in cv.folds]
@@ -159,7 +164,11 @@ def _compute(ctx: ReportContext, progress: Progress | None) -> None:
 
     if progress:
         progress("affordances", 0, 1)
-    f["aff_all"] = {m: affordance_table(models[m], schema) for m in ORDER}
+    f["aff_all"] = {m: affordance_table(models[m], schema, prior) for m in ORDER}
+    # P(a | o, goal state) over every action, as the shipped table stores it (report.json)
+    peas = {m: pea_table(models[m], prior) for m in ORDER}
+    f["pea_full"] = {m: {o.name: peas[m][o.features].ravel().tolist() for o in schema.catalog}
+                     for m in ORDER}
     f["aff_cv"] = {m: [(fr.object, fr.affordance[m]) for fr in cv.folds] for m in ORDER}
     f["table12"] = {(m, s): pea_pda_differences([a for _, a in f[f"aff_{s}"][m]])
                     for m in ORDER for s in ("all", "cv")}
@@ -173,6 +182,8 @@ def _compute(ctx: ReportContext, progress: Progress | None) -> None:
         predictors["true distribution"] = truth_predictor(schema, ctx.truth)
     f["calibration"] = calibration(cv, predictors)
     thesis_findings(f, models["DP"], schema)
+    from graspaff.compiler.report.provenance import fixed_in_advance
+    f["fixed_in_advance"] = fixed_in_advance(schema, ctx.truth) if f["holds"] else {}
 
 
 def _mcmc_facts(res) -> dict:
@@ -187,7 +198,6 @@ def _mcmc_facts(res) -> dict:
 
 
 def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
-    from graspaff.compiler.report.assemble import figures
     from graspaff.compiler.report.heatmap import plot_edge_marginals
     schema = ctx.data.schema
     fig_dir = out / "figures"
@@ -270,7 +280,9 @@ def _json_facts(ctx: ReportContext) -> dict:
         "learning_settings": ctx.learning.to_json(), "simulated": ctx.simulated,
         "calibration": {m: {k: v for k, v in c.items() if k != "reliability"}
                         for m, c in f["calibration"].items()},
-        "sensitivity": _sens_json(ctx),
+        "sensitivity": _sens_json(ctx), "robustness": _robust_json(ctx),
+        "pea_prior": ctx.settings["pea_prior"],
+        "pea": f["pea_full"],
         "goal_family_posterior": [[list(k), v] for k, v in f["goal_family_posterior"]],
     }
 
@@ -283,6 +295,19 @@ def _sens_json(ctx) -> dict | None:
     return {"grid": list(sens.grid),
             "points": {f"{e:g}/{p}": v for (e, p), v in sens.points.items()},
             "findings": summarise(sens)}
+
+
+def _robust_json(ctx) -> dict | None:
+    rob = ctx.robustness
+    if rob is None:
+        return None
+    from graspaff.compiler.report.robustness import summarise_robustness
+    plan = rob.plan
+    return {"plan": {"replicates": plan.replicates, "structure_ess": list(plan.structure_ess),
+                     "param_ess": [("10% of the training rows" if e is None else e)
+                                   for e in plan.param_ess], "protocols": list(plan.protocols)},
+            "source": rob.source, "findings": summarise_robustness(rob),
+            "cannot_vary": {k: list(v) for k, v in rob.depends.items()}}
 
 
 class ReportError(GraspaffError):
@@ -306,6 +331,7 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
                  layering: bool | None = None, bma_mass: float = 0.99, bma_max: int = 50,
                  bma_export: int = 10, figures: bool = True, relearn: bool = False,
                  truth=None, simulated: bool = False, sensitivity_grid=None,
+                 pea_prior: str | None = None, robustness=None,
                  progress: Progress | None = None) -> ReportContext:
     """Run the whole evaluation on ``data`` and write the report into ``out_dir``.
 
@@ -319,8 +345,12 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
     to the calibration; ``simulated`` says that the trials came from the simulator, whose
     truth was written from the thesis. ``sensitivity_grid``: structure ESS values of the
     sensitivity section (default :data:`~graspaff.compiler.report.sensitivity.ESS_GRID`;
-    an empty tuple leaves the section out).
+    an empty tuple leaves the section out). ``pea_prior``: PEA's P(a), by default the one
+    ``graspaff build`` ships for this schema (:func:`~graspaff.compiler.infer.unknowns.resolve_pea_prior`).
+    ``robustness``: a :class:`~graspaff.compiler.report.robustness.RobustnessPlan` (default
+    :data:`~graspaff.compiler.report.robustness.DEFAULT_PLAN`; ``None`` fields skip a knob).
     """
+    from graspaff.compiler.infer.unknowns import resolve_pea_prior
     from graspaff.compiler.report.sensitivity import ESS_GRID, run_sensitivity
     t0 = time.perf_counter()
     _check(data, data_label or "trials")
@@ -336,7 +366,9 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
                   "mcmc_chains": ls.mcmc_chains, "mcmc_tol": ls.mcmc_tol,
                   "mcmc_max_samples": ls.mcmc_max_samples,
                   "bma_mass": bma_mass, "bma_max_members": bma_max, "rows": data.n_rows,
-                  "relearn": bool(relearn), "layering": bool(ls.layering)}
+                  "relearn": bool(relearn), "layering": bool(ls.layering),
+                  "pea_prior": resolve_pea_prior(data.schema, pea_prior),
+                  "pea_prior_build": resolve_pea_prior(data.schema, None)}
     ctx = ReportContext(data=data, data_label=data_label, settings=settings_d, learning=ls,
                         simulated=bool(simulated or truth is not None))
     ctx.truth = truth
@@ -345,7 +377,13 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
     _compute(ctx, progress)
     grid = ESS_GRID if sensitivity_grid is None else tuple(sensitivity_grid)
     if grid:
-        ctx.sensitivity = run_sensitivity(data, ls, grid=grid, progress=progress)
+        ctx.sensitivity = run_sensitivity(data, ls, grid=grid, progress=progress,
+                                          pea_prior=settings_d["pea_prior"])
+    from graspaff.compiler.report.robustness import DEFAULT_PLAN, run_robustness
+    plan = DEFAULT_PLAN if robustness is None else robustness
+    if plan:
+        ctx.robustness = run_robustness(data, ls, ctx.facts, plan=plan, truth=truth,
+                                        pea_prior=settings_d["pea_prior"], progress=progress)
     if figures:
         _figures(ctx, out, progress)
     _exports(ctx, out, bma_export)
@@ -353,7 +391,11 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
     from graspaff.compiler.report.markdown import render
     atomic_write_text(out / "report.json",
                       json.dumps(_json_facts(ctx), indent=1, sort_keys=True, default=_jsonable) + "\n")
-    atomic_write_text(out / "report.md", render(ctx))
+    text = render(ctx)
+    from graspaff.compiler.report.html import render_html
+    page = render_html(text, out, title=text.splitlines()[0].lstrip("# "))
+    atomic_write_text(out / "report.md", text)
+    atomic_write_text(out / "report.html", page)
     return ctx
 
 

@@ -13,19 +13,14 @@ from typing import Sequence
 from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, ORDER,
                                                REFERENCE_GRASPS, THESIS, THESIS_PEA, THESIS_THREE,
                                                is_thesis_schema, verdict_counts)
+from graspaff.compiler.evaluate.loo import KL_TIE
+from graspaff.compiler.report.markdown_robust import (holds_section, protocol_text,
+                                                      robustness_section, robustness_summary,
+                                                      sensitivity_section, share_text)
+from graspaff.compiler.report.markdown_table import md_table, p_text
 from graspaff.compiler.settings import DEFAULT_SETTINGS
 
 __all__ = ["md_table", "render"]
-
-
-def md_table(headers: Sequence[str], rows: Sequence[Sequence[object]], align: str | None = None) -> str:
-    """A GitHub-flavoured markdown table; ``align`` has one of ``l r c`` per column."""
-    align = align or "l" + "r" * (len(headers) - 1)
-    marks = {"l": ":--", "r": "--:", "c": ":-:"}
-    lines = ["| " + " | ".join(str(h) for h in headers) + " |",
-             "|" + "|".join(marks[a] for a in align) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines)
 
 
 def _f(x: float, nd: int = 2) -> str:
@@ -39,8 +34,8 @@ def _pct(x: float) -> str:
 def render(ctx) -> str:
     """The whole ``report.md``."""
     parts = [_head(ctx), _headline(ctx), _structures(ctx), _mcmc(ctx), _links(ctx),
-             _prediction(ctx), _calibration(ctx), _affordances(ctx), _holds(ctx),
-             _sensitivity(ctx), _files(ctx)]
+             _prediction(ctx), _calibration(ctx), _affordances(ctx), holds_section(ctx),
+             robustness_section(ctx), sensitivity_section(ctx), _files(ctx)]
     return "\n\n".join(p for p in parts if p) + "\n"
 
 
@@ -52,6 +47,8 @@ def _head(ctx) -> str:
     s, d, st, ls = ctx.data.schema, ctx.data, ctx.settings, ctx.learning
     objs = len({o for o in d.objects if o})
     diff = ls.differences(DEFAULT_SETTINGS)
+    if st["pea_prior"] != st["pea_prior_build"]:
+        diff = {**diff, "pea_prior": (st["pea_prior"], st["pea_prior_build"])}
     same = ("These are the learning settings `graspaff build` uses by default, so the networks "
             "evaluated here are the ones a default build ships."
             if not diff else
@@ -67,13 +64,17 @@ def _head(ctx) -> str:
                   f"{s.goal} are the thesis's DP parents; hand-set rows carry the dvd/cube, pump, "
                   "brush and tailored-grasp results). A finding that holds on them shows that the "
                   "pipeline *recovers* what was put into the data — a recovery check — not that "
-                  "the thesis's results replicate. Only real robot trials can replicate them.", ""]
+                  "the thesis's results replicate. Only real robot trials can replicate them. "
+                  "Where a hand-set row decides a finding in advance — mostly by making the "
+                  "tailored grasp best, against the thesis — \"Does it hold?\" says so in its "
+                  "column \"fixed in advance\".", ""]
     elif ctx.simulated:
         lines += ["> These trials are simulated: agreement with the generating distribution is a "
                   "recovery check of the pipeline.", ""]
     lines += [
         f"Data: `{ctx.data_label}` — {d.n_rows} trials, {objs} objects, schema `{s.name}` "
-        f"(sha256 {d.sha256()[:12]}…). Goal: **{s.goal}**, desired state "
+        f"(schema sha256 {s.sha256()[:12]}…; trials sha256 {d.sha256()[:12]}…). Goal: "
+        f"**{s.goal}**, desired state "
         f"**{s.variable(s.goal).states[s.goal_state].name}**. Seed {st['seed']}.",
         "",
         f"Learning settings: structure score BDeu ESS {ls.structure_ess:g}; layering "
@@ -82,7 +83,8 @@ def _head(ctx) -> str:
         f"burn-in, doubled until the between-chain spread of every edge frequency is below "
         f"{ls.mcmc_tol:g} (at most {ls.mcmc_max_samples} per chain); BMA keeps the most frequent "
         f"sampled DAGs up to {100 * st['bma_mass']:.0f} % of the sample mass (at most "
-        f"{st['bma_max_members']}). {same}",
+        f"{st['bma_max_members']}); PEA's action prior P(a) {st['pea_prior']} (eq. 5; "
+        f"`graspaff build` ships {st['pea_prior_build']} for this schema). {same}",
         "",
         ("Evaluation: in leave-one-object-out cross-validation every structure is learned "
          "again from the trials of the other objects (stricter than the thesis). "
@@ -91,8 +93,10 @@ def _head(ctx) -> str:
          "leave-one-object-out cross-validation the parameters of every structure are re-fitted "
          "on the trials of the other objects (the sensitivity section repeats it with structures "
          "re-learned per fold). ") +
-        f"KL(P‖Q) in bits, P the held-out MLE of {s.goal}, Q the prediction, summed over the "
-        "object's actions."]
+        f"KL(P‖Q) in **bits** (log₂), P the held-out MLE of {s.goal}, Q the prediction, summed "
+        "over the object's actions." + (" The thesis does not state its unit; it most likely "
+        "used nats (MATLAB's natural log), so Table 4 also gives our medians in nats (× ln 2 = "
+        "0.693) beside its numbers." if _thesis(ctx) else "")]
     return "\n".join(lines)
 
 
@@ -105,28 +109,34 @@ def _headline(ctx) -> str:
         c = verdict_counts(f["holds"])
         out.append(f"- Thesis findings checked row by row: **{c[HOLDS]} hold, {c[FAILS]} do not "
                    f"hold, {c[NOT_COMPARABLE]} not comparable** (section \"Does it hold?\").")
-    best = min(THESIS_THREE, key=lambda m: f["median_kl"][m])
-    out.append(f"- Lowest median held-out KL of DP, EN, K2: {best}; Friedman p = {p1:.4g} "
-               "(structure learned once).")
+    lo = min(f["median_kl"][m] for m in THESIS_THREE)
+    best = " = ".join(m for m in THESIS_THREE if f["median_kl"][m] <= lo + KL_TIE)
+    out.append(f"- Lowest median held-out KL of DP, EN, K2: {best}; Friedman p = {p_text(p1)} "
+               "(structure learned once; ties within the stated tolerance ranked as ties).")
     if sens is not None:
-        from graspaff.compiler.report.sensitivity import friedman_range, summarise
+        from graspaff.compiler.report.sensitivity import friedman_range
         e0 = ctx.learning.structure_ess
         for proto in sens.protocols:
             pt = sens.points.get((float(e0), proto))
             lo, hi = friedman_range(sens, proto)
-            here = f"p = {pt['friedman'][1]:.4g} at ESS {e0:g}; " if pt else ""
-            out.append(f"- Friedman p, {_proto(proto)}: {here}{lo:.3g} – {hi:.3g} over the "
+            here = f"p = {p_text(pt['friedman'][1])} at ESS {e0:g}; " if pt else ""
+            out.append(f"- Friedman p, {_proto(ctx, proto)}: {here}{p_text(lo, 3)} – {p_text(hi, 3)} over the "
                        f"structure ESS grid {', '.join(f'{e:g}' for e in sens.grid)}.")
-        if sens.findings:
-            summ = summarise(sens)
-            robust = [fid for fid, v in summ.items() if v["kind"] == "robust"]
-            fragile = [fid for fid, v in summ.items() if v["kind"] == "fragile"]
-            never = [fid for fid, v in summ.items() if v["kind"] == "never"]
-            out.append(f"- **Robust** (hold at every ESS and both protocols): "
-                       f"{_ids(sens, robust)}.")
-            out.append(f"- **Hang on the setting** (hold at some settings only): "
-                       f"{_ids(sens, fragile)}.")
-            out.append(f"- Never hold on this data: {_ids(sens, never)}.")
+    summ = robustness_summary(ctx)
+    if summ:
+        rob = ctx.robustness
+        n = len(rob.plan.points())
+        for kind, label in (("robust", "**Robust** (hold at every one of the {n} settings of "
+                             "seeds × ESS × protocol)"),
+                            ("fragile", "**Hang on the setting** (hold at some settings only)"),
+                            ("never", "Never hold at any setting")):
+            ids = [fid for fid, v in summ.items() if v["kind"] == kind]
+            items = []
+            for fid in ids:
+                fixed = [k for k, v in summ[fid]["knobs"].items() if v == "cannot vary"]
+                items.append(f"{rob.findings[fid]} [{share_text(summ[fid])}"
+                             + (f"; cannot vary with {', '.join(fixed)}" if fixed else "") + "]")
+            out.append(f"- {label.format(n=n)}: " + ("; ".join(items) or "none") + ".")
     cal = f["calibration"]
     nets = [m for m in ORDER if m in cal]
 
@@ -144,13 +154,8 @@ def _headline(ctx) -> str:
     return "\n".join(out)
 
 
-def _proto(p: str) -> str:
-    from graspaff.compiler.report.sensitivity import PROTOCOL_TEXT
-    return PROTOCOL_TEXT[p]
-
-
-def _ids(sens, ids) -> str:
-    return "; ".join(sens.findings[i] for i in ids) or "none"
+def _proto(ctx, p: str) -> str:
+    return protocol_text(p, ctx.data.schema)
 
 
 def _structures(ctx) -> str:
@@ -233,7 +238,9 @@ def _prediction(ctx) -> str:
     med = f["median_kl"]
     rows.append(["**median**", *[""] * len(feat_names), *[f"**{_f(med[m])}**" for m in ORDER]])
     if thesis:
-        rows.append(["thesis median", *[""] * len(feat_names),
+        rows.append(["median in nats (× ln 2)", *[""] * len(feat_names),
+                     *[_f(med[m] * 0.6931471805599453) for m in ORDER]])
+        rows.append(["thesis median (unit not stated; likely nats)", *[""] * len(feat_names),
                      *[_f(THESIS["median_kl"][m]) if m in THESIS["median_kl"] else "" for m in ORDER]])
     t4 = md_table(["Object", *feat_names, *ORDER], rows, "l" + "c" * len(feat_names) + "r" * len(ORDER))
     st3, p3 = f["friedman_three"]
@@ -256,9 +263,9 @@ def _prediction(ctx) -> str:
             for v in s.object_vars) + "). `*` marks an object whose predictions were all uniform "
         "(no similar object in training).",
         t4,
-        f"Friedman test (DP, EN, K2): χ² = {_f(st3)}, p = {p3:.4g}"
+        f"Friedman test (DP, EN, K2): χ² = {_f(st3)}, p = {p_text(p3)}"
         f"{' (thesis: p < 0.01457)' if thesis else ''}. "
-        f"Over all five networks: χ² = {_f(st5)}, p = {p5:.4g}.",
+        f"Over all five networks: χ² = {_f(st5)}, p = {p_text(p5)}. KLs within {KL_TIE:g} bits of each other are ranked as ties (mid-ranks, tie-corrected statistic).",
         "### Table 5: ranking of topologies (DP, EN, K2)",
         t5, "The same count over all five networks (DP and DP+MCMC often share a structure, "
         "so they tie):", t5b,
@@ -291,7 +298,14 @@ def _affordances(ctx) -> str:
     out = ["## Affordances (6.3)",
            f"PDA: the distribution over actions of eq. 4 from the predicted {s.goal} (weights "
            + ", ".join(f"{st.name} {w:g}" for st, w in zip(s.variable(s.goal).states, s.weights))
-           + f"); PEA: P(action | object, {s.goal} = {goal_state}) (eq. 5)."]
+           + f"); PEA: P(action | object, {s.goal} = {goal_state}) (eq. 5) with the action prior "
+           f"P(a) **{ctx.settings['pea_prior']}**"
+           + (" — as the shipped tables answer it." if ctx.settings["pea_prior"] ==
+              ctx.settings["pea_prior_build"] else
+              f" — changed for this report; the shipped tables use {ctx.settings['pea_prior_build']}.")
+           + (" The thesis's PEA used the network's own P(a) (the design's action frequencies, "
+              "`--pea-prior design`), which moves Table 12 and EN's probe choices."
+              if thesis and ctx.settings["pea_prior"] != "design" else "")]
     if thesis and f["table7"]:
         rows = []
         for st in s.variable(s.goal).state_names:
@@ -398,65 +412,6 @@ def _calibration(ctx) -> str:
             + (" and the true generating distribution" if "true distribution" in cal else "")
             + f". Best among the networks: log loss **{best_ll}**, Brier **{best_br}**, median KL "
             f"**{best_kl}**.{truth}\n\n" + md_table(head, rows) + ("\n\n" + figs if figs else ""))
-
-
-def _holds(ctx) -> str:
-    rows_in = ctx.facts["holds"]
-    if not rows_in:
-        return ""
-    mark = {HOLDS: "**holds**", FAILS: "**does not hold**", NOT_COMPARABLE: "not comparable"}
-    rows = [(h["finding"], h["thesis"], h["here"], mark[h["status"]], h["reason"]) for h in rows_in]
-    c = verdict_counts(rows_in)
-    lead = ("Each result the thesis reports, compared with *its own* number or answer (never with "
-            "what it intended, e.g. the tailored grasp): holds / does not hold by the stated "
-            "criterion, or not comparable with the reason. Nothing was tuned to match; ")
-    lead += ("on these simulated trials a \"holds\" is a recovery check (see the top)."
-             if ctx.simulated else "the trials are not known to be simulated.")
-    return (f"## Does it hold?\n\n{lead}\n\n**{c[HOLDS]} hold, {c[FAILS]} do not hold, "
-            f"{c[NOT_COMPARABLE]} not comparable.**\n\n" +
-            md_table(["finding", "thesis", "here", "verdict", "reason"], rows, "lllcl"))
-
-
-def _sensitivity(ctx) -> str:
-    sens = ctx.sensitivity
-    if sens is None:
-        return ""
-    from graspaff.compiler.report.sensitivity import PROTOCOL_TEXT, median_winner, summarise
-    grid = [f"{e:g}" for e in sens.grid]
-    g = ctx.data.schema.goal
-    out = ["## Sensitivity: structure ESS and cross-validation protocol",
-           f"DP and K2 learned again at every structure ESS ({', '.join(grid)}; layering "
-           f"{'on' if ctx.learning.layering else 'off'}, EN is fixed), each evaluated with "
-           "structures learned once on all trials (thesis) and re-learned in every fold. "
-           "DP+MCMC and BMA are not repeated here."]
-    rows = []
-    for proto in sens.protocols:
-        for key, label in (("friedman", "Friedman p (DP, EN, K2)"), ("win", "lowest median KL"),
-                           ("dp", f"DP parents of {g}"), ("k2", f"K2 parents of {g}")):
-            cells = []
-            for e in sens.grid:
-                pt = sens.points[(e, proto)]
-                cells.append(f"{pt['friedman'][1]:.3g}" if key == "friedman" else
-                             median_winner(pt) if key == "win" else
-                             ", ".join(pt["dp_parents" if key == "dp" else "k2_parents"]) or "∅")
-            rows.append((f"{label}, {PROTOCOL_TEXT[proto]}", *cells))
-    out.append(md_table(["structure ESS", *grid], rows, "l" + "c" * len(grid)))
-    if sens.findings:
-        summ = summarise(sens)
-        sym = {HOLDS: "✓", FAILS: "✗", NOT_COMPARABLE: "–"}
-        rows = []
-        for fid, text in sens.findings.items():
-            v = summ[fid]
-            cells = ["".join(sym[sens.points[(e, p)]["status"].get(fid, NOT_COMPARABLE)]
-                             for p in sens.protocols) for e in sens.grid]
-            rows.append((text, *cells, v["kind"],
-                         "; ".join(f"{p}: {v['where'][p]}" for p in sens.protocols)))
-        out += ["Per thesis finding and structure ESS, the verdict under each protocol (first "
-                "symbol: structure once, second: re-learned per fold; ✓ holds, ✗ does not, – not "
-                "comparable). Robust: holds everywhere; fragile: holds at some settings only.",
-                md_table(["finding", *grid, "kind", "holds at ESS"], rows,
-                         "l" + "c" * len(grid) + "ll")]
-    return "\n\n".join(out)
 
 
 def _files(ctx) -> str:

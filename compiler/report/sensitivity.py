@@ -77,7 +77,7 @@ def _models(data: Dataset, cache: _Cache, held_out: str | None, ess: float, para
     return {m: fit_network(data, pa[m], name=m, method=m.lower(), ess=param_ess) for m in THESIS_THREE}
 
 
-def three_facts(data: Dataset, models: dict, cv) -> dict:
+def three_facts(data: Dataset, models: dict, cv, pea_prior: str = "design") -> dict:
     """The facts :func:`findings_rows` needs, for the networks in ``models``."""
     schema = data.schema
     names = tuple(models)
@@ -88,7 +88,7 @@ def three_facts(data: Dataset, models: dict, cv) -> dict:
          "edges": {m: models[m].n_edges for m in names},
          "goal_parents": {m: [schema.names[p] for p in models[m].goal_parents()] for m in names},
          "uniform_share": {m: uniform_share(cv, m) for m in names},
-         "aff_all": {m: affordance_table(models[m], schema) for m in names},
+         "aff_all": {m: affordance_table(models[m], schema, pea_prior) for m in names},
          "aff_cv": {m: [(fr.object, fr.affordance[m]) for fr in cv.folds] for m in names}}
     sub = kl[:, [names.index(m) for m in THESIS_THREE]] if set(THESIS_THREE) <= set(names) else kl
     sm, eq = rank_counts(sub)
@@ -99,7 +99,8 @@ def three_facts(data: Dataset, models: dict, cv) -> dict:
 
 
 def run_sensitivity(data: Dataset, settings: LearningSettings, *, grid=ESS_GRID,
-                    protocols=PROTOCOLS, progress: Progress | None = None) -> Sensitivity:
+                    protocols=PROTOCOLS, progress: Progress | None = None,
+                    pea_prior: str = "design") -> Sensitivity:
     """Evaluate DP, EN, K2 at every (structure ESS, protocol); see the module docstring."""
     schema = data.schema
     thesis = is_thesis_schema(schema)
@@ -117,8 +118,8 @@ def run_sensitivity(data: Dataset, settings: LearningSettings, *, grid=ESS_GRID,
                 def relearn(train, ess=ess):
                     held = sorted(set(data.objects) - set(train.objects))
                     return _models(train, cache, held[0] if held else "", ess, settings.param_ess)
-            cv = loo(data, models, ess=settings.param_ess, relearn=relearn)
-            f = three_facts(data, models, cv)
+            cv = loo(data, models, ess=settings.param_ess, relearn=relearn, pea_prior=pea_prior)
+            f = three_facts(data, models, cv, pea_prior)
             point = {"friedman": tuple(f["friedman_three"]), "median_kl": f["median_kl"],
                      "dp_parents": f["goal_parents"]["DP"], "k2_parents": f["goal_parents"]["K2"],
                      "status": {}}

@@ -1,0 +1,34 @@
+"""GitHub-flavoured markdown tables whose cells cannot break the table, and p values that
+never print as nan."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+__all__ = ["cell", "md_table", "p_text"]
+
+
+def md_table(headers: Sequence[str], rows: Sequence[Sequence[object]], align: str | None = None) -> str:
+    """A GitHub-flavoured markdown table; ``align`` has one of ``l r c`` per column."""
+    align = align or "l" + "r" * (len(headers) - 1)
+    if len(align) != len(headers):
+        raise ValueError(f"{len(align)} alignments for {len(headers)} columns")
+    marks = {"l": ":--", "r": "--:", "c": ":-:"}
+    lines = ["| " + " | ".join(cell(h) for h in headers) + " |",
+             "|" + "|".join(marks[a] for a in align) + "|"]
+    for r in rows:
+        if len(r) != len(headers):
+            raise ValueError(f"a row of {len(r)} cells under {len(headers)} headers: {r!r}")
+        lines.append("| " + " | ".join(cell(c) for c in r) + " |")
+    return "\n".join(lines)
+
+
+def cell(x: object) -> str:
+    """One table cell: ``|`` escaped (it would end the cell), line breaks as spaces."""
+    text = str(x).replace("\r", " ").replace("\n", " ")
+    return text.replace("\\|", "|").replace("|", "\\|")
+
+
+def p_text(p: float, nd: int = 4) -> str:
+    """A p value, or "undefined (all tied)" where the test has no statistic."""
+    return "undefined (all tied)" if p != p else f"{p:.{nd}g}"

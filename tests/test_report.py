@@ -14,7 +14,7 @@ from graspaff.cli import main
 def listing(folder):
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
 
-FAST = ["--samples", "400", "--burn-in", "100", "--seed", "3", "--ess-grid", "8,10"]
+FAST = ["--samples", "400", "--burn-in", "100", "--seed", "3", "--ess-grid", "8,10", "--replicates", "1"]
 
 
 @pytest.fixture(scope="module")
@@ -73,19 +73,18 @@ def test_json_numbers_are_consistent(report_dir, schema, bundled_csv):
     # K2 is the sparsest, EN has the engineered six parents of stability
     assert facts["goal_parents"]["EN"] == list(schema.engineered_parents()["stability"])
     assert facts["edges"]["K2"] < facts["edges"]["DP"] < facts["edges"]["EN"]
-    # Friedman and Table 5 recomputed from the per-object KLs with scipy / a plain loop
-    from scipy.stats import friedmanchisquare
+    # Friedman (tie-aware, by hand) and Table 5 recomputed from the per-object KLs
+    from report_checks import tie_aware_friedman
     three = ("DP", "EN", "K2")
-    cols = [[kl[o][m] for o in sorted(kl)] for m in three]
-    ref = friedmanchisquare(*cols)
-    assert facts["friedman_three"] == pytest.approx([ref.statistic, ref.pvalue])
+    ref = tie_aware_friedman([[kl[o][m] for m in three] for o in sorted(kl)])
+    assert facts["friedman_three"] == pytest.approx(list(ref), rel=1e-9)
     for k, m in enumerate(three):
         strict = sum(1 for o in kl if all(kl[o][m] < kl[o][x] - 1e-9 for x in three if x != m))
         assert facts["table5_three"][m][0] == strict, m
     verdict = {h["id"]: h["status"] for h in facts["holds"]}
     med = facts["median_kl"]
     assert verdict["kl_dp_best"] == ("holds" if med["DP"] < min(med["EN"], med["K2"]) else "does not hold")
-    assert verdict["friedman"] == ("holds" if ref.pvalue < 0.05 else "does not hold")
+    assert verdict["friedman"] == ("holds" if ref[1] < 0.05 else "does not hold")
 
 
 def test_exports_open_in_pgmpy_and_match_the_network(report_dir, schema, bundled_csv):

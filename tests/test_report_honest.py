@@ -96,7 +96,7 @@ def test_thesis_schema_is_recognised_by_digest(schema):
 def bundled_report(tmp_path_factory, bundled_csv):
     out = tmp_path_factory.mktemp("honest")
     assert main(["report", "--out", str(out), "--quiet", "--no-figures", "--samples", "400",
-                 "--burn-in", "100", "--ess-grid", "5,8,10,75.8"]) == 0
+                 "--burn-in", "100", "--ess-grid", "5,8,10,75.8", "--no-robustness"]) == 0
     return out
 
 

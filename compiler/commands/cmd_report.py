@@ -36,6 +36,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ess-grid", metavar="LIST", default=None,
                         help="structure ESS values of the sensitivity section, comma-separated "
                              "(default 1,2,5,8,10,20,50,75.8; 'none' leaves it out)")
+    parser.add_argument("--replicates", type=_count, default=None,
+                        help="robustness: replicate data sets of the design beside the given "
+                             "trials (default 10; 0: the given trials only)")
+    parser.add_argument("--no-robustness", action="store_true",
+                        help="leave out the robustness section (seeds x ESS x protocol)")
+    parser.add_argument("--pea-prior", choices=("design", "uniform"), default=None,
+                        help="PEA's action prior P(a) (default: the one graspaff build ships for "
+                             "the schema; the report names it when it differs)")
     parser.add_argument("--simulated", action="store_true",
                         help="the trials come from 'graspaff simulate' (implied for the bundled "
                              "trials): the report scores the simulator's true distribution too")
@@ -55,6 +63,12 @@ def _positive(text: str) -> float:
     if not v > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return v
+
+
+def _count(text: str) -> int:
+    if not text.strip().isdigit():
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
+    return int(text)
 
 
 def _unit(text: str) -> float:
@@ -102,17 +116,22 @@ def run(args: argparse.Namespace) -> int:
         truth = grasp_ground_truth(schema)
     settings = mcmc_options_from_args(args, DEFAULT_SETTINGS.replace(
         structure_ess=args.structure_ess, param_ess=args.ess)).replace(layering=args.layering)
+    from graspaff.compiler.report.robustness import DEFAULT_PLAN
+    from dataclasses import replace
+    plan = (False if args.no_robustness else
+            DEFAULT_PLAN if args.replicates is None else replace(DEFAULT_PLAN, replicates=args.replicates))
     from graspaff.console import progress as progress_bar
     with progress_bar("report", quiet=args.quiet) as progress:
         ctx = build_report(data, args.out, data_label=str(data_path), seed=args.seed,
                            settings=settings, bma_mass=args.bma_mass,
                            figures=not args.no_figures, relearn=args.relearn, truth=truth,
-                           simulated=simulated, sensitivity_grid=grid, progress=progress)
+                           simulated=simulated, sensitivity_grid=grid, progress=progress,
+                           pea_prior=args.pea_prior, robustness=plan)
     tail = ""
     if ctx.facts["holds"]:
         c = verdict_counts(ctx.facts["holds"])
         tail = (f"; thesis findings: {c['holds']} hold, {c['does not hold']} do not, "
                 f"{c['not comparable']} not comparable")
-    print(f"wrote {Path(args.out) / 'report.md'} ({len(ctx.figures)} figures, {len(ctx.exports)} "
+    print(f"wrote {Path(args.out) / 'report.md'} and report.html ({len(ctx.figures)} figures, {len(ctx.exports)} "
           f"network files) in {ctx.elapsed:.1f} s{tail}")
     return 0

@@ -209,7 +209,10 @@ def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
     jobs = len(heat) + len(ORDER) + 4
     k = 0
     for name, fn, cap in heat:
-        plot_edge_marginals(ctx.structures[name].edges, list(schema.names), fig_dir / fn, title=cap)
+        layered = ctx.structures[name].settings.get("layering", False)
+        excluded = ~np.array(schema.allowed_edges(True), dtype=bool) if layered else None
+        plot_edge_marginals(ctx.structures[name].edges, list(schema.names), fig_dir / fn, title=cap,
+                            excluded=excluded)
         ctx.figures.append((cap, f"figures/{fn}"))
         k += 1
         if progress:

@@ -21,12 +21,21 @@ import numpy as np
 
 from graspaff.atomic import atomic_write_bytes
 
-__all__ = ["MIN_PT", "plot_affordances", "plot_inference", "plot_reliability", "save_figure"]
+__all__ = ["MIN_PT", "plot_affordances", "plot_inference", "plot_reliability", "printed_points", "save_figure", "A4_TEXT_WIDTH_IN"]
 
-MIN_PT = 9
-_RC = {"font.size": 10, "axes.titlesize": 10, "axes.labelsize": 10, "xtick.labelsize": MIN_PT,
+# A4 (210 mm) with 25 mm margins leaves 160 mm = 6.3 in of text width. Every figure is drawn
+# at most that wide with no text below MIN_PT, so printed at text width no text is under 8 pt.
+A4_TEXT_WIDTH_IN = 6.3
+MIN_PT = 8
+_RC = {"font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "xtick.labelsize": MIN_PT,
        "ytick.labelsize": MIN_PT, "legend.fontsize": MIN_PT, "legend.title_fontsize": MIN_PT,
-       "figure.titlesize": 12}
+       "figure.titlesize": 10}
+
+
+def printed_points(fig, size: float) -> float:
+    """The size in points that text of ``size`` prints at when ``fig`` is scaled to the A4
+    text width (figures narrower than the text width print at their own size)."""
+    return size * min(1.0, A4_TEXT_WIDTH_IN / fig.get_figwidth())
 
 
 def _plt():
@@ -45,7 +54,7 @@ def save_figure(fig, path: str | Path) -> None:
     """Render ``fig`` as PNG into ``path`` atomically and close it."""
     plt = _plt()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=150, metadata={"Software": None})
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
 
@@ -62,41 +71,51 @@ def _action_names(schema, index: int) -> str:
 
 
 def plot_inference(cv, name: str, schema, path: str | Path, title: str) -> None:
-    """Figures 14–16: per held-out object, the MLE P (left) beside the inferred Q (right).
-
-    Rows of each heat map are the actions tried on the object (by state name), columns the
-    goal's states; colour is probability.
+    """Figures 14–16: per held-out object one heat map, the held-out MLE P (left block) beside
+    the inferred Q (right block); rows are the actions (by state name, named once per row of
+    panels: every panel lists the same actions, blank where an object was not tried with
+    one), columns the goal's states; colour is probability.
     """
     plt = _plt()
     folds = cv.folds
-    cols = _cols(len(folds), 4)
-    rows = math.ceil(len(folds) / cols)
     goal = schema.variable(schema.goal)
-    n_act = max(len(f.actions) for f in folds)
-    label_w = max(len(_action_names(schema, int(a))) for f in folds for a in f.actions)
-    panel_w = 0.5 * goal.card + 0.4
-    fig = _figure(plt, figsize=(cols * (2 * panel_w + 0.09 * label_w + 0.6) + 1.2,
-                                rows * (0.28 * n_act + 1.6) + 0.8))
-    fig.suptitle(title, fontsize=12)
-    axes = fig.subplots(rows, 2 * cols, squeeze=False)
+    acts = sorted({int(a) for f in folds for a in f.actions})
+    labels = [_action_names(schema, a) for a in acts]
+    label_w = 0.062 * max(len(t) for t in labels) + 0.25          # inches at 8 pt
+    panel_w = 0.17 * (2 * goal.card + 1) + 0.2
+    cols = max(1, min(len(folds), int((A4_TEXT_WIDTH_IN - label_w - 0.2) // panel_w)))
+    rows = math.ceil(len(folds) / cols)
+    state_h = 0.062 * max(len(s) for s in goal.state_names) + 0.15
+    fig = _figure(plt, figsize=(A4_TEXT_WIDTH_IN,
+                                rows * (0.16 * len(acts) + 0.42) + state_h + 0.9))
+    fig.suptitle(title + "\n(each panel: held-out MLE on the left, inferred on the right)",
+                 wrap=True)
+    axes = fig.subplots(rows, cols, squeeze=False)
     im = None
+    where = {a: k for k, a in enumerate(acts)}
     for k in range(rows * cols):
-        axp, axq = axes[k // cols][2 * (k % cols)], axes[k // cols][2 * (k % cols) + 1]
+        ax = axes[k // cols][k % cols]
         if k >= len(folds):
-            axp.axis("off")
-            axq.axis("off")
+            ax.axis("off")
             continue
         f = folds[k]
-        labels = [_action_names(schema, int(a)) for a in f.actions]
-        for ax, mat, tag in ((axp, f.p, f"{f.object}\nMLE"), (axq, f.q[name], f"KL {f.kl[name]:.2f}\ninferred")):
-            im = ax.imshow(mat, vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
-            ax.set_xticks(range(goal.card))
-            ax.set_xticklabels(goal.state_names, rotation=45, ha="right")
-            ax.set_yticks(range(len(labels)))
-            ax.set_yticklabels(labels if ax is axp else [])
-            ax.set_title(tag)
+        mat = np.full((len(acts), 2 * goal.card + 1), np.nan)
+        for j, a in enumerate(f.actions):
+            mat[where[int(a)], :goal.card] = f.p[j]
+            mat[where[int(a)], goal.card + 1:] = f.q[name][j]
+        im = ax.imshow(np.ma.masked_invalid(mat), vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
+        ax.set_xticks([*range(goal.card), *range(goal.card + 1, 2 * goal.card + 1)])
+        bottom = k + cols >= len(folds)             # lowest panel of its column
+        ax.set_xticklabels(list(goal.state_names) * 2 if bottom else [], rotation=90)
+        ax.set_yticks(range(len(acts)))
+        ax.set_yticklabels(labels if k % cols == 0 else [])
+        ax.set_title(f"{f.object}, KL {f.kl[name]:.2f}", fontsize=MIN_PT)
+        ax.tick_params(length=2)
+        for side in ("top", "right", "bottom", "left"):
+            ax.spines[side].set_visible(False)
     if im is not None:
-        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.5, label=f"P({schema.goal})")
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, aspect=30,
+                     label=f"P({schema.goal})", location="bottom")
     save_figure(fig, path)
 
 
@@ -117,11 +136,12 @@ def plot_affordances(rows: Sequence[tuple[str, np.ndarray]], schema, path: str |
                    for cs in np.ndindex(*shape[1:])] if len(shape) > 1 else [None]
     palette = ["#8a2be2", "#1f77b4", "#2ca02c", "#ff7f0e", "#d62728", "#7f7f7f", "#8c564b",
                "#e377c2", "#17becf", "#bcbd22"]
-    cols = _cols(len(rows), 6)
+    panel = max(1.45, 0.12 * n_outer * n_inner + 0.5)
+    cols = max(1, min(len(rows) or 1, int((A4_TEXT_WIDTH_IN - 0.4) // panel)))
     nrows = math.ceil(len(rows) / cols)
     label_len = max(len(s.name) for s in avars[0].states)
-    fig = _figure(plt, figsize=(cols * max(2.6, 0.45 * n_outer * max(1, n_inner) ** 0.5 + 1.0) + 0.5,
-                                nrows * (2.2 + 0.075 * label_len) + 1.2))
+    fig = _figure(plt, figsize=(A4_TEXT_WIDTH_IN,
+                                nrows * (1.5 + 0.07 * label_len) + 1.0 + 0.2 * min(n_inner, 8)))
     axes = fig.subplots(nrows, cols, squeeze=False, sharey=True)
     width = 0.8 / n_inner
     ymax = max(float(np.max(p)) for _, p in rows) if rows else 1.0
@@ -143,44 +163,65 @@ def plot_affordances(rows: Sequence[tuple[str, np.ndarray]], schema, path: str |
             ax.set_ylabel("P(A | o)")
         if k + cols >= len(rows):                  # lowest panel of its column
             ax.set_xlabel(avars[0].name)
-    fig.suptitle(title, fontsize=12)
+    fig.suptitle(title, wrap=True)
     if n_inner > 1:
         handles, labels = axes[0][0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside lower center", ncols=min(n_inner, 4),
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(n_inner, 3),
                    title=" / ".join(v.name for v in avars[1:]))
     save_figure(fig, path)
 
 
 def plot_reliability(cal: Mapping[str, dict], schema, path: str | Path, title: str) -> None:
     """Reliability diagram: per predictor, observed frequency against mean predicted
-    probability in each probability bin (one point per non-empty bin, its area the number of
-    (trial, state) pairs), beside the diagonal of perfect calibration; a second panel shows
-    how many predictions fall in each bin."""
+    probability in each probability bin (one marker per non-empty bin), beside the diagonal of
+    perfect calibration, each predictor with its own colour, marker and line style (the
+    uniform predictor, a single point, drawn large and on top); below, the number of
+    (trial, state) pairs of every predictor in every bin, written on the bins. The legend
+    sits outside the axes."""
     plt = _plt()
-    fig = _figure(plt, figsize=(10.5, 4.6))
-    ax, axh = fig.subplots(1, 2, width_ratios=(1.3, 1))
-    ax.plot([0, 1], [0, 1], color="0.6", ls="--", lw=1, label="perfectly calibrated")
-    markers = "osD^v<>px*"
-    n = len(cal)
-    for k, (name, c) in enumerate(cal.items()):
+    names = list(cal)
+    nb = len(next(iter(cal.values()))["reliability"][2])
+    fig = _figure(plt, figsize=(A4_TEXT_WIDTH_IN, 4.6 + 0.25 * len(names)))
+    grid = fig.subplot_mosaic([["rel", "key"], ["cnt", "cnt"]], width_ratios=(1.0, 0.9),
+                              height_ratios=(3.2, 0.45 + 0.22 * len(names)))
+    ax, axh, key = grid["rel"], grid["cnt"], grid["key"]
+    key.axis("off")
+    ax.plot([0, 1], [0, 1], color="0.55", ls=":", lw=1, label="perfectly calibrated", zorder=1)
+    markers = "osD^v<>p*h"
+    styles = ["-", "--", "-.", (0, (3, 1, 1, 1)), (0, (5, 2)), (0, (1, 1)), "-", "--", "-.", ":"]
+    colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf",
+               "#7f7f7f", "#e377c2", "#bcbd22"]
+    counts = np.zeros((len(names), nb))
+    for k, name in enumerate(names):
+        c = cal[name]
         pred, obs, w = c["reliability"]
+        counts[k] = w
         ok = w > 0
-        ax.plot(pred[ok], obs[ok], marker=markers[k % len(markers)], ms=5, lw=1.2,
-                label=f"{name} (log loss {c['log_loss']:.3f}, Brier {c['brier']:.3f})")
-        bins = np.arange(len(w))
-        axh.bar(bins + (k - (n - 1) / 2) * 0.8 / n, w, 0.8 / n, label=name)
+        label = f"{name} (log loss {c['log_loss']:.3f}, Brier {c['brier']:.3f})"
+        if name == "uniform":
+            ax.plot(pred[ok], obs[ok], marker="*", ms=16, ls="none", color="black",
+                    markeredgecolor="white", zorder=10, label=label)
+        else:
+            ax.plot(pred[ok], obs[ok], marker=markers[k % len(markers)], ms=5, lw=1.3,
+                    ls=styles[k % len(styles)], color=colours[k % len(colours)],
+                    markerfacecolor="none" if k % 2 else colours[k % len(colours)],
+                    zorder=3 + k, label=label)
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
-    ax.set_xlabel(f"predicted P({schema.goal} = state)")
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"predicted P({schema.goal} = state), mean in bin")
     ax.set_ylabel("observed frequency")
-    ax.set_title("reliability")
-    ax.legend(loc="lower right", fontsize=MIN_PT)
-    nb = len(next(iter(cal.values()))["reliability"][2])
+    handles, labels = ax.get_legend_handles_labels()
+    key.legend(handles, [t.replace(" (", "\n(") for t in labels], loc="center left",
+               frameon=False, borderaxespad=0)
+    axh.imshow(counts, cmap="Greys", aspect="auto", vmin=0, vmax=max(1.0, 3 * counts.max()))
+    for k in range(len(names)):
+        for b in range(nb):
+            axh.text(b, k, f"{int(counts[k, b])}", ha="center", va="center", fontsize=MIN_PT)
+    axh.set_yticks(range(len(names)))
+    axh.set_yticklabels(names)
     axh.set_xticks(range(nb))
-    axh.set_xticklabels([f"{k / nb:.1f}–{(k + 1) / nb:.1f}" for k in range(nb)], rotation=60, ha="right")
-    axh.set_xlabel("predicted probability bin")
-    axh.set_ylabel("(trial, state) pairs")
-    axh.set_title("predictions per bin")
-    axh.legend(fontsize=MIN_PT)
-    fig.suptitle(title, fontsize=12)
+    axh.set_xticklabels([f"{k / nb:.1f}–{(k + 1) / nb:.1f}".replace("0.", ".") for k in range(nb)])
+    axh.set_xlabel("predicted probability bin; written on it: (trial, state) pairs per predictor")
+    fig.suptitle(title, wrap=True)
     save_figure(fig, path)

@@ -151,3 +151,130 @@ def test_other_schema_runs_without_thesis_specific_parts(tmp_path):
     assert "### Table 4" in md and "### Table 10" in md and "### Table 7" not in md
     assert ctx.facts["holds"] == [] and "## Does it hold?" not in md
     assert len(ctx.cv.folds) == 3
+
+
+# --- what a reviewer sees (issue: every table renders, every verdict survives) -------------
+
+def test_every_table_renders_with_its_cells_and_every_figure_resolves(report_dir):
+    from report_checks import images, table_after, tables
+    md = (report_dir / "report.md").read_text()
+    found = tables(md)                      # asserts cell counts per source row and rendered row
+    assert len(found) >= 20
+    for t in found:
+        for line in t["source"]:
+            # no cell holds a bare pipe: every | inside a cell is escaped
+            assert line.count("|") - line.count("\\|") == len(t["head"]) + 1, line
+    srcs = images(md)
+    assert len(srcs) == md.count("![") and srcs
+    for src in srcs:
+        assert (report_dir / src).is_file(), src
+    # the four Table-12 "near zero" rows keep their verdict in the verdict column
+    holds = table_after(md, "## Does it hold?")
+    col = holds["head"].index("verdict")
+    facts = json.loads((report_dir / "report.json").read_text())
+    mark = {"holds": "**holds**", "does not hold": "**does not hold**", "not comparable": "not comparable"}
+    assert len(holds["rows"]) == len(facts["holds"])
+    for row, h in zip(holds["rows"], facts["holds"]):
+        assert row[0] == h["finding"] and row[col] == mark[h["status"]], (row, h)
+    near = [r for r in holds["rows"] if "near zero" in r[0]]
+    assert len(near) == 4 and all("|mean|" in r[0] for r in near)
+
+
+def test_sensitivity_symbols_sit_in_their_ess_columns(report_dir):
+    from report_checks import table_after
+    md = (report_dir / "report.md").read_text()
+    facts = json.loads((report_dir / "report.json").read_text())
+    sens = facts["sensitivity"]
+    t = table_after(md, "Per thesis finding, protocol and structure ESS")
+    grid = [f"{e:g}" for e in sens["grid"]]
+    assert t["head"] == ["finding", "protocol", *grid]
+    sym = {"holds": "✓", "does not hold": "✗", "not comparable": "–"}
+    text = {h["finding"]: h["id"] for h in facts["holds"]}
+    proto = {"structure once (thesis)": "once", "structure re-learned per fold": "relearn"}
+    assert len(t["rows"]) == 2 * len(sens["findings"])
+    for row in t["rows"]:
+        fid, p = text[row[0]], proto[row[1]]
+        for e, cell in zip(grid, row[2:]):
+            assert cell == sym[sens["points"][f"{e}/{p}"]["status"][fid]], (row[0], e, p)
+
+
+def test_every_finding_carries_its_share_over_seeds_ess_protocol(report_dir):
+    from report_checks import table_after
+    md = (report_dir / "report.md").read_text()
+    facts = json.loads((report_dir / "report.json").read_text())
+    rob = facts["robustness"]
+    plan = rob["plan"]
+    n = (plan["replicates"] + 1) * len(plan["structure_ess"]) * len(plan["param_ess"]) * len(plan["protocols"])
+    assert plan["replicates"] >= 1 and n >= 8
+    holds = table_after(md, "## Does it hold?")
+    col = holds["head"].index("holds at (seeds × ESS × protocol)")
+    for row, h in zip(holds["rows"], facts["holds"]):
+        s = rob["findings"][h["id"]]
+        assert s["points"] == n
+        if s["comparable"]:
+            assert row[col] == f"{s['holds']}/{s['comparable']} ({100 * s['share']:.0f} %)"
+    # an EN-only finding cannot vary with the structure ESS; an all-data one not with the protocol
+    en = rob["findings"]["pda_EN_marker"]["knobs"]
+    assert en["structure ESS"] == "cannot vary" and en["protocol"] == "cannot vary"
+    assert rob["findings"]["table7_brush"]["knobs"]["protocol"] == "cannot vary"
+    assert rob["findings"]["kl_dp_best"]["knobs"]["structure ESS"] != "cannot vary"
+    t = table_after(md, "## Robustness")
+    assert len(t["rows"]) == len(rob["findings"])
+    row = next(r for r in t["rows"] if r[0].startswith("marker (EN, PDA)"))
+    assert row[t["head"].index("by structure ESS")] == "cannot vary"
+
+
+def test_simulator_fixed_findings_and_units_are_said(report_dir):
+    md = (report_dir / "report.md").read_text()
+    assert "Nothing was tuned to match" not in md
+    assert "fixed in advance by the simulator" in md
+    from report_checks import table_after
+    holds = table_after(md, "## Does it hold?")
+    col = holds["head"].index("fixed in advance")
+    fixed = {r[0]: r[col] for r in holds["rows"]}
+    assert fixed["marker (EN, PDA): recommended grasp (6.3.1, Fig. 17/18)"].startswith("yes")
+    assert fixed["K2 gives the sparsest network (4.3.2)"] == "no"
+    assert "in **bits**" in md and "nats" in md
+    from graspaff.schema import default_schema
+    assert f"schema sha256 {default_schema().sha256()[:12]}" in md
+
+
+def test_friedman_p_is_the_tie_aware_one_and_never_nan():
+    from report_checks import tie_aware_friedman
+    from graspaff.compiler.evaluate.loo import friedman
+    rng = np.random.default_rng(5)
+    kl = np.round(rng.random((21, 3)) * 4, 1)
+    kl[:6, 2] = kl[:6, 1]                               # ties...
+    noisy = kl.copy()
+    noisy[:6, 2] += rng.choice([-1, 1], 6) * 1e-15      # ...broken by float noise
+    ref = tie_aware_friedman(kl)
+    assert friedman(noisy) == pytest.approx(ref, rel=1e-12)
+    assert friedman(kl) == pytest.approx(ref, rel=1e-12)
+    st, p = friedman(np.ones((5, 3)) + rng.random((5, 1)) * 1e-12)
+    assert p != p and st != st                          # all tied: undefined, printed as such
+    from graspaff.compiler.report.markdown_table import p_text
+    assert p_text(p) == "undefined (all tied)" and p_text(0.01234) == "0.01234"
+
+
+def test_report_pea_equals_the_shipped_table(report_dir):
+    """The report's PEA (with the prior the build ships) is the shipped table's, entry by entry."""
+    from importlib import resources
+    from graspaff.runtime.table.lookup import load_table
+    facts = json.loads((report_dir / "report.json").read_text())
+    path = resources.files("graspaff.tables") / "grasp.msgpack"
+    table = load_table(str(path))
+    from graspaff.compiler.infer.unknowns import resolve_pea_prior
+    from graspaff.schema import default_schema
+    assert facts["pea_prior"] == resolve_pea_prior(default_schema()) == "uniform"
+    for m, net in (("DP", "dp"), ("K2", "k2"), ("EN", "en")):
+        for obj, ours in facts["pea"][m].items():
+            shipped = table.pea_probs(obj, net)
+            assert np.allclose(ours, shipped, atol=2.0 / table.scale, rtol=0), (m, obj)
+
+
+def test_html_is_self_contained(report_dir):
+    page = (report_dir / "report.html").read_text()
+    assert page.startswith("<!DOCTYPE html>") and "<table>" in page
+    assert 'src="figures/' not in page and page.count('src="data:image/png;base64,') >= 10
+    assert "http://" not in page and "https://" not in page and "<link" not in page
+    assert "\\|" not in page.split("<body>")[1]          # escapes rendered, not shown

@@ -178,12 +178,13 @@ def test_calibration_numbers_by_brute_force(schema):
 
 
 def _check_figure_text(fig):
-    """Every visible text ≥ 9 pt; no two titles overlap (suptitle included)."""
+    """Every visible text ≥ 8 pt when printed at A4 text width; no two titles overlap."""
     from matplotlib.text import Text
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
     texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
-    small = [(t.get_text(), t.get_fontsize()) for t in texts if t.get_fontsize() < 9]
+    from report_checks import small_texts
+    small = small_texts(fig)                      # printed at A4 text width
     assert not small, small[:5]
     titles = [t for t in texts if t is getattr(fig, "_suptitle", None)]
     for ax in fig.axes:

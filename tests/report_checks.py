@@ -114,3 +114,18 @@ def small_texts(fig, min_pt: float = 8.0) -> list[tuple[str, float]]:
     texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
     return [(t.get_text(), t.get_fontsize() * scale) for t in texts
             if t.get_fontsize() * scale < min_pt - 1e-9]
+
+
+def assert_reviewable(out) -> str:
+    """What a reviewer checks on any schema: every table parses with its cells, every image
+    resolves, no "nan" anywhere, report.html embeds every figure. Returns report.md."""
+    md = (out / "report.md").read_text()
+    tables(md)
+    srcs = images(md)
+    assert len(srcs) == md.count("![")
+    for src in srcs:
+        assert (out / src).is_file(), src
+    assert not re.search(r"\bnan\b", md, re.I), re.search(r".{40}\bnan\b.{40}", md, re.I)
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == len(srcs) and 'src="figures/' not in page
+    return md

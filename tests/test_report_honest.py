@@ -96,7 +96,7 @@ def test_thesis_schema_is_recognised_by_digest(schema):
 def bundled_report(tmp_path_factory, bundled_csv):
     out = tmp_path_factory.mktemp("honest")
     assert main(["report", "--out", str(out), "--quiet", "--no-figures", "--samples", "400",
-                 "--burn-in", "100", "--ess-grid", "5,8,10,75.8", "--no-robustness"]) == 0
+                 "--burn-in", "100", "--ess-grid", "5,8,10,75.8", "--replicates", "0"]) == 0
     return out
 
 
@@ -208,6 +208,15 @@ def checked_figures(monkeypatch):
         seen.append(str(path))
         real(fig, path)
     monkeypatch.setattr(figures, "save_figure", save)
+    from graspaff.compiler.report import heatmap
+    real_heat = heatmap.edge_marginals_figure
+
+    def heat(*a, **kw):
+        fig = real_heat(*a, **kw)
+        _check_figure_text(fig)
+        seen.append("heatmap")
+        return fig
+    monkeypatch.setattr(heatmap, "edge_marginals_figure", heat)
     return seen
 
 
@@ -218,17 +227,23 @@ def test_non_grasp_schema_report_speaks_its_own_language(tmp_path, checked_figur
     from report_schemas import pour_data
     data = pour_data()
     from graspaff.compiler.settings import DEFAULT_SETTINGS
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from report_checks import assert_reviewable
     ctx = build_report(data, tmp_path, data_label="pour", samples=300, burn_in=50,
                        settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=1200),
-                       sensitivity_grid=(2.0, 10.0))
-    md = (tmp_path / "report.md").read_text()
+                       sensitivity_grid=(2.0, 10.0),
+                       robustness=RobustnessPlan(replicates=1, structure_ess=(2.0, 10.0),
+                                                 param_ess=(None,)))
+    md = assert_reviewable(tmp_path)
+    assert "(thesis)" not in md and "## Robustness" in md and "bootstrap" in md
     assert "stability" not in md.lower() and "thesis median" not in md
     assert "## Does it hold?" not in md and "findings hold" not in md and ctx.facts["holds"] == []
     assert "## Predicting flow" in md
     assert "| Object | material | fill |" in md
     assert "## Calibration" in md and "## Sensitivity" in md and "## DP+MCMC convergence" in md
     assert "steady" in md                                     # the goal's desired state by name
-    assert len(checked_figures) == 9 and any("calibration" in p for p in checked_figures)
+    assert len(checked_figures) == 12 and any("calibration" in p for p in checked_figures)
+    assert checked_figures.count("heatmap") == 3
     mc = ctx.facts["mcmc"]                                   # the bound was hit, and it says so
     assert mc["samples_per_chain"] == 1200 and (mc["converged"] or mc["bound_hit"])
     if mc["bound_hit"]:
@@ -271,3 +286,35 @@ def test_thesis_tables_10_and_11_side_by_side(schema):
     f["aff_cv"] = f["aff_all"]
     _, counts = compare_rows(f, schema, "cv")
     assert counts[("EN", "pda")][0] == sum(1 for c in THESIS_TABLE11.values() if c[("EN", "pda")][0] == "ALL")
+
+
+def test_four_variable_schema_report_is_reviewable(tmp_path, checked_figures):
+    """One feature, two actions, one effect, with no dependence: every network predicts
+    alike, so the KLs tie — the Friedman p is "undefined (all tied)", never nan."""
+    from graspaff.compiler.report.assemble import build_report
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from helpers import dataset_from, schema_from
+    from report_checks import assert_reviewable
+    objs = {"a": ["small"], "b": ["small"], "c": ["big"], "d": ["big"]}
+    sch = schema_from("tiny", [("size", "object", ["small", "big"]), ("grip", "action", ["soft", "firm"]),
+                               ("speed", "action", ["slow", "fast"]), ("held", "effect", ["yes", "no"])],
+                      goal="held", state="yes", weights={"yes": 1, "no": -1}, objects=objs)
+    names = list(objs)
+    rows, who = [], []
+    for k, o in enumerate(names):
+        for g in range(2):
+            for sp in range(2):
+                for rep in range(4):
+                    rows.append([sch.catalog_object(o).features[0], g, sp, rep % 2])
+                    who.append(o)
+    data = dataset_from(sch, np.array(rows), who)
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
+    ctx = build_report(data, tmp_path, data_label="tiny", samples=200, burn_in=20,
+                       settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=400),
+                       sensitivity_grid=(2.0, 10.0),
+                       robustness=RobustnessPlan(replicates=1, structure_ess=(10.0,), param_ess=(None,)))
+    md = assert_reviewable(tmp_path)
+    assert "(thesis)" not in md and "thesis median" not in md
+    p = ctx.facts["friedman_three"][1]
+    assert p != p and "p = undefined (all tied)" in md      # every network predicts alike
+    assert len(checked_figures) == 12

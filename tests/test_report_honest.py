@@ -318,3 +318,40 @@ def test_four_variable_schema_report_is_reviewable(tmp_path, checked_figures):
     p = ctx.facts["friedman_three"][1]
     assert p != p and "p = undefined (all tied)" in md      # every network predicts alike
     assert len(checked_figures) == 12
+
+
+def _generated_case(seed: int):
+    from conformance.generate import random_schema, random_trials
+    from graspaff.compiler.dataset import Dataset
+    for k in range(seed, seed + 50):                    # the next seed whose schema has a catalog
+        sch = random_schema(k)
+        if len(sch.catalog) >= 2 and sch.n <= 9:
+            data = Dataset.from_trials(random_trials(sch, k, 240, off_catalog=0.0), sch)
+            if len({o for o in data.objects if o}) >= 2:
+                return k, data
+    pytest.skip("no generated schema with a catalog near this seed")
+
+
+def _generated_report(tmp_path, seed, figures):
+    from graspaff.compiler.report.assemble import build_report
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
+    from report_checks import assert_reviewable
+    k, data = _generated_case(seed)
+    build_report(data, tmp_path, data_label=f"generated schema {k}", samples=200, burn_in=20,
+                 settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=400), figures=figures,
+                 sensitivity_grid=(2.0, 10.0),
+                 robustness=RobustnessPlan(replicates=1, structure_ess=(10.0,), param_ess=(None,)))
+    md = assert_reviewable(tmp_path)
+    assert "(thesis)" not in md and "## Robustness" in md
+
+
+@pytest.mark.slow
+def test_a_generated_schema_report_is_reviewable(tmp_path):
+    _generated_report(tmp_path, 0, figures=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [10, 20, 30, 40, 50, 60])
+def test_generated_schema_reports_are_reviewable_with_figures(tmp_path, checked_figures, seed):
+    _generated_report(tmp_path, seed, figures=True)

@@ -88,8 +88,8 @@ def plot_inference(cv, name: str, schema, path: str | Path, title: str) -> None:
     state_h = 0.062 * max(len(s) for s in goal.state_names) + 0.15
     fig = _figure(plt, figsize=(A4_TEXT_WIDTH_IN,
                                 rows * (0.16 * len(acts) + 0.42) + state_h + 0.9))
-    fig.suptitle(title + "\n(each panel: held-out MLE on the left, inferred on the right)",
-                 wrap=True)
+    fig.suptitle(title if "left" in title else
+                 title + " (each panel: held-out MLE on the left, inferred on the right)", wrap=True)
     axes = fig.subplots(rows, cols, squeeze=False)
     im = None
     where = {a: k for k, a in enumerate(acts)}

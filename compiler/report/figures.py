@@ -192,12 +192,31 @@ def plot_reliability(cal: Mapping[str, dict], schema, path: str | Path, title: s
     colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf",
                "#7f7f7f", "#e377c2", "#bcbd22"]
     counts = np.zeros((len(names), nb))
+    # predictors with the same reliability curve (e.g. DP+MCMC and BMA predicting like DP)
+    # are drawn once, their names joined, rather than hiding each other
+    same: dict[str, list[str]] = {}
+    for name in names:
+        pred, obs, w = cal[name]["reliability"]
+        first = next((m for m in same if np.array_equal(w, cal[m]["reliability"][2])
+                      and abs(cal[name]["log_loss"] - cal[m]["log_loss"]) <= 1e-9
+                      and abs(cal[name]["brier"] - cal[m]["brier"]) <= 1e-9
+                      and np.allclose(np.nan_to_num(pred), np.nan_to_num(cal[m]["reliability"][0]),
+                                      rtol=0, atol=1e-9)
+                      and np.allclose(np.nan_to_num(obs), np.nan_to_num(cal[m]["reliability"][1]),
+                                      rtol=0, atol=1e-9)), None)
+        if first:
+            same[first].append(name)
+        else:
+            same[name] = [name]
     for k, name in enumerate(names):
         c = cal[name]
         pred, obs, w = c["reliability"]
         counts[k] = w
+        if name not in same:
+            continue
         ok = w > 0
-        label = f"{name} (log loss {c['log_loss']:.3f}, Brier {c['brier']:.3f})"
+        label = (f"{' = '.join(same[name])} (log loss {c['log_loss']:.3f}, "
+                 f"Brier {c['brier']:.3f})")
         if name == "uniform":
             ax.plot(pred[ok], obs[ok], marker="*", ms=16, ls="none", color="black",
                     markeredgecolor="white", zorder=10, label=label)
@@ -212,7 +231,7 @@ def plot_reliability(cal: Mapping[str, dict], schema, path: str | Path, title: s
     ax.set_xlabel(f"predicted P({schema.goal} = state), mean in bin")
     ax.set_ylabel("observed frequency")
     handles, labels = ax.get_legend_handles_labels()
-    key.legend(handles, [t.replace(" (", "\n(") for t in labels], loc="center left",
+    key.legend(handles, [t.replace(" (log", "\n(log") for t in labels], loc="center left",
                frameon=False, borderaxespad=0)
     axh.imshow(counts, cmap="Greys", aspect="auto", vmin=0, vmax=max(1.0, 3 * counts.max()))
     for k in range(len(names)):

@@ -85,7 +85,9 @@ def replicate(data: Dataset, k: int, truth=None) -> Dataset:
     schema = data.schema
     if truth is not None:
         from graspaff.simulate import DEFAULT_SEED, simulate_trials
-        trials = simulate_trials(schema, seed=DEFAULT_SEED + k, n_trials=data.n_rows, truth=truth)
+        cells = len(schema.catalog) * int(np.prod([schema.cards[v] for v in schema.action_vars]))
+        n = min(max(data.n_rows, 3 * cells), 10 * cells)   # the simulator's 3..10 per cell
+        trials = simulate_trials(schema, seed=DEFAULT_SEED + k, n_trials=n, truth=truth)
         return Dataset.from_trials(trials, schema)
     rng = np.random.default_rng(20_090 + k)
     names = {o: i for i, o in enumerate(sorted(set(data.objects)))}

@@ -195,6 +195,13 @@ def _check_figure_text(fig):
         boxes.append(leg.get_window_extent(r))
     for (a, ta), (b, tb) in itertools.combinations(zip(boxes, titles), 2):
         assert not a.overlaps(b), (ta.get_text(), tb.get_text())
+    # legends sit outside the data: no legend box overlaps an axes that shows data
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    for leg in legends:
+        box = leg.get_window_extent(r)
+        for ax in fig.axes:
+            if ax.axison and ax.get_label() != "<colorbar>":
+                assert not box.overlaps(ax.get_window_extent(r)), "a legend covers the data"
 
 
 @pytest.fixture()
@@ -355,3 +362,34 @@ def test_a_generated_schema_report_is_reviewable(tmp_path):
 @pytest.mark.parametrize("seed", [10, 20, 30, 40, 50, 60])
 def test_generated_schema_reports_are_reviewable_with_figures(tmp_path, checked_figures, seed):
     _generated_report(tmp_path, seed, figures=True)
+
+
+def test_grasp_figures_print_at_8pt_on_a4(tmp_path, checked_figures, schema, bundled_csv):
+    """Figures 13–18 and the calibration figure of the grasp schema: at most the A4 text
+    width, no text under 8 pt, excluded edges marked instead of 0.00."""
+    from graspaff.compiler.dataset import load_dataset
+    from graspaff.compiler.evaluate.loo import calibration, loo, uniform_predictor
+    from graspaff.compiler.learn.params import fit_network
+    from graspaff.compiler.learn.structure import learn_structure
+    from graspaff.compiler.report import figures, heatmap
+    from graspaff.compiler.report.assemble import _full_pda
+    data = load_dataset(bundled_csv, schema)
+    res = learn_structure(data, "dp", layering=True, ess=10)
+    net = fit_network(data, res.parents, name="DP", method="dp")
+    cv = loo(data, {"DP": net, "BMA": net})
+    figures.plot_inference(cv, "DP", schema, tmp_path / "i.png", "Figure 14: stability inferred")
+    figures.plot_affordances(_full_pda(net, schema), schema, tmp_path / "a.png", "Figure 17")
+    cal = calibration(cv, {"DP": lambda fr: fr.q["DP"], "BMA": lambda fr: fr.q["BMA"],
+                           "uniform": uniform_predictor})
+    figures.plot_reliability(cal, schema, tmp_path / "c.png", "Calibration")
+    excluded = ~np.array(schema.allowed_edges(True), dtype=bool)
+    fig = heatmap.edge_marginals_figure(res.edges, list(schema.names), title="Figure 13a",
+                                        excluded=excluded)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    off = int(excluded.sum() - np.trace(excluded))
+    assert texts.count("excl.") == off and off > 0
+    assert len(checked_figures) == 4                     # 3 figures and the heat map
+    from PIL import Image
+    for p in ("i.png", "a.png", "c.png"):
+        w, h = Image.open(tmp_path / p).size
+        assert w <= 6.3 * 150 + 1, (p, w)

@@ -145,8 +145,12 @@ def test_other_schema_runs_without_thesis_specific_parts(tmp_path):
     vals = np.stack([obj, rng.integers(2, size=n), rng.integers(3, size=n),
                      rng.integers(2, size=n), (obj + rng.integers(2, size=n)) % 2], axis=1)
     d = dataset_from(sch, vals, tuple(["small", "mid", "big"][o] for o in obj))
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
     ctx = build_report(d, tmp_path, data_label="synthetic", samples=200, burn_in=20, figures=False,
-                       sensitivity_grid=(2.0, 10.0))
+                       settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=400),
+                       sensitivity_grid=(2.0, 10.0),
+                       robustness=RobustnessPlan(replicates=1, structure_ess=(10.0,), param_ess=(None,)))
     md = (tmp_path / "report.md").read_text()
     assert "### Table 4" in md and "### Table 10" in md and "### Table 7" not in md
     assert ctx.facts["holds"] == [] and "## Does it hold?" not in md

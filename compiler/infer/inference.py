@@ -155,14 +155,21 @@ def _normalise(a: np.ndarray, axis: int) -> np.ndarray:
 
 
 def answer_vars(model: Network | Ensemble, what: str = "stability") -> tuple[int, ...]:
-    """Variables (schema order) the ``stability`` or ``pea`` answer of ``model`` depends on;
+    """Variables (query-axis order) the ``stability`` or ``pea`` answer of ``model`` depends on;
     for an ensemble, the union over its members."""
     nets = [m for _, m in model.members] if isinstance(model, Ensemble) else [model]
     fn = stability_vars if what == "stability" else pea_object_vars
     found: set[int] = set()
     for net in nets:
         found.update(fn(net.schema, net.parents))
-    return tuple(sorted(found))
+    return _query_order(model.schema, found)
+
+
+def _query_order(schema, vars_) -> tuple[int, ...]:
+    """``vars_`` in query-axis order (objects, then actions): :class:`Compact` axes ascend,
+    and with an action declared before an object schema order would not."""
+    q = query_axes(schema)
+    return tuple(sorted(vars_, key=q.index))
 
 
 def _positions(schema, vars_) -> tuple[int, ...]:
@@ -198,7 +205,7 @@ def stability_compact(model: Network | Ensemble) -> Compact:
     if isinstance(model, Ensemble):
         return _mixture(model, answer_vars(model), r, n_q, stability_compact,
                         "P(goal | object, action)")
-    vars_ = stability_vars(schema, model.parents)
+    vars_ = _query_order(schema, stability_vars(schema, model.parents))
     _check_stored(model, schema, vars_, r, "P(goal | object, action)")
     j = _joint_over(model, (*vars_, schema.goal_index), "P(goal, object, action)")
     return Compact(_positions(schema, vars_), _normalise(_extend(j, len(vars_)), -1), n_q)

@@ -60,3 +60,14 @@ def default_build(bundled_dataset):
     arrays = [network_arrays(n, m, data, structure=st, settings=se)
               for n, (m, st, se) in models.items()]
     return build_table(data, arrays, default="dp", seed=0, params={}, built_at=1234567890), models
+
+
+def pytest_collection_modifyitems(config, items):
+    """``slow`` tests are not in the default run (pyproject's marker says so): without a
+    ``-m`` expression they are skipped; ``-m slow`` runs them."""
+    if config.getoption("markexpr", ""):
+        return
+    skip = pytest.mark.skip(reason="slow: select with -m slow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

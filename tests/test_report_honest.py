@@ -96,7 +96,7 @@ def test_thesis_schema_is_recognised_by_digest(schema):
 def bundled_report(tmp_path_factory, bundled_csv):
     out = tmp_path_factory.mktemp("honest")
     assert main(["report", "--out", str(out), "--quiet", "--no-figures", "--samples", "400",
-                 "--burn-in", "100", "--ess-grid", "5,8,10,75.8"]) == 0
+                 "--burn-in", "100", "--ess-grid", "5,8,10,75.8", "--replicates", "0"]) == 0
     return out
 
 
@@ -178,12 +178,13 @@ def test_calibration_numbers_by_brute_force(schema):
 
 
 def _check_figure_text(fig):
-    """Every visible text ≥ 9 pt; no two titles overlap (suptitle included)."""
+    """Every visible text ≥ 8 pt when printed at A4 text width; no two titles overlap."""
     from matplotlib.text import Text
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
     texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
-    small = [(t.get_text(), t.get_fontsize()) for t in texts if t.get_fontsize() < 9]
+    from report_checks import small_texts
+    small = small_texts(fig)                      # printed at A4 text width
     assert not small, small[:5]
     titles = [t for t in texts if t is getattr(fig, "_suptitle", None)]
     for ax in fig.axes:
@@ -194,6 +195,13 @@ def _check_figure_text(fig):
         boxes.append(leg.get_window_extent(r))
     for (a, ta), (b, tb) in itertools.combinations(zip(boxes, titles), 2):
         assert not a.overlaps(b), (ta.get_text(), tb.get_text())
+    # legends sit outside the data: no legend box overlaps an axes that shows data
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    for leg in legends:
+        box = leg.get_window_extent(r)
+        for ax in fig.axes:
+            if ax.axison and ax.get_label() != "<colorbar>":
+                assert not box.overlaps(ax.get_window_extent(r)), "a legend covers the data"
 
 
 @pytest.fixture()
@@ -207,6 +215,15 @@ def checked_figures(monkeypatch):
         seen.append(str(path))
         real(fig, path)
     monkeypatch.setattr(figures, "save_figure", save)
+    from graspaff.compiler.report import heatmap
+    real_heat = heatmap.edge_marginals_figure
+
+    def heat(*a, **kw):
+        fig = real_heat(*a, **kw)
+        _check_figure_text(fig)
+        seen.append("heatmap")
+        return fig
+    monkeypatch.setattr(heatmap, "edge_marginals_figure", heat)
     return seen
 
 
@@ -217,17 +234,23 @@ def test_non_grasp_schema_report_speaks_its_own_language(tmp_path, checked_figur
     from report_schemas import pour_data
     data = pour_data()
     from graspaff.compiler.settings import DEFAULT_SETTINGS
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from report_checks import assert_reviewable
     ctx = build_report(data, tmp_path, data_label="pour", samples=300, burn_in=50,
                        settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=1200),
-                       sensitivity_grid=(2.0, 10.0))
-    md = (tmp_path / "report.md").read_text()
+                       sensitivity_grid=(2.0, 10.0),
+                       robustness=RobustnessPlan(replicates=1, structure_ess=(2.0, 10.0),
+                                                 param_ess=(None,)))
+    md = assert_reviewable(tmp_path)
+    assert "(thesis)" not in md and "## Robustness" in md and "bootstrap" in md
     assert "stability" not in md.lower() and "thesis median" not in md
     assert "## Does it hold?" not in md and "findings hold" not in md and ctx.facts["holds"] == []
     assert "## Predicting flow" in md
     assert "| Object | material | fill |" in md
     assert "## Calibration" in md and "## Sensitivity" in md and "## DP+MCMC convergence" in md
     assert "steady" in md                                     # the goal's desired state by name
-    assert len(checked_figures) == 9 and any("calibration" in p for p in checked_figures)
+    assert len(checked_figures) == 12 and any("calibration" in p for p in checked_figures)
+    assert checked_figures.count("heatmap") == 3
     mc = ctx.facts["mcmc"]                                   # the bound was hit, and it says so
     assert mc["samples_per_chain"] == 1200 and (mc["converged"] or mc["bound_hit"])
     if mc["bound_hit"]:
@@ -270,3 +293,103 @@ def test_thesis_tables_10_and_11_side_by_side(schema):
     f["aff_cv"] = f["aff_all"]
     _, counts = compare_rows(f, schema, "cv")
     assert counts[("EN", "pda")][0] == sum(1 for c in THESIS_TABLE11.values() if c[("EN", "pda")][0] == "ALL")
+
+
+def test_four_variable_schema_report_is_reviewable(tmp_path, checked_figures):
+    """One feature, two actions, one effect, with no dependence: every network predicts
+    alike, so the KLs tie — the Friedman p is "undefined (all tied)", never nan."""
+    from graspaff.compiler.report.assemble import build_report
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from helpers import dataset_from, schema_from
+    from report_checks import assert_reviewable
+    objs = {"a": ["small"], "b": ["small"], "c": ["big"], "d": ["big"]}
+    sch = schema_from("tiny", [("size", "object", ["small", "big"]), ("grip", "action", ["soft", "firm"]),
+                               ("speed", "action", ["slow", "fast"]), ("held", "effect", ["yes", "no"])],
+                      goal="held", state="yes", weights={"yes": 1, "no": -1}, objects=objs)
+    names = list(objs)
+    rows, who = [], []
+    for k, o in enumerate(names):
+        for g in range(2):
+            for sp in range(2):
+                for rep in range(4):
+                    rows.append([sch.catalog_object(o).features[0], g, sp, rep % 2])
+                    who.append(o)
+    data = dataset_from(sch, np.array(rows), who)
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
+    ctx = build_report(data, tmp_path, data_label="tiny", samples=200, burn_in=20,
+                       settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=400),
+                       sensitivity_grid=(2.0, 10.0),
+                       robustness=RobustnessPlan(replicates=1, structure_ess=(10.0,), param_ess=(None,)))
+    md = assert_reviewable(tmp_path)
+    assert "(thesis)" not in md and "thesis median" not in md
+    p = ctx.facts["friedman_three"][1]
+    assert p != p and "p = undefined (all tied)" in md      # every network predicts alike
+    assert len(checked_figures) == 12
+
+
+def _generated_case(seed: int):
+    from conformance.generate import random_schema, random_trials
+    from graspaff.compiler.dataset import Dataset
+    for k in range(seed, seed + 50):                    # the next seed whose schema has a catalog
+        sch = random_schema(k)
+        if len(sch.catalog) >= 2 and sch.n <= 9:
+            data = Dataset.from_trials(random_trials(sch, k, 240, off_catalog=0.0), sch)
+            if len({o for o in data.objects if o}) >= 2:
+                return k, data
+    pytest.skip("no generated schema with a catalog near this seed")
+
+
+def _generated_report(tmp_path, seed, figures):
+    from graspaff.compiler.report.assemble import build_report
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
+    from report_checks import assert_reviewable
+    k, data = _generated_case(seed)
+    build_report(data, tmp_path, data_label=f"generated schema {k}", samples=200, burn_in=20,
+                 settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=400), figures=figures,
+                 sensitivity_grid=(2.0, 10.0),
+                 robustness=RobustnessPlan(replicates=1, structure_ess=(10.0,), param_ess=(None,)))
+    md = assert_reviewable(tmp_path)
+    assert "(thesis)" not in md and "## Robustness" in md
+
+
+@pytest.mark.slow
+def test_a_generated_schema_report_is_reviewable(tmp_path):
+    _generated_report(tmp_path, 0, figures=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [10, 20, 30, 40, 50, 60])
+def test_generated_schema_reports_are_reviewable_with_figures(tmp_path, checked_figures, seed):
+    _generated_report(tmp_path, seed, figures=True)
+
+
+def test_grasp_figures_print_at_8pt_on_a4(tmp_path, checked_figures, schema, bundled_csv):
+    """Figures 13–18 and the calibration figure of the grasp schema: at most the A4 text
+    width, no text under 8 pt, excluded edges marked instead of 0.00."""
+    from graspaff.compiler.dataset import load_dataset
+    from graspaff.compiler.evaluate.loo import calibration, loo, uniform_predictor
+    from graspaff.compiler.learn.params import fit_network
+    from graspaff.compiler.learn.structure import learn_structure
+    from graspaff.compiler.report import figures, heatmap
+    from graspaff.compiler.report.assemble import _full_pda
+    data = load_dataset(bundled_csv, schema)
+    res = learn_structure(data, "dp", layering=True, ess=10)
+    net = fit_network(data, res.parents, name="DP", method="dp")
+    cv = loo(data, {"DP": net, "BMA": net})
+    figures.plot_inference(cv, "DP", schema, tmp_path / "i.png", "Figure 14: stability inferred")
+    figures.plot_affordances(_full_pda(net, schema), schema, tmp_path / "a.png", "Figure 17")
+    cal = calibration(cv, {"DP": lambda fr: fr.q["DP"], "BMA": lambda fr: fr.q["BMA"],
+                           "uniform": uniform_predictor})
+    figures.plot_reliability(cal, schema, tmp_path / "c.png", "Calibration")
+    excluded = ~np.array(schema.allowed_edges(True), dtype=bool)
+    fig = heatmap.edge_marginals_figure(res.edges, list(schema.names), title="Figure 13a",
+                                        excluded=excluded)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    off = int(excluded.sum() - np.trace(excluded))
+    assert texts.count("excl.") == off and off > 0
+    assert len(checked_figures) == 4                     # 3 figures and the heat map
+    from PIL import Image
+    for p in ("i.png", "a.png", "c.png"):
+        w, h = Image.open(tmp_path / p).size
+        assert w <= 6.3 * 150 + 1, (p, w)

@@ -212,7 +212,7 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                    settings: dict | None = None, unknown: str | None = None,
                    pea_prior: str | None = None, intervals: bool = False,
                    interval_level: float = 0.9, interval_draws: int | None = None,
-                   seed: int = 0) -> NetworkArrays:
+                   seed: int = 0, next_trial: bool = True) -> NetworkArrays:
     """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
     with ``intervals`` also the credible interval of the desired goal state
     (:mod:`graspaff.compiler.infer.uncertainty`; under the ``independent`` meaning of unknown).
@@ -221,6 +221,8 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     over its own axes (:mod:`graspaff.compiler.infer.inference`), never over the whole space.
     ``unknown`` and ``pea_prior`` as in :func:`rebuild`; what was built is recorded in the
     network's settings (``unknown``: the meaning, its fallback reason if any, the PEA prior).
+    With ``next_trial`` (and a model with Dirichlet posteriors) also the stored next-trial
+    choice (:mod:`graspaff.compiler.infer.next_trial`, the NEXT message).
     """
     from graspaff.compiler.infer.inference import support_compact
     from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, answers, resolve_pea_prior
@@ -235,9 +237,22 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                               draws=DEFAULT_DRAWS if interval_draws is None else interval_draws)
         interval = iv.compact
         settings["interval"] = iv.settings()
+    support = support_compact(model, data)
+    nxt = None
+    if next_trial and _has_posteriors(model):
+        from graspaff.compiler.infer.next_trial import next_compact, settings as next_settings
+        # exploit must agree with BEST, which reads the stored PDA: hand over that one
+        nxt = next_compact(model, ans.pda, support)
+        settings["next"] = next_settings()
     return NetworkArrays(name=name, method=getattr(model, "method", name), stability=ans.stability,
-                         support=support_compact(model, data), pda=ans.pda, pea=ans.pea,
-                         structure=structure or {}, settings=settings, interval=interval)
+                         support=support, pda=ans.pda, pea=ans.pea,
+                         structure=structure or {}, settings=settings, interval=interval,
+                         next=nxt)
+
+
+def _has_posteriors(model) -> bool:
+    members = [m for _, m in model.members] if hasattr(model, "members") else [model]
+    return all(getattr(m, "posteriors", None) is not None for m in members)
 
 
 def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
@@ -313,6 +328,7 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
         k = table.network_index(arr.name)
         errs = {}
         kinds = ("stability", "support", "pda", "pea") + (("interval",) if arr.interval is not None else ())
+        kinds += ("next",) if arr.next is not None else ()
         for kind in kinds:
             comp = arr.compact(kind, schema)
             pts = _points(comp.values.shape[:len(comp.axes)])
@@ -329,6 +345,12 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
                 if not np.array_equal(got, exact[:, 0]):
                     raise BuildError(f"network {arr.name!r}: the new table's support counts "
                                      f"differ from the exact ones")
+                continue
+            if kind == "next":
+                got = np.asarray([table.next_raw(int(o), k) for o in o_idx], dtype=np.int64)
+                if not np.array_equal(got.reshape(exact.shape), exact):
+                    raise BuildError(f"network {arr.name!r}: the new table's next-trial "
+                                     f"choices differ from the computed ones")
                 continue
             if kind == "interval":
                 got = np.asarray([table.interval_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)],
@@ -401,7 +423,7 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             write: bool = True, progress: Progress | None = None,
             protocol: bool = True, unknown: str | None = None,
             pea_prior: str | None = None, intervals: bool = True,
-            interval_level: float = 0.9) -> tuple[BuildResult, list[str]]:
+            interval_level: float = 0.9, next_trial: bool = True) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 
     ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
@@ -454,7 +476,7 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             f"{schema.variables[schema.goal_index].state_names[schema.goal_state]} | action, object)")
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
-                             interval_level=interval_level, seed=seed)
+                             interval_level=interval_level, seed=seed, next_trial=next_trial)
               for n, (m, st, se) in models.items()]
     fallbacks = [f"{a.settings['unknown']['fallback']}; it answers with unknown = independent"
                  for a in arrays if "fallback" in a.settings["unknown"]]

@@ -44,6 +44,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="build a table the CAN/socket protocol cannot carry (too many variables, "
                         "states, actions or catalog objects) for in-process use only; it is "
                         "marked so and 'graspaff serve' refuses it")
+    p.add_argument("--no-next-trial", dest="next_trial", action="store_false",
+                   help="store no next-trial choice (no NEXT answers; for runtimes that "
+                        "predate the optional 'next' block)")
     p.add_argument("--no-intervals", dest="intervals", action="store_false",
                    help="do not store the 90%% credible interval of P(goal state | action, "
                         "object) per entry (smaller, faster build)")
@@ -98,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
                                 built_at=args.built_at, write=not args.dry_run, progress=say,
                                 protocol=args.protocol, unknown=args.unknown,
                                 pea_prior=args.pea_prior, intervals=args.intervals,
+                                next_trial=args.next_trial,
                                 interval_level=args.interval_level)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:

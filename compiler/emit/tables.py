@@ -63,6 +63,7 @@ class NetworkArrays:
     structure: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     interval: object = None   # optional: (lo, hi) of P(goal state | a, o), see uncertainty.py
+    next: object = None       # optional: the stored next-trial choice, see next_trial.py
 
     def compact(self, kind: str, schema: Schema):
         """The answer ``kind`` as a :class:`~graspaff.compiler.infer.inference.Compact`."""
@@ -81,7 +82,8 @@ def _domain(kind: str, schema: Schema) -> tuple[tuple[int, ...], tuple[int, ...]
             "interval": (ext_o + ext_a, (2,)),
             "support": (ext_o + ext_a, ()),
             "pda": (ext_o, (schema.n_actions(),)),
-            "pea": (ext_o, (schema.n_actions(),))}[kind]
+            "pea": (ext_o, (schema.n_actions(),)),
+            "next": (ext_o, (fmt.NEXT_ROW,))}[kind]
 
 
 def as_compact(value, kind: str, schema: Schema):
@@ -194,11 +196,12 @@ def _compacts(schema: Schema, net: NetworkArrays) -> dict:
             out[kind] = net.compact(kind, schema)
         except ValueError as exc:
             raise ValueError(f"network {net.name!r}: {exc}") from None
-    if net.interval is not None:
-        try:
-            out["interval"] = net.compact("interval", schema)
-        except ValueError as exc:
-            raise ValueError(f"network {net.name!r}: {exc}") from None
+    for kind in ("interval", "next"):
+        if getattr(net, kind) is not None:
+            try:
+                out[kind] = net.compact(kind, schema)
+            except ValueError as exc:
+                raise ValueError(f"network {net.name!r}: {exc}") from None
     if (np.asarray(out["support"].values) < 0).any():
         raise ValueError(f"network {net.name!r}: negative support")
     return out
@@ -238,6 +241,8 @@ def table_payload(schema: Schema, networks: Sequence[NetworkArrays], *, default:
         if "interval" in c:
             refs["interval"] = add(_block("interval", c["interval"],
                                           quantize_interval(c["interval"].values)))
+        if "next" in c:   # already integers (compiler/infer/next_trial.py)
+            refs["next"] = add(_block("next", c["next"], np.asarray(c["next"].values, np.int64)))
         nets.append({"name": net.name, "method": net.method, "structure": dict(net.structure),
                      "settings": dict(net.settings), "blocks": refs})
     return {"schema": schema.to_dict(), "space": space(schema),

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from graspaff.runtime.errors import CorruptTableError
 
 __all__ = ["BLOCK_KINDS", "DEFAULT_LIMITS", "FORMAT_NAME", "FORMAT_VERSION", "NETWORK_BLOCKS",
-           "OPTIONAL_BLOCKS",
+           "NEXT_MODES", "NEXT_REASONS",
+           "NEXT_ROW", "NEXT_TIE", "OPTIONAL_BLOCKS",
            "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "Limits", "c_strides", "decode_rows",
            "encode_rows"]
 
@@ -36,9 +37,16 @@ BLOCK_KINDS = {
     "pda": ("object", ("u16",)),                 # PDA over the known actions (eq. 4)
     "pea": ("object", ("u16",)),                 # P(a | o, goal state) (eq. 5)
     "interval": ("object+action", ("u16",)),     # (lo, hi) of P(goal state | o, a): rows of 2
+    "next": ("object", ("u16",)),                # next-trial choice: NEXT_ROW values a row
 }
 NETWORK_BLOCKS = ("stability", "support", "pda", "pea")   # every network has these
-OPTIONAL_BLOCKS = ("interval",)                            # and may have these
+OPTIONAL_BLOCKS = ("interval", "next")                    # and may have these
+# The `next` block (what to try next): per mode exploit, explore, mix the values
+# (action, score, gain, reason); FORMAT.md "Blocks".
+NEXT_MODES = ("exploit", "explore", "mix")
+NEXT_ROW = 4 * len(NEXT_MODES)
+NEXT_REASONS = {1: "never_tried", 2: "best_known", 3: "uncertain", 4: "learned"}
+NEXT_TIE = 0x100                                           # bit of a reason value
 _DTYPES = {"u16": ("H", 2, 0xFFFF), "u32": ("I", 4, 0xFFFFFFFF)}
 
 # Options for packing; the container and payload are packed with the same ones.

@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 
 from graspaff.runtime.table._format_layout import (_DTYPES, BLOCK_KINDS, DEFAULT_LIMITS,
-                                             NETWORK_BLOCKS, OPTIONAL_BLOCKS, PROB_DTYPE,
+                                             NETWORK_BLOCKS, NEXT_MODES, NEXT_REASONS,
+                                             NEXT_ROW, NEXT_TIE, OPTIONAL_BLOCKS, PROB_DTYPE,
                                              ROLES, Limits, c_strides, decode_rows)
 from graspaff.runtime.errors import (CorruptTableError, MissingBlockError,
                                      StrideMismatchError, TableLimitError)
@@ -166,14 +167,31 @@ def _check_block(b, k: int, ext_obj, ext_act, n_actions: int, r: int, scale: int
     if n_rows > limits.max_block_rows:
         raise TableLimitError(f"{where}: {n_rows} rows, the loader accepts at most "
                               f"{limits.max_block_rows}")
-    row = {"stability": r, "support": 1, "pda": n_actions, "pea": n_actions, "interval": 2}[kind]
-    rows = decode_rows(b, n_rows, row, None if kind in ("support", "interval") else scale, where)
+    row = {"stability": r, "support": 1, "pda": n_actions, "pea": n_actions, "interval": 2,
+           "next": NEXT_ROW}[kind]
+    rows = decode_rows(b, n_rows, row, None if kind in ("support", "interval", "next") else scale,
+                       where)
+    if kind == "next":
+        _check_next(rows, n_actions, where)
     if kind == "interval":
         for k, (lo, hi) in enumerate(rows):
             if not lo <= hi <= scale:
                 raise CorruptTableError(f"{where}: row {k} is the interval [{lo}, {hi}]; "
                                         f"expected 0 <= lo <= hi <= {scale}")
     return rows
+
+
+def _check_next(rows, n_actions: int, where: str) -> None:
+    """A next-trial row: per mode an action below ``n_actions`` and a known reason code."""
+    for k, row in enumerate(rows):
+        for m, mode in enumerate(NEXT_MODES):
+            action, reason = row[4 * m], row[4 * m + 3]
+            if action >= n_actions:
+                raise CorruptTableError(f"{where}: row {k} ({mode}) names action {action}; "
+                                        f"the schema has {n_actions}")
+            if reason & ~NEXT_TIE not in NEXT_REASONS or reason > (NEXT_TIE | 0xFF):
+                raise CorruptTableError(f"{where}: row {k} ({mode}) has reason {reason}; "
+                                        f"allowed {sorted(NEXT_REASONS)} (+{NEXT_TIE} for a tie)")
 
 
 def validate_payload(p, limits: Limits = DEFAULT_LIMITS) -> tuple:

@@ -40,7 +40,8 @@ import msgpack
 # The format's vocabulary and the payload's validation live in two private modules; this
 # one is the public face that the writer and the loader import (FORMAT.md, "Modules").
 from graspaff.runtime.table._format_layout import (BLOCK_KINDS, DEFAULT_LIMITS, FORMAT_NAME,
-                                             FORMAT_VERSION, NETWORK_BLOCKS, OPTIONAL_BLOCKS,
+                                             FORMAT_VERSION, NETWORK_BLOCKS, NEXT_MODES,
+                                             NEXT_REASONS, NEXT_ROW, NEXT_TIE, OPTIONAL_BLOCKS,
                                              PACK_OPTIONS,
                                              PROB_DTYPE, ROLES, SCALE, Limits, c_strides,
                                              decode_rows, encode_rows)
@@ -50,7 +51,7 @@ from graspaff.runtime.errors import (ChecksumError, CorruptTableError, MissingBl
                                      TruncatedTableError)
 
 __all__ = ["BLOCK_KINDS", "DEFAULT_LIMITS", "FORMAT_NAME", "FORMAT_VERSION", "NETWORK_BLOCKS",
-           "OPTIONAL_BLOCKS", "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "Limits", "TableContents",
+           "NEXT_MODES", "NEXT_REASONS", "NEXT_ROW", "NEXT_TIE", "OPTIONAL_BLOCKS", "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "Limits", "TableContents",
            "c_strides", "canonical", "decode_rows", "decode_table", "encode_rows",
            "encode_table", "payload_digest", "validate_payload"]
 

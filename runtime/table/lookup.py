@@ -85,7 +85,7 @@ class Table(SpecParser):
             a_expr = (index_expr("a", self._act_ext, self._act_strides, st[n_obj_axes:])
                       if b["kind"] in ("stability", "support", "interval") else None)
             f_rows = best = None
-            if b["kind"] != "support":
+            if b["kind"] not in ("support", "next"):
                 f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
             if b["kind"] in ("pda", "pea"):
                 best = tuple(_argmax(r) for r in rows)
@@ -98,6 +98,9 @@ class Table(SpecParser):
         # Optional per network (format 2): the credible interval of the desired goal state.
         self._has_interval = tuple("interval" in n["blocks"] for n in nets)
         intervals = [block(n["blocks"]["interval"]) for n in nets if "interval" in n["blocks"]]
+        # Optional per network: the stored next-trial choice (NEXT; FORMAT.md "Blocks").
+        self._has_next = tuple("next" in n["blocks"] for n in nets)
+        nexts = [block(n["blocks"]["next"]) for n in nets if "next" in n["blocks"]]
         self.stored_rows = sum(len(b[0]) for b in cache.values())
         self._axes = {kind: tuple(b[5] for b in blocks) for kind, blocks in by_kind.items()}
 
@@ -131,6 +134,10 @@ class Table(SpecParser):
         else:   # some networks have none: the method below checks which, then looks up
             self._interval = tuple(locator(b[0], b[3], b[4]) for b in intervals)
         self.interval_level = float(self.provenance.get("params", {}).get("interval_level", 0.9))
+        if all(self._has_next):
+            self.next_raw = raw_lookup([(b[0], b[3], b[4]) for b in nexts], n_o, None, self._range)
+        else:
+            self._next = tuple(locator(b[0], b[3], b[4]) for b in nexts)
 
     def block_axes(self, kind: str, network: int | str | None = None) -> tuple[int, ...]:
         """Domain axes (object axes, then action axes) the ``kind`` block of a network varies
@@ -188,6 +195,25 @@ class Table(SpecParser):
                 and 0 <= obj_ext < self.n_object_points and 0 <= action_ext < self.n_action_points):
             return self._interval[k](obj_ext, action_ext)
         raise self._range(obj_ext, action_ext, net)
+
+    def next_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
+        """The stored next-trial row at ``obj_ext``: per mode (exploit, explore, mix)
+        ``action, score, gain, reason`` (:data:`~graspaff.runtime.table.format.NEXT_ROW`
+        values); replaced on the instance when every network stores one."""
+        net_ok = isinstance(net, int) and 0 <= net < len(self.networks)
+        if net_ok and not self._has_next[net]:
+            raise QueryError("this network stores no next-trial choice (built with "
+                             "--no-next-trial or before it existed)", field="network", value=net,
+                             allowed=", ".join(n for n, h in zip(self.networks, self._has_next) if h)
+                             or "none in this table")
+        if net_ok and type(obj_ext) is int and 0 <= obj_ext < self.n_object_points:
+            return self._next[sum(self._has_next[:net])](obj_ext)
+        raise self._range(obj_ext, None, net)
+
+    @property
+    def has_next(self) -> bool:
+        """True when every network stores the next-trial choice (the NEXT message)."""
+        return all(self._has_next)
 
     @property
     def has_intervals(self) -> bool:

@@ -86,6 +86,7 @@ def test_cantools_decodes_both_info_frames(db):
     assert d0 == {"seq": 7, "frame_index": 0, "format_version": 1, "n_networks": 5,
                   "default_network": 3, "built_at": 1765584000}
     assert d1 == {"seq": 7, "frame_index": 1, "INTERVALS": 1, "IN_PROCESS_ONLY": 0,
+                  "NEXT_TRIAL": 0,
                   "schema_digest": 0x88767A40, "table_digest": 0xCDAB}
 
 

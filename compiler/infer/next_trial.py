@@ -54,7 +54,7 @@ from graspaff.compiler.infer.relevance import stability_vars
 from graspaff.compiler.learn.params import Ensemble, Network
 
 __all__ = ["GAIN_UNIT", "LEARNED_BITS", "MODES", "REASONS", "ROW", "TIE_BIT", "choice_rows",
-           "dirichlet_gain", "gain_compact", "next_compact", "settings"]
+    "dirichlet_gain", "gain_compact", "next_compact", "settings"]
 
 MODES = ("exploit", "explore", "mix")
 REASONS = {1: "never_tried", 2: "best_known", 3: "uncertain", 4: "learned"}

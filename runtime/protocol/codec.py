@@ -16,19 +16,22 @@ from __future__ import annotations
 
 from graspaff.runtime.protocol.messages import (
     Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorResponse, InfoIdentity,
-    InfoRequest, InfoResponse, IntervalRequest, IntervalResponse, Message, ObjectQuery, PdaFrame,
+    InfoRequest, InfoResponse, IntervalRequest, IntervalResponse, Message, NextRequest,
+    NextResponse, NextSetRequest, NextSetResponse, ObjectQuery, PdaFrame,
     PdaRequest, PeaRequest, PeaResponse, Request, Response, StabilityRequest, StabilityResponse)
 from graspaff.runtime.protocol.wire import (
-    ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, INFO, INFO_FRAMES, INTERVAL, NONE_U8, PDA,
+    ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, GAIN_SCALE, INFO, INFO_FRAMES, INTERVAL,
+    NEXT, NEXT_MODES, NEXT_REASONS, NEXT_SET, NEXT_SET_BITS, NONE_U8, PDA,
     PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY, UNKNOWN, ErrorCode, Field, InfoFlag, Layout,
     MessageSpec, ProtocolError, Status, message_specs, pack, signal_values, unpack)
 
-__all__ = [
-    "ANNOUNCE", "Announce", "AnnounceAck", "BEST", "BestActionRequest", "BestActionResponse",
-    "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "ErrorResponse", "FRAME_LEN", "Field", "INFO",
-    "INFO_FRAMES", "INTERVAL", "InfoFlag", "InfoIdentity", "InfoRequest", "InfoResponse",
-    "IntervalRequest", "IntervalResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message",
-    "MessageSpec", "NONE_U8", "ObjectQuery", "PDA", "PEA", "PROB_MAX", "PdaFrame",
+__all__ = ["ANNOUNCE", "Announce", "AnnounceAck", "BEST", "BestActionRequest",
+    "BestActionResponse", "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "ErrorResponse",
+    "FRAME_LEN", "Field", "GAIN_SCALE", "INFO", "INFO_FRAMES", "INTERVAL", "InfoFlag",
+    "InfoIdentity", "InfoRequest", "InfoResponse", "IntervalRequest", "IntervalResponse",
+    "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec", "NEXT", "NEXT_MODES",
+    "NEXT_REASONS", "NEXT_SET", "NEXT_SET_BITS", "NONE_U8", "NextRequest", "NextResponse",
+    "NextSetRequest", "NextSetResponse", "ObjectQuery", "PDA", "PEA", "PROB_MAX", "PdaFrame",
     "PdaRequest", "PeaRequest", "PeaResponse", "ProtocolError", "REQUEST_TYPES",
     "RESPONSE_OFFSET", "RESPONSE_TYPES", "Request", "Response", "STABILITY",
     "StabilityRequest", "StabilityResponse", "Status", "StreamDecoder", "UNKNOWN",
@@ -38,12 +41,14 @@ __all__ = [
 # offset -> message class, both directions (the inverse is looked up by type)
 REQUEST_TYPES: dict[int, type] = {STABILITY: StabilityRequest, PDA: PdaRequest, PEA: PeaRequest,
                                   BEST: BestActionRequest, INFO: InfoRequest, ANNOUNCE: Announce,
-                                  INTERVAL: IntervalRequest}
+                                  INTERVAL: IntervalRequest, NEXT: NextRequest,
+                                  NEXT_SET: NextSetRequest}
 RESPONSE_TYPES: dict[int, type] = {
     STABILITY + RESPONSE_OFFSET: StabilityResponse, PDA + RESPONSE_OFFSET: PdaFrame,
     PEA + RESPONSE_OFFSET: PeaResponse, BEST + RESPONSE_OFFSET: BestActionResponse,
     INFO + RESPONSE_OFFSET: InfoResponse, ANNOUNCE + RESPONSE_OFFSET: AnnounceAck,
-    INTERVAL + RESPONSE_OFFSET: IntervalResponse, ERROR: ErrorResponse}
+    INTERVAL + RESPONSE_OFFSET: IntervalResponse, NEXT + RESPONSE_OFFSET: NextResponse,
+    NEXT_SET + RESPONSE_OFFSET: NextSetResponse, ERROR: ErrorResponse}
 _OFFSET_OF = {cls: off for off, cls in (REQUEST_TYPES | RESPONSE_TYPES).items()}
 _OFFSET_OF[InfoIdentity] = INFO + RESPONSE_OFFSET  # frame 1 of the INFO answer
 
@@ -62,7 +67,8 @@ def _frame_checks(offset: int, data: bytes, types: dict[int, type], layout: Layo
     seq = request_seq(data)
     spec = message_specs(layout).get(offset)
     if (offset not in types or spec is None
-            or (offset == INTERVAL and types is REQUEST_TYPES and not layout.intervals)):
+            or (offset == INTERVAL and types is REQUEST_TYPES and not layout.intervals)
+            or (offset in (NEXT, NEXT_SET) and types is REQUEST_TYPES and not layout.next_trial)):
         raise ProtocolError(ErrorCode.UNKNOWN_MESSAGE, f"unknown message id offset 0x{offset:02x}",
                             seq=seq, request=offset & 0xFF, value=offset & 0xFF)
     if len(data) != FRAME_LEN:
@@ -119,15 +125,35 @@ def decode_request(offset: int, data: bytes, layout: Layout) -> Request:
     seq = v["seq"]
     if offset == INFO:
         return InfoRequest(seq=seq)
+    net = None if v.get("network", NONE_U8) == NONE_U8 else v["network"]
+    if offset == NEXT_SET:
+        _mode_from(spec, v, seq)
+        cands = [v["first"] + k for k in range(32) if v["mask"] >> k & 1]
+        if not cands:
+            raise _bad(spec, "mask", 0, seq, "at least one candidate bit must be set")
+        if cands[-1] >= len(layout.catalog):
+            bad = next(c for c in cands if c >= len(layout.catalog))
+            raise _bad(spec, "mask", bad, seq, f"candidate catalog id {bad}: the catalog has "
+                       f"ids 0..{len(layout.catalog) - 1}", ErrorCode.UNKNOWN_OBJECT)
+        return NextSetRequest(seq=seq, network=net, mode=v["mode"], first=v["first"],
+                              mask=v["mask"])
     obj = _object_from(spec, v, layout, seq)
     if offset == ANNOUNCE:
         act = _codes_from(spec, v, layout.action_names, layout.action_cards, seq, unknown_ok=False)
         return Announce(seq=seq, action=act, **obj)
-    net = None if v["network"] == NONE_U8 else v["network"]
     if offset in (STABILITY, INTERVAL):
         act = _codes_from(spec, v, layout.action_names, layout.action_cards, seq, unknown_ok=True)
         return REQUEST_TYPES[offset](seq=seq, network=net, action=act, **obj)
+    if offset == NEXT:
+        return NextRequest(seq=seq, network=net, mode=_mode_from(spec, v, seq), **obj)
     return REQUEST_TYPES[offset](seq=seq, network=net, **obj)
+
+
+def _mode_from(spec, v, seq: int) -> int:
+    if v["mode"] >= len(NEXT_MODES):
+        raise _bad(spec, "mode", v["mode"], seq,
+                   "allowed " + ", ".join(f"{k} {m}" for k, m in enumerate(NEXT_MODES)))
+    return v["mode"]
 
 
 def _check_codes(what: str, codes, names, cards, seq: int, offset: int, *, unknown_ok=True):
@@ -161,8 +187,17 @@ def encode_request(req: Request, layout: Layout) -> tuple[int, bytes]:
                          req.seq, offset)
             v["object"] = NONE_U8
             v.update({n: UNKNOWN if c is None else c for n, c in zip(layout.object_names, req.features)})
-    if isinstance(req, ObjectQuery):
+    if isinstance(req, (ObjectQuery, NextSetRequest)):
         v["network"] = NONE_U8 if req.network is None else req.network
+    if isinstance(req, (NextRequest, NextSetRequest)):
+        v["mode"] = req.mode
+    if isinstance(req, NextSetRequest):
+        bad = [c for c in req.candidates if c >= len(layout.catalog)]
+        if bad:
+            raise ProtocolError(ErrorCode.UNKNOWN_OBJECT, f"candidate catalog id {bad[0]} beyond "
+                                f"the catalog's {len(layout.catalog)} objects", seq=req.seq,
+                                request=offset)
+        v.update(first=req.first, mask=req.mask)
     if isinstance(req, (StabilityRequest, Announce)):
         _check_codes("action", req.action, layout.action_names, layout.action_cards, req.seq,
                      offset, unknown_ok=isinstance(req, StabilityRequest))
@@ -204,6 +239,12 @@ def encode_response(resp: Response, layout: Layout) -> tuple[int, bytes]:
                  table_digest=int.from_bytes(resp.table_digest, "little"))
     elif isinstance(resp, AnnounceAck):
         v["status"] = resp.status
+    elif isinstance(resp, NextResponse):
+        if resp.action >= layout.n_actions:
+            raise ValueError(f"action {resp.action} beyond the {layout.n_actions} actions")
+        v.update(status=resp.status, action=resp.action, reason=resp.reason, mode=resp.mode,
+                 object=NONE_U8 if resp.object_id is None else resp.object_id,
+                 gain=resp.gain, score=resp.score)
     elif isinstance(resp, ErrorResponse):
         v.update(code=int(resp.code), request=resp.request, field=resp.field, value=resp.value)
     return offset, pack(spec, v)
@@ -249,6 +290,15 @@ def decode_response(offset: int, data: bytes, layout: Layout) -> Response:
             raise _bad(spec, "frame_index", index, seq, f"allowed 0..{INFO_FRAMES - 1}")
         if offset == ANNOUNCE + RESPONSE_OFFSET:
             return AnnounceAck(seq=seq, status=v["status"])
+        if offset in (NEXT + RESPONSE_OFFSET, NEXT_SET + RESPONSE_OFFSET):
+            if v["action"] >= layout.n_actions:
+                raise _bad(spec, "action", v["action"], seq, f"allowed 0..{layout.n_actions - 1}")
+            if v["reason"] not in dict(NEXT_REASONS):
+                raise _bad(spec, "reason", v["reason"], seq, f"known reasons {dict(NEXT_REASONS)}")
+            return RESPONSE_TYPES[offset](
+                seq=seq, status=v["status"], action=v["action"], reason=v["reason"],
+                object_id=None if v["object"] == NONE_U8 else v["object"], mode=v["mode"],
+                gain=v["gain"], score=v["score"])
         code = v["code"]
         if code not in ErrorCode._value2member_map_:
             raise _bad(spec, "code", code, seq, f"known codes {[int(c) for c in ErrorCode]}")

@@ -39,7 +39,7 @@ from __future__ import annotations
 from typing import Callable
 
 from graspaff.runtime.protocol.wire import (
-    BEST, FRAME_LEN, NONE_U8, PDA, PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY,
+    BEST, FRAME_LEN, NEXT, NEXT_MODES, NONE_U8, PDA, PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY,
     UNKNOWN, Layout, Status, message_specs, pack)
 
 __all__ = ["AnswerPlan", "compile_plan", "rescale", "tied"]
@@ -268,7 +268,47 @@ class AnswerPlan:
             STABILITY: stability, PDA: pda,
             PEA: action_answer(PEA, table.pea_raw, table.pea_best_raw),
             BEST: action_answer(BEST, table.pda_raw, table.best_raw)}
+        if layout.next_trial:
+            self._by_offset[NEXT] = self._next_answer(specs, table, decode, a_any, gen)
         self.handles = frozenset(self._by_offset)
+
+    @staticmethod
+    def _next_answer(specs, table, decode, a_any: int, gen: int):
+        """NEXT for one object (NEXT_SET takes the reference path: its cost is the loop over
+        its candidates, not the decode)."""
+        req, resp = specs[NEXT], specs[NEXT + RESPONSE_OFFSET]
+        for name in ("network", "object"):
+            if _shift(req, name) != _shift(specs[STABILITY], name):
+                raise ValueError(f"NEXT_REQ.{name} moved: the plan assumes one object layout")
+        m_shift = _shift(req, "mode")
+        n_modes = len(NEXT_MODES)
+        st, act, obj, rea, mod, gai, sco = (_shift(resp, n) for n in (
+            "status", "action", "object", "reason", "mode", "gain", "score"))
+        obj_shift = _shift(req, "object")
+        next_raw = table.next_raw
+        r_off = resp.offset
+
+        def answer(payload, w):
+            mode = (w >> m_shift) & 0xF
+            if mode >= n_modes:
+                return None
+            d = decode(w, a_any)
+            if d is None:
+                return None
+            net, o, flags = d
+            k = 4 * mode
+            row = next_raw(o, net)
+            reason = row[k + 3]
+            flags &= ~_NOVEL                     # NEXT's NOVEL: the chosen trial never ran
+            if reason & 0xFF == 1:
+                flags |= _NOVEL
+            if reason & 0x100:
+                flags |= _TIE
+            word = (payload[0] | (gen | flags) << st | row[k] << act
+                    | ((w >> obj_shift) & 0xFF) << obj | (reason & 0xF) << rea | mode << mod
+                    | row[k + 2] << gai | (row[k + 1] >> 8) << sco)
+            return [(r_off, word.to_bytes(FRAME_LEN, "little"))]
+        return answer
 
     def answer(self, offset, payload) -> list[tuple[int, bytes]] | None:
         """Response frames for a valid, answerable request; ``None`` for anything else (the

@@ -42,6 +42,8 @@ def table_info_flags(table) -> int:
     nets = getattr(table, "_net_meta", ())
     if any("interval" in dict(n).get("blocks", {}) for n in nets):
         flags |= InfoFlag.INTERVALS
+    if getattr(table, "has_next", False):
+        flags |= InfoFlag.NEXT_TRIAL
     prov = getattr(table, "provenance", {})
     if getattr(table, "in_process_only", False) or prov.get("in_process_only"):
         flags |= InfoFlag.IN_PROCESS_ONLY

@@ -5,7 +5,9 @@ The same requests and answers as the binary protocol, by name instead of by code
     {"q": "stability", "object": "dvd", "grasp": "large-power", "probe": "rotate", "id": 1}
     {"id": 1, "q": "stability", "ok": true, "p": {"stable": 0.01, ...}, "raw": [...], ...}
 
-``q`` is one of stability, pda, pea, best, info, announce. ``object`` is a catalog name or
+``q`` is one of stability, pda, pea, best, info, announce, interval, next. ``next`` takes
+``"mode"`` (exploit, explore or mix; default exploit) and an ``object`` that may also be a
+list of catalog names (the candidates, within 32 consecutive catalog ids: NEXT_SET). ``object`` is a catalog name or
 a map feature -> state name (a missing or null feature is unknown); action variables are
 top-level keys (or an ``"action"`` map), state names or null (unknown). ``network`` is an
 index or a network name, null or absent for the default. ``id`` (any JSON scalar) is echoed.
@@ -27,14 +29,15 @@ from graspaff.runtime.protocol.codec import (
     PROB_MAX, Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorCode,
     ErrorResponse, InfoFlag, InfoIdentity, InfoRequest, InfoResponse, Layout, PdaFrame, PdaRequest, PeaRequest,
     PeaResponse, ProtocolError, Request, StabilityRequest, StabilityResponse, Status,
-    IntervalRequest, IntervalResponse)
+    IntervalRequest, IntervalResponse, NEXT_MODES, NEXT_REASONS, NextRequest, NextResponse,
+    NextSetRequest)
 
 __all__ = ["MAX_LINE", "answer_to_json", "handle_json_line", "request_from_json"]
 
 MAX_LINE = 4096
 _QUERIES = {"stability": StabilityRequest, "pda": PdaRequest, "pea": PeaRequest,
             "best": BestActionRequest, "info": InfoRequest, "announce": Announce,
-            "interval": IntervalRequest}
+            "interval": IntervalRequest, "next": NextRequest}
 
 
 def _refuse(message: str, code: ErrorCode = ErrorCode.VALUE_OUT_OF_RANGE) -> ProtocolError:
@@ -68,6 +71,38 @@ def _object(spec, layout: Layout) -> dict:
     raise _refuse("'object' must be a catalog name or a map feature -> state")
 
 
+def _network(obj: dict, networks: tuple[str, ...]) -> int | None:
+    net = obj.get("network")
+    if isinstance(net, str):
+        if net not in networks:
+            raise _refuse(f"unknown network {net!r}; networks: {', '.join(networks)}",
+                          ErrorCode.UNKNOWN_NETWORK)
+        net = networks.index(net)
+    if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
+        raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
+    return net
+
+
+def _next_set(obj: dict, layout: Layout, networks: tuple[str, ...], mode: int) -> NextSetRequest:
+    names = obj["object"]
+    if not names or len(names) > 32:
+        raise _refuse(f"'object' lists {len(names)} candidates; allowed 1..32 catalog names")
+    ids = []
+    for name in names:
+        if not isinstance(name, str):
+            raise _refuse("a candidate list holds catalog names")
+        ids.append(_object(name, layout)["object_id"])
+    first = min(ids)
+    if max(ids) - first >= 32:
+        raise _refuse("the candidates must lie within 32 consecutive catalog ids (one NEXT_SET "
+                      "frame); ask in several requests and compare the scores")
+    mask = 0
+    for i in ids:
+        mask |= 1 << (i - first)
+    return NextSetRequest(seq=0, network=_network(obj, networks), mode=mode, first=first,
+                          mask=mask)
+
+
 def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ()) -> Request:
     """Build a request from a parsed JSON object (ProtocolError when it is wrong)."""
     if not isinstance(obj, dict):
@@ -78,6 +113,12 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
     cls = _QUERIES[q]
     if cls is InfoRequest:
         return InfoRequest(seq=0)
+    if cls is NextRequest:
+        mode = obj.get("mode", NEXT_MODES[0])
+        if mode not in NEXT_MODES:
+            raise _refuse(f"mode = {mode!r}; allowed: {', '.join(NEXT_MODES)}")
+        if isinstance(obj.get("object"), list):
+            return _next_set(obj, layout, networks, NEXT_MODES.index(mode))
     kw = _object(obj.get("object"), layout)
     if cls is not Announce:
         net = obj.get("network")
@@ -89,6 +130,8 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
         if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
             raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
         kw["network"] = net
+    if cls is NextRequest:
+        kw["mode"] = NEXT_MODES.index(obj.get("mode", NEXT_MODES[0]))
     if cls in (StabilityRequest, IntervalRequest, Announce):
         act = obj.get("action", obj)
         if not isinstance(act, dict):
@@ -104,7 +147,7 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
 def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
     """JSON-safe dict of an answer (``table``, if given, adds network names and the full
     checksum to an info answer)."""
-    q = {v: k for k, v in _QUERIES.items()}[type(answer.request)]
+    q = {v: k for k, v in _QUERIES.items()}.get(type(answer.request), "next")
     first = answer.responses[0]
     out: dict = {"q": q}
     if isinstance(first, ErrorResponse):
@@ -114,8 +157,13 @@ def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
         return out
     out["ok"] = True
     if isinstance(first, (StabilityResponse, IntervalResponse, PeaResponse, BestActionResponse,
-                          AnnounceAck)):
+                          AnnounceAck, NextResponse)):
         out.update(_flags(first.status & 0x0F), generation=first.status >> 4)
+    if isinstance(first, NextResponse):
+        out.update(action=layout.action_name(first.action), index=first.action,
+                   object=None if first.object_id is None else layout.catalog[first.object_id][0],
+                   reason=dict(NEXT_REASONS)[first.reason], mode=NEXT_MODES[first.mode],
+                   gain_bits=first.gain_bits, score=first.score)
     if isinstance(first, IntervalResponse):
         out.update(lo=first.lo / PROB_MAX, hi=first.hi / PROB_MAX, support=first.support,
                    raw=[first.lo, first.hi])

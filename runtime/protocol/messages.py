@@ -11,13 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from graspaff.runtime.protocol.wire import NONE_U8, PROB_MAX, ErrorCode, Status
+from graspaff.runtime.protocol.wire import (GAIN_SCALE, NEXT_MODES, NEXT_SET_BITS, NONE_U8,
+                                            PROB_MAX, ErrorCode, Status)
 
-__all__ = [
-    "Announce", "AnnounceAck", "BestActionRequest", "BestActionResponse", "ErrorResponse",
-    "InfoIdentity", "InfoRequest", "InfoResponse", "IntervalRequest", "IntervalResponse",
-    "Message", "ObjectQuery", "PdaFrame", "PdaRequest", "PeaRequest", "PeaResponse", "Request",
-    "Response", "StabilityRequest", "StabilityResponse"]
+__all__ = ["Announce", "AnnounceAck", "BestActionRequest", "BestActionResponse",
+    "ErrorResponse", "InfoIdentity", "InfoRequest", "InfoResponse", "IntervalRequest",
+    "IntervalResponse", "Message", "NextRequest", "NextResponse", "NextSetRequest",
+    "NextSetResponse", "ObjectQuery", "PdaFrame", "PdaRequest", "PeaRequest", "PeaResponse",
+    "Request", "Response", "StabilityRequest", "StabilityResponse"]
 
 
 def _uint(name: str, value: object, bits: int, *, allow_none: bool = False, top: int | None = None):
@@ -116,6 +117,43 @@ class BestActionRequest(ObjectQuery):
 
 
 @dataclass(frozen=True, kw_only=True)
+class NextRequest(ObjectQuery):
+    """What to try next with this object: ``mode`` 0 exploit, 1 explore, 2 mix
+    (:data:`~graspaff.runtime.protocol.wire.NEXT_MODES`)."""
+
+    mode: int = 0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _uint("mode", self.mode, 4, top=len(NEXT_MODES) - 1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NextSetRequest(Message):
+    """What to try next among catalog objects: bit ``k`` of ``mask`` is catalog id
+    ``first + k`` (at least one bit set)."""
+
+    network: int | None = None
+    mode: int = 0
+    first: int = 0
+    mask: int = 0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _uint("network", self.network, 8, allow_none=True, top=254)
+        _uint("mode", self.mode, 4, top=len(NEXT_MODES) - 1)
+        _uint("first", self.first, 8)
+        _uint("mask", self.mask, NEXT_SET_BITS)
+        if not self.mask:
+            raise ValueError("a NEXT_SET request needs at least one candidate (mask 0)")
+
+    @property
+    def candidates(self) -> tuple[int, ...]:
+        """The catalog ids the mask names, ascending."""
+        return tuple(self.first + k for k in range(NEXT_SET_BITS) if self.mask >> k & 1)
+
+
+@dataclass(frozen=True, kw_only=True)
 class InfoRequest(Message):
     """Which table is being served."""
 
@@ -145,7 +183,7 @@ class Announce(Message):
 
 
 Request = (StabilityRequest | IntervalRequest | PdaRequest | PeaRequest | BestActionRequest
-           | InfoRequest | Announce)
+           | InfoRequest | Announce | NextRequest | NextSetRequest)
 
 
 # --- responses (graspaff -> controller) ----------------------------------------------------
@@ -245,6 +283,38 @@ class BestActionResponse(_ActionAnswer):
 
 
 @dataclass(frozen=True, kw_only=True)
+class NextResponse(_WithStatus):
+    """The trial to run: ``action`` index, ``object_id`` (a catalog id; ``None`` = the object
+    asked by features), ``reason`` code, the ``mode`` asked, ``gain`` in 1/10000 bits and the
+    mode's ``score`` (high 8 bits of its u16 value)."""
+
+    action: int = 0
+    object_id: int | None = None
+    reason: int = 1
+    mode: int = 0
+    gain: int = 0
+    score: int = 0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _uint("action", self.action, 8, top=253)
+        _uint("object_id", self.object_id, 8, allow_none=True, top=254)
+        _uint("reason", self.reason, 4)
+        _uint("mode", self.mode, 4)
+        _uint("gain", self.gain, 16)
+        _uint("score", self.score, 8)
+
+    @property
+    def gain_bits(self) -> float:
+        return self.gain / GAIN_SCALE
+
+
+@dataclass(frozen=True, kw_only=True)
+class NextSetResponse(NextResponse):
+    """The answer to :class:`NextSetRequest` (laid out as :class:`NextResponse`)."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class InfoResponse(Message):
     """Frame 0 of an INFO answer: the table's format version (saturating at 15), its number
     of networks (saturating at 255), the default network's index and the build time in unix
@@ -323,4 +393,4 @@ class ErrorResponse(Message):
 
 
 Response = (StabilityResponse | IntervalResponse | PdaFrame | PeaResponse | BestActionResponse | InfoResponse
-            | InfoIdentity | AnnounceAck | ErrorResponse)
+            | InfoIdentity | AnnounceAck | ErrorResponse | NextResponse | NextSetResponse)

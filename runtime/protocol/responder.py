@@ -32,10 +32,11 @@ from graspaff.runtime.protocol.codec import (
     ANNOUNCE, ERROR, NONE_U8, PROB_MAX, Announce, AnnounceAck, BestActionResponse, ErrorCode,
     ErrorResponse, InfoRequest, Layout, ObjectQuery, PdaFrame, PdaRequest,
     IntervalRequest, IntervalResponse,
+    NextRequest, NextResponse, NextSetRequest, NextSetResponse,
     PeaRequest, PeaResponse, ProtocolError, REQUEST_TYPES, Request, Response, StabilityRequest,
     StabilityResponse, Status, decode_request, encode_response, message_specs, offset_of)
 
-__all__ = ["Responder", "error_for_exception", "layout_of_table"]
+__all__ = ["Responder", "error_for_exception", "layout_of_table", "next_fields", "next_status"]
 
 _LOG = logging.getLogger("graspaff.runtime.protocol.responder")
 _REQUEST_NAMES = {off: cls.__name__ for off, cls in REQUEST_TYPES.items()}
@@ -51,7 +52,20 @@ def layout_of_table(table) -> Layout:
     layout = Layout.from_schema(table.schema)
     if getattr(table, "has_intervals", False):
         layout = dataclasses.replace(layout, intervals=True)
+    if getattr(table, "has_next", False):
+        layout = dataclasses.replace(layout, next_trial=True)
     return layout
+
+
+def next_fields(row, mode: int) -> tuple[int, int, int, int]:
+    """``(action, score u16, gain, reason value)`` of ``mode`` in a stored next-trial row."""
+    k = 4 * mode
+    return row[k], row[k + 1], row[k + 2], row[k + 3]
+
+
+def next_status(reason_value: int) -> int:
+    """Status flags a stored reason value implies: NOVEL for never tried, TIE for its tie bit."""
+    return (_NOVEL if reason_value & 0xFF == 1 else 0) | (_TIE if reason_value & 0x100 else 0)
 
 
 def error_for_exception(exc: BaseException) -> ErrorCode:
@@ -261,7 +275,7 @@ class Responder:
                                 request=offset_of(req))
         if isinstance(req, InfoRequest):
             return info_frames(req.seq, table, layout)
-        assert isinstance(req, ObjectQuery)
+        assert isinstance(req, (ObjectQuery, NextSetRequest))
         flags = 0
         if req.network is None:
             net, flags = table.default_network, _DEFAULT_NETWORK
@@ -273,12 +287,32 @@ class Responder:
                                 field_index=spec.field_index("network"), value=req.network)
         else:
             net = req.network
+        if isinstance(req, NextSetRequest):
+            # bounded by the frame (at most 32 candidates): constant time at any table size.
+            # Across objects, exploit and explore compare their scores (PDA, gain); mix
+            # scores are normalised per object, so mix compares the gains of the choices.
+            best = None
+            key = 2 if req.mode == 2 else 1
+            for c in req.candidates:
+                row = table.next_raw(table.object_index(layout.catalog[c][1]), net)
+                f = next_fields(row, req.mode)
+                if best is None or f[key] > best[1][key]:
+                    best = (c, f)
+            c, (action, score, gain, reason) = best
+            return [NextSetResponse(seq=req.seq, status=gen | flags | next_status(reason),
+                                    action=action, object_id=c, reason=reason & 0xF,
+                                    mode=req.mode, gain=gain, score=score >> 8)]
         if req.object_id is not None:
             o_ext = table.object_index(layout.catalog[req.object_id][1])
         else:
             if None in req.features:
                 flags |= _MARGINAL
             o_ext = table.object_index(req.features)
+        if isinstance(req, NextRequest):
+            action, score, gain, reason = next_fields(table.next_raw(o_ext, net), req.mode)
+            return [NextResponse(seq=req.seq, status=gen | flags | next_status(reason),
+                                 action=action, object_id=req.object_id, reason=reason & 0xF,
+                                 mode=req.mode, gain=gain, score=score >> 8)]
         if isinstance(req, IntervalRequest):
             if None in req.action:
                 flags |= _MARGINAL

@@ -26,12 +26,11 @@ from typing import Mapping, Sequence
 
 from graspaff.runtime.errors import ProtocolError  # re-exported: its home is errors.py
 
-__all__ = [
-    "ANNOUNCE", "BEST", "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "FRAME_LEN", "Field", "INFO",
-    "INFO_FRAMES", "INTERVAL", "InfoFlag", "Layout", "MessageSpec", "NONE_U8", "PDA", "PEA",
-    "PROB_MAX", "ProtocolError", "RESPONSE_OFFSET", "STABILITY", "Status", "UNKNOWN",
-    "message_specs", "pack", "signal_values", "unpack",
-]
+__all__ = ["ANNOUNCE", "BEST", "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "FRAME_LEN", "Field",
+    "GAIN_SCALE", "INFO", "INFO_FRAMES", "INTERVAL", "InfoFlag", "Layout", "MessageSpec",
+    "NEXT", "NEXT_MODES", "NEXT_REASONS", "NEXT_SET", "NEXT_SET_BITS", "NONE_U8", "PDA",
+    "PEA", "PROB_MAX", "ProtocolError", "RESPONSE_OFFSET", "STABILITY", "Status", "UNKNOWN",
+    "message_specs", "pack", "signal_values", "unpack"]
 
 DEFAULT_BASE_ID = 0x600
 FRAME_LEN = 8            # every message is a full classic CAN frame (DLC 8)
@@ -42,7 +41,14 @@ RESPONSE_OFFSET = 0x10   # response offset = request offset + 0x10
 
 # Request offsets (controller -> graspaff); the response to request k is k + 0x10.
 STABILITY, PDA, PEA, BEST, INFO, ANNOUNCE, INTERVAL = 0x00, 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+# What to try next (tables that store the next-trial choice only): one object, or a set of
+# catalog objects as a bit mask.
+NEXT, NEXT_SET = 0x07, 0x08
 ERROR = 0x1F
+NEXT_MODES = ("exploit", "explore", "mix")     # the mode nibble of NEXT / NEXT_SET
+NEXT_REASONS = ((1, "never_tried"), (2, "best_known"), (3, "uncertain"), (4, "learned"))
+NEXT_SET_BITS = 32                             # candidates per NEXT_SET frame
+GAIN_SCALE = 10000                             # NEXT_RESP gain: raw / 10000 bits
 
 
 class ErrorCode(enum.IntEnum):
@@ -93,6 +99,9 @@ class Layout:
     # INTERVAL (0x06) is a request only for a table that stores credible intervals; for any
     # other it is an unknown message, as on a controller built from such a table.
     intervals: bool = field(default=False, compare=False)
+    # NEXT (0x07) and NEXT_SET (0x08) likewise exist only for a table that stores the
+    # next-trial choice of every network.
+    next_trial: bool = field(default=False, compare=False)
 
     def __post_init__(self):
         if len(self.object_names) != len(self.object_states) or not self.object_names:
@@ -286,7 +295,7 @@ def _code_fields(names, states, start: int, what: str) -> list[Field]:
 
 _FLAG_PARTS = (("NOVEL", 0, 1), ("MARGINAL", 1, 1), ("TIE", 2, 1), ("DEFAULT_NETWORK", 3, 1))
 STATUS_PARTS = _FLAG_PARTS + (("generation", 4, 4),)
-INFO_FLAG_PARTS = (("INTERVALS", 0, 1), ("IN_PROCESS_ONLY", 1, 1))
+INFO_FLAG_PARTS = (("INTERVALS", 0, 1), ("IN_PROCESS_ONLY", 1, 1), ("NEXT_TRIAL", 2, 1))
 INFO_FRAMES = 2          # an INFO answer is two frames, multiplexed by frame_index
 
 
@@ -295,6 +304,7 @@ class InfoFlag(enum.IntFlag):
 
     INTERVALS = 0x01         # the table stores credible intervals (the INTERVAL message)
     IN_PROCESS_ONLY = 0x02   # the table is marked for in-process use only, not the protocol
+    NEXT_TRIAL = 0x04        # the table stores the next-trial choice (NEXT, NEXT_SET)
 
 
 def _status(start: int) -> Field:
@@ -338,7 +348,22 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
     action_choices = tuple((i, _ident(layout.action_name(i))) for i in range(layout.n_actions))
     err_req = tuple((o, n) for o, n in (
         (STABILITY, "STABILITY_REQ"), (PDA, "PDA_REQ"), (PEA, "PEA_REQ"), (BEST, "BEST_REQ"),
-        (INFO, "INFO_REQ"), (ANNOUNCE, "ANNOUNCE"), (INTERVAL, "INTERVAL_REQ"), (NONE_U8, "none")))
+        (INFO, "INFO_REQ"), (ANNOUNCE, "ANNOUNCE"), (INTERVAL, "INTERVAL_REQ"),
+        (NEXT, "NEXT_REQ"), (NEXT_SET, "NEXT_SET_REQ"), (NONE_U8, "none")))
+    mode_choices = tuple(enumerate(NEXT_MODES))
+    next_mode = Field("mode", 60, 4, "enum", choices=mode_choices,
+                      comment="0 exploit (best PDA), 1 explore (largest gain), 2 mix")
+    next_out = [seq, _status(8), Field("action", 16, 8, "enum", choices=action_choices,
+                                       comment="the action to try (mixed radix index)"),
+                Field("object", 24, 8, choices=cat,
+                      comment="the object to try: a catalog id; 255 = the one asked by features"),
+                Field("reason", 32, 4, "enum", choices=NEXT_REASONS,
+                      comment="why: 1 never tried, 2 best known, 3 uncertain, 4 learned"),
+                Field("mode", 36, 4, "enum", choices=mode_choices, comment="the mode asked"),
+                Field("gain", 40, 16, scale=GAIN_SCALE,
+                      comment="expected information gain of the trial, raw / 10000 bits"),
+                Field("score", 56, 8, comment="the mode's score of the choice, high 8 bits "
+                      "of u16 (compares NEXT_SET answers of several windows)")]
     rb = layout.prob_bits
     rscale = (1 << rb) - 1
     pda_fields = [seq, Field("flags", 8, 4, comment="bit0 novel, bit1 marginal, bit2 tie, bit3 default network",
@@ -370,6 +395,20 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
                     f"credible interval of P({layout.goal_name} = the desired state | object, "
                     f"action) and its support: one INTERVAL_RESP frame (tables that store "
                     f"intervals only)", INTERVAL + RESPONSE_OFFSET),
+        MessageSpec(NEXT, "NEXT_REQ", "CONTROLLER", (seq, net, obj, *feats, next_mode),
+                    "what to try next with this object: one NEXT_RESP frame (tables that store "
+                    "the next-trial choice only)", NEXT + RESPONSE_OFFSET),
+        MessageSpec(NEXT_SET, "NEXT_SET_REQ", "CONTROLLER", (
+            seq, net, Field("mode", 16, 4, "enum", choices=mode_choices,
+                            comment="0 exploit (best PDA), 1 explore (largest gain), 2 mix"),
+            Field("first", 24, 8, comment="catalog id of mask bit 0"),
+            Field("mask", 32, 32, comment="candidate objects: bit k = catalog id first + k")),
+            "which of these catalog objects, with which action, to try next: one "
+            "NEXT_SET_RESP frame", NEXT_SET + RESPONSE_OFFSET),
+        MessageSpec(NEXT + RESPONSE_OFFSET, "NEXT_RESP", "GRASPAFF", tuple(next_out),
+                    "the trial to run next: action, object, reason, expected information gain"),
+        MessageSpec(NEXT_SET + RESPONSE_OFFSET, "NEXT_SET_RESP", "GRASPAFF", tuple(next_out),
+                    "the trial to run next among the candidates (as NEXT_RESP)"),
         MessageSpec(INTERVAL + RESPONSE_OFFSET, "INTERVAL_RESP", "GRASPAFF", (
             seq, _status(8),
             Field("lo", 16, 16, "prob", scale=PROB_MAX, comment="lower end of the credible interval"),
@@ -390,7 +429,8 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
             seq,
             Field("format_version", 8, 4, mux=0, comment="table format version (15 = 15 or more)"),
             Field("info_flags", 8, 4, mux=1, parts=INFO_FLAG_PARTS,
-                  comment="bit0 the table stores intervals, bit1 in-process only"),
+                  comment="bit0 the table stores intervals, bit1 in-process only, "
+                  "bit2 the table answers NEXT"),
             Field("frame_index", 12, 4, "mux", comment="frame 0: the table; frame 1: its identity"),
             Field("n_networks", 16, 8, mux=0, comment="networks in the table (255 = 255 or more)"),
             Field("default_network", 24, 8, mux=0, comment="index of the default network"),

@@ -15,11 +15,9 @@ from dataclasses import dataclass
 
 from graspaff.runtime.errors import CorruptTableError
 
-__all__ = ["BLOCK_KINDS", "DEFAULT_LIMITS", "FORMAT_NAME", "FORMAT_VERSION", "NETWORK_BLOCKS",
-           "NEXT_MODES", "NEXT_REASONS",
-           "NEXT_ROW", "NEXT_TIE", "OPTIONAL_BLOCKS",
-           "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "Limits", "c_strides", "decode_rows",
-           "encode_rows"]
+__all__ = ["BLOCK_KINDS", "DEFAULT_LIMITS", "FORMAT_NAME", "FORMAT_VERSION", "Limits",
+    "NETWORK_BLOCKS", "NEXT_MODES", "NEXT_REASONS", "NEXT_ROW", "NEXT_TIE", "OPTIONAL_BLOCKS",
+    "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "c_strides", "decode_rows", "encode_rows"]
 
 FORMAT_NAME = "graspaff-table"
 # 2: optional per-network `interval` blocks (credible intervals), support over the axes the

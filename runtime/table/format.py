@@ -50,10 +50,11 @@ from graspaff.runtime.errors import (ChecksumError, CorruptTableError, MissingBl
                                      NotATableError, TableLimitError, TableVersionError,
                                      TruncatedTableError)
 
-__all__ = ["BLOCK_KINDS", "DEFAULT_LIMITS", "FORMAT_NAME", "FORMAT_VERSION", "NETWORK_BLOCKS",
-           "NEXT_MODES", "NEXT_REASONS", "NEXT_ROW", "NEXT_TIE", "OPTIONAL_BLOCKS", "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "Limits", "TableContents",
-           "c_strides", "canonical", "decode_rows", "decode_table", "encode_rows",
-           "encode_table", "payload_digest", "validate_payload"]
+__all__ = ["BLOCK_KINDS", "DEFAULT_LIMITS", "FORMAT_NAME", "FORMAT_VERSION", "Limits",
+    "NETWORK_BLOCKS", "NEXT_MODES", "NEXT_REASONS", "NEXT_ROW", "NEXT_TIE", "OPTIONAL_BLOCKS",
+    "PACK_OPTIONS", "PROB_DTYPE", "ROLES", "SCALE", "TableContents", "c_strides", "canonical",
+    "decode_rows", "decode_table", "encode_rows", "encode_table", "payload_digest",
+    "validate_payload"]
 
 
 @dataclass(frozen=True, eq=False)

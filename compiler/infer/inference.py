@@ -162,7 +162,8 @@ def answer_vars(model: Network | Ensemble, what: str = "stability") -> tuple[int
     found: set[int] = set()
     for net in nets:
         found.update(fn(net.schema, net.parents))
-    return tuple(sorted(found))
+    q = query_axes(model.schema)
+    return tuple(sorted(found, key=q.index))   # ascending axis positions (objects, actions)
 
 
 def _positions(schema, vars_) -> tuple[int, ...]:

@@ -256,3 +256,30 @@ def test_gain_matches_an_independent_dirichlet_formula(stir):
                 want += w * expected_information_gain(list(post)) / np.log(2)
         got = float(comp.at(point)[0])
         assert got == pytest.approx(want, rel=1e-9, abs=1e-12), point
+
+
+def test_protocol_md_next_examples_are_the_shipped_tables_answers(table):
+    """The worked NEXT examples are not illustrative: they are what the shipped table says."""
+    import re
+    from pathlib import Path
+    text = (Path(P.__file__).parents[1] / "PROTOCOL.md").read_text()
+    frames = re.findall(r"^\s*(0x6[0-9A-F]{2})\s+((?:[0-9A-F]{2} ){7}[0-9A-F]{2})", text, re.M)
+    r = Responder(table)
+    pairs = [(int(a, 16) - 0x600, bytes.fromhex(x), int(b, 16) - 0x600, bytes.fromhex(y))
+             for (a, x), (b, y) in zip(frames, frames[1:]) if a in ("0x607", "0x608")]
+    assert len(pairs) == 3
+    for off, req, want_off, want in pairs:
+        assert r.handle(off, req) == [(want_off, want)]
+
+
+def test_a_goal_without_parents_still_gets_a_choice(stir):
+    """No axes at all (the gain is one number): every object gets the same row."""
+    from graspaff.compiler.build import build_table, network_arrays
+    from graspaff.compiler.learn.params import fit_network
+    data = stir[2]
+    net = fit_network(data, ((),) * data.schema.n, name="empty", method="en")
+    arr = network_arrays("empty", net, data)
+    res = build_table(data, [arr], default="empty", seed=0, params={}, built_at=0)
+    t = res.table
+    rows = {t.next_raw(o, 0) for o in range(t.n_object_points)}
+    assert len(rows) == 1 and t.block_axes("stability") == ()

@@ -296,7 +296,8 @@ def test_protocol_md_examples_decode():
     frames = re.findall(r"^\s*(0x6[0-9A-F]{2})\s+((?:[0-9A-F]{2} ){7}[0-9A-F]{2})", text, re.M)
     assert len(frames) >= 12
     import dataclasses
-    Li = dataclasses.replace(L, intervals=True)   # the shipped table stores intervals
+    # the shipped table stores intervals and the next-trial choice
+    Li = dataclasses.replace(L, intervals=True, next_trial=True)
     seen = set()
     for cid, hexbytes in frames:
         off, data = int(cid, 16) - 0x600, bytes.fromhex(hexbytes)
@@ -306,7 +307,8 @@ def test_protocol_md_examples_decode():
             assert P.encode_request(req, Li) == (off, data)
         else:
             assert P.encode_response(P.decode_response(off, data, Li), Li) == (off, data)
-    assert {0, 1, 2, 3, 4, 5, 6, 0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x16, 0x1F} <= seen
+    assert {0, 1, 2, 3, 4, 5, 6, 7, 8, 0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x16, 0x17, 0x18,
+            0x1F} <= seen
     info = [P.decode_response(int(c, 16) - 0x600, bytes.fromhex(h), L) for c, h in frames if c == "0x614"]
     assert [type(i) for i in info] == [P.InfoResponse, P.InfoIdentity]
     assert info[1].schema_hex == L.schema_sha256[:8]   # the example names the bundled schema

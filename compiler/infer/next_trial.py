@@ -104,7 +104,8 @@ def _network_gain(net: Network) -> Compact:
         part = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
         total = part if total is None else total + part
     values = np.zeros(tuple(schema.cards[v] + 1 for v in vars_)) if total is None else total
-    return Compact(_positions(schema, vars_), np.ascontiguousarray(values)[..., None],
+    # np.array, not ascontiguousarray: that one makes a 0-d gain (no axes) 1-d
+    return Compact(_positions(schema, vars_), np.array(values, dtype=np.float64)[..., None],
                    len(query_axes(schema)))
 
 

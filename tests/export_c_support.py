@@ -100,10 +100,24 @@ def info_reference(table, seq: int) -> list[tuple[int, bytes]]:
     f0 += built.to_bytes(4, "little")
     has_interval = any("interval" in table.network_info(n)["blocks"] for n in range(len(table.networks)))
     prov = table.provenance
-    flags = int(has_interval) | (2 if prov.get("protocol", True) is False else 0)
+    flags = (int(has_interval) | (2 if prov.get("protocol", True) is False else 0)
+             | (4 if getattr(table, "has_next", False) else 0))
     schema = prov.get("schema_sha256") or table.schema.to_schema().sha256()
     f1 = bytes((seq, flags | 1 << 4)) + bytes.fromhex(schema)[:4] + bytes(table.checksum)[:2]
     return [(INFO + 0x10, f0), (INFO + 0x10, f1)]
+
+
+class WithoutNext:
+    """A runtime table seen without its next-trial choice: the reference for an export made
+    without ``--next-trial`` (NEXT and NEXT_SET are unknown messages there)."""
+
+    has_next = False
+
+    def __init__(self, table):
+        self._table = table
+
+    def __getattr__(self, name):
+        return getattr(self._table, name)
 
 
 def python_answers(table, frames, base_id: int) -> list[list[tuple[int, bytes]]]:
@@ -165,6 +179,18 @@ def valid_frames(table, base_id: int, rng: random.Random):
             out += [(base_id, 8, _frame(seq, net, oid, feats + act)) for act in actions]
         out += [(base_id + 5, 8, _frame(rng.randrange(256), rng.randrange(256), oid, feats + act))
                 for act in known]
+        if getattr(table, "has_next", False):    # NEXT: every mode, on every network
+            for net in nets:
+                out += [(base_id + 7, 8, (int.from_bytes(_frame(rng.randrange(256), net, oid, feats),
+                                                         "little") | mode << 60).to_bytes(8, "little"))
+                        for mode in range(3)]
+    if getattr(table, "has_next", False):        # NEXT_SET: windows of candidates
+        for _ in range(60):
+            first = rng.randrange(max(len(L.catalog), 1))
+            width = min(32, len(L.catalog) - first)
+            mask = rng.randrange(1, 1 << width)
+            out.append((base_id + 8, 8, bytes((rng.randrange(256), rng.choice(nets),
+                                               rng.randrange(3), first)) + mask.to_bytes(4, "little")))
     out += [(base_id + INFO, 8, bytes((s, *rng.randbytes(7)))) for s in (0, 0x40, 255)]
     return out
 
@@ -180,7 +206,7 @@ def random_frames(table, base_id: int, n: int, seed: int):
     for _ in range(n):
         x = rng.random()
         if x < 0.80:
-            off = rng.choice((0, 0, 0, 1, 2, 3, 4, 5))
+            off = rng.choice((0, 0, 0, 1, 2, 3, 4, 5, 7, 8))
         elif x < 0.92:
             off = rng.randrange(0x06, 0x20)
         else:

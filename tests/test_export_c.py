@@ -47,11 +47,13 @@ class Built:
     """A table, its export and the harness built against it."""
 
     def __init__(self, folder: Path, table_bytes: bytes, prefix: str, base_id: int = 0x600,
-                 contents=None):
+                 contents=None, next_trial: bool = False):
         self.contents = contents or fmt.decode_table(table_bytes)
-        self.table = Table(self.contents)
+        table = Table(self.contents)
+        # the reference: the table as the export answers it (with or without NEXT)
+        self.table = table if next_trial or not table.has_next else S.WithoutNext(table)
         self.base_id, self.prefix = base_id, prefix
-        self.export = generate(self.contents, prefix)
+        self.export = generate(self.contents, prefix, next_trial=next_trial)
         from graspaff.compiler.emit.export_c import write_export
         write_export(self.export, folder)
         self.folder = folder
@@ -97,7 +99,16 @@ def other(tmp_path_factory):
     if HOST is None:
         pytest.skip("no host C compiler (gcc) on this machine")
     tmp = tmp_path_factory.mktemp("other")
-    return Built(tmp / "c", _other_table_bytes(tmp), "push3", base_id=0x100)
+    return Built(tmp / "c", _other_table_bytes(tmp), "push3", base_id=0x100, next_trial=True)
+
+
+@pytest.fixture(scope="module")
+def bundled_next(tmp_path_factory):
+    """The shipped table exported with --next-trial (NEXT and NEXT_SET in C)."""
+    if HOST is None:
+        pytest.skip("no host C compiler (gcc) on this machine")
+    return Built(tmp_path_factory.mktemp("bundled-next"), default_table_path().read_bytes(),
+                 "graspn", next_trial=True)
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +121,7 @@ def extended(tmp_path_factory):
     return Built(tmp_path_factory.mktemp("extended"), b"", "ext", base_id=0x200, contents=contents)
 
 
-TABLES = ["bundled", "synthetic", "other"]
+TABLES = ["bundled", "synthetic", "other", "bundled_next"]
 
 
 @pytest.mark.parametrize("which", TABLES)
@@ -164,27 +175,37 @@ def test_status_flags_all_occur(synthetic):
     assert flags == 0x0F
 
 
-def test_info_is_the_two_frame_layout(bundled):
+def test_info_is_the_two_frame_layout(bundled, bundled_next):
     """INFO_RESP per the protocol change, spelled out byte by byte for the shipped table."""
     (ans,) = S.c_answers(bundled.exe, [(0x604, 8, bytes((0x40, 1, 2, 3, 4, 5, 6, 7)))])
     schema = bytes.fromhex(bundled.table.provenance["schema_sha256"])
     assert ans == [(0x614, bytes((0x40, 0x02, 5, 0, 0, 0, 0, 0))),          # version 2, 5 nets, default 0, built 0
                    (0x614, bytes((0x40, 0x11)) + schema[:4] + bundled.table.checksum[:2])]  # intervals
+    (ans,) = S.c_answers(bundled_next.exe, [(0x604, 8, bytes((0x40, 1, 2, 3, 4, 5, 6, 7)))])
+    assert ans[1] == (0x614, bytes((0x40, 0x15)) + schema[:4] + bundled.table.checksum[:2])  # + next
     assert schema[:4] == bytes.fromhex("407a7688")
     (short,) = S.c_answers(bundled.exe, [(0x604, 3, bytes((0x41, 0, 0)))])
     assert short == [(0x61F, bytes((0x41, 2, 4, 0xFF, 3, 0, 0, 0)))]
 
 
-def test_protocol_md_examples(bundled):
-    """The refusal examples of PROTOCOL.md, as the C answers them (layouts are exact there)."""
+def test_protocol_md_examples(bundled, bundled_next):
+    """The refusal examples of PROTOCOL.md, as the C answers them (layouts are exact there),
+    and its NEXT examples as the --next-trial export answers them."""
     cases = [((0x600, 8, "33FFFF01010202 00"), "33030009 02000000"),
              ((0x601, 8, "3407 05FFFF0F0000"), "34040101 07000000"),
-             ((0x607, 8, "35000000 00000000"), "35 01 07 FF 07 00 00 00"),
+             ((0x609, 8, "35000000 00000000"), "35 01 09 FF 09 00 00 00"),
              ((0x600, 4, "36FF08FF"), "36 02 00 FF 04 00 00 00"),
              ((0x602, 8, "38FF1EFFFF0F0000"), "38 06 02 02 1E 00 00 00")]
     frames = [(i, d, bytes.fromhex(h.replace(" ", ""))) for (i, d, h), _ in cases]
     got = S.c_answers(bundled.exe, frames)
     assert got == [[(0x61F, bytes.fromhex(w.replace(" ", "")))] for _, w in cases]
+    nxt = [((0x607, "60FF05FFFF0F0010"), (0x617, "600C0005132B0303")),
+           ((0x607, "62FFFF01F00F0010"), (0x617, "620E00FF13940202")),
+           ((0x608, "63FF0100FFFF1F00"), (0x618, "630C021113A50505"))]
+    got = S.c_answers(bundled_next.exe, [(i, 8, bytes.fromhex(h)) for (i, h), _ in nxt[:3]])
+    assert got == [[(i, bytes.fromhex(h))] for _, (i, h) in nxt[:3]]
+    (ans,) = S.c_answers(bundled.exe, [(0x607, 8, bytes.fromhex(nxt[0][0][1]))])
+    assert ans == [(0x61F, bytes.fromhex("60 01 07 FF 07 00 00 00".replace(" ", "")))]
 
 
 def test_api_edge_cases(bundled, other):

@@ -21,6 +21,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="C prefix of every name and of the file names (default: the schema name)")
     p.add_argument("--networks", metavar="A,B", default=None,
                    help="comma-separated networks to export (default: all of the table's)")
+    p.add_argument("--next-trial", action="store_true",
+                   help="also answer NEXT / NEXT_SET (what to try next) from the table's stored "
+                        "choice; costs flash (~8.6 kB for the shipped table)")
     p.add_argument("--no-measure", dest="measure", action="store_false",
                    help="do not compile to report the flash size")
 
@@ -46,7 +49,8 @@ def flash_report(contents, result, networks) -> list[str]:
     lines = [f"flash, text + rodata ({tc.label}{'' if tc.mcu else ', this machine, not the MCU'}):"]
     with tempfile.TemporaryDirectory(prefix="graspaff-export-c-") as tmp:
         def build(sub: str, names, extra=()) -> Path:
-            r = result if names is None else generate(contents, result.prefix, names)
+            r = result if names is None else generate(contents, result.prefix, names,
+                                                      next_trial="next" in result.kinds)
             write_export(r, Path(tmp) / sub)
             return tc.compile([Path(tmp) / sub / r.source_name], Path(tmp) / sub / "t.o", extra=extra)
         label = f"all {len(result.networks)}" if len(result.networks) > 1 else result.networks[0]
@@ -80,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
 
     where = table_for_reading(args.table)       # the one table rule (docs/cli.md)
     table = Path(where.path)
-    result, paths = export_c(table, args.out, prefix=args.prefix, networks=_split(args.networks))
+    result, paths = export_c(table, args.out, prefix=args.prefix, networks=_split(args.networks),
+                             next_trial=args.next_trial)
     print(f"table: {where}")
     print(f"wrote {paths[1]} and {paths[0]}: {len(result.networks)} network(s) "
           f"({', '.join(result.networks)}; default {result.default_network}), {result.blocks} "

@@ -70,6 +70,7 @@ def _constants(c) -> str:
         ("UNKNOWN", "15u", "a code that is not known (the wire's 0xF)"),
         ("NET_DEFAULT", "255u", "network argument: the default network"),
         ("HAS_INTERVAL", "1" if c.has_interval else "0", "the table stores credible intervals"),
+        ("HAS_NEXT", "1" if c.has_next else "0", "the table stores the next-trial choice (NEXT)"),
         ("PDA_FRAMES", f"{L.pda_frames}u", "frames of a PDA answer"),
         ("MAX_FRAMES", f"{max(L.pda_frames, 2)}u", "out_frames handle_frame needs at least"),
     ]

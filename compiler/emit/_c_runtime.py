@@ -341,13 +341,18 @@ int gx_pea_best(unsigned net, const uint8_t obj[GX_N_OBJECT_VARS], gx_choice *ou
 #define GX_OFF_INFO 0x04u
 #define GX_OFF_ANNOUNCE 0x05u
 #define GX_OFF_INTERVAL 0x06u
+#define GX_OFF_NEXT 0x07u
+#define GX_OFF_NEXT_SET 0x08u
 #define GX_OFF_RESPONSE 0x10u
 #define GX_OFF_ERROR 0x1Fu
-#if GX_HAS_INTERVAL
+#if GX_HAS_NEXT
+#define GX_LAST_REQUEST GX_OFF_NEXT_SET
+#elif GX_HAS_INTERVAL
 #define GX_LAST_REQUEST GX_OFF_INTERVAL
 #else
 #define GX_LAST_REQUEST GX_OFF_ANNOUNCE
 #endif
+#define GX_NEXT_MODES 3u
 
 /* an answer frame on base + off: DLC 8, seq first, everything else 0 */
 static gx_frame *gx_put(gx_frame *f, unsigned off, unsigned seq)
@@ -385,6 +390,83 @@ static unsigned gx_nibble(const uint8_t *data, unsigned k)
     return ((unsigned)data[3u + (k >> 1)] >> ((k & 1u) * 4u)) & 0x0Fu;
 }
 
+#if GX_HAS_NEXT
+/* The NEXT_RESP / NEXT_SET_RESP frame from a stored next-trial row: per mode (action, score,
+   gain, reason); NOVEL when the reason is "never tried", TIE from the reason's bit 8. */
+static int gx_next_answer(gx_frame *out, unsigned off, unsigned seq, unsigned flags,
+                          const gx_block *b, uint32_t at, unsigned mode, unsigned object)
+{
+    uint32_t reason = gx_value(b, at + 4u * mode + 3u);
+    flags &= ~GX_F_NOVEL;
+    if ((reason & 0xFFu) == 1u) {
+        flags |= GX_F_NOVEL;
+    }
+    if (reason & 0x100u) {
+        flags |= GX_F_TIE;
+    }
+    gx_put(out, off + GX_OFF_RESPONSE, seq);
+    out->data[1] = (uint8_t)flags;
+    out->data[2] = (uint8_t)gx_value(b, at + 4u * mode);
+    out->data[3] = (uint8_t)object;
+    out->data[4] = (uint8_t)((reason & 0x0Fu) | mode << 4);
+    gx_put16(&out->data[5], gx_value(b, at + 4u * mode + 2u));
+    out->data[7] = (uint8_t)(gx_value(b, at + 4u * mode + 1u) >> 8);
+    return 1;
+}
+
+/* NEXT_SET: the best of at most 32 catalog candidates (bit k of the mask = id first + k);
+   exploit and explore compare scores, mix compares the gains of the choices. */
+static int gx_next_set(const uint8_t data[8], unsigned seq, gx_frame *out)
+{
+    const gx_block *b;
+    uint32_t mask, at, key, best_key = 0u, best_at = 0u;
+    unsigned mode = data[2] & 0x0Fu, net = data[1], k, id, flags = 0u, best = 0xFFFFu;
+    const gx_block *best_b = 0;
+    mask = (uint32_t)data[4] | (uint32_t)data[5] << 8 | (uint32_t)data[6] << 16
+           | (uint32_t)data[7] << 24;
+    if (mode >= GX_NEXT_MODES) {
+        return gx_refuse(out, seq, GX_E_VALUE_OUT_OF_RANGE, GX_OFF_NEXT_SET, 2u, mode);
+    }
+    if (mask == 0u) {
+        return gx_refuse(out, seq, GX_E_VALUE_OUT_OF_RANGE, GX_OFF_NEXT_SET, 4u, 0u);
+    }
+    for (k = 0u; k < 32u; ++k) {
+        id = data[3] + k;
+        if ((mask >> k & 1u) && id >= GX_N_CATALOG) {
+            return gx_refuse(out, seq, GX_E_UNKNOWN_OBJECT, GX_OFF_NEXT_SET, 4u, id);
+        }
+    }
+    if (net == 0xFFu) {
+        net = GX_DEFAULT_NETWORK;
+        flags |= GX_F_DEFAULT_NETWORK;
+    } else if (net >= GX_N_NETWORKS) {
+        return gx_refuse(out, seq, GX_E_UNKNOWN_NETWORK, GX_OFF_NEXT_SET, 1u, net);
+    }
+#if GX_N_CATALOG > 0
+    for (k = 0u; k < 32u; ++k) {
+        if (!(mask >> k & 1u)) {
+            continue;
+        }
+        id = data[3] + k;
+        if (gx_locate(net, GX_KIND_NEXT, gx_catalog_ext[id], 0u, &b, &at) != GX_OK) {
+            return gx_refuse(out, seq, GX_E_INTERNAL, GX_OFF_NEXT_SET, 0xFFu, 0u);
+        }
+        key = gx_value(b, at + 4u * mode + (mode == 2u ? 2u : 1u));
+        if (best == 0xFFFFu || key > best_key) {
+            best = id;
+            best_key = key;
+            best_b = b;
+            best_at = at;
+        }
+    }
+#endif
+    if (best_b == 0) {
+        return gx_refuse(out, seq, GX_E_INTERNAL, GX_OFF_NEXT_SET, 0xFFu, 0u);
+    }
+    return gx_next_answer(out, GX_OFF_NEXT_SET, seq, flags, best_b, best_at, mode, best);
+}
+#endif
+
 int gx_handle_frame(uint32_t id, const uint8_t data[8], uint8_t dlc, gx_frame out[],
                     unsigned n_out)
 {
@@ -403,7 +485,7 @@ int gx_handle_frame(uint32_t id, const uint8_t data[8], uint8_t dlc, gx_frame ou
     off = (unsigned)(id - GX_BASE_ID);
     seq = dlc > 0u ? data[0] : 0u;
     /* precedence: unknown message, bad length, the fields in frame order, network */
-    if (off > GX_LAST_REQUEST) {
+    if (off > GX_LAST_REQUEST || (off == GX_OFF_INTERVAL && !GX_HAS_INTERVAL)) {
         return gx_refuse(out, seq, GX_E_UNKNOWN_MESSAGE, off, 0xFFu, off);
     }
     if (dlc != 8u) {
@@ -418,6 +500,11 @@ int gx_handle_frame(uint32_t id, const uint8_t data[8], uint8_t dlc, gx_frame ou
         }
         return 2;
     }
+#if GX_HAS_NEXT
+    if (off == GX_OFF_NEXT_SET) {
+        return gx_next_set(data, seq, out);
+    }
+#endif
     field0 = off == GX_OFF_ANNOUNCE ? 1u : 2u;   /* field index of the object byte */
     if (data[2] != 0xFFu) {                     /* a catalog id: every feature nibble 15 */
 #if GX_N_CATALOG > 0
@@ -460,6 +547,12 @@ int gx_handle_frame(uint32_t id, const uint8_t data[8], uint8_t dlc, gx_frame ou
             a += gx_action_ext_strides[k] * c;
         }
     }
+#if GX_HAS_NEXT
+    if (off == GX_OFF_NEXT && (data[7] >> 4) >= GX_NEXT_MODES) {   /* the mode nibble */
+        return gx_refuse(out, seq, GX_E_VALUE_OUT_OF_RANGE, off, 3u + GX_N_OBJECT_VARS,
+                         data[7] >> 4);
+    }
+#endif
     if (off == GX_OFF_ANNOUNCE) {               /* status: generation 0, no flags */
         gx_put(out, GX_OFF_ANNOUNCE + GX_OFF_RESPONSE, seq);
         return 1;
@@ -522,6 +615,13 @@ int gx_handle_frame(uint32_t id, const uint8_t data[8], uint8_t dlc, gx_frame ou
             out->data[5u + (k >> 1)] |= (uint8_t)(codes[k] << ((k & 1u) * 4u));
         }
         return 1;
+#if GX_HAS_NEXT
+    case GX_OFF_NEXT:
+        if (gx_locate(net, GX_KIND_NEXT, o, 0u, &b, &at) != GX_OK) {
+            break;
+        }
+        return gx_next_answer(out, GX_OFF_NEXT, seq, flags, b, at, data[7] >> 4u, data[2]);
+#endif
 #if GX_HAS_INTERVAL
     case GX_OFF_INTERVAL:
         if (gx_locate(net, GX_KIND_INTERVAL, o, a, &b, &at) != GX_OK) {

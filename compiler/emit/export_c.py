@@ -34,6 +34,7 @@ __all__ = ["CExport", "ExportError", "default_prefix", "export_c", "generate", "
 # The kinds the frame handler gives a meaning to; every other kind is exported generically.
 HANDLER_KINDS = ("stability", "support", "pda", "pea")
 INTERVAL_KIND = "interval"
+NEXT_KIND = "next"
 # names the generated API already uses (a block kind may not take them)
 _RESERVED_KIND_NAMES = {"row", "object_index", "action_index", "catalog_index", "action_codes",
                         "known_action_index", "schema_matches", "best", "pea_best",
@@ -143,17 +144,25 @@ def _in_process_only(payload) -> bool:
     return payload.get("provenance", {}).get("protocol", True) is False
 
 
-def info_frames(table, payload, nets: list[int], default: int, has_interval: bool) -> list[bytes]:
+def info_frames(table, payload, nets: list[int], default: int, has_interval: bool,
+                has_next: bool = False) -> list[bytes]:
     """Bytes 1..7 of the two INFO_RESP frames (byte 0 is the request's seq)."""
     built = min(max(int(table.built_at), 0), 0xFFFFFFFF)
     f0 = bytes((min(int(table.format_version), 15), min(len(nets), 255), default)) + built.to_bytes(4, "little")
-    flags = (1 if has_interval else 0) | (2 if _in_process_only(payload) else 0)
+    flags = ((1 if has_interval else 0) | (2 if _in_process_only(payload) else 0)
+             | (4 if has_next else 0))
     f1 = bytes((flags | 1 << 4,)) + _schema_sha256(table)[:4] + bytes(table.checksum)[:2]
     return [f0, f1]
 
 
-def generate(contents, prefix: str | None = None, networks: Sequence[str] | None = None) -> CExport:
-    """The C export of decoded table ``contents`` (``format.decode_table``)."""
+def generate(contents, prefix: str | None = None, networks: Sequence[str] | None = None,
+             next_trial: bool = False) -> CExport:
+    """The C export of decoded table ``contents`` (``format.decode_table``).
+
+    ``next_trial``: also export the stored next-trial choice and answer NEXT / NEXT_SET (an
+    opt-in: it costs flash, ~8.6 kB for the shipped five-network table, which would push the
+    default export past the 64 KiB budget of docs/embedded.md). Without it the C answers
+    them ``UNKNOWN_MESSAGE``, as for a table built with ``--no-next-trial``."""
     from graspaff.runtime.table import format as fmt
     from graspaff.runtime.table.lookup import Table
     from graspaff.runtime.protocol.wire import Layout
@@ -177,6 +186,8 @@ def generate(contents, prefix: str | None = None, networks: Sequence[str] | None
 
     # kinds: the format's order first, then any other kind the networks use
     seen = {k for n in net_meta for k in n["blocks"]}
+    if not next_trial:
+        seen.discard(NEXT_KIND)
     order = [k for k in fmt.BLOCK_KINDS if k in seen] + sorted(seen - set(fmt.BLOCK_KINDS))
     for k in HANDLER_KINDS:
         if any(k not in n["blocks"] for n in net_meta):
@@ -186,11 +197,16 @@ def generate(contents, prefix: str | None = None, networks: Sequence[str] | None
     blocks, refs = _collect_blocks(contents, table, nets, order, n_axes)
     kinds = _describe_kinds(order, blocks, layout)
     has_interval = any(k.name == INTERVAL_KIND for k in kinds)
-    info = info_frames(table, payload, nets, default, has_interval)
+    # NEXT needs the choice of every exported network (as the Python runtime's has_next)
+    has_next = next_trial and all(NEXT_KIND in n["blocks"] for n in net_meta)
+    if next_trial and not has_next:
+        raise ExportError("--next-trial: a network stores no next-trial choice (built with "
+                          "--no-next-trial?); rebuild the table or export without it")
+    info = info_frames(table, payload, nets, default, has_interval, has_next)
     net_blocks = [[refs[n["blocks"][k.name]] if k.name in n["blocks"] else 255 for k in kinds]
                   for n in net_meta]
     ctx = _Context(prefix, table, layout, nets, default, kinds, blocks, net_blocks, info,
-                   has_interval, notes)
+                   has_interval, notes, has_next)
     return CExport(prefix=prefix, header_name=f"{prefix}.h", source_name=f"{prefix}.c",
                    header=_header(ctx), source=_source(ctx),
                    networks=tuple(table.networks[i] for i in nets),
@@ -228,7 +244,7 @@ def _describe_kinds(order, blocks: list[_Block], layout) -> list[_Kind]:
     """One :class:`_Kind` per kind; the kinds the protocol reads must have its row shapes."""
     expect = {"stability": (len(layout.goal_states), True), "support": (1, True),
               "pda": (layout.n_actions, False), "pea": (layout.n_actions, False),
-              INTERVAL_KIND: (2, True)}
+              INTERVAL_KIND: (2, True), NEXT_KIND: (12, False)}
     kinds, namer = [], Namer()
     for k in order:
         bs = [b for b in blocks if b.kind == k]
@@ -261,6 +277,7 @@ class _Context:
     info: list[bytes]
     has_interval: bool
     notes: list[str]
+    has_next: bool = False
 
     @property
     def P(self) -> str:
@@ -278,7 +295,8 @@ def _source(c: _Context) -> str:
 
 
 def export_c(table_path: str | os.PathLike, out_dir: str | os.PathLike, *,
-             prefix: str | None = None, networks: Sequence[str] | None = None) -> tuple[CExport, list[Path]]:
+             prefix: str | None = None, networks: Sequence[str] | None = None,
+             next_trial: bool = False) -> tuple[CExport, list[Path]]:
     """Load ``table_path``, generate, and write ``out_dir/PREFIX.h`` and ``.c`` atomically."""
     from graspaff.runtime.table import format as fmt
     from graspaff.runtime.errors import TableError
@@ -292,7 +310,7 @@ def export_c(table_path: str | os.PathLike, out_dir: str | os.PathLike, *,
         raise ExportError(f"--table {path}: {exc}") from None
     except OSError as exc:
         raise ExportError(f"--table {path}: cannot read: {exc.strerror or exc}") from None
-    result = generate(contents, prefix, networks)
+    result = generate(contents, prefix, networks, next_trial=next_trial)
     return result, write_export(result, out_dir)
 
 

@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
     "learn": ("graspaff.compiler.commands.cmd_learn", "compiler", "learn a network structure (dp, dpmcmc, k2, en)"),
     "report": ("graspaff.compiler.commands.cmd_report", "compiler", "the thesis's evaluation as report.md + figures"),
     "build": ("graspaff.compiler.commands.cmd_build", "compiler", "compile trials into a table (where query/serve/tui read it)"),
+    "follow": ("graspaff.compiler.commands.cmd_follow", "compiler", "keep a table current with a trial store, label by label"),
     "export-c": ("graspaff.compiler.commands.cmd_export_c", None, "a compiled table as C99 for a microcontroller (header + source)"),
     "query": ("graspaff.runtime.commands.cmd_query", None, "ask a compiled table a question"),
     "serve": ("graspaff.runtime.commands.cmd_serve", None, "serve a table over CAN and/or sockets"),

@@ -535,11 +535,25 @@ class TrialStore(_LabelStateMixin):
             "WHERE id NOT IN (SELECT trial FROM retractions) ORDER BY id")
         return [self._decode(r) for r in rows]
 
+    def trials_after(self, trial_id: int) -> list[Trial]:
+        """Every trial row with an id above ``trial_id`` (retracted ones included), in id
+        order: what a follower reads per label instead of the whole store."""
+        rows = self._db.execute(
+            "SELECT id, object, codes, operator, recorded_at, note FROM trials WHERE id > ? "
+            "ORDER BY id", (int(trial_id),))
+        return [self._decode(r) for r in rows]
+
     def all_trials(self) -> list[Trial]:
         """Every trial row, retracted ones included, in id order."""
         rows = self._db.execute(
             "SELECT id, object, codes, operator, recorded_at, note FROM trials ORDER BY id")
         return [self._decode(r) for r in rows]
+
+    def data_version(self) -> int:
+        """SQLite's ``PRAGMA data_version``: changes whenever another connection commits to
+        the store (a label, a retraction, a correction), so a follower can poll it for the
+        cost of one pragma instead of re-reading the trials."""
+        return int(self._db.execute("PRAGMA data_version").fetchone()[0])
 
     def retracted_ids(self) -> set[int]:
         return {int(r[0]) for r in self._db.execute("SELECT trial FROM retractions")}

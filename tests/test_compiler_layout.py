@@ -24,7 +24,7 @@ COMPILER_LAYERS = {
     "learn": 1,
     "infer": 2,
     "evaluate": 3, "emit": 3, "pgmpy_adapter": 3,
-    "report": 4, "build": 4,
+    "report": 4, "build": 4, "follow": 4,
     "commands": 5,
 }
 RUNTIME_LAYERS = {"errors": 0, "table": 1, "protocol": 2, "transport": 3, "commands": 4}

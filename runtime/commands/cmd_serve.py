@@ -42,6 +42,14 @@ def configure(p: argparse.ArgumentParser) -> None:
     s.add_argument("--frame-timeout", type=float, default=2.0,
                    help="seconds a frame may take from its first byte to its last (default 2)")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
+    f = p.add_argument_group("following a trial store (answers that improve with every label)")
+    f.add_argument("--store", help="the trial store (.sqlite) the table is kept current with")
+    f.add_argument("--follow", action="store_true",
+                   help="run 'graspaff follow' as a child process (needs the [compiler] extra; "
+                        "this process stays numpy-free): each label refits the parameters and "
+                        "the table is hot-reloaded; --table defaults to STORE with .msgpack")
+    f.add_argument("--structure-every", type=int, default=100, metavar="N",
+                   help="with --follow: re-learn the structures every N labels (default 100)")
     p.add_argument("--reload-interval", type=float, default=1.0,
                    help="seconds between checks of the table file (0: never reload)")
     p.add_argument("--allow-schema-change", action="store_true",
@@ -77,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
+    follower = None
+    if args.follow or args.store:
+        follower, args.table = _start_follower(args)
+        args.reload_interval = min(args.reload_interval, 0.02) if args.reload_interval > 0 else 0.02
     from graspaff.runtime.table.location import table_for_reading
     where = table_for_reading(args.table)
     path = str(where.path)
@@ -87,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         raise InputError(f"{where}: cannot serve this table over CAN or sockets: {problem}")
     log.info("serving %s: %s; schema %s", where, t, schema_of(t))
-    holder.on_swap = lambda new: log.info("reloaded %s: %s; schema %s", path, new, schema_of(new))
+    holder.on_swap = lambda new: log.info("reloaded %s: %s; schema %s%s", path, new, schema_of(new),
+                                          _update_note(new))
     stop = threading.Event()
     previous = _stop_on_sigterm(stop)
     bridge = server = None
@@ -134,7 +147,56 @@ def run(args: argparse.Namespace) -> int:
         if previous is not None:
             import signal
             signal.signal(signal.SIGTERM, previous)
+        if follower is not None:   # our own child, by its handle
+            follower.terminate()
+            try:
+                follower.wait(timeout=10)
+            except Exception:
+                follower.kill()
     return rc
+
+
+def _start_follower(args):
+    """``graspaff follow`` as a child process; returns it and the table path once the first
+    table is written (the structures are learned first: seconds)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    from graspaff.cli import require_extra
+    from graspaff.errors import InputError
+    if not (args.follow and args.store):
+        raise InputError("--store and --follow go together: serve --store S --follow")
+    require_extra("serve --follow", "compiler")
+    store = Path(args.store)
+    if not store.is_file():
+        raise InputError("--store: no such trial store", value=str(store))
+    table = Path(args.table) if args.table else store.with_suffix(".msgpack")
+    before = table.stat().st_mtime_ns if table.exists() else None
+    cmd = [sys.executable, "-m", "graspaff", "follow", "--store", str(store), "--table", str(table),
+           "--structure-every", str(args.structure_every)]
+    child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline:
+        if table.exists() and table.stat().st_mtime_ns != before:
+            return child, str(table)
+        if child.poll() is not None:
+            raise InputError(f"the follower stopped (exit {child.returncode}) before its first "
+                             f"table", value=" ".join(cmd[2:]))
+        time.sleep(0.05)
+    child.terminate()
+    raise InputError("the follower wrote no table within 600 s", value=str(table))
+
+
+def _update_note(table) -> str:
+    """What a followed table's swap changed: parameters, or which structures."""
+    update = table.provenance.get("params", {}).get("update")
+    if not isinstance(update, dict):
+        return ""
+    changed = update.get("structure_changed") or []
+    if update.get("kind") == "structure":
+        return f"; structure re-learned ({', '.join(changed) or 'none'} changed)"
+    return f"; parameters updated ({update.get('labels')} trials)"
 
 
 def schema_of(table) -> str:

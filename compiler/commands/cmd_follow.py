@@ -1,0 +1,66 @@
+"""``graspaff follow`` — keep a table current with a trial store, label by label.
+
+::
+
+    graspaff follow --store trials.sqlite --table live.msgpack
+    graspaff serve --store trials.sqlite --follow --tcp 127.0.0.1:7600   # runs this as a child
+
+Each new label (retraction, correction) refits the parameters of every network with its
+structure kept and replaces the table atomically; ``graspaff serve`` hot-reloads it. The
+structures are re-learned in the background every ``--structure-every`` labels and on
+SIGUSR1. Stops on Ctrl-C (exit 130), SIGTERM or after ``--duration`` seconds (exit 0).
+See docs/follow.md for the staleness bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--store", required=True, help="the trial store (.sqlite) to follow")
+    p.add_argument("--table", required=True, help="the table file to keep current (written atomically)")
+    p.add_argument("--networks", default="dp,dpmcmc,k2,en,bma",
+                   help="comma-separated networks (default %(default)s)")
+    p.add_argument("--default", default="dp", help="default network (default %(default)s)")
+    p.add_argument("--structure-every", type=int, default=100, metavar="N",
+                   help="re-learn the structures in the background every N labels (default %(default)s)")
+    p.add_argument("--intervals", action="store_true",
+                   help="also store credible intervals (slower updates: seconds, not tenths)")
+    p.add_argument("--poll", type=float, default=0.02,
+                   help="seconds between looks at the store (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="structure learning seed (default %(default)s)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+
+
+def run(args: argparse.Namespace) -> int:
+    import signal
+    from pathlib import Path
+
+    from graspaff.compiler.follow import Follower, FollowSettings
+    from graspaff.errors import InputError
+    if not Path(args.store).is_file():
+        raise InputError("--store: no such trial store", value=args.store)
+    nets = tuple(n.strip() for n in args.networks.split(",") if n.strip())
+    if args.structure_every < 1 or args.poll <= 0:
+        raise InputError("--structure-every must be >= 1 and --poll > 0",
+                         value=f"{args.structure_every} / {args.poll}")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,
+                              structure_every=args.structure_every, intervals=args.intervals,
+                              poll=args.poll)
+    follower = Follower(args.store, args.table, settings)
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        if hasattr(signal, "SIGUSR1"):
+            signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
+    try:
+        follower.run(stop, args.duration)
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        follower.close()
+    return 0

@@ -1,0 +1,220 @@
+"""Answers that follow the labels: a compiler-side process that keeps a served table current.
+
+``graspaff follow --store S --table T`` (or ``graspaff serve --store S --follow``, which runs
+it as a child process) watches the trial store. Each new label (or retraction, correction)
+re-estimates the **parameters** of every served network with its structure kept — the BDeu
+posterior counts are a pass over the trials, the answers variable elimination over the
+stored axes — and writes the new table atomically (:func:`~graspaff.compiler.build.write_table`):
+a rename, so a reader sees the old file or the new one. The server's hot reload
+(:class:`~graspaff.runtime.table.reload.TableHolder`) swaps the table in with one attribute
+assignment between two requests; every answer reads ``holder.table`` once, so no answer
+ever mixes two tables.
+
+The **structure** is re-learned in a background thread every ``structure_every`` labels
+and on request (:meth:`Follower.request_structure`, SIGUSR1 to ``graspaff follow``); until
+it finishes, parameter updates go on with the old structures. The table it produces says
+what changed: ``provenance.update`` = ``{"kind": "parameters" | "structure", "labels": n,
+"structure_changed": [network names]}``, and ``graspaff serve`` logs it on the swap.
+
+Why a separate process: the runtime serves with the standard library and msgpack only
+(never numpy); the update needs numpy and scipy (``[compiler]``), so it runs here and hands
+over a file, the interface the two already share.
+
+Staleness bound (docs/follow.md): a label committed at time t is in the answers by
+``t + poll + update + reload_interval + load``; measured by ``tests/bench/bench_follow.py``.
+The structure may lag by up to ``structure_every`` labels plus one structure learning.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+from graspaff.compiler.build import (DEFAULT_NETWORKS, BuildError, build_table, built_at_from,
+                                     learn_models, network_arrays, write_table)
+from graspaff.compiler.dataset import Dataset
+
+__all__ = ["Follower", "FollowSettings", "Update"]
+
+_LOG = logging.getLogger("graspaff.follow")
+
+
+@dataclass(frozen=True)
+class FollowSettings:
+    """What the follower builds (the subset of ``graspaff build``'s options it keeps).
+
+    ``intervals`` is off by default: the Monte Carlo intervals cost most of an update
+    (tests/bench/bench_follow.py); a table without them answers INTERVAL as unknown."""
+
+    networks: Sequence[str] = DEFAULT_NETWORKS
+    default: str = "dp"
+    seed: int = 0
+    structure_every: int = 100
+    intervals: bool = False
+    poll: float = 0.02
+    built_at: int | None = None
+
+
+@dataclass
+class Update:
+    """One table written: what kind, for how many labels, which structures changed, how long."""
+
+    kind: str
+    labels: int
+    structure_changed: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+class Follower:
+    """Keeps ``table`` the compiled answer of ``store``'s trials (see the module docstring).
+
+    :meth:`start` learns the structures once and writes the first table; :meth:`step`
+    updates when the store changed (call it in a loop, or :meth:`run` does); ``on_update``
+    is called with each :class:`Update`."""
+
+    def __init__(self, store: str | Path, table: str | Path, settings: FollowSettings = FollowSettings(),
+                 *, on_update: Callable[[Update], None] | None = None,
+                 logger: logging.Logger | None = None):
+        from graspaff.store import TrialStore
+        self.store_path, self.table_path = Path(store), Path(table)
+        self.settings = settings
+        self.on_update = on_update
+        self.log = logger or _LOG
+        self._store = TrialStore.open(self.store_path)
+        self.schema = self._store.schema
+        self._models: dict = {}
+        self._version = None
+        # the trials read so far, by id (the store is append-only; retractions are a set):
+        # a step reads only the rows added since, so its cost does not grow with the store
+        self._rows: list = []
+        self._ids: list[int] = []
+        self._names: list[str] = []
+        self._last_id = 0
+        self._built_at = 0
+        self._labels_at_structure = 0
+        self._structure_job: threading.Thread | None = None
+        self._new_models: dict | None = None
+        self._want_structure = threading.Event()
+        self.updates: list[Update] = []
+
+    def close(self) -> None:
+        self._store.close()
+
+    # --- the data ---------------------------------------------------------------------------
+    def _dataset(self) -> tuple[Dataset, list[str]]:
+        import numpy as np
+        new = self._store.trials_after(self._last_id)
+        if new:
+            self._rows.extend(t.codes for t in new)
+            self._ids.extend(t.trial_id for t in new)
+            self._names.extend(t.object for t in new)
+            self._last_id = new[-1].trial_id
+            self._built_at = max(self._built_at,
+                                 built_at_from([t.recorded_at for t in new], self.settings.built_at))
+        gone = self._store.retracted_ids()
+        keep = [k for k, i in enumerate(self._ids) if i not in gone] if gone else None
+        if not (self._rows if keep is None else keep):
+            raise BuildError(f"{self.store_path}: no trials to learn from")
+        vals = np.asarray(self._rows, dtype=np.int64).reshape(-1, self.schema.n)
+        names = tuple(self._names)
+        if keep is not None:
+            vals, names = vals[keep], tuple(names[k] for k in keep)
+        flags = np.array([v.intervened for v in self.schema.variables], dtype=bool)
+        return Dataset(self.schema, vals, np.broadcast_to(flags, vals.shape).copy(), names), []
+
+    def _learn(self, ds: Dataset) -> dict:
+        s = self.settings
+        return {n: m for n, (m, _, _) in learn_models(ds, s.networks, seed=s.seed).items()}
+
+    # --- one table ---------------------------------------------------------------------------
+    def _write(self, ds: Dataset, recorded, kind: str, changed: list[str], t0: float) -> Update:
+        s = self.settings
+        arrays = [network_arrays(n, m, ds, intervals=s.intervals, seed=s.seed)
+                  for n, m in self._models.items()]
+        update = Update(kind, ds.n_rows, changed)
+        params = {"networks": list(s.networks), "default": s.default, "follow": True,
+                  "update": {"kind": kind, "labels": ds.n_rows, "structure_changed": changed}}
+        result = build_table(ds, arrays, default=s.default, seed=s.seed, params=params,
+                             built_at=self._built_at)
+        write_table(self.table_path, result.data)
+        update.seconds = time.perf_counter() - t0
+        self.updates.append(update)
+        self.log.info("%s update: %d trials%s, %.0f ms", kind, ds.n_rows,
+                      f"; structure changed: {', '.join(changed)}" if changed
+                      else ("; structure unchanged" if kind == "structure" else ""),
+                      update.seconds * 1e3)
+        if self.on_update is not None:
+            self.on_update(update)
+        return update
+
+    def start(self) -> Update:
+        """Learn the structures and write the first table."""
+        t0 = time.perf_counter()
+        self._version = self._store.data_version()
+        ds, recorded = self._dataset()
+        self._models = self._learn(ds)
+        self._labels_at_structure = ds.n_rows
+        return self._write(ds, recorded, "structure", list(self._models), t0)
+
+    def request_structure(self) -> None:
+        """Re-learn the structures in the background now (the next :meth:`step` starts it)."""
+        self._want_structure.set()
+
+    def _structure_in_background(self, ds: Dataset) -> None:
+        def job():
+            try:
+                self._new_models = self._learn(ds)
+            except Exception:
+                self.log.exception("structure learning failed; the old structures stay")
+        self._structure_job = threading.Thread(target=job, name="graspaff-structure", daemon=True)
+        self._structure_job.start()
+
+    def step(self) -> Update | None:
+        """One look at the store: a parameter update if it changed, a structure swap if the
+        background learning finished. ``None`` if nothing was written."""
+        from graspaff.compiler.learn.params import refit
+        t0 = time.perf_counter()
+        version = self._store.data_version()
+        job_done = self._structure_job is not None and not self._structure_job.is_alive()
+        if version == self._version and not job_done and not self._want_structure.is_set():
+            return None
+        self._version = version
+        ds, recorded = self._dataset()
+        changed: list[str] = []
+        kind = "parameters"
+        if job_done:
+            self._structure_job = None
+            new, self._new_models = self._new_models, None
+            if new is not None:
+                changed = [n for n in new if _structure(new[n]) != _structure(self._models[n])]
+                self._models = new
+                kind = "structure"
+        busy = self._structure_job is not None
+        if not busy and (self._want_structure.is_set()
+                         or ds.n_rows - self._labels_at_structure >= self.settings.structure_every):
+            self._want_structure.clear()
+            self._labels_at_structure = ds.n_rows
+            self._structure_in_background(ds)
+        self._models = {n: refit(m, ds) for n, m in self._models.items()}
+        return self._write(ds, recorded, kind, changed, t0)
+
+    def run(self, stop: threading.Event, duration: float | None = None) -> None:
+        """:meth:`start`, then :meth:`step` every ``poll`` seconds until ``stop`` is set."""
+        end = None if duration is None else time.monotonic() + duration
+        self.start()
+        while not stop.is_set() and (end is None or time.monotonic() < end):
+            try:
+                self.step()
+            except BuildError as exc:   # e.g. every trial retracted: keep the old table
+                self.log.warning("not updated: %s; the previous table keeps serving", exc)
+            stop.wait(self.settings.poll)
+
+
+def _structure(model) -> tuple:
+    if hasattr(model, "members"):
+        return tuple((round(w, 12), m.parents) for w, m in model.members)
+    return model.parents

@@ -1,0 +1,138 @@
+"""Answers that follow the labels: a label committed to the store reaches the served answers
+(parameters refit, structure kept), the swap is atomic for the responder, a structure
+re-learn says which networks changed; on the stir schema (actions declared before objects,
+12 actions, three effects)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from graspaff.compiler.follow import Follower, FollowSettings
+from graspaff.runtime.protocol import codec as P
+from graspaff.runtime.protocol.responder import Responder
+from graspaff.runtime.table.reload import TableHolder
+from graspaff.store import TrialStore
+from graspaff.trials import Trial
+
+from next_support import stir_data, stir_schema
+
+TIMEOUT = 60.0   # generous: the behaviour is "it arrives", bench_follow.py measures how fast
+
+
+@pytest.fixture()
+def store(tmp_path):
+    data = stir_data(n=200)
+    path = tmp_path / "stir.sqlite"
+    with TrialStore(path, stir_schema()) as st:
+        st.add_trials([Trial(codes=tuple(int(c) for c in row), object=name)
+                       for row, name in zip(data.values, data.objects)])
+    return path
+
+
+def _stability(responder, table, obj, action):
+    layout = responder.layout
+    req = P.StabilityRequest(seq=1, object_id=layout.catalog_id(obj), action=action)
+    (off, data), = responder.handle(*P.encode_request(req, layout))
+    return P.decode_response(off, data, layout)
+
+
+def test_a_label_reaches_the_served_answers(store, tmp_path):
+    table = tmp_path / "live.msgpack"
+    f = Follower(store, table, FollowSettings(networks=("k2", "en"), default="k2",
+                                              structure_every=10_000))
+    try:
+        first = f.start()
+        assert first.kind == "structure" and table.exists()
+        holder = TableHolder(table)
+        r = Responder(holder)
+        before = _stability(r, holder.table, "jar", (1, 1, 0))
+        assert holder.table.provenance["n_trials"] == 200
+        schema = stir_schema()
+        codes = [0] * schema.n
+        for name, v in {"tool": 1, "speed": 1, "hand": 0, "liquid": 2, "volume": 0,
+                        "splash": 1, "mixed": 2, "noise": 1}.items():
+            codes[schema.index(name)] = v
+        with TrialStore.open(store) as other:       # another process's connection
+            other.add_trial(codes, object="jar")
+        deadline = time.monotonic() + TIMEOUT
+        after = before
+        while time.monotonic() < deadline and after.status >> 4 == before.status >> 4:
+            f.step()
+            holder.maybe_reload()
+            after = _stability(r, holder.table, "jar", (1, 1, 0))
+        assert after.status >> 4 == (before.status >> 4) + 1, "the label never reached the answers"
+        assert holder.table.provenance["n_trials"] == 201
+        assert after.probs != before.probs
+        update = holder.table.provenance["params"]["update"]
+        assert update == {"kind": "parameters", "labels": 201, "structure_changed": []}
+        assert f.step() is None                      # nothing new: nothing written
+    finally:
+        f.close()
+
+
+def test_a_retraction_follows_too_and_structure_relearn_says_what_changed(store, tmp_path):
+    table = tmp_path / "live.msgpack"
+    f = Follower(store, table, FollowSettings(networks=("k2", "en"), default="k2",
+                                              structure_every=10_000))
+    try:
+        f.start()
+        with TrialStore.open(store) as other:
+            other.retract(1, reason="test")
+        assert f.step().labels == 199
+        f.request_structure()
+        f.step()                                     # starts the background job
+        deadline = time.monotonic() + TIMEOUT
+        u = None
+        while time.monotonic() < deadline:
+            u = f.step()
+            if u is not None and u.kind == "structure":
+                break
+            time.sleep(0.02)
+        assert u is not None and u.kind == "structure"
+        assert set(u.structure_changed) <= {"k2", "en"}
+        from graspaff.runtime import load_table
+        assert load_table(table).provenance["params"]["update"]["kind"] == "structure"
+    finally:
+        f.close()
+
+
+def test_no_answer_mixes_two_tables(store, tmp_path):
+    """Readers hammer the responder while the follower swaps tables: every NEXT_SET answer
+    equals the answer of one of the tables written (the table is read once per request)."""
+    table = tmp_path / "live.msgpack"
+    f = Follower(store, table, FollowSettings(networks=("k2",), default="k2",
+                                              structure_every=10_000))
+    try:
+        f.start()
+        holder = TableHolder(table)
+        r = Responder(holder, fast_path=False, cache_size=0)
+        frame = bytes([3, 0xFF, 1, 0, 0x1F, 0, 0, 0])       # explore among all 5 objects
+        seen_tables = [holder.table]
+        got: list = []
+        stop = threading.Event()
+
+        def reader():
+            while not stop.is_set():
+                got.append(r.handle(P.NEXT_SET, frame))
+        th = threading.Thread(target=reader)
+        th.start()
+        schema = stir_schema()
+        try:
+            for k in range(4):
+                with TrialStore.open(store) as other:
+                    other.add_trial([k % c for c in schema.cards], object="")
+                if f.step() is not None and holder.maybe_reload():
+                    seen_tables.append(holder.table)
+        finally:
+            stop.set()
+            th.join()
+        assert len(seen_tables) >= 3 and got
+        allowed = {tuple(Responder(t, fast_path=False).handle(P.NEXT_SET, frame)[0][1][1:])
+                   for t in seen_tables}
+        # generation differs per table; compare the rest of the frame
+        assert {tuple(a[0][1][2:]) for a in got} <= {x[1:] for x in allowed}
+    finally:
+        f.close()

@@ -283,3 +283,20 @@ def test_a_goal_without_parents_still_gets_a_choice(stir):
     t = res.table
     rows = {t.next_raw(o, 0) for o in range(t.n_object_points)}
     assert len(rows) == 1 and t.block_axes("stability") == ()
+
+
+def test_an_announcement_says_when_the_robot_chose_the_trial_by_next(table):
+    """ANNOUNCE byte 1 (reserved before, so 0 = the old meaning): the trial came from NEXT;
+    the TUI's trial panel shows the mode and the reason."""
+    from graspaff.tui.link import announced_reason
+    layout = layout_of_table(table)
+    chosen = P.CHOSEN_BY_NEXT | 1 << 4 | 1                 # explore, never tried
+    off, data = P.encode_request(P.Announce(seq=5, object_id=8, action=(0, 1), chosen=chosen), layout)
+    assert data[1] == chosen
+    ann = P.decode_request(off, data, layout)
+    assert ann.next_choice == ("explore", "never_tried")
+    assert announced_reason(ann) == "the robot chose it (NEXT, explore): never tried yet (seq 5)"
+    plain = P.decode_request(off, data[:1] + b"\0" + data[2:], layout)
+    assert plain.next_choice is None
+    assert announced_reason(plain) == "announced by the robot (seq 5)"
+    assert P.decode_request(off, data[:1] + b"\x87" + data[2:], layout).next_choice is None  # reason 7

@@ -15,7 +15,7 @@ from typing import Callable
 from graspaff.schema import Schema
 from graspaff.tui.errors import LinkError
 
-__all__ = ["Follower", "make_follower", "parse_can", "parse_udp"]
+__all__ = ["Follower", "announced_reason", "make_follower", "parse_can", "parse_udp"]
 
 POLL = 0.2  # seconds between checks of the stop flag
 
@@ -56,6 +56,21 @@ def _reporting(listener_cls):
     return ReportingListener
 
 
+_WHY = {"never_tried": "never tried yet", "best_known": "its best known action",
+        "uncertain": "its labels so far leave the most to learn",
+        "learned": "little left to learn, so its best action"}
+
+
+def announced_reason(ann) -> str:
+    """The trial panel's line for an announcement: whether the robot chose the trial itself
+    (by NEXT: mode and reason) or was told to run it."""
+    choice = getattr(ann, "next_choice", None)
+    if choice is None:
+        return f"announced by the robot (seq {ann.seq})"
+    mode, reason = choice
+    return f"the robot chose it (NEXT, {mode}): {_WHY.get(reason, reason)} (seq {ann.seq})"
+
+
 class Follower:
     """Runs an announcement listener until told to stop; ``address`` is the UDP address."""
 
@@ -83,7 +98,7 @@ class Follower:
                         rejected(f"announcement seq {ann.seq}: no such object ({exc})")
                     continue
                 deliver(name, tuple(feats), self.layout.action_index(ann.action),
-                        f"announced by the robot (seq {ann.seq})")
+                        announced_reason(ann))
         finally:
             self.close()
 

@@ -225,6 +225,8 @@ def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
     cap = f"Calibration of the held-out predictions of {schema.goal}: reliability per predictor"
     figures.plot_reliability(ctx.facts["calibration"], schema, fig_dir / "fig_calibration.png", cap)
     ctx.figures.append((cap, "figures/fig_calibration.png"))
+    from graspaff.compiler.report.exploration import report_figures  # only with the bench's data
+    ctx.figures.extend(report_figures(out))
 
 
 def _exports(ctx: ReportContext, out: Path, bma_export: int) -> None:

@@ -20,20 +20,20 @@ from graspaff.runtime.protocol.messages import (
     NextResponse, NextSetRequest, NextSetResponse, ObjectQuery, PdaFrame,
     PdaRequest, PeaRequest, PeaResponse, Request, Response, StabilityRequest, StabilityResponse)
 from graspaff.runtime.protocol.wire import (
-    ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, GAIN_SCALE, INFO, INFO_FRAMES, INTERVAL,
+    ANNOUNCE, BEST, DEFAULT_BASE_ID, ERROR, FRAME_LEN, GAIN_SCALE, INFO, INFO_FRAMES, INTERVAL, CHOSEN_BY_NEXT,
     NEXT, NEXT_MODES, NEXT_REASONS, NEXT_SET, NEXT_SET_BITS, NONE_U8, PDA,
     PEA, PROB_MAX, RESPONSE_OFFSET, STABILITY, UNKNOWN, ErrorCode, Field, InfoFlag, Layout,
     MessageSpec, ProtocolError, Status, message_specs, pack, signal_values, unpack)
 
 __all__ = ["ANNOUNCE", "Announce", "AnnounceAck", "BEST", "BestActionRequest",
-    "BestActionResponse", "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "ErrorResponse",
-    "FRAME_LEN", "Field", "GAIN_SCALE", "INFO", "INFO_FRAMES", "INTERVAL", "InfoFlag",
-    "InfoIdentity", "InfoRequest", "InfoResponse", "IntervalRequest", "IntervalResponse",
-    "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec", "NEXT", "NEXT_MODES",
-    "NEXT_REASONS", "NEXT_SET", "NEXT_SET_BITS", "NONE_U8", "NextRequest", "NextResponse",
-    "NextSetRequest", "NextSetResponse", "ObjectQuery", "PDA", "PEA", "PROB_MAX", "PdaFrame",
-    "PdaRequest", "PeaRequest", "PeaResponse", "ProtocolError", "REQUEST_TYPES",
-    "RESPONSE_OFFSET", "RESPONSE_TYPES", "Request", "Response", "STABILITY",
+    "BestActionResponse", "CHOSEN_BY_NEXT", "DEFAULT_BASE_ID", "ERROR", "ErrorCode",
+    "ErrorResponse", "FRAME_LEN", "Field", "GAIN_SCALE", "INFO", "INFO_FRAMES", "INTERVAL",
+    "InfoFlag", "InfoIdentity", "InfoRequest", "InfoResponse", "IntervalRequest",
+    "IntervalResponse", "Layout", "MAX_STREAM_PAYLOAD", "Message", "MessageSpec", "NEXT",
+    "NEXT_MODES", "NEXT_REASONS", "NEXT_SET", "NEXT_SET_BITS", "NONE_U8", "NextRequest",
+    "NextResponse", "NextSetRequest", "NextSetResponse", "ObjectQuery", "PDA", "PEA",
+    "PROB_MAX", "PdaFrame", "PdaRequest", "PeaRequest", "PeaResponse", "ProtocolError",
+    "REQUEST_TYPES", "RESPONSE_OFFSET", "RESPONSE_TYPES", "Request", "Response", "STABILITY",
     "StabilityRequest", "StabilityResponse", "Status", "StreamDecoder", "UNKNOWN",
     "decode_request", "decode_response", "encode_request", "encode_response", "message_specs",
     "offset_of", "request_seq", "signal_values", "stream_frame"]
@@ -140,7 +140,7 @@ def decode_request(offset: int, data: bytes, layout: Layout) -> Request:
     obj = _object_from(spec, v, layout, seq)
     if offset == ANNOUNCE:
         act = _codes_from(spec, v, layout.action_names, layout.action_cards, seq, unknown_ok=False)
-        return Announce(seq=seq, action=act, **obj)
+        return Announce(seq=seq, action=act, chosen=v["chosen"], **obj)
     if offset in (STABILITY, INTERVAL):
         act = _codes_from(spec, v, layout.action_names, layout.action_cards, seq, unknown_ok=True)
         return REQUEST_TYPES[offset](seq=seq, network=net, action=act, **obj)
@@ -198,6 +198,8 @@ def encode_request(req: Request, layout: Layout) -> tuple[int, bytes]:
                                 f"the catalog's {len(layout.catalog)} objects", seq=req.seq,
                                 request=offset)
         v.update(first=req.first, mask=req.mask)
+    if isinstance(req, Announce):
+        v["chosen"] = req.chosen
     if isinstance(req, (StabilityRequest, Announce)):
         _check_codes("action", req.action, layout.action_names, layout.action_cards, req.seq,
                      offset, unknown_ok=isinstance(req, StabilityRequest))

@@ -160,14 +160,28 @@ class InfoRequest(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class Announce(Message):
-    """The controller is executing ``action`` (all codes known) on this object."""
+    """The controller is executing ``action`` (all codes known) on this object. ``chosen``
+    (byte 1) says why: 0 its own choice; ``CHOSEN_BY_NEXT | mode << 4 | reason`` when it
+    runs what a NEXT answer proposed (:attr:`next_choice`)."""
 
     object_id: int | None = None
     features: tuple[int | None, ...] = ()
     action: tuple[int, ...] = ()
+    chosen: int = 0
+
+    @property
+    def next_choice(self) -> tuple[str, str] | None:
+        """``(mode, reason)`` names when the trial came from NEXT, else ``None``."""
+        from graspaff.runtime.protocol.wire import CHOSEN_BY_NEXT, NEXT_REASONS
+        mode, reason = (self.chosen >> 4) & 0x7, self.chosen & 0x0F
+        reasons = dict(NEXT_REASONS)
+        if not self.chosen & CHOSEN_BY_NEXT or mode >= len(NEXT_MODES) or reason not in reasons:
+            return None
+        return NEXT_MODES[mode], reasons[reason]
 
     def __post_init__(self):
         super().__post_init__()
+        _uint("chosen", self.chosen, 8)
         _uint("object_id", self.object_id, 8, allow_none=True, top=254)
         feats = _codes("features", self.features)
         if self.object_id is not None:

@@ -26,11 +26,11 @@ from typing import Mapping, Sequence
 
 from graspaff.runtime.errors import ProtocolError  # re-exported: its home is errors.py
 
-__all__ = ["ANNOUNCE", "BEST", "DEFAULT_BASE_ID", "ERROR", "ErrorCode", "FRAME_LEN", "Field",
-    "GAIN_SCALE", "INFO", "INFO_FRAMES", "INTERVAL", "InfoFlag", "Layout", "MessageSpec",
-    "NEXT", "NEXT_MODES", "NEXT_REASONS", "NEXT_SET", "NEXT_SET_BITS", "NONE_U8", "PDA",
-    "PEA", "PROB_MAX", "ProtocolError", "RESPONSE_OFFSET", "STABILITY", "Status", "UNKNOWN",
-    "message_specs", "pack", "signal_values", "unpack"]
+__all__ = ["ANNOUNCE", "BEST", "CHOSEN_BY_NEXT", "DEFAULT_BASE_ID", "ERROR", "ErrorCode",
+    "FRAME_LEN", "Field", "GAIN_SCALE", "INFO", "INFO_FRAMES", "INTERVAL", "InfoFlag",
+    "Layout", "MessageSpec", "NEXT", "NEXT_MODES", "NEXT_REASONS", "NEXT_SET",
+    "NEXT_SET_BITS", "NONE_U8", "PDA", "PEA", "PROB_MAX", "ProtocolError", "RESPONSE_OFFSET",
+    "STABILITY", "Status", "UNKNOWN", "message_specs", "pack", "signal_values", "unpack"]
 
 DEFAULT_BASE_ID = 0x600
 FRAME_LEN = 8            # every message is a full classic CAN frame (DLC 8)
@@ -49,6 +49,7 @@ NEXT_MODES = ("exploit", "explore", "mix")     # the mode nibble of NEXT / NEXT_
 NEXT_REASONS = ((1, "never_tried"), (2, "best_known"), (3, "uncertain"), (4, "learned"))
 NEXT_SET_BITS = 32                             # candidates per NEXT_SET frame
 GAIN_SCALE = 10000                             # NEXT_RESP gain: raw / 10000 bits
+CHOSEN_BY_NEXT = 0x80                          # ANNOUNCE byte 1: the trial came from NEXT
 
 
 class ErrorCode(enum.IntEnum):
@@ -388,7 +389,10 @@ def _build_specs(layout: Layout) -> Mapping[int, MessageSpec]:
                     "best action by PDA: one BEST_RESP frame", BEST + RESPONSE_OFFSET),
         MessageSpec(INFO, "INFO_REQ", "CONTROLLER", (seq,),
                     "table information and identity: two INFO_RESP frames", INFO + RESPONSE_OFFSET),
-        MessageSpec(ANNOUNCE, "ANNOUNCE", "CONTROLLER", (seq, obj, *feats, *acts),
+        MessageSpec(ANNOUNCE, "ANNOUNCE", "CONTROLLER", (
+            seq, obj, *feats, *acts,
+            Field("chosen", 8, 8, comment="0: the controller's own choice; bit 7 set: chosen "
+                  "by NEXT, bits 4-5 its mode, bits 0-3 its reason code")),
                     "the controller is executing this object and action (listeners follow it); "
                     "the bridge acknowledges with ANNOUNCE_ACK", ANNOUNCE + RESPONSE_OFFSET),
         MessageSpec(INTERVAL, "INTERVAL_REQ", "CONTROLLER", (seq, net, obj, *feats, *acts),

@@ -242,7 +242,10 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     if next_trial and _has_posteriors(model):
         from graspaff.compiler.infer.next_trial import next_compact, settings as next_settings
         # exploit must agree with BEST, which reads the stored PDA: hand over that one
-        nxt = next_compact(model, ans.pda, support)
+        from graspaff.compiler.emit.tables import as_compact, quantize
+        from graspaff.compiler.infer.inference import Compact
+        pda = as_compact(ans.pda, "pda", data.schema)
+        nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support)
         settings["next"] = next_settings()
     return NetworkArrays(name=name, method=getattr(model, "method", name), stability=ans.stability,
                          support=support, pda=ans.pda, pea=ans.pea,

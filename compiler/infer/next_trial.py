@@ -167,9 +167,8 @@ def next_compact(model: Network | Ensemble, pda: Compact, support: Compact,
     """The ``next`` block's rows over the object axes they depend on:
     ``(*ext object axes, ROW)`` int64 (see the module docstring).
 
-    ``pda`` and ``support`` are the network's own compact answers (the PDA is quantised here
-    exactly as the table writer does, so exploit agrees with BEST)."""
-    from graspaff.compiler.emit.tables import quantize
+    ``pda`` is the network's PDA *as stored* (quantised to u16 by the table writer, so that
+    exploit agrees with BEST, which reads the stored row); ``support`` its support counts."""
     schema = model.schema
     n_obj = len(schema.object_vars)
     gain = gain if gain is not None else gain_compact(model)
@@ -181,7 +180,7 @@ def next_compact(model: Network | Ensemble, pda: Compact, support: Compact,
     axes = tuple(sorted(set(pda.axes) | set(g_obj.axes) | set(s_obj.axes)))
     shape = tuple(schema.cards[schema.object_vars[a]] + 1 for a in axes)
     n_act = schema.n_actions()
-    pda_q = np.broadcast_to(_on(pda, axes, quantize(pda.values)), shape + (n_act,))
+    pda_q = np.broadcast_to(_on(pda, axes), shape + (n_act,))
     gain_q = np.minimum(65535, np.round(np.asarray(g_obj.on_axes(axes)) / GAIN_UNIT))
     gain_q = np.broadcast_to(gain_q, shape + (n_act,))
     sup = np.broadcast_to(s_obj.on_axes(axes), shape + (n_act,))

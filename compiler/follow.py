@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from graspaff.compiler.build import (DEFAULT_NETWORKS, BuildError, build_table, built_at_from,
+from graspaff.compiler.build import (BuildError, build_table, built_at_from,
                                      learn_models, network_arrays, write_table)
 from graspaff.compiler.dataset import Dataset
 
@@ -50,7 +50,8 @@ class FollowSettings:
     ``intervals`` is off by default: the Monte Carlo intervals cost most of an update
     (tests/bench/bench_follow.py); a table without them answers INTERVAL as unknown."""
 
-    networks: Sequence[str] = DEFAULT_NETWORKS
+    # dp, k2, en: dpmcmc and bma add ~45 % to every update (their ensembles refit per member)
+    networks: Sequence[str] = ("dp", "k2", "en")
     default: str = "dp"
     seed: int = 0
     structure_every: int = 100

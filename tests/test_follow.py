@@ -136,3 +136,17 @@ def test_no_answer_mixes_two_tables(store, tmp_path):
         assert {tuple(a[0][1][2:]) for a in got} <= {x[1:] for x in allowed}
     finally:
         f.close()
+
+
+def test_follow_and_serve_follow_refuse_bad_input_with_one_line(tmp_path, capsys):
+    from graspaff.cli import main
+    assert main(["follow", "--store", str(tmp_path / "none.sqlite"), "--table", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such trial store" in err[0] and "none.sqlite" in err[0]
+    assert main(["serve", "--follow", "--tcp", "127.0.0.1:0", "--duration", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--store and --follow go together" in err[0]
+    (tmp_path / "dir.sqlite").mkdir()
+    assert main(["serve", "--store", str(tmp_path / "dir.sqlite"), "--follow", "--duration", "0"]) == 2
+    assert "no such trial store" in capsys.readouterr().err
+    assert not (tmp_path / "t").exists()

@@ -22,7 +22,7 @@ import threading
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--store", required=True, help="the trial store (.sqlite) to follow")
     p.add_argument("--table", required=True, help="the table file to keep current (written atomically)")
-    p.add_argument("--networks", default="dp,dpmcmc,k2,en,bma",
+    p.add_argument("--networks", default="dp,k2,en",
                    help="comma-separated networks (default %(default)s)")
     p.add_argument("--default", default="dp", help="default network (default %(default)s)")
     p.add_argument("--structure-every", type=int, default=100, metavar="N",
@@ -48,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--structure-every must be >= 1 and --poll > 0",
                          value=f"{args.structure_every} / {args.poll}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger().setLevel(logging.INFO)   # also when the CLI set up logging first
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,
                               structure_every=args.structure_every, intervals=args.intervals,
                               poll=args.poll)

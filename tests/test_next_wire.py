@@ -193,6 +193,12 @@ def test_next_over_can_tcp_udp_and_json_lines(table):
             u.settimeout(5)
             u.sendto(bytes((P.NEXT,)) + req, srv.server.udp_address)
             assert u.recv(64) == bytes((want_off,)) + want
+        from graspaff.runtime.transport.client import TcpClient, UdpClient
+        for cls, addr in ((TcpClient, srv.server.tcp_address), (UdpClient, srv.server.udp_address)):
+            with cls(*addr, layout) as c:               # the reference clients, schema checked
+                ans = c.ask(P.NextRequest(seq=0, object_id=8, mode=1))
+                assert ans.error is None and ans.responses[0] == P.decode_response(want_off, want, layout).__class__(
+                    **{**P.decode_response(want_off, want, layout).__dict__, "seq": ans.responses[0].seq})
         with socket.create_connection(srv.server.tcp_address, timeout=5) as s:
             s.sendall(b'{"q":"next","object":"dvd","mode":"explore","id":3}\n')
             line = s.makefile().readline()

@@ -306,3 +306,46 @@ def test_an_announcement_says_when_the_robot_chose_the_trial_by_next(table):
     assert plain.next_choice is None
     assert announced_reason(plain) == "announced by the robot (seq 5)"
     assert P.decode_request(off, data[:1] + b"\x87" + data[2:], layout).next_choice is None  # reason 7
+
+
+def test_a_table_where_only_some_networks_store_the_choice(stir):
+    """Per network: next_raw answers where the block is, names the network where it is not;
+    the wire offers NEXT only when every network has it (as INTERVAL)."""
+    import dataclasses
+
+    from graspaff.compiler.build import build_table, network_arrays
+    from graspaff.runtime.errors import QueryError
+    res, models, data = stir
+    arrs = [network_arrays("k2", models["k2"], data),
+            dataclasses.replace(network_arrays("true", models["true"], data), next=None)]
+    t = build_table(data, arrs, default="k2", seed=0, params={}, built_at=0).table
+    assert not t.has_next and not layout_of_table(t).next_trial
+    o = t.object_index("jar")
+    assert t.next_raw(o, 0) == res.table.next_raw(o, res.table.network_index("k2"))
+    with pytest.raises(QueryError) as exc:
+        t.next_raw(o, 1)
+    assert exc.value.field == "network" and exc.value.allowed == "k2"
+    with pytest.raises(QueryError) as exc:
+        t.next_raw(t.n_object_points, 0)
+    assert exc.value.field == "object"
+    (off, data_), = Responder(t).handle(P.NEXT, bytes([1, 0xFF, 3, 0xFF, 0xFF, 0xFF, 0xFF, 0]))
+    assert off == P.ERROR and data_[1] == P.ErrorCode.UNKNOWN_MESSAGE
+
+
+@pytest.mark.parametrize("slot, value, what", [(4, 200, "names action 200"), (7, 9, "reason 9"),
+                                               (3, 0x200 | 2, "reason 514")])
+def test_the_loader_refuses_a_bad_next_row(slot, value, what):
+    import struct
+
+    from graspaff.runtime.errors import CorruptTableError
+    from graspaff.runtime.table import format as fmt
+    from graspaff.runtime.table.lookup import loads_table
+    payload = dict(fmt.decode_table(default_table_path().read_bytes()).payload)
+    blocks = [dict(b) for b in payload["blocks"]]
+    k = next(i for i, b in enumerate(blocks) if b["kind"] == "next")
+    data = bytearray(blocks[k]["data"])
+    struct.pack_into("<H", data, 2 * slot, value)
+    blocks[k]["data"] = bytes(data)
+    payload["blocks"] = blocks
+    with pytest.raises(CorruptTableError, match=what):
+        loads_table(fmt.encode_table(payload))

@@ -67,7 +67,7 @@ class BuildResult:
     it was verified against and the payload (for sizes)."""
 
     data: bytes
-    table: Table
+    table: Table | None   # None when built with verify=False
     arrays: tuple[NetworkArrays, ...]
     payload: dict
 
@@ -285,8 +285,11 @@ def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
 
 
 def build_table(data: Dataset, arrays: Sequence[NetworkArrays], *, default: str, seed: int,
-                params: dict, built_at: int) -> BuildResult:
-    """Encode, load back and verify; :class:`BuildError` if anything does not match."""
+                params: dict, built_at: int, verify: bool = True) -> BuildResult:
+    """Encode, load back and verify; :class:`BuildError` if anything does not match.
+
+    ``verify=False`` only encodes (``table`` is then ``None``): for ``graspaff follow``,
+    whose every update is re-validated by the server's loader before it is served."""
     names = [a.name for a in arrays]
     if default not in names:
         raise BuildError(f"default network {default!r} is not among the networks built "
@@ -298,8 +301,10 @@ def build_table(data: Dataset, arrays: Sequence[NetworkArrays], *, default: str,
         provenance["protocol"] = False
     payload = table_payload(data.schema, arrays, default=default, provenance=provenance)
     blob = fmt.encode_table(payload)
-    table = loads_table(blob, source="<new table>")
-    verify_table(table, arrays)
+    table = None
+    if verify:
+        table = loads_table(blob, source="<new table>")
+        verify_table(table, arrays)
     return BuildResult(data=blob, table=table, arrays=tuple(arrays), payload=payload)
 
 

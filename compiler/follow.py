@@ -58,6 +58,11 @@ class FollowSettings:
     intervals: bool = False
     poll: float = 0.02
     built_at: int | None = None
+    # Load every new table back and check each answer against the exact one, as ``graspaff
+    # build`` does (~40 % of an update). Off by default: the server's loader validates every
+    # table before serving it and keeps the old one if it is bad; the answers' code is the
+    # build's, which verifies.
+    verify: bool = False
 
 
 @dataclass
@@ -140,7 +145,7 @@ class Follower:
         params = {"networks": list(s.networks), "default": s.default, "follow": True,
                   "update": {"kind": kind, "labels": ds.n_rows, "structure_changed": changed}}
         result = build_table(ds, arrays, default=s.default, seed=s.seed, params=params,
-                             built_at=self._built_at)
+                             built_at=self._built_at, verify=s.verify)
         write_table(self.table_path, result.data)
         update.seconds = time.perf_counter() - t0
         self.updates.append(update)

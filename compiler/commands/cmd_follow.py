@@ -29,6 +29,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="re-learn the structures in the background every N labels (default %(default)s)")
     p.add_argument("--intervals", action="store_true",
                    help="also store credible intervals (slower updates: seconds, not tenths)")
+    p.add_argument("--verify", action="store_true",
+                   help="check every update's answers against the exact ones before writing it, "
+                        "as 'graspaff build' does (slower updates)")
     p.add_argument("--poll", type=float, default=0.02,
                    help="seconds between looks at the store (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="structure learning seed (default %(default)s)")
@@ -51,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     logging.getLogger().setLevel(logging.INFO)   # also when the CLI set up logging first
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,
                               structure_every=args.structure_every, intervals=args.intervals,
-                              poll=args.poll)
+                              poll=args.poll, verify=args.verify)
     follower = Follower(args.store, args.table, settings)
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():

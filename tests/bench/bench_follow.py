@@ -91,7 +91,7 @@ def latency(args) -> None:
           f"median {statistics.median(lat) * 1e3:.0f} ms, worst {max(lat) * 1e3:.0f} ms, "
           f"best {min(lat) * 1e3:.0f} ms")
     if steps:
-        print(f"  of which the follower's update (refit, answers, verify, write): median "
+        print(f"  of which the follower's update (refit, answers, write): median "
               f"{statistics.median(steps) * 1e3:.0f} ms, worst {max(steps) * 1e3:.0f} ms")
 
 

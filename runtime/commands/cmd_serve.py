@@ -159,7 +159,6 @@ def run(args: argparse.Namespace) -> int:
 def _start_follower(args):
     """``graspaff follow`` as a child process; returns it and the table path once the first
     table is written (the structures are learned first: seconds)."""
-    import os
     import subprocess
     import sys
     from pathlib import Path

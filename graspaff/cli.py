@@ -55,6 +55,7 @@ EXAMPLES: dict[str, str] = {
     "query": ("graspaff query dvd --action large-power,rotate\n"
               "  graspaff query 2,2,?,1,2 --network 2\n  graspaff query --info"),
     "serve": "graspaff serve --tcp 127.0.0.1:7600 --udp 127.0.0.1:7600",
+    "follow": "graspaff follow --store trials.sqlite --table live.msgpack --structure-every 50",
     "client": "graspaff client --tcp 127.0.0.1:7600 stability dvd large-power rotate",
     "tui": "graspaff tui --store trials.sqlite --operator ana",
     "export-c": "graspaff export-c --out firmware/graspaff --prefix grasp --networks dp,k2",

@@ -150,3 +150,19 @@ def test_follow_and_serve_follow_refuse_bad_input_with_one_line(tmp_path, capsys
     assert main(["serve", "--store", str(tmp_path / "dir.sqlite"), "--follow", "--duration", "0"]) == 2
     assert "no such trial store" in capsys.readouterr().err
     assert not (tmp_path / "t").exists()
+
+
+def test_the_report_draws_the_exploration_figure_only_with_the_bench_data(tmp_path):
+    import json
+
+    from graspaff.compiler.report.exploration import DATA_NAME, report_figures
+    assert report_figures(tmp_path) == []
+    curve = [[10, 1.2], [20, 1.0], [30, 0.9]]
+    seeds = [{"n_plan": 30, "target": 0.9, "explore": 20, "random": None}] * 2
+    data = {"settings": {"structure": "truth"}, "schemas": {"stir": {
+        "summary": {"objects": 5, "actions": 12, "entropy_floor": 0.8, "seeds": seeds,
+                    "saved": [1 / 3, 1 / 3], "saved_median": 1 / 3, "never_reached": 0},
+        "curves": {p: [curve, curve] for p in ("plan", "random", "explore")}}}}
+    (tmp_path / DATA_NAME).write_text(json.dumps(data))
+    (cap, rel), = report_figures(tmp_path)
+    assert "stir 33%" in cap and (tmp_path / rel).stat().st_size > 1000

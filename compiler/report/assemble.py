@@ -43,6 +43,7 @@ from graspaff.compiler.evaluate.loo import (CVResult, affordance_table, calibrat
 from graspaff.compiler.infer.inference import stability_table
 from graspaff.compiler.evaluate.linkstrength import link_strengths, uncertainty_reduction
 from graspaff.compiler.learn.params import Ensemble, Network, fit_ensemble, fit_network
+from graspaff.compiler.report import figures  # the figure module (tests reach it from here)
 from graspaff.compiler.report.findings import (ORDER, REFERENCE_GRASPS, THESIS, THESIS_THREE,
                                                is_thesis_schema, thesis_findings)
 from graspaff.compiler.settings import DEFAULT_SETTINGS, LearningSettings

@@ -44,6 +44,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="build a table the CAN/socket protocol cannot carry (too many variables, "
                         "states, actions or catalog objects) for in-process use only; it is "
                         "marked so and 'graspaff serve' refuses it")
+    p.add_argument("--no-next-trial", dest="next_trial", action="store_false",
+                   help="store no next-trial choice (no NEXT answers; for runtimes that "
+                        "predate the optional 'next' block)")
     p.add_argument("--no-intervals", dest="intervals", action="store_false",
                    help="do not store the 90%% credible interval of P(goal state | action, "
                         "object) per entry (smaller, faster build)")
@@ -137,7 +140,8 @@ def run(args: argparse.Namespace) -> int:
                                 interval_level=args.interval_level, max_parents=args.max_parents,
                                 mcmc=mcmc, mcmc_max_given=args.max_samples is not None,
                                 mcmc_budget=args.mcmc_budget,
-                                max_bytes=int(args.max_memory * 2**20), max_seconds=args.max_time)
+                                max_bytes=int(args.max_memory * 2**20), max_seconds=args.max_time,
+                                next_trial=args.next_trial)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:
         print(line)

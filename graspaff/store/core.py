@@ -373,6 +373,26 @@ class TrialStore(LabelsMixin, PlansMixin, LeasesMixin):
             "SELECT id, object, codes, operator, recorded_at, note FROM trials ORDER BY id")
         return [self._decode(r) for r in rows]
 
+    def trials_after(self, trial_id: int) -> list[Trial]:
+        """Every trial row with an id above ``trial_id`` (retracted ones included), in id
+        order: what a follower reads per label instead of the whole store."""
+        rows = self._db.execute(
+            "SELECT id, object, codes, operator, recorded_at, note FROM trials WHERE id > ? "
+            "ORDER BY id", (int(trial_id),))
+        return [self._decode(r) for r in rows]
+
+    def data_version(self) -> int:
+        """A number that changes whenever a label, retraction or correction is committed,
+        so a follower can poll it cheaply instead of re-reading the trials: SQLite's
+        ``PRAGMA data_version`` (other connections' commits); on PostgreSQL the newest
+        trial id and the retraction count, folded into one int."""
+        if self.url is None:
+            return int(self._db.execute("PRAGMA data_version").fetchone()[0])
+        top, gone = self._db.execute(
+            "SELECT (SELECT COALESCE(MAX(id), 0) FROM trials), "
+            "(SELECT COUNT(*) FROM retractions)").fetchone()
+        return int(top) * 1_000_003 + int(gone)
+
     def retracted_ids(self) -> set[int]:
         return {int(r[0]) for r in self._db.execute("SELECT trial FROM retractions")}
 

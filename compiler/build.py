@@ -28,7 +28,7 @@ import numpy as np
 from graspaff import __version__
 from graspaff.atomic import atomic_write_bytes
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.settings import DEFAULT_SETTINGS
+from graspaff.compiler.settings import DEFAULT_SETTINGS, BuildSettings
 from graspaff.compiler.emit.table_diff import (describe_action, describe_object, diff_summary,
                                           load_previous)
 from graspaff.compiler.emit.tables import NetworkArrays, network_sizes, table_payload
@@ -37,7 +37,7 @@ from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import Table, loads_table
 from graspaff.schema import Schema
 
-__all__ = ["BuildError", "BuildResult", "DEFAULT_NETWORKS", "NETWORK_METHODS", "build_table",
+__all__ = ["BuildError", "BuildResult", "BuildSettings", "DEFAULT_BUILD", "DEFAULT_NETWORKS", "NETWORK_METHODS", "build_table",
            "built_at_from", "describe_action", "describe_object", "diff_summary",
            "estimate_structure", "learn_models", "load_previous", "network_arrays",
            "protocol_problem", "rebuild", "verify_table", "write_table"]
@@ -47,6 +47,8 @@ NETWORK_METHODS = {"dp": "dp", "dpmcmc": "dpmcmc", "k2": "k2", "en": "en", "bma"
 DEFAULT_NETWORKS = ("dp", "dpmcmc", "k2", "en", "bma")
 
 Progress = Callable[[str], None]
+
+DEFAULT_BUILD = BuildSettings(networks=DEFAULT_NETWORKS, default="dp")
 
 # What a build may use before it refuses (estimated before any heavy work): exact DP keeps
 # O(n·2^n) float64 cells per node set; measured here at ~48 bytes and ~1.7 µs per n·2^n cell
@@ -393,39 +395,47 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     return read_trials_csv(p, schema), schema
 
 
-def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
-            schema: Schema | None = None, networks: Sequence[str] = DEFAULT_NETWORKS,
-            default: str = "dp", seed: int = 0, ess: float | None = None,
-            structure_ess: float = DEFAULT_SETTINGS.structure_ess,
-            layering: bool = DEFAULT_SETTINGS.layering, built_at: int | None = None,
-            write: bool = True, progress: Progress | None = None,
-            protocol: bool = True, unknown: str | None = None,
-            pea_prior: str | None = None, intervals: bool = True,
-            interval_level: float = 0.9) -> tuple[BuildResult, list[str]]:
+def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
+            data: str | os.PathLike | None = None, schema: Schema | None = None,
+            write: bool = True, progress: Progress | None = None) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 
-    ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
-    one found with interventional data *and* layering, with edges only into the effect.
-    Without it, the families of the always-intervened object features have no data and
-    their structure is left to the prior alone.
+    ``settings`` (:class:`~graspaff.compiler.settings.BuildSettings`) says what to build;
+    ``data`` (a trial CSV or store; default the bundled trials) and ``schema`` what from;
+    ``write`` False builds and verifies without touching ``out``.
 
-    ``protocol``: the table must fit the CAN/socket protocol (:func:`protocol_problem`),
+    Layering defaults to on (``settings.learning.layering``): the thesis's DP topology
+    (Figure 12a, section 4.3.1) is the one found with interventional data *and* layering,
+    with edges only into the effect. Without it, the families of the always-intervened
+    object features have no data and their structure is left to the prior alone.
+
+    ``settings.protocol``: the table must fit the CAN/socket protocol (:func:`protocol_problem`),
     else :class:`BuildError`; with ``False`` it is built for in-process use and marked so
     (``provenance.protocol = false``; ``graspaff serve`` refuses it).
 
-    ``unknown``: what an unknown object feature means, ``independent`` or ``catalog``
-    (:mod:`graspaff.compiler.infer.unknowns`; default its ``DEFAULT_UNKNOWN``); ``pea_prior``:
-    PEA's P(a), ``design`` or ``uniform`` (default: the schema's ``[goal] pea_prior``, else
-    ``DEFAULT_PEA_PRIOR``). Both are recorded in the table.
+    ``settings.unknown``: what an unknown object feature means, ``independent`` or ``catalog``
+    (:mod:`graspaff.compiler.infer.unknowns`; default its ``DEFAULT_UNKNOWN``);
+    ``settings.pea_prior``: PEA's P(a), ``design`` or ``uniform`` (default: the schema's
+    ``[goal] pea_prior``, else ``DEFAULT_PEA_PRIOR``). Both are recorded in the table.
     """
+    networks = list(settings.networks)
+    default = settings.default_network
+    seed, unknown, pea_prior = settings.seed, settings.unknown, settings.pea_prior
+    intervals, interval_level = settings.intervals, settings.interval_level
+    protocol, built_at = settings.protocol, settings.built_at
+    ess = settings.learning.param_ess
+    structure_ess, layering = settings.learning.structure_ess, settings.learning.layering
     from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
     say = progress or (lambda msg: None)
     unknown = unknown or DEFAULT_UNKNOWN
     if unknown not in UNKNOWN_MEANINGS:
         raise BuildError(f"--unknown {unknown!r}: allowed: {', '.join(UNKNOWN_MEANINGS)}")
+    if not networks:
+        raise BuildError(f"no network to build; allowed: {', '.join(NETWORK_METHODS)}")
     if default not in networks:
         raise BuildError(f"default network {default!r} is not among the networks to build "
-                         f"({', '.join(networks)})")
+                         f"({', '.join(networks)}); give --default one of them, or leave it "
+                         f"out (the first network is the default)")
     if len(set(networks)) != len(networks):
         raise BuildError(f"a network is listed twice: {', '.join(networks)}")
     if intervals and not 0 < interval_level < 1:

@@ -20,8 +20,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import asdict, dataclass, replace
 
-__all__ = ["DEFAULT_SETTINGS", "LAYERING_HELP", "LearningSettings", "add_mcmc_arguments",
-           "mcmc_options_from_args"]
+__all__ = ["BuildSettings", "DEFAULT_SETTINGS", "LAYERING_HELP", "LearningSettings",
+           "add_mcmc_arguments", "mcmc_options_from_args"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,41 @@ class LearningSettings:
 
 
 DEFAULT_SETTINGS = LearningSettings()
+
+
+@dataclass(frozen=True)
+class BuildSettings:
+    """Everything :func:`graspaff.compiler.build.rebuild` needs besides its inputs and outputs:
+    the networks to ship, the learning settings, and how the table's answers are made.
+
+    ``default`` is the network queries use (``None``: the first of ``networks``, so a single
+    ``--networks k2`` is its own default); ``unknown`` / ``pea_prior`` ``None`` take the
+    documented defaults; ``built_at`` ``None`` takes ``SOURCE_DATE_EPOCH`` or the newest
+    trial; ``protocol`` False builds for in-process use only.
+    """
+
+    networks: tuple[str, ...] = ("dp", "dpmcmc", "k2", "en", "bma")
+    default: str | None = None
+    seed: int = 0
+    learning: LearningSettings = DEFAULT_SETTINGS
+    unknown: str | None = None
+    pea_prior: str | None = None
+    intervals: bool = True
+    interval_level: float = 0.9
+    protocol: bool = True
+    built_at: int | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "networks", tuple(self.networks))
+
+    @property
+    def default_network(self) -> str | None:
+        """``default``, else the first network."""
+        return self.default if self.default is not None else (self.networks[0] if self.networks else None)
+
+    def replace(self, **changes) -> "BuildSettings":
+        """A copy with ``changes`` (unlike :meth:`LearningSettings.replace`, None is a value)."""
+        return replace(self, **changes)
 
 LAYERING_HELP = ("layering is ON by default in learn, report and build (thesis 4.3.1, Fig. 12a: "
                  "edges only between schema layers); --no-layering turns it off")

@@ -10,14 +10,21 @@ compiler's and TUI's exception modules derive from it) are printed as one line o
 So are the operating system's refusals (a path that cannot be written, a folder where a
 file belongs), a SQLite failure and a module of a missing extra imported late.
 
-Global options (before the subcommand): ``--log-level`` and ``-v`` (INFO; ``-vv`` DEBUG).
+Global options (before the subcommand, or after it): ``-q`` (warnings and progress off),
+``-v`` (INFO: what each command does, step by step; ``-vv`` DEBUG) and ``--log-level``.
+
+Every usage mistake — a mistyped subcommand, option or choice, a missing argument — is one
+line on stderr naming the command, what was wrong and the closest valid name ("did you
+mean"), exit status 2; never argparse's multi-line usage.
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import importlib.util
+import logging
 import sys
 from typing import Sequence
 
@@ -88,8 +95,49 @@ def require_extra(command: str, extra: str) -> None:
         raise MissingExtraError(command, extra, ", ".join(missing))
 
 
+def closest(word: str, names) -> str | None:
+    """The name in ``names`` closest to ``word`` (a typo), or ``None`` if none is close."""
+    names = [str(n) for n in names]
+    bare = {n.lstrip("-"): n for n in names}      # options compare without their dashes
+    hits = difflib.get_close_matches(word.lstrip("-"), list(bare), n=1, cutoff=0.6)
+    if not hits:
+        w = word.lstrip("-")
+        hits = [b for b in bare if w and len(w) > 1 and (b.startswith(w) or w.startswith(b))][:1]
+    return bare[hits[0]] if hits else None
+
+
+def _hint(word: str, names) -> str:
+    best = closest(word, names)
+    return f"; did you mean {best!r}?" if best else ""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and "did you mean" for choices (subparsers too)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        self.exit(2, f"{self.prog}: {message} (see '{self.prog} --help')\n")
+
+    def _check_value(self, action, value):
+        if action.choices is not None and value not in action.choices:
+            what = "command" if isinstance(action, argparse._SubParsersAction) else \
+                f"{'/'.join(action.option_strings) or action.dest}"
+            allowed = ", ".join(map(str, action.choices))
+            raise argparse.ArgumentError(None, f"{what}: {value!r} is not one of {allowed}"
+                                               f"{_hint(str(value), action.choices)}")
+
+
+def unrecognized(parser: argparse.ArgumentParser, extras: Sequence[str]) -> str:
+    """One line for arguments ``parser`` did not take, with the closest option it has."""
+    word = extras[0]
+    if word.startswith("-"):
+        flag = word.split("=", 1)[0]
+        options = [o for o in parser._option_string_actions if o.startswith("--") or len(o) == 2]
+        return f"{flag}: no such option{_hint(flag, options)}"
+    return f"unexpected argument {word!r}" + (f" (and {len(extras) - 1} more)" if len(extras) > 1 else "")
+
+
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
-    p = argparse.ArgumentParser(prog="graspaff", description=(
+    p = Parser(prog="graspaff", description=(
         "Learn which grasp fits which object from robot trials (Bayesian networks), compile "
         "the answers into small tables, and serve them to a robot in constant time."),
         epilog="example:\n  graspaff demo\n\nEvery command has --help with an example; the "
@@ -99,41 +147,79 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default=None,
                    help="log level of every command (default WARNING; serve: INFO)")
     p.add_argument("-v", "--verbose", action="count", default=0,
-                   help="more log output: -v INFO, -vv DEBUG")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    modules = {}
+                   help="more log output: -v INFO (each step a command takes), -vv DEBUG")
+    p.add_argument("-q", "--quiet", dest="global_quiet", action="store_true",
+                   help="warnings and progress off: only results and errors")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    modules: dict[str, object] = {}
     for name, (modname, extra, help_) in COMMANDS.items():
         epilog = f"example:\n  {EXAMPLES[name]}" if name in EXAMPLES else None
         sp = sub.add_parser(name, help=help_, description=help_, epilog=epilog,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
         try:
             mod = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith("graspaff"):
-                continue  # command not built in this version
-            raise
+        except ImportError as exc:   # said when the command is used, never swallowed
+            modules[name] = exc
+            sp.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+            continue
         mod.configure(sp)
+        _add_global_flags(sp)
         modules[name] = mod
+    p.subparsers = sub.choices  # type: ignore[attr-defined]
     return p, modules
+
+
+def _add_global_flags(sp: argparse.ArgumentParser) -> None:
+    """``-q`` / ``-v`` after the subcommand too (a command's own ``-q`` is the same flag)."""
+    have = sp._option_string_actions
+    if "-v" not in have and "--verbose" not in have:
+        sp.add_argument("-v", "--verbose", dest="sub_verbose", action="count", default=0,
+                        help="more log output: -v INFO, -vv DEBUG (also before the command)")
+    if "-q" not in have and "--quiet" not in have:
+        sp.add_argument("-q", "--quiet", action="store_true",
+                        help="warnings and progress off (also before the command)")
+
+
+def import_problem(modname: str, exc: ImportError) -> str:
+    """Why a subcommand's module did not import, in one line, with what to do."""
+    import os
+    import graspaff
+    here = os.path.dirname(os.path.abspath(graspaff.__file__))
+    root = os.path.dirname(here)
+    if (os.path.isfile(os.path.join(root, "pyproject.toml")) and not os.path.isdir(os.path.join(here, "runtime"))
+            and os.path.isdir(os.path.join(root, "runtime"))):
+        return (f"cannot import {modname} ({exc}): the checkout's own graspaff/ folder "
+                f"({here}) shadows the installed package and holds only its root modules; run "
+                f"from another folder, or install the checkout with 'pip install -e .'")
+    return f"cannot import {modname}: {exc} (a broken or partial install: reinstall graspaff)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graspaff`` console script and ``python -m graspaff``."""
     from graspaff.errors import GraspaffError
     parser, modules = _parser()
-    args = parser.parse_args(argv)
+    args, extras = parser.parse_known_args(argv)
     if not args.command:
         parser.print_help()
         return 2
-    if args.command not in modules:
-        print(f"graspaff: '{args.command}' is not available in this build", file=sys.stderr)
+    mod = modules.get(args.command)
+    if isinstance(mod, ImportError):
+        print(f"graspaff {args.command}: {import_problem(COMMANDS[args.command][0], mod)}",
+              file=sys.stderr)
         return 2
+    if extras:
+        sp = parser.subparsers[args.command]  # type: ignore[attr-defined]
+        sp.error(unrecognized(sp, extras))
+    args.quiet = bool(getattr(args, "quiet", False) or args.global_quiet)
+    verbose = args.verbose + getattr(args, "sub_verbose", 0)
     _, extra, _ = COMMANDS[args.command]
-    setup_logging(args.log_level, args.verbose)
+    setup_logging(args.log_level or ("ERROR" if args.quiet and not verbose else None), verbose)
+    logging.getLogger("graspaff.cli").info("graspaff %s %s (python %s, %s)", __version__, args.command,
+                                           sys.version.split()[0], sys.executable)
     try:
         if extra:
             require_extra(args.command, extra)
-        return int(modules[args.command].run(args) or 0)
+        return int(mod.run(args) or 0)
     except GraspaffError as exc:  # the runtime's and compiler's trees derive from it
         print(f"graspaff {args.command}: {exc}", file=sys.stderr)
         return 2

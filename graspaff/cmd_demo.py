@@ -1,11 +1,12 @@
 """``graspaff demo`` — the main job on the embedded defaults, end to end, in one command.
 
 1. The bundled simulated trials go into a fresh SQLite trial store and are read back.
-2. The compiled table, found by the one location rule (``--table``, ``GRASPAFF_TABLE``, the
-   per-user data directory, the shipped table; see :mod:`graspaff.runtime.table.location`), is
-   reused when it was built from exactly these trials (its provenance records their
-   digest); otherwise — or with ``--rebuild`` — a table is built from the store into the
-   work folder (needs the ``[compiler]`` extra).
+2. The compiled table: ``--table FILE`` if given, else the shipped table — never
+   ``GRASPAFF_TABLE`` or the table ``graspaff build`` wrote for the user (the demo shows the
+   shipped data; :func:`graspaff.runtime.table.location.table_for_demo`). It is used when it
+   was built from exactly these trials (its provenance records their digest); otherwise — or
+   with ``--rebuild`` — a table is built from the store into the work folder, and the demo
+   says so (needs the ``[compiler]`` extra). The demo writes nothing outside its work folder.
 3. The table is served in-process: the CAN bridge on python-can's virtual bus and the
    socket server on loopback (TCP and UDP).
 4. A handful of real questions go through each transport, exactly as a robot controller
@@ -26,10 +27,12 @@ DEMO_OBJECTS = ("dvd", "cube", "pump", "marker", "softball", "spindle")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workdir", help="folder for the demo's store and table (default: a temporary folder)")
+    p.add_argument("--workdir", metavar="DIR",
+                   help="the demo's own work folder, for its store and any table it builds "
+                        "(default: a temporary folder, removed afterwards)")
     p.add_argument("--table", metavar="FILE",
-                   help="table to try first (default: $GRASPAFF_TABLE, else the one 'graspaff build' "
-                        "wrote in $XDG_DATA_HOME/graspaff, else the shipped table)")
+                   help="table to use (default: the shipped table; the demo never reads "
+                        "$GRASPAFF_TABLE or the table 'graspaff build' wrote)")
     p.add_argument("--rebuild", action="store_true", help="rebuild the table even if the found one matches")
     p.add_argument("--objects", default=",".join(DEMO_OBJECTS),
                    help="comma-separated catalog objects to ask about (default %(default)s)")
@@ -37,9 +40,9 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str | None = None) -> Path:
     """The located table if it was built from these trials, else a fresh build in ``work``."""
-    from graspaff.runtime.table.location import table_for_reading
+    from graspaff.runtime.table.location import table_for_demo
     from graspaff.runtime.table.lookup import load_table
-    where = table_for_reading(table_arg)
+    where = table_for_demo(table_arg)
     say(f"    table: {where}")
     shipped = where.path
     have_compiler = all(importlib.util.find_spec(m) for m in ("numpy", "scipy", "pgmpy"))
@@ -57,14 +60,15 @@ def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str 
             say(f"    reusing {shipped} — built from exactly these {len(trials)} trials "
                 f"(sha256 {digest[:12]}), networks {', '.join(table.networks)}")
             return shipped
-        say(f"    {shipped.name} was built from other trials: building one from them")
+        say(f"    {shipped.name} was built from other trials: building one from these trials "
+            f"into the work folder")
     if not have_compiler:
         from graspaff.errors import MissingExtraError
         raise MissingExtraError("demo --rebuild", "compiler", "numpy, scipy, pgmpy")
-    from graspaff.compiler.build import rebuild as build
+    from graspaff.compiler.build import DEFAULT_BUILD, rebuild as build
     out = work / "grasp.msgpack"
     t0 = time.monotonic()
-    result, _ = build(out, data=store_path, progress=lambda m: say(f"      {m}"))
+    result, _ = build(out, DEFAULT_BUILD, data=store_path, progress=lambda m: say(f"      {m}"))
     say(f"    built {out} in {time.monotonic() - t0:.1f} s: {result.table}")
     return out
 
@@ -81,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.workdir or tmp)
         work.mkdir(parents=True, exist_ok=True)
+        print(f"demo: work folder {work}" + ("" if args.workdir else " (temporary, removed afterwards)")
+              + "; nothing is written elsewhere")
         store_path = work / "demo-trials.sqlite"
         for suffix in ("", "-wal", "-shm"):
             Path(f"{store_path}{suffix}").unlink(missing_ok=True)

@@ -88,10 +88,12 @@ def stage_progress(title: str, stages: int, *, quiet: bool = False, stream=None
                    ) -> Iterator[Callable[[str], None]]:
     """A ``say(message)`` callback drawn as one bar over ``stages`` steps: a message starts
     the next step, an indented message (a step's own progress) only updates the text.
-    Nothing when ``quiet`` or not a terminal (or rich is missing)."""
+    Nothing drawn when ``quiet`` or not a terminal (or rich is missing); every message is
+    also logged at INFO under ``graspaff.TITLE``, so ``-v`` shows the stages in a pipe."""
     stream = stream or sys.stderr
+    log = logging.getLogger(f"graspaff.{title}")
     if quiet or not use_rich(stream):
-        yield lambda message: None
+        yield lambda message: log.info("%s", message.strip())
         return
     from rich.console import Console
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress as Bar, SpinnerColumn,
@@ -103,6 +105,7 @@ def stage_progress(title: str, stages: int, *, quiet: bool = False, stream=None
     started = [0]
 
     def say(message: str) -> None:
+        log.debug("%s", message.strip())
         if not message.startswith(" "):
             started[0] += 1
             bar.update(task, completed=max(started[0] - 1, 0), description=message)

@@ -90,7 +90,7 @@ def test_a_failed_build_leaves_the_old_table_alone(tmp_path, capsys, monkeypatch
 
 
 def test_verify_table_catches_a_wrong_entry(schema, bundled_csv):
-    result, _ = B.rebuild("unused", data=bundled_csv, networks=("k2",), default="k2", write=False)
+    result, _ = B.rebuild("unused", B.BuildSettings(networks=("k2",)), data=bundled_csv, write=False)
     arr = result.arrays[0]
     stab = arr.dense("stability", schema).copy()
     stab[0, 0, 0, 0, 0, 0, 0] += [3e-4, -3e-4, 0]
@@ -209,8 +209,8 @@ def test_another_schema_builds_and_answers_exactly(tmp_path, capsys):
     assert (t.n_object_points, t.n_action_points, t.n_actions) == (12, 4, 3)
     assert t.schema.goal == "moved" and t.schema.weights == (2.0, -1.0)
     from graspaff.schema import load_schema
-    result, _ = B.rebuild(out, data=csv, schema=load_schema(schema_path), networks=("dp", "k2", "en"),
-                          write=False)
+    result, _ = B.rebuild(out, B.BuildSettings(networks=("dp", "k2", "en")), data=csv,
+                          schema=load_schema(schema_path), write=False)
     for arr in result.arrays:
         k = t.network_index(arr.name)
         stab = arr.dense("stability", t.schema.to_schema()).reshape(12, 4, 2)

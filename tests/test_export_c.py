@@ -71,8 +71,9 @@ def _other_table_bytes(tmp: Path) -> bytes:
         rows.append(f"{m + 1},{b + 1},{s + 1},{p + 1},{a + 1},{rng.choice(4, p=w / w.sum()) + 1},"
                     f"{rng.integers(1, 3)}")
     (tmp / "push3.csv").write_text("\n".join(rows) + "\n")
-    B.rebuild(tmp / "push3.msgpack", data=tmp / "push3.csv", schema=load_schema(tmp / "push3.toml"),
-              networks=("dp", "k2", "en"), default="k2", built_at=1_765_584_000)
+    B.rebuild(tmp / "push3.msgpack", B.BuildSettings(networks=("dp", "k2", "en"), default="k2",
+                                                     built_at=1_765_584_000),
+              data=tmp / "push3.csv", schema=load_schema(tmp / "push3.toml"))
     return (tmp / "push3.msgpack").read_bytes()
 
 

@@ -132,8 +132,8 @@ def test_intervals_narrow_with_support(bundled_dataset):
 
 
 def test_table_stores_intervals_outwards_and_reproducibly(bundled_dataset):
-    r1, _ = B.rebuild("unused", networks=("k2", "en"), default="k2", write=False)
-    r2, _ = B.rebuild("unused", networks=("k2", "en"), default="k2", write=False)
+    r1, _ = B.rebuild("unused", B.BuildSettings(networks=("k2", "en")), write=False)
+    r2, _ = B.rebuild("unused", B.BuildSettings(networks=("k2", "en")), write=False)
     assert r1.data == r2.data
     t = r1.table
     assert t.has_intervals and t.format_version == 2
@@ -154,7 +154,7 @@ def test_table_stores_intervals_outwards_and_reproducibly(bundled_dataset):
 
 
 def test_a_table_without_intervals_says_so(bundled_dataset):
-    result, _ = B.rebuild("unused", networks=("k2",), default="k2", write=False, intervals=False)
+    result, _ = B.rebuild("unused", B.BuildSettings(networks=("k2",), intervals=False), write=False)
     t = loads_table(result.data)
     assert not t.has_intervals and t.interval("dvd", 0) is None
     from graspaff.runtime.errors import QueryError

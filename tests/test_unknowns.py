@@ -309,11 +309,11 @@ def test_catalog_builds_are_byte_identical_verified_and_recorded(tmp_path):
     _, data = small_data()
     toml, csv = _small_csv(tmp_path, data)
     schema = load_schema(toml)
-    kw = dict(data=csv, schema=schema, networks=("k2", "en"), default="en", write=False,
-              built_at=1)
-    one, _ = B.rebuild("unused", unknown="catalog", pea_prior="design", **kw)
-    two, _ = B.rebuild("unused", unknown="catalog", pea_prior="design", **kw)
-    ind, _ = B.rebuild("unused", unknown="independent", pea_prior="design", **kw)
+    kw = dict(data=csv, schema=schema, write=False)
+    base = B.BuildSettings(networks=("k2", "en"), default="en", built_at=1, pea_prior="design")
+    one, _ = B.rebuild("unused", base.replace(unknown="catalog"), **kw)
+    two, _ = B.rebuild("unused", base.replace(unknown="catalog"), **kw)
+    ind, _ = B.rebuild("unused", base.replace(unknown="independent"), **kw)
     assert one.data == two.data and one.data != ind.data
     params = one.table.provenance["params"]
     assert (params["unknown"], params["pea_prior"]) == ("catalog", "design")
@@ -334,14 +334,15 @@ def test_pea_prior_comes_from_option_else_schema_else_uniform(tmp_path, capsys):
     _, data = small_data()
     toml, csv = _small_csv(tmp_path, data)
     from graspaff.schema import load_schema
-    kw = dict(data=csv, networks=("k2",), default="k2", write=False, built_at=1)
-    r, _ = B.rebuild("unused", schema=load_schema(toml), **kw)
+    kw = dict(data=csv, write=False)
+    base = B.BuildSettings(networks=("k2",), built_at=1)
+    r, _ = B.rebuild("unused", base, schema=load_schema(toml), **kw)
     assert r.table.provenance["params"]["pea_prior"] == "uniform"
     assert r.table.provenance["params"]["unknown"] == DEFAULT_UNKNOWN
     toml.write_text(SMALL.replace('state = "ok"', 'state = "ok"\npea_prior = "design"'))
-    r, _ = B.rebuild("unused", schema=load_schema(toml), **kw)
+    r, _ = B.rebuild("unused", base, schema=load_schema(toml), **kw)
     assert r.table.provenance["params"]["pea_prior"] == "design"
-    r, _ = B.rebuild("unused", schema=load_schema(toml), pea_prior="uniform", **kw)
+    r, _ = B.rebuild("unused", base.replace(pea_prior="uniform"), schema=load_schema(toml), **kw)
     assert r.table.provenance["params"]["pea_prior"] == "uniform"
     out = tmp_path / "t.msgpack"
     assert main(["build", "--schema", str(toml), "--data", str(csv), "--out", str(out),
@@ -425,7 +426,7 @@ def test_build_options_offer_exactly_the_meanings_and_priors(capsys):
     assert f"default {DEFAULT_UNKNOWN}" in acts["unknown"].help
     assert f"else {DEFAULT_PEA_PRIOR}" in acts["pea_prior"].help
     with pytest.raises(B.BuildError, match="--unknown 'maybe': allowed: independent, catalog"):
-        B.rebuild("unused", unknown="maybe", write=False)
+        B.rebuild("unused", B.DEFAULT_BUILD.replace(unknown="maybe"), write=False)
     with pytest.raises(SystemExit) as exc:     # argparse's own refusal, before any work
         main(["build", "--unknown", "maybe", "--dry-run"])
     err = capsys.readouterr().err
@@ -456,4 +457,4 @@ def test_a_bad_pea_prior_is_refused_before_learning(monkeypatch):
     monkeypatch.setattr(B, "learn_models", never)
     with pytest.raises(B.BuildError, match="--pea-prior: PEA prior must be one of design, "
                                            "uniform, got 'flat'"):
-        B.rebuild("unused", pea_prior="flat", write=False)
+        B.rebuild("unused", B.DEFAULT_BUILD.replace(pea_prior="flat"), write=False)

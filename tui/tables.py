@@ -113,8 +113,9 @@ def make_rebuilder(store_path: Path, target: Path, schema: Schema, *,
     def rebuild(progress: Callable[[str], None]) -> tuple[Any, Any]:
         progress("rebuild: importing the compiler")
         from graspaff.compiler.build import rebuild as build_rebuild  # heavy: numpy, pgmpy
-        result, _ = build_rebuild(target, data=store_path, schema=schema,
-                                  networks=networks, default=networks[0], seed=seed,
+        from graspaff.compiler.settings import BuildSettings
+        result, _ = build_rebuild(target, BuildSettings(networks=tuple(networks), seed=seed),
+                                  data=store_path, schema=schema,
                                   progress=lambda msg: progress(f"rebuild: {msg}"))
         return result.table, goal_pool(result.table, schema, network) if pool else None
     return rebuild

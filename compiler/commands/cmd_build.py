@@ -25,11 +25,13 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--table", "--out", dest="out", metavar="FILE", default=None,
                    help="table to write (default: $GRASPAFF_TABLE, else "
                         "$XDG_DATA_HOME/graspaff/table.msgpack, the table query/serve/tui read)")
-    p.add_argument("--networks", default="dp,dpmcmc,k2,en,bma",
-                   help="comma-separated networks: dp, dpmcmc, k2, en, bma (default: all)")
-    p.add_argument("--default", default="dp",
+    p.add_argument("--networks", default="dp,dpmcmc,k2,en,bma", metavar="A,B",
+                   help="comma-separated networks: dp, dpmcmc, k2, en, bma (default: all, "
+                        "%(default)s)")
+    p.add_argument("--default", default=None, metavar="NETWORK",
                    help="the network queries use by default: a name or a 1-based index into "
-                        "--networks (default dp)")
+                        "--networks (default: the first of --networks, so dp by default and "
+                        "k2 for --networks k2)")
     p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default 0)")
     p.add_argument("--ess", type=float, default=None,
                    help="parameter prior ESS (default: 10%% of the trials, thesis 4.4)")
@@ -65,12 +67,18 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.build import BuildError, rebuild
+    from graspaff.compiler.settings import DEFAULT_SETTINGS, BuildSettings
 
     networks = [n.strip() for n in args.networks.split(",") if n.strip()]
-    if args.default.isdigit() and 1 <= int(args.default) <= len(networks):
-        args.default = networks[int(args.default) - 1]  # 1-based, as every code on the line
     if not networks:
         raise BuildError("--networks: no network given; allowed: dp, dpmcmc, k2, en, bma")
+    if args.default is None:
+        args.default = networks[0]    # a single --networks choice is its own default
+    elif args.default.isdigit():
+        if not 1 <= int(args.default) <= len(networks):
+            raise BuildError(f"--default {args.default}: allowed 1..{len(networks)} (the "
+                             f"networks {', '.join(networks)}) or a network name")
+        args.default = networks[int(args.default) - 1]  # 1-based, as every code on the line
     if args.ess is not None and not args.ess > 0:
         raise BuildError(f"--ess must be positive (got {args.ess})")
     from graspaff.console import stage_progress
@@ -92,13 +100,14 @@ def run(args: argparse.Namespace) -> int:
     # The stages rebuild() announces: the data, each structure, inference, encoding, writing.
     stages = 1 + len(methods) + 2 + (not args.dry_run)
     with stage_progress("build", stages, quiet=args.quiet) as say:
-        result, lines = rebuild(where.path, data=data, schema=schema, networks=networks,
-                                default=args.default, seed=args.seed, ess=args.ess,
-                                structure_ess=args.structure_ess, layering=args.layering,
-                                built_at=args.built_at, write=not args.dry_run, progress=say,
-                                protocol=args.protocol, unknown=args.unknown,
-                                pea_prior=args.pea_prior, intervals=args.intervals,
-                                interval_level=args.interval_level)
+        settings = BuildSettings(
+            networks=tuple(networks), default=args.default, seed=args.seed,
+            learning=DEFAULT_SETTINGS.replace(param_ess=args.ess, structure_ess=args.structure_ess,
+                                              layering=args.layering),
+            unknown=args.unknown, pea_prior=args.pea_prior, intervals=args.intervals,
+            interval_level=args.interval_level, protocol=args.protocol, built_at=args.built_at)
+        result, lines = rebuild(where.path, settings, data=data, schema=schema,
+                                write=not args.dry_run, progress=say)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:
         print(line)

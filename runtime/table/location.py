@@ -1,7 +1,7 @@
 """Where the compiled table is: one rule for every command that reads or writes one.
 
-``build``, ``query``, ``serve``, ``tui`` and ``demo`` all ask this module, so a table that
-``build`` wrote is the table ``query`` answers from, whatever the working directory:
+``build``, ``query``, ``serve``, ``export-c`` and ``tui`` all ask this module, so a table
+that ``build`` wrote is the table ``query`` answers from, whatever the working directory:
 
 1. ``--table FILE`` (``build`` also takes ``--out``), if given;
 2. else the ``GRASPAFF_TABLE`` environment variable, if set and not empty;
@@ -9,6 +9,11 @@
    (``~/.local/share/graspaff/table.msgpack`` when ``XDG_DATA_HOME`` is unset) — where
    ``build`` writes by default; a reader uses it when it exists;
 4. else (readers only) the table shipped inside the package.
+
+``demo`` is the one exception, and on purpose: it shows the shipped data end to end, so it
+never reads rules 2 and 3 (a user's own build must not change what the demo does or make it
+rebuild behind their back). It uses ``--table FILE`` if given, else the shipped table, and
+writes only into its own work folder (:func:`table_for_demo`).
 
 Every command prints the :class:`TableLocation` it used (path and which rule chose it).
 Standard library only: the controller runtime uses it.
@@ -20,11 +25,15 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["ENV_VAR", "TableLocation", "table_for_reading", "table_for_writing",
-           "user_table_path"]
+__all__ = ["ENV_VAR", "RULE", "TableLocation", "table_for_demo", "table_for_reading",
+           "table_for_writing", "user_table_path"]
 
 ENV_VAR = "GRASPAFF_TABLE"
 USER_FILE = "table.msgpack"
+
+#: The rule in one line, for ``--help`` texts (docs/cli.md "Which table" says the same).
+RULE = ("--table FILE, else $GRASPAFF_TABLE, else the table 'graspaff build' wrote in "
+        "$XDG_DATA_HOME/graspaff, else the shipped table")
 
 
 @dataclass(frozen=True)
@@ -95,3 +104,14 @@ def table_for_writing(explicit: str | os.PathLike | None = None, *,
                          file=str(user.parent),
                          allowed=f"a writable XDG_DATA_HOME, or --table FILE / {ENV_VAR}") from None
     return TableLocation(user, "user data dir")
+
+
+def table_for_demo(explicit: str | os.PathLike | None = None) -> TableLocation:
+    """The table ``demo`` starts from: ``--table`` if given, else the shipped one.
+
+    Never ``GRASPAFF_TABLE`` or the per-user table: the demo shows the shipped data, and a
+    table the user built must not change its answers (nor make it rebuild silently)."""
+    if explicit:
+        return TableLocation(Path(explicit), "--table")
+    from graspaff.runtime.table.lookup import default_table_path
+    return TableLocation(Path(default_table_path()), "shipped")

@@ -348,12 +348,19 @@ def _read_at_most(fh: IO[bytes], limit: int) -> bytes:
 
 
 def load_table(path: str | os.PathLike, *, limits: fmt.Limits = fmt.DEFAULT_LIMITS) -> Table:
-    """A :class:`Table` from a file path."""
+    """A :class:`Table` from a file path (logged at DEBUG: size and load time)."""
+    import time
+    t0 = time.perf_counter()
     try:
         with open(path, "rb") as fh:
-            return load_table_file(fh, source=str(path), limits=limits)
+            table = load_table_file(fh, source=str(path), limits=limits)
+            size = fh.tell()
     except OSError as exc:
         raise TableReadError(f"cannot open the table: {exc.strerror or exc}", source=str(path)) from None
+    import logging
+    logging.getLogger("graspaff.runtime.table").debug(
+        "loaded %s: %d B in %.1f ms", path, size, (time.perf_counter() - t0) * 1e3)
+    return table
 
 
 def default_table_path() -> Path:

@@ -139,6 +139,18 @@ def test_cli_client_refuses_a_mismatch_unless_no_check(served, tmp_path, capsys)
     assert "schema mismatch" in capsys.readouterr().err
 
 
+def test_cli_client_names_the_servers_schema_before_reading_the_object(served, capsys):
+    """A mini-catalog object asked without --schema: the client checks INFO first and says
+    which schema to pass (one line, exit 2), not "not a catalog object" from grasp's catalog."""
+    from graspaff.cli import main
+    host, port = served.server.tcp_address
+    rc = main(["client", "--tcp", f"{host}:{port}", "pda", "ball"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "this server's table is for schema 'mini'" in err and "pass --schema FILE" in err
+    assert "the TOML of schema 'mini'" in err and "catalog" not in err
+
+
 def test_can_client_refuses_a_mismatch_over_the_virtual_bus(mini_table, mini_schema, capsys):
     can = pytest.importorskip("can")
     from graspaff.cli import main

@@ -273,8 +273,13 @@ def test_cli_client_against_the_server(server, table, capsys):
     uh, up = server.server.udp_address
     assert main(["client", "--udp", f"{uh}:{up}", "--by-id", "--network", "1", "pea", "cube"]) == 0
     assert table.action_label(table.pea("cube", network=0)[0]) in capsys.readouterr().out
-    assert main(["client", "--tcp", f"{host}:{port}", "--network", "9", "pda", "cube"]) == 1
-    assert "UNKNOWN_NETWORK" in capsys.readouterr().out
+    assert main(["client", "--tcp", f"{host}:{port}", "--network", "9", "pda", "cube"]) == 2
+    err = capsys.readouterr().err      # checked against INFO before asking, 1-based
+    assert f"has {len(table.networks)} network(s)" in err and "--network" in err and "9" in err
+    assert f"1..{len(table.networks)}" in err and len(err.strip().splitlines()) == 1
+    assert main(["client", "--tcp", f"{host}:{port}", "--no-check", "--network", "9", "pda",
+                 "cube"]) == 1          # the server's own refusal, 1-based too
+    assert "refused: UNKNOWN_NETWORK network 9 (1-based)" in capsys.readouterr().out
     assert main(["client", "--tcp", f"{host}:{port}", "stability", "teapot", "1", "1"]) == 2
     assert "teapot" in capsys.readouterr().err
     assert main(["client", "stability", "dvd", "1", "1"]) == 2     # no transport

@@ -427,10 +427,11 @@ def test_build_options_offer_exactly_the_meanings_and_priors(capsys):
     assert f"else {DEFAULT_PEA_PRIOR}" in acts["pea_prior"].help
     with pytest.raises(B.BuildError, match="--unknown 'maybe': allowed: independent, catalog"):
         B.rebuild("unused", B.DEFAULT_BUILD.replace(unknown="maybe"), write=False)
-    with pytest.raises(SystemExit) as exc:     # argparse's own refusal, before any work
+    with pytest.raises(SystemExit) as exc:     # the parser's own refusal, before any work
         main(["build", "--unknown", "maybe", "--dry-run"])
     err = capsys.readouterr().err
-    assert exc.value.code == 2 and "argument --unknown: invalid choice: 'maybe'" in err
+    assert exc.value.code == 2 and err.count("\n") == 1
+    assert "graspaff build: --unknown: 'maybe' is not one of independent, catalog" in err
 
 
 def test_pda_rows_over_the_limit_refuse_the_catalog_too():

@@ -14,8 +14,9 @@ from pathlib import Path
 
 
 def configure(p: argparse.ArgumentParser) -> None:
+    from graspaff.runtime.table.location import RULE
     p.add_argument("--table", metavar="FILE", default=None,
-                   help="compiled table (default: the shipped tables/grasp.msgpack)")
+                   help=f"compiled table (default: {RULE})")
     p.add_argument("--out", metavar="DIR", required=True, help="folder for PREFIX.h and PREFIX.c")
     p.add_argument("--prefix", metavar="NAME", default=None,
                    help="C prefix of every name and of the file names (default: the schema name)")

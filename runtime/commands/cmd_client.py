@@ -25,20 +25,26 @@ _QUERIES = ("stability", "interval", "pda", "pea", "best", "info", "announce")
 
 def configure(p: argparse.ArgumentParser) -> None:
     t = p.add_argument_group("transport (one of)")
-    t.add_argument("--tcp", metavar="HOST:PORT", help="the socket server over TCP")
-    t.add_argument("--udp", metavar="HOST:PORT", help="the socket server over UDP")
-    t.add_argument("--can-interface", help="python-can interface (virtual, socketcan, ...)")
-    t.add_argument("--can-channel", help="python-can channel")
-    t.add_argument("--can-bitrate", type=int, help="CAN bitrate (bit/s)")
+    t.add_argument("--tcp", metavar="HOST:PORT", help="the socket server over TCP (default: none)")
+    t.add_argument("--udp", metavar="HOST:PORT", help="the socket server over UDP (default: none)")
+    t.add_argument("--can-interface", help="python-can interface (virtual, socketcan, ...; default: none)")
+    t.add_argument("--can-channel", help="python-can channel (default: the interface's own)")
+    t.add_argument("--can-bitrate", type=int, help="CAN bitrate in bit/s (default: the bus's own)")
     t.add_argument("--can", action="store_true", help="CAN with python-can's own config file/env")
-    p.add_argument("--base-id", type=lambda s: int(s, 0), default=0x600, help="CAN base id (default 0x600)")
-    p.add_argument("--schema", help="schema TOML the server's table uses (default: bundled grasp)")
+    p.add_argument("--base-id", type=lambda s: int(s, 0), default=0x600,
+                   help="CAN base id (default 0x600)")
+    p.add_argument("--schema", metavar="FILE",
+                   help="schema TOML the server's table uses (default: the bundled grasp schema; "
+                        "the client says so when the server's is another)")
     p.add_argument("--network", help="1-based network index, as 'graspaff query --info' lists "
                                      "them (default: the table's default)")
     p.add_argument("--by-id", action="store_true", help="send catalog objects by catalog id")
-    p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for an answer")
-    p.add_argument("--count", type=int, default=1, help="ask N times; print rate and latency")
-    p.add_argument("--pipeline", type=int, default=1, help="TCP: requests in flight (1..255)")
+    p.add_argument("--timeout", type=float, default=2.0,
+                   help="seconds to wait for an answer (default %(default)s)")
+    p.add_argument("--count", type=int, default=1,
+                   help="ask N times; print rate and latency (default %(default)s)")
+    p.add_argument("--pipeline", type=int, default=1,
+                   help="TCP: requests in flight, 1..255 (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print answers as JSON")
     p.add_argument("--no-check", action="store_true",
                    help="skip the check that the server's table is for --schema's schema")
@@ -141,7 +147,6 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("the client names a network by its 1-based index", column="--network",
                              value=args.network, allowed="1..255 ('graspaff query --info' lists them)")
         network = int(args.network) - 1
-    req = build_request(args.query, args.object, args.action, layout, network=network, by_id=args.by_id)
     bus = None
     try:
         if args.tcp:
@@ -168,6 +173,11 @@ def run(args: argparse.Namespace) -> int:
     # to name the server's schema when the wire gives only its digest
     client.known_schemas = {Layout.default().schema_sha256: Layout.default().schema_name}
     try:
+        # the schema first (before OBJECT is read with a catalog that may not be the server's)
+        if check:
+            _check_server(client, args, network)
+        req = build_request(args.query, args.object, args.action, layout, network=network,
+                            by_id=args.by_id)
         t0 = time.perf_counter()
         if args.tcp and args.pipeline > 1:
             answers = client.ask_many([req] * args.count, window=args.pipeline)
@@ -177,6 +187,10 @@ def run(args: argparse.Namespace) -> int:
     except (TimeoutError, ConnectionError, OSError) as exc:
         from graspaff.errors import GraspaffError
         raise GraspaffError(f"no answer: {exc}") from None
+    except BaseException:
+        if bus is None and hasattr(client, "close"):
+            client.close()
+        raise
     finally:
         if bus is not None:
             bus.shutdown()
@@ -194,3 +208,45 @@ def run(args: argparse.Namespace) -> int:
               f"latency p50 {_percentile(rtts, 0.5):.0f} us, p99 {_percentile(rtts, 0.99):.0f} us",
               file=sys.stderr if args.json else sys.stdout)
     return 1 if last.error is not None else 0
+
+
+def _check_server(client, args, network: int | None) -> None:
+    """INFO once: the server's schema must be the one this client encodes with (else one
+    line naming the server's schema and what to pass), and ``--network`` one it has."""
+    from graspaff.errors import InputError
+    from graspaff.runtime.errors import SchemaMismatch
+    from graspaff.runtime.protocol import codec as P
+    try:
+        client.verify_schema()
+    except SchemaMismatch as exc:
+        name = _server_schema_name(args.tcp, args.timeout) if args.tcp else None
+        theirs = f"{name!r} ({exc.theirs})" if name and name not in exc.theirs else exc.theirs
+        raise InputError(f"schema mismatch: this server's table is for schema {theirs}, not {exc.ours}: pass "
+                         f"--schema FILE, the TOML of {'schema ' + repr(name) if name else 'that schema'} "
+                         f"(or --no-check to ask anyway)") from None
+    if network is not None:
+        info = client._ask_one(P.InfoRequest(seq=0)).info
+        if info is not None and network >= info.n_networks:
+            raise InputError(f"the server's table has {info.n_networks} network(s)",
+                             column="--network", value=network + 1,
+                             allowed=f"1..{info.n_networks} ('graspaff query --info' lists them)")
+
+
+def _server_schema_name(hostport: str, timeout: float) -> str | None:
+    """The schema name a TCP server's JSON-lines INFO gives (binary INFO carries only a
+    digest prefix); ``None`` if it cannot be had (JSON off, an old server)."""
+    import socket
+    from graspaff.runtime.transport.client import parse_hostport
+    try:
+        with socket.create_connection(parse_hostport(hostport), timeout=timeout) as sock:
+            sock.sendall(b'{"q":"info"}\n')
+            buf = b""
+            while not buf.endswith(b"\n") and len(buf) < 65536:
+                chunk = sock.recv(4096)
+                if not chunk:
+                    break
+                buf += chunk
+        name = json.loads(buf.decode()).get("schema")
+        return name if isinstance(name, str) and name else None
+    except (OSError, ValueError, AttributeError):
+        return None

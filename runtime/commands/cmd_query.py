@@ -205,7 +205,11 @@ def run(args: argparse.Namespace) -> int:
     weights = _weights(table, args.weights)
     s = table.schema
     if args.action is not None:
-        actions = [parse_spec(table, args.action, "action")]
+        codes = parse_spec(table, args.action, "action")
+        # a fully known action is one of the table's actions: its PDA and PEA are shown too
+        known = {tuple(table.action_codes(i)): i for i in range(table.n_actions)} \
+            if None not in codes else {}
+        actions = [known.get(tuple(codes), codes)]
     else:
         actions = list(range(table.n_actions))
     pda = table.pda(obj, net, weights)

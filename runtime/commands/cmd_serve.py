@@ -21,18 +21,21 @@ import time
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--table", help="compiled table (default: $GRASPAFF_TABLE, else the one "
-                                   "'graspaff build' wrote in $XDG_DATA_HOME/graspaff, else the shipped one)")
+    from graspaff.runtime.table.location import RULE
+    p.add_argument("--table", metavar="FILE", help=f"compiled table (default: {RULE})")
     c = p.add_argument_group("CAN bridge")
-    c.add_argument("--can-interface", help="python-can interface (virtual, socketcan, pcan, ...)")
-    c.add_argument("--can-channel", help="python-can channel (can0, PCAN_USBBUS1, a virtual name)")
-    c.add_argument("--can-bitrate", type=int, help="bit/s, e.g. 500000")
+    c.add_argument("--can-interface", help="python-can interface (virtual, socketcan, pcan, ...; "
+                                           "default: none, no CAN bridge)")
+    c.add_argument("--can-channel", help="python-can channel (can0, PCAN_USBBUS1, a virtual name; "
+                                         "default: the interface's own)")
+    c.add_argument("--can-bitrate", type=int, help="bit/s, e.g. 500000 (default: the bus's own)")
     c.add_argument("--can", action="store_true", help="bridge a bus from python-can's config/env")
     c.add_argument("--base-id", type=lambda s: int(s, 0), default=0x600,
                    help="first of the 32 ids the protocol uses (default 0x600)")
     s = p.add_argument_group("socket server")
-    s.add_argument("--tcp", metavar="HOST:PORT", help="TCP (binary frames; JSON lines too)")
-    s.add_argument("--udp", metavar="HOST:PORT", help="UDP, one frame per datagram")
+    s.add_argument("--tcp", metavar="HOST:PORT", help="TCP (binary frames; JSON lines too; "
+                                                     "default 127.0.0.1:7600 when no transport is given)")
+    s.add_argument("--udp", metavar="HOST:PORT", help="UDP, one frame per datagram (default: none)")
     s.add_argument("--max-connections", type=int, default=256,
                    help="TCP connections served at once (default 256)")
     s.add_argument("--max-per-peer", type=int, default=64,
@@ -43,11 +46,12 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="seconds a frame may take from its first byte to its last (default 2)")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
     p.add_argument("--reload-interval", type=float, default=1.0,
-                   help="seconds between checks of the table file (0: never reload)")
+                   help="seconds between checks of the table file (0: never reload; default 1)")
     p.add_argument("--allow-schema-change", action="store_true",
                    help="reload a table of another schema too (default: refuse it: clients "
                         "encode with the schema they checked at start-up)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: run until "
+                                                  "Ctrl-C or SIGTERM)")
     # SUPPRESS: without it the subcommand's default would override the global --log-level.
     p.add_argument("--log-level", default=argparse.SUPPRESS, type=str.upper,
                    choices=("DEBUG", "INFO", "WARNING", "ERROR"),
@@ -117,7 +121,9 @@ def run(args: argparse.Namespace) -> int:
             except OSError as exc:
                 raise InputError(f"cannot listen: {exc.strerror or exc}", value=f"{tcp or udp}") from None
             s = server.server
-            print(f"listening: tcp {s.tcp_address} udp {s.udp_address}", flush=True)
+            heard = [f"{kind} {a[0]}:{a[1]}" for kind, a in (("tcp", s.tcp_address), ("udp", s.udp_address))
+                     if a is not None]      # only the transports asked for: never "udp None"
+            print(f"listening: {', '.join(heard)}", flush=True)
         if bridge:
             print(f"CAN bridge: {bridge.kwargs or 'python-can config'}, ids 0x{args.base_id:03X}.."
                   f"0x{args.base_id + 0x1F:03X}", flush=True)

@@ -289,6 +289,8 @@ def describe_answer(answer: Answer, layout: Layout) -> str:
         return (f"credible interval {first.lo / PROB_MAX:.4f}..{first.hi / PROB_MAX:.4f}, "
                 f"support {first.support}" + _flag_text(first.status))
     if isinstance(first, ErrorResponse):
+        if first.code.name == "UNKNOWN_NETWORK":   # people count networks from 1
+            return f"refused: UNKNOWN_NETWORK network {first.value + 1} (1-based)"
         where = f" field {first.field} value {first.value}" if first.field != 255 else ""
         return f"refused: {first.code.name}{where}"
     if isinstance(first, StabilityResponse):
@@ -309,7 +311,8 @@ def describe_answer(answer: Answer, layout: Layout) -> str:
         parts = []
         if info is not None:
             parts.append(f"table format {info.format_version}, {info.n_networks} network(s) "
-                         f"(default {info.default_network}), build time {built_at_text(info.built_at)}")
+                         f"(default network {info.default_network + 1}, 1-based), build time "
+                         f"{built_at_text(info.built_at)}")
         if ident is not None:
             flags = [n for f, n in ((1, "intervals"), (2, "in-process only")) if ident.flags & f]
             parts.append(f"schema sha256 {ident.schema_hex}…, table sha256 {ident.table_hex}…"

@@ -134,6 +134,8 @@ def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
         else:
             print("    CAN bridge: skipped (python-can is not installed: pip install 'graspaff[can]')")
 
+        print(f"    {_tie_note(table)}")
+
         def check(ok: bool) -> str:
             nonlocal checks, failures
             checks += 1
@@ -212,6 +214,21 @@ def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
             bus_parts["client_bus"].shutdown()
         server.stop()
     return 0 if failures == 0 else 1
+
+
+def _tie_note(table) -> str:
+    """What "(tie: another action is as good)" means in the answers below, for this table."""
+    s = table.schema
+    net = table.networks[table.default_network]
+    axes = set(table.block_axes("stability"))
+    n_obj = len(s.object_vars)
+    ignored = [s.names[v] for k, v in enumerate(s.action_vars) if n_obj + k not in axes]
+    if ignored:
+        what = " and ".join(ignored)
+        return (f"'(tie: another action is as good)' below: network {net}'s P({s.goal}) does not "
+                f"depend on {what}, so actions that differ only in {what} score exactly the same")
+    return ("'(tie: another action is as good)' below: another action scores exactly the same "
+            "for that object (the answer names the first)")
 
 
 def _json_question(addr, name: str) -> str:

@@ -92,9 +92,13 @@ def summary_parts(path: str, schema_path: str | None = None):
         head = f"{path}: trial CSV, schema {schema.name!r}, {len(trials)} trials"
     g = schema.goal_index
     gv = schema.variables[g]
-    objs = Counter(t.object or "(unnamed)" for t in trials)
+    named = {t.object for t in trials if t.object}
+    unnamed = sum(1 for t in trials if not t.object)
     outcome = Counter(gv.states[t.codes[g]].name for t in trials)
-    lines = [head, f"objects: {len(objs)}; actions: {schema.n_actions()}",
+    # "(unnamed)" is a row of the table (trials without an object name), not an object
+    objects = f"objects: {len(named)}" + (f" (and {unnamed} trials without an object name)"
+                                          if unnamed else "")
+    lines = [head, f"{objects}; actions: {schema.n_actions()}",
              f"{gv.name}: " + ", ".join(f"{s.name} {outcome.get(s.name, 0)}" for s in gv.states)]
     by_obj: dict[str, Counter] = {}
     for t in trials:

@@ -28,9 +28,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("object", nargs="?",
                    help="catalog name, 1-based codes per feature (2,2,?,1,2) or "
                         "feature=state pairs (shape=long-wide,height=?)")
-    p.add_argument("--table", metavar="FILE",
-                   help="table file (default: $GRASPAFF_TABLE, else the one 'graspaff build' "
-                        "wrote in $XDG_DATA_HOME/graspaff, else the shipped table)")
+    from graspaff.runtime.table.location import RULE
+    p.add_argument("--table", metavar="FILE", help=f"table file (default: {RULE})")
     p.add_argument("--network", help="network name or 1-based index (default: the table's default)")
     p.add_argument("--action", help="one action: 1-based codes (4,1; ? = unknown) or "
                                     "grasp=...,probe=... (default: every action)")

@@ -46,6 +46,8 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
     "serve": ("graspaff.runtime.commands.cmd_serve", None, "serve a table over CAN and/or sockets"),
     "client": ("graspaff.runtime.commands.cmd_client", None, "reference client for the CAN and socket protocol"),
     "tui": ("graspaff.tui.cmd_tui", "tui", "the operator's terminal UI for labelling trials"),
+    "dbc": ("graspaff.runtime.commands.cmd_dbc", None, "print the protocol's CAN database (DBC) for a base id and schema"),
+    "docs": ("graspaff.cmd_docs", None, "where the documentation is (or print one page)"),
 }
 
 # name -> examples shown at the end of its --help (the docs use the same commands)
@@ -64,6 +66,8 @@ EXAMPLES: dict[str, str] = {
     "client": "graspaff client --tcp 127.0.0.1:7600 stability dvd large-power rotate",
     "tui": "graspaff tui --store trials.sqlite --operator ana",
     "export-c": "graspaff export-c --out firmware/graspaff --prefix grasp --networks dp,k2",
+    "dbc": "graspaff dbc --base-id 0x700 -o grasp-0x700.dbc",
+    "docs": "graspaff docs\n  graspaff docs tutorial",
 }
 
 # extra -> modules that must be importable for it
@@ -141,7 +145,8 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
         "Learn which grasp fits which object from robot trials (Bayesian networks), compile "
         "the answers into small tables, and serve them to a robot in constant time."),
         epilog="example:\n  graspaff demo\n\nEvery command has --help with an example; the "
-               "documentation is in docs/ (docs/README.md).",
+               "documentation is in docs/ (docs/README.md): 'graspaff docs' says where it is "
+               "installed.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"graspaff {__version__}")
     p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default=None,

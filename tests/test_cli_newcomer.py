@@ -174,3 +174,43 @@ def test_serve_lists_only_its_transports(capsys):
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.startswith("listening:"))
     assert line.startswith("listening: tcp 127.0.0.1:") and "udp" not in line and "None" not in out
+
+
+# --- dbc, docs, licence ----------------------------------------------------------------------
+
+def test_dbc_command_prints_the_shipped_dbc(tmp_path, capsys):
+    from graspaff.runtime.protocol.dbc import render_dbc, shipped_dbc_path
+    assert main(["dbc"]) == 0
+    out = capsys.readouterr().out
+    assert out == render_dbc() == shipped_dbc_path().read_text()
+    assert main(["dbc", "--base-id", "0x700", "-o", str(tmp_path / "a.dbc")]) == 0
+    assert (tmp_path / "a.dbc").read_text() == render_dbc(None, 0x700)
+    capsys.readouterr()
+    assert main(["dbc", "--base-id", "0x7F0"]) == 2
+    assert "--base-id" in _one_line(capsys.readouterr().err)
+
+
+def test_docs_command_finds_every_page(capsys):
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent
+    assert main(["docs"]) == 0
+    out = capsys.readouterr().out
+    for page in sorted((root / "docs").glob("*.md")):
+        assert str(page) in out, page
+    assert main(["docs", "cli"]) == 0
+    assert capsys.readouterr().out == (root / "docs" / "cli.md").read_text()
+    assert main(["docs", "tutorail"]) == 2
+    assert "did you mean 'tutorial'?" in _one_line(capsys.readouterr().err)
+
+
+def test_the_wheel_ships_docs_and_the_licence():
+    import tomllib
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent
+    cfg = tomllib.loads((root / "pyproject.toml").read_text())
+    st = cfg["tool"]["setuptools"]
+    assert st["package-dir"]["graspaff.docs"] == "docs" and "graspaff.docs" in st["packages"]
+    assert st["package-data"]["graspaff.docs"] == ["*.md"]
+    text = (root / "LICENSE").read_text()
+    assert cfg["project"]["license"] == {"text": "MIT"} and text.startswith("MIT License")
+    assert "graspaff developers" in text

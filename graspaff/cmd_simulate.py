@@ -9,8 +9,8 @@ from graspaff import simulate as sim
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", help="trial CSV to write (atomically)")
-    p.add_argument("--store", help="also (or instead) import the trials into this SQLite store")
+    p.add_argument("--out", help="trial CSV to write (atomically; default: none — give --out, --store or both)")
+    p.add_argument("--store", help="also (or instead) import the trials into this SQLite store (default: none)")
     p.add_argument("--schema", help="schema TOML (default: the --store's schema if it exists, "
                                     "else the bundled grasp schema)")
     p.add_argument("--seed", type=int, default=sim.DEFAULT_SEED, help="random seed (default %(default)s)")

@@ -214,3 +214,27 @@ def test_the_wheel_ships_docs_and_the_licence():
     text = (root / "LICENSE").read_text()
     assert cfg["project"]["license"] == {"text": "MIT"} and text.startswith("MIT License")
     assert "graspaff developers" in text
+
+
+def _options(name, sp):
+    import argparse
+    for a in sp._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for n, s in a.choices.items():
+                yield from _options(f"{name} {n}", s)
+        elif a.option_strings and a.nargs != 0 and a.help != argparse.SUPPRESS and not isinstance(
+                a, (argparse._HelpAction, argparse._VersionAction, argparse._StoreTrueAction,
+                    argparse._StoreFalseAction, argparse._CountAction)):
+            yield name, a
+
+
+def test_every_value_taking_option_shows_its_default():
+    from graspaff.cli import _parser
+    parser, _ = _parser()
+    missing = []
+    for cmd, sp in parser.subparsers.items():
+        for where, a in _options(cmd, sp):
+            h = (a.help or "") % {"default": a.default} if "%(default)" in (a.help or "") else (a.help or "")
+            if not a.required and "default" not in h.lower():
+                missing.append(f"{where} {'/'.join(a.option_strings)}")
+    assert missing == []

@@ -54,10 +54,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="networks a rebuild (key r) learns, the first is the default "
                    "(default %(default)s; allowed: dp, dpmcmc, k2, en, bma)")
     p.add_argument("--follow-udp", metavar="[HOST:]PORT",
-                   help="follow the robot: listen for Announce frames on this UDP port")
+                   help="follow the robot: listen for Announce frames on this UDP port (default: off)")
     p.add_argument("--follow-can", metavar="INTERFACE:CHANNEL",
                    help="follow the robot: listen for Announce frames on this CAN bus "
-                   "(python-can, e.g. socketcan:can0 or virtual:0)")
+                   "(python-can, e.g. socketcan:can0 or virtual:0; default: off)")
 
 
 def open_session(args: argparse.Namespace):

@@ -19,7 +19,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--data", metavar="FILE",
                      help="trial CSV or .sqlite store (default: the bundled simulated trials)")
-    src.add_argument("--store", metavar="FILE", help="trial store (.sqlite); same as --data")
+    src.add_argument("--store", metavar="FILE", help="trial store (.sqlite); same as --data "
+                                                     "(default: --data's)")
     p.add_argument("--schema", metavar="FILE",
                    help="schema TOML (default: the store's, or the bundled grasp schema)")
     p.add_argument("--table", "--out", dest="out", metavar="FILE", default=None,

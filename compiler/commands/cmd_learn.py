@@ -37,7 +37,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k2-order", metavar="NAMES",
                    help="K2 node order, comma-separated (default: the schema's)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--plot", metavar="FILE", help="write the edge-marginal heat map (PNG)")
+    p.add_argument("--plot", metavar="FILE", help="write the edge-marginal heat map (PNG; default: no plot)")
     p.add_argument("-q", "--quiet", action="store_true",
                    help="no progress bar (it is shown on a terminal only)")
 

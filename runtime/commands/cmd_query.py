@@ -34,7 +34,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--action", help="one action: 1-based codes (4,1; ? = unknown) or "
                                     "grasp=...,probe=... (default: every action)")
     p.add_argument("--weights", help="custom PDA weights per goal state, e.g. "
-                                     "stable=3,unstable=-1,lost=-4")
+                                     "stable=3,unstable=-1,lost=-4 (default: the schema's "
+                                     "[goal] weights)")
     p.add_argument("--info", action="store_true", help="describe the table and exit")
     p.add_argument("--json", action="store_true", help="machine-readable output")
 

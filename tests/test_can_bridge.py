@@ -295,7 +295,7 @@ def test_serve_and_client_commands_on_the_virtual_bus(tmp_path, capsys):
             printed += capsys.readouterr().out
             time.sleep(0.02)
         import re
-        udp = re.search(r"udp \('([\d.]+)', (\d+)\)", printed)
+        udp = re.search(r"udp ([\d.]+):(\d+)", printed)
         assert main(["client", "--udp", f"{udp.group(1)}:{udp.group(2)}", "info"]) == 0
         assert "2 network(s)" in capsys.readouterr().out
         assert main(["client", "--can-interface", "virtual", "--can-channel", ch, "pda", "cube"]) == 0

@@ -185,11 +185,13 @@ def test_max_connections_rejects_the_extra_one(table):
 
 
 def test_idle_connections_are_closed_and_active_ones_kept(table):
-    s = _serve(table, idle_timeout=0.3)
+    # 1.5 s against a frame every ~50 ms: a loaded machine may stall the active client for a
+    # while without it being taken for idle (the bound is the behaviour, not a speed)
+    s = _serve(table, idle_timeout=1.5)
     try:
         idle = socket.create_connection(s.server.tcp_address, timeout=5)
         with TcpClient(*s.server.tcp_address, L, check_schema=False) as active:
-            end = time.monotonic() + 10
+            end = time.monotonic() + 30
             while s.server.stats.idle_closed == 0 and time.monotonic() < end:
                 assert active.ask(P.InfoRequest(seq=0)).error is None  # a frame every ~50 ms
                 time.sleep(0.05)

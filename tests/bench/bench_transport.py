@@ -252,7 +252,7 @@ def bench_tcp(table_path: str, seconds: float) -> dict:
                                   "--tcp", "127.0.0.1:0", "--log-level", "WARNING", "--duration", "600"],
                                  stdout=subprocess.PIPE, text=True)
         procs.append(serve)
-        port = int(re.search(r"tcp \('[\d.]+', (\d+)\)", serve.stdout.readline()).group(1))
+        port = int(re.search(r"tcp [\d.]+:(\d+)", serve.stdout.readline()).group(1))
         pf = tempfile.NamedTemporaryFile(delete=False, suffix=".port").name
         echo = subprocess.Popen([sys.executable, __file__, "--echo-server", pf])
         procs.append(echo)

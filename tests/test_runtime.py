@@ -353,3 +353,44 @@ def test_numpy_codes_and_weights_are_accepted(default_build):
     assert t.pda("bottle", weights=np.array([3.0, -1.0, -4.0])) == t.pda("bottle", weights=[3, -1, -4])
     with pytest.raises(ValueOutOfRange):
         t.object_index([True, 1, 1, 0, 1])  # a bool is not a code
+
+
+def test_the_generated_code_parser_agrees_with_the_general_one():
+    """By codes, the fast path gives the general parser's index or leaves it to it (which
+    refuses bools, floats, out-of-range codes and wrong lengths) — for every shape."""
+    import random
+    from graspaff.runtime.errors import QueryError
+    from graspaff.runtime.table.lookup import default_table_path, load_table
+    t = load_table(default_table_path())
+    rng = random.Random(5)
+    axes = t._obj_axes
+    values = [None, True, False, 1.0, -1, "1", *range(6)]
+    for _ in range(3000):
+        n = len(axes) + rng.choice((0, 0, 0, -1, 1))
+        spec = tuple(rng.choice(values) for _ in range(n))
+        fast = t._obj_fast(spec)
+        try:
+            general = t._ext(t._codes(spec, t.schema.object_vars, t._obj_pos, "object"),
+                             t._obj_strides)
+        except QueryError:
+            general = None
+        if fast is not None:
+            assert fast == general, spec
+        elif general is not None:        # the general parser accepted it: only for names/"1"?
+            assert any(type(v) is not int and v is not None for v in spec), spec
+        assert t.object_index(list(spec)) == general if general is not None else True
+    assert t._act_fast((0, None)) == t.action_index([0, None])
+
+
+@pytest.mark.parametrize("net", [1.0, "1", -1, None, 99])
+def test_raw_lookups_refuse_a_network_that_is_not_an_index(net):
+    from graspaff.runtime.errors import QueryError
+    from graspaff.runtime.table.lookup import default_table_path, load_table
+    t = load_table(default_table_path())
+    o, a = t.object_index("dvd"), t.action_index(0)
+    for call in (lambda: t.stability_raw(o, a, net), lambda: t.support_raw(o, a, net),
+                 lambda: t.pda_raw(o, net), lambda: t.pea_raw(o, net), lambda: t.best_raw(o, net),
+                 lambda: t.interval_raw(o, a, net)):
+        with pytest.raises(QueryError, match="network"):
+            call()
+    assert t.stability_raw(o, a, 1) == t.stability("dvd", 0, 1).raw

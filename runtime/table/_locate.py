@@ -85,7 +85,9 @@ def raw_lookup(per_network: Sequence[tuple[Sequence, str, str | None]], n_object
     """One checked lookup over every network: ``f(o, a, net)`` (or ``f(o, net)`` when
     ``n_action`` is None) returns the stored row; any bad argument raises ``error(o, a,
     net)``. The networks are a binary if-tree on constants, so a lookup is one call."""
-    ns: dict = {"E": error}
+    # N[net] refuses what is not an int index (1.0, "1": TypeError) for the cost of one
+    # tuple subscript; the if-tree below alone would answer network 1 for net=1.0
+    ns: dict = {"E": error, "N": (True,) * len(per_network)}
     two = n_action is not None
     exprs = []
     for k, (rows, o_expr, a_expr) in enumerate(per_network):
@@ -93,7 +95,7 @@ def raw_lookup(per_network: Sequence[tuple[Sequence, str, str | None]], n_object
         exprs.append(f"{o_expr} + {a_expr}" if two else o_expr)
     args = "o, a, net" if two else "o, net"
     cond = (f"0 <= o < {n_object} and 0 <= a < {n_action}" if two else f"0 <= o < {n_object}")
-    lines = [f"def f({args}):\n", "    try:\n", f"        if {cond} and net >= 0:\n"]
+    lines = [f"def f({args}):\n", "    try:\n", f"        if {cond} and net >= 0 and N[net]:\n"]
     lines += _dispatch(exprs, 0, len(exprs), "            ")
     lines.append("    except (TypeError, IndexError):\n        pass\n")
     lines.append("    raise E(o, a, net)\n" if two else "    raise E(o, 0, net)\n")

@@ -148,6 +148,7 @@ class SpecParser:
         self._act_pos = {s.names[i]: k for k, i in enumerate(s.action_vars)}
         # Known actions: index (mixed radix over known codes) -> extended action index.
         self._known_actions = tuple(offsets([e - 1 for e in self._act_ext], self._act_strides))
+        self._obj_fast, self._act_fast = _fast_parser(self._obj_axes), _fast_parser(self._act_axes)
         self._catalog_ext = {name: self._ext(codes, self._obj_strides)
                              for name, codes in s.catalog.items()}
 
@@ -175,20 +176,6 @@ class SpecParser:
                          "mapping variable name → state" + (" or a catalog name" if role == "object"
                                                              else " or an action index"))
 
-    def _fast(self, spec, axes) -> int | None:
-        # The common case, a list/tuple of int codes or None, without the general parser.
-        if len(spec) != len(axes):
-            return None
-        idx = 0
-        for val, (card, stride) in zip(spec, axes):
-            if val is None:
-                idx += card * stride
-            elif type(val) is int and 0 <= val < card:
-                idx += val * stride
-            else:
-                return None
-        return idx
-
     def object_index(self, obj) -> int:
         """Extended mixed-radix index of an object spec (unknown features = their card)."""
         if type(obj) is str:
@@ -198,7 +185,7 @@ class SpecParser:
                 raise UnknownObject("not in the table's catalog", field="object", value=obj,
                                     allowed=", ".join(sorted(self._catalog_ext)) or "(empty catalog)") from None
         if type(obj) in (list, tuple):
-            idx = self._fast(obj, self._obj_axes)
+            idx = self._obj_fast(obj)
             if idx is not None:
                 return idx
         return self._ext(self._codes(obj, self.schema.object_vars, self._obj_pos, "object"),
@@ -214,7 +201,7 @@ class SpecParser:
             raise ValueOutOfRange("action index out of range", field="action", value=action,
                                   allowed=f"0..{self.n_actions - 1}")
         if type(action) in (list, tuple):
-            idx = self._fast(action, self._act_axes)
+            idx = self._act_fast(action)
             if idx is not None:
                 return idx
         if isinstance(action, str):
@@ -261,3 +248,32 @@ class SpecParser:
             c = (ext // st) % card
             out.append(None if c == card - 1 else c)
         return tuple(out)
+
+
+def _fast_parser(axes: Sequence[tuple[int, int]]):
+    """``f(spec) -> extended index`` for the common case, a list/tuple of int codes or None,
+    or ``None`` for anything else (the general parser then explains what is wrong).
+
+    Generated straight-line code for this schema's (card, stride) per position: the
+    generic loop it replaces cost ~3× as much, and a query by codes
+    should cost about what a query by catalog name does. Only validated integers are
+    formatted into the source."""
+    n = len(axes)
+    if n == 0:
+        return lambda spec: 0 if len(spec) == 0 else None
+    # type/int as defaults: local loads, not builtins lookups; a wrong length fails the unpack
+    lines = ["def f(spec, type=type, int=int):\n", "    try:\n",
+             f"        {', '.join(f'c{k}' for k in range(n))}{',' if n == 1 else ''} = spec\n",
+             "    except ValueError:\n        return None\n"]
+    terms = []
+    for k, (card, stride) in enumerate(axes):
+        card, stride = int(card), int(stride)
+        term = f"c{k}" if stride == 1 else f"c{k} * {stride}"
+        lines += [f"    if type(c{k}) is int and 0 <= c{k} < {card}:\n        i{k} = {term}\n",
+                  f"    elif c{k} is None:\n        i{k} = {card * stride}\n",
+                  "    else:\n        return None\n"]
+        terms.append(f"i{k}")
+    lines.append(f"    return {' + '.join(terms)}\n")
+    ns: dict = {}
+    exec(compile("".join(lines), "<graspaff spec parser>", "exec"), ns)
+    return ns["f"]

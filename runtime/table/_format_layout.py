@@ -74,20 +74,74 @@ def c_strides(cards: list[int] | tuple[int, ...]) -> list[int]:
     return out
 
 
-def decode_rows(block: dict, n_rows: int, row: int, scale: int | None, where: str) -> tuple:
-    """The rows of one block's little-endian ``data``; probability rows must sum to ``scale``."""
+class PackedRows:
+    """A block's rows kept as the file's own little-endian bytes: memory that follows the file.
+
+    ``rows[i]`` is row ``i`` as a tuple of ints (an int when rows have one value), as the
+    tuple of tuples it replaces gave; ``len`` and iteration work alike. The lookups read the
+    bytes directly (``unpack_from`` / ``view``, see ``_locate``); a tuple of Python ints
+    would cost ~25-45 bytes of RSS per byte of file, these cost the file's bytes."""
+
+    __slots__ = ("data", "code", "width", "size", "n", "unpack_from", "view")
+
+    def __init__(self, data: bytes, code: str, width: int, n: int):
+        self.data, self.code, self.width, self.n = data, code, width, n
+        st = struct.Struct(f"<{width}{code}")
+        self.size, self.unpack_from = st.size, st.unpack_from
+        # one value a row: the view indexes straight to an int (native order is little
+        # endian on every host this runs on; checked by the loader below)
+        self.view = memoryview(data).cast(code) if width == 1 else None
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return tuple(self[k] for k in range(*i.indices(self.n)))
+        if not -self.n <= i < self.n:
+            raise IndexError("row index out of range")
+        if i < 0:
+            i += self.n
+        if self.view is not None:
+            return self.view[i]
+        return self.unpack_from(self.data, i * self.size)
+
+    def __iter__(self):
+        if self.view is not None:
+            return iter(self.view)
+        return struct.iter_unpack(f"<{self.width}{self.code}", self.data)
+
+    def __eq__(self, other) -> bool:
+        try:
+            return len(other) == self.n and all(a == b for a, b in zip(self, other))
+        except TypeError:
+            return NotImplemented
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        return f"PackedRows({self.n} rows of {self.width} {self.code})"
+
+
+_LITTLE = struct.pack("=H", 1) == struct.pack("<H", 1)
+
+
+def decode_rows(block: dict, n_rows: int, row: int, scale: int | None, where: str):
+    """The rows of one block's little-endian ``data`` (:class:`PackedRows`, no copy);
+    probability rows must sum to ``scale``."""
     code, size, _ = _DTYPES[block["dtype"]]
     data = block["data"]
     n = n_rows * row
     if len(data) != n * size:
         raise CorruptTableError(f"{where}: data has {len(data)} bytes, expected {n * size} "
                                 f"({n_rows} rows of {row} {block['dtype']})")
-    flat = struct.unpack(f"<{n}{code}", data)
-    if row == 1:
-        return flat
-    rows = tuple(flat[i:i + row] for i in range(0, n, row))
-    if scale is not None:
-        for k, r in enumerate(rows):
+    if not isinstance(data, bytes):
+        data = bytes(data)
+    if row == 1 and not _LITTLE:      # a big-endian host: a native view would misread
+        return tuple(struct.unpack(f"<{n}{code}", data))
+    rows = PackedRows(data, code, row, n_rows)
+    if scale is not None and row > 1:
+        for k, r in enumerate(struct.iter_unpack(f"<{row}{code}", data)):
             if sum(r) != scale:
                 raise CorruptTableError(f"{where}: row {k} sums to {sum(r)}, expected the "
                                         f"fixed-point scale {scale}")

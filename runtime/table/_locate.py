@@ -15,9 +15,10 @@ Standard library only.
 
 from __future__ import annotations
 
+import struct
 from typing import Callable, Sequence
 
-__all__ = ["index_expr", "locator", "raw_lookup", "stability_answer"]
+__all__ = ["Scaled", "fetch", "index_expr", "locator", "raw_lookup", "stability_answer"]
 
 
 def index_expr(var: str, ext_cards: Sequence[int], ext_strides: Sequence[int],
@@ -51,30 +52,58 @@ def _compile(src: str, namespace: dict) -> Callable:
     return namespace["f"]
 
 
-def locator(rows: Sequence, o_expr: str, a_expr: str | None) -> Callable:
+class Scaled:
+    """Rows read as probabilities: each value divided by the fixed-point ``scale`` (made per
+    lookup from the stored integers, never kept: memory stays the file's)."""
+
+    __slots__ = ("rows", "scale")
+
+    def __init__(self, rows, scale: int):
+        self.rows, self.scale = rows, int(scale)
+
+
+def fetch(rows, expr: str, ns: dict, tag: str) -> str:
+    """Source of ``rows[expr]`` for a block's rows, binding what it reads in ``ns``.
+
+    Packed rows of several values are unpacked straight from the file's bytes (one
+    ``unpack_from``); one value a row is a subscript of a typed view; anything else
+    (tuples, arrays) a subscript."""
+    if isinstance(rows, Scaled):
+        inner = fetch(rows.rows, expr, ns, tag)
+        return f"tuple([x / {rows.scale} for x in {inner}])"
+    unpack = getattr(rows, "unpack_from", None)
+    if unpack is not None and rows.view is None:
+        ns[f"U{tag}"], ns[f"B{tag}"] = unpack, rows.data
+        return f"U{tag}(B{tag}, ({expr}) * {rows.size})"
+    ns[f"R{tag}"] = rows.view if unpack is not None else rows
+    return f"R{tag}[{expr}]"
+
+
+def locator(rows, o_expr: str, a_expr: str | None) -> Callable:
     """``f(o[, a]) -> rows[row of the point]`` for one block (no range check)."""
+    ns: dict = {}
     if a_expr is None:
-        return _compile(f"def f(o):\n    return R[{o_expr}]\n", {"R": rows})
-    return _compile(f"def f(o, a):\n    return R[{o_expr} + {a_expr}]\n", {"R": rows})
+        return _compile(f"def f(o):\n    return {fetch(rows, o_expr, ns, '')}\n", ns)
+    return _compile(f"def f(o, a):\n    return {fetch(rows, f'{o_expr} + {a_expr}', ns, '')}\n", ns)
 
 
-def stability_answer(stab: tuple[Sequence, Sequence, str, str],
-                     support: tuple[Sequence, str, str], make: Callable) -> Callable:
+def stability_answer(stab: tuple, support: tuple, make: Callable, scale: int) -> Callable:
     """``f(o, a) -> make(float row, raw row, support, novel)`` for one network: both block
     rows located in one call (the query API's :meth:`Table.stability`)."""
-    raw, flt, so, sa = stab
+    raw, so, sa = stab
     rows, uo, ua = support
+    ns: dict = {"M": make}
     src = ("def f(o, a):\n"
-           f"    r = {so} + {sa}\n"
-           f"    s = S[{uo} + {ua}]\n"
-           "    return M(F[r], R[r], s, s == 0)\n")
-    return _compile(src, {"R": raw, "F": flt, "S": rows, "M": make})
+           f"    r = {fetch(raw, f'{so} + {sa}', ns, 'r')}\n"
+           f"    s = {fetch(rows, f'{uo} + {ua}', ns, 's')}\n"
+           f"    return M(tuple([x / {int(scale)} for x in r]), r, s, s == 0)\n")
+    return _compile(src, ns)
 
 
 def _dispatch(exprs: Sequence[str], lo: int, hi: int, indent: str) -> list[str]:
     """A binary if-tree on ``net`` over networks ``lo..hi-1``: log2(n) comparisons."""
     if hi - lo == 1:
-        return [f"{indent}if net == {lo}:\n", f"{indent}    return R{lo}[{exprs[lo]}]\n"]
+        return [f"{indent}if net == {lo}:\n", f"{indent}    return {exprs[lo]}\n"]
     mid = (lo + hi) // 2
     return ([f"{indent}if net < {mid}:\n"] + _dispatch(exprs, lo, mid, indent + "    ")
             + [f"{indent}else:\n"] + _dispatch(exprs, mid, hi, indent + "    "))
@@ -87,16 +116,15 @@ def raw_lookup(per_network: Sequence[tuple[Sequence, str, str | None]], n_object
     net)``. The networks are a binary if-tree on constants, so a lookup is one call."""
     # N[net] refuses what is not an int index (1.0, "1": TypeError) for the cost of one
     # tuple subscript; the if-tree below alone would answer network 1 for net=1.0
-    ns: dict = {"E": error, "N": (True,) * len(per_network)}
+    ns: dict = {"E": error, "N": (True,) * len(per_network), "StructError": struct.error}
     two = n_action is not None
     exprs = []
     for k, (rows, o_expr, a_expr) in enumerate(per_network):
-        ns[f"R{k}"] = rows
-        exprs.append(f"{o_expr} + {a_expr}" if two else o_expr)
+        exprs.append(fetch(rows, f"{o_expr} + {a_expr}" if two else o_expr, ns, str(k)))
     args = "o, a, net" if two else "o, net"
     cond = (f"0 <= o < {n_object} and 0 <= a < {n_action}" if two else f"0 <= o < {n_object}")
     lines = [f"def f({args}):\n", "    try:\n", f"        if {cond} and net >= 0 and N[net]:\n"]
     lines += _dispatch(exprs, 0, len(exprs), "            ")
-    lines.append("    except (TypeError, IndexError):\n        pass\n")
+    lines.append("    except (TypeError, IndexError, StructError):\n        pass\n")
     lines.append("    raise E(o, a, net)\n" if two else "    raise E(o, 0, net)\n")
     return _compile("".join(lines), ns)

@@ -24,7 +24,8 @@ from typing import IO, Mapping, NamedTuple, Sequence
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.errors import (QueryError, TableError, TableReadError, UnknownNetwork,
                                      ValueOutOfRange)
-from graspaff.runtime.table._locate import index_expr, locator, raw_lookup, stability_answer
+from graspaff.runtime.table._format_layout import PackedRows
+from graspaff.runtime.table._locate import Scaled, index_expr, locator, raw_lookup, stability_answer
 from graspaff.runtime.table.spec import SpecParser, TableSchema
 
 __all__ = ["Stability", "Table", "TableSchema", "default_table_path", "load_table",
@@ -86,9 +87,9 @@ class Table(SpecParser):
                       if b["kind"] in ("stability", "support", "interval") else None)
             f_rows = best = None
             if b["kind"] != "support":
-                f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
-            if b["kind"] in ("pda", "pea"):
-                best = tuple(_argmax(r) for r in rows)
+                f_rows = Scaled(rows, self.scale)      # floats made per lookup, never kept
+            if b["kind"] in ("pda", "pea"):            # (action, value) per row, packed too
+                best = _packed_best(rows)
             axes = tuple(k for k, x in enumerate(st) if x)
             cache[ref] = (rows, f_rows, best, o_expr, a_expr, axes)
             return cache[ref]
@@ -114,7 +115,7 @@ class Table(SpecParser):
                                               locators("pda", 2))
         self._pea_f, self._pea_best = locators("pea", 1), locators("pea", 2)
         self._answer = tuple(
-            stability_answer((st[0], st[1], st[3], st[4]), (su[0], su[3], su[4]), Stability)
+            stability_answer((st[0], st[3], st[4]), (su[0], su[3], su[4]), Stability, self.scale)
             for st, su in zip(by_kind["stability"], by_kind["support"]))
         # The raw lookups (protocol hot path): one generated, range-checked function each,
         # bound on the instance so that a call is a plain function call (no bound method).
@@ -301,6 +302,15 @@ class Table(SpecParser):
     def __repr__(self) -> str:
         return (f"<Table {self.schema.name!r} v{self.format_version} networks={list(self.networks)} "
                 f"default={self.networks[self.default_network]!r} sha256={self.checksum.hex()[:12]}>")
+
+
+def _packed_best(rows) -> PackedRows:
+    """``(best action, its value)`` of every row (lowest index on ties), packed as u32 pairs."""
+    import struct
+    flat = []
+    for r in rows:
+        flat += _argmax(r)
+    return PackedRows(struct.pack(f"<{len(flat)}I", *flat), "I", 2, len(rows))
 
 
 def _argmax(row: Sequence[int]) -> tuple[int, int]:

@@ -89,10 +89,19 @@ def locator(rows, o_expr: str, a_expr: str | None) -> Callable:
 
 def stability_answer(stab: tuple, support: tuple, make: Callable, scale: int) -> Callable:
     """``f(o, a) -> make(float row, raw row, support, novel)`` for one network: both block
-    rows located in one call (the query API's :meth:`Table.stability`)."""
-    raw, so, sa = stab
+    rows located in one call (the query API's :meth:`Table.stability`). ``stab`` is
+    ``(raw rows, float rows or None, o_expr, a_expr)``: without float rows they are made
+    from the raw row per lookup."""
+    raw, floats, so, sa = stab
     rows, uo, ua = support
     ns: dict = {"M": make}
+    if floats is not None and not isinstance(raw, Scaled) and getattr(raw, "view", 0) == 0:
+        ns["R"], ns["F"] = raw, floats        # tuples: one subscript each, as stored
+        src = ("def f(o, a):\n"
+               f"    r = {so} + {sa}\n"
+               f"    s = {fetch(rows, f'{uo} + {ua}', ns, 's')}\n"
+               "    return M(F[r], R[r], s, s == 0)\n")
+        return _compile(src, ns)
     src = ("def f(o, a):\n"
            f"    r = {fetch(raw, f'{so} + {sa}', ns, 'r')}\n"
            f"    s = {fetch(rows, f'{uo} + {ua}', ns, 's')}\n"

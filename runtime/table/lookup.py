@@ -45,6 +45,9 @@ class Stability(NamedTuple):
     novel: bool
 
 
+_SMALL_VALUES = 65536
+
+
 class Table(SpecParser):
     """A loaded, validated table. Build with :func:`load_table` or :func:`loads_table`.
 
@@ -74,6 +77,13 @@ class Table(SpecParser):
         self.object_strides, self.action_strides = self._obj_strides, self._act_strides
         n_obj_axes = len(self._obj_ext)
         cache: dict[int, tuple] = {}
+        # Rows as Python tuples cost ~40 bytes of RSS per byte of file; packed bytes cost the
+        # file's bytes but ~1.5x the time of a subscript. A table of at most _SMALL_VALUES
+        # stored values (the shipped one: ~29 000) takes tuples: at most ~4 MiB, the bundled
+        # table's own cost; every larger table stays packed (<= ~2 bytes of RSS per file byte).
+        small = sum(len(r) * (len(r[0]) if len(r) and not isinstance(r[0], int) else 1)
+                    for r in contents.rows) <= _SMALL_VALUES
+        self.packed = not small
 
         def block(ref: int):
             # Per *stored* block, once (shared by every network that refers to it): its rows,
@@ -86,10 +96,17 @@ class Table(SpecParser):
             a_expr = (index_expr("a", self._act_ext, self._act_strides, st[n_obj_axes:])
                       if b["kind"] in ("stability", "support", "interval") else None)
             f_rows = best = None
-            if b["kind"] != "support":
-                f_rows = Scaled(rows, self.scale)      # floats made per lookup, never kept
-            if b["kind"] in ("pda", "pea"):            # (action, value) per row, packed too
-                best = _packed_best(rows)
+            if small:      # a small table: rows as tuples, floats made once (fastest lookups)
+                rows = tuple(rows)
+                if b["kind"] != "support":
+                    f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
+                if b["kind"] in ("pda", "pea"):
+                    best = tuple(_argmax(r) for r in rows)
+            else:          # memory follows the file: packed bytes, floats made per lookup
+                if b["kind"] != "support":
+                    f_rows = Scaled(rows, self.scale)
+                if b["kind"] in ("pda", "pea"):        # (action, value) per row, packed too
+                    best = _packed_best(rows)
             axes = tuple(k for k, x in enumerate(st) if x)
             cache[ref] = (rows, f_rows, best, o_expr, a_expr, axes)
             return cache[ref]
@@ -115,7 +132,8 @@ class Table(SpecParser):
                                               locators("pda", 2))
         self._pea_f, self._pea_best = locators("pea", 1), locators("pea", 2)
         self._answer = tuple(
-            stability_answer((st[0], st[3], st[4]), (su[0], su[3], su[4]), Stability, self.scale)
+            stability_answer((st[0], st[1], st[3], st[4]), (su[0], su[3], su[4]), Stability,
+                             self.scale)
             for st, su in zip(by_kind["stability"], by_kind["support"]))
         # The raw lookups (protocol hot path): one generated, range-checked function each,
         # bound on the instance so that a call is a plain function call (no bound method).

@@ -394,3 +394,38 @@ def test_raw_lookups_refuse_a_network_that_is_not_an_index(net):
         with pytest.raises(QueryError, match="network"):
             call()
     assert t.stability_raw(o, a, 1) == t.stability("dvd", 0, 1).raw
+
+
+def test_packed_and_tuple_rows_answer_alike(monkeypatch):
+    """Memory that follows the file: a table over the small-table bound keeps its rows as the
+    file's bytes; every raw and API answer equals the tuple-row table's (the shipped one,
+    loaded both ways)."""
+    from graspaff.runtime.table import lookup as Lk
+    from graspaff.runtime.table._format_layout import PackedRows
+    blob = Lk.default_table_path().read_bytes()
+    small = Lk.loads_table(blob)
+    monkeypatch.setattr(Lk, "_SMALL_VALUES", 0)
+    packed = Lk.loads_table(blob)
+    assert not small.packed and packed.packed
+    assert packed.stored_rows == small.stored_rows
+    assert any(isinstance(v, bytes) for v in packed.stability_raw.__globals__.values())
+    assert not any(isinstance(v, bytes) for v in small.stability_raw.__globals__.values())
+    for net in range(len(small.networks)):
+        for o in range(0, small.n_object_points, 7):
+            assert packed.pda_raw(o, net) == small.pda_raw(o, net)
+            assert packed.pea_raw(o, net) == small.pea_raw(o, net)
+            assert packed.best_raw(o, net) == small.best_raw(o, net)
+            assert packed.pea_best_raw(o, net) == small.pea_best_raw(o, net)
+            for a in range(small.n_action_points):
+                assert packed.stability_raw(o, a, net) == small.stability_raw(o, a, net)
+                assert packed.support_raw(o, a, net) == small.support_raw(o, a, net)
+                assert packed.interval_raw(o, a, net) == small.interval_raw(o, a, net)
+    for name in small.schema.catalog:
+        assert packed.stability(name, 3) == small.stability(name, 3)
+        assert packed.pda(name) == small.pda(name) and packed.pea(name) == small.pea(name)
+        assert packed.pea_probs(name) == small.pea_probs(name)
+        assert packed.pda(name, weights=(2, 0, -1)) == small.pda(name, weights=(2, 0, -1))
+    rows = PackedRows(bytes(range(12)), "H", 3, 2)
+    assert rows[1] == rows[-1] == (0x0706, 0x0908, 0x0B0A) and list(rows) == [rows[0], rows[1]]
+    with pytest.raises(IndexError):
+        rows[2]

@@ -65,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.runtime.table.reload import TableHolder
     from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
-    level = getattr(args, "log_level", None) or ("DEBUG" if getattr(args, "verbose", 0) >= 2 else "INFO")
+    verbose = getattr(args, "verbose", 0) + getattr(args, "sub_verbose", 0)
+    level = getattr(args, "log_level", None) or ("DEBUG" if verbose >= 2 else
+                                                 "WARNING" if getattr(args, "quiet", False) else "INFO")
     logging.basicConfig(level=getattr(logging, level),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger().setLevel(getattr(logging, level))  # also when the CLI set up logging

@@ -187,7 +187,7 @@ def _mcmc_facts(res) -> dict:
 
 
 def _figures(ctx: ReportContext, out: Path, progress: Progress | None) -> None:
-    from graspaff.compiler.report.assemble import figures
+    from graspaff.compiler.report import figures
     from graspaff.compiler.report.heatmap import plot_edge_marginals
     schema = ctx.data.schema
     fig_dir = out / "figures"

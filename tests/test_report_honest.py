@@ -198,7 +198,7 @@ def _check_figure_text(fig):
 
 @pytest.fixture()
 def checked_figures(monkeypatch):
-    from graspaff.compiler.report.assemble import figures
+    from graspaff.compiler.report import figures
     seen = []
     real = figures.save_figure
 
@@ -236,7 +236,7 @@ def test_non_grasp_schema_report_speaks_its_own_language(tmp_path, checked_figur
 
 @pytest.mark.parametrize("n_objects", [2, 4, 40])
 def test_catalogs_of_2_to_40_objects_lay_out(tmp_path, checked_figures, n_objects):
-    from graspaff.compiler.report.assemble import figures
+    from graspaff.compiler.report import figures
     from report_schemas import pour_data
     objs = {f"object-{k:02d}": [["glass", "metal", "plastic"][k % 3], ["low", "high"][k // 3 % 2]]
             for k in range(n_objects)}

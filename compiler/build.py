@@ -28,7 +28,7 @@ import numpy as np
 from graspaff import __version__
 from graspaff.atomic import atomic_write_bytes
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.settings import DEFAULT_SETTINGS
+from graspaff.compiler.settings import DEFAULT_SETTINGS, BuildSettings
 from graspaff.compiler.emit.table_diff import (describe_action, describe_object, diff_summary,
                                           load_previous)
 from graspaff.compiler.emit.tables import NetworkArrays, network_sizes, table_payload
@@ -37,7 +37,7 @@ from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import Table, loads_table
 from graspaff.schema import Schema
 
-__all__ = ["BuildError", "BuildResult", "DEFAULT_NETWORKS", "NETWORK_METHODS", "build_table",
+__all__ = ["BuildError", "BuildResult", "BuildSettings", "DEFAULT_BUILD", "DEFAULT_NETWORKS", "NETWORK_METHODS", "build_table",
            "built_at_from", "describe_action", "describe_object", "diff_summary",
            "learn_models", "load_previous", "network_arrays",
            "protocol_problem", "rebuild", "verify_table", "write_table"]
@@ -47,6 +47,9 @@ NETWORK_METHODS = {"dp": "dp", "dpmcmc": "dpmcmc", "k2": "k2", "en": "en", "bma"
 DEFAULT_NETWORKS = ("dp", "dpmcmc", "k2", "en", "bma")
 
 Progress = Callable[[str], None]
+
+DEFAULT_BUILD = BuildSettings(networks=DEFAULT_NETWORKS, default="dp")
+
 
 class BuildError(GraspaffError):
     """A table could not be built or failed its verification (nothing was written)."""
@@ -416,54 +419,62 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     return read_trials_csv(Path(path), schema), schema
 
 
-def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
-            schema: Schema | None = None, networks: Sequence[str] = DEFAULT_NETWORKS,
-            default: str = "dp", seed: int = 0, ess: float | None = None,
-            structure_ess: float = DEFAULT_SETTINGS.structure_ess,
-            layering: bool = DEFAULT_SETTINGS.layering, built_at: int | None = None,
+def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
+            data: str | os.PathLike | None = None, schema: Schema | None = None,
             write: bool = True, progress: Progress | None = None,
-            protocol: bool = True, unknown: str | None = None,
-            pea_prior: str | None = None, intervals: bool = True,
-            interval_level: float = 0.9, max_parents: int | None = None,
-            mcmc: dict | None = None, mcmc_max_given: bool = False,
-            mcmc_budget: float | None = None, max_bytes: int | None = None,
-            max_seconds: float | None = None, plan_only: bool = False,
-            next_trial: bool = True) -> tuple[BuildResult, list[str]]:
+            plan_only: bool = False) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 
-    ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
-    one found with interventional data *and* layering, with edges only into the effect.
-    Without it, the families of the always-intervened object features have no data and
-    their structure is left to the prior alone.
+    ``settings`` (:class:`~graspaff.compiler.settings.BuildSettings`) says what to build;
+    ``data`` (a trial CSV or store; default the bundled trials) and ``schema`` what from;
+    ``write`` False builds and verifies without touching ``out``.
 
-    ``protocol``: the table must fit the CAN/socket protocol (:func:`protocol_problem`),
+    Layering defaults to on (``settings.learning.layering``): the thesis's DP topology
+    (Figure 12a, section 4.3.1) is the one found with interventional data *and* layering,
+    with edges only into the effect. Without it, the families of the always-intervened
+    object features have no data and their structure is left to the prior alone.
+
+    ``settings.protocol``: the table must fit the CAN/socket protocol (:func:`protocol_problem`),
     else :class:`BuildError`; with ``False`` it is built for in-process use and marked so
     (``provenance.protocol = false``; ``graspaff serve`` refuses it).
 
-    ``unknown``: what an unknown object feature means, ``independent`` or ``catalog``
-    (:mod:`graspaff.compiler.infer.unknowns`; default its ``DEFAULT_UNKNOWN``); ``pea_prior``:
-    PEA's P(a), ``design`` or ``uniform`` (default: the schema's ``[goal] pea_prior``, else
-    ``DEFAULT_PEA_PRIOR``). Both are recorded in the table.
+    ``settings.unknown``: what an unknown object feature means, ``independent`` or ``catalog``
+    (:mod:`graspaff.compiler.infer.unknowns`; default its ``DEFAULT_UNKNOWN``);
+    ``settings.pea_prior``: PEA's P(a), ``design`` or ``uniform`` (default: the schema's
+    ``[goal] pea_prior``, else ``DEFAULT_PEA_PRIOR``). Both are recorded in the table.
 
     Before any network is learned, :func:`graspaff.compiler.plan.plan_build` estimates every
-    stage; the plan goes to ``progress`` and a plan beyond ``max_bytes`` / ``max_seconds``
-    (default 1 GiB, 60 s) or a hard limit is refused with its one line (:class:`BuildError`).
-    ``plan_only``: return the :class:`~graspaff.compiler.plan.BuildPlan` without building.
-    ``max_parents``: the learners' fan-in; ``mcmc``: DP+MCMC options (``chains``,
-    ``samples``, ``max_samples``, ``burn_in``, ``tol``) with ``mcmc_max_given`` when
-    ``max_samples`` came from the user (else the plan picks the bound that fits the time
-    limit); ``mcmc_budget``: DP+MCMC's wall-clock bound in seconds (then its sample count
-    depends on the machine's speed).
+    stage; the plan goes to ``progress`` and a plan beyond ``settings.max_bytes`` /
+    ``settings.max_seconds`` (default 1 GiB, 60 s) or a hard limit is refused with its one
+    line (:class:`BuildError`). ``plan_only``: return the
+    :class:`~graspaff.compiler.plan.BuildPlan` without building. ``settings.max_parents``:
+    the learners' fan-in; the DP+MCMC options come from ``settings.learning``, with
+    ``settings.mcmc_max_given`` when ``max_samples`` came from the user (else the plan picks
+    the bound that fits the time limit); ``settings.mcmc_budget``: DP+MCMC's wall-clock
+    bound in seconds (then its sample count depends on the machine's speed).
     """
+    networks = list(settings.networks)
+    default = settings.default_network
+    seed, unknown, pea_prior = settings.seed, settings.unknown, settings.pea_prior
+    intervals, interval_level = settings.intervals, settings.interval_level
+    protocol, built_at = settings.protocol, settings.built_at
+    ess = settings.learning.param_ess
+    structure_ess, layering = settings.learning.structure_ess, settings.learning.layering
+    max_parents, next_trial = settings.max_parents, settings.next_trial
+    mcmc, mcmc_max_given = settings.learning.mcmc_options(), settings.mcmc_max_given
+    mcmc_budget, max_bytes, max_seconds = settings.mcmc_budget, settings.max_bytes, settings.max_seconds
     from graspaff.compiler.plan import DEFAULT_MAX_MEMORY, DEFAULT_MAX_SECONDS, plan_build, plan_network
     from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
     say = progress or (lambda msg: None)
     unknown = unknown or DEFAULT_UNKNOWN
     if unknown not in UNKNOWN_MEANINGS:
         raise BuildError(f"--unknown {unknown!r}: allowed: {', '.join(UNKNOWN_MEANINGS)}")
+    if not networks:
+        raise BuildError(f"no network to build; allowed: {', '.join(NETWORK_METHODS)}")
     if default not in networks:
         raise BuildError(f"default network {default!r} is not among the networks to build "
-                         f"({', '.join(networks)})")
+                         f"({', '.join(networks)}); give --default one of them, or leave it "
+                         f"out (the first network is the default)")
     if len(set(networks)) != len(networks):
         raise BuildError(f"a network is listed twice: {', '.join(networks)}")
     if intervals and not 0 < interval_level < 1:
@@ -484,7 +495,6 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     if unknown_nets:
         raise BuildError(f"unknown network {unknown_nets[0]!r}; allowed: {', '.join(NETWORK_METHODS)}")
     ds = Dataset.from_trials(trials, schema)
-    mcmc = {**DEFAULT_SETTINGS.mcmc_options(), **(mcmc or {})}
     limits = dict(max_bytes=DEFAULT_MAX_MEMORY if max_bytes is None else int(max_bytes),
                   max_seconds=DEFAULT_MAX_SECONDS if max_seconds is None else float(max_seconds))
     plan = plan_build(schema, networks, ds.n_rows,

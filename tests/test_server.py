@@ -211,11 +211,13 @@ def test_a_full_server_of_young_connections_rejects_the_extra_one(table):
 
 
 def test_idle_connections_are_closed_and_active_ones_kept(table):
-    s = _serve(table, idle_timeout=0.3)
+    # 1.5 s against a frame every ~50 ms: a loaded machine may stall the active client for a
+    # while without it being taken for idle (the bound is the behaviour, not a speed)
+    s = _serve(table, idle_timeout=1.5)
     try:
         idle = socket.create_connection(s.server.tcp_address, timeout=5)
         with TcpClient(*s.server.tcp_address, L, check_schema=False) as active:
-            end = time.monotonic() + 10
+            end = time.monotonic() + 30
             while s.server.stats.idle_closed == 0 and time.monotonic() < end:
                 assert active.ask(P.InfoRequest(seq=0)).error is None  # a frame every ~50 ms
                 time.sleep(0.05)
@@ -299,8 +301,13 @@ def test_cli_client_against_the_server(server, table, capsys):
     uh, up = server.server.udp_address
     assert main(["client", "--udp", f"{uh}:{up}", "--by-id", "--network", "1", "pea", "cube"]) == 0
     assert table.action_label(table.pea("cube", network=0)[0]) in capsys.readouterr().out
-    assert main(["client", "--tcp", f"{host}:{port}", "--network", "9", "pda", "cube"]) == 1
-    assert "UNKNOWN_NETWORK" in capsys.readouterr().out
+    assert main(["client", "--tcp", f"{host}:{port}", "--network", "9", "pda", "cube"]) == 2
+    err = capsys.readouterr().err      # checked against INFO before asking, 1-based
+    assert f"has {len(table.networks)} network(s)" in err and "--network" in err and "9" in err
+    assert f"1..{len(table.networks)}" in err and len(err.strip().splitlines()) == 1
+    assert main(["client", "--tcp", f"{host}:{port}", "--no-check", "--network", "9", "pda",
+                 "cube"]) == 1          # the server's own refusal, 1-based too
+    assert "refused: UNKNOWN_NETWORK network 9 (1-based)" in capsys.readouterr().out
     assert main(["client", "--tcp", f"{host}:{port}", "stability", "teapot", "1", "1"]) == 2
     assert "teapot" in capsys.readouterr().err
     assert main(["client", "stability", "dvd", "1", "1"]) == 2     # no transport

@@ -28,14 +28,14 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("object", nargs="?",
                    help="catalog name, 1-based codes per feature (2,2,?,1,2) or "
                         "feature=state pairs (shape=long-wide,height=?)")
-    p.add_argument("--table", metavar="FILE",
-                   help="table file (default: $GRASPAFF_TABLE, else the one 'graspaff build' "
-                        "wrote in $XDG_DATA_HOME/graspaff, else the shipped table)")
+    from graspaff.runtime.table.location import RULE
+    p.add_argument("--table", metavar="FILE", help=f"table file (default: {RULE})")
     p.add_argument("--network", help="network name or 1-based index (default: the table's default)")
     p.add_argument("--action", help="one action: 1-based codes (4,1; ? = unknown) or "
                                     "grasp=...,probe=... (default: every action)")
     p.add_argument("--weights", help="custom PDA weights per goal state, e.g. "
-                                     "stable=3,unstable=-1,lost=-4")
+                                     "stable=3,unstable=-1,lost=-4 (default: the schema's "
+                                     "[goal] weights)")
     p.add_argument("--info", action="store_true", help="describe the table and exit")
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
@@ -205,7 +205,11 @@ def run(args: argparse.Namespace) -> int:
     weights = _weights(table, args.weights)
     s = table.schema
     if args.action is not None:
-        actions = [parse_spec(table, args.action, "action")]
+        codes = parse_spec(table, args.action, "action")
+        # a fully known action is one of the table's actions: its PDA and PEA are shown too
+        known = {tuple(table.action_codes(i)): i for i in range(table.n_actions)} \
+            if None not in codes else {}
+        actions = [known.get(tuple(codes), codes)]
     else:
         actions = list(range(table.n_actions))
     pda = table.pda(obj, net, weights)

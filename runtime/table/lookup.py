@@ -24,7 +24,8 @@ from typing import IO, Mapping, NamedTuple, Sequence
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.errors import (QueryError, TableError, TableReadError, UnknownNetwork,
                                      ValueOutOfRange)
-from graspaff.runtime.table._locate import index_expr, locator, raw_lookup, stability_answer
+from graspaff.runtime.table._format_layout import PackedRows
+from graspaff.runtime.table._locate import Scaled, index_expr, locator, raw_lookup, stability_answer
 from graspaff.runtime.table.spec import SpecParser, TableSchema
 
 __all__ = ["Stability", "Table", "TableSchema", "default_table_path", "load_table",
@@ -42,6 +43,9 @@ class Stability(NamedTuple):
     raw: tuple[int, ...]
     support: int
     novel: bool
+
+
+_SMALL_VALUES = 65536
 
 
 class Table(SpecParser):
@@ -73,6 +77,13 @@ class Table(SpecParser):
         self.object_strides, self.action_strides = self._obj_strides, self._act_strides
         n_obj_axes = len(self._obj_ext)
         cache: dict[int, tuple] = {}
+        # Rows as Python tuples cost ~40 bytes of RSS per byte of file; packed bytes cost the
+        # file's bytes but ~1.5x the time of a subscript. A table of at most _SMALL_VALUES
+        # stored values (the shipped one: ~29 000) takes tuples: at most ~4 MiB, the bundled
+        # table's own cost; every larger table stays packed (<= ~2 bytes of RSS per file byte).
+        small = sum(len(r) * (len(r[0]) if len(r) and not isinstance(r[0], int) else 1)
+                    for r in contents.rows) <= _SMALL_VALUES
+        self.packed = not small
 
         def block(ref: int):
             # Per *stored* block, once (shared by every network that refers to it): its rows,
@@ -85,10 +96,17 @@ class Table(SpecParser):
             a_expr = (index_expr("a", self._act_ext, self._act_strides, st[n_obj_axes:])
                       if b["kind"] in ("stability", "support", "interval") else None)
             f_rows = best = None
-            if b["kind"] not in ("support", "next"):
-                f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
-            if b["kind"] in ("pda", "pea"):
-                best = tuple(_argmax(r) for r in rows)
+            if small:      # a small table: rows as tuples, floats made once (fastest lookups)
+                rows = tuple(rows)
+                if b["kind"] not in ("support", "next"):
+                    f_rows = tuple(tuple(x / self.scale for x in r) for r in rows)
+                if b["kind"] in ("pda", "pea"):
+                    best = tuple(_argmax(r) for r in rows)
+            else:          # memory follows the file: packed bytes, floats made per lookup
+                if b["kind"] not in ("support", "next"):
+                    f_rows = Scaled(rows, self.scale)
+                if b["kind"] in ("pda", "pea"):        # (action, value) per row, packed too
+                    best = _packed_best(rows)
             axes = tuple(k for k, x in enumerate(st) if x)
             cache[ref] = (rows, f_rows, best, o_expr, a_expr, axes)
             return cache[ref]
@@ -117,7 +135,8 @@ class Table(SpecParser):
                                               locators("pda", 2))
         self._pea_f, self._pea_best = locators("pea", 1), locators("pea", 2)
         self._answer = tuple(
-            stability_answer((st[0], st[1], st[3], st[4]), (su[0], su[3], su[4]), Stability)
+            stability_answer((st[0], st[1], st[3], st[4]), (su[0], su[3], su[4]), Stability,
+                             self.scale)
             for st, su in zip(by_kind["stability"], by_kind["support"]))
         # The raw lookups (protocol hot path): one generated, range-checked function each,
         # bound on the instance so that a call is a plain function call (no bound method).
@@ -329,6 +348,15 @@ class Table(SpecParser):
                 f"default={self.networks[self.default_network]!r} sha256={self.checksum.hex()[:12]}>")
 
 
+def _packed_best(rows) -> PackedRows:
+    """``(best action, its value)`` of every row (lowest index on ties), packed as u32 pairs."""
+    import struct
+    flat = []
+    for r in rows:
+        flat += _argmax(r)
+    return PackedRows(struct.pack(f"<{len(flat)}I", *flat), "I", 2, len(rows))
+
+
 def _argmax(row: Sequence[int]) -> tuple[int, int]:
     best = 0
     for i in range(1, len(row)):
@@ -374,12 +402,19 @@ def _read_at_most(fh: IO[bytes], limit: int) -> bytes:
 
 
 def load_table(path: str | os.PathLike, *, limits: fmt.Limits = fmt.DEFAULT_LIMITS) -> Table:
-    """A :class:`Table` from a file path."""
+    """A :class:`Table` from a file path (logged at DEBUG: size and load time)."""
+    import time
+    t0 = time.perf_counter()
     try:
         with open(path, "rb") as fh:
-            return load_table_file(fh, source=str(path), limits=limits)
+            table = load_table_file(fh, source=str(path), limits=limits)
+            size = fh.tell()
     except OSError as exc:
         raise TableReadError(f"cannot open the table: {exc.strerror or exc}", source=str(path)) from None
+    import logging
+    logging.getLogger("graspaff.runtime.table").debug(
+        "loaded %s: %d B in %.1f ms", path, size, (time.perf_counter() - t0) * 1e3)
+    return table
 
 
 def default_table_path() -> Path:

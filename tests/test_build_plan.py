@@ -159,10 +159,12 @@ def test_report_refuses_a_dense_view_before_learning(gen, monkeypatch, capsys, t
 
 def test_dpmcmc_rounds_appear_in_progress_and_the_plan_comes_first(bundled_csv):
     from graspaff.compiler.build import rebuild
+    from graspaff.compiler.settings import DEFAULT_SETTINGS, BuildSettings
     said = []
-    result, _ = rebuild("unused", data=bundled_csv, networks=["dpmcmc"], default="dpmcmc",
-                        mcmc={"samples": 200, "burn_in": 1000, "chains": 2}, intervals=False,
-                        write=False, progress=said.append)
+    settings = BuildSettings(networks=("dpmcmc",), intervals=False,
+                             learning=DEFAULT_SETTINGS.replace(mcmc_samples=200, mcmc_burn_in=1000,
+                                                               mcmc_chains=2))
+    result, _ = rebuild("unused", settings, data=bundled_csv, write=False, progress=said.append)
     assert said[0].startswith("plan: ~")
     rounds = [s for s in said if "dpmcmc: round" in s]
     assert rounds and re.search(r"round 1: 200 samples per chain, between-chain spread [\d.]+", rounds[0])

@@ -117,8 +117,8 @@ def test_next_refusals_name_the_field(table):
 
 def test_a_table_without_the_block_refuses_next_as_unknown():
     from graspaff.compiler import build as B
-    result, _ = B.rebuild("unused", networks=("k2",), default="k2", write=False,
-                          intervals=False, next_trial=False)
+    result, _ = B.rebuild("unused", B.BuildSettings(networks=("k2",), intervals=False,
+                                                    next_trial=False), write=False)
     assert not result.table.has_next
     r = Responder(result.table)
     for off in (P.NEXT, P.NEXT_SET):

@@ -37,7 +37,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--store", metavar="STORE",
                    help="put the trials into this store instead of a fresh SQLite file in the "
                         "workdir: a .sqlite path or a postgresql:// URL (imported idempotently "
-                        "by trial id)")
+                        "by trial id; default: a fresh SQLite file in the work folder)")
     p.add_argument("--objects", default=",".join(DEMO_OBJECTS),
                    help="comma-separated catalog objects to ask about (default %(default)s)")
 

@@ -184,22 +184,26 @@ def test_add_trials_without_keep_ids_numbers_anew_and_close_ends_use(schema, sto
         s.count()
 
 
-def test_reading_commands_open_the_store_without_writing(tmp_path, capsys):
+def test_reading_commands_open_the_store_without_writing(tmp_path, capsys, monkeypatch):
     """store info / export, learn and build read a store they may not write (a read-only
-    folder or file): opening for reading refuses writes and changes no byte of the store
-    (SQLite may add its -shm/-wal beside it where the folder is writable)."""
+    folder or file): they open it with mode=ro, which refuses writes and changes no byte.
+    (Tests run as root, who may write anywhere: the permission check is made to say no.)"""
     import hashlib
     from graspaff.cli import main
     from graspaff.store import TrialStore
+    from graspaff.store import backends
     assert main(["simulate", "--out", str(tmp_path / "t.csv"), "--store", str(tmp_path / "s.sqlite")]) == 0
     db = tmp_path / "s.sqlite"
     before = hashlib.sha256(db.read_bytes()).hexdigest()
+    monkeypatch.setattr(backends.os, "access", lambda *a, **k: False)
     with TrialStore.open(db, read_only=True) as store:
         n = len(store.effective_trials())
         with pytest.raises(sqlite3.OperationalError, match="readonly"):
             store.connection.execute("DELETE FROM trials")
     assert n == 758
     assert main(["store", "info", str(db)]) == 0
+    assert main(["store", "export", str(tmp_path / "out.csv"), "--store", str(db)]) == 0
     assert main(["learn", "--data", str(db), "--method", "k2", "-q"]) == 0
     capsys.readouterr()
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before
+    assert len((tmp_path / "out.csv").read_text().splitlines()) == 759

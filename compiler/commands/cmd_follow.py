@@ -35,7 +35,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--poll", type=float, default=0.02,
                    help="seconds between looks at the store (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="structure learning seed (default %(default)s)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: run until SIGTERM or Ctrl-C)")
 
 
 def run(args: argparse.Namespace) -> int:

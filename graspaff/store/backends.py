@@ -11,6 +11,7 @@ psycopg (the ``[postgres]`` extra) is imported only when a ``postgresql://`` URL
 
 from __future__ import annotations
 
+import os
 import sqlite3
 from pathlib import Path
 
@@ -33,8 +34,11 @@ class SqliteDB:
 
     def __init__(self, path: Path, *, check_same_thread: bool = True, read_only: bool = False):
         self.where = str(path)
-        # A reading command opens read-only (``mode=ro``): it then works on a store in a
-        # folder or file it cannot write, and never switches the journal mode (a write).
+        # A reading command on a store it may not write (a read-only file or folder) opens
+        # it read-only (``mode=ro``; never a journal-mode switch, a write). Where it may write,
+        # it opens as usual: a read-only WAL connection could not tidy its -wal/-shm away.
+        if read_only and all(os.access(p, os.W_OK) for p in (path, Path(path).resolve().parent)):
+            read_only = False
         target = Path(path).resolve().as_uri() + "?mode=ro" if read_only else str(path)
         self.conn = sqlite3.connect(target, timeout=30.0, isolation_level=None, uri=read_only,
                                     check_same_thread=check_same_thread)

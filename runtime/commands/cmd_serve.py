@@ -49,7 +49,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="seconds a frame may take from its first byte to its last (default 2)")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
     f = p.add_argument_group("following a trial store (answers that improve with every label)")
-    f.add_argument("--store", help="the trial store (.sqlite) the table is kept current with")
+    f.add_argument("--store", help="the trial store (.sqlite or postgresql:// URL) the table is kept current with (default: none; needed with --follow)")
     f.add_argument("--follow", action="store_true",
                    help="run 'graspaff follow' as a child process (needs the [compiler] extra; "
                         "this process stays numpy-free): each label refits the parameters and "

@@ -1,0 +1,1 @@
+"""The conformance suite's fixtures: the generator lives in ``conformance.generate``."""

@@ -212,7 +212,7 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                    settings: dict | None = None, unknown: str | None = None,
                    pea_prior: str | None = None, intervals: bool = False,
                    interval_level: float = 0.9, interval_draws: int | None = None,
-                   seed: int = 0) -> NetworkArrays:
+                   seed: int = 0, structures=None) -> NetworkArrays:
     """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
     with ``intervals`` also the credible interval of the desired goal state
     (:mod:`graspaff.compiler.infer.uncertainty`; under the ``independent`` meaning of unknown).
@@ -231,13 +231,68 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     interval = None
     if intervals:
         from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
-        iv = interval_compact(model, level=interval_level, seed=seed,
-                              draws=DEFAULT_DRAWS if interval_draws is None else interval_draws)
-        interval = iv.compact
+        answer, meaning = None, ans.record["unknown"]
+        if meaning == "catalog":      # intervals of the answer the table stores
+            from graspaff.compiler.infer.inference import stability_compact
+            from graspaff.compiler.infer.unknowns import TrialCatalog, catalog_stability
+            catalog = TrialCatalog.from_data(data)
+
+            def answer(net):
+                return catalog_stability(net, catalog, stability_compact(net))
+        iv = interval_compact(model, level=interval_level, seed=seed, mean=ans.stability,
+                              draws=DEFAULT_DRAWS if interval_draws is None else interval_draws,
+                              structures=structures, answer=answer, unknown=meaning)
+        interval = _hull(iv.compact, ans.stability, data.schema.goal_state)
         settings["interval"] = iv.settings()
     return NetworkArrays(name=name, method=getattr(model, "method", name), stability=ans.stability,
                          support=support_compact(model, data), pda=ans.pda, pea=ans.pea,
                          structure=structure or {}, settings=settings, interval=interval)
+
+
+def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layering: bool,
+                         structure_ess: float, ess: float | None, say: Progress) -> dict:
+    """Per network, the (weight, network) structures its intervals average over: the DAGs
+    of ``b`` bootstrap resamples learned by the network's method (``en`` has none: its
+    structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
+    half and half. Empty when ``b`` is 0."""
+    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, bootstrap_parents,
+                                                   bootstrap_structures)
+    from graspaff.compiler.learn.params import Ensemble
+    if b <= 0:
+        return {}
+    found: dict[str, list] = {}
+    out = {}
+    for name, (model, _, _) in models.items():
+        method = NETWORK_METHODS[name]
+        if method not in BOOTSTRAP_METHODS:
+            continue
+        algo = BOOTSTRAP_METHODS[method]
+        if algo not in found:
+            say(f"structure bootstrap for the intervals: {b} resamples ({algo})")
+            found[algo] = bootstrap_parents(ds, method, b, seed=seed, layering=layering,
+                                            ess=structure_ess)
+        if isinstance(model, Ensemble):
+            base = model.members[0][1]
+            boot = bootstrap_structures(ds, base, found[algo], ess=ess)
+            out[name] = ([(0.5 * w, m) for w, m in model.members]
+                         + [(0.5 * w, m) for w, m in boot])
+        else:
+            out[name] = bootstrap_structures(ds, model, found[algo], ess=ess)
+    return out
+
+
+def _hull(iv, stab, s: int):
+    """The interval widened to hold the point answer (the posterior mean of a skewed
+    answer can lie outside its shortest credible interval, e.g. Beta(0.01, 1)): over the
+    union of both compacts' axes, ``lo = min(lo, p)`` and ``hi = max(hi, p)``."""
+    from graspaff.compiler.infer.inference import Compact
+    axes = tuple(sorted(set(iv.axes) | set(stab.axes)))
+    shape = tuple(max(a, b) for a, b in zip(iv.on_axes(axes).shape[:len(axes)],
+                                            stab.on_axes(axes).shape[:len(axes)]))
+    p = np.broadcast_to(stab.on_axes(axes)[..., s], shape)
+    v = np.broadcast_to(iv.on_axes(axes), shape + (2,))
+    out = np.stack([np.minimum(v[..., 0], p), np.maximum(v[..., 1], p)], axis=-1)
+    return Compact(axes, np.ascontiguousarray(out), iv.n_axes)
 
 
 def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
@@ -321,7 +376,7 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
             for j, a in enumerate(comp.axes):
                 full[:, a] = pts[:, j]
             o_idx = full[:, :n_obj] @ np.asarray(o_st, dtype=np.int64)
-            if kind in ("stability", "support"):
+            if kind in ("stability", "support", "interval"):
                 a_idx = full[:, n_obj:] @ np.asarray(a_st, dtype=np.int64)
             exact = comp.values.reshape(len(pts), -1)
             if kind == "support":
@@ -339,6 +394,17 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
                 if bad.any():
                     raise BuildError(f"network {arr.name!r}: a stored credible interval does "
                                      f"not enclose the computed one within the resolution")
+                # the point answer lies inside its own interval at every stored entry (the
+                # interval's axes include the answer's, so this is every entry of both)
+                g = table.schema.goal_state
+                p = np.asarray([table.stability_raw(int(o), int(a), k)[g]
+                                for o, a in zip(o_idx, a_idx)], dtype=np.float64) / table.scale
+                outside = (p < got[:, 0] - 1e-12) | (p > got[:, 1] + 1e-12) if len(p) else p > 0
+                if outside.any():
+                    j = int(np.flatnonzero(outside)[0])
+                    raise BuildError(f"network {arr.name!r}: at {int(outside.sum())} stored "
+                                     f"entries the answer lies outside its own interval (first: "
+                                     f"{p[j]:.4f} outside [{got[j, 0]:.4f}, {got[j, 1]:.4f}])")
                 continue
             if kind == "stability":
                 got = [table.stability_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)]
@@ -401,7 +467,8 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
             write: bool = True, progress: Progress | None = None,
             protocol: bool = True, unknown: str | None = None,
             pea_prior: str | None = None, intervals: bool = True,
-            interval_level: float = 0.9) -> tuple[BuildResult, list[str]]:
+            interval_level: float = 0.9,
+            interval_bootstrap: int | None = None) -> tuple[BuildResult, list[str]]:
     """The whole of ``graspaff build``: returns the result and the change summary.
 
     ``layering`` defaults to on: the thesis's DP topology (Figure 12a, section 4.3.1) is the
@@ -412,6 +479,10 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     ``protocol``: the table must fit the CAN/socket protocol (:func:`protocol_problem`),
     else :class:`BuildError`; with ``False`` it is built for in-process use and marked so
     (``provenance.protocol = false``; ``graspaff serve`` refuses it).
+
+    ``interval_bootstrap``: bootstrap resamples whose structures the credible intervals
+    average over (:mod:`graspaff.compiler.learn.bootstrap`; ``None``: its
+    ``DEFAULT_BOOTSTRAP``, 0: off). The point answers never depend on it.
 
     ``unknown``: what an unknown object feature means, ``independent`` or ``catalog``
     (:mod:`graspaff.compiler.infer.unknowns`; default its ``DEFAULT_UNKNOWN``); ``pea_prior``:
@@ -452,9 +523,17 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
     if intervals:
         say(f"credible intervals ({interval_level:.0%}) of P({schema.goal} = "
             f"{schema.variables[schema.goal_index].state_names[schema.goal_state]} | action, object)")
+    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
+    n_boot = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
+    if n_boot < 0:
+        raise BuildError(f"--interval-bootstrap {n_boot}: a number of resamples is >= 0")
+    structures = _interval_structures(ds, models, n_boot if intervals else 0, seed=seed,
+                                      layering=layering, structure_ess=structure_ess, ess=ess,
+                                      say=say)
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
-                             interval_level=interval_level, seed=seed)
+                             interval_level=interval_level, seed=seed,
+                             structures=structures.get(n))
               for n, (m, st, se) in models.items()]
     fallbacks = [f"{a.settings['unknown']['fallback']}; it answers with unknown = independent"
                  for a in arrays if "fallback" in a.settings["unknown"]]
@@ -465,6 +544,7 @@ def rebuild(out: str | os.PathLike, *, data: str | os.PathLike | None = None,
               "pea_prior": pea_prior}
     if intervals:
         params["interval_level"] = interval_level
+        params["interval_bootstrap"] = n_boot
     if not protocol:
         params["protocol"] = False
     say("encoding and verifying the table")

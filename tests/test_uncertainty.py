@@ -23,24 +23,27 @@ from helpers import random_dataset, schema_toml
 scipy_stats = pytest.importorskip("scipy.stats")
 
 
-def test_exact_entries_are_beta_quantiles_of_the_goal_row(bundled_dataset):
+@pytest.mark.parametrize("floor", [0.0, 0.5, 3.0])
+def test_exact_entries_are_beta_quantiles_of_the_goal_row(bundled_dataset, floor):
+    """The Beta of the goal row's posterior with every cell floored at ``floor``
+    pseudo-counts (0: the BDeu posterior itself; 3.0 exceeds some counts, so it bites)."""
     data = bundled_dataset
     s = data.schema
     ix = s.index
     parents = [()] * s.n
     parents[ix("stability")] = (ix("rigidity"), ix("grasp"))
     net = fit_network(data, parents, name="two", method="hand", ess=6.0)
-    iv = interval_compact(net, level=0.9)
-    assert iv.method == "exact+monte-carlo"
+    iv = interval_compact(net, level=0.9, floor=floor)
+    assert iv.method == "exact+monte-carlo" and iv.settings()["floor"] == floor
     # counts by hand: rows where stability was observed (all of them)
     v = data.values
     alpha = 6.0 / (3 * 4 * 3)
     for r in range(3):
         for g in range(4):
             rows = (v[:, ix("rigidity")] == r) & (v[:, ix("grasp")] == g)
-            n_stable = int((v[rows, ix("stability")] == 0).sum())
-            n = int(rows.sum())
-            a, b = n_stable + alpha, n - n_stable + 2 * alpha
+            cells = [max(int((v[rows, ix("stability")] == k).sum()) + alpha, floor)
+                     for k in range(3)]
+            a, b = cells[0], cells[1] + cells[2]
             # the shortest 90 % interval, by brute force over a fine grid of windows
             t = np.linspace(0, 0.1, 20001)
             lo_q, hi_q = scipy_stats.beta.ppf(t, a, b), scipy_stats.beta.ppf(t + 0.9, a, b)

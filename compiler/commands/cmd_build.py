@@ -49,6 +49,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "object) per entry (smaller, faster build)")
     p.add_argument("--interval-level", type=float, default=0.9, metavar="P",
                    help="credible level of the stored intervals (default 0.9)")
+    p.add_argument("--interval-bootstrap", type=int, default=None, metavar="B",
+                   help="bootstrap resamples of the trials whose structures the intervals "
+                        "average over (structure uncertainty; default 12, 0: off; costs B "
+                        "structure searches)")
     p.add_argument("--unknown", choices=("independent", "catalog"), default=None,
                    help="what an unknown object feature means: independent (the network's own "
                         "marginal) or catalog (the trials' objects sharing the known features); "
@@ -98,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
                                 built_at=args.built_at, write=not args.dry_run, progress=say,
                                 protocol=args.protocol, unknown=args.unknown,
                                 pea_prior=args.pea_prior, intervals=args.intervals,
-                                interval_level=args.interval_level)
+                                interval_level=args.interval_level,
+                                interval_bootstrap=args.interval_bootstrap)
     print(("dry run, not written: " if args.dry_run else "wrote ") + str(where))
     for line in lines:
         print(line)

@@ -155,14 +155,15 @@ def _normalise(a: np.ndarray, axis: int) -> np.ndarray:
 
 
 def answer_vars(model: Network | Ensemble, what: str = "stability") -> tuple[int, ...]:
-    """Variables (schema order) the ``stability`` or ``pea`` answer of ``model`` depends on;
-    for an ensemble, the union over its members."""
+    """Variables the ``stability`` or ``pea`` answer of ``model`` depends on, in query order
+    (objects, then actions, as :func:`query_axes`); for an ensemble, the union over its
+    members."""
     nets = [m for _, m in model.members] if isinstance(model, Ensemble) else [model]
     fn = stability_vars if what == "stability" else pea_object_vars
     found: set[int] = set()
     for net in nets:
         found.update(fn(net.schema, net.parents))
-    return tuple(sorted(found))
+    return tuple(v for v in query_axes(model.schema) if v in found)
 
 
 def _positions(schema, vars_) -> tuple[int, ...]:

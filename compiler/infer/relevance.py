@@ -32,7 +32,9 @@ __all__ = ["connected_query_vars", "pea_object_vars", "stability_vars"]
 def connected_query_vars(parents: Sequence[Sequence[int]], query_vars: Sequence[int],
                          sources: Sequence[int]) -> tuple[int, ...]:
     """The variables of ``query_vars`` connected to any of ``sources`` in the moral graph of
-    ``An(sources ∪ query_vars)`` (schema order)."""
+    ``An(sources ∪ query_vars)``, in the order of ``query_vars`` (callers pass the query
+    order — objects, then actions — so that compact axes ascend even when a schema declares
+    an action before an object)."""
     nodes = ancestral_closure(parents, (*sources, *query_vars))
     adj: dict[int, set[int]] = {v: set() for v in nodes}
     for v in nodes:
@@ -52,11 +54,12 @@ def connected_query_vars(parents: Sequence[Sequence[int]], query_vars: Sequence[
             if u not in seen:
                 seen.add(u)
                 stack.append(u)
-    return tuple(v for v in sorted(query_vars) if v in seen)
+    return tuple(v for v in query_vars if v in seen)
 
 
 def stability_vars(schema, parents: Sequence[Sequence[int]]) -> tuple[int, ...]:
-    """Object/action variables ``P(goal | object, action)`` can depend on (schema order)."""
+    """Object/action variables ``P(goal | object, action)`` can depend on (query order:
+    object variables, then action variables, each in schema order)."""
     q = tuple(schema.object_vars) + tuple(schema.action_vars)
     return connected_query_vars(parents, q, (schema.goal_index,))
 

@@ -26,22 +26,55 @@ or ``[0, q(level)]``, so a true probability of exactly 1 (a tailored grasp that 
 fails) can be covered; an equal-tailed interval never could, and on the bundled simulated
 data missed such rows in ~6 of every 8 misses. Monte Carlo intervals are the shortest
 window over the sorted draws.
+
+Three things make the interval honest beyond one DAG's parameter posterior
+(docs/method.md, "How sure an answer is"):
+
+* **a prior that is not degenerate on sparse rows** — BDeu spreads its ESS over every cell
+  of a family, so a row of 4 trials that never reached the desired state had
+  ``α ≈ 0.04`` per cell and an interval ``[0, 0.015]``; the interval's posterior floors
+  every cell at ``floor`` pseudo-counts (0.5, Jeffreys' prior for a two-state row) —
+  a no-op wherever the cell has a trial, since a count is at least 1;
+* **structure averaging** — ``structures`` (weight, network) pairs, e.g. the DAGs learned on
+  bootstrap resamples of the trials and fitted on all of them (:mod:`graspaff.compiler.infer.bootstrap`):
+  each draw picks a structure by weight, then its parameters;
+* **the stored meaning of unknown** — with ``catalog`` the draws are turned into the
+  catalog answer (:func:`~graspaff.compiler.infer.unknowns.catalog_stability`), so the
+  interval is of the answer the table stores; the table writer then makes sure the stored
+  point lies inside it (:func:`~graspaff.compiler.emit.tables.table_payload`).
+
+Memory is bounded: draws are kept only for entries with no exact form, and at most
+:data:`CHUNK_BYTES` of them at once — above that the entries are split into chunks and the
+same seeded draws are replayed per chunk. :func:`interval_cost` estimates the stage's time
+and peak memory before it runs (for the build's planner).
 """
 
 from __future__ import annotations
 
+import math
 import zlib
+from typing import Callable, Sequence
 
 import numpy as np
 
 from graspaff.compiler.infer.elimination import ancestral_closure
-from graspaff.compiler.infer.inference import Compact, stability_compact
+from graspaff.compiler.infer.inference import Compact, answer_vars, query_axes, stability_compact
 from graspaff.compiler.learn.params import Ensemble, Network
 
-__all__ = ["DEFAULT_DRAWS", "DEFAULT_LEVEL", "Interval", "interval_compact"]
+__all__ = ["CHUNK_BYTES", "DEFAULT_DRAWS", "DEFAULT_FLOOR", "DEFAULT_LEVEL", "Interval",
+           "interval_compact", "interval_cost"]
 
 DEFAULT_LEVEL = 0.9
 DEFAULT_DRAWS = 400
+# Pseudo-count floor of every cell in the interval's Dirichlet posterior (see above).
+DEFAULT_FLOOR = 0.5
+# At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8).
+CHUNK_BYTES = 32 << 20
+# interval_cost's model of one draw: a fixed cost plus one per stored answer cell, measured
+# on this project's machines (bundled schema: ~2 ms per draw over 14 400 cells).
+_SECONDS_PER_DRAW = 1.0e-3
+_SECONDS_PER_CELL = 1.5e-8
+_SECONDS_PER_EXACT_CELL = 2.0e-5   # 401 Beta quantiles per exact entry (scipy)
 
 
 class Interval:
@@ -52,46 +85,46 @@ class Interval:
         level: the credible level (0.9).
         method: ``"exact"``, ``"monte-carlo"`` or ``"exact+monte-carlo"`` (which entries).
         draws: Monte Carlo draws used (0 when every entry is exact).
+        floor: the pseudo-count floor of the interval's posterior.
+        structures: how many structures the draws average over (1: the network's own).
+        chunks: how many entry chunks the draws were replayed over.
     """
 
-    def __init__(self, compact: Compact, level: float, method: str, draws: int):
+    def __init__(self, compact: Compact, level: float, method: str, draws: int, *,
+                 floor: float = DEFAULT_FLOOR, structures: int = 1, chunks: int = 1,
+                 unknown: str = "independent"):
         self.compact, self.level, self.method, self.draws = compact, level, method, draws
+        self.floor, self.structures, self.chunks, self.unknown = floor, structures, chunks, unknown
 
     def settings(self) -> dict:
-        return {"level": self.level, "method": self.method, "draws": self.draws}
+        return {"level": self.level, "method": self.method, "draws": self.draws,
+                "floor": self.floor, "structures": self.structures, "unknown": self.unknown}
 
 
 def _seed(name: str, seed: int) -> int:
     return zlib.crc32(f"{name}:{seed}".encode())
 
 
-def _draw_network(net: Network, rng: np.random.Generator, nodes) -> Network:
+def _floored(post: np.ndarray, floor: float) -> np.ndarray:
+    return np.maximum(np.asarray(post, dtype=np.float64), floor)
+
+
+def _draw_network(net: Network, rng: np.random.Generator, nodes, floor: float) -> Network:
     """One posterior draw of the CPTs of ``nodes`` (the others keep their means)."""
     if net.posteriors is None:
         raise ValueError(f"network {net.name!r} has no parameter posterior (hand-made CPTs)")
     cpts = list(net.cpts)
     for i in nodes:
-        g = rng.standard_gamma(net.posteriors[i])
-        cpts[i] = g / g.sum(axis=-1, keepdims=True)
+        post = _floored(net.posteriors[i], floor)
+        g = rng.standard_gamma(post)
+        tot = g.sum(axis=-1, keepdims=True)
+        # Gamma draws of tiny shapes can all underflow to 0 (only with floor ~ 0): such a
+        # row keeps its posterior mean rather than becoming 0/0.
+        ok = tot > 0
+        mean = post / post.sum(axis=-1, keepdims=True)
+        cpts[i] = np.where(ok, g / np.where(ok, tot, 1.0), mean)
     return Network(name=net.name, method=net.method, schema=net.schema, parents=net.parents,
                    cpts=tuple(cpts), settings=net.settings)
-
-
-def _monte_carlo(model, mean: Compact, draws: int, level: float, rng) -> np.ndarray:
-    """``(lo, hi)`` per entry of ``mean``'s axes from ``draws`` posterior draws."""
-    schema = model.schema
-    s = schema.goal_state
-    members = list(model.members) if isinstance(model, Ensemble) else [(1.0, model)]
-    weights = np.array([w for w, _ in members])
-    picks = rng.choice(len(members), size=draws, p=weights / weights.sum())
-    samples = np.empty((draws,) + mean.values.shape[:len(mean.axes)])
-    q = tuple(schema.object_vars) + tuple(schema.action_vars)
-    for d in range(draws):
-        net = members[picks[d]][1]
-        nodes = ancestral_closure(net.parents, (schema.goal_index, *(q[a] for a in mean.axes)))
-        comp = stability_compact(_draw_network(net, rng, sorted(nodes)))
-        samples[d] = comp.on_axes(mean.axes)[..., s]
-    return _shortest_window(samples, level)
 
 
 def _shortest_window(samples: np.ndarray, level: float) -> np.ndarray:
@@ -128,31 +161,24 @@ def _beta_hpd(a: np.ndarray, b: np.ndarray, level: float) -> np.ndarray:
     return np.stack([lo, hi], axis=-1)
 
 
-def _exact_mask(net: Network, mean: Compact):
-    """``(mask over the compact's points, goal-parent positions)`` of the entries that are
-    one CPT row, or ``None`` when no entry is (the goal has a non-query parent, or an axis
-    the answer depends on is not a goal parent)."""
+def _exact_axes(net: Network) -> tuple[int, ...] | None:
+    """The query axes of the goal's parents when the answer at a fully known point is one
+    CPT row of the goal (every goal parent is an object/action variable), else ``None``."""
     schema = net.schema
-    q = tuple(schema.object_vars) + tuple(schema.action_vars)
+    q = query_axes(schema)
     pa = net.parents[schema.goal_index]
-    if any(p not in q for p in pa) or sorted(q.index(p) for p in pa) != list(mean.axes):
+    if any(p not in q for p in pa):
         return None
-    shape = mean.values.shape[:len(mean.axes)]
-    known = np.ones(shape, dtype=bool)
-    for k in range(len(mean.axes)):
-        idx = [slice(None)] * len(shape)
-        idx[k] = shape[k] - 1            # the "unknown" value of that axis
-        known[tuple(idx)] = False
-    return known
+    return tuple(sorted(q.index(p) for p in pa))
 
 
-def _exact(net: Network, mean: Compact, level: float) -> np.ndarray:
-    """The Beta intervals of the goal's own CPT rows, over the compact's known points."""
+def _exact(net: Network, level: float, floor: float) -> np.ndarray:
+    """The Beta intervals of the goal's own CPT rows, axes in query order (known codes)."""
     schema = net.schema
     g, s = schema.goal_index, schema.goal_state
-    q = tuple(schema.object_vars) + tuple(schema.action_vars)
+    q = query_axes(schema)
     pa = net.parents[g]
-    post = np.asarray(net.posteriors[g], dtype=np.float64)
+    post = _floored(net.posteriors[g], floor)
     # CPT axes are in parents order; the compact's in query order.
     order = sorted(range(len(pa)), key=lambda k: q.index(pa[k]))
     post = np.transpose(post, order + [len(pa)])
@@ -160,27 +186,134 @@ def _exact(net: Network, mean: Compact, level: float) -> np.ndarray:
     return _beta_hpd(a, post.sum(axis=-1) - a, level)
 
 
+def _members(model, structures) -> list[tuple[float, Network]]:
+    if structures:
+        out = [(float(w), m) for w, m in structures]
+    elif isinstance(model, Ensemble):
+        out = [(float(w), m) for w, m in model.members]
+    else:
+        out = [(1.0, model)]
+    total = sum(w for w, _ in out)
+    return [(w / total, m) for w, m in out]
+
+
+def _target_axes(schema, members, answer) -> tuple[int, ...]:
+    """Union of the axes of every member's answer (of its mean CPTs)."""
+    found: set[int] = set()
+    for _, m in members:
+        found.update(answer(m).axes)
+    return tuple(sorted(found))
+
+
+def _full(comp: Compact, axes: Sequence[int], shape: Sequence[int], s: int) -> np.ndarray:
+    """The goal state's column of ``comp`` over ``axes`` (every axis materialised)."""
+    return np.broadcast_to(comp.on_axes(axes)[..., s], tuple(shape))
+
+
 def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
-                     draws: int = DEFAULT_DRAWS, seed: int = 0,
-                     mean: Compact | None = None) -> Interval:
+                     draws: int = DEFAULT_DRAWS, seed: int = 0, mean: Compact | None = None,
+                     floor: float = DEFAULT_FLOOR,
+                     structures: Sequence[tuple[float, Network]] | None = None,
+                     answer: Callable[[Network], Compact] | None = None,
+                     unknown: str = "independent", chunk_bytes: int = CHUNK_BYTES) -> Interval:
     """The ``level`` credible interval of ``P(goal = goal_state | a, o)`` for every extended
-    point, over the axes the answer depends on (rows ``(lo, hi)``)."""
+    point, over the axes the answer depends on (rows ``(lo, hi)``).
+
+    ``structures``: (weight, network) pairs to average over instead of the model's own
+    structure(s); ``answer``: how a drawn network answers (default
+    :func:`~graspaff.compiler.infer.inference.stability_compact`; the catalog meaning
+    passes its own, and names itself in ``unknown``); ``mean`` adds its axes to the output.
+    """
     if not 0 < level < 1:
         raise ValueError(f"the credible level must be in (0, 1), got {level}")
-    if isinstance(model, Ensemble) and len(model.members) == 1:
-        model = model.members[0][1]       # one DAG: its own posterior, exact where it can be
-    mean = mean or stability_compact(model)
-    shape = mean.values.shape[:len(mean.axes)]
+    if not floor >= 0:
+        raise ValueError(f"the pseudo-count floor must be >= 0, got {floor}")
+    answer = answer or stability_compact
+    schema = model.schema
+    s = schema.goal_state
+    members = _members(model, structures)
+    axes = _target_axes(schema, members, answer)
+    if mean is not None:
+        axes = tuple(sorted(set(axes) | set(mean.axes)))
+    q = query_axes(schema)
+    ext = [schema.cards[q[a]] + 1 for a in axes]
+    shape = tuple(ext)
     out = np.empty(shape + (2,))
-    exact = None if isinstance(model, Ensemble) else _exact_mask(model, mean)
-    if exact is not None and exact.all():
-        out[...] = _exact(model, mean, level)
-        return Interval(Compact(mean.axes, out, mean.n_axes), level, "exact", 0)
-    rng = np.random.default_rng(_seed(model.name, seed))
-    mc = _monte_carlo(model, mean, draws, level, rng)
-    if exact is None:
-        return Interval(Compact(mean.axes, mc, mean.n_axes), level, "monte-carlo", draws)
-    known = tuple(slice(0, n - 1) for n in shape)
-    out[...] = mc
-    out[known] = _exact(model, mean, level)
-    return Interval(Compact(mean.axes, out, mean.n_axes), level, "exact+monte-carlo", draws)
+    exact_mask = np.zeros(shape, dtype=bool)
+    if len(members) == 1:
+        net = members[0][1]
+        pa_axes = _exact_axes(net)
+        if pa_axes is not None and set(pa_axes) <= set(axes):
+            # exact where every axis the goal's parents use is known (other axes, known or
+            # not, do not change that row under either meaning of unknown: they are not
+            # parents and, known, select nothing; unknown ones are excluded below)
+            known = np.ones(shape, dtype=bool)
+            for k in range(len(axes)):
+                idx = [slice(None)] * len(shape)
+                idx[k] = shape[k] - 1
+                known[tuple(idx)] = False
+            # with the catalog meaning an unknown non-parent axis is a mixture; so only fully
+            # known points are exact, which `known` already is
+            beta = _exact(net, level, floor)              # over pa_axes, known codes
+            pos = [axes.index(a) for a in pa_axes]
+            full = np.empty(shape + (2,))
+            full[...] = np.nan
+            sl = tuple(slice(0, n - 1) for n in shape)
+            b_shape = [1] * len(axes)
+            for k, a in zip(pos, pa_axes):
+                b_shape[k] = schema.cards[q[a]]
+            full[sl] = np.broadcast_to(beta.reshape(tuple(b_shape) + (2,)),
+                                       tuple(n - 1 for n in shape) + (2,))
+            exact_mask = known
+            out[known] = full[known]
+    mc_flat = np.flatnonzero(~exact_mask.ravel())
+    if mc_flat.size == 0:
+        return Interval(Compact(axes, out, len(q)), level, "exact", 0, floor=floor,
+                        structures=len(members), unknown=unknown)
+    per_chunk = max(1, int(chunk_bytes // (8 * max(draws, 1))))
+    chunks = [mc_flat[i:i + per_chunk] for i in range(0, mc_flat.size, per_chunk)]
+    flat_out = out.reshape(-1, 2)
+    weights = np.array([w for w, _ in members])
+    nodes = [sorted(ancestral_closure(m.parents, (schema.goal_index, *(q[a] for a in axes))))
+             for _, m in members]
+    for chunk in chunks:
+        # the same seeded draws for every chunk: chunking changes memory, never the answer
+        rng = np.random.default_rng(_seed(model.name, seed))
+        picks = rng.choice(len(members), size=draws, p=weights)
+        samples = np.empty((draws, chunk.size))
+        for d in range(draws):
+            k = int(picks[d])
+            comp = answer(_draw_network(members[k][1], rng, nodes[k], floor))
+            samples[d] = _full(comp, axes, shape, s).ravel()[chunk]
+        flat_out[chunk] = _shortest_window(samples, level)
+    method = "monte-carlo" if not exact_mask.any() else "exact+monte-carlo"
+    return Interval(Compact(axes, out, len(q)), level, method, draws, floor=floor,
+                    structures=len(members), chunks=len(chunks), unknown=unknown)
+
+
+def interval_cost(model: Network | Ensemble, *, draws: int = DEFAULT_DRAWS,
+                  structures: int = 1, catalog: bool = False,
+                  chunk_bytes: int = CHUNK_BYTES) -> tuple[float, int]:
+    """Estimated ``(seconds, peak bytes)`` of :func:`interval_compact` for ``model``, before
+    running it (a pure function of the structure and schema: for the build's planner).
+
+    ``structures``: how many structures the draws average over (bootstrap); ``catalog``:
+    the catalog meaning of unknown (answers over every object axis). The model: each draw
+    costs a fixed part plus one per answer cell; the draws are replayed once per chunk of
+    entries; memory is the chunk of draws plus a few copies of the answer.
+    """
+    schema = model.schema
+    q = query_axes(schema)
+    vars_ = set(answer_vars(model))
+    if catalog:
+        vars_ |= set(schema.object_vars)
+    # bootstrap structures may use other axes: budget for every query axis the goal could use
+    if structures > 1:
+        vars_ = set(q) if len(q) <= 10 else vars_
+    entries = math.prod(schema.cards[v] + 1 for v in vars_)
+    cells = entries * schema.cards[schema.goal_index]
+    chunks = max(1, math.ceil(draws * entries * 8 / chunk_bytes))
+    seconds = chunks * draws * (_SECONDS_PER_DRAW + cells * _SECONDS_PER_CELL) \
+        + entries * _SECONDS_PER_EXACT_CELL
+    peak = min(draws * entries * 8, chunk_bytes) + 6 * cells * 8 + entries * 16
+    return float(seconds), int(peak)

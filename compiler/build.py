@@ -254,9 +254,11 @@ def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layeri
     """Per network, the (weight, network) structures its intervals average over: the DAGs
     of ``b`` bootstrap resamples learned by the network's method (``en`` has none: its
     structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
-    half and half. Empty when ``b`` is 0."""
-    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, bootstrap_parents,
-                                                   bootstrap_structures)
+    half and half; then the saturated goal family joins with weight
+    :data:`~graspaff.compiler.learn.bootstrap.SATURATED_WEIGHT`. Empty when ``b`` is 0."""
+    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, SATURATED_WEIGHT,
+                                                   bootstrap_parents, bootstrap_structures,
+                                                   saturated_network)
     from graspaff.compiler.learn.params import Ensemble
     if b <= 0:
         return {}
@@ -274,10 +276,14 @@ def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layeri
         if isinstance(model, Ensemble):
             base = model.members[0][1]
             boot = bootstrap_structures(ds, base, found[algo], ess=ess)
-            out[name] = ([(0.5 * w, m) for w, m in model.members]
-                         + [(0.5 * w, m) for w, m in boot])
+            mix = ([(0.5 * w, m) for w, m in model.members] + [(0.5 * w, m) for w, m in boot])
         else:
-            out[name] = bootstrap_structures(ds, model, found[algo], ess=ess)
+            base = model
+            mix = bootstrap_structures(ds, model, found[algo], ess=ess)
+        sat = saturated_network(ds, base, ess=ess)
+        if sat is not None:
+            mix = [((1 - SATURATED_WEIGHT) * w, m) for w, m in mix] + [(SATURATED_WEIGHT, sat)]
+        out[name] = mix
     return out
 
 

@@ -27,9 +27,20 @@ import numpy as np
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.learn.params import Network, fit_network
 
-__all__ = ["BOOTSTRAP_METHODS", "DEFAULT_BOOTSTRAP", "bootstrap_parents", "bootstrap_structures"]
+__all__ = ["BOOTSTRAP_METHODS", "DEFAULT_BOOTSTRAP", "MAX_SATURATED_ROWS", "SATURATED_WEIGHT",
+           "bootstrap_parents", "bootstrap_structures", "saturated_network"]
 
 DEFAULT_BOOTSTRAP = 12
+# The defensive member of the average: the goal given the engineered parents (the schema's
+# [structure.engineered], else every object and action variable), weighted this much. A
+# learned DAG that drops a parent is confident and wrong on the cells that parent splits;
+# the bootstrap alone rarely helps there (the resamples drop it too). The saturated family
+# answers each cell from its own trials, so mixing it in widens exactly those intervals
+# (docs/method.md, "How sure an answer is", has the measured effect).
+SATURATED_WEIGHT = 0.5
+# Above this many goal rows the saturated family is left out (its intervals would cost more
+# than the table they describe).
+MAX_SATURATED_ROWS = 1 << 14
 # Methods whose structure the bootstrap relearns; "en" is fixed by the schema, and dpmcmc's
 # and bma's sampler is replaced by exact DP's MAP on each resample (same score, same prior).
 BOOTSTRAP_METHODS = {"dp": "dp", "dpmcmc": "dp", "k2": "k2"}
@@ -79,3 +90,23 @@ def bootstrap_structures(data: Dataset, base: Network, parents: Sequence[Sequenc
             counts=base.settings.get("counts", "design"))
         out.append((c / total, net))
     return out
+
+
+def saturated_network(data: Dataset, base: Network, *, ess: float | None = None) -> Network | None:
+    """``base`` with the goal's parents replaced by the engineered ones (every object and
+    action variable unless the schema lists them), fitted on ``data``; ``None`` when that
+    family has more than :data:`MAX_SATURATED_ROWS` rows or equals ``base``'s."""
+    schema = data.schema
+    g = schema.goal_index
+    eng = schema.engineered_parents().get(schema.goal)
+    pa = tuple(sorted(schema.index(n) for n in eng)) if eng else \
+        tuple(sorted(schema.object_vars + schema.action_vars))
+    rows = 1
+    for p in pa:
+        rows *= schema.cards[p]
+    if rows > MAX_SATURATED_ROWS or tuple(sorted(base.parents[g])) == pa:
+        return None
+    parents = list(base.parents)
+    parents[g] = pa
+    return fit_network(data, parents, name=f"{base.name}~saturated", method=base.method,
+                       ess=ess, counts=base.settings.get("counts", "design"))

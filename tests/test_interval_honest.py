@@ -1,0 +1,104 @@
+"""Intervals that follow the stored answer (issue 19) in bounded memory (issue 20).
+
+* the point answer lies inside its own stored interval at every entry, for both meanings of
+  unknown, and the build refuses a table where it would not;
+* chunked Monte Carlo gives the same intervals as one pass; no warning on any path, even
+  with a pseudo-count floor of 0 on rows of tiny Dirichlet shapes;
+* the floor bites only on empty cells; ``interval_cost`` is a pure estimate that grows with
+  the draws, the structures and the catalog meaning.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from graspaff.compiler import build as B
+from graspaff.compiler.learn.params import fit_network
+from graspaff.compiler.infer.uncertainty import interval_compact, interval_cost
+
+
+def _entries_inside(table) -> tuple[int, int]:
+    g = table.schema.goal_state
+    inside = total = 0
+    for k in range(len(table.networks)):
+        for o in range(table.n_object_points):
+            for a in range(table.n_action_points):
+                lo, hi = table.interval_raw(o, a, k)
+                inside += lo <= table.stability_raw(o, a, k)[g] <= hi
+                total += 1
+    return inside, total
+
+
+@pytest.mark.parametrize("unknown", ["independent", "catalog"])
+def test_point_inside_its_interval_everywhere(bundled_csv, unknown):
+    result, _ = B.rebuild("unused", data=bundled_csv, write=False, networks=("k2",),
+                          unknown=unknown, interval_bootstrap=2)
+    inside, total = _entries_inside(result.table)
+    assert total == result.table.n_object_points * result.table.n_action_points
+    assert inside == total
+    settings = result.table.network_info(0)["settings"]["interval"]
+    assert settings["unknown"] == unknown and settings["structures"] >= 2
+
+
+def test_the_build_refuses_a_point_outside_its_interval(bundled_dataset):
+    data = bundled_dataset
+    models = B.learn_models(data, ("k2",))
+    m, st, se = models["k2"]
+    arr = B.network_arrays("k2", m, data, structure=st, settings=se, intervals=True)
+    g = data.schema.goal_state
+    iv = arr.interval
+    # move every interval above its point: the stored one no longer holds the answer
+    p = arr.stability.on_axes(iv.axes)[..., g]
+    bad = np.stack([np.minimum(p + 0.2, 1.0), np.minimum(p + 0.3, 1.0)], axis=-1)
+    import dataclasses
+    from graspaff.compiler.infer.inference import Compact
+    arr = dataclasses.replace(arr, interval=Compact(iv.axes, np.broadcast_to(
+        bad, iv.values.shape).copy(), iv.n_axes))
+    with pytest.raises(B.BuildError, match="outside its own interval"):
+        B.build_table(data, [arr], default="k2", seed=0, params={}, built_at=0)
+
+
+def test_chunks_give_the_same_intervals_and_nothing_warns(bundled_dataset):
+    data = bundled_dataset
+    s = data.schema
+    ix = s.index
+    parents = [()] * s.n
+    parents[ix("stability")] = (ix("height"), ix("rigidity"), ix("texture"), ix("grasp"))
+    net = fit_network(data, parents, name="t", method="hand", ess=0.05)   # tiny α per cell
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        one = interval_compact(net, draws=60, floor=0.0)
+        many = interval_compact(net, draws=60, floor=0.0, chunk_bytes=60 * 8 * 7)
+    assert many.chunks > 1 and one.chunks == 1
+    np.testing.assert_array_equal(one.compact.values, many.compact.values)
+
+
+def test_floor_changes_only_empty_cells(bundled_dataset):
+    data = bundled_dataset
+    s = data.schema
+    parents = [()] * s.n
+    parents[s.index("stability")] = (s.index("grasp"),)       # every cell has trials
+    net = fit_network(data, parents, name="g", method="hand")
+    a = interval_compact(net, floor=0.0).compact.values
+    b = interval_compact(net, floor=0.5).compact.values
+    known = a[:-1]
+    np.testing.assert_array_equal(known, b[:-1])
+
+
+def test_interval_cost_is_an_estimate_that_grows(bundled_dataset):
+    data = bundled_dataset
+    s = data.schema
+    parents = [()] * s.n
+    parents[s.index("stability")] = (s.index("height"), s.index("grasp"))
+    net = fit_network(data, parents, name="c", method="hand")
+    t1, m1 = interval_cost(net, draws=100)
+    t2, m2 = interval_cost(net, draws=400)
+    t3, m3 = interval_cost(net, draws=400, catalog=True, structures=13)
+    assert 0 < t1 < t2 < t3 and 0 < m1 <= m2 < m3
+    # bounded: a chunk of draws, not draws x entries
+    from graspaff.compiler.infer.uncertainty import CHUNK_BYTES
+    big = interval_cost(net, draws=10**6)[1]
+    assert big <= CHUNK_BYTES + 10 * 8 * 3 * 5 * 3 * 4 * 5 * 3

@@ -101,4 +101,4 @@ def test_interval_cost_is_an_estimate_that_grows(bundled_dataset):
     # bounded: a chunk of draws, not draws x entries
     from graspaff.compiler.infer.uncertainty import CHUNK_BYTES
     big = interval_cost(net, draws=10**6)[1]
-    assert big <= CHUNK_BYTES + 10 * 8 * 3 * 5 * 3 * 4 * 5 * 3
+    assert big <= m2 + CHUNK_BYTES and big < 10**6 * 3 * 5 * 8

@@ -70,11 +70,13 @@ DEFAULT_DRAWS = 400
 DEFAULT_FLOOR = 0.5
 # At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8).
 CHUNK_BYTES = 32 << 20
-# interval_cost's model of one draw: a fixed cost plus one per stored answer cell, measured
-# on this project's machines (bundled schema: ~2 ms per draw over 14 400 cells).
-_SECONDS_PER_DRAW = 1.0e-3
+# interval_cost's model of one draw: a fixed cost (drawing the rows, variable elimination)
+# plus one per answer cell; measured on the bundled trials on a shared 2-core machine
+# (dp: 3.5 s CPU for 400 draws, estimate 2.4 s; en: 1.5 s, estimate 2.7 s).
+_SECONDS_PER_DRAW = 6.0e-3
 _SECONDS_PER_CELL = 1.5e-8
 _SECONDS_PER_EXACT_CELL = 2.0e-5   # 401 Beta quantiles per exact entry (scipy)
+_BASE_BYTES = 8 << 20              # scipy's working arrays and the answer's copies
 
 
 class Interval:
@@ -315,5 +317,7 @@ def interval_cost(model: Network | Ensemble, *, draws: int = DEFAULT_DRAWS,
     chunks = max(1, math.ceil(draws * entries * 8 / chunk_bytes))
     seconds = chunks * draws * (_SECONDS_PER_DRAW + cells * _SECONDS_PER_CELL) \
         + entries * _SECONDS_PER_EXACT_CELL
-    peak = min(draws * entries * 8, chunk_bytes) + 6 * cells * 8 + entries * 16
+    # exact entries: 401 candidate windows x (lo, hi, width, index) per entry at once
+    peak = (min(draws * entries * 8, chunk_bytes) + 6 * cells * 8 + entries * 16
+            + entries * 401 * 8 * 4 + _BASE_BYTES)
     return float(seconds), int(peak)

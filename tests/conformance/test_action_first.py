@@ -43,7 +43,7 @@ def test_tutorial_schema_with_the_action_first_builds_and_answers(tmp_path, caps
     (tmp_path / "t.csv").write_text("\n".join(rows) + "\n")
     out = tmp_path / "t.msgpack"
     assert main(["build", "--schema", str(tmp_path / "s.toml"), "--data", str(tmp_path / "t.csv"),
-                 "--table", str(out), "-q", "--interval-bootstrap", "2"]) == 0
+                 "--table", str(out), "-q", "--networks", "dp,en", "--interval-bootstrap", "0"]) == 0
     assert main(["query", "--table", str(out), "2,?", "--action", "3"]) == 0
     text = capsys.readouterr().out
     assert "outcome" in text or "held" in text

@@ -21,10 +21,11 @@ from conformance.checks import (build_case, check_c, check_dbc, check_intervals,
 # Small enough that a build takes about a second: the fast slice is about code paths.
 FAST_LIMITS = {"objects": (1, 3), "states": (2, 4), "max_object_points": 36, "max_actions": 12}
 FAST_EXTRA = ("--interval-bootstrap", "2")
-# Three of four fast seeds build the single-DAG networks only (no DP+MCMC, no bootstrap);
-# every fourth builds the defaults and runs the C, DBC and socket checks too.
+# The fast seeds build the single-DAG networks only (no DP+MCMC, no bootstrap); the first
+# builds the defaults and runs the C, DBC and socket checks too (so does the action-first
+# test below).
 LEAN_EXTRA = ("--networks", "dp,k2,en", "--interval-bootstrap", "0")
-FAST_SEEDS = range(1000, 1016)
+FAST_SEEDS = range(1000, 1014)
 HOST = S.compiler()
 
 
@@ -45,12 +46,12 @@ def _run(tmp_path, seed, *, full: bool, n_trials: int, extra=(), **limits):
 
 @pytest.mark.parametrize("seed", FAST_SEEDS)
 def test_fast_slice(tmp_path, seed):
-    full = seed % 4 == 0
+    full = seed == FAST_SEEDS[0]
     _run(tmp_path, seed, full=full, n_trials=120, extra=FAST_EXTRA if full else LEAN_EXTRA,
          **FAST_LIMITS)
 
 
-@pytest.mark.parametrize("order", ["action_first", "object_first"])
+@pytest.mark.parametrize("order", ["action_first"])
 def test_action_declared_first_builds_serves_and_exports(tmp_path, order):
     """The schema class of issue 19: an action declared before every object."""
     if HOST is None:

@@ -207,7 +207,7 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                    settings: dict | None = None, unknown: str | None = None,
                    pea_prior: str | None = None, intervals: bool = False,
                    interval_level: float = 0.9, interval_draws: int | None = None,
-                   seed: int = 0, next_trial: bool = True) -> NetworkArrays:
+                   seed: int = 0, next_trial: bool = True, structures=None) -> NetworkArrays:
     """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
     with ``intervals`` also the credible interval of the desired goal state
     (:mod:`graspaff.compiler.infer.uncertainty`; under the ``independent`` meaning of unknown).
@@ -228,9 +228,18 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     interval = None
     if intervals:
         from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
-        iv = interval_compact(model, level=interval_level, seed=seed,
-                              draws=DEFAULT_DRAWS if interval_draws is None else interval_draws)
-        interval = iv.compact
+        answer, meaning = None, ans.record["unknown"]
+        if meaning == "catalog":      # intervals of the answer the table stores
+            from graspaff.compiler.infer.inference import stability_compact
+            from graspaff.compiler.infer.unknowns import TrialCatalog, catalog_stability
+            catalog = TrialCatalog.from_data(data)
+
+            def answer(net):
+                return catalog_stability(net, catalog, stability_compact(net))
+        iv = interval_compact(model, level=interval_level, seed=seed, mean=ans.stability,
+                              draws=DEFAULT_DRAWS if interval_draws is None else interval_draws,
+                              structures=structures, answer=answer, unknown=meaning)
+        interval = _hull(iv.compact, ans.stability, data.schema.goal_state)
         settings["interval"] = iv.settings()
     support = support_compact(model, data)
     nxt = None
@@ -251,6 +260,58 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
 def _has_posteriors(model) -> bool:
     members = [m for _, m in model.members] if hasattr(model, "members") else [model]
     return all(getattr(m, "posteriors", None) is not None for m in members)
+
+
+def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layering: bool,
+                         structure_ess: float, ess: float | None, say: Progress) -> dict:
+    """Per network, the (weight, network) structures its intervals average over: the DAGs
+    of ``b`` bootstrap resamples learned by the network's method (``en`` has none: its
+    structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
+    half and half; then the saturated goal family joins with weight
+    :data:`~graspaff.compiler.learn.bootstrap.SATURATED_WEIGHT`. Empty when ``b`` is 0."""
+    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, SATURATED_WEIGHT,
+                                                   bootstrap_parents, bootstrap_structures,
+                                                   saturated_network)
+    from graspaff.compiler.learn.params import Ensemble
+    if b <= 0:
+        return {}
+    found: dict[str, list] = {}
+    out = {}
+    for name, (model, _, _) in models.items():
+        method = NETWORK_METHODS[name]
+        if method not in BOOTSTRAP_METHODS:
+            continue
+        algo = BOOTSTRAP_METHODS[method]
+        if algo not in found:
+            say(f"structure bootstrap for the intervals: {b} resamples ({algo})")
+            found[algo] = bootstrap_parents(ds, method, b, seed=seed, layering=layering,
+                                            ess=structure_ess)
+        if isinstance(model, Ensemble):
+            base = model.members[0][1]
+            boot = bootstrap_structures(ds, base, found[algo], ess=ess)
+            mix = ([(0.5 * w, m) for w, m in model.members] + [(0.5 * w, m) for w, m in boot])
+        else:
+            base = model
+            mix = bootstrap_structures(ds, model, found[algo], ess=ess)
+        sat = saturated_network(ds, base, ess=ess)
+        if sat is not None:
+            mix = [((1 - SATURATED_WEIGHT) * w, m) for w, m in mix] + [(SATURATED_WEIGHT, sat)]
+        out[name] = mix
+    return out
+
+
+def _hull(iv, stab, s: int):
+    """The interval widened to hold the point answer (the posterior mean of a skewed
+    answer can lie outside its shortest credible interval, e.g. Beta(0.01, 1)): over the
+    union of both compacts' axes, ``lo = min(lo, p)`` and ``hi = max(hi, p)``."""
+    from graspaff.compiler.infer.inference import Compact
+    axes = tuple(sorted(set(iv.axes) | set(stab.axes)))
+    shape = tuple(max(a, b) for a, b in zip(iv.on_axes(axes).shape[:len(axes)],
+                                            stab.on_axes(axes).shape[:len(axes)]))
+    p = np.broadcast_to(stab.on_axes(axes)[..., s], shape)
+    v = np.broadcast_to(iv.on_axes(axes), shape + (2,))
+    out = np.stack([np.minimum(v[..., 0], p), np.maximum(v[..., 1], p)], axis=-1)
+    return Compact(axes, np.ascontiguousarray(out), iv.n_axes)
 
 
 def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
@@ -340,7 +401,7 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
             for j, a in enumerate(comp.axes):
                 full[:, a] = pts[:, j]
             o_idx = full[:, :n_obj] @ np.asarray(o_st, dtype=np.int64)
-            if kind in ("stability", "support"):
+            if kind in ("stability", "support", "interval"):
                 a_idx = full[:, n_obj:] @ np.asarray(a_st, dtype=np.int64)
             exact = comp.values.reshape(len(pts), -1)
             if kind == "support":
@@ -364,6 +425,17 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
                 if bad.any():
                     raise BuildError(f"network {arr.name!r}: a stored credible interval does "
                                      f"not enclose the computed one within the resolution")
+                # the point answer lies inside its own interval at every stored entry (the
+                # interval's axes include the answer's, so this is every entry of both)
+                g = table.schema.goal_state
+                p = np.asarray([table.stability_raw(int(o), int(a), k)[g]
+                                for o, a in zip(o_idx, a_idx)], dtype=np.float64) / table.scale
+                outside = (p < got[:, 0] - 1e-12) | (p > got[:, 1] + 1e-12) if len(p) else p > 0
+                if outside.any():
+                    j = int(np.flatnonzero(outside)[0])
+                    raise BuildError(f"network {arr.name!r}: at {int(outside.sum())} stored "
+                                     f"entries the answer lies outside its own interval (first: "
+                                     f"{p[j]:.4f} outside [{got[j, 0]:.4f}, {got[j, 1]:.4f}])")
                 continue
             if kind == "stability":
                 got = [table.stability_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)]
@@ -452,6 +524,10 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     ``settings.mcmc_max_given`` when ``max_samples`` came from the user (else the plan picks
     the bound that fits the time limit); ``settings.mcmc_budget``: DP+MCMC's wall-clock
     bound in seconds (then its sample count depends on the machine's speed).
+
+    ``settings.interval_bootstrap``: bootstrap resamples whose structures the credible
+    intervals average over (:mod:`graspaff.compiler.learn.bootstrap`; ``None``: its
+    ``DEFAULT_BOOTSTRAP``, 0: off). The point answers never depend on it.
     """
     networks = list(settings.networks)
     default = settings.default_network
@@ -461,6 +537,7 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     ess = settings.learning.param_ess
     structure_ess, layering = settings.learning.structure_ess, settings.learning.layering
     max_parents, next_trial = settings.max_parents, settings.next_trial
+    interval_bootstrap = settings.interval_bootstrap
     mcmc, mcmc_max_given = settings.learning.mcmc_options(), settings.mcmc_max_given
     mcmc_budget, max_bytes, max_seconds = settings.mcmc_budget, settings.max_bytes, settings.max_seconds
     from graspaff.compiler.plan import DEFAULT_MAX_MEMORY, DEFAULT_MAX_SECONDS, plan_build, plan_network
@@ -532,9 +609,17 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     if intervals:
         say(f"credible intervals ({interval_level:.0%}) of P({schema.goal} = "
             f"{schema.variables[schema.goal_index].state_names[schema.goal_state]} | action, object)")
+    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
+    n_boot = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
+    if n_boot < 0:
+        raise BuildError(f"--interval-bootstrap {n_boot}: a number of resamples is >= 0")
+    structures = _interval_structures(ds, models, n_boot if intervals else 0, seed=seed,
+                                      layering=layering, structure_ess=structure_ess, ess=ess,
+                                      say=say)
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
-                             interval_level=interval_level, seed=seed, next_trial=next_trial)
+                             interval_level=interval_level, seed=seed, next_trial=next_trial,
+                             structures=structures.get(n))
               for n, (m, st, se) in models.items()]
     fallbacks = [f"{a.settings['unknown']['fallback']}; it answers with unknown = independent"
                  for a in arrays if "fallback" in a.settings["unknown"]]
@@ -547,6 +632,7 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
         params["max_parents"] = int(max_parents)
     if intervals:
         params["interval_level"] = interval_level
+        params["interval_bootstrap"] = n_boot
     if not protocol:
         params["protocol"] = False
     say("encoding and verifying the table")

@@ -72,7 +72,8 @@ class BuildSettings:
     build's plan picks the bound that fits ``max_seconds``); ``mcmc_budget`` bounds DP+MCMC
     in wall-clock seconds; ``max_bytes`` / ``max_seconds`` (``None``: 1 GiB, 60 s) are what
     the plan may use before it refuses; ``max_parents`` the learners' fan-in;
-    ``next_trial`` stores the NEXT choice.
+    ``next_trial`` stores the NEXT choice; ``interval_bootstrap`` the resamples the
+    intervals average structures over (``None``: the default, 0: off).
     """
 
     networks: tuple[str, ...] = ("dp", "dpmcmc", "k2", "en", "bma")
@@ -91,6 +92,7 @@ class BuildSettings:
     max_bytes: int | None = None
     max_seconds: float | None = None
     next_trial: bool = True
+    interval_bootstrap: int | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "networks", tuple(self.networks))

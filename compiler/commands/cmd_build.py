@@ -55,6 +55,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "object) per entry (smaller, faster build)")
     p.add_argument("--interval-level", type=float, default=0.9, metavar="P",
                    help="credible level of the stored intervals (default 0.9)")
+    p.add_argument("--interval-bootstrap", type=int, default=None, metavar="B",
+                   help="bootstrap resamples of the trials whose structures the intervals "
+                        "average over (structure uncertainty; default 12, 0: off; costs B "
+                        "structure searches)")
     p.add_argument("--unknown", choices=("independent", "catalog"), default=None,
                    help="what an unknown object feature means: independent (the network's own "
                         "marginal) or catalog (the trials' objects sharing the known features); "
@@ -133,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
         interval_level=args.interval_level, protocol=args.protocol, built_at=args.built_at,
         max_parents=args.max_parents, mcmc_max_given=args.max_samples is not None,
         mcmc_budget=args.mcmc_budget, max_bytes=int(args.max_memory * 2**20),
-        max_seconds=args.max_time, next_trial=args.next_trial)
+        max_seconds=args.max_time, next_trial=args.next_trial,
+        interval_bootstrap=args.interval_bootstrap)
     if args.plan:
         plan = rebuild(where.path, settings, data=data, schema=schema, plan_only=True)
         for line in plan.lines():

@@ -55,7 +55,7 @@ def _split(line: str) -> list[str]:
 def tables(markdown: str) -> list[dict]:
     """Every table markdown-it finds: ``head`` and ``rows`` (cell texts as rendered) and
     the source lines; asserts that each source row has exactly the header's cell count."""
-    from graspaff.compiler.report.html import markdown_parser
+    from graspaff.compiler.report.render.html import markdown_parser
     tokens = markdown_parser().parse(markdown)
     lines = markdown.splitlines()
     out, k = [], 0
@@ -96,7 +96,7 @@ def table_after(markdown: str, heading: str) -> dict:
 
 def images(markdown: str) -> list[str]:
     """The sources of every image markdown-it parses (a broken reference is not an image)."""
-    from graspaff.compiler.report.html import markdown_parser
+    from graspaff.compiler.report.render.html import markdown_parser
     out = []
     for tok in markdown_parser().parse(markdown):
         for child in tok.children or ():

@@ -256,7 +256,7 @@ def test_friedman_p_is_the_tie_aware_one_and_never_nan():
     assert friedman(kl) == pytest.approx(ref, rel=1e-12)
     st, p = friedman(np.ones((5, 3)) + rng.random((5, 1)) * 1e-12)
     assert p != p and st != st                          # all tied: undefined, printed as such
-    from graspaff.compiler.report.markdown_table import p_text
+    from graspaff.compiler.report.render.markdown_table import p_text
     assert p_text(p) == "undefined (all tied)" and p_text(0.01234) == "0.01234"
 
 

@@ -22,7 +22,7 @@ grid of structure ESS values and with structures re-learned per fold. Held-out p
 are also scored for calibration (log loss, Brier, reliability) against the uniform predictor
 and, on simulated trials, the true distribution. The comparison with the thesis's own
 numbers (only on the thesis's schema) is :mod:`graspaff.compiler.report.findings`; the
-markdown is rendered by :mod:`graspaff.compiler.report.markdown`.
+markdown is rendered by :mod:`graspaff.compiler.report.render.markdown`.
 """
 
 from __future__ import annotations
@@ -394,11 +394,11 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
         _figures(ctx, out, progress)
     _exports(ctx, out, bma_export)
     ctx.elapsed = time.perf_counter() - t0
-    from graspaff.compiler.report.markdown import render
+    from graspaff.compiler.report.render.markdown import render
     atomic_write_text(out / "report.json",
                       json.dumps(_json_facts(ctx), indent=1, sort_keys=True, default=_jsonable) + "\n")
     text = render(ctx)
-    from graspaff.compiler.report.html import render_html
+    from graspaff.compiler.report.render.html import render_html
     page = render_html(text, out, title=text.splitlines()[0].lstrip("# "))
     atomic_write_text(out / "report.md", text)
     atomic_write_text(out / "report.html", page)

@@ -14,10 +14,10 @@ from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, ORD
                                                REFERENCE_GRASPS, THESIS, THESIS_PEA, THESIS_THREE,
                                                is_thesis_schema, verdict_counts)
 from graspaff.compiler.evaluate.loo import KL_TIE
-from graspaff.compiler.report.markdown_robust import (holds_section, protocol_text,
+from graspaff.compiler.report.render.markdown_robust import (holds_section, protocol_text,
                                                       robustness_section, robustness_summary,
                                                       sensitivity_section, share_text)
-from graspaff.compiler.report.markdown_table import md_table, p_text
+from graspaff.compiler.report.render.markdown_table import md_table, p_text
 from graspaff.compiler.settings import DEFAULT_SETTINGS
 
 __all__ = ["md_table", "render"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, is_thesis_schema,
                                                verdict_counts)
-from graspaff.compiler.report.markdown_table import md_table, p_text
+from graspaff.compiler.report.render.markdown_table import md_table, p_text
 
 __all__ = ["holds_section", "protocol_text", "robustness_section", "robustness_summary",
            "sensitivity_section", "share_text"]

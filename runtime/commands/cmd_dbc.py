@@ -21,17 +21,12 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from graspaff.errors import InputError
-    from graspaff.runtime.protocol.dbc import check_base_id, render_dbc
-    from graspaff.runtime.protocol.wire import Layout
+    from graspaff.runtime.protocol.dbc import check_base_id, dbc_for_schema
     try:
         check_base_id(args.base_id)
     except ValueError as exc:
         raise InputError(str(exc), column="--base-id", value=hex(args.base_id)) from None
-    layout = None
-    if args.schema:
-        from graspaff.schema import load_schema
-        layout = Layout.for_protocol(load_schema(args.schema))
-    text = render_dbc(layout, args.base_id)
+    text = dbc_for_schema(args.schema, args.base_id)
     if args.output:
         from graspaff.atomic import atomic_write_text
         atomic_write_text(args.output, text)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from graspaff.runtime.protocol.wire import DEFAULT_BASE_ID, Field, Layout, MessageSpec, message_specs
 
-__all__ = ["check_base_id", "main", "render_dbc", "shipped_dbc_path"]
+__all__ = ["check_base_id", "dbc_for_schema", "main", "render_dbc", "shipped_dbc_path"]
 
 _NODES = ("CONTROLLER", "GRASPAFF", "OPERATOR_UI")
 
@@ -123,6 +123,15 @@ def render_dbc(layout: Layout | None = None, base_id: int = DEFAULT_BASE_ID) -> 
     return "\n".join(lines)
 
 
+def dbc_for_schema(schema_path: str | None, base_id: int = DEFAULT_BASE_ID) -> str:
+    """The DBC text for the schema in ``schema_path`` (``None``: the bundled grasp schema)."""
+    layout = None
+    if schema_path:
+        from graspaff.schema import load_schema
+        layout = Layout.for_protocol(load_schema(schema_path))
+    return render_dbc(layout, base_id)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m graspaff.runtime.protocol.dbc``: print or write the DBC for a base id and schema."""
     p = argparse.ArgumentParser(prog="python -m graspaff.runtime.protocol.dbc", description=__doc__.split("\n")[0])
@@ -132,11 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     from graspaff.errors import GraspaffError
     try:
-        layout = None
-        if args.schema:
-            from graspaff.schema import load_schema
-            layout = Layout.for_protocol(load_schema(args.schema))
-        text = render_dbc(layout, args.base_id)
+        text = dbc_for_schema(args.schema, args.base_id)
         if args.output:
             from graspaff.atomic import atomic_write_text
             atomic_write_text(args.output, text)

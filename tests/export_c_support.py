@@ -108,13 +108,30 @@ def info_reference(table, seq: int) -> list[tuple[int, bytes]]:
 
 
 class WithoutNext:
-    """A runtime table seen without its next-trial choice: the reference for an export made
-    without ``--next-trial`` (NEXT and NEXT_SET are unknown messages there)."""
+    """A runtime table seen without its next-trial choice (and, with ``intervals=False``,
+    without its credible intervals): the reference for an export made without
+    ``--next-trial`` / ``--intervals`` (NEXT, NEXT_SET and INTERVAL are unknown messages
+    there, and INFO says so)."""
 
-    has_next = False
-
-    def __init__(self, table):
+    def __init__(self, table, *, next_trial: bool = False, intervals: bool = True):
         self._table = table
+        self.has_next = next_trial and table.has_next
+        self.has_intervals = intervals and table.has_intervals
+
+    @property
+    def _net_meta(self):
+        """The networks' metadata as INFO reads it (without interval blocks if so seen)."""
+        nets = self._table._net_meta
+        if self.has_intervals:
+            return nets
+        return [dict(dict(n), blocks={k: v for k, v in dict(n).get("blocks", {}).items()
+                                      if k != "interval"}) for n in nets]
+
+    def network_info(self, n):
+        info = self._table.network_info(n)
+        if not self.has_intervals and "interval" in info["blocks"]:
+            info = dict(info, blocks={k: v for k, v in info["blocks"].items() if k != "interval"})
+        return info
 
     def __getattr__(self, name):
         return getattr(self._table, name)

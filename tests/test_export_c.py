@@ -47,13 +47,15 @@ class Built:
     """A table, its export and the harness built against it."""
 
     def __init__(self, folder: Path, table_bytes: bytes, prefix: str, base_id: int = 0x600,
-                 contents=None, next_trial: bool = False):
+                 contents=None, next_trial: bool = False, intervals: bool = True):
         self.contents = contents or fmt.decode_table(table_bytes)
         table = Table(self.contents)
-        # the reference: the table as the export answers it (with or without NEXT)
-        self.table = table if next_trial or not table.has_next else S.WithoutNext(table)
+        # the reference: the table as the export answers it (with or without NEXT, INTERVAL)
+        plain = (next_trial or not table.has_next) and (intervals or not table.has_intervals)
+        self.table = table if plain else S.WithoutNext(table, next_trial=next_trial,
+                                                       intervals=intervals)
         self.base_id, self.prefix = base_id, prefix
-        self.export = generate(self.contents, prefix, next_trial=next_trial)
+        self.export = generate(self.contents, prefix, next_trial=next_trial, intervals=intervals)
         from graspaff.compiler.emit.export_c import write_export
         write_export(self.export, folder)
         self.folder = folder
@@ -104,6 +106,15 @@ def other(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def bundled_default(tmp_path_factory):
+    """The shipped table exported as `graspaff export-c` does by default: no INTERVAL, no NEXT."""
+    if HOST is None:
+        pytest.skip("no host C compiler (gcc) on this machine")
+    return Built(tmp_path_factory.mktemp("bundled-default"), default_table_path().read_bytes(),
+                 "graspd", intervals=False)
+
+
+@pytest.fixture(scope="module")
 def bundled_next(tmp_path_factory):
     """The shipped table exported with --next-trial (NEXT and NEXT_SET in C)."""
     if HOST is None:
@@ -148,7 +159,7 @@ def test_every_valid_frame_answers_as_the_bridge(which, request):
 
 
 @pytest.mark.parametrize("which,seed,n", [("bundled", 1, 100_000), ("synthetic", 2, 30_000),
-                                          ("other", 3, 100_000)])
+                                          ("other", 3, 100_000), ("bundled_default", 4, 30_000)])
 def test_random_frames_answer_as_the_bridge(which, seed, n, request):
     b = request.getfixturevalue(which)
     frames = S.random_frames(b.table, b.base_id, n, seed)
@@ -263,3 +274,15 @@ def test_generic_kinds_and_interval(extended):
     rest = S.random_frames(b.table, b.base_id, 5000, 9)
     rest = [f for f in rest if f[0] != b.base_id + 6]
     assert S.c_answers(b.exe, rest) == S.python_answers(b.table, rest, b.base_id)
+
+
+def test_the_default_export_leaves_intervals_out_and_says_so(bundled_default, bundled):
+    """Without --intervals the C keeps no interval block, answers INTERVAL UNKNOWN_MESSAGE
+    (as the bridge over the same table without intervals) and INFO clears bit 0."""
+    assert "interval" not in bundled_default.export.kinds and "interval" in bundled.export.kinds
+    assert bundled_default.export.data_bytes < bundled.export.data_bytes
+    frames = [(bundled_default.base_id + 0x06, 8, bytes([7, 0xFF, 0, 0xFF, 0xFF, 0x0F, 0, 0]))]
+    got = S.c_answers(bundled_default.exe, frames)
+    assert got == S.python_answers(bundled_default.table, frames, bundled_default.base_id)
+    (can_id, data), = got[0]
+    assert can_id == bundled_default.base_id + 0x1F and data[1] == 1    # UNKNOWN_MESSAGE

@@ -49,7 +49,7 @@ def test_without_the_arm_compiler_the_host_measures_and_says_so(tmp_path, capsys
     code, out, _ = run(capsys, "--out", str(tmp_path), "--networks", "k2")
     assert code == 0
     assert "flash not measured: no C compiler found (apt-get install gcc-arm-none-eabi); " \
-           "the table's arrays alone take 224 B" in out
+           "the table's arrays alone take 160 B" in out
 
 
 def test_prefix_networks_and_no_measure(tmp_path, capsys):

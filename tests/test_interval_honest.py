@@ -34,8 +34,9 @@ def _entries_inside(table) -> tuple[int, int]:
 
 @pytest.mark.parametrize("unknown", ["independent", "catalog"])
 def test_point_inside_its_interval_everywhere(bundled_csv, unknown):
-    result, _ = B.rebuild("unused", data=bundled_csv, write=False, networks=("k2",),
-                          default="k2", unknown=unknown, interval_bootstrap=2)
+    result, _ = B.rebuild("unused", B.BuildSettings(networks=("k2",), unknown=unknown,
+                                                    interval_bootstrap=2),
+                          data=bundled_csv, write=False)
     inside, total = _entries_inside(result.table)
     assert total == result.table.n_object_points * result.table.n_action_points
     assert inside == total

@@ -25,6 +25,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--next-trial", action="store_true",
                    help="also answer NEXT / NEXT_SET (what to try next) from the table's stored "
                         "choice; costs flash (~8.6 kB for the shipped table)")
+    p.add_argument("--intervals", action="store_true",
+                   help="also answer INTERVAL from the table's credible intervals; costs flash "
+                        "(~55 kB for the shipped table: they average over bootstrap structures)")
     p.add_argument("--no-measure", dest="measure", action="store_false",
                    help="do not compile to report the flash size")
 
@@ -51,7 +54,8 @@ def flash_report(contents, result, networks) -> list[str]:
     with tempfile.TemporaryDirectory(prefix="graspaff-export-c-") as tmp:
         def build(sub: str, names, extra=()) -> Path:
             r = result if names is None else generate(contents, result.prefix, names,
-                                                      next_trial="next" in result.kinds)
+                                                      next_trial="next" in result.kinds,
+                                                      intervals="interval" in result.kinds)
             write_export(r, Path(tmp) / sub)
             return tc.compile([Path(tmp) / sub / r.source_name], Path(tmp) / sub / "t.o", extra=extra)
         label = f"all {len(result.networks)}" if len(result.networks) > 1 else result.networks[0]
@@ -86,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     where = table_for_reading(args.table)       # the one table rule (docs/cli.md)
     table = Path(where.path)
     result, paths = export_c(table, args.out, prefix=args.prefix, networks=_split(args.networks),
-                             next_trial=args.next_trial)
+                             next_trial=args.next_trial, intervals=args.intervals)
     print(f"table: {where}")
     print(f"wrote {paths[1]} and {paths[0]}: {len(result.networks)} network(s) "
           f"({', '.join(result.networks)}; default {result.default_network}), {result.blocks} "

@@ -156,13 +156,18 @@ def info_frames(table, payload, nets: list[int], default: int, has_interval: boo
 
 
 def generate(contents, prefix: str | None = None, networks: Sequence[str] | None = None,
-             next_trial: bool = False) -> CExport:
+             next_trial: bool = False, intervals: bool = False) -> CExport:
     """The C export of decoded table ``contents`` (``format.decode_table``).
 
     ``next_trial``: also export the stored next-trial choice and answer NEXT / NEXT_SET (an
     opt-in: it costs flash, ~8.6 kB for the shipped five-network table, which would push the
     default export past the 64 KiB budget of docs/embedded.md). Without it the C answers
-    them ``UNKNOWN_MESSAGE``, as for a table built with ``--no-next-trial``."""
+    them ``UNKNOWN_MESSAGE``, as for a table built with ``--no-next-trial``.
+
+    ``intervals``: also export the credible-interval blocks and answer INTERVAL (an opt-in
+    too: the intervals average over bootstrap structures and are stored over their axes,
+    ~55 kB for the shipped table, which alone would pass the 64 KiB budget). Without it the
+    C answers INTERVAL ``UNKNOWN_MESSAGE`` and INFO says the export has no intervals."""
     from graspaff.runtime.table import format as fmt
     from graspaff.runtime.table.lookup import Table
     from graspaff.runtime.protocol.wire import Layout
@@ -188,6 +193,8 @@ def generate(contents, prefix: str | None = None, networks: Sequence[str] | None
     seen = {k for n in net_meta for k in n["blocks"]}
     if not next_trial:
         seen.discard(NEXT_KIND)
+    if not intervals:
+        seen.discard(INTERVAL_KIND)
     order = [k for k in fmt.BLOCK_KINDS if k in seen] + sorted(seen - set(fmt.BLOCK_KINDS))
     for k in HANDLER_KINDS:
         if any(k not in n["blocks"] for n in net_meta):
@@ -296,7 +303,7 @@ def _source(c: _Context) -> str:
 
 def export_c(table_path: str | os.PathLike, out_dir: str | os.PathLike, *,
              prefix: str | None = None, networks: Sequence[str] | None = None,
-             next_trial: bool = False) -> tuple[CExport, list[Path]]:
+             next_trial: bool = False, intervals: bool = False) -> tuple[CExport, list[Path]]:
     """Load ``table_path``, generate, and write ``out_dir/PREFIX.h`` and ``.c`` atomically."""
     from graspaff.runtime.table import format as fmt
     from graspaff.runtime.errors import TableError
@@ -310,7 +317,7 @@ def export_c(table_path: str | os.PathLike, out_dir: str | os.PathLike, *,
         raise ExportError(f"--table {path}: {exc}") from None
     except OSError as exc:
         raise ExportError(f"--table {path}: cannot read: {exc.strerror or exc}") from None
-    result = generate(contents, prefix, networks, next_trial=next_trial)
+    result = generate(contents, prefix, networks, next_trial=next_trial, intervals=intervals)
     return result, write_export(result, out_dir)
 
 

@@ -179,7 +179,7 @@ def check_c(case: Case, folder: Path, n_frames: int = 2000, max_points: int = 60
     from graspaff.runtime.table import format as fmt
     t = case.table
     contents = fmt.decode_table(case.table_path.read_bytes())
-    export = generate(contents, "gen")
+    export = generate(contents, "gen", next_trial=t.has_next, intervals=True)
     write_export(export, folder)
     exe = S.build_harness(S.compiler(), folder, "gen")
     compared = 0

@@ -422,6 +422,7 @@ static int gx_next_set(const uint8_t data[8], unsigned seq, gx_frame *out)
     uint32_t mask, at, key, best_key = 0u, best_at = 0u;
     unsigned mode = data[2] & 0x0Fu, net = data[1], k, id, flags = 0u, best = 0xFFFFu;
     const gx_block *best_b = 0;
+    (void)b; (void)at; (void)key; (void)best_key; (void)best_at; (void)best_b; /* no catalog */
     mask = (uint32_t)data[4] | (uint32_t)data[5] << 8 | (uint32_t)data[6] << 16
            | (uint32_t)data[7] << 24;
     if (mode >= GX_NEXT_MODES) {
@@ -432,7 +433,8 @@ static int gx_next_set(const uint8_t data[8], unsigned seq, gx_frame *out)
     }
     for (k = 0u; k < 32u; ++k) {
         id = data[3] + k;
-        if ((mask >> k & 1u) && id >= GX_N_CATALOG) {
+        /* id + 1 > N rather than id >= N: with no catalog, N is 0 and -Wtype-limits objects */
+        if ((mask >> k & 1u) && id + 1u > GX_N_CATALOG) {
             return gx_refuse(out, seq, GX_E_UNKNOWN_OBJECT, GX_OFF_NEXT_SET, 4u, id);
         }
     }

@@ -44,14 +44,14 @@ def _full_points(schema):
 
 def measure(schema, trials, p_true, *, bootstrap, seed, extra_nets=None):
     """``{network: {"catalog": rows, "supported": rows}}``, a row = (covered, width, flagged)."""
-    from graspaff.compiler.build import rebuild
+    from graspaff.compiler.build import DEFAULT_BUILD, rebuild
     from graspaff.trials import write_trials_csv
     with tempfile.TemporaryDirectory() as tmp:
         csv = Path(tmp) / "t.csv"
         write_trials_csv(csv, trials, schema)
         t0 = time.perf_counter()
-        result, _ = rebuild(Path(tmp) / "t.msgpack", data=csv, schema=schema, write=False,
-                            interval_bootstrap=bootstrap)
+        result, _ = rebuild(Path(tmp) / "t.msgpack", DEFAULT_BUILD.replace(interval_bootstrap=bootstrap),
+                            data=csv, schema=schema, write=False)
         seconds = time.perf_counter() - t0
     table = result.table
     ov, av = schema.object_vars, schema.action_vars

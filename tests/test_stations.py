@@ -264,3 +264,24 @@ def test_second_tui_is_refused_in_one_line_or_takes_over(tmp_path, capsys):
         second.store.close()
     finally:
         first.store.close()
+
+
+def test_a_killed_holder_that_is_not_reaped_yet_counts_as_dead():
+    """A SIGKILLed TUI whose parent (tmux) has not reaped it is a zombie: kill(pid, 0) still
+    succeeds, yet it will never write again, so its writer lease must not block a restart."""
+    import subprocess
+    import time
+    from graspaff.store.leases import _alive
+    p = subprocess.Popen(["sleep", "30"])
+    try:
+        assert _alive(p.pid)
+        p.kill()
+        for _ in range(100):          # until the kernel has made it a zombie
+            if not _alive(p.pid):
+                break
+            time.sleep(0.02)
+        assert os.path.exists(f"/proc/{p.pid}")   # not reaped: still in the process table
+        assert not _alive(p.pid)
+    finally:
+        p.wait()
+    assert not _alive(p.pid) and _alive(os.getpid())

@@ -32,7 +32,9 @@ DEFAULT_TTL = 15.0  # seconds a lease outlives its last heartbeat
 
 
 def _alive(pid: int) -> bool:
-    """Whether process ``pid`` exists on this host."""
+    """Whether process ``pid`` runs on this host. A killed process that its parent has not
+    reaped yet (a zombie: a TUI SIGKILLed inside tmux, say) still answers ``kill(pid, 0)``
+    but will never write again, so it counts as dead."""
     if pid <= 0:
         return False
     try:
@@ -40,8 +42,13 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except OSError:  # it exists (another user's process)
+        pass
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            state = f.read().rsplit(b")", 1)[1].split()[0]
+        return state not in (b"Z", b"X")
+    except (OSError, IndexError):   # no /proc (not Linux): trust kill()
         return True
-    return True
 
 
 class LeasesMixin:

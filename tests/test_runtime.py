@@ -39,7 +39,11 @@ def dense_build(data, schema):
     dep[ix("texture")] = (ix("color"), ix("rigidity"))
     dep[ix("probe")] = (ix("grasp"),)         # an action that depends on the other
     models = {"dep": fit_network(data, dep, name="dep", method="hand")}
-    (bma, _, _), = learn_models(data, ("bma",), layering=False).values()
+    # test-sized DP+MCMC (the default convergence rule doubles to 160 000 samples here): any
+    # ensemble serves to check the dense table against exact inference
+    (bma, _, _), = learn_models(data, ("bma",), layering=False,
+                                mcmc={"chains": 2, "samples": 500, "max_samples": 2000,
+                                      "burn_in": 200}).values()
     models["bma"] = bma
     arrays = [network_arrays(n, m, data) for n, m in models.items()]
     return build_table(data, arrays, default="bma", seed=0, params={}, built_at=0), models

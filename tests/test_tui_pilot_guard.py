@@ -14,7 +14,7 @@ from graspaff.tui.app import GraspaffApp  # noqa: E402
 from graspaff.tui.guard import KeyGuard  # noqa: E402
 from graspaff.tui.plan import Plan, PlanSettings  # noqa: E402
 from graspaff.tui.session import Session  # noqa: E402
-from graspaff.tui.summary import summary_lines  # noqa: E402
+from graspaff.tui.session.summary import summary_lines  # noqa: E402
 from graspaff.tui.view.dialogs import ConfirmDialog, NoteDialog  # noqa: E402
 from graspaff.tui.view.screens import CountsScreen, HelpScreen  # noqa: E402
 

@@ -231,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
         app = GraspaffApp(session, rebuild=rebuild, follow=follow, subtitle=shown(args.store),
                           notice=note, operator_note=operator_note)
         app.run()
-        from graspaff.tui.summary import summary_lines
+        from graspaff.tui.session.summary import summary_lines
         print("\n".join(summary_lines(session)))
     finally:
         if session.station is not None:

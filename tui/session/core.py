@@ -28,24 +28,27 @@ Rules this module keeps:
 
 from __future__ import annotations
 
-from collections import Counter
-from dataclasses import replace
 from typing import Any, Sequence
 
-from graspaff.errors import GraspaffError, LeaseLost, StoreError, StoreUnavailable
+from graspaff.errors import StoreError, StoreUnavailable
 from graspaff.store import LabelRecord, TrialStore
 from graspaff.tui.guard import KeyGuard
-from graspaff.tui.plan import Plan, PlanItem, Progress, action_codes, action_index
-from graspaff.tui.records import LabelRow, Prediction, Recorded, TrialSpec, UndoTarget
-from graspaff.tui.summary import Tally, Unlabelled
+from graspaff.tui.plan import Plan, PlanItem, Progress, action_codes
+from graspaff.tui.session.counts import LabelCounts
+from graspaff.tui.session.history import History
+from graspaff.tui.session.predict import Predictions
+from graspaff.tui.session.records import LabelRow, Recorded, TrialSpec
+from graspaff.tui.session.resume import Resume
+from graspaff.tui.session.summary import Tally, Unlabelled
+from graspaff.tui.session.words import Words
 from graspaff.tui.suggest import Candidate, Suggestion, suggest
 
-__all__ = ["LabelRow", "MODES", "Prediction", "Recorded", "Session", "TrialSpec", "UndoTarget"]
+__all__ = ["MODES", "Session"]
 
 MODES = ("plan", "suggest")
 
 
-class Session:
+class Session(Words, Predictions, Resume, History):
     """One operator's labelling session on a store and its active plan.
 
     ``table`` is anything with ``stability(obj, action, network)`` returning an object with
@@ -88,6 +91,7 @@ class Session:
         # Catalog features win over what a store row once recorded under the same name.
         self._features = dict(store.objects())
         self._features.update({o.name: o.features for o in self.schema.catalog})
+        self.counts = LabelCounts(self.schema)
         self._load_counts()
         saved = store.load_plan_state(plan.id, station=self._state_key) if resume else None
         self.mode = mode or (saved or {}).get("mode", "plan")
@@ -144,22 +148,8 @@ class Session:
     def _load_counts(self) -> None:
         """Done items, counts and the latest labels: one pass over the store at start-up."""
         self.done = self.plan.done_items(self.store)
-        self._counts: dict[tuple[str, int], Counter] = {}
-        self._cells: Counter = Counter()  # role codes (others 0) → effective labels, for suggest
-        for (obj, codes), n in self.store.effective_counts().items():
-            self._count(obj, codes, n)
+        self.counts.load(self.store)
         self.refresh_latest()
-
-    def _count(self, obj: str, codes: Sequence[int], k: int) -> None:
-        """Add ``k`` labels (negative: remove) of ``obj`` with ``codes`` to the counts."""
-        g = self.schema.goal_index
-        c = self._counts.setdefault((obj, self.action_of(codes)), Counter())
-        c[codes[g]] += k
-        self._cells[self._role_codes(codes)] += k
-
-    def _role_codes(self, codes: Sequence[int]) -> tuple[int, ...]:
-        keep = set(self.schema.object_vars) | set(self.schema.action_vars) | {self.schema.goal_index}
-        return tuple(int(c) if i in keep else 0 for i, c in enumerate(codes))
 
     def refresh_latest(self) -> None:
         """Re-read the newest :attr:`n_latest` labels (a ``LIMIT`` read, not the whole store)."""
@@ -180,7 +170,7 @@ class Session:
 
     def action_of(self, codes: Sequence[int]) -> int:
         """Action index of a trial's 0-based codes."""
-        return action_index(self.schema, [codes[i] for i in self.schema.action_vars])
+        return self.counts.action_of(codes)
 
     @property
     def progress(self) -> Progress:
@@ -193,42 +183,15 @@ class Session:
 
     def outcome_matrix(self) -> tuple[list[str], list[list[tuple[int, ...]]]]:
         """Objects × actions × goal states: effective label counts split by outcome."""
-        objs = list(dict.fromkeys(it.object for it in self.plan.items))
-        objs += sorted({o for o, _ in self._counts} - set(objs) - {""})
-        return objs, [[self.outcome_counts(o, a) for a in range(self.schema.n_actions())]
-                      for o in objs]
+        return self.counts.outcome_matrix([it.object for it in self.plan.items])
 
     def outcome_counts(self, obj: str, action: int) -> tuple[int, ...]:
         """Effective labels of (object, action) per goal state."""
-        c = self._counts.get((obj, action), Counter())
-        return tuple(c.get(k, 0) for k in range(self.goal.card))
+        return self.counts.outcome_counts(obj, action)
 
     def outcome_totals(self) -> tuple[int, ...]:
         """Effective labels per goal state, over the whole store."""
-        g = self.schema.goal_index
-        out = [0] * self.goal.card
-        for codes, n in self._cells.items():
-            out[codes[g]] += n
-        return tuple(out)
-
-    # --- words -----------------------------------------------------------------------------
-    def action_words(self, action: int, *, short: bool = False) -> list[tuple[str, str]]:
-        """(variable, state label) per action variable; ``short`` uses state names."""
-        out = []
-        for i, c in zip(self.schema.action_vars, action_codes(self.schema, action)):
-            v = self.schema.variables[i]
-            out.append((v.name, v.states[c].name if short else v.states[c].label))
-        return out
-
-    def action_text(self, action: int) -> str:
-        return "/".join(s for _, s in self.action_words(action, short=True))
-
-    def feature_words(self, features: Sequence[int]) -> list[tuple[str, str]]:
-        return [(self.schema.variables[i].name, self.schema.variables[i].states[c].label)
-                for i, c in zip(self.schema.object_vars, features)]
-
-    def trial_text(self, spec: TrialSpec | None) -> str:
-        return "nothing" if spec is None else f"{spec.object} · {self.action_text(spec.action)}"
+        return self.counts.outcome_totals()
 
     # --- choosing the trial (pure) and making it current --------------------------------------
     def _spec_for(self, item: PlanItem, source: str = "plan", reason: str = "") -> TrialSpec:
@@ -245,7 +208,7 @@ class Session:
         """The trial the mode asks for next; changes nothing but :attr:`suggestion`."""
         if self.mode == "suggest":
             cands = [c for c in self.candidates() if (c.object, c.action) not in self._skipped]
-            ranked = suggest(self.schema, (), cands or self.candidates(), counts=self._cells,
+            ranked = suggest(self.schema, (), cands or self.candidates(), counts=self.counts.cells,
                              alpha=self.alpha, pool=self.pool,
                              describe=lambda c: self.action_text(c.action))
             self.suggestion = ranked[0] if ranked else None
@@ -286,52 +249,6 @@ class Session:
         return self.current
 
     # --- plan state (the resume point) ---------------------------------------------------------
-    def state(self, current: TrialSpec | None = None, *, use_current: bool = True) -> dict:
-        """What a restart needs to show the same trial: JSON-able."""
-        spec = self.current if use_current else current
-        return {"mode": self.mode,
-                "current": None if spec is None else {
-                    "object": spec.object, "action": spec.action, "plan_item": spec.plan_item,
-                    "source": spec.source, "reason": spec.reason},
-                "deferrals": {str(k): v for k, v in sorted(self._deferrals.items())},
-                "skipped": sorted([o, a] for o, a in self._skipped)}
-
-    def _save(self) -> None:
-        if self.station is not None:
-            if self.station.lost:
-                raise LeaseLost(self.station.lost)
-            if self.station.offline:
-                return  # saved with the next label or state change once the database is back
-        try:
-            self.store.save_plan_state(self.plan.id, self.state(), lease=self._lease)
-        except StoreUnavailable as exc:
-            if self.station is None or self.station.journal is None:
-                raise
-            self.station.offline = str(exc)
-
-    def _restore(self, saved: dict) -> bool:
-        """Take the saved state if it still names a trial that can be labelled."""
-        try:
-            self._deferrals = {int(k): int(v) for k, v in saved.get("deferrals", {}).items()
-                               if int(k) not in self.done}
-            self._skipped = {(str(o), int(a)) for o, a in saved.get("skipped", [])}
-            cur = saved.get("current")
-            if cur is None:
-                self.current = self._choose()
-                return True
-            obj, action, item = cur["object"], int(cur["action"]), cur.get("plan_item")
-            if obj not in self._features or not 0 <= action < self.schema.n_actions():
-                return False
-            if item is not None and (int(item) in self.done or
-                                     self.plan.item(int(item)).object != obj):
-                return False  # labelled meanwhile (another tool): choose afresh
-            self.current = TrialSpec(obj, tuple(self._features[obj]), action,
-                                     None if item is None else int(item),
-                                     str(cur.get("source", "plan")), str(cur.get("reason", "")))
-            return True
-        except (KeyError, TypeError, ValueError):
-            return False
-
     def set_mode(self, mode: str) -> TrialSpec | None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -378,51 +295,6 @@ class Session:
         return self.current
 
     # --- predictions -------------------------------------------------------------------------
-    def set_table(self, table: Any, pool: Sequence[int] | None = None) -> None:
-        """Switch predictions (and the suggestion's pooling) to a new table.
-
-        The current trial stays: the robot may be executing it; the new pooling applies from
-        the next suggestion on."""
-        self.table, self.pool = table, pool
-
-    def prediction(self, spec: TrialSpec | None = None) -> Prediction | None:
-        spec = spec or self.current
-        if self.table is None or spec is None:
-            return None
-        try:
-            st = self.table.stability(tuple(spec.features), spec.action, self.network)
-        except (GraspaffError, KeyError, ValueError, IndexError):
-            return None
-        probs = tuple(float(p) for p in st.probs)
-        if len(probs) != self.goal.card:
-            return None
-        interval, state, misfit = None, None, None
-        ask = getattr(self.table, "interval", None)    # tables of format 2 store intervals
-        if ask is not None:
-            try:
-                interval = ask(tuple(spec.features), spec.action, self.network)
-                state = self.table.schema.goal_state
-                flag = getattr(self.table, "misfit", None)
-                if interval is not None and flag is not None:
-                    misfit = flag(tuple(spec.features), spec.action, self.network)
-            except (GraspaffError, KeyError, ValueError, IndexError):
-                interval = misfit = None
-        return Prediction(probs, int(st.support), bool(st.novel), interval, state, misfit)
-
-    def contradiction(self, spec: TrialSpec, state: int,
-                      pred: Prediction | None = None) -> str | None:
-        """A warning if ``state`` contradicts a confident prediction for ``spec``."""
-        pred = pred or self.prediction(spec)
-        if pred is None:
-            return None
-        best = max(range(len(pred.probs)), key=lambda k: pred.probs[k])
-        if best == state or pred.probs[state] >= self.low or pred.probs[best] < self.high:
-            return None
-        names = self.goal.states
-        return (f"contradicts the table: it predicted {names[best].name} "
-                f"{pred.probs[best]:.2f} (support {pred.support}), "
-                f"{names[state].name} only {pred.probs[state]:.2f}")
-
     # --- writing -------------------------------------------------------------------------------
     def _codes(self, spec: TrialSpec, state: int) -> tuple[int, ...]:
         codes = [0] * self.schema.n
@@ -448,7 +320,7 @@ class Session:
             self.done[item] = 0
             self._deferrals.pop(item, None)
         self._skipped.clear()
-        self._count(spec.object, codes, +1)
+        self.counts.add(spec.object, codes, +1)
         try:
             # A shared store leases the next item only once this label holds its own.
             nxt = None if self._shared else self._choose()
@@ -464,7 +336,7 @@ class Session:
                                            plan_state=state)
                 linked = item
         except BaseException:
-            self._count(spec.object, codes, -1)
+            self.counts.add(spec.object, codes, -1)
             if item is not None:
                 del self.done[item]
             self._deferrals, self._skipped, self.suggestion = saved
@@ -524,114 +396,3 @@ class Session:
         return self.current
 
     # --- undo / redo -----------------------------------------------------------------------------
-    def undo_target(self) -> UndoTarget | None:
-        """What ``z`` would retract: this session's newest label still in effect, else the
-        newest effective label of an earlier session by the same operator."""
-        if self.station is not None and self.station.offline:
-            return None  # nothing can be retracted while the database is away
-        while self._undo:
-            tid = self.station.resolve(self._undo[-1]) if self.station else self._undo[-1]
-            if tid < 0:
-                return None  # still in the journal
-            self._undo[-1] = tid
-            rec = self.store.record(tid)
-            if not rec.retracted:
-                return UndoTarget(rec, False)
-            self._undo.pop()  # retracted elsewhere (another tool): look at the one before
-        tid = self.store.last_label_by(self.operator)
-        return None if tid is None else UndoTarget(self.store.record(tid), True)
-
-    def undo_needs_confirmation(self, at: float | None = None) -> bool:
-        """A further undo within a few seconds of the previous one asks first."""
-        return self.guard.undo_needs_confirmation(at)
-
-    def _recorded(self, rec: LabelRecord, **kw) -> Recorded:
-        t = rec.trial
-        return Recorded(t.trial_id, t.object, self.action_of(t.codes),
-                        t.codes[self.schema.goal_index], t.note, rec.plan_item, rec.warning, **kw)
-
-    def undo(self, target: UndoTarget | None = None, *, at: float | None = None) -> Recorded | None:
-        """Retract ``target`` (default :meth:`undo_target`); its trial becomes current again."""
-        if self.station is not None:
-            self.station.writable("undo")
-        target = target or self.undo_target()
-        if target is None:
-            return None
-        rec = target.record
-        t = rec.trial
-        action = self.action_of(t.codes)
-        feats = tuple(t.codes[i] for i in self.schema.object_vars)
-        item = rec.plan_item if self.plan.has_item(rec.plan_item) else None
-        spec = TrialSpec(t.object, feats, action, item, "undo",
-                         f"undone #{t.trial_id}: run it and label it again")
-        self.store.retract_label(t.trial_id, reason="undo", operator=self.operator,
-                                 plan_state=(self.plan.id, self.state(spec, use_current=False)),
-                                 lease=self._lease)
-        if self._undo and self._undo[-1] == t.trial_id:
-            self._undo.pop()
-        self._count(t.object, t.codes, -1)
-        if item is not None and self.done.get(item) == t.trial_id:
-            del self.done[item]
-        self._redo.append(rec)
-        self.refresh_latest()
-        self._set_current(spec, f"undo of #{t.trial_id}", at)
-        self.tally.undone.append(t.trial_id)
-        self.guard.changed(f"undo of #{t.trial_id}", at)
-        self.guard.undone(at)
-        return self._recorded(rec, earlier_session=target.earlier_session)
-
-    @property
-    def redo_target(self) -> LabelRecord | None:
-        return self._redo[-1] if self._redo else None
-
-    def redo(self, *, at: float | None = None) -> Recorded | None:
-        """Record the most recently undone label again (a new row: same codes and note)."""
-        if not self._redo:
-            return None
-        rec = self._redo[-1]
-        t = rec.trial
-        action = self.action_of(t.codes)
-        feats = tuple(t.codes[i] for i in self.schema.object_vars)
-        spec = TrialSpec(t.object, feats, action, rec.plan_item, "redo")
-        tid, item = self._write_label(spec, tuple(t.codes), t.note, rec.warning)
-        self._redo.pop()
-        self._undo.append(tid)
-        self.tally.recorded.append(tid)
-        self.guard.changed(f"redo: recorded #{tid}", at)
-        return Recorded(tid, t.object, action, t.codes[self.schema.goal_index], t.note, item,
-                        rec.warning, redo_of=t.trial_id)
-
-    # --- notes ---------------------------------------------------------------------------------
-    @property
-    def last_label(self) -> int | None:
-        """Id of the label undo and N act on (see :meth:`undo_target`)."""
-        target = self.undo_target()
-        return None if target is None else target.record.trial.trial_id
-
-    def set_note(self, text: str) -> None:
-        """A note for the next label of the trial on screen now (empty text clears it)."""
-        self.pending_note = text.strip()
-        self._note_for = self.current.key if self.pending_note and self.current else None
-        self.dropped_note = ""
-
-    def annotate_last(self, text: str) -> Recorded:
-        """Set the note of the newest label (a correction with the same codes and mark)."""
-        if self.station is not None:
-            self.station.writable("a note")
-        target = self.undo_target()
-        if target is None:
-            raise StoreError("no label recorded by this operator to attach a note to")
-        rec = target.record
-        old = rec.trial.trial_id
-        new = self.store.correct(old, rec.trial.codes, operator=self.operator,
-                                 note=text.strip(), reason="note changed")
-        if rec.warning:
-            self.store.flag_label(new, rec.warning)
-        if self._undo and self._undo[-1] == old:
-            self._undo[-1] = new
-        else:
-            self._undo.append(new)
-        if rec.plan_item is not None and self.done.get(rec.plan_item) == old:
-            self.done[rec.plan_item] = new
-        self.refresh_latest()
-        return replace(self._recorded(self.store.record(new)), note=text.strip())

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from graspaff.tui.records import TrialSpec
+from graspaff.tui.session.records import TrialSpec
 
 __all__ = ["Tally", "Unlabelled", "summary_lines"]
 

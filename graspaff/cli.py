@@ -35,9 +35,9 @@ __all__ = ["COMMANDS", "EXAMPLES", "EXTRAS", "main"]
 
 # name -> (module, extra it needs or None, one-line help)
 COMMANDS: dict[str, tuple[str, str | None, str]] = {
-    "demo": ("graspaff.cmd_demo", None, "the main job: trials → tables → answers over CAN and socket"),
-    "simulate": ("graspaff.cmd_simulate", None, "write a seeded synthetic trial set (thesis-shaped)"),
-    "store": ("graspaff.cmd_store", None, "trial store: import / export / info"),
+    "demo": ("graspaff.commands.cmd_demo", None, "the main job: trials → tables → answers over CAN and socket"),
+    "simulate": ("graspaff.commands.cmd_simulate", None, "write a seeded synthetic trial set (thesis-shaped)"),
+    "store": ("graspaff.commands.cmd_store", None, "trial store: import / export / info"),
     "learn": ("graspaff.compiler.commands.cmd_learn", "compiler", "learn a network structure (dp, dpmcmc, k2, en)"),
     "report": ("graspaff.compiler.commands.cmd_report", "compiler", "the thesis's evaluation as report.md + figures"),
     "build": ("graspaff.compiler.commands.cmd_build", "compiler", "compile trials into a table (where query/serve/tui read it)"),
@@ -48,7 +48,7 @@ COMMANDS: dict[str, tuple[str, str | None, str]] = {
     "client": ("graspaff.runtime.commands.cmd_client", None, "reference client for the CAN and socket protocol"),
     "tui": ("graspaff.tui.cmd_tui", "tui", "the operator's terminal UI for labelling trials"),
     "dbc": ("graspaff.runtime.commands.cmd_dbc", None, "print the protocol's CAN database (DBC) for a base id and schema"),
-    "docs": ("graspaff.cmd_docs", None, "where the documentation is (or print one page)"),
+    "docs": ("graspaff.commands.cmd_docs", None, "where the documentation is (or print one page)"),
 }
 
 # name -> examples shown at the end of its --help (the docs use the same commands)

@@ -80,7 +80,7 @@ def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str 
 def run(args: argparse.Namespace) -> int:
     from importlib import resources
 
-    from graspaff.cmd_store import summary
+    from graspaff.commands.cmd_store import summary
     from graspaff.schema import default_schema
     from graspaff.store import TrialStore
 

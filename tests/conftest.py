@@ -1,9 +1,18 @@
-"""Shared fixtures: the bundled schema and trials, and small helpers for tests."""
+"""Shared fixtures: the bundled schema and trials, and small helpers for tests.
+
+The tests are grouped by what they exercise (``core/``, ``learn/``, ``infer/``, ``compile/``,
+``runtime/``, ``serve/``, ``tui/``, ``conformance/``); the modules they share (``helpers``,
+``proto_support``, ``pg_cluster``, ...) live in ``support/``, which this file puts on
+``sys.path`` so that every group imports them by name.
+"""
 
 from __future__ import annotations
 
+import sys
 from importlib import resources
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "support"))
 
 import pytest
 
@@ -28,7 +37,7 @@ def schema() -> Schema:
 
 @pytest.fixture(scope="session")
 def pg_cluster():
-    """One throwaway PostgreSQL server for the whole session (tests/pg_cluster.py); skips
+    """One throwaway PostgreSQL server for the whole session (tests/support/pg_cluster.py); skips
     with the reason only where the server binaries are missing."""
     import pg_cluster as pgc
     why = pgc.missing()

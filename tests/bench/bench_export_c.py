@@ -31,6 +31,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tests" / "support"))
 
 import export_c_support as S  # noqa: E402
 from graspaff.compiler.emit.export_c import generate, write_export  # noqa: E402

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # tests/, for conformance
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
 
 
 def _full_points(schema):

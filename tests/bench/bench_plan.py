@@ -1,6 +1,6 @@
 """The planner against measurement (issue 20), on generated schemas: build and report.
 
-For 5, 8, 10, 12, 16 and 20 object features (``tests/plan_schemas.py``: 3–6 states, the
+For 5, 8, 10, 12, 16 and 20 object features (``tests/support/plan_schemas.py``: 3–6 states, the
 truth over 3–10 of them, 3 000 trials, half on objects outside the catalog), each of
 ``--seeds`` data seeds (default ten: 0-9) and each command line — the default one, then
 ``--no-protocol`` where the default refuses for the wire, then the networks the refusal
@@ -36,6 +36,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tests" / "support"))
 
 from plan_schemas import generated  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Build and runtime cost against the number of object features (issue 10).
 
 For 5, 8, 10, 12, 14 and 16 object features — the grasp schema plus 3-state ``extra*``
-features that the goal does not depend on (``tests/scaling.py``) — this prints, per size:
+features that the goal does not depend on (``tests/support/scaling.py``) — this prints, per size:
 
 * build wall time and peak RSS of ``graspaff build`` (all five networks; ``--no-protocol``
   past the wire's 10 variables), measured on the child process (``ru_maxrss``);
@@ -42,6 +42,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tests" / "support"))
 
 from scaling import scaled_grasp  # noqa: E402
 

@@ -2,7 +2,7 @@
 
     .venv/bin/python tests/bench/bench_station_faults.py [--seeds 10] [--reps 6] [--faults 3]
 
-Each seed: 4 station processes and an importer on one PostgreSQL (tests/stations_faults.py),
+Each seed: 4 station processes and an importer on one PostgreSQL (tests/support/stations_faults.py),
 ``--faults`` faults at random moments (SIGKILLs and server restarts, the last one an
 outage of ``--outage`` seconds). Prints per seed: labels, acknowledged, journaled, lost,
 duplicates, double-labelled plan items, count mismatches; then the worst over the seeds.
@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent.parent))
+sys.path.insert(0, str(Path(__file__).parent.parent / "support"))
 
 import pg_cluster  # noqa: E402
 from stations_faults import sweep  # noqa: E402

@@ -4,7 +4,7 @@ the SQLite store, measured in the same run.
 
     .venv/bin/python tests/bench/bench_stations.py [--rounds 10] [--labels 100]
 
-Throughput: each round starts 4 station processes (tests/stations_drive.py, no pause) on a
+Throughput: each round starts 4 station processes (tests/support/stations_drive.py, no pause) on a
 fresh database and plan, and counts acknowledged labels per second between the first and
 the last acknowledgement. Latency: per round, one in-process station labels ``--labels``
 plan items on PostgreSQL (over TCP on 127.0.0.1, the lease and item lease included), then
@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent.parent))
+sys.path.insert(0, str(Path(__file__).parent.parent / "support"))
 
 import pg_cluster  # noqa: E402
 

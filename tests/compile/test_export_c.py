@@ -2,7 +2,7 @@
 as the Python runtime and the CAN bridge do, builds warning-free (host gcc and, when
 installed, arm-none-eabi-gcc for Cortex-M4 -Os), uses no library call, no RAM, no recursion.
 
-The C harness (``tests/c/export_harness.c``) is compiled once per table (module fixtures)
+The C harness (``tests/support/c/export_harness.c``) is compiled once per table (module fixtures)
 and only calls the generated API; the references are the runtime's own lookups, its query
 API by codes, and :class:`~graspaff.runtime.transport.can_bridge.BridgeCore` over a
 :class:`~graspaff.runtime.protocol.responder.Responder`. INFO is compared against a reference written

@@ -25,7 +25,7 @@ def test_two_builds_are_byte_identical(tmp_path, capsys):
     assert run(capsys, "--out", str(a))[0] == 0
     code, out, err = run(capsys, "--out", str(b))
     assert code == 0 and a.read_bytes() == b.read_bytes()
-    assert err == ""  # progress is shown on a terminal only (tests/test_console.py)
+    assert err == ""  # progress is shown on a terminal only (tests/core/test_console.py)
     assert "new table: sha256" in out and "bytes per network" in out
 
 

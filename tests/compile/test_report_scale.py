@@ -17,8 +17,7 @@ import pytest
 
 from graspaff.cli import main
 
-sys.path.insert(0, str(Path(__file__).parent))
-from plan_schemas import generated  # noqa: E402
+from plan_schemas import generated
 
 FAST = ["--ess-grid", "none", "--replicates", "0", "--no-figures", "-q"]
 

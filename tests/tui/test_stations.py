@@ -185,7 +185,7 @@ def test_station_role_cannot_drop_tables(schema, pg_cluster):
     url = pg_cluster.new_db("roles")
     TrialStore(url, schema).close()
     db = url.rsplit("/", 1)[1]
-    doc = (Path(__file__).parent.parent / "docs" / "stations.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "stations.md").read_text()
     sql = re.search(r"```sql\n(.*?)```", doc, re.S).group(1)
     sql = sql.replace("graspaff_lab", db).replace("change-me-station", "st-pw")
     with psycopg.connect(url, autocommit=True) as c:

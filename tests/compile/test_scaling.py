@@ -2,7 +2,7 @@
 
 * The new runtime gives exactly the answers of the previous one (format 1, per-point
   expansion) on the bundled table, every network, every extended point — pinned by digests
-  the old runtime computed (``tests/data/golden_answers_v1.json``), and the new compiler
+  the old runtime computed (``tests/compile/data/golden_answers_v1.json``), and the new compiler
   rebuilds those very answers.
 * Relevance: the axes an answer depends on, checked against the dense joint (brute force):
   constant along every other axis, and really varying along the kept ones.
@@ -96,7 +96,7 @@ def test_shipped_table_gives_the_v1_answers():
     want = json.loads(GOLDEN.read_text())
     got = answer_digests(t)
     # what the table's own settings leave as v1 built it (a catalog table changes them all;
-    # tests/test_runtime.py checks the shipped table against exact inference either way)
+    # tests/runtime/test_runtime.py checks the shipped table against exact inference either way)
     kinds = [] if params.get("unknown", "independent") != "independent" else \
         ["stability", "pda", "best"] + (list(_PEA_KINDS) if params.get("pea_prior", "design")
                                         == "design" else [])

@@ -70,7 +70,7 @@ def generated(n_features: int, seed: int = 0, *, trials: int = 3000,
     return out.getvalue(), csv.getvalue()
 
 
-if __name__ == "__main__":  # python tests/plan_schemas.py N OUTDIR [SEED]
+if __name__ == "__main__":  # python tests/support/plan_schemas.py N OUTDIR [SEED]
     import sys
     from pathlib import Path
     n, folder = int(sys.argv[1]), Path(sys.argv[2])

@@ -1,5 +1,5 @@
 """Small schemas and data sets for the tests that run the code on a schema other than the
-grasp one (imported as ``from helpers import ...``; pytest puts ``tests/`` on ``sys.path``).
+grasp one (imported as ``from helpers import ...``; ``tests/conftest.py`` puts ``tests/support/`` on ``sys.path``).
 
 A schema is written as TOML text, exactly what a user would put in a file, so every test
 still goes through :func:`graspaff.schema.parse_schema`; :func:`schema_toml` only saves

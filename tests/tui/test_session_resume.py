@@ -369,9 +369,9 @@ def test_a_read_only_version_1_store_still_reads(schema, tmp_path):
 
 
 def test_survivors_pinned_note_on_the_newest_default_low_and_objects_off_plan(store):
-    """TEST-SURVIVORS (tui/session.py, now tui/session/history.py): a note goes to the newest of several labels; the
-    default ``low`` (0.1) is the warning's bound; the count matrix keeps objects that are
-    in the store but not in the plan."""
+    """TEST-SURVIVORS (tui/session.py, now the package tui/session/): a note goes to the
+    newest of several labels; the default ``low`` (0.1) is the warning's bound; the count
+    matrix keeps objects that are in the store but not in the plan."""
     s = _session(store, objects=("cup",), reps=2, guard=KeyGuard(debounce=0, repeat=0),
                  table=FakeTable((0.75, 0.2, 0.05), support=9))
     first, second = s.label(1), s.label(2)

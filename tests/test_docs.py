@@ -60,8 +60,8 @@ def test_readme_links_every_user_page():
 
 
 def test_schema_doc_names_every_key_the_loader_accepts():
-    """docs/schema.md documents every key graspaff/schema.py reads (read from the code)."""
-    src = (ROOT / "graspaff" / "schema.py").read_text(encoding="utf-8")
+    """docs/schema.md documents every key graspaff/schema/parse.py reads (read from the code)."""
+    src = (ROOT / "graspaff" / "schema" / "parse.py").read_text(encoding="utf-8")
     doc = (ROOT / "docs" / "schema.md").read_text(encoding="utf-8")
     keys = set(re.findall(r'(?:rv|head|goal_t|st)\.get\("(\w+)"', src))
     keys |= {"name", "role", "states", "labels", "layer", "intervened"}

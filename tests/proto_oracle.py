@@ -1,6 +1,6 @@
 """An independent reading of PROTOCOL.md's request rules, for the codec and fuzz tests.
 
-Written from the document, not from ``wire.py``: byte positions are hard-coded here, so a
+Written from the document, not from ``wire/``: byte positions are hard-coded here, so a
 change to the codec's field table that the document does not describe makes tests fail.
 """
 

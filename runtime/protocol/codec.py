@@ -2,8 +2,8 @@
 
 Why it is built this way (after h11): the CAN bridge, the socket server, the clients and the
 TUI's announcement listener all speak one protocol, so it is specified once — the message
-table in ``wire.py`` (offsets, names, bit fields; the DBC file is rendered from it) and the
-message classes in ``messages.py`` — and this module only converts between the two. It holds
+table in ``wire/`` (offsets, names, bit fields; the DBC file is rendered from it) and the
+message classes in ``messages/`` — and this module only converts between the two. It holds
 no state and touches no socket or bus; transports hand it ``(offset, payload)`` pairs.
 
 Server side: :func:`decode_request` (raises :class:`ProtocolError` carrying the ERROR frame's

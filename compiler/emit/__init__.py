@@ -1,6 +1,6 @@
 """What the compiler writes: the compiled table's payload (``tables``), the build's change
 summary (``table_diff``) and the C99 export with its toolchain checks (``export_c``,
-``_c_emit``, ``_c_runtime``, ``_c_text``, ``c_toolchain``).
+its private parts in ``_c/``, ``c_toolchain``).
 
 Imports ``infer`` for the compact answers' types and the runtime's format module; never
 ``evaluate`` or ``report``.

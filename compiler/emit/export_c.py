@@ -14,7 +14,8 @@ which validated everything) and walks the networks' ``blocks`` maps generically:
 kind becomes an array and an accessor; only the protocol's meaning (support, stability,
 PDA, PEA, interval) is tied to kind names. Nothing here assumes the grasp schema.
 
-Standard library only (plus the runtime); the fixed C lives in :mod:`._c_runtime`.
+Standard library only (plus the runtime); the text of both files and the fixed C they
+embed live in the private package :mod:`._c`.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from pathlib import Path
 from typing import Sequence
 
 from graspaff.atomic import atomic_write_text
-from graspaff.compiler.emit._c_text import Namer, check_prefix, ident
+from graspaff.compiler.emit._c.text import Namer, check_prefix, ident
 from graspaff.errors import GraspaffError, describe
 
 __all__ = ["CExport", "ExportError", "default_prefix", "export_c", "generate", "info_frames",
@@ -335,12 +336,12 @@ class _Context:
 
 
 def _header(c: _Context) -> str:
-    from graspaff.compiler.emit._c_emit import header_text
+    from graspaff.compiler.emit._c.header import header_text
     return header_text(c)
 
 
 def _source(c: _Context) -> str:
-    from graspaff.compiler.emit._c_emit import source_text
+    from graspaff.compiler.emit._c.source import source_text
     return source_text(c)
 
 

@@ -1,9 +1,11 @@
-"""Spelling things in C for ``export-c``: identifiers, string literals, comments, arrays.
+"""Spelling things in C for ``export-c``: identifiers, string literals, comments, arrays,
+the prefix, and the extended cards and C-order strides both generated files fold in.
 
 Private to :mod:`graspaff.compiler.emit.export_c`. Everything a table names (schema, variables,
 states, networks, objects) is user text, so nothing reaches the generated C without going
 through one of these: an identifier is sanitised and made unique, a string literal escapes
-every byte that is not plain printable ASCII, a comment cannot be closed early.
+every byte that is not plain printable ASCII, a comment cannot be closed early. The fixed C
+is written with ``gx_`` / ``GX_`` for the prefix; :func:`render` puts the prefix in.
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ from __future__ import annotations
 import re
 from typing import Iterable, Sequence
 
-__all__ = ["C_KEYWORDS", "Namer", "c_array", "c_comment", "c_string", "check_prefix", "ident"]
+__all__ = ["C_KEYWORDS", "Namer", "c_array", "c_comment", "c_string", "c_strides", "check_prefix",
+           "ext_cards", "ident", "render"]
 
 # C99 keywords (and the C11 ones, so a prefix stays valid for newer compilers too)
 C_KEYWORDS = frozenset("""
@@ -88,3 +91,27 @@ def c_array(values: Sequence[int], per_line: int = 16, indent: str = "    ") -> 
     for i in range(0, len(values), per_line):
         lines.append(indent + ", ".join(str(int(v)) for v in values[i:i + per_line]))
     return ",\n".join(lines)
+
+
+def ext_cards(cards):
+    """Extended cardinalities: one more state per variable, ``card`` = unknown."""
+    return [c + 1 for c in cards]
+
+
+def c_strides(cards):
+    """C-order (last fastest) strides of a mixed-radix space of ``cards``."""
+    out, acc = [0] * len(cards), 1
+    for k in range(len(cards) - 1, -1, -1):
+        out[k] = acc
+        acc *= cards[k]
+    return out
+
+
+_TOKEN = re.compile(r"\b(?:gx|GX)_")
+
+
+def render(text: str, prefix: str) -> str:
+    """``text`` with the placeholder ``gx_`` / ``GX_`` replaced by ``prefix_`` / ``PREFIX_``
+    (one pass, so a prefix that itself contains ``gx`` is not replaced again)."""
+    lower, upper = prefix + "_", prefix.upper() + "_"
+    return _TOKEN.sub(lambda m: lower if m.group(0) == "gx_" else upper, text)

@@ -6,8 +6,12 @@ experiment; psycopg 3 from the ``[postgres]`` extra, imported only then). Both b
 the same tables, run the same versioned migrations (:mod:`graspaff.store.migrations`) and
 answer the same API:
 
-* :mod:`~graspaff.store.core` — create/open, trials, retractions, corrections, idempotent
-  import by trial id, reads, CSV;
+* :mod:`~graspaff.store.core` — create/open, versions and migrations, transactions: the
+  :class:`TrialStore` the mixins below make up;
+* :mod:`~graspaff.store.writes` — trials, retractions, corrections, idempotent import by
+  trial id, CSV import;
+* :mod:`~graspaff.store.reads` — effective and all trials, rows after an id, counts,
+  objects, the change number a follower polls, CSV export;
 * :mod:`~graspaff.store.labels` — the TUI's labels (client-generated uids: a retried commit
   never duplicates), resume point, warnings, per-label reads;
 * :mod:`~graspaff.store.plans` — plan rows and done items;

@@ -33,6 +33,7 @@ from graspaff.runtime.protocol.wire.constants import (
     Status)
 from graspaff.runtime.protocol.wire.fields import Field, MessageSpec, pack, signal_values, unpack
 from graspaff.runtime.protocol.wire.layout import Layout
+# the status/flag parts are not in __all__ but stayed reachable as wire.STATUS_PARTS & co.
 from graspaff.runtime.protocol.wire.table import (INFO_FLAG_PARTS, INTERVAL_STATUS_PARTS, STATUS_PARTS,
                                                   message_specs)
 

@@ -1,7 +1,9 @@
-"""How a loaded table keeps its rows (runtime/table/_rows.py) never changes an answer.
+"""How a loaded table keeps its rows (runtime/table/_rows.py) and locates them
+(runtime/table/_coords.py, _locate.py) never changes an answer.
 
-Every block kept as the file's bytes, the stability blocks that fit the budget as tuples (the
-default), and every stability block as tuples: each answer is checked, on every extended
+Every block kept as the file's bytes with every offset computed, the same with coordinate
+tuples, the stability blocks that fit the budget as tuples (the default), and every stability
+block as tuples with every coordinate tuple: each answer is checked, on every extended
 point, against the row read straight from the decoded file (``Σ stride_k · code_k`` over the
 block's strides, FORMAT.md) — an independent reference, not the loader against itself.
 """
@@ -13,13 +15,15 @@ import sys
 
 import pytest
 
-from graspaff.runtime.table import _rows
+from graspaff.runtime.table import _coords, _rows
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import default_table_path, loads_table
 from helpers import schema_from
 from proto_support import synthetic_table_bytes
 
-BUDGETS = {"packed": 0.0, "default": _rows.TUPLE_BUDGET, "all tuples": 1e9}
+# mode -> (tuple budget, coordinate budget), per byte of file
+BUDGETS = {"packed": (0.0, 0.0), "packed, coordinates": (0.0, _coords.COORD_BUDGET),
+           "default": (_rows.TUPLE_BUDGET, _coords.COORD_BUDGET), "all tuples": (1e9, 1e9)}
 
 
 def _other_schema():
@@ -38,8 +42,9 @@ def blob(request):
     return synthetic_table_bytes(seed=3, n_networks=3, schema=_other_schema())
 
 
-def _load(blob: bytes, budget: float, monkeypatch):
-    monkeypatch.setattr(_rows, "TUPLE_BUDGET", budget)
+def _load(blob: bytes, budgets: tuple[float, float], monkeypatch):
+    monkeypatch.setattr(_rows, "TUPLE_BUDGET", budgets[0])
+    monkeypatch.setattr(_coords, "COORD_BUDGET", budgets[1])
     return loads_table(blob)
 
 
@@ -65,10 +70,11 @@ def _argmax(r):
 def test_every_stored_entry_answers_as_the_file_says(blob, mode, monkeypatch):
     t = _load(blob, BUDGETS[mode], monkeypatch)
     ref = _reference(blob)
-    if mode == "packed":
+    if mode.startswith("packed"):
         assert t.packed and t.tuple_blocks == 0
     if mode == "all tuples":
         assert not t.packed and t.tuple_blocks >= 1
+    assert (t.coord_bytes == 0) == (mode == "packed")
     o_cards = [e for e, _ in t._obj_axes]
     a_cards = [e for e, _ in t._act_axes]
     o_points = list(itertools.product(*(range(e + 1) for e in o_cards)))
@@ -201,3 +207,54 @@ def test_block_axes_name_the_axes_a_block_varies_along():
             st = p["blocks"][p["networks"][net]["blocks"][kind]]["strides"]
             assert t.block_axes(kind, net) == tuple(k for k, x in enumerate(st) if x)
     assert t.block_axes("stability") == t.block_axes("stability", t.default_network)
+
+
+@pytest.mark.parametrize("mode", ["packed", "default"])
+def test_raw_lookups_refuse_every_bad_index_on_every_network(blob, mode, monkeypatch):
+    """Offsets computed (``packed``: range compared in the leaf) or read from coordinate
+    tuples (which bound the index from above alone): the same refusals, naming the field."""
+    from graspaff.runtime.errors import QueryError
+    t = _load(blob, BUDGETS[mode], monkeypatch)
+    n_o, n_a = t.n_object_points, t.n_action_points
+    bad_o = (-1, -n_o, -n_o - 1, -2 * n_o - 1, n_o, 2 * n_o, 10 ** 30, 1.0, "1", None)
+    bad_a = (-1, -n_a - 1, n_a, 2 * n_a, 10 ** 30, 0.0, None)
+    for net in range(len(t.networks)):
+        for o in bad_o:
+            for call in (lambda: t.stability_raw(o, 0, net), lambda: t.support_raw(o, 0, net),
+                         lambda: t.pda_raw(o, net), lambda: t.best_raw(o, net)):
+                with pytest.raises(QueryError) as e:
+                    call()
+                assert e.value.field == "object", (net, o)
+        for a in bad_a:
+            for call in (lambda: t.stability_raw(0, a, net), lambda: t.support_raw(0, a, net)):
+                with pytest.raises(QueryError) as e:
+                    call()
+                assert e.value.field == "action", (net, a)
+        for bad in (-1, len(t.networks), 0.0):
+            with pytest.raises(QueryError) as e:
+                t.stability_raw(0, 0, bad)
+            assert e.value.field == "network"
+        # the last valid index of each axis answers (no off-by-one in a bound)
+        assert t.stability_raw(n_o - 1, n_a - 1, net) == t._stab[net](n_o - 1, n_a - 1)
+
+
+def test_coordinate_tuples_stay_within_their_budget_and_are_shared():
+    expr = "((o // 4) % 48) * 5"
+    c = _coords.Coordinates(budget=_coords.coord_cost(960, 0))
+    ns: dict = {}
+    name = c.name(expr, "o", 960, ns)
+    assert ns[name] == tuple(((o // 4) % 48) * 5 for o in range(960))
+    assert c.left == 0                                 # every offset <= 256: ints cost nothing
+    assert c.name(expr, "o", 960, ns) == name          # the same expression: the same tuple
+    assert c.name("o * 3", "o", 960, ns) is None       # past the budget: the arithmetic
+    assert c.name("0", "o", 960, ns) is None           # a block that keeps no axis: nothing
+    big = _coords.Coordinates(budget=1e9)
+    name = big.name("(o // 4) * 90", "o", 960, ns)
+    kept = ns[name]
+    assert kept[4] is kept[7]                          # equal offsets share one int
+    seen = {id(kept): sys.getsizeof(kept)}
+    for x in kept:
+        seen[id(x)] = sys.getsizeof(x) if x > 256 else 0
+    assert sum(seen.values()) <= 1e9 - big.left == _coords.coord_cost(960, 237)   # 90·k > 256 from k = 3
+    # a tuple that cannot fit is never started (nothing loops over an unpaid-for space)
+    assert _coords.Coordinates(budget=100).name("o", "o", 4 ** 16, ns) is None

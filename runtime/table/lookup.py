@@ -23,11 +23,12 @@ from types import MappingProxyType
 from typing import IO, Mapping, NamedTuple
 
 from graspaff.runtime.table import format as fmt
-from graspaff.runtime.errors import (QueryError, TableError, TableReadError, UnknownNetwork,
-                                     ValueOutOfRange)
+from graspaff.runtime.errors import TableError, TableReadError, ValueOutOfRange
 from graspaff.runtime.table import _rows
-from graspaff.runtime.table._locate import Scaled, index_expr, locator, raw_lookup, stability_answer
+from graspaff.runtime.table import _coords
+from graspaff.runtime.table._locate import Scaled, locator, raw_lookup, stability_answer
 from graspaff.runtime.table._misfit import MisfitLookups
+from graspaff.runtime.table._raw import RawLookups
 from graspaff.runtime.table._rows import as_tuples, packed_best, tuple_blocks
 from graspaff.runtime.table.spec import SpecParser, TableSchema
 
@@ -48,7 +49,7 @@ class Stability(NamedTuple):
     novel: bool
 
 
-class Table(MisfitLookups, SpecParser):
+class Table(RawLookups, MisfitLookups, SpecParser):
     """A loaded, validated table. Build with :func:`load_table` or :func:`loads_table`.
 
     Attributes: ``format_version``, ``checksum`` (SHA-256 of the payload), ``built_at``
@@ -56,7 +57,8 @@ class Table(MisfitLookups, SpecParser):
     (index), ``scale`` and ``resolution`` (fixed point), ``schema`` (:class:`TableSchema`),
     ``n_actions``, ``n_object_points`` / ``n_action_points`` (extended), ``provenance``,
     ``size`` (bytes), ``source``, ``packed`` (every block kept as the file's bytes) and
-    ``tuple_blocks`` (how many stability blocks are kept as tuples; runtime/table/_rows.py).
+    ``tuple_blocks`` (how many stability blocks are kept as tuples; runtime/table/_rows.py)
+    and ``coord_bytes`` (what the coordinate tuples cost; runtime/table/_coords.py).
     """
 
     def __init__(self, contents: fmt.TableContents, source: str = "<bytes>"):
@@ -92,15 +94,15 @@ class Table(MisfitLookups, SpecParser):
                 return cache[ref]
             b, rows = p["blocks"][ref], contents.rows[ref]
             st = b["strides"]
-            o_expr = index_expr("o", self._obj_ext, self._obj_strides, st[:n_obj_axes])
-            a_expr = (index_expr("a", self._act_ext, self._act_strides, st[n_obj_axes:])
+            o_axes = (self._obj_ext, self._obj_strides, st[:n_obj_axes])
+            a_axes = ((self._act_ext, self._act_strides, st[n_obj_axes:])
                       if b["kind"] in ("stability", "support", "interval") else None)
             if ref in fast:
                 rows = as_tuples(rows)
             f_rows = Scaled(rows, self.scale) if b["kind"] not in ("support", "next") else None
             best = packed_best(rows) if b["kind"] in ("pda", "pea") else None
             axes = tuple(k for k, x in enumerate(st) if x)
-            cache[ref] = (rows, f_rows, best, o_expr, a_expr, axes)
+            cache[ref] = (rows, f_rows, best, o_axes, a_axes, axes)
             return cache[ref]
 
         by_kind = {kind: [block(n["blocks"][kind]) for n in nets]
@@ -130,14 +132,19 @@ class Table(MisfitLookups, SpecParser):
         self._pda, self._pda_f, self._best = (locators("pda", 0), locators("pda", 1),
                                               locators("pda", 2))
         self._pea_f, self._pea_best = locators("pea", 1), locators("pea", 2)
-        self._answer = tuple(
-            stability_answer((st[0], st[3], st[4]), (su[0], su[3], su[4]), Stability, self.scale)
-            for st, su in zip(by_kind["stability"], by_kind["support"]))
         # The raw lookups (protocol hot path): one generated, range-checked function each,
         # bound on the instance so that a call is a plain function call (no bound method).
+        # The stability and support ones, then the query API's, read their offsets from
+        # coordinate tuples while the budget lasts (runtime/table/_coords.py).
         n_o, n_a = self.n_object_points, self.n_action_points
-        self.stability_raw = raw_lookup(per_net("stability", 0), n_o, n_a, self._range)
-        self.support_raw = raw_lookup(per_net("support", 0), n_o, n_a, self._range)
+        coords = _coords.Coordinates(_coords.COORD_BUDGET * contents.size)
+        self.stability_raw = raw_lookup(per_net("stability", 0), n_o, n_a, self._range, coords)
+        self.support_raw = raw_lookup(per_net("support", 0), n_o, n_a, self._range, coords)
+        self._answer = tuple(
+            stability_answer((st[0], st[3], st[4]), (su[0], su[3], su[4]), Stability, self.scale,
+                             n_o, n_a, coords)
+            for st, su in zip(by_kind["stability"], by_kind["support"]))
+        self.coord_bytes = int(_coords.COORD_BUDGET * contents.size - coords.left)
         self.pda_raw = raw_lookup(per_net("pda", 0), n_o, None, self._range)
         self.pea_raw = raw_lookup(per_net("pea", 0), n_o, None, self._range)
         self.best_raw = raw_lookup(per_net("pda", 2), n_o, None, self._range)
@@ -157,82 +164,6 @@ class Table(MisfitLookups, SpecParser):
         """Domain axes (object axes, then action axes) the ``kind`` block of a network varies
         along; along every other axis its answer is the same (stride 0)."""
         return self._axes[kind][self.network_index(network)]
-
-    # --- raw lookups (the protocol's hot path; arguments are extended indices) --------------
-    def _range(self, obj_ext: int, action_ext: int | None, net: int) -> QueryError:
-        if not (isinstance(net, int) and 0 <= net < len(self.networks)):
-            return UnknownNetwork("no such network", field="network", value=net,
-                                  allowed=f"0..{len(self.networks) - 1}")
-        if not (isinstance(obj_ext, int) and 0 <= obj_ext < self.n_object_points):
-            return ValueOutOfRange("object index out of range", field="object", value=obj_ext,
-                                   allowed=f"0..{self.n_object_points - 1}")
-        return ValueOutOfRange("action index out of range", field="action", value=action_ext,
-                               allowed=f"0..{self.n_action_points - 1}")
-
-    # The six methods below document the raw API; __init__ replaces each on the instance by
-    # a function generated for this table (runtime/table/_locate.py), which is what gets called.
-    def stability_raw(self, obj_ext: int, action_ext: int, net: int) -> tuple[int, ...]:
-        """Fixed-point ``P(goal | o, a)`` row (sums to ``scale``)."""
-        return self.__dict__["stability_raw"](obj_ext, action_ext, net)
-
-    def support_raw(self, obj_ext: int, action_ext: int, net: int) -> int:
-        """Training trials behind the answer at ``(obj_ext, action_ext)``."""
-        return self.__dict__["support_raw"](obj_ext, action_ext, net)
-
-    def pda_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
-        """Fixed-point PDA over the known actions (sums to ``scale``)."""
-        return self.__dict__["pda_raw"](obj_ext, net)
-
-    def pea_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
-        """Fixed-point ``P(a | o, goal state)`` over the known actions."""
-        return self.__dict__["pea_raw"](obj_ext, net)
-
-    def best_raw(self, obj_ext: int, net: int) -> tuple[int, int]:
-        """``(action index, fixed-point PDA)`` of the best action (lowest index on ties)."""
-        return self.__dict__["best_raw"](obj_ext, net)
-
-    def pea_best_raw(self, obj_ext: int, net: int) -> tuple[int, int]:
-        """``(action index, fixed-point P(a | o, goal))`` of PEA's action."""
-        return self.__dict__["pea_best_raw"](obj_ext, net)
-
-    def interval_raw(self, obj_ext: int, action_ext: int, net: int) -> tuple[int, int]:
-        """Fixed-point ``(lo, hi)`` credible interval of ``P(goal state | o, a)``; replaced on
-        the instance when every network stores intervals."""
-        net_ok = isinstance(net, int) and 0 <= net < len(self.networks)
-        if net_ok and not self._has_interval[net]:
-            raise QueryError("this network stores no credible intervals (built before format 2 "
-                             "or with --no-intervals)", field="network", value=net,
-                             allowed=", ".join(n for n, h in zip(self.networks, self._has_interval) if h)
-                             or "none in this table")
-        k = sum(self._has_interval[:net]) if net_ok else net
-        if (net_ok and type(obj_ext) is int and type(action_ext) is int
-                and 0 <= obj_ext < self.n_object_points and 0 <= action_ext < self.n_action_points):
-            return self._interval[k](obj_ext, action_ext)
-        raise self._range(obj_ext, action_ext, net)
-
-    def next_raw(self, obj_ext: int, net: int) -> tuple[int, ...]:
-        """The stored next-trial row at ``obj_ext``: per mode (exploit, explore, mix)
-        ``action, score, gain, reason`` (:data:`~graspaff.runtime.table.format.NEXT_ROW`
-        values); replaced on the instance when every network stores one."""
-        net_ok = isinstance(net, int) and 0 <= net < len(self.networks)
-        if net_ok and not self._has_next[net]:
-            raise QueryError("this network stores no next-trial choice (built with "
-                             "--no-next-trial or before it existed)", field="network", value=net,
-                             allowed=", ".join(n for n, h in zip(self.networks, self._has_next) if h)
-                             or "none in this table")
-        if net_ok and type(obj_ext) is int and 0 <= obj_ext < self.n_object_points:
-            return self._next[sum(self._has_next[:net])](obj_ext)
-        raise self._range(obj_ext, None, net)
-
-    @property
-    def has_next(self) -> bool:
-        """True when every network stores the next-trial choice (the NEXT message)."""
-        return all(self._has_next)
-
-    @property
-    def has_intervals(self) -> bool:
-        """True when every network stores credible intervals."""
-        return all(self._has_interval)
 
     def interval(self, obj, action, network: int | str | None = None) -> tuple[float, float] | None:
         """The credible interval (``interval_level``, 0.9) of ``P(goal state | o, a)``, or

@@ -1,7 +1,7 @@
 """Memory that follows the file, and raw lookups against a bare index (issues 20 and 24).
 
 Run: ``nice -n 5 .venv/bin/python tests/bench/bench_table_memory.py [--reps 5] [--seeds 10]
-[--queries 50000] [--features 5,8,10,12,16]``
+[--queries 50000] [--features 5,8,10,12,16] [--runs 1] [--tables shipped,...] [--old REV]``
 
 Tables, in one run: generated ones of about 40, 60 and 100 KB (every axis kept), the shipped
 table, the grasp schema with every axis kept (multi-axis), 6–8 three-state object features
@@ -18,8 +18,11 @@ schema plus 3-state features built by ``graspaff build`` (``--features``; the se
 * ``stability_raw(o, a, net)`` on a seeded mix of full and partial queries (each object
   feature and action variable unknown with probability 0.3) against the bare ``lst[i]`` with
   ``i`` precomputed, same loop shape, same process, interleaved over 7 rounds; per query seed
-  the median round's ratio; printed: the ns of the default network and the worst seed's ratio
-  with the spread over ``--seeds``, then the worst network's ratio (every network measured).
+  the median round's ratio; with ``--runs R`` the speed is measured in R fresh processes
+  (interleaved with ``--old``'s) and each seed keeps its worst run. Printed: the ns of the
+  default network and the worst seed's ratio with the spread over ``--seeds``, then the worst
+  network's ratio (every network measured); after the table, every network of every table
+  (worst seed, spread, ns), this tree's runtime beside ``--old``'s;
   Time is the thread's CPU time (``time.thread_time``): on a shared machine a wall clock
   charges other processes' time slices to whichever loop they interrupt;
 * ``Table.stability(codes, action)``: µs per query and against by name (within 2x).
@@ -167,12 +170,31 @@ def child(*args: str, env: dict | None = None) -> dict:
     return json.loads(r.stdout)
 
 
-def measure(label: str, path: Path, args, env: dict | None, base: float) -> dict:
-    """One table's row (printed) under the runtime of ``env``."""
+def speeds(path: Path, args, envs) -> list[dict]:
+    """Per env, the speed child's answer over ``args.runs`` fresh processes (runs interleaved
+    across envs, so both runtimes see the same load): each seed's worst run, ns the worst."""
+    out: list[dict | None] = [None] * len(envs)
+    for _ in range(args.runs):
+        for k, (_tag, env, _base) in enumerate(envs):
+            sp = child("speed", str(path), str(args.seeds), str(args.queries), env=env)
+            if out[k] is None:
+                out[k] = sp
+                continue
+            for net, d in sp["nets"].items():
+                old = out[k]["nets"][net]
+                old["ratios"] = [max(x, y) for x, y in zip(old["ratios"], d["ratios"])]
+                old["ns"] = max(old["ns"], d["ns"])
+            for key in ("by_name", "by_codes"):
+                if sp[key] is not None:
+                    out[k][key] = max(out[k][key], sp[key])
+    return out
+
+
+def measure(label: str, path: Path, args, env: dict | None, base: float, sp: dict) -> dict:
+    """One table's row (printed) under the runtime of ``env``, ``sp`` its speeds."""
     loads = [child("load", str(path), env=env) for _ in range(args.reps)]
     deltas = [d["rss"] - base for d in loads]
     tr = child("trace", str(path), env=env)
-    sp = child("speed", str(path), str(args.seeds), str(args.queries), env=env)
     size = sp["size"]
     dflt = sp["nets"][str(sp["default"])]
     rat = dflt["ratios"]
@@ -181,7 +203,8 @@ def measure(label: str, path: Path, args, env: dict | None, base: float) -> dict
          "rss_worst": max(deltas), "traced": tr["traced"], "peak": tr["peak"],
          "load": statistics.median(x["load"] for x in loads), "ratios": rat,
          "ns": dflt["ns"], "worst_net": (int(worst_net[0]), max(worst_net[1]["ratios"])),
-         "by_codes": sp["by_codes"], "by_name": sp["by_name"], "old": env is not None}
+         "by_codes": sp["by_codes"], "by_name": sp["by_name"], "old": env is not None,
+         "nets": sp["nets"]}
     cn = f"{d['by_codes'] / d['by_name']:.2f}x" if d["by_name"] else "-"
     api = f"{d['by_codes'] * 1e6:.2f}" if d["by_codes"] else "-"
     print(f"{label} | {size:,} | {d['rss_med'] / 1024:,.0f} ({d['rss_worst'] / 1024:,.0f}) | "
@@ -201,12 +224,19 @@ def main() -> int:
                     help="grasp-plus-features tables to build ('' for none)")
     ap.add_argument("--old", default="none", help="also measure this revision's runtime on "
                     "the same tables (e.g. 7fe1b9b, tuples for tables of <= 65536 values)")
+    ap.add_argument("--runs", type=int, default=1, help="speed processes per table and runtime "
+                    "(each seed keeps its worst)")
+    ap.add_argument("--tables", default="", help="only tables whose label contains one of "
+                    "these comma-separated words (e.g. shipped,many)")
     args = ap.parse_args()
     print(f"uptime: {os.popen('uptime').read().strip()}", flush=True)
     features = [int(x) for x in args.features.split(",") if x]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         todo = tables(Path(tmp), features)
+        words = [w for w in args.tables.split(",") if w]
+        todo = [(label, path) for label, path in todo
+                if not words or any(w in label for w in words)]
         bases = [child("base", "-")["rss"] for _ in range(args.reps)]
         base = statistics.median(bases)
         print(f"\nbaseline: {base / 2**20:.2f} MiB RSS with the runtime imported (median of "
@@ -224,8 +254,14 @@ def main() -> int:
             old_base = statistics.median(child("base", "-", env=env)["rss"] for _ in range(args.reps))
             envs.append((f" (old {args.old})", env, old_base))
         for label, path in todo:
-            for tag, env, base in envs:
-                rows.append(measure(label + tag, path, args, env, base))
+            for (tag, env, base), sp in zip(envs, speeds(path, args, envs)):
+                rows.append(measure(label + tag, path, args, env, base, sp))
+    print(f"\nper network ({args.runs} run(s) x {args.seeds} seeds; per seed its worst run): "
+          "raw/bare worst seed (spread), ns per lookup (median seed, worst run)")
+    for r in rows:
+        for net, d in sorted(r["nets"].items(), key=lambda kv: int(kv[0])):
+            print(f"{r['label']} | net {net} | {max(d['ratios']):.2f}x "
+                  f"({min(d['ratios']):.2f}-{max(d['ratios']):.2f}) | {d['ns']:.0f} ns")
     rows = [r for r in rows if not r["old"]]          # the summary is this tree's runtime
     worst = max(rows, key=lambda x: max(x["ratios"]))
     worst_any = max(rows, key=lambda x: x["worst_net"][1])

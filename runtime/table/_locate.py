@@ -168,16 +168,18 @@ def stability_answer(stab: tuple, support: tuple, make: Callable, scale: int, n_
 
 def _dispatch(leaves: Sequence[tuple[tuple[str, ...], str]], lo: int, hi: int,
               indent: str) -> list[str]:
-    """A binary if-tree on ``net`` over networks ``lo..hi-1`` (``net < hi`` is known):
-    log2(n) comparisons; a run of equal leaves is one leaf. Only the leftmost leaf checks
-    ``net >= 0``."""
-    if all(leaf == leaves[lo] for leaf in leaves[lo:hi]):
+    """A binary if-tree on ``net`` over networks ``lo..hi-1`` (``net < hi`` is known): a run
+    of consecutive equal leaves is one leaf, and the tree is balanced over the runs, so a
+    lookup costs log2(runs) comparisons (the shipped table's five networks are four runs:
+    two each). Only the leftmost leaf checks ``net >= 0``."""
+    starts = [lo] + [k for k in range(lo + 1, hi) if leaves[k] != leaves[k - 1]]
+    if len(starts) == 1:
         guards, ret = leaves[lo]
         guards = (("net >= 0",) if lo == 0 else ()) + guards
         if not guards:
             return [f"{indent}return {ret}\n"]
         return [f"{indent}if {' and '.join(guards)}:\n", f"{indent}    return {ret}\n"]
-    mid = (lo + hi) // 2
+    mid = starts[len(starts) // 2]
     return ([f"{indent}if net < {mid}:\n"] + _dispatch(leaves, lo, mid, indent + "    ")
             + [f"{indent}else:\n"] + _dispatch(leaves, mid, hi, indent + "    "))
 

@@ -3,13 +3,15 @@
 Memory and load time in proportion to the file: the loader keeps each stored block's rows
 as they are and, per block, one small generated *locator* that maps an extended index to
 the block's row, ``Σ stride_k · code_k`` over the axes the block keeps (FORMAT.md); axes
-with stride 0 cost nothing. Nothing is built per point of the extended space, so a table
-over 16 features loads as fast as its bytes decode. A spec (object, action, network; parsed
-by :class:`~graspaff.runtime.table.spec.SpecParser`, the base class) becomes an extended index,
-and each answer is a few integer operations and one row read — a tuple subscript where the
-block is kept as tuples, one ``unpack_from`` of the file's bytes elsewhere (``_rows``) —
-independent of the table's size; custom PDA weights cost ``n_actions × r_goal``
-multiplications on the stored ``P(s | a, o)`` rows.
+with stride 0 cost nothing. Nothing is built per point of the extended space except the
+coordinate tuples of the stability and support lookups, and those only within half the
+file's size (``_coords``), so a table over 16 features loads as fast as its bytes decode. A
+spec (object, action, network; parsed by :class:`~graspaff.runtime.table.spec.SpecParser`,
+the base class) becomes an extended index, and each answer is a few integer operations (or
+tuple subscripts) and one row read — a tuple subscript where the block is kept as tuples,
+one ``unpack_from`` of the file's bytes elsewhere (``_rows``) — independent of the table's
+size; custom PDA weights cost ``n_actions × r_goal`` multiplications on the stored
+``P(s | a, o)`` rows. The raw methods are documented in ``_raw``.
 
 Standard library and msgpack only.
 """

@@ -35,10 +35,43 @@ def _other_schema():
     return schema_from("rows", vs, objects={"first": [1, 2, 1, 3]})
 
 
-@pytest.fixture(scope="module", params=["shipped", "other schema"])
+def _projected_blob() -> bytes:
+    """The other schema with blocks that drop axes (so offsets divide: coordinate tuples):
+    network 0 varies along object features 1-2 and the middle action variable only, network
+    1 along feature 3 alone and no action, network 2 along every axis."""
+    import numpy as np
+
+    from graspaff.compiler.emit.tables import NetworkArrays, table_bytes
+    sch = _other_schema()
+    rng = np.random.default_rng(11)
+    ext_o = tuple(sch.cards[i] + 1 for i in sch.object_vars)
+    ext_a = tuple(sch.cards[i] + 1 for i in sch.action_vars)
+    r, n_act = sch.cards[sch.goal_index], sch.n_actions()
+    full = ext_o + ext_a
+
+    def over(kept: tuple[int, ...], width: int):
+        shape = tuple(e if k in kept else 1 for k, e in enumerate(full)) + (width,)
+        x = rng.dirichlet(np.ones(width), size=shape[:-1]) if width > 1 else rng.integers(0, 5, shape)
+        return np.broadcast_to(x, full + ((width,) if width > 1 else (1,)))
+    nets = []
+    for k, kept in enumerate(((1, 2, 5), (3,), tuple(range(len(full))))):
+        o_kept = tuple(i for i in kept if i < len(ext_o))
+        pda_shape = tuple(e if i in o_kept else 1 for i, e in enumerate(ext_o)) + (n_act,)
+        pda = np.broadcast_to(rng.dirichlet(np.ones(n_act), size=pda_shape[:-1]), ext_o + (n_act,))
+        nets.append(NetworkArrays(name=f"net{k}", method="en", stability=over(kept, r).copy(),
+                                  support=over(kept, 1)[..., 0].copy(), pda=pda.copy(),
+                                  pea=pda.copy()))
+    prov = {"built_at": 1, "trials_sha256": "0" * 64, "n_trials": 0, "compiler_version": "test",
+            "params": {}, "seed": 0}
+    return table_bytes(sch, nets, default=0, provenance=prov)
+
+
+@pytest.fixture(scope="module", params=["shipped", "other schema", "other schema, projected"])
 def blob(request):
     if request.param == "shipped":
         return default_table_path().read_bytes()
+    if request.param == "other schema, projected":
+        return _projected_blob()
     return synthetic_table_bytes(seed=3, n_networks=3, schema=_other_schema())
 
 
@@ -74,7 +107,10 @@ def test_every_stored_entry_answers_as_the_file_says(blob, mode, monkeypatch):
         assert t.packed and t.tuple_blocks == 0
     if mode == "all tuples":
         assert not t.packed and t.tuple_blocks >= 1
-    assert (t.coord_bytes == 0) == (mode == "packed")
+    n_obj = len(t._obj_axes)
+    divides = any(0 < sum(k < n_obj for k in t.block_axes(kind, n)) < n_obj
+                  for n in range(len(t.networks)) for kind in ("stability", "support"))
+    assert (t.coord_bytes > 0) == (divides and mode != "packed")
     o_cards = [e for e, _ in t._obj_axes]
     a_cards = [e for e, _ in t._act_axes]
     o_points = list(itertools.product(*(range(e + 1) for e in o_cards)))
@@ -246,8 +282,9 @@ def test_coordinate_tuples_stay_within_their_budget_and_are_shared():
     assert ns[name] == tuple(((o // 4) % 48) * 5 for o in range(960))
     assert c.left == 0                                 # every offset <= 256: ints cost nothing
     assert c.name(expr, "o", 960, ns) == name          # the same expression: the same tuple
-    assert c.name("o * 3", "o", 960, ns) is None       # past the budget: the arithmetic
+    assert c.name("(o // 3) * 7", "o", 960, ns) is None    # past the budget: the arithmetic
     assert c.name("0", "o", 960, ns) is None           # a block that keeps no axis: nothing
+    assert _coords.Coordinates(1e9).name("o * 3", "o", 960, ns) is None   # no division to save
     big = _coords.Coordinates(budget=1e9)
     name = big.name("(o // 4) * 90", "o", 960, ns)
     kept = ns[name]

@@ -6,6 +6,9 @@ per run of kept axes, operations CPython does not specialise. A tuple ``C`` with
 that offset replaces them with one tuple subscript, and bounds ``o`` from above (an
 ``IndexError`` past the end), so the lookup needs no ``o < n`` check either. Measured on the
 shipped table: ~20 % of ``Table.stability_raw`` (``tests/bench/bench_table_memory.py``).
+Only expressions with a division get one: where a block keeps every axis of an index its
+offset is ``o * stride``, as cheap as the subscript, and the tuple would cost memory for
+nothing.
 
 A tuple costs 8 bytes per extended point plus its distinct offsets as ints, so tuples are
 made only while their summed cost stays within :data:`COORD_BUDGET` times the file's size,
@@ -59,8 +62,9 @@ class Coordinates:
         return made[0]
 
     def _make(self, expr: str, var: str, n: int) -> tuple[str, tuple] | None:
-        if expr == "0" or coord_cost(n, 0) > self.left:    # never start what cannot fit
-            return None
+        # only where it saves a division: "o * 54" (every axis kept) is as cheap as C[o]
+        if ("//" not in expr and "%" not in expr) or coord_cost(n, 0) > self.left:
+            return None                                     # (and never start what cannot fit)
         # expr is generated from integers the loader validated (_locate.index_expr)
         values = eval(compile(f"[{expr} for {var} in range({n})]", "<graspaff coords>", "eval"),
                       {"__builtins__": {"range": range}})

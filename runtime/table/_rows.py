@@ -4,7 +4,8 @@ Every block stays the file's own little-endian bytes (:class:`PackedRows`; the g
 lookups unpack one row per call), except the *stability* blocks — the protocol's hot path,
 ``Table.stability_raw`` — that fit, smallest first, in a budget of :data:`TUPLE_BUDGET` times
 the file's size when kept as Python tuples: a lookup there is one subscript instead of an
-unpack (~4x a bare ``list[i]`` instead of ~6x on the shipped table).
+unpack (~3x a bare ``list[i]`` against ~5x on the shipped table, both with
+coordinate tuples: ``_coords``).
 
 Why a budget and not "small tables as tuples": a tuple row of Python ints costs ~25-45 bytes
 of RSS per byte of file even with every row and int shared (measured on the shipped table:

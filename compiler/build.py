@@ -304,6 +304,23 @@ def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layeri
     return out
 
 
+def _learned_parents(models: dict) -> dict:
+    """Name → parents of each learned network (an ensemble: the union of its members'),
+    what :func:`~graspaff.compiler.plan.plan_network` plans its answers over."""
+    from graspaff.compiler.learn.params import Ensemble
+    out = {}
+    for name, (model, _, _) in models.items():
+        if name == "en":
+            continue
+        if isinstance(model, Ensemble):
+            n = len(model.members[0][1].parents)
+            out[name] = [tuple(sorted({p for _, m in model.members for p in m.parents[i]}))
+                         for i in range(n)]
+        else:
+            out[name] = [tuple(p) for p in model.parents]
+    return out
+
+
 def _hull(iv, stab, s: int):
     """The interval widened to hold the point answer (the posterior mean of a skewed
     answer can lie outside its shortest credible interval, e.g. Beta(0.01, 1)): over the
@@ -595,6 +612,8 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     unknown_nets = [n for n in networks if n not in NETWORK_METHODS]
     if unknown_nets:
         raise BuildError(f"unknown network {unknown_nets[0]!r}; allowed: {', '.join(NETWORK_METHODS)}")
+    if interval_bootstrap is not None and int(interval_bootstrap) < 0:
+        raise BuildError(f"--interval-bootstrap {interval_bootstrap}: a number of resamples is >= 0")
     ds = Dataset.from_trials(trials, schema)
     limits = dict(max_bytes=DEFAULT_MAX_MEMORY if max_bytes is None else int(max_bytes),
                   max_seconds=DEFAULT_MAX_SECONDS if max_seconds is None else float(max_seconds))
@@ -618,17 +637,16 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     if mcmc_budget is not None:
         mcmc["budget"] = float(mcmc_budget)
     say(f"{ds.n_rows} trials, schema {schema.name!r}")
-
-    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
-    n_boot = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
-    if n_boot < 0:
-        raise BuildError(f"--interval-bootstrap {n_boot}: a number of resamples is >= 0")
+    n_boot = plan.interval_bootstrap
+    auto_boot = interval_bootstrap is None
 
     def check(name, parents):
         from graspaff.compiler.plan import BuildPlan
         # a learned network's intervals average over bootstrap DAGs and the saturated family
+        # (with the default count, over none at worst: the count is chosen after learning)
         after = BuildPlan(plan_network(name, schema, parents, intervals=intervals,
-                                       interval_bootstrap=0 if name == "en" else n_boot),
+                                       interval_bootstrap=0 if name == "en" or auto_boot
+                                       else n_boot),
                           **limits, networks=tuple(networks))
         line = after.refusal()
         if line:
@@ -636,6 +654,30 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     models = learn_models(ds, networks, seed=seed, ess=ess, structure_ess=structure_ess,
                           layering=layering, progress=say, max_parents=max_parents, mcmc=mcmc,
                           check=check)
+    if intervals:
+        # The whole build again with the structures now known (the DP+MCMC run at the
+        # samples it took): with the default count, the largest count up to the one
+        # planned that still fits; an explicit count is refused if it does not.
+        mc_run = dict(mcmc)
+        if "dpmcmc" in models:
+            used = models["dpmcmc"][2]["structure"].get("samples_per_chain")
+            if used:
+                mc_run["max_samples"] = max(int(used), int(mc_run["samples"]))
+        again = plan_build(schema, networks, ds.n_rows,
+                           rows_per_node=[int(x) for x in (~ds.intervened).sum(axis=0)],
+                           layering=layering, max_parents=max_parents, mcmc=mc_run,
+                           mcmc_max_given=True, mcmc_budget=mcmc_budget, intervals=intervals,
+                           interval_bootstrap=None if auto_boot else n_boot,
+                           bootstrap_cap=n_boot, learned=_learned_parents(models), **limits)
+        line = again.refusal()
+        if line:
+            raise BuildError(line.replace("refused before learning", "refused after learning"))
+        if again.interval_bootstrap != n_boot:
+            plan.bootstrap_note = again.bootstrap_note.replace(
+                f"({n_boot} would", f"(the structures learned: {n_boot} would")
+        n_boot = again.interval_bootstrap
+    if plan.bootstrap_note:
+        say(plan.bootstrap_note)
     say("exact inference over the extended space")
     if intervals:
         say(f"credible intervals ({interval_level:.0%}) of P({schema.goal} = "

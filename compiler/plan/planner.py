@@ -75,6 +75,8 @@ class BuildPlan:
     networks: tuple[str, ...]
     mcmc_max_samples: int | None = None
     notes: list[str] = field(default_factory=list)
+    interval_bootstrap: int | None = None   # the resamples the intervals average over
+    bootstrap_note: str = ""                # why fewer than the default, when so
 
     @property
     def seconds(self) -> float:
@@ -235,21 +237,91 @@ def plan_network(name: str, schema, parents, *, intervals: bool = True, draws: i
                           interval_parents=averaged_parents(schema, parents, interval_bootstrap))
 
 
-def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=None,
-               layering: bool = True, max_parents: int | None = None, mcmc: dict | None = None,
-               mcmc_max_given: bool = False, mcmc_budget: float | None = None,
-               intervals: bool = True, draws: int = 400, max_bytes: int = DEFAULT_MAX_MEMORY,
-               max_seconds: float = DEFAULT_MAX_SECONDS,
-               interval_bootstrap: int | None = None) -> BuildPlan:
+def plan_build(schema, networks: Sequence[str], n_rows: int, *,
+               interval_bootstrap: int | None = None, bootstrap_cap: int | None = None,
+               **kw) -> BuildPlan:
     """The plan of ``graspaff build`` (see the module docstring).
 
     ``rows_per_node``: rows each node's family counts use (default: ``n_rows`` for nodes the
     schema does not intervene, else 0); ``mcmc``: the DP+MCMC options (chains, samples,
     max_samples, burn_in); ``mcmc_max_given``: ``max_samples`` came from the user (never
-    lowered then, only checked). ``interval_bootstrap``: the resamples whose structures the
-    intervals average over (``None``: the build's default), each one structure search of DP
-    (for dp, dpmcmc, bma) and of K2.
+    lowered then, only checked). ``learned``: name → parents of networks already learned
+    (their answer stages then follow their structure, not the guess).
+
+    ``interval_bootstrap``: the resamples whose structures the intervals average over, each
+    one structure search of DP (for dp, dpmcmc, bma) and of K2; strict when given (the plan
+    is refused if it does not fit). ``None`` (the user did not choose): the largest count
+    up to the default (:data:`~graspaff.compiler.learn.bootstrap.DEFAULT_BOOTSTRAP`, or
+    ``bootstrap_cap``) whose plan fits the limits, down to 0 (no structure average), said in
+    :attr:`BuildPlan.bootstrap_note` and the plan's notes; if even 0 does not fit, the plan
+    without the bootstrap, whose refusal names what else is too big. A function of the
+    inputs only, as the DP+MCMC bound is, so the table stays byte-reproducible. The count
+    chosen is :attr:`BuildPlan.interval_bootstrap`.
     """
+    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
+    if interval_bootstrap is not None or not kw.get("intervals", True):
+        b = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
+        plan = _plan_build(schema, networks, n_rows, b=b, **kw)
+        plan.interval_bootstrap = b
+        return plan
+    top = DEFAULT_BOOTSTRAP if bootstrap_cap is None else int(bootstrap_cap)
+    plans: dict[int, BuildPlan] = {}
+
+    def at(b: int) -> BuildPlan:
+        if b not in plans:
+            plans[b] = _plan_build(schema, networks, n_rows, b=b, **kw)
+            plans[b].interval_bootstrap = b
+        return plans[b]
+
+    def fits(b: int) -> bool:
+        return _fresh_refusal(schema, networks, n_rows, b, kw) is None
+    if top <= 0 or fits(top):
+        return at(max(0, top))
+    if not fits(0):
+        lo = 0
+    else:
+        lo, hi = 0, top             # fits(lo), not fits(hi): the cost grows with b
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if fits(mid):
+                lo = mid
+            else:
+                hi = mid
+    full, plan = at(top), at(lo)
+    if full.worst_seconds > full.max_seconds:
+        why = (f"{top} would take ~{_fmt_s(full.worst_seconds)}, over the "
+               f"{_fmt_s(full.max_seconds)} limit")
+    elif full.peak_bytes > full.max_bytes:
+        why = (f"{top} would need ~{fmt_bytes(full.peak_bytes)}, over the "
+               f"{fmt_bytes(full.max_bytes)} limit")
+    else:
+        bad = _fresh(schema, networks, n_rows, top, kw)
+        bad.refusal()
+        first = next((s for s in bad.stages if s.problem), None)
+        why = (f"{top} would break a limit: {', '.join(first.networks)} {first.name} "
+               f"{first.problem}" if first else f"{top} would not fit")
+    plan.bootstrap_note = (f"structure bootstrap for the intervals: {lo} resamples ({why}; "
+                           f"--interval-bootstrap sets it)")
+    plan.notes.append(plan.bootstrap_note)
+    return plan
+
+
+def _fresh(schema, networks, n_rows, b, kw) -> BuildPlan:
+    return _plan_build(schema, networks, n_rows, b=b, **kw)
+
+
+def _fresh_refusal(schema, networks, n_rows, b, kw) -> str | None:
+    """The refusal of the plan with ``b`` resamples (on a fresh plan: refusal() marks
+    the stages it blames)."""
+    return _fresh(schema, networks, n_rows, b, kw).refusal()
+
+
+def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_per_node=None,
+                layering: bool = True, max_parents: int | None = None, mcmc: dict | None = None,
+                mcmc_max_given: bool = False, mcmc_budget: float | None = None,
+                intervals: bool = True, draws: int = 400, max_bytes: int = DEFAULT_MAX_MEMORY,
+                max_seconds: float = DEFAULT_MAX_SECONDS, learned: dict | None = None) -> BuildPlan:
+    """The plan with ``b`` bootstrap resamples for the intervals (see :func:`plan_build`)."""
     from graspaff.compiler.learn.structure import DP_MAX_VARS, default_max_parents
     from graspaff.compiler.settings import DEFAULT_SETTINGS
     from graspaff.runtime.table.format import DEFAULT_LIMITS
@@ -293,8 +365,6 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=No
         stages.append(Stage(("k2",), "structure search",
                             costs.k2_cost(int(sum(int(c) * int(rw) for c, rw in zip(cand, rows_per_node))), k),
                             f"greedy, fan-in {k}"))
-    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
-    b = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
     if intervals:
         # every resample is one more structure search (build's _interval_structures)
         for who, names in ((dp_nets, ("structure scores", "exact DP")), (("k2",), ("structure search",))):
@@ -317,7 +387,10 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=No
                 parents[schema.index(child)] = tuple(sorted(schema.index(p) for p in pas))
             stages.extend(_answer_stages("en", schema, parents, intervals=intervals, draws=draws,
                                          after_learning=False))
-    learned = [x for x in networks if x in ("dp", "dpmcmc", "k2", "bma")]
+    for name, pa in (learned or {}).items():      # structures known: no guess for them
+        stages.extend(plan_network(name, schema, pa, intervals=intervals, draws=draws,
+                                   interval_bootstrap=b))
+    learned = [x for x in networks if x in ("dp", "dpmcmc", "k2", "bma") and x not in (learned or {})]
     if learned:
         # A guess until the structure is known: the goal with the actions and the two object
         # features of most states as parents (what a truth over a few features gives).

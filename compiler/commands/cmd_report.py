@@ -136,6 +136,18 @@ def run(args: argparse.Namespace) -> int:
         structure_ess=args.structure_ess, param_ess=args.ess)).replace(layering=args.layering)
     from graspaff.compiler.plan.report_plan import plan_report
     from graspaff.compiler.report.robustness import DEFAULT_PLAN
+    rows_per_node = [int(x) for x in (~data.intervened).sum(axis=0)]
+    bound_note = ""
+    if args.max_samples is None and ("dpmcmc" in networks or "bma" in networks):
+        # DP+MCMC's bound as `graspaff build --networks` (its default limits) chooses it for
+        # these trials, so that the report evaluates the networks build would ship
+        from graspaff.compiler.plan import plan_build
+        bp = plan_build(schema, networks, data.n_rows, rows_per_node=rows_per_node,
+                        layering=settings.layering, mcmc=settings.mcmc_options())
+        if bp.mcmc_max_samples is not None and bp.mcmc_max_samples != settings.mcmc_max_samples:
+            settings = settings.replace(mcmc_max_samples=int(bp.mcmc_max_samples))
+            bound_note = (f"DP+MCMC doubles up to {bp.mcmc_max_samples:,} samples per chain, "
+                          f"the bound build chooses for these trials (--max-samples to choose)")
     from graspaff.compiler.report.sensitivity import ESS_GRID
     from dataclasses import replace
     robustness = (False if args.no_robustness else
@@ -151,8 +163,9 @@ def run(args: argparse.Namespace) -> int:
                        robustness_points=rob_points, robustness_learns=rob_learns,
                        figures=not args.no_figures, relearn=args.relearn,
                        layering=settings.layering, mcmc=settings.mcmc_options(),
-                       rows_per_node=[int(x) for x in (~data.intervened).sum(axis=0)],
-                       max_bytes=int(args.max_memory * 2**20))
+                       rows_per_node=rows_per_node, max_bytes=int(args.max_memory * 2**20))
+    if bound_note:
+        plan.notes.append(bound_note)
     refusal = plan.refusal("report")
     if args.plan:
         for line in plan.lines():

@@ -75,7 +75,7 @@ WINDOW_SLACK = 0.05
 # Pseudo-count floor of every cell in the interval's Dirichlet posterior (see above).
 DEFAULT_FLOOR = 0.5
 # At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8).
-CHUNK_BYTES = 32 << 20
+CHUNK_BYTES = 128 << 20
 # interval_cost's model of one draw: a fixed cost (drawing the rows, variable elimination)
 # plus one per answer cell; measured on the bundled trials on a shared 2-core machine
 # (dp: 3.5 s CPU for 400 draws, estimate 2.4 s; en: 1.5 s, estimate 2.7 s).

@@ -49,8 +49,8 @@ _ANSWER_BYTES_PER_CELL = 8 * 6
 # once). Measured on CPU time (cProfile with process_time, 5 features, default build): EN's
 # 7 chunks x 400 draws of 264,600 cells and the learned networks' 400 small draws.
 _MC_S_PER_DRAW = 2.5e-3
-_MC_S_PER_DRAW_CELL = 32e-9
-_MC_CHUNK_BYTES = 32 << 20
+_MC_S_PER_DRAW_CELL = 60e-9
+_MC_CHUNK_BYTES = 128 << 20
 # Exact Beta intervals: two scipy quantiles per entry (equal-tailed; 12.6 µs CPU measured
 # over 200 000 entries), a, b and the quantiles' working arrays.
 _BETA_S_PER_ENTRY = 13e-6

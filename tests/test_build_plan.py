@@ -188,21 +188,88 @@ def test_a_learned_network_too_big_is_refused_right_after_its_structure(gen):
     assert "network k2, stage answers" in line and "--networks dp" in line
 
 
-def test_the_intervals_structure_bootstrap_is_planned_and_refused_before_learning(tmp_path,
-                                                                                 monkeypatch,
-                                                                                 capsys):
+def test_an_explicit_interval_bootstrap_that_does_not_fit_is_refused_before_learning(tmp_path,
+                                                                                   monkeypatch,
+                                                                                   capsys):
     """Each bootstrap resample is one more structure search: at 12 features their DP
-    searches alone break the time limit, so build refuses before learning and names the
-    stage and --interval-bootstrap 0; with it the plan has no bootstrap stage."""
+    searches alone break the time limit, so an explicit --interval-bootstrap 12 is refused
+    before learning, naming the stage and --interval-bootstrap 0; the default count is
+    lowered instead (here to 0: the plan then has no bootstrap stage and says why)."""
     _no_learning(monkeypatch)
     toml, csv = generated(12, 1)
     (tmp_path / "s.toml").write_text(toml)
     (tmp_path / "t.csv").write_text(csv)
     base = ["build", "--schema", str(tmp_path / "s.toml"), "--data", str(tmp_path / "t.csv"),
             "--table", str(tmp_path / "t.msgpack"), "--no-protocol", "--networks", "dp,dpmcmc,k2,bma"]
-    assert main(base) == 2
+    assert main([*base, "--interval-bootstrap", "12"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "stage structure bootstrap (intervals):" in err
     assert "--interval-bootstrap 0" in err
-    assert main([*base, "--plan", "--interval-bootstrap", "0"]) == 0
-    assert "bootstrap" not in capsys.readouterr().out
+    assert main([*base, "--plan"]) == 0
+    out = capsys.readouterr().out
+    assert "stage structure bootstrap" not in out and "the plan fits the limits" in out
+    assert re.search(r"structure bootstrap for the intervals: \d+ resamples \(12 would take "
+                     r"~[\d,]+ s, over the 60 s limit; --interval-bootstrap sets it\)", out)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """3 object features, 600 trials: a build of dp and k2 takes a few seconds."""
+    d = tmp_path_factory.mktemp("small")
+    toml, csv = generated(3, 0, trials=600)
+    (d / "s.toml").write_text(toml)
+    (d / "t.csv").write_text(csv)
+    return ["build", "--schema", str(d / "s.toml"), "--data", str(d / "t.csv"),
+            "--networks", "dp,k2", "--no-next-trial"]
+
+
+def _limit_between_bootstraps(small):
+    """A --max-time that the default 12 resamples exceed and no resamples fit."""
+    from graspaff.compiler.build import DEFAULT_BUILD, rebuild
+    from graspaff.schema import load_schema
+    s, t = small[small.index("--schema") + 1], small[small.index("--data") + 1]
+    sets = DEFAULT_BUILD.replace(networks=("dp", "k2"), default="dp", next_trial=False)
+    full = rebuild("x", sets.replace(interval_bootstrap=12), data=t, schema=load_schema(s),
+                   plan_only=True)
+    none = rebuild("x", sets.replace(interval_bootstrap=0), data=t, schema=load_schema(s),
+                   plan_only=True)
+    assert none.worst_seconds < full.worst_seconds
+    return round((none.worst_seconds + full.worst_seconds) / 2, 3)
+
+
+def test_the_default_interval_bootstrap_shrinks_to_fit_and_says_so(small, tmp_path, capsys,
+                                                                    caplog):
+    """With the limit lowered so that the default 12 resamples do not fit, the build picks
+    fewer (the largest that fits), says so in the plan and in progress, and records the count
+    it used; an explicit --interval-bootstrap 12 is refused in one line."""
+    import logging
+    caplog.set_level(logging.INFO, logger="graspaff.build")
+    limit = _limit_between_bootstraps(small)
+    lim = ["--max-time", str(limit)]
+    assert main([*small, *lim, "--out", str(tmp_path / "p.msgpack"), "--plan"]) == 0
+    out = capsys.readouterr().out
+    m = re.search(r"structure bootstrap for the intervals: (\d+) resamples \(12 would take "
+                  r"~[\d.,]+ s, over the [\d.,]+ s limit; --interval-bootstrap sets it\)", out)
+    assert m and int(m.group(1)) < 12 and "the plan fits the limits" in out
+    table = tmp_path / "t.msgpack"
+    assert main([*small, *lim, "--out", str(table), "-v"]) == 0
+    err = caplog.text
+    said = re.findall(r"structure bootstrap for the intervals: (\d+) resamples \(", err)
+    assert said and int(said[-1]) <= int(m.group(1))     # lowered again only if the learned
+    from graspaff.runtime.table.lookup import load_table  # structures need it
+    assert load_table(table).provenance["params"]["interval_bootstrap"] == int(said[-1])
+    assert main([*small, *lim, "--out", str(tmp_path / "x.msgpack"),
+                 "--interval-bootstrap", "12"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("graspaff build: build refused before learning")
+    assert "--max-time" in err and not (tmp_path / "x.msgpack").exists()
+
+
+def test_with_room_the_default_is_the_full_bootstrap_and_no_word_of_it(small):
+    from graspaff.compiler.plan import plan_build
+    from graspaff.schema import load_schema
+    schema = load_schema(small[small.index("--schema") + 1])
+    p = plan_build(schema, ["dp", "k2"], 600)
+    assert p.interval_bootstrap == 12 and p.bootstrap_note == ""
+    assert plan_build(schema, ["dp", "k2"], 600, interval_bootstrap=3).interval_bootstrap == 3
+    assert plan_build(schema, ["dp", "k2"], 600, max_seconds=1.0).refusal()   # nothing fits

@@ -17,7 +17,8 @@ from 1) of estimate / measured for time (against CPU time: on a shared, loaded m
 CPU time is what an idle machine's wall time would be; against wall time too) and for
 peak memory, with the largest refusal latency. A ratio within 0.5–2 is the planner's
 target; the estimate compared is the plan's expected time (DP+MCMC converging in its first
-round), not its bound. ``--json FILE`` keeps every row; ``--replan FILE`` re-runs only the
+round), not its bound; the bound ("at most") against CPU time is printed too, and whether
+every build stayed within the default limits (60 s CPU, 1 GiB peak). ``--json FILE`` keeps every row; ``--replan FILE`` re-runs only the
 plans of those rows (after recalibrating :mod:`graspaff.compiler.plan.costs`) and prints the
 summary against the stored measurements.
 Run: ``nice -n 10 .venv/bin/python tests/bench/bench_plan.py [--sizes 5,8] [--seeds 0-9]
@@ -48,7 +49,7 @@ ru = resource.getrusage(resource.RUSAGE_SELF)
 print("BENCH", code, time.perf_counter() - t0, ru.ru_maxrss, ru.ru_utime + ru.ru_stime,
       file=sys.stderr)
 """
-_PLAN = re.compile(r"plan: ~([\d,.]+) s(?:, at most ~[\d,.]+ s)?, peak ~([\d,.]+) (MiB|GiB)")
+_PLAN = re.compile(r"plan: ~([\d,.]+) s(?:, at most ~([\d,.]+) s)?, peak ~([\d,.]+) (MiB|GiB)")
 
 
 def _plan(args: list[str]) -> dict:
@@ -59,7 +60,8 @@ def _plan(args: list[str]) -> dict:
     m = _PLAN.search(p.stdout)
     if m:
         out["est_s"] = float(m.group(1).replace(",", ""))
-        out["est_mb"] = float(m.group(2).replace(",", "")) * (1024 if m.group(3) == "GiB" else 1)
+        out["worst_s"] = float((m.group(2) or m.group(1)).replace(",", ""))
+        out["est_mb"] = float(m.group(3).replace(",", "")) * (1024 if m.group(4) == "GiB" else 1)
     last = p.stdout.strip().splitlines()[-1:] or p.stderr.strip().splitlines()[-1:] or [""]
     out["verdict"] = last[0]
     return out
@@ -131,10 +133,12 @@ def _ratio(pl: dict, b: dict, key: str, meas: str) -> float | None:
 
 def _summary(rows: list[dict]) -> None:
     """Per (command, shape, command line): worst and spread of estimate / measured."""
+    import os
+    print(f"\nload average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("\ncommand | features | command line | runs | ran | time est/CPU min–max (worst) | "
           "time est/wall min–max | memory est/peak min–max (worst) | refusal latency max s | "
-          "CPU s max | peak MiB max | stderr clean")
-    print("---|---|---|---|---|---|---|---|---|---|---|---")
+          "CPU s max | peak MiB max | stderr clean | bound/CPU min | every build ≤ limits")
+    print("---|---|---|---|---|---|---|---|---|---|---|---|---|---")
     groups: dict[tuple, list] = {}
     for r in rows:
         groups.setdefault((r["cmd"], r["n"], r["label"]), []).append(r)
@@ -155,9 +159,12 @@ def _summary(rows: list[dict]) -> None:
               f"{span('est_s', 'wall')} | {span('est_mb', 'mb')} | — | ", end="")
         print(f"{max((r['run'].get('cpu', 0) for r in ran), default=0):.1f} | "
               f"{max((r['run'].get('mb', 0) for r in ran), default=0):.0f} | "
-              f"{'yes' if all(r['run'].get('clean') for r in rs) else 'NO'}")
+              f"{'yes' if all(r['run'].get('clean') for r in rs) else 'NO'} | "
+              f"{min((_ratio(r['plan'], r['run'], 'worst_s', 'cpu') or 9e9 for r in ran), default=0):.2f} | "
+              f"{'yes' if all(r['run'].get('cpu', 0) <= LIMIT_S and r['run'].get('mb', 0) <= LIMIT_MB for r in ran) else 'NO'}")
 
 
+LIMIT_S, LIMIT_MB = 60.0, 1024.0     # the default --max-time and --max-memory
 REPORT_FAST = ["--ess-grid", "none", "--replicates", "0", "--no-figures", "-q"]
 
 
@@ -176,11 +183,19 @@ def main() -> int:
     ap.add_argument("--what", default="build,report",
                     help="build, report or both (the report with " + " ".join(REPORT_FAST) + ")")
     ap.add_argument("--json", metavar="FILE", help="also write every row (plan and measurement)")
+    ap.add_argument("--summary", metavar="FILE", nargs="+",
+                    help="print the summary of --json files (e.g. of runs split by --sizes)")
     ap.add_argument("--replan", metavar="FILE",
                     help="re-run only the plans of a --json file's rows (after recalibrating "
                          "the cost model) and print the summary against its measurements")
     a = ap.parse_args()
     rows: list[dict] = []
+    if a.summary:
+        import json
+        for f in a.summary:
+            rows += json.loads(Path(f).read_text())
+        _summary(rows)
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if a.replan:

@@ -74,7 +74,9 @@ DEFAULT_DRAWS = 400
 WINDOW_SLACK = 0.05
 # Pseudo-count floor of every cell in the interval's Dirichlet posterior (see above).
 DEFAULT_FLOOR = 0.5
-# At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8).
+# At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8); each
+# chunk replays every draw, so a small chunk costs time (5 generated features, EN: 7 chunks
+# of 32 MiB took 48 s CPU, 2 of 128 MiB 14 s) and a large one memory (twice it: the sort).
 CHUNK_BYTES = 128 << 20
 # interval_cost's model of one draw: a fixed cost (drawing the rows, variable elimination)
 # plus one per answer cell; measured on the bundled trials on a shared 2-core machine

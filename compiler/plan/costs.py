@@ -46,8 +46,9 @@ _ANSWER_S_PER_CELL = 0.15e-6
 _ANSWER_BYTES_PER_CELL = 8 * 6
 # Monte Carlo intervals: one posterior draw re-runs the elimination (and draws the CPTs);
 # the draws are replayed once per chunk of entries (uncertainty.CHUNK_BYTES of draws at
-# once). Measured on CPU time (cProfile with process_time, 5 features, default build): EN's
-# 7 chunks x 400 draws of 264,600 cells and the learned networks' 400 small draws.
+# once). Measured on CPU time (process_time, the machine loaded): EN of 4-6 generated
+# features, one chunk, 50-66 ns per answer cell per draw (55,125-2,381,400 cells); the
+# learned networks' 400 small draws ~2.5 ms each.
 _MC_S_PER_DRAW = 2.5e-3
 _MC_S_PER_DRAW_CELL = 60e-9
 _MC_CHUNK_BYTES = 128 << 20
@@ -113,7 +114,7 @@ def interval_cost(entries: int, mc_entries: int, draws: int, cells_per_draw: int
     """Credible intervals of ``entries`` stored entries, ``mc_entries`` of them by Monte
     Carlo and the others exact (a Beta's equal-tailed interval, two
     scipy quantiles: ~13 µs and ~64 B per entry): ``draws`` re-computations of
-    ``cells_per_draw`` cells, replayed once per chunk of at most 32 MiB of draws × entries
+    ``cells_per_draw`` cells, replayed once per chunk of at most 128 MiB of draws × entries
     (:data:`graspaff.compiler.infer.uncertainty.CHUNK_BYTES`), so memory is one chunk
     (and its sorted copy) plus the answers."""
     exact = max(0, entries - mc_entries)

@@ -101,5 +101,5 @@ def test_interval_cost_is_an_estimate_that_grows(bundled_dataset):
     assert 0 < t1 < t2 < t3 and 0 < m1 <= m2 < m3
     # bounded: a chunk of draws, not draws x entries
     from graspaff.compiler.infer.uncertainty import CHUNK_BYTES
-    big = interval_cost(net, draws=10**6)[1]
-    assert big <= m2 + CHUNK_BYTES and big < 10**6 * 3 * 5 * 8
+    big = interval_cost(net, draws=10**7)[1]       # draws x entries: 1.2 GB, ~9 chunks
+    assert big <= m2 + CHUNK_BYTES and big < 10**7 * 3 * 5 * 8

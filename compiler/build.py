@@ -567,8 +567,12 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     bound in seconds (then its sample count depends on the machine's speed).
 
     ``settings.interval_bootstrap``: bootstrap resamples whose structures the credible
-    intervals average over (:mod:`graspaff.compiler.learn.bootstrap`; ``None``: its
-    ``DEFAULT_BOOTSTRAP``, 0: off). The point answers never depend on it.
+    intervals average over (:mod:`graspaff.compiler.learn.bootstrap`; 0: off), refused if
+    the plan with it does not fit; ``None``: the largest count up to its
+    ``DEFAULT_BOOTSTRAP`` that fits the limits, chosen by the plan and again (never more)
+    once the structures are learned, said in progress and recorded in the table's params.
+    The point answers never depend on it. After learning, the whole build is planned again
+    with the structures found and refused (naming the network) if it no longer fits.
     """
     networks = list(settings.networks)
     default = settings.default_network
@@ -654,28 +658,27 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     models = learn_models(ds, networks, seed=seed, ess=ess, structure_ess=structure_ess,
                           layering=layering, progress=say, max_parents=max_parents, mcmc=mcmc,
                           check=check)
-    if intervals:
-        # The whole build again with the structures now known (the DP+MCMC run at the
-        # samples it took): with the default count, the largest count up to the one
-        # planned that still fits; an explicit count is refused if it does not.
-        mc_run = dict(mcmc)
-        if "dpmcmc" in models:
-            used = models["dpmcmc"][2]["structure"].get("samples_per_chain")
-            if used:
-                mc_run["max_samples"] = max(int(used), int(mc_run["samples"]))
-        again = plan_build(schema, networks, ds.n_rows,
-                           rows_per_node=[int(x) for x in (~ds.intervened).sum(axis=0)],
-                           layering=layering, max_parents=max_parents, mcmc=mc_run,
-                           mcmc_max_given=True, mcmc_budget=mcmc_budget, intervals=intervals,
-                           interval_bootstrap=None if auto_boot else n_boot,
-                           bootstrap_cap=n_boot, learned=_learned_parents(models), **limits)
-        line = again.refusal()
-        if line:
-            raise BuildError(line.replace("refused before learning", "refused after learning"))
-        if again.interval_bootstrap != n_boot:
-            plan.bootstrap_note = again.bootstrap_note.replace(
-                f"({n_boot} would", f"(the structures learned: {n_boot} would")
-        n_boot = again.interval_bootstrap
+    # The whole build again with the structures now known (the DP+MCMC run at the
+    # samples it took): with the default count, the largest count up to the one
+    # planned that still fits; an explicit count is refused if it does not.
+    mc_run = dict(mcmc)
+    if "dpmcmc" in models:
+        used = models["dpmcmc"][2]["structure"].get("samples_per_chain")
+        if used:
+            mc_run["max_samples"] = max(int(used), int(mc_run["samples"]))
+    again = plan_build(schema, networks, ds.n_rows,
+                       rows_per_node=[int(x) for x in (~ds.intervened).sum(axis=0)],
+                       layering=layering, max_parents=max_parents, mcmc=mc_run,
+                       mcmc_max_given=True, mcmc_budget=mcmc_budget, intervals=intervals,
+                       interval_bootstrap=None if auto_boot else n_boot,
+                       bootstrap_cap=n_boot, learned=_learned_parents(models), **limits)
+    line = again.refusal()
+    if line:
+        raise BuildError(line.replace("refused before learning", "refused after learning"))
+    if again.interval_bootstrap != n_boot:
+        plan.bootstrap_note = again.bootstrap_note.replace(
+            f"({n_boot} would", f"(the structures learned: {n_boot} would")
+    n_boot = again.interval_bootstrap
     if plan.bootstrap_note:
         say(plan.bootstrap_note)
     say("exact inference over the extended space")

@@ -11,21 +11,28 @@ to change. Learned networks' answer stages depend on the structure found, so the
 planned again right after learning (:func:`plan_network`) and refused then, before any
 answer is computed.
 
+The structure bootstrap of the intervals: when ``--interval-bootstrap`` is not given, the
+plan takes the largest resample count up to the default whose plan fits the limits (down to
+0), and says so in a note; an explicit count is planned as given and refused if it does not
+fit. :func:`plan_build` with ``learned`` plans the build again once the structures are known.
+
 DP+MCMC's doubling rule: when ``--max-samples`` is not given, the plan chooses the largest
 bound ``samples · 2^j`` (j ≤ 5, the settings' bound) whose worst case fits what the time
-limit leaves after the other stages, and says so in the plan; the choice is a function of
-the inputs only, so the table stays byte-reproducible.
+limit leaves after the other stages (the bootstrap's count is chosen first), and says so in
+the plan; the limit is checked on that worst case. Both choices are functions of the inputs
+only, so the table stays byte-reproducible. The plan's data (:class:`Stage`,
+:class:`BuildPlan`, the refusal) live in :mod:`.stages`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
 from graspaff.compiler.plan import costs
 from graspaff.compiler.plan.costs import Cost
+from graspaff.compiler.plan.stages import BuildPlan, Stage, _fmt_s, fmt_bytes
 
 __all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "fmt_bytes",
            "plan_build", "plan_network"]
@@ -33,116 +40,6 @@ __all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "f
 DEFAULT_MAX_MEMORY = 1 << 30        # bytes: a build stays within 1 GiB unless told otherwise
 DEFAULT_MAX_SECONDS = 60.0          # a default build is interactive; --max-time to allow more
 _DP_NETS = ("dp", "dpmcmc", "bma")
-
-
-def fmt_bytes(b: float) -> str:
-    if b >= 1 << 30:
-        return f"{b / 2**30:,.2f} GiB"
-    return f"{b / 2**20:,.0f} MiB"
-
-
-def _fmt_s(s: float) -> str:
-    return f"{s:,.0f} s" if s >= 10 else f"{s:.1f} s"
-
-
-@dataclass
-class Stage:
-    """One stage: who it is for, what it does, what it costs; ``problem`` if it cannot run."""
-
-    networks: tuple[str, ...]
-    name: str
-    cost: Cost
-    detail: str = ""
-    problem: str = ""          # a hard limit broken: "<estimate> (limit <limit>)"
-    fix: str = ""              # what to change
-    after_learning: bool = False
-    worst: Cost | None = None  # when the cost depends on the run (DP+MCMC's doublings)
-
-    def line(self) -> str:
-        who = ", ".join(self.networks)
-        extra = f" — {self.detail}" if self.detail else ""
-        return (f"  {who}: {self.name}: ~{_fmt_s(self.cost.seconds)}, "
-                f"~{fmt_bytes(self.cost.bytes)}{extra}")
-
-
-@dataclass
-class BuildPlan:
-    """The stages of one build, the limits and the DP+MCMC bound chosen."""
-
-    stages: list[Stage]
-    max_bytes: int
-    max_seconds: float
-    networks: tuple[str, ...]
-    mcmc_max_samples: int | None = None
-    notes: list[str] = field(default_factory=list)
-    interval_bootstrap: int | None = None   # the resamples the intervals average over
-    bootstrap_note: str = ""                # why fewer than the default, when so
-
-    @property
-    def seconds(self) -> float:
-        return costs.BASE_SECONDS + sum(s.cost.seconds for s in self.stages)
-
-    @property
-    def worst_seconds(self) -> float:
-        """The time if every bounded stage runs to its bound (what the limit is checked on)."""
-        return costs.BASE_SECONDS + sum((s.worst or s.cost).seconds for s in self.stages)
-
-    @property
-    def peak_bytes(self) -> int:
-        return costs.BASE_BYTES + max((s.cost.bytes for s in self.stages), default=0)
-
-    def lines(self) -> list[str]:
-        """The plan as printed by ``--plan`` and at the start of progress."""
-        if self.max_seconds == float("inf"):
-            limits = f"limit {fmt_bytes(self.max_bytes)}, --max-memory"
-        else:
-            limits = (f"limits {_fmt_s(self.max_seconds)}, {fmt_bytes(self.max_bytes)}; "
-                      f"--max-time, --max-memory")
-        worst = (f", at most ~{_fmt_s(self.worst_seconds)}"
-                 if self.worst_seconds > self.seconds * 1.05 else "")
-        out = [f"plan: ~{_fmt_s(self.seconds)}{worst}, peak ~{fmt_bytes(self.peak_bytes)} ({limits})"]
-        out += [s.line() for s in self.stages]
-        out += [f"  {n}" for n in self.notes]
-        return out
-
-    def refusal(self, command: str = "build") -> str | None:
-        """One line naming what is too big and what to change, or ``None`` if the plan fits.
-
-        Hard limits first (the table format, the DP, the factor limit), then any stage whose
-        memory alone breaks ``max_bytes``, then — only if nothing else is wrong — the total
-        time, blamed on the largest stages until the rest would fit."""
-        for s in self.stages:
-            if not s.problem and costs.BASE_BYTES + s.cost.bytes > self.max_bytes:
-                s.problem = (f"~{fmt_bytes(costs.BASE_BYTES + s.cost.bytes)} "
-                             f"(limit {fmt_bytes(self.max_bytes)}, --max-memory)")
-        bad = [s for s in self.stages if s.problem]
-        if not bad and self.worst_seconds > self.max_seconds:
-            total = self.worst_seconds
-            for s in sorted(self.stages, key=lambda s: -(s.worst or s.cost).seconds):
-                sec = (s.worst or s.cost).seconds
-                s.problem = (f"~{_fmt_s(sec)} of a ~{_fmt_s(self.worst_seconds)} build "
-                             f"(limit {_fmt_s(self.max_seconds)}, --max-time)")
-                bad.append(s)
-                total -= sec
-                if total <= self.max_seconds:
-                    break
-        if not bad:
-            return None
-        first: dict[tuple, Stage] = {}
-        for s in bad:                                   # one problem per network group
-            first.setdefault(s.networks, s)
-        bad = list(first.values())
-        parts = [f"network {', '.join(s.networks)}, stage {s.name}: {s.problem}" for s in bad]
-        fixes = list(dict.fromkeys(s.fix for s in bad if s.fix))
-        drop = {n for s in bad for n in s.networks}
-        keep = [n for n in self.networks if n not in drop and not (n == "bma" and "dpmcmc" in drop)]
-        if keep and drop:
-            nets = f"--networks {','.join(keep)}"
-            if "dp" in drop:
-                nets += f" --default {keep[0]}"
-            fixes.append(f"drop {', '.join(n for n in self.networks if n in drop)} ({nets})")
-        return (f"{command} refused before learning: " + "; ".join(parts)
-                + ("; to fit: " + ", or ".join(fixes) if fixes else ""))
 
 
 def _ext_points(schema, vars_) -> int:

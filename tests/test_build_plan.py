@@ -273,3 +273,30 @@ def test_with_room_the_default_is_the_full_bootstrap_and_no_word_of_it(small):
     assert p.interval_bootstrap == 12 and p.bootstrap_note == ""
     assert plan_build(schema, ["dp", "k2"], 600, interval_bootstrap=3).interval_bootstrap == 3
     assert plan_build(schema, ["dp", "k2"], 600, max_seconds=1.0).refusal()   # nothing fits
+
+
+def test_report_learns_dpmcmc_with_the_bound_build_chooses(bundled_csv, tmp_path, capsys,
+                                                          monkeypatch):
+    """The report evaluates the DP+MCMC build would ship: the same doubling bound (on the
+    bundled trials lower than the settings' 160 000), said in its plan; --max-samples wins."""
+    from graspaff.compiler.build import DEFAULT_BUILD, rebuild
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
+    want = rebuild("x", DEFAULT_BUILD, data=bundled_csv, plan_only=True).mcmc_max_samples
+    assert want < DEFAULT_SETTINGS.mcmc_max_samples
+    seen = {}
+    import graspaff.compiler.report.assemble as assemble
+
+    def fake(data, out, *, settings, **kw):        # what the report would learn with
+        seen["bound"] = settings.mcmc_max_samples
+        raise SystemExit(0)
+    monkeypatch.setattr(assemble, "build_report", fake)
+    base = ["report", "--data", str(bundled_csv), "--out", str(tmp_path / "r"), "-q"]
+    assert main([*base, "--plan"]) == 0
+    out = capsys.readouterr().out
+    assert f"DP+MCMC doubles up to {want:,} samples per chain, the bound build chooses" in out
+    with pytest.raises(SystemExit):
+        main(base)
+    assert seen["bound"] == want
+    with pytest.raises(SystemExit):
+        main([*base, "--max-samples", "10000"])
+    assert seen["bound"] == 10000

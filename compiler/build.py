@@ -267,7 +267,8 @@ def _has_posteriors(model) -> bool:
 
 
 def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layering: bool,
-                         structure_ess: float, ess: float | None, say: Progress) -> dict:
+                         structure_ess: float, ess: float | None, say: Progress,
+                         found: dict | None = None) -> dict:
     """Per network, the (weight, network) structures its intervals average over: the DAGs
     of ``b`` bootstrap resamples learned by the network's method (``en`` has none: its
     structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
@@ -279,7 +280,7 @@ def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layeri
     from graspaff.compiler.learn.params import Ensemble
     if b <= 0:
         return {}
-    found: dict[str, list] = {}
+    found = {} if found is None else found    # algo -> resampled DAGs (a prefix is a smaller b)
     out = {}
     for name, (model, _, _) in models.items():
         method = NETWORK_METHODS[name]
@@ -292,11 +293,11 @@ def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layeri
                                             ess=structure_ess)
         if isinstance(model, Ensemble):
             base = model.members[0][1]
-            boot = bootstrap_structures(ds, base, found[algo], ess=ess)
+            boot = bootstrap_structures(ds, base, found[algo][:b], ess=ess)
             mix = ([(0.5 * w, m) for w, m in model.members] + [(0.5 * w, m) for w, m in boot])
         else:
             base = model
-            mix = bootstrap_structures(ds, model, found[algo], ess=ess)
+            mix = bootstrap_structures(ds, model, found[algo][:b], ess=ess)
         sat = saturated_network(ds, base, ess=ess)
         if sat is not None:
             mix = [((1 - SATURATED_WEIGHT) * w, m) for w, m in mix] + [(SATURATED_WEIGHT, sat)]
@@ -685,9 +686,43 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     if intervals:
         say(f"credible intervals ({interval_level:.0%}) of P({schema.goal} = "
             f"{schema.variables[schema.goal_index].state_names[schema.goal_state]} | action, object)")
+    found: dict = {}
     structures = _interval_structures(ds, models, n_boot if intervals else 0, seed=seed,
                                       layering=layering, structure_ess=structure_ess, ess=ess,
-                                      say=say)
+                                      say=say, found=found)
+    if structures:
+        # The resampled DAGs are known now, and with them the intervals' axes and the CPTs
+        # each draw redraws: planned once more. The default count falls back to a prefix of
+        # the resamples (what a smaller count learns) until the build fits again.
+        from graspaff.compiler.plan.planner import member_interval_stage
+        planned = sum(st.cost.seconds for st in again.stages
+                      if st.name == "intervals" and st.networks[0] in structures)
+        rest = again.worst_seconds - planned
+        while True:
+            ivs = [member_interval_stage(nm, schema, [m.parents for _, m in mix])
+                   for nm, mix in structures.items()]
+            total = rest + sum(st.cost.seconds for st in ivs)
+            worst_iv = max(ivs, key=lambda st: st.cost.seconds)
+            if total <= limits["max_seconds"] or n_boot == 0:
+                break
+            if not auto_boot:
+                raise BuildError(
+                    f"build refused after the structure bootstrap: network {worst_iv.networks[0]}, "
+                    f"stage intervals: ~{total - rest:,.0f} s over the {n_boot} resampled DAGs' "
+                    f"axes ({worst_iv.detail}) of a ~{total:,.0f} s build (limit "
+                    f"{limits['max_seconds']:g} s, --max-time); to fit: a smaller "
+                    f"--interval-bootstrap, or --no-intervals")
+            was = n_boot
+            n_boot -= 1
+            structures = _interval_structures(ds, models, n_boot, seed=seed, layering=layering,
+                                              structure_ess=structure_ess, ess=ess,
+                                              say=lambda m: None, found=found)
+            if not structures:
+                break
+            lowered = (f"structure bootstrap for the intervals: {n_boot} resamples (the "
+                       f"resampled DAGs learned: {was} would take ~{total:,.0f} s, over the "
+                       f"{limits['max_seconds']:g} s limit; --interval-bootstrap sets it)")
+            say(lowered)
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
                              interval_level=interval_level, seed=seed, next_trial=next_trial,

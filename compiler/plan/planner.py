@@ -134,6 +134,27 @@ def plan_network(name: str, schema, parents, *, intervals: bool = True, draws: i
                           interval_parents=averaged_parents(schema, parents, interval_bootstrap))
 
 
+def member_interval_stage(name: str, schema, members, draws: int = 400) -> Stage:
+    """The intervals of a network averaged over the structures ``members`` (parent lists,
+    known once the bootstrap DAGs are learned): every entry over the union of their
+    stability axes by Monte Carlo, each draw redrawing the CPTs of the goal's ancestral set
+    in the largest member (the Gamma draws cost about what an answer cell does)."""
+    from graspaff.compiler.infer.relevance import stability_vars
+    from graspaff.compiler.infer.elimination import ancestral_closure
+    g = schema.goal_index
+    iv_vars = sorted({v for pa in members for v in stability_vars(schema, pa)})
+    pts = _ext_points(schema, iv_vars)
+    drawn = 0
+    for pa in members:
+        nodes = ancestral_closure(pa, (g, *iv_vars))
+        drawn = max(drawn, sum(schema.cards[i] * int(np.prod([schema.cards[p] for p in pa[i]],
+                                                             dtype=np.float64)) for i in nodes))
+    r = schema.cards[g]
+    return Stage((name,), "intervals", costs.interval_cost(pts, pts, draws, pts * r + drawn),
+                 f"{pts:,} entries over {len(iv_vars)} axes, {drawn:,} CPT cells drawn per draw, "
+                 f"{len(members)} structures", after_learning=True)
+
+
 def plan_build(schema, networks: Sequence[str], n_rows: int, *,
                interval_bootstrap: int | None = None, bootstrap_cap: int | None = None,
                **kw) -> BuildPlan:

@@ -267,7 +267,8 @@ def _has_posteriors(model) -> bool:
 
 
 def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layering: bool,
-                         structure_ess: float, ess: float | None, say: Progress) -> dict:
+                         structure_ess: float, ess: float | None, say: Progress,
+                         found: dict | None = None) -> dict:
     """Per network, the (weight, network) structures its intervals average over: the DAGs
     of ``b`` bootstrap resamples learned by the network's method (``en`` has none: its
     structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
@@ -279,7 +280,7 @@ def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layeri
     from graspaff.compiler.learn.params import Ensemble
     if b <= 0:
         return {}
-    found: dict[str, list] = {}
+    found = {} if found is None else found    # algo -> resampled DAGs (a prefix is a smaller b)
     out = {}
     for name, (model, _, _) in models.items():
         method = NETWORK_METHODS[name]
@@ -292,15 +293,32 @@ def _interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layeri
                                             ess=structure_ess)
         if isinstance(model, Ensemble):
             base = model.members[0][1]
-            boot = bootstrap_structures(ds, base, found[algo], ess=ess)
+            boot = bootstrap_structures(ds, base, found[algo][:b], ess=ess)
             mix = ([(0.5 * w, m) for w, m in model.members] + [(0.5 * w, m) for w, m in boot])
         else:
             base = model
-            mix = bootstrap_structures(ds, model, found[algo], ess=ess)
+            mix = bootstrap_structures(ds, model, found[algo][:b], ess=ess)
         sat = saturated_network(ds, base, ess=ess)
         if sat is not None:
             mix = [((1 - SATURATED_WEIGHT) * w, m) for w, m in mix] + [(SATURATED_WEIGHT, sat)]
         out[name] = mix
+    return out
+
+
+def _learned_parents(models: dict) -> dict:
+    """Name → parents of each learned network (an ensemble: the union of its members'),
+    what :func:`~graspaff.compiler.plan.plan_network` plans its answers over."""
+    from graspaff.compiler.learn.params import Ensemble
+    out = {}
+    for name, (model, _, _) in models.items():
+        if name == "en":
+            continue
+        if isinstance(model, Ensemble):
+            n = len(model.members[0][1].parents)
+            out[name] = [tuple(sorted({p for _, m in model.members for p in m.parents[i]}))
+                         for i in range(n)]
+        else:
+            out[name] = [tuple(p) for p in model.parents]
     return out
 
 
@@ -550,8 +568,12 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     bound in seconds (then its sample count depends on the machine's speed).
 
     ``settings.interval_bootstrap``: bootstrap resamples whose structures the credible
-    intervals average over (:mod:`graspaff.compiler.learn.bootstrap`; ``None``: its
-    ``DEFAULT_BOOTSTRAP``, 0: off). The point answers never depend on it.
+    intervals average over (:mod:`graspaff.compiler.learn.bootstrap`; 0: off), refused if
+    the plan with it does not fit; ``None``: the largest count up to its
+    ``DEFAULT_BOOTSTRAP`` that fits the limits, chosen by the plan and again (never more)
+    once the structures are learned, said in progress and recorded in the table's params.
+    The point answers never depend on it. After learning, the whole build is planned again
+    with the structures found and refused (naming the network) if it no longer fits.
     """
     networks = list(settings.networks)
     default = settings.default_network
@@ -595,6 +617,8 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     unknown_nets = [n for n in networks if n not in NETWORK_METHODS]
     if unknown_nets:
         raise BuildError(f"unknown network {unknown_nets[0]!r}; allowed: {', '.join(NETWORK_METHODS)}")
+    if interval_bootstrap is not None and int(interval_bootstrap) < 0:
+        raise BuildError(f"--interval-bootstrap {interval_bootstrap}: a number of resamples is >= 0")
     ds = Dataset.from_trials(trials, schema)
     limits = dict(max_bytes=DEFAULT_MAX_MEMORY if max_bytes is None else int(max_bytes),
                   max_seconds=DEFAULT_MAX_SECONDS if max_seconds is None else float(max_seconds))
@@ -618,17 +642,16 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     if mcmc_budget is not None:
         mcmc["budget"] = float(mcmc_budget)
     say(f"{ds.n_rows} trials, schema {schema.name!r}")
-
-    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
-    n_boot = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
-    if n_boot < 0:
-        raise BuildError(f"--interval-bootstrap {n_boot}: a number of resamples is >= 0")
+    n_boot = plan.interval_bootstrap
+    auto_boot = interval_bootstrap is None
 
     def check(name, parents):
         from graspaff.compiler.plan import BuildPlan
         # a learned network's intervals average over bootstrap DAGs and the saturated family
+        # (with the default count, over none at worst: the count is chosen after learning)
         after = BuildPlan(plan_network(name, schema, parents, intervals=intervals,
-                                       interval_bootstrap=0 if name == "en" else n_boot),
+                                       interval_bootstrap=0 if name == "en" or auto_boot
+                                       else n_boot),
                           **limits, networks=tuple(networks))
         line = after.refusal()
         if line:
@@ -636,13 +659,70 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     models = learn_models(ds, networks, seed=seed, ess=ess, structure_ess=structure_ess,
                           layering=layering, progress=say, max_parents=max_parents, mcmc=mcmc,
                           check=check)
+    # The whole build again with the structures now known (the DP+MCMC run at the
+    # samples it took): with the default count, the largest count up to the one
+    # planned that still fits; an explicit count is refused if it does not.
+    mc_run = dict(mcmc)
+    if "dpmcmc" in models:
+        used = models["dpmcmc"][2]["structure"].get("samples_per_chain")
+        if used:
+            mc_run["max_samples"] = max(int(used), int(mc_run["samples"]))
+    again = plan_build(schema, networks, ds.n_rows,
+                       rows_per_node=[int(x) for x in (~ds.intervened).sum(axis=0)],
+                       layering=layering, max_parents=max_parents, mcmc=mc_run,
+                       mcmc_max_given=True, mcmc_budget=mcmc_budget, intervals=intervals,
+                       interval_bootstrap=None if auto_boot else n_boot,
+                       bootstrap_cap=n_boot, learned=_learned_parents(models), **limits)
+    line = again.refusal()
+    if line:
+        raise BuildError(line.replace("refused before learning", "refused after learning"))
+    if again.interval_bootstrap != n_boot:
+        plan.bootstrap_note = again.bootstrap_note.replace(
+            f"({n_boot} would", f"(the structures learned: {n_boot} would")
+    n_boot = again.interval_bootstrap
+    if plan.bootstrap_note:
+        say(plan.bootstrap_note)
     say("exact inference over the extended space")
     if intervals:
         say(f"credible intervals ({interval_level:.0%}) of P({schema.goal} = "
             f"{schema.variables[schema.goal_index].state_names[schema.goal_state]} | action, object)")
+    found: dict = {}
     structures = _interval_structures(ds, models, n_boot if intervals else 0, seed=seed,
                                       layering=layering, structure_ess=structure_ess, ess=ess,
-                                      say=say)
+                                      say=say, found=found)
+    if structures:
+        # The resampled DAGs are known now, and with them the intervals' axes and the CPTs
+        # each draw redraws: planned once more. The default count falls back to a prefix of
+        # the resamples (what a smaller count learns) until the build fits again.
+        from graspaff.compiler.plan.planner import member_interval_stage
+        planned = sum(st.cost.seconds for st in again.stages
+                      if st.name == "intervals" and st.networks[0] in structures)
+        rest = again.worst_seconds - planned
+        while True:
+            ivs = [member_interval_stage(nm, schema, [m.parents for _, m in mix])
+                   for nm, mix in structures.items()]
+            total = rest + sum(st.cost.seconds for st in ivs)
+            worst_iv = max(ivs, key=lambda st: st.cost.seconds)
+            if total <= limits["max_seconds"] or n_boot == 0:
+                break
+            if not auto_boot:
+                raise BuildError(
+                    f"build refused after the structure bootstrap: network {worst_iv.networks[0]}, "
+                    f"stage intervals: ~{total - rest:,.0f} s over the {n_boot} resampled DAGs' "
+                    f"axes ({worst_iv.detail}) of a ~{total:,.0f} s build (limit "
+                    f"{limits['max_seconds']:g} s, --max-time); to fit: a smaller "
+                    f"--interval-bootstrap, or --no-intervals")
+            was = n_boot
+            n_boot -= 1
+            structures = _interval_structures(ds, models, n_boot, seed=seed, layering=layering,
+                                              structure_ess=structure_ess, ess=ess,
+                                              say=lambda m: None, found=found)
+            if not structures:
+                break
+            lowered = (f"structure bootstrap for the intervals: {n_boot} resamples (the "
+                       f"resampled DAGs learned: {was} would take ~{total:,.0f} s, over the "
+                       f"{limits['max_seconds']:g} s limit; --interval-bootstrap sets it)")
+            say(lowered)
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
                              interval_level=interval_level, seed=seed, next_trial=next_trial,

@@ -11,21 +11,28 @@ to change. Learned networks' answer stages depend on the structure found, so the
 planned again right after learning (:func:`plan_network`) and refused then, before any
 answer is computed.
 
+The structure bootstrap of the intervals: when ``--interval-bootstrap`` is not given, the
+plan takes the largest resample count up to the default whose plan fits the limits (down to
+0), and says so in a note; an explicit count is planned as given and refused if it does not
+fit. :func:`plan_build` with ``learned`` plans the build again once the structures are known.
+
 DP+MCMC's doubling rule: when ``--max-samples`` is not given, the plan chooses the largest
 bound ``samples · 2^j`` (j ≤ 5, the settings' bound) whose worst case fits what the time
-limit leaves after the other stages, and says so in the plan; the choice is a function of
-the inputs only, so the table stays byte-reproducible.
+limit leaves after the other stages (the bootstrap's count is chosen first), and says so in
+the plan; the limit is checked on that worst case. Both choices are functions of the inputs
+only, so the table stays byte-reproducible. The plan's data (:class:`Stage`,
+:class:`BuildPlan`, the refusal) live in :mod:`.stages`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
 from graspaff.compiler.plan import costs
 from graspaff.compiler.plan.costs import Cost
+from graspaff.compiler.plan.stages import BuildPlan, Stage, _fmt_s, fmt_bytes
 
 __all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "fmt_bytes",
            "plan_build", "plan_network"]
@@ -33,114 +40,6 @@ __all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "f
 DEFAULT_MAX_MEMORY = 1 << 30        # bytes: a build stays within 1 GiB unless told otherwise
 DEFAULT_MAX_SECONDS = 60.0          # a default build is interactive; --max-time to allow more
 _DP_NETS = ("dp", "dpmcmc", "bma")
-
-
-def fmt_bytes(b: float) -> str:
-    if b >= 1 << 30:
-        return f"{b / 2**30:,.2f} GiB"
-    return f"{b / 2**20:,.0f} MiB"
-
-
-def _fmt_s(s: float) -> str:
-    return f"{s:,.0f} s" if s >= 10 else f"{s:.1f} s"
-
-
-@dataclass
-class Stage:
-    """One stage: who it is for, what it does, what it costs; ``problem`` if it cannot run."""
-
-    networks: tuple[str, ...]
-    name: str
-    cost: Cost
-    detail: str = ""
-    problem: str = ""          # a hard limit broken: "<estimate> (limit <limit>)"
-    fix: str = ""              # what to change
-    after_learning: bool = False
-    worst: Cost | None = None  # when the cost depends on the run (DP+MCMC's doublings)
-
-    def line(self) -> str:
-        who = ", ".join(self.networks)
-        extra = f" — {self.detail}" if self.detail else ""
-        return (f"  {who}: {self.name}: ~{_fmt_s(self.cost.seconds)}, "
-                f"~{fmt_bytes(self.cost.bytes)}{extra}")
-
-
-@dataclass
-class BuildPlan:
-    """The stages of one build, the limits and the DP+MCMC bound chosen."""
-
-    stages: list[Stage]
-    max_bytes: int
-    max_seconds: float
-    networks: tuple[str, ...]
-    mcmc_max_samples: int | None = None
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def seconds(self) -> float:
-        return costs.BASE_SECONDS + sum(s.cost.seconds for s in self.stages)
-
-    @property
-    def worst_seconds(self) -> float:
-        """The time if every bounded stage runs to its bound (what the limit is checked on)."""
-        return costs.BASE_SECONDS + sum((s.worst or s.cost).seconds for s in self.stages)
-
-    @property
-    def peak_bytes(self) -> int:
-        return costs.BASE_BYTES + max((s.cost.bytes for s in self.stages), default=0)
-
-    def lines(self) -> list[str]:
-        """The plan as printed by ``--plan`` and at the start of progress."""
-        if self.max_seconds == float("inf"):
-            limits = f"limit {fmt_bytes(self.max_bytes)}, --max-memory"
-        else:
-            limits = (f"limits {_fmt_s(self.max_seconds)}, {fmt_bytes(self.max_bytes)}; "
-                      f"--max-time, --max-memory")
-        worst = (f", at most ~{_fmt_s(self.worst_seconds)}"
-                 if self.worst_seconds > self.seconds * 1.05 else "")
-        out = [f"plan: ~{_fmt_s(self.seconds)}{worst}, peak ~{fmt_bytes(self.peak_bytes)} ({limits})"]
-        out += [s.line() for s in self.stages]
-        out += [f"  {n}" for n in self.notes]
-        return out
-
-    def refusal(self, command: str = "build") -> str | None:
-        """One line naming what is too big and what to change, or ``None`` if the plan fits.
-
-        Hard limits first (the table format, the DP, the factor limit), then any stage whose
-        memory alone breaks ``max_bytes``, then — only if nothing else is wrong — the total
-        time, blamed on the largest stages until the rest would fit."""
-        for s in self.stages:
-            if not s.problem and costs.BASE_BYTES + s.cost.bytes > self.max_bytes:
-                s.problem = (f"~{fmt_bytes(costs.BASE_BYTES + s.cost.bytes)} "
-                             f"(limit {fmt_bytes(self.max_bytes)}, --max-memory)")
-        bad = [s for s in self.stages if s.problem]
-        if not bad and self.worst_seconds > self.max_seconds:
-            total = self.worst_seconds
-            for s in sorted(self.stages, key=lambda s: -(s.worst or s.cost).seconds):
-                sec = (s.worst or s.cost).seconds
-                s.problem = (f"~{_fmt_s(sec)} of a ~{_fmt_s(self.worst_seconds)} build "
-                             f"(limit {_fmt_s(self.max_seconds)}, --max-time)")
-                bad.append(s)
-                total -= sec
-                if total <= self.max_seconds:
-                    break
-        if not bad:
-            return None
-        first: dict[tuple, Stage] = {}
-        for s in bad:                                   # one problem per network group
-            first.setdefault(s.networks, s)
-        bad = list(first.values())
-        parts = [f"network {', '.join(s.networks)}, stage {s.name}: {s.problem}" for s in bad]
-        fixes = list(dict.fromkeys(s.fix for s in bad if s.fix))
-        drop = {n for s in bad for n in s.networks}
-        keep = [n for n in self.networks if n not in drop and not (n == "bma" and "dpmcmc" in drop)]
-        if keep and drop:
-            nets = f"--networks {','.join(keep)}"
-            if "dp" in drop:
-                nets += f" --default {keep[0]}"
-            fixes.append(f"drop {', '.join(n for n in self.networks if n in drop)} ({nets})")
-        return (f"{command} refused before learning: " + "; ".join(parts)
-                + ("; to fit: " + ", or ".join(fixes) if fixes else ""))
 
 
 def _ext_points(schema, vars_) -> int:
@@ -235,21 +134,112 @@ def plan_network(name: str, schema, parents, *, intervals: bool = True, draws: i
                           interval_parents=averaged_parents(schema, parents, interval_bootstrap))
 
 
-def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=None,
-               layering: bool = True, max_parents: int | None = None, mcmc: dict | None = None,
-               mcmc_max_given: bool = False, mcmc_budget: float | None = None,
-               intervals: bool = True, draws: int = 400, max_bytes: int = DEFAULT_MAX_MEMORY,
-               max_seconds: float = DEFAULT_MAX_SECONDS,
-               interval_bootstrap: int | None = None) -> BuildPlan:
+def member_interval_stage(name: str, schema, members, draws: int = 400) -> Stage:
+    """The intervals of a network averaged over the structures ``members`` (parent lists,
+    known once the bootstrap DAGs are learned): every entry over the union of their
+    stability axes by Monte Carlo, each draw redrawing the CPTs of the goal's ancestral set
+    in the largest member (the Gamma draws cost about what an answer cell does)."""
+    from graspaff.compiler.infer.relevance import stability_vars
+    from graspaff.compiler.infer.elimination import ancestral_closure
+    g = schema.goal_index
+    iv_vars = sorted({v for pa in members for v in stability_vars(schema, pa)})
+    pts = _ext_points(schema, iv_vars)
+    drawn = 0
+    for pa in members:
+        nodes = ancestral_closure(pa, (g, *iv_vars))
+        drawn = max(drawn, sum(schema.cards[i] * int(np.prod([schema.cards[p] for p in pa[i]],
+                                                             dtype=np.float64)) for i in nodes))
+    r = schema.cards[g]
+    return Stage((name,), "intervals", costs.interval_cost(pts, pts, draws, pts * r + drawn),
+                 f"{pts:,} entries over {len(iv_vars)} axes, {drawn:,} CPT cells drawn per draw, "
+                 f"{len(members)} structures", after_learning=True)
+
+
+def plan_build(schema, networks: Sequence[str], n_rows: int, *,
+               interval_bootstrap: int | None = None, bootstrap_cap: int | None = None,
+               **kw) -> BuildPlan:
     """The plan of ``graspaff build`` (see the module docstring).
 
     ``rows_per_node``: rows each node's family counts use (default: ``n_rows`` for nodes the
     schema does not intervene, else 0); ``mcmc``: the DP+MCMC options (chains, samples,
     max_samples, burn_in); ``mcmc_max_given``: ``max_samples`` came from the user (never
-    lowered then, only checked). ``interval_bootstrap``: the resamples whose structures the
-    intervals average over (``None``: the build's default), each one structure search of DP
-    (for dp, dpmcmc, bma) and of K2.
+    lowered then, only checked). ``learned``: name → parents of networks already learned
+    (their answer stages then follow their structure, not the guess).
+
+    ``interval_bootstrap``: the resamples whose structures the intervals average over, each
+    one structure search of DP (for dp, dpmcmc, bma) and of K2; strict when given (the plan
+    is refused if it does not fit). ``None`` (the user did not choose): the largest count
+    up to the default (:data:`~graspaff.compiler.learn.bootstrap.DEFAULT_BOOTSTRAP`, or
+    ``bootstrap_cap``) whose plan fits the limits, down to 0 (no structure average), said in
+    :attr:`BuildPlan.bootstrap_note` and the plan's notes; if even 0 does not fit, the plan
+    without the bootstrap, whose refusal names what else is too big. A function of the
+    inputs only, as the DP+MCMC bound is, so the table stays byte-reproducible. The count
+    chosen is :attr:`BuildPlan.interval_bootstrap`.
     """
+    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
+    if interval_bootstrap is not None or not kw.get("intervals", True):
+        b = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
+        plan = _plan_build(schema, networks, n_rows, b=b, **kw)
+        plan.interval_bootstrap = b
+        return plan
+    top = DEFAULT_BOOTSTRAP if bootstrap_cap is None else int(bootstrap_cap)
+    plans: dict[int, BuildPlan] = {}
+
+    def at(b: int) -> BuildPlan:
+        if b not in plans:
+            plans[b] = _plan_build(schema, networks, n_rows, b=b, **kw)
+            plans[b].interval_bootstrap = b
+        return plans[b]
+
+    def fits(b: int) -> bool:
+        return _fresh_refusal(schema, networks, n_rows, b, kw) is None
+    if top <= 0 or fits(top):
+        return at(max(0, top))
+    if not fits(0):
+        lo = 0
+    else:
+        lo, hi = 0, top             # fits(lo), not fits(hi): the cost grows with b
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if fits(mid):
+                lo = mid
+            else:
+                hi = mid
+    full, plan = at(top), at(lo)
+    if full.worst_seconds > full.max_seconds:
+        why = (f"{top} would take ~{_fmt_s(full.worst_seconds)}, over the "
+               f"{_fmt_s(full.max_seconds)} limit")
+    elif full.peak_bytes > full.max_bytes:
+        why = (f"{top} would need ~{fmt_bytes(full.peak_bytes)}, over the "
+               f"{fmt_bytes(full.max_bytes)} limit")
+    else:
+        bad = _fresh(schema, networks, n_rows, top, kw)
+        bad.refusal()
+        first = next((s for s in bad.stages if s.problem), None)
+        why = (f"{top} would break a limit: {', '.join(first.networks)} {first.name} "
+               f"{first.problem}" if first else f"{top} would not fit")
+    plan.bootstrap_note = (f"structure bootstrap for the intervals: {lo} resamples ({why}; "
+                           f"--interval-bootstrap sets it)")
+    plan.notes.append(plan.bootstrap_note)
+    return plan
+
+
+def _fresh(schema, networks, n_rows, b, kw) -> BuildPlan:
+    return _plan_build(schema, networks, n_rows, b=b, **kw)
+
+
+def _fresh_refusal(schema, networks, n_rows, b, kw) -> str | None:
+    """The refusal of the plan with ``b`` resamples (on a fresh plan: refusal() marks
+    the stages it blames)."""
+    return _fresh(schema, networks, n_rows, b, kw).refusal()
+
+
+def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_per_node=None,
+                layering: bool = True, max_parents: int | None = None, mcmc: dict | None = None,
+                mcmc_max_given: bool = False, mcmc_budget: float | None = None,
+                intervals: bool = True, draws: int = 400, max_bytes: int = DEFAULT_MAX_MEMORY,
+                max_seconds: float = DEFAULT_MAX_SECONDS, learned: dict | None = None) -> BuildPlan:
+    """The plan with ``b`` bootstrap resamples for the intervals (see :func:`plan_build`)."""
     from graspaff.compiler.learn.structure import DP_MAX_VARS, default_max_parents
     from graspaff.compiler.settings import DEFAULT_SETTINGS
     from graspaff.runtime.table.format import DEFAULT_LIMITS
@@ -293,8 +283,6 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=No
         stages.append(Stage(("k2",), "structure search",
                             costs.k2_cost(int(sum(int(c) * int(rw) for c, rw in zip(cand, rows_per_node))), k),
                             f"greedy, fan-in {k}"))
-    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
-    b = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
     if intervals:
         # every resample is one more structure search (build's _interval_structures)
         for who, names in ((dp_nets, ("structure scores", "exact DP")), (("k2",), ("structure search",))):
@@ -317,7 +305,10 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *, rows_per_node=No
                 parents[schema.index(child)] = tuple(sorted(schema.index(p) for p in pas))
             stages.extend(_answer_stages("en", schema, parents, intervals=intervals, draws=draws,
                                          after_learning=False))
-    learned = [x for x in networks if x in ("dp", "dpmcmc", "k2", "bma")]
+    for name, pa in (learned or {}).items():      # structures known: no guess for them
+        stages.extend(plan_network(name, schema, pa, intervals=intervals, draws=draws,
+                                   interval_bootstrap=b))
+    learned = [x for x in networks if x in ("dp", "dpmcmc", "k2", "bma") and x not in (learned or {})]
     if learned:
         # A guess until the structure is known: the goal with the actions and the two object
         # features of most states as parents (what a truth over a few features gives).

@@ -33,11 +33,14 @@ exactly 1 was never covered, every draw lying below it.
 Three things make the interval honest beyond one DAG's parameter posterior
 (docs/method.md, "How sure an answer is"):
 
-* **a prior that is not degenerate on sparse rows** — BDeu spreads its ESS over every cell
-  of a family, so a row of 4 trials that never reached the desired state had
-  ``α ≈ 0.04`` per cell and an interval ``[0, 0.015]``; the interval's posterior gives
-  every cell ``max(α, floor)`` pseudo-counts instead of ``α`` (``floor`` 0.5: Jeffreys'
-  prior), so a row's interval is at least as wide as Jeffreys' on its own counts;
+* **a prior of its own, Jeffreys'** — the interval's posterior is every row's counts plus
+  ``prior_count`` (½) pseudo-counts per cell, whatever BDeu's α. BDeu spreads the thesis's
+  ESS (10 % of the trials) over every cell of a family, which is degenerate both ways: on
+  EN's 1 728 goal rows α ≈ 0.04, so a row of 4 trials that never reached the desired state
+  had the interval ``[0, 0.015]``; on a goal with one 2-state parent α = 15, so 300 trials
+  at 0.09 gave an interval around 0.13 that missed the truth at every entry. The point
+  answers keep the BDeu mean (the thesis's estimate); the stored interval is widened to hold
+  it;
 * **structure averaging** — ``structures`` (weight, network) pairs, e.g. the DAGs learned on
   bootstrap resamples of the trials and fitted on all of them (:mod:`graspaff.compiler.learn.bootstrap`):
   each draw picks a structure by weight, then its parameters;
@@ -64,7 +67,7 @@ from graspaff.compiler.infer.elimination import ancestral_closure
 from graspaff.compiler.infer.inference import Compact, answer_vars, query_axes, stability_compact
 from graspaff.compiler.learn.params import Ensemble, Network
 
-__all__ = ["CHUNK_BYTES", "DEFAULT_DRAWS", "DEFAULT_FLOOR", "DEFAULT_LEVEL", "Interval",
+__all__ = ["CHUNK_BYTES", "DEFAULT_DRAWS", "DEFAULT_LEVEL", "DEFAULT_PRIOR_COUNT", "Interval",
            "interval_compact", "interval_cost"]
 
 DEFAULT_LEVEL = 0.9
@@ -72,8 +75,9 @@ DEFAULT_DRAWS = 400
 # A window of the draws that reaches the smallest or largest draw and is at most this much
 # wider than the shortest one says the density rises to that end (see _draws_interval).
 WINDOW_SLACK = 0.05
-# Pseudo-count floor of every cell in the interval's Dirichlet posterior (see above).
-DEFAULT_FLOOR = 0.5
+# Pseudo-counts of every cell in the interval's Dirichlet posterior, in place of BDeu's α
+# (see above): Jeffreys' prior.
+DEFAULT_PRIOR_COUNT = 0.5
 # At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8); each
 # chunk replays every draw, so a small chunk costs time (5 generated features, EN: 7 chunks
 # of 32 MiB took 48 s CPU, 2 of 128 MiB 14 s) and a large one memory (twice it: the sort).
@@ -95,46 +99,48 @@ class Interval:
         level: the credible level (0.9).
         method: ``"exact"``, ``"monte-carlo"`` or ``"exact+monte-carlo"`` (which entries).
         draws: Monte Carlo draws used (0 when every entry is exact).
-        floor: the pseudo-count floor of the interval's posterior.
+        prior_count: pseudo-counts per cell of the interval's posterior (BDeu's α replaced).
         structures: how many structures the draws average over (1: the network's own).
         chunks: how many entry chunks the draws were replayed over.
     """
 
     def __init__(self, compact: Compact, level: float, method: str, draws: int, *,
-                 floor: float = DEFAULT_FLOOR, structures: int = 1, chunks: int = 1,
+                 prior_count: float = DEFAULT_PRIOR_COUNT, structures: int = 1, chunks: int = 1,
                  unknown: str = "independent"):
         self.compact, self.level, self.method, self.draws = compact, level, method, draws
-        self.floor, self.structures, self.chunks, self.unknown = floor, structures, chunks, unknown
+        self.prior_count, self.structures, self.chunks = prior_count, structures, chunks
+        self.unknown = unknown
 
     def settings(self) -> dict:
         return {"level": self.level, "method": self.method, "draws": self.draws,
-                "floor": self.floor, "structures": self.structures, "unknown": self.unknown}
+                "prior_count": self.prior_count, "structures": self.structures, "unknown": self.unknown}
 
 
 def _seed(name: str, seed: int) -> int:
     return zlib.crc32(f"{name}:{seed}".encode())
 
 
-def _floored(net: Network, i: int, floor: float) -> np.ndarray:
-    """Node ``i``'s interval posterior: the counts plus ``max(α, floor)`` pseudo-counts per
-    cell — BDeu's own α where it is at least ``floor``, Jeffreys' ½ where BDeu spreads its ESS
-    thinner (a network fitted without a recorded α: every cell at least ``floor``)."""
+def _interval_posterior(net: Network, i: int, prior_count: float) -> np.ndarray:
+    """Node ``i``'s interval posterior: the counts plus ``prior_count`` pseudo-counts per
+    cell, BDeu's α taken out (a network fitted without a recorded α: its posterior, every
+    cell at least ``prior_count``)."""
     post = np.asarray(net.posteriors[i], dtype=np.float64)
     if net.prior_alphas is None:
-        return np.maximum(post, floor)
-    return post + max(0.0, floor - net.prior_alphas[i])
+        return np.maximum(post, prior_count)
+    # the counts may be fractional (design weighting), never negative: clip rounding only
+    return np.maximum(post - net.prior_alphas[i], 0.0) + prior_count
 
 
-def _draw_network(net: Network, rng: np.random.Generator, nodes, floor: float) -> Network:
+def _draw_network(net: Network, rng: np.random.Generator, nodes, prior_count: float) -> Network:
     """One posterior draw of the CPTs of ``nodes`` (the others keep their means)."""
     if net.posteriors is None:
         raise ValueError(f"network {net.name!r} has no parameter posterior (hand-made CPTs)")
     cpts = list(net.cpts)
     for i in nodes:
-        post = _floored(net, i, floor)
+        post = _interval_posterior(net, i, prior_count)
         g = rng.standard_gamma(post)
         tot = g.sum(axis=-1, keepdims=True)
-        # Gamma draws of tiny shapes can all underflow to 0 (only with floor ~ 0): such a
+        # Gamma draws of tiny shapes can all underflow to 0 (a prior_count near 0): such a
         # row keeps its posterior mean rather than becoming 0/0.
         ok = tot > 0
         mean = post / post.sum(axis=-1, keepdims=True)
@@ -208,13 +214,13 @@ def _exact_axes(net: Network) -> tuple[int, ...] | None:
     return tuple(sorted(q.index(p) for p in pa))
 
 
-def _exact(net: Network, level: float, floor: float) -> np.ndarray:
+def _exact(net: Network, level: float, prior_count: float) -> np.ndarray:
     """The Beta intervals of the goal's own CPT rows, axes in query order (known codes)."""
     schema = net.schema
     g, s = schema.goal_index, schema.goal_state
     q = query_axes(schema)
     pa = net.parents[g]
-    post = _floored(net, g, floor)
+    post = _interval_posterior(net, g, prior_count)
     # CPT axes are in parents order; the compact's in query order.
     order = sorted(range(len(pa)), key=lambda k: q.index(pa[k]))
     post = np.transpose(post, order + [len(pa)])
@@ -248,7 +254,7 @@ def _full(comp: Compact, axes: Sequence[int], shape: Sequence[int], s: int) -> n
 
 def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
                      draws: int = DEFAULT_DRAWS, seed: int = 0, mean: Compact | None = None,
-                     floor: float = DEFAULT_FLOOR,
+                     prior_count: float = DEFAULT_PRIOR_COUNT,
                      structures: Sequence[tuple[float, Network]] | None = None,
                      answer: Callable[[Network], Compact] | None = None,
                      unknown: str = "independent", chunk_bytes: int = CHUNK_BYTES) -> Interval:
@@ -262,8 +268,8 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     """
     if not 0 < level < 1:
         raise ValueError(f"the credible level must be in (0, 1), got {level}")
-    if not floor >= 0:
-        raise ValueError(f"the pseudo-count floor must be >= 0, got {floor}")
+    if not prior_count > 0:
+        raise ValueError(f"the interval's pseudo-counts per cell must be > 0, got {prior_count}")
     answer = answer or stability_compact
     schema = model.schema
     s = schema.goal_state
@@ -290,7 +296,7 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
                 known[tuple(idx)] = False
             # with the catalog meaning an unknown non-parent axis is a mixture; so only fully
             # known points are exact, which `known` already is
-            beta = _exact(net, level, floor)              # over pa_axes, known codes
+            beta = _exact(net, level, prior_count)              # over pa_axes, known codes
             pos = [axes.index(a) for a in pa_axes]
             full = np.empty(shape + (2,))
             full[...] = np.nan
@@ -304,7 +310,7 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
             out[known] = full[known]
     mc_flat = np.flatnonzero(~exact_mask.ravel())
     if mc_flat.size == 0:
-        return Interval(Compact(axes, out, len(q)), level, "exact", 0, floor=floor,
+        return Interval(Compact(axes, out, len(q)), level, "exact", 0, prior_count=prior_count,
                         structures=len(members), unknown=unknown)
     per_chunk = max(1, int(chunk_bytes // (8 * max(draws, 1))))
     chunks = [mc_flat[i:i + per_chunk] for i in range(0, mc_flat.size, per_chunk)]
@@ -319,11 +325,11 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
         samples = np.empty((draws, chunk.size))
         for d in range(draws):
             k = int(picks[d])
-            comp = answer(_draw_network(members[k][1], rng, nodes[k], floor))
+            comp = answer(_draw_network(members[k][1], rng, nodes[k], prior_count))
             samples[d] = _full(comp, axes, shape, s).ravel()[chunk]
         flat_out[chunk] = _draws_interval(samples, level)
     method = "monte-carlo" if not exact_mask.any() else "exact+monte-carlo"
-    return Interval(Compact(axes, out, len(q)), level, method, draws, floor=floor,
+    return Interval(Compact(axes, out, len(q)), level, method, draws, prior_count=prior_count,
                     structures=len(members), chunks=len(chunks), unknown=unknown)
 
 

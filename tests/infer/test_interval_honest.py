@@ -3,9 +3,9 @@
 * the point answer lies inside its own stored interval at every entry, for both meanings of
   unknown, and the build refuses a table where it would not;
 * chunked Monte Carlo gives the same intervals as one pass; no warning on any path, even
-  with a pseudo-count floor of 0 on rows of tiny Dirichlet shapes;
-* the floor bites only on empty cells; ``interval_cost`` is a pure estimate that grows with
-  the draws, the structures and the catalog meaning.
+  with pseudo-counts near 0 on rows of tiny Dirichlet shapes;
+* the interval's prior is Jeffreys' whatever BDeu's α; ``interval_cost`` is a pure estimate
+  that grows with the draws, the structures and the catalog meaning.
 """
 
 from __future__ import annotations
@@ -71,22 +71,29 @@ def test_chunks_give_the_same_intervals_and_nothing_warns(bundled_dataset):
     net = fit_network(data, parents, name="t", method="hand", ess=0.05)   # tiny α per cell
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        one = interval_compact(net, draws=60, floor=0.0)
-        many = interval_compact(net, draws=60, floor=0.0, chunk_bytes=60 * 8 * 7)
+        one = interval_compact(net, draws=60, prior_count=1e-3)
+        many = interval_compact(net, draws=60, prior_count=1e-3, chunk_bytes=60 * 8 * 7)
     assert many.chunks > 1 and one.chunks == 1
     np.testing.assert_array_equal(one.compact.values, many.compact.values)
 
 
-def test_floor_changes_only_empty_cells(bundled_dataset):
+def test_the_interval_prior_is_its_own_not_bdeus(bundled_dataset):
+    """The interval's posterior is the counts plus Jeffreys' ½ per cell whatever BDeu's α:
+    the same structure fitted with ESS 1 and ESS 500 (α 1/12 and 41.7 per cell) gets the same
+    intervals, though the point answers differ; a strong α would otherwise pull the interval
+    off the trials (a goal with one parent and α = 15 missed its truth at every entry)."""
     data = bundled_dataset
     s = data.schema
     parents = [()] * s.n
-    parents[s.index("stability")] = (s.index("grasp"),)       # every cell has trials
-    net = fit_network(data, parents, name="g", method="hand")
-    a = interval_compact(net, floor=0.0).compact.values
-    b = interval_compact(net, floor=0.5).compact.values
-    known = a[:-1]
-    np.testing.assert_array_equal(known, b[:-1])
+    parents[s.index("stability")] = (s.index("grasp"),)
+    weak = fit_network(data, parents, name="g", method="hand", ess=1.0)
+    strong = fit_network(data, parents, name="g", method="hand", ess=500.0)
+    assert not np.allclose(weak.cpts[s.index("stability")], strong.cpts[s.index("stability")])
+    a = interval_compact(weak).compact.values
+    b = interval_compact(strong).compact.values
+    np.testing.assert_allclose(a[:-1], b[:-1], atol=1e-12)     # every known grasp: exact Beta
+    with pytest.raises(ValueError, match="must be > 0"):
+        interval_compact(weak, prior_count=0.0)
 
 
 def test_interval_cost_is_an_estimate_that_grows(bundled_dataset):

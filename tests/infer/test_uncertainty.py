@@ -24,27 +24,26 @@ from helpers import random_dataset, schema_toml
 scipy_stats = pytest.importorskip("scipy.stats")
 
 
-@pytest.mark.parametrize("floor", [0.0, 0.5, 3.0])
-def test_exact_entries_are_beta_quantiles_of_the_goal_row(bundled_dataset, floor):
-    """The Beta of the goal row's posterior, every cell given ``max(α, floor)`` pseudo-counts
-    (0: the BDeu posterior itself; 0.5 Jeffreys'; 3.0 also gives cells with trials more),
-    equal-tailed, with an end at 0 (1) where the desired state's count (the others') is 0."""
+@pytest.mark.parametrize("prior_count", [0.05, 0.5, 3.0])
+def test_exact_entries_are_beta_quantiles_of_the_goal_row(bundled_dataset, prior_count):
+    """The Beta of the goal row's interval posterior — its counts plus ``prior_count``
+    pseudo-counts per cell, BDeu's α (here 1/6) taken out; 0.5 is Jeffreys' —, equal-tailed,
+    with an end at 0 (1) where the desired state's count (the others') is 0."""
     data = bundled_dataset
     s = data.schema
     ix = s.index
     parents = [()] * s.n
     parents[ix("stability")] = (ix("rigidity"), ix("grasp"))
     net = fit_network(data, parents, name="two", method="hand", ess=6.0)
-    iv = interval_compact(net, level=0.9, floor=floor)
-    assert iv.method == "exact+monte-carlo" and iv.settings()["floor"] == floor
+    iv = interval_compact(net, level=0.9, prior_count=prior_count)
+    assert iv.method == "exact+monte-carlo" and iv.settings()["prior_count"] == prior_count
     # counts by hand: rows where stability was observed (all of them)
     v = data.values
-    alpha = 6.0 / (3 * 4 * 3)
     for r in range(3):
         for g in range(4):
             rows = (v[:, ix("rigidity")] == r) & (v[:, ix("grasp")] == g)
             counts = [int((v[rows, ix("stability")] == k).sum()) for k in range(3)]
-            cells = [c + max(alpha, floor) for c in counts]
+            cells = [c + prior_count for c in counts]
             a, b = cells[0], cells[1] + cells[2]
             lo, hi = scipy_stats.beta.ppf([0.05, 0.95], a, b)
             if a <= 1 < b:

@@ -49,7 +49,7 @@ def _ext_points(schema, vars_) -> int:
 def averaged_parents(schema, parents, bootstrap: int):
     """The structure whose axes a learned network's intervals are stored over when they
     average over ``bootstrap`` resampled DAGs and the saturated goal family: the goal's
-    parents joined with the saturated family's (build's ``_interval_structures``); ``None``
+    parents joined with the saturated family's (build's ``interval_structures``); ``None``
     when there is no structure average (``bootstrap`` 0: the network's own axes)."""
     from graspaff.compiler.learn.bootstrap import saturated_parents
     if bootstrap <= 0:
@@ -284,7 +284,7 @@ def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_pe
                             costs.k2_cost(int(sum(int(c) * int(rw) for c, rw in zip(cand, rows_per_node))), k),
                             f"greedy, fan-in {k}"))
     if intervals:
-        # every resample is one more structure search (build's _interval_structures)
+        # every resample is one more structure search (build's interval_structures)
         for who, names in ((dp_nets, ("structure scores", "exact DP")), (("k2",), ("structure search",))):
             if b <= 0 or not any(x in networks for x in who):
                 continue

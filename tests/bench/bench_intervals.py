@@ -123,7 +123,7 @@ def _true_parents_net(schema, trials, parents_of_goal, extra_parents=None):
     parents[schema.goal_index] = tuple(parents_of_goal)
     net = fit_network(data, parents, name="true parents", method="hand")
     iv = interval_compact(net)
-    from graspaff.compiler.build import _hull
+    from graspaff.compiler.build.arrays import _hull
     from graspaff.compiler.infer.inference import stability_compact
     from graspaff.compiler.infer.misfit import misfit_points
     stab = stability_compact(net)

@@ -77,7 +77,7 @@ def test_a_failed_build_leaves_the_old_table_alone(tmp_path, capsys, monkeypatch
     def broken(table, arrays):
         raise B.BuildError("verification failed on purpose")
 
-    monkeypatch.setattr(B, "verify_table", broken)
+    monkeypatch.setattr(B.encode, "verify_table", broken)
     code, _, err = run(capsys, "--out", str(out), "--networks", "dp", "-q")
     assert code == 2 and "verification failed on purpose" in err
     assert out.read_bytes() == before and listing(tmp_path) == files

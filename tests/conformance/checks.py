@@ -59,7 +59,7 @@ class Case:
 def _fast_mcmc_and_recorder(models: dict):
     import graspaff.compiler.build as B
     import graspaff.compiler.learn.structure as S
-    saved_opts, saved_learn = dict(S._MCMC_OPTIONS), B.learn_models
+    saved_opts, saved_learn = dict(S._MCMC_OPTIONS), B.learning.learn_models
 
     def recording(*args, **kw):
         out = saved_learn(*args, **kw)
@@ -67,13 +67,13 @@ def _fast_mcmc_and_recorder(models: dict):
         return out
 
     S._MCMC_OPTIONS.update(FAST_MCMC)
-    B.learn_models = recording
+    B.learning.learn_models = recording
     try:
         yield
     finally:
         S._MCMC_OPTIONS.clear()
         S._MCMC_OPTIONS.update(saved_opts)
-        B.learn_models = saved_learn
+        B.learning.learn_models = saved_learn
 
 
 def build_case(folder: Path, seed: int, n_trials: int = 300, *, extra: tuple[str, ...] = (),

@@ -455,7 +455,7 @@ def test_pda_rows_over_the_limit_refuse_the_catalog_too():
 def test_a_bad_pea_prior_is_refused_before_learning(monkeypatch):
     def never(*a, **k):
         raise AssertionError("learned before checking the PEA prior")
-    monkeypatch.setattr(B, "learn_models", never)
+    monkeypatch.setattr(B.learning, "learn_models", never)
     with pytest.raises(B.BuildError, match="--pea-prior: PEA prior must be one of design, "
                                            "uniform, got 'flat'"):
         B.rebuild("unused", B.DEFAULT_BUILD.replace(pea_prior="flat"), write=False)

@@ -1,0 +1,143 @@
+"""Step 2 of the build: one network's exact answers, credible intervals, misfit flags and
+next-trial data (:func:`network_arrays`), and the structures its intervals average over."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.emit.tables import NetworkArrays
+from graspaff.compiler.build.base import NETWORK_METHODS, Progress, _plain
+
+
+def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = None,
+                   settings: dict | None = None, unknown: str | None = None,
+                   pea_prior: str | None = None, intervals: bool = False,
+                   interval_level: float = 0.9, interval_draws: int | None = None,
+                   seed: int = 0, next_trial: bool = True, structures=None) -> NetworkArrays:
+    """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
+    with ``intervals`` also the credible interval of the desired goal state
+    (:mod:`graspaff.compiler.infer.uncertainty`; under the ``independent`` meaning of unknown).
+
+    Cost in proportion to what is stored: every answer is computed by variable elimination
+    over its own axes (:mod:`graspaff.compiler.infer.inference`), never over the whole space.
+    ``unknown`` and ``pea_prior`` as in :func:`rebuild`; what was built is recorded in the
+    network's settings (``unknown``: the meaning, its fallback reason if any, the PEA prior).
+    With ``next_trial`` (and a model with Dirichlet posteriors) also the stored next-trial
+    choice (:mod:`graspaff.compiler.infer.next_trial`, the NEXT message).
+    """
+    from graspaff.compiler.infer.inference import support_compact
+    from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, answers, resolve_pea_prior
+
+    ans = answers(model, data, unknown=unknown or DEFAULT_UNKNOWN,
+                  pea_prior=resolve_pea_prior(data.schema, pea_prior))
+    settings = {**(settings or {}), "unknown": _plain(ans.record)}
+    interval = misfit = None
+    if intervals:
+        from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
+        answer, meaning = None, ans.record["unknown"]
+        if meaning == "catalog":      # intervals of the answer the table stores
+            from graspaff.compiler.infer.inference import stability_compact
+            from graspaff.compiler.infer.unknowns import TrialCatalog, catalog_stability
+            catalog = TrialCatalog.from_data(data)
+
+            def answer(net):
+                return catalog_stability(net, catalog, stability_compact(net))
+        iv = interval_compact(model, level=interval_level, seed=seed, mean=ans.stability,
+                              draws=DEFAULT_DRAWS if interval_draws is None else interval_draws,
+                              structures=structures, answer=answer, unknown=meaning)
+        interval = _hull(iv.compact, ans.stability, data.schema.goal_state)
+        settings["interval"] = iv.settings()
+        # which entries' own trials contradict the stored point (INTERVAL's misfit flag)
+        from graspaff.compiler.infer.misfit import misfit_points
+        misfit = misfit_points(data, ans.stability)
+        settings["misfit"] = misfit.settings()
+    support = support_compact(model, data)
+    nxt = None
+    if next_trial and _has_posteriors(model):
+        from graspaff.compiler.infer.next_trial import next_compact, settings as next_settings
+        # exploit must agree with BEST, which reads the stored PDA: hand over that one
+        from graspaff.compiler.emit.tables import as_compact, quantize
+        from graspaff.compiler.infer.inference import Compact
+        pda = as_compact(ans.pda, "pda", data.schema)
+        nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support)
+        settings["next"] = next_settings()
+    return NetworkArrays(name=name, method=getattr(model, "method", name), stability=ans.stability,
+                         support=support, pda=ans.pda, pea=ans.pea,
+                         structure=structure or {}, settings=settings, interval=interval,
+                         misfit=misfit, next=nxt)
+
+
+def _has_posteriors(model) -> bool:
+    members = [m for _, m in model.members] if hasattr(model, "members") else [model]
+    return all(getattr(m, "posteriors", None) is not None for m in members)
+
+
+def interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layering: bool,
+                         structure_ess: float, ess: float | None, say: Progress,
+                         found: dict | None = None) -> dict:
+    """Per network, the (weight, network) structures its intervals average over: the DAGs
+    of ``b`` bootstrap resamples learned by the network's method (``en`` has none: its
+    structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
+    half and half; then the saturated goal family joins with weight
+    :data:`~graspaff.compiler.learn.bootstrap.SATURATED_WEIGHT`. Empty when ``b`` is 0."""
+    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, SATURATED_WEIGHT,
+                                                   bootstrap_parents, bootstrap_structures,
+                                                   saturated_network)
+    from graspaff.compiler.learn.params import Ensemble
+    if b <= 0:
+        return {}
+    found = {} if found is None else found    # algo -> resampled DAGs (a prefix is a smaller b)
+    out = {}
+    for name, (model, _, _) in models.items():
+        method = NETWORK_METHODS[name]
+        if method not in BOOTSTRAP_METHODS:
+            continue
+        algo = BOOTSTRAP_METHODS[method]
+        if algo not in found:
+            say(f"structure bootstrap for the intervals: {b} resamples ({algo})")
+            found[algo] = bootstrap_parents(ds, method, b, seed=seed, layering=layering,
+                                            ess=structure_ess)
+        if isinstance(model, Ensemble):
+            base = model.members[0][1]
+            boot = bootstrap_structures(ds, base, found[algo][:b], ess=ess)
+            mix = ([(0.5 * w, m) for w, m in model.members] + [(0.5 * w, m) for w, m in boot])
+        else:
+            base = model
+            mix = bootstrap_structures(ds, model, found[algo][:b], ess=ess)
+        sat = saturated_network(ds, base, ess=ess)
+        if sat is not None:
+            mix = [((1 - SATURATED_WEIGHT) * w, m) for w, m in mix] + [(SATURATED_WEIGHT, sat)]
+        out[name] = mix
+    return out
+
+
+def learned_parents(models: dict) -> dict:
+    """Name → parents of each learned network (an ensemble: the union of its members'),
+    what :func:`~graspaff.compiler.plan.plan_network` plans its answers over."""
+    from graspaff.compiler.learn.params import Ensemble
+    out = {}
+    for name, (model, _, _) in models.items():
+        if name == "en":
+            continue
+        if isinstance(model, Ensemble):
+            n = len(model.members[0][1].parents)
+            out[name] = [tuple(sorted({p for _, m in model.members for p in m.parents[i]}))
+                         for i in range(n)]
+        else:
+            out[name] = [tuple(p) for p in model.parents]
+    return out
+
+
+def _hull(iv, stab, s: int):
+    """The interval widened to hold the point answer (the posterior mean of a skewed
+    answer can lie outside its shortest credible interval, e.g. Beta(0.01, 1)): over the
+    union of both compacts' axes, ``lo = min(lo, p)`` and ``hi = max(hi, p)``."""
+    from graspaff.compiler.infer.inference import Compact
+    axes = tuple(sorted(set(iv.axes) | set(stab.axes)))
+    shape = tuple(max(a, b) for a, b in zip(iv.on_axes(axes).shape[:len(axes)],
+                                            stab.on_axes(axes).shape[:len(axes)]))
+    p = np.broadcast_to(stab.on_axes(axes)[..., s], shape)
+    v = np.broadcast_to(iv.on_axes(axes), shape + (2,))
+    out = np.stack([np.minimum(v[..., 0], p), np.maximum(v[..., 1], p)], axis=-1)
+    return Compact(axes, np.ascontiguousarray(out), iv.n_axes)

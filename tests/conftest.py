@@ -2,8 +2,11 @@
 
 The tests are grouped by what they exercise (``core/``, ``learn/``, ``infer/``, ``compile/``,
 ``runtime/``, ``serve/``, ``tui/``, ``conformance/``); the modules they share (``helpers``,
-``proto_support``, ``pg_cluster``, ...) live in ``support/``, which this file puts on
-``sys.path`` so that every group imports them by name.
+``proto_support``, ``pg_cluster``, ...) live in ``support/``. This file puts ``support/`` and
+every group on ``sys.path``, so that a test imports a shared module — or another group's
+test module, e.g. ``from test_schema import OTHER`` — by name whichever tests are selected
+(pytest alone adds a group's folder only once it collects that group). Test module names
+are unique across the groups.
 """
 
 from __future__ import annotations
@@ -12,7 +15,9 @@ import sys
 from importlib import resources
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "support"))
+_HERE = Path(__file__).resolve().parent
+for _group in ("core", "learn", "infer", "compile", "runtime", "serve", "tui", "support"):
+    sys.path.insert(0, str(_HERE / _group))
 
 import pytest
 

@@ -51,8 +51,8 @@ Three things make the interval honest beyond one DAG's parameter posterior
 
 Memory is bounded: draws are kept only for entries with no exact form, and at most
 :data:`CHUNK_BYTES` of them at once — above that the entries are split into chunks and the
-same seeded draws are replayed per chunk. :func:`interval_cost` estimates the stage's time
-and peak memory before it runs (for the build's planner).
+same seeded draws are replayed per chunk. The build's planner estimates the stage's time and
+peak memory before it runs (:func:`graspaff.compiler.plan.costs.interval_cost`).
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ from graspaff.compiler.infer.inference import Compact, answer_vars, query_axes, 
 from graspaff.compiler.learn.params import Ensemble, Network
 
 __all__ = ["CHUNK_BYTES", "DEFAULT_DRAWS", "DEFAULT_LEVEL", "DEFAULT_PRIOR_COUNT", "Interval",
-           "interval_compact", "interval_cost"]
+           "interval_compact"]
 
 DEFAULT_LEVEL = 0.9
 DEFAULT_DRAWS = 400
@@ -82,13 +82,6 @@ DEFAULT_PRIOR_COUNT = 0.5
 # chunk replays every draw, so a small chunk costs time (5 generated features, EN: 7 chunks
 # of 32 MiB took 48 s CPU, 2 of 128 MiB 14 s) and a large one memory (twice it: the sort).
 CHUNK_BYTES = 128 << 20
-# interval_cost's model of one draw: a fixed cost (drawing the rows, variable elimination)
-# plus one per answer cell; measured on the bundled trials on a shared 2-core machine
-# (dp: 3.5 s CPU for 400 draws, estimate 2.4 s; en: 1.5 s, estimate 2.7 s).
-_SECONDS_PER_DRAW = 6.0e-3
-_SECONDS_PER_CELL = 1.5e-8
-_SECONDS_PER_EXACT_CELL = 1.3e-5   # two Beta quantiles per exact entry (scipy; 12.6 µs measured)
-_BASE_BYTES = 8 << 20              # scipy's working arrays and the answer's copies
 
 
 class Interval:
@@ -331,33 +324,3 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     method = "monte-carlo" if not exact_mask.any() else "exact+monte-carlo"
     return Interval(Compact(axes, out, len(q)), level, method, draws, prior_count=prior_count,
                     structures=len(members), chunks=len(chunks), unknown=unknown)
-
-
-def interval_cost(model: Network | Ensemble, *, draws: int = DEFAULT_DRAWS,
-                  structures: int = 1, catalog: bool = False,
-                  chunk_bytes: int = CHUNK_BYTES) -> tuple[float, int]:
-    """Estimated ``(seconds, peak bytes)`` of :func:`interval_compact` for ``model``, before
-    running it (a pure function of the structure and schema: for the build's planner).
-
-    ``structures``: how many structures the draws average over (bootstrap); ``catalog``:
-    the catalog meaning of unknown (answers over every object axis). The model: each draw
-    costs a fixed part plus one per answer cell; the draws are replayed once per chunk of
-    entries; memory is the chunk of draws plus a few copies of the answer.
-    """
-    schema = model.schema
-    q = query_axes(schema)
-    vars_ = set(answer_vars(model))
-    if catalog:
-        vars_ |= set(schema.object_vars)
-    # bootstrap structures may use other axes: budget for every query axis the goal could use
-    if structures > 1:
-        vars_ = set(q) if len(q) <= 10 else vars_
-    entries = math.prod(schema.cards[v] + 1 for v in vars_)
-    cells = entries * schema.cards[schema.goal_index]
-    chunks = max(1, math.ceil(draws * entries * 8 / chunk_bytes))
-    seconds = chunks * draws * (_SECONDS_PER_DRAW + cells * _SECONDS_PER_CELL) \
-        + entries * _SECONDS_PER_EXACT_CELL
-    # exact entries: a, b and scipy's working copies for two quantiles per entry
-    peak = (min(draws * entries * 8, chunk_bytes) + 6 * cells * 8 + entries * 16
-            + entries * 8 * 8 + _BASE_BYTES)
-    return float(seconds), int(peak)

@@ -51,7 +51,6 @@ _ANSWER_BYTES_PER_CELL = 8 * 6
 # learned networks' 400 small draws ~2.5 ms each.
 _MC_S_PER_DRAW = 2.5e-3
 _MC_S_PER_DRAW_CELL = 60e-9
-_MC_CHUNK_BYTES = 128 << 20
 # Exact Beta intervals: two scipy quantiles per entry (equal-tailed; 12.6 µs CPU measured
 # over 200 000 entries), a, b and the quantiles' working arrays.
 _BETA_S_PER_ENTRY = 13e-6
@@ -117,13 +116,14 @@ def interval_cost(entries: int, mc_entries: int, draws: int, cells_per_draw: int
     ``cells_per_draw`` cells, replayed once per chunk of at most 128 MiB of draws × entries
     (:data:`graspaff.compiler.infer.uncertainty.CHUNK_BYTES`), so memory is one chunk
     (and its sorted copy) plus the answers."""
+    from graspaff.compiler.infer.uncertainty import CHUNK_BYTES   # the one the stage uses
     exact = max(0, entries - mc_entries)
     seconds = exact * _BETA_S_PER_ENTRY
     peak = exact * _BETA_BYTES_PER_ENTRY
     if mc_entries > 0 and draws > 0:
-        chunks = max(1, math.ceil(draws * mc_entries * 8 / _MC_CHUNK_BYTES))
+        chunks = max(1, math.ceil(draws * mc_entries * 8 / CHUNK_BYTES))
         seconds += chunks * draws * (_MC_S_PER_DRAW + cells_per_draw * _MC_S_PER_DRAW_CELL)
-        peak = max(peak, 2 * min(draws * mc_entries * 8, _MC_CHUNK_BYTES) + cells_per_draw * 8 * 4)
+        peak = max(peak, 2 * min(draws * mc_entries * 8, CHUNK_BYTES) + cells_per_draw * 8 * 4)
     return Cost(seconds, peak)
 
 

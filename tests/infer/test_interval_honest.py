@@ -4,8 +4,8 @@
   unknown, and the build refuses a table where it would not;
 * chunked Monte Carlo gives the same intervals as one pass; no warning on any path, even
   with pseudo-counts near 0 on rows of tiny Dirichlet shapes;
-* the interval's prior is Jeffreys' whatever BDeu's α; ``interval_cost`` is a pure estimate
-  that grows with the draws, the structures and the catalog meaning.
+* the interval's prior is Jeffreys' whatever BDeu's α; the planner's ``interval_cost`` is a
+  pure estimate that grows with the draws, the structures and the catalog meaning.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import pytest
 
 from graspaff.compiler import build as B
 from graspaff.compiler.learn.params import fit_network
-from graspaff.compiler.infer.uncertainty import interval_compact, interval_cost
+from graspaff.compiler.infer.uncertainty import interval_compact
 
 
 def _entries_inside(table) -> tuple[int, int]:
@@ -96,17 +96,14 @@ def test_the_interval_prior_is_its_own_not_bdeus(bundled_dataset):
         interval_compact(weak, prior_count=0.0)
 
 
-def test_interval_cost_is_an_estimate_that_grows(bundled_dataset):
-    data = bundled_dataset
-    s = data.schema
-    parents = [()] * s.n
-    parents[s.index("stability")] = (s.index("height"), s.index("grasp"))
-    net = fit_network(data, parents, name="c", method="hand")
-    t1, m1 = interval_cost(net, draws=100)
-    t2, m2 = interval_cost(net, draws=400)
-    t3, m3 = interval_cost(net, draws=400, catalog=True, structures=13)
-    assert 0 < t1 < t2 < t3 and 0 < m1 <= m2 < m3
-    # bounded: a chunk of draws, not draws x entries
+def test_interval_cost_is_an_estimate_that_grows():
+    """The planner's estimate of the interval stage (what decides): more draws, more Monte
+    Carlo entries and more cells per draw cost more; memory is one chunk of draws (and its
+    sorted copy), not draws x entries."""
     from graspaff.compiler.infer.uncertainty import CHUNK_BYTES
-    big = interval_cost(net, draws=10**7)[1]       # draws x entries: 1.2 GB, ~9 chunks
-    assert big <= m2 + CHUNK_BYTES and big < 10**7 * 3 * 5 * 8
+    from graspaff.compiler.plan.costs import interval_cost
+    c1, c2 = interval_cost(360, 300, 100, 900), interval_cost(360, 300, 400, 900)
+    c3 = interval_cost(4680, 4600, 400, 13 * 900)
+    assert 0 < c1.seconds < c2.seconds < c3.seconds and 0 < c1.bytes <= c2.bytes < c3.bytes
+    big = interval_cost(360, 300, 10**7, 900)     # draws x entries: 24 GB, ~179 chunks
+    assert big.seconds > 100 * c2.seconds and big.bytes <= 2 * CHUNK_BYTES + 900 * 8 * 4

@@ -8,6 +8,7 @@ through :mod:`.text`.
 
 from __future__ import annotations
 
+import math
 import re
 
 from graspaff import __version__
@@ -27,12 +28,8 @@ def _enum(tag: str, entries, comment: str) -> str:
 
 def _constants(c) -> str:
     t, L, P = c.table, c.layout, c.P
-    n_obj_pts = 1
-    for e in ext_cards(L.object_cards):
-        n_obj_pts *= e
-    n_act_pts = 1
-    for e in ext_cards(L.action_cards):
-        n_act_pts *= e
+    n_obj_pts = math.prod(ext_cards(L.object_cards))
+    n_act_pts = math.prod(ext_cards(L.action_cards))
     max_states = max(L.object_cards + L.action_cards)
     schema_sha = _schema_hex(c)
     lines = [

@@ -208,7 +208,7 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
                       if st.name == "intervals" and st.networks[0] in structures)
         rest = again.worst_seconds - planned
         while True:
-            ivs = [member_interval_stage(nm, schema, [m.parents for _, m in mix])
+            ivs = [member_interval_stage(nm, schema, [(w, m.parents) for w, m in mix])
                    for nm, mix in structures.items()]
             total = rest + sum(st.cost.seconds for st in ivs)
             worst_iv = max(ivs, key=lambda st: st.cost.seconds)

@@ -82,6 +82,10 @@ DEFAULT_PRIOR_COUNT = 0.5
 # chunk replays every draw, so a small chunk costs time (5 generated features, EN: 7 chunks
 # of 32 MiB took 48 s CPU, 2 of 128 MiB 14 s) and a large one memory (twice it: the sort).
 CHUNK_BYTES = 128 << 20
+# Up to this share of CHUNK_BYTES holds the draws of the members with small answers between
+# chunks (a bootstrap DAG with the goal's two parents: a few KiB per draw), so only the
+# members with large answers are replayed per chunk.
+KEEP_FRACTION = 0.5
 
 
 class Interval:
@@ -232,17 +236,49 @@ def _members(model, structures) -> list[tuple[float, Network]]:
     return [(w / total, m) for w, m in out]
 
 
-def _target_axes(schema, members, answer) -> tuple[int, ...]:
-    """Union of the axes of every member's answer (of its mean CPTs)."""
+def _target_axes(schema, members, answer) -> tuple[tuple[int, ...], list[int]]:
+    """Union of the axes of every member's answer (of its mean CPTs), and the number of
+    entries of each member's own answer (what keeping one of its draws costs)."""
     found: set[int] = set()
+    sizes = []
     for _, m in members:
-        found.update(answer(m).axes)
-    return tuple(sorted(found))
+        comp = answer(m)
+        found.update(comp.axes)
+        sizes.append(int(np.prod(comp.values.shape[:len(comp.axes)], dtype=np.int64)))
+    return tuple(sorted(found)), sizes
 
 
-def _full(comp: Compact, axes: Sequence[int], shape: Sequence[int], s: int) -> np.ndarray:
-    """The goal state's column of ``comp`` over ``axes`` (every axis materialised)."""
-    return np.broadcast_to(comp.on_axes(axes)[..., s], tuple(shape))
+def _kept_members(counts: np.ndarray, sizes: Sequence[int], budget: int) -> list[bool]:
+    """Which members' draws are kept between chunks: the smallest answers first, while all
+    of a member's draws fit ``budget`` bytes (the others are replayed once per chunk)."""
+    keep = [False] * len(sizes)
+    for k in sorted(range(len(sizes)), key=lambda k: (sizes[k], k)):
+        need = int(counts[k]) * sizes[k] * 8
+        if need <= budget:
+            keep[k] = True
+            budget -= need
+    return keep
+
+
+class _Reader:
+    """A drawn answer's goal column read at one chunk's entries through the answer's own
+    axes (no array the size of every entry per draw); indices cached per axes."""
+
+    def __init__(self, chunk: np.ndarray, axes: Sequence[int], shape: Sequence[int]):
+        self.coords = np.unravel_index(chunk, tuple(shape))
+        self.axes, self.size = tuple(axes), chunk.size
+        self.cache: dict[tuple, np.ndarray] = {}
+
+    def __call__(self, own_axes: tuple[int, ...], column: np.ndarray) -> np.ndarray:
+        idx = self.cache.get(own_axes)
+        if idx is None:
+            if own_axes:
+                idx = np.ravel_multi_index([self.coords[self.axes.index(a)] for a in own_axes],
+                                           column.shape)
+            else:
+                idx = np.zeros(self.size, dtype=np.intp)
+            self.cache[own_axes] = idx
+        return column.ravel()[idx]
 
 
 def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
@@ -267,7 +303,7 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     schema = model.schema
     s = schema.goal_state
     members = _members(model, structures)
-    axes = _target_axes(schema, members, answer)
+    axes, sizes = _target_axes(schema, members, answer)
     if mean is not None:
         axes = tuple(sorted(set(axes) | set(mean.axes)))
     q = query_axes(schema)
@@ -311,15 +347,37 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     weights = np.array([w for w, _ in members])
     nodes = [sorted(ancestral_closure(m.parents, (schema.goal_index, *(q[a] for a in axes))))
              for _, m in members]
+    rng = np.random.default_rng(_seed(model.name, seed))
+    picks = rng.choice(len(members), size=draws, p=weights)
+    # Later chunks need the same draws: a draw of a member whose answers are small is kept
+    # (KEEP_BYTES in all), any other is replayed from the generator state it started from,
+    # so chunking changes time and memory, never the answer.
+    keep = (_kept_members(np.bincount(picks, minlength=len(members)), sizes,
+                          int(chunk_bytes * KEEP_FRACTION)) if len(chunks) > 1
+            else [False] * len(members))
+    kept: list = [None] * draws
+    starts: list = [None] * draws
+
+    def drawn(d: int, k: int) -> tuple[tuple[int, ...], np.ndarray]:
+        if kept[d] is not None:
+            return kept[d]
+        if starts[d] is None:                   # first chunk: the draws in their order
+            if len(chunks) > 1 and not keep[k]:
+                starts[d] = rng.bit_generator.state
+            gen = rng
+        else:
+            gen = np.random.Generator(np.random.PCG64())
+            gen.bit_generator.state = starts[d]
+        comp = answer(_draw_network(members[k][1], gen, nodes[k], prior_count))
+        column = (tuple(comp.axes), np.ascontiguousarray(comp.values[..., s]))
+        if keep[k]:
+            kept[d] = column
+        return column
     for chunk in chunks:
-        # the same seeded draws for every chunk: chunking changes memory, never the answer
-        rng = np.random.default_rng(_seed(model.name, seed))
-        picks = rng.choice(len(members), size=draws, p=weights)
+        read = _Reader(chunk, axes, shape)
         samples = np.empty((draws, chunk.size))
         for d in range(draws):
-            k = int(picks[d])
-            comp = answer(_draw_network(members[k][1], rng, nodes[k], prior_count))
-            samples[d] = _full(comp, axes, shape, s).ravel()[chunk]
+            samples[d] = read(*drawn(d, int(picks[d])))
         flat_out[chunk] = _draws_interval(samples, level)
     method = "monte-carlo" if not exact_mask.any() else "exact+monte-carlo"
     return Interval(Compact(axes, out, len(q)), level, method, draws, prior_count=prior_count,

@@ -38,6 +38,11 @@ _BATCH_CELLS = 1 << 22
 # max(_DENSE_FACTOR · keys, _DENSE_MIN); beyond that, sort the keys (np.unique) instead.
 _DENSE_FACTOR = 4
 _DENSE_MIN = 1 << 16
+# A dense batch counts over at most this many cells at once: its bincount, float copy and
+# lgamma temporaries are ~4 arrays of that length, so a batch of many-state families is
+# split (each half still counted densely, so every family's score is bit-for-bit the same)
+# and the scores' peak stays ~150 MiB above the interpreter whatever the data's states.
+_DENSE_MAX_CELLS = 1 << 22
 
 
 def compress(mask: np.ndarray | int, i: int):
@@ -156,8 +161,17 @@ def score_families(values: np.ndarray, cards: tuple[int, ...], child: int,
     return out
 
 
-def _score_batch(values, r, child, parents, pc, q, ess):
+def _score_batch(values, r, child, parents, pc, q, ess, dense=None):
     F, s = parents.shape
+    qr = q * r
+    dense_len = int(qr.sum())
+    if dense is None:           # decided once per batch; a split batch keeps the decision
+        dense = dense_len <= max(_DENSE_FACTOR * F * values.shape[0], _DENSE_MIN)
+    if dense and dense_len > _DENSE_MAX_CELLS and F > 1:
+        half = F // 2
+        return np.concatenate([
+            _score_batch(values, r, child, parents[:half], pc[:half], q[:half], ess, True),
+            _score_batch(values, r, child, parents[half:], pc[half:], q[half:], ess, True)])
     # Mixed-radix key per (family, row): parent configuration, then the child's state.
     key = np.zeros((F, values.shape[0]), dtype=np.int64)
     for t in range(s):
@@ -167,16 +181,19 @@ def _score_batch(values, r, child, parents, pc, q, ess):
     key += values[:, child][None, :]
     a_ij = ess / q
     a_ijk = a_ij / r
-    qr = q * r
-    dense_len = int(qr.sum())
-    if dense_len <= max(_DENSE_FACTOR * key.size, _DENSE_MIN):
+    if dense:
         offs = np.concatenate(([0], np.cumsum(qr)[:-1]))
-        counts = np.bincount((key + offs[:, None]).ravel(), minlength=dense_len)
+        key += offs[:, None]                                   # in place: one key array
+        counts = np.bincount(key.ravel(), minlength=dense_len)
+        del key
         counts = counts.reshape(-1, r).astype(np.float64)      # rows: (family, config)
         fam = np.repeat(np.arange(F), q)
         nij = counts.sum(axis=1)
-        cell = gammaln(counts + a_ijk[fam, None]) - gammaln(a_ijk)[fam, None]
-        term = cell.sum(axis=1) + gammaln(a_ij)[fam] - gammaln(nij + a_ij[fam])
+        # in place: the same arithmetic as gammaln(counts + a) − gammaln(a), one array long
+        counts += a_ijk[fam, None]
+        gammaln(counts, out=counts)
+        counts -= gammaln(a_ijk)[fam, None]
+        term = counts.sum(axis=1) + gammaln(a_ij)[fam] - gammaln(nij + a_ij[fam])
         return np.bincount(fam, weights=term, minlength=F)
     # Sparse: only the observed cells; unobserved ones contribute exactly zero.
     M = int(qr.max())
@@ -184,8 +201,9 @@ def _score_batch(values, r, child, parents, pc, q, ess):
         half = F // 2
         return np.concatenate([_score_batch(values, r, child, parents[:half], pc[:half], q[:half], ess),
                                _score_batch(values, r, child, parents[half:], pc[half:], q[half:], ess)])
-    gkey = key + (np.arange(F, dtype=np.int64) * M)[:, None]
-    uk, cnt = np.unique(gkey.ravel(), return_counts=True)
+    key += (np.arange(F, dtype=np.int64) * M)[:, None]
+    uk, cnt = np.unique(key.ravel(), return_counts=True)
+    del key
     fam_cell = uk // M
     cnt = cnt.astype(np.float64)
     cell = gammaln(cnt + a_ijk[fam_cell]) - gammaln(a_ijk[fam_cell])

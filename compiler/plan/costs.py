@@ -8,7 +8,8 @@ the *extra* peak it allocates above the interpreter with the compiler imported
 (:data:`BASE_BYTES`).
 
 The interval stage's model, :func:`interval_cost`, follows the chunked Monte Carlo of
-:mod:`graspaff.compiler.infer.uncertainty` (the draws replayed once per chunk of entries).
+:mod:`graspaff.compiler.infer.uncertainty` (each structure's draws kept between chunks of
+entries or replayed once per chunk).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "answers_cost", "dp_cost", "encode_cost",
+__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "dp_cost", "encode_cost",
            "interval_cost", "k2_cost", "mcmc_cost", "mcmc_step_seconds", "scores_cost",
            "verify_cost"]
 
@@ -29,11 +30,12 @@ BASE_SECONDS = 1.5
 # cost of a batch row and the lgamma sums.
 _SCORE_S_PER_FAMILY_ROW = 0.15e-6
 _SCORE_S_PER_FAMILY = 20e-6
-# Peak of the counting batches: ~14 B per (family, row) until the batches are full, then a
-# plateau that grows with the families (measured 8–19 variables, 3 000 rows).
-_SCORE_BYTES_PER_FAMILY_ROW = 14
-_SCORE_BATCH_PLATEAU = 260 << 20
-_SCORE_PLATEAU_PER_FAMILY = 4096
+# Peak of the counting batches: ~4 B per (family, row) until the batches are full, then a
+# plateau: a batch holds at most bdeu._BATCH_CELLS keys and counts densely over at most
+# bdeu._DENSE_MAX_CELLS cells, whatever the states (measured 8–19 variables, 3 000 rows,
+# 3–6 states: 81–97 MiB at 8 features, 158–174 at 10, 253–256 at 12 and 16, peak RSS).
+_SCORE_BYTES_PER_FAMILY_ROW = 4
+_SCORE_BATCH_PLATEAU = 120 << 20
 _SCORE_BYTES_PER_FAMILY = 200         # masks, scores, and the sampler's lookup dicts
 # Exact DP: per n·2^n cell of the truncated transforms and order recursions.
 _DP_S_PER_CELL = 0.05e-6
@@ -44,13 +46,18 @@ _MCMC_S_PER_STEP_N2 = 0.8e-6
 # Variable elimination of a compact answer, per stored float64 cell (all four answers).
 _ANSWER_S_PER_CELL = 0.15e-6
 _ANSWER_BYTES_PER_CELL = 8 * 6
-# Monte Carlo intervals: one posterior draw re-runs the elimination (and draws the CPTs);
-# the draws are replayed once per chunk of entries (uncertainty.CHUNK_BYTES of draws at
-# once). Measured on CPU time (process_time, the machine loaded): EN of 4-6 generated
-# features, one chunk, 50-66 ns per answer cell per draw (55,125-2,381,400 cells); the
-# learned networks' 400 small draws ~2.5 ms each.
-_MC_S_PER_DRAW = 2.5e-3
-_MC_S_PER_DRAW_CELL = 60e-9
+# Monte Carlo intervals: one posterior draw redraws the CPTs of the goal's ancestral set and
+# recomputes the drawn structure's own answer; the draws are replayed once per chunk of
+# entries (uncertainty.CHUNK_BYTES of draws at once), except those of structures whose
+# answers are small enough to keep (uncertainty.KEEP_FRACTION of a chunk); then every
+# (draw, entry) sample is read, sorted and cut. Measured on CPU time (process_time): per
+# drawn CPT cell 82-85 ns, per answer cell 32-42 ns (EN of 5 generated features, 556 K
+# cells; a 12-feature bootstrap DAG with 7 goal parents, 544 K cells), per draw ~0.3 ms
+# fixed, per sample 27-33 ns (12 features: 1.27 M entries x 400 draws sorted in 13.6 s).
+_MC_S_PER_DRAW = 0.3e-3
+_MC_S_PER_DRAWN_CELL = 85e-9
+_MC_S_PER_ANSWER_CELL = 35e-9
+_MC_S_PER_SAMPLE = 30e-9
 # Exact Beta intervals: two scipy quantiles per entry (equal-tailed; 12.6 µs CPU measured
 # over 200 000 entries), a, b and the quantiles' working arrays.
 _BETA_S_PER_ENTRY = 13e-6
@@ -75,8 +82,7 @@ class Cost:
 
 def scores_cost(families: int, family_rows: int) -> Cost:
     """BDeu scores of ``families`` families over ``family_rows`` (family, row) pairs."""
-    batches = min(_SCORE_BYTES_PER_FAMILY_ROW * family_rows,
-                  _SCORE_BATCH_PLATEAU + _SCORE_PLATEAU_PER_FAMILY * families)
+    batches = min(_SCORE_BYTES_PER_FAMILY_ROW * family_rows, _SCORE_BATCH_PLATEAU)
     return Cost(families * _SCORE_S_PER_FAMILY + family_rows * _SCORE_S_PER_FAMILY_ROW,
                 (20 << 20) + batches + families * _SCORE_BYTES_PER_FAMILY)
 
@@ -109,21 +115,49 @@ def answers_cost(cells: int) -> Cost:
     return Cost(cells * _ANSWER_S_PER_CELL, cells * _ANSWER_BYTES_PER_CELL)
 
 
-def interval_cost(entries: int, mc_entries: int, draws: int, cells_per_draw: int) -> Cost:
+@dataclass(frozen=True)
+class Member:
+    """One structure an interval's draws pick: its share of the draws, the entries of its own
+    answer (over its own axes), the goal's states, and the CPT cells each draw redraws."""
+
+    weight: float
+    entries: int
+    states: int
+    drawn: int
+
+
+def interval_cost(entries: int, mc_entries: int, draws: int, members) -> Cost:
     """Credible intervals of ``entries`` stored entries, ``mc_entries`` of them by Monte
-    Carlo and the others exact (a Beta's equal-tailed interval, two
-    scipy quantiles: ~13 µs and ~64 B per entry): ``draws`` re-computations of
-    ``cells_per_draw`` cells, replayed once per chunk of at most 128 MiB of draws × entries
-    (:data:`graspaff.compiler.infer.uncertainty.CHUNK_BYTES`), so memory is one chunk
-    (and its sorted copy) plus the answers."""
-    from graspaff.compiler.infer.uncertainty import CHUNK_BYTES   # the one the stage uses
+    Carlo and the others exact (a Beta's equal-tailed interval, two scipy quantiles: ~13 µs
+    and ~64 B per entry). ``members``: the :class:`Member` structures the draws pick (one:
+    the network's own). The draws are held for at most
+    :data:`graspaff.compiler.infer.uncertainty.CHUNK_BYTES` of entries at once; with several
+    chunks, a member's draws are kept between chunks when they fit (the smallest answers
+    first, as :func:`graspaff.compiler.infer.uncertainty.interval_compact` decides) and
+    replayed per chunk otherwise. Memory: one chunk and its sorted copy, the kept draws, and
+    the working arrays of the largest answer."""
+    from graspaff.compiler.infer.uncertainty import CHUNK_BYTES, KEEP_FRACTION
     exact = max(0, entries - mc_entries)
     seconds = exact * _BETA_S_PER_ENTRY
     peak = exact * _BETA_BYTES_PER_ENTRY
-    if mc_entries > 0 and draws > 0:
+    if mc_entries > 0 and draws > 0 and members:
         chunks = max(1, math.ceil(draws * mc_entries * 8 / CHUNK_BYTES))
-        seconds += chunks * draws * (_MC_S_PER_DRAW + cells_per_draw * _MC_S_PER_DRAW_CELL)
-        peak = max(peak, 2 * min(draws * mc_entries * 8, CHUNK_BYTES) + cells_per_draw * 8 * 4)
+        budget = int(CHUNK_BYTES * KEEP_FRACTION) if chunks > 1 else 0
+        kept_bytes = 0
+        for m in sorted(members, key=lambda m: m.entries):
+            n = draws * m.weight
+            need = int(math.ceil(n)) * m.entries * 8
+            kept = chunks > 1 and need <= budget
+            if kept:
+                budget -= need
+                kept_bytes += need
+            per_draw = (_MC_S_PER_DRAW + m.drawn * _MC_S_PER_DRAWN_CELL
+                        + m.entries * m.states * _MC_S_PER_ANSWER_CELL)
+            seconds += n * (1 if kept else chunks) * per_draw
+        seconds += draws * mc_entries * _MC_S_PER_SAMPLE
+        largest = max(m.entries * m.states + m.drawn for m in members)
+        peak = max(peak, 2 * min(draws * mc_entries * 8, CHUNK_BYTES) + kept_bytes
+                   + largest * 8 * 4)
     return Cost(seconds, peak)
 
 

@@ -34,8 +34,8 @@ from graspaff.compiler.plan import costs
 from graspaff.compiler.plan.costs import Cost
 from graspaff.compiler.plan.stages import BuildPlan, Stage, _fmt_s, fmt_bytes
 
-__all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "fmt_bytes",
-           "plan_build", "plan_network"]
+__all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "averaged_members",
+           "fmt_bytes", "member_interval_stage", "plan_build", "plan_network"]
 
 DEFAULT_MAX_MEMORY = 1 << 30        # bytes: a build stays within 1 GiB unless told otherwise
 DEFAULT_MAX_SECONDS = 60.0          # a default build is interactive; --max-time to allow more
@@ -46,26 +46,46 @@ def _ext_points(schema, vars_) -> int:
     return int(np.prod([schema.cards[v] + 1 for v in vars_], dtype=np.float64))
 
 
-def averaged_parents(schema, parents, bootstrap: int):
-    """The structure whose axes a learned network's intervals are stored over when they
-    average over ``bootstrap`` resampled DAGs and the saturated goal family: the goal's
-    parents joined with the saturated family's (build's ``interval_structures``); ``None``
-    when there is no structure average (``bootstrap`` 0: the network's own axes)."""
-    from graspaff.compiler.learn.bootstrap import saturated_parents
+def averaged_members(schema, parents, bootstrap: int):
+    """The structures a learned network's intervals average over when they use
+    ``bootstrap`` resampled DAGs and the saturated goal family, as ``(weight, parents)``
+    pairs before the resamples are learned: the resampled DAGs taken to be the network's own
+    structure, and the saturated family with its weight (build's ``interval_structures``);
+    ``None`` when there is no structure average (``bootstrap`` 0: the network's own axes)."""
+    from graspaff.compiler.learn.bootstrap import SATURATED_WEIGHT, saturated_parents
     if bootstrap <= 0:
         return None
-    sat = saturated_parents(schema) or ()
-    out = list(parents)
     g = schema.goal_index
-    out[g] = tuple(sorted(set(parents[g]) | set(sat)))
+    sat = saturated_parents(schema)
+    if sat is None or tuple(sorted(parents[g])) == tuple(sat):
+        return [(1.0, parents)]
+    full = list(parents)
+    full[g] = tuple(sat)
+    return [(1.0 - SATURATED_WEIGHT, parents), (SATURATED_WEIGHT, full)]
+
+
+def _interval_members(schema, weighted, iv_vars) -> list[costs.Member]:
+    """The cost model's view of ``(weight, parents)`` structures drawn over the axes of
+    ``iv_vars``: each one's own answer entries, and the CPT cells of the goal's ancestral set
+    a draw redraws."""
+    from graspaff.compiler.infer.elimination import ancestral_closure
+    from graspaff.compiler.infer.relevance import stability_vars
+    g = schema.goal_index
+    out = []
+    for w, pa in weighted:
+        nodes = ancestral_closure(pa, (g, *iv_vars))
+        drawn = sum(schema.cards[i] * int(np.prod([schema.cards[p] for p in pa[i]],
+                                                  dtype=np.float64)) for i in nodes)
+        out.append(costs.Member(float(w), _ext_points(schema, stability_vars(schema, pa)),
+                                schema.cards[g], drawn))
     return out
 
 
 def _answer_stages(name: str, schema, parents, *, intervals: bool, draws: int,
-                   after_learning: bool, interval_parents=None) -> list[Stage]:
+                   after_learning: bool, interval_members=None) -> list[Stage]:
     """The stages of one network whose structure ``parents`` is known; its intervals over
-    the axes of ``interval_parents`` when they average over other structures (all entries
-    by Monte Carlo then)."""
+    the union of the axes of ``interval_members`` (``(weight, parents)``) when they average
+    over other structures (all entries by Monte Carlo then)."""
     from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS
     from graspaff.compiler.infer.relevance import pea_object_vars, stability_vars
     from graspaff.runtime.table.format import DEFAULT_LIMITS
@@ -105,16 +125,19 @@ def _answer_stages(name: str, schema, parents, *, intervals: bool, draws: int,
     if intervals:
         iv_pts, known = stab_pts, int(np.prod([schema.cards[v] for v in sv], dtype=np.float64))
         exact = (set(parents[g]) == set(sv))
-        if interval_parents is not None:
-            iv_vars = stability_vars(schema, interval_parents)
+        weighted, iv_vars = [(1.0, parents)], sv
+        if interval_members is not None:
+            weighted = interval_members
+            iv_vars = sorted({v for _, pa in weighted for v in stability_vars(schema, pa)})
             iv_pts, exact = _ext_points(schema, iv_vars), False
         mc = iv_pts - known if exact else iv_pts
-        iv = Stage((name,), "intervals", costs.interval_cost(iv_pts, mc, draws, iv_pts * r),
+        iv = Stage((name,), "intervals",
+                   costs.interval_cost(iv_pts, mc, draws, _interval_members(schema, weighted, iv_vars)),
                    f"{mc:,} of {iv_pts:,} entries by Monte Carlo × {draws} draws"
-                   + (" (over the structure average's axes)" if interval_parents is not None else ""),
+                   + (" (over the structure average's axes)" if interval_members is not None else ""),
                    after_learning=after_learning)
         iv.fix = ("--interval-bootstrap 0 (intervals over the network's own axes), or "
-                  "--no-intervals") if interval_parents is not None else "--no-intervals"
+                  "--no-intervals") if interval_members is not None else "--no-intervals"
         out.append(iv)
     points = stab_pts * (3 if intervals else 2) + 2 * obj_pts
     out.append(Stage((name,), "verification", costs.verify_cost(points),
@@ -131,28 +154,23 @@ def plan_network(name: str, schema, parents, *, intervals: bool = True, draws: i
     its intervals average over, 0 for none)."""
     return _answer_stages(name, schema, parents, intervals=intervals, draws=draws,
                           after_learning=True,
-                          interval_parents=averaged_parents(schema, parents, interval_bootstrap))
+                          interval_members=averaged_members(schema, parents, interval_bootstrap))
 
 
 def member_interval_stage(name: str, schema, members, draws: int = 400) -> Stage:
-    """The intervals of a network averaged over the structures ``members`` (parent lists,
-    known once the bootstrap DAGs are learned): every entry over the union of their
-    stability axes by Monte Carlo, each draw redrawing the CPTs of the goal's ancestral set
-    in the largest member (the Gamma draws cost about what an answer cell does)."""
+    """The intervals of a network averaged over the structures ``members`` (``(weight,
+    parents)`` pairs, known once the bootstrap DAGs are learned): every entry over the union
+    of their stability axes by Monte Carlo, each draw redrawing the CPTs of the goal's
+    ancestral set in the structure it picks and computing that structure's own answer."""
     from graspaff.compiler.infer.relevance import stability_vars
-    from graspaff.compiler.infer.elimination import ancestral_closure
-    g = schema.goal_index
-    iv_vars = sorted({v for pa in members for v in stability_vars(schema, pa)})
+    iv_vars = sorted({v for _, pa in members for v in stability_vars(schema, pa)})
     pts = _ext_points(schema, iv_vars)
-    drawn = 0
-    for pa in members:
-        nodes = ancestral_closure(pa, (g, *iv_vars))
-        drawn = max(drawn, sum(schema.cards[i] * int(np.prod([schema.cards[p] for p in pa[i]],
-                                                             dtype=np.float64)) for i in nodes))
-    r = schema.cards[g]
-    return Stage((name,), "intervals", costs.interval_cost(pts, pts, draws, pts * r + drawn),
-                 f"{pts:,} entries over {len(iv_vars)} axes, {drawn:,} CPT cells drawn per draw, "
-                 f"{len(members)} structures", after_learning=True)
+    model = _interval_members(schema, members, iv_vars)
+    largest = max(model, key=lambda m: m.entries)
+    return Stage((name,), "intervals", costs.interval_cost(pts, pts, draws, model),
+                 f"{pts:,} entries over {len(iv_vars)} axes, {len(members)} structures (the "
+                 f"largest: {largest.entries:,} entries, {largest.drawn:,} CPT cells drawn, "
+                 f"{largest.weight:.0%} of the draws)", after_learning=True)
 
 
 def plan_build(schema, networks: Sequence[str], n_rows: int, *,
@@ -317,7 +335,7 @@ def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_pe
         guess[schema.goal_index] = tuple(sorted(list(objs) + list(schema.action_vars)))
         one = _answer_stages("x", schema, guess, intervals=intervals, draws=draws,
                              after_learning=True,
-                             interval_parents=averaged_parents(schema, guess, b))
+                             interval_members=averaged_members(schema, guess, b))
         total = sum((st.cost for st in one), Cost(0.0, 0))
         guessed = Stage(tuple(learned), "answers … encoding (a guess)",
                         Cost(total.seconds * len(learned), total.bytes),

@@ -300,3 +300,25 @@ def test_report_learns_dpmcmc_with_the_bound_build_chooses(bundled_csv, tmp_path
     with pytest.raises(SystemExit):
         main([*base, "--max-samples", "10000"])
     assert seen["bound"] == 10000
+
+
+def test_the_intervals_after_the_bootstrap_follow_each_structure_and_its_share():
+    """Once the resampled DAGs are known (gen12 seed 6: most picked the goal's two parents,
+    one gave it seven), the interval stage costs each structure's own answer and redrawn
+    CPTs by its share of the draws: the small structure alone is cheap, the mixture is
+    priced by the large one, and more of the large one costs more. (The old model priced
+    every draw over the union of the axes: ~9 000 s planned against 106 s measured; now
+    ~79 s against 69-79 s, measured in tests/bench/bench_plan.py.)"""
+    from graspaff.compiler.plan.planner import member_interval_stage
+    s = parse_schema(generated(12, 6)[0])
+    ix, g = s.index, s.goal_index
+    small, large = [()] * s.n, [()] * s.n           # the DAGs learned (no action parent)
+    small[g] = (ix("f5"), ix("f8"))
+    large[g] = tuple(ix(f) for f in ("f1", "f4", "f5", "f6", "f7", "f9", "f11"))
+    alone = member_interval_stage("dp", s, [(1.0, small)])
+    mix = member_interval_stage("dp", s, [(0.833, small), (0.167, large)])
+    heavy = member_interval_stage("dp", s, [(0.5, small), (0.5, large)])
+    assert alone.cost.seconds < 5 < mix.cost.seconds < heavy.cost.seconds
+    assert 35 < mix.cost.seconds < 160           # measured 69-79 s CPU for this mixture
+    assert mix.cost.bytes < (1 << 30) and "2 structures" in mix.detail
+    assert "17% of the draws" in mix.detail

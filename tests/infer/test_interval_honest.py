@@ -77,6 +77,34 @@ def test_chunks_give_the_same_intervals_and_nothing_warns(bundled_dataset):
     np.testing.assert_array_equal(one.compact.values, many.compact.values)
 
 
+def test_chunks_over_a_structure_average_keep_small_draws_and_replay_large_ones(
+        bundled_dataset, monkeypatch):
+    """Over several structures and chunks, the draws of a member with a small answer are
+    kept between chunks and a large member's are replayed from their generator state: the
+    intervals are bit-for-bit those of one chunk."""
+    from graspaff.compiler.infer import uncertainty
+    data = bundled_dataset
+    s = data.schema
+    ix = s.index
+    small, large = [()] * s.n, [()] * s.n
+    small[ix("stability")] = (ix("grasp"),)
+    large[ix("stability")] = (ix("height"), ix("rigidity"), ix("texture"), ix("grasp"))
+    mix = [(0.6, fit_network(data, small, name="t", method="hand", ess=1.0)),
+           (0.4, fit_network(data, large, name="t", method="hand", ess=1.0))]
+    chosen = []
+    real = uncertainty._kept_members
+
+    def spy(*a):
+        chosen.append(real(*a))
+        return chosen[-1]
+    monkeypatch.setattr(uncertainty, "_kept_members", spy)
+    one = interval_compact(mix[0][1], structures=mix, draws=60)
+    many = interval_compact(mix[0][1], structures=mix, draws=60, chunk_bytes=60 * 8 * 9)
+    assert one.chunks == 1 and many.chunks > 1
+    assert chosen == [[True, False]]          # the small member kept, the large one replayed
+    np.testing.assert_array_equal(one.compact.values, many.compact.values)
+
+
 def test_the_interval_prior_is_its_own_not_bdeus(bundled_dataset):
     """The interval's posterior is the counts plus Jeffreys' ½ per cell whatever BDeu's α:
     the same structure fitted with ESS 1 and ESS 500 (α 1/12 and 41.7 per cell) gets the same
@@ -101,9 +129,28 @@ def test_interval_cost_is_an_estimate_that_grows():
     Carlo entries and more cells per draw cost more; memory is one chunk of draws (and its
     sorted copy), not draws x entries."""
     from graspaff.compiler.infer.uncertainty import CHUNK_BYTES
-    from graspaff.compiler.plan.costs import interval_cost
-    c1, c2 = interval_cost(360, 300, 100, 900), interval_cost(360, 300, 400, 900)
-    c3 = interval_cost(4680, 4600, 400, 13 * 900)
+    from graspaff.compiler.plan.costs import Member, interval_cost
+    one = [Member(1.0, 300, 3, 900)]
+    c1, c2 = interval_cost(360, 300, 100, one), interval_cost(360, 300, 400, one)
+    c3 = interval_cost(4680, 4600, 400, [Member(1.0, 4600, 3, 13 * 900)])
     assert 0 < c1.seconds < c2.seconds < c3.seconds and 0 < c1.bytes <= c2.bytes < c3.bytes
-    big = interval_cost(360, 300, 10**7, 900)     # draws x entries: 24 GB, ~179 chunks
-    assert big.seconds > 100 * c2.seconds and big.bytes <= 2 * CHUNK_BYTES + 900 * 8 * 4
+    big = interval_cost(360, 300, 10**7, one)     # draws x entries: 24 GB, ~179 chunks
+    assert big.seconds > 100 * c2.seconds
+    assert big.bytes <= 2 * CHUNK_BYTES + CHUNK_BYTES // 2 + (300 * 3 + 900) * 8 * 4
+
+
+def test_interval_cost_replays_only_the_structures_it_cannot_keep():
+    """Over several chunks, a structure with a small answer is drawn once (its draws kept),
+    a large one once per chunk: the estimate follows the large member's share of the draws,
+    as interval_compact does."""
+    from graspaff.compiler.plan.costs import Member, interval_cost
+    entries, draws = 1_270_080, 400                  # 12 features, 8 axes: 31 chunks
+    small = Member(0.833, 42, 3, 129)
+    large = Member(0.167, 181_440, 3, 135_039)
+    both = interval_cost(entries, entries, draws, [small, large]).seconds
+    alone = interval_cost(entries, entries, draws, [Member(1.0, 42, 3, 129)]).seconds
+    heavy = interval_cost(entries, entries, draws,
+                          [Member(0.5, 42, 3, 129), Member(0.5, 181_440, 3, 135_039)]).seconds
+    assert alone < both < heavy
+    # measured 79 s CPU for this mixture (gen12 seed 6, 5 resamples); within 2x either way
+    assert 40 < both < 160

@@ -50,6 +50,32 @@ def test_every_family_equals_pgmpy(ess, force_sparse, monkeypatch):
             assert score == pytest.approx(scorer.local_score(names[i], parents), abs=1e-9, rel=0)
 
 
+def test_split_dense_batches_give_the_same_bits_and_bounded_counts(monkeypatch):
+    """A dense batch over more than _DENSE_MAX_CELLS cells is split in halves that stay
+    dense: every family's score is bit-for-bit the unsplit one, and no bincount is longer
+    than the cap (what bounds the scores' peak memory, and the planner's model of it)."""
+    cards = (3, 4, 5, 3, 6, 4)
+    X = _data(11, cards, 300)
+    n = len(cards)
+    kw = dict(ess=10.0, max_parents=3, allowed=~np.eye(n, dtype=bool))
+    whole = build_family_table(X, np.zeros_like(X, dtype=bool), cards, **kw)
+    lengths = []
+    real = np.bincount
+
+    def counting(x, weights=None, minlength=0):
+        if weights is None:
+            lengths.append(max(minlength, int(x.max()) + 1 if x.size else 0))
+        return real(x, weights=weights, minlength=minlength)
+    monkeypatch.setattr(bdeu, "_DENSE_MAX_CELLS", 2000)
+    monkeypatch.setattr(bdeu.np, "bincount", counting)
+    split = build_family_table(X, np.zeros_like(X, dtype=bool), cards, **kw)
+    monkeypatch.undo()
+    assert lengths and max(lengths) <= 2000
+    assert len(lengths) > n * 4          # the cap really split batches
+    for a, b in zip(whole.loglik, split.loglik):
+        assert np.array_equal(a, b)
+
+
 def test_hand_computed_tiny_table():
     # Child x (2 states), parent y (2 states), ESS 2: α_ij = 2/2 = 1, α_ijk = 2/4 = 0.5.
     # y=0: x counts (2, 1), N=3;  y=1: x counts (0, 1), N=1.

@@ -78,14 +78,15 @@ WINDOW_SLACK = 0.05
 # Pseudo-counts of every cell in the interval's Dirichlet posterior, in place of BDeu's α
 # (see above): Jeffreys' prior.
 DEFAULT_PRIOR_COUNT = 0.5
-# At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8); each
-# chunk replays every draw, so a small chunk costs time (5 generated features, EN: 7 chunks
-# of 32 MiB took 48 s CPU, 2 of 128 MiB 14 s) and a large one memory (twice it: the sort).
-CHUNK_BYTES = 128 << 20
+# At most this many bytes of Monte Carlo draws are held at once (draws x entries x 8, sorted
+# in place); each chunk replays the draws it cannot keep, so a small chunk costs time
+# (5 generated features, EN: 7 chunks of 32 MiB took 48 s CPU, 2 of 128 MiB 14 s; seed 4:
+# 4 chunks of 128 MiB 56 s) and a large one memory.
+CHUNK_BYTES = 256 << 20
 # Up to this share of CHUNK_BYTES holds the draws of the members with small answers between
 # chunks (a bootstrap DAG with the goal's two parents: a few KiB per draw), so only the
 # members with large answers are replayed per chunk.
-KEEP_FRACTION = 0.5
+KEEP_FRACTION = 0.25
 
 
 class Interval:
@@ -155,10 +156,12 @@ def _draws_interval(samples: np.ndarray, level: float) -> np.ndarray:
     ``level`` of them starts at the smallest (ends at the largest) draw, or a window that does
     is within :data:`WINDOW_SLACK` of the shortest's width (the shortest of ~40 windows is
     itself noisy). Without it a probability of exactly 1 — a grasp that never failed — was
-    never covered: every draw lies below it."""
+    never covered: every draw lies below it. ``samples`` is sorted in place (no second
+    chunk-sized array: the chunk can be twice as large in the same memory)."""
     d = samples.shape[0]
     k = max(1, int(np.ceil(level * d)))
-    srt = np.sort(samples, axis=0)
+    samples.sort(axis=0)
+    srt = samples
     tail = (1.0 - level) / 2.0
     lo, hi = (_sorted_quantile(srt, q) for q in (tail, 1.0 - tail))
     widths = srt[k - 1:] - srt[:d - k + 1]

@@ -51,12 +51,12 @@ _ANSWER_BYTES_PER_CELL = 8 * 6
 # entries (uncertainty.CHUNK_BYTES of draws at once), except those of structures whose
 # answers are small enough to keep (uncertainty.KEEP_FRACTION of a chunk); then every
 # (draw, entry) sample is read, sorted and cut. Measured on CPU time (process_time): per
-# drawn CPT cell 82-85 ns, per answer cell 32-42 ns (EN of 5 generated features, 556 K
-# cells; a 12-feature bootstrap DAG with 7 goal parents, 544 K cells), per draw ~0.3 ms
-# fixed, per sample 27-33 ns (12 features: 1.27 M entries x 400 draws sorted in 13.6 s).
+# drawn CPT cell 82-85 ns, per answer cell 32-45 ns (EN of 5 generated features, 556 K
+# cells, 8.4-31.5 s; a 12-feature bootstrap DAG with 7 goal parents, 544 K cells), per draw
+# ~0.3 ms fixed, per sample 27-33 ns (12 features: 1.27 M entries x 400 draws in 13.6 s).
 _MC_S_PER_DRAW = 0.3e-3
 _MC_S_PER_DRAWN_CELL = 85e-9
-_MC_S_PER_ANSWER_CELL = 35e-9
+_MC_S_PER_ANSWER_CELL = 40e-9
 _MC_S_PER_SAMPLE = 30e-9
 # Exact Beta intervals: two scipy quantiles per entry (equal-tailed; 12.6 µs CPU measured
 # over 200 000 entries), a, b and the quantiles' working arrays.
@@ -134,8 +134,8 @@ def interval_cost(entries: int, mc_entries: int, draws: int, members) -> Cost:
     :data:`graspaff.compiler.infer.uncertainty.CHUNK_BYTES` of entries at once; with several
     chunks, a member's draws are kept between chunks when they fit (the smallest answers
     first, as :func:`graspaff.compiler.infer.uncertainty.interval_compact` decides) and
-    replayed per chunk otherwise. Memory: one chunk and its sorted copy, the kept draws, and
-    the working arrays of the largest answer."""
+    replayed per chunk otherwise. Memory: one chunk (sorted in place; its windows' widths
+    a tenth more), the kept draws, and the working arrays of the largest answer."""
     from graspaff.compiler.infer.uncertainty import CHUNK_BYTES, KEEP_FRACTION
     exact = max(0, entries - mc_entries)
     seconds = exact * _BETA_S_PER_ENTRY
@@ -156,7 +156,7 @@ def interval_cost(entries: int, mc_entries: int, draws: int, members) -> Cost:
             seconds += n * (1 if kept else chunks) * per_draw
         seconds += draws * mc_entries * _MC_S_PER_SAMPLE
         largest = max(m.entries * m.states + m.drawn for m in members)
-        peak = max(peak, 2 * min(draws * mc_entries * 8, CHUNK_BYTES) + kept_bytes
+        peak = max(peak, min(draws * mc_entries * 8, CHUNK_BYTES) * 11 // 10 + kept_bytes
                    + largest * 8 * 4)
     return Cost(seconds, peak)
 

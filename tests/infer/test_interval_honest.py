@@ -98,6 +98,7 @@ def test_chunks_over_a_structure_average_keep_small_draws_and_replay_large_ones(
         chosen.append(real(*a))
         return chosen[-1]
     monkeypatch.setattr(uncertainty, "_kept_members", spy)
+    monkeypatch.setattr(uncertainty, "KEEP_FRACTION", 0.5)   # room for the small one only
     one = interval_compact(mix[0][1], structures=mix, draws=60)
     many = interval_compact(mix[0][1], structures=mix, draws=60, chunk_bytes=60 * 8 * 9)
     assert one.chunks == 1 and many.chunks > 1
@@ -126,17 +127,17 @@ def test_the_interval_prior_is_its_own_not_bdeus(bundled_dataset):
 
 def test_interval_cost_is_an_estimate_that_grows():
     """The planner's estimate of the interval stage (what decides): more draws, more Monte
-    Carlo entries and more cells per draw cost more; memory is one chunk of draws (and its
-    sorted copy), not draws x entries."""
+    Carlo entries and more cells per draw cost more; memory is one chunk of draws (sorted in
+    place), not draws x entries."""
     from graspaff.compiler.infer.uncertainty import CHUNK_BYTES
     from graspaff.compiler.plan.costs import Member, interval_cost
     one = [Member(1.0, 300, 3, 900)]
     c1, c2 = interval_cost(360, 300, 100, one), interval_cost(360, 300, 400, one)
     c3 = interval_cost(4680, 4600, 400, [Member(1.0, 4600, 3, 13 * 900)])
     assert 0 < c1.seconds < c2.seconds < c3.seconds and 0 < c1.bytes <= c2.bytes < c3.bytes
-    big = interval_cost(360, 300, 10**7, one)     # draws x entries: 24 GB, ~179 chunks
+    big = interval_cost(360, 300, 10**7, one)     # draws x entries: 24 GB, ~90 chunks
     assert big.seconds > 100 * c2.seconds
-    assert big.bytes <= 2 * CHUNK_BYTES + CHUNK_BYTES // 2 + (300 * 3 + 900) * 8 * 4
+    assert big.bytes <= CHUNK_BYTES * 11 // 10 + CHUNK_BYTES // 4 + (300 * 3 + 900) * 8 * 4
 
 
 def test_interval_cost_replays_only_the_structures_it_cannot_keep():

@@ -207,6 +207,7 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
         planned = sum(st.cost.seconds for st in again.stages
                       if st.name == "intervals" and st.networks[0] in structures)
         rest = again.worst_seconds - planned
+        first = None                        # (count, seconds) of the first plan that broke
         while True:
             ivs = [member_interval_stage(nm, schema, [(w, m.parents) for w, m in mix])
                    for nm, mix in structures.items()]
@@ -221,17 +222,17 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
                     f"axes ({worst_iv.detail}) of a ~{total:,.0f} s build (limit "
                     f"{limits['max_seconds']:g} s, --max-time); to fit: a smaller "
                     f"--interval-bootstrap, or --no-intervals")
-            was = n_boot
+            first = first or (n_boot, total)
             n_boot -= 1
             structures = interval_structures(ds, models, n_boot, seed=seed, layering=layering,
                                               structure_ess=structure_ess, ess=ess,
                                               say=lambda m: None, found=found)
             if not structures:
                 break
-            lowered = (f"structure bootstrap for the intervals: {n_boot} resamples (the "
-                       f"resampled DAGs learned: {was} would take ~{total:,.0f} s, over the "
-                       f"{limits['max_seconds']:g} s limit; --interval-bootstrap sets it)")
-            say(lowered)
+        if first:                           # one line for the whole step-down
+            say(f"structure bootstrap for the intervals: {n_boot} resamples (the resampled "
+                f"DAGs learned: {first[0]} would take ~{first[1]:,.0f} s, over the "
+                f"{limits['max_seconds']:g} s limit; --interval-bootstrap sets it)")
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
                              interval_level=interval_level, seed=seed, next_trial=next_trial,

@@ -17,14 +17,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "dp_cost", "encode_cost",
-           "interval_cost", "k2_cost", "mcmc_cost", "mcmc_step_seconds", "scores_cost",
-           "verify_cost"]
+__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "dp_cost",
+           "encode_cost", "interval_cost", "k2_cost", "mcmc_cost", "mcmc_step_seconds",
+           "scores_cost", "verify_cost"]
 
 # The interpreter with numpy, scipy and the compiler imported, and the time to get there and
 # to read a few thousand trials.
 BASE_BYTES = 110 << 20
-BASE_SECONDS = 1.5
+BASE_SECONDS = 1.0
 
 # BDeu scoring: per (family, row) the key arithmetic and the count; per family the fixed
 # cost of a batch row and the lgamma sums.
@@ -41,8 +41,10 @@ _SCORE_BYTES_PER_FAMILY = 200         # masks, scores, and the sampler's lookup 
 _DP_S_PER_CELL = 0.05e-6
 _DP_BYTES_PER_CELL = 5
 # One Metropolis–Hastings step: Python overhead, plus the O(n^2)–O(n^3) closure and moves.
-_MCMC_S_PER_STEP = 70e-6
-_MCMC_S_PER_STEP_N2 = 0.8e-6
+# Measured (4 chains x 5 500 steps, progress timestamps, load ~1): 136 µs at 8 variables,
+# 110 at 11, 132 at 15, 142 at 19 — nearly flat; the n² term keeps larger n on the safe side.
+_MCMC_S_PER_STEP = 110e-6
+_MCMC_S_PER_STEP_N2 = 0.06e-6
 # Variable elimination of a compact answer, per stored float64 cell (all four answers).
 _ANSWER_S_PER_CELL = 0.15e-6
 _ANSWER_BYTES_PER_CELL = 8 * 6

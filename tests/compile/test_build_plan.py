@@ -265,6 +265,33 @@ def test_the_default_interval_bootstrap_shrinks_to_fit_and_says_so(small, tmp_pa
     assert "--max-time" in err and not (tmp_path / "x.msgpack").exists()
 
 
+def test_the_step_down_after_the_bootstrap_is_one_line_and_recorded(small, tmp_path,
+                                                                     monkeypatch, caplog):
+    """When the resampled DAGs' intervals break the limit, the default count falls back
+    one resample at a time until they fit: progress says it once (the count used and what
+    the first one would have taken), and the table records the count used."""
+    import logging
+    from graspaff.compiler.plan import planner
+    from graspaff.compiler.plan.costs import Cost
+    real, calls = planner.member_interval_stage, []
+
+    def priced(name, schema, members, draws=400):
+        calls.append(name)
+        st = real(name, schema, members, draws)
+        # the first three counts tried (two networks each) are too slow
+        st.cost = Cost(1000.0 if len(calls) <= 6 else 0.1, st.cost.bytes)
+        return st
+    monkeypatch.setattr(planner, "member_interval_stage", priced)
+    caplog.set_level(logging.INFO, logger="graspaff.build")
+    table = tmp_path / "t.msgpack"
+    assert main([*small, "--out", str(table), "-v"]) == 0
+    said = re.findall(r"structure bootstrap for the intervals: (\d+) resamples \(the resampled "
+                      r"DAGs learned: (\d+) would take ~([\d,]+) s", caplog.text)
+    assert said == [("9", "12", said[0][2])] and float(said[0][2].replace(",", "")) > 1000
+    from graspaff.runtime.table.lookup import load_table
+    assert load_table(table).provenance["params"]["interval_bootstrap"] == 9
+
+
 def test_with_room_the_default_is_the_full_bootstrap_and_no_word_of_it(small):
     from graspaff.compiler.plan import plan_build
     from graspaff.schema import load_schema

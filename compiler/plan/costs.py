@@ -42,8 +42,9 @@ _DP_S_PER_CELL = 0.05e-6
 _DP_BYTES_PER_CELL = 5
 # One Metropolis–Hastings step: Python overhead, plus the O(n^2)–O(n^3) closure and moves.
 # Measured (4 chains x 5 500 steps, progress timestamps, load ~1): 136 µs at 8 variables,
-# 110 at 11, 132 at 15, 142 at 19 — nearly flat; the n² term keeps larger n on the safe side.
-_MCMC_S_PER_STEP = 110e-6
+# 110 at 11, 132 at 15, 142 at 19 — nearly flat; 130 µs + 0.06 µs·n² stays at or above them
+# (the doubling bound is chosen on this: an estimate below the run would break --max-time).
+_MCMC_S_PER_STEP = 130e-6
 _MCMC_S_PER_STEP_N2 = 0.06e-6
 # Variable elimination of a compact answer, per stored float64 cell (all four answers).
 _ANSWER_S_PER_CELL = 0.15e-6

@@ -164,9 +164,11 @@ def score_families(values: np.ndarray, cards: tuple[int, ...], child: int,
 def _score_batch(values, r, child, parents, pc, q, ess, dense=None):
     F, s = parents.shape
     qr = q * r
-    dense_len = int(qr.sum())
+    # in floating point: the cells of many huge families would wrap an int64 sum
+    cells = float(qr.sum(dtype=np.float64))
     if dense is None:           # decided once per batch; a split batch keeps the decision
-        dense = dense_len <= max(_DENSE_FACTOR * F * values.shape[0], _DENSE_MIN)
+        dense = cells <= max(_DENSE_FACTOR * F * values.shape[0], _DENSE_MIN)
+    dense_len = int(qr.sum()) if dense else 0
     if dense and dense_len > _DENSE_MAX_CELLS and F > 1:
         half = F // 2
         return np.concatenate([

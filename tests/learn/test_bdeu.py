@@ -145,3 +145,36 @@ def test_compressed_index_round_trip():
         m = expand(c, i)
         assert not np.any((m >> i) & 1)
         np.testing.assert_array_equal(compress(m, i), c)
+
+
+def test_a_parent_set_past_2_to_the_60_configurations_is_refused():
+    cards = (2,) + (16,) * 16
+    X = np.zeros((5, len(cards)), dtype=np.int64)
+    parents = np.arange(1, 17, dtype=np.int64).reshape(1, 16)     # 16^16 · 2 = 2^65 cells
+    with pytest.raises(ValueError, match="too many configurations"):
+        bdeu.score_families(X, cards, 0, parents, 1.0)
+
+
+def test_huge_sparse_batches_split_where_their_keys_would_overflow():
+    """Ten families of 2^60 cells each: one batch's keys would pass 2^63 and wrap, so it is
+    split; every score equals the family scored alone."""
+    rng = np.random.default_rng(4)
+    cards = (4,) + (16,) * 16 + (4, 4)
+    X = np.stack([rng.integers(0, c, 60) for c in cards], axis=1)
+    fams = [list(c) + [e] for c in itertools.islice(itertools.combinations(range(1, 17), 14), 5)
+            for e in (17, 18)]
+    parents = np.array(fams, dtype=np.int64)
+    assert all(math.prod(cards[p] for p in f) * cards[0] == 2 ** 60 for f in fams)
+    together = bdeu.score_families(X, cards, 0, parents, 10.0)
+    alone = [bdeu_local(X, cards, 0, tuple(f), 10.0) for f in fams]
+    np.testing.assert_allclose(together, alone, rtol=0, atol=1e-9)
+
+
+def test_a_node_is_never_its_own_parent_even_if_the_mask_allows_it():
+    cards = (2, 3, 2)
+    X = _data(1, cards, 50)
+    table = build_family_table(X, np.zeros_like(X, dtype=bool), cards, ess=1.0, max_parents=2,
+                               allowed=np.ones((3, 3), dtype=bool))
+    for i in range(3):
+        assert not any(int(m) >> i & 1 for m in table.masks[i])
+    assert table.n_families == family_count(3, 2)

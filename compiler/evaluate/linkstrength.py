@@ -12,7 +12,7 @@ given the other parents, knowing X removes. Entropies are in bits.
 The per-network figure of 4.4 ("the DP network can reduce the uncertainty of the stability
 node by about 61.20 %") is ``1 − H(Y | all other variables) / H(Y)`` for the goal.
 All quantities come from the exact joint (:func:`~graspaff.compiler.infer.inference.joint`)
-where it fits (:data:`~graspaff.compiler.infer.inference.MAX_JOINT_CELLS`); above that, from
+where it is small (:data:`JOINT_CELLS`: one array serves every edge); above that, from
 the exact marginal of the few variables each quantity reads — the child's family for a link,
 the goal's Markov blanket for the reduction — by variable elimination (the same numbers up to
 floating-point association), so the report's section works wherever ``graspaff build`` does.
@@ -27,11 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from graspaff.compiler.infer.inference import (MAX_FACTOR_CELLS, MAX_JOINT_CELLS,
-                                               ModelTooLargeError, joint)
+from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS, ModelTooLargeError, joint
 from graspaff.compiler.learn.params import Network
 
-__all__ = ["LinkStrength", "conditional_entropy", "conditional_mutual_information",
+__all__ = ["JOINT_CELLS", "LinkStrength", "conditional_entropy", "conditional_mutual_information",
            "link_strengths", "markov_blanket", "uncertainty_reduction"]
 
 
@@ -70,8 +69,14 @@ def conditional_mutual_information(p: np.ndarray, x: int, y: int, given: list[in
     return conditional_entropy(p, y, given) - conditional_entropy(p, y, [x, *given])
 
 
+# The joint is built only this small (the bundled schema's has 5,184 cells); above it, each
+# quantity reads the exact marginal of the few variables it needs. A joint of 20 M cells (the
+# old bound) cost a 10-feature report ~220 MiB of its 400 MiB peak.
+JOINT_CELLS = 1 << 20
+
+
 def _joint_fits(net: Network) -> bool:
-    return int(np.prod(net.schema.cards, dtype=np.float64)) <= MAX_JOINT_CELLS
+    return int(np.prod(net.schema.cards, dtype=np.float64)) <= JOINT_CELLS
 
 
 def _local(net: Network, keep) -> tuple[np.ndarray, dict[int, int]]:

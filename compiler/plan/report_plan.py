@@ -30,6 +30,11 @@ REPORT_NETWORKS = ("dp", "dpmcmc", "k2", "en", "bma")   # build's default --netw
 _KEEP = ("table format", "structure scores", "exact DP", "DP+MCMC", "structure search",
          "parameters")
 _FIT_S_PER_FOLD = 0.02              # re-fitting one network's CPTs on a fold's trials
+# The BIF/XMLBIF files go through pgmpy: importing it takes ~1.5 s CPU and ~127 MiB of RSS
+# above the compiler's own imports (measured), so the report's peak is at least that; per
+# network file a few ms.
+_BIF_IMPORT = Cost(1.5, 80 << 20)
+_BIF_S_PER_NETWORK = 0.05
 
 
 @dataclass
@@ -96,6 +101,9 @@ def plan_report(schema, n_rows: int, n_folds: int, *, networks=REPORT_NETWORKS, 
                f"compact answers of {len(networks)} networks × {fits} fits (all data + "
                f"{n_folds} folds), read at the catalog and held-out points only")
     stages.append(cv)
+    stages.append(Stage(networks, "network files (BIF, XMLBIF)",
+                        Cost(_BIF_IMPORT.seconds + _BIF_S_PER_NETWORK * len(networks),
+                             _BIF_IMPORT.bytes), "through pgmpy (imported for them)"))
     learn = _learning(base.stages)
     if relearn:
         stages.append(Stage(networks, "structures re-learned per fold",

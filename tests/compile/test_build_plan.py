@@ -141,6 +141,8 @@ def test_every_documented_limit_is_the_enforced_one():
     assert f"stay within 2{str(FAMILY_BUDGET.bit_length() - 1).translate(sup)} " in limits
     assert f"`--max-time` ({DEFAULT_MAX_SECONDS:g} s) and `--max-memory` ({DEFAULT_MAX_MEMORY >> 20} MiB)" in limits
     assert f"at most {MAX_DENSE_CELLS:,} cells" in limits
+    from graspaff.compiler.evaluate.linkstrength import JOINT_CELLS
+    assert f"the joint where it has at most {JOINT_CELLS:,} cells" in limits
     assert "20,000,000 cells (exact dense inference)" not in limits
 
 

@@ -89,7 +89,7 @@ def test_compact_path_gives_the_dense_numbers_with_actions_declared_first(tmp_pa
     import graspaff.compiler.evaluate.linkstrength as ls
     import graspaff.compiler.infer.inference as inf
     monkeypatch.setattr(inf, "MAX_DENSE_CELLS", 2)       # any *_table view would refuse
-    monkeypatch.setattr(ls, "MAX_JOINT_CELLS", 1)        # so would joint()
+    monkeypatch.setattr(ls, "JOINT_CELLS", 1)            # no full joint either
     assert main([*base, "--out", str(tmp_path / "compact")]) == 0
     a = dict(_numbers(json.loads((tmp_path / "dense" / "report.json").read_text())))
     b = dict(_numbers(json.loads((tmp_path / "compact" / "report.json").read_text())))

@@ -168,9 +168,9 @@ def member_interval_stage(name: str, schema, members, draws: int = 400) -> Stage
     model = _interval_members(schema, members, iv_vars)
     largest = max(model, key=lambda m: m.entries)
     return Stage((name,), "intervals", costs.interval_cost(pts, pts, draws, model),
-                 f"{pts:,} entries over {len(iv_vars)} axes, {len(members)} structures (the "
+                 f"{pts:,} entries over {len(iv_vars)} axes, {len(members)} structures; the "
                  f"largest: {largest.entries:,} entries, {largest.drawn:,} CPT cells drawn, "
-                 f"{largest.weight:.0%} of the draws)", after_learning=True)
+                 f"{largest.weight:.0%} of the draws", after_learning=True)
 
 
 def plan_build(schema, networks: Sequence[str], n_rows: int, *,

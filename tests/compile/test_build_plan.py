@@ -336,8 +336,8 @@ def test_the_intervals_after_the_bootstrap_follow_each_structure_and_its_share()
     one gave it seven), the interval stage costs each structure's own answer and redrawn
     CPTs by its share of the draws: the small structure alone is cheap, the mixture is
     priced by the large one, and more of the large one costs more. (The old model priced
-    every draw over the union of the axes: ~9 000 s planned against 106 s measured; now
-    ~79 s against 69-79 s, measured in tests/bench/bench_plan.py.)"""
+    every draw over the union of the axes: ~3 000 s planned for dp against 104 s measured;
+    now ~51 s against 39 s CPU, 16 chunks of 256 MiB.)"""
     from graspaff.compiler.plan.planner import member_interval_stage
     s = parse_schema(generated(12, 6)[0])
     ix, g = s.index, s.goal_index
@@ -348,6 +348,6 @@ def test_the_intervals_after_the_bootstrap_follow_each_structure_and_its_share()
     mix = member_interval_stage("dp", s, [(0.833, small), (0.167, large)])
     heavy = member_interval_stage("dp", s, [(0.5, small), (0.5, large)])
     assert alone.cost.seconds < 5 < mix.cost.seconds < heavy.cost.seconds
-    assert 35 < mix.cost.seconds < 160           # measured 69-79 s CPU for this mixture
+    assert 20 < mix.cost.seconds < 80            # measured 39 s CPU for this mixture
     assert mix.cost.bytes < (1 << 30) and "2 structures" in mix.detail
     assert "17% of the draws" in mix.detail

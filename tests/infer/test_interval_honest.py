@@ -145,7 +145,7 @@ def test_interval_cost_replays_only_the_structures_it_cannot_keep():
     a large one once per chunk: the estimate follows the large member's share of the draws,
     as interval_compact does."""
     from graspaff.compiler.plan.costs import Member, interval_cost
-    entries, draws = 1_270_080, 400                  # 12 features, 8 axes: 31 chunks
+    entries, draws = 1_270_080, 400                  # 12 features, 8 axes: 16 chunks
     small = Member(0.833, 42, 3, 129)
     large = Member(0.167, 181_440, 3, 135_039)
     both = interval_cost(entries, entries, draws, [small, large]).seconds
@@ -153,5 +153,5 @@ def test_interval_cost_replays_only_the_structures_it_cannot_keep():
     heavy = interval_cost(entries, entries, draws,
                           [Member(0.5, 42, 3, 129), Member(0.5, 181_440, 3, 135_039)]).seconds
     assert alone < both < heavy
-    # measured 79 s CPU for this mixture (gen12 seed 6, 5 resamples); within 2x either way
-    assert 40 < both < 160
+    # measured 39 s CPU for this mixture (gen12 seed 6, 5 resamples); within 2x either way
+    assert 20 < both < 80

@@ -190,7 +190,7 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *,
     up to the default (:data:`~graspaff.compiler.learn.bootstrap.DEFAULT_BOOTSTRAP`, or
     ``bootstrap_cap``) whose plan fits the limits, down to 0 (no structure average), said in
     :attr:`BuildPlan.bootstrap_note` and the plan's notes; if even 0 does not fit, the plan
-    without the bootstrap, whose refusal names what else is too big. A function of the
+    without the bootstrap and without that note, whose refusal names what else is too big. A function of the
     inputs only, as the DP+MCMC bound is, so the table stays byte-reproducible. The count
     chosen is :attr:`BuildPlan.interval_bootstrap`.
     """
@@ -213,16 +213,15 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *,
         return _fresh_refusal(schema, networks, n_rows, b, kw) is None
     if top <= 0 or fits(top):
         return at(max(0, top))
-    if not fits(0):
-        lo = 0
-    else:
-        lo, hi = 0, top             # fits(lo), not fits(hi): the cost grows with b
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if fits(mid):
-                lo = mid
-            else:
-                hi = mid
+    if not fits(0):                 # something else is too big: its refusal says what, and
+        return at(0)                # a word on the bootstrap would only mislead
+    lo, hi = 0, top                 # fits(lo), not fits(hi): the cost grows with b
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if fits(mid):
+            lo = mid
+        else:
+            hi = mid
     full, plan = at(top), at(lo)
     if full.worst_seconds > full.max_seconds:
         why = (f"{top} would take ~{_fmt_s(full.worst_seconds)}, over the "

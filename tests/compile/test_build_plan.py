@@ -351,3 +351,15 @@ def test_the_intervals_after_the_bootstrap_follow_each_structure_and_its_share()
     assert 20 < mix.cost.seconds < 80            # measured 39 s CPU for this mixture
     assert mix.cost.bytes < (1 << 30) and "2 structures" in mix.detail
     assert "17% of the draws" in mix.detail
+
+
+def test_no_word_of_the_bootstrap_when_something_else_is_too_big(gen, monkeypatch, capsys):
+    """EN's intervals alone break a low --max-memory: the refusal names them, and the plan
+    does not claim the bootstrap was lowered for it."""
+    _no_learning(monkeypatch)
+    s, t = gen[5]
+    rc = main(["build", "--schema", str(s), "--data", str(t), "--max-memory", "150", "--plan"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "structure bootstrap for the intervals:" not in out
+    assert out.strip().splitlines()[-1].startswith("build refused before learning: network en, "
+                                                   "stage intervals")

@@ -104,7 +104,9 @@ class Follower:
         self._labels_at_structure = 0
         self._structure_job: threading.Thread | None = None
         self._new_models: dict | None = None
-        self._want_structure = threading.Event()
+        # a plain flag, not an Event: SIGUSR1's handler sets it, and an Event's lock may be
+        # held by the very thread the handler interrupts
+        self._want_structure = False
         self.updates: list[Update] = []
 
     def close(self) -> None:
@@ -168,7 +170,7 @@ class Follower:
 
     def request_structure(self) -> None:
         """Re-learn the structures in the background now (the next :meth:`step` starts it)."""
-        self._want_structure.set()
+        self._want_structure = True
 
     def _structure_in_background(self, ds: Dataset) -> None:
         def job():
@@ -186,7 +188,7 @@ class Follower:
         t0 = time.perf_counter()
         version = self._store.data_version()
         job_done = self._structure_job is not None and not self._structure_job.is_alive()
-        if version == self._version and not job_done and not self._want_structure.is_set():
+        if version == self._version and not job_done and not self._want_structure:
             return None
         self._version = version
         ds, recorded = self._dataset()
@@ -200,16 +202,18 @@ class Follower:
                 self._models = new
                 kind = "structure"
         busy = self._structure_job is not None
-        if not busy and (self._want_structure.is_set()
+        if not busy and (self._want_structure
                          or ds.n_rows - self._labels_at_structure >= self.settings.structure_every):
-            self._want_structure.clear()
+            self._want_structure = False
             self._labels_at_structure = ds.n_rows
             self._structure_in_background(ds)
         self._models = {n: refit(m, ds) for n, m in self._models.items()}
         return self._write(ds, recorded, kind, changed, t0)
 
-    def run(self, stop: threading.Event, duration: float | None = None) -> None:
-        """:meth:`start`, then :meth:`step` every ``poll`` seconds until ``stop`` is set."""
+    def run(self, stop, duration: float | None = None) -> None:
+        """:meth:`start`, then :meth:`step` every ``poll`` seconds until ``stop`` is set
+        (anything with ``is_set()`` and ``wait(timeout)``: a :class:`threading.Event`, or the
+        command's :class:`~graspaff.runtime.commands.stopping.StopSignals`)."""
         end = None if duration is None else time.monotonic() + duration
         self.start()
         while not stop.is_set() and (end is None or time.monotonic() < end):

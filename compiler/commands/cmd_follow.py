@@ -43,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from graspaff.compiler.follow import Follower, FollowSettings
+    from graspaff.runtime.commands.stopping import StopSignals
     from graspaff.errors import InputError
     if not Path(args.store).is_file():
         raise InputError("--store: no such trial store", value=args.store)
@@ -56,15 +57,14 @@ def run(args: argparse.Namespace) -> int:
                               structure_every=args.structure_every, intervals=args.intervals,
                               poll=args.poll, verify=args.verify)
     follower = Follower(args.store, args.table, settings)
-    stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        if hasattr(signal, "SIGUSR1"):
-            signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
+    stop = StopSignals().install(sigint=False)   # Ctrl-C interrupts learning at once
+    if threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGUSR1"):
+        signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
     try:
         follower.run(stop, args.duration)
     except KeyboardInterrupt:
         return 130
     finally:
+        stop.restore()
         follower.close()
-    return 0
+    return stop.exit_status()

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import argparse
 import logging
-import threading
 import time
+
+from graspaff.runtime.commands.stopping import StopSignals
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -110,8 +111,7 @@ def run(args: argparse.Namespace) -> int:
     log.info("serving %s: %s; schema %s", where, t, schema_of(t))
     holder.on_swap = lambda new: log.info("reloaded %s: %s; schema %s%s", path, new, schema_of(new),
                                           _update_note(new))
-    stop = threading.Event()
-    previous = _stop_on_sigterm(stop)
+    stop = StopSignals().install()
     bridge = server = None
     rc = 0
     try:
@@ -148,17 +148,16 @@ def run(args: argparse.Namespace) -> int:
                   f"0x{args.base_id + 0x1F:03X}", flush=True)
         print(f"table: {where}", flush=True)  # after the addresses: scripts read those first
         _reload_loop(holder, stop, args.reload_interval, args.duration)
-    except KeyboardInterrupt:
-        rc = 130  # the shell's convention for "stopped by SIGINT"
+        rc = stop.exit_status()
+    except KeyboardInterrupt:   # off the main thread, where no handler could be installed
+        rc = 130
     finally:
         stop.set()
+        stop.restore()
         if server:
             server.stop()
         if bridge:
             bridge.stop()
-        if previous is not None:
-            import signal
-            signal.signal(signal.SIGTERM, previous)
         if follower is not None:   # our own child, by its handle
             follower.terminate()
             try:
@@ -227,16 +226,9 @@ def _same_schema(current, new) -> str | None:
             f"serve with --allow-schema-change)")
 
 
-def _stop_on_sigterm(stop: threading.Event):
-    """SIGTERM (a service manager stopping us) ends the loop like Ctrl-C: a clean shutdown.
-    Returns the previous handler (restored when serving ends), None off the main thread."""
-    import signal
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, lambda *_: stop.set())
-
-
-def _reload_loop(holder, stop: threading.Event, interval: float, duration: float | None) -> None:
+def _reload_loop(holder, stop: StopSignals, interval: float, duration: float | None) -> None:
+    """Until stopped (a signal, :meth:`StopSignals.set`) or ``duration`` seconds: the table
+    file checked every ``interval`` seconds (never when 0)."""
     end = None if duration is None else time.monotonic() + duration
     step = interval if interval > 0 else 0.5
     while not stop.is_set():
@@ -244,5 +236,5 @@ def _reload_loop(holder, stop: threading.Event, interval: float, duration: float
         if left is not None and left <= 0:
             return
         stop.wait(step if left is None else min(step, left))
-        if interval > 0:
+        if interval > 0 and not stop.is_set():
             holder.maybe_reload()

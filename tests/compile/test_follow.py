@@ -166,3 +166,36 @@ def test_the_report_draws_the_exploration_figure_only_with_the_bench_data(tmp_pa
     (tmp_path / DATA_NAME).write_text(json.dumps(data))
     (cap, rel), = report_figures(tmp_path)
     assert "stir 33%" in cap and (tmp_path / rel).stat().st_size > 1000
+
+
+def test_follow_relearns_on_sigusr1_and_stops_on_sigterm_and_ctrl_c(store, tmp_path):
+    """The command's signals: SIGUSR1 asks for a structure re-learn (the handler only raises
+    a flag), SIGTERM stops with 0, Ctrl-C with 130; never a traceback."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    for stop_with, rc in ((signal.SIGTERM, 0), (signal.SIGINT, 130)):
+        table = tmp_path / f"live-{stop_with}.msgpack"
+        proc = subprocess.Popen([sys.executable, "-m", "graspaff", "follow", "--store", str(store),
+                                 "--table", str(table), "--networks", "k2", "--default", "k2",
+                                 "--poll", "0.1"], stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        try:
+            deadline = time.monotonic() + TIMEOUT
+            while not table.exists() and time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.05)
+            assert table.exists()
+            if stop_with == signal.SIGTERM:
+                proc.send_signal(signal.SIGUSR1)
+                time.sleep(1.5)             # a structure job of 200 trials takes well under this
+            proc.send_signal(stop_with)
+            _, err = proc.communicate(timeout=TIMEOUT)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == rc, err
+        assert "Traceback" not in err
+        if stop_with == signal.SIGTERM:
+            assert err.count("structure update") >= 2, err   # the first table, then SIGUSR1's
+        assert os.path.getsize(table) > 0

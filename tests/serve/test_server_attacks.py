@@ -346,19 +346,59 @@ def test_client_log_never_passes_max_lines_in_any_window():
     assert counted == events
 
 
-def test_serve_exits_130_on_sigint(tmp_path):
+@pytest.mark.parametrize("delay", [0.0, 0.003, 0.3])
+def test_serve_exits_130_on_sigint(tmp_path, delay):
+    """Ctrl-C right after the addresses are printed (still starting), a moment later and once
+    serving: exit 130, no traceback. A hang is shown with every thread's stack (faulthandler
+    on SIGABRT)."""
+    import os
     import signal
     import subprocess
     import sys
+    import time
+    # SIGINT as a terminal delivers it, however this suite was started (a background job of
+    # a script inherits SIGINT ignored, and serve rightly keeps ignoring it then)
     proc = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--tcp", "127.0.0.1:0",
                              "--udp", "127.0.0.1:0", "--reload-interval", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONFAULTHANDLER": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         assert "listening" in proc.stdout.readline()
+        time.sleep(delay)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        try:
+            _, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)
+            _, err = proc.communicate(timeout=10)
+            pytest.fail(f"serve still ran 30 s after SIGINT; its threads:\n{err}")
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "Task was destroyed" not in err
+
+
+def test_serve_started_with_sigint_ignored_keeps_ignoring_it_and_stops_on_sigterm():
+    """``nohup graspaff serve &``: Ctrl-C in that terminal is not for the server (Python leaves
+    an inherited SIG_IGN alone, and so does serve); SIGTERM stops it cleanly, exit 0."""
+    import signal
+    import subprocess
+    import sys
+    proc = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--tcp", "127.0.0.1:0",
+                             "--reload-interval", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        assert "listening" in proc.stdout.readline()
+        proc.send_signal(signal.SIGINT)
+        with pytest.raises(subprocess.TimeoutExpired):
+            proc.wait(1.0)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err

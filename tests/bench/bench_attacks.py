@@ -365,7 +365,10 @@ class Server:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "graspaff", "serve", "--tcp", f"127.0.0.1:{port}", "--udp",
              f"127.0.0.1:{port}", "--reload-interval", "0"],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=self.log, text=True)
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=self.log, text=True,
+            # Ctrl-C as a terminal sends it, also when this bench runs as a background job
+            # (which inherits SIGINT ignored, and serve keeps an ignored SIGINT ignored)
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         line = self.proc.stdout.readline()
         if "listening" not in line:
             raise SystemExit(f"server did not start: {line!r}")

@@ -68,7 +68,7 @@ from graspaff.compiler.infer.inference import Compact, answer_vars, query_axes, 
 from graspaff.compiler.learn.params import Ensemble, Network
 
 __all__ = ["CHUNK_BYTES", "DEFAULT_DRAWS", "DEFAULT_LEVEL", "DEFAULT_PRIOR_COUNT", "Interval",
-           "interval_compact"]
+           "KEEP_FRACTION", "interval_compact", "kept_members"]
 
 DEFAULT_LEVEL = 0.9
 DEFAULT_DRAWS = 400
@@ -251,9 +251,10 @@ def _target_axes(schema, members, answer) -> tuple[tuple[int, ...], list[int]]:
     return tuple(sorted(found)), sizes
 
 
-def _kept_members(counts: np.ndarray, sizes: Sequence[int], budget: int) -> list[bool]:
+def kept_members(counts: Sequence[int], sizes: Sequence[int], budget: int) -> list[bool]:
     """Which members' draws are kept between chunks: the smallest answers first, while all
-    of a member's draws fit ``budget`` bytes (the others are replayed once per chunk)."""
+    of a member's draws (``counts[k]`` draws of ``sizes[k]`` float64 entries) fit ``budget``
+    bytes; the others are replayed once per chunk. The planner's cost model calls it too."""
     keep = [False] * len(sizes)
     for k in sorted(range(len(sizes)), key=lambda k: (sizes[k], k)):
         need = int(counts[k]) * sizes[k] * 8
@@ -353,9 +354,9 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     rng = np.random.default_rng(_seed(model.name, seed))
     picks = rng.choice(len(members), size=draws, p=weights)
     # Later chunks need the same draws: a draw of a member whose answers are small is kept
-    # (KEEP_BYTES in all), any other is replayed from the generator state it started from,
+    # (KEEP_FRACTION of a chunk in all), any other is replayed from the generator state it started from,
     # so chunking changes time and memory, never the answer.
-    keep = (_kept_members(np.bincount(picks, minlength=len(members)), sizes,
+    keep = (kept_members(np.bincount(picks, minlength=len(members)), sizes,
                           int(chunk_bytes * KEEP_FRACTION)) if len(chunks) > 1
             else [False] * len(members))
     kept: list = [None] * draws

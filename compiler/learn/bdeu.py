@@ -169,11 +169,14 @@ def _score_batch(values, r, child, parents, pc, q, ess, dense=None):
     if dense is None:           # decided once per batch; a split batch keeps the decision
         dense = cells <= max(_DENSE_FACTOR * F * values.shape[0], _DENSE_MIN)
     dense_len = int(qr.sum()) if dense else 0
-    if dense and dense_len > _DENSE_MAX_CELLS and F > 1:
-        half = F // 2
+    M = 0 if dense else int(qr.max())
+    # Split before any key is built: a dense batch over too many cells (the halves stay
+    # dense), or sparse keys family·M + cell that would overflow int64 (the halves decide).
+    if (dense and dense_len > _DENSE_MAX_CELLS and F > 1) or M * F >= 2 ** 62:
+        half, keep = F // 2, (True if dense else None)
         return np.concatenate([
-            _score_batch(values, r, child, parents[:half], pc[:half], q[:half], ess, True),
-            _score_batch(values, r, child, parents[half:], pc[half:], q[half:], ess, True)])
+            _score_batch(values, r, child, parents[:half], pc[:half], q[:half], ess, keep),
+            _score_batch(values, r, child, parents[half:], pc[half:], q[half:], ess, keep)])
     # Mixed-radix key per (family, row): parent configuration, then the child's state.
     key = np.zeros((F, values.shape[0]), dtype=np.int64)
     for t in range(s):
@@ -198,11 +201,6 @@ def _score_batch(values, r, child, parents, pc, q, ess, dense=None):
         term = counts.sum(axis=1) + gammaln(a_ij)[fam] - gammaln(nij + a_ij[fam])
         return np.bincount(fam, weights=term, minlength=F)
     # Sparse: only the observed cells; unobserved ones contribute exactly zero.
-    M = int(qr.max())
-    if M * F >= 2 ** 62:
-        half = F // 2
-        return np.concatenate([_score_batch(values, r, child, parents[:half], pc[:half], q[:half], ess),
-                               _score_batch(values, r, child, parents[half:], pc[half:], q[half:], ess)])
     key += (np.arange(F, dtype=np.int64) * M)[:, None]
     uk, cnt = np.unique(key.ravel(), return_counts=True)
     del key

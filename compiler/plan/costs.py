@@ -139,24 +139,21 @@ def interval_cost(entries: int, mc_entries: int, draws: int, members) -> Cost:
     first, as :func:`graspaff.compiler.infer.uncertainty.interval_compact` decides) and
     replayed per chunk otherwise. Memory: one chunk (sorted in place; its windows' widths
     a tenth more), the kept draws, and the working arrays of the largest answer."""
-    from graspaff.compiler.infer.uncertainty import CHUNK_BYTES, KEEP_FRACTION
+    from graspaff.compiler.infer.uncertainty import CHUNK_BYTES, KEEP_FRACTION, kept_members
     exact = max(0, entries - mc_entries)
     seconds = exact * _BETA_S_PER_ENTRY
     peak = exact * _BETA_BYTES_PER_ENTRY
     if mc_entries > 0 and draws > 0 and members:
         chunks = max(1, math.ceil(draws * mc_entries * 8 / CHUNK_BYTES))
-        budget = int(CHUNK_BYTES * KEEP_FRACTION) if chunks > 1 else 0
-        kept_bytes = 0
-        for m in sorted(members, key=lambda m: m.entries):
-            n = draws * m.weight
-            need = int(math.ceil(n)) * m.entries * 8
-            kept = chunks > 1 and need <= budget
-            if kept:
-                budget -= need
-                kept_bytes += need
+        counts = [math.ceil(draws * m.weight) for m in members]   # each member's expected draws
+        sizes = [m.entries for m in members]
+        keep = (kept_members(counts, sizes, int(CHUNK_BYTES * KEEP_FRACTION)) if chunks > 1
+                else [False] * len(members))
+        kept_bytes = sum(c * e * 8 for c, e, k in zip(counts, sizes, keep) if k)
+        for m, kept in zip(members, keep):
             per_draw = (_MC_S_PER_DRAW + m.drawn * _MC_S_PER_DRAWN_CELL
                         + m.entries * m.states * _MC_S_PER_ANSWER_CELL)
-            seconds += n * (1 if kept else chunks) * per_draw
+            seconds += draws * m.weight * (1 if kept else chunks) * per_draw
         seconds += draws * mc_entries * _MC_S_PER_SAMPLE
         largest = max(m.entries * m.states + m.drawn for m in members)
         peak = max(peak, min(draws * mc_entries * 8, CHUNK_BYTES) * 11 // 10 + kept_bytes

@@ -92,12 +92,12 @@ def test_chunks_over_a_structure_average_keep_small_draws_and_replay_large_ones(
     mix = [(0.6, fit_network(data, small, name="t", method="hand", ess=1.0)),
            (0.4, fit_network(data, large, name="t", method="hand", ess=1.0))]
     chosen = []
-    real = uncertainty._kept_members
+    real = uncertainty.kept_members
 
     def spy(*a):
         chosen.append(real(*a))
         return chosen[-1]
-    monkeypatch.setattr(uncertainty, "_kept_members", spy)
+    monkeypatch.setattr(uncertainty, "kept_members", spy)
     monkeypatch.setattr(uncertainty, "KEEP_FRACTION", 0.5)   # room for the small one only
     one = interval_compact(mix[0][1], structures=mix, draws=60)
     many = interval_compact(mix[0][1], structures=mix, draws=60, chunk_bytes=60 * 8 * 9)

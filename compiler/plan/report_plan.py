@@ -30,9 +30,9 @@ REPORT_NETWORKS = ("dp", "dpmcmc", "k2", "en", "bma")   # build's default --netw
 _KEEP = ("table format", "structure scores", "exact DP", "DP+MCMC", "structure search",
          "parameters")
 _FIT_S_PER_FOLD = 0.02              # re-fitting one network's CPTs on a fold's trials
-# The BIF/XMLBIF files go through pgmpy: importing it takes ~1.5 s CPU and ~127 MiB of RSS
-# above the compiler's own imports (measured), so the report's peak is at least that; per
-# network file a few ms.
+# The BIF/XMLBIF files go through pgmpy: importing it after numpy, scipy and the compiler
+# (the planner's base) takes ~1.5 s CPU and adds ~80 MiB of RSS (measured: 98 -> 178 MiB;
+# 161 MiB from a bare compiler import, part of it scipy's); per network file a few ms.
 _BIF_IMPORT = Cost(1.5, 80 << 20)
 _BIF_S_PER_NETWORK = 0.05
 

@@ -44,7 +44,7 @@ from graspaff.runtime.protocol.codec import (
     IntervalRequest, IntervalResponse, NEXT_MODES, NEXT_REASONS, NextRequest, NextResponse,
     NextSetRequest)
 
-__all__ = ["MAX_LINE", "answer_to_json", "handle_json_line", "match_name", "request_from_json"]
+__all__ = ["MAX_LINE", "answer_object", "answer_to_json", "handle_json_line", "match_name", "request_from_json"]
 
 MAX_LINE = 4096
 _QUERIES = {"stability": StabilityRequest, "pda": PdaRequest, "pea": PeaRequest,
@@ -316,12 +316,29 @@ def _finite_float(text: str) -> float:
     return x
 
 
+def answer_object(obj, responder) -> dict:
+    """The answer to one parsed request object (what a JSON line holds; the YARP port builds
+    the same objects from Bottles), as :func:`answer_to_json` gives it, or a refusal
+    ``{"ok": false, "error": ..., "message": ...}``. Never raises."""
+    table, layout, _ = responder.current()
+    try:
+        # the schema first: a request for another schema fails in confusing ways otherwise
+        mismatch = _schema_mismatch(obj, table, layout)
+        req = None if mismatch else request_from_json(
+            obj, layout, tuple(table.networks) if table is not None else ())
+    except (ProtocolError, ValueError, TypeError, RecursionError) as exc:
+        code = exc.code.name.lower() if isinstance(exc, ProtocolError) else "bad_json"
+        return {"ok": False, "error": code, "message": str(exc)[:300]}
+    if req is None:
+        return {"ok": False, "error": "schema_mismatch", "message": mismatch}
+    return answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
+
+
 def handle_json_line(line: bytes, responder) -> bytes:
     """Answer one JSON request line with one JSON answer line (never raises).
 
     Strict JSON both ways: ``NaN``, ``Infinity`` and numbers beyond a double are refused
     (``bad_json``), so an answer line never contains them either."""
-    table, layout, _ = responder.current()
     ident = None
     try:
         obj = json.loads(_text(line), parse_constant=_no_constant, parse_float=_finite_float,
@@ -330,19 +347,11 @@ def handle_json_line(line: bytes, responder) -> bytes:
             ident = obj.get("id")
             if not (ident is None or isinstance(ident, (str, int, float, bool))):
                 ident = None
-        # the schema first: a request for another schema fails in confusing ways otherwise
-        mismatch = _schema_mismatch(obj, table, layout)
-        req = None if mismatch else request_from_json(
-            obj, layout, tuple(table.networks) if table is not None else ())
-    except (ProtocolError, ValueError, TypeError, RecursionError) as exc:  # bad JSON too
-        code = (exc.code.name.lower() if isinstance(exc, ProtocolError)
-                else "bad_encoding" if isinstance(exc, _BadEncoding) else "bad_json")
+    except (ValueError, TypeError, RecursionError) as exc:  # bad JSON
+        code = "bad_encoding" if isinstance(exc, _BadEncoding) else "bad_json"
         out = {"ok": False, "error": code, "message": str(exc)[:300]}
     else:
-        if req is None:
-            out = {"ok": False, "error": "schema_mismatch", "message": mismatch}
-        else:
-            out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
+        out = answer_object(obj, responder)
     if ident is not None:
         out = {"id": ident, **out}
     try:

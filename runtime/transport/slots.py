@@ -28,7 +28,11 @@ def _reset(sock: socket.socket) -> None:
 
 
 class SlotKeeper:
-    """Accepting and slots for the socket server (a mixin; see the module docstring)."""
+    """Accepting and slots for the socket server (a mixin; see the module docstring).
+    ``connection_class`` is what an accepted socket becomes (the YARP ports use their own,
+    with the same budgets)."""
+
+    connection_class = TcpConnection
 
     # --- accepting ----------------------------------------------------------------------------
     # The server accepts by itself rather than through loop.create_server, which builds a
@@ -80,7 +84,7 @@ class SlotKeeper:
                 self.client_log.note(peer, over_rate)
                 _reset(sock)
                 continue
-            conn = TcpConnection(self, peer)
+            conn = self.connection_class(self, peer)
             if not self._admit(conn):
                 _reset(sock)
                 continue

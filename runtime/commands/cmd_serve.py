@@ -5,6 +5,7 @@
     graspaff serve --tcp 127.0.0.1:7600 --udp 127.0.0.1:7600
     graspaff serve --table my.msgpack --can-interface socketcan --can-channel can0 --can-bitrate 1000000
     graspaff serve --can        # python-can's own config file / environment picks the bus
+    graspaff serve --yarp /graspaff   # YARP ports, registered with the YARP name server
 
 Without a transport option it serves TCP on 127.0.0.1:7600. The table file is watched
 (``--reload-interval``): a new, valid file is swapped in between two requests, a bad one is
@@ -49,6 +50,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     s.add_argument("--frame-timeout", type=float, default=2.0,
                    help="seconds a frame may take from its first byte to its last (default 2)")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
+    from graspaff.runtime.transport.yarp.launch import add_options as add_yarp_options
+    add_yarp_options(p)
     f = p.add_argument_group("following a trial store (answers that improve with every label)")
     f.add_argument("--store", help="the trial store (.sqlite or postgresql:// URL) the table is kept current with (default: none; needed with --follow)")
     f.add_argument("--follow", action="store_true",
@@ -91,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise InputError(str(exc)) from None
     use_can = bool(args.can or args.can_interface or args.can_channel)
-    if not (use_can or tcp or udp):
+    if not (use_can or tcp or udp or args.yarp):
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
@@ -112,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     holder.on_swap = lambda new: log.info("reloaded %s: %s; schema %s%s", path, new, schema_of(new),
                                           _update_note(new))
     stop = StopSignals().install()
-    bridge = server = None
+    bridge = server = yarp = None
     rc = 0
     try:
         if use_can:
@@ -143,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
             heard = [f"{kind} {a[0]}:{a[1]}" for kind, a in (("tcp", s.tcp_address), ("udp", s.udp_address))
                      if a is not None]      # only the transports asked for: never "udp None"
             print(f"listening: {', '.join(heard)}", flush=True)
+        from graspaff.runtime.transport.yarp.launch import start as start_yarp
+        yarp = start_yarp(args, holder, log)
         if bridge:
             print(f"CAN bridge: {bridge.kwargs or 'python-can config'}, ids 0x{args.base_id:03X}.."
                   f"0x{args.base_id + 0x1F:03X}", flush=True)
@@ -154,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         stop.set()
         stop.restore()
+        if yarp:
+            yarp.stop()
         if server:
             server.stop()
         if bridge:

@@ -106,6 +106,7 @@ class Close:
 
     why: str
     reply: bytes = b""
+    clean: bool = False     # the peer's own "q": not a misbehaving client
 
 
 @dataclass
@@ -213,7 +214,7 @@ class Receiver:
             items, error = self._decode(body)
             return Admin(items, error)
         if key == "q":
-            return Close("the peer disconnected (q)")
+            return Close("the peer disconnected (q)", clean=True)
         return PortCommand(key, text)
 
     def _decode(self, body: bytes):
@@ -258,7 +259,7 @@ class Receiver:
             return Data(items, error, wants_reply=key == "d")
         del buf[:end]
         if key == "q":
-            return Close("the peer disconnected (q)")
+            return Close("the peer disconnected (q)", clean=True)
         return PortCommand(key, line)
 
 

@@ -190,6 +190,9 @@ def request_object(items: list, layout: Layout) -> dict | None:
         return None
     args, opts = _options(list(items[1:]))
     obj: dict = {"q": "next" if cmd == "next_set" else cmd}
+    if "schema" in opts and not isinstance(opts["schema"], str):
+        raise _refuse("value_out_of_range", f"(schema {opts['schema']!r}): the schema's name or "
+                      "8+ hex digits of its sha256, as a string (quote digits: \"00c0ffee\")")
     for key in ("network", "schema"):
         if key in opts:
             v = opts[key]

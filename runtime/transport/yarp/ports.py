@@ -74,7 +74,8 @@ class YarpConnection(TcpConnection):
                 if out:
                     t.write(b"".join(out))
                     out = []
-                port.client_log.note(self.peer, f"YARP connections closed ({event.why[:60]})")
+                if not event.clean:
+                    port.client_log.note(self.peer, f"YARP connections closed ({event.why[:60]})")
                 self.server.loop.call_soon(self.close)
                 self.lines.clear()
                 return done, False

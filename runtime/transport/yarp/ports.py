@@ -63,9 +63,11 @@ class YarpConnection(TcpConnection):
         until = time.perf_counter() + self.config.turn_time
         port: YarpPort = self.server
         out: list[bytes] = []
+        more = True     # until an event is found incomplete: complete ones may be waiting
         while done < self.config.line_budget and not t.is_closing():
             event = self.receiver.next_event(self.lines)
             if event is None:
+                more = False
                 break
             done += 1
             if isinstance(event, Close):
@@ -107,7 +109,7 @@ class YarpConnection(TcpConnection):
             self.server.client_log.note(self.peer, "refused YARP bottles", refused)
         if out:
             t.write(b"".join(out))
-        return done, bool(self.lines) and not self.receiver.closed
+        return done, more and bool(self.lines) and not self.receiver.closed
 
     def _text_command(self, cmd: PortCommand) -> str:
         if cmd.key in ("?", "h"):

@@ -185,7 +185,8 @@ class _Reader:
             raise BottleError(f"bottle nested deeper than {self.limits.max_depth} levels")
         count = self.i32("a count")
         if count < 0 or count > self.limits.max_items - self.items:
-            raise BottleError(f"list of {count} values; at most {self.limits.max_items} in all")
+            raise BottleError(f"list of {count} values after {self.items}; at most "
+                              f"{self.limits.max_items} values in all")
         if sub and sub not in _FIXED and sub not in (STRING, BLOB):
             raise BottleError(f"unknown list sub-code {sub}")
         out = []
@@ -261,6 +262,18 @@ def parse_text(line: str, limits: Limits = Limits()) -> list:
             stack[-1].append(done)
             i += 1
             continue
+        if ch == "{":
+            end = line.find("}", i)
+            if end < 0:
+                raise BottleError("a '{' (blob) is not closed")
+            try:
+                value = bytes(int(x) for x in line[i + 1:end].split())
+            except ValueError:
+                raise BottleError("a blob holds byte values 0..255") from None
+            i = end + 1
+            items += 1
+            stack[-1].append(value)
+            continue
         if ch == '"':
             buf, i = [], i + 1
             while True:
@@ -280,7 +293,7 @@ def parse_text(line: str, limits: Limits = Limits()) -> list:
             value = _atom("".join(buf), True)
         else:
             j = i
-            while j < n and line[j] not in " \t\r\n,()\"":
+            while j < n and line[j] not in " \t\r\n,()\"{":
                 j += 1
             value = _atom(line[i:j], False)
             i = j

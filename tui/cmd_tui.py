@@ -68,6 +68,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "(default %(default)s; allowed: dp, dpmcmc, k2, en, bma)")
     p.add_argument("--follow-udp", metavar="[HOST:]PORT",
                    help="follow the robot: listen for Announce frames on this UDP port (default: off)")
+    p.add_argument("--follow-yarp", metavar="PORT",
+                   help="follow the robot: a YARP input port (e.g. /graspaff/tui:i) registered "
+                   "with the YARP name server; the controller writes OBJECT ACTION Bottles to "
+                   "it (docs/yarp.md; default: off)")
     p.add_argument("--follow-can", metavar="INTERFACE:CHANNEL",
                    help="follow the robot: listen for Announce frames on this CAN bus "
                    "(python-can, e.g. socketcan:can0 or virtual:0; default: off)")
@@ -214,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
         raise TuiError(f"--networks: {bad[0]!r} is not a network; allowed: {', '.join(allowed)}")
     session, note = open_session(args)
     try:
-        follow = make_follower(session.schema, udp=args.follow_udp, can=args.follow_can)
+        follow = make_follower(session.schema, udp=args.follow_udp, can=args.follow_can,
+                               yarp=args.follow_yarp)
         target = rebuild_target(_where(args.store), args.table)
         if args.network and args.network not in networks:
             networks = (*networks, args.network)  # a rebuild must keep the network shown

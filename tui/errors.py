@@ -5,7 +5,7 @@
     GraspaffError
     └── TuiError            the TUI cannot do what was asked
         ├── PlanError       plan settings are invalid (unknown object, bad repetitions)
-        └── LinkError       the robot link cannot be opened (bad --follow-udp / --follow-can)
+        └── LinkError       the robot link cannot be opened (bad --follow-udp / --follow-can / --follow-yarp)
 
 The CLI prints the message as one line and exits with status 2.
 """

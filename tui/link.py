@@ -2,7 +2,8 @@
 
 The controller sends the protocol's ANNOUNCE message (in ``grasp.dbc``; a catalog id or
 feature codes, and the action's codes) on the CAN bus or as a UDP datagram
-``[0x05][8-byte payload]``. :func:`make_follower` opens the link *before* the UI starts —
+``[0x05][8-byte payload]``, or writes ``OBJECT ACTION`` Bottles to a YARP port
+(``--follow-yarp``, docs/yarp.md). :func:`make_follower` opens the link *before* the UI starts —
 so a port in use or a missing CAN interface is a one-line error, not a dead worker — and
 returns the callable the app runs in a thread worker. Plain Python, no Textual; python-can
 is imported only for ``--follow-can``.
@@ -110,18 +111,22 @@ class Follower:
 
 
 def make_follower(schema: Schema, *, udp: str | None = None, can: str | None = None,
-                  base_id: int | None = None) -> Follower | None:
+                  base_id: int | None = None, yarp: str | None = None) -> Follower | None:
     """Open the robot link asked for on the command line; ``None`` when none is asked."""
-    if udp is None and can is None:
+    asked = [flag for flag, v in (("--follow-udp", udp), ("--follow-can", can),
+                                  ("--follow-yarp", yarp)) if v is not None]
+    if not asked:
         return None
-    if udp is not None and can is not None:
-        raise LinkError("give --follow-udp or --follow-can, not both")
+    if len(asked) > 1:
+        raise LinkError(f"give one of --follow-udp, --follow-can, --follow-yarp, not {' and '.join(asked)}")
     from graspaff.runtime.transport.announce import AnnounceListener
     from graspaff.runtime.protocol.codec import DEFAULT_BASE_ID, Layout
     try:
         layout = Layout.from_schema(schema)
     except ValueError as exc:
         raise LinkError(f"schema {schema.name!r} does not fit the protocol's frames: {exc}") from None
+    if yarp is not None:
+        return _yarp_follower(yarp, layout)
     if udp is not None:
         host, port = parse_udp(udp)
         try:
@@ -141,3 +146,15 @@ def make_follower(schema: Schema, *, udp: str | None = None, can: str | None = N
     listener = _reporting(AnnounceListener).can(bus, base_id=DEFAULT_BASE_ID if base_id is None else base_id,
                                     layout=layout)
     return Follower(listener, layout, bus)
+
+
+def _yarp_follower(name: str, layout) -> Follower:
+    """``--follow-yarp PORT``: a YARP input port registered with the name server (found as
+    YARP finds it); the controller writes ``OBJECT ACTION`` Bottles to it."""
+    from graspaff.runtime.transport.yarp.listener import YarpAnnounceListener
+    try:
+        return Follower(YarpAnnounceListener(name, layout=layout), layout)
+    except ValueError as exc:
+        raise LinkError(str(exc).replace("--yarp", "--follow-yarp")) from None
+    except OSError as exc:
+        raise LinkError(f"--follow-yarp {name}: {exc.strerror or exc}") from None

@@ -285,3 +285,37 @@ def test_a_restarted_name_server_gets_the_ports_registered_again(tmp_path):
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def test_the_tui_follows_announcements_written_to_its_yarp_port(world, monkeypatch):
+    """``graspaff tui --follow-yarp PORT``: the link the TUI runs in its worker delivers what
+    ``yarp write`` sends, and notes what is not an announcement."""
+    import threading
+    from graspaff.schema import default_schema
+    from graspaff.tui.link import make_follower
+    monkeypatch.setenv("YARP_CONFIG_HOME", str(world.conf))
+    follow = make_follower(default_schema(), yarp="/gtest/tui:i")
+    got, rejected, stop = [], [], threading.Event()
+    worker = threading.Thread(target=follow, args=(lambda *a: got.append(a), stop.is_set,
+                                                   rejected.append), daemon=True)
+    worker.start()
+    try:
+        assert world.yarp("name", "query", "/gtest/tui:i").returncode == 0
+        w = world.popen("write", "/gtest/robot2:o", "/gtest/tui:i", stdin=subprocess.PIPE,
+                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        time.sleep(1.0)
+        w.stdin.write("dvd large-power rotate\nnosuchthing 0 0\n(2 0 1 0 ?) 3 1\n")
+        w.stdin.close()
+        w.wait(10)
+        deadline = time.monotonic() + 10
+        while (len(got) < 2 or not rejected) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        worker.join(10)
+    assert [(name, action) for name, _, action, _ in got] == [("dvd", 0), (None, 7)]
+    assert got[1][1] == (2, 0, 1, 0, None)
+    assert any("nosuchthing" in r for r in rejected)
+    assert world.yarp("name", "query", "/gtest/tui:i").returncode != 0   # closed: unregistered
+    with pytest.raises(Exception, match="one of --follow-udp"):
+        make_follower(default_schema(), udp="7601", yarp="/x")

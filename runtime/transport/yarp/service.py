@@ -46,9 +46,9 @@ class YarpNameTaken(NameServerError):
 def check_port_name(name: str) -> str:
     """A YARP port name prefix: ``/graspaff``, ``/robot/grasp`` (ValueError otherwise)."""
     if not name.startswith("/") or len(name) < 2 or any(c.isspace() for c in name) \
-            or name.endswith("/") or any(c in name for c in "\"'()[]{}@:"):
+            or name.endswith("/") or any(c in name for c in "\"'()[]{}@"):
         raise ValueError(f"--yarp {name!r}: a YARP port name starts with '/', has no spaces, "
-                         "quotes, brackets or ':' and does not end with '/' (e.g. /graspaff)")
+                         "quotes, brackets or '@' and does not end with '/' (e.g. /graspaff)")
     return name
 
 

@@ -319,3 +319,30 @@ def test_the_tui_follows_announcements_written_to_its_yarp_port(world, monkeypat
     assert world.yarp("name", "query", "/gtest/tui:i").returncode != 0   # closed: unregistered
     with pytest.raises(Exception, match="one of --follow-udp"):
         make_follower(default_schema(), udp="7601", yarp="/x")
+
+
+def test_the_docs_cpp_rpc_client_compiles_against_yarp_and_reads_the_reply(world, bundled, tmp_path):
+    """docs/yarp.md's C++ RpcClient, compiled against the YARP 3.5 build and run: it checks
+    the schema, asks, and reads P(stable) from the reply Bottle without parsing a string."""
+    import re
+    import shutil
+    from yarp_peer import CACHE
+    src, out = CACHE / "yarp_middleware-3.5.0" / "src", CACHE / "yarp-out"
+    if shutil.which("g++") is None or not (out / "lib").is_dir():
+        pytest.skip("no g++ or no YARP build tree to compile the C++ client against")
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "yarp.md").read_text()
+    code = re.search(r"```cpp\n(.*?)```", doc, re.S).group(1)
+    (tmp_path / "ask.cpp").write_text(code.replace('"/graspaff/rpc"', f'"{bundled.names["rpc"]}"'))
+    inc = [f"-I{p}" for p in (src / "libYARP_os/src", src / "libYARP_conf/src", src / "libYARP_init/src",
+                              out / "src/libYARP_conf/src", out / "src/libYARP_os/src",
+                              out / "src/libYARP_init/src")]
+    build = subprocess.run(["g++", "-std=c++17", "-O1", str(tmp_path / "ask.cpp"), *inc,
+                            f"-L{out / 'lib'}", "-lYARP_os", "-lYARP_init",
+                            f"-Wl,-rpath,{out / 'lib'}", "-o", str(tmp_path / "ask")],
+                           capture_output=True, text=True, timeout=300)
+    assert build.returncode == 0, build.stderr[-2000:]
+    run = subprocess.run([str(tmp_path / "ask")], env=world.env, capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stdout + run.stderr
+    p = load_table(bundled.source.path).stability("dvd", (0, 0)).probs[0]   # stable
+    assert f"P(stable) = {p:.3f}" in run.stdout

@@ -185,6 +185,43 @@ def test_announcements_written_with_yarp_write_reach_the_hook(world, bundled):
         (layout.catalog_id("dvd"), (0, 0)), (layout.catalog_id("cube"), (3, 1))]
 
 
+def test_the_tables_port_streams_each_swapped_table_to_yarp_read(world, tmp_path):
+    """A reload (what --follow's swaps are) streams the new table's identity."""
+    from proto_support import replace_synthetic_table, synthetic_holder
+    holder = synthetic_holder(tmp_path / "t.msgpack", seed=1)
+    s = YarpService("/gswap", holder, server=_server(world)).start()
+    r = world.popen("read", "/gswap/reader", stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 10
+        while world.yarp("name", "query", "/gswap/reader").returncode != 0:
+            assert time.monotonic() < deadline, "yarp read did not register"
+            time.sleep(0.1)
+        assert world.yarp("connect", s.names["tables"], "/gswap/reader").returncode == 0
+        lines = []
+
+        def identities():
+            while len(lines) < 2:
+                line = r.stdout.readline()
+                if not line:
+                    return
+                if line.startswith("table "):
+                    lines.append(parse_text(line.strip()))
+        reader = __import__("threading").Thread(target=identities, daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 10
+        while not lines and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert replace_synthetic_table(holder, seed=2)
+        reader.join(10)
+    finally:
+        r.terminate()
+        r.wait(10)
+        s.stop()
+    shas = [dict(x for x in t[1:] if isinstance(x, list))["sha256"] for t in lines]
+    assert len(shas) == 2 and shas[0] != shas[1]
+    assert shas[1] == bytes(holder.table.checksum).hex()
+
+
 def test_the_tables_port_streams_the_identity_to_yarp_read(world, bundled):
     r = world.popen("read", "/gtest/reader", stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:

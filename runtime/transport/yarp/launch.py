@@ -60,13 +60,6 @@ def start(args: argparse.Namespace, holder, log: logging.Logger):
         raise InputError(str(exc)) from None
     except OSError as exc:
         raise InputError(f"--yarp {args.yarp}: cannot open its ports ({exc.strerror or exc})") from None
-    previous = holder.on_swap
-
-    def swapped(new):
-        if previous is not None:
-            previous(new)
-        service.publish_table(new)
-    holder.on_swap = swapped
     where = ", ".join(f"{name} {h}:{p}" for name, (h, p) in service.addresses().items())
     print(f"yarp: {where} (name server {service.ns.host}:{service.ns.port}, {service.where})",
           flush=True)

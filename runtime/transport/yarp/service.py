@@ -140,6 +140,14 @@ class YarpService:
         self._watch = threading.Thread(target=self._watchdog, name="graspaff-yarp-names",
                                        daemon=True)
         self._watch.start()
+        if hasattr(self.source, "on_swap"):   # a TableHolder: stream every swap
+            previous = self.source.on_swap
+
+            def swapped(new):
+                if previous is not None:
+                    previous(new)
+                self.publish_table(new)
+            self.source.on_swap = swapped
         return self
 
     def addresses(self) -> dict[str, tuple[str, int]]:

@@ -303,7 +303,7 @@ def test_a_restarted_name_server_gets_the_ports_registered_again(tmp_path):
     os.environ.update(YARP_CONFIG_HOME=str(w.conf), YARP_DATA_HOME=str(w.data))
     try:
         s.start()
-        w.stop()
+        w.stop(kill=True)
         time.sleep(0.6)                     # the watchdog sees it gone (and logs once)
         w.start()
         w.yarp("name", "unregister", "/grestart/rpc")   # whatever the database kept

@@ -89,8 +89,11 @@ class YarpWorld:
             time.sleep(0.05)
         raise RuntimeError("yarpserver did not come up within 20 s")
 
-    def stop(self) -> None:
+    def stop(self, kill: bool = False) -> None:
+        """Stop the name server (``kill``: SIGKILL, as a crash)."""
         if self.proc is not None and self.proc.poll() is None:
+            if kill:
+                self.proc.kill()
             self.proc.terminate()
             try:
                 self.proc.wait(5)

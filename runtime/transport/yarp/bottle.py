@@ -123,15 +123,37 @@ def _put(out: bytearray, value, code: int) -> None:
         _put_list(out, value, nested=True)
 
 
+_TAG_INT = struct.Struct("<ii")        # tag + int32 (also a vocab's tag + code)
+_TAG_FLOAT = struct.Struct("<id")      # tag + float64
+_TAG_LIST = _I32.pack(LIST)
+
+
 def _put_list(out: bytearray, items, *, nested: bool) -> None:
-    # never specialised when writing: every reader accepts per-item tags (sub-code 0)
+    # never specialised when writing: every reader accepts per-item tags (sub-code 0).
+    # The common types first, by exact type (a reply is encoded per answer: this is the
+    # transport's hot path); everything else through _code_of/_put.
     if not nested:
-        out += _I32.pack(LIST)
+        out += _TAG_LIST
     out += _I32.pack(len(items))
     for v in items:
-        code = _code_of(v)
-        out += _I32.pack(code)
-        _put(out, v, code)
+        t = type(v)
+        if t is str:
+            raw = v.encode("utf-8", "surrogateescape")
+            out += _TAG_INT.pack(STRING, len(raw))
+            out += raw
+        elif t is list:
+            out += _TAG_LIST
+            _put_list(out, v, nested=True)
+        elif t is float:
+            out += _TAG_FLOAT.pack(FLOAT64, v)
+        elif t is int and -(1 << 31) <= v < (1 << 31):
+            out += _TAG_INT.pack(INT32, v)
+        elif t is bool:
+            out += _TAG_INT.pack(VOCAB, TRUE_CODE if v else 0)
+        else:
+            code = _code_of(v)
+            out += _I32.pack(code)
+            _put(out, v, code)
 
 
 def encode(items) -> bytes:

@@ -145,13 +145,27 @@ def _object(v, layout: Layout):
                   "list of feature values")
 
 
+_ACTION_NAMES: dict[int, tuple[Layout, list[str]]] = {}
+
+
+def _action_names(layout: Layout) -> list[str]:
+    """Every action's name (``large-power/rotate``), once per layout."""
+    hit = _ACTION_NAMES.get(id(layout))
+    if hit is None or hit[0] is not layout:
+        if len(_ACTION_NAMES) > 64:
+            _ACTION_NAMES.clear()
+        hit = _ACTION_NAMES[id(layout)] = (layout, [layout.action_name(a)
+                                                    for a in range(layout.n_actions)])
+    return hit[1]
+
+
 def _action(args: list, layout: Layout) -> dict:
-    names = [layout.action_name(a) for a in range(layout.n_actions)]
     if len(args) == 1 and len(layout.action_names) > 1:
         one = args[0]
         if isinstance(one, list):
             args = one
         elif isinstance(one, str) and not _is_unknown(one):
+            names = _action_names(layout)
             i = match_name(names, one)
             if i is None:
                 raise _refuse("value_out_of_range", f"action {one!r}; give "

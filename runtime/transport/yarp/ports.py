@@ -78,8 +78,8 @@ class YarpConnection(TcpConnection):
                     out = []
                 if not event.clean:
                     port.client_log.note(self.peer, f"YARP connections closed ({event.why[:60]})")
-                self.server.loop.call_soon(self.close)
                 self.lines.clear()
+                self._finish(t)
                 return done, False
             if isinstance(event, Hello):
                 out.append(event.reply)
@@ -110,6 +110,17 @@ class YarpConnection(TcpConnection):
         if out:
             t.write(b"".join(out))
         return done, more and bool(self.lines) and not self.receiver.closed
+
+    def _finish(self, t) -> None:
+        """Close after what was written (the refusal) is sent: the slot is free at once,
+        the transport flushes and closes (``abort`` would drop the refusal)."""
+        if not self.closed:
+            self.closed = True
+            self.server._release(self)
+        self.transport = None
+        t.close()
+        if t.get_write_buffer_size():   # a peer that does not read: dropped, as in server.py
+            self.server.loop.call_later(self.config.write_timeout, t.abort)
 
     def _text_command(self, cmd: PortCommand) -> str:
         if cmd.key in ("?", "h"):

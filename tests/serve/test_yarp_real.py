@@ -383,3 +383,16 @@ def test_the_docs_cpp_rpc_client_compiles_against_yarp_and_reads_the_reply(world
     assert run.returncode == 0, run.stdout + run.stderr
     p = load_table(bundled.source.path).stability("dvd", (0, 0)).probs[0]   # stable
     assert f"P(stable) = {p:.3f}" in run.stdout
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--yarp", "graspaff"], "a YARP port name starts with '/'"),
+    (["--yarp", "/g", "--yarp-server", "nohost"], "--yarp-server 'nohost': allowed HOST:PORT"),
+    (["--tcp", "127.0.0.1:0", "--yarp-server", "127.0.0.1:10000"], "--yarp-server needs --yarp NAME"),
+])
+def test_bad_yarp_options_are_one_line(args, says):
+    out = subprocess.run([sys.executable, "-m", "graspaff", "serve", *args, "--duration", "1"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    lines = [line for line in out.stderr.splitlines() if " INFO " not in line]
+    assert len(lines) == 1 and says in lines[0] and "Traceback" not in out.stderr, out.stderr

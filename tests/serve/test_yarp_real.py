@@ -169,7 +169,7 @@ def test_announcements_written_with_yarp_write_reach_the_hook(world, bundled):
         w = world.popen("write", "/gtest/robot:o", bundled.names["announce"],
                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         try:
-            time.sleep(1.0)
+            _until(lambda: _connected(bundled.ports["announce"]), "yarp write did not connect")
             w.stdin.write("dvd large-power rotate\nannounce cube small-precision up-down\n")
             w.stdin.flush()
             deadline = time.monotonic() + 10
@@ -177,7 +177,7 @@ def test_announcements_written_with_yarp_write_reach_the_hook(world, bundled):
                 time.sleep(0.05)
         finally:
             w.stdin.close()
-            w.wait(10)
+            _end(w)
     finally:
         bundled.responder.on_announce = None
     layout = bundled.responder.layout
@@ -214,8 +214,7 @@ def test_the_tables_port_streams_each_swapped_table_to_yarp_read(world, tmp_path
         assert replace_synthetic_table(holder, seed=2)
         reader.join(10)
     finally:
-        r.terminate()
-        r.wait(10)
+        _end(r)
         s.stop()
     shas = [dict(x for x in t[1:] if isinstance(x, list))["sha256"] for t in lines]
     assert len(shas) == 2 and shas[0] != shas[1]
@@ -231,7 +230,7 @@ def test_the_tables_port_streams_the_identity_to_yarp_read(world, bundled):
             time.sleep(0.1)
         out = world.yarp("connect", bundled.names["tables"], "/gtest/reader")
         assert out.returncode == 0, out.stdout + out.stderr
-        time.sleep(0.5)
+        _until(lambda: bundled.ports["tables"].links, "the tables port did not connect")
         bundled.publish_table()
         lines = []
         deadline = time.monotonic() + 10
@@ -240,12 +239,39 @@ def test_the_tables_port_streams_the_identity_to_yarp_read(world, bundled):
             if line:
                 lines.append(line.strip())
     finally:
-        r.terminate()
-        r.wait(10)
+        _end(r)
     tables = [parse_text(line) for line in lines if line.startswith("table ")]
     assert len(tables) == 2, lines          # the greeting, then the publication
     sha = dict(x for x in tables[0][1:] if isinstance(x, list))["sha256"]
     assert sha == bytes(load_table(bundled.source.path).checksum).hex()
+
+
+def _end(proc, grace: float = 0.0) -> None:
+    """Stop a YARP tool we started, after ``grace`` seconds to finish by itself (SIGTERM,
+    then SIGKILL: under load it may linger)."""
+    try:
+        proc.wait(grace)
+    except subprocess.TimeoutExpired:
+        pass
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def _until(condition, what: str, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+
+
+def _connected(port) -> bool:
+    """A peer has finished the carrier's handshake on ``port`` (a YarpPort)."""
+    return any(c.receiver.carrier is not None for c in list(port._conns))
 
 
 def _serve(world, *args, name="/gserve"):
@@ -340,10 +366,10 @@ def test_the_tui_follows_announcements_written_to_its_yarp_port(world, monkeypat
         assert world.yarp("name", "query", "/gtest/tui:i").returncode == 0
         w = world.popen("write", "/gtest/robot2:o", "/gtest/tui:i", stdin=subprocess.PIPE,
                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        time.sleep(1.0)
+        _until(lambda: _connected(follow.listener.port), "yarp write did not connect")
         w.stdin.write("dvd large-power rotate\nnosuchthing 0 0\n(2 0 1 0 ?) 3 1\n")
         w.stdin.close()
-        w.wait(10)
+        _end(w, grace=10)           # yarp write sends what it read, then ends at EOF
         deadline = time.monotonic() + 10
         while (len(got) < 2 or not rejected) and time.monotonic() < deadline:
             time.sleep(0.05)

@@ -260,11 +260,18 @@ def help_bottle(items: list) -> list:
     return [MANY, ["*** Available commands:", *COMMANDS]]
 
 
+_INFO: list = [None, None]   # [table, its info reply]: a controller asks INFO often (start-up,
+                             # every table change), and its answer changes only with the table
+
+
 def answer_bottle(items: list | None, responder, error: BottleError | None = None) -> list:
     """The reply Bottle to one request Bottle (never raises)."""
     if error is not None or items is None:
         return error_bottle("bad_bottle", str(error or "no bottle"))
-    _, layout, _ = responder.current()
+    table, layout, _ = responder.current()
+    plain_info = len(items) == 1 and isinstance(items[0], str) and items[0].casefold() == "info"
+    if plain_info and table is not None and _INFO[0] is table:
+        return _INFO[1]
     try:
         obj = request_object(items, layout)
     except ValueError as exc:
@@ -273,4 +280,7 @@ def answer_bottle(items: list | None, responder, error: BottleError | None = Non
         return error_bottle("bad_bottle", "bottle nested too deeply")
     if obj is None:
         return help_bottle(items)
-    return to_bottle(answer_object(obj, responder))
+    reply = to_bottle(answer_object(obj, responder))
+    if plain_info and table is not None and reply[0] == OK:
+        _INFO[:] = [table, reply]
+    return reply

@@ -422,3 +422,19 @@ def test_bad_yarp_options_are_one_line(args, says):
     assert out.returncode == 2
     lines = [line for line in out.stderr.splitlines() if " INFO " not in line]
     assert len(lines) == 1 and says in lines[0] and "Traceback" not in out.stderr, out.stderr
+
+
+def test_yarp_read_with_the_tables_port_as_its_source(world, bundled):
+    """``yarp read /me NAME/tables:o`` connects itself and gets the current identity."""
+    r = world.popen("read", "/gtest/reader3", bundled.names["tables"], stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT)
+    try:
+        line = ""
+        deadline = time.monotonic() + 20
+        while not line.startswith("table ") and time.monotonic() < deadline:
+            line = r.stdout.readline()
+            if not line and r.poll() is not None:
+                break
+    finally:
+        _end(r)
+    assert line.startswith("table (q info)"), line

@@ -230,7 +230,7 @@ def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
 
 
 def _tie_note(table) -> str:
-    """What "(tie: another action is as good)" means in the answers below, for this table."""
+    """What "(tied with another action)" means in the answers below, for this table."""
     s = table.schema
     net = table.networks[table.default_network]
     axes = set(table.block_axes("stability"))
@@ -238,9 +238,9 @@ def _tie_note(table) -> str:
     ignored = [s.names[v] for k, v in enumerate(s.action_vars) if n_obj + k not in axes]
     if ignored:
         what = " and ".join(ignored)
-        return (f"'(tie: another action is as good)' below: network {net}'s P({s.goal}) does not "
+        return (f"'(tied with another action)' below: network {net}'s P({s.goal}) does not "
                 f"depend on {what}, so actions that differ only in {what} score exactly the same")
-    return ("'(tie: another action is as good)' below: another action scores exactly the same "
+    return ("'(tied with another action)' below: another action scores exactly the same "
             "for that object (the answer names the first)")
 
 

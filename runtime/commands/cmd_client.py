@@ -5,11 +5,17 @@ Ask one question and read the answer::
     graspaff client --tcp 127.0.0.1:7600 stability dvd large-power rotate
     graspaff client --can-interface virtual --can-channel demo pda cube
     graspaff client --udp 127.0.0.1:7600 best "shape=short-narrow,height=short,rigidity=?"
+    graspaff client --tcp 127.0.0.1:7600 --mode explore next cube
+    graspaff client --tcp 127.0.0.1:7600 --mode explore next-set cube dvd softball
+    graspaff client --tcp 127.0.0.1:7600 next-set            # the whole catalog
 
 or ask it many times and print the rate and latency (``--count N``, ``--pipeline K`` over
 TCP). Before the first question it checks, with one INFO, that the server's table is for the
 schema it encodes with (``--schema``, default the bundled grasp schema) and refuses to ask
-otherwise (exit 2) unless ``--no-check``. OBJECT is a catalog name, 1-based codes (``2,1,2,1,3``, ``?`` = unknown) or
+otherwise (exit 2) unless ``--no-check``. ``next OBJECT`` asks what to try next with one
+object (NEXT), ``next-set [OBJECT ...]`` which of several catalog objects, with which action
+(NEXT_SET; none named: the whole catalog, asked 32 ids at a time and the answers' scores
+compared as runtime/PROTOCOL.md says). OBJECT is a catalog name, 1-based codes (``2,1,2,1,3``, ``?`` = unknown) or
 ``feature=state`` pairs; action variables are state names, 1-based codes or ``?``.
 """
 
@@ -20,7 +26,7 @@ import json
 import sys
 import time
 
-_QUERIES = ("stability", "interval", "pda", "pea", "best", "info", "announce")
+_QUERIES = ("stability", "interval", "pda", "pea", "best", "next", "next-set", "info", "announce")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -45,12 +51,17 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="ask N times; print rate and latency (default %(default)s)")
     p.add_argument("--pipeline", type=int, default=1,
                    help="TCP: requests in flight, 1..255 (default %(default)s)")
+    from graspaff.runtime.protocol.wire import NEXT_MODES
+    p.add_argument("--mode", choices=NEXT_MODES, default=NEXT_MODES[0],
+                   help="next, next-set: " + ", ".join(NEXT_MODES) + " (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print answers as JSON")
     p.add_argument("--no-check", action="store_true",
                    help="skip the check that the server's table is for --schema's schema")
     p.add_argument("query", choices=_QUERIES, help="what to ask: " + ", ".join(_QUERIES))
-    p.add_argument("object", nargs="?", help="catalog name, codes or feature=state pairs")
-    p.add_argument("action", nargs="*", help="one state per action variable (stability, announce)")
+    p.add_argument("object", nargs="?", help="catalog name, codes or feature=state pairs "
+                                             "(next-set: catalog names; none = the catalog)")
+    p.add_argument("action", nargs="*", help="one state per action variable (stability, "
+                                             "interval, announce); next-set: more catalog names")
 
 
 def _code(token: str, var: str, states, *, field: str):
@@ -98,14 +109,68 @@ def parse_object(text: str | None, layout, *, by_id: bool = False) -> dict:
                               zip(parts, layout.object_names, layout.object_states))}
 
 
+def next_set_requests(names: list[str], layout, *, mode: int = 0,
+                      network: int | None = None) -> list:
+    """NEXT_SET requests for catalog objects ``names`` (none: the whole catalog), one per
+    window of 32 consecutive catalog ids, in ascending order."""
+    from graspaff.errors import InputError
+    from graspaff.runtime.commands.humane import did_you_mean
+    from graspaff.runtime.protocol import codec as P
+    catalog = [n for n, _ in layout.catalog]
+    if not catalog:
+        raise InputError("the schema's catalog is empty: next-set names catalog objects",
+                         allowed="next OBJECT with feature codes")
+    ids = set()
+    for name in names or catalog:
+        if name not in catalog:
+            hint = did_you_mean(name, catalog)
+            raise InputError("not a catalog object" + (f"; {hint}" if hint else ""),
+                             column="object", value=name, allowed=", ".join(catalog))
+        ids.add(catalog.index(name))
+    out, todo = [], sorted(ids)
+    while todo:
+        first = todo[0]
+        window = [i for i in todo if i < first + P.NEXT_SET_BITS]
+        out.append(P.NextSetRequest(seq=0, network=network, mode=mode, first=first,
+                                    mask=sum(1 << (i - first) for i in window)))
+        todo = todo[len(window):]
+    return out
+
+
+def pick_next_set(answers: list, mode: int):
+    """The winning answer of several NEXT_SET windows (ascending ids): the largest score
+    byte (mix: the largest gain, mix scores do not compare across objects), the lowest
+    catalog id on ties; a refusal wins outright. Inside one window the server compares the
+    full u16 scores; across windows only their high byte travels, so two winners within
+    1/256 of each other count as tied and the lower window wins."""
+    best = None
+    for a in answers:
+        if a.error is not None:
+            return a
+        r = a.responses[0]
+        key = r.gain if mode == 2 else r.score
+        if best is None or key > best[0]:
+            best = (key, a)
+    return best[1]
+
+
 def build_request(query: str, obj: str | None, action: list[str], layout, *,
-                  network: int | None = None, by_id: bool = False):
-    """The request message the command line asks for (seq 0; the client numbers it)."""
+                  network: int | None = None, by_id: bool = False, mode: int = 0):
+    """The request message the command line asks for (seq 0; the client numbers it);
+    ``next-set`` gives a list of them (:func:`next_set_requests`)."""
     from graspaff.errors import InputError
     from graspaff.runtime.protocol import codec as P
     if query == "info":
         return P.InfoRequest(seq=0)
+    if query == "next-set":
+        return next_set_requests([x for x in (obj, *action) if x], layout, mode=mode,
+                                 network=network)
     kw = parse_object(obj, layout, by_id=by_id)
+    if query == "next":
+        if action:
+            raise InputError("next takes one OBJECT and no action", column="action",
+                             value=" ".join(action), allowed="--mode exploit, explore or mix")
+        return P.NextRequest(seq=0, network=network, mode=mode, **kw)
     if query in ("stability", "interval", "announce"):
         if len(action) != len(layout.action_names):
             raise InputError(f"expected {len(layout.action_names)} action values", column="action",
@@ -176,14 +241,19 @@ def run(args: argparse.Namespace) -> int:
         # the schema first (before OBJECT is read with a catalog that may not be the server's)
         if check:
             _check_server(client, args, network)
+        from graspaff.runtime.protocol.wire import NEXT_MODES
+        mode = NEXT_MODES.index(args.mode)
         req = build_request(args.query, args.object, args.action, layout, network=network,
-                            by_id=args.by_id)
+                            by_id=args.by_id, mode=mode)
+        reqs = req if isinstance(req, list) else [req]
         t0 = time.perf_counter()
         if args.tcp and args.pipeline > 1:
-            answers = client.ask_many([req] * args.count, window=args.pipeline)
+            sent = client.ask_many(reqs * args.count, window=args.pipeline)
         else:
-            answers = [client.ask(req) for _ in range(args.count)]
+            sent = [client.ask(r) for _ in range(args.count) for r in reqs]
         elapsed = time.perf_counter() - t0
+        answers = [pick_next_set(sent[k:k + len(reqs)], mode) if args.query == "next-set"
+                   else sent[k] for k in range(0, len(sent), len(reqs))]
     except (TimeoutError, ConnectionError, OSError) as exc:
         from graspaff.errors import GraspaffError
         raise GraspaffError(f"no answer: {exc}") from None
@@ -201,6 +271,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(answer_to_json(last, layout)))
     else:
         what = " ".join(x for x in (args.query, args.object, *args.action) if x)
+        if args.query in ("next", "next-set"):
+            what += f" ({args.mode})"
         print(f"{what}: {describe_answer(last, layout)}")
     if args.count > 1:
         rtts = [a.rtt * 1e6 for a in answers]

@@ -9,6 +9,8 @@ names, ``?`` for unknown::
     graspaff query bottle --action 1,? --network en
     graspaff query bottle --network 2              # networks by name or 1-based index
     graspaff query --info                          # what the table holds
+    graspaff query cube --next explore             # what to try next with the cube (NEXT)
+    graspaff query --next explore --among cube,dvd # which of them, with which action (NEXT_SET)
 
 The table follows the one location rule (:mod:`graspaff.runtime.table.location`); the answer
 names it. Tables print with rich on a terminal when it is installed, plain
@@ -36,6 +38,13 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weights", help="custom PDA weights per goal state, e.g. "
                                      "stable=3,unstable=-1,lost=-4 (default: the schema's "
                                      "[goal] weights)")
+    from graspaff.runtime.protocol.wire import NEXT_MODES
+    p.add_argument("--next", choices=NEXT_MODES, metavar="MODE",
+                   help="what to try next with OBJECT (" + ", ".join(NEXT_MODES) + "; the "
+                        "robot's NEXT question; default: not asked)")
+    p.add_argument("--among", metavar="NAMES",
+                   help="with --next: which of these catalog objects (comma-separated, or "
+                        "'all'), with which action (NEXT_SET; default: not asked)")
     p.add_argument("--info", action="store_true", help="describe the table and exit")
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
@@ -210,6 +219,11 @@ def run(args: argparse.Namespace) -> int:
         d["table_rule"] = where.source
         print(json.dumps(d, indent=2)) if args.json else _print_info(d)
         return 0
+    if args.among is not None and args.next is None:
+        raise QueryError("--among names the candidates of --next", field="--among",
+                         value=args.among, allowed="--next exploit|explore|mix --among NAMES")
+    if args.next is not None:
+        return _ask_next(table, where, args)
     if not args.object:
         raise QueryError("give an object (catalog name, codes or feature=state pairs) or --info",
                          field="object", allowed=", ".join(sorted(table.schema.catalog)))
@@ -289,3 +303,51 @@ def run(args: argparse.Namespace) -> int:
     if out["support"] == 0:
         print("novel: no training trial supports this object; the answer rests on the prior")
     return 0
+
+
+def _ask_next(table, where, args) -> int:
+    """``--next MODE`` (NEXT for OBJECT, NEXT_SET for ``--among``): the server's answer,
+    computed in process by the same responder ``serve`` runs."""
+    from graspaff.runtime.commands.cmd_client import next_set_requests, pick_next_set
+    from graspaff.runtime.commands.humane import network_from_arg
+    from graspaff.runtime.protocol import codec as P
+    from graspaff.runtime.protocol.jsonlines import answer_to_json
+    from graspaff.runtime.protocol.responder import Responder, layout_of_table
+    from graspaff.runtime.transport.client import Answer, describe_answer
+    problem = table.protocol_problem()
+    if problem:
+        raise QueryError(f"--next asks the robot's question, but this table cannot answer it: "
+                         f"{problem}", field="--next")
+    if not table.has_next:
+        raise QueryError("this table stores no next-trial choice: build it without "
+                         "--no-next-trial", field="--next")
+    layout = layout_of_table(table)
+    network = network_from_arg(args.network, table.networks)
+    mode = P.NEXT_MODES.index(args.next)
+    if args.among is not None:
+        if args.object:
+            raise QueryError("give OBJECT or --among, not both", field="--among", value=args.among)
+        names = [] if args.among.strip().lower() == "all" else \
+            [n.strip() for n in args.among.split(",") if n.strip()]
+        reqs = next_set_requests(names, layout, mode=mode, network=network)
+        what = f"next among {args.among}"
+    else:
+        if not args.object:
+            raise QueryError("--next needs an object (or --among NAMES for a set)", field="object",
+                             allowed=", ".join(sorted(table.schema.catalog)))
+        obj = _object(table, args.object)
+        kw = ({"object_id": layout.catalog_id(obj)} if isinstance(obj, str)
+              else {"features": tuple(obj)})
+        reqs = [P.NextRequest(seq=0, network=network, mode=mode, **kw)]
+        what = f"next for {args.object}"
+    responder = Responder(table)
+    answers = [Answer(r, tuple(responder.answer(r))) for r in reqs]
+    ans = pick_next_set(answers, mode) if args.among is not None else answers[0]
+    if args.json:
+        print(json.dumps({"table": str(where.path), "table_rule": where.source,
+                          **answer_to_json(ans, layout)}, indent=2))
+    else:
+        print(f"table: {where}")
+        net = table.networks[table.network_index(network)]
+        print(f"{what} — network {net} ({args.next}): {describe_answer(ans, layout)}")
+    return 0 if ans.error is None else 2

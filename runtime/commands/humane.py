@@ -12,7 +12,7 @@ import difflib
 from typing import Sequence
 
 __all__ = ["MISFIT_TEXT", "built_at_text", "close_names", "did_you_mean", "misfit_line",
-           "network_from_arg"]
+           "network_from_arg", "next_text", "tie_note"]
 
 # The one wording of the misfit flag (query, client, TUI): what it says and where to read more.
 MISFIT_TEXT = ("this object's own trials with this action disagree with the network "
@@ -22,6 +22,27 @@ MISFIT_TEXT = ("this object's own trials with this action disagree with the netw
 def misfit_line(action: str | None = None) -> str:
     """The line printed beside a flagged entry's interval."""
     return f"MISFIT{f' ({action})' if action else ''}: {MISFIT_TEXT}"
+
+
+def tie_note(others: Sequence[str] | None = None, *, all_tied: bool = False) -> str:
+    """The one marking of a tie (query, client, demo, TUI): ``(tied with hook)`` when the
+    other best actions are known, ``(tied with another action)`` when only the wire's TIE
+    bit is (BEST, PEA, NEXT answers), ``(all actions tie: ALL)`` for the thesis's ALL, ``""``
+    for no tie. A tie is an action within one fixed-point unit of the best (the runtime's
+    ``best_actions``, the wire's TIE bit)."""
+    if all_tied:
+        return "(all actions tie: ALL)"
+    if others is None:
+        return "(tied with another action)"
+    return f"(tied with {', '.join(others)})" if others else ""
+
+
+def next_text(action: str, obj: str | None, mode: str, reason: str, gain_bits: float,
+              score: int) -> str:
+    """One line for a next-trial answer (NEXT / NEXT_SET; client and query)."""
+    on = f" on {obj}" if obj else ""
+    return (f"try {action}{on} ({mode}: {reason.replace('_', ' ')}), gain {gain_bits:.4f} bits, "
+            f"score {score}")
 
 
 def built_at_text(built_at: int | float | None) -> str:

@@ -322,17 +322,26 @@ def _flag_text(bits: int, *, interval: bool = False) -> str:
     """The status flags in words; on an interval answer bit 2 is MISFIT, not TIE."""
     from graspaff.runtime.commands.humane import misfit_line
     from graspaff.runtime.protocol.codec import MISFIT, Status
-    bit2 = ((MISFIT, misfit_line()) if interval else (Status.TIE, "tie: another action is as good"))
+    from graspaff.runtime.commands.humane import tie_note
     names = [n for f, n in ((Status.NOVEL, "novel: no trial here"), (Status.MARGINAL, "marginal"),
-                            bit2) if bits & f]
-    return f"  ({', '.join(names)})" if names else ""
+                            ((MISFIT, misfit_line()) if interval else (0, ""))) if f and bits & f]
+    tie = "" if interval or not bits & Status.TIE else "  " + tie_note()
+    return (f"  ({', '.join(names)})" if names else "") + tie
 
 
 def describe_answer(answer: Answer, layout: Layout) -> str:
     """One readable line for an answer (the CLI client's and the demo's output)."""
-    from graspaff.runtime.protocol.codec import (BestActionResponse, IntervalResponse, PeaResponse,
-                                           StabilityResponse)
+    from graspaff.runtime.protocol.codec import (NEXT_MODES, NEXT_REASONS, BestActionResponse,
+                                                 IntervalResponse, NextResponse, PeaResponse,
+                                                 StabilityResponse)
     first = answer.responses[0]
+    if isinstance(first, NextResponse):
+        from graspaff.runtime.commands.humane import next_text
+        obj = (layout.catalog[first.object_id][0]
+               if first.object_id is not None and first.object_id < len(layout.catalog) else None)
+        return next_text(layout.action_name(first.action), obj, NEXT_MODES[first.mode],
+                         dict(NEXT_REASONS).get(first.reason, str(first.reason)),
+                         first.gain_bits, first.score) + _flag_text(first.status)
     if isinstance(first, IntervalResponse):
         return (f"credible interval {first.lo / PROB_MAX:.4f}..{first.hi / PROB_MAX:.4f}, "
                 f"support {first.support}" + _flag_text(first.status, interval=True))
@@ -340,6 +349,11 @@ def describe_answer(answer: Answer, layout: Layout) -> str:
         if first.code.name == "UNKNOWN_NETWORK":   # people count networks from 1
             return f"refused: UNKNOWN_NETWORK network {first.value + 1} (1-based)"
         where = f" field {first.field} value {first.value}" if first.field != 255 else ""
+        from graspaff.runtime.protocol.codec import NextRequest, NextSetRequest
+        if (first.code.name == "UNKNOWN_MESSAGE"
+                and isinstance(answer.request, (NextRequest, NextSetRequest))):
+            where += (" (the server's table stores no next-trial choice: build it without "
+                      "--no-next-trial)")
         return f"refused: {first.code.name}{where}"
     if isinstance(first, StabilityResponse):
         scale = (1 << layout.prob_bits) - 1

@@ -264,6 +264,7 @@ def run(args: argparse.Namespace) -> int:
            "best_action": table.action_label(best), "best_pda": best_p,
            "pea_action": table.action_label(pea_a), "pea": pea_p,
            "all_tied": len(ties) == table.n_actions,
+           "tied_with": [table.action_label(a) for a in ties if a != best],
            "support": table.support(obj, None, net), **_network_settings(table, net)}
     if args.json:
         print(json.dumps(out, indent=2))
@@ -295,7 +296,9 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         if r["misfit"]:
             print(misfit_line(r["action"]))
-    tie = " (all actions tie: ALL)" if out["all_tied"] else ""
+    from graspaff.runtime.commands.humane import tie_note
+    tie = tie_note(out["tied_with"], all_tied=out["all_tied"])
+    tie = f" {tie}" if tie else ""
     print(f"best action (PDA): {out['best_action']}  {best_p:.4f}{tie}")
     print(f"PEA: {out['pea_action']}  P(a | o, {s.goal_states[s.goal_state]}) = {pea_p:.4f}")
     print(f"unknown features: {out['unknown']}; PEA prior: {out['pea_prior']} "

@@ -20,6 +20,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import asdict, dataclass, replace
 
+from graspaff.argtypes import Number, Whole
+
 __all__ = ["BuildSettings", "DEFAULT_SETTINGS", "LAYERING_HELP", "LearningSettings",
            "add_mcmc_arguments", "mcmc_options_from_args"]
 
@@ -113,18 +115,18 @@ LAYERING_HELP = ("layering is ON by default in learn, report and build (thesis 4
 def add_mcmc_arguments(p: argparse.ArgumentParser, *, samples_flag: str = "--samples") -> None:
     """The DP+MCMC convergence options (defaults from :data:`DEFAULT_SETTINGS`)."""
     d = DEFAULT_SETTINGS
-    p.add_argument("--chains", type=_whole(1), default=None,
+    p.add_argument("--chains", type=Whole(1), default=None,
                    help=f"DP+MCMC: independent seeded chains (default {d.mcmc_chains})")
-    p.add_argument(samples_flag, dest="samples", type=_whole(1), default=None,
+    p.add_argument(samples_flag, dest="samples", type=Whole(1), default=None,
                    help=f"DP+MCMC: kept samples per chain in the first round (default "
                         f"{d.mcmc_samples}); doubled until converged")
-    p.add_argument("--max-samples", type=_whole(1), default=None,
+    p.add_argument("--max-samples", type=Whole(1), default=None,
                    help=f"DP+MCMC: bound on the samples per chain (default {d.mcmc_max_samples}, "
                         f"or {d.mcmc_max_samples // d.mcmc_samples} x --samples when that is given)")
-    p.add_argument("--mcmc-tol", type=_nonneg, default=None,
+    p.add_argument("--mcmc-tol", type=Number(0), default=None,
                    help=f"DP+MCMC: sample until the between-chain spread of every edge "
                         f"frequency is below this (default {d.mcmc_tol}; 0: exactly --samples)")
-    p.add_argument("--burn-in", type=_whole(0), default=None,
+    p.add_argument("--burn-in", type=Whole(0), default=None,
                    help=f"DP+MCMC: burn-in steps per chain (default {d.mcmc_burn_in})")
 
 
@@ -140,21 +142,3 @@ def mcmc_options_from_args(args: argparse.Namespace, base: LearningSettings = DE
     if s.mcmc_max_samples < s.mcmc_samples:
         s = replace(s, mcmc_max_samples=s.mcmc_samples)
     return s
-
-
-def _whole(lo: int):
-    def parse(text: str) -> int:
-        if not text.strip().isdigit() or int(text) < lo:
-            raise argparse.ArgumentTypeError(f"must be a whole number >= {lo}, got {text!r}")
-        return int(text)
-    return parse
-
-
-def _nonneg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return v

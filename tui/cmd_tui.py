@@ -11,6 +11,8 @@ import argparse
 import getpass
 from pathlib import Path
 
+from graspaff.argtypes import Number, Whole
+
 __all__ = ["configure", "run"]
 
 
@@ -31,19 +33,19 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "schema); an existing store must have been made with it")
     p.add_argument("--operator", help="name recorded with every label (default: the login "
                    "name, shown with a warning)")
-    p.add_argument("--debounce", type=float, default=0.4, metavar="SECONDS",
+    p.add_argument("--debounce", type=Number(0, 10), default=0.4, metavar="SECONDS",
                    help="a key that changes the store (label, x, z, Z, m) acts only once the "
                    "trial has been on screen this long (default %(default)s; allowed 0..10)")
-    p.add_argument("--repeat", type=float, default=0.7, metavar="SECONDS",
+    p.add_argument("--repeat", type=Number(0, 5), default=0.7, metavar="SECONDS",
                    help="the same key again within this time is auto-repeat and counts once: "
                    "above the keyboard's repeat delay (default %(default)s; allowed 0..5)")
     p.add_argument("--blind", action="store_true",
                    help="hide the table's prediction until the label is recorded")
     g = p.add_argument_group("plan (used when the store has no active plan, or with --new-plan)")
     g.add_argument("--objects", help="comma-separated catalog objects (default: the whole catalog)")
-    g.add_argument("--reps-min", type=int, help="fewest repetitions per object × action (default 3)")
-    g.add_argument("--reps-max", type=int, help="most repetitions per object × action (default 10)")
-    g.add_argument("--seed", type=int, help="seed of the plan's draws and shuffles (default 0)")
+    g.add_argument("--reps-min", type=Whole(1), help="fewest repetitions per object × action (default 3)")
+    g.add_argument("--reps-max", type=Whole(1), help="most repetitions per object × action (default 10)")
+    g.add_argument("--seed", type=Whole(0), help="seed of the plan's draws and shuffles (default 0)")
     g.add_argument("--new-plan", action="store_true",
                    help="make a new plan even if the store has an active one")
     p.add_argument("--mode", choices=("plan", "suggest"),
@@ -54,11 +56,11 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "'graspaff build' writes, else the shipped table)")
     p.add_argument("--network", help="the table's network to show predictions from "
                    "(default: the table's default network)")
-    p.add_argument("--warn-below", type=float, default=0.1,
+    p.add_argument("--warn-below", type=Number(0, 1), default=0.1,
                    help="contradiction: the label had less than this probability (default %(default)s) ...")
-    p.add_argument("--warn-above", type=float, default=0.7,
+    p.add_argument("--warn-above", type=Number(0, 1), default=0.7,
                    help="... while another outcome had at least this (default %(default)s)")
-    p.add_argument("--alpha", type=float, default=1.0,
+    p.add_argument("--alpha", type=Number(0, lo_open=True), default=1.0,
                    help="suggestion: symmetric Dirichlet prior per outcome (default %(default)s)")
     p.add_argument("--pool-by-parents", action="store_true",
                    help="suggestion: pool cells by the goal's parents in the table's network "

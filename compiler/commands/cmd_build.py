@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 
+from graspaff.argtypes import Number, Whole
+
 
 def configure(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group()
@@ -27,15 +29,15 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="table to write (default: $GRASPAFF_TABLE, else "
                         "$XDG_DATA_HOME/graspaff/table.msgpack, the table query/serve/tui read)")
     add_network_arguments(p)
-    p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default 0)")
-    p.add_argument("--ess", type=float, default=None,
+    p.add_argument("--seed", type=Whole(0), default=0, help="DP+MCMC seed (default 0)")
+    p.add_argument("--ess", type=Number(0, lo_open=True), default=None,
                    help="parameter prior ESS (default: 10%% of the trials, thesis 4.4)")
     from graspaff.compiler.settings import DEFAULT_SETTINGS, LAYERING_HELP
-    p.add_argument("--structure-ess", type=float, default=DEFAULT_SETTINGS.structure_ess,
+    p.add_argument("--structure-ess", type=Number(0, lo_open=True), default=DEFAULT_SETTINGS.structure_ess,
                    help=f"BDeu score ESS for structure learning (default {DEFAULT_SETTINGS.structure_ess:g})")
     p.add_argument("--no-layering", dest="layering", action="store_false",
                    default=DEFAULT_SETTINGS.layering, help=LAYERING_HELP)
-    p.add_argument("--built-at", type=int, default=None, metavar="UNIX",
+    p.add_argument("--built-at", type=Whole(0, 2**32 - 1), default=None, metavar="UNIX",
                    help="build time to record (default: SOURCE_DATE_EPOCH, else the newest trial)")
     p.add_argument("--no-protocol", dest="protocol", action="store_false",
                    help="build a table the CAN/socket protocol cannot carry (too many variables, "
@@ -47,9 +49,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-intervals", dest="intervals", action="store_false",
                    help="do not store the 90%% credible interval of P(goal state | action, "
                         "object) per entry (smaller, faster build)")
-    p.add_argument("--interval-level", type=float, default=0.9, metavar="P",
+    p.add_argument("--interval-level", type=Number(0, 1, lo_open=True, hi_open=True), default=0.9, metavar="P",
                    help="credible level of the stored intervals (default 0.9)")
-    p.add_argument("--interval-bootstrap", type=int, default=None, metavar="B",
+    p.add_argument("--interval-bootstrap", type=Whole(0), default=None, metavar="B",
                    help="bootstrap resamples of the trials whose structures the intervals "
                         "average over (structure uncertainty; default 12, 0: off; costs B "
                         "structure searches)")
@@ -61,18 +63,18 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="PEA's P(a): uniform (rank by P(goal state | o, a)) or design (the "
                         "trials' action frequencies); default: the schema's [goal] pea_prior, "
                         "else uniform")
-    p.add_argument("--max-parents", type=int, default=None, metavar="K",
+    p.add_argument("--max-parents", type=Whole(1), default=None, metavar="K",
                    help="fan-in of the learned networks (dp, dpmcmc, k2, bma); default: the "
                         "largest whose families to score stay within 2^16 (docs/schema.md)")
     from graspaff.compiler.settings import add_mcmc_arguments
     add_mcmc_arguments(p)
-    p.add_argument("--mcmc-budget", type=float, default=None, metavar="SECONDS",
+    p.add_argument("--mcmc-budget", type=Number(0, lo_open=True), default=None, metavar="SECONDS",
                    help="DP+MCMC: start no doubling round that would end after SECONDS "
                         "(default: no clock bound; the sample count then depends on the "
                         "machine's speed, so the table is reproducible only without it)")
-    p.add_argument("--max-memory", type=float, default=1024, metavar="MIB",
+    p.add_argument("--max-memory", type=Number(0, lo_open=True), default=1024, metavar="MIB",
                    help="refuse, before learning, a build whose plan needs more (default 1024)")
-    p.add_argument("--max-time", type=float, default=60, metavar="SECONDS",
+    p.add_argument("--max-time", type=Number(0, lo_open=True), default=60, metavar="SECONDS",
                    help="refuse, before learning, a build whose plan takes longer (default 60)")
     p.add_argument("--plan", action="store_true",
                    help="print the plan (every stage's estimated time and memory) and exit")

@@ -18,6 +18,8 @@ import argparse
 import logging
 import threading
 
+from graspaff.argtypes import Number, Whole
+
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--store", required=True, help="the trial store (.sqlite) to follow")
@@ -25,17 +27,17 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--networks", default="dp,k2,en",
                    help="comma-separated networks (default %(default)s)")
     p.add_argument("--default", default="dp", help="default network (default %(default)s)")
-    p.add_argument("--structure-every", type=int, default=100, metavar="N",
+    p.add_argument("--structure-every", type=Whole(1), default=100, metavar="N",
                    help="re-learn the structures in the background every N labels (default %(default)s)")
     p.add_argument("--intervals", action="store_true",
                    help="also store credible intervals (slower updates: seconds, not tenths)")
     p.add_argument("--verify", action="store_true",
                    help="check every update's answers against the exact ones before writing it, "
                         "as 'graspaff build' does (slower updates)")
-    p.add_argument("--poll", type=float, default=0.02,
+    p.add_argument("--poll", type=Number(0, lo_open=True), default=0.02,
                    help="seconds between looks at the store (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="structure learning seed (default %(default)s)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds (default: run until SIGTERM or Ctrl-C)")
+    p.add_argument("--seed", type=Whole(0), default=0, help="structure learning seed (default %(default)s)")
+    p.add_argument("--duration", type=Number(0), help="stop after this many seconds (default: run until SIGTERM or Ctrl-C)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from graspaff.argtypes import Number, Whole
+
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="trial CSV or trial store (.sqlite or postgresql:// URL)")
@@ -25,14 +27,14 @@ def configure(p: argparse.ArgumentParser) -> None:
                      default=DEFAULT_SETTINGS.layering, help=LAYERING_HELP)
     lay.add_argument("--no-layering", dest="layering", action="store_false",
                      help="learn without the schema's layers")
-    p.add_argument("--ess", type=float, default=10.0,
+    p.add_argument("--ess", type=Number(0, lo_open=True), default=10.0,
                    help="BDeu equivalent sample size of the structure score (default %(default)s)")
-    p.add_argument("--max-parents", type=int, default=None,
+    p.add_argument("--max-parents", type=Whole(1), default=None,
                    help="fan-in bound (default: as large as a 2^16-family budget allows)")
-    p.add_argument("--seed", type=int, default=0, help="DP+MCMC seed (default %(default)s)")
+    p.add_argument("--seed", type=Whole(0), default=0, help="DP+MCMC seed (default %(default)s)")
     add_mcmc_arguments(p)
-    p.add_argument("--thin", type=int, default=1, help="DP+MCMC steps per kept sample (default %(default)s)")
-    p.add_argument("--global-fraction", type=float, default=0.1,
+    p.add_argument("--thin", type=Whole(1), default=1, help="DP+MCMC steps per kept sample (default %(default)s)")
+    p.add_argument("--global-fraction", type=Number(0, 1), default=0.1,
                    help="DP+MCMC share of global proposals (default %(default)s)")
     p.add_argument("--k2-order", metavar="NAMES",
                    help="K2 node order, comma-separated (default: the schema's)")

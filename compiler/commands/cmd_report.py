@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from graspaff.argtypes import Number, Whole
+
 __all__ = ["configure", "run"]
 
 
@@ -23,14 +25,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_network_arguments(parser, "accepted as graspaff build accepts it (so its advice can be "
                                   "pasted; default: the first of --networks); the report "
                                   "evaluates every network of --networks")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the DP+MCMC sampler (default 0)")
-    parser.add_argument("--ess", type=_positive, default=None,
+    parser.add_argument("--seed", type=Whole(0), default=0, help="seed of the DP+MCMC sampler (default 0)")
+    parser.add_argument("--ess", type=Number(0, lo_open=True), default=None,
                         help="BDeu equivalent sample size for the parameters (default: 10%% of the training trials)")
-    parser.add_argument("--structure-ess", type=_positive, default=None,
+    parser.add_argument("--structure-ess", type=Number(0, lo_open=True), default=None,
                         help=f"BDeu score ESS for structure learning (default "
                              f"{DEFAULT_SETTINGS.structure_ess:g}, as graspaff build)")
     add_mcmc_arguments(parser)
-    parser.add_argument("--bma-mass", type=_unit, default=0.99,
+    parser.add_argument("--bma-mass", type=Number(0, 1, lo_open=True), default=0.99,
                         help="BMA keeps the most frequent sampled DAGs up to this share of the samples (default 0.99)")
     lay = parser.add_mutually_exclusive_group()
     lay.add_argument("--layering", dest="layering", action="store_true",
@@ -40,7 +42,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ess-grid", metavar="LIST", default=None,
                         help="structure ESS values of the sensitivity section, comma-separated "
                              "(default 1,2,5,8,10,20,50,75.8; 'none' leaves it out)")
-    parser.add_argument("--replicates", type=_count, default=None,
+    parser.add_argument("--replicates", type=Whole(0), default=None,
                         help="robustness: replicate data sets of the design beside the given "
                              "trials (default 10; 0: the given trials only)")
     parser.add_argument("--no-robustness", action="store_true",
@@ -57,33 +59,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
     parser.add_argument("--plan", action="store_true",
                         help="print the plan (every stage's estimated time and memory) and exit")
-    parser.add_argument("--max-memory", type=_positive, default=1024, metavar="MIB",
+    parser.add_argument("--max-memory", type=Number(0, lo_open=True), default=1024, metavar="MIB",
                         help="refuse, before learning, a report whose plan needs more (default 1024)")
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="no progress bar (it is shown on a terminal only)")
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
-
-
-def _count(text: str) -> int:
-    if not text.strip().isdigit():
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return int(text)
-
-
-def _unit(text: str) -> float:
-    v = _positive(text)
-    if v > 1:
-        raise argparse.ArgumentTypeError(f"must lie in (0, 1], got {text}")
-    return v
 
 
 def _grid(text):

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from graspaff import simulate as sim
+from graspaff.argtypes import Whole
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -13,12 +14,12 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--store", help="also (or instead) import the trials into this SQLite store (default: none)")
     p.add_argument("--schema", help="schema TOML (default: the --store's schema if it exists, "
                                     "else the bundled grasp schema)")
-    p.add_argument("--seed", type=int, default=sim.DEFAULT_SEED, help="random seed (default %(default)s)")
-    p.add_argument("--trials", type=int, default=sim.DEFAULT_TRIALS,
+    p.add_argument("--seed", type=Whole(0), default=sim.DEFAULT_SEED, help="random seed (default %(default)s)")
+    p.add_argument("--trials", type=Whole(1), default=sim.DEFAULT_TRIALS,
                    help="total number of trials (default %(default)s, as in the thesis)")
-    p.add_argument("--min-reps", type=int, default=3,
+    p.add_argument("--min-reps", type=Whole(1), default=3,
                    help="fewest repetitions per object x action (default %(default)s, >= 1)")
-    p.add_argument("--max-reps", type=int, default=10,
+    p.add_argument("--max-reps", type=Whole(1), default=10,
                    help="most repetitions per object x action (default %(default)s, >= --min-reps)")
     p.add_argument("--names", action="store_true", help="write state names instead of 1-based codes")
     p.add_argument("--print-truth", action="store_true", help="print the ground-truth network and exit")

@@ -26,6 +26,8 @@ import json
 import sys
 import time
 
+from graspaff.argtypes import CAN_BASE_ID, Number, Whole
+
 _QUERIES = ("stability", "interval", "pda", "pea", "best", "next", "next-set", "info", "announce")
 
 
@@ -35,9 +37,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     t.add_argument("--udp", metavar="HOST:PORT", help="the socket server over UDP (default: none)")
     t.add_argument("--can-interface", help="python-can interface (virtual, socketcan, ...; default: none)")
     t.add_argument("--can-channel", help="python-can channel (default: the interface's own)")
-    t.add_argument("--can-bitrate", type=int, help="CAN bitrate in bit/s (default: the bus's own)")
+    t.add_argument("--can-bitrate", type=Whole(1), help="CAN bitrate in bit/s (default: the bus's own)")
     t.add_argument("--can", action="store_true", help="CAN with python-can's own config file/env")
-    p.add_argument("--base-id", type=lambda s: int(s, 0), default=0x600,
+    p.add_argument("--base-id", type=CAN_BASE_ID, default=0x600,
                    help="CAN base id (default 0x600)")
     p.add_argument("--schema", metavar="FILE",
                    help="schema TOML the server's table uses (default: the bundled grasp schema; "
@@ -45,11 +47,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--network", help="1-based network index, as 'graspaff query --info' lists "
                                      "them (default: the table's default)")
     p.add_argument("--by-id", action="store_true", help="send catalog objects by catalog id")
-    p.add_argument("--timeout", type=float, default=2.0,
+    p.add_argument("--timeout", type=Number(0, lo_open=True), default=2.0,
                    help="seconds to wait for an answer (default %(default)s)")
-    p.add_argument("--count", type=int, default=1,
+    p.add_argument("--count", type=Whole(1), default=1,
                    help="ask N times; print rate and latency (default %(default)s)")
-    p.add_argument("--pipeline", type=int, default=1,
+    p.add_argument("--pipeline", type=Whole(1, 255), default=1,
                    help="TCP: requests in flight, 1..255 (default %(default)s)")
     from graspaff.runtime.protocol.wire import NEXT_MODES
     p.add_argument("--mode", choices=NEXT_MODES, default=NEXT_MODES[0],

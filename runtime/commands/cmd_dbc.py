@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import argparse
 
+from graspaff.argtypes import CAN_BASE_ID
+
 
 def configure(p: argparse.ArgumentParser) -> None:
     from graspaff.runtime.protocol.wire import DEFAULT_BASE_ID
-    p.add_argument("--base-id", type=lambda s: int(s, 0), default=DEFAULT_BASE_ID,
+    p.add_argument("--base-id", type=CAN_BASE_ID, default=DEFAULT_BASE_ID,
                    help=f"first of the 32 CAN ids the protocol uses (default 0x{DEFAULT_BASE_ID:03X})")
     p.add_argument("--schema", metavar="FILE",
                    help="schema TOML (default: the bundled grasp schema)")

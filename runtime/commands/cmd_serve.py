@@ -18,6 +18,7 @@ import argparse
 import logging
 import time
 
+from graspaff.argtypes import CAN_BASE_ID, Number, Whole
 from graspaff.runtime.commands.stopping import StopSignals
 
 
@@ -29,24 +30,24 @@ def configure(p: argparse.ArgumentParser) -> None:
                                            "default: none, no CAN bridge)")
     c.add_argument("--can-channel", help="python-can channel (can0, PCAN_USBBUS1, a virtual name; "
                                          "default: the interface's own)")
-    c.add_argument("--can-bitrate", type=int, help="bit/s, e.g. 500000 (default: the bus's own)")
+    c.add_argument("--can-bitrate", type=Whole(1), help="bit/s, e.g. 500000 (default: the bus's own)")
     c.add_argument("--can", action="store_true", help="bridge a bus from python-can's config/env")
-    c.add_argument("--base-id", type=lambda s: int(s, 0), default=0x600,
+    c.add_argument("--base-id", type=CAN_BASE_ID, default=0x600,
                    help="first of the 32 ids the protocol uses (default 0x600)")
     s = p.add_argument_group("socket server")
     s.add_argument("--tcp", metavar="HOST:PORT", help="TCP (binary frames; JSON lines too; "
                                                      "default 127.0.0.1:7600 when no transport is given)")
     s.add_argument("--udp", metavar="HOST:PORT", help="UDP, one frame per datagram (default: none)")
-    s.add_argument("--max-connections", type=int, default=256,
+    s.add_argument("--max-connections", type=Whole(1), default=256,
                    help="TCP connections served at once (default 256)")
-    s.add_argument("--max-per-peer", type=int, default=64,
+    s.add_argument("--max-per-peer", type=Whole(1), default=64,
                    help="TCP connections per client address (default 64)")
-    s.add_argument("--connect-rate", type=float, default=50.0,
+    s.add_argument("--connect-rate", type=Number(0), default=50.0,
                    help="new TCP connections per second per client address, in bursts of up to "
                         "64; beyond that they are reset at once (default 50; 0: no limit)")
-    s.add_argument("--idle-timeout", type=float, default=60.0,
+    s.add_argument("--idle-timeout", type=Number(0, lo_open=True), default=60.0,
                    help="seconds without a complete frame before a connection is closed (default 60)")
-    s.add_argument("--frame-timeout", type=float, default=2.0,
+    s.add_argument("--frame-timeout", type=Number(0, lo_open=True), default=2.0,
                    help="seconds a frame may take from its first byte to its last (default 2)")
     s.add_argument("--no-json", action="store_true", help="refuse JSON-lines connections")
     f = p.add_argument_group("following a trial store (answers that improve with every label)")
@@ -55,14 +56,14 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="run 'graspaff follow' as a child process (needs the [compiler] extra; "
                         "this process stays numpy-free): each label refits the parameters and "
                         "the table is hot-reloaded; --table defaults to STORE with .msgpack")
-    f.add_argument("--structure-every", type=int, default=100, metavar="N",
+    f.add_argument("--structure-every", type=Whole(1), default=100, metavar="N",
                    help="with --follow: re-learn the structures every N labels (default 100)")
-    p.add_argument("--reload-interval", type=float, default=1.0,
+    p.add_argument("--reload-interval", type=Number(0), default=1.0,
                    help="seconds between checks of the table file (0: never reload; default 1)")
     p.add_argument("--allow-schema-change", action="store_true",
                    help="reload a table of another schema too (default: refuse it: clients "
                         "encode with the schema they checked at start-up)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds (default: run until "
+    p.add_argument("--duration", type=Number(0), help="stop after this many seconds (default: run until "
                                                   "Ctrl-C or SIGTERM)")
     # SUPPRESS: without it the subcommand's default would override the global --log-level.
     p.add_argument("--log-level", default=argparse.SUPPRESS, type=str.upper,

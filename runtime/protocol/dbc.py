@@ -18,6 +18,8 @@ import sys
 from importlib import resources
 from pathlib import Path
 
+from graspaff.argtypes import CAN_BASE_ID
+
 from graspaff.runtime.protocol.wire import DEFAULT_BASE_ID, Field, Layout, MessageSpec, message_specs
 
 __all__ = ["check_base_id", "dbc_for_schema", "main", "render_dbc", "shipped_dbc_path"]
@@ -142,7 +144,7 @@ def dbc_for_schema(schema_path: str | None, base_id: int = DEFAULT_BASE_ID) -> s
 def main(argv: list[str] | None = None) -> int:
     """``python -m graspaff.runtime.protocol.dbc``: print or write the DBC for a base id and schema."""
     p = argparse.ArgumentParser(prog="python -m graspaff.runtime.protocol.dbc", description=__doc__.split("\n")[0])
-    p.add_argument("--base-id", type=lambda s: int(s, 0), default=DEFAULT_BASE_ID)
+    p.add_argument("--base-id", type=CAN_BASE_ID, default=DEFAULT_BASE_ID)
     p.add_argument("--schema", help="schema TOML (default: the bundled grasp schema)")
     p.add_argument("-o", "--output", help="write here (atomically) instead of stdout")
     args = p.parse_args(argv)

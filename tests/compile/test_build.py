@@ -15,7 +15,10 @@ from helpers import schema_toml
 
 
 def run(capsys, *argv) -> tuple[int, str, str]:
-    code = main(["build", *argv])
+    try:
+        code = main(["build", *argv])
+    except SystemExit as exc:          # an option's own type refused it (graspaff.argtypes)
+        code = exc.code
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -137,7 +140,7 @@ def test_built_at_comes_from_the_inputs(monkeypatch):
     (["--networks", "k2", "--default", "dp"], "default network 'dp'"),
     (["--networks", "dp,dp"], "listed twice"),
     (["--networks", ","], "no network given"),
-    (["--ess", "-1"], "--ess must be positive"),
+    (["--ess", "-1"], "--ess: -1 is out of range; allowed > 0"),
 ])
 def test_bad_arguments_are_one_line_errors(tmp_path, capsys, argv, message):
     out = tmp_path / "t.msgpack"

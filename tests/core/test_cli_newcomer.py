@@ -44,7 +44,7 @@ def test_demo_never_reads_the_users_table_or_the_environment(tmp_path, monkeypat
 def test_demo_explains_its_ties(tmp_path, capsys):
     assert main(["demo", "--workdir", str(tmp_path), "--objects", "pump"]) == 0
     out = capsys.readouterr().out
-    assert ("'(tie: another action is as good)' below: network dp's P(stability) does not depend "
+    assert ("'(tied with another action)' below: network dp's P(stability) does not depend "
             "on probe, so actions that differ only in probe score exactly the same") in out
 
 
@@ -186,7 +186,9 @@ def test_dbc_command_prints_the_shipped_dbc(tmp_path, capsys):
     assert main(["dbc", "--base-id", "0x700", "-o", str(tmp_path / "a.dbc")]) == 0
     assert (tmp_path / "a.dbc").read_text() == render_dbc(None, 0x700)
     capsys.readouterr()
-    assert main(["dbc", "--base-id", "0x7F0"]) == 2
+    with pytest.raises(SystemExit) as exc:      # refused by the option's type (argtypes)
+        main(["dbc", "--base-id", "0x7F0"])
+    assert exc.value.code == 2
     assert "--base-id" in _one_line(capsys.readouterr().err)
 
 

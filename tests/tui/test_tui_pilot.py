@@ -365,8 +365,8 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
         (["--objects", "cup,teapot"], "unknown object 'teapot'"),
         (["--reps-min", "4", "--reps-max", "2"], "1 <= reps-min <= reps-max"),
         (["--networks", "en,magic"], "'magic' is not a network"),
-        (["--warn-below", "2"], "--warn-below 2.0: allowed 0..1"),
-        (["--debounce", "20"], "--debounce 20.0: allowed 0..10 seconds"),
+        (["--warn-below", "2"], "--warn-below: 2 is out of range; allowed [0, 1]"),
+        (["--debounce", "20"], "--debounce: 20 is out of range; allowed [0, 10]"),
         (["--follow-udp", "notaport"], "allowed PORT or HOST:PORT"),
         (["--follow-can", "nochannel"], "allowed INTERFACE:CHANNEL"),
     ]
@@ -374,6 +374,10 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     if default_table_path().exists():  # the shipped table answers for unknown networks
         cases.append((["--network", "nope"], "--network 'nope': the table"))
     for extra, message in cases:
-        assert main(["tui", "--store", store, *extra]) == 2
+        try:
+            rc = main(["tui", "--store", store, *extra])
+        except SystemExit as exc:      # refused by the option's type (graspaff.argtypes)
+            rc = exc.code
+        assert rc == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1 and "Traceback" not in err

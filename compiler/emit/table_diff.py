@@ -52,17 +52,21 @@ def _codes_label(table: Table, action: int) -> str:
     return ",".join(str(c + 1) for c in table.action_codes(action))
 
 
-def _grid(table: Table, axes, n_obj: int):
+def _grid(table: Table, axes, n_obj: int, *, objects_only: bool = False):
     """``(object ext index, action ext index, multiplicity)`` over every combination of the
-    extended values of ``axes`` (domain axes; the others at code 0)."""
+    extended values of ``axes`` (domain axes; the others at code 0). The multiplicity is how
+    many points of the space each combination stands for: of the object space only with
+    ``objects_only`` (a per-object answer, as the best action, is one value per object
+    point, whatever the action axes are), else of the whole object × action space."""
     import itertools
     s = table.schema
     ext = [c + 1 for c in s.object_cards] + [c + 1 for c in s.action_cards]
     strides = list(table.object_strides) + list(table.action_strides)
+    counted = range(n_obj) if objects_only else range(len(ext))
     mult = 1
-    for k, e in enumerate(ext):
+    for k in counted:
         if k not in axes:
-            mult *= e
+            mult *= ext[k]
     for codes in itertools.product(*(range(ext[a]) for a in axes)):
         o = sum(strides[a] * c for a, c in zip(axes, codes) if a < n_obj)
         act = sum(strides[a] * c for a, c in zip(axes, codes) if a >= n_obj)
@@ -112,7 +116,7 @@ def diff_summary(old: Table | None, new: Table, *, note: str = "", sizes: dict |
         changed, named = 0, []
         obj_axes = tuple(sorted(set(new.block_axes("pda", k)) | set(old.block_axes("pda", j))))
         d_pda, at_pda = 0, 0
-        for o, _, mult in _grid(new, obj_axes, n_obj):
+        for o, _, mult in _grid(new, obj_axes, n_obj, objects_only=True):
             if new.best_raw(o, k)[0] != old.best_raw(o, j)[0]:
                 changed += mult
             d = max(abs(x - y) for x, y in zip(new.pda_raw(o, k), old.pda_raw(o, j)))

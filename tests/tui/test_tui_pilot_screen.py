@@ -16,7 +16,7 @@ from graspaff.tui.plan import Plan, PlanSettings  # noqa: E402
 from graspaff.tui.view.screens import CountsScreen, HelpScreen  # noqa: E402
 from graspaff.tui.session import Session  # noqa: E402
 
-from helpers import FakeTable  # noqa: E402
+from helpers import FakeTable, schema_toml  # noqa: E402
 from test_schema import OTHER  # noqa: E402
 
 SIZE = (80, 24)
@@ -202,3 +202,41 @@ async def test_the_prediction_shows_its_credible_interval(store):
         spec = app.session.current
         lo, hi = table.interval(tuple(spec.features), spec.action)
         assert f"[{lo:.2f}–{hi:.2f}]" in text(app, "#trial")
+
+
+KITCHEN = schema_toml(
+    "kitchen",
+    [("tool", "action", ["tongs", "spatula"]), ("pan", "object", ["small", "big"]),
+     ("food", "object", ["egg", "steak"]), ("grip", "effect", ["firm", "loose"]),
+     ("result", "effect", ["stable", "slips", "drops"])],
+    goal="result", state="stable", weights={"stable": 3, "slips": -1, "drops": -4},
+    objects={"omelette": ["small", "egg"], "roast": ["big", "steak"]})
+
+
+def test_state_keys_take_the_first_free_letter():
+    from graspaff.tui.view.screens import keys_text, state_keys
+    names = [type("S", (), {"name": n})() for n in ("stable", "slips", "drops")]
+    assert state_keys(names) == [["1", "s"], ["2", "l"], ["3", "d"]]
+    assert keys_text(names) == "1/s stable, 2/l slips, 3/d drops"
+    grasp = [type("S", (), {"name": n})() for n in ("stable", "unstable", "lost")]
+    assert state_keys(grasp) == [["1", "s"], ["2", "u"], ["3", "l"]]
+    # every letter taken (q, x, n... are bindings; 'nx' has none free): the number only
+    assert state_keys([type("S", (), {"name": "nx"})()]) == [["1"]]
+
+
+async def test_an_own_schemas_states_get_keys_shown_and_refused_keys_say_so(tmp_path):
+    schema = parse_schema(KITCHEN, source="kitchen.toml")
+    with TrialStore(tmp_path / "k.sqlite", schema) as store:
+        app = make_app(store, objects=("omelette", "roast"))
+        async with app.run_test(size=SIZE) as pilot:
+            await pilot.pause()
+            assert "1/s stable, 2/l slips, 3/d drops" in text(app, "#status")
+            await pilot.press("u")                      # no state of this goal
+            status = text(app, "#status")
+            assert "key u NOT recorded: not a label key" in status
+            assert "1/s stable, 2/l slips, 3/d drops" in status
+            await pilot.press("l")                      # slips, by its letter
+            assert text(app, "#status").startswith("recorded #1 slips — ")
+            await pilot.press("question_mark")
+            help_text = str(app.screen.query(".-refused").first().parent.children[1].content)
+            assert "2, l" in help_text and "label slips" in help_text and "3, d" in help_text

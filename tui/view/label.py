@@ -72,6 +72,8 @@ class LabelScreen(Screen):
         self.label_keys: dict[str, int] = {}
         for k, (state, keys) in enumerate(zip(session.goal.states, state_keys(session.goal.states))):
             if keys:
+                # the footer shows the number (80 columns); the letters are on the status
+                # line, in ? and in every refusal of a key that is no label
                 labels.bind(",".join(keys), f"label({k})", state.name, key_display=keys[0])
                 self.label_keys.update({key: k for key in keys})
         self._bindings = BindingsMap.merge([labels, self._bindings])
@@ -79,8 +81,9 @@ class LabelScreen(Screen):
     def compose(self) -> ComposeResult:
         yield Header(show_clock=False)
         yield TrialPanel(id="trial")
-        yield StatusLine(self.notice or "ready: run the trial, then press its outcome key",
-                         id="status")
+        from graspaff.tui.view.screens import keys_text
+        yield StatusLine(self.notice or f"ready: run the trial, then press its outcome key "
+                                        f"({keys_text(self.session.goal.states)})", id="status")
         yield StationLine(self.session, id="station")  # lease, outages, other stations
         yield ProgressLine(id="progress")
         yield InfoLine(id="info")
@@ -257,6 +260,22 @@ class LabelScreen(Screen):
     def on_key(self, event) -> None:
         if event.key == "backspace":  # not an undo key: too easy to hit by accident
             self.status.also("backspace does nothing here: z undoes the last label", "bold")
+            return
+        # A letter or digit no binding takes (an own schema's states: 'u' where the goal is
+        # stable/slips/drops) must not look as if it did something: say so, name the keys.
+        key = event.key
+        if len(key) == 1 and key.isalnum() and key not in self._bound_keys():
+            from graspaff.tui.view.screens import keys_text
+            self.app.bell()
+            self.status.also(f"key {key} NOT recorded: not a label key; label keys: "
+                             f"{keys_text(self.session.goal.states)} (? lists every key)",
+                             "bold red")
+
+    def _bound_keys(self) -> set[str]:
+        keys = set(self.label_keys)
+        for b in (*self.BINDINGS, *getattr(self.app, "BINDINGS", ())):
+            keys.update(b.key.split(","))
+        return keys
 
     # --- other actions -----------------------------------------------------------------------
     def action_not_executed(self) -> None:

@@ -2,7 +2,8 @@
 and the keys of the goal's states.
 
 The keys for the goal's states are made from the schema: ``1``..``r`` in state order, plus
-each state's first letter when it is unique and free (stable/unstable/lost → ``s``/``u``/``l``).
+each state's first free letter (stable/unstable/lost → ``s``/``u``/``l``; stable/slips/drops →
+``s``/``l``/``d``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from textual.widgets import Footer, Header, Static
 from graspaff.tui.view.dialogs import RefusesLabelKeys
 from graspaff.tui.view.widgets import CountMatrix
 
-__all__ = ["CountsScreen", "HelpScreen", "MIN_SIZE", "STORE_KEYS", "state_keys"]
+__all__ = ["CountsScreen", "HelpScreen", "MIN_SIZE", "STORE_KEYS", "keys_text", "state_keys"]
 
 # Keys that other bindings use; a state's letter may not take them ('y' confirms an undo).
 _TAKEN = set("xzncmrq?hoy")
@@ -30,15 +31,26 @@ MIN_SIZE = (80, 24)
 
 
 def state_keys(states) -> list[list[str]]:
-    """Keys per goal state: its number, and its first letter when unique and free."""
-    firsts = [s.name[:1].lower() for s in states]
+    """Keys per goal state: its number (1..9), and the first letter of its name that no
+    other binding and no earlier state has taken (stable/unstable/lost → s/u/l;
+    stable/slips/drops → s/l/d: ``slips`` skips the ``s`` ``stable`` took). A state
+    whose every letter is taken has its number only."""
+    used = set(_TAKEN)
     out = []
-    for k, f in enumerate(firsts):
+    for k, st in enumerate(states):
         keys = [str(k + 1)] if k < 9 else []
-        if f.isalpha() and firsts.count(f) == 1 and f not in _TAKEN:
-            keys.append(f)
+        letter = next((c for c in st.name.lower() if "a" <= c <= "z" and c not in used), None)
+        if letter is not None:
+            used.add(letter)
+            keys.append(letter)
         out.append(keys)
     return out
+
+
+def keys_text(states) -> str:
+    """``1/s stable, 2/l slips, 3/d drops``: the label keys as the screen names them."""
+    return ", ".join(f"{'/'.join(keys) or '(no key)'} {st.name}"
+                     for st, keys in zip(states, state_keys(states)))
 
 
 class CountsScreen(RefusesLabelKeys, Screen):

@@ -206,8 +206,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from graspaff.errors import GraspaffError
     parser, modules = _parser()
     args, extras = parser.parse_known_args(argv)
-    if not args.command:
-        parser.print_help()
+    if not args.command:   # a short usage and where to go, not every option of every command
+        print("usage: graspaff COMMAND [options]   (first time: 'graspaff demo')\n"
+              "commands: " + ", ".join(COMMANDS) + "\n"
+              "'graspaff --help' describes each, 'graspaff COMMAND --help' its options; "
+              "'graspaff docs' finds the documentation", file=sys.stderr)
         return 2
     mod = modules.get(args.command)
     if isinstance(mod, ImportError):

@@ -94,7 +94,7 @@ def parse_trials_csv(data: bytes | str, schema: Schema, source: str = "<csv>") -
                 token = row[pos[name]].strip()
                 code = var.code_of(token) if token else None
                 if code is None:
-                    raise TrialDataError("value out of range" if token else "empty value",
+                    raise TrialDataError(var.refusal(token) if token else "empty value",
                                          file=source, line=line, column=name,
                                          value=token if token else None, allowed=var.allowed_text())
                 codes.append(code)
@@ -111,6 +111,11 @@ def parse_trials_csv(data: bytes | str, schema: Schema, source: str = "<csv>") -
                                          allowed="a positive integer, unique in the file")
                 ids[tid] = line
             get = lambda c: row[pos[c]].strip() if c in pos else ""  # noqa: E731
+            if get("recorded_at") and not _is_iso_time(get("recorded_at")):
+                raise TrialDataError("not an ISO-8601 time (docs/schema.md)", file=source,
+                                     line=line, column="recorded_at", value=get("recorded_at"),
+                                     allowed="e.g. 2026-01-02T10:00:00Z or 2026-01-02; empty: "
+                                             "the time of the import")
             trials.append(Trial(codes=tuple(codes), object=get("object"), trial_id=tid,
                                 operator=get("operator"), recorded_at=get("recorded_at"),
                                 note=get("note")))
@@ -120,6 +125,16 @@ def parse_trials_csv(data: bytes | str, schema: Schema, source: str = "<csv>") -
         raise TrialDataError("the file has a header but no trials", file=source, line=2,
                              allowed="one row per trial")
     return trials
+
+
+def _is_iso_time(text: str) -> bool:
+    """Whether ``text`` is an ISO-8601 date or date-time (``Z`` or an offset allowed)."""
+    import datetime as _dt
+    try:
+        _dt.datetime.fromisoformat(text.replace("z", "Z"))
+    except ValueError:
+        return False
+    return True
 
 
 def format_trials_csv(trials: Iterable[Trial], schema: Schema, *, names: bool = False,

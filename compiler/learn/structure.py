@@ -95,9 +95,13 @@ class StructureResult:
         ``spread`` (between-chain spread of each edge frequency, same layout as ``edges``)."""
         def dag(parents):
             return [[self.names[j] for j in pa] for pa in parents]
+        settings = dict(self.settings)
+        if settings.get("worst_edge") is not None:   # by name: [3, 2] said nothing to a person
+            j, i = settings["worst_edge"]
+            settings["worst_edge"] = [self.names[j], self.names[i]]
         out = {"method": self.method, "vars": list(self.names),
                "edges": [[float(x) for x in row] for row in self.edges],
-               "dag": dag(self.parents), "settings": self.settings}
+               "dag": dag(self.parents), "settings": settings}
         if self.samples is not None:
             out["samples"] = [{"dag": dag(p), "count": int(c)} for p, c in self.samples]
         if self.spread is not None:

@@ -72,6 +72,16 @@ class Variable:
                 return i
         return None
 
+    def refusal(self, token) -> str:
+        """Why ``token`` is not a value of this variable, with the closest state name when
+        one is close (``not a state of result; did you mean 'slips'?``)."""
+        import difflib
+        what = "value out of range" if str(token).strip().lstrip("-").isdigit() else \
+            f"not a state of {self.name}"
+        names = {st.name.lower(): st.name for st in self.states}
+        hits = difflib.get_close_matches(str(token).strip().lower(), list(names), n=1, cutoff=0.6)
+        return what + (f"; did you mean {names[hits[0]]!r}?" if hits else "")
+
     def allowed_text(self) -> str:
         """What :meth:`code_of` accepts, for error messages."""
         codes = ", ".join(f"{i + 1}={s.name}" for i, s in enumerate(self.states))

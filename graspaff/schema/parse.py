@@ -175,10 +175,17 @@ def _build(doc: dict, text: str, src: str) -> Schema:
                 _fail(src, f"structure.engineered.{child}", "unknown variable", x, ", ".join(by_name))
         engineered[child] = tuple(parents)
     forbidden = []
-    for e in st.get("forbidden_edges", ()):
-        if not (isinstance(e, list) and len(e) == 2 and all(x in by_name for x in e)):
-            _fail(src, "structure.forbidden_edges", "each forbidden edge is [from, to]", e,
-                  "pairs of variable names")
+    for k, e in enumerate(st.get("forbidden_edges", ())):
+        if not (isinstance(e, list) and len(e) == 2 and all(isinstance(x, str) for x in e)):
+            _fail(src, "structure.forbidden_edges", "each forbidden edge is [from, to], two "
+                  "variable names", e, ", ".join(by_name))
+        for x in e:
+            if x not in by_name:
+                import difflib
+                hit = difflib.get_close_matches(x, list(by_name), n=1, cutoff=0.6)
+                _fail(src, f"structure.forbidden_edges[{k}]", "unknown variable (fix the name "
+                      "or drop the edge)" + (f"; did you mean {hit[0]!r}?" if hit else ""),
+                      x, ", ".join(by_name))
         forbidden.append((e[0], e[1]))
     within = st.get("within_layer_edges", False)
     if not isinstance(within, bool):
@@ -204,7 +211,7 @@ def _build(doc: dict, text: str, src: str) -> Schema:
         for v, token in pairs:
             code = v.code_of(token) if isinstance(token, (int, str)) and not isinstance(token, bool) else None
             if code is None:
-                _fail(src, f"{key}.{v.name}", "value out of range", token, v.allowed_text())
+                _fail(src, f"{key}.{v.name}", v.refusal(token), token, v.allowed_text())
             feats.append(code)
         catalog.append(CatalogObject(oname, tuple(feats)))
 

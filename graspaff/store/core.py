@@ -65,7 +65,7 @@ class TrialStore(TrialWritesMixin, TrialReadsMixin, LabelsMixin, PlansMixin, Lea
                 self._db = SqliteDB(self.path, check_same_thread=check_same_thread,
                                     read_only=read_only and not create)
             except sqlite3.DatabaseError as exc:
-                raise StoreError(f"{self.path}: not a usable SQLite trial store ({exc})") from None
+                raise StoreError(f"{self.path}: {_why_unusable(self.path, exc)}") from None
         try:
             self.schema = self._init(schema, create)
         except BaseException:
@@ -223,3 +223,24 @@ class TrialStore(TrialWritesMixin, TrialReadsMixin, LabelsMixin, PlansMixin, Lea
         """The underlying DB-API connection (tests and SQLite maintenance such as a WAL
         checkpoint; the store's own SQL goes through its methods)."""
         return self._db.conn
+
+
+def _why_unusable(path: Path, exc: Exception) -> str:
+    """What is wrong with a store path SQLite could not open, and what to do about it."""
+    import os
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.exists():
+        return (f"its folder {folder} does not exist: create it (mkdir -p {folder}) or give "
+                f"the store a path in an existing folder")
+    if not folder.is_dir():
+        return f"{folder} is a file, not a folder: give the store a path in a folder"
+    if not path.exists() and not os.access(folder, os.W_OK | os.X_OK):
+        return (f"its folder {folder} is not writable, so the store cannot be created there: "
+                f"give a path in a folder you can write (or make {folder} writable)")
+    if path.exists() and not os.access(path, os.R_OK):
+        return "no permission to read it: make it readable, or give another store"
+    if path.exists() and not os.access(folder, os.W_OK | os.X_OK):
+        return (f"its folder {folder} is not writable (SQLite writes its journal beside the "
+                f"store): make it writable, or copy the store into a folder you can write")
+    return (f"not a usable SQLite trial store ({exc}): give the path of a store "
+            f"'graspaff store import' made, or a new file name to create one")

@@ -258,7 +258,13 @@ def run(args: argparse.Namespace) -> int:
                    else sent[k] for k in range(0, len(sent), len(reqs))]
     except (TimeoutError, ConnectionError, OSError) as exc:
         from graspaff.errors import GraspaffError
-        raise GraspaffError(f"no answer: {exc}") from None
+        hint = ""
+        if bus is not None and (args.can_interface or "").lower() == "virtual":
+            hint = ("; python-can's virtual bus reaches only the process that opened it, so "
+                    "a 'graspaff serve --can-interface virtual' in another process cannot hear "
+                    "this client: ask that server over --tcp/--udp, or bridge a real or vcan "
+                    "bus (--can-interface socketcan --can-channel vcan0)")
+        raise GraspaffError(f"no answer: {exc}{hint}") from None
     except BaseException:
         if bus is None and hasattr(client, "close"):
             client.close()

@@ -291,8 +291,12 @@ def test_stream_decoder_parses_any_bytes_with_bounded_state(data):
 
 # --- the worked examples of PROTOCOL.md are real frames ----------------------------------------
 
+_ACTIONS_FIRST = "### Codes of a schema that declares its actions first"
+
+
 def test_protocol_md_examples_decode():
     text = (Path(P.__file__).parents[1] / "PROTOCOL.md").read_text()
+    text = text.split(_ACTIONS_FIRST)[0]     # the grasp schema's frames (stir's: below)
     frames = re.findall(r"^\s*(0x6[0-9A-F]{2})\s+((?:[0-9A-F]{2} ){7}[0-9A-F]{2})", text, re.M)
     assert len(frames) >= 12
     import dataclasses
@@ -312,6 +316,22 @@ def test_protocol_md_examples_decode():
     info = [P.decode_response(int(c, 16) - 0x600, bytes.fromhex(h), L) for c, h in frames if c == "0x614"]
     assert [type(i) for i in info] == [P.InfoResponse, P.InfoIdentity]
     assert info[1].schema_hex == L.schema_sha256[:8]   # the example names the bundled schema
+
+
+def test_protocol_md_actions_first_frames_are_the_codecs():
+    """PROTOCOL.md's worked frames for a schema that declares its actions before its
+    objects: the codec sends the object features first, then the actions."""
+    from next_support import stir_schema
+    text = (Path(P.__file__).parents[1] / "PROTOCOL.md").read_text().split(_ACTIONS_FIRST)[1]
+    frames = re.findall(r"^\s*(0x6[0-9A-F]{2})\s+((?:[0-9A-F]{2} ){7}[0-9A-F]{2})", text, re.M)
+    stir = P.Layout.from_schema(stir_schema())
+    assert stir.action_names == ("tool", "speed", "hand") and stir.object_names == ("liquid", "volume")
+    whisk_fast_right = (1, 1, 1)
+    want = [P.StabilityRequest(seq=0x2A, features=(0, 1), action=whisk_fast_right),
+            P.StabilityRequest(seq=0x2B, object_id=stir.catalog_id("jug"), action=whisk_fast_right)]
+    assert [(int(c, 16) - 0x600, bytes.fromhex(h)) for c, h in frames[:2]] == \
+        [P.encode_request(r, stir) for r in want]
+    assert stir.action_index(whisk_fast_right) == 7 and stir.action_name(7) == "whisk/fast/right"
 
 
 def test_protocol_modules_export_sorted_complete_all():

@@ -76,7 +76,8 @@ def check_writable_file(path: str | os.PathLike) -> Path:
     if target.is_dir():
         raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(target))
     if not target.parent.is_dir():
-        raise FileNotFoundError(errno.ENOENT, "the folder does not exist", str(target.parent))
+        raise FileNotFoundError(errno.ENOENT, "the folder does not exist (create it first, or "
+                                "write into an existing folder)", str(target.parent))
     if not os.access(target.parent, os.W_OK | os.X_OK):
         raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(target.parent))
     return target
@@ -96,7 +97,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, parents: bool = 
         if parents:
             target.parent.mkdir(parents=True, exist_ok=True)
         elif not target.parent.is_dir():
-            raise FileNotFoundError(errno.ENOENT, "the folder does not exist", str(target.parent))
+            raise FileNotFoundError(errno.ENOENT, "the folder does not exist (create it first, or "
+                                "write into an existing folder)", str(target.parent))
         if target.is_dir():
             raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(target))
         try:

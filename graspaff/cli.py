@@ -177,7 +177,12 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
 
 
 def _add_global_flags(sp: argparse.ArgumentParser) -> None:
-    """``-q`` / ``-v`` after the subcommand too (a command's own ``-q`` is the same flag)."""
+    """``-q`` / ``-v`` after the subcommand too (a command's own ``-q`` is the same flag),
+    and after a subcommand's own subcommand (``store import CSV ... -q``)."""
+    for a in sp._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for inner in a.choices.values():
+                _add_global_flags(inner)
     have = sp._option_string_actions
     if "-v" not in have and "--verbose" not in have:
         sp.add_argument("-v", "--verbose", dest="sub_verbose", action="count", default=0,
@@ -206,6 +211,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from graspaff.errors import GraspaffError
     parser, modules = _parser()
     args, extras = parser.parse_known_args(argv)
+    if not args.command and extras:      # 'graspaff --nope': name the option, not the usage
+        parser.error(unrecognized(parser, extras))
     if not args.command:   # a short usage and where to go, not every option of every command
         print("usage: graspaff COMMAND [options]   (first time: 'graspaff demo')\n"
               "commands: " + ", ".join(COMMANDS) + "\n"

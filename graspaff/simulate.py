@@ -117,7 +117,8 @@ def grasp_ground_truth(schema: Schema) -> GroundTruth:
     missing = [n for n in needed if n not in schema.names]
     if missing:
         raise GraspaffError(f"the simulator's ground truth is written for the grasp schema; "
-                            f"schema {schema.name!r} lacks {', '.join(missing)}")
+                            f"schema {schema.name!r} lacks {', '.join(missing)}: import your own "
+                            f"trials with 'graspaff store import CSV --schema FILE' instead")
     parents = ("height", "rigidity", "texture", "grasp")
     pv = [schema.variable(p) for p in parents]
     ev = schema.variable("stability")

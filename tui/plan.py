@@ -71,8 +71,12 @@ class PlanSettings:
             raise PlanError("a plan needs at least one object; allowed: " + ", ".join(names))
         for o in self.objects:
             if o not in names:
-                raise PlanError(f"--objects: unknown object {o!r}; the catalog of schema "
-                                f"{schema.name!r} has: {', '.join(names)}")
+                import difflib
+                hit = difflib.get_close_matches(o, names, n=1, cutoff=0.6)
+                raise PlanError(f"--objects: unknown object {o!r}"
+                                + (f"; did you mean {hit[0]!r}?" if hit else "")
+                                + f"; allowed: the catalog of schema {schema.name!r}: "
+                                f"{', '.join(names)}")
         if len(set(self.objects)) != len(self.objects):
             dup = next(o for o in self.objects if self.objects.count(o) > 1)
             raise PlanError(f"--objects: {dup!r} is listed twice; list each object once")

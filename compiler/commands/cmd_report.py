@@ -74,7 +74,8 @@ def _grid(text):
     try:
         vals = tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise GraspaffError(f"--ess-grid: not a comma-separated list of numbers: {text!r}") from None
+        raise GraspaffError(f"--ess-grid: not a comma-separated list of numbers: {text!r}; "
+                            f"allowed e.g. 1,2,5,10 or 'none'") from None
     if not vals or any(not v > 0 for v in vals):
         raise GraspaffError(f"--ess-grid: every ESS must be > 0 (got {text!r})")
     return vals
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the report; print where it went."""
     from graspaff.compiler.dataset import load_dataset
     from graspaff.compiler.report.assemble import build_report
-    from graspaff.compiler.report.findings import is_thesis_schema, verdict_counts
+    from graspaff.compiler.report.findings import is_thesis_schema, verdict_text
     from graspaff.compiler.settings import DEFAULT_SETTINGS, mcmc_options_from_args
     from pathlib import Path
     from importlib import resources
@@ -116,14 +117,20 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.plan.report_plan import plan_report
     from graspaff.compiler.report.robustness import DEFAULT_PLAN
     rows_per_node = [int(x) for x in (~data.intervened).sum(axis=0)]
-    bound_note = ""
-    if args.max_samples is None and ("dpmcmc" in networks or "bma" in networks):
+    bound_note, build_bound = "", None
+    if "dpmcmc" in networks or "bma" in networks:
         # DP+MCMC's bound as `graspaff build --networks` (its default limits) chooses it for
         # these trials, so that the report evaluates the networks build would ship
         from graspaff.compiler.plan import plan_build
         bp = plan_build(schema, networks, data.n_rows, rows_per_node=rows_per_node,
                         layering=settings.layering, mcmc=settings.mcmc_options())
-        if bp.mcmc_max_samples is not None and bp.mcmc_max_samples != settings.mcmc_max_samples:
+        # what a default build (no DP+MCMC options) records for these trials: the head's
+        # "differs from the default build" compares with it, not with the unplanned default
+        ref = plan_build(schema, networks, data.n_rows, rows_per_node=rows_per_node,
+                         layering=DEFAULT_SETTINGS.layering, mcmc=DEFAULT_SETTINGS.mcmc_options())
+        build_bound = None if ref.mcmc_max_samples is None else int(ref.mcmc_max_samples)
+        if (args.max_samples is None and bp.mcmc_max_samples is not None
+                and bp.mcmc_max_samples != settings.mcmc_max_samples):
             settings = settings.replace(mcmc_max_samples=int(bp.mcmc_max_samples))
             bound_note = (f"DP+MCMC doubles up to {bp.mcmc_max_samples:,} samples per chain, "
                           f"the bound build chooses for these trials (--max-samples to choose)")
@@ -164,12 +171,13 @@ def run(args: argparse.Namespace) -> int:
                            simulated=simulated, sensitivity_grid=grid, progress=progress,
                            pea_prior=args.pea_prior, robustness=robustness,
                            networks=networks, observational=plan.observational,
-                           why_missing=plan.why_missing)
+                           why_missing=plan.why_missing, build_mcmc_max_samples=build_bound)
     tail = ""
     if ctx.facts["holds"]:
-        c = verdict_counts(ctx.facts["holds"])
-        tail = (f"; thesis findings: {c['holds']} hold, {c['does not hold']} do not, "
-                f"{c['not comparable']} not comparable")
+        from graspaff.compiler.report.render.markdown_robust import robustness_summary
+        tail = "; thesis findings: " + verdict_text(ctx.facts["holds"],
+                                                    ctx.facts.get("fixed_in_advance"),
+                                                    robustness_summary(ctx))
     print(f"wrote {Path(args.out) / 'report.md'} and report.html ({len(ctx.figures)} figures, {len(ctx.exports)} "
           f"network files) in {ctx.elapsed:.1f} s{tail}")
     return 0

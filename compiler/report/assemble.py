@@ -241,7 +241,8 @@ def _json_facts(ctx: ReportContext) -> dict:
         "table7": f["table7"],
         "table12": {f"{m}/{s}": v for (m, s), v in f["table12"].items()},
         "reference": {f"{m}/{o}": v for (m, o), v in f["reference"].items()},
-        "holds": f["holds"], "bma": f["bma"], "mcmc": f["mcmc"],
+        "holds": f["holds"], "fixed_in_advance": f.get("fixed_in_advance") or {},
+        "bma": f["bma"], "mcmc": f["mcmc"],
         "learning_settings": ctx.learning.to_json(), "simulated": ctx.simulated,
         "calibration": {m: {k: v for k, v in c.items() if k != "reliability"}
                         for m, c in f["calibration"].items()},
@@ -298,7 +299,8 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
                  truth=None, simulated: bool = False, sensitivity_grid=None,
                  pea_prior: str | None = None, robustness=None, networks=None,
                  observational: bool | None = None, why_missing=None,
-                 progress: Progress | None = None) -> ReportContext:
+                 progress: Progress | None = None,
+                 build_mcmc_max_samples: int | None = None) -> ReportContext:
     """Run the whole evaluation on ``data`` and write the report into ``out_dir``.
 
     Learning follows ``settings`` (by default the same :data:`DEFAULT_SETTINGS` as
@@ -318,6 +320,9 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
     ``networks``: the ``graspaff build --networks`` names to evaluate (default all five);
     sections that need a network left out are skipped with a line in report.md (and the
     thesis's findings, the sensitivity and the robustness sections need DP, EN and K2).
+    ``build_mcmc_max_samples``: the DP+MCMC bound a default ``graspaff build`` of these
+    trials records (its plan may lower the default), which the head's "the settings a
+    default build uses" compares with (default: :data:`DEFAULT_SETTINGS`'s).
     ``observational``: learn the all-observational DP of Figure 13b (default: with the figures
     and DP; ``False`` when the plan says it does not fit). ``why_missing``: network name
     (``en``) -> why it does not fit, for the lines of the sections left out.
@@ -340,7 +345,12 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
                   "bma_mass": bma_mass, "bma_max_members": bma_max, "rows": data.n_rows,
                   "relearn": bool(relearn), "layering": bool(ls.layering),
                   "pea_prior": resolve_pea_prior(data.schema, pea_prior),
-                  "pea_prior_build": resolve_pea_prior(data.schema, None)}
+                  "pea_prior_build": resolve_pea_prior(data.schema, None),
+                  # the bound a default build records for these trials (its plan may lower
+                  # the default): what "the settings a default build uses" compares with
+                  "mcmc_max_samples_build": (DEFAULT_SETTINGS.mcmc_max_samples
+                                             if build_mcmc_max_samples is None
+                                             else int(build_mcmc_max_samples))}
     ctx = ReportContext(data=data, data_label=data_label, settings=settings_d, learning=ls,
                         simulated=bool(simulated or truth is not None))
     ctx.truth = truth

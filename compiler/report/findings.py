@@ -24,8 +24,8 @@ import numpy as np
 from graspaff.compiler.infer.views import stability_view
 
 __all__ = ["FAILS", "HOLDS", "NOT_COMPARABLE", "ORDER", "REFERENCE_GRASPS", "THESIS",
-           "THESIS_PDA", "THESIS_PEA", "THESIS_THREE", "grasp_scores", "is_thesis_schema",
-           "thesis_findings", "verdict_counts"]
+           "THESIS_PDA", "THESIS_PEA", "THESIS_THREE", "grasp_scores", "hold_split",
+           "is_thesis_schema", "thesis_findings", "verdict_counts", "verdict_text"]
 
 HOLDS, FAILS, NOT_COMPARABLE = "holds", "does not hold", "not comparable"
 
@@ -108,6 +108,38 @@ def verdict_counts(rows) -> dict[str, int]:
     for r in rows:
         out[r["status"]] += 1
     return out
+
+
+def hold_split(rows, fixed: dict | None = None, robustness: dict | None = None) -> dict[str, int]:
+    """The rows that hold, split by why a reader may trust them: ``fixed`` (decided in
+    advance by the simulator's hand-set rows: ``fixed``, :func:`~graspaff.compiler.report.
+    provenance.fixed_in_advance`), ``robust`` (holds at every point of the robustness grid),
+    ``fragile`` (at some points only, or none), ``unchecked`` (no robustness run for it)."""
+    out = {"fixed": 0, "robust": 0, "fragile": 0, "unchecked": 0}
+    for r in rows:
+        if r["status"] != HOLDS:
+            continue
+        if fixed and r["id"] in fixed:
+            out["fixed"] += 1
+        elif robustness and robustness.get(r["id"], {}).get("kind") in ("robust", "fragile", "never"):
+            out["robust" if robustness[r["id"]]["kind"] == "robust" else "fragile"] += 1
+        else:
+            out["unchecked"] += 1
+    return out
+
+
+def verdict_text(rows, fixed: dict | None = None, robustness: dict | None = None) -> str:
+    """``24 hold (6 robust, 6 fragile, 12 fixed in advance by the simulator), 3 do not hold,
+    1 not comparable``: the counts with the holds split (:func:`hold_split`)."""
+    c, h = verdict_counts(rows), hold_split(rows, fixed, robustness)
+    parts = [f"{h['robust']} robust (at every robustness setting)" if robustness else "",
+             f"{h['fragile']} fragile (at some settings only)" if robustness else "",
+             f"{h['fixed']} fixed in advance by the simulator" if fixed else "",
+             f"{h['unchecked']} not checked for robustness" if h["unchecked"] and robustness else ""]
+    parts = [p for p in parts if p]
+    split = f" ({', '.join(parts)})" if parts and c[HOLDS] else ""
+    return (f"{c[HOLDS]} hold{split}, {c[FAILS]} do not hold, "
+            f"{c[NOT_COMPARABLE]} not comparable")
 
 
 def thesis_findings(f: dict, dp_model, schema) -> None:

@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     text = dbc_for_schema(args.schema, args.base_id)
     if args.output:
         from graspaff.atomic import atomic_write_text
-        atomic_write_text(args.output, text)
+        atomic_write_text(args.output, text, parents=False)   # a mistyped folder is refused
         print(f"wrote {args.output}")
     else:
         print(text, end="")

@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         text = dbc_for_schema(args.schema, args.base_id)
         if args.output:
             from graspaff.atomic import atomic_write_text
-            atomic_write_text(args.output, text)
+            atomic_write_text(args.output, text, parents=False)
         else:
             print(text, end="")
     except GraspaffError as exc:

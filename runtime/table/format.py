@@ -144,7 +144,8 @@ def _unpack(data: bytes, *, str_len: int, bin_len: int, array_len: int, map_len:
     if end != len(data):
         if what == "table" and not isinstance(obj, dict):  # e.g. a text file: say so plainly
             raise NotATableError(f"not a graspaff table (it does not start with a msgpack map; "
-                                 f"a {FORMAT_NAME!r} file does)")
+                                 f"a {FORMAT_NAME!r} file does): give the file 'graspaff "
+                                 f"build' wrote")
         raise CorruptTableError(f"{len(data) - end} unexpected bytes after the end of "
                                 f"the {what} (offset {end})")
     return obj

@@ -326,7 +326,9 @@ def load_table(path: str | os.PathLike, *, limits: fmt.Limits = fmt.DEFAULT_LIMI
             table = load_table_file(fh, source=str(path), limits=limits)
             size = fh.tell()
     except OSError as exc:
-        raise TableReadError(f"cannot open the table: {exc.strerror or exc}", source=str(path)) from None
+        raise TableReadError(f"cannot open the table: {exc.strerror or exc} (give a table file: "
+                             f"--table FILE, or build one with 'graspaff build')",
+                             source=str(path)) from None
     import logging
     logging.getLogger("graspaff.runtime.table").debug(
         "loaded %s: %d B in %.1f ms", path, size, (time.perf_counter() - t0) * 1e3)

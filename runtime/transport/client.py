@@ -128,7 +128,7 @@ def parse_hostport(text: str, default_host: str = "127.0.0.1") -> tuple[str, int
     except ValueError:
         raise ValueError(f"bad address {text!r}; expected HOST:PORT") from None
     if not 0 <= p <= 65535:
-        raise ValueError(f"port {p} outside 0..65535")
+        raise ValueError(f"port {p} outside 0..65535 (allowed HOST:PORT, PORT 0..65535; 0 picks a free one)")
     return (host.strip("[]") or default_host), p
 
 

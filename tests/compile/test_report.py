@@ -60,7 +60,18 @@ def test_report_has_the_thesis_tables(report_dir, schema):
     n = {st: sum(1 for h in facts["holds"] if h["status"] == st)
          for st in ("holds", "does not hold", "not comparable")}
     assert holds.count("| **holds** |") == n["holds"] and holds.count("| **does not hold** |") == n["does not hold"]
-    assert f"**{n['holds']} hold, {n['does not hold']} do not hold, {n['not comparable']} not comparable.**" in holds
+    # ... and the holds split: fixed in advance by the simulator, else robust / fragile over
+    # the robustness grid (read back from report.json, not from the code that wrote it)
+    fixed = set(facts.get("fixed_in_advance") or {})
+    kinds = {k: v["kind"] for k, v in facts["robustness"]["findings"].items()}
+    held = [h["id"] for h in facts["holds"] if h["status"] == "holds"]
+    nf = sum(i in fixed for i in held)
+    nr = sum(i not in fixed and kinds.get(i) == "robust" for i in held)
+    ng = sum(i not in fixed and kinds.get(i) in ("fragile", "never") for i in held)
+    assert nf >= 1 and nf + nr + ng <= n["holds"]
+    assert (f"**{n['holds']} hold ({nr} robust (at every robustness setting), {ng} fragile (at "
+            f"some settings only), {nf} fixed in advance by the simulator") in holds
+    assert f"{n['does not hold']} do not hold, {n['not comparable']} not comparable.**" in holds
     assert sum(n.values()) == len(facts["holds"]) >= 30
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from graspaff.compiler.report.findings import FAILS, HOLDS, NOT_COMPARABLE, THESIS, verdict_counts
+from graspaff.compiler.report.findings import THESIS
 from graspaff.compiler.evaluate.loo import KL_TIE
 from graspaff.compiler.report.render.markdown_robust import (holds_section, protocol_text,
                                                       robustness_section, robustness_summary,
@@ -50,7 +50,10 @@ def _skipped(ctx) -> str:
 def _head(ctx) -> str:
     s, d, st, ls = ctx.data.schema, ctx.data, ctx.settings, ctx.learning
     objs = len({o for o in d.objects if o})
-    diff = ls.differences(DEFAULT_SETTINGS)
+    # against what a default build of these trials uses, its plan's DP+MCMC bound included
+    build = DEFAULT_SETTINGS.replace(
+        mcmc_max_samples=st.get("mcmc_max_samples_build", DEFAULT_SETTINGS.mcmc_max_samples))
+    diff = ls.differences(build)
     if st["pea_prior"] != st["pea_prior_build"]:
         diff = {**diff, "pea_prior": (st["pea_prior"], st["pea_prior_build"])}
     same = ("These are the learning settings `graspaff build` uses by default, so the networks "
@@ -110,9 +113,9 @@ def _headline(ctx) -> str:
     p1 = f["friedman_three"][1]
     sens = ctx.sensitivity
     if _thesis(ctx):
-        c = verdict_counts(f["holds"])
-        out.append(f"- Thesis findings checked row by row: **{c[HOLDS]} hold, {c[FAILS]} do not "
-                   f"hold, {c[NOT_COMPARABLE]} not comparable** (section \"Does it hold?\").")
+        from graspaff.compiler.report.findings import verdict_text
+        text = verdict_text(f["holds"], f.get("fixed_in_advance"), robustness_summary(ctx))
+        out.append(f"- Thesis findings checked row by row: **{text}** (section \"Does it hold?\").")
     three = _three(ctx)
     if three:
         lo = min(f["median_kl"][m] for m in three)

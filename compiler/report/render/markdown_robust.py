@@ -79,8 +79,8 @@ def holds_section(ctx) -> str:
     head = ["finding", "thesis", "here", "verdict", "reason",
             *(["holds at (seeds × ESS × protocol)"] if summ else []),
             *(["fixed in advance"] if fixed else [])]
-    return (f"## Does it hold?\n\n{lead}\n\n**{c[HOLDS]} hold, {c[FAILS]} do not hold, "
-            f"{c[NOT_COMPARABLE]} not comparable.**\n\n" +
+    from graspaff.compiler.report.findings import verdict_text
+    return (f"## Does it hold?\n\n{lead}\n\n**{verdict_text(rows_in, fixed, summ)}.**\n\n" +
             md_table(head, rows, "lllcl" + "r" * bool(summ) + "l" * bool(fixed)))
 
 

@@ -3,13 +3,15 @@
 Ask one question and read the answer::
 
     graspaff client --tcp 127.0.0.1:7600 stability dvd large-power rotate
-    graspaff client --can-interface virtual --can-channel demo pda cube
+    graspaff client --can-interface socketcan --can-channel vcan0 pda cube
     graspaff client --udp 127.0.0.1:7600 best "shape=short-narrow,height=short,rigidity=?"
     graspaff client --tcp 127.0.0.1:7600 --mode explore next cube
     graspaff client --tcp 127.0.0.1:7600 --mode explore next-set cube dvd softball
     graspaff client --tcp 127.0.0.1:7600 next-set            # the whole catalog
 
-or ask it many times and print the rate and latency (``--count N``, ``--pipeline K`` over
+(python-can's ``virtual`` bus reaches only the process that opened it: a client in another
+process than ``graspaff serve`` needs a real or ``vcan`` bus, or TCP/UDP), or ask it many
+times and print the rate and latency (``--count N``, ``--pipeline K`` over
 TCP). Before the first question it checks, with one INFO, that the server's table is for the
 schema it encodes with (``--schema``, default the bundled grasp schema) and refuses to ask
 otherwise (exit 2) unless ``--no-check``. ``next OBJECT`` asks what to try next with one

@@ -43,6 +43,7 @@ def test_missing_extra_is_named(command, extra, module):
     assert "Traceback" not in r.stderr
 
 
-def test_no_command_prints_help():
+def test_no_command_prints_a_short_usage():
     r = subprocess.run([sys.executable, "-m", "graspaff"], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "usage: graspaff" in r.stdout
+    assert r.returncode == 2 and "usage: graspaff" in r.stderr and "graspaff --help" in r.stderr
+    assert len(r.stderr.splitlines()) <= 3 and r.stdout == ""

@@ -146,7 +146,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"listening: {', '.join(heard)}", flush=True)
         if bridge:
             print(f"CAN bridge: {bridge.kwargs or 'python-can config'}, ids 0x{args.base_id:03X}.."
-                  f"0x{args.base_id + 0x1F:03X}", flush=True)
+                  f"0x{args.base_id + 0x1F:03X}"
+                  + ("; python-can's virtual bus reaches this process only: clients elsewhere "
+                     "ask over --tcp/--udp" if (args.can_interface or "").lower() == "virtual"
+                     else ""), flush=True)
         print(f"table: {where}", flush=True)  # after the addresses: scripts read those first
         _reload_loop(holder, stop, args.reload_interval, args.duration)
         rc = stop.exit_status()

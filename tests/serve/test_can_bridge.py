@@ -294,6 +294,7 @@ def test_serve_and_client_commands_on_the_virtual_bus(tmp_path, capsys):
         while "CAN bridge" not in printed and time.monotonic() < deadline:
             printed += capsys.readouterr().out
             time.sleep(0.02)
+        assert "virtual bus reaches this process only" in printed   # a client elsewhere: TCP/UDP
         import re
         udp = re.search(r"udp ([\d.]+):(\d+)", printed)
         assert main(["client", "--udp", f"{udp.group(1)}:{udp.group(2)}", "info"]) == 0

@@ -353,4 +353,4 @@ def _ask_next(table, where, args) -> int:
         print(f"table: {where}")
         net = table.networks[table.network_index(network)]
         print(f"{what} — network {net} ({args.next}): {describe_answer(ans, layout)}")
-    return 0 if ans.error is None else 2
+    return 0 if ans.error is None else 1      # as the client: the question was refused

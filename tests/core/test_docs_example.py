@@ -77,7 +77,7 @@ TEMPLATE = re.compile(r"[\[\]|…<>]|\b(?:FILE|DIR|DB|CSV|PATH|NAME|PAGE|OBJECT|
 
 
 # cli.md shows these mistakes on purpose (what a typo gets)
-DELIBERATE = ("biuld", "--netwrok", "k22")
+DELIBERATE = ("biuld", "--netwrok", "k22", "is out of range;")   # quoted mistakes and their outputs
 
 
 def documented_commands() -> list[tuple[str, str, bool]]:

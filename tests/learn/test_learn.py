@@ -174,9 +174,10 @@ def test_cli_summary_and_plot(bundled_csv, tmp_path, capsys):
 
 
 def test_cli_user_errors_are_one_line(bundled_csv, tmp_path, capsys):
-    assert main(["learn", "--data", str(bundled_csv), "--ess", "-2"]) == 2
+    with pytest.raises(SystemExit) as exc:     # refused by the option's type (argtypes)
+        main(["learn", "--data", str(bundled_csv), "--ess", "-2"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "equivalent sample size" in err[0]
+    assert exc.value.code == 2 and len(err) == 1 and "--ess: -2 is out of range; allowed > 0" in err[0]
     missing = tmp_path / "nope.csv"
     assert main(["learn", "--data", str(missing)]) == 2
     err = capsys.readouterr().err.strip().splitlines()

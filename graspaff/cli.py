@@ -176,19 +176,23 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     return p, modules
 
 
-def _add_global_flags(sp: argparse.ArgumentParser) -> None:
+def _add_global_flags(sp: argparse.ArgumentParser, *, nested: bool = False) -> None:
     """``-q`` / ``-v`` after the subcommand too (a command's own ``-q`` is the same flag),
-    and after a subcommand's own subcommand (``store import CSV ... -q``)."""
+    and after a subcommand's own subcommand (``store import CSV ... -q``). A nested parser's
+    flags default to SUPPRESS: its defaults would overwrite what the outer one parsed
+    (``store -q import ...``)."""
     for a in sp._actions:
         if isinstance(a, argparse._SubParsersAction):
             for inner in a.choices.values():
-                _add_global_flags(inner)
+                _add_global_flags(inner, nested=True)
     have = sp._option_string_actions
     if "-v" not in have and "--verbose" not in have:
-        sp.add_argument("-v", "--verbose", dest="sub_verbose", action="count", default=0,
+        sp.add_argument("-v", "--verbose", dest="sub_verbose", action="count",
+                        default=argparse.SUPPRESS if nested else 0,
                         help="more log output: -v INFO, -vv DEBUG (also before the command)")
     if "-q" not in have and "--quiet" not in have:
         sp.add_argument("-q", "--quiet", action="store_true",
+                        default=argparse.SUPPRESS if nested else False,
                         help="warnings and progress off (also before the command)")
 
 

@@ -154,3 +154,14 @@ def test_a_bad_input_is_one_line_that_says_what_to_do(lab, line, capsys):
 
 def test_there_are_more_than_100_of_them():
     assert len(BAD) >= 100 and len(set(BAD)) == len(BAD)
+
+
+@pytest.mark.parametrize("argv", [["store", "info", "{store}", "-q"], ["store", "-q", "info", "{store}"],
+                                  ["-q", "store", "info", "{store}"]])
+def test_quiet_before_or_after_a_nested_subcommand(lab, argv):
+    """``store import CSV ... -q`` once said "-q: no such option; did you mean '-q'?"."""
+    from graspaff.cli import _parser
+    parser, _ = _parser()
+    args, extras = parser.parse_known_args([a.format(**lab) for a in argv])
+    assert extras == [] and (args.quiet or args.global_quiet)
+    assert main([a.format(**lab) for a in argv]) == 0

@@ -62,6 +62,8 @@ def test_the_tutorial_runs_verbatim(tmp_path):
     # The page's claims: outcome <- size, grip under DP; wrap is the mug's best action.
     assert "outcome <- size, grip" in text["graspaff learn --data mugs.sqlite --method dp"]
     assert "best action (PDA): wrap" in mug
+    # "tied with hook here", as the page says, and marked as query marks every tie
+    assert re.search(r"best action \(PDA\): wrap +[\d.]+ \(tied with hook\)", mug), mug
     assert "schema 'mugs'" in text["graspaff query --info"]
 
 

@@ -176,14 +176,23 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     return p, modules
 
 
-def _add_global_flags(sp: argparse.ArgumentParser) -> None:
-    """``-q`` / ``-v`` after the subcommand too (a command's own ``-q`` is the same flag)."""
+def _add_global_flags(sp: argparse.ArgumentParser, *, nested: bool = False) -> None:
+    """``-q`` / ``-v`` after the subcommand too (a command's own ``-q`` is the same flag),
+    and after a subcommand's own subcommand (``store import CSV ... -q``). A nested parser's
+    flags default to SUPPRESS: its defaults would overwrite what the outer one parsed
+    (``store -q import ...``)."""
+    for a in sp._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for inner in a.choices.values():
+                _add_global_flags(inner, nested=True)
     have = sp._option_string_actions
     if "-v" not in have and "--verbose" not in have:
-        sp.add_argument("-v", "--verbose", dest="sub_verbose", action="count", default=0,
+        sp.add_argument("-v", "--verbose", dest="sub_verbose", action="count",
+                        default=argparse.SUPPRESS if nested else 0,
                         help="more log output: -v INFO, -vv DEBUG (also before the command)")
     if "-q" not in have and "--quiet" not in have:
         sp.add_argument("-q", "--quiet", action="store_true",
+                        default=argparse.SUPPRESS if nested else False,
                         help="warnings and progress off (also before the command)")
 
 
@@ -206,8 +215,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from graspaff.errors import GraspaffError
     parser, modules = _parser()
     args, extras = parser.parse_known_args(argv)
-    if not args.command:
-        parser.print_help()
+    if not args.command and extras:      # 'graspaff --nope': name the option, not the usage
+        parser.error(unrecognized(parser, extras))
+    if not args.command:   # a short usage and where to go, not every option of every command
+        print("usage: graspaff COMMAND [options]   (first time: 'graspaff demo')\n"
+              "commands: " + ", ".join(COMMANDS) + "\n"
+              "'graspaff --help' describes each, 'graspaff COMMAND --help' its options; "
+              "'graspaff docs' finds the documentation", file=sys.stderr)
         return 2
     mod = modules.get(args.command)
     if isinstance(mod, ImportError):

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from graspaff.argtypes import Number, Whole
+
 __all__ = ["configure", "run"]
 
 
@@ -23,14 +25,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_network_arguments(parser, "accepted as graspaff build accepts it (so its advice can be "
                                   "pasted; default: the first of --networks); the report "
                                   "evaluates every network of --networks")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the DP+MCMC sampler (default 0)")
-    parser.add_argument("--ess", type=_positive, default=None,
+    parser.add_argument("--seed", type=Whole(0), default=0, help="seed of the DP+MCMC sampler (default 0)")
+    parser.add_argument("--ess", type=Number(0, lo_open=True), default=None,
                         help="BDeu equivalent sample size for the parameters (default: 10%% of the training trials)")
-    parser.add_argument("--structure-ess", type=_positive, default=None,
+    parser.add_argument("--structure-ess", type=Number(0, lo_open=True), default=None,
                         help=f"BDeu score ESS for structure learning (default "
                              f"{DEFAULT_SETTINGS.structure_ess:g}, as graspaff build)")
     add_mcmc_arguments(parser)
-    parser.add_argument("--bma-mass", type=_unit, default=0.99,
+    parser.add_argument("--bma-mass", type=Number(0, 1, lo_open=True), default=0.99,
                         help="BMA keeps the most frequent sampled DAGs up to this share of the samples (default 0.99)")
     lay = parser.add_mutually_exclusive_group()
     lay.add_argument("--layering", dest="layering", action="store_true",
@@ -40,7 +42,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ess-grid", metavar="LIST", default=None,
                         help="structure ESS values of the sensitivity section, comma-separated "
                              "(default 1,2,5,8,10,20,50,75.8; 'none' leaves it out)")
-    parser.add_argument("--replicates", type=_count, default=None,
+    parser.add_argument("--replicates", type=Whole(0), default=None,
                         help="robustness: replicate data sets of the design beside the given "
                              "trials (default 10; 0: the given trials only)")
     parser.add_argument("--no-robustness", action="store_true",
@@ -57,33 +59,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
     parser.add_argument("--plan", action="store_true",
                         help="print the plan (every stage's estimated time and memory) and exit")
-    parser.add_argument("--max-memory", type=_positive, default=1024, metavar="MIB",
+    parser.add_argument("--max-memory", type=Number(0, lo_open=True), default=1024, metavar="MIB",
                         help="refuse, before learning, a report whose plan needs more (default 1024)")
     parser.add_argument("-q", "--quiet", action="store_true",
                         help="no progress bar (it is shown on a terminal only)")
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
-
-
-def _count(text: str) -> int:
-    if not text.strip().isdigit():
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return int(text)
-
-
-def _unit(text: str) -> float:
-    v = _positive(text)
-    if v > 1:
-        raise argparse.ArgumentTypeError(f"must lie in (0, 1], got {text}")
-    return v
 
 
 def _grid(text):
@@ -95,7 +74,8 @@ def _grid(text):
     try:
         vals = tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise GraspaffError(f"--ess-grid: not a comma-separated list of numbers: {text!r}") from None
+        raise GraspaffError(f"--ess-grid: not a comma-separated list of numbers: {text!r}; "
+                            f"allowed e.g. 1,2,5,10 or 'none'") from None
     if not vals or any(not v > 0 for v in vals):
         raise GraspaffError(f"--ess-grid: every ESS must be > 0 (got {text!r})")
     return vals
@@ -105,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the report; print where it went."""
     from graspaff.compiler.dataset import load_dataset
     from graspaff.compiler.report.assemble import build_report
-    from graspaff.compiler.report.findings import is_thesis_schema, verdict_counts
+    from graspaff.compiler.report.findings import is_thesis_schema, verdict_text
     from graspaff.compiler.settings import DEFAULT_SETTINGS, mcmc_options_from_args
     from pathlib import Path
     from importlib import resources
@@ -137,14 +117,20 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.plan.report_plan import plan_report
     from graspaff.compiler.report.robustness import DEFAULT_PLAN
     rows_per_node = [int(x) for x in (~data.intervened).sum(axis=0)]
-    bound_note = ""
-    if args.max_samples is None and ("dpmcmc" in networks or "bma" in networks):
+    bound_note, build_bound = "", None
+    if "dpmcmc" in networks or "bma" in networks:
         # DP+MCMC's bound as `graspaff build --networks` (its default limits) chooses it for
         # these trials, so that the report evaluates the networks build would ship
         from graspaff.compiler.plan import plan_build
         bp = plan_build(schema, networks, data.n_rows, rows_per_node=rows_per_node,
                         layering=settings.layering, mcmc=settings.mcmc_options())
-        if bp.mcmc_max_samples is not None and bp.mcmc_max_samples != settings.mcmc_max_samples:
+        # what a default build (no DP+MCMC options) records for these trials: the head's
+        # "differs from the default build" compares with it, not with the unplanned default
+        ref = plan_build(schema, networks, data.n_rows, rows_per_node=rows_per_node,
+                         layering=DEFAULT_SETTINGS.layering, mcmc=DEFAULT_SETTINGS.mcmc_options())
+        build_bound = None if ref.mcmc_max_samples is None else int(ref.mcmc_max_samples)
+        if (args.max_samples is None and bp.mcmc_max_samples is not None
+                and bp.mcmc_max_samples != settings.mcmc_max_samples):
             settings = settings.replace(mcmc_max_samples=int(bp.mcmc_max_samples))
             bound_note = (f"DP+MCMC doubles up to {bp.mcmc_max_samples:,} samples per chain, "
                           f"the bound build chooses for these trials (--max-samples to choose)")
@@ -185,12 +171,13 @@ def run(args: argparse.Namespace) -> int:
                            simulated=simulated, sensitivity_grid=grid, progress=progress,
                            pea_prior=args.pea_prior, robustness=robustness,
                            networks=networks, observational=plan.observational,
-                           why_missing=plan.why_missing)
+                           why_missing=plan.why_missing, build_mcmc_max_samples=build_bound)
     tail = ""
     if ctx.facts["holds"]:
-        c = verdict_counts(ctx.facts["holds"])
-        tail = (f"; thesis findings: {c['holds']} hold, {c['does not hold']} do not, "
-                f"{c['not comparable']} not comparable")
+        from graspaff.compiler.report.render.markdown_robust import robustness_summary
+        tail = "; thesis findings: " + verdict_text(ctx.facts["holds"],
+                                                    ctx.facts.get("fixed_in_advance"),
+                                                    robustness_summary(ctx))
     print(f"wrote {Path(args.out) / 'report.md'} and report.html ({len(ctx.figures)} figures, {len(ctx.exports)} "
           f"network files) in {ctx.elapsed:.1f} s{tail}")
     return 0

@@ -69,6 +69,7 @@ def _bench_flags() -> set[str]:
 
 
 def test_quoted_command_flags_are_options_of_that_command():
+    # an error line's prefix ('graspaff serve: ...') is output, not a command line
     # "`graspaff build --netwrok k2` → `graspaff build: --netwrok: no such option`": on purpose
     mistakes = {x for _, cmd, out in _pairs() for x in (cmd, out)}
     bad = []
@@ -76,7 +77,7 @@ def test_quoted_command_flags_are_options_of_that_command():
         for chunk in _chunks(page):
             if chunk in mistakes:
                 continue
-            for m in re.finditer(r"(?<![\w./-])graspaff ([a-z][a-z-]*)((?: [a-z]+)?)(.*)", chunk):
+            for m in re.finditer(r"(?<![\w./-])graspaff ([a-z][a-z-]*)\b(?![:-])((?: [a-z]+)?)(.*)", chunk):
                 cmd, sub, rest = m.group(1), m.group(2).strip(), m.group(3)
                 if cmd not in COMMANDS:
                     continue

@@ -45,7 +45,8 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                 return catalog_stability(net, catalog, stability_compact(net))
         iv = interval_compact(model, level=interval_level, seed=seed, mean=ans.stability,
                               draws=DEFAULT_DRAWS if interval_draws is None else interval_draws,
-                              structures=structures, answer=answer, unknown=meaning)
+                              structures=structures, answer=answer, unknown=meaning,
+                              hierarchy=interval_hierarchy(model, data))
         interval = _hull(iv.compact, ans.stability, data.schema.goal_state)
         settings["interval"] = iv.settings()
         # which entries' own trials contradict the stored point (INTERVAL's misfit flag)
@@ -68,6 +69,21 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                          misfit=misfit, next=nxt)
 
 
+def interval_hierarchy(model, data: Dataset):
+    """The saturated goal family with ``model``'s answer as its prior, its strength fitted by
+    leave-one-object-out (:mod:`graspaff.compiler.infer.extrapolation`); ``None`` where the
+    goal's parents already are the saturated ones (EN) or the family is too large
+    (:data:`~graspaff.compiler.learn.bootstrap.MAX_SATURATED_ROWS`)."""
+    from graspaff.compiler.infer.extrapolation import fit_hierarchy
+    from graspaff.compiler.learn.bootstrap import saturated_network
+    from graspaff.compiler.learn.params import Ensemble
+    base = model.members[0][1] if isinstance(model, Ensemble) else model
+    if getattr(base, "posteriors", None) is None:
+        return None
+    sat = saturated_network(data, base, ess=base.settings.get("ess"))
+    return fit_hierarchy(data, base, sat)
+
+
 def _has_posteriors(model) -> bool:
     members = [m for _, m in model.members] if hasattr(model, "members") else [model]
     return all(getattr(m, "posteriors", None) is not None for m in members)
@@ -79,11 +95,10 @@ def interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layerin
     """Per network, the (weight, network) structures its intervals average over: the DAGs
     of ``b`` bootstrap resamples learned by the network's method (``en`` has none: its
     structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
-    half and half; then the saturated goal family joins with weight
-    :data:`~graspaff.compiler.learn.bootstrap.SATURATED_WEIGHT`. Empty when ``b`` is 0."""
-    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, SATURATED_WEIGHT,
-                                                   bootstrap_parents, bootstrap_structures,
-                                                   saturated_network)
+    half and half. Empty when ``b`` is 0. (The saturated goal family is not one of them: it
+    is the layer every drawn structure's answer is the prior of, :func:`interval_hierarchy`.)"""
+    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, bootstrap_parents,
+                                                   bootstrap_structures)
     from graspaff.compiler.learn.params import Ensemble
     if b <= 0:
         return {}
@@ -105,9 +120,6 @@ def interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layerin
         else:
             base = model
             mix = bootstrap_structures(ds, model, found[algo][:b], ess=ess)
-        sat = saturated_network(ds, base, ess=ess)
-        if sat is not None:
-            mix = [((1 - SATURATED_WEIGHT) * w, m) for w, m in mix] + [(SATURATED_WEIGHT, sat)]
         out[name] = mix
     return out
 

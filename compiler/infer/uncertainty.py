@@ -59,13 +59,16 @@ from __future__ import annotations
 
 import math
 import zlib
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from graspaff.compiler.infer.elimination import ancestral_closure
 from graspaff.compiler.infer.inference import Compact, answer_vars, query_axes, stability_compact
 from graspaff.compiler.learn.params import Ensemble, Network
+
+if TYPE_CHECKING:
+    from graspaff.compiler.infer.extrapolation import Hierarchy
 
 __all__ = ["CHUNK_BYTES", "DEFAULT_DRAWS", "DEFAULT_LEVEL", "DEFAULT_PRIOR_COUNT", "Interval",
            "KEEP_FRACTION", "interval_compact", "kept_members"]
@@ -104,39 +107,68 @@ class Interval:
 
     def __init__(self, compact: Compact, level: float, method: str, draws: int, *,
                  prior_count: float = DEFAULT_PRIOR_COUNT, structures: int = 1, chunks: int = 1,
-                 unknown: str = "independent"):
+                 unknown: str = "independent", hierarchy: dict | None = None):
         self.compact, self.level, self.method, self.draws = compact, level, method, draws
+        self.hierarchy = hierarchy
         self.prior_count, self.structures, self.chunks = prior_count, structures, chunks
         self.unknown = unknown
 
     def settings(self) -> dict:
-        return {"level": self.level, "method": self.method, "draws": self.draws,
-                "prior_count": self.prior_count, "structures": self.structures, "unknown": self.unknown}
+        out = {"level": self.level, "method": self.method, "draws": self.draws,
+               "prior_count": self.prior_count, "structures": self.structures, "unknown": self.unknown}
+        if self.hierarchy is not None:
+            out["hierarchy"] = self.hierarchy
+        return out
 
 
 def _seed(name: str, seed: int) -> int:
     return zlib.crc32(f"{name}:{seed}".encode())
 
 
+def _pseudo_counts(net: Network, i: int, prior_count: float) -> np.ndarray | float:
+    """The interval prior's pseudo-counts of node ``i``'s cells: ``prior_count`` per cell,
+    except the goal, whose rows get ``prior_count`` on the desired state and as much again
+    spread evenly over the others — Jeffreys' Beta(½, ½) for the desired-vs-not proportion
+    the interval is about, where ½ per cell would make it Beta(½, (r − 1)/2), skewed
+    towards 0 (a 3-state goal: Beta(k + ½, n − k + 1))."""
+    schema = net.schema
+    if i != schema.goal_index or schema.cards[i] < 2:
+        return prior_count
+    r = schema.cards[i]
+    out = np.full(r, prior_count / (r - 1))
+    out[schema.goal_state] = prior_count
+    return out
+
+
 def _interval_posterior(net: Network, i: int, prior_count: float) -> np.ndarray:
-    """Node ``i``'s interval posterior: the counts plus ``prior_count`` pseudo-counts per
-    cell, BDeu's α taken out (a network fitted without a recorded α: its posterior, every
-    cell at least ``prior_count``)."""
+    """Node ``i``'s interval posterior: the counts plus the interval prior's pseudo-counts
+    (:func:`_pseudo_counts`), BDeu's α taken out (a network fitted without a recorded α: its
+    posterior, every cell at least those pseudo-counts)."""
     post = np.asarray(net.posteriors[i], dtype=np.float64)
+    pseudo = _pseudo_counts(net, i, prior_count)
     if net.prior_alphas is None:
-        return np.maximum(post, prior_count)
+        return np.maximum(post, pseudo)
     # the counts may be fractional (design weighting), never negative: clip rounding only
-    return np.maximum(post - net.prior_alphas[i], 0.0) + prior_count
+    return np.maximum(post - net.prior_alphas[i], 0.0) + pseudo
 
 
 def _draw_network(net: Network, rng: np.random.Generator, nodes, prior_count: float) -> Network:
-    """One posterior draw of the CPTs of ``nodes`` (the others keep their means)."""
+    """One posterior draw of the CPTs of ``nodes`` (the others keep their means).
+
+    The rows of a node with no trials at all share one draw of the prior: a trial-less row
+    says nothing of its own, and independent prior draws for each would average out in any
+    answer that sums over several of them (an unknown feature marginalised over untried
+    combinations) — a confidence no trial supports."""
     if net.posteriors is None:
         raise ValueError(f"network {net.name!r} has no parameter posterior (hand-made CPTs)")
     cpts = list(net.cpts)
     for i in nodes:
         post = _interval_posterior(net, i, prior_count)
+        pseudo = np.broadcast_to(_pseudo_counts(net, i, prior_count), post.shape[-1:])
         g = rng.standard_gamma(post)
+        empty = np.all(post <= pseudo + 1e-12, axis=-1)
+        if empty.any():
+            g[empty] = rng.standard_gamma(pseudo)
         tot = g.sum(axis=-1, keepdims=True)
         # Gamma draws of tiny shapes can all underflow to 0 (a prior_count near 0): such a
         # row keeps its posterior mean rather than becoming 0/0.
@@ -290,7 +322,8 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
                      prior_count: float = DEFAULT_PRIOR_COUNT,
                      structures: Sequence[tuple[float, Network]] | None = None,
                      answer: Callable[[Network], Compact] | None = None,
-                     unknown: str = "independent", chunk_bytes: int = CHUNK_BYTES) -> Interval:
+                     unknown: str = "independent", chunk_bytes: int = CHUNK_BYTES,
+                     hierarchy: Hierarchy | None = None) -> Interval:
     """The ``level`` credible interval of ``P(goal = goal_state | a, o)`` for every extended
     point, over the axes the answer depends on (rows ``(lo, hi)``).
 
@@ -298,6 +331,9 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     structure(s); ``answer``: how a drawn network answers (default
     :func:`~graspaff.compiler.infer.inference.stability_compact`; the catalog meaning
     passes its own, and names itself in ``unknown``); ``mean`` adds its axes to the output.
+    ``hierarchy``: each draw's structure answers only as the prior mean of the saturated goal
+    family's cells (:mod:`graspaff.compiler.infer.extrapolation`), whose drawn network then
+    answers; every entry is by Monte Carlo then.
     """
     if not 0 < level < 1:
         raise ValueError(f"the credible level must be in (0, 1), got {level}")
@@ -308,6 +344,9 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     s = schema.goal_state
     members = _members(model, structures)
     axes, sizes = _target_axes(schema, members, answer)
+    if hierarchy is not None:
+        sat_axes, sat_size = _target_axes(schema, [(1.0, hierarchy.saturated)], answer)
+        axes, sizes = tuple(sorted(set(axes) | set(sat_axes))), sat_size * len(members)
     if mean is not None:
         axes = tuple(sorted(set(axes) | set(mean.axes)))
     q = query_axes(schema)
@@ -315,7 +354,7 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     shape = tuple(ext)
     out = np.empty(shape + (2,))
     exact_mask = np.zeros(shape, dtype=bool)
-    if len(members) == 1:
+    if len(members) == 1 and hierarchy is None:
         net = members[0][1]
         pa_axes = _exact_axes(net)
         if pa_axes is not None and set(pa_axes) <= set(axes):
@@ -351,6 +390,10 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     weights = np.array([w for w, _ in members])
     nodes = [sorted(ancestral_closure(m.parents, (schema.goal_index, *(q[a] for a in axes))))
              for _, m in members]
+    if hierarchy is not None:
+        sat = hierarchy.saturated
+        sat_nodes = sorted(ancestral_closure(sat.parents, (schema.goal_index, *(q[a] for a in axes))))
+        sat_counts = hierarchy.goal_counts()
     rng = np.random.default_rng(_seed(model.name, seed))
     picks = rng.choice(len(members), size=draws, p=weights)
     # Later chunks need the same draws: a draw of a member whose answers are small is kept
@@ -372,7 +415,11 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
         else:
             gen = np.random.Generator(np.random.PCG64())
             gen.bit_generator.state = starts[d]
-        comp = answer(_draw_network(members[k][1], gen, nodes[k], prior_count))
+        net = _draw_network(members[k][1], gen, nodes[k], prior_count)
+        if hierarchy is not None:
+            net = hierarchy.draw(stability_compact(net), gen, sat_counts, sat_nodes,
+                                 prior_count, _draw_network)
+        comp = answer(net)
         column = (tuple(comp.axes), np.ascontiguousarray(comp.values[..., s]))
         if keep[k]:
             kept[d] = column
@@ -385,4 +432,5 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
         flat_out[chunk] = _draws_interval(samples, level)
     method = "monte-carlo" if not exact_mask.any() else "exact+monte-carlo"
     return Interval(Compact(axes, out, len(q)), level, method, draws, prior_count=prior_count,
-                    structures=len(members), chunks=len(chunks), unknown=unknown)
+                    structures=len(members), chunks=len(chunks), unknown=unknown,
+                    hierarchy=None if hierarchy is None else hierarchy.settings())

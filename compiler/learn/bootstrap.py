@@ -27,17 +27,14 @@ import numpy as np
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.learn.params import Network, fit_network
 
-__all__ = ["BOOTSTRAP_METHODS", "DEFAULT_BOOTSTRAP", "MAX_SATURATED_ROWS", "SATURATED_WEIGHT",
+__all__ = ["BOOTSTRAP_METHODS", "DEFAULT_BOOTSTRAP", "MAX_SATURATED_ROWS",
            "bootstrap_parents", "bootstrap_structures", "saturated_network", "saturated_parents"]
 
 DEFAULT_BOOTSTRAP = 12
-# The defensive member of the average: the goal given the engineered parents (the schema's
-# [structure.engineered], else every object and action variable), weighted this much. A
-# learned DAG that drops a parent is confident and wrong on the cells that parent splits;
-# the bootstrap alone rarely helps there (the resamples drop it too). The saturated family
-# answers each cell from its own trials, so mixing it in widens exactly those intervals
-# (docs/method.md, "How sure an answer is", has the measured effect).
-SATURATED_WEIGHT = 0.5
+# The saturated family — the goal given the engineered parents (the schema's
+# [structure.engineered], else every object and action variable) — is the layer under every
+# structure in the intervals: its cells' prior is the drawn structure's answer, with a
+# strength fitted by leave-one-object-out (graspaff.compiler.infer.extrapolation).
 # Above this many goal rows the saturated family is left out (its intervals would cost more
 # than the table they describe).
 MAX_SATURATED_ROWS = 1 << 14

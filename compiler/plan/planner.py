@@ -47,21 +47,29 @@ def _ext_points(schema, vars_) -> int:
 
 
 def averaged_members(schema, parents, bootstrap: int):
-    """The structures a learned network's intervals average over when they use
-    ``bootstrap`` resampled DAGs and the saturated goal family, as ``(weight, parents)``
-    pairs before the resamples are learned: the resampled DAGs taken to be the network's own
-    structure, and the saturated family with its weight (build's ``interval_structures``);
-    ``None`` when there is no structure average (``bootstrap`` 0: the network's own axes)."""
-    from graspaff.compiler.learn.bootstrap import SATURATED_WEIGHT, saturated_parents
-    if bootstrap <= 0:
-        return None
+    """The structures a learned network's intervals draw from, as ``(weight, parents)``
+    pairs before the resamples are learned: the network's own structure (the ``bootstrap``
+    resampled DAGs taken to be it) and, with weight 1 — every draw computes it too — the
+    saturated goal family whose cells the drawn structure's answer is the prior of
+    (:mod:`graspaff.compiler.infer.extrapolation`); ``None`` when the intervals are the
+    network's own (no saturated family or it is the network's, and ``bootstrap`` 0)."""
+    full = saturated_member(schema, parents)
+    if full is None:
+        return [(1.0, parents)] if bootstrap > 0 else None
+    return [(1.0, parents), full]
+
+
+def saturated_member(schema, parents):
+    """``(1.0, parents with the goal's replaced by the saturated family's)``, or ``None``
+    where there is no hierarchy (build's ``interval_hierarchy``)."""
+    from graspaff.compiler.learn.bootstrap import saturated_parents
     g = schema.goal_index
     sat = saturated_parents(schema)
     if sat is None or tuple(sorted(parents[g])) == tuple(sat):
-        return [(1.0, parents)]
+        return None
     full = list(parents)
     full[g] = tuple(sat)
-    return [(1.0 - SATURATED_WEIGHT, parents), (SATURATED_WEIGHT, full)]
+    return (1.0, full)
 
 
 def _interval_members(schema, weighted, iv_vars) -> list[costs.Member]:
@@ -159,10 +167,13 @@ def plan_network(name: str, schema, parents, *, intervals: bool = True, draws: i
 
 def member_interval_stage(name: str, schema, members, draws: int = 400) -> Stage:
     """The intervals of a network averaged over the structures ``members`` (``(weight,
-    parents)`` pairs, known once the bootstrap DAGs are learned): every entry over the union
-    of their stability axes by Monte Carlo, each draw redrawing the CPTs of the goal's
-    ancestral set in the structure it picks and computing that structure's own answer."""
+    parents)`` pairs, known once the bootstrap DAGs are learned; the first is the network's
+    own): every entry over the union of their stability axes by Monte Carlo, each draw
+    redrawing the CPTs of the goal's ancestral set in the structure it picks and computing
+    that structure's own answer, then the saturated family's (:func:`saturated_member`)."""
     from graspaff.compiler.infer.relevance import stability_vars
+    sat = saturated_member(schema, members[0][1])
+    members = list(members) + ([sat] if sat is not None else [])
     iv_vars = sorted({v for _, pa in members for v in stability_vars(schema, pa)})
     pts = _ext_points(schema, iv_vars)
     model = _interval_members(schema, members, iv_vars)

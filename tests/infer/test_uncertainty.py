@@ -27,8 +27,9 @@ scipy_stats = pytest.importorskip("scipy.stats")
 @pytest.mark.parametrize("prior_count", [0.05, 0.5, 3.0])
 def test_exact_entries_are_beta_quantiles_of_the_goal_row(bundled_dataset, prior_count):
     """The Beta of the goal row's interval posterior — its counts plus ``prior_count``
-    pseudo-counts per cell, BDeu's α (here 1/6) taken out; 0.5 is Jeffreys' —, equal-tailed,
-    with an end at 0 (1) where the desired state's count (the others') is 0."""
+    pseudo-counts on the desired state and as many spread over the other two, BDeu's α (here
+    1/6) taken out: Beta(k + c, n − k + c), 0.5 is Jeffreys' —, equal-tailed, with an end at
+    0 (1) where the desired state's count (the others') is 0."""
     data = bundled_dataset
     s = data.schema
     ix = s.index
@@ -43,8 +44,7 @@ def test_exact_entries_are_beta_quantiles_of_the_goal_row(bundled_dataset, prior
         for g in range(4):
             rows = (v[:, ix("rigidity")] == r) & (v[:, ix("grasp")] == g)
             counts = [int((v[rows, ix("stability")] == k).sum()) for k in range(3)]
-            cells = [c + prior_count for c in counts]
-            a, b = cells[0], cells[1] + cells[2]
+            a, b = counts[0] + prior_count, counts[1] + counts[2] + prior_count
             lo, hi = scipy_stats.beta.ppf([0.05, 0.95], a, b)
             if a <= 1 < b:
                 lo = 0.0

@@ -1,0 +1,202 @@
+"""How far a learned structure's answer carries beyond the cells it was fitted on.
+
+A learned DAG answers an object the robot never tried by pooling the trials of the objects
+that share its goal parents' values. Its parameter posterior says how well those pooled rows
+are known, not whether pooling is right: where the DAG dropped a parent (the data hid it),
+the pooled answer is confident and wrong on every combination that parent splits, tried or
+not. The credible intervals therefore draw each cell's probability from a *hierarchical*
+model (:func:`~graspaff.compiler.infer.uncertainty.interval_compact` ``hierarchy``):
+
+    θ_cell ~ Dir(m · p_DAG(cell) + N_cell)
+
+over the cells of the *saturated* goal family (the goal given every object and action
+variable, or the schema's engineered parents): each cell's own trials ``N_cell`` added to a
+prior centred at the DAG's answer ``p_DAG`` (itself drawn from the DAG's posterior) with
+strength ``m`` pseudo-trials. A cell with many trials of its own follows them; a cell with
+none — a novel object — gets the DAG's answer widened by how far such answers have been off.
+
+``m`` is not guessed: it is fitted on the trials by leave-one-object-out — every tried
+object in turn is removed, the DAG's parameters are fitted on the other objects, and the
+removed object's own counts ``k`` of ``n`` per action are scored under the beta-binomial
+that the model predicts for an object it has not seen (mean ``p_{-o}``, strength ``m``, the
+fitted row's own posterior variance added). The posterior over a log-spaced grid of ``m``
+(uniform in log m) is kept and every draw of the intervals picks its ``m`` from it, so the
+uncertainty about ``m`` itself is in the interval too. Where the DAG is right the held-out
+objects agree with it, ``m`` is large and the intervals are the DAG's own (no wider than
+calibration needs); where it is wrong ``m`` is small and every cell leans on its own trials,
+the novel ones on a wide prior. This is empirical Bayes with the structure's own answer as
+the prior mean (docs/method.md, "How sure: credible intervals").
+
+Cost: one parameter fit and one answer of the DAG per tried object (not a structure search),
+capped at :data:`MAX_HELD_OUT` objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.infer.inference import Compact, query_axes, stability_compact, support_compact
+from graspaff.compiler.learn.params import Network, fit_network
+
+__all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "fit_hierarchy"]
+
+# The strengths m (pseudo-trials) the posterior is over: log-spaced from "the DAG says
+# little" to "the DAG is the answer" (beyond ~10^4 the intervals no longer change).
+STRENGTH_GRID = np.geomspace(0.25, 16384.0, 33)
+# At most this many tried objects are held out (evenly spread over them, deterministic).
+MAX_HELD_OUT = 64
+
+
+@dataclass(frozen=True, eq=False)
+class Hierarchy:
+    """The saturated goal family with a learned structure's answer as its prior.
+
+    Attributes:
+        saturated: the network with the goal given the saturated parents, fitted on all
+            trials (its goal counts are the cells' own trials).
+        strengths: the grid of ``m``; ``weights``: its posterior (sums to 1).
+        held_out: objects held out; ``cells``: their (object, action) cells scored.
+    """
+
+    saturated: Network
+    strengths: np.ndarray
+    weights: np.ndarray
+    held_out: int
+    cells: int
+
+    def settings(self) -> dict:
+        lo, mid, hi = np.interp([0.05, 0.5, 0.95], np.cumsum(self.weights),
+                                np.log(self.strengths))
+        return {"rule": "each cell Dir(m * structure's answer + own trials), m by "
+                        "leave-one-object-out", "held_out": self.held_out, "cells": self.cells,
+                "strength_median": round(float(np.exp(mid)), 3),
+                "strength_90": [round(float(np.exp(lo)), 3), round(float(np.exp(hi)), 3)]}
+
+    def goal_counts(self) -> np.ndarray:
+        """The saturated goal CPT's own counts (BDeu's α taken out), CPT axes."""
+        g = self.saturated.schema.goal_index
+        post = np.asarray(self.saturated.posteriors[g], dtype=np.float64)
+        return np.maximum(post - self.saturated.prior_alphas[g], 0.0)
+
+    def prior_axes(self) -> tuple[int, ...]:
+        """Query axes of the saturated goal parents, in the CPT's (parents') order."""
+        q = query_axes(self.saturated.schema)
+        return tuple(q.index(p) for p in self.saturated.parents[self.saturated.schema.goal_index])
+
+    def draw(self, structure_answer: Compact, rng: np.random.Generator, counts: np.ndarray,
+             nodes, prior_count: float, draw_network) -> Network:
+        """One draw of the saturated network: ``m`` from its posterior, the goal's cells from
+        ``Dir(m · answer + counts)`` (``structure_answer``: the drawn structure's
+        :func:`stability_compact`), the other ancestral ``nodes`` from their posteriors."""
+        sat = self.saturated
+        g = sat.schema.goal_index
+        m = float(self.strengths[rng.choice(self.strengths.size, p=self.weights)])
+        p = _on_parents(structure_answer, self.prior_axes(), sat)
+        alpha = np.maximum(m * p + counts, 1e-12)
+        gam = rng.standard_gamma(alpha)
+        tot = gam.sum(axis=-1, keepdims=True)
+        mean = alpha / alpha.sum(axis=-1, keepdims=True)
+        theta = np.where(tot > 0, gam / np.where(tot > 0, tot, 1.0), mean)
+        net = draw_network(sat, rng, [i for i in nodes if i != g], prior_count)
+        cpts = list(net.cpts)
+        cpts[g] = theta
+        return Network(name=sat.name, method=sat.method, schema=sat.schema, parents=sat.parents,
+                       cpts=tuple(cpts), settings=sat.settings)
+
+
+def _on_parents(comp: Compact, axes: tuple[int, ...], sat: Network) -> np.ndarray:
+    """``comp``'s goal rows at the known codes of ``axes`` (in that order), goal states last."""
+    schema = sat.schema
+    q = query_axes(schema)
+    order = sorted(axes)
+    known = [schema.cards[q[a]] for a in order]
+    # an axis the structure's answer uses beyond the saturated parents (engineered parents
+    # that leave a variable out): its unknown code, i.e. that variable marginalised
+    extra = [a for a in comp.axes if a not in order]
+    values = comp.values[tuple(comp.values.shape[comp.axes.index(a)] - 1 if a in extra
+                               else slice(None) for a in comp.axes)]
+    comp = Compact(tuple(a for a in comp.axes if a not in extra), values, comp.n_axes)
+    full = np.broadcast_to(comp.on_axes(order), tuple(n + 1 for n in known) + comp.row_shape)
+    full = full[tuple(slice(0, n) for n in known)]
+    perm = [order.index(a) for a in axes]
+    return np.transpose(full, perm + [len(axes)])
+
+
+def _held_out_objects(data: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    objs = data.values[:, list(data.schema.object_vars)]
+    uniq, group = np.unique(objs, axis=0, return_inverse=True)
+    group = np.asarray(group).ravel()
+    pick = np.arange(len(uniq))
+    if len(pick) > MAX_HELD_OUT:
+        pick = np.unique(np.linspace(0, len(uniq) - 1, MAX_HELD_OUT).round().astype(int))
+    return pick, group
+
+
+def _loo_cells(data: Dataset, base: Network, prior_count: float):
+    """``(n, k, p, v)`` per held-out (object, action) cell with support left: its own trials,
+    the DAG's answer fitted without the object and that answer's posterior variance (the
+    fitted goal row's, where the answer is one row; else 0)."""
+    from graspaff.compiler.infer.misfit import own_cells
+    from graspaff.compiler.infer.uncertainty import _exact_axes, _interval_posterior
+    schema = data.schema
+    g, s = schema.goal_index, schema.goal_state
+    q = query_axes(schema)
+    n_obj = len(schema.object_vars)
+    pts, n, k = own_cells(data)
+    pick, group = _held_out_objects(data)
+    out = []
+    for o in pick:
+        keep = np.flatnonzero(group != o)
+        if keep.size == 0:
+            continue
+        rest = data.subset(keep)
+        net = fit_network(rest, base.parents, name=base.name, method=base.method,
+                          ess=base.settings.get("ess"), counts=base.settings.get("counts", "design"))
+        stab, sup = stability_compact(net), support_compact(net, rest)
+        obj = data.values[np.flatnonzero(group == o)[0], list(schema.object_vars)]
+        mine = np.flatnonzero((pts[:, :n_obj] == obj).all(axis=1))
+        pa_axes = _exact_axes(net)
+        post = _interval_posterior(net, g, prior_count) if pa_axes is not None else None
+        for c in mine:
+            pt = pts[c]
+            if sup.at(pt) <= 0:
+                continue
+            p = float(stab.at(pt)[s])
+            v = 0.0
+            if post is not None:
+                row = post[tuple(int(pt[q.index(pa)]) for pa in net.parents[g])]
+                a, tot = row[s], row.sum()
+                v = a * (tot - a) / (tot * tot * (tot + 1.0))
+            out.append((n[c], k[c], p, v))
+    return np.array(out, dtype=np.float64).reshape(-1, 4)
+
+
+def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
+                  prior_count: float = 0.5) -> Hierarchy | None:
+    """The hierarchy of ``base`` over ``saturated`` (``None`` when there is none: no
+    saturated family, or no held-out cell with support left to fit ``m`` on — then every
+    strength on the grid is equally likely)."""
+    from scipy.special import betaln, gammaln
+    if saturated is None or base.posteriors is None or saturated.prior_alphas is None:
+        return None
+    cells = _loo_cells(data, base, prior_count)
+    grid = STRENGTH_GRID
+    logw = np.zeros(grid.size)
+    if len(cells):
+        n, k, p, v = (cells[:, j][:, None] for j in range(4))
+        mu = np.clip(p, 1e-4, 1 - 1e-4)
+        var = mu * (1 - mu) / (grid[None, :] + 1.0) + v
+        # the strength whose beta has the held-out cell's whole variance (its own m plus the
+        # fitted row's uncertainty), at least a tenth of a pseudo-trial
+        eff = np.maximum(mu * (1 - mu) / var - 1.0, 0.1)
+        a, b = mu * eff, (1 - mu) * eff
+        # beta-binomial log pmf of k of n
+        ll = (gammaln(n + 1) - gammaln(k + 1) - gammaln(n - k + 1)
+              + betaln(k + a, n - k + b) - betaln(a, b))
+        logw = ll.sum(axis=0)
+    w = np.exp(logw - logw.max())
+    return Hierarchy(saturated, grid, w / w.sum(), int(len(_held_out_objects(data)[0])),
+                     int(len(cells)))

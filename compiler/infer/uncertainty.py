@@ -90,6 +90,11 @@ CHUNK_BYTES = 256 << 20
 # chunks (a bootstrap DAG with the goal's two parents: a few KiB per draw), so only the
 # members with large answers are replayed per chunk.
 KEEP_FRACTION = 0.25
+# Concentrations (pseudo-trials) a trial-less goal row's population prior is chosen among.
+POPULATION_GRID = np.geomspace(0.5, 512.0, 31)
+# The share of the draws in which a node's trial-less rows share one prior draw (the others:
+# one draw each), see _draw_network: half and half, as the trials cannot tell.
+SHARED_SHARE = 0.5
 
 
 class Interval:
@@ -152,23 +157,65 @@ def _interval_posterior(net: Network, i: int, prior_count: float) -> np.ndarray:
     return np.maximum(post - net.prior_alphas[i], 0.0) + pseudo
 
 
-def _draw_network(net: Network, rng: np.random.Generator, nodes, prior_count: float) -> Network:
+def _population_prior(net: Network, prior_count: float) -> dict[int, np.ndarray]:
+    """``{goal: pseudo-counts}`` for the goal's rows with no trials: what the goal's tried
+    rows look like — the pooled share ``μ`` of the desired state and a concentration ``c``
+    fitted by maximum beta-binomial likelihood over the tried rows' counts (empirical Bayes;
+    ``c`` on :data:`POPULATION_GRID`), ``μc`` on the desired state and ``(1 − μ)c`` spread
+    over the others as the tried rows spread them. Empty without tried rows. A row with no
+    trials is one more row of the same family; Jeffreys' prior (``prior_count``), kept for
+    rows with trials, would claim any probability in [0, 1] as likely for it."""
+    from scipy.special import betaln
+    schema = net.schema
+    g, s = schema.goal_index, schema.goal_state
+    if net.posteriors is None:
+        return {}
+    counts = _interval_posterior(net, g, prior_count) - _pseudo_counts(net, g, prior_count)
+    counts = counts.reshape(-1, counts.shape[-1])
+    n = counts.sum(axis=-1)
+    tried = counts[n > 0]
+    if len(tried) < 2 or tried[:, s].sum() <= 0 or tried[:, s].sum() >= tried.sum():
+        return {}
+    nt, k = tried.sum(axis=-1)[:, None], tried[:, s][:, None]
+    mu = float(k.sum() / nt.sum())
+    c = POPULATION_GRID[None, :]
+    ll = (betaln(k + mu * c, nt - k + (1 - mu) * c) - betaln(mu * c, (1 - mu) * c)).sum(axis=0)
+    best = float(POPULATION_GRID[int(np.argmax(ll))])
+    others = tried.sum(axis=0)
+    others[s] = 0.0
+    share = others / others.sum() if others.sum() > 0 else np.ones_like(others) / max(len(others) - 1, 1)
+    share[s] = 0.0
+    out = (1 - mu) * best * share
+    out[s] = mu * best
+    return {g: np.maximum(out, 1e-3)}
+
+
+def _draw_network(net: Network, rng: np.random.Generator, nodes, prior_count: float,
+                  empty: dict | None = None) -> Network:
     """One posterior draw of the CPTs of ``nodes`` (the others keep their means).
 
-    The rows of a node with no trials at all share one draw of the prior: a trial-less row
-    says nothing of its own, and independent prior draws for each would average out in any
-    answer that sums over several of them (an unknown feature marginalised over untried
-    combinations) — a confidence no trial supports."""
+    The rows of a node with no trials at all share one draw of their prior (``empty``: the
+    node's prior for such rows, e.g. :func:`_population_prior`; else the interval prior) in
+    half of the draws and are drawn independently in the other half: a trial-less row says
+    nothing of its own, and whether untried combinations are alike (a smooth truth: shared)
+    or not (independent) is not in the trials; independent draws alone average out in any
+    answer that sums over several such rows (an unknown feature marginalised over untried
+    combinations), a confidence no trial supports."""
     if net.posteriors is None:
         raise ValueError(f"network {net.name!r} has no parameter posterior (hand-made CPTs)")
     cpts = list(net.cpts)
     for i in nodes:
         post = _interval_posterior(net, i, prior_count)
         pseudo = np.broadcast_to(_pseudo_counts(net, i, prior_count), post.shape[-1:])
+        is_empty = np.all(post <= pseudo + 1e-12, axis=-1)
+        prior = (empty or {}).get(i)
+        if prior is not None and is_empty.any():
+            post = post.copy()
+            post[is_empty] = prior
+            pseudo = prior
         g = rng.standard_gamma(post)
-        empty = np.all(post <= pseudo + 1e-12, axis=-1)
-        if empty.any():
-            g[empty] = rng.standard_gamma(pseudo)
+        if is_empty.any() and rng.random() < SHARED_SHARE:
+            g[is_empty] = rng.standard_gamma(pseudo)
         tot = g.sum(axis=-1, keepdims=True)
         # Gamma draws of tiny shapes can all underflow to 0 (a prior_count near 0): such a
         # row keeps its posterior mean rather than becoming 0/0.
@@ -394,6 +441,8 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
         sat = hierarchy.saturated
         sat_nodes = sorted(ancestral_closure(sat.parents, (schema.goal_index, *(q[a] for a in axes))))
         sat_counts = hierarchy.goal_counts()
+    # trial-less goal rows: the family's tried rows' population, per structure
+    populations = [_population_prior(m, prior_count) for _, m in members]
     rng = np.random.default_rng(_seed(model.name, seed))
     picks = rng.choice(len(members), size=draws, p=weights)
     # Later chunks need the same draws: a draw of a member whose answers are small is kept
@@ -415,7 +464,7 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
         else:
             gen = np.random.Generator(np.random.PCG64())
             gen.bit_generator.state = starts[d]
-        net = _draw_network(members[k][1], gen, nodes[k], prior_count)
+        net = _draw_network(members[k][1], gen, nodes[k], prior_count, empty=populations[k])
         if hierarchy is not None:
             net = hierarchy.draw(stability_compact(net), gen, sat_counts, sat_nodes,
                                  prior_count, _draw_network)

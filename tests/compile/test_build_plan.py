@@ -363,3 +363,26 @@ def test_no_word_of_the_bootstrap_when_something_else_is_too_big(gen, monkeypatc
     assert rc == 0 and "structure bootstrap for the intervals:" not in out
     assert out.strip().splitlines()[-1].startswith("build refused before learning: network en, "
                                                    "stage intervals")
+
+
+def test_every_draw_of_a_learned_network_is_priced_with_the_saturated_family():
+    """Issue 33: a learned network's intervals go through the saturated goal family at every
+    draw (compiler/infer/extrapolation.py), bootstrap or not, so the planner adds it with a
+    share of 1 — and not for EN, whose goal already has the saturated parents."""
+    from graspaff.compiler.learn.bootstrap import saturated_parents
+    from graspaff.compiler.plan.planner import averaged_members, member_interval_stage
+    from graspaff.schema import default_schema
+    s = default_schema()
+    g, ix = s.goal_index, s.index
+    dp = [()] * s.n
+    dp[g] = (ix("rigidity"), ix("texture"))
+    en = [()] * s.n
+    en[g] = saturated_parents(s)
+    full = list(dp)
+    full[g] = saturated_parents(s)
+    assert averaged_members(s, dp, 0) == [(1.0, dp), (1.0, full)]
+    assert averaged_members(s, dp, 12) == [(1.0, dp), (1.0, full)]
+    assert averaged_members(s, en, 0) is None and averaged_members(s, en, 12) == [(1.0, en)]
+    with_sat = member_interval_stage("dp", s, [(1.0, dp)])
+    assert "2 structures" in with_sat.detail
+    assert member_interval_stage("en", s, [(1.0, en)]).cost.seconds < with_sat.cost.seconds

@@ -1,0 +1,142 @@
+"""The intervals beyond the tried cells (issue 33): the saturated family with the structure's
+answer as its prior (compiler/infer/extrapolation.py), the population prior of trial-less
+goal rows and their shared draws (compiler/infer/uncertainty.py). Checked against
+independent computations (scipy's beta-binomial, counts by hand), never against the code
+itself; the coverage they buy is measured in tests/bench/bench_intervals.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from graspaff.compiler.infer import uncertainty as U
+from graspaff.compiler.infer.extrapolation import STRENGTH_GRID, fit_hierarchy
+from graspaff.compiler.learn.bootstrap import saturated_network
+from graspaff.compiler.learn.params import fit_network
+
+
+def _net(data, *names, name="t"):
+    s = data.schema
+    parents = [()] * s.n
+    parents[s.goal_index] = tuple(sorted(s.index(n) for n in names))
+    return fit_network(data, parents, name=name, method="hand")
+
+
+def _median(h):
+    return float(np.exp(np.interp(0.5, np.cumsum(h.weights), np.log(h.strengths))))
+
+
+def test_the_strength_is_large_for_the_true_parents_and_small_without_the_action(bundled_dataset):
+    """The simulator's truth: stability given height, rigidity, texture and grasp. Held-out
+    objects agree with that structure (bundled trials: m's median 15, 90 % range 3.5–5 864)
+    and not with one that ignores the grasp or the height (medians below 1)."""
+    data = bundled_dataset
+    right = _net(data, "height", "rigidity", "texture", "grasp")
+    wrong = _net(data, "rigidity", "texture")
+    h_right = fit_hierarchy(data, right, saturated_network(data, right))
+    h_wrong = fit_hierarchy(data, wrong, saturated_network(data, wrong))
+    assert h_right.held_out == h_wrong.held_out == len({o.features for o in data.schema.catalog})
+    assert h_right.cells > 50 and h_wrong.cells > 50
+    assert _median(h_right) > 5 > 1.5 > h_wrong.settings()["strength_90"][1]
+    assert h_right.settings()["strength_90"][0] > h_wrong.settings()["strength_90"][1]
+    no_height = _net(data, "rigidity", "texture", "grasp")
+    assert fit_hierarchy(data, no_height, saturated_network(data, no_height)).settings()[
+        "strength_90"][1] < h_right.settings()["strength_90"][0]
+    assert np.isclose(h_right.weights.sum(), 1.0) and (h_right.weights >= 0).all()
+    st = h_right.settings()
+    assert st["strength_90"][0] <= st["strength_median"] <= st["strength_90"][1]
+
+
+def test_the_strength_posterior_is_the_beta_binomial_likelihood_of_the_held_out_cells(bundled_dataset):
+    """One object held out by hand: its cells' beta-binomial log-likelihood (scipy), summed
+    with the others', gives the posterior's shape on the grid."""
+    data = bundled_dataset
+    s = data.schema
+    net = _net(data, "rigidity", "grasp")
+    h = fit_hierarchy(data, net, saturated_network(data, net))
+    from graspaff.compiler.infer.extrapolation import _loo_cells
+    cells = _loo_cells(data, net, 0.5)
+    assert len(cells) == h.cells
+    ll = np.zeros(STRENGTH_GRID.size)
+    for n, k, p, v in cells:
+        mu = min(max(p, 1e-4), 1 - 1e-4)
+        for j, m in enumerate(STRENGTH_GRID):
+            eff = max(mu * (1 - mu) / (mu * (1 - mu) / (m + 1) + v) - 1, 0.1)
+            ll[j] += stats.betabinom.logpmf(int(k), int(n), mu * eff, (1 - mu) * eff)
+    w = np.exp(ll - ll.max())
+    np.testing.assert_allclose(h.weights, w / w.sum(), rtol=1e-6, atol=1e-12)
+    # the held-out answer of one cell, refitted by hand without its object
+    obj = data.values[0, list(s.object_vars)]
+    keep = np.flatnonzero((data.values[:, list(s.object_vars)] != obj).any(axis=1))
+    rest = data.subset(keep)
+    v = data.values
+    mine = (v[:, list(s.object_vars)] == obj).all(axis=1)
+    g = v[0, s.index("grasp")]
+    r = obj[s.object_vars.index(s.index("rigidity"))]
+    rows = (rest.values[:, s.index("rigidity")] == r) & (rest.values[:, s.index("grasp")] == g)
+    counts = np.bincount(rest.values[rows, s.goal_index], minlength=3)
+    ess = 0.1 * data.n_rows          # the network's own ESS, not the held-out fit's rows
+    r_goal = s.cards[s.goal_index]
+    alpha = ess / (s.cards[s.index("rigidity")] * s.cards[s.index("grasp")] * r_goal)
+    counts = np.bincount(rest.values[rows, s.goal_index], minlength=r_goal)
+    p_by_hand = (counts[s.goal_state] + alpha) / (counts.sum() + r_goal * alpha)
+    acts = list(s.action_vars)       # the cell: the object with row 0's action
+    n_cell = int((mine & (v[:, acts] == v[0, acts]).all(axis=1)).sum())
+    assert any(np.isclose(p, p_by_hand) and int(n) == n_cell for n, k, p, _ in cells)
+
+
+def test_no_hierarchy_where_the_goal_already_has_the_saturated_parents(bundled_dataset):
+    data = bundled_dataset
+    s = data.schema
+    from graspaff.compiler.learn.bootstrap import saturated_parents
+    full = _net(data, *[s.names[i] for i in saturated_parents(s)])
+    assert saturated_network(data, full) is None
+    assert fit_hierarchy(data, full, None) is None
+
+
+def test_trial_less_goal_rows_get_the_tried_rows_population(bundled_dataset):
+    """μ is the pooled desired share; c maximises the beta-binomial likelihood of the tried
+    rows (scipy, independently) on the grid; the other states share 1 − μ as they are
+    pooled."""
+    data = bundled_dataset
+    s = data.schema
+    net = _net(data, "height", "rigidity", "texture", "grasp")
+    prior = U._population_prior(net, 0.5)[s.goal_index]
+    v = data.values
+    cols = [s.index(n) for n in ("height", "rigidity", "texture", "grasp")]
+    keys, inv = np.unique(v[:, cols], axis=0, return_inverse=True)
+    inv = np.asarray(inv).ravel()
+    n = np.bincount(inv)
+    k = np.bincount(inv, weights=(v[:, s.goal_index] == s.goal_state))
+    mu = k.sum() / n.sum()
+    ll = [stats.betabinom.logpmf(k.astype(int), n, mu * c, (1 - mu) * c).sum()
+          for c in U.POPULATION_GRID]
+    c = U.POPULATION_GRID[int(np.argmax(ll))]
+    assert prior[s.goal_state] == pytest.approx(mu * c, rel=1e-9)
+    assert prior.sum() == pytest.approx(c, rel=1e-9)
+    other = np.bincount(v[:, s.goal_index], minlength=3).astype(float)
+    other[s.goal_state] = 0
+    np.testing.assert_allclose(np.delete(prior, s.goal_state),
+                               np.delete((1 - mu) * c * other / other.sum(), s.goal_state))
+
+
+def test_trial_less_rows_share_one_draw_in_about_half_of_the_draws(bundled_dataset):
+    """Some goal rows of the true parents have no trials; in a draw they are either all the
+    same (shared) or all different, and both happen."""
+    data = bundled_dataset
+    s = data.schema
+    net = _net(data, "height", "rigidity", "texture", "grasp")
+    g = s.goal_index
+    counts = U._interval_posterior(net, g, 0.5) - U._pseudo_counts(net, g, 0.5)
+    empty = np.flatnonzero(counts.reshape(-1, 3).sum(axis=1) == 0)
+    assert len(empty) >= 2
+    rng = np.random.default_rng(7)
+    pop = U._population_prior(net, 0.5)
+    shared = 0
+    for _ in range(200):
+        cpt = U._draw_network(net, rng, [g], 0.5, empty=pop).cpts[g].reshape(-1, 3)[empty]
+        same = np.allclose(cpt, cpt[0])
+        assert same or len({tuple(np.round(r, 12)) for r in cpt}) == len(cpt)
+        shared += same
+    assert 60 < shared < 140

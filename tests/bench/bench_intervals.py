@@ -38,7 +38,7 @@ miss rate.
 
 Data: the grasp schema with its documented truth (``graspaff.simulate``), 758 trials per
 seed, seeds ``--first`` .. ``--first + --seeds − 1`` (default 101–112: not the seeds the
-method was developed on, 1–3; docs/method.md quotes a run with ``--first 901``), and
+method was developed on, 1–12; docs/method.md quotes a run with ``--first 901``), and
 ``--generated N`` schemas of the conformance generator (``tests/conformance/generate.py``,
 the first N with a catalog of ≥ 4 objects) with their random truths, ``--gen-seeds`` seeds
 each, 600 trials; their per-schema figures also pool the entries of every seed

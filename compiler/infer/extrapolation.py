@@ -177,11 +177,15 @@ def _loo_cells(data: Dataset, base: Network, prior_count: float):
 def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
                   prior_count: float = 0.5) -> Hierarchy | None:
     """The hierarchy of ``base`` over ``saturated`` (``None`` when there is none: no
-    saturated family, or no held-out cell with support left to fit ``m`` on — then every
-    strength on the grid is equally likely)."""
+    saturated family, or one whose goal parents are not all object/action variables — an
+    engineered topology with an effect between). Without a held-out cell with support left
+    to fit ``m`` on, every strength on the grid is equally likely."""
     from scipy.special import betaln, gammaln
     if saturated is None or base.posteriors is None or saturated.prior_alphas is None:
         return None
+    q = query_axes(data.schema)
+    if any(p not in q for p in saturated.parents[data.schema.goal_index]):
+        return None       # engineered goal parents beyond the object/action variables
     cells = _loo_cells(data, base, prior_count)
     grid = STRENGTH_GRID
     logw = np.zeros(grid.size)

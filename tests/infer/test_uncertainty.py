@@ -188,8 +188,11 @@ def test_a_table_without_intervals_says_so(bundled_dataset):
 def test_a_bad_credible_level_is_one_line(tmp_path, capsys):
     from graspaff.cli import main
     for level in ("1.5", "0", "-0.2"):
-        assert main(["build", "--table", str(tmp_path / "t.msgpack"), "--interval-level", level,
-                     "-q"]) == 2
+        # the range check is argparse's (graspaff.argtypes): exit 2 with one line
+        with pytest.raises(SystemExit) as stop:
+            main(["build", "--table", str(tmp_path / "t.msgpack"), "--interval-level", level,
+                  "-q"])
+        assert stop.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "strictly between 0 and 1" in err[0]
+        assert len(err) == 1 and "--interval-level" in err[0] and "allowed (0, 1)" in err[0], err
     assert not (tmp_path / "t.msgpack").exists()

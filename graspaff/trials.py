@@ -25,7 +25,11 @@ __all__ = ["Trial", "catalog_warnings", "format_trials_csv", "parse_trials_csv",
 
 @dataclass(frozen=True)
 class Trial:
-    """One labelled trial. ``codes`` are 0-based, one per schema variable, in schema order."""
+    """One labelled trial. ``codes`` are 0-based, one per schema variable, in schema order.
+
+    ``values``: the raw measurements, one per schema variable (``None`` where the variable
+    is not measured or the trial gave a state instead of a number), or ``()`` when the trial
+    has none; a measured variable's code is its value binned by the schema's cut points."""
 
     codes: tuple[int, ...]
     object: str = ""
@@ -33,6 +37,39 @@ class Trial:
     operator: str = ""
     recorded_at: str = ""
     note: str = ""
+    values: tuple[float | None, ...] = ()
+
+    def measured(self, schema: Schema) -> dict[str, float]:
+        """The raw values by variable name (only those the trial has)."""
+        return {schema.names[i]: v for i, v in enumerate(self.values) if v is not None}
+
+
+def measured_code(var, token: str) -> tuple[int | None, float | None, str | None]:
+    """One CSV/CLI cell of a measured variable: (code, raw value, problem). A number (with
+    the variable's unit or none) is binned; a state name or 1-based code is taken as the
+    state (no raw value: ``2`` in a measured column is a measurement, ``normal`` a state)."""
+    from graspaff.runtime.table.bins import parse_measurement
+    m = var.measure
+    value = parse_measurement(token, m.unit)
+    if value is None:
+        if not token[:1].isdigit() and not token[:1] in "+-." and var.code_of(token) is not None:
+            return var.code_of(token), None, None
+        head = token.rstrip("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZµ°% ")
+        if head != token and parse_measurement(head, "") is not None:
+            return None, None, f"unit {token[len(head):].strip()!r}; this column is in {m.unit}"
+        return None, None, "not a number in " + m.unit + " nor a state name"
+    if value != value or value in (float("inf"), float("-inf")):
+        return None, None, "not a finite number"
+    code = var.bin(value)
+    if code is None:
+        return None, None, f"outside the declared range [{m.lo:g}, {m.hi:g}] {m.unit}"
+    return code, value, None
+
+
+def measured_allowed(var) -> str:
+    m = var.measure
+    return (f"a number in {m.unit} within [{m.lo:g}, {m.hi:g}] (e.g. {(m.lo + m.hi) / 2:g} or "
+            f"{(m.lo + m.hi) / 2:g}{m.unit}), or a state name ({', '.join(var.state_names)})")
 
 
 def read_trials_csv(path: str | Path, schema: Schema) -> list[Trial]:
@@ -65,7 +102,10 @@ def parse_trials_csv(data: bytes | str, schema: Schema, source: str = "<csv>") -
         header = [h.strip() for h in next(reader)]
     except csv.Error as exc:
         raise TrialDataError(f"malformed CSV: {exc}", file=source, line=1) from None
-    allowed_cols = list(RESERVED_COLUMNS) + list(schema.names)
+    # `<name>_code` beside a measured column (what `store export` writes): read, not used —
+    # the raw value is binned again by this schema's cuts, the one rule
+    allowed_cols = (list(RESERVED_COLUMNS) + list(schema.names)
+                    + [f"{schema.names[i]}_code" for i in schema.measured_vars])
     seen: set[str] = set()
     for h in header:
         if h not in allowed_cols:
@@ -90,14 +130,26 @@ def parse_trials_csv(data: bytes | str, schema: Schema, source: str = "<csv>") -
                 raise TrialDataError(f"expected {len(header)} fields, found {len(row)}",
                                      file=source, line=line)
             codes = []
+            values: list[float | None] = []
             for name, var in zip(schema.names, schema.variables):
                 token = row[pos[name]].strip()
-                code = var.code_of(token) if token else None
+                value = None
+                if var.measure is not None and token:
+                    code, value, problem = measured_code(var, token)
+                    if code is None:
+                        raise TrialDataError(f"bad measurement: {problem}", file=source,
+                                             line=line, column=name, value=token,
+                                             allowed=measured_allowed(var))
+                else:
+                    code = var.code_of(token) if token else None
                 if code is None:
                     raise TrialDataError("value out of range" if token else "empty value",
                                          file=source, line=line, column=name,
-                                         value=token if token else None, allowed=var.allowed_text())
+                                         value=token if token else None,
+                                         allowed=measured_allowed(var) if var.measure is not None
+                                         else var.allowed_text())
                 codes.append(code)
+                values.append(value)
             tid = None
             if "trial" in pos:
                 token = row[pos["trial"]].strip()
@@ -113,7 +165,8 @@ def parse_trials_csv(data: bytes | str, schema: Schema, source: str = "<csv>") -
             get = lambda c: row[pos[c]].strip() if c in pos else ""  # noqa: E731
             trials.append(Trial(codes=tuple(codes), object=get("object"), trial_id=tid,
                                 operator=get("operator"), recorded_at=get("recorded_at"),
-                                note=get("note")))
+                                note=get("note"),
+                                values=tuple(values) if any(v is not None for v in values) else ()))
     except csv.Error as exc:
         raise TrialDataError(f"malformed CSV: {exc}", file=source, line=reader.line_num) from None
     if not trials:
@@ -127,18 +180,31 @@ def format_trials_csv(trials: Iterable[Trial], schema: Schema, *, names: bool = 
     """Render trials as CSV text; ``names`` writes state names instead of 1-based codes.
 
     ``extra`` chooses which bookkeeping columns (see :data:`RESERVED_COLUMNS`) to write.
+    A schema with measured variables writes both: the variable's column holds the raw value
+    where the trial has one (what an import bins again) and a column ``<name>_code`` beside
+    it holds the code the store kept — ``store export`` output imports back as it was.
     """
     for c in extra:
         if c not in RESERVED_COLUMNS:
             raise ValueError(f"unknown bookkeeping column {c!r}")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([*extra, *schema.names])
+    measured = schema.measured_vars
+    code_cols = [f"{schema.names[i]}_code" for i in measured]
+    w.writerow([*extra, *schema.names, *code_cols])
     for t in trials:
         meta = {"trial": "" if t.trial_id is None else t.trial_id, "object": t.object,
                 "operator": t.operator, "recorded_at": t.recorded_at, "note": t.note}
         vals = [v.states[c].name if names else c + 1 for v, c in zip(schema.variables, t.codes)]
-        w.writerow([*(meta[c] for c in extra), *vals])
+        raw = t.values or (None,) * schema.n
+        for i in measured:
+            if raw[i] is not None:
+                vals[i] = repr(float(raw[i]))          # repr: the shortest exact round trip
+            else:                                   # no raw value: the state, by name
+                vals[i] = schema.variables[i].states[t.codes[i]].name
+        codes = [t.codes[i] + 1 if not names else schema.variables[i].states[t.codes[i]].name
+                 for i in measured]
+        w.writerow([*(meta[c] for c in extra), *vals, *codes])
     return buf.getvalue()
 
 

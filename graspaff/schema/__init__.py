@@ -16,11 +16,12 @@ only at the file boundary (CSV, schema catalog, CLI).
 This package is standard library only: the controller runtime may import it.
 """
 
-from graspaff.schema.model import (PEA_PRIORS, RESERVED_COLUMNS, ROLES, CatalogObject, Schema, State,
-                                   Variable, iter_points)
+from graspaff.schema.model import (LEARN_METHODS, PEA_PRIORS, RESERVED_COLUMNS, ROLES, CatalogObject,
+                                   Measure, Schema, State, Variable, iter_points)
 from graspaff.schema.parse import default_schema, default_schema_path, load_schema, parse_schema
 
 # The names ``from graspaff.schema import *`` gives, as before the split (iter_points is
 # imported by name).
-__all__ = ["PEA_PRIORS", "ROLES", "RESERVED_COLUMNS", "CatalogObject", "Schema", "State", "Variable",
+__all__ = ["LEARN_METHODS", "PEA_PRIORS", "ROLES", "RESERVED_COLUMNS", "CatalogObject", "Measure",
+           "Schema", "State", "Variable",
            "default_schema", "default_schema_path", "load_schema", "parse_schema"]

@@ -20,8 +20,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping
 
-__all__ = ["PEA_PRIORS", "ROLES", "RESERVED_COLUMNS", "CatalogObject", "Schema", "State", "Variable",
-           "iter_points"]
+__all__ = ["LEARN_METHODS", "PEA_PRIORS", "ROLES", "RESERVED_COLUMNS", "CatalogObject", "Measure",
+           "Schema", "State", "Variable", "iter_points"]
 
 ROLES = ("object", "action", "effect")
 # PEA's P(a) in Bayes' rule (thesis eq. 5): the design's action frequencies, or uniform.
@@ -38,16 +38,63 @@ class State:
     label: str
 
 
+#: how a measured variable's cut points may be learned at build (docs/method.md)
+LEARN_METHODS = ("bdeu", "equal-width", "equal-frequency", "mdlp")
+
+
+@dataclass(frozen=True)
+class Measure:
+    """What makes a variable *measured*: its unit, its declared range ``[lo, hi]`` and either
+    given cut points (``cuts``) or a request to learn them at build (``learn`` names the
+    method, ``max_states`` bounds the states the learned cuts may use: at most
+    ``max_states - 1`` cut points). The binning rule: :mod:`graspaff.runtime.table.bins`."""
+
+    unit: str
+    lo: float
+    hi: float
+    cuts: tuple[float, ...] | None = None
+    learn: str | None = None
+    max_states: int = 0
+
+    def provisional_cuts(self, n_states: int) -> tuple[float, ...]:
+        """The cut points that code a value before any build: the given ones, else (cuts to
+        be learned) ``n_states`` equal-width bins over the declared range — a placeholder
+        the store keeps beside the raw value; a build bins the raw values again."""
+        if self.cuts is not None:
+            return self.cuts
+        w = (self.hi - self.lo) / n_states
+        return tuple(self.lo + w * k for k in range(1, n_states))
+
+    def to_dict(self) -> dict:
+        d = {"unit": self.unit, "range": [float(self.lo), float(self.hi)]}
+        if self.cuts is not None:
+            d["cuts"] = [float(c) for c in self.cuts]
+        else:
+            d["learn"] = {"method": self.learn, "max_states": int(self.max_states)}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "Measure":
+        lo, hi = d["range"]
+        learn = d.get("learn")
+        return cls(unit=str(d["unit"]), lo=float(lo), hi=float(hi),
+                   cuts=tuple(float(c) for c in d["cuts"]) if "cuts" in d else None,
+                   learn=learn["method"] if learn else None,
+                   max_states=int(learn["max_states"]) if learn else 0)
+
+
 @dataclass(frozen=True)
 class Variable:
     """A discrete variable. ``layer`` orders variables for layering; ``intervened`` says the
-    experimenter sets it in every trial (perfect intervention, Cooper & Yoo)."""
+    experimenter sets it in every trial (perfect intervention, Cooper & Yoo). ``measure``:
+    set for a measured object feature (a number binned into the states, :class:`Measure`)."""
 
     name: str
     role: str
     states: tuple[State, ...]
     layer: int
     intervened: bool
+    measure: Measure | None = None
 
     @property
     def card(self) -> int:
@@ -71,6 +118,14 @@ class Variable:
             if s.name.lower() == low:
                 return i
         return None
+
+    def bin(self, value: float) -> int | None:
+        """A measured variable's code for ``value`` under its schema cut points (provisional
+        equal-width ones while the cuts are to be learned); ``None`` = unknown (NaN, ±inf,
+        outside the declared range). The rule: :func:`graspaff.runtime.table.bins.bin_value`."""
+        from graspaff.runtime.table.bins import bin_value
+        m = self.measure
+        return bin_value(value, m.provisional_cuts(self.card), m.lo, m.hi)
 
     def allowed_text(self) -> str:
         """What :meth:`code_of` accepts, for error messages."""
@@ -130,6 +185,11 @@ class Schema:
     def indices(self, role: str) -> tuple[int, ...]:
         """Positions of the variables with ``role`` (object / action / effect)."""
         return tuple(i for i, v in enumerate(self.variables) if v.role == role)
+
+    @property
+    def measured_vars(self) -> tuple[int, ...]:
+        """Indices of the measured variables (a number binned into states)."""
+        return tuple(i for i, v in enumerate(self.variables) if v.measure is not None)
 
     @property
     def object_vars(self) -> tuple[int, ...]:
@@ -207,9 +267,12 @@ class Schema:
         return {
             "name": self.name,
             "description": self.description,
+            # "measured" only where a variable is measured: every other schema's dict, digest
+            # and table bytes stay what they were before measured features existed
             "variables": [
                 {"name": v.name, "role": v.role, "layer": v.layer, "intervened": v.intervened,
                  "states": [s.name for s in v.states], "labels": [s.label for s in v.states]}
+                | ({"measured": v.measure.to_dict()} if v.measure is not None else {})
                 for v in self.variables],
             "goal": self.goal,
             "goal_state": self.goal_state,
@@ -226,7 +289,8 @@ class Schema:
         variables = tuple(
             Variable(name=v["name"], role=v["role"], layer=int(v["layer"]),
                      intervened=bool(v["intervened"]),
-                     states=tuple(State(n, l) for n, l in zip(v["states"], v["labels"])))
+                     states=tuple(State(n, l) for n, l in zip(v["states"], v["labels"])),
+                     measure=Measure.from_dict(v["measured"]) if "measured" in v else None)
             for v in d["variables"])
         return cls(
             name=d["name"], description=d.get("description", ""), variables=variables,

@@ -11,13 +11,16 @@ Standard library only: the controller runtime may import it.
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from importlib import resources
 from pathlib import Path
 
 from graspaff.errors import SchemaError
-from graspaff.schema.model import PEA_PRIORS, RESERVED_COLUMNS, ROLES, CatalogObject, Schema, State, Variable
+from graspaff.runtime.table.bins import MAX_CUTS, check_cuts
+from graspaff.schema.model import (LEARN_METHODS, PEA_PRIORS, RESERVED_COLUMNS, ROLES, CatalogObject,
+                                   Measure, Schema, State, Variable)
 
 __all__ = ["default_schema", "default_schema_path", "load_schema", "parse_schema"]
 
@@ -66,6 +69,74 @@ def parse_schema(text: str, source: str = "<schema>") -> Schema:
 
 def _fail(source: str, key: str, message: str, value: object = None, allowed: str | None = None):
     raise SchemaError(message, file=source, column=key, value=value, allowed=allowed)
+
+
+_VARIABLE_KEYS = ("name", "role", "states", "labels", "layer", "intervened", "unit", "range",
+                  "cuts", "learn")
+_MEASURE_KEYS = ("unit", "range", "cuts", "learn")
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _measure(src: str, where: str, rv: dict, role: str, n_states: int) -> Measure | None:
+    """The measured keys of one ``[[variable]]`` (docs/schema.md, "Measured features")."""
+    given = [k for k in _MEASURE_KEYS if k in rv]
+    if not given:
+        return None
+    if role != "object":
+        _fail(src, f"{where}.{given[0]}", "only an object feature can be measured", role,
+              "unit/range/cuts/learn on a variable with role = \"object\"")
+    for key in ("unit", "range"):
+        if key not in rv:
+            _fail(src, f"{where}.{key}", f"a measured variable needs {key!r}",
+                  allowed="unit = \"mm\" and range = [lo, hi] with cuts = [...] or learn = {...}")
+    unit = rv["unit"]
+    if not isinstance(unit, str) or not unit.strip() or unit != unit.strip() or any(
+            ch.isdigit() or ch in ",=" for ch in unit):
+        _fail(src, f"{where}.unit", "bad unit", unit,
+              "a non-empty name without digits, commas or '=' (\"mm\", \"g\", \"N\")")
+    rng = rv["range"]
+    if not (isinstance(rng, list) and len(rng) == 2 and all(_number(x) for x in rng)
+            and all(math.isfinite(x) for x in rng) and rng[0] < rng[1]):
+        _fail(src, f"{where}.range", "the declared range must be [lo, hi], finite, lo < hi", rng,
+              "two numbers, e.g. [0.0, 300.0]: values outside it are unknown")
+    lo, hi = float(rng[0]), float(rng[1])
+    if ("cuts" in rv) == ("learn" in rv):
+        _fail(src, where, "a measured variable needs either cuts = [...] or learn = {...}",
+              allowed="cuts (given cut points) or learn (cut points learned at build), not both")
+    if "cuts" in rv:
+        cuts = rv["cuts"]
+        if not isinstance(cuts, list) or not all(_number(c) for c in cuts):
+            _fail(src, f"{where}.cuts", "cuts must be a list of numbers", cuts,
+                  f"{n_states - 1} increasing numbers inside the range")
+        if len(cuts) != n_states - 1:
+            _fail(src, f"{where}.cuts", f"{len(cuts)} cut points for {n_states} states", cuts,
+                  f"exactly {n_states - 1} (one fewer than the states)")
+        problem = check_cuts([float(c) for c in cuts], lo, hi, n_states)
+        if problem:
+            _fail(src, f"{where}.cuts", problem, cuts,
+                  f"{n_states - 1} strictly increasing numbers inside ({lo:g}, {hi:g})")
+        return Measure(unit, lo, hi, cuts=tuple(float(c) for c in cuts))
+    learn = rv["learn"]
+    if isinstance(learn, str):
+        learn = {"method": learn}
+    if not isinstance(learn, dict):
+        _fail(src, f"{where}.learn", "learn must be a method name or a table", learn,
+              "learn = { method = \"bdeu\", max_states = 4 }")
+    bad = set(learn) - {"method", "max_states"}
+    if bad:
+        _fail(src, f"{where}.learn", f"unknown key {sorted(bad)[0]!r}", allowed="method, max_states")
+    method = learn.get("method", LEARN_METHODS[0])
+    if method not in LEARN_METHODS:
+        _fail(src, f"{where}.learn.method", "unknown method", method, ", ".join(LEARN_METHODS))
+    top = min(n_states, MAX_CUTS + 1)
+    max_states = learn.get("max_states", top)
+    if not isinstance(max_states, int) or isinstance(max_states, bool) or not 2 <= max_states <= top:
+        _fail(src, f"{where}.learn.max_states", "bad maximum number of states", max_states,
+              f"an integer 2..{top} (the variable's {n_states} states)")
+    return Measure(unit, lo, hi, learn=method, max_states=max_states)
 
 
 def _build(doc: dict, text: str, src: str) -> Schema:
@@ -122,12 +193,13 @@ def _build(doc: dict, text: str, src: str) -> Schema:
         intervened = rv.get("intervened", role != "effect")
         if not isinstance(intervened, bool):
             _fail(src, f"{where}.intervened", "intervened must be true or false", intervened)
-        unknown = set(rv) - {"name", "role", "states", "labels", "layer", "intervened"}
+        unknown = set(rv) - set(_VARIABLE_KEYS)
         if unknown:
             _fail(src, f"{where}", f"unknown key {sorted(unknown)[0]!r}",
-                  allowed="name, role, states, labels, layer, intervened")
+                  allowed=", ".join(_VARIABLE_KEYS))
+        measure = _measure(src, where, rv, role, len(states))
         variables.append(Variable(vname, role, tuple(State(s, str(l)) for s, l in zip(states, labels)),
-                                  layer, intervened))
+                                  layer, intervened, measure))
     by_name = {v.name: v for v in variables}
     for role in ROLES:
         if not any(v.role == role for v in variables):

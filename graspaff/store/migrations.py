@@ -15,6 +15,12 @@ per store)::
     station_state    the resume point of each named station (plan_state stays the one of
                      the single-station store)
 
+Version 4 (measured features)::
+
+    trials.measured  the raw measurements of the trial's measured variables as JSON
+                     ({"height": 61.5}; NULL when it has none), kept beside the codes so
+                     cut points can be learned or changed later without losing a trial
+
 A new store runs every step in order; an older one runs the steps it lacks when opened
 writable. ``{id}``, ``{int}`` and ``{real}`` are the backend's column types.
 """
@@ -23,7 +29,7 @@ from __future__ import annotations
 
 __all__ = ["STEPS", "STORE_VERSION", "statements"]
 
-STORE_VERSION = 3
+STORE_VERSION = 4
 
 _V1 = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -97,8 +103,12 @@ CREATE TABLE IF NOT EXISTS station_state (
     PRIMARY KEY (plan, station));
 """
 
+_V4 = """
+ALTER TABLE trials ADD COLUMN measured TEXT;
+"""
+
 #: version reached → its statements (run in order, each step in one transaction)
-STEPS: dict[int, str] = {1: _V1, 2: _V2, 3: _V3}
+STEPS: dict[int, str] = {1: _V1, 2: _V2, 3: _V3, 4: _V4}
 
 
 def statements(version: int, types: dict[str, str]) -> list[str]:

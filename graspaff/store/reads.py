@@ -17,29 +17,40 @@ class TrialReadsMixin:
     """Trials out, decoded to 0-based codes in schema order."""
 
     def _decode(self, row) -> Trial:
-        tid, obj, codes, operator, recorded_at, note = row
+        tid, obj, codes, operator, recorded_at, note = row[:6]
+        measured = row[6] if len(row) > 6 else None
         d = json.loads(codes)
+        values: tuple = ()
+        if measured:  # the raw values of measured variables (store version 4)
+            m = json.loads(measured)
+            values = tuple(None if m.get(n) is None else float(m[n]) for n in self.schema.names)
         return Trial(codes=tuple(int(d[n]) - 1 for n in self.schema.names), object=obj,
-                     trial_id=int(tid), operator=operator, recorded_at=recorded_at, note=note)
+                     trial_id=int(tid), operator=operator, recorded_at=recorded_at, note=note,
+                     values=values)
+
+    def _measured_col(self) -> str:
+        """The raw values' column; NULL for an older store read without migrating it."""
+        ro = self.read_only_version
+        return "measured" if ro is None or ro >= 4 else "NULL"
 
     def effective_trials(self) -> list[Trial]:
         """Trials that count: every trial without a retraction, in id order."""
         rows = self._db.execute(
-            "SELECT id, object, codes, operator, recorded_at, note FROM trials "
+            "SELECT id, object, codes, operator, recorded_at, note, " + self._measured_col() + " FROM trials "
             "WHERE id NOT IN (SELECT trial FROM retractions) ORDER BY id")
         return [self._decode(r) for r in rows]
 
     def all_trials(self) -> list[Trial]:
         """Every trial row, retracted ones included, in id order."""
         rows = self._db.execute(
-            "SELECT id, object, codes, operator, recorded_at, note FROM trials ORDER BY id")
+            "SELECT id, object, codes, operator, recorded_at, note, " + self._measured_col() + " FROM trials ORDER BY id")
         return [self._decode(r) for r in rows]
 
     def trials_after(self, trial_id: int) -> list[Trial]:
         """Every trial row with an id above ``trial_id`` (retracted ones included), in id
         order: what a follower reads per label instead of the whole store."""
         rows = self._db.execute(
-            "SELECT id, object, codes, operator, recorded_at, note FROM trials WHERE id > ? "
+            "SELECT id, object, codes, operator, recorded_at, note, " + self._measured_col() + " FROM trials WHERE id > ? "
             "ORDER BY id", (int(trial_id),))
         return [self._decode(r) for r in rows]
 
@@ -73,7 +84,9 @@ class TrialReadsMixin:
 
     def export_csv(self, path: str | Path, *, include_retracted: bool = False,
                    names: bool = False) -> int:
-        """Atomically write the (effective) trials as CSV; returns the row count."""
+        """Atomically write the (effective) trials as CSV; returns the row count. A measured
+        variable's column holds the raw value (or the state where the trial had none) and
+        ``<name>_code`` beside it the code stored with it."""
         trials = self.all_trials() if include_retracted else self.effective_trials()
         write_trials_csv(path, trials, self.schema, names=names,
                          extra=("trial", "object", "operator", "recorded_at", "note"))

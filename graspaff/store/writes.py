@@ -32,6 +32,29 @@ class TrialWritesMixin:
                 raise StoreError(f"code {c} out of range for {v.name}: 0..{v.card - 1} (0-based)")
         return json.dumps({v.name: int(c) + 1 for v, c in zip(self.schema.variables, codes)})
 
+    def _measured_json(self, values: Sequence, codes: Sequence[int]) -> str | None:
+        """The raw values of the measured variables as stored (``None``: the trial has none).
+        Each must bin to the code stored beside it (the schema's cut points): a value and a
+        code that disagree would teach the learner one thing and the store another."""
+        if not values:
+            return None
+        if len(values) != self.schema.n:
+            raise StoreError(f"a trial's values need {self.schema.n} entries (None where not "
+                             f"measured), got {len(values)}")
+        out = {}
+        for i, (v, x) in enumerate(zip(self.schema.variables, values)):
+            if x is None:
+                continue
+            if v.measure is None:
+                raise StoreError(f"{v.name} is not a measured variable; its value must be None")
+            code = v.bin(float(x))
+            if code is None or code != int(codes[i]):
+                raise StoreError(f"{v.name} = {x!r} {v.measure.unit} bins to "
+                                 f"{'unknown' if code is None else code + 1}, but the trial's "
+                                 f"code is {int(codes[i]) + 1}")
+            out[v.name] = float(x)
+        return json.dumps(out) if out else None
+
     def _ensure_object(self, name: str, codes: Sequence[int]) -> None:
         if not name:
             return
@@ -41,17 +64,19 @@ class TrialWritesMixin:
 
     def add_trial(self, codes: Sequence[int], *, object: str = "", operator: str = "",
                   note: str = "", plan_item: int | None = None,
-                  recorded_at: str | None = None) -> int:
+                  recorded_at: str | None = None, values: Sequence = ()) -> int:
         """Record one labelled trial (0-based codes in schema order); returns its id.
+        ``values``: raw measurements per variable (``None`` where none), see :class:`Trial`.
 
         When this returns, the row is committed: it survives a crash.
         """
         cj = self._codes_json(codes)
+        mj = self._measured_json(values, codes)
         with self._tx():  # trials before objects (see record_label)
             tid = self._db.insert(
-                "INSERT INTO trials (object, codes, operator, recorded_at, note, plan_item) "
-                "VALUES (?, ?, ?, ?, ?, ?)",
-                (object, cj, operator, recorded_at or utc_now(), note, plan_item))
+                "INSERT INTO trials (object, codes, operator, recorded_at, note, plan_item, "
+                "measured) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (object, cj, operator, recorded_at or utc_now(), note, plan_item, mj))
             self._ensure_object(object, codes)
         return int(tid)
 
@@ -73,16 +98,18 @@ class TrialWritesMixin:
     def _insert_trial(self, t: Trial, cj: str, trial_id: int | None) -> None:
         """One imported row; an id-less row gets the next id after the largest, as SQLite
         gives it (so both backends number an import alike)."""
+        mj = self._measured_json(t.values, t.codes)
         if trial_id is None and self.url:
             trial_id = self._top + 1
         if trial_id is None:
-            self._db.insert("INSERT INTO trials (object, codes, operator, recorded_at, note) "
-                            "VALUES (?, ?, ?, ?, ?)",
-                            (t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
+            self._db.insert("INSERT INTO trials (object, codes, operator, recorded_at, note, "
+                            "measured) VALUES (?, ?, ?, ?, ?, ?)",
+                            (t.object, cj, t.operator, t.recorded_at or utc_now(), t.note, mj))
             return
-        self._db.execute("INSERT INTO trials (id, object, codes, operator, recorded_at, note) "
-                         "VALUES (?, ?, ?, ?, ?, ?)",
-                         (trial_id, t.object, cj, t.operator, t.recorded_at or utc_now(), t.note))
+        self._db.execute("INSERT INTO trials (id, object, codes, operator, recorded_at, note, "
+                         "measured) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                         (trial_id, t.object, cj, t.operator, t.recorded_at or utc_now(), t.note,
+                          mj))
         if self.url:
             self._top = max(self._top, int(trial_id))
 
@@ -117,10 +144,13 @@ class TrialWritesMixin:
             for t in rows:
                 cj = self._codes_json(t.codes)
                 if not new_ids and t.trial_id is not None:
-                    old = self._db.execute("SELECT object, codes FROM trials WHERE id=?",
+                    old = self._db.execute("SELECT object, codes, measured FROM trials WHERE id=?",
                                            (t.trial_id,)).fetchone()
                     if old is not None:
-                        if old[0] == t.object and json.loads(old[1]) == json.loads(cj):
+                        mj = self._measured_json(t.values, t.codes)
+                        same_values = (json.loads(old[2]) if old[2] else None) == (
+                            json.loads(mj) if mj else None)
+                        if old[0] == t.object and json.loads(old[1]) == json.loads(cj) and same_values:
                             present += 1
                             continue
                         raise StoreError(

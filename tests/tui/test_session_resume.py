@@ -248,8 +248,8 @@ def test_incremental_counts_match_a_full_recount(schema, store):
     assert [r.trial_id for r in s.latest] == [r.trial_id for r in fresh.latest]
 
 
-# What a version-3 store holds beyond version 1 (graspaff 0.1 wrote version-1 files).
-_TO_V1 = ("DROP TABLE plan_state; DROP TABLE label_flags; DROP INDEX trials_operator;"
+# What a version-4 store holds beyond version 1 (graspaff 0.1 wrote version-1 files).
+_TO_V1 = ("ALTER TABLE trials DROP COLUMN measured; DROP TABLE plan_state; DROP TABLE label_flags; DROP INDEX trials_operator;"
           "DROP TABLE stations; DROP TABLE station_state; DROP INDEX trials_uid;"
           "ALTER TABLE trials DROP COLUMN uid; ALTER TABLE trials DROP COLUMN station;"
           "ALTER TABLE plan_items DROP COLUMN lease_token;"
@@ -270,7 +270,7 @@ def test_store_migrates_from_version_1(schema, tmp_path):
         s.save_plan_state(plan.id, {"mode": "plan"})
     db = sqlite3.connect(path)
     assert db.execute("SELECT value FROM meta WHERE key='store_version'").fetchone()[0] == \
-        str(STORE_VERSION) == "3"
+        str(STORE_VERSION) == "4"
     assert json.loads(db.execute("SELECT state FROM plan_state").fetchone()[0]) == {"mode": "plan"}
 
 

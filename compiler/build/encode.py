@@ -48,8 +48,13 @@ def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
 
 
 def build_table(data: Dataset, arrays: Sequence[NetworkArrays], *, default: str, seed: int,
-                params: dict, built_at: int, verify: bool = True) -> BuildResult:
+                params: dict, built_at: int, verify: bool = True,
+                measured: dict | None = None) -> BuildResult:
     """Encode, load back and verify; :class:`BuildError` if anything does not match.
+
+    ``measured``: the measured features' cut points (:mod:`graspaff.compiler.measure`), the
+    payload's optional ``measured`` map; absent (not empty) for a schema without any, so
+    such tables keep their bytes.
 
     ``verify=False`` only encodes (``table`` is then ``None``): for ``graspaff follow``,
     whose every update is re-validated by the server's loader before it is served."""
@@ -63,6 +68,8 @@ def build_table(data: Dataset, arrays: Sequence[NetworkArrays], *, default: str,
     if params.get("protocol") is False:
         provenance["protocol"] = False
     payload = table_payload(data.schema, arrays, default=default, provenance=provenance)
+    if measured:
+        payload["measured"] = measured
     blob = fmt.encode_table(payload)
     table = None
     if verify:

@@ -128,6 +128,14 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
         raise BuildError(f"unknown network {unknown_nets[0]!r}; allowed: {', '.join(NETWORK_METHODS)}")
     if interval_bootstrap is not None and int(interval_bootstrap) < 0:
         raise BuildError(f"--interval-bootstrap {interval_bootstrap}: a number of resamples is >= 0")
+    measured = {}
+    if schema.measured_vars:   # cut points given or learned, every raw value binned again
+        from graspaff.compiler.measure import MeasuredError, resolve_measured
+        try:
+            res = resolve_measured(trials, schema, ess=structure_ess)
+        except MeasuredError as exc:
+            raise BuildError(str(exc)) from None
+        trials, measured = list(res.trials), res.measured
     ds = Dataset.from_trials(trials, schema)
     limits = dict(max_bytes=DEFAULT_MAX_MEMORY if max_bytes is None else int(max_bytes),
                   max_seconds=DEFAULT_MAX_SECONDS if max_seconds is None else float(max_seconds))
@@ -253,8 +261,12 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     if not protocol:
         params["protocol"] = False
     say("encoding and verifying the table")
+    for name, m in measured.items():
+        say(f"{name}: cut points {', '.join(f'{c:g}' for c in m['cuts']) or 'none'} "
+            f"{m['unit']} ({m['origin']})")
     result = build_table(ds, arrays, default=default, seed=seed, params=params,
-                         built_at=built_at_from([t.recorded_at for t in trials], built_at))
+                         built_at=built_at_from([t.recorded_at for t in trials], built_at),
+                         measured=measured)
     old, note = load_previous(out)
     lines = fallbacks + diff_summary(old, result.table, note=note, sizes=result.sizes())
     if write:

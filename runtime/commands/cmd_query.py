@@ -53,6 +53,12 @@ def parse_spec(table, text: str, role: str) -> list[int | None]:
         v = vars_[k]
         if token in ("?", "*", "") or token.lower() == "unknown":
             return None
+        bins = s.bins[v] if s.bins else None
+        if bins is not None:   # a measured feature: a number is a measurement (unit optional)
+            from graspaff.runtime.table.bins import parse_measurement
+            value = parse_measurement(token, bins.unit)
+            if value is not None:
+                return bins.code(value)   # NaN, ±inf, outside the range: unknown
         if token.isdigit() and 1 <= int(token) <= s.cards[v]:
             return int(token) - 1
         for c, st in enumerate(s.states[v]):
@@ -62,7 +68,8 @@ def parse_spec(table, text: str, role: str) -> list[int | None]:
         hint = did_you_mean(token, s.states[v])
         raise ValueOutOfRange(f"not a state of {names[k]}" + (f"; {hint}" if hint else ""),
                               field=f"{role}.{names[k]}",
-                              value=token, allowed=f"1..{s.cards[v]}, "
+                              value=token, allowed=(f"a number in {bins.unit} ({bins.lo:g}..{bins.hi:g}), "
+                                                    if bins is not None else f"1..{s.cards[v]}, ")
                               + ", ".join(s.states[v]) + " or ? for unknown")
 
     parts = [x for x in text.split(",")]
@@ -94,6 +101,21 @@ def _object(table, text: str):
     hint = did_you_mean(text, names)
     raise UnknownObject("not in the table's catalog" + (f"; {hint}" if hint else ""),
                         field="object", value=text, allowed=", ".join(names) or "(empty catalog)")
+
+
+def _binned(table, obj) -> dict:
+    """The state each measured feature of the query fell in, with the table's cut points."""
+    s = table.schema
+    if not table.measured or not isinstance(obj, list):
+        return {}
+    out = {}
+    for k, i in enumerate(s.object_vars):
+        b = s.bins[i]
+        if b is not None:
+            out[s.names[i]] = {"state": None if obj[k] is None else s.states[i][obj[k]],
+                               "cuts": ", ".join(f"{c:g}" for c in b.cuts) or "none",
+                               "unit": b.unit, "origin": b.origin}
+    return out
 
 
 def _weights(table, text: str | None):
@@ -162,7 +184,9 @@ def info(table) -> dict:
             "n_trials": p["n_trials"], "trials_sha256": p["trials_sha256"],
             "compiler_version": p["compiler_version"], "seed": p["seed"],
             "scale": table.scale, **table_wide, "networks": nets,
-            "catalog": sorted(table.schema.catalog)}
+            "catalog": sorted(table.schema.catalog),
+            **({"measured": {n: dict(m) for n, m in table.measured_meta.items()}}
+               if table.measured else {})}
 
 
 _UNKNOWN_TEXT = {"independent": "marginalised under the network's own distribution",
@@ -179,6 +203,12 @@ def _print_info(d: dict) -> None:
           f"graspaff {d['compiler_version']} (seed {d['seed']}); fixed point 1/{d['scale']}")
     print(f"unknown features: {d['unknown']} ({_UNKNOWN_TEXT.get(d['unknown'], '?')}); "
           f"PEA prior: {d['pea_prior']} ({_PEA_TEXT.get(d['pea_prior'], '?')})")
+    for name, m in d.get("measured", {}).items():
+        on = m.get("learned_on")
+        print(f"measured {name} ({m['unit']}, range {m['range'][0]:g}..{m['range'][1]:g}): cut "
+              f"points {', '.join(f'{c:g}' for c in m['cuts']) or 'none'} ({m['origin']}"
+              + (f", on {on['n_trials']} trials" if on else "") + "); a value on a cut point "
+              "is the state above it, NaN or outside the range unknown")
     rows = []
     for n in d["networks"]:
         pa = n["goal_parents"] if isinstance(n["goal_parents"], str) else ", ".join(n["goal_parents"]) or "none"
@@ -251,11 +281,17 @@ def run(args: argparse.Namespace) -> int:
            "pea_action": table.action_label(pea_a), "pea": pea_p,
            "all_tied": len(ties) == table.n_actions,
            "support": table.support(obj, None, net), **_network_settings(table, net)}
+    binned = _binned(table, obj)
+    if binned:
+        out["measured"] = binned
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     print(f"table: {where}")
     print(f"{args.object} — network {table.networks[net]} (goal {s.goal})")
+    for name, b in binned.items():
+        print(f"  {name}: {b['state'] or 'unknown'} (cut points {b['cuts']} {b['unit']}, "
+              f"{b['origin']})")
     from graspaff.console import print_table
     # the note column only when it says something
     novel = any(r["novel"] or r["misfit"] for r in rows)

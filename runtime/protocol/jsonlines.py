@@ -316,6 +316,26 @@ def _finite_float(text: str) -> float:
     return x
 
 
+def _bin_measured(obj: dict, table) -> dict:
+    """A request whose object gives a number for a measured feature, with that number binned
+    by the table's cut points (a state name, or null = unknown for a value outside the
+    declared range): the rest of the codec then reads it as any other object."""
+    spec = obj.get("object")
+    if not isinstance(spec, dict):
+        return obj
+    s = table.schema
+    names = list(s.names)
+    out = {}
+    for key, value in spec.items():
+        i = match_name(names, key)
+        bins = s.bins[i] if i is not None and s.bins else None
+        if bins is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+            code = bins.code(float(value))
+            value = None if code is None else s.states[i][code]
+        out[key] = value
+    return {**obj, "object": out}
+
+
 def handle_json_line(line: bytes, responder) -> bytes:
     """Answer one JSON request line with one JSON answer line (never raises).
 
@@ -332,6 +352,8 @@ def handle_json_line(line: bytes, responder) -> bytes:
                 ident = None
         # the schema first: a request for another schema fails in confusing ways otherwise
         mismatch = _schema_mismatch(obj, table, layout)
+        if table is not None and table.measured and isinstance(obj, dict):
+            obj = _bin_measured(obj, table)
         req = None if mismatch else request_from_json(
             obj, layout, tuple(table.networks) if table is not None else ())
     except (ProtocolError, ValueError, TypeError, RecursionError) as exc:  # bad JSON too

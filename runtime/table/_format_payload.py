@@ -223,6 +223,34 @@ def _check_next(rows, n_actions: int, where: str) -> None:
                                         f"allowed {sorted(NEXT_REASONS)} (+{NEXT_TIE} for a tie)")
 
 
+def _check_measured(m, sch: dict) -> None:
+    """The optional ``measured`` map (FORMAT.md): per measured object feature its unit,
+    declared range and cut points — what the runtime bins a number with."""
+    from graspaff.runtime.table.bins import MAX_CUTS, check_cuts
+    where = "payload.measured"
+    if not isinstance(m, dict):
+        raise CorruptTableError(f"{where}: expected a map")
+    if len(m) > len(sch["object"]):
+        raise TableLimitError(f"{where}: {len(m)} entries for {len(sch['object'])} object features")
+    objects = {sch["names"][i]: sch["cards"][i] for i in sch["object"]}
+    for name, b in m.items():
+        w = f"{where}.{name}"
+        if name not in objects:
+            raise CorruptTableError(f"{w}: not an object feature of the schema")
+        if not isinstance(b, dict):
+            raise CorruptTableError(f"{w}: expected a map")
+        _field(b, "unit", str, w)
+        _field(b, "origin", str, w)
+        rng = _field(b, "range", list, w)
+        cuts = _field(b, "cuts", list, w)
+        if len(cuts) > MAX_CUTS or len(rng) != 2 or not all(
+                isinstance(x, float) for x in rng + cuts):
+            raise CorruptTableError(f"{w}: range must be 2 floats and cuts at most {MAX_CUTS} floats")
+        problem = check_cuts(cuts, rng[0], rng[1], objects[name])
+        if problem:
+            raise CorruptTableError(f"{w}: {problem}")
+
+
 def validate_payload(p, limits: Limits = DEFAULT_LIMITS) -> tuple:
     """Check every invariant of the payload map; return each block's decoded rows."""
     if not isinstance(p, dict):
@@ -232,6 +260,8 @@ def validate_payload(p, limits: Limits = DEFAULT_LIMITS) -> tuple:
         if key not in p:
             raise MissingBlockError(f"payload: required block {key!r} is missing")
     sch = _check_schema(p["schema"], limits)
+    if "measured" in p:   # optional (measured features; FORMAT.md), absent in other tables
+        _check_measured(p["measured"], sch)
     ext_obj, ext_act, n_actions, r = _check_space(p["space"], sch)
     fp = _field(p, "fixed_point", dict, "payload")
     if _field(fp, "dtype", str, "payload.fixed_point") != PROB_DTYPE:

@@ -69,7 +69,10 @@ class Table(RawLookups, MisfitLookups, SpecParser):
         self.format_version = contents.version
         self.checksum = contents.sha256
         self.size = contents.size
-        s = TableSchema.from_dict(p["schema"])
+        s = TableSchema.from_dict(p["schema"], p.get("measured"))
+        # measured features: name -> Bins (unit, range, cut points, origin); FORMAT.md
+        self.measured = MappingProxyType({n: b for n, b in zip(s.names, s.bins) if b is not None})
+        self.measured_meta = MappingProxyType(dict(p.get("measured", {})))
         self.provenance = MappingProxyType(dict(p["provenance"]))
         self.built_at = int(p["provenance"]["built_at"])
         self.scale = int(p["fixed_point"]["scale"])

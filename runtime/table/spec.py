@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Mapping, Sequence
 
+from graspaff.runtime.table.bins import Bins, parse_measurement
 from graspaff.runtime.errors import (QueryError, UnknownNetwork, UnknownObject,
                                      UnknownVariable, ValueOutOfRange)
 
@@ -49,11 +50,16 @@ class TableSchema:
     weights: tuple[float, ...]
     catalog: Mapping[str, tuple[int, ...]]
     raw: Mapping
+    # per variable: its Bins when it is a measured feature (the table's `measured` map)
+    bins: tuple = ()
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "TableSchema":
-        """Build from a validated payload ``schema`` map."""
+    def from_dict(cls, d: Mapping, measured: Mapping | None = None) -> "TableSchema":
+        """Build from a validated payload ``schema`` map (and its ``measured`` map)."""
         vs = d["variables"]
+        measured = measured or {}
+        bins = tuple(Bins.from_dict(measured[v["name"]]) if v["name"] in measured else None
+                     for v in vs) if measured else ()
         names = tuple(v["name"] for v in vs)
         roles = tuple(v["role"] for v in vs)
         states = tuple(tuple(v["states"]) for v in vs)
@@ -65,7 +71,7 @@ class TableSchema:
                    goal=d["goal"], goal_index=g, goal_state=d["goal_state"],
                    goal_states=states[g], weights=tuple(float(w) for w in d["weights"]),
                    catalog=MappingProxyType({n: tuple(c) for n, c in d["catalog"]}),
-                   raw=MappingProxyType(dict(d)))
+                   raw=MappingProxyType(dict(d)), bins=bins)
 
     @property
     def object_names(self) -> tuple[str, ...]:
@@ -91,6 +97,20 @@ class TableSchema:
         card = self.cards[var]
         if value is None:
             return card
+        bins = self.bins[var] if self.bins else None
+        if bins is not None:
+            # a measured feature: a float (or a number written as text, with or without its
+            # unit) is a measurement, binned by the table's cut points; NaN, ±inf and values
+            # outside the declared range are unknown. An int stays a code (binary frames).
+            if isinstance(value, float) or (hasattr(value, "dtype") and not hasattr(value, "__index__")):
+                code = bins.code(float(value))
+                return card if code is None else code
+            if isinstance(value, str) and value.strip().lower() not in _UNKNOWN_TOKENS:
+                x = parse_measurement(value, bins.unit)
+                if x is not None and not any(s.lower() == value.strip().lower()
+                                             for s in self.states[var]):
+                    code = bins.code(x)
+                    return card if code is None else code
         if not isinstance(value, (bool, str)) and hasattr(value, "__index__"):
             code = value.__index__()  # ints, and numpy integers from the compiler side
             if 0 <= code < card:
@@ -102,10 +122,12 @@ class TableSchema:
                     return k
             if low in _UNKNOWN_TOKENS:
                 return card
+        measured = (f", a measurement in {bins.unit} as a float ({bins.lo:g}..{bins.hi:g}; "
+                    f"outside: unknown)" if bins is not None else "")
         raise ValueOutOfRange(
             f"not a state of {self.names[var]}", field=field, value=value,
-            allowed=f"0-based codes 0..{card - 1}, state names {', '.join(self.states[var])}, "
-                    f"or None for unknown")
+            allowed=f"0-based codes 0..{card - 1}, state names {', '.join(self.states[var])}"
+                    f"{measured}, or None for unknown")
 
     def to_schema(self):
         """The full :class:`graspaff.schema.Schema` (standard library only)."""

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 COMPILER_LAYERS = {
     "dataset": 0, "settings": 0,
-    "learn": 1,
+    "learn": 1, "measure": 1,
     "infer": 2,
     "evaluate": 3, "emit": 3, "pgmpy_adapter": 3, "plan": 3,
     "report": 4, "build": 4, "follow": 4.5,   # follow: build, run per label

@@ -1,0 +1,10 @@
+"""Measured features at build: cut points given or learned (:mod:`.cuts`), and the trials
+binned with them (:mod:`.resolve`); the binning rule itself is the runtime's
+(:mod:`graspaff.runtime.table.bins`)."""
+
+from graspaff.compiler.measure.cuts import (bdeu_cuts, equal_frequency_cuts, equal_width_cuts,
+                                            learn_cuts, mdlp_cuts)
+from graspaff.compiler.measure.resolve import MeasuredError, Resolved, resolve_measured
+
+__all__ = ["MeasuredError", "Resolved", "bdeu_cuts", "equal_frequency_cuts", "equal_width_cuts",
+           "learn_cuts", "mdlp_cuts", "resolve_measured"]

@@ -1,0 +1,154 @@
+"""A build's measured features: the cut points it uses and the codes they give the trials.
+
+:func:`resolve_measured` is the build's first step for a schema with measured features. For
+each one it takes the schema's cut points, or learns them (:mod:`.cuts`) from the trials'
+raw values, supervised by the goal and conditioned on the goal's other parents; then it bins
+every raw value again with :func:`graspaff.runtime.table.bins.bin_value` — the rule the
+runtime and the C export use — so the learner, the table and the robot cannot disagree.
+What it returns goes into the table (``measured``, FORMAT.md): per feature the unit, range,
+cut points, their origin and, when learned, the data they were learned on.
+
+Several learned features: each is learned with the others' provisional codes among the
+conditioning parents, then once more with the others' learned codes (two sweeps of
+coordinate ascent, in schema order: deterministic).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from graspaff.errors import GraspaffError
+from graspaff.runtime.table.bins import bin_value
+from graspaff.schema import Schema
+from graspaff.trials import Trial
+
+from graspaff.compiler.measure.cuts import learn_cuts
+
+__all__ = ["MeasuredError", "Resolved", "conditioning", "resolve_measured"]
+
+# Conditioning parents are added while configs · states · goal states stays at most the
+# number of rows this many times over (past that the counts are too thin to steer a cut).
+_CELLS_PER_ROW = 1.0
+_SWEEPS = 2
+
+
+class MeasuredError(GraspaffError):
+    """A build cannot bin the trials' measured features (a trial without a raw value for a
+    feature whose cut points are learned)."""
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """The trials recoded with the build's cut points, and the table's ``measured`` map."""
+
+    trials: tuple[Trial, ...]
+    measured: dict
+    cuts: dict[str, tuple[float, ...]]
+
+
+def conditioning(schema: Schema, var: int, n_rows: int) -> list[int]:
+    """The goal's other parents that steer the cut search of ``var``: the actions first,
+    then the other object features in schema order, while the cells stay within
+    :data:`_CELLS_PER_ROW` per row (the actions always)."""
+    r = schema.variables[schema.goal_index].card
+    k = schema.variables[var].card
+    out, cells = [], k * r
+    for i in schema.action_vars:
+        out.append(i)
+        cells *= schema.variables[i].card
+    for i in schema.object_vars:
+        if i == var:
+            continue
+        c = schema.variables[i].card
+        if cells * c > _CELLS_PER_ROW * n_rows:
+            continue
+        out.append(i)
+        cells *= c
+    return out
+
+
+def _digest(values: np.ndarray, y: np.ndarray) -> str:
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(values, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(y, dtype="<i8").tobytes())
+    return h.hexdigest()
+
+
+def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10.0,
+                     methods: dict[str, str] | None = None) -> Resolved:
+    """Cut points and codes for the measured features of ``schema`` (see the module
+    docstring). ``ess``: the BDeu equivalent sample size of the cut search (the structure
+    learner's). ``methods``: feature name → learning method, overriding the schema's
+    (the benchmark compares methods on the same data this way)."""
+    methods = methods or {}
+    measured = schema.measured_vars
+    codes = np.array([t.codes for t in trials], dtype=np.int64).reshape(len(trials), schema.n)
+    if not measured:
+        return Resolved(tuple(trials), {}, {})
+    goal = schema.goal_index
+    r = schema.variables[goal].card
+    learned = [i for i in measured if schema.variables[i].measure.cuts is None
+               or schema.names[i] in methods]
+    raw = {}
+    for i in measured:
+        col = [t.values[i] if t.values else None for t in trials]
+        missing = [t for t, v in zip(trials, col) if v is None]
+        if i in learned and missing:
+            t = missing[0]
+            who = f"trial {t.trial_id}" if t.trial_id is not None else "a trial"
+            raise MeasuredError(
+                f"{who} has no measured {schema.names[i]} ({len(missing)} of {len(trials)} "
+                f"trials give a state instead of a number); learned cut points need the raw "
+                f"value of every trial: give the schema cuts = [...] or import the values")
+        raw[i] = np.array([math.nan if v is None else float(v) for v in col])
+    cuts: dict[int, tuple[float, ...]] = {}
+    for i in measured:
+        m = schema.variables[i].measure
+        cuts[i] = m.cuts if i not in learned else m.provisional_cuts(schema.variables[i].card)
+
+    def recode(i: int) -> None:
+        m = schema.variables[i].measure
+        have = ~np.isnan(raw[i])
+        codes[have, i] = [bin_value(float(x), cuts[i], m.lo, m.hi) for x in raw[i][have]]
+
+    for i in measured:
+        recode(i)
+    y = codes[:, goal]
+    info: dict[int, dict] = {}
+    for _ in range(_SWEEPS if len(learned) > 1 else 1):
+        for i in learned:
+            v = schema.variables[i]
+            method = methods.get(v.name, v.measure.learn or "bdeu")
+            par = conditioning(schema, i, len(trials))
+            z = np.zeros(len(trials), dtype=np.int64)
+            q0 = 1
+            for j in par:
+                z = z * schema.variables[j].card + codes[:, j]
+                q0 *= schema.variables[j].card
+            max_states = v.measure.max_states or v.card
+            found = learn_cuts(method, raw[i], y, z, r=r, q0=q0, n_states=v.card,
+                               max_states=max_states, ess=ess)
+            # learned cuts lie strictly inside the declared range (training values do)
+            cuts[i] = tuple(c for c in found if v.measure.lo < c < v.measure.hi)
+            recode(i)
+            info[i] = {"method": method, "n_trials": len(trials),
+                       "values_sha256": _digest(raw[i], y),
+                       "conditioned_on": [schema.names[j] for j in par], "ess": float(ess)}
+    out = {}
+    for i in measured:
+        v = schema.variables[i]
+        entry = {"unit": v.measure.unit, "range": [float(v.measure.lo), float(v.measure.hi)],
+                 "cuts": [float(c) for c in cuts[i]],
+                 "origin": f"learned:{info[i]['method']}" if i in info else "schema"}
+        if i in info:
+            entry["learned_on"] = info[i]
+        out[v.name] = entry
+    new = tuple(Trial(codes=tuple(int(c) for c in row), object=t.object, trial_id=t.trial_id,
+                      operator=t.operator, recorded_at=t.recorded_at, note=t.note,
+                      values=t.values) for t, row in zip(trials, codes))
+    return Resolved(new, out, {schema.names[i]: cuts[i] for i in measured})

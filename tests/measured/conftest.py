@@ -1,0 +1,31 @@
+"""Tables built once per session from simulated measured trials (small: EN and DP only)."""
+
+import pytest
+
+from graspaff.compiler.build import BuildSettings, rebuild
+from graspaff.simulate_measured import measured_truth, simulate_measured
+from graspaff.trials import write_trials_csv
+
+from tests.measured.schemas import given, learned
+
+FAST = BuildSettings(networks=("en", "dp"), intervals=False, next_trial=False, built_at=0)
+
+
+def build(schema, tmp, n=400, seed=3, settings=FAST):
+    truth = measured_truth(schema, seed=seed)
+    trials = simulate_measured(truth, seed=seed, n_trials=n)
+    csv = tmp / f"{schema.name}.csv"
+    write_trials_csv(csv, trials, schema)
+    out = tmp / f"{schema.name}.msgpack"
+    result, _ = rebuild(out, settings, data=csv, schema=schema)
+    return out, result, truth, trials
+
+
+@pytest.fixture(scope="session")
+def given_table(tmp_path_factory):
+    return build(given(), tmp_path_factory.mktemp("given"))
+
+
+@pytest.fixture(scope="session")
+def learned_table(tmp_path_factory):
+    return build(learned(), tmp_path_factory.mktemp("learned"))

@@ -14,8 +14,8 @@ The truth (``--print-truth`` prints it), all drawn from ``random.Random(seed)``:
 * **Outcome.** The goal's distribution is a softmax over its states of a sum of effects:
   per measured level and goal state, per discrete feature code and goal state, per action
   and goal state, and per (measured level, first action variable) pair — the interaction
-  that makes a grasp suit a size. Effects are normal, scale ``effect`` (2.0): strong, as a
-  gripper's success depends strongly on the size it grips.
+  that makes a grasp suit a size. Effects are normal, scale 1.25: strong enough that the levels matter,
+  weak enough that no outcome is certain (a gripper fails now and then at any size).
 * **Trials.** Each trial takes the next object of a shuffled round and an action uniformly
   at random; the robot *measures* each measured feature as the true value plus normal noise
   of ``noise`` (default 1 %) of the range, clipped into the range, and the outcome is drawn
@@ -36,11 +36,11 @@ from graspaff.runtime.table.bins import bin_value
 from graspaff.schema import Schema
 from graspaff.trials import Trial
 
-__all__ = ["MeasuredTruth", "measured_truth", "simulate_measured"]
+__all__ = ["MeasuredTruth", "fresh_objects", "measured_truth", "simulate_measured"]
 
 DEFAULT_OBJECTS = 30
 DEFAULT_NOISE = 0.01
-_EFFECT = 2.0
+_EFFECT = 1.25
 
 
 @dataclass(frozen=True)
@@ -110,19 +110,7 @@ def measured_truth(schema: Schema, *, seed: int, n_objects: int = DEFAULT_OBJECT
             if min(gaps, default=w) >= 0.1 * w:
                 break
         thresholds[i] = tuple(th)
-    objects = []
-    for k in range(n_objects):
-        codes, values = [], []
-        for i in schema.object_vars:
-            v = schema.variables[i]
-            if v.measure is not None:
-                w = v.measure.hi - v.measure.lo
-                values.append(rng.uniform(v.measure.lo + 0.02 * w, v.measure.hi - 0.02 * w))
-                codes.append(None)
-            else:
-                values.append(None)
-                codes.append(rng.randrange(v.card))
-        objects.append((f"obj{k + 1:02d}", tuple(codes), tuple(values)))
+    objects = _draw_objects(schema, rng, n_objects)
     r = schema.variables[schema.goal_index].card
     effects: dict[tuple, tuple[float, ...]] = {}
 
@@ -141,6 +129,32 @@ def measured_truth(schema: Schema, *, seed: int, n_objects: int = DEFAULT_OBJECT
         for c in range(schema.variables[i].card):
             draw(("a", k, c))
     return MeasuredTruth(schema, thresholds, tuple(objects), effects, float(noise))
+
+
+def _draw_objects(schema: Schema, rng: random.Random, n_objects: int, first: int = 1) -> tuple:
+    objects = []
+    for k in range(n_objects):
+        codes, values = [], []
+        for i in schema.object_vars:
+            v = schema.variables[i]
+            if v.measure is not None:
+                w = v.measure.hi - v.measure.lo
+                values.append(rng.uniform(v.measure.lo + 0.02 * w, v.measure.hi - 0.02 * w))
+                codes.append(None)
+            else:
+                values.append(None)
+                codes.append(rng.randrange(v.card))
+        objects.append((f"obj{k + first:02d}", tuple(codes), tuple(values)))
+    return tuple(objects)
+
+
+def fresh_objects(truth: MeasuredTruth, *, seed: int, n_objects: int) -> MeasuredTruth:
+    """The same world (thresholds, effects, noise) with ``n_objects`` new objects drawn the
+    same way: held-out trials of objects nobody tried (what measured features are for)."""
+    from dataclasses import replace
+    rng = random.Random(seed * 104729 + 3)
+    return replace(truth, objects=_draw_objects(truth.schema, rng, n_objects,
+                                                first=len(truth.objects) + 1))
 
 
 def _actions(schema: Schema) -> list[tuple[int, ...]]:

@@ -33,6 +33,7 @@ __all__ = ["MAX_CANDIDATES", "bdeu_cuts", "candidates", "equal_frequency_cuts",
 
 #: candidate boundaries per feature: the segment scores cost G² · configs · goal states
 MAX_CANDIDATES = 96
+PRIOR_WEIGHT = 1.0
 
 
 def candidates(x: np.ndarray, max_candidates: int = MAX_CANDIDATES) -> tuple[np.ndarray, np.ndarray]:
@@ -42,10 +43,15 @@ def candidates(x: np.ndarray, max_candidates: int = MAX_CANDIDATES) -> tuple[np.
     xs = np.sort(np.asarray(x, dtype=np.float64))
     change = np.flatnonzero(xs[1:] > xs[:-1]) + 1          # first row of each new value
     if len(change) > max_candidates:
-        # evenly spaced by rank: keep the change points nearest to N·j/(M+1)
-        want = np.linspace(0, len(xs), max_candidates + 2)[1:-1]
-        pick = np.unique(np.clip(np.searchsorted(change, want), 0, len(change) - 1))
-        change = change[pick]
+        # half the largest gaps between consecutive values (where objects' clusters of noisy
+        # measurements part: the boundaries that matter), half evenly spaced by rank (the
+        # change points nearest to N·j/(M/2+1)); ties of gaps broken by position
+        gaps = xs[change] - xs[change - 1]
+        half = max_candidates // 2
+        by_gap = np.argsort(-gaps, kind="stable")[:half]
+        want = np.linspace(0, len(xs), max_candidates - half + 2)[1:-1]
+        by_rank = np.clip(np.searchsorted(change, want), 0, len(change) - 1)
+        change = change[np.unique(np.concatenate([by_gap, by_rank]))]
     mids = (xs[change - 1] + xs[change]) / 2.0
     # a midpoint of two adjacent doubles may round onto the lower one: keep it above
     mids = np.where(mids > xs[change - 1], mids, xs[change])
@@ -59,10 +65,13 @@ def segment_scores(y_sorted: np.ndarray, z_sorted: np.ndarray, bounds: np.ndarra
     other parents take ``q0`` configurations; ``-inf`` where ``a >= b``."""
     q = n_states * q0
     a_j, a_jk = ess / q, ess / (q * r)
-    counts = np.zeros((len(y_sorted) + 1, q0, r))
-    np.add.at(counts[1:], (np.arange(len(y_sorted)), z_sorted, y_sorted), 1.0)
-    cum = np.cumsum(counts, axis=0)[bounds]                  # (G, q0, r)
     g = len(bounds)
+    # counts per segment between consecutive boundaries, then cumulated: G · q0 · r cells,
+    # never one per row
+    seg = np.searchsorted(bounds[1:], np.arange(len(y_sorted)), side="right")
+    per = np.bincount((seg * q0 + z_sorted) * r + y_sorted,
+                      minlength=(g - 1) * q0 * r).reshape(g - 1, q0, r).astype(np.float64)
+    cum = np.concatenate([np.zeros((1, q0, r)), np.cumsum(per, axis=0)])   # (G, q0, r)
     out = np.full((g, g), -np.inf)
     base_j, base_jk = gammaln(a_j), gammaln(a_jk)
     for a in range(g - 1):
@@ -96,7 +105,8 @@ def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: 
             best[k, b], back[k, b] = cand[j], j
     # uniform prior over the subsets of k-1 candidates: log C(G-2, k-1) against more cuts
     n_cand = g - 2
-    total = [best[k, g - 1] - (math.lgamma(n_cand + 1) - math.lgamma(k) - math.lgamma(n_cand - k + 2))
+    total = [best[k, g - 1] - PRIOR_WEIGHT * (math.lgamma(n_cand + 1) - math.lgamma(k)
+                                              - math.lgamma(n_cand - k + 2))
              for k in range(1, kmax + 1)]
     k = 1 + int(np.argmax(total))
     cuts, b = [], g - 1
@@ -107,7 +117,7 @@ def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: 
     return tuple(sorted(cuts))
 
 
-def equal_width_cuts(x, *, max_states: int, **_) -> tuple[float, ...]:
+def equal_width_cuts(x, y=None, z=None, *, max_states: int, **_) -> tuple[float, ...]:
     """``max_states`` bins of equal width over the observed values' span."""
     x = np.asarray(x, dtype=np.float64)
     lo, hi = float(x.min()), float(x.max())
@@ -116,7 +126,7 @@ def equal_width_cuts(x, *, max_states: int, **_) -> tuple[float, ...]:
     return tuple(float(lo + (hi - lo) * k / max_states) for k in range(1, max_states))
 
 
-def equal_frequency_cuts(x, *, max_states: int, **_) -> tuple[float, ...]:
+def equal_frequency_cuts(x, y=None, z=None, *, max_states: int, **_) -> tuple[float, ...]:
     """Cuts at the ``k / max_states`` quantiles, moved to the candidate midpoints (so no
     training value lies on a cut); duplicates dropped."""
     x = np.asarray(x, dtype=np.float64)
@@ -136,7 +146,7 @@ def _entropy(counts: np.ndarray) -> float:
     return float(-(p * np.log2(p)).sum())
 
 
-def mdlp_cuts(x, y, *, r: int, max_states: int, **_) -> tuple[float, ...]:
+def mdlp_cuts(x, y, z=None, *, r: int, max_states: int, **_) -> tuple[float, ...]:
     """Fayyad & Irani's MDLP: split where the class (goal) entropy drops most, recursively,
     while the gain passes their MDL test; at most ``max_states - 1`` cuts, the ones of
     largest gain first."""

@@ -29,12 +29,12 @@ from graspaff.trials import Trial
 
 from graspaff.compiler.measure.cuts import learn_cuts
 
-__all__ = ["MeasuredError", "Resolved", "conditioning", "resolve_measured"]
+__all__ = ["SWEEPS", "MeasuredError", "Resolved", "conditioning", "resolve_measured"]
 
 # Conditioning parents are added while configs · states · goal states stays at most the
 # number of rows this many times over (past that the counts are too thin to steer a cut).
 _CELLS_PER_ROW = 1.0
-_SWEEPS = 2
+SWEEPS = 2
 
 
 class MeasuredError(GraspaffError):
@@ -120,7 +120,7 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         recode(i)
     y = codes[:, goal]
     info: dict[int, dict] = {}
-    for _ in range(_SWEEPS if len(learned) > 1 else 1):
+    for _ in range(SWEEPS if len(learned) > 1 else 1):
         for i in learned:
             v = schema.variables[i]
             method = methods.get(v.name, v.measure.learn or "bdeu")

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "dp_cost",
+__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "cuts_cost", "dp_cost",
            "encode_cost", "interval_cost", "k2_cost", "mcmc_cost", "mcmc_step_seconds",
            "scores_cost", "verify_cost"]
 
@@ -81,6 +81,25 @@ class Cost:
 
     def __add__(self, other: "Cost") -> "Cost":
         return Cost(self.seconds + other.seconds, max(self.bytes, other.bytes))
+
+
+# The cut search of a measured feature (compiler/measure/cuts.py): per sweep, G²/2 segment
+# scores of q0 · r lgamma cells each, and a Python DP of K · G argmaxes (measured: ~1e-7 s a
+# cell, ~5 µs an argmax on this machine class).
+_CUT_S_PER_CELL = 0.2e-6
+_CUT_S_PER_STEP = 8e-6
+_CUT_S_PER_ROW = 0.2e-6
+
+
+def cuts_cost(n_rows: int, candidates: int, configs: int, goal_states: int, max_states: int,
+              sweeps: int) -> Cost:
+    """One measured feature's cut search: ``candidates`` boundaries, the goal's ``configs``
+    other-parent configurations, ``goal_states``, ``sweeps`` passes."""
+    g = candidates + 2
+    cells = g * g / 2 * configs * goal_states
+    seconds = sweeps * (cells * _CUT_S_PER_CELL + max_states * g * _CUT_S_PER_STEP
+                        + n_rows * _CUT_S_PER_ROW)
+    return Cost(seconds, int(g * g * 8 + 3 * g * configs * goal_states * 8 + n_rows * 48))
 
 
 def scores_cost(families: int, family_rows: int) -> Cost:

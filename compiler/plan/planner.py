@@ -251,6 +251,27 @@ def _fresh_refusal(schema, networks, n_rows, b, kw) -> str | None:
     return _fresh(schema, networks, n_rows, b, kw).refusal()
 
 
+def _cut_stages(schema, networks: Sequence[str], n_rows: int) -> list[Stage]:
+    """The cut search of each measured feature whose cut points are learned (before any
+    network: every network learns from the codes it gives)."""
+    from graspaff.compiler.measure.cuts import MAX_CANDIDATES
+    from graspaff.compiler.measure.resolve import SWEEPS, conditioning
+    learn = [i for i in schema.measured_vars if schema.variables[i].measure.cuts is None]
+    out = []
+    r = schema.variables[schema.goal_index].card
+    for i in learn:
+        v = schema.variables[i]
+        par = conditioning(schema, i, n_rows)
+        q0 = int(np.prod([schema.variables[j].card for j in par])) if par else 1
+        g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
+        sweeps = SWEEPS if len(learn) > 1 else 1
+        out.append(Stage(tuple(networks), f"cut points of {v.name}",
+                         costs.cuts_cost(n_rows, g, q0, r, v.measure.max_states or v.card, sweeps),
+                         f"{v.measure.learn}: {g} candidates × {q0} configurations of "
+                         f"{', '.join(schema.names[j] for j in par) or 'nothing'}, {sweeps} sweep(s)"))
+    return out
+
+
 def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_per_node=None,
                 layering: bool = True, max_parents: int | None = None, mcmc: dict | None = None,
                 mcmc_max_given: bool = False, mcmc_budget: float | None = None,
@@ -283,6 +304,7 @@ def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_pe
         stages.append(Stage(tuple(networks), "table format", Cost(0.0, 0),
                             problem="; ".join(fmt_problems),
                             fix="fewer variables or states in the schema"))
+    stages += _cut_stages(schema, networks, n_rows)
     dp_nets = tuple(x for x in _DP_NETS if x in networks)
     fams = sum(costs.families(int(c), k) for c in cand)
     fam_rows = sum(costs.families(int(c), k) * int(rw) for c, rw in zip(cand, rows_per_node))

@@ -22,6 +22,12 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="most repetitions per object x action (default %(default)s, >= --min-reps)")
     p.add_argument("--names", action="store_true", help="write state names instead of 1-based codes")
     p.add_argument("--print-truth", action="store_true", help="print the ground-truth network and exit")
+    p.add_argument("--objects", type=int, default=None,
+                   help="a schema with measured features: how many objects the truth draws "
+                        "(default 30)")
+    p.add_argument("--noise", type=float, default=None,
+                   help="a schema with measured features: the measurement noise's standard "
+                        "deviation as a fraction of each declared range (default 0.01)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,6 +43,11 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1:
         raise InputError("must be at least 1", column="--trials", value=args.trials)
     schema = resolve_schema(args.schema, args.store)
+    if schema.measured_vars:
+        return _run_measured(args, schema)
+    if args.objects is not None or args.noise is not None:
+        raise InputError("only for a schema with measured features", column="--objects/--noise",
+                         allowed="a --schema whose [[variable]] tables declare unit/range/cuts or learn")
     truth = sim.grasp_ground_truth(schema)
     if args.print_truth:
         print(truth.describe(schema))
@@ -56,5 +67,40 @@ def run(args: argparse.Namespace) -> int:
         with TrialStore(args.store, schema) as store:
             n = store.add_trials(trials)  # new ids: simulated ids carry no identity
             where = store.path  # a URL is shown without its password
+        print(f"stored {n} trials in {where}")
+    return 0
+
+
+def _run_measured(args: argparse.Namespace, schema) -> int:
+    """A schema with measured features: the documented truth of graspaff.simulate_measured
+    (objects with true values, hidden thresholds, per-trial measurement noise)."""
+    from graspaff import simulate_measured as simm
+    from graspaff.errors import InputError
+    from graspaff.trials import write_trials_csv
+    n_objects = simm.DEFAULT_OBJECTS if args.objects is None else args.objects
+    noise = simm.DEFAULT_NOISE if args.noise is None else args.noise
+    if n_objects < 1:
+        raise InputError("must be at least 1", column="--objects", value=n_objects)
+    if not 0.0 <= noise <= 0.5:
+        raise InputError("out of range", column="--noise", value=noise,
+                         allowed="a fraction of the range, 0 .. 0.5")
+    truth = simm.measured_truth(schema, seed=args.seed, n_objects=n_objects, noise=noise)
+    if args.print_truth:
+        print(truth.describe())
+        return 0
+    if not args.out and not args.store:
+        print("graspaff simulate: give --out FILE and/or --store FILE (or --print-truth)",
+              file=sys.stderr)
+        return 2
+    trials = simm.simulate_measured(truth, seed=args.seed, n_trials=args.trials)
+    if args.out:
+        write_trials_csv(args.out, trials, schema, names=args.names)
+        print(f"wrote {len(trials)} measured trials ({n_objects} objects, noise {noise:.1%}, "
+              f"seed {args.seed}) to {args.out}")
+    if args.store:
+        from graspaff.store import TrialStore
+        with TrialStore(args.store, schema) as store:
+            n = store.add_trials(trials)
+            where = store.path
         print(f"stored {n} trials in {where}")
     return 0

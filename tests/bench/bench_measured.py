@@ -1,0 +1,286 @@
+"""Learned cut points against the truth's own thresholds and four peers, on the same data.
+
+    nice -n 10 .venv/bin/python tests/bench/bench_measured.py [--seeds 10] [--sizes 300,800,1500]
+                                                              [--build-time]
+
+For each schema (two, below: one and two measured features), size and seed: a hidden truth
+(:mod:`graspaff.simulate_measured`, 30 training objects), ``size`` training trials, and 3000
+held-out trials of 60 *new* objects of the same world. Every method bins the training
+values (the learned ones from the training trials alone), the held-out values are binned
+with the same cut points (:func:`graspaff.runtime.table.bins.bin_value`, the runtime's
+rule), and the goal's family P(goal | object features, actions) — the EN network's answer —
+is fitted as the build fits it (BDeu posterior mean, ESS 10 % of the trials). The figure is
+the held-out log loss (nats per trial), printed as a ratio to the loss with the truth's own
+thresholds ("truth"), per method: median, worst case and spread over the seeds, and how
+many seeds ours (``bdeu``) beats each peer (paired, same data).
+
+Peers: equal-width and equal-frequency bins (as many as the states), MDLP (Fayyad & Irani,
+written here: compiler/measure/cuts.py), and ``optbinning``'s ``MulticlassOptimalBinning``
+/ ``OptimalBinning`` (``max_n_bins`` = the states) when it is installed (``pip install
+optbinning``; never a dependency of graspaff) — a line says so when it is not.
+
+``--build-time``: ``graspaff build`` (default networks) of a measured schema with learned
+cut points against the same schema with the feature declared as a plain discrete variable
+and the trials pre-binned with the very cut points the first build learned: the ratio of
+the two wall-clock times, at each size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from graspaff.compiler.measure.cuts import learn_cuts  # noqa: E402
+from graspaff.compiler.measure.resolve import conditioning  # noqa: E402
+from graspaff.runtime.table.bins import bin_value  # noqa: E402
+from graspaff.schema import parse_schema  # noqa: E402
+from graspaff.simulate_measured import fresh_objects, measured_truth, simulate_measured  # noqa: E402
+
+ONE = """
+[schema]
+name = "bench-one-measured"
+[[variable]]
+name = "height"
+role = "object"
+states = ["short", "normal", "tall"]
+unit = "mm"
+range = [0.0, 200.0]
+learn = { method = "bdeu" }
+[[variable]]
+name = "texture"
+role = "object"
+states = ["smooth", "rough"]
+[[variable]]
+name = "grip"
+role = "action"
+states = ["pinch", "wrap"]
+[[variable]]
+name = "outcome"
+role = "effect"
+states = ["held", "dropped"]
+"""
+
+TWO = """
+[schema]
+name = "bench-two-measured"
+[[variable]]
+name = "width"
+role = "object"
+states = ["narrow", "medium", "wide", "huge"]
+unit = "mm"
+range = [10.0, 150.0]
+learn = { method = "bdeu" }
+[[variable]]
+name = "mass"
+role = "object"
+states = ["light", "medium", "heavy"]
+unit = "g"
+range = [0.0, 1000.0]
+learn = { method = "bdeu" }
+[[variable]]
+name = "rigidity"
+role = "object"
+states = ["hard", "soft"]
+[[variable]]
+name = "grasp"
+role = "action"
+states = ["power", "precision", "pinch"]
+[[variable]]
+name = "probe"
+role = "action"
+states = ["rotate", "lift"]
+[[variable]]
+name = "stability"
+role = "effect"
+states = ["stable", "unstable", "lost"]
+"""
+
+METHODS = ("bdeu", "equal-width", "equal-frequency", "mdlp")
+
+
+def _optbinning_cuts(x, y, max_states, r):
+    try:
+        from optbinning import MulticlassOptimalBinning, OptimalBinning
+    except ImportError:
+        return None
+    if r == 2:
+        ob = OptimalBinning(dtype="numerical", max_n_bins=max_states, solver="cp")
+    else:
+        ob = MulticlassOptimalBinning(max_n_bins=max_states)
+    ob.fit(np.asarray(x), np.asarray(y))
+    return tuple(float(c) for c in ob.splits)
+
+
+def _codes(trials, schema, cuts):
+    """Trials as a code matrix, measured columns binned with ``cuts`` (name → cut points)."""
+    rows = []
+    for t in trials:
+        row = list(t.codes)
+        for i in schema.measured_vars:
+            m = schema.variables[i].measure
+            c = bin_value(t.values[i], cuts[schema.names[i]], m.lo, m.hi)
+            row[i] = 0 if c is None else c
+        rows.append(row)
+    return np.asarray(rows, dtype=np.int64)
+
+
+def _logloss(train, test, schema):
+    """Held-out log loss of P(goal | objects, actions), BDeu posterior mean (ESS 10 % N)."""
+    par = list(schema.object_vars) + list(schema.action_vars)
+    cards = [schema.variables[j].card for j in par]
+    g = schema.goal_index
+    r = schema.variables[g].card
+    q = int(np.prod(cards))
+    ess = 0.1 * len(train)
+    a = ess / (q * r)
+
+    def key(m):
+        k = np.zeros(len(m), dtype=np.int64)
+        for j, c in zip(par, cards):
+            k = k * c + m[:, j]
+        return k
+    counts = np.bincount(key(train) * r + train[:, g], minlength=q * r).reshape(q, r).astype(float)
+    probs = (counts + a) / (counts.sum(axis=1, keepdims=True) + a * r)
+    p = probs[key(test), test[:, g]]
+    return float(-np.log(p).mean())
+
+
+def _learned(method, trials, schema, cuts0):
+    """Cut points of every measured feature by ``method`` (one sweep each, the others at
+    their equal-width provisional codes, as the build's first sweep)."""
+    if method == "truth":
+        return cuts0
+    out = {}
+    codes = np.asarray([t.codes for t in trials], dtype=np.int64)
+    y = codes[:, schema.goal_index]
+    r = schema.variables[schema.goal_index].card
+    for i in schema.measured_vars:
+        v = schema.variables[i]
+        x = np.asarray([t.values[i] for t in trials])
+        if method == "optbinning":
+            c = _optbinning_cuts(x, y, v.card, r)
+            if c is None:
+                return None
+        else:
+            par = conditioning(schema, i, len(trials))
+            z = np.zeros(len(trials), dtype=np.int64)
+            q0 = 1
+            for j in par:
+                z = z * schema.variables[j].card + codes[:, j]
+                q0 *= schema.variables[j].card
+            c = learn_cuts(method, x, y, z, r=r, q0=q0, n_states=v.card, max_states=v.card,
+                           ess=10.0)
+        out[v.name] = tuple(cc for cc in c if v.measure.lo < cc < v.measure.hi)
+    return out
+
+
+def _ours(trials, schema):
+    """Ours exactly as the build runs it (both sweeps): compiler.measure.resolve."""
+    from graspaff.compiler.measure import resolve_measured
+    return resolve_measured(trials, schema, ess=10.0).cuts
+
+
+def run_losses(seeds, sizes):
+    try:
+        import optbinning  # noqa: F401
+        peers = METHODS[1:] + ("optbinning",)
+    except ImportError:
+        print("optbinning is not installed (pip install optbinning): its column is left out")
+        peers = METHODS[1:]
+    for text in (ONE, TWO):
+        schema = parse_schema(text)
+        for n in sizes:
+            ratios = {m: [] for m in ("bdeu",) + peers}
+            wins = {m: 0 for m in peers}
+            t_ours = 0.0
+            for seed in seeds:
+                truth = measured_truth(schema, seed=seed)
+                train = simulate_measured(truth, seed=seed, n_trials=n)
+                test = simulate_measured(fresh_objects(truth, seed=seed, n_objects=60),
+                                         seed=seed + 1000, n_trials=3000)
+                cuts0 = {schema.names[i]: th for i, th in truth.thresholds.items()}
+                base = _logloss(_codes(train, schema, cuts0), _codes(test, schema, cuts0), schema)
+                t0 = time.perf_counter()
+                ours_cuts = _ours(train, schema)
+                t_ours += time.perf_counter() - t0
+                loss = {"bdeu": _logloss(_codes(train, schema, ours_cuts),
+                                         _codes(test, schema, ours_cuts), schema)}
+                for m in peers:
+                    c = _learned(m, train, schema, cuts0)
+                    loss[m] = _logloss(_codes(train, schema, c), _codes(test, schema, c), schema)
+                for m, v in loss.items():
+                    ratios[m].append(v / base)
+                for m in peers:
+                    wins[m] += loss["bdeu"] < loss[m]
+            print(f"\n{schema.name}, {n} trials, {len(seeds)} seeds: held-out log loss / loss "
+                  f"with the truth's thresholds (median, worst, min..max); ours took "
+                  f"{t_ours / len(seeds) * 1000:.0f} ms a build")
+            for m, rs in ratios.items():
+                line = (f"  {m:16s} median {statistics.median(rs):.4f}  worst {max(rs):.4f}  "
+                        f"spread {min(rs):.4f}..{max(rs):.4f}")
+                if m in wins:
+                    line += f"  ours better in {wins[m]}/{len(seeds)} seeds"
+                print(line)
+
+
+def run_build_time(sizes, seeds):
+    """Wall-clock of `graspaff build` with learned cuts against the pre-binned schema."""
+    from graspaff.compiler.build import BuildSettings, rebuild
+    from graspaff.trials import Trial, write_trials_csv
+    print("\nbuild time, measured (cut points learned) / the same schema pre-binned:")
+    for text in (ONE, TWO):
+        schema = parse_schema(text)
+        plain = parse_schema("\n".join(line for line in text.splitlines()
+                                       if not line.startswith(("unit", "range", "learn"))))
+        for n in sizes:
+            rs = []
+            for seed in seeds:
+                truth = measured_truth(schema, seed=seed)
+                trials = simulate_measured(truth, seed=seed, n_trials=n)
+                with tempfile.TemporaryDirectory() as d:
+                    d = Path(d)
+                    write_trials_csv(d / "m.csv", trials, schema)
+                    t0 = time.perf_counter()
+                    res, _ = rebuild(d / "m.msgpack", BuildSettings(built_at=0), data=d / "m.csv",
+                                     schema=schema)
+                    tm = time.perf_counter() - t0
+                    coded = [Trial(codes=tuple(int(c) for c in row), trial_id=t.trial_id,
+                                   object=t.object)
+                             for t, row in zip(trials, _codes(trials, schema, {
+                                 k: tuple(v["cuts"]) for k, v in res.payload["measured"].items()}))]
+                    write_trials_csv(d / "p.csv", coded, plain)
+                    t0 = time.perf_counter()
+                    rebuild(d / "p.msgpack", BuildSettings(built_at=0), data=d / "p.csv", schema=plain)
+                    tp = time.perf_counter() - t0
+                rs.append(tm / tp)
+            print(f"  {schema.name}, {n} trials: ratio median {statistics.median(rs):.3f}, "
+                  f"worst {max(rs):.3f} over {len(seeds)} seeds")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--sizes", default="300,800,1500")
+    ap.add_argument("--build-time", action="store_true")
+    args = ap.parse_args(argv)
+    seeds = list(range(args.seeds))
+    sizes = [int(s) for s in args.sizes.split(",")]
+    if args.build_time:
+        run_build_time(sizes, seeds[:3])
+        return 0
+    run_losses(seeds, sizes)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

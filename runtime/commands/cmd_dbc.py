@@ -15,6 +15,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help=f"first of the 32 CAN ids the protocol uses (default 0x{DEFAULT_BASE_ID:03X})")
     p.add_argument("--schema", metavar="FILE",
                    help="schema TOML (default: the bundled grasp schema)")
+    p.add_argument("--table", metavar="FILE",
+                   help="render for this table's schema, with its measured features' cut "
+                        "points in their value tables (default: --schema)")
     p.add_argument("-o", "--output", metavar="FILE",
                    help="write the DBC here, atomically (default: print it on stdout)")
 
@@ -26,7 +29,12 @@ def run(args: argparse.Namespace) -> int:
         check_base_id(args.base_id)
     except ValueError as exc:
         raise InputError(str(exc), column="--base-id", value=hex(args.base_id)) from None
-    text = dbc_for_schema(args.schema, args.base_id)
+    if args.table:
+        from graspaff.runtime.protocol.dbc import dbc_for_table
+        from graspaff.runtime.table.lookup import load_table
+        text = dbc_for_table(load_table(args.table), args.base_id)
+    else:
+        text = dbc_for_schema(args.schema, args.base_id)
     if args.output:
         from graspaff.atomic import atomic_write_text
         atomic_write_text(args.output, text)

@@ -92,8 +92,26 @@ def _signal_lines(spec: MessageSpec) -> list[str]:
     return out
 
 
-def render_dbc(layout: Layout | None = None, base_id: int = DEFAULT_BASE_ID) -> str:
-    """DBC text of every message for ``layout`` (default: the bundled grasp schema)."""
+def _measured_labels(states, b) -> list[str]:
+    """A measured feature's value table: each state with the interval of numbers it holds."""
+    edges = (b.lo, *b.cuts, b.hi)
+    out = []
+    for k, name in enumerate(states):
+        if k + 1 < len(edges):
+            close = "]" if k + 2 == len(edges) else ")"
+            out.append(f"{name} [{edges[k]!r}, {edges[k + 1]!r}{close} {b.unit}")
+        else:
+            out.append(f"{name} (no measurement)")
+    return out
+
+
+def render_dbc(layout: Layout | None = None, base_id: int = DEFAULT_BASE_ID,
+               bins: dict | None = None) -> str:
+    """DBC text of every message for ``layout`` (default: the bundled grasp schema).
+
+    ``bins``: measured feature name → :class:`~graspaff.runtime.table.bins.Bins` (a table's
+    cut points): each such signal's value table then names the interval of numbers each
+    code holds, and a comment gives the cut points, so a sender bins as the table does."""
     layout = layout or Layout.default()
     check_base_id(base_id)
     specs = sorted(message_specs(layout).values(), key=lambda s: s.offset)
@@ -114,8 +132,15 @@ def render_dbc(layout: Layout | None = None, base_id: int = DEFAULT_BASE_ID) -> 
         cid = base_id + spec.offset
         lines.append(f'CM_ BO_ {cid} "{_text(spec.comment)}";')
         for f in _signals(spec):
-            if f.comment:
-                lines.append(f'CM_ SG_ {cid} {f.name} "{_text(f.comment)}";')
+            comment = f.comment
+            if bins and f.name in bins:
+                b = bins[f.name]
+                comment = (f"{comment}; " if comment else "") + (
+                    f"measured in {b.unit}, range {b.lo!r}..{b.hi!r}, cut points "
+                    f"{', '.join(repr(c) for c in b.cuts) or 'none'} ({b.origin}): a value on a "
+                    f"cut point is the state above it; NaN or outside the range is 15 (unknown)")
+            if comment:
+                lines.append(f'CM_ SG_ {cid} {f.name} "{_text(comment)}";')
     lines.append("")
     lines.append('BA_DEF_  "BusType" STRING ;')
     lines.append('BA_DEF_DEF_  "BusType" "CAN";')
@@ -124,19 +149,37 @@ def render_dbc(layout: Layout | None = None, base_id: int = DEFAULT_BASE_ID) -> 
     for spec in specs:
         for f in _signals(spec):
             if f.choices:
-                pairs = " ".join(f'{v} "{_text(n)}"' for v, n in f.choices)
+                choices = f.choices
+                if bins and f.name in bins:
+                    k = layout.object_names.index(f.name)
+                    labels = _measured_labels(layout.object_states[k], bins[f.name])
+                    choices = [(v, labels[v] if isinstance(v, int) and v < len(labels) else n)
+                               for v, n in f.choices]
+                pairs = " ".join(f'{v} "{_text(n)}"' for v, n in choices)
                 lines.append(f"VAL_ {base_id + spec.offset} {f.name} {pairs} ;")
     lines.append("")
     return "\n".join(lines)
 
 
 def dbc_for_schema(schema_path: str | None, base_id: int = DEFAULT_BASE_ID) -> str:
-    """The DBC text for the schema in ``schema_path`` (``None``: the bundled grasp schema)."""
+    """The DBC text for the schema in ``schema_path`` (``None``: the bundled grasp schema);
+    a measured feature with given cut points gets them in its value table (learned ones
+    exist only in a table: :func:`dbc_for_table`)."""
     layout = None
+    bins = None
     if schema_path:
         from graspaff.schema import load_schema
-        layout = Layout.for_protocol(load_schema(schema_path))
-    return render_dbc(layout, base_id)
+        from graspaff.runtime.table.bins import Bins
+        schema = load_schema(schema_path)
+        layout = Layout.for_protocol(schema)
+        bins = {v.name: Bins(v.measure.unit, v.measure.lo, v.measure.hi, v.measure.cuts)
+                for v in schema.variables if v.measure is not None and v.measure.cuts is not None}
+    return render_dbc(layout, base_id, bins)
+
+
+def dbc_for_table(table, base_id: int = DEFAULT_BASE_ID) -> str:
+    """The DBC text for a loaded table's schema, with its measured features' cut points."""
+    return render_dbc(Layout.for_protocol(table.schema.to_schema()), base_id, dict(table.measured))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -236,6 +236,8 @@ def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
         if table is not None:
             out.update(networks=list(table.networks), sha256=bytes(table.checksum).hex(),
                        schema=layout.schema_name, schema_sha256=table_schema_sha256(table, layout))
+            if table.measured:   # the cut points a sender bins its numbers with (FORMAT.md)
+                out["measured"] = {n: b.to_dict() for n, b in table.measured.items()}
     return out
 
 

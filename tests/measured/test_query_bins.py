@@ -114,3 +114,20 @@ def test_loader_refuses_bad_measured_map(given_table):
         with pytest.raises((CorruptTableError, fmt.MissingBlockError if hasattr(fmt, "MissingBlockError") else CorruptTableError, Exception)) as e:
             fmt.encode_table(p)
         assert "measured" in str(e.value)
+
+
+def test_cut_points_travel_in_info_and_dbc(given_table, learned_table, capsys):
+    from graspaff.cli import main
+    from graspaff.runtime.protocol.dbc import dbc_for_table
+    for path in (given_table[0], learned_table[0]):
+        t = load_table(path)
+        info = json.loads(handle_json_line(b'{"q":"info"}\n', Responder(t)))
+        assert info["measured"]["height"]["cuts"] == list(t.measured["height"].cuts)
+        dbc = dbc_for_table(t)
+        vals = [line for line in dbc.splitlines() if line.startswith("VAL_") and " height " in line]
+        assert vals and all(repr(t.measured["height"].cuts[0]) in line for line in vals)
+    assert main(["dbc", "--table", str(given_table[0])]) == 0
+    assert '0 "short [0.0, 40.0) mm" 1 "normal [40.0, 80.0) mm" 2 "tall [80.0, 200.0] mm"' in \
+        capsys.readouterr().out
+    assert main(["query", "--info", "--table", str(given_table[0])]) == 0
+    assert "cut points 40, 80 (schema)" in capsys.readouterr().out

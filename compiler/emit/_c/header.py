@@ -230,6 +230,9 @@ def header_text(c) -> str:
     constants = _constants(c)
     types = render(_TYPES, c.prefix)
     protos = render(_PROTOTYPES.replace("@KINDS@", _kind_prototypes(c)), c.prefix)
+    if c.table.measured:   # measured features: gx_bin (compiler/emit/_c/measured.py)
+        from graspaff.compiler.emit._c.measured import measured_prototypes
+        protos += render(measured_prototypes(c), c.prefix)
     fixed = constants + types + protos + render(LOOKUPS + MISFIT_LOOKUPS + BEST_ACTIONS + FRAMES + HANDLER,
                                                  c.prefix)
     taken = set(re.findall(rf"\b{P}_[A-Z0-9_]+", fixed))

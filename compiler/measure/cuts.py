@@ -33,7 +33,6 @@ __all__ = ["MAX_CANDIDATES", "bdeu_cuts", "candidates", "equal_frequency_cuts",
 
 #: candidate boundaries per feature: the segment scores cost G² · configs · goal states
 MAX_CANDIDATES = 96
-PRIOR_WEIGHT = 1.0
 
 
 def candidates(x: np.ndarray, max_candidates: int = MAX_CANDIDATES) -> tuple[np.ndarray, np.ndarray]:
@@ -103,10 +102,13 @@ def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: 
             cand = best[k - 1, :b] + S[:b, b]
             j = int(np.argmax(cand))                          # first maximum: deterministic
             best[k, b], back[k, b] = cand[j], j
-    # uniform prior over the subsets of k-1 candidates: log C(G-2, k-1) against more cuts
-    n_cand = g - 2
-    total = [best[k, g - 1] - PRIOR_WEIGHT * (math.lgamma(n_cand + 1) - math.lgamma(k)
-                                              - math.lgamma(n_cand - k + 2))
+    # uniform prior over the subsets of k-1 boundaries the data offer (every change between
+    # consecutive distinct values, not only the candidates searched): -log C(B, k-1), the
+    # description length of the cut points in Friedman & Goldszmidt's score
+    xs = np.sort(x)
+    n_cand = max(int(np.count_nonzero(xs[1:] > xs[:-1])), g - 2)
+    total = [best[k, g - 1] - (math.lgamma(n_cand + 1) - math.lgamma(k)
+                                - math.lgamma(n_cand - k + 2))
              for k in range(1, kmax + 1)]
     k = 1 + int(np.argmax(total))
     cuts, b = [], g - 1

@@ -108,6 +108,34 @@ class Follower:
         # held by the very thread the handler interrupts
         self._want_structure = False
         self.updates: list[Update] = []
+        # measured features: the cut points of the start (given, or learned then from the
+        # store's trials) bin every later label's raw value; a `graspaff build` learns anew
+        self._cuts: dict[int, tuple] = {}
+        self._measured: dict = {}
+        self._values: list = []
+
+    def _init_measured(self) -> None:
+        if not self.schema.measured_vars:
+            return
+        from graspaff.compiler.measure import MeasuredError, resolve_measured
+        try:
+            res = resolve_measured(self._store.effective_trials(), self.schema)
+        except MeasuredError as exc:
+            raise BuildError(str(exc)) from None
+        self._measured = res.measured
+        self._cuts = {i: res.cuts[self.schema.names[i]] for i in self.schema.measured_vars}
+
+    def _recode(self, vals):
+        """The measured columns binned again with the start's cut points (rows with a raw
+        value; a row that gave a state keeps its code)."""
+        from graspaff.runtime.table.bins import bin_value
+        for i, cuts in self._cuts.items():
+            m = self.schema.variables[i].measure
+            for k, row in enumerate(self._values):
+                if row and row[i] is not None:
+                    code = bin_value(float(row[i]), cuts, m.lo, m.hi)
+                    vals[k, i] = 0 if code is None else code
+        return vals
 
     def close(self) -> None:
         self._store.close()
@@ -120,6 +148,7 @@ class Follower:
             self._rows.extend(t.codes for t in new)
             self._ids.extend(t.trial_id for t in new)
             self._names.extend(t.object for t in new)
+            self._values.extend(t.values for t in new)
             self._last_id = new[-1].trial_id
             self._built_at = max(self._built_at,
                                  built_at_from([t.recorded_at for t in new], self.settings.built_at))
@@ -128,6 +157,8 @@ class Follower:
         if not (self._rows if keep is None else keep):
             raise BuildError(f"{self.store_path}: no trials to learn from")
         vals = np.asarray(self._rows, dtype=np.int64).reshape(-1, self.schema.n)
+        if self._cuts:
+            vals = self._recode(vals.copy())
         names = tuple(self._names)
         if keep is not None:
             vals, names = vals[keep], tuple(names[k] for k in keep)
@@ -147,7 +178,8 @@ class Follower:
         params = {"networks": list(s.networks), "default": s.default, "follow": True,
                   "update": {"kind": kind, "labels": ds.n_rows, "structure_changed": changed}}
         result = build_table(ds, arrays, default=s.default, seed=s.seed, params=params,
-                             built_at=self._built_at, verify=s.verify)
+                             built_at=self._built_at, verify=s.verify,
+                             measured=self._measured or None)
         write_table(self.table_path, result.data)
         update.seconds = time.perf_counter() - t0
         self.updates.append(update)
@@ -163,6 +195,7 @@ class Follower:
         """Learn the structures and write the first table."""
         t0 = time.perf_counter()
         self._version = self._store.data_version()
+        self._init_measured()
         ds, recorded = self._dataset()
         self._models = self._learn(ds)
         self._labels_at_structure = ds.n_rows

@@ -101,3 +101,31 @@ def test_plan_prices_the_cut_search():
         {**learned().to_dict(), "variables": [
             {k: v for k, v in var.items() if k != "measured"} for var in learned().to_dict()["variables"]]}),
         ["en"], 1500).stages if st.name.startswith("cut points")]
+
+
+def test_follow_serves_the_cut_points_and_bins_new_labels(tmp_path):
+    from graspaff.compiler.follow import Follower, FollowSettings
+    from graspaff.runtime.table.lookup import load_table
+    from graspaff.store import TrialStore
+    s = learned()
+    truth = measured_truth(s, seed=2)
+    trials = simulate_measured(truth, seed=2, n_trials=300)
+    with TrialStore(tmp_path / "s.sqlite", s) as store:
+        store.add_trials(trials)
+    f = Follower(tmp_path / "s.sqlite", tmp_path / "t.msgpack",
+                 FollowSettings(networks=("en",), default="en", built_at=0))
+    try:
+        f.start()
+        t = load_table(tmp_path / "t.msgpack")
+        cuts = t.measured["height"].cuts
+        assert t.measured_meta["height"]["origin"] == "learned:bdeu"
+        x = 199.0
+        with TrialStore(tmp_path / "s.sqlite") as store:
+            v = s.variables[0]
+            store.add_trial((v.bin(x), 0, 0, 0), values=(x, None, None, None))
+        assert f.step() is not None
+        t2 = load_table(tmp_path / "t.msgpack")
+        assert t2.measured["height"].cuts == cuts        # the start's cut points stay
+        assert t2.provenance["n_trials"] == 301
+    finally:
+        f.close()

@@ -127,6 +127,9 @@ class TrialPanel(Static):
         t.append("  ◀ changed\n" if self.fresh and prev is not None and prev.object != spec.object
                  else "\n",
                  style="bold yellow")
+        for var, text in session.measured_words(spec):   # measured features: the numbers
+            t.append(f"{var:<8} ", style="dim")
+            t.append(f"{text}\n", style="green")
         for var, label in session.action_words(spec.action):
             t.append(f"{var:<8} ", style="dim")
             t.append(label, style="bold cyan")

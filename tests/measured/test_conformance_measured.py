@@ -1,0 +1,60 @@
+"""Measured features are generic: the conformance generator's schemas, with their first
+object feature declared measured (given cut points or learned ones), simulate, build and
+answer a raw number exactly as its binned code — nothing assumes the grasp schema."""
+
+import math
+import random
+
+import pytest
+
+from graspaff.compiler.build import BuildSettings, rebuild
+from graspaff.runtime.table.lookup import load_table
+from graspaff.schema import parse_schema
+from graspaff.simulate_measured import measured_truth, simulate_measured
+from graspaff.trials import write_trials_csv
+
+from tests.conformance.generate import random_schema, random_schema_toml
+
+
+def measured_variant(seed: int, learn: bool) -> str:
+    """The generated schema of ``seed`` with its first object feature measured in 'u' over
+    [0, 100] (cut points evenly spaced, or learned)."""
+    text = random_schema_toml(seed)
+    s = random_schema(seed)
+    first = s.variables[s.object_vars[0]]
+    keys = ('learn = { method = "bdeu" }' if learn else
+            "cuts = [" + ", ".join(f"{100.0 * k / first.card!r}" for k in range(1, first.card)) + "]")
+    lines, out, done = text.splitlines(), [], False
+    for k, line in enumerate(lines):
+        out.append(line)
+        if not done and line.strip() == f'name = "{first.name}"':
+            out += ['unit = "u"', "range = [0.0, 100.0]", keys]
+            done = True
+    assert done
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_generated_schema_with_a_measured_feature(seed, tmp_path):
+    schema = parse_schema(measured_variant(seed, learn=seed % 2 == 1))
+    truth = measured_truth(schema, seed=seed, n_objects=12)
+    trials = simulate_measured(truth, seed=seed, n_trials=240)
+    write_trials_csv(tmp_path / "t.csv", trials, schema)
+    rebuild(tmp_path / "t.msgpack", BuildSettings(networks=("en", "k2"), intervals=False,
+                                                  next_trial=False, built_at=0, protocol=False),
+            data=tmp_path / "t.csv", schema=schema)
+    t = load_table(tmp_path / "t.msgpack")
+    i = schema.object_vars[0]
+    name = schema.names[i]
+    b = t.measured[name]
+    rng = random.Random(seed)
+    edges = [b.lo, *b.cuts, b.hi]
+    vals = [math.nan, math.inf, -math.inf, -1.0, 101.0] + edges + [
+        math.nextafter(e, d) for e in edges for d in (-math.inf, math.inf)]
+    vals += [rng.uniform(-5, 105) for _ in range(2000)]
+    others = [None] * (len(schema.object_vars) - 1)
+    for k, x in enumerate(vals):
+        code = None if not (b.lo <= x <= b.hi) else sum(c <= x for c in b.cuts)
+        a = k % t.n_actions
+        assert t.stability_raw(t.object_index([x, *others]), t.action_index(a), k % 2) == \
+            t.stability_raw(t.object_index([code, *others]), t.action_index(a), k % 2), x

@@ -88,10 +88,12 @@ class Dataset:
         return h.hexdigest()
 
 
-def load_dataset(path: str | Path, schema: Schema) -> Dataset:
+def load_dataset(path: str | Path, schema: Schema, *, transform=None) -> Dataset:
     """A trial CSV or a trial store (``.sqlite`` / ``.db`` / ``postgresql://``) as a :class:`Dataset`.
 
-    A store yields its effective trials (retracted ones removed).
+    A store yields its effective trials (retracted ones removed). ``transform``: trials →
+    trials before they become arrays (the commands bin measured features with it, as the
+    build does: :func:`graspaff.compiler.measure.resolve_measured`).
     """
     from graspaff.sources import is_store
     p = str(path) if is_store(path) else Path(path)
@@ -106,4 +108,6 @@ def load_dataset(path: str | Path, schema: Schema) -> Dataset:
     else:
         from graspaff.trials import read_trials_csv
         trials = read_trials_csv(p, schema)
+    if transform is not None:
+        trials = transform(trials)
     return Dataset.from_trials(trials, schema)

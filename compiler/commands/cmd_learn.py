@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         from graspaff.atomic import check_writable_file
         check_writable_file(args.plot)  # before the learning, not after it
     schema = resolve_schema(args.schema, args.data)
-    data = load_dataset(args.data, schema)
+    from graspaff.compiler.measure.resolve import binning
+    data = load_dataset(args.data, schema, transform=binning(schema))
     opts = {}
     if args.method == "dpmcmc":
         from graspaff.compiler.settings import mcmc_options_from_args

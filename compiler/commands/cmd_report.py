@@ -124,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.store.url import shown
     data_path = (args.data if is_store(args.data) else Path(args.data)) if args.data else bundled
     grid = _grid(args.ess_grid)
-    data = load_dataset(data_path, schema)
+    from graspaff.compiler.measure.resolve import binning
+    data = load_dataset(data_path, schema, transform=binning(schema))
     simulated = args.simulated or (is_thesis_schema(schema) and not isinstance(data_path, str)
                                    and data_path.is_file()
                                    and data_path.read_bytes() == bundled.read_bytes())

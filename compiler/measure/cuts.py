@@ -35,10 +35,12 @@ __all__ = ["MAX_CANDIDATES", "bdeu_cuts", "candidates", "equal_frequency_cuts",
 MAX_CANDIDATES = 96
 
 
-def candidates(x: np.ndarray, max_candidates: int = MAX_CANDIDATES) -> tuple[np.ndarray, np.ndarray]:
+def candidates(x: np.ndarray, max_candidates: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(cut values, positions in sorted ``x``): midpoints between consecutive distinct
     values, at most ``max_candidates`` of them at evenly spaced ranks. Position ``p`` means
     the cut falls between sorted rows ``p - 1`` and ``p``."""
+    if max_candidates is None:
+        max_candidates = MAX_CANDIDATES
     xs = np.sort(np.asarray(x, dtype=np.float64))
     change = np.flatnonzero(xs[1:] > xs[:-1]) + 1          # first row of each new value
     if len(change) > max_candidates:

@@ -29,7 +29,7 @@ from graspaff.trials import Trial
 
 from graspaff.compiler.measure.cuts import learn_cuts
 
-__all__ = ["SWEEPS", "MeasuredError", "Resolved", "conditioning", "resolve_measured"]
+__all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "resolve_measured"]
 
 # Conditioning parents are added while configs · states · goal states stays at most the
 # number of rows this many times over (past that the counts are too thin to steer a cut).
@@ -152,3 +152,12 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
                       operator=t.operator, recorded_at=t.recorded_at, note=t.note,
                       values=t.values) for t, row in zip(trials, codes))
     return Resolved(new, out, {schema.names[i]: cuts[i] for i in measured})
+
+
+def binning(schema: Schema):
+    """``None`` for a schema without measured features, else the trials → trials function
+    that bins them as ``graspaff build`` does (for ``learn`` and ``report``, so every
+    command sees the codes the table's cut points give)."""
+    if not schema.measured_vars:
+        return None
+    return lambda trials: list(resolve_measured(trials, schema).trials)

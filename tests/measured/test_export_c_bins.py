@@ -59,7 +59,7 @@ def test_c_binning_answers_as_the_runtime(which, request, tmp_path):
     write_export(result, tmp_path)
     code = re.sub(r"/\*.*?\*/", "", result.header + result.source, flags=re.S)
     assert not re.search(r"\b(float|double)\b", code)          # integer only
-    assert "static const" in result.source or "const uint64_t gx_bin_keys" in result.source
+    assert "static const uint64_t gx_bin_keys" in result.source
     (tmp_path / "main.c").write_text(HARNESS)
     exe = tmp_path / "harness"
     build = subprocess.run([GCC, *FLAGS, f"-I{tmp_path}", str(tmp_path / "gx.c"),

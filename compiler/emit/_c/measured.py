@@ -85,10 +85,7 @@ def measured_prototypes(c) -> str:
             "   *code: its state, or GX_UNKNOWN for NaN, +-inf or a value outside the declared\n"
             "   range; a value on a cut point is the state above it. GX_E_ARGUMENT when var is\n"
             "   not measured. Integer only; the same answer as the Python runtime. */\n"
-            "int gx_bin(unsigned var, uint64_t bits, uint8_t *code);\n"
-            "extern const uint64_t gx_bin_keys[];\n"
-            "extern const uint16_t gx_bin_start[GX_N_OBJECT_VARS];\n"
-            "extern const uint8_t gx_bin_n_cuts[GX_N_OBJECT_VARS];\n")
+            "int gx_bin(unsigned var, uint64_t bits, uint8_t *code);\n")
 
 
 def measured_arrays(c) -> str:
@@ -110,6 +107,6 @@ def measured_arrays(c) -> str:
     body = ",\n    ".join(f"UINT64_C(0x{k:016x})" for k in keys)
     return ("/* the measured features' edges as ordered binary64 keys (gx_order_key):\n"
             + "\n".join(notes) + " */\n"
-            f"const uint64_t gx_bin_keys[{len(keys)}] = {{\n    {body}\n}};\n"
-            f"const uint16_t gx_bin_start[GX_N_OBJECT_VARS] = {{{', '.join(f'{x}u' for x in start)}}};\n"
-            f"const uint8_t gx_bin_n_cuts[GX_N_OBJECT_VARS] = {{{', '.join(f'{x}u' for x in count)}}};\n")
+            f"static const uint64_t gx_bin_keys[{len(keys)}] = {{\n    {body}\n}};\n"
+            f"static const uint16_t gx_bin_start[GX_N_OBJECT_VARS] = {{{', '.join(f'{x}u' for x in start)}}};\n"
+            f"static const uint8_t gx_bin_n_cuts[GX_N_OBJECT_VARS] = {{{', '.join(f'{x}u' for x in count)}}};\n")

@@ -59,6 +59,33 @@ def candidates(x: np.ndarray, max_candidates: int | None = None) -> tuple[np.nda
     return mids, change
 
 
+def object_candidates(x, groups, max_candidates: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """Candidates between *objects*: the midpoints between the medians of the objects'
+    measurements, adjacent in value (an object has one true value; its trials differ by
+    noise only, so a cut between two of its own measurements is never the truth's), and
+    their positions in sorted ``x``. ``None`` when fewer than 3 objects are named."""
+    if max_candidates is None:
+        max_candidates = MAX_CANDIDATES
+    groups = np.asarray(groups)
+    names = np.unique(groups)
+    if len(names) < 3 or (names == "").any():
+        return None
+    x = np.asarray(x, dtype=np.float64)
+    med = np.sort(np.array([np.median(x[groups == g]) for g in names]))
+    med = np.unique(med)
+    mids = (med[1:] + med[:-1]) / 2.0
+    xs = np.sort(x)
+    pos = np.searchsorted(xs, mids, side="left")        # rows below the cut
+    keep = (pos > 0) & (pos < len(xs))
+    mids, pos = mids[keep], pos[keep]
+    pos, first = np.unique(pos, return_index=True)      # one cut per distinct split of the rows
+    mids = mids[first]
+    if len(mids) > max_candidates:
+        pick = np.unique(np.linspace(0, len(mids) - 1, max_candidates).round().astype(int))
+        mids, pos = mids[pick], pos[pick]
+    return mids, pos
+
+
 def segment_scores(y_sorted: np.ndarray, z_sorted: np.ndarray, bounds: np.ndarray, r: int,
                    q0: int, n_states: int, ess: float) -> np.ndarray:
     """``S[a, b]``: the BDeu terms of the rows between boundary ``a`` and ``b`` (a < b) as one
@@ -83,13 +110,17 @@ def segment_scores(y_sorted: np.ndarray, z_sorted: np.ndarray, bounds: np.ndarra
     return out
 
 
-def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: float) -> tuple[float, ...]:
+def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: float,
+              groups=None) -> tuple[float, ...]:
     """The cut points (at most ``max_states - 1``) of the best BDeu partition; see the module
     docstring. ``n_states`` is the variable's number of states (the score's q counts all of
-    them, used or not, so partitions with fewer bins compare on the same footing)."""
+    them, used or not, so partitions with fewer bins compare on the same footing).
+    ``groups``: the object of each row; with named objects the candidates lie between
+    objects (:func:`object_candidates`)."""
     x = np.asarray(x, dtype=np.float64)
     order = np.argsort(x, kind="stable")
-    mids, pos = candidates(x)
+    found = object_candidates(x, groups) if groups is not None else None
+    mids, pos = found if found is not None else candidates(x)
     if len(mids) == 0:
         return ()
     bounds = np.concatenate([[0], pos, [len(x)]])
@@ -206,6 +237,10 @@ _METHODS = {"bdeu": bdeu_cuts, "equal-width": equal_width_cuts,
 
 
 def learn_cuts(method: str, x, y, z, *, r: int, q0: int, n_states: int, max_states: int,
-               ess: float) -> tuple[float, ...]:
-    """The cut points ``method`` learns (one of ``graspaff.schema.LEARN_METHODS``)."""
+               ess: float, groups=None) -> tuple[float, ...]:
+    """The cut points ``method`` learns (one of ``graspaff.schema.LEARN_METHODS``);
+    ``groups`` (the rows' objects) steers the BDeu search's candidates."""
+    if method == "bdeu":
+        return bdeu_cuts(x, y, z, r=r, q0=q0, n_states=n_states, max_states=max_states,
+                         ess=ess, groups=groups)
     return _METHODS[method](x, y, z, r=r, q0=q0, n_states=n_states, max_states=max_states, ess=ess)

@@ -35,6 +35,7 @@ __all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "re
 # number of rows this many times over (past that the counts are too thin to steer a cut).
 _CELLS_PER_ROW = 1.0
 SWEEPS = 2
+OBJECT_CANDIDATES = True
 
 
 class MeasuredError(GraspaffError):
@@ -132,7 +133,8 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
                 q0 *= schema.variables[j].card
             max_states = v.measure.max_states or v.card
             found = learn_cuts(method, raw[i], y, z, r=r, q0=q0, n_states=v.card,
-                               max_states=max_states, ess=ess)
+                               max_states=max_states, ess=ess,
+                               groups=[t.object for t in trials] if OBJECT_CANDIDATES else None)
             # learned cuts lie strictly inside the declared range (training values do)
             cuts[i] = tuple(c for c in found if v.measure.lo < c < v.measure.hi)
             recode(i)

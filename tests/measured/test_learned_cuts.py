@@ -129,3 +129,12 @@ def test_follow_serves_the_cut_points_and_bins_new_labels(tmp_path):
         assert t2.provenance["n_trials"] == 301
     finally:
         f.close()
+
+
+def test_object_candidates_lie_between_objects():
+    from graspaff.compiler.measure.cuts import object_candidates
+    x = np.array([10.0, 11.0, 9.5, 30.0, 31.0, 29.0, 50.0, 52.0])
+    g = ["a", "a", "a", "b", "b", "b", "c", "c"]
+    mids, pos = object_candidates(x, g)
+    assert list(mids) == [20.0, 40.5] and list(pos) == [3, 6]
+    assert object_candidates(x, ["a"] * 8) is None and object_candidates(x, [""] * 8) is None

@@ -267,7 +267,7 @@ def _cut_stages(schema, networks: Sequence[str], n_rows: int) -> list[Stage]:
         sweeps = SWEEPS if len(learn) > 1 else 1
         out.append(Stage(tuple(networks), f"cut points of {v.name}",
                          costs.cuts_cost(n_rows, g, q0, r, v.measure.max_states or v.card, sweeps),
-                         f"{v.measure.learn}: {g} candidates × {q0} configurations of "
+                         f"{v.measure.learn}: at most {g} candidates × {q0} configurations of "
                          f"{', '.join(schema.names[j] for j in par) or 'nothing'}, {sweeps} sweep(s)"))
     return out
 

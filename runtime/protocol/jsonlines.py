@@ -322,20 +322,11 @@ def _bin_measured(obj: dict, table) -> dict:
     """A request whose object gives a number for a measured feature, with that number binned
     by the table's cut points (a state name, or null = unknown for a value outside the
     declared range): the rest of the codec then reads it as any other object."""
+    from graspaff.runtime.table.bins import states_for_numbers
     spec = obj.get("object")
     if not isinstance(spec, dict):
         return obj
-    s = table.schema
-    names = list(s.names)
-    out = {}
-    for key, value in spec.items():
-        i = match_name(names, key)
-        bins = s.bins[i] if i is not None and s.bins else None
-        if bins is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
-            code = bins.code(float(value))
-            value = None if code is None else s.states[i][code]
-        out[key] = value
-    return {**obj, "object": out}
+    return {**obj, "object": states_for_numbers(spec, table.schema, match_name)}
 
 
 def handle_json_line(line: bytes, responder) -> bytes:

@@ -23,7 +23,7 @@ from bisect import bisect_right
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
-__all__ = ["MAX_CUTS", "Bins", "bin_value", "check_cuts", "parse_measurement"]
+__all__ = ["MAX_CUTS", "Bins", "bin_value", "check_cuts", "parse_measurement", "states_for_numbers"]
 
 #: at most 255 edges: a code still fits a byte with room for "unknown"
 MAX_CUTS = 255
@@ -107,3 +107,22 @@ class Bins:
         lo, hi = d["range"]
         return cls(unit=str(d.get("unit", "")), lo=float(lo), hi=float(hi),
                    cuts=tuple(float(c) for c in d["cuts"]), origin=str(d.get("origin", "schema")))
+
+
+def states_for_numbers(spec: Mapping, schema, match=None) -> dict:
+    """An object given as feature → value, with every number for a measured feature replaced
+    by its state name (``None`` = unknown), binned by the table's cut points: what a text
+    transport (JSON lines, YARP Bottles) does before it reads the object as states.
+
+    ``schema`` is the table's :class:`~graspaff.runtime.table.spec.TableSchema`; ``match``
+    (name list, key) → index resolves a key as the transport does (default: exact names)."""
+    names = list(schema.names)
+    out = {}
+    for key, value in spec.items():
+        i = match(names, key) if match is not None else (names.index(key) if key in names else None)
+        b = schema.bins[i] if i is not None and schema.bins else None
+        if b is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+            code = b.code(float(value))
+            value = None if code is None else schema.states[i][code]
+        out[key] = value
+    return out

@@ -67,11 +67,13 @@ def object_candidates(x, groups, max_candidates: int | None = None) -> tuple[np.
     if max_candidates is None:
         max_candidates = MAX_CANDIDATES
     groups = np.asarray(groups)
-    names = np.unique(groups)
+    names, inv = np.unique(groups, return_inverse=True)
     if len(names) < 3 or (names == "").any():
         return None
     x = np.asarray(x, dtype=np.float64)
-    med = np.sort(np.array([np.median(x[groups == g]) for g in names]))
+    order = np.lexsort((x, inv))                       # by object, then value: one pass
+    starts = np.searchsorted(inv[order], np.arange(len(names)))
+    med = np.sort(np.array([np.median(part) for part in np.split(x[order], starts[1:])]))
     med = np.unique(med)
     mids = (med[1:] + med[:-1]) / 2.0
     xs = np.sort(x)

@@ -150,9 +150,9 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         if i in info:
             entry["learned_on"] = info[i]
         out[v.name] = entry
-    new = tuple(Trial(codes=tuple(int(c) for c in row), object=t.object, trial_id=t.trial_id,
+    new = tuple(Trial(codes=tuple(row), object=t.object, trial_id=t.trial_id,
                       operator=t.operator, recorded_at=t.recorded_at, note=t.note,
-                      values=t.values) for t, row in zip(trials, codes))
+                      values=t.values) for t, row in zip(trials, codes.tolist()))
     return Resolved(new, out, {schema.names[i]: cuts[i] for i in measured})
 
 

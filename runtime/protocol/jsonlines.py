@@ -236,6 +236,8 @@ def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
         if table is not None:
             out.update(networks=list(table.networks), sha256=bytes(table.checksum).hex(),
                        schema=layout.schema_name, schema_sha256=table_schema_sha256(table, layout))
+            if table.measured:   # the cut points a sender bins its numbers with (FORMAT.md)
+                out["measured"] = {n: b.to_dict() for n, b in table.measured.items()}
     return out
 
 
@@ -316,6 +318,17 @@ def _finite_float(text: str) -> float:
     return x
 
 
+def _bin_measured(obj: dict, table) -> dict:
+    """A request whose object gives a number for a measured feature, with that number binned
+    by the table's cut points (a state name, or null = unknown for a value outside the
+    declared range): the rest of the codec then reads it as any other object."""
+    from graspaff.runtime.table.bins import states_for_numbers
+    spec = obj.get("object")
+    if not isinstance(spec, dict):
+        return obj
+    return {**obj, "object": states_for_numbers(spec, table.schema, match_name)}
+
+
 def answer_object(obj, responder) -> dict:
     """The answer to one parsed request object (what a JSON line holds; the YARP port builds
     the same objects from Bottles), as :func:`answer_to_json` gives it, or a refusal
@@ -324,6 +337,8 @@ def answer_object(obj, responder) -> dict:
     try:
         # the schema first: a request for another schema fails in confusing ways otherwise
         mismatch = _schema_mismatch(obj, table, layout)
+        if table is not None and table.measured and isinstance(obj, dict):
+            obj = _bin_measured(obj, table)
         req = None if mismatch else request_from_json(
             obj, layout, tuple(table.networks) if table is not None else ())
     except (ProtocolError, ValueError, TypeError, RecursionError) as exc:

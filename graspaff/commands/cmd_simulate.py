@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from graspaff import simulate as sim
-from graspaff.argtypes import Whole
+from graspaff.argtypes import Number, Whole
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -23,10 +23,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="most repetitions per object x action (default %(default)s, >= --min-reps)")
     p.add_argument("--names", action="store_true", help="write state names instead of 1-based codes")
     p.add_argument("--print-truth", action="store_true", help="print the ground-truth network and exit")
-    p.add_argument("--objects", type=int, default=None,
+    p.add_argument("--objects", type=Whole(1), default=None,
                    help="a schema with measured features: how many objects the truth draws "
                         "(default 30)")
-    p.add_argument("--noise", type=float, default=None,
+    p.add_argument("--noise", type=Number(0.0, 0.5), default=None,
                    help="a schema with measured features: the measurement noise's standard "
                         "deviation as a fraction of each declared range (default 0.01)")
 

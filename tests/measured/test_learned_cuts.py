@@ -89,8 +89,12 @@ def test_simulator_hides_its_thresholds_and_measures_with_noise(tmp_path, capsys
     (tmp_path / "s.toml").write_text(LEARNED)
     assert main(["simulate", "--schema", str(tmp_path / "s.toml"), "--print-truth", "--seed", "4"]) == 0
     assert f"{th[0]:.3f}" in capsys.readouterr().out
-    assert main(["simulate", "--schema", str(tmp_path / "s.toml"), "--out", str(tmp_path / "t.csv"),
-                 "--trials", "50", "--noise", "2"]) == 2
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as stop:   # argparse's range check: exit 2, one line
+        main(["simulate", "--schema", str(tmp_path / "s.toml"), "--out", str(tmp_path / "t.csv"),
+              "--trials", "50", "--noise", "2"])
+    assert stop.value.code == 2 and "--noise" in capsys.readouterr().err
+    assert not (tmp_path / "t.csv").exists()
 
 
 def test_plan_prices_the_cut_search():

@@ -4,7 +4,7 @@
 it as a child process) watches the trial store. Each new label (or retraction, correction)
 re-estimates the **parameters** of every served network with its structure kept — the BDeu
 posterior counts are a pass over the trials, the answers variable elimination over the
-stored axes — and writes the new table atomically (:func:`~graspaff.compiler.build.write_table`):
+stored axes — and writes the new table atomically (:func:`~graspaff.compiler.tabulate.write_table`):
 a rename, so a reader sees the old file or the new one. The server's hot reload
 (:class:`~graspaff.runtime.table.reload.TableHolder`) swaps the table in with one attribute
 assignment between two requests; every answer reads ``holder.table`` once, so no answer
@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from graspaff.compiler.build import (BuildError, build_table, built_at_from,
+from graspaff.compiler.tabulate import (BuildError, build_table, built_at_from,
                                      learn_models, network_arrays, write_table)
 from graspaff.compiler.dataset import Dataset
 

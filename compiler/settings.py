@@ -61,7 +61,7 @@ DEFAULT_SETTINGS = LearningSettings()
 
 @dataclass(frozen=True)
 class BuildSettings:
-    """Everything :func:`graspaff.compiler.build.rebuild` needs besides its inputs and outputs:
+    """Everything :func:`graspaff.compiler.tabulate.rebuild` needs besides its inputs and outputs:
     the networks to ship, the learning settings, and how the table's answers are made.
 
     ``default`` is the network queries use (``None``: the first of ``networks``, so a single

@@ -92,7 +92,7 @@ def bundled_dataset(schema, bundled_csv):
 @pytest.fixture(scope="session")
 def default_build(bundled_dataset):
     """``(BuildResult, models)``: the default five-network table of the bundled trials."""
-    from graspaff.compiler.build import build_table, learn_models, network_arrays
+    from graspaff.compiler.tabulate import build_table, learn_models, network_arrays
     data = bundled_dataset
     models = learn_models(data, ("dp", "dpmcmc", "k2", "en", "bma"), seed=0)
     arrays = [network_arrays(n, m, data, structure=st, settings=se)

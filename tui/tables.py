@@ -100,7 +100,7 @@ def make_rebuilder(store_path: Path, target: Path, schema: Schema, *,
                    ) -> Callable[[Callable[[str], None]], tuple[Any, Any]] | None:
     """The rebuild callable for the app's worker, or ``None`` when the compiler is absent.
 
-    It is :func:`graspaff.compiler.build.rebuild` (what ``graspaff build`` runs) on the
+    It is :func:`graspaff.compiler.tabulate.rebuild` (what ``graspaff build`` runs) on the
     store: it reads the effective trials through its own connection (WAL: the UI keeps
     writing meanwhile), builds and verifies the table and replaces ``target`` atomically, so
     any failure leaves the old file in place. ``pool``: also return the goal's parents in
@@ -112,7 +112,7 @@ def make_rebuilder(store_path: Path, target: Path, schema: Schema, *,
 
     def rebuild(progress: Callable[[str], None]) -> tuple[Any, Any]:
         progress("rebuild: importing the compiler")
-        from graspaff.compiler.build import rebuild as build_rebuild  # heavy: numpy, pgmpy
+        from graspaff.compiler.tabulate import rebuild as build_rebuild  # heavy: numpy, pgmpy
         from graspaff.compiler.settings import BuildSettings
         result, _ = build_rebuild(target, BuildSettings(networks=tuple(networks), seed=seed),
                                   data=store_path, schema=schema,

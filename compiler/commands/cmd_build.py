@@ -98,8 +98,8 @@ def add_network_arguments(p: argparse.ArgumentParser, default_help: str | None =
 
 def parse_networks(args: argparse.Namespace) -> list[str]:
     """``args.networks`` as a list (and ``args.default`` resolved to a name), or a
-    :class:`~graspaff.compiler.build.BuildError` naming what is wrong."""
-    from graspaff.compiler.build import NETWORK_METHODS, BuildError
+    :class:`~graspaff.compiler.tabulate.BuildError` naming what is wrong."""
+    from graspaff.compiler.tabulate import NETWORK_METHODS, BuildError
     networks = [n.strip() for n in args.networks.split(",") if n.strip()]
     if not networks:
         raise BuildError("--networks: no network given; allowed: dp, dpmcmc, k2, en, bma")
@@ -119,7 +119,7 @@ def parse_networks(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from graspaff.compiler.build import BuildError, rebuild
+    from graspaff.compiler.tabulate import BuildError, rebuild
     from graspaff.compiler.settings import DEFAULT_SETTINGS, BuildSettings
 
     networks = parse_networks(args)
@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise BuildError(f"{exc.filename}: cannot write the table ({exc.strerror}); "
                              f"nothing was built") from None
-    from graspaff.compiler.build import NETWORK_METHODS
+    from graspaff.compiler.tabulate import NETWORK_METHODS
     methods = {NETWORK_METHODS.get(n, n) for n in networks}
     # The stages rebuild() announces: the data, each structure, inference, encoding, writing.
     stages = 1 + len(methods) + 2 + (not args.dry_run)

@@ -1,6 +1,6 @@
 """What changed between two compiled tables: the one-screen summary ``graspaff build`` prints.
 
-Used by :func:`graspaff.compiler.build.rebuild` (which re-exports these names) to compare
+Used by :func:`graspaff.compiler.tabulate.rebuild` (which re-exports these names) to compare
 the new table against the file it replaces. Everything is read through the runtime's
 :class:`~graspaff.runtime.table.lookup.Table` API. In proportion to what is stored: the two tables
 are compared over the axes either one's blocks vary along, and every other axis is

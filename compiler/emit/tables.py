@@ -1,7 +1,7 @@
 """The table writer: exact full-space answers (numpy) → a compiled table (bytes).
 
 Input is plain arrays and metadata (:class:`NetworkArrays`), so the writer does not care how
-the numbers were obtained; :mod:`graspaff.compiler.build` feeds it from the learners and the
+the numbers were obtained; :mod:`graspaff.compiler.tabulate` feeds it from the learners and the
 exact inference. The container itself is :mod:`graspaff.runtime.table.format`'s business.
 
 Two steps make the tables small without giving up constant-time lookups:

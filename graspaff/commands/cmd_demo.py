@@ -56,7 +56,7 @@ def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str 
             say(f"    using {shipped.name} (cannot check its trials: the [compiler] extra is "
                 f"not installed)")
             return shipped
-        from graspaff.compiler.build import load_trials
+        from graspaff.compiler.tabulate import load_trials
         from graspaff.compiler.dataset import Dataset
         trials, schema = load_trials(store_path, None)
         digest = Dataset.from_trials(trials, schema).sha256()
@@ -69,7 +69,7 @@ def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str 
     if not have_compiler:
         from graspaff.errors import MissingExtraError
         raise MissingExtraError("demo --rebuild", "compiler", "numpy, scipy, pgmpy")
-    from graspaff.compiler.build import DEFAULT_BUILD, rebuild as build
+    from graspaff.compiler.tabulate import DEFAULT_BUILD, rebuild as build
     out = work / "grasp.msgpack"
     t0 = time.monotonic()
     result, _ = build(out, DEFAULT_BUILD, data=store_path, progress=lambda m: say(f"      {m}"))

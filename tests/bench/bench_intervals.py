@@ -54,7 +54,7 @@ def measure(schema, trials, p_true, *, bootstrap, seed, extra_nets=None, true_pa
     """``({network: {"catalog": rows, "supported": rows}}, seconds)``, a row =
     (covered, width, flagged); with ``true_parents`` (goal parents, schema indices) also a
     network "<net> | found the true parents" for each learned DAG whose goal parents are they."""
-    from graspaff.compiler.build import DEFAULT_BUILD, rebuild
+    from graspaff.compiler.tabulate import DEFAULT_BUILD, rebuild
     from graspaff.trials import write_trials_csv
     with tempfile.TemporaryDirectory() as tmp:
         csv = Path(tmp) / "t.csv"
@@ -123,7 +123,7 @@ def _true_parents_net(schema, trials, parents_of_goal, extra_parents=None):
     parents[schema.goal_index] = tuple(parents_of_goal)
     net = fit_network(data, parents, name="true parents", method="hand")
     iv = interval_compact(net)
-    from graspaff.compiler.build.arrays import _hull
+    from graspaff.compiler.tabulate.arrays import _hull
     from graspaff.compiler.infer.inference import stability_compact
     from graspaff.compiler.infer.misfit import misfit_points
     stab = stability_compact(net)

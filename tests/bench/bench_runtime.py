@@ -84,7 +84,7 @@ def main() -> int:
     args = ap.parse_args()
 
     import graspaff.runtime as rt
-    from graspaff.compiler.build import learn_models
+    from graspaff.compiler.tabulate import learn_models
     from graspaff.compiler.dataset import load_dataset
     from graspaff.compiler.pgmpy_adapter import variable_elimination_queries
     from graspaff.compiler.emit.tables import network_sizes

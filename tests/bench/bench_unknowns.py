@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from graspaff.compiler.build import learn_models, load_trials
+from graspaff.compiler.tabulate import learn_models, load_trials
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.evaluate.unknown_eval import masked_loo
 from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS

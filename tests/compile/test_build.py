@@ -7,7 +7,7 @@ import pytest
 
 from conftest import listing
 from graspaff.cli import main
-from graspaff.compiler import build as B
+from graspaff.compiler import tabulate as B
 from graspaff.compiler.dataset import load_dataset
 from graspaff.compiler.emit.tables import NetworkArrays
 from graspaff.runtime import default_table_path, load_table

@@ -166,7 +166,7 @@ def test_report_refuses_what_build_refuses_and_never_a_dense_view(gen, monkeypat
 
 
 def test_dpmcmc_rounds_appear_in_progress_and_the_plan_comes_first(bundled_csv):
-    from graspaff.compiler.build import rebuild
+    from graspaff.compiler.tabulate import rebuild
     from graspaff.compiler.settings import DEFAULT_SETTINGS, BuildSettings
     said = []
     settings = BuildSettings(networks=("dpmcmc",), intervals=False,
@@ -227,7 +227,7 @@ def small(tmp_path_factory):
 
 def _limit_between_bootstraps(small):
     """A --max-time that the default 12 resamples exceed and no resamples fit."""
-    from graspaff.compiler.build import DEFAULT_BUILD, rebuild
+    from graspaff.compiler.tabulate import DEFAULT_BUILD, rebuild
     from graspaff.schema import load_schema
     s, t = small[small.index("--schema") + 1], small[small.index("--data") + 1]
     sets = DEFAULT_BUILD.replace(networks=("dp", "k2"), default="dp", next_trial=False)
@@ -308,7 +308,7 @@ def test_report_learns_dpmcmc_with_the_bound_build_chooses(bundled_csv, tmp_path
                                                           monkeypatch):
     """The report evaluates the DP+MCMC build would ship: the same doubling bound (on the
     bundled trials lower than the settings' 160 000), said in its plan; --max-samples wins."""
-    from graspaff.compiler.build import DEFAULT_BUILD, rebuild
+    from graspaff.compiler.tabulate import DEFAULT_BUILD, rebuild
     from graspaff.compiler.settings import DEFAULT_SETTINGS
     want = rebuild("x", DEFAULT_BUILD, data=bundled_csv, plan_only=True).mcmc_max_samples
     assert want < DEFAULT_SETTINGS.mcmc_max_samples

@@ -65,7 +65,7 @@ class Built:
 
 
 def _other_table_bytes(tmp: Path) -> bytes:
-    from graspaff.compiler import build as B
+    from graspaff.compiler import tabulate as B
     from graspaff.schema import load_schema
     (tmp / "push3.toml").write_text(OTHER_SCHEMA)
     rng = np.random.default_rng(5)

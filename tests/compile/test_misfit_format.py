@@ -212,8 +212,8 @@ def test_intervals_on_some_networks_only(schema):
 def test_the_build_check_catches_flags_that_do_not_read_back(schema):
     """verify_table's misfit check: the stored flags must be exactly the computed ones."""
     import dataclasses
-    from graspaff.compiler.build import BuildError
-    from graspaff.compiler.build.encode import _verify_misfit
+    from graspaff.compiler.tabulate import BuildError
+    from graspaff.compiler.tabulate.encode import _verify_misfit
     rng = np.random.default_rng(11)
     flagged = chosen(schema, 4)
     net = arrays(schema, rng, misfit=flagged)

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from graspaff.cli import main
-from graspaff.compiler import build as B
+from graspaff.compiler import tabulate as B
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.infer.inference import (ModelTooLargeError, joint, stability_compact,
                                          stability_table)

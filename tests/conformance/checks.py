@@ -57,7 +57,7 @@ class Case:
 
 @contextlib.contextmanager
 def _fast_mcmc_and_recorder(models: dict):
-    import graspaff.compiler.build as B
+    import graspaff.compiler.tabulate as B
     import graspaff.compiler.learn.structure as S
     saved_opts, saved_learn = dict(S._MCMC_OPTIONS), B.learning.learn_models
 

@@ -3,7 +3,7 @@
 Every ``import graspaff.compiler.…`` in ``compiler/`` — at module level or inside a function —
 goes from a higher layer to a lower one (or stays in its own subpackage):
 
-    commands  →  follow  →  report, build  →  evaluate, emit, plan, pgmpy_adapter  →  infer  →  learn  →  dataset, settings
+    commands  →  follow  →  report, tabulate  →  evaluate, emit, plan, pgmpy_adapter  →  infer  →  learn  →  dataset, settings
 
 so a newcomer can read ``learn/`` without the report, and the table writer never needs the
 evaluation. The same holds for the runtime's subpackages (table ← protocol ← transport ←
@@ -24,7 +24,7 @@ COMPILER_LAYERS = {
     "learn": 1,
     "infer": 2,
     "evaluate": 3, "emit": 3, "pgmpy_adapter": 3, "plan": 3,
-    "report": 4, "build": 4, "follow": 4.5,   # follow: build, run per label
+    "report": 4, "tabulate": 4, "follow": 4.5,   # follow: tabulate, run per label
     "commands": 5,
 }
 RUNTIME_LAYERS = {"errors": 0, "table": 1, "protocol": 2, "transport": 3, "commands": 4}

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graspaff.compiler import build as B
+from graspaff.compiler import tabulate as B
 from graspaff.compiler.learn.params import fit_network
 from graspaff.compiler.infer.uncertainty import interval_compact
 from graspaff.runtime import loads_table

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from graspaff.cli import main
-from graspaff.compiler import build as B
+from graspaff.compiler import tabulate as B
 from graspaff.compiler.infer.inference import (MAX_FACTOR_CELLS, PEA_PRIORS, ext_shape,
                                          stability_compact)
 from graspaff.compiler.learn.params import Ensemble, fit_network

@@ -50,7 +50,7 @@ def test_interval_frames_answer_from_the_table(table):
 
 
 def test_a_table_without_intervals_refuses_interval_as_unknown(table):
-    from graspaff.compiler import build as B
+    from graspaff.compiler import tabulate as B
     result, _ = B.rebuild("unused", B.BuildSettings(networks=("k2",), intervals=False), write=False)
     r = Responder(result.table)
     (off, data), = r.handle(P.INTERVAL, _frame(5, 0xFF, 0, [0xF] * 5, [0, 0]))

@@ -156,7 +156,7 @@ def test_query_text_and_json(grasp, tmp_path, capsys):
 
 def test_query_without_intervals_has_no_misfit(tmp_path, capsys):
     from graspaff.cli import main
-    from graspaff.compiler import build as B
+    from graspaff.compiler import tabulate as B
     result, _ = B.rebuild("unused", B.BuildSettings(networks=("k2",), intervals=False),
                           write=False)
     path = tmp_path / "bare.msgpack"

@@ -116,7 +116,7 @@ def test_next_refusals_name_the_field(table):
 
 
 def test_a_table_without_the_block_refuses_next_as_unknown():
-    from graspaff.compiler import build as B
+    from graspaff.compiler import tabulate as B
     result, _ = B.rebuild("unused", B.BuildSettings(networks=("k2",), intervals=False,
                                                     next_trial=False), write=False)
     assert not result.table.has_next
@@ -280,7 +280,7 @@ def test_protocol_md_next_examples_are_the_shipped_tables_answers(table):
 
 def test_a_goal_without_parents_still_gets_a_choice(stir):
     """No axes at all (the gain is one number): every object gets the same row."""
-    from graspaff.compiler.build import build_table, network_arrays
+    from graspaff.compiler.tabulate import build_table, network_arrays
     from graspaff.compiler.learn.params import fit_network
     data = stir[2]
     net = fit_network(data, ((),) * data.schema.n, name="empty", method="en")
@@ -313,7 +313,7 @@ def test_a_table_where_only_some_networks_store_the_choice(stir):
     the wire offers NEXT only when every network has it (as INTERVAL)."""
     import dataclasses
 
-    from graspaff.compiler.build import build_table, network_arrays
+    from graspaff.compiler.tabulate import build_table, network_arrays
     from graspaff.runtime.errors import QueryError
     res, models, data = stir
     arrs = [network_arrays("k2", models["k2"], data),

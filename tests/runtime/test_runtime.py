@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from graspaff.compiler.infer.affordances import known_slice, pda as exact_pda
-from graspaff.compiler.build import build_table, learn_models, network_arrays
+from graspaff.compiler.tabulate import build_table, learn_models, network_arrays
 from graspaff.compiler.learn.params import fit_network
 import graspaff.runtime as rt
 from graspaff.runtime.errors import (QueryError, UnknownNetwork, UnknownObject, UnknownVariable,

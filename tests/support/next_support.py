@@ -51,7 +51,7 @@ STIR_PARENTS = ((), (), (), (), (), (1, 4), (0, 3, 5), (0, 1))
 def stir_table(networks=("k2", "en"), **kw):
     """A built (and verified) table of the stir data with the next-trial block: the
     learned ``networks`` and ``true`` (:data:`STIR_PARENTS`, the goal under an effect)."""
-    from graspaff.compiler.build import build_table, learn_models, network_arrays
+    from graspaff.compiler.tabulate import build_table, learn_models, network_arrays
     from graspaff.compiler.learn.params import fit_network
     data = stir_data(**kw)
     models = {n: m for n, (m, _, _) in learn_models(data, networks, seed=0).items()}

@@ -7,7 +7,7 @@ import numpy as np
 
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.emit.tables import NetworkArrays
-from graspaff.compiler.build.base import NETWORK_METHODS, Progress, _plain
+from graspaff.compiler.tabulate.base import NETWORK_METHODS, Progress, _plain
 
 
 def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = None,

@@ -18,7 +18,7 @@ from graspaff.compiler.emit.tables import NetworkArrays, table_payload
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import Table, loads_table
 
-from graspaff.compiler.build.base import BuildError, BuildResult, _plain
+from graspaff.compiler.tabulate.base import BuildError, BuildResult, _plain
 
 
 def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:

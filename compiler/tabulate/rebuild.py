@@ -10,11 +10,11 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.settings import BuildSettings
 from graspaff.compiler.emit.table_diff import diff_summary, load_previous
 from graspaff.schema import Schema
-from graspaff.compiler.build import learning   # learn_models via the module: tests replace it
-from graspaff.compiler.build.arrays import interval_structures, learned_parents, network_arrays
-from graspaff.compiler.build.base import (DEFAULT_BUILD, NETWORK_METHODS, BuildError, BuildResult,
+from graspaff.compiler.tabulate import learning   # learn_models via the module: tests replace it
+from graspaff.compiler.tabulate.arrays import interval_structures, learned_parents, network_arrays
+from graspaff.compiler.tabulate.base import (DEFAULT_BUILD, NETWORK_METHODS, BuildError, BuildResult,
                                           Progress)
-from graspaff.compiler.build.encode import build_table, built_at_from, write_table
+from graspaff.compiler.tabulate.encode import build_table, built_at_from, write_table
 
 
 def load_trials(path: str | os.PathLike | None, schema: Schema | None):

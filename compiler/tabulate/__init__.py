@@ -19,12 +19,12 @@ The steps live in :mod:`.learning` (1), :mod:`.arrays` (2) and :mod:`.encode` (3
 they share in :mod:`.base`.
 """
 
-from graspaff.compiler.build.arrays import network_arrays
-from graspaff.compiler.build.base import (DEFAULT_BUILD, DEFAULT_NETWORKS, NETWORK_METHODS,
+from graspaff.compiler.tabulate.arrays import network_arrays
+from graspaff.compiler.tabulate.base import (DEFAULT_BUILD, DEFAULT_NETWORKS, NETWORK_METHODS,
                                           BuildError, BuildResult)
-from graspaff.compiler.build.encode import build_table, built_at_from, verify_table, write_table
-from graspaff.compiler.build.learning import check_families, learn_models, protocol_problem
-from graspaff.compiler.build.rebuild import load_trials, rebuild
+from graspaff.compiler.tabulate.encode import build_table, built_at_from, verify_table, write_table
+from graspaff.compiler.tabulate.learning import check_families, learn_models, protocol_problem
+from graspaff.compiler.tabulate.rebuild import load_trials, rebuild
 from graspaff.compiler.emit.table_diff import (describe_action, describe_object, diff_summary,
                                           load_previous)
 from graspaff.compiler.settings import BuildSettings

@@ -11,7 +11,7 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.settings import DEFAULT_SETTINGS
 from graspaff.schema import Schema
 
-from graspaff.compiler.build.base import NETWORK_METHODS, BuildError, Progress, _plain
+from graspaff.compiler.tabulate.base import NETWORK_METHODS, BuildError, Progress, _plain
 
 
 def _throttled(say: Progress, method: str, every: float = 2.0):

@@ -28,6 +28,8 @@ message naming the field, the bad value and what is allowed. Table errors name t
 
 from __future__ import annotations
 
+import enum
+
 from graspaff.errors import GraspaffError, describe
 
 __all__ = ["ChecksumError", "CorruptTableError", "MissingBlockError", "NotATableError",
@@ -142,15 +144,29 @@ class UnknownNetwork(QueryError):
     code = "unknown_network"
 
 
+class ErrorCode(enum.IntEnum):
+    """Why a request was refused (the ``code`` byte of an ERROR frame). It lives here, beside
+    :class:`ProtocolError` which carries one, so that the error tree imports nothing above it;
+    it is exported from :mod:`graspaff.runtime.protocol.wire` with the protocol's other numbers
+    (not in this module's ``__all__``, which lists the error classes)."""
+
+    UNKNOWN_MESSAGE = 1      # id offset is not a request this protocol defines
+    BAD_LENGTH = 2           # payload is not exactly 8 bytes
+    VALUE_OUT_OF_RANGE = 3   # a field holds a value outside its range (field index, value)
+    UNKNOWN_NETWORK = 4      # network id >= number of networks in the table
+    NO_TABLE = 5             # no table is loaded (yet, or the last load failed)
+    UNKNOWN_OBJECT = 6       # catalog object id >= catalog size
+    INTERNAL = 7             # the runtime failed unexpectedly (logged by the server)
+
+
 class ProtocolError(GraspaffError):
     """A frame that the query protocol refuses; carries what the ERROR frame reports: the
-    :class:`~graspaff.runtime.protocol.wire.ErrorCode`, the request's seq and id offset, the index of
+    :class:`ErrorCode`, the request's seq and id offset, the index of
     the offending field in the request's field list and its value (255 / 0: not applicable).
     Raised by the codec (``protocol.py``), answered as an ERROR frame by the responder."""
 
     def __init__(self, code, message: str, *, seq: int = 0, request: int = 0xFF,
                  field_index: int = 0xFF, value: int = 0):
-        from graspaff.runtime.protocol.wire import ErrorCode  # wire imports this module: import late
         self.code, self.seq, self.request = ErrorCode(code), seq, request
         self.field_index, self.value = field_index, value
         super().__init__(message)

@@ -116,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
 def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
     from graspaff.errors import InputError
     from graspaff.runtime.protocol import codec as P
-    from graspaff.runtime.transport.client import TcpClient, UdpClient, describe_answer
+    from graspaff.runtime.commands.answer_text import describe_answer
+    from graspaff.runtime.transport.client import TcpClient, UdpClient
     from graspaff.runtime.table.reload import TableHolder
     from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 

@@ -128,7 +128,8 @@ def _percentile(xs: list[float], q: float) -> float:
 
 def run(args: argparse.Namespace) -> int:
     from graspaff.errors import InputError
-    from graspaff.runtime.transport.client import TcpClient, UdpClient, describe_answer, parse_hostport
+    from graspaff.runtime.commands.answer_text import describe_answer
+    from graspaff.runtime.transport.client import TcpClient, UdpClient, parse_hostport
     from graspaff.runtime.protocol.jsonlines import answer_to_json
     from graspaff.runtime.protocol.codec import Layout
     chosen = [x for x in (args.tcp, args.udp, args.can_interface or args.can_channel or args.can) if x]

@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.errors import InputError
     from graspaff.runtime.transport.client import parse_hostport
     from graspaff.runtime.protocol.dbc import check_base_id
+    from graspaff.runtime.protocol.identity import protocol_problem
     from graspaff.runtime.table.reload import TableHolder
     from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"),
                          accept=None if args.allow_schema_change else _same_schema)
     t = holder.table
-    problem = t.protocol_problem()
+    problem = protocol_problem(t)
     if problem:
         raise InputError(f"{where}: cannot serve this table over CAN or sockets: {problem}")
     log.info("serving %s: %s; schema %s", where, t, schema_of(t))

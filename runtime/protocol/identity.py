@@ -14,8 +14,18 @@ from graspaff.runtime.errors import SchemaMismatch
 from graspaff.runtime.protocol.messages import InfoIdentity, InfoResponse
 from graspaff.runtime.protocol.wire import InfoFlag, Layout
 
-__all__ = ["check_schema", "describe_schema", "info_frames", "table_info_flags",
+__all__ = ["check_schema", "describe_schema", "info_frames", "protocol_problem", "table_info_flags",
            "table_schema_sha256"]
+
+
+def protocol_problem(table) -> str | None:
+    """Why ``table`` cannot be served over the CAN/socket protocol, or ``None``: it was built
+    for in-process use only, or its schema breaks one of the protocol's limits. (Here, not on
+    :class:`~graspaff.runtime.table.Table`: the table layer knows nothing of the wire.)"""
+    if table.in_process_only:
+        return "it was built with --no-protocol, for in-process use only"
+    problem = Layout.problem(table.schema)
+    return problem and f"its schema {table.schema.name!r} does not fit the protocol: {problem}"
 
 
 def table_schema_sha256(table, layout: Layout | None = None) -> str:

@@ -35,7 +35,7 @@ import json
 import math
 import re
 
-from graspaff.runtime.transport.client import Answer
+from graspaff.runtime.protocol.answer import Answer
 from graspaff.runtime.protocol.identity import describe_schema, table_schema_sha256
 from graspaff.runtime.protocol.codec import (
     PROB_MAX, Announce, AnnounceAck, BestActionRequest, BestActionResponse, ErrorCode,

@@ -259,14 +259,6 @@ class Table(RawLookups, MisfitLookups, SpecParser):
         """True if the table was built with ``--no-protocol`` (not for CAN or sockets)."""
         return self.provenance.get("protocol", True) is False
 
-    def protocol_problem(self) -> str | None:
-        """Why this table cannot be served over the CAN/socket protocol, or ``None``."""
-        if self.in_process_only:
-            return "it was built with --no-protocol, for in-process use only"
-        from graspaff.runtime.protocol.wire import Layout   # stdlib only; not needed in process
-        problem = Layout.problem(self.schema)
-        return problem and f"its schema {self.schema.name!r} does not fit the protocol: {problem}"
-
     def network_info(self, network: int | str | None = None) -> Mapping:
         """Name, method, structure and settings of a network, as stored."""
         return self._net_meta[self.network_index(network)]

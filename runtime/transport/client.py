@@ -14,53 +14,16 @@ import dataclasses
 import json
 import socket
 import time
-from dataclasses import dataclass
 from typing import Iterable, Sequence
 
+from graspaff.runtime.protocol.answer import Answer   # re-exported: a client's answers
 from graspaff.runtime.protocol.identity import check_schema
 from graspaff.runtime.protocol.codec import (
-    INFO_FRAMES, PROB_MAX, ErrorResponse, InfoIdentity, InfoRequest, InfoResponse, Layout,
-    PdaFrame, PdaRequest, ProtocolError, Request, Response, StreamDecoder, decode_response,
-    encode_request, stream_frame)
+    INFO_FRAMES, ErrorResponse, InfoIdentity, InfoRequest, Layout, PdaRequest, ProtocolError,
+    Request, Response, StreamDecoder, decode_response, encode_request, stream_frame)
 
-__all__ = ["Answer", "Correlator", "SchemaCheck", "TcpClient", "UdpClient", "describe_answer",
-           "frames_expected", "parse_hostport"]
-
-
-@dataclass(frozen=True)
-class Answer:
-    """A request and every response frame it got, in frame order; ``rtt`` in seconds."""
-
-    request: Request
-    responses: tuple[Response, ...]
-    rtt: float = 0.0
-
-    @property
-    def error(self) -> ErrorResponse | None:
-        r = self.responses[0]
-        return r if isinstance(r, ErrorResponse) else None
-
-    @property
-    def pda_values(self) -> tuple[int, ...]:
-        """The assembled PDA distribution (u16 fixed point) of a PDA answer."""
-        out: list[int] = []
-        for f in sorted(self.responses, key=lambda f: f.index):
-            out += f.values
-        return tuple(out)
-
-    @property
-    def pda(self) -> tuple[float, ...]:
-        return tuple(v / PROB_MAX for v in self.pda_values)
-
-    @property
-    def info(self) -> InfoResponse | None:
-        """Frame 0 of an INFO answer (format version, networks, build time)."""
-        return next((r for r in self.responses if isinstance(r, InfoResponse)), None)
-
-    @property
-    def identity(self) -> InfoIdentity | None:
-        """Frame 1 of an INFO answer (flags, schema and table digest prefixes)."""
-        return next((r for r in self.responses if isinstance(r, InfoIdentity)), None)
+__all__ = ["Answer", "Correlator", "SchemaCheck", "TcpClient", "UdpClient", "frames_expected",
+           "parse_hostport"]
 
 
 def frames_expected(req: Request, layout: Layout) -> int:
@@ -316,54 +279,3 @@ class UdpClient(_SocketClient):
 
     def ask_many(self, reqs: Sequence[Request]) -> list[Answer]:
         return [self.ask(r) for r in reqs]
-
-
-def _flag_text(bits: int, *, interval: bool = False) -> str:
-    """The status flags in words; on an interval answer bit 2 is MISFIT, not TIE."""
-    from graspaff.runtime.commands.humane import misfit_line
-    from graspaff.runtime.protocol.codec import MISFIT, Status
-    bit2 = ((MISFIT, misfit_line()) if interval else (Status.TIE, "tie: another action is as good"))
-    names = [n for f, n in ((Status.NOVEL, "novel: no trial here"), (Status.MARGINAL, "marginal"),
-                            bit2) if bits & f]
-    return f"  ({', '.join(names)})" if names else ""
-
-
-def describe_answer(answer: Answer, layout: Layout) -> str:
-    """One readable line for an answer (the CLI client's and the demo's output)."""
-    from graspaff.runtime.protocol.codec import (BestActionResponse, IntervalResponse, PeaResponse,
-                                           StabilityResponse)
-    first = answer.responses[0]
-    if isinstance(first, IntervalResponse):
-        return (f"credible interval {first.lo / PROB_MAX:.4f}..{first.hi / PROB_MAX:.4f}, "
-                f"support {first.support}" + _flag_text(first.status, interval=True))
-    if isinstance(first, ErrorResponse):
-        if first.code.name == "UNKNOWN_NETWORK":   # people count networks from 1
-            return f"refused: UNKNOWN_NETWORK network {first.value + 1} (1-based)"
-        where = f" field {first.field} value {first.value}" if first.field != 255 else ""
-        return f"refused: {first.code.name}{where}"
-    if isinstance(first, StabilityResponse):
-        scale = (1 << layout.prob_bits) - 1
-        parts = "  ".join(f"{s} {v / scale:.4f}" for s, v in zip(layout.goal_states, first.probs))
-        return parts + _flag_text(first.status)
-    if isinstance(first, PdaFrame):
-        vals = answer.pda
-        best = max(vals)
-        parts = "  ".join(f"{layout.action_name(a)} {v:.3f}{'*' if v >= best - 1.5 / PROB_MAX else ''}"
-                          for a, v in enumerate(vals))
-        return parts + _flag_text(first.flags)
-    if isinstance(first, (PeaResponse, BestActionResponse)):
-        return f"{layout.action_name(first.action)}  p={first.p:.4f}" + _flag_text(first.status)
-    if isinstance(first, (InfoResponse, InfoIdentity)):
-        from graspaff.runtime.commands.humane import built_at_text
-        info, ident = answer.info, answer.identity
-        parts = []
-        if info is not None:
-            parts.append(f"table format {info.format_version}, {info.n_networks} network(s) "
-                         f"(default network {info.default_network + 1}, 1-based), build time "
-                         f"{built_at_text(info.built_at)}")
-        if ident is not None:
-            flags = [n for f, n in ((1, "intervals"), (2, "in-process only")) if ident.flags & f]
-            parts.append(f"schema sha256 {ident.schema_hex}…, table sha256 {ident.table_hex}…"
-                         + (f" ({', '.join(flags)})" if flags else ""))
-        return "; ".join(parts)
-    return "acknowledged"

@@ -236,7 +236,8 @@ def test_sixteen_features_load_in_proportion_to_the_file(tmp_path, capsys):
     last = t.n_object_points - 1
     assert sum(t.stability_raw(last, t.n_action_points - 1, 0)) == t.scale
     assert t.stability("dvd", 0, "en").raw == t.stability_raw(t.object_index("dvd"), t.action_index(0), 1)
-    assert t.in_process_only and "no-protocol" in t.protocol_problem()
+    from graspaff.runtime.protocol.identity import protocol_problem
+    assert t.in_process_only and "no-protocol" in protocol_problem(t)
 
 
 # --- refusals: one line, exit 2, nothing written ------------------------------------------

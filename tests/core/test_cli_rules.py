@@ -141,7 +141,7 @@ def test_built_at_has_one_rendering(capsys):
     assert built_at_text(0) == "unrecorded" and built_at_text(None) == "unrecorded"
     assert built_at_text(1767323045) == "2026-01-02T03:04:05Z"
     from graspaff.runtime.protocol import codec as P
-    from graspaff.runtime.transport.client import describe_answer
+    from graspaff.runtime.commands.answer_text import describe_answer
 
     info = P.InfoResponse(seq=0, format_version=2, n_networks=5, default_network=0, built_at=0)
 

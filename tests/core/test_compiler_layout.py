@@ -28,12 +28,6 @@ COMPILER_LAYERS = {
     "commands": 5,
 }
 RUNTIME_LAYERS = {"errors": 0, "table": 1, "protocol": 2, "transport": 3, "commands": 4}
-# Imports against the direction that exist today, each late (inside a function) and named here
-# so that no new one creeps in: the error tree builds its code from the wire's enum; a table
-# says why it cannot be served; the JSON-lines codec answers with the client's Answer type;
-# the client prints build times as the commands do.
-RUNTIME_KNOWN = {("errors", "protocol"), ("table", "protocol"), ("protocol", "transport"),
-                 ("transport", "commands")}
 
 
 def _unit(path: Path, base: Path) -> str:
@@ -81,7 +75,7 @@ def test_compiler_imports_point_one_way():
 
 
 def test_runtime_imports_point_one_way():
-    assert _violations("runtime", "graspaff.runtime", RUNTIME_LAYERS, RUNTIME_KNOWN) == []
+    assert _violations("runtime", "graspaff.runtime", RUNTIME_LAYERS) == []
 
 
 @pytest.mark.parametrize("folder", ["compiler", "runtime", "tui", "graspaff"])

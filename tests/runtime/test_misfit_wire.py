@@ -14,7 +14,8 @@ from graspaff.runtime.protocol.dbc import render_dbc
 from graspaff.runtime.protocol.jsonlines import handle_json_line
 from graspaff.runtime.protocol.responder import Responder, layout_of_table
 from graspaff.runtime.table.lookup import default_table_path, loads_table
-from graspaff.runtime.transport.client import Answer, describe_answer
+from graspaff.runtime.commands.answer_text import describe_answer
+from graspaff.runtime.protocol.answer import Answer
 from misfit_support import flagged_table, with_flags
 
 

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import enum
 
+# ErrorCode's home is the error tree (runtime/errors.py: ProtocolError carries one); re-exported here
+# with the other numbers the firmware hard-codes.
+from graspaff.runtime.errors import ErrorCode
+
 __all__ = ["ANNOUNCE", "BEST", "CHOSEN_BY_NEXT", "DEFAULT_BASE_ID", "ERROR", "ErrorCode",
     "FRAME_LEN", "GAIN_SCALE", "INFO", "INFO_FRAMES", "INTERVAL", "InfoFlag", "MISFIT", "NEXT",
     "NEXT_MODES", "NEXT_REASONS", "NEXT_SET", "NEXT_SET_BITS", "NONE_U8", "PDA", "PEA",
@@ -32,18 +36,6 @@ NEXT_REASONS = ((1, "never_tried"), (2, "best_known"), (3, "uncertain"), (4, "le
 NEXT_SET_BITS = 32                             # candidates per NEXT_SET frame
 GAIN_SCALE = 10000                             # NEXT_RESP gain: raw / 10000 bits
 CHOSEN_BY_NEXT = 0x80                          # ANNOUNCE byte 1: the trial came from NEXT
-
-
-class ErrorCode(enum.IntEnum):
-    """Why a request was refused (the ``code`` byte of an ERROR frame)."""
-
-    UNKNOWN_MESSAGE = 1      # id offset is not a request this protocol defines
-    BAD_LENGTH = 2           # payload is not exactly 8 bytes
-    VALUE_OUT_OF_RANGE = 3   # a field holds a value outside its range (field index, value)
-    UNKNOWN_NETWORK = 4      # network id >= number of networks in the table
-    NO_TABLE = 5             # no table is loaded (yet, or the last load failed)
-    UNKNOWN_OBJECT = 6       # catalog object id >= catalog size
-    INTERNAL = 7             # the runtime failed unexpectedly (logged by the server)
 
 
 class Status(enum.IntFlag):

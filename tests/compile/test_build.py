@@ -94,12 +94,12 @@ def test_verify_table_catches_a_wrong_entry(schema, bundled_csv):
     arr = result.arrays[0]
     stab = arr.dense("stability", schema).copy()
     stab[0, 0, 0, 0, 0, 0, 0] += [3e-4, -3e-4, 0]
-    with pytest.raises(B.BuildError, match="stability entry"):
+    with pytest.raises(B.TableVerifyError, match="stability entry"):
         B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, stab, arr.dense("support", schema),
                                                     arr.dense("pda", schema), arr.dense("pea", schema))])
     sup = arr.dense("support", schema).copy()
     sup[1, 1, 1, 1, 1, 1, 1] += 1
-    with pytest.raises(B.BuildError, match="support"):
+    with pytest.raises(B.TableVerifyError, match="support"):
         B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, arr.dense("stability", schema), sup,
                                                     arr.dense("pda", schema), arr.dense("pea", schema))])
     assert B.verify_table(result.table, [arr])["k2"] <= result.table.resolution

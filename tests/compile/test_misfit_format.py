@@ -212,8 +212,7 @@ def test_intervals_on_some_networks_only(schema):
 def test_the_build_check_catches_flags_that_do_not_read_back(schema):
     """verify_table's misfit check: the stored flags must be exactly the computed ones."""
     import dataclasses
-    from graspaff.compiler.tabulate import BuildError
-    from graspaff.compiler.tabulate.encode import _verify_misfit
+    from graspaff.compiler.emit.verify import TableVerifyError, _verify_misfit
     rng = np.random.default_rng(11)
     flagged = chosen(schema, 4)
     net = arrays(schema, rng, misfit=flagged)
@@ -222,5 +221,5 @@ def test_the_build_check_catches_flags_that_do_not_read_back(schema):
     for other in (flagged[:3], flagged + chosen(schema, 1, seed=5), ()):
         if set(other) == set(flagged):
             continue
-        with pytest.raises(BuildError, match="misfit"):
+        with pytest.raises(TableVerifyError, match="misfit"):
             _verify_misfit(t, dataclasses.replace(net, misfit=other), schema, 0)

@@ -16,8 +16,11 @@ from typing import Sequence
 
 import numpy as np
 
+from graspaff.errors import StoreError
 from graspaff.schema import Schema
-from graspaff.trials import Trial
+from graspaff.sources import is_store
+from graspaff.store import TrialStore
+from graspaff.trials import Trial, read_trials_csv
 
 __all__ = ["Dataset", "load_dataset"]
 
@@ -93,17 +96,13 @@ def load_dataset(path: str | Path, schema: Schema) -> Dataset:
 
     A store yields its effective trials (retracted ones removed).
     """
-    from graspaff.sources import is_store
     p = str(path) if is_store(path) else Path(path)
     if is_store(path):
-        from graspaff.store import TrialStore
         with TrialStore.open(p, read_only=True) as store:
             if store.schema.sha256() != schema.sha256():
-                from graspaff.errors import StoreError
                 raise StoreError(f"{p}: the store's schema {store.schema.name!r} is not the "
                                  f"schema given ({schema.name!r})")
             trials = store.effective_trials()
     else:
-        from graspaff.trials import read_trials_csv
         trials = read_trials_csv(p, schema)
     return Dataset.from_trials(trials, schema)

@@ -37,6 +37,8 @@ from typing import Callable, Sequence
 from graspaff.compiler.tabulate import (BuildError, build_table, built_at_from,
                                      learn_models, network_arrays, write_table)
 from graspaff.compiler.dataset import Dataset
+from graspaff.store import TrialStore
+from graspaff.compiler.learn.params import refit
 
 __all__ = ["Follower", "FollowSettings", "Update"]
 
@@ -85,7 +87,6 @@ class Follower:
     def __init__(self, store: str | Path, table: str | Path, settings: FollowSettings = FollowSettings(),
                  *, on_update: Callable[[Update], None] | None = None,
                  logger: logging.Logger | None = None):
-        from graspaff.store import TrialStore
         self.store_path, self.table_path = Path(store), Path(table)
         self.settings = settings
         self.on_update = on_update
@@ -184,7 +185,6 @@ class Follower:
     def step(self) -> Update | None:
         """One look at the store: a parameter update if it changed, a structure swap if the
         background learning finished. ``None`` if nothing was written."""
-        from graspaff.compiler.learn.params import refit
         t0 = time.perf_counter()
         version = self._store.data_version()
         job_done = self._structure_job is not None and not self._structure_job.is_alive()

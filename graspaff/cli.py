@@ -28,8 +28,10 @@ import logging
 import sys
 from typing import Sequence
 
+import graspaff
 from graspaff import __version__
 from graspaff.console import LOG_LEVELS, setup_logging
+from graspaff.errors import GraspaffError, MissingExtraError
 
 __all__ = ["COMMANDS", "EXAMPLES", "EXTRAS", "main"]
 
@@ -95,7 +97,6 @@ def missing_modules(extra: str) -> list[str]:
 
 def require_extra(command: str, extra: str) -> None:
     """Raise :class:`MissingExtraError` if ``extra`` is not installed."""
-    from graspaff.errors import MissingExtraError
     missing = missing_modules(extra)
     if missing:
         raise MissingExtraError(command, extra, ", ".join(missing))
@@ -190,7 +191,6 @@ def _add_global_flags(sp: argparse.ArgumentParser) -> None:
 def import_problem(modname: str, exc: ImportError) -> str:
     """Why a subcommand's module did not import, in one line, with what to do."""
     import os
-    import graspaff
     here = os.path.dirname(os.path.abspath(graspaff.__file__))
     root = os.path.dirname(here)
     if (os.path.isfile(os.path.join(root, "pyproject.toml")) and not os.path.isdir(os.path.join(here, "runtime"))
@@ -203,7 +203,6 @@ def import_problem(modname: str, exc: ImportError) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graspaff`` console script and ``python -m graspaff``."""
-    from graspaff.errors import GraspaffError
     parser, modules = _parser()
     args, extras = parser.parse_known_args(argv)
     if not args.command:
@@ -279,7 +278,6 @@ def _missing_module_text(command: str, exc: ModuleNotFoundError) -> str:
     name = (exc.name or "").split(".")[0]
     for extra, mods in EXTRAS.items():
         if name in mods:
-            from graspaff.errors import MissingExtraError
             return str(MissingExtraError(command, extra, name))
     return f"a module is missing: {exc}"
 

@@ -13,6 +13,8 @@ from importlib import resources
 from pathlib import Path
 
 from graspaff.schema import Schema, default_schema, load_schema
+from graspaff.store.url import is_url
+from graspaff.store import TrialStore
 
 __all__ = ["STORE_SUFFIXES", "bundled_trials_path", "is_store", "resolve_schema"]
 
@@ -21,7 +23,6 @@ STORE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 
 def is_store(path: str | os.PathLike | None) -> bool:
     """True when ``path`` names a trial store: by its suffix, or a ``postgresql://`` URL."""
-    from graspaff.store.url import is_url
     return path is not None and (is_url(str(path)) or Path(path).suffix.lower() in STORE_SUFFIXES)
 
 
@@ -36,7 +37,6 @@ def resolve_schema(schema_arg: str | os.PathLike | None,
     if schema_arg:
         return load_schema(schema_arg)
     if is_store(data):
-        from graspaff.store import TrialStore
         recorded = TrialStore.recorded_schema(data)
         if recorded is not None:
             return recorded

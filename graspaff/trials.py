@@ -18,6 +18,7 @@ from typing import Iterable, Sequence
 from graspaff.atomic import atomic_write_text
 from graspaff.errors import TrialDataError
 from graspaff.schema import RESERVED_COLUMNS, Schema
+from graspaff.runtime.commands.humane import did_you_mean
 
 __all__ = ["Trial", "catalog_warnings", "format_trials_csv", "parse_trials_csv", "read_trials_csv",
            "write_trials_csv"]
@@ -158,7 +159,6 @@ def catalog_warnings(trials: Sequence[Trial], schema: Schema) -> list[str]:
     """
     if not schema.catalog:
         return []
-    from graspaff.runtime.commands.humane import did_you_mean
     catalog = {o.name: o.features for o in schema.catalog}
     ov = schema.object_vars
     seen: dict[str, list[int]] = {}

@@ -14,6 +14,9 @@ from typing import Callable
 
 from graspaff.schema import Schema
 from graspaff.tui.errors import LinkError
+from graspaff.runtime.protocol.codec import (ANNOUNCE, DEFAULT_BASE_ID, Layout, ProtocolError,
+                                             decode_request)
+from graspaff.runtime.transport.announce import AnnounceListener, object_of
 
 __all__ = ["Follower", "announced_reason", "make_follower", "parse_can", "parse_udp"]
 
@@ -40,7 +43,6 @@ def parse_can(text: str) -> tuple[str, str]:
 def _reporting(listener_cls):
     """The runtime's listener, plus a note of every announcement frame it cannot decode
     (what arrived, why refused): the operator must see those, not lose them silently."""
-    from graspaff.runtime.protocol.codec import ANNOUNCE, ProtocolError, decode_request
 
     class ReportingListener(listener_cls):
         def __init__(self, *args, **kw):
@@ -80,7 +82,6 @@ class Follower:
 
     def __call__(self, deliver: Callable[..., None], stopped: Callable[[], bool],
                  rejected: Callable[[str], None] | None = None) -> None:
-        from graspaff.runtime.transport.announce import object_of
         pending = getattr(self.listener, "rejections", [])
         try:
             while not stopped():
@@ -116,8 +117,6 @@ def make_follower(schema: Schema, *, udp: str | None = None, can: str | None = N
         return None
     if udp is not None and can is not None:
         raise LinkError("give --follow-udp or --follow-can, not both")
-    from graspaff.runtime.transport.announce import AnnounceListener
-    from graspaff.runtime.protocol.codec import DEFAULT_BASE_ID, Layout
     try:
         layout = Layout.from_schema(schema)
     except ValueError as exc:

@@ -17,6 +17,8 @@ from typing import Any, Callable
 
 from graspaff.errors import GraspaffError
 from graspaff.schema import Schema
+from graspaff.runtime.table.location import table_for_reading, table_for_writing
+from graspaff.runtime import load_table
 
 __all__ = ["REBUILD_NETWORKS", "goal_pool", "initial_table_path", "make_rebuilder",
            "rebuild_target", "table_mismatch", "try_load_table"]
@@ -24,13 +26,11 @@ __all__ = ["REBUILD_NETWORKS", "goal_pool", "initial_table_path", "make_rebuilde
 
 def rebuild_target(store_path: Path, table_arg: str | None) -> Path:
     """Where a rebuild writes its table (``store_path`` is kept for callers' symmetry)."""
-    from graspaff.runtime.table.location import table_for_writing
     return table_for_writing(table_arg).path
 
 
 def initial_table_path(store_path: Path, table_arg: str | None) -> Path | None:
     """The table to load at start-up (``None``: none available)."""
-    from graspaff.runtime.table.location import table_for_reading
     loc = table_for_reading(table_arg)
     return loc.path if loc.path.exists() or loc.source != "shipped" else None
 
@@ -57,7 +57,6 @@ def try_load_table(path: Path | None, schema: Schema) -> tuple[Any, str]:
     if not path.exists():
         return None, f"no table at {path} yet: press r to build it"
     try:
-        from graspaff.runtime import load_table
         table = load_table(path)
     except (GraspaffError, ImportError, OSError) as exc:
         return None, f"table {path} not usable ({exc}); predictions off"
@@ -112,8 +111,9 @@ def make_rebuilder(store_path: Path, target: Path, schema: Schema, *,
 
     def rebuild(progress: Callable[[str], None]) -> tuple[Any, Any]:
         progress("rebuild: importing the compiler")
-        from graspaff.compiler.tabulate import rebuild as build_rebuild  # heavy: numpy, pgmpy
-        from graspaff.compiler.settings import BuildSettings
+        # lazy (start-up): the compiler (numpy, pgmpy) loads on the first rebuild, not with the TUI
+        from graspaff.compiler.tabulate import rebuild as build_rebuild  # lazy (start-up)
+        from graspaff.compiler.settings import BuildSettings  # lazy (start-up)
         result, _ = build_rebuild(target, BuildSettings(networks=tuple(networks), seed=seed),
                                   data=store_path, schema=schema,
                                   progress=lambda msg: progress(f"rebuild: {msg}"))

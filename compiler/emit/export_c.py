@@ -26,8 +26,14 @@ from pathlib import Path
 from typing import Sequence
 
 from graspaff.atomic import atomic_write_text
-from graspaff.compiler.emit._c.text import Namer, check_prefix, ident
+from graspaff.compiler.emit._c.text import Namer, check_prefix, ident, schema_sha256 as _schema_sha256
 from graspaff.errors import GraspaffError, describe
+from graspaff.runtime.table import format as fmt
+from graspaff.runtime.table.lookup import Table
+from graspaff.runtime.protocol.wire import Layout
+from graspaff.compiler.emit._c.header import header_text
+from graspaff.compiler.emit._c.source import source_text
+from graspaff.runtime.errors import TableError
 
 __all__ = ["CExport", "ExportError", "default_prefix", "export_c", "generate", "info_frames",
            "write_export"]
@@ -109,7 +115,6 @@ def _flat(rows) -> tuple[tuple[int, ...], int]:
 
 
 def _kind_ctype(kind: str, blocks: list[_Block]) -> str:
-    from graspaff.runtime.table import format as fmt
     dtypes = fmt.BLOCK_KINDS.get(kind, (None, ()))[1]
     if "u32" in dtypes or max(b.width for b in blocks) == 4:
         return "uint32_t"
@@ -134,13 +139,6 @@ def _select_networks(table, names: Sequence[str] | None) -> tuple[list[int], int
     notes.append(f"the table's default network {table.networks[table.default_network]!r} is not "
                  f"exported; the default of the C table is {table.networks[picked[0]]!r}")
     return picked, 0, notes
-
-
-def _schema_sha256(table) -> bytes:
-    hexd = table.provenance.get("schema_sha256")
-    if isinstance(hexd, str) and len(hexd) == 64:
-        return bytes.fromhex(hexd)
-    return bytes.fromhex(table.schema.to_schema().sha256())   # older tables: recompute
 
 
 def _in_process_only(payload) -> bool:
@@ -173,9 +171,6 @@ def generate(contents, prefix: str | None = None, networks: Sequence[str] | None
     too: the intervals average over bootstrap structures and are stored over their axes,
     ~72 kB for the shipped table, which alone would pass the 64 KiB budget). Without it the
     C answers INTERVAL ``UNKNOWN_MESSAGE`` and INFO says the export has no intervals."""
-    from graspaff.runtime.table import format as fmt
-    from graspaff.runtime.table.lookup import Table
-    from graspaff.runtime.protocol.wire import Layout
 
     table = Table(contents)
     payload = contents.payload
@@ -336,12 +331,10 @@ class _Context:
 
 
 def _header(c: _Context) -> str:
-    from graspaff.compiler.emit._c.header import header_text
     return header_text(c)
 
 
 def _source(c: _Context) -> str:
-    from graspaff.compiler.emit._c.source import source_text
     return source_text(c)
 
 
@@ -349,8 +342,6 @@ def export_c(table_path: str | os.PathLike, out_dir: str | os.PathLike, *,
              prefix: str | None = None, networks: Sequence[str] | None = None,
              next_trial: bool = False, intervals: bool = False) -> tuple[CExport, list[Path]]:
     """Load ``table_path``, generate, and write ``out_dir/PREFIX.h`` and ``.c`` atomically."""
-    from graspaff.runtime.table import format as fmt
-    from graspaff.runtime.errors import TableError
     path = Path(table_path)
     if not path.is_file():
         raise ExportError(describe("no such table file" if not path.exists() else "not a file",

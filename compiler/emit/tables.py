@@ -30,6 +30,7 @@ import numpy as np
 
 from graspaff.runtime.table import format as fmt
 from graspaff.schema import Schema
+from graspaff.compiler.infer.inference import Compact
 
 __all__ = ["NetworkArrays", "as_compact", "block_bytes", "misfit_block", "misfit_keys",
            "network_sizes", "project", "quantize", "table_bytes", "table_payload"]
@@ -90,7 +91,6 @@ def _domain(kind: str, schema: Schema) -> tuple[tuple[int, ...], tuple[int, ...]
 
 def as_compact(value, kind: str, schema: Schema):
     """A dense array of the full domain shape, or a Compact, as a checked Compact."""
-    from graspaff.compiler.infer.inference import Compact
     ext, row = _domain(kind, schema)
     if isinstance(value, Compact):
         want = tuple(ext[a] for a in value.axes) + row

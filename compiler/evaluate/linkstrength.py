@@ -29,6 +29,7 @@ import numpy as np
 
 from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS, ModelTooLargeError, joint
 from graspaff.compiler.learn.params import Network
+from graspaff.compiler.infer.elimination import marginal_joint, plan_elimination
 
 __all__ = ["JOINT_CELLS", "LinkStrength", "conditional_entropy", "conditional_mutual_information",
            "link_strengths", "markov_blanket", "uncertainty_reduction"]
@@ -81,7 +82,6 @@ def _joint_fits(net: Network) -> bool:
 
 def _local(net: Network, keep) -> tuple[np.ndarray, dict[int, int]]:
     """``P(keep)`` by variable elimination and each variable's axis in it."""
-    from graspaff.compiler.infer.elimination import marginal_joint, plan_elimination
     keep = tuple(sorted(set(keep)))
     plan = plan_elimination(net.parents, net.schema.cards, keep)
     if plan.max_cells > MAX_FACTOR_CELLS:

@@ -24,8 +24,9 @@ from typing import Sequence
 
 import numpy as np
 
-from graspaff.compiler.infer.inference import pea_table, stability_table
+from graspaff.compiler.infer.inference import pea_table, query_axes, stability_table
 from graspaff.compiler.learn.params import Ensemble, Network
+from graspaff.compiler.infer.views import View
 
 __all__ = ["action_codes", "action_label", "best_actions", "influential_actions", "known_slice",
            "object_affordance", "outcome_summary", "pda", "pea", "reduce_pda", "reduce_pea",
@@ -55,7 +56,6 @@ def pda(stab_known: np.ndarray, weights: Sequence[float]) -> np.ndarray:
 
 def known_slice(schema) -> tuple[slice, ...]:
     """Index selecting the known states of every object and action axis of a table."""
-    from graspaff.compiler.infer.inference import query_axes
     return tuple(slice(0, schema.cards[v]) for v in query_axes(schema))
 
 
@@ -77,7 +77,6 @@ def influential_actions(stab: np.ndarray, schema, tol: float = 1e-12) -> tuple[i
     an axis the answer does not depend on changes nothing); the check runs over the known
     object and action states. Returns schema indices in schema order.
     """
-    from graspaff.compiler.infer.views import View
     if isinstance(stab, View):
         return _influential_compact(stab.compact, schema, tol)
     known = stab[known_slice(schema)]
@@ -93,7 +92,6 @@ def influential_actions(stab: np.ndarray, schema, tol: float = 1e-12) -> tuple[i
 def _influential_compact(comp, schema, tol: float) -> tuple[int, ...]:
     """:func:`influential_actions` over a compact answer's own axes (the same maximum
     difference: the dense table only repeats these values)."""
-    from graspaff.compiler.infer.inference import query_axes
     q = query_axes(schema)
     known = comp.values[tuple(slice(0, schema.cards[q[a]]) for a in comp.axes)]
     n_obj = len(schema.object_vars)

@@ -232,7 +232,7 @@ def pda_compact(model: Network | Ensemble, weights: Sequence[float] | None = Non
                 stab: Compact | None = None) -> Compact:
     """PDA (eq. 4 with the shift) over the object axes it depends on:
     ``(*ext object axes, n_actions)``."""
-    from graspaff.compiler.infer.affordances import pda
+    from graspaff.compiler.infer.affordances import pda   # lazy (cycle): affordances imports this module
     schema = model.schema
     stab = stab or stability_compact(model)
     n_obj = len(schema.object_vars)

@@ -26,6 +26,7 @@ import numpy as np
 
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.learn.params import Network, fit_network
+from graspaff.compiler.learn import structure   # by module: a test that forbids learning replaces it
 
 __all__ = ["BOOTSTRAP_METHODS", "DEFAULT_BOOTSTRAP", "MAX_SATURATED_ROWS", "SATURATED_WEIGHT",
            "bootstrap_parents", "bootstrap_structures", "saturated_network", "saturated_parents"]
@@ -61,13 +62,12 @@ def _resample(data: Dataset, rng: np.random.Generator) -> np.ndarray:
 def bootstrap_parents(data: Dataset, method: str, b: int, *, seed: int = 0,
                       layering: bool = True, ess: float = 10.0) -> list[tuple[tuple[int, ...], ...]]:
     """The structures (parent tuples) learned by ``method`` on ``b`` bootstrap resamples."""
-    from graspaff.compiler.learn.structure import learn_structure
     algo = BOOTSTRAP_METHODS[method]
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xB007])
     out = []
     for _ in range(b):
         sub = data.subset(_resample(data, rng))
-        res = learn_structure(sub, algo, layering=layering, ess=ess, seed=int(seed))
+        res = structure.learn_structure(sub, algo, layering=layering, ess=ess, seed=int(seed))
         out.append(tuple(tuple(sorted(int(p) for p in pa)) for pa in res.parents))
     return out
 

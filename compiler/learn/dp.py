@@ -277,7 +277,7 @@ def _order_sums(alpha: np.ndarray, layers: list[np.ndarray], n: int):
 
 def exact_dp(table: FamilyTable, *, with_map: bool = True, progress=None) -> DPResult:
     """Exact posterior edge marginals and (optionally) the MAP DAG of a family table."""
-    from graspaff.compiler.learn.structure import DP_MAX_VARS  # the one limit
+    from graspaff.compiler.learn.structure import DP_MAX_VARS  # the one limit; lazy (cycle): structure imports dp
     n = table.n
     if n > DP_MAX_VARS:
         raise ValueError(f"exact DP holds at most {DP_MAX_VARS} variables (2^n subsets), got {n}")

@@ -40,6 +40,10 @@ import numpy as np
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.settings import DEFAULT_SETTINGS
 from graspaff.errors import GraspaffError
+from graspaff.compiler.learn.chains import run_chains, worst_edge
+from graspaff.compiler.learn.k2 import k2_search
+from graspaff.compiler.learn.bdeu import build_family_table
+from graspaff.compiler.learn.dp import exact_dp
 
 __all__ = ["DEFAULT_ESS", "DP_MAX_VARS", "FAMILY_BUDGET", "METHODS", "StructureError",
            "StructureResult", "default_max_parents", "learn_structure"]
@@ -182,7 +186,6 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
         return _adjacency_result(method, schema.names, tuple(parents), settings)
 
     if method == "k2":
-        from graspaff.compiler.learn.k2 import k2_search
         names = method_options.get("order") or schema.k2_node_order()
         if sorted(names) != sorted(schema.names):
             raise StructureError(f"the K2 order must name every variable once (got {list(names)}); "
@@ -205,7 +208,6 @@ def learn_structure(data: Dataset, method: str, *, layering: bool = False,
     if method == "dp":
         return StructureResult(method, schema.names, dp.edges, dp.map_parents, settings)
 
-    from graspaff.compiler.learn.chains import run_chains, worst_edge
     opts = {**_MCMC_OPTIONS, **method_options}
     if "samples" in method_options and "max_samples" not in method_options:
         # test-sized settings are honoured: the bound follows the first round as the
@@ -246,8 +248,6 @@ _DP_CACHE: dict[tuple, tuple] = {}
 
 
 def _scored_dp(d, ess, max_parents, allowed, progress):
-    from graspaff.compiler.learn.bdeu import build_family_table
-    from graspaff.compiler.learn.dp import exact_dp
     key = (d.sha256(), float(ess), int(max_parents), np.asarray(allowed, dtype=bool).tobytes())
     hit = _DP_CACHE.get(key)
     if hit is not None:

@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from graspaff.compiler.infer import uncertainty   # by module: what a test sets there, the cost model sees
+
 __all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "dp_cost",
            "encode_cost", "interval_cost", "k2_cost", "mcmc_cost", "mcmc_step_seconds",
            "scores_cost", "verify_cost"]
@@ -139,15 +141,15 @@ def interval_cost(entries: int, mc_entries: int, draws: int, members) -> Cost:
     first, as :func:`graspaff.compiler.infer.uncertainty.interval_compact` decides) and
     replayed per chunk otherwise. Memory: one chunk (sorted in place; its windows' widths
     a tenth more), the kept draws, and the working arrays of the largest answer."""
-    from graspaff.compiler.infer.uncertainty import CHUNK_BYTES, KEEP_FRACTION, kept_members
     exact = max(0, entries - mc_entries)
     seconds = exact * _BETA_S_PER_ENTRY
     peak = exact * _BETA_BYTES_PER_ENTRY
     if mc_entries > 0 and draws > 0 and members:
-        chunks = max(1, math.ceil(draws * mc_entries * 8 / CHUNK_BYTES))
+        chunks = max(1, math.ceil(draws * mc_entries * 8 / uncertainty.CHUNK_BYTES))
         counts = [math.ceil(draws * m.weight) for m in members]   # each member's expected draws
         sizes = [m.entries for m in members]
-        keep = (kept_members(counts, sizes, int(CHUNK_BYTES * KEEP_FRACTION)) if chunks > 1
+        room = int(uncertainty.CHUNK_BYTES * uncertainty.KEEP_FRACTION)
+        keep = (uncertainty.kept_members(counts, sizes, room) if chunks > 1
                 else [False] * len(members))
         kept_bytes = sum(c * e * 8 for c, e, k in zip(counts, sizes, keep) if k)
         for m, kept in zip(members, keep):
@@ -156,7 +158,7 @@ def interval_cost(entries: int, mc_entries: int, draws: int, members) -> Cost:
             seconds += draws * m.weight * (1 if kept else chunks) * per_draw
         seconds += draws * mc_entries * _MC_S_PER_SAMPLE
         largest = max(m.entries * m.states + m.drawn for m in members)
-        peak = max(peak, min(draws * mc_entries * 8, CHUNK_BYTES) * 11 // 10 + kept_bytes
+        peak = max(peak, min(draws * mc_entries * 8, uncertainty.CHUNK_BYTES) * 11 // 10 + kept_bytes
                    + largest * 8 * 4)
     return Cost(seconds, peak)
 

@@ -30,9 +30,16 @@ from typing import Sequence
 
 import numpy as np
 
+from graspaff.compiler.infer.elimination import ancestral_closure
+from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS
+from graspaff.compiler.infer.relevance import pea_object_vars, stability_vars
+from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP, SATURATED_WEIGHT, saturated_parents
+from graspaff.compiler.learn.structure import DP_MAX_VARS, default_max_parents
 from graspaff.compiler.plan import costs
 from graspaff.compiler.plan.costs import Cost
 from graspaff.compiler.plan.stages import BuildPlan, Stage, _fmt_s, fmt_bytes
+from graspaff.compiler.settings import DEFAULT_SETTINGS
+from graspaff.runtime.table.format import DEFAULT_LIMITS
 
 __all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_SECONDS", "BuildPlan", "Stage", "averaged_members",
            "fmt_bytes", "member_interval_stage", "plan_build", "plan_network"]
@@ -52,7 +59,6 @@ def averaged_members(schema, parents, bootstrap: int):
     pairs before the resamples are learned: the resampled DAGs taken to be the network's own
     structure, and the saturated family with its weight (build's ``interval_structures``);
     ``None`` when there is no structure average (``bootstrap`` 0: the network's own axes)."""
-    from graspaff.compiler.learn.bootstrap import SATURATED_WEIGHT, saturated_parents
     if bootstrap <= 0:
         return None
     g = schema.goal_index
@@ -68,8 +74,6 @@ def _interval_members(schema, weighted, iv_vars) -> list[costs.Member]:
     """The cost model's view of ``(weight, parents)`` structures drawn over the axes of
     ``iv_vars``: each one's own answer entries, and the CPT cells of the goal's ancestral set
     a draw redraws."""
-    from graspaff.compiler.infer.elimination import ancestral_closure
-    from graspaff.compiler.infer.relevance import stability_vars
     g = schema.goal_index
     out = []
     for w, pa in weighted:
@@ -86,9 +90,6 @@ def _answer_stages(name: str, schema, parents, *, intervals: bool, draws: int,
     """The stages of one network whose structure ``parents`` is known; its intervals over
     the union of the axes of ``interval_members`` (``(weight, parents)``) when they average
     over other structures (all entries by Monte Carlo then)."""
-    from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS
-    from graspaff.compiler.infer.relevance import pea_object_vars, stability_vars
-    from graspaff.runtime.table.format import DEFAULT_LIMITS
     g = schema.goal_index
     r = schema.cards[g]
     out = []
@@ -162,7 +163,6 @@ def member_interval_stage(name: str, schema, members, draws: int = 400) -> Stage
     parents)`` pairs, known once the bootstrap DAGs are learned): every entry over the union
     of their stability axes by Monte Carlo, each draw redrawing the CPTs of the goal's
     ancestral set in the structure it picks and computing that structure's own answer."""
-    from graspaff.compiler.infer.relevance import stability_vars
     iv_vars = sorted({v for _, pa in members for v in stability_vars(schema, pa)})
     pts = _ext_points(schema, iv_vars)
     model = _interval_members(schema, members, iv_vars)
@@ -194,7 +194,6 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *,
     inputs only, as the DP+MCMC bound is, so the table stays byte-reproducible. The count
     chosen is :attr:`BuildPlan.interval_bootstrap`.
     """
-    from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP
     if interval_bootstrap is not None or not kw.get("intervals", True):
         b = DEFAULT_BOOTSTRAP if interval_bootstrap is None else int(interval_bootstrap)
         plan = _plan_build(schema, networks, n_rows, b=b, **kw)
@@ -257,9 +256,6 @@ def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_pe
                 intervals: bool = True, draws: int = 400, max_bytes: int = DEFAULT_MAX_MEMORY,
                 max_seconds: float = DEFAULT_MAX_SECONDS, learned: dict | None = None) -> BuildPlan:
     """The plan with ``b`` bootstrap resamples for the intervals (see :func:`plan_build`)."""
-    from graspaff.compiler.learn.structure import DP_MAX_VARS, default_max_parents
-    from graspaff.compiler.settings import DEFAULT_SETTINGS
-    from graspaff.runtime.table.format import DEFAULT_LIMITS
     n = schema.n
     mcmc = {**DEFAULT_SETTINGS.mcmc_options(), **(mcmc or {})}
     if rows_per_node is None:

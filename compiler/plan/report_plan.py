@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 from graspaff.compiler.plan import costs
 from graspaff.compiler.plan.costs import Cost
-from graspaff.compiler.plan.planner import (DEFAULT_MAX_MEMORY, BuildPlan, Stage, _answer_stages,
-                                            plan_build)
+from graspaff.compiler.plan.planner import (BuildPlan, DEFAULT_MAX_MEMORY, Stage, _answer_stages,
+                                            fmt_bytes, plan_build)
 
 __all__ = ["REPORT_NETWORKS", "ReportPlan", "missing_text", "plan_report"]
 
@@ -180,5 +180,4 @@ def missing_text(lacking, why: dict) -> str:
 
 
 def _mib(b: float) -> str:
-    from graspaff.compiler.plan.planner import fmt_bytes
     return fmt_bytes(b)

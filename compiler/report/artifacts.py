@@ -18,6 +18,9 @@ from graspaff.compiler.infer.affordances import pda
 from graspaff.compiler.infer.views import stability_view
 from graspaff.compiler.learn.params import Ensemble
 from graspaff.compiler.report import figures
+from graspaff.compiler.report.heatmap import plot_edge_marginals
+from graspaff.compiler.report.exploration import report_figures
+from graspaff.compiler.pgmpy_adapter import bif_text, xmlbif_text
 
 __all__ = ["FILE_TAG", "write_exports", "write_figures"]
 
@@ -35,7 +38,6 @@ def _full_pda(model, schema) -> list[tuple[str, np.ndarray]]:
 
 def write_figures(ctx, out: Path, progress=None) -> None:
     """The PNG figures into ``out/figures`` (captions and paths into ``ctx.figures``)."""
-    from graspaff.compiler.report.heatmap import plot_edge_marginals
     schema = ctx.data.schema
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -79,14 +81,12 @@ def write_figures(ctx, out: Path, progress=None) -> None:
     cap = f"Calibration of the held-out predictions of {schema.goal}: reliability per predictor"
     figures.plot_reliability(ctx.facts["calibration"], schema, fig_dir / "fig_calibration.png", cap)
     ctx.figures.append((cap, "figures/fig_calibration.png"))
-    from graspaff.compiler.report.exploration import report_figures  # only with the bench's data
     ctx.figures.extend(report_figures(out))
 
 
 def write_exports(ctx, out: Path, bma_export: int) -> None:
     """Every evaluated network as BIF and XMLBIF into ``out/networks`` (the BMA: its first
     ``bma_export`` members and their weights), at every size: a network file is its CPTs."""
-    from graspaff.compiler.pgmpy_adapter import bif_text, xmlbif_text
     net_dir = out / "networks"
     for m in ctx.networks:
         model = ctx.models[m]

@@ -36,18 +36,26 @@ from typing import Callable
 import numpy as np
 
 from graspaff.atomic import atomic_write_text
-from graspaff.compiler.infer.affordances import influential_actions
 from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.evaluate.linkstrength import link_strengths, uncertainty_reduction
 from graspaff.compiler.evaluate.loo import (CVResult, affordance_table, calibration, friedman, loo,
                                         medians, pea_pda_differences, rank_counts,
                                         truth_predictor, uniform_predictor, uniform_share)
+from graspaff.compiler.infer.affordances import influential_actions
 from graspaff.compiler.infer.inference import ModelTooLargeError
+from graspaff.compiler.infer.unknowns import resolve_pea_prior
 from graspaff.compiler.infer.views import pea_view, stability_view
-from graspaff.compiler.evaluate.linkstrength import link_strengths, uncertainty_reduction
 from graspaff.compiler.learn.params import Ensemble, Network, fit_ensemble, fit_network
-from graspaff.compiler.report.artifacts import FILE_TAG
+from graspaff.compiler.learn import structure   # by module: a test that forbids learning replaces it
+from graspaff.compiler.plan.report_plan import missing_text
+from graspaff.compiler.report.artifacts import FILE_TAG, write_exports, write_figures
 from graspaff.compiler.report.findings import (ORDER, REFERENCE_GRASPS, THESIS, THESIS_THREE,
                                                is_thesis_schema, thesis_findings)
+from graspaff.compiler.report.provenance import fixed_in_advance
+from graspaff.compiler.report.render.html import render_html
+from graspaff.compiler.report.render.markdown import render
+from graspaff.compiler.report.robustness import DEFAULT_PLAN, run_robustness, summarise_robustness
+from graspaff.compiler.report.sensitivity import ESS_GRID, run_sensitivity, summarise
 from graspaff.compiler.settings import DEFAULT_SETTINGS, LearningSettings
 from graspaff.errors import GraspaffError
 
@@ -92,7 +100,6 @@ def _skip(ctx: ReportContext, section: str, why: str, progress: Progress | None)
 
 def _learn(data: Dataset, ls: LearningSettings, seed: int, progress: Progress | None,
            observational: bool = True, networks=ORDER):
-    from graspaff.compiler.learn.structure import learn_structure
     out = {}
     plan = [(name, method, opts) for name, method, opts in
             (("DP", "dp", {}), ("DP+MCMC", "dpmcmc", ls.mcmc_options()), ("K2", "k2", {}),
@@ -101,13 +108,13 @@ def _learn(data: Dataset, ls: LearningSettings, seed: int, progress: Progress | 
     for k, (name, method, opts) in enumerate(plan):
         if progress:
             progress(f"structure {name}", k, len(plan) + 1)
-        out[name] = learn_structure(data, method, seed=seed, progress=progress,
+        out[name] = structure.learn_structure(data, method, seed=seed, progress=progress,
                                     layering=ls.layering and method != "en",
                                     ess=ls.structure_ess, **opts)
     if observational:
         if progress:
             progress("structure DP (observational, Figure 13b)", len(plan), len(plan) + 1)
-        out["DP observational"] = learn_structure(data, "dp", observational=True, seed=seed,
+        out["DP observational"] = structure.learn_structure(data, "dp", observational=True, seed=seed,
                                                   ess=ls.structure_ess)
     return out
 
@@ -212,7 +219,6 @@ def _compute(ctx: ReportContext, progress: Progress | None) -> None:
               f"--networks with all five brings them back", progress)
     else:
         thesis_findings(f, models.get("DP"), schema)
-    from graspaff.compiler.report.provenance import fixed_in_advance
     f["fixed_in_advance"] = fixed_in_advance(schema, ctx.truth) if f["holds"] else {}
 
 
@@ -256,7 +262,6 @@ def _sens_json(ctx) -> dict | None:
     sens = ctx.sensitivity
     if sens is None:
         return None
-    from graspaff.compiler.report.sensitivity import summarise
     return {"grid": list(sens.grid),
             "points": {f"{e:g}/{p}": v for (e, p), v in sens.points.items()},
             "findings": summarise(sens)}
@@ -266,7 +271,6 @@ def _robust_json(ctx) -> dict | None:
     rob = ctx.robustness
     if rob is None:
         return None
-    from graspaff.compiler.report.robustness import summarise_robustness
     plan = rob.plan
     return {"plan": {"replicates": plan.replicates, "structure_ess": list(plan.structure_ess),
                      "param_ess": [("10% of the training rows" if e is None else e)
@@ -322,8 +326,6 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
     and DP; ``False`` when the plan says it does not fit). ``why_missing``: network name
     (``en``) -> why it does not fit, for the lines of the sections left out.
     """
-    from graspaff.compiler.infer.unknowns import resolve_pea_prior
-    from graspaff.compiler.report.sensitivity import ESS_GRID, run_sensitivity
     t0 = time.perf_counter()
     _check(data, data_label or "trials")
     ls = settings.replace(param_ess=ess, mcmc_samples=samples, mcmc_burn_in=burn_in,
@@ -358,7 +360,6 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
     ctx.models = _fit(data, ctx.structures, ls.param_ess, bma_mass, bma_max, networks=nets)
     _compute(ctx, progress)
     grid = ESS_GRID if sensitivity_grid is None else tuple(sensitivity_grid)
-    from graspaff.compiler.plan.report_plan import missing_text
     lacking = [m for m in THESIS_THREE if m not in nets]
     missing = missing_text([FILE_TAG[m] for m in lacking], dict(why_missing or {}))
     if grid and lacking:
@@ -366,23 +367,19 @@ def build_report(data: Dataset, out_dir: str | Path, *, data_label: str = "", se
     elif grid:
         ctx.sensitivity = run_sensitivity(data, ls, grid=grid, progress=progress,
                                           pea_prior=settings_d["pea_prior"])
-    from graspaff.compiler.report.robustness import DEFAULT_PLAN, run_robustness
     plan = DEFAULT_PLAN if robustness is None else robustness
     if plan and lacking:
         _skip(ctx, "robustness (seeds × ESS × protocol)", missing, progress)
     elif plan:
         ctx.robustness = run_robustness(data, ls, ctx.facts, plan=plan, truth=truth,
                                         pea_prior=settings_d["pea_prior"], progress=progress)
-    from graspaff.compiler.report.artifacts import write_exports, write_figures
     if figures:
         write_figures(ctx, out, progress)
     write_exports(ctx, out, bma_export)
     ctx.elapsed = time.perf_counter() - t0
-    from graspaff.compiler.report.render.markdown import render
     atomic_write_text(out / "report.json",
                       json.dumps(_json_facts(ctx), indent=1, sort_keys=True, default=_jsonable) + "\n")
     text = render(ctx)
-    from graspaff.compiler.report.render.html import render_html
     page = render_html(text, out, title=text.splitlines()[0].lstrip("# "))
     atomic_write_text(out / "report.md", text)
     atomic_write_text(out / "report.html", page)

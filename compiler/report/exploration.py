@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from graspaff.compiler.report import figures   # by module: the report's figure checks replace save_figure
 
 __all__ = ["DATA_NAME", "exploration_figure", "report_figures"]
 
@@ -30,10 +31,9 @@ def _band(curves):
 def exploration_figure(results: dict, path: str | Path) -> None:
     """One panel per schema: the three policies' median curves and their 10–90 % bands, the
     plan's final loss as a dotted line, the truth's entropy as the floor."""
-    from graspaff.compiler.report.figures import _figure, _plt, save_figure
-    plt = _plt()
+    plt = figures._plt()
     names = list(results["schemas"])
-    fig = _figure(plt, figsize=(4.2 * len(names), 3.6))
+    fig = figures._figure(plt, figsize=(4.2 * len(names), 3.6))
     axes = fig.subplots(1, len(names), squeeze=False)[0]
     for ax, name in zip(axes, names):
         entry = results["schemas"][name]
@@ -54,7 +54,7 @@ def exploration_figure(results: dict, path: str | Path) -> None:
         ax.legend(loc="upper right")
     fig.suptitle(f"Learning curves, median and 10-90 % over {len(summ['saved'])} seeds "
                  f"(structure: {results['settings'].get('structure', 'k2')})")
-    save_figure(fig, path)
+    figures.save_figure(fig, path)
 
 
 def report_figures(out_dir: str | Path) -> list[tuple[str, str]]:

@@ -20,6 +20,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from graspaff.atomic import atomic_write_bytes
+from graspaff.compiler.infer.affordances import action_codes
 
 __all__ = ["MIN_PT", "plot_affordances", "plot_inference", "plot_reliability", "printed_points", "save_figure", "A4_TEXT_WIDTH_IN"]
 
@@ -65,7 +66,6 @@ def _cols(n: int, max_cols: int) -> int:
 
 
 def _action_names(schema, index: int) -> str:
-    from graspaff.compiler.infer.affordances import action_codes
     return " / ".join(schema.variables[v].states[c].name
                       for v, c in zip(schema.action_vars, action_codes(schema, index)))
 

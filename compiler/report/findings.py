@@ -22,6 +22,8 @@ import functools
 import numpy as np
 
 from graspaff.compiler.infer.views import stability_view
+from graspaff.schema import default_schema
+from graspaff.compiler.infer.affordances import influential_actions, outcome_summary
 
 __all__ = ["FAILS", "HOLDS", "NOT_COMPARABLE", "ORDER", "REFERENCE_GRASPS", "THESIS",
            "THESIS_PDA", "THESIS_PEA", "THESIS_THREE", "grasp_scores", "is_thesis_schema",
@@ -76,7 +78,6 @@ TIE = 1e-9
 
 @functools.lru_cache(maxsize=1)
 def _thesis_digest() -> str:
-    from graspaff.schema import default_schema
     return default_schema().sha256()
 
 
@@ -124,7 +125,6 @@ def thesis_findings(f: dict, dp_model, schema) -> None:
 
 def _table7(model, schema) -> dict:
     """Table 7: brush and pump, DP network, over the large/small power and large precision grasps."""
-    from graspaff.compiler.infer.affordances import influential_actions, outcome_summary
     g = _grasp_axis(schema)
     stab = stability_view(model)
     grasps = [schema.variable("grasp").code_of(n) for n in ("large-power", "small-power", "large-precision")]

@@ -40,6 +40,9 @@ from graspaff.compiler.learn.params import fit_network
 from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, THESIS_THREE,
                                                is_thesis_schema, thesis_findings)
 from graspaff.compiler.settings import LearningSettings
+from graspaff.simulate import DEFAULT_SEED, simulate_trials
+from graspaff.compiler.report.sensitivity import three_facts
+from graspaff.compiler.learn import structure   # by module: a test that forbids learning replaces it
 
 __all__ = ["DEFAULT_PLAN", "KNOBS", "Robustness", "RobustnessPlan", "generic_findings",
            "invariant_knobs", "replicate", "run_robustness", "summarise_robustness"]
@@ -84,7 +87,6 @@ def replicate(data: Dataset, k: int, truth=None) -> Dataset:
         return data
     schema = data.schema
     if truth is not None:
-        from graspaff.simulate import DEFAULT_SEED, simulate_trials
         cells = len(schema.catalog) * int(np.prod([schema.cards[v] for v in schema.action_vars]))
         n = min(max(data.n_rows, 3 * cells), 10 * cells)   # the simulator's 3..10 per cell
         trials = simulate_trials(schema, seed=DEFAULT_SEED + k, n_trials=n, truth=truth)
@@ -170,10 +172,9 @@ class _Structures:
         self.settings, self.store = settings, {}
 
     def parents(self, rep: int, train: Dataset, held_out: str, method: str, ess: float):
-        from graspaff.compiler.learn.structure import learn_structure
         key = (rep, held_out, method, float(ess))
         if key not in self.store:
-            self.store[key] = learn_structure(train, method, layering=self.settings.layering,
+            self.store[key] = structure.learn_structure(train, method, layering=self.settings.layering,
                                               ess=ess).parents
         return self.store[key]
 
@@ -194,7 +195,6 @@ def point_models(data: Dataset, cache: _Structures, rep: int, held_out: str, ess
 def evaluate_point(data: Dataset, cache: _Structures, rep: int, ess: float, param_ess,
                    proto: str, pea_prior: str) -> tuple[dict, dict]:
     """The models on all of ``data`` and the facts of one grid point."""
-    from graspaff.compiler.report.sensitivity import three_facts
     models = point_models(data, cache, rep, "", ess, param_ess)
     relearn = None
     if proto == "relearn":

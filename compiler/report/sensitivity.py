@@ -33,6 +33,7 @@ from graspaff.compiler.learn.params import fit_network
 from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, THESIS_THREE,
                                                findings_rows, is_thesis_schema, thesis_findings)
 from graspaff.compiler.settings import LearningSettings
+from graspaff.compiler.learn import structure   # by module: a test that forbids learning replaces it
 
 __all__ = ["ESS_GRID", "PROTOCOLS", "Sensitivity", "run_sensitivity", "summarise", "three_facts"]
 
@@ -59,10 +60,9 @@ class _Cache:
         self.data, self.settings, self.store = data, settings, {}
 
     def parents(self, train: Dataset, held_out: str | None, method: str, ess: float):
-        from graspaff.compiler.learn.structure import learn_structure
         key = (held_out, method, float(ess))
         if key not in self.store:
-            self.store[key] = learn_structure(train, method, layering=self.settings.layering,
+            self.store[key] = structure.learn_structure(train, method, layering=self.settings.layering,
                                               ess=ess).parents
         return self.store[key]
 

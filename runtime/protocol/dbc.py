@@ -19,6 +19,7 @@ from importlib import resources
 from pathlib import Path
 
 from graspaff.runtime.protocol.wire import DEFAULT_BASE_ID, Field, Layout, MessageSpec, message_specs
+from graspaff.errors import GraspaffError
 
 __all__ = ["check_base_id", "dbc_for_schema", "main", "render_dbc", "shipped_dbc_path"]
 
@@ -134,7 +135,7 @@ def dbc_for_schema(schema_path: str | None, base_id: int = DEFAULT_BASE_ID) -> s
     """The DBC text for the schema in ``schema_path`` (``None``: the bundled grasp schema)."""
     layout = None
     if schema_path:
-        from graspaff.schema import load_schema
+        from graspaff.schema import load_schema   # lazy (start-up): serve imports this module too
         layout = Layout.for_protocol(load_schema(schema_path))
     return render_dbc(layout, base_id)
 
@@ -146,11 +147,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--schema", help="schema TOML (default: the bundled grasp schema)")
     p.add_argument("-o", "--output", help="write here (atomically) instead of stdout")
     args = p.parse_args(argv)
-    from graspaff.errors import GraspaffError
     try:
         text = dbc_for_schema(args.schema, args.base_id)
         if args.output:
-            from graspaff.atomic import atomic_write_text
+            from graspaff.atomic import atomic_write_text   # lazy (start-up): tempfile, for -o only
             atomic_write_text(args.output, text)
         else:
             print(text, end="")

@@ -24,6 +24,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from graspaff.runtime.table.lookup import default_table_path
+from graspaff.errors import InputError
 
 __all__ = ["ENV_VAR", "RULE", "TableLocation", "table_for_demo", "table_for_reading",
            "table_for_writing", "user_table_path"]
@@ -79,7 +81,6 @@ def table_for_reading(explicit: str | os.PathLike | None = None, *,
     user = user_table_path()
     if user is not None and user.is_file():
         return TableLocation(user, "user data dir")
-    from graspaff.runtime.table.lookup import default_table_path
     return TableLocation(Path(default_table_path()), "shipped")
 
 
@@ -93,7 +94,6 @@ def table_for_writing(explicit: str | os.PathLike | None = None, *,
     if loc is not None:
         return loc
     user = user_table_path()
-    from graspaff.errors import InputError
     if user is None:
         raise InputError("no per-user data directory (no XDG_DATA_HOME and no home folder)",
                          allowed=f"--table FILE or {ENV_VAR}")
@@ -113,5 +113,4 @@ def table_for_demo(explicit: str | os.PathLike | None = None) -> TableLocation:
     table the user built must not change its answers (nor make it rebuild silently)."""
     if explicit:
         return TableLocation(Path(explicit), "--table")
-    from graspaff.runtime.table.lookup import default_table_path
     return TableLocation(Path(default_table_path()), "shipped")

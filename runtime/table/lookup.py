@@ -329,5 +329,5 @@ def default_table_path() -> Path:
     """Path of the shipped table (package data ``graspaff.tables/grasp.msgpack``)."""
     # The package's own folder, not importlib.resources: that would import tempfile, shutil,
     # zipfile and three compressors into a controller process that needs none of them.
-    import graspaff.tables
+    import graspaff.tables   # lazy (start-up): only for the shipped table; a stripped install may lack it
     return Path(graspaff.tables.__file__).resolve().parent / "grasp.msgpack"

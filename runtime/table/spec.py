@@ -109,7 +109,7 @@ class TableSchema:
 
     def to_schema(self):
         """The full :class:`graspaff.schema.Schema` (standard library only)."""
-        from graspaff.schema import Schema
+        from graspaff.schema import Schema   # lazy (start-up): a controller answering never needs it
         return Schema.from_dict(self.raw)
 
 

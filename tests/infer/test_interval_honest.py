@@ -58,7 +58,7 @@ def test_the_build_refuses_a_point_outside_its_interval(bundled_dataset):
     from graspaff.compiler.infer.inference import Compact
     arr = dataclasses.replace(arr, interval=Compact(iv.axes, np.broadcast_to(
         bad, iv.values.shape).copy(), iv.n_axes))
-    with pytest.raises(B.BuildError, match="outside its own interval"):
+    with pytest.raises(B.TableVerifyError, match="outside its own interval"):
         B.build_table(data, [arr], default="k2", seed=0, params={}, built_at=0)
 
 

@@ -12,6 +12,7 @@ from textual.widgets import DataTable, Static
 
 from graspaff.tui.view import bigtext
 from graspaff.tui.session import Prediction, Recorded, Session, TrialSpec
+from graspaff.runtime.commands.humane import misfit_line
 
 __all__ = ["CountMatrix", "InfoLine", "LatestLabels", "ProgressLine", "StatusLine",
            "TrialPanel"]
@@ -148,7 +149,6 @@ class TrialPanel(Static):
             t.append(f"support {pred.support}" + (" (novel)" if pred.novel else "") + "\n",
                      style="dim")
             if pred.misfit:
-                from graspaff.runtime.commands.humane import misfit_line
                 t.append(f"{'':<9}{misfit_line()}\n", style="bold red")
         seen = session.outcome_counts(spec.object, spec.action)
         t.append(f"{'so far':<8} ", style="dim")

@@ -16,7 +16,7 @@ from graspaff.compiler.emit._c.answers import BEST_ACTIONS, MISFIT_LOOKUPS
 from graspaff.compiler.emit._c.frames import FRAMES
 from graspaff.compiler.emit._c.handler import HANDLER
 from graspaff.compiler.emit._c.lookups import LOOKUPS
-from graspaff.compiler.emit._c.text import Namer, c_comment, c_string, ext_cards, ident, render
+from graspaff.compiler.emit._c.text import Namer, c_comment, c_string, ext_cards, ident, render, schema_sha256
 
 __all__ = ["header_text"]
 
@@ -79,8 +79,7 @@ def _constants(c) -> str:
 
 
 def _schema_hex(c) -> str:
-    from graspaff.compiler.emit.export_c import _schema_sha256
-    return _schema_sha256(c.table).hex()
+    return schema_sha256(c.table).hex()
 
 
 _TYPES = """

@@ -14,7 +14,7 @@ from graspaff.compiler.emit._c.answers import (BEST_ACTIONS, KIND_WRAPPER_ACTION
 from graspaff.compiler.emit._c.frames import FRAMES
 from graspaff.compiler.emit._c.handler import HANDLER
 from graspaff.compiler.emit._c.lookups import LOOKUPS
-from graspaff.compiler.emit._c.text import c_array, c_comment, c_string, c_strides, ext_cards, render
+from graspaff.compiler.emit._c.text import c_array, c_comment, c_string, c_strides, ext_cards, render, schema_sha256
 
 __all__ = ["source_text"]
 
@@ -92,7 +92,6 @@ def _bytes(values) -> str:
 
 def _schema_arrays(c) -> str:
     L, t, p = c.layout, c.table, c.prefix
-    from graspaff.compiler.emit.export_c import _schema_sha256
     ms = max(L.object_cards + L.action_cards)
 
     def states(all_states):
@@ -104,7 +103,7 @@ def _schema_arrays(c) -> str:
 
     obj_ext = c_strides(ext_cards(L.object_cards))
     out = [
-        f"const uint8_t {p}_schema_sha256[32] = {{ {_bytes(_schema_sha256(t))} }};",
+        f"const uint8_t {p}_schema_sha256[32] = {{ {_bytes(schema_sha256(t))} }};",
         f"const uint8_t {p}_table_sha256[32] = {{ {_bytes(bytes(t.checksum))} }};",
         f"const uint8_t {p}_object_cards[{c.P}_N_OBJECT_VARS] = {{ {', '.join(f'{x}u' for x in L.object_cards)} }};",
         f"const uint8_t {p}_action_cards[{c.P}_N_ACTION_VARS] = {{ {', '.join(f'{x}u' for x in L.action_cards)} }};",

@@ -14,7 +14,7 @@ import re
 from typing import Iterable, Sequence
 
 __all__ = ["C_KEYWORDS", "Namer", "c_array", "c_comment", "c_string", "c_strides", "check_prefix",
-           "ext_cards", "ident", "render"]
+           "ext_cards", "ident", "render", "schema_sha256"]
 
 # C99 keywords (and the C11 ones, so a prefix stays valid for newer compilers too)
 C_KEYWORDS = frozenset("""
@@ -115,3 +115,13 @@ def render(text: str, prefix: str) -> str:
     (one pass, so a prefix that itself contains ``gx`` is not replaced again)."""
     lower, upper = prefix + "_", prefix.upper() + "_"
     return _TOKEN.sub(lambda m: lower if m.group(0) == "gx_" else upper, text)
+
+
+def schema_sha256(table) -> bytes:
+    """The 32-byte SHA-256 of ``table``'s schema: the digest recorded at build time, else
+    recomputed from the stored schema (older tables). The header, the source and INFO's
+    identity frame all print it."""
+    hexd = table.provenance.get("schema_sha256")
+    if isinstance(hexd, str) and len(hexd) == 64:
+        return bytes.fromhex(hexd)
+    return bytes.fromhex(table.schema.to_schema().sha256())   # older tables: recompute

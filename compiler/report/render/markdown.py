@@ -20,6 +20,7 @@ from graspaff.compiler.report.render.markdown_table import (md_table, net_format
                                                      p_text, thesis as _thesis,
                                                      thesis_three as _three)
 from graspaff.compiler.settings import DEFAULT_SETTINGS
+from graspaff.compiler.report.sensitivity import friedman_range
 
 __all__ = ["md_table", "render"]
 
@@ -121,7 +122,6 @@ def _headline(ctx) -> str:
                    f"{p_text(p1)} (structure learned once; ties within the stated tolerance "
                    "ranked as ties).")
     if sens is not None:
-        from graspaff.compiler.report.sensitivity import friedman_range
         e0 = ctx.learning.structure_ess
         for proto in sens.protocols:
             pt = sens.points.get((float(e0), proto))

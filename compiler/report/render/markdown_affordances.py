@@ -6,13 +6,14 @@ from __future__ import annotations
 from graspaff.compiler.report.findings import REFERENCE_GRASPS, THESIS, THESIS_PEA
 from graspaff.compiler.report.render.markdown_table import (md_table, net_format as _f,
                                                      networks as _nets, thesis as _thesis)
+from graspaff.compiler.infer.affordances import action_codes
+from graspaff.compiler.report.thesis_tables import compare_rows
 
 __all__ = ["affordances_section"]
 
 
 def _action_text(schema, aff: dict, which: str) -> str:
     """The best action(s) by state name over the kept action variables; "ALL" if all tie."""
-    from graspaff.compiler.infer.affordances import action_codes
     best, keep = aff[f"{which}_best"], aff["keep"]
     if len(best) == len(aff[which]) and len(best) > 1:
         return "ALL"
@@ -86,7 +87,6 @@ def affordances_section(ctx) -> str:
                     md_table(["object", *[c for m in pair for c in (f"{m} PEA", "P", f"{m} PDA", "P")]],
                              rows, "l" + "lrlr" * len(pair))]
         if thesis and {"DP", "EN"} <= set(_nets(ctx)):
-            from graspaff.compiler.report.thesis_tables import compare_rows
             rows, counts = compare_rows(f, s, setting)
             agree = ", ".join(f"{m} {w.upper()} {a}/{n}" for (m, w), (a, n) in counts.items())
             out += [f"The thesis's Table {num}, its codes written as state names, and whether "

@@ -12,6 +12,8 @@ from __future__ import annotations
 from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, is_thesis_schema,
                                                verdict_counts)
 from graspaff.compiler.report.render.markdown_table import md_table, p_text
+from graspaff.compiler.report.robustness import KNOBS, summarise_robustness
+from graspaff.compiler.report.sensitivity import median_winner
 
 __all__ = ["holds_section", "protocol_text", "robustness_section", "robustness_summary",
            "sensitivity_section", "share_text"]
@@ -36,7 +38,6 @@ def share_text(v: dict) -> str:
 def robustness_summary(ctx) -> dict:
     if ctx.robustness is None:
         return {}
-    from graspaff.compiler.report.robustness import summarise_robustness
     return summarise_robustness(ctx.robustness)
 
 
@@ -88,7 +89,6 @@ def sensitivity_section(ctx) -> str:
     sens = ctx.sensitivity
     if sens is None:
         return ""
-    from graspaff.compiler.report.sensitivity import median_winner
     schema = ctx.data.schema
     grid = [f"{e:g}" for e in sens.grid]
     g = schema.goal
@@ -133,7 +133,6 @@ def robustness_section(ctx) -> str:
     rob = ctx.robustness
     if rob is None:
         return ""
-    from graspaff.compiler.report.robustness import KNOBS
     plan, schema = rob.plan, ctx.data.schema
     summ = robustness_summary(ctx)
     pe = ", ".join("10 % of the training rows" if e is None else f"{e:g}" for e in plan.param_ess)

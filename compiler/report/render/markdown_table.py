@@ -4,6 +4,7 @@ never print as nan."""
 from __future__ import annotations
 
 from typing import Sequence
+from graspaff.compiler.report.findings import ORDER, THESIS_THREE, is_thesis_schema
 
 __all__ = ["cell", "md_table", "net_format", "networks", "p_text", "thesis", "thesis_three"]
 
@@ -41,17 +42,14 @@ def net_format(x: float, nd: int = 2) -> str:
 
 def thesis(ctx) -> bool:
     """The report is on the thesis's own schema."""
-    from graspaff.compiler.report.findings import is_thesis_schema
     return is_thesis_schema(ctx.data.schema)
 
 
 def networks(ctx) -> tuple[str, ...]:
     """The networks evaluated (``--networks``), in the report's order."""
-    from graspaff.compiler.report.findings import ORDER
     return tuple(getattr(ctx, "networks", ORDER))
 
 
 def thesis_three(ctx) -> tuple[str, ...]:
     """The thesis's three networks (DP, EN, K2) among those evaluated."""
-    from graspaff.compiler.report.findings import THESIS_THREE
     return tuple(m for m in THESIS_THREE if m in networks(ctx))

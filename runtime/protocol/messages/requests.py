@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from graspaff.runtime.protocol.messages.base import Message, _codes, _uint
-from graspaff.runtime.protocol.wire import NEXT_MODES, NEXT_SET_BITS
+from graspaff.runtime.protocol.wire import CHOSEN_BY_NEXT, NEXT_MODES, NEXT_REASONS, NEXT_SET_BITS
 
 __all__ = ["Announce", "BestActionRequest", "InfoRequest", "IntervalRequest", "NextRequest",
     "NextSetRequest", "ObjectQuery", "PdaRequest", "PeaRequest", "Request", "StabilityRequest"]
@@ -131,7 +131,6 @@ class Announce(Message):
     @property
     def next_choice(self) -> tuple[str, str] | None:
         """``(mode, reason)`` names when the trial came from NEXT, else ``None``."""
-        from graspaff.runtime.protocol.wire import CHOSEN_BY_NEXT, NEXT_REASONS
         mode, reason = (self.chosen >> 4) & 0x7, self.chosen & 0x0F
         reasons = dict(NEXT_REASONS)
         if not self.chosen & CHOSEN_BY_NEXT or mode >= len(NEXT_MODES) or reason not in reasons:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from typing import Sequence
+from graspaff.errors import InputError
 
 __all__ = ["Layout"]
 
@@ -114,7 +115,6 @@ class Layout:
         :class:`~graspaff.errors.InputError` that says which limit and what to do."""
         problem = cls.problem(schema)
         if problem:
-            from graspaff.errors import InputError
             raise InputError(f"schema {schema.name!r} does not fit the CAN/socket protocol: "
                              f"{problem}", allowed="the limits of PROTOCOL.md ('Other schemas'); "
                              "a table of this schema is for in-process use only "
@@ -125,7 +125,7 @@ class Layout:
     @functools.cache
     def default(cls) -> "Layout":
         """Layout of the bundled grasp schema (the one ``grasp.dbc`` is rendered for)."""
-        from graspaff.schema import default_schema
+        from graspaff.schema import default_schema   # lazy (start-up): not on a controller's path
         return cls.from_schema(default_schema())
 
     @property

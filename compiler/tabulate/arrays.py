@@ -6,9 +6,18 @@ from __future__ import annotations
 import numpy as np
 
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.emit.tables import NetworkArrays
+from graspaff.compiler.emit.tables import NetworkArrays, as_compact, quantize
+from graspaff.compiler.infer import misfit as misfit_flags   # by module: a test chooses the flagged points
+from graspaff.compiler.infer.inference import Compact, stability_compact, support_compact
+from graspaff.compiler.infer.next_trial import next_compact, settings as next_settings
+from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
+from graspaff.compiler.infer.unknowns import (DEFAULT_UNKNOWN, TrialCatalog, answers,
+                                              catalog_stability, resolve_pea_prior)
+from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, SATURATED_WEIGHT,
+                                               bootstrap_parents, bootstrap_structures,
+                                               saturated_network)
+from graspaff.compiler.learn.params import Ensemble
 from graspaff.compiler.tabulate.base import NETWORK_METHODS, Progress, _plain
-
 
 def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = None,
                    settings: dict | None = None, unknown: str | None = None,
@@ -26,19 +35,14 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     With ``next_trial`` (and a model with Dirichlet posteriors) also the stored next-trial
     choice (:mod:`graspaff.compiler.infer.next_trial`, the NEXT message).
     """
-    from graspaff.compiler.infer.inference import support_compact
-    from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, answers, resolve_pea_prior
 
     ans = answers(model, data, unknown=unknown or DEFAULT_UNKNOWN,
                   pea_prior=resolve_pea_prior(data.schema, pea_prior))
     settings = {**(settings or {}), "unknown": _plain(ans.record)}
     interval = misfit = None
     if intervals:
-        from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
         answer, meaning = None, ans.record["unknown"]
         if meaning == "catalog":      # intervals of the answer the table stores
-            from graspaff.compiler.infer.inference import stability_compact
-            from graspaff.compiler.infer.unknowns import TrialCatalog, catalog_stability
             catalog = TrialCatalog.from_data(data)
 
             def answer(net):
@@ -49,16 +53,12 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
         interval = _hull(iv.compact, ans.stability, data.schema.goal_state)
         settings["interval"] = iv.settings()
         # which entries' own trials contradict the stored point (INTERVAL's misfit flag)
-        from graspaff.compiler.infer.misfit import misfit_points
-        misfit = misfit_points(data, ans.stability)
+        misfit = misfit_flags.misfit_points(data, ans.stability)
         settings["misfit"] = misfit.settings()
     support = support_compact(model, data)
     nxt = None
     if next_trial and _has_posteriors(model):
-        from graspaff.compiler.infer.next_trial import next_compact, settings as next_settings
         # exploit must agree with BEST, which reads the stored PDA: hand over that one
-        from graspaff.compiler.emit.tables import as_compact, quantize
-        from graspaff.compiler.infer.inference import Compact
         pda = as_compact(ans.pda, "pda", data.schema)
         nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support)
         settings["next"] = next_settings()
@@ -81,10 +81,6 @@ def interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layerin
     structure is the schema's); ``bma`` mixes its posterior members and the bootstrap DAGs
     half and half; then the saturated goal family joins with weight
     :data:`~graspaff.compiler.learn.bootstrap.SATURATED_WEIGHT`. Empty when ``b`` is 0."""
-    from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, SATURATED_WEIGHT,
-                                                   bootstrap_parents, bootstrap_structures,
-                                                   saturated_network)
-    from graspaff.compiler.learn.params import Ensemble
     if b <= 0:
         return {}
     found = {} if found is None else found    # algo -> resampled DAGs (a prefix is a smaller b)
@@ -115,7 +111,6 @@ def interval_structures(ds: Dataset, models: dict, b: int, *, seed: int, layerin
 def learned_parents(models: dict) -> dict:
     """Name → parents of each learned network (an ensemble: the union of its members'),
     what :func:`~graspaff.compiler.plan.plan_network` plans its answers over."""
-    from graspaff.compiler.learn.params import Ensemble
     out = {}
     for name, (model, _, _) in models.items():
         if name == "en":
@@ -133,7 +128,6 @@ def _hull(iv, stab, s: int):
     """The interval widened to hold the point answer (the posterior mean of a skewed
     answer can lie outside its shortest credible interval, e.g. Beta(0.01, 1)): over the
     union of both compacts' axes, ``lo = min(lo, p)`` and ``hi = max(hi, p)``."""
-    from graspaff.compiler.infer.inference import Compact
     axes = tuple(sorted(set(iv.axes) | set(stab.axes)))
     shape = tuple(max(a, b) for a, b in zip(iv.on_axes(axes).shape[:len(axes)],
                                             stab.on_axes(axes).shape[:len(axes)]))

@@ -8,11 +8,14 @@ from typing import Sequence
 import numpy as np
 
 from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS
+from graspaff.compiler.learn import structure as learners   # by module: a test that forbids learning replaces it
+from graspaff.compiler.learn.params import fit_ensemble, fit_network
 from graspaff.compiler.settings import DEFAULT_SETTINGS
+from graspaff.runtime.protocol.wire import Layout
 from graspaff.schema import Schema
 
 from graspaff.compiler.tabulate.base import NETWORK_METHODS, BuildError, Progress, _plain
-
 
 def _throttled(say: Progress, method: str, every: float = 2.0):
     """The learners' ``progress(stage, done, total)`` as a message at most every ``every`` s."""
@@ -31,14 +34,12 @@ def protocol_problem(schema: Schema) -> str | None:
     """Why a table of ``schema`` cannot travel over the CAN/socket protocol (PROTOCOL.md's
     limits: 4-bit codes, at most 10 object + action variables, 48 actions in a PDA answer,
     255 catalog objects, 2..6 goal states), or ``None`` if it can."""
-    from graspaff.runtime.protocol.wire import Layout
     return Layout.problem(schema)
 
 
 def check_families(name: str, schema: Schema, parents) -> None:
     """Refuse, before any CPT is allocated, a structure with a conditional table too large
     for memory (a node with many parents: Π parent cards × card float64 cells)."""
-    from graspaff.compiler.infer.inference import MAX_FACTOR_CELLS
     for i, pa in enumerate(parents):
         cells = schema.cards[i]
         for p in pa:
@@ -66,8 +67,6 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
     is called with each learned structure before its parameters are fitted (the planner's
     second look). ``structure``/``settings`` are plain data.
     """
-    from graspaff.compiler.learn.params import fit_ensemble, fit_network
-    from graspaff.compiler.learn.structure import learn_structure
 
     say = progress or (lambda msg: None)
     unknown = [n for n in networks if n not in NETWORK_METHODS]
@@ -89,9 +88,9 @@ def learn_models(data: Dataset, networks: Sequence[str], *, seed: int = 0,
                     say(f"  dpmcmc: round {k}: {per_chain:,} samples per chain, between-chain "
                         f"spread {spread:.4f}{exact} (target < {_tol:g})")
                 opts["on_round"] = on_round
-            results[method] = learn_structure(data, method, layering=layering, ess=structure_ess,
-                                              seed=seed, progress=_throttled(say, method),
-                                              max_parents=max_parents, **opts)
+            results[method] = learners.learn_structure(data, method, layering=layering, ess=structure_ess,
+                                                       seed=seed, progress=_throttled(say, method),
+                                                       max_parents=max_parents, **opts)
             st = results[method].settings
             if st.get("bound_hit"):  # recorded in the table's settings too
                 why = ("the time budget, --mcmc-budget" if st.get("stopped_by") == "budget"

@@ -7,15 +7,22 @@ import os
 from pathlib import Path
 
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.settings import BuildSettings
 from graspaff.compiler.emit.table_diff import diff_summary, load_previous
-from graspaff.schema import Schema
+from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
+from graspaff.compiler.plan import (DEFAULT_MAX_MEMORY, DEFAULT_MAX_SECONDS, BuildPlan, plan_build,
+                                    plan_network)
+from graspaff.compiler.plan import planner   # by module: a test prices the member intervals
+from graspaff.compiler.settings import BuildSettings
 from graspaff.compiler.tabulate import learning   # learn_models via the module: tests replace it
 from graspaff.compiler.tabulate.arrays import interval_structures, learned_parents, network_arrays
 from graspaff.compiler.tabulate.base import (DEFAULT_BUILD, NETWORK_METHODS, BuildError, BuildResult,
                                           Progress)
 from graspaff.compiler.tabulate.encode import build_table, built_at_from, write_table
-
+from graspaff.errors import StoreError
+from graspaff.schema import Schema, default_schema
+from graspaff.sources import is_store
+from graspaff.store import TrialStore
+from graspaff.trials import read_trials_csv
 
 def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     """Trials and schema from a CSV (default: the bundled trials) or a ``.sqlite`` store.
@@ -24,17 +31,12 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     """
     from importlib import resources
 
-    from graspaff.schema import default_schema
-    from graspaff.trials import read_trials_csv
     if path is None:
         path = Path(str(resources.files("graspaff") / "data" / "trials.csv"))
-    from graspaff.sources import is_store
     if is_store(path):
-        from graspaff.store import TrialStore
         with TrialStore.open(path, read_only=True) as store:
             p = store.path  # a URL without its password
             if schema is not None and schema.sha256() != store.schema.sha256():
-                from graspaff.errors import StoreError
                 raise StoreError(f"{p}: the store's schema {store.schema.name!r} is not the "
                                  f"schema given ({schema.name!r})")
             return store.effective_trials(), store.schema
@@ -95,8 +97,6 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     interval_bootstrap = settings.interval_bootstrap
     mcmc, mcmc_max_given = settings.learning.mcmc_options(), settings.mcmc_max_given
     mcmc_budget, max_bytes, max_seconds = settings.mcmc_budget, settings.max_bytes, settings.max_seconds
-    from graspaff.compiler.plan import DEFAULT_MAX_MEMORY, DEFAULT_MAX_SECONDS, plan_build, plan_network
-    from graspaff.compiler.infer.unknowns import DEFAULT_UNKNOWN, UNKNOWN_MEANINGS, resolve_pea_prior
     say = progress or (lambda msg: None)
     unknown = unknown or DEFAULT_UNKNOWN
     if unknown not in UNKNOWN_MEANINGS:
@@ -155,7 +155,6 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     auto_boot = interval_bootstrap is None
 
     def check(name, parents):
-        from graspaff.compiler.plan import BuildPlan
         # a learned network's intervals average over bootstrap DAGs and the saturated family
         # (with the default count, over none at worst: the count is chosen after learning)
         after = BuildPlan(plan_network(name, schema, parents, intervals=intervals,
@@ -203,13 +202,12 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
         # The resampled DAGs are known now, and with them the intervals' axes and the CPTs
         # each draw redraws: planned once more. The default count falls back to a prefix of
         # the resamples (what a smaller count learns) until the build fits again.
-        from graspaff.compiler.plan.planner import member_interval_stage
         planned = sum(st.cost.seconds for st in again.stages
                       if st.name == "intervals" and st.networks[0] in structures)
         rest = again.worst_seconds - planned
         first = None                        # (count, seconds) of the first plan that broke
         while True:
-            ivs = [member_interval_stage(nm, schema, [(w, m.parents) for w, m in mix])
+            ivs = [planner.member_interval_stage(nm, schema, [(w, m.parents) for w, m in mix])
                    for nm, mix in structures.items()]
             total = rest + sum(st.cost.seconds for st in ivs)
             worst_iv = max(ivs, key=lambda st: st.cost.seconds)

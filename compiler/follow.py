@@ -21,7 +21,7 @@ Why a separate process: the runtime serves with the standard library and msgpack
 over a file, the interface the two already share.
 
 Staleness bound (docs/follow.md): a label committed at time t is in the answers by
-``t + poll + update + reload_interval + load``; measured by ``tests/bench/bench_follow.py``.
+``t + poll + update + reload_interval + load``; measured by ``tests/bench/serve/bench_follow.py``.
 The structure may lag by up to ``structure_every`` labels plus one structure learning.
 """
 
@@ -50,7 +50,7 @@ class FollowSettings:
     """What the follower builds (the subset of ``graspaff build``'s options it keeps).
 
     ``intervals`` is off by default: the Monte Carlo intervals cost most of an update
-    (tests/bench/bench_follow.py); a table without them answers INTERVAL as unknown."""
+    (tests/bench/serve/bench_follow.py); a table without them answers INTERVAL as unknown."""
 
     # dp, k2, en: dpmcmc and bma add ~45 % to every update (their ensembles refit per member)
     networks: Sequence[str] = ("dp", "k2", "en")

@@ -56,7 +56,7 @@ __all__ = ["Answers", "DEFAULT_PEA_PRIOR", "DEFAULT_UNKNOWN", "PEA_PRIORS", "Tri
            "catalog_point", "catalog_stability", "resolve_pea_prior"]
 
 UNKNOWN_MEANINGS = ("independent", "catalog")
-# Measured (tests/bench/bench_unknowns.py, compiler/evaluate/unknown_eval.py): leave one object out on
+# Measured (tests/bench/learn/bench_unknowns.py, compiler/evaluate/unknown_eval.py): leave one object out on
 # the bundled 758 trials, each object feature masked in turn (3 790 trial × feature pairs,
 # 34.8 % with a training object sharing the known features), mean log loss of the held-out
 # outcome in nats, structures learned once, parameters re-fit per fold:

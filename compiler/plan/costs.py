@@ -2,7 +2,7 @@
 
 Every function here is arithmetic on sizes (no learning, no arrays), so the whole plan of a
 build takes milliseconds. The constants are per-unit costs measured on the project's
-2-core reference machine, idle (``tests/bench/bench_scaling.py`` prints estimate against
+2-core reference machine, idle (``tests/bench/scale/bench_scaling.py`` prints estimate against
 measurement for every stage it can time; keep them within 2× there). A stage's memory is
 the *extra* peak it allocates above the interpreter with the compiler imported
 (:data:`BASE_BYTES`).

@@ -5,7 +5,7 @@ The row offset a block reads for extended index ``o`` is ``Σ stride_k · ((o //
 per run of kept axes, operations CPython does not specialise. A tuple ``C`` with ``C[o]``
 that offset replaces them with one tuple subscript, and bounds ``o`` from above (an
 ``IndexError`` past the end), so the lookup needs no ``o < n`` check either. Measured on the
-shipped table: ~20 % of ``Table.stability_raw`` (``tests/bench/bench_table_memory.py``).
+shipped table: ~20 % of ``Table.stability_raw`` (``tests/bench/scale/bench_table_memory.py``).
 Only expressions with a division get one: where a block keeps every axis of an index its
 offset is ``o * stride``, as cheap as the subscript, and the tuple would cost memory for
 nothing.

@@ -1,7 +1,7 @@
 """The socket server under hostile clients (issue 12): fairness, slots, log floods, shutdown.
 
 Functional checks on loopback with real sockets; the figures (latency percentiles under
-each attack) are the benchmark's, ``tests/bench/bench_attacks.py``. No test here asserts a
+each attack) are the benchmark's, ``tests/bench/serve/bench_attacks.py``. No test here asserts a
 duration: each checks *what* happened (who was answered first, which connection was closed,
 how many lines were logged), with generous timeouts only as a safety net.
 """

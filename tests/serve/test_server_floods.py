@@ -3,7 +3,7 @@ floods, slow drips that complete frames, connection floods, shutdown under load.
 
 Functional checks with real sockets on loopback (or a connection driven directly, where
 one turn's budget is the behaviour); no test asserts a duration. The figures are the
-benchmark's (``tests/bench/bench_attacks.py``).
+benchmark's (``tests/bench/serve/bench_attacks.py``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Generated schemas for the build planner's tests and ``tests/bench/bench_scaling.py``.
+"""Generated schemas for the build planner's tests and ``tests/bench/scale/bench_scaling.py``.
 
 ``generated(n_features, seed)`` gives ``(schema TOML text, trial CSV text)`` for a schema the
 way a new user would write one (issue 20): ``n_features`` object features of 3–6 states

@@ -1,5 +1,5 @@
 """The grasp schema widened with extra 3-state object features, for the scaling tests and
-``tests/bench/bench_scaling.py``.
+``tests/bench/scale/bench_scaling.py``.
 
 ``scaled_grasp(n)`` gives the TOML text of a schema with ``n`` object features (the five of
 the grasp schema, then ``extra1 … extra{n-5}`` with states a, b, c) and the bundled trials

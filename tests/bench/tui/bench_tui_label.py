@@ -1,8 +1,8 @@
 """Benchmark: key press → "recorded #id" in the labelling TUI, by store size.
 
-Run: .venv/bin/python tests/bench/bench_tui_label.py [--sizes 0,10000,300000] [--presses 30]
+Run: .venv/bin/python tests/bench/tui/bench_tui_label.py [--sizes 0,10000,300000] [--presses 30]
      [--old-commit 377cbc7 | --no-old]
-     .venv/bin/python tests/bench/bench_tui_label.py --tmux [--sizes 300000] [--busy 2]
+     .venv/bin/python tests/bench/tui/bench_tui_label.py --tmux [--sizes 300000] [--busy 2]
 
 ``--tmux`` (issue 22): the real program in a tmux terminal (80×24) on a store of that many
 trials, with ``--busy`` busy-looping processes beside it (a comma list: ``--busy 0,2``), the
@@ -37,7 +37,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def fill(path: Path, n: int, seed: int = 0) -> None:
@@ -183,7 +183,7 @@ def main() -> None:
     p.add_argument("--busy", default="2",
                    help="busy processes beside it, a comma list of levels (--tmux)")
     p.add_argument("--trace", action="store_true",
-                   help="split each label into phases (tests/bench/tmux/tui_trace.py) (--tmux)")
+                   help="split each label into phases (tests/bench/tui/tui_trace.py) (--tmux)")
     p.add_argument("--peer", default="5dbf145", help="the code before the guard (--tmux)")
     p.add_argument("--rounds", type=int, default=2, help="guard/peer alternations (--tmux)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -194,7 +194,6 @@ def main() -> None:
         worker(args)
         return
     if args.tmux:
-        sys.path.insert(0, str(Path(__file__).resolve().parent / "tmux"))
         from bench_tui_tmux import main_tmux
         main_tmux(args, fill)
         return

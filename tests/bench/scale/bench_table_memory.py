@@ -1,6 +1,6 @@
 """Memory that follows the file, and raw lookups against a bare index (issues 20 and 24).
 
-Run: ``nice -n 5 .venv/bin/python tests/bench/bench_table_memory.py [--reps 5] [--seeds 10]
+Run: ``nice -n 5 .venv/bin/python tests/bench/scale/bench_table_memory.py [--reps 5] [--seeds 10]
 [--queries 50000] [--features 5,8,10,12,16] [--runs 1] [--tables shipped,...] [--old REV]``
 
 Tables, in one run: generated ones of about 40, 60 and 100 KB (every axis kept), the shipped
@@ -42,7 +42,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "support"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -201,7 +201,6 @@ def main_tmux(args, fill) -> None:
         tmp = Path(d)
         peer = None
         if not args.no_old:
-            sys.path.insert(0, str(HERE.parent))
             from bench_tui_label import _old_tree
             peer = _old_tree(args.peer, tmp)
         for n in sizes:

@@ -1,6 +1,6 @@
 """Benchmark: the runtime's table lookups beside pgmpy and beside a bare Python list index.
 
-Run: .venv/bin/python tests/bench/bench_runtime.py [--queries N] [--pgmpy-queries M]
+Run: .venv/bin/python tests/bench/runtime/bench_runtime.py [--queries N] [--pgmpy-queries M]
 
 One run, side by side, on the shipped table (built from the bundled simulated trials):
 
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def best_of(fn, repeat: int = 5) -> float:

@@ -6,7 +6,7 @@ extended space, 960 object points × 15 action points = 14 400 — against issui
 queries one by one through pgmpy's ``VariableElimination`` (one engine per network, built
 once). The answers are compared as well. Run:
 
-    .venv/bin/python tests/bench/bench_inference.py [--queries N] [--repeat R]
+    .venv/bin/python tests/bench/infer/bench_inference.py [--queries N] [--repeat R]
 
 ``--queries N`` times pgmpy on a seeded random sample of N of the 14 400 queries and
 scales its time to the whole space (per-query cost × 14 400); the default 0 issues all.

@@ -1,6 +1,6 @@
 """Benchmark: the C that ``graspaff export-c`` generates beside the Python runtime.
 
-Run: .venv/bin/python tests/bench/bench_export_c.py [--points N] [--reps R]
+Run: .venv/bin/python tests/bench/runtime/bench_export_c.py [--points N] [--reps R]
 
 One run, on this machine, on the shipped table (default network), both measured in the same
 process run:
@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "support"))
 

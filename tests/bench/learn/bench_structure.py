@@ -1,6 +1,6 @@
 """Benchmark: exact structure DP (scores + edge marginals + MAP DAG) against pgmpy.
 
-Run: .venv/bin/python tests/bench/bench_structure.py [--quick]
+Run: .venv/bin/python tests/bench/learn/bench_structure.py [--quick]
 
 Data: forward samples of a random discrete BN (2–3 states, ≤ 2 parents per node). Prints
 1. our exact DP for n = 8, 12, 16, 20 (max fan-in 4) split into scoring and DP time, with

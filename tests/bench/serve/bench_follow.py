@@ -1,7 +1,7 @@
 """Label-to-answer latency of ``graspaff serve --store S --follow`` at 10 000 stored trials,
 and the NEXT query time against a bare index.
 
-    python tests/bench/bench_follow.py [--trials 10000] [--labels 10] [--networks ...]
+    python tests/bench/serve/bench_follow.py [--trials 10000] [--labels 10] [--networks ...]
 
 1. A store of ``--trials`` simulated grasp trials; ``graspaff serve --store S --follow --tcp
    127.0.0.1:0`` as a subprocess (it starts ``graspaff follow`` as its child).

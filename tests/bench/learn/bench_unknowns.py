@@ -8,7 +8,7 @@ with each of its object features unknown in turn, under ``independent`` and ``ca
 the loss with nothing masked, and catalog − independent (negative: catalog predicts
 better). Run:
 
-    .venv/bin/python tests/bench/bench_unknowns.py [--data FILE] [--schema FILE]
+    .venv/bin/python tests/bench/learn/bench_unknowns.py [--data FILE] [--schema FILE]
         [--networks dp,dpmcmc,k2,en,bma] [--relearn] [--by-feature]
 
 ``--relearn`` learns the structures afresh in every fold (slower; the stricter reading).

@@ -1,6 +1,6 @@
 """The station fault sweep over several seeds: worst case and spread of what it checks.
 
-    .venv/bin/python tests/bench/bench_station_faults.py [--seeds 10] [--reps 6] [--faults 3]
+    .venv/bin/python tests/bench/store/bench_station_faults.py [--seeds 10] [--reps 6] [--faults 3]
 
 Each seed: 4 station processes and an importer on one PostgreSQL (tests/support/stations_faults.py),
 ``--faults`` faults at random moments (SIGKILLs and server restarts, the last one an
@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent.parent / "support"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
 
 import pg_cluster  # noqa: E402
 from stations_faults import sweep  # noqa: E402

@@ -1,6 +1,6 @@
 """Run ``graspaff ARGS`` with the label path stamped: ``tui_trace.py TRACE_FILE ARGS...``.
 
-Used by ``tests/bench/bench_tui_label.py --tmux --trace`` to find where key→recorded goes. One line per
+Used by ``tests/bench/tui/bench_tui_label.py --tmux --trace`` to find where key→recorded goes. One line per
 stamp, ``name monotonic-seconds [detail]``, written as it happens (the TUI is killed at the
 end, so nothing waits for exit). The clock is CLOCK_MONOTONIC, the same as the benchmark's
 ``perf_counter`` in another process, so the stamps line up with its send and receive times:

@@ -12,7 +12,7 @@
 3. Bus frames per answer for each message, and the query rate a 1 Mbit/s bus allows
    (~7 400 classic frames/s with worst-case bit stuffing).
 
-Run: ``.venv/bin/python tests/bench/bench_transport.py [--quick]``.
+Run: ``.venv/bin/python tests/bench/serve/bench_transport.py [--quick]``.
 """
 
 from __future__ import annotations

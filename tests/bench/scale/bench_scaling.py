@@ -19,12 +19,12 @@ measured for that revision's code where it still runs within ``--old-timeout`` s
 ``--old-max-features`` features, and the ratios old / new are printed. The old code is taken
 with ``git archive`` into a temporary folder laid out as the installed package.
 
-Run: ``.venv/bin/python tests/bench/bench_scaling.py [--sizes 5,8,10] [--old none]``.
+Run: ``.venv/bin/python tests/bench/scale/bench_scaling.py [--sizes 5,8,10] [--old none]``.
 Memory per file byte and raw lookups against a bare index over every table shape (this series
 among them, RSS against processes that load nothing, every network, seeded partial queries):
-``tests/bench/bench_table_memory.py``.
+``tests/bench/scale/bench_table_memory.py``.
 The build planner's estimates against the measured builds (on generated schemas, default
-command lines): ``tests/bench/bench_plan.py``.
+command lines): ``tests/bench/scale/bench_plan.py``.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "support"))
 

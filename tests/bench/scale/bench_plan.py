@@ -21,7 +21,7 @@ round), not its bound; the bound ("at most") against CPU time is printed too, an
 every build stayed within the default limits (60 s CPU, 1 GiB peak). ``--json FILE`` keeps every row; ``--replan FILE`` re-runs only the
 plans of those rows (after recalibrating :mod:`graspaff.compiler.plan.costs`) and prints the
 summary against the stored measurements.
-Run: ``nice -n 10 .venv/bin/python tests/bench/bench_plan.py [--sizes 5,8] [--seeds 0-9]
+Run: ``nice -n 10 .venv/bin/python tests/bench/scale/bench_plan.py [--sizes 5,8] [--seeds 0-9]
 [--what build,report] [--json rows.json]``.
 """
 
@@ -35,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "support"))
 

@@ -37,7 +37,7 @@ the shutdown time (SIGINT during the attack to process exit) — the worst run a
 (min..max). Targets: p99 < 50 ms and >= 99 % answered; new clients >= 99 % with connect p99
 < 100 ms; <= 8 log lines / 10 s; shutdown < 200 ms.
 
-Run: ``.venv/bin/python tests/bench/bench_attacks.py [--seconds 6] [--runs 3] [--only blank]``.
+Run: ``.venv/bin/python tests/bench/serve/bench_attacks.py [--seconds 6] [--runs 3] [--only blank]``.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 ATTACKS = ("blank", "udp-flood", "spoof", "drip8", "drip-self", "conn-flood")
 SETTLE = 0.5   # seconds the attack runs before the probes start
 

@@ -2,7 +2,7 @@
 key→recorded latency (Session.label, the session API the TUI calls) on PostgreSQL against
 the SQLite store, measured in the same run.
 
-    .venv/bin/python tests/bench/bench_stations.py [--rounds 10] [--labels 100]
+    .venv/bin/python tests/bench/store/bench_stations.py [--rounds 10] [--labels 100]
 
 Throughput: each round starts 4 station processes (tests/support/stations_drive.py, no pause) on a
 fresh database and plan, and counts acknowledged labels per second between the first and
@@ -22,11 +22,11 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent.parent / "support"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
 
 import pg_cluster  # noqa: E402
 
-DRIVE = str(Path(__file__).parent.parent / "stations_drive.py")
+DRIVE = str(Path(__file__).resolve().parents[2] / "support" / "stations_drive.py")
 
 
 def throughput(cluster, schema, tmp: Path, items_per_station: int, stations: int = 4) -> float:

@@ -1,8 +1,13 @@
 """A real terminal for the TUI tests: a detached tmux session on a private server socket
-under the test's ``tmp_path`` (nothing left behind), keys in, screen text out, SIGKILL."""
+under the test's ``tmp_path`` (nothing left behind), keys in, screen text out, SIGKILL.
+
+tmux is driven through libtmux (server, session, pane: respawn, send-keys, capture-pane);
+what is ours is the waiting (for text, for a settled screen, for the exit status) and the
+store checks."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import shlex
@@ -22,23 +27,25 @@ TIMEOUT = 30.0  # generous: the machine is shared; polling returns as soon as te
 needs_tmux = [
     pytest.mark.tmux,
     pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed"),
+    pytest.mark.skipif(importlib.util.find_spec("libtmux") is None,
+                       reason="could not import libtmux (pip install -e '.[test]')"),
 ]
 
 
 class Terminal:
-    """One tmux session (``width`` × ``height``) running one command at a time."""
+    """One tmux session (``width`` × ``height``) running one command at a time, driven through
+    libtmux (its own server on a socket under the test's folder)."""
 
     def __init__(self, workdir, width: int = 80, height: int = 24):
+        import libtmux
         self.sock = str(workdir / "tmux.sock")
         self.name = "tui"
         self.workdir = workdir
-        self._tmux("new-session", "-d", "-s", self.name, "-x", str(width), "-y", str(height))
-        self._tmux("set-option", "-t", self.name, "remain-on-exit", "on")
-
-    def _tmux(self, *args: str) -> str:
-        out = subprocess.run(["tmux", "-S", self.sock, *args], check=True,
-                             capture_output=True, text=True, timeout=20)
-        return out.stdout
+        self.server = libtmux.Server(socket_path=self.sock)
+        self.session = self.server.new_session(session_name=self.name, x=width, y=height,
+                                               attach=False)
+        self.session.set_option("remain-on-exit", "on")
+        self.pane = self.session.active_window.active_pane
 
     def run(self, argv: list[str]) -> None:
         # Without COLUMNS/LINES (pytest exports them): the program must ask the terminal.
@@ -47,22 +54,22 @@ class Terminal:
         self._status = self.workdir / f"exit-{time.monotonic_ns()}"
         cmd = (f"cd {shlex.quote(str(self.workdir))} && env -u COLUMNS -u LINES "
                f"{shlex.join(argv)}; echo $? > {shlex.quote(str(self._status))}")
-        self._tmux("respawn-pane", "-k", "-t", self.name, cmd)
+        self.pane.respawn(shell=cmd, kill=True)
 
     def resize(self, width: int, height: int) -> None:
-        self._tmux("resize-window", "-t", self.name, "-x", str(width), "-y", str(height))
+        self.session.active_window.resize(width=width, height=height)
 
     def screen(self, joined: bool = False) -> str:
         """The visible text; ``joined``: lines the terminal wrapped are joined again."""
-        return self._tmux("capture-pane", "-p", *(["-J"] if joined else []), "-t", self.name)
+        return "\n".join(self.pane.capture_pane(join_wrapped=joined)) + "\n"
 
     def keys(self, *keys: str) -> None:
         for k in keys:  # one at a time: an Escape followed by a key would read as alt+key
-            self._tmux("send-keys", "-t", self.name, k)
+            self.pane.send_keys(k, enter=False)
 
     def burst(self, *keys: str) -> None:
         """Several keys in one write (as a bouncing switch or key repeat delivers them)."""
-        self._tmux("send-keys", "-t", self.name, *keys)
+        self.pane.cmd("send-keys", *keys)
 
     def wait_for(self, pattern: str, timeout: float = TIMEOUT) -> re.Match:
         end = time.monotonic() + timeout
@@ -86,9 +93,12 @@ class Terminal:
             last = now
         return last
 
+    def _pane(self, fmt: str) -> str:
+        return "".join(self.pane.display_message(fmt, get_text=True)).strip()
+
     def pid(self) -> int:
         """The program's process id (the shell around it waits for it)."""
-        shell = self._tmux("display-message", "-p", "-t", self.name, "#{pane_pid}").strip()
+        shell = self._pane("#{pane_pid}")
         end = time.monotonic() + TIMEOUT
         while True:
             kids = subprocess.run(["pgrep", "-P", shell], capture_output=True, text=True)
@@ -100,7 +110,7 @@ class Terminal:
             time.sleep(0.02)
 
     def dead(self) -> bool:
-        return self._tmux("display-message", "-p", "-t", self.name, "#{pane_dead}").strip() == "1"
+        return self._pane("#{pane_dead}") == "1"
 
     def exit_status(self, timeout: float = TIMEOUT) -> int:
         """The exit status of the program started by :meth:`run`, once it has ended."""
@@ -131,7 +141,8 @@ class Terminal:
             return True
 
     def close(self) -> None:
-        subprocess.run(["tmux", "-S", self.sock, "kill-server"], capture_output=True, timeout=20)
+        if self.server.is_alive():
+            self.server.kill()
         if os.path.exists(self.sock):
             os.unlink(self.sock)
 

@@ -1,81 +1,91 @@
 """The compiler reads by its folder names, and its imports point one way.
 
-Every ``import graspaff.compiler.…`` in ``compiler/`` — at module level or inside a function —
-goes from a higher layer to a lower one (or stays in its own subpackage):
+Every import of ``graspaff.compiler.…`` in ``compiler/`` — at module level or inside a
+function — goes from a higher layer to a lower one (or stays in its own subpackage):
 
     commands  →  follow  →  report, tabulate  →  evaluate, emit, plan, pgmpy_adapter  →  infer  →  learn  →  dataset, settings
 
 so a newcomer can read ``learn/`` without the report, and the table writer never needs the
-evaluation. The same holds for the runtime's subpackages (table ← protocol ← transport ←
-commands). No folder of either holds more than a dozen modules.
+evaluation. The same holds for the runtime's subpackages (errors ← table ← protocol ←
+transport ← commands), with no exception. The layers are import-linter contracts in
+``pyproject.toml`` (``[tool.importlinter]``); import-linter reads a package from its folder,
+and ours is assembled from four (``package-dir``), so the test lays the installed package out
+in a temporary folder and runs ``lint-imports`` on it. No folder holds more than a dozen
+modules.
 """
 
 from __future__ import annotations
 
-import ast
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-
-COMPILER_LAYERS = {
-    "dataset": 0, "settings": 0,
-    "learn": 1,
-    "infer": 2,
-    "evaluate": 3, "emit": 3, "pgmpy_adapter": 3, "plan": 3,
-    "report": 4, "tabulate": 4, "follow": 4.5,   # follow: tabulate, run per label
-    "commands": 5,
-}
-RUNTIME_LAYERS = {"errors": 0, "table": 1, "protocol": 2, "transport": 3, "commands": 4}
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 
 
-def _unit(path: Path, base: Path) -> str:
-    """The subpackage (or top-level module) a file belongs to."""
-    rel = path.relative_to(base).parts
-    return rel[0] if len(rel) > 1 else rel[0].removesuffix(".py")
-
-
-def _imports(path: Path, prefix: str) -> list[tuple[int, str]]:
-    """(line, first component after ``prefix``) of every import of ``prefix.*`` in a file."""
-    found = []
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        names: list[str] = []
-        if isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-        for name in names:
-            if name.startswith(prefix + "."):
-                found.append((node.lineno, name[len(prefix) + 1:].split(".")[0]))
-    return found
-
-
-def _violations(folder: str, prefix: str, layers: dict[str, int],
-                known: frozenset | set = frozenset()) -> list[str]:
-    base = ROOT / folder
-    bad = []
-    for path in sorted(base.rglob("*.py")):
-        src = _unit(path, base)
-        if src == "__init__":
-            continue
-        assert src in layers, f"{path.relative_to(ROOT)}: {src!r} has no layer in this test"
-        for line, tgt in _imports(path, prefix):
-            if tgt == src or tgt == "__init__" or (src, tgt) in known:
+def installed_layout(dest: Path, root: Path = ROOT) -> Path:
+    """The package as installed (``graspaff.compiler`` from ``compiler/``, ...): its ``.py``
+    files copied under ``dest/graspaff`` by pyproject's ``package-dir``; returns ``dest``."""
+    dirs = PYPROJECT["tool"]["setuptools"]["package-dir"]
+    for package, folder in sorted(dirs.items(), key=lambda kv: kv[0].count(".")):
+        target = dest.joinpath(*package.split("."))
+        for src in (root / folder).rglob("*.py"):
+            rel = src.relative_to(root / folder)
+            if rel.parts[0] in ("__pycache__",) or any(p.startswith(".") for p in rel.parts):
                 continue
-            assert tgt in layers, f"{path.relative_to(ROOT)}:{line} imports unknown unit {tgt!r}"
-            if layers[tgt] >= layers[src]:
-                bad.append(f"{path.relative_to(ROOT)}:{line}: {src} (layer {layers[src]}) "
-                           f"imports {tgt} (layer {layers[tgt]})")
-    return bad
+            if package == "graspaff" and rel.parts[0] in {k.split(".")[1] for k in dirs if "." in k}:
+                continue
+            out = target / rel
+            out.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, out)
+    return dest
 
 
-def test_compiler_imports_point_one_way():
-    assert _violations("compiler", "graspaff.compiler", COMPILER_LAYERS) == []
+def lint_imports(tree: Path) -> subprocess.CompletedProcess:
+    """``lint-imports`` with pyproject's contracts on the package laid out in ``tree``."""
+    shutil.copyfile(ROOT / "pyproject.toml", tree / "pyproject.toml")
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    exe = Path(sys.executable).with_name("lint-imports")
+    return subprocess.run([str(exe), "--no-cache"], cwd=tree, env=env, capture_output=True,
+                          text=True, timeout=120)
 
 
-def test_runtime_imports_point_one_way():
-    assert _violations("runtime", "graspaff.runtime", RUNTIME_LAYERS) == []
+@pytest.fixture(scope="module")
+def layout(tmp_path_factory) -> Path:
+    return installed_layout(tmp_path_factory.mktemp("layout"))
+
+
+def test_imports_point_one_way(layout):
+    res = lint_imports(layout)
+    assert res.returncode == 0 and "2 kept, 0 broken" in res.stdout, res.stdout + res.stderr
+
+
+def test_the_contracts_see_a_backward_import_inside_a_function(layout, tmp_path):
+    """The rule can fail: a learner importing the report, late, breaks the compiler's contract;
+    a runtime table importing the protocol breaks the runtime's."""
+    tree = installed_layout(tmp_path)
+    (tree / "graspaff/compiler/learn/x.py").write_text(
+        "def f():\n    from graspaff.compiler.report import figures\n")
+    (tree / "graspaff/runtime/table/x.py").write_text("import graspaff.runtime.protocol.wire\n")
+    res = lint_imports(tree)
+    assert res.returncode == 1 and "0 kept, 2 broken" in res.stdout, res.stdout + res.stderr
+    assert "graspaff.compiler.learn.x -> graspaff.compiler.report" in res.stdout
+    assert "graspaff.runtime.table.x -> graspaff.runtime.protocol" in res.stdout
+
+
+def test_every_subpackage_has_a_layer(tmp_path):
+    """A new subpackage must be placed in a layer (the contracts are exhaustive)."""
+    tree = installed_layout(tmp_path)
+    (tree / "graspaff/compiler/extra").mkdir()
+    (tree / "graspaff/compiler/extra/__init__.py").write_text("")
+    res = lint_imports(tree)
+    assert res.returncode != 0 and "extra" in res.stdout + res.stderr, res.stdout + res.stderr
 
 
 @pytest.mark.parametrize("folder", ["compiler", "runtime", "tui", "graspaff"])
@@ -88,15 +98,7 @@ def test_no_folder_is_one_big_room(folder):
 
 
 def test_every_compiler_folder_is_a_listed_package():
-    import tomllib
-    packages = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    packages = set(PYPROJECT["tool"]["setuptools"]["packages"])
     for d in sorted((ROOT / "compiler").iterdir()):
         if d.is_dir() and (d / "__init__.py").exists():
             assert f"graspaff.compiler.{d.name}" in packages, d.name
-
-
-def test_the_checker_sees_a_backward_import(tmp_path):
-    """The rule can fail: a learner importing the report is reported."""
-    (tmp_path / "learn").mkdir()
-    (tmp_path / "learn" / "x.py").write_text("def f():\n    from graspaff.compiler.report import figures\n")
-    assert _imports(tmp_path / "learn" / "x.py", "graspaff.compiler") == [(2, "report"), (2, "report")]

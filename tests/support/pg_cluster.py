@@ -3,6 +3,10 @@
 The server refuses to run as root, so under root it runs as the unprivileged ``nobody``
 (``runuser``), with the data folder owned by it. It listens on 127.0.0.1 at a free port
 (password required: scram) and on a unix socket in the folder (trust, for the admin).
+
+Not pytest-postgresql's process fixture: it runs ``pg_ctl initdb`` and ``pg_ctl start`` as the
+current user with no way to name another, and PostgreSQL refuses to run as root (its issues
+341 and 455, closed as a container's concern); the tests run as root in CI.
 """
 
 from __future__ import annotations

@@ -20,20 +20,26 @@ def run(capsys, *argv) -> tuple[int, str, str]:
     return code, out.out, out.err
 
 
-def test_two_builds_are_byte_identical(tmp_path, capsys):
-    a, b = tmp_path / "a.msgpack", tmp_path / "b.msgpack"
-    assert run(capsys, "--out", str(a))[0] == 0
+@pytest.fixture(scope="module")
+def cli_default_table(tmp_path_factory) -> bytes:
+    """The bytes of a plain ``graspaff build`` of the bundled trials (built once per module:
+    the determinism and the shipped-table tests compare against it)."""
+    out = tmp_path_factory.mktemp("default") / "t.msgpack"
+    assert main(["build", "--out", str(out), "-q"]) == 0
+    return out.read_bytes()
+
+
+def test_two_builds_are_byte_identical(tmp_path, capsys, cli_default_table):
+    b = tmp_path / "b.msgpack"
     code, out, err = run(capsys, "--out", str(b))
-    assert code == 0 and a.read_bytes() == b.read_bytes()
+    assert code == 0 and b.read_bytes() == cli_default_table
     assert err == ""  # progress is shown on a terminal only (tests/core/test_console.py)
     assert "new table: sha256" in out and "bytes per network" in out
 
 
-def test_the_shipped_table_is_the_build_of_the_bundled_trials(tmp_path, capsys):
-    out = tmp_path / "fresh.msgpack"
-    assert run(capsys, "--out", str(out), "-q")[0] == 0
+def test_the_shipped_table_is_the_build_of_the_bundled_trials(cli_default_table):
     shipped = default_table_path().read_bytes()
-    assert shipped == out.read_bytes(), (
+    assert shipped == cli_default_table, (
         "tables/grasp.msgpack is stale: rebuild it with 'graspaff build --table tables/grasp.msgpack' in the repository root")
     t = load_table(default_table_path())
     assert t.provenance["n_trials"] == 758 and t.networks[t.default_network] == "dp"

@@ -20,7 +20,9 @@ from conformance.checks import (build_case, check_c, check_dbc, check_intervals,
 
 # Small enough that a build takes about a second: the fast slice is about code paths.
 FAST_LIMITS = {"objects": (1, 3), "states": (2, 4), "max_object_points": 36, "max_actions": 12}
-FAST_EXTRA = ("--interval-bootstrap", "2")
+# DP+MCMC and BMA with short chains: the code paths (rounds, the bound, the ensemble) at a
+# tenth of the default sampling (the default bound made this one build ~60 s of the suite).
+FAST_EXTRA = ("--interval-bootstrap", "2", "--samples", "500", "--max-samples", "2000")
 # The fast seeds build the single-DAG networks only (no DP+MCMC, no bootstrap); the first
 # builds the defaults and runs the C, DBC and socket checks too (so does the action-first
 # test below).

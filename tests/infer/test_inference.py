@@ -92,6 +92,20 @@ def test_shapes_and_normalisation(schema, nets):
 
 
 @pytest.mark.parametrize("topology", [*TOPOLOGIES, *LEARNED])
+def test_every_object_point_equals_belief_propagation(schema, nets, topology):
+    """Every one of the 216 object points, each with one seeded action of the 8: one pgmpy BP
+    query each (the whole 216 x 8 space is the slow test below)."""
+    from graspaff.compiler.pgmpy_adapter import reference_goal_queries
+    qs = full_queries(schema)
+    rng = np.random.default_rng(len(topology))
+    qs = [qs[i * 8 + int(a)] for i, a in enumerate(rng.integers(0, 8, size=216))]
+    assert len({tuple(q[v] for v in schema.object_vars) for q in qs}) == 216
+    ours = table_rows(schema, stability_table(nets[topology]), qs)
+    np.testing.assert_allclose(ours, reference_goal_queries(nets[topology], qs), rtol=0, atol=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("topology", [*TOPOLOGIES, *LEARNED])
 def test_full_space_equals_belief_propagation(schema, nets, topology):
     """All 216 x 8 full-evidence queries, one pgmpy BP query each."""
     from graspaff.compiler.pgmpy_adapter import reference_goal_queries

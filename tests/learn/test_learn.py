@@ -28,7 +28,9 @@ def runs(trials):
         "dp_obs": learn_structure(trials, "dp", observational=True),
         # without layering the sample spreads over prior-only edges: a fixed-size run here
         "mc": learn_structure(trials, "dpmcmc", seed=1, chains=2, tol=0.0),
-        "mc_layer": learn_structure(trials, "dpmcmc", layering=True, seed=1),
+        # bounded at 20 000 per chain (the default doubling goes on to 80 000, 4x the time):
+        # seeded, and its edge frequencies clear the findings' 0.98 / 0.05 by a margin
+        "mc_layer": learn_structure(trials, "dpmcmc", layering=True, seed=1, max_samples=20000),
         "k2": learn_structure(trials, "k2"),
     }
 

@@ -25,11 +25,14 @@ def cli_default_table(tmp_path_factory) -> bytes:
     """The bytes of a plain ``graspaff build`` of the bundled trials (built once per module:
     the determinism and the shipped-table tests compare against it)."""
     out = tmp_path_factory.mktemp("default") / "t.msgpack"
-    assert main(["build", "--out", str(out), "-q"]) == 0
+    with pytest.MonkeyPatch.context() as mp:    # the build time must come from the trials
+        mp.delenv("SOURCE_DATE_EPOCH", raising=False)
+        assert main(["build", "--out", str(out), "-q"]) == 0
     return out.read_bytes()
 
 
-def test_two_builds_are_byte_identical(tmp_path, capsys, cli_default_table):
+def test_two_builds_are_byte_identical(tmp_path, capsys, monkeypatch, cli_default_table):
+    monkeypatch.delenv("SOURCE_DATE_EPOCH", raising=False)
     b = tmp_path / "b.msgpack"
     code, out, err = run(capsys, "--out", str(b))
     assert code == 0 and b.read_bytes() == cli_default_table
@@ -183,7 +186,9 @@ def test_learned_models_are_the_thesis_topologies(schema, bundled_csv):
     assert names(models["dp"][1]["parents"][g]) == {"height", "rigidity", "texture", "grasp"}
     assert names(models["en"][1]["parents"][g]) == {"shape", "height", "rigidity", "texture",
                                                      "grasp", "probe"}
-    assert np.isclose(sum(models["dp"][1]["goal_edge_probs"]) > 0, True)
+    probs = dict(zip(schema.names, models["dp"][1]["goal_edge_probs"]))   # P(edge into the goal)
+    assert all(probs[n] > 0.9 for n in ("height", "rigidity", "texture", "grasp")), probs
+    assert all(probs[n] < 0.1 for n in ("shape", "probe")), probs
 
 
 OTHER_SCHEMA = schema_toml(

@@ -1,12 +1,15 @@
 """Independent checks of a rendered report (imported as ``from report_checks import ...``):
 a tie-aware Friedman test by hand, the tables of report.md as a CommonMark renderer sees
-them, and the printed size of every figure text at A4 text width."""
+them, the printed size of every figure text at A4 text width, and the ``checked_figures``
+fixture that checks every figure a test saves (import it into the test module)."""
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import numpy as np
+import pytest
 
 A4_TEXT_WIDTH_IN = 6.3        # 210 mm - 2 x 25 mm margins
 TIE = 1e-9
@@ -129,3 +132,52 @@ def assert_reviewable(out) -> str:
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") == len(srcs) and 'src="figures/' not in page
     return md
+
+
+def check_figure_text(fig):
+    """Every visible text ≥ 8 pt when printed at A4 text width; no two titles overlap."""
+    from matplotlib.text import Text
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+    small = small_texts(fig)                      # printed at A4 text width
+    assert not small, small[:5]
+    titles = [t for t in texts if t is getattr(fig, "_suptitle", None)]
+    for ax in fig.axes:
+        titles += [t for t in (ax.title, ax._left_title, ax._right_title) if t.get_text().strip()]
+    boxes = [t.get_window_extent(r) for t in titles]
+    for leg in fig.legends:                       # figure legends must not cover a title either
+        titles.append(leg.get_title())
+        boxes.append(leg.get_window_extent(r))
+    for (a, ta), (b, tb) in itertools.combinations(zip(boxes, titles), 2):
+        assert not a.overlaps(b), (ta.get_text(), tb.get_text())
+    # legends sit outside the data: no legend box overlaps an axes that shows data
+    legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    for leg in legends:
+        box = leg.get_window_extent(r)
+        for ax in fig.axes:
+            if ax.axison and ax.get_label() != "<colorbar>":
+                assert not box.overlaps(ax.get_window_extent(r)), "a legend covers the data"
+
+
+@pytest.fixture()
+def checked_figures(monkeypatch):
+    from graspaff.compiler.report import figures
+    seen = []
+    real = figures.save_figure
+
+    def save(fig, path):
+        check_figure_text(fig)
+        seen.append(str(path))
+        real(fig, path)
+    monkeypatch.setattr(figures, "save_figure", save)
+    from graspaff.compiler.report import heatmap
+    real_heat = heatmap.edge_marginals_figure
+
+    def heat(*a, **kw):
+        fig = real_heat(*a, **kw)
+        check_figure_text(fig)
+        seen.append("heatmap")
+        return fig
+    monkeypatch.setattr(heatmap, "edge_marginals_figure", heat)
+    return seen

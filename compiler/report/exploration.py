@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+
 from graspaff.compiler.report import figures   # by module: the report's figure checks replace save_figure
 
 __all__ = ["DATA_NAME", "exploration_figure", "report_figures"]

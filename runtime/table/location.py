@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+
 from graspaff.runtime.table.lookup import default_table_path
 from graspaff.errors import InputError
 

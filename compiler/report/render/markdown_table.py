@@ -4,6 +4,7 @@ never print as nan."""
 from __future__ import annotations
 
 from typing import Sequence
+
 from graspaff.compiler.report.findings import ORDER, THESIS_THREE, is_thesis_schema
 
 __all__ = ["cell", "md_table", "net_format", "networks", "p_text", "thesis", "thesis_three"]

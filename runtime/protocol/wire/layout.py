@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from typing import Sequence
+
 from graspaff.errors import InputError
 
 __all__ = ["Layout"]

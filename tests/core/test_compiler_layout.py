@@ -51,8 +51,11 @@ def lint_imports(tree: Path) -> subprocess.CompletedProcess:
     """``lint-imports`` with pyproject's contracts on the package laid out in ``tree``."""
     shutil.copyfile(ROOT / "pyproject.toml", tree / "pyproject.toml")
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    exe = Path(sys.executable).with_name("lint-imports")
-    return subprocess.run([str(exe), "--no-cache"], cwd=tree, env=env, capture_output=True,
+    exe = Path(sys.executable).with_name("lint-imports")   # the console script of import-linter
+    cmd = [str(exe)] if exe.exists() else [
+        sys.executable, "-c", "import sys; from importlinter.cli import lint_imports_command as c; "
+        "sys.exit(c())"]
+    return subprocess.run([*cmd, "--no-cache"], cwd=tree, env=env, capture_output=True,
                           text=True, timeout=120)
 
 

@@ -4,7 +4,7 @@
 it as a child process) watches the trial store. Each new label (or retraction, correction)
 re-estimates the **parameters** of every served network with its structure kept — the BDeu
 posterior counts are a pass over the trials, the answers variable elimination over the
-stored axes — and writes the new table atomically (:func:`~graspaff.compiler.build.write_table`):
+stored axes — and writes the new table atomically (:func:`~graspaff.compiler.tabulate.write_table`):
 a rename, so a reader sees the old file or the new one. The server's hot reload
 (:class:`~graspaff.runtime.table.reload.TableHolder`) swaps the table in with one attribute
 assignment between two requests; every answer reads ``holder.table`` once, so no answer
@@ -21,7 +21,7 @@ Why a separate process: the runtime serves with the standard library and msgpack
 over a file, the interface the two already share.
 
 Staleness bound (docs/follow.md): a label committed at time t is in the answers by
-``t + poll + update + reload_interval + load``; measured by ``tests/bench/bench_follow.py``.
+``t + poll + update + reload_interval + load``; measured by ``tests/bench/serve/bench_follow.py``.
 The structure may lag by up to ``structure_every`` labels plus one structure learning.
 """
 
@@ -34,9 +34,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from graspaff.compiler.build import (BuildError, build_table, built_at_from,
+from graspaff.compiler.tabulate import (BuildError, build_table, built_at_from,
                                      learn_models, network_arrays, write_table)
 from graspaff.compiler.dataset import Dataset
+from graspaff.store import TrialStore
+from graspaff.compiler.learn.params import refit
 
 __all__ = ["Follower", "FollowSettings", "Update"]
 
@@ -48,7 +50,7 @@ class FollowSettings:
     """What the follower builds (the subset of ``graspaff build``'s options it keeps).
 
     ``intervals`` is off by default: the Monte Carlo intervals cost most of an update
-    (tests/bench/bench_follow.py); a table without them answers INTERVAL as unknown."""
+    (tests/bench/serve/bench_follow.py); a table without them answers INTERVAL as unknown."""
 
     # dp, k2, en: dpmcmc and bma add ~45 % to every update (their ensembles refit per member)
     networks: Sequence[str] = ("dp", "k2", "en")
@@ -85,7 +87,6 @@ class Follower:
     def __init__(self, store: str | Path, table: str | Path, settings: FollowSettings = FollowSettings(),
                  *, on_update: Callable[[Update], None] | None = None,
                  logger: logging.Logger | None = None):
-        from graspaff.store import TrialStore
         self.store_path, self.table_path = Path(store), Path(table)
         self.settings = settings
         self.on_update = on_update
@@ -217,7 +218,6 @@ class Follower:
     def step(self) -> Update | None:
         """One look at the store: a parameter update if it changed, a structure swap if the
         background learning finished. ``None`` if nothing was written."""
-        from graspaff.compiler.learn.params import refit
         t0 = time.perf_counter()
         version = self._store.data_version()
         job_done = self._structure_job is not None and not self._structure_job.is_alive()

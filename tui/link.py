@@ -15,6 +15,9 @@ from typing import Callable
 
 from graspaff.schema import Schema
 from graspaff.tui.errors import LinkError
+from graspaff.runtime.protocol.codec import (ANNOUNCE, DEFAULT_BASE_ID, Layout, ProtocolError,
+                                             decode_request)
+from graspaff.runtime.transport.announce import AnnounceListener, object_of
 
 __all__ = ["Follower", "announced_reason", "make_follower", "parse_can", "parse_udp"]
 
@@ -41,7 +44,6 @@ def parse_can(text: str) -> tuple[str, str]:
 def _reporting(listener_cls):
     """The runtime's listener, plus a note of every announcement frame it cannot decode
     (what arrived, why refused): the operator must see those, not lose them silently."""
-    from graspaff.runtime.protocol.codec import ANNOUNCE, ProtocolError, decode_request
 
     class ReportingListener(listener_cls):
         def __init__(self, *args, **kw):
@@ -81,7 +83,6 @@ class Follower:
 
     def __call__(self, deliver: Callable[..., None], stopped: Callable[[], bool],
                  rejected: Callable[[str], None] | None = None) -> None:
-        from graspaff.runtime.transport.announce import object_of
         pending = getattr(self.listener, "rejections", [])
         try:
             while not stopped():
@@ -119,8 +120,6 @@ def make_follower(schema: Schema, *, udp: str | None = None, can: str | None = N
         return None
     if len(asked) > 1:
         raise LinkError(f"give one of --follow-udp, --follow-can, --follow-yarp, not {' and '.join(asked)}")
-    from graspaff.runtime.transport.announce import AnnounceListener
-    from graspaff.runtime.protocol.codec import DEFAULT_BASE_ID, Layout
     try:
         layout = Layout.from_schema(schema)
     except ValueError as exc:

@@ -1,7 +1,7 @@
 """The table writer: exact full-space answers (numpy) → a compiled table (bytes).
 
 Input is plain arrays and metadata (:class:`NetworkArrays`), so the writer does not care how
-the numbers were obtained; :mod:`graspaff.compiler.build` feeds it from the learners and the
+the numbers were obtained; :mod:`graspaff.compiler.tabulate` feeds it from the learners and the
 exact inference. The container itself is :mod:`graspaff.runtime.table.format`'s business.
 
 Two steps make the tables small without giving up constant-time lookups:
@@ -30,6 +30,7 @@ import numpy as np
 
 from graspaff.runtime.table import format as fmt
 from graspaff.schema import Schema
+from graspaff.compiler.infer.inference import Compact
 
 __all__ = ["NetworkArrays", "as_compact", "block_bytes", "misfit_block", "misfit_keys",
            "network_sizes", "project", "quantize", "table_bytes", "table_payload"]
@@ -90,7 +91,6 @@ def _domain(kind: str, schema: Schema) -> tuple[tuple[int, ...], tuple[int, ...]
 
 def as_compact(value, kind: str, schema: Schema):
     """A dense array of the full domain shape, or a Compact, as a checked Compact."""
-    from graspaff.compiler.infer.inference import Compact
     ext, row = _domain(kind, schema)
     if isinstance(value, Compact):
         want = tuple(ext[a] for a in value.axes) + row

@@ -56,7 +56,7 @@ def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str 
             say(f"    using {shipped.name} (cannot check its trials: the [compiler] extra is "
                 f"not installed)")
             return shipped
-        from graspaff.compiler.build import load_trials
+        from graspaff.compiler.tabulate import load_trials
         from graspaff.compiler.dataset import Dataset
         trials, schema = load_trials(store_path, None)
         digest = Dataset.from_trials(trials, schema).sha256()
@@ -69,7 +69,7 @@ def _table_for(store_path: Path, work: Path, rebuild: bool, say, table_arg: str 
     if not have_compiler:
         from graspaff.errors import MissingExtraError
         raise MissingExtraError("demo --rebuild", "compiler", "numpy, scipy, pgmpy")
-    from graspaff.compiler.build import DEFAULT_BUILD, rebuild as build
+    from graspaff.compiler.tabulate import DEFAULT_BUILD, rebuild as build
     out = work / "grasp.msgpack"
     t0 = time.monotonic()
     result, _ = build(out, DEFAULT_BUILD, data=store_path, progress=lambda m: say(f"      {m}"))
@@ -116,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
 def _serve_and_ask(table_path: Path, objects: list[str]) -> int:
     from graspaff.errors import InputError
     from graspaff.runtime.protocol import codec as P
-    from graspaff.runtime.transport.client import TcpClient, UdpClient, describe_answer
+    from graspaff.runtime.commands.answer_text import describe_answer
+    from graspaff.runtime.transport.client import TcpClient, UdpClient
     from graspaff.runtime.table.reload import TableHolder
     from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from graspaff.argtypes import CAN_BASE_ID
 
 from graspaff.runtime.protocol.wire import DEFAULT_BASE_ID, Field, Layout, MessageSpec, message_specs
+from graspaff.errors import GraspaffError
 
 __all__ = ["check_base_id", "dbc_for_schema", "main", "render_dbc", "shipped_dbc_path"]
 
@@ -170,8 +171,8 @@ def dbc_for_schema(schema_path: str | None, base_id: int = DEFAULT_BASE_ID) -> s
     layout = None
     bins = None
     if schema_path:
-        from graspaff.schema import load_schema
-        from graspaff.runtime.table.bins import Bins
+        from graspaff.schema import load_schema   # lazy (start-up): serve imports this module too
+        from graspaff.runtime.table.bins import Bins   # lazy (start-up): only for a schema file
         schema = load_schema(schema_path)
         layout = Layout.for_protocol(schema)
         bins = {v.name: Bins(v.measure.unit, v.measure.lo, v.measure.hi, v.measure.cuts)
@@ -191,11 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--schema", help="schema TOML (default: the bundled grasp schema)")
     p.add_argument("-o", "--output", help="write here (atomically) instead of stdout")
     args = p.parse_args(argv)
-    from graspaff.errors import GraspaffError
     try:
         text = dbc_for_schema(args.schema, args.base_id)
         if args.output:
-            from graspaff.atomic import atomic_write_text
+            from graspaff.atomic import atomic_write_text   # lazy (start-up): tempfile, for -o only
             atomic_write_text(args.output, text, parents=False)
         else:
             print(text, end="")

@@ -122,7 +122,7 @@ def measure(schema, trials, p_true, *, bootstrap, seed, true_parents=None, extra
     BuildSettings), ``extra_nets`` (name → (interval compact, support compact, flagged
     points)) on the same entries; with ``true_parents`` (the goal's, schema indices) also
     "<net> | found the true parents" for each learned DAG whose goal parents are they."""
-    from graspaff.compiler.build import DEFAULT_BUILD, rebuild
+    from graspaff.compiler.tabulate import DEFAULT_BUILD, rebuild
     from graspaff.trials import write_trials_csv
     settings = settings or DEFAULT_BUILD
     if bootstrap is not None:
@@ -178,7 +178,7 @@ def measure(schema, trials, p_true, *, bootstrap, seed, true_parents=None, extra
 
 
 def _true_parents_net(schema, trials, parents_of_goal, extra_parents=None):
-    from graspaff.compiler.build.arrays import _hull
+    from graspaff.compiler.tabulate.arrays import _hull
     from graspaff.compiler.dataset import Dataset
     from graspaff.compiler.infer.inference import stability_compact, support_compact
     from graspaff.compiler.infer.misfit import misfit_points
@@ -271,7 +271,7 @@ def summarise(title: str, schema_name: str, per_seed: dict, seeds, *, verbose: b
 def fast_mcmc_settings():
     """The default build with DP+MCMC's short chains (the conformance suite's FAST_MCMC)."""
     from conformance.checks import FAST_MCMC
-    from graspaff.compiler.build import DEFAULT_BUILD
+    from graspaff.compiler.tabulate import DEFAULT_BUILD
     learning = DEFAULT_BUILD.learning.replace(
         mcmc_chains=FAST_MCMC["chains"], mcmc_samples=FAST_MCMC["samples"],
         mcmc_max_samples=FAST_MCMC["samples"], mcmc_tol=FAST_MCMC["tol"],

@@ -235,7 +235,7 @@ def run_losses(seeds, sizes):
 
 def run_build_time(sizes, seeds):
     """Wall-clock of `graspaff build` with learned cuts against the pre-binned schema."""
-    from graspaff.compiler.build import BuildSettings, rebuild
+    from graspaff.compiler.tabulate import BuildSettings, rebuild
     from graspaff.trials import Trial, write_trials_csv
     print("\nbuild time, measured (cut points learned) / the same schema pre-binned:")
     for text in (ONE, TWO):

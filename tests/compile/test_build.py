@@ -7,7 +7,7 @@ import pytest
 
 from conftest import listing
 from graspaff.cli import main
-from graspaff.compiler import build as B
+from graspaff.compiler import tabulate as B
 from graspaff.compiler.dataset import load_dataset
 from graspaff.compiler.emit.tables import NetworkArrays
 from graspaff.runtime import default_table_path, load_table
@@ -23,20 +23,29 @@ def run(capsys, *argv) -> tuple[int, str, str]:
     return code, out.out, out.err
 
 
-def test_two_builds_are_byte_identical(tmp_path, capsys):
-    a, b = tmp_path / "a.msgpack", tmp_path / "b.msgpack"
-    assert run(capsys, "--out", str(a))[0] == 0
+@pytest.fixture(scope="module")
+def cli_default_table(tmp_path_factory) -> bytes:
+    """The bytes of a plain ``graspaff build`` of the bundled trials (built once per module:
+    the determinism and the shipped-table tests compare against it)."""
+    out = tmp_path_factory.mktemp("default") / "t.msgpack"
+    with pytest.MonkeyPatch.context() as mp:    # the build time must come from the trials
+        mp.delenv("SOURCE_DATE_EPOCH", raising=False)
+        assert main(["build", "--out", str(out), "-q"]) == 0
+    return out.read_bytes()
+
+
+def test_two_builds_are_byte_identical(tmp_path, capsys, monkeypatch, cli_default_table):
+    monkeypatch.delenv("SOURCE_DATE_EPOCH", raising=False)
+    b = tmp_path / "b.msgpack"
     code, out, err = run(capsys, "--out", str(b))
-    assert code == 0 and a.read_bytes() == b.read_bytes()
+    assert code == 0 and b.read_bytes() == cli_default_table
     assert err == ""  # progress is shown on a terminal only (tests/core/test_console.py)
     assert "new table: sha256" in out and "bytes per network" in out
 
 
-def test_the_shipped_table_is_the_build_of_the_bundled_trials(tmp_path, capsys):
-    out = tmp_path / "fresh.msgpack"
-    assert run(capsys, "--out", str(out), "-q")[0] == 0
+def test_the_shipped_table_is_the_build_of_the_bundled_trials(cli_default_table):
     shipped = default_table_path().read_bytes()
-    assert shipped == out.read_bytes(), (
+    assert shipped == cli_default_table, (
         "tables/grasp.msgpack is stale: rebuild it with 'graspaff build --table tables/grasp.msgpack' in the repository root")
     t = load_table(default_table_path())
     assert t.provenance["n_trials"] == 758 and t.networks[t.default_network] == "dp"
@@ -97,12 +106,12 @@ def test_verify_table_catches_a_wrong_entry(schema, bundled_csv):
     arr = result.arrays[0]
     stab = arr.dense("stability", schema).copy()
     stab[0, 0, 0, 0, 0, 0, 0] += [3e-4, -3e-4, 0]
-    with pytest.raises(B.BuildError, match="stability entry"):
+    with pytest.raises(B.TableVerifyError, match="stability entry"):
         B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, stab, arr.dense("support", schema),
                                                     arr.dense("pda", schema), arr.dense("pea", schema))])
     sup = arr.dense("support", schema).copy()
     sup[1, 1, 1, 1, 1, 1, 1] += 1
-    with pytest.raises(B.BuildError, match="support"):
+    with pytest.raises(B.TableVerifyError, match="support"):
         B.verify_table(result.table, [NetworkArrays(arr.name, arr.method, arr.dense("stability", schema), sup,
                                                     arr.dense("pda", schema), arr.dense("pea", schema))])
     assert B.verify_table(result.table, [arr])["k2"] <= result.table.resolution
@@ -180,7 +189,9 @@ def test_learned_models_are_the_thesis_topologies(schema, bundled_csv):
     assert names(models["dp"][1]["parents"][g]) == {"height", "rigidity", "texture", "grasp"}
     assert names(models["en"][1]["parents"][g]) == {"shape", "height", "rigidity", "texture",
                                                      "grasp", "probe"}
-    assert np.isclose(sum(models["dp"][1]["goal_edge_probs"]) > 0, True)
+    probs = dict(zip(schema.names, models["dp"][1]["goal_edge_probs"]))   # P(edge into the goal)
+    assert all(probs[n] > 0.9 for n in ("height", "rigidity", "texture", "grasp")), probs
+    assert all(probs[n] < 0.1 for n in ("shape", "probe")), probs
 
 
 OTHER_SCHEMA = schema_toml(

@@ -21,7 +21,7 @@ from next_support import stir_data, stir_schema
 
 
 def _table(path, schema, data, parents):
-    from graspaff.compiler.build import build_table, network_arrays
+    from graspaff.compiler.tabulate import build_table, network_arrays
     nets = {"a": fit_network(data, parents, name="a", method="en"),
             "b": fit_network(data, [() for _ in parents], name="b", method="en")}
     arrays = [network_arrays(n, m, data, next_trial=False) for n, m in nets.items()]

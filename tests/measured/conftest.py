@@ -2,7 +2,7 @@
 
 import pytest
 
-from graspaff.compiler.build import BuildSettings, rebuild
+from graspaff.compiler.tabulate import BuildSettings, rebuild
 from graspaff.simulate_measured import measured_truth, simulate_measured
 from graspaff.trials import write_trials_csv
 

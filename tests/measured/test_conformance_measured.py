@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from graspaff.compiler.build import BuildSettings, rebuild
+from graspaff.compiler.tabulate import BuildSettings, rebuild
 from graspaff.runtime.table.lookup import load_table
 from graspaff.schema import parse_schema
 from graspaff.simulate_measured import measured_truth, simulate_measured

@@ -4,7 +4,7 @@ the data they came from), the peers' cut points, the simulator's hidden truth, t
 import numpy as np
 import pytest
 
-from graspaff.compiler.build import BuildSettings, rebuild
+from graspaff.compiler.tabulate import BuildSettings, rebuild
 from graspaff.compiler.measure.cuts import (bdeu_cuts, candidates, equal_frequency_cuts,
                                             equal_width_cuts, mdlp_cuts)
 from graspaff.compiler.plan import plan_build

@@ -1,81 +1,25 @@
-"""Steps 3–5 of the build: the table bytes (:func:`build_table`, deterministic), their
-verification through the runtime (:func:`verify_table`) and the atomic write
-(:func:`write_table`)."""
+"""The check that a new table answers what was computed: every stored answer of every
+network, read back through the runtime's loader and lookups, against the exact arrays the
+writer (:mod:`.tables`) encoded. :func:`graspaff.compiler.tabulate.build_table` runs it
+before anything is written; :class:`TableVerifyError` says which network and which answer
+differ (a bug in the writer or the runtime, never in the input).
+"""
 
 from __future__ import annotations
 
-import datetime as _dt
-import os
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from graspaff import __version__
-from graspaff.atomic import atomic_write_bytes
-from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.emit.tables import NetworkArrays, table_payload
-from graspaff.runtime.table import format as fmt
-from graspaff.runtime.table.lookup import Table, loads_table
+from graspaff.compiler.emit.tables import NetworkArrays, misfit_keys
+from graspaff.errors import GraspaffError
+from graspaff.runtime.table.lookup import Table
 
-from graspaff.compiler.build.base import BuildError, BuildResult, _plain
+__all__ = ["TableVerifyError", "verify_table"]
 
 
-def built_at_from(recorded: Sequence[str], override: int | None = None) -> int:
-    """Build time from the inputs (unix seconds): ``override`` (``--built-at``), else
-    ``SOURCE_DATE_EPOCH``, else the newest trial's ``recorded_at``, else 0. Never the clock,
-    so that the same inputs give the same bytes."""
-    if override is not None:
-        return int(override)
-    env = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
-    if env:
-        try:
-            return int(env)
-        except ValueError:
-            raise BuildError(f"SOURCE_DATE_EPOCH must be an integer, got {env!r}") from None
-    newest = 0
-    for text in recorded:
-        if not text:
-            continue
-        try:
-            t = _dt.datetime.fromisoformat(text.replace("Z", "+00:00"))
-        except ValueError:
-            continue
-        if t.tzinfo is None:
-            t = t.replace(tzinfo=_dt.timezone.utc)
-        newest = max(newest, int(t.timestamp()))
-    return newest
-
-
-def build_table(data: Dataset, arrays: Sequence[NetworkArrays], *, default: str, seed: int,
-                params: dict, built_at: int, verify: bool = True,
-                measured: dict | None = None) -> BuildResult:
-    """Encode, load back and verify; :class:`BuildError` if anything does not match.
-
-    ``measured``: the measured features' cut points (:mod:`graspaff.compiler.measure`), the
-    payload's optional ``measured`` map; absent (not empty) for a schema without any, so
-    such tables keep their bytes.
-
-    ``verify=False`` only encodes (``table`` is then ``None``): for ``graspaff follow``,
-    whose every update is re-validated by the server's loader before it is served."""
-    names = [a.name for a in arrays]
-    if default not in names:
-        raise BuildError(f"default network {default!r} is not among the networks built "
-                         f"({', '.join(names)})")
-    provenance = {"trials_sha256": data.sha256(), "n_trials": data.n_rows,
-                  "compiler_version": __version__, "params": _plain(params), "seed": int(seed),
-                  "built_at": int(built_at), "schema_sha256": data.schema.sha256()}
-    if params.get("protocol") is False:
-        provenance["protocol"] = False
-    payload = table_payload(data.schema, arrays, default=default, provenance=provenance)
-    if measured:
-        payload["measured"] = measured
-    blob = fmt.encode_table(payload)
-    table = None
-    if verify:
-        table = loads_table(blob, source="<new table>")
-        verify_table(table, arrays)
-    return BuildResult(data=blob, table=table, arrays=tuple(arrays), payload=payload)
+class TableVerifyError(GraspaffError):
+    """A new table does not read back as computed (nothing was written)."""
 
 
 def _points(shape) -> np.ndarray:
@@ -91,7 +35,7 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
     In proportion to what is stored: each compact answer is checked at every point of its
     own axes, the other axes set to seeded random codes (unknown included), so the check
     also proves that the answer really does not move along the axes stored with stride 0.
-    Returns the largest deviation per network (in probability); :class:`BuildError` if one
+    Returns the largest deviation per network (in probability); :class:`TableVerifyError` if one
     exceeds the table's resolution or a support count differs.
     """
     schema = table.schema.to_schema()
@@ -121,13 +65,13 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
             if kind == "support":
                 got = np.array([table.support_raw(int(o), int(a), k) for o, a in zip(o_idx, a_idx)])
                 if not np.array_equal(got, exact[:, 0]):
-                    raise BuildError(f"network {arr.name!r}: the new table's support counts "
+                    raise TableVerifyError(f"network {arr.name!r}: the new table's support counts "
                                      f"differ from the exact ones")
                 continue
             if kind == "next":
                 got = np.asarray([table.next_raw(int(o), k) for o in o_idx], dtype=np.int64)
                 if not np.array_equal(got.reshape(exact.shape), exact):
-                    raise BuildError(f"network {arr.name!r}: the new table's next-trial "
+                    raise TableVerifyError(f"network {arr.name!r}: the new table's next-trial "
                                      f"choices differ from the computed ones")
                 continue
             if kind == "interval":
@@ -137,7 +81,7 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
                 bad = ((got[:, 0] > exact[:, 0] + 1e-9) | (got[:, 1] < exact[:, 1] - 1e-9)
                        | (np.abs(got - exact).max(axis=1, initial=0) > tol))
                 if bad.any():
-                    raise BuildError(f"network {arr.name!r}: a stored credible interval does "
+                    raise TableVerifyError(f"network {arr.name!r}: a stored credible interval does "
                                      f"not enclose the computed one within the resolution")
                 # the point answer lies inside its own interval at every stored entry (the
                 # interval's axes include the answer's, so this is every entry of both)
@@ -147,7 +91,7 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
                 outside = (p < got[:, 0] - 1e-12) | (p > got[:, 1] + 1e-12) if len(p) else p > 0
                 if outside.any():
                     j = int(np.flatnonzero(outside)[0])
-                    raise BuildError(f"network {arr.name!r}: at {int(outside.sum())} stored "
+                    raise TableVerifyError(f"network {arr.name!r}: at {int(outside.sum())} stored "
                                      f"entries the answer lies outside its own interval (first: "
                                      f"{p[j]:.4f} outside [{got[j, 0]:.4f}, {got[j, 1]:.4f}])")
                 continue
@@ -163,7 +107,7 @@ def verify_table(table: Table, arrays: Sequence[NetworkArrays], *, seed: int = 0
             _verify_misfit(table, arr, schema, k)
         for what, e in errs.items():
             if not e <= tol:
-                raise BuildError(f"network {arr.name!r}: a {what} entry of the new table is "
+                raise TableVerifyError(f"network {arr.name!r}: a {what} entry of the new table is "
                                  f"{e:.3g} from the exact value (resolution {table.resolution:.3g})")
         worst[arr.name] = float(max(errs.values()))
     return worst
@@ -173,28 +117,14 @@ def _verify_misfit(table: Table, arr: NetworkArrays, schema, k: int) -> None:
     """The stored misfit flags read back exactly: every flagged point reads flagged, as many
     entries are flagged as were computed (so no other one is), and a point one code away from
     each flagged one reads as the computed set says. Cost: the flagged points."""
-    from graspaff.compiler.emit.tables import misfit_keys
     keys = misfit_keys(schema, arr.misfit) if arr.misfit is not None else []
     n_a = table.n_action_points
     want = set(keys)
     probe = set(keys) | {key + 1 for key in keys if key + 1 < table.n_object_points * n_a}
     for key in sorted(probe):
         if table.misfit_raw(key // n_a, key % n_a, k) != (key in want):
-            raise BuildError(f"network {arr.name!r}: the new table's misfit flag at extended "
+            raise TableVerifyError(f"network {arr.name!r}: the new table's misfit flag at extended "
                              f"point {key // n_a}, action {key % n_a} differs from the computed one")
     if table.misfit_count(k) != len(keys):
-        raise BuildError(f"network {arr.name!r}: the new table flags {table.misfit_count(k)} "
+        raise TableVerifyError(f"network {arr.name!r}: the new table flags {table.misfit_count(k)} "
                          f"entries misfit, {len(keys)} were computed")
-
-
-def write_table(path: str | os.PathLike, data: bytes) -> None:
-    """Atomically replace ``path`` with ``data`` and check what landed on disk."""
-    target = Path(path)
-    try:
-        atomic_write_bytes(target, data)  # keeps the old file's mode; a new one gets 0666 & ~umask
-        on_disk = target.read_bytes()
-    except OSError as exc:
-        raise BuildError(f"{path}: cannot write the table ({exc.strerror or exc}); the previous "
-                         f"file, if any, is unchanged") from None
-    if on_disk != data:
-        raise BuildError(f"{path}: the file on disk differs from the table just written")

@@ -39,6 +39,8 @@ from graspaff.compiler.tabulate import (BuildError, build_table, built_at_from,
 from graspaff.compiler.dataset import Dataset
 from graspaff.store import TrialStore
 from graspaff.compiler.learn.params import refit
+from graspaff.compiler.measure import MeasuredError, resolve_measured
+from graspaff.runtime.table.bins import bin_value
 
 __all__ = ["Follower", "FollowSettings", "Update"]
 
@@ -118,7 +120,6 @@ class Follower:
     def _init_measured(self) -> None:
         if not self.schema.measured_vars:
             return
-        from graspaff.compiler.measure import MeasuredError, resolve_measured
         try:
             res = resolve_measured(self._store.effective_trials(), self.schema)
         except MeasuredError as exc:
@@ -129,7 +130,6 @@ class Follower:
     def _recode(self, vals):
         """The measured columns binned again with the start's cut points (rows with a raw
         value; a row that gave a state keeps its code)."""
-        from graspaff.runtime.table.bins import bin_value
         for i, cuts in self._cuts.items():
             m = self.schema.variables[i].measure
             for k, row in enumerate(self._values):

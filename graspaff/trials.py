@@ -19,6 +19,7 @@ from graspaff.atomic import atomic_write_text
 from graspaff.errors import TrialDataError
 from graspaff.schema import RESERVED_COLUMNS, Schema
 from graspaff.runtime.commands.humane import did_you_mean
+from graspaff.runtime.table.bins import parse_measurement
 
 __all__ = ["Trial", "catalog_warnings", "format_trials_csv", "parse_trials_csv", "read_trials_csv",
            "write_trials_csv"]
@@ -49,7 +50,6 @@ def measured_code(var, token: str) -> tuple[int | None, float | None, str | None
     """One CSV/CLI cell of a measured variable: (code, raw value, problem). A number (with
     the variable's unit or none) is binned; a state name or 1-based code is taken as the
     state (no raw value: ``2`` in a measured column is a measurement, ``normal`` a state)."""
-    from graspaff.runtime.table.bins import parse_measurement
     m = var.measure
     value = parse_measurement(token, m.unit)
     if value is None:

@@ -150,7 +150,7 @@ def make_follower(schema: Schema, *, udp: str | None = None, can: str | None = N
 def _yarp_follower(name: str, layout) -> Follower:
     """``--follow-yarp PORT``: a YARP input port registered with the name server (found as
     YARP finds it); the controller writes ``OBJECT ACTION`` Bottles to it."""
-    from graspaff.runtime.transport.yarp.listener import YarpAnnounceListener
+    from graspaff.runtime.transport.yarp.listener import YarpAnnounceListener   # lazy (start-up): only with --follow-yarp
     try:
         return Follower(YarpAnnounceListener(name, layout=layout), layout)
     except ValueError as exc:

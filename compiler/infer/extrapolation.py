@@ -40,6 +40,8 @@ import numpy as np
 from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.infer.inference import Compact, query_axes, stability_compact, support_compact
 from graspaff.compiler.learn.params import Network, fit_network
+from graspaff.compiler.infer.misfit import own_cells
+from graspaff.compiler.infer.uncertainty import _exact_axes, _interval_posterior
 
 __all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "fit_hierarchy"]
 
@@ -139,8 +141,6 @@ def _loo_cells(data: Dataset, base: Network, prior_count: float):
     """``(n, k, p, v)`` per held-out (object, action) cell with support left: its own trials,
     the DAG's answer fitted without the object and that answer's posterior variance (the
     fitted goal row's, where the answer is one row; else 0)."""
-    from graspaff.compiler.infer.misfit import own_cells
-    from graspaff.compiler.infer.uncertainty import _exact_axes, _interval_posterior
     schema = data.schema
     g, s = schema.goal_index, schema.goal_state
     q = query_axes(schema)

@@ -23,6 +23,7 @@ from graspaff.schema import Schema, default_schema
 from graspaff.sources import is_store
 from graspaff.store import TrialStore
 from graspaff.trials import read_trials_csv
+from graspaff.compiler.measure import MeasuredError, resolve_measured
 
 def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     """Trials and schema from a CSV (default: the bundled trials) or a ``.sqlite`` store.
@@ -130,7 +131,6 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
         raise BuildError(f"--interval-bootstrap {interval_bootstrap}: a number of resamples is >= 0")
     measured = {}
     if schema.measured_vars:   # cut points given or learned, every raw value binned again
-        from graspaff.compiler.measure import MeasuredError, resolve_measured
         try:
             res = resolve_measured(trials, schema, ess=structure_ess)
         except MeasuredError as exc:

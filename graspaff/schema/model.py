@@ -20,6 +20,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping
 
+from graspaff.runtime.table.bins import bin_value
+
 __all__ = ["LEARN_METHODS", "PEA_PRIORS", "ROLES", "RESERVED_COLUMNS", "CatalogObject", "Measure",
            "Schema", "State", "Variable", "iter_points"]
 
@@ -133,7 +135,6 @@ class Variable:
         """A measured variable's code for ``value`` under its schema cut points (provisional
         equal-width ones while the cuts are to be learned); ``None`` = unknown (NaN, ±inf,
         outside the declared range). The rule: :func:`graspaff.runtime.table.bins.bin_value`."""
-        from graspaff.runtime.table.bins import bin_value
         m = self.measure
         return bin_value(value, m.provisional_cuts(self.card), m.lo, m.hi)
 

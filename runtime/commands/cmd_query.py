@@ -351,9 +351,11 @@ def _ask_next(table, where, args) -> int:
     from graspaff.runtime.commands.humane import network_from_arg
     from graspaff.runtime.protocol import codec as P
     from graspaff.runtime.protocol.jsonlines import answer_to_json
+    from graspaff.runtime.protocol.identity import protocol_problem
     from graspaff.runtime.protocol.responder import Responder, layout_of_table
-    from graspaff.runtime.transport.client import Answer, describe_answer
-    problem = table.protocol_problem()
+    from graspaff.runtime.commands.answer_text import describe_answer
+    from graspaff.runtime.protocol.answer import Answer
+    problem = protocol_problem(table)
     if problem:
         raise QueryError(f"--next asks the robot's question, but this table cannot answer it: "
                          f"{problem}", field="--next")

@@ -43,6 +43,7 @@ from graspaff.runtime.protocol.codec import (
     PeaResponse, ProtocolError, Request, StabilityRequest, StabilityResponse, Status,
     IntervalRequest, IntervalResponse, NEXT_MODES, NEXT_REASONS, NextRequest, NextResponse,
     NextSetRequest)
+from graspaff.runtime.table.bins import states_for_numbers
 
 __all__ = ["MAX_LINE", "answer_object", "answer_to_json", "handle_json_line", "match_name", "request_from_json"]
 
@@ -322,7 +323,6 @@ def _bin_measured(obj: dict, table) -> dict:
     """A request whose object gives a number for a measured feature, with that number binned
     by the table's cut points (a state name, or null = unknown for a value outside the
     declared range): the rest of the codec then reads it as any other object."""
-    from graspaff.runtime.table.bins import states_for_numbers
     spec = obj.get("object")
     if not isinstance(spec, dict):
         return obj

@@ -17,6 +17,7 @@ from graspaff.runtime.table._format_layout import (_DTYPES, BLOCK_KINDS, DEFAULT
                                              decode_keys, decode_rows)
 from graspaff.runtime.errors import (CorruptTableError, MissingBlockError,
                                      StrideMismatchError, TableLimitError)
+from graspaff.runtime.table.bins import MAX_CUTS, check_cuts
 
 __all__ = ["validate_payload"]
 
@@ -226,7 +227,6 @@ def _check_next(rows, n_actions: int, where: str) -> None:
 def _check_measured(m, sch: dict) -> None:
     """The optional ``measured`` map (FORMAT.md): per measured object feature its unit,
     declared range and cut points — what the runtime bins a number with."""
-    from graspaff.runtime.table.bins import MAX_CUTS, check_cuts
     where = "payload.measured"
     if not isinstance(m, dict):
         raise CorruptTableError(f"{where}: expected a map")

@@ -122,7 +122,7 @@ def test_every_documented_command_uses_real_commands_and_options():
     bad = []
     for page, line, whole in cmds:
         try:
-            argv = shlex.split(line.replace("python -m graspaff", "graspaff"))[1:]
+            argv = shlex.split(line.replace("python -m graspaff", "graspaff"), comments=True)[1:]
         except ValueError:
             bad.append(f"{page}: {line}: not shell words")
             continue

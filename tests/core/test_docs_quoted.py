@@ -24,7 +24,7 @@ FLAG = re.compile(r"(?<![\w-])(--[a-z][a-z0-9-]*)")
 TOP = ("graspaff", "compiler", "runtime", "tui", "tables", "tests", "docs", ".ci")
 PATH = re.compile(r"(?<![\w./$~-])((?:%s)/[\w./-]*[\w/])" % "|".join(map(re.escape, TOP)))
 # flags of other tools the docs quote (the linker, pytest, pip)
-FOREIGN = {"--gc-sections", "--tb", "--durations", "--no-deps", "--force-reinstall"}
+FOREIGN = {"--gc-sections", "--tb", "--durations", "--pdb", "--no-deps", "--force-reinstall"}
 
 
 FENCE = re.compile(r"^```.*?^```", re.M | re.S)

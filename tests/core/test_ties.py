@@ -13,7 +13,8 @@ from graspaff.runtime import load_table
 from graspaff.runtime.protocol import codec as P
 from graspaff.runtime.protocol.responder import Responder
 from graspaff.runtime.table.lookup import default_table_path
-from graspaff.runtime.transport.client import Answer, describe_answer
+from graspaff.runtime.commands.answer_text import describe_answer
+from graspaff.runtime.protocol.answer import Answer
 
 
 def test_query_names_exactly_the_tied_actions(capsys):

@@ -26,6 +26,7 @@ from graspaff.tui.view.dialogs import ConfirmDialog, ErrorDialog, NoteDialog
 from graspaff.tui.view.screens import MIN_SIZE, CountsScreen, state_keys
 from graspaff.tui.view.widgets import (InfoLine, LatestLabels, ProgressLine, StatusLine,
                                        TrialPanel)
+from graspaff.tui.view.screens import keys_text
 
 __all__ = ["LabelScreen"]
 
@@ -81,7 +82,6 @@ class LabelScreen(Screen):
     def compose(self) -> ComposeResult:
         yield Header(show_clock=False)
         yield TrialPanel(id="trial")
-        from graspaff.tui.view.screens import keys_text
         yield StatusLine(self.notice or f"ready: run the trial, then press its outcome key "
                                         f"({keys_text(self.session.goal.states)})", id="status")
         yield StationLine(self.session, id="station")  # lease, outages, other stations
@@ -265,7 +265,6 @@ class LabelScreen(Screen):
         # stable/slips/drops) must not look as if it did something: say so, name the keys.
         key = event.key
         if len(key) == 1 and key.isalnum() and key not in self._bound_keys():
-            from graspaff.tui.view.screens import keys_text
             self.app.bell()
             self.status.also(f"key {key} NOT recorded: not a label key; label keys: "
                              f"{keys_text(self.session.goal.states)} (? lists every key)",

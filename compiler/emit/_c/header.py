@@ -17,6 +17,7 @@ from graspaff.compiler.emit._c.frames import FRAMES
 from graspaff.compiler.emit._c.handler import HANDLER
 from graspaff.compiler.emit._c.lookups import LOOKUPS
 from graspaff.compiler.emit._c.text import Namer, c_comment, c_string, ext_cards, ident, render, schema_sha256
+from graspaff.compiler.emit._c.measured import measured_prototypes
 
 __all__ = ["header_text"]
 
@@ -230,7 +231,6 @@ def header_text(c) -> str:
     types = render(_TYPES, c.prefix)
     protos = render(_PROTOTYPES.replace("@KINDS@", _kind_prototypes(c)), c.prefix)
     if c.table.measured:   # measured features: gx_bin (compiler/emit/_c/measured.py)
-        from graspaff.compiler.emit._c.measured import measured_prototypes
         protos += render(measured_prototypes(c), c.prefix)
     fixed = constants + types + protos + render(LOOKUPS + MISFIT_LOOKUPS + BEST_ACTIONS + FRAMES + HANDLER,
                                                  c.prefix)

@@ -21,6 +21,7 @@ from graspaff.compiler.report.render.markdown_table import (md_table, net_format
                                                      thesis_three as _three)
 from graspaff.compiler.settings import DEFAULT_SETTINGS
 from graspaff.compiler.report.sensitivity import friedman_range
+from graspaff.compiler.report.findings import verdict_text
 
 __all__ = ["md_table", "render"]
 
@@ -114,7 +115,6 @@ def _headline(ctx) -> str:
     p1 = f["friedman_three"][1]
     sens = ctx.sensitivity
     if _thesis(ctx):
-        from graspaff.compiler.report.findings import verdict_text
         text = verdict_text(f["holds"], f.get("fixed_in_advance"), robustness_summary(ctx))
         out.append(f"- Thesis findings checked row by row: **{text}** (section \"Does it hold?\").")
     three = _three(ctx)

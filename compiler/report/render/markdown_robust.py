@@ -14,6 +14,7 @@ from graspaff.compiler.report.findings import (FAILS, HOLDS, NOT_COMPARABLE, is_
 from graspaff.compiler.report.render.markdown_table import md_table, p_text
 from graspaff.compiler.report.robustness import KNOBS, summarise_robustness
 from graspaff.compiler.report.sensitivity import median_winner
+from graspaff.compiler.report.findings import verdict_text
 
 __all__ = ["holds_section", "protocol_text", "robustness_section", "robustness_summary",
            "sensitivity_section", "share_text"]
@@ -80,7 +81,6 @@ def holds_section(ctx) -> str:
     head = ["finding", "thesis", "here", "verdict", "reason",
             *(["holds at (seeds × ESS × protocol)"] if summ else []),
             *(["fixed in advance"] if fixed else [])]
-    from graspaff.compiler.report.findings import verdict_text
     return (f"## Does it hold?\n\n{lead}\n\n**{verdict_text(rows_in, fixed, summ)}.**\n\n" +
             md_table(head, rows, "lllcl" + "r" * bool(summ) + "l" * bool(fixed)))
 

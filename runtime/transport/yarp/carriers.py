@@ -31,6 +31,7 @@ import struct
 from dataclasses import dataclass, field
 
 from graspaff.runtime.transport.yarp import bottle as _bottle
+from graspaff.runtime.transport.yarp.commands import error_bottle
 
 __all__ = ["Admin", "Close", "Data", "Hello", "PortCommand", "Receiver", "ack_bytes",
            "reply_bytes", "tcp_header", "yarp_number"]
@@ -224,7 +225,6 @@ class Receiver:
             return None, exc
 
     def _error_reply(self, message: str) -> bytes:
-        from graspaff.runtime.transport.yarp.commands import error_bottle
         return reply_bytes(error_bottle("bad_bottle", message), self.carrier or "tcp", self.ack)
 
     # --- text carrier ----------------------------------------------------------------

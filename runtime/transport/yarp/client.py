@@ -10,6 +10,7 @@ import struct
 
 from graspaff.runtime.transport.yarp import bottle as _bottle
 from graspaff.runtime.transport.yarp.carriers import tcp_header, yarp_number
+from graspaff.runtime.transport.yarp.nameserver import NameServer, find_name_server
 
 __all__ = ["YarpRpcClient"]
 
@@ -36,7 +37,6 @@ class YarpRpcClient:
     @classmethod
     def by_name(cls, port_name: str, *, server: str | None = None, **kw) -> "YarpRpcClient":
         """Connect to a registered port, finding the name server as YARP does."""
-        from graspaff.runtime.transport.yarp.nameserver import NameServer, find_name_server
         host, port, _ = find_name_server(server)
         reg = NameServer(host, port).query(port_name)
         if reg is None:

@@ -25,7 +25,7 @@ def add_options(p: argparse.ArgumentParser) -> None:
 
 
 def _config(args):
-    from graspaff.runtime.transport.server import ServerConfig
+    from graspaff.runtime.transport.server import ServerConfig   # lazy (start-up): only with --yarp
     return ServerConfig(max_connections=args.max_connections, max_per_peer=args.max_per_peer,
                         connect_rate=args.connect_rate or None,
                         frame_timeout=args.frame_timeout)
@@ -36,13 +36,13 @@ def start(args: argparse.Namespace, holder, log: logging.Logger):
     they are. Bad options, no name server, or a name in use: one :class:`InputError`."""
     if not getattr(args, "yarp", None):
         if getattr(args, "yarp_server", None):
-            from graspaff.errors import InputError
+            from graspaff.errors import InputError   # lazy (start-up): only with --yarp
             raise InputError("--yarp-server needs --yarp NAME")
         return None
-    from graspaff.errors import InputError
-    from graspaff.runtime.transport.announce import describe_announce
-    from graspaff.runtime.transport.yarp.nameserver import NameServerError
-    from graspaff.runtime.transport.yarp.service import YarpService
+    from graspaff.errors import InputError   # lazy (start-up): only with --yarp
+    from graspaff.runtime.transport.announce import describe_announce   # lazy (start-up): only with --yarp
+    from graspaff.runtime.transport.yarp.nameserver import NameServerError   # lazy (start-up): only with --yarp
+    from graspaff.runtime.transport.yarp.service import YarpService   # lazy (start-up): only with --yarp
 
     def announced(ann):
         try:

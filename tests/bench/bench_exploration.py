@@ -1,300 +1,282 @@
-"""Does choosing the trials save robot time? Learning curves of held-out log loss against the
-number of trials, for the thesis's plan, random trials and the exploring policy (NEXT).
+"""Does choosing the trials save robot time? Held-out log loss against the number of trials
+for the stored next-trial choice and its baselines, paired over data seeds.
 
-    python tests/bench/bench_exploration.py [--seeds 10] [--schemas grasp,gen:3,gen:11]
+    python tests/bench/bench_exploration.py [--first 0] [--seeds 20]
+        [--schemas grasp,gen:3,gen:11] [--structures k2,dp] [--every 50]
         [--out exploration.json] [--figure exploration.png]
 
-Setup, the same for every policy (only the choice of the next trial differs):
+Setup (``exploration_sim.py``), the same for every policy — only the choice differs:
 
-* **Truth and simulator.** ``grasp``: the bundled ground truth (``graspaff.simulate``,
-  stability | height, rigidity, texture, grasp) on the 21 catalog objects × 8 actions.
-  ``gen:S``: the conformance generator's random schema and truth of seed S
-  (``tests/conformance/generate.py``: shuffled variable order, several effects, the goal
-  often under another effect), on its catalog objects (or its pool of feature points).
-* **The learner.** What ``graspaff follow`` serves: the structure re-learned (K2, layering,
-  the schema's K2 order) every ``--structure-every`` labels, the BDeu parameters refit after
-  every label (ESS = 10 % of the trials).
-* **Held-out log loss.** The exact expectation, not a sample: the mean over every candidate
-  object × action (uniform) of the cross-entropy ``−Σ_s P_true(s | o, a) log₂ P(s | o, a)``
-  of the goal, in bits; the truth's own entropy is its floor.
-* **Policies.** ``plan`` — the thesis's design: every object × action repeated r times,
-  r drawn from 3..10 per pair as the simulator does, in rounds (one repetition of every pair
-  per round, pairs shuffled). ``random`` — a uniformly random object and action. ``explore``
-  — one round of every object × action first (so that K2 sees every pair once), then the
-  NEXT_SET explore answer over every candidate: the (object, action) of largest expected
-  information gain under the current network (``compiler/infer/next_trial.py``; lowest
-  index on ties, as the runtime).
-* **Trials saved.** For each seed: N_plan = the plan's length; its final log loss L; the
-  first n at which the exploring policy's curve is at or below L (checked every
-  ``--every`` trials, up to 2 N_plan); saved = 1 − n / N_plan. Median and spread over seeds.
+* **Truth.** ``grasp``: the bundled ground truth on the 21 catalog objects × 8 actions;
+  ``gen:S``: the conformance generator's schema and truth of seed S on its catalog and
+  pool of feature points.
+* **Learner.** What ``follow`` serves: the structure re-learned (``--structures``: K2 or
+  DP, layering on) every ``--every`` labels, BDeu parameters after every label (ESS 10 %
+  of the trials); ``truth`` keeps the true parents (parameters only).
+* **Held-out log loss.** Exact, not sampled: the mean over every candidate object × action
+  of ``−Σ_s P_true(s | o, a) log₂ P(s | o, a)`` of the goal (bits); the truth's entropy is
+  its floor.
+* **Labels.** Common random numbers: the k-th trial of a pair gets the same label under
+  every policy of a seed, so the policies are compared on the same luck.
+* **Policies** (all in the same run): ``design`` — the thesis's design as ``graspaff
+  simulate`` draws it (3..10 repetitions per pair summing to 758 on grasp, the same
+  repetitions per pair elsewhere), shuffled; ``round_robin`` — one shuffled order of all
+  pairs, repeated; ``random`` — uniform; ``choice`` — the stored choice
+  (:mod:`graspaff.compiler.infer.trial_value`: the expected reduction of the
+  query-weighted held-out log loss averaged over the parent sets' posterior, a balanced
+  fraction mixed in, the learner's prior; quantised to the table's gain unit, lowest index
+  on ties, exactly what NEXT_SET answers over every candidate); ``oracle`` — knows the true
+  network and picks, greedily, the trial whose label most reduces the learner's expected
+  held-out loss (expectation under the truth, the learner's structure and prior) — the best
+  one-step policy by this criterion.
 
-Prints a table per schema and writes the curves as JSON (``--out``) for the report's
-figure (``compiler/report/exploration.py``), and optionally the figure itself.
+**Metrics.** The design length ``N`` (758 on grasp). Primary: the loss at equal trial counts
+on the budget grid 25/50/100/150 % of ``N``, paired over seeds (Wilcoxon signed-rank,
+choice vs round-robin and vs random). Trials to target: the target is round-robin's loss at
+``N`` *averaged over the seeds* (not one noisy endpoint); ``n`` = the first checked count
+(every ``--check`` trials, up to 150 % of ``N``) at which a curve is at or below it; saving
+= 1 − n / N. The metric's own bias is shown on round-robin itself (its saving should be 0;
+a noisy first crossing makes it positive). The last stdout line per schema × structure is
+one JSON object (keys: schema, structure, seeds, design_length, target, policies{...},
+wilcoxon_p, gap_closed).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import random
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests"))
-sys.path.insert(0, str(ROOT / "tests" / "support"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import exploration_sim as S  # noqa: E402
+
+BUDGETS = (0.25, 0.5, 1.0, 1.5)
+SETTINGS = None       # a ChoiceSettings to try instead of the stored default (tuning)
 
 
-@dataclass
-class World:
-    """A schema, its truth and the candidate trials (object feature points × actions)."""
+class Chooser:
+    """The stored choice, computed as the table computes it (families refreshed every
+    ``refresh`` labels; the counts are current at every label)."""
 
-    name: str
-    schema: object
-    parents: dict          # effect -> parent indices
-    cpt: dict              # effect -> {parent codes: distribution}
-    order: tuple           # effects, topological
-    objects: list          # (name, feature codes)
-    actions: list          # action codes
+    def __init__(self, world: S.World, learner: S.Learner, refresh: int = 10):
+        from graspaff.compiler.infer.trial_value import ChoiceSettings
+        self.world, self.learner, self.refresh = world, learner, refresh
+        self.settings = SETTINGS or ChoiceSettings()
+        self.points = world.points()
+        self._fams, self._at, self._parents = None, -1, None
 
-    def true_goal(self, obj, act) -> np.ndarray:
-        """P_true(goal | o, a): enumerate the effects in order."""
-        sch = self.schema
-        codes = dict(zip(sch.object_vars, obj)) | dict(zip(sch.action_vars, act))
-        dist = {(): 1.0}
-        for pos, e in enumerate(self.order):
-            nxt = {}
-            for key, p in dist.items():
-                ctx = codes | dict(zip(self.order[:pos], key))
-                for s, q in enumerate(self.cpt[e][tuple(ctx[v] for v in self.parents[e])]):
-                    nxt[key + (s,)] = nxt.get(key + (s,), 0.0) + p * q
-            dist = nxt
-        g = self.order.index(sch.goal_index)
-        out = np.zeros(sch.cards[sch.goal_index])
-        for key, p in dist.items():
-            out[key[g]] += p
-        return out
-
-    def sample(self, rng: random.Random, obj, act) -> tuple:
-        sch = self.schema
-        codes = [0] * sch.n
-        for i, c in zip(sch.object_vars, obj):
-            codes[i] = c
-        for i, c in zip(sch.action_vars, act):
-            codes[i] = c
-        for e in self.order:
-            dist = self.cpt[e][tuple(codes[p] for p in self.parents[e])]
-            u, acc, k = rng.random(), 0.0, len(dist) - 1
-            for j, p in enumerate(dist):
-                acc += p
-                if u < acc:
-                    k = j
-                    break
-            codes[e] = k
-        return tuple(codes)
+    def pick(self) -> int:
+        from graspaff.compiler.infer.next_trial import GAIN_UNIT
+        from graspaff.compiler.infer.trial_value import choice_families, configurations, trial_values
+        L, sch = self.learner, self.world.schema
+        if (self._fams is None or L.n - self._at >= self.refresh or self._parents != L.parents):
+            self._fams = choice_families(L.data, sch.cards, goal=sch.goal_index,
+                                         object_vars=sch.object_vars, action_vars=sch.action_vars,
+                                         effect_vars=sch.effect_vars, parents=L.parents,
+                                         allowed=L.allowed, settings=self.settings)
+            self._at, self._parents = L.n, list(L.parents)
+        mids = [e for e in L.order if e != sch.goal_index]
+        codes, prob = configurations(sch.cards, mids, L.parents, L.cpt, self.points)
+        v = trial_values(L.data, sch.cards, self._fams, L.ess(), codes, prob, codes, prob)
+        if self.settings.evidence > 0:
+            from graspaff.compiler.infer.trial_value import choice_candidates, evidence_values
+            cands = choice_candidates(sch.cards, goal=sch.goal_index, object_vars=sch.object_vars,
+                                      action_vars=sch.action_vars, effect_vars=sch.effect_vars,
+                                      parents=L.parents, allowed=L.allowed)
+            v = v + self.settings.evidence * len(self.points) * evidence_values(
+                L.data, sch.cards, {e: L.parents[e] for e in L.order}, cands, L.ess(), codes, prob,
+                self.settings.max_parents)
+        q = np.minimum(65535, np.round(v / GAIN_UNIT))
+        return int(np.argmax(q))
 
 
-def _actions(schema) -> list:
-    out = [()]
-    for i in schema.action_vars:
-        out = [a + (c,) for a in out for c in range(schema.cards[i])]
-    return out
+class Oracle:
+    """Greedy one-step lookahead with the true network (see the module docstring)."""
+
+    def __init__(self, world: S.World, learner: S.Learner, truth: np.ndarray):
+        self.world, self.learner, self.truth = world, learner, truth
+        self.points = world.points()
+        self.codes, self.prob = world.outcomes()            # every full label of every pair
+
+    def pick(self) -> int:
+        L, sch = self.learner, self.world.schema
+        keys = np.stack([S._keys(self.codes, L.parents[e], sch.cards) for e in L.order], -1)
+        flat = keys.reshape(keys.shape[0], -1)
+        sig, inv = np.unique(flat, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        n1 = L.n + 1
+        exp_loss = np.zeros(len(self.points))
+        for s in range(len(sig)):
+            members = np.flatnonzero(inv == s)
+            p0 = members[0]
+            for j in range(self.codes.shape[1]):
+                w = self.prob[members, j]
+                if not (w > 0).any():
+                    continue
+                ov = {}
+                for e in L.order:
+                    c = L.counts[e].copy()
+                    c[keys[p0, j, L.order.index(e)], self.codes[p0, j, e]] += 1.0
+                    ov[e] = c
+                loss = S.log_loss(L.predict(self.points, ov, n1), self.truth)
+                exp_loss[members] += w * loss
+        return int(np.argmin(exp_loss))
 
 
-def grasp_world() -> World:
-    from graspaff.schema import default_schema
-    from graspaff.simulate import grasp_ground_truth
-    sch = default_schema()
-    gt = grasp_ground_truth(sch)
-    g = sch.goal_index
-    parents = {g: tuple(sch.index(p) for p in gt.parents)}
-    return World("grasp", sch, parents, {g: dict(gt.cpt)}, (g,),
-                 [(o.name, tuple(o.features)) for o in sch.catalog], _actions(sch))
-
-
-def generated_world(seed: int) -> World:
-    from conformance.generate import random_schema, random_truth, random_trials
-    sch = random_schema(seed)
-    truth = random_truth(sch, seed)
-    objs = {}
-    for t in random_trials(sch, seed, 400, truth=truth):   # the catalog and the off-catalog pool
-        feats = tuple(t.codes[i] for i in sch.object_vars)
-        objs.setdefault(feats, t.object or f"point{len(objs)}")
-    objects = sorted(((n, f) for f, n in objs.items()), key=lambda x: x[1])
-    return World(f"gen:{seed}", sch, dict(truth.parents), dict(truth.cpt), tuple(truth.order),
-                 objects, _actions(sch))
-
-
-class Learner:
-    """Structure by K2 every ``every`` labels, parameters after every label."""
-
-    def __init__(self, world: World, every: int, structure: str = "k2"):
-        self.world, self.every, self.structure = world, every, structure
-        sch = world.schema
-        self.rows: list = []
-        self.parents = tuple(() for _ in range(sch.n))
-        if structure == "truth":    # parameter learning alone, on the true structure
-            self.parents = tuple(tuple(world.parents.get(i, ())) for i in range(sch.n))
-        self.net = None
-        self._at_structure = -10**9
-        self._flags = np.array([v.intervened for v in sch.variables], dtype=bool)
-
-    def dataset(self):
-        from graspaff.compiler.dataset import Dataset
-        vals = np.asarray(self.rows, dtype=np.int64).reshape(-1, self.world.schema.n)
-        return Dataset(self.world.schema, vals, np.broadcast_to(self._flags, vals.shape).copy(),
-                       ("",) * len(vals))
-
-    def add(self, codes) -> None:
-        self.rows.append(codes)
-
-    def fit(self):
-        from graspaff.compiler.learn.params import fit_network
-        from graspaff.compiler.learn.structure import learn_structure
-        ds = self.dataset()
-        if self.structure == "k2" and len(self.rows) - self._at_structure >= self.every:
-            self.parents = tuple(tuple(p) for p in learn_structure(ds, "k2", layering=True).parents)
-            self._at_structure = len(self.rows)
-        self.net = fit_network(ds, self.parents, name="k2", method="k2")
-        return self.net
-
-
-def _stab_at(world: World, net, points) -> np.ndarray:
-    """P(goal | o, a) of ``net`` at known points (object codes + action codes)."""
-    from graspaff.compiler.infer.inference import stability_compact
-    comp = stability_compact(net)
-    return np.array([comp.at(o + a) for o, a in points])
-
-
-def log_loss(world: World, net, points, truth: np.ndarray) -> float:
-    q = np.clip(_stab_at(world, net, points), 1e-12, 1.0)
-    return float(-(truth * np.log2(q)).sum(axis=1).mean())
-
-
-def _pairs(world: World):
-    return [(o, a) for o in range(len(world.objects)) for a in range(len(world.actions))]
-
-
-def plan_order(world: World, rng: random.Random) -> list:
-    """The thesis plan: 3..10 repetitions of every pair, in shuffled rounds."""
-    pairs = _pairs(world)
-    reps = {p: rng.randint(3, 10) for p in pairs}
-    out = []
-    for r in range(10):
-        rnd = [p for p in pairs if reps[p] > r]
-        rng.shuffle(rnd)
-        out += rnd
-    return out
-
-
-def run_policy(world: World, policy: str, n: int, seed: int, every: int, check: int,
-               plan: list | None = None, structure: str = "k2") -> list[tuple[int, float]]:
-    from graspaff.compiler.infer.next_trial import gain_compact
+def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_design: int,
+        check: int, design: list[int], truth: np.ndarray) -> dict:
+    """One learning curve: loss at every ``check`` trials (and at the budget points)."""
+    pairs = len(world.objects) * len(world.actions)
+    n_max = round(BUDGETS[-1] * n_design)
     rng = random.Random(f"{world.name}/{policy}/{seed}")
-    label_rng = random.Random(f"{world.name}/labels/{seed}/{policy}")
-    learner = Learner(world, every, structure)
-    points = [(world.objects[o][1], world.actions[a]) for o, a in _pairs(world)]
-    truth = np.array([world.true_goal(o, a) for o, a in points])
-    pairs = _pairs(world)
-    first_round = list(pairs)
-    rng.shuffle(first_round)
+    labels = S.Labels(world, seed)
+    learner = S.Learner(world, structure, every, n_max)
+    rr = list(range(pairs))
+    rng.shuffle(rr)
+    chooser = Chooser(world, learner) if policy == "choice" else None
+    oracle = Oracle(world, learner, truth) if policy == "oracle" else None
+    points = world.points()
+    marks = set(range(check, n_max + 1, check)) | {max(1, round(b * n_design)) for b in BUDGETS}
     curve = []
-    net = None
-    for t in range(n):
-        if policy == "plan":
-            o, a = plan[t]
+    for t in range(n_max):
+        if policy == "design":
+            p = design[t]
+        elif policy == "round_robin":
+            p = rr[t % pairs]
         elif policy == "random":
-            o, a = rng.choice(pairs)
-        elif t < len(first_round):
-            o, a = first_round[t]
+            p = rng.randrange(pairs)
+        elif t == 0:
+            p = rr[0]                  # no data: every choice is a tie
         else:
-            comp = gain_compact(net)
-            gains = np.array([float(comp.at(o_ + a_)[0]) for o_, a_ in points])
-            o, a = pairs[int(np.argmax(gains))]        # lowest index on ties, as NEXT_SET
-        learner.add(world.sample(label_rng, world.objects[o][1], world.actions[a]))
-        net = learner.fit()
-        if (t + 1) % check == 0 or t + 1 == n:
-            curve.append((t + 1, log_loss(world, net, points, truth)))
-    return curve
+            p = (chooser or oracle).pick()
+        learner.add(labels.draw(p))
+        if t + 1 in marks:
+            curve.append((t + 1, S.log_loss(learner.predict(points), truth)))
+    return {"curve": curve}
 
 
-def entropy_floor(world: World) -> float:
-    pts = [(world.objects[o][1], world.actions[a]) for o, a in _pairs(world)]
-    tr = np.array([world.true_goal(o, a) for o, a in pts])
-    return float(-(tr * np.log2(np.clip(tr, 1e-300, 1))).sum(axis=1).mean())
+def _at(curve, n: int) -> float:
+    return dict(curve)[n]
 
 
-def trials_to_reach(curve, target: float) -> int | None:
+def reach(curve, target: float, check: int) -> int | None:
     for n, ll in curve:
-        if ll <= target + 1e-12:
+        if n % check == 0 and ll <= target + 1e-12:
             return n
     return None
 
 
+def _wilcoxon(a, b) -> float | None:
+    from scipy.stats import wilcoxon
+    d = np.asarray(a) - np.asarray(b)
+    if len(d) < 5 or not np.any(d != 0):
+        return None
+    return float(wilcoxon(a, b, alternative="less").pvalue)
+
+
+def summarise(world, structure, seeds, n_design, curves, floor, check) -> dict:
+    budgets = [max(1, round(b * n_design)) for b in BUDGETS]
+    target = float(np.mean([_at(c, n_design) for c in curves["round_robin"]]))
+    out = {"schema": world.name, "structure": structure, "seeds": seeds,
+           "design_length": n_design, "target": target, "entropy_floor": floor,
+           "budgets": budgets, "policies": {}}
+    loss = {p: np.array([[_at(c, n) for n in budgets] for c in cs]) for p, cs in curves.items()}
+    for pol, cs in curves.items():
+        ns = [reach(c, target, check) for c in cs]
+        sv = [None if n is None else 1 - n / n_design for n in ns]
+        ok = [s for s in sv if s is not None]
+        entry = {"saving_median": float(np.median([-math.inf if s is None else s for s in sv])),
+                 "saving_worst": (min(ok) if len(ok) == len(sv) else None) if ok else None,
+                 "never": sum(s is None for s in sv), "savings": sv,
+                 "loss_median": {f"{b:.0%}": float(np.median(loss[pol][:, k]))
+                                 for k, b in enumerate(BUDGETS)}}
+        if pol != "random":
+            entry["at_or_below_random"] = {f"{b:.0%}": float(np.mean(loss[pol][:, k] <= loss["random"][:, k]))
+                                           for k, b in enumerate(BUDGETS)}
+        if pol != "round_robin":
+            entry["below_round_robin"] = {f"{b:.0%}": float(np.mean(loss[pol][:, k] < loss["round_robin"][:, k]))
+                                          for k, b in enumerate(BUDGETS)}
+            entry["at_or_below_round_robin"] = {
+                f"{b:.0%}": float(np.mean(loss[pol][:, k] <= loss["round_robin"][:, k]))
+                for k, b in enumerate(BUDGETS)}
+        if np.isinf(entry["saving_median"]):
+            entry["saving_median"] = None
+        out["policies"][pol] = entry
+    if "choice" in loss:
+        out["wilcoxon_p"] = {
+            against: {f"{b:.0%}": _wilcoxon(loss["choice"][:, k], loss[against][:, k])
+                      for k, b in enumerate(BUDGETS)}
+            for against in ("round_robin", "random") if against in loss}
+    if "oracle" in loss and "choice" in loss:
+        rr_b = out["policies"]["round_robin"]["saving_median"] or 0.0
+        o, c = out["policies"]["oracle"]["saving_median"], out["policies"]["choice"]["saving_median"]
+        out["gap_closed"] = (None if o is None or c is None or o <= rr_b
+                             else (c - rr_b) / (o - rr_b))
+        # the same at equal trial counts: the share of the round-robin-to-oracle loss gap closed
+        gap = loss["round_robin"] - loss["oracle"]
+        out["loss_gap_closed"] = {f"{b:.0%}": (float(np.median(gap[:, k])) and
+                                              float((np.median(loss["round_robin"][:, k]) - np.median(loss["choice"][:, k]))
+                                                    / np.median(gap[:, k])))
+                                  for k, b in enumerate(BUDGETS)}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first", type=int, default=0, help="first data seed")
+    ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--schemas", default="grasp,gen:3,gen:11")
-    ap.add_argument("--structure-every", type=int, default=50)
-    ap.add_argument("--structure", choices=("k2", "truth"), default="k2",
-                    help="k2: re-learned every --structure-every labels (what follow serves); "
-                         "truth: the true parents, parameters only (isolates the trial choice)")
-    ap.add_argument("--every", type=int, default=10, help="trials between two points of a curve")
+    ap.add_argument("--structures", default="k2,dp",
+                    help="comma list of k2, dp (re-learned every --every labels) and truth")
+    ap.add_argument("--every", type=int, default=50, help="labels between two structure learnings")
+    ap.add_argument("--check", type=int, default=5, help="trials between two points of a curve")
+    ap.add_argument("--policies", default=",".join(S.POLICIES))
     ap.add_argument("--out", default="exploration.json")
     ap.add_argument("--figure", default=None)
     args = ap.parse_args(argv)
-    results = {"settings": vars(args), "schemas": {}}
-    results["plan_mean_loss_note"] = "log loss in bits, mean over candidate object x action"
+    pols = [p for p in args.policies.split(",") if p]
+    for need in ("round_robin", "random"):
+        if need not in pols:
+            ap.error(f"--policies must include {need} (the baselines the metrics compare to)")
+    results = {"settings": vars(args), "runs": []}
     t0 = time.perf_counter()
+    lines = []
     for spec in args.schemas.split(","):
-        world = grasp_world() if spec == "grasp" else generated_world(int(spec.split(":")[1]))
-        sch = world.schema
-        floor = entropy_floor(world)
-        per = {"plan": [], "random": [], "explore": []}
-        saved, reached = [], []
-        for seed in range(args.seeds):
-            plan = plan_order(world, random.Random(f"{world.name}/plan/{seed}"))
-            n_plan = len(plan)
-            curves = {"plan": run_policy(world, "plan", n_plan, seed, args.structure_every,
-                                         args.every, plan, args.structure)}
-            for pol in ("random", "explore"):
-                curves[pol] = run_policy(world, pol, 2 * n_plan, seed, args.structure_every,
-                                         args.every, structure=args.structure)
-            target = curves["plan"][-1][1]
-            n_exp = trials_to_reach(curves["explore"], target)
-            n_rand = trials_to_reach(curves["random"], target)
-            saved.append(None if n_exp is None else 1 - n_exp / n_plan)
-            reached.append({"n_plan": n_plan, "target": target, "explore": n_exp, "random": n_rand})
-            for pol, c in curves.items():
-                per[pol].append(c)
-            print(f"{world.name} seed {seed}: plan {n_plan} trials -> {target:.4f} bits; "
-                  f"explore reaches it at {n_exp}, random at {n_rand} "
-                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
-        ok = [s for s in saved if s is not None]
-        summary = {
-            "variables": len(sch.names), "objects": len(world.objects), "actions": len(world.actions),
-            "truth_parents": {sch.names[e]: [sch.names[p] for p in pa] for e, pa in world.parents.items()},
-            "entropy_floor": floor, "seeds": reached, "saved": saved,
-            "saved_median": float(np.median(ok)) if len(ok) == len(saved) else None,
-            "saved_min": min(ok) if ok else None, "saved_max": max(ok) if ok else None,
-            "never_reached": sum(s is None for s in saved)}
-        results["schemas"][world.name] = {"summary": summary, "curves": per}
-        med = summary["saved_median"]
-        print(f"== {world.name}: {len(sch.names)} variables, {len(world.objects)} objects x "
-              f"{len(world.actions)} actions; truth floor {floor:.4f} bits; trials saved by "
-              f"explore: median {'n/a' if med is None else f'{med:.0%}'}, spread "
-              f"{'n/a' if not ok else f'{min(ok):.0%}..{max(ok):.0%}'}, never reached "
-              f"{summary['never_reached']}/{len(saved)}", flush=True)
-    Path(args.out).write_text(json.dumps(results))
-    print(f"wrote {args.out}")
+        world = S.world_of(spec)
+        truth = world.true_goal()
+        floor = S.entropy_floor(truth)
+        n_design = S.design_length(world)
+        for structure in args.structures.split(","):
+            curves = {p: [] for p in pols}
+            seeds = list(range(args.first, args.first + args.seeds))
+            for seed in seeds:
+                drng = random.Random(f"{world.name}/design/{seed}")
+                design = S.design_order(world, drng, n_design) + S.design_order(world, drng, n_design)
+                for pol in pols:
+                    curves[pol].append(run(world, pol, seed, structure, args.every, n_design,
+                                           args.check, design, truth)["curve"])
+                at = {p: _at(curves[p][-1], n_design) for p in pols}
+                print(f"{world.name}/{structure} seed {seed}: loss at {n_design} trials "
+                      + ", ".join(f"{p} {v:.4f}" for p, v in at.items())
+                      + f" ({time.perf_counter() - t0:.0f} s)", flush=True)
+            summ = summarise(world, structure, seeds, n_design, curves, floor, args.check)
+            results["runs"].append({"summary": summ, "curves": curves,
+                                    "objects": len(world.objects), "actions": len(world.actions)})
+            Path(args.out).write_text(json.dumps(results))
+            line = {k: v for k, v in summ.items()}
+            line["policies"] = {p: {k: v for k, v in e.items() if k != "savings"}
+                                for p, e in summ["policies"].items()}
+            lines.append(line)
+            print(json.dumps(line), flush=True)
     if args.figure:
         from graspaff.compiler.report.exploration import exploration_figure
         exploration_figure(results, args.figure)
-        print(f"wrote {args.figure}")
     return 0
 
 

@@ -1,0 +1,274 @@
+"""The value of a trial: the expected reduction of the query-weighted held-out log loss,
+averaged over the structures the data still allow (thesis 7.3; the choice NEXT stores).
+
+**What is asked.** The robot is asked ``P(goal | object, action)`` at *query points*: the
+catalog's objects × every action (else the object points seen in the trials × every
+action), each with weight 1. The learner answers with the BDeu posterior predictive of its
+structure. For one future label ``y`` of a CPT row with posterior ``Dir(α)``, one more
+label ``x`` of that row lowers the expected log loss of ``y`` by exactly
+
+    g(α) = I(x; y | α) = H(α/α₀) − Σ_k (α_k/α₀) · H((α + e_k) / (α₀ + 1))     (bits)
+
+(the Bayes risk of the log loss is the predictive entropy). A trial ``(o, a)`` labels one
+row of every effect ``e`` — the row of its parent configuration, which the trial fixes up
+to the other effects (their values are distributed as the current network says) — and
+that row serves every query point that reaches it. So the value of a trial is
+
+    V(o, a) = Σ_e Σ_S w_e(S) Σ_r P_S(r | o, a) · W_S(r) · g(α_S(r)),
+    W_S(r) = Σ_q P_S(r | q)                                   (queries reaching row r)
+
+over the effects ``e`` that are the goal or its ancestors; ``S`` runs over parent sets of
+``e``:
+
+* **Structure uncertainty.** ``w_e(S)`` is the posterior of the parent set given the data
+  (the BDeu score with the structure prior's ESS, uniform prior over parent sets, the
+  candidates being what the schema's layering allows and, for effect parents, the effects
+  before ``e`` in the current network): the exact modular posterior of each family given
+  the current order (Friedman & Koller 2003). A parent the current DAG lacks but the data
+  do not rule out keeps weight, so the trials that would reveal it keep value — the greedy
+  gain under one DAG never asks for them (docs/follow.md §3). The ``top`` parent sets of
+  largest posterior are kept (renormalised).
+* **A balanced fraction.** A share ``balance`` of every family's weight goes to the
+  *saturated* parent set (every object and action variable): its rows are the trial
+  points themselves, so this term is largest for the least-tried points — a round-robin
+  mixed in, deterministically (the stored choice must be a function of the data).
+* **The learner's prior.** ``α_S(r) = N_S(r) + ESS / (q_S · r_e)`` with the ESS the
+  learner uses (10 % of the trials unless set), the same BDeu pseudo-counts ``fit_network``
+  adds.
+
+Everything is closed form: one count of the trials per kept family, no sampling. Units:
+bits of held-out log loss summed over the query points.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["DEFAULT_BALANCE", "DEFAULT_TOP", "ChoiceSettings", "family_alternatives",
+           "predictive_gain", "trial_values"]
+
+DEFAULT_BALANCE = 0.25     # share of each family's weight on the saturated parent set
+DEFAULT_TOP = 8            # parent sets kept per effect (largest posterior)
+DEFAULT_EVIDENCE = 6e-4    # weight of the structure-evidence term, per unit of query weight
+_LN2 = float(np.log(2.0))
+
+
+@dataclass(frozen=True)
+class ChoiceSettings:
+    """The knobs of the choice (recorded in a table's ``next`` settings)."""
+
+    balance: float = DEFAULT_BALANCE
+    top: int = DEFAULT_TOP
+    structure_ess: float = 10.0
+    max_parents: int = 3
+    temperature: float = 1.0
+    evidence: float = DEFAULT_EVIDENCE
+
+    def record(self) -> dict:
+        return {"evidence": self.evidence, "balance": self.balance, "top": self.top, "structure_ess": self.structure_ess,
+                "max_parents": self.max_parents, "temperature": self.temperature}
+
+
+def _entropy(p: np.ndarray) -> np.ndarray:
+    return -(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0)).sum(axis=-1)
+
+
+def predictive_gain(alpha: np.ndarray) -> np.ndarray:
+    """g(α) = I(x; y | α) in bits for two exchangeable labels of a ``Dir(α)`` row (last
+    axis): the expected drop of the next-but-one label's log loss that one label brings."""
+    a = np.asarray(alpha, dtype=np.float64)
+    a0 = a.sum(axis=-1, keepdims=True)
+    p = a / a0
+    k = a.shape[-1]
+    after = (a[..., None, :] + np.eye(k)) / (a0[..., None] + 1.0)   # (..., k: observed, k)
+    out = _entropy(p) - (p * _entropy(after)).sum(axis=-1)
+    return np.maximum(0.0, out) / _LN2
+
+
+def _keys(codes: np.ndarray, parents: Sequence[int], cards: Sequence[int]) -> np.ndarray:
+    """Mixed-radix row keys of ``codes[..., parents]`` (int64; 0 for no parents)."""
+    key = np.zeros(codes.shape[:-1], dtype=np.int64)
+    for p in parents:
+        key = key * int(cards[p]) + codes[..., p]
+    return key
+
+
+def family_alternatives(values: np.ndarray, cards: Sequence[int], child: int,
+                        candidates: Sequence[int], *, structure_ess: float, max_parents: int,
+                        top: int, temperature: float = 1.0) -> list[tuple[tuple[int, ...], float]]:
+    """Posterior of the parent sets of ``child`` among ``candidates`` (≤ ``max_parents``):
+    ``[(parents, weight)]``, the ``top`` most probable, weights renormalised, best first.
+    BDeu with ``structure_ess`` and a uniform prior over parent sets."""
+    from graspaff.compiler.learn.bdeu import score_families
+    cands = sorted(int(c) for c in candidates)
+    sets, scores = [], []
+    for k in range(0, min(max_parents, len(cands)) + 1):
+        combos = list(itertools.combinations(cands, k))
+        if not combos:
+            continue
+        arr = np.asarray(combos, dtype=np.int64).reshape(len(combos), k)
+        scores.append(np.asarray(score_families(values, tuple(cards), child, arr, structure_ess)))
+        sets += combos
+    s = np.concatenate(scores) / temperature
+    w = np.exp(s - s.max())
+    order = np.argsort(-w, kind="stable")[:max(1, top)]
+    kept = w[order] / w[order].sum()
+    return [(tuple(sets[i]), float(x)) for i, x in zip(order, kept)]
+
+
+def trial_values(values: np.ndarray, cards: Sequence[int],
+                 families: dict[int, Sequence[tuple[Sequence[int], float]]], ess: float,
+                 cand_codes: np.ndarray, cand_prob: np.ndarray,
+                 query_codes: np.ndarray, query_prob: np.ndarray,
+                 query_weight: np.ndarray | None = None) -> np.ndarray:
+    """``V`` of the module docstring at every candidate trial, in bits.
+
+    Args:
+        values: ``(N, n)`` codes of the trials so far.
+        families: per effect, ``[(parent set, weight)]`` (weights summing to 1).
+        ess: the learner's parameter ESS.
+        cand_codes, cand_prob: ``(P, J, n)`` codes of each candidate under each of ``J``
+            configurations of the effects, and ``(P, J)`` their probability under the
+            current network (``J`` = 1 with no effect between the actions and the goal).
+        query_codes, query_prob: the same for the query points; ``query_weight`` ``(Q,)``
+            (default 1 each).
+    """
+    n_rows = len(values)
+    out = np.zeros(cand_codes.shape[0])
+    qw = np.ones(query_codes.shape[0]) if query_weight is None else np.asarray(query_weight, float)
+    for e, alts in families.items():
+        r = int(cards[e])
+        for parents, weight in alts:
+            if weight <= 0:
+                continue
+            parents = tuple(parents)
+            q = float(np.prod([cards[p] for p in parents])) if parents else 1.0
+            a_cell = ess / (q * r)
+            kc, kq = _keys(cand_codes, parents, cards), _keys(query_codes, parents, cards)
+            need = np.unique(np.concatenate([kc.ravel(), kq.ravel()]))
+            counts = np.zeros((len(need), r))
+            if n_rows:
+                kd = _keys(values, parents, cards)
+                pos = np.minimum(np.searchsorted(need, kd), len(need) - 1)
+                hit = need[pos] == kd
+                np.add.at(counts, (pos[hit], values[hit, e]), 1.0)
+            g = predictive_gain(counts + a_cell)
+            reach = np.zeros(len(need))
+            np.add.at(reach, np.searchsorted(need, kq).ravel(),
+                      (qw[:, None] * query_prob).ravel())
+            row_value = reach * g
+            out += weight * (cand_prob * row_value[np.searchsorted(need, kc)]).sum(axis=-1)
+    return out
+
+
+def relevant_effects(effect_vars: Sequence[int], goal: int,
+                     parents: Sequence[Sequence[int]]) -> list[int]:
+    """The goal and the effects among its ancestors, in a topological order."""
+    eff = set(effect_vars)
+    keep, stack = {goal}, [goal]
+    while stack:
+        for p in parents[stack.pop()]:
+            if p in eff and p not in keep:
+                keep.add(p)
+                stack.append(p)
+    out, done = [], set()
+    while len(out) < len(keep):          # Kahn over the kept effects (the DAG is acyclic)
+        for e in sorted(keep - done):
+            if all(p not in keep or p in done for p in parents[e]):
+                out.append(e)
+                done.add(e)
+    return out
+
+
+def configurations(cards: Sequence[int], order: Sequence[int], parents, cpt_of,
+                   points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Codes ``(P, J, n)`` and probabilities ``(P, J)`` of the ``J`` joint values of the
+    effects ``order`` (topological; the goal excluded by the caller) at each point, under
+    the CPTs ``cpt_of(e)`` (shape ``(*cards[parents[e]], cards[e])``)."""
+    codes = np.asarray(points, dtype=np.int64)[:, None, :]
+    prob = np.ones(codes.shape[:2])
+    for e in order:
+        r = int(cards[e])
+        cpt = np.asarray(cpt_of(e), dtype=np.float64).reshape(-1, r)
+        p_e = cpt[_keys(codes, parents[e], cards)]                      # (P, J, r)
+        codes = np.repeat(codes, r, axis=1)
+        codes[:, :, e] = np.tile(np.arange(r), codes.shape[1] // r)
+        prob = (prob[:, :, None] * p_e).reshape(prob.shape[0], -1)
+    return codes, prob
+
+
+def choice_families(values: np.ndarray, cards: Sequence[int], *, goal: int,
+                    object_vars: Sequence[int], action_vars: Sequence[int],
+                    effect_vars: Sequence[int], parents: Sequence[Sequence[int]],
+                    allowed: np.ndarray, settings: ChoiceSettings = ChoiceSettings()
+                    ) -> dict[int, list[tuple[tuple[int, ...], float]]]:
+    """Per relevant effect (the goal and its effect ancestors under ``parents``), the
+    parent sets the value averages over with their weights: the posterior's ``top``
+    (× 1 − balance) and the saturated set (× balance). ``allowed[j, i]``: j → i may exist."""
+    order = relevant_effects(effect_vars, goal, parents)
+    roots = tuple(sorted(set(object_vars) | set(action_vars)))
+    allowed = np.asarray(allowed, dtype=bool)
+    out = {}
+    for pos, e in enumerate(order):
+        cands = [j for j in roots if allowed[j, e]] + [j for j in order[:pos] if allowed[j, e]]
+        alts = family_alternatives(values, cards, e, cands, structure_ess=settings.structure_ess,
+                                   max_parents=settings.max_parents, top=settings.top,
+                                   temperature=settings.temperature)
+        fam = [(s, (1.0 - settings.balance) * w) for s, w in alts]
+        if settings.balance > 0:
+            fam.append((roots, settings.balance))
+        out[e] = fam
+    return out
+
+
+def _predictive(values, cards, e, parents, ess, keys_c):
+    """The learner's BDeu predictive of ``e`` under ``parents`` at the candidate keys."""
+    r = int(cards[e])
+    q = float(np.prod([cards[p] for p in parents])) if parents else 1.0
+    need, inv = np.unique(keys_c.ravel(), return_inverse=True)
+    counts = np.zeros((len(need), r))
+    if len(values):
+        kd = _keys(values, parents, cards)
+        pos = np.minimum(np.searchsorted(need, kd), len(need) - 1)
+        hit = need[pos] == kd
+        np.add.at(counts, (pos[hit], values[hit, e]), 1.0)
+    post = counts + ess / (q * r)
+    return (post / post.sum(axis=1, keepdims=True))[inv.reshape(keys_c.shape)]
+
+
+def evidence_values(values: np.ndarray, cards: Sequence[int], current: dict[int, Sequence[int]],
+                    candidates: dict[int, Sequence[int]], ess: float, cand_codes: np.ndarray,
+                    cand_prob: np.ndarray, max_parents: int) -> np.ndarray:
+    """The expected weight of evidence (Box & Hill 1967) one label at each candidate brings
+    for each one-parent extension of the current family of each effect against it:
+    ``Σ_e Σ_x KL(pred_{pa_e ∪ x} ‖ pred_{pa_e})`` in bits, the predictives the learner's
+    (its prior, its counts). A parent the DAG lacks shows as a disagreement at the points
+    that would reveal it; the greedy loss gain alone never asks for those."""
+    out = np.zeros(cand_codes.shape[0])
+    for e, pa in current.items():
+        pa = tuple(sorted(pa))
+        if len(pa) >= max_parents:
+            continue
+        base = _predictive(values, cards, e, pa, ess, _keys(cand_codes, pa, cards))
+        for x in candidates[e]:
+            if x in pa:
+                continue
+            fam = tuple(sorted(pa + (x,)))
+            alt = _predictive(values, cards, e, fam, ess, _keys(cand_codes, fam, cards))
+            kl = (alt * (np.log(alt) - np.log(base))).sum(axis=-1) / _LN2
+            out += (cand_prob * kl).sum(axis=-1)
+    return out
+
+
+def choice_candidates(cards, *, goal, object_vars, action_vars, effect_vars, parents, allowed):
+    """Per relevant effect, the parents the schema's layering allows it (roots, and effects
+    before it in the current network)."""
+    order = relevant_effects(effect_vars, goal, parents)
+    roots = tuple(sorted(set(object_vars) | set(action_vars)))
+    allowed = np.asarray(allowed, dtype=bool)
+    return {e: [j for j in roots if allowed[j, e]] + [j for j in order[:pos] if allowed[j, e]]
+            for pos, e in enumerate(order)}

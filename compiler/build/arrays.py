@@ -60,8 +60,15 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
         from graspaff.compiler.emit.tables import as_compact, quantize
         from graspaff.compiler.infer.inference import Compact
         pda = as_compact(ans.pda, "pda", data.schema)
-        nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support)
-        settings["next"] = next_settings()
+        # the stored choice: the trial's value (compiler/infer/trial_value.py) where the
+        # schema's grid allows it, else the information gain
+        from graspaff.compiler.infer.trial_table import MAX_POINTS, grid_size, value_compact
+        from graspaff.compiler.infer.trial_value import ChoiceSettings
+        choice = ChoiceSettings() if grid_size(data.schema) <= MAX_POINTS else None
+        gain = None if choice is None else value_compact(model, data.values, choice)
+        nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support,
+                           gain=gain)
+        settings["next"] = next_settings(None if choice is None else choice.record())
     return NetworkArrays(name=name, method=getattr(model, "method", name), stability=ans.stability,
                          support=support, pda=ans.pda, pea=ans.pea,
                          structure=structure or {}, settings=settings, interval=interval,

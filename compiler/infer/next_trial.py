@@ -118,12 +118,23 @@ def gain_compact(model: Network | Ensemble) -> Compact:
     return _network_gain(model)
 
 
-def settings() -> dict:
-    """What a table's ``next`` block means (recorded in each network's settings)."""
-    return {"modes": list(MODES), "gain_unit_bits": GAIN_UNIT, "learned_bits": LEARNED_BITS,
-            "gain": "expected information gain of one label about the goal's and its effect "
-                    "ancestors' CPT rows (bits)",
-            "mix": "argmax (PDA/max PDA + gain/max gain) / 2"}
+def settings(choice: dict | None = None) -> dict:
+    """What a table's ``next`` block means (recorded in each network's settings).
+
+    ``choice`` — the settings of the value the block stores as its gain
+    (:mod:`graspaff.compiler.infer.trial_value`); ``None``: the information gain of this
+    module (a schema too large for the value's grid)."""
+    out = {"modes": list(MODES), "gain_unit_bits": GAIN_UNIT, "learned_bits": LEARNED_BITS,
+           "mix": "argmax (PDA/max PDA + gain/max gain) / 2"}
+    if choice is None:
+        return {**out, "choice": "gain",
+                "gain": "expected information gain of one label about the goal's and its "
+                        "effect ancestors' CPT rows (bits)"}
+    return {**out, "choice": "loss",
+            "gain": "expected reduction of the query-weighted held-out log loss of the goal, "
+                    "over the parent sets' posterior, with a balanced fraction and a "
+                    "structure-evidence term (bits, summed over the query points)",
+            "choice_settings": dict(choice)}
 
 
 def _on(comp: Compact, axes: Sequence[int], values: np.ndarray | None = None) -> np.ndarray:

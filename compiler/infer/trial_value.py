@@ -67,9 +67,14 @@ class ChoiceSettings:
     max_parents: int = 3
     temperature: float = 1.0
     evidence: float = DEFAULT_EVIDENCE
+    variance: float = 1.0      # weight of the posterior-variance term (trial_values)
+    plugin: float = 1.0        # weight of the bias term (fluid_values under plugin_labels)
+    plugin_points: bool = False  # mix in each point's own label frequencies ...
+    plugin_m: float = 2.0      # ... shrunk to the estimate with this many pseudo-labels
+    plugin_ess: float = 1.0    # the fixed ESS of the truth's estimate (the learner's grows)
 
     def record(self) -> dict:
-        return {"evidence": self.evidence, "balance": self.balance, "top": self.top, "structure_ess": self.structure_ess,
+        return {"variance": self.variance, "plugin": self.plugin, "plugin_points": self.plugin_points, "plugin_m": self.plugin_m, "plugin_ess": self.plugin_ess, "evidence": self.evidence, "balance": self.balance, "top": self.top, "structure_ess": self.structure_ess,
                 "max_parents": self.max_parents, "temperature": self.temperature}
 
 
@@ -272,3 +277,90 @@ def choice_candidates(cards, *, goal, object_vars, action_vars, effect_vars, par
     allowed = np.asarray(allowed, dtype=bool)
     return {e: [j for j in roots if allowed[j, e]] + [j for j in order[:pos] if allowed[j, e]]
             for pos, e in enumerate(order)}
+
+
+def predict_goal(counts: dict, parents, order: Sequence[int], cards: Sequence[int], ess: float,
+                 goal: int, points: np.ndarray) -> np.ndarray:
+    """The learner's ``P(goal | point)`` ``(Q, r_goal)`` from its family counts
+    (``counts[e]``: ``(q_e, r_e)`` over ``parents[e]``, mixed-radix rows) and BDeu prior
+    ``ESS / (q_e · r_e)`` — what ``fit_network`` + variable elimination answer."""
+    def cpt(e):
+        c = counts[e]
+        post = c + ess / c.size
+        return post / post.sum(axis=1, keepdims=True)
+    mids = [e for e in order if e != goal]
+    codes, prob = configurations(cards, mids, parents, cpt, points)
+    pg = cpt(goal)[_keys(codes, parents[goal], cards)]
+    return (prob[:, :, None] * pg).sum(axis=1)
+
+
+def fluid_values(counts: dict, parents, order: Sequence[int], cards: Sequence[int], ess: float,
+                 goal: int, label_codes: np.ndarray, label_prob: np.ndarray,
+                 query_points: np.ndarray, query_target: np.ndarray,
+                 query_weight: np.ndarray | None = None) -> np.ndarray:
+    """The drop of ``Σ_q w_q CE(target_q, P(goal | q))`` (bits) when one label of each
+    candidate enters the counts as its *expected* counts (``label_codes`` ``(P, J, n)``,
+    ``label_prob`` ``(P, J)``: the full labels and how probable they are), the learner's
+    prior at ``ess``. The expected counts rather than the expectation over labels: the
+    exact one-step expectation never labels an empty row (its first label sharpens the
+    row more than it teaches), the mean update does, as a run of labels would."""
+    qw = np.ones(len(query_points)) if query_weight is None else np.asarray(query_weight, float)
+
+    def loss(c):
+        pred = predict_goal(c, parents, order, cards, ess, goal, query_points)
+        return float(-(qw[:, None] * query_target * np.log2(np.clip(pred, 1e-300, 1.0))).sum())
+
+    base = loss(counts)
+    keys = {e: _keys(label_codes, parents[e], cards) for e in order}
+    # candidates that add the same expected counts (same rows, same label probabilities)
+    # get the same value: one loss per distinct update
+    sig = np.concatenate([keys[e] * int(cards[e]) + label_codes[:, :, e] for e in order]
+                         + [np.round(label_prob * 2**40).astype(np.int64)], axis=1)
+    uniq, first, inv = np.unique(sig, axis=0, return_index=True, return_inverse=True)
+    vals = np.zeros(len(uniq))
+    for u, p in enumerate(first):
+        c = {}
+        for e in order:
+            inc = np.zeros_like(counts[e])
+            np.add.at(inc, (keys[e][p], label_codes[p, :, e]), label_prob[p])
+            c[e] = counts[e] + inc
+        vals[u] = base - loss(c)
+    return vals[np.asarray(inv).ravel()]
+
+
+def plugin_labels(values: np.ndarray, counts: dict, parents, order: Sequence[int],
+                  cards: Sequence[int], ess: float, roots: Sequence[int], points: np.ndarray,
+                  m: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """An estimate of the truth at each point, for :func:`fluid_values`: the full labels
+    ``(P, J, n)`` of the effects ``order`` and their probabilities ``(P, J)`` — the point's
+    own label frequencies shrunk to the learner's predictive with ``m`` pseudo-labels,
+    ``(n_{p,j} + m · pred(j | p)) / (n_p + m)`` (``m`` None: ``pred`` alone), ``pred`` the
+    learner's structure with the fixed ``ess`` (the learner's grows with the trials). Where a point has trials this sees what the
+    learner's prior (ESS growing with the trials) and its structure smooth away."""
+    def cpt(e):
+        c = counts[e]
+        post = c + ess / c.size
+        return post / post.sum(axis=1, keepdims=True)
+    codes, prob = configurations(cards, list(order), parents, cpt, points)
+    if m is None:                      # the structure's estimate alone
+        return codes, prob
+    cols = sorted(set(roots) | set(order))
+    radix = [int(cards[c]) for c in cols]
+
+    def key(x):
+        k = np.zeros(x.shape[:-1], dtype=np.int64)
+        for c, r in zip(cols, radix):
+            k = k * r + x[..., c]
+        return k
+    kc = key(codes)                                                # (P, J)
+    n_pj = np.zeros(kc.shape)
+    if len(values):
+        kd = np.sort(key(values))
+        n_pj = (np.searchsorted(kd, kc, side="right") - np.searchsorted(kd, kc)).astype(float)
+    n_p = n_pj.sum(axis=1, keepdims=True)
+    return codes, (n_pj + m * prob) / (n_p + m)
+
+
+def goal_marginal(codes: np.ndarray, prob: np.ndarray, goal: int, r: int) -> np.ndarray:
+    """``(P, r)`` distribution of the goal from full labels and their probabilities."""
+    return np.stack([(prob * (codes[:, :, goal] == k)).sum(axis=1) for k in range(r)], axis=1)

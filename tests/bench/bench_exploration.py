@@ -58,6 +58,7 @@ import exploration_sim as S  # noqa: E402
 
 BUDGETS = (0.25, 0.5, 1.0, 1.5)
 SETTINGS = None       # a ChoiceSettings to try instead of the stored default (tuning)
+OPTIONS: dict = {}
 
 
 class Chooser:
@@ -73,6 +74,11 @@ class Chooser:
 
     def pick(self) -> int:
         from graspaff.compiler.infer.next_trial import GAIN_UNIT
+        q = np.minimum(65535, np.round(self.values() / GAIN_UNIT))
+        return int(np.argmax(q))
+
+    def values(self) -> np.ndarray:
+        """``V`` at every candidate (bits; clipped at 0 as the table stores it)."""
         from graspaff.compiler.infer.trial_value import choice_families, configurations, trial_values
         L, sch = self.learner, self.world.schema
         if (self._fams is None or L.n - self._at >= self.refresh or self._parents != L.parents):
@@ -83,7 +89,8 @@ class Chooser:
             self._at, self._parents = L.n, list(L.parents)
         mids = [e for e in L.order if e != sch.goal_index]
         codes, prob = configurations(sch.cards, mids, L.parents, L.cpt, self.points)
-        v = trial_values(L.data, sch.cards, self._fams, L.ess(), codes, prob, codes, prob)
+        v = self.settings.variance * trial_values(L.data, sch.cards, self._fams, L.ess(), codes,
+                                                  prob, codes, prob)
         if self.settings.evidence > 0:
             from graspaff.compiler.infer.trial_value import choice_candidates, evidence_values
             cands = choice_candidates(sch.cards, goal=sch.goal_index, object_vars=sch.object_vars,
@@ -92,19 +99,40 @@ class Chooser:
             v = v + self.settings.evidence * len(self.points) * evidence_values(
                 L.data, sch.cards, {e: L.parents[e] for e in L.order}, cands, L.ess(), codes, prob,
                 self.settings.max_parents)
-        q = np.minimum(65535, np.round(v / GAIN_UNIT))
-        return int(np.argmax(q))
+        if self.settings.plugin > 0:
+            from graspaff.compiler.infer.trial_value import fluid_values, goal_marginal, plugin_labels
+            roots = tuple(sch.object_vars) + tuple(sch.action_vars)
+            lc, lp = plugin_labels(L.data, L.counts, L.parents, L.order, sch.cards,
+                                   self.settings.plugin_ess, roots,
+                                   self.points,
+                                   self.settings.plugin_m if self.settings.plugin_points else None)
+            target = goal_marginal(lc, lp, sch.goal_index, sch.cards[sch.goal_index])
+            v = v + self.settings.plugin * fluid_values(
+                L.counts, L.parents, L.order, sch.cards, L.ess(), sch.goal_index, lc, lp,
+                self.points, target)
+        return np.maximum(v, 0.0)
 
 
 class Oracle:
-    """Greedy one-step lookahead with the true network (see the module docstring)."""
+    """Greedy with the true network (see the module docstring): the trial whose label,
+    entered as its expected counts under the truth, most lowers the learner's held-out loss
+    (``--oracle exact``: the exact expectation over the label instead, one step)."""
 
-    def __init__(self, world: S.World, learner: S.Learner, truth: np.ndarray):
-        self.world, self.learner, self.truth = world, learner, truth
+    def __init__(self, world: S.World, learner: S.Learner, truth: np.ndarray, exact: bool = False):
+        self.world, self.learner, self.truth, self.exact = world, learner, truth, exact
         self.points = world.points()
         self.codes, self.prob = world.outcomes()            # every full label of every pair
 
     def pick(self) -> int:
+        if self.exact:
+            return self._pick_exact()
+        from graspaff.compiler.infer.trial_value import fluid_values
+        L, sch = self.learner, self.world.schema
+        v = fluid_values(L.counts, L.parents, L.order, sch.cards, L.ess(L.n + 1), sch.goal_index,
+                         self.codes, self.prob, self.points, self.truth)
+        return int(np.argmax(v))
+
+    def _pick_exact(self) -> int:
         L, sch = self.learner, self.world.schema
         keys = np.stack([S._keys(self.codes, L.parents[e], sch.cards) for e in L.order], -1)
         flat = keys.reshape(keys.shape[0], -1)
@@ -140,7 +168,8 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
     rr = list(range(pairs))
     rng.shuffle(rr)
     chooser = Chooser(world, learner) if policy == "choice" else None
-    oracle = Oracle(world, learner, truth) if policy == "oracle" else None
+    oracle = Oracle(world, learner, truth, exact=OPTIONS.get("oracle") == "exact") \
+        if policy == "oracle" else None
     points = world.points()
     marks = set(range(check, n_max + 1, check)) | {max(1, round(b * n_design)) for b in BUDGETS}
     curve = []
@@ -237,10 +266,15 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=50, help="labels between two structure learnings")
     ap.add_argument("--check", type=int, default=5, help="trials between two points of a curve")
     ap.add_argument("--policies", default=",".join(S.POLICIES))
+    ap.add_argument("--oracle", choices=("fluid", "exact"), default="fluid",
+                    help="fluid: the label entered as its expected counts (default); exact: the "
+                         "exact one-step expectation over the label (myopic: never labels an "
+                         "empty row)")
     ap.add_argument("--out", default="exploration.json")
     ap.add_argument("--figure", default=None)
     args = ap.parse_args(argv)
     pols = [p for p in args.policies.split(",") if p]
+    OPTIONS["oracle"] = args.oracle
     for need in ("round_robin", "random"):
         if need not in pols:
             ap.error(f"--policies must include {need} (the baselines the metrics compare to)")

@@ -279,16 +279,20 @@ def test_protocol_md_next_examples_are_the_shipped_tables_answers(table):
 
 
 def test_a_goal_without_parents_still_gets_a_choice(stir):
-    """No axes at all (the gain is one number): every object gets the same row."""
+    """No axes for the answers at all: the choice still differs by object, because its value
+    keeps the parent sets the data allow (and the balanced share follows each point's own
+    trials) — a DAG without parents does not make every object look learned."""
     from graspaff.compiler.build import build_table, network_arrays
     from graspaff.compiler.learn.params import fit_network
     data = stir[2]
     net = fit_network(data, ((),) * data.schema.n, name="empty", method="en")
     arr = network_arrays("empty", net, data)
+    assert arr.settings["next"]["choice"] == "loss"
     res = build_table(data, [arr], default="empty", seed=0, params={}, built_at=0)
     t = res.table
     rows = {t.next_raw(o, 0) for o in range(t.n_object_points)}
-    assert len(rows) == 1 and t.block_axes("stability") == ()
+    assert t.block_axes("stability") == () and len(rows) > 1
+    assert all(r[0] < data.schema.n_actions() for r in rows)
 
 
 def test_an_announcement_says_when_the_robot_chose_the_trial_by_next(table):

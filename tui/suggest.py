@@ -13,10 +13,15 @@ the posterior's (differential) entropy:
 so a cell gains most when few labels are in it and when those disagree. The suggestion is
 the candidate (object, action) whose cell has the largest EIG, with a sentence saying why.
 
-Why counts from the store rather than the compiled table: the table is rebuilt only now and
-then, the store is current after every label; the table contributes only the pooling (which
-variables the goal depends on). Standard library only (``math.lgamma`` and a digamma below)
-so the TUI starts fast.
+**With a table that stores the next-trial choice** (:func:`suggest_from_table`, what the
+session uses): the suggestion is the table's own — NEXT_SET's explore answer over the
+candidates' objects, the value of :mod:`graspaff.compiler.infer.trial_value` (the expected
+drop of the query-weighted held-out loss over the structures the data allow, a balanced
+share, the structure evidence, the learner's prior) — so the operator, NEXT on the wire and
+``follow`` ask for the same trial. The per-cell gain below is the fallback without such a
+table (none loaded, or one built with ``--no-next-trial``): counts from the store, which
+is current after every label, the table contributing only the pooling. Standard library
+only (``math.lgamma`` and a digamma below) so the TUI starts fast.
 """
 
 from __future__ import annotations
@@ -32,7 +37,10 @@ from graspaff.tui.plan import action_codes
 
 __all__ = ["Candidate", "Suggestion", "digamma", "dirichlet_entropy",
            "expected_information_gain", "expected_information_gain_direct", "plain_reason",
-           "suggest"]
+           "suggest", "suggest_from_table"]
+
+_EXPLORE = 1                # the explore mode's place in a stored next-trial row
+_GAIN_UNIT = 1e-4           # bits per unit of a stored gain (compiler/infer/next_trial.py)
 
 
 def digamma(x: float) -> float:
@@ -177,3 +185,46 @@ def suggest(schema: Schema, trials: Iterable[Trial], candidates: Sequence[Candid
                               best=rank == 0, n_cells=n_cells)
         out.append(Suggestion(c, n, pred, gain, cell, reason))
     return out
+
+
+def suggest_from_table(schema: Schema, table, network, candidates: Sequence[Candidate], *,
+                       counts: Mapping[tuple[int, ...], int] | None = None,
+                       skip: Iterable[tuple[str, int]] = (), describe=None
+                       ) -> Suggestion | None:
+    """The table's stored explore choice over the candidates' objects, as NEXT_SET answers
+    it (the first object with the largest stored gain; its stored action), skipping
+    ``(object, action)`` pairs in ``skip`` and actions no candidate offers. ``None`` when
+    the table stores no choice or every choice is skipped (the caller falls back to
+    :func:`suggest`). ``counts`` (0-based codes → trials) fill the reason's outcome counts."""
+    if table is None or not getattr(table, "has_next", False):
+        return None
+    net = table.network_index(network)
+    offered = {(c.object, c.action) for c in candidates}
+    skip = set(skip)
+    best = None
+    for c in dict((c.object, c) for c in candidates).values():
+        row = table.next_raw(table.object_index(list(c.features)), net)
+        action, _, gain, _reason = row[4 * _EXPLORE:4 * _EXPLORE + 4]
+        if (c.object, action) in skip or (c.object, action) not in offered:
+            continue
+        if best is None or gain > best[1]:
+            best = (Candidate(c.object, tuple(c.features), int(action)), gain)
+    if best is None:
+        return None
+    cand, gain = best
+    g = schema.goal_index
+    goal = schema.variables[g]
+    n = [0] * goal.card
+    for codes, k in (counts or {}).items():
+        if (tuple(codes[i] for i in schema.object_vars) == tuple(cand.features)
+                and tuple(codes[i] for i in schema.action_vars)
+                == tuple(action_codes(schema, cand.action))):
+            n[codes[g]] += k
+    what = describe(cand) if describe else "/".join(
+        schema.variables[i].states[a].name
+        for i, a in zip(schema.action_vars, action_codes(schema, cand.action)))
+    reason = plain_reason(schema, f"{cand.object} × {what}", n)
+    reason += " — the table's choice: it lowers the expected held-out loss most"
+    total = sum(n) + goal.card
+    return Suggestion(cand, tuple(n), tuple((k + 1) / total for k in n), gain * _GAIN_UNIT,
+                      (), reason)

@@ -230,3 +230,45 @@ def test_command_line_resumes_the_active_plan(tmp_path):
     assert "resumed plan #1 with its own settings" in note and s3.plan.id == 1
     s4, note = start("--objects", "brush", "--new-plan")
     assert note.startswith("new plan #2") and s4.plan.settings.objects == ("brush",)
+
+
+class _NextTable(FakeTable):
+    """A table that stores a next-trial choice: per object (by its first feature code) the
+    explore mode's (action, gain); records which network was asked."""
+
+    has_next = True
+
+    def __init__(self, choice):
+        super().__init__()
+        self.choice, self.nets = choice, []
+
+    def network_index(self, network=None):
+        self.nets.append(network)
+        return 0
+
+    def object_index(self, features):
+        return features[0]
+
+    def next_raw(self, obj_ext, net):
+        action, gain = self.choice.get(obj_ext, (0, 0))
+        return (0, 0, 0, 2, action, gain, gain, 3, 0, 0, 0, 2)
+
+
+def test_suggest_mode_asks_the_tables_stored_choice_when_it_has_one(schema, store):
+    """The same choice everywhere: with a table that stores NEXT's choice the suggestion is
+    NEXT_SET's explore answer over the plan's objects (largest stored gain, its action), a
+    skipped one gives way to the next object; without such a table, the per-cell gain."""
+    s = _session(store, objects=("cup", "dvd"), reps=1, network="k2")
+    feats = {o: s.candidates()[[c.object for c in s.candidates()].index(o)].features
+             for o in ("cup", "dvd")}
+    t = _NextTable({feats["cup"][0]: (3, 40), feats["dvd"][0]: (6, 90)})
+    if feats["cup"][0] == feats["dvd"][0]:
+        pytest.skip("the catalog's cup and dvd share their first feature")
+    s.set_table(t)
+    spec = s.set_mode("suggest")
+    assert (spec.object, spec.action, spec.source) == ("dvd", 6, "suggest")
+    assert "table's choice" in spec.reason and t.nets[-1] == "k2"
+    nxt = s.not_executed()                      # skipped: the other object's stored choice
+    assert (nxt.object, nxt.action) == ("cup", 3)
+    s.set_table(None)
+    assert s.set_mode("suggest").reason.find("table's choice") < 0

@@ -41,7 +41,7 @@ from graspaff.tui.session.records import LabelRow, Recorded, TrialSpec
 from graspaff.tui.session.resume import Resume
 from graspaff.tui.session.summary import Tally, Unlabelled
 from graspaff.tui.session.words import Words
-from graspaff.tui.suggest import Candidate, Suggestion, suggest
+from graspaff.tui.suggest import Candidate, Suggestion, suggest, suggest_from_table
 
 __all__ = ["MODES", "Session"]
 
@@ -208,10 +208,16 @@ class Session(Words, Predictions, Resume, History):
         """The trial the mode asks for next; changes nothing but :attr:`suggestion`."""
         if self.mode == "suggest":
             cands = [c for c in self.candidates() if (c.object, c.action) not in self._skipped]
-            ranked = suggest(self.schema, (), cands or self.candidates(), counts=self.counts.cells,
-                             alpha=self.alpha, pool=self.pool,
-                             describe=lambda c: self.action_text(c.action))
-            self.suggestion = ranked[0] if ranked else None
+            describe = lambda c: self.action_text(c.action)   # noqa: E731
+            # the table's stored choice (the same as NEXT and follow) when it has one
+            self.suggestion = suggest_from_table(self.schema, self.table, self.network,
+                                                 self.candidates(), counts=self.counts.cells,
+                                                 skip=self._skipped, describe=describe)
+            if self.suggestion is None:
+                ranked = suggest(self.schema, (), cands or self.candidates(),
+                                 counts=self.counts.cells, alpha=self.alpha, pool=self.pool,
+                                 describe=describe)
+                self.suggestion = ranked[0] if ranked else None
             if self.suggestion is None:
                 return None
             c = self.suggestion.candidate

@@ -65,7 +65,9 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
         from graspaff.compiler.infer.trial_table import MAX_POINTS, grid_size, value_compact
         from graspaff.compiler.infer.trial_value import ChoiceSettings
         choice = ChoiceSettings() if grid_size(data.schema) <= MAX_POINTS else None
-        gain = None if choice is None else value_compact(model, data.values, choice)
+        gain = None if choice is None else value_compact(
+            model, data.values, choice, max_points=_next_points_budget(
+                [ans.stability, support, ans.pda, ans.pea, interval]))
         nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support,
                            gain=gain)
         settings["next"] = next_settings(None if choice is None else choice.record())
@@ -73,6 +75,22 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                          support=support, pda=ans.pda, pea=ans.pea,
                          structure=structure or {}, settings=settings, interval=interval,
                          misfit=misfit, next=nxt)
+
+
+# a network's blocks together stay below this (the size target, tests/compile/test_build.py)
+_NETWORK_BYTES = 60 * 1024
+
+
+def _next_points_budget(blocks) -> int:
+    """Extended object points the next block may span so that the network, its other blocks
+    stored as u16, stays within :data:`_NETWORK_BYTES` (at least 64 points)."""
+    from graspaff.compiler.infer.next_trial import ROW
+    used = 0
+    for b in blocks:
+        vals = getattr(b, "values", b)
+        if vals is not None:
+            used += 2 * int(np.asarray(vals).size)
+    return max(64, (_NETWORK_BYTES - used) // (2 * ROW))
 
 
 def _has_posteriors(model) -> bool:

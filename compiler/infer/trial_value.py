@@ -68,7 +68,7 @@ class ChoiceSettings:
     temperature: float = 1.0
     evidence: float = DEFAULT_EVIDENCE
     variance: float = 1.0      # weight of the posterior-variance term (trial_values)
-    plugin: float = 1.0        # weight of the bias term (fluid_values under plugin_labels)
+    plugin: float = 0.0        # weight of the bias term (fluid_values under plugin_labels); measured worse, off
     plugin_points: bool = False  # mix in each point's own label frequencies ...
     plugin_m: float = 2.0      # ... shrunk to the estimate with this many pseudo-labels
     plugin_ess: float = 1.0    # the fixed ESS of the truth's estimate (the learner's grows)

@@ -62,15 +62,19 @@ OPTIONS: dict = {}
 
 
 class Chooser:
-    """The stored choice, computed as the table computes it (families refreshed every
-    ``refresh`` labels; the counts are current at every label)."""
+    """The stored choice: the table's own pipeline (``trial_table.network_values`` over the
+    dense grid, ``stored_values`` onto the kept axes, quantised to the gain unit) on the
+    learner's current counts; the queries are the bench's held-out points."""
 
-    def __init__(self, world: S.World, learner: S.Learner, refresh: int = 10):
+    def __init__(self, world: S.World, learner: S.Learner):
         from graspaff.compiler.infer.trial_value import ChoiceSettings
-        self.world, self.learner, self.refresh = world, learner, refresh
+        self.world, self.learner = world, learner
         self.settings = SETTINGS or ChoiceSettings()
         self.points = world.points()
-        self._fams, self._at, self._parents = None, -1, None
+        sch = world.schema
+        self.queries = np.array([f for _, f in world.objects], dtype=np.int64)
+        self.at = [tuple(p[list(sch.object_vars)]) + tuple(p[list(sch.action_vars)])
+                   for p in self.points]
 
     def pick(self) -> int:
         from graspaff.compiler.infer.next_trial import GAIN_UNIT
@@ -78,39 +82,13 @@ class Chooser:
         return int(np.argmax(q))
 
     def values(self) -> np.ndarray:
-        """``V`` at every candidate (bits; clipped at 0 as the table stores it)."""
-        from graspaff.compiler.infer.trial_value import choice_families, configurations, trial_values
+        """``V`` at every candidate (bits), as the table stores it."""
+        from graspaff.compiler.infer.trial_table import network_values, stored_values
         L, sch = self.learner, self.world.schema
-        if (self._fams is None or L.n - self._at >= self.refresh or self._parents != L.parents):
-            self._fams = choice_families(L.data, sch.cards, goal=sch.goal_index,
-                                         object_vars=sch.object_vars, action_vars=sch.action_vars,
-                                         effect_vars=sch.effect_vars, parents=L.parents,
-                                         allowed=L.allowed, settings=self.settings)
-            self._at, self._parents = L.n, list(L.parents)
-        mids = [e for e in L.order if e != sch.goal_index]
-        codes, prob = configurations(sch.cards, mids, L.parents, L.cpt, self.points)
-        v = self.settings.variance * trial_values(L.data, sch.cards, self._fams, L.ess(), codes,
-                                                  prob, codes, prob)
-        if self.settings.evidence > 0:
-            from graspaff.compiler.infer.trial_value import choice_candidates, evidence_values
-            cands = choice_candidates(sch.cards, goal=sch.goal_index, object_vars=sch.object_vars,
-                                      action_vars=sch.action_vars, effect_vars=sch.effect_vars,
-                                      parents=L.parents, allowed=L.allowed)
-            v = v + self.settings.evidence * len(self.points) * evidence_values(
-                L.data, sch.cards, {e: L.parents[e] for e in L.order}, cands, L.ess(), codes, prob,
-                self.settings.max_parents)
-        if self.settings.plugin > 0:
-            from graspaff.compiler.infer.trial_value import fluid_values, goal_marginal, plugin_labels
-            roots = tuple(sch.object_vars) + tuple(sch.action_vars)
-            lc, lp = plugin_labels(L.data, L.counts, L.parents, L.order, sch.cards,
-                                   self.settings.plugin_ess, roots,
-                                   self.points,
-                                   self.settings.plugin_m if self.settings.plugin_points else None)
-            target = goal_marginal(lc, lp, sch.goal_index, sch.cards[sch.goal_index])
-            v = v + self.settings.plugin * fluid_values(
-                L.counts, L.parents, L.order, sch.cards, L.ess(), sch.goal_index, lc, lp,
-                self.points, target)
-        return np.maximum(v, 0.0)
+        grid, keep = network_values(sch, L.data, L.parents, L.cpt, L.ess(), self.settings,
+                                    counts=L.counts, queries=self.queries)
+        comp = stored_values(sch, L.data, [(1.0, grid, keep)])
+        return np.array([comp.at(a)[0] for a in self.at])
 
 
 class Oracle:

@@ -279,9 +279,9 @@ def test_protocol_md_next_examples_are_the_shipped_tables_answers(table):
 
 
 def test_a_goal_without_parents_still_gets_a_choice(stir):
-    """No axes for the answers at all: the choice still differs by object, because its value
-    keeps the parent sets the data allow (and the balanced share follows each point's own
-    trials) — a DAG without parents does not make every object look learned."""
+    """No axes for the answers at all: the value is stored along the features of the
+    parent sets the data make plausible (none here beyond the answers' own), the others
+    averaged out as an unknown feature is: every object gets the same row, a valid one."""
     from graspaff.compiler.build import build_table, network_arrays
     from graspaff.compiler.learn.params import fit_network
     data = stir[2]
@@ -291,8 +291,14 @@ def test_a_goal_without_parents_still_gets_a_choice(stir):
     res = build_table(data, [arr], default="empty", seed=0, params={}, built_at=0)
     t = res.table
     rows = {t.next_raw(o, 0) for o in range(t.n_object_points)}
-    assert t.block_axes("stability") == () and len(rows) > 1
-    assert all(r[0] < data.schema.n_actions() for r in rows)
+    assert t.block_axes("stability") == () and len(rows) == 1
+    (row,) = rows
+    assert row[4] < data.schema.n_actions() and row[6] > 0      # explore: a real value
+    from graspaff.compiler.infer.trial_table import value_compact
+    value = value_compact(net, data.values)
+    n_obj = len(data.schema.object_vars)
+    assert all(a >= n_obj for a in value.axes)                 # along the actions only
+    assert len(np.unique(np.round(value.values, 12))) > 2
 
 
 def test_an_announcement_says_when_the_robot_chose_the_trial_by_next(table):

@@ -279,10 +279,11 @@ def test_protocol_md_next_examples_are_the_shipped_tables_answers(table):
 
 
 def test_a_goal_without_parents_still_gets_a_choice(stir):
-    """No axes for the answers at all: the value is stored along the features of the
-    parent sets the data make plausible (none here beyond the answers' own), the others
-    averaged out as an unknown feature is: every object gets the same row, a valid one."""
+    """No axes for the answers at all, yet the choice differs by object: the value keeps the
+    features along which the balanced share and the structure evidence vary (a DAG without
+    parents does not make every object look learned), within the size budget."""
     from graspaff.compiler.build import build_table, network_arrays
+    from graspaff.compiler.infer.trial_table import value_compact
     from graspaff.compiler.learn.params import fit_network
     data = stir[2]
     net = fit_network(data, ((),) * data.schema.n, name="empty", method="en")
@@ -291,14 +292,11 @@ def test_a_goal_without_parents_still_gets_a_choice(stir):
     res = build_table(data, [arr], default="empty", seed=0, params={}, built_at=0)
     t = res.table
     rows = {t.next_raw(o, 0) for o in range(t.n_object_points)}
-    assert t.block_axes("stability") == () and len(rows) == 1
-    (row,) = rows
-    assert row[4] < data.schema.n_actions() and row[6] > 0      # explore: a real value
-    from graspaff.compiler.infer.trial_table import value_compact
-    value = value_compact(net, data.values)
     n_obj = len(data.schema.object_vars)
-    assert all(a >= n_obj for a in value.axes)                 # along the actions only
-    assert len(np.unique(np.round(value.values, 12))) > 2
+    value = value_compact(net, data.values)
+    assert t.block_axes("stability") == ()
+    assert [a for a in value.axes if a < n_obj] == list(range(n_obj))   # every feature kept
+    assert len(rows) > 1 and all(r[4] < data.schema.n_actions() for r in rows)
 
 
 def test_an_announcement_says_when_the_robot_chose_the_trial_by_next(table):

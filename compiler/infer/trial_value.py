@@ -297,7 +297,7 @@ def predict_goal(counts: dict, parents, order: Sequence[int], cards: Sequence[in
 def fluid_values(counts: dict, parents, order: Sequence[int], cards: Sequence[int], ess: float,
                  goal: int, label_codes: np.ndarray, label_prob: np.ndarray,
                  query_points: np.ndarray, query_target: np.ndarray,
-                 query_weight: np.ndarray | None = None) -> np.ndarray:
+                 query_weight: np.ndarray | None = None, closed_form: bool = True) -> np.ndarray:
     """The drop of ``Σ_q w_q CE(target_q, P(goal | q))`` (bits) when one label of each
     candidate enters the counts as its *expected* counts (``label_codes`` ``(P, J, n)``,
     ``label_prob`` ``(P, J)``: the full labels and how probable they are), the learner's
@@ -310,6 +310,9 @@ def fluid_values(counts: dict, parents, order: Sequence[int], cards: Sequence[in
         pred = predict_goal(c, parents, order, cards, ess, goal, query_points)
         return float(-(qw[:, None] * query_target * np.log2(np.clip(pred, 1e-300, 1.0))).sum())
 
+    if closed_form and list(order) == [goal]:
+        return _fluid_goal_only(counts[goal], parents[goal], cards, ess, goal, label_codes,
+                                label_prob, query_points, query_target, qw)
     base = loss(counts)
     keys = {e: _keys(label_codes, parents[e], cards) for e in order}
     # candidates that add the same expected counts (same rows, same label probabilities)
@@ -326,6 +329,23 @@ def fluid_values(counts: dict, parents, order: Sequence[int], cards: Sequence[in
             c[e] = counts[e] + inc
         vals[u] = base - loss(c)
     return vals[np.asarray(inv).ravel()]
+
+
+def _fluid_goal_only(c: np.ndarray, pa, cards, ess, goal, label_codes, label_prob,
+                     query_points, query_target, qw) -> np.ndarray:
+    """:func:`fluid_values` when the goal is the only effect that matters: a candidate
+    changes one row, so only the queries of that row change — closed form, vectorised."""
+    r = int(cards[goal])
+    a = ess / c.size
+    rows = _keys(label_codes[:, 0, :], pa, cards)                       # (P,)
+    inc = np.zeros((len(rows), r))
+    np.add.at(inc, (np.repeat(np.arange(len(rows)), label_codes.shape[1]),
+                    label_codes[:, :, goal].ravel()), label_prob.ravel())
+    before = (c[rows] + a) / (c[rows] + a).sum(axis=1, keepdims=True)
+    after = (c[rows] + inc + a) / (c[rows] + inc + a).sum(axis=1, keepdims=True)
+    target = np.zeros_like(c)                                           # Σ_q w_q t_q per row
+    np.add.at(target, _keys(query_points, pa, cards), qw[:, None] * query_target)
+    return (target[rows] * (np.log2(after) - np.log2(before))).sum(axis=1)
 
 
 def plugin_labels(values: np.ndarray, counts: dict, parents, order: Sequence[int],

@@ -1,5 +1,6 @@
-"""The report's exploration figure: held-out log loss against trials, for the thesis's plan,
-random trials and the exploring policy (NEXT), per schema, median and spread over seeds.
+"""The report's exploration figure: held-out log loss against trials for the stored
+next-trial choice and its baselines (the thesis-sized design, round-robin, random, the
+oracle), one panel per schema × structure learner, median and 10–90 % band over seeds.
 
 The data come from ``tests/bench/bench_exploration.py`` (its ``--out`` JSON). The report
 includes the figure only if that file sits in the report folder as ``exploration.json``
@@ -16,7 +17,8 @@ import numpy as np
 __all__ = ["DATA_NAME", "exploration_figure", "report_figures"]
 
 DATA_NAME = "exploration.json"
-_COLOURS = {"plan": "#444444", "random": "#1f77b4", "explore": "#d62728"}
+_COLOURS = {"design": "#444444", "round_robin": "#2ca02c", "random": "#1f77b4",
+            "choice": "#d62728", "oracle": "#9467bd"}
 
 
 def _band(curves):
@@ -27,33 +29,47 @@ def _band(curves):
     return xs, np.median(ys, axis=0), np.percentile(ys, 10, axis=0), np.percentile(ys, 90, axis=0)
 
 
+def _saving(entry) -> str:
+    s = entry.get("saving_median")
+    return "never" if s is None else f"{s:+.0%}"
+
+
 def exploration_figure(results: dict, path: str | Path) -> None:
-    """One panel per schema: the three policies' median curves and their 10–90 % bands, the
-    plan's final loss as a dotted line, the truth's entropy as the floor."""
+    """One panel per run: every policy's median curve and 10–90 % band, round-robin's
+    target (its loss at the design length, averaged over seeds) dotted, the truth's entropy
+    dashed; the title quotes the median trials saved against the design length."""
     from graspaff.compiler.report.figures import _figure, _plt, save_figure
     plt = _plt()
-    names = list(results["schemas"])
-    fig = _figure(plt, figsize=(4.2 * len(names), 3.6))
-    axes = fig.subplots(1, len(names), squeeze=False)[0]
-    for ax, name in zip(axes, names):
-        entry = results["schemas"][name]
-        summ = entry["summary"]
-        for pol in ("plan", "random", "explore"):
-            xs, med, lo, hi = _band(entry["curves"][pol])
-            ax.plot(xs, med, color=_COLOURS[pol], label=pol, lw=1.5)
-            ax.fill_between(xs, lo, hi, color=_COLOURS[pol], alpha=0.15, lw=0)
-        target = float(np.median([s["target"] for s in summ["seeds"]]))
-        ax.axhline(target, color=_COLOURS["plan"], ls=":", lw=1)
+    runs = results["runs"]
+    cols = min(2, len(runs))
+    rows = (len(runs) + cols - 1) // cols
+    fig = _figure(plt, figsize=(6.0 * cols, 4.0 * rows))
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False).ravel())
+    for ax, run in zip(axes, runs):
+        summ = run["summary"]
+        for pol, curves in run["curves"].items():
+            xs, med, lo, hi = _band(curves)
+            ax.plot(xs, med, color=_COLOURS.get(pol, "#888888"), label=pol, lw=1.4)
+            ax.fill_between(xs, lo, hi, color=_COLOURS.get(pol, "#888888"), alpha=0.12, lw=0)
+        ax.axhline(summ["target"], color=_COLOURS["round_robin"], ls=":", lw=1)
         ax.axhline(summ["entropy_floor"], color="black", lw=0.8, ls="--")
-        med = summ.get("saved_median")
-        saved = "n/a" if med is None else f"{med:.0%}"
-        ax.set_title(f"{name}: {summ['objects']} objects x {summ['actions']} actions\n"
-                     f"trials saved by explore (median): {saved}")
+        for b in summ["budgets"]:
+            ax.axvline(b, color="#bbbbbb", lw=0.6)
+        pols = summ["policies"]
+        ax.set_title(f"{summ['schema']}, structure {summ['structure']} "
+                     f"({len(summ['seeds'])} seeds, design {summ['design_length']} trials)\n"
+                     + ", ".join(f"{p} {_saving(pols[p])}" for p in pols if p != "design"),
+                     fontsize=9)
         ax.set_xlabel("trials")
         ax.set_ylabel("held-out log loss (bits)")
-        ax.legend(loc="upper right")
-    fig.suptitle(f"Learning curves, median and 10-90 % over {len(summ['saved'])} seeds "
-                 f"(structure: {results['settings'].get('structure', 'k2')})")
+        lo_y = summ["entropy_floor"] - 0.02
+        hi_y = max(np.percentile([c[0][1] for c in run["curves"]["round_robin"]], 90), summ["target"])
+        ax.set_ylim(lo_y, hi_y + 0.05)
+        ax.legend(loc="upper right", fontsize=7)
+    for ax in axes[len(runs):]:
+        ax.set_visible(False)
+    fig.suptitle("Choosing the trials: held-out log loss, median and 10-90 % over seeds; "
+                 "titles: median trials saved to reach round-robin's design-length loss")
     save_figure(fig, path)
 
 
@@ -65,15 +81,18 @@ def report_figures(out_dir: str | Path) -> list[tuple[str, str]]:
     if not data.is_file():
         return []
     results = json.loads(data.read_text())
+    if "runs" not in results:          # the bench's output before the baselines existed
+        return []
     (out / "figures").mkdir(parents=True, exist_ok=True)
     exploration_figure(results, out / "figures" / "fig_exploration.png")
     lines = []
-    for name, entry in results["schemas"].items():
-        s = entry["summary"]
-        med = s.get("saved_median")
-        lines.append(f"{name} {'n/a' if med is None else f'{med:.0%}'}"
-                     + (f" (never reached in {s['never_reached']} seeds)" if s["never_reached"] else ""))
-    cap = ("Choosing the trials: held-out log loss vs trials for the thesis plan, random "
-           "trials and the exploring policy (NEXT); trials saved, median over seeds: "
+    for run in results["runs"]:
+        s = run["summary"]
+        ch = s["policies"].get("choice", {})
+        lines.append(f"{s['schema']}/{s['structure']} choice {_saving(ch)}"
+                     + (f" (never in {ch['never']} seeds)" if ch.get("never") else ""))
+    cap = ("Choosing the trials: held-out log loss vs trials for the stored next-trial choice, "
+           "the thesis-sized design, round-robin, random trials and the oracle; trials saved "
+           "against the design length to reach round-robin's loss there, median over seeds: "
            + "; ".join(lines))
     return [(cap, "figures/fig_exploration.png")]

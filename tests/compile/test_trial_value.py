@@ -139,3 +139,25 @@ def test_the_table_stores_the_value_the_bench_chooses_by():
                      for p in pts])
     assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
     assert got.max() > 0 and len(np.unique(np.round(got, 9))) > 1
+
+
+def test_fluid_values_closed_form_equals_the_loss_recomputed_per_candidate():
+    """The goal-only closed form of fluid_values against recomputing the whole held-out
+    loss with each candidate's expected counts (the general path)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import exploration_sim as S
+    from graspaff.compiler.infer.trial_value import fluid_values
+    w = S.world_of("grasp")
+    truth = w.true_goal()
+    labels = S.Labels(w, 2)
+    learner = S.Learner(w, "k2", 50, 120)
+    for t in range(120):
+        learner.add(labels.draw(t * 11 % 168))
+    codes, prob = w.outcomes()
+    args = (learner.counts, learner.parents, learner.order, w.schema.cards, learner.ess(121),
+            w.schema.goal_index, codes, prob, w.points(), truth)
+    fast, slow = fluid_values(*args), fluid_values(*args, closed_form=False)
+    assert learner.order == [w.schema.goal_index]
+    assert np.allclose(fast, slow, rtol=1e-9, atol=1e-9) and np.ptp(fast) > 0

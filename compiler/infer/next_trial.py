@@ -1,5 +1,13 @@
-"""What to try next (thesis 7.3): the expected information gain of a trial, and the stored
-per-point choice the runtime answers NEXT from in constant time.
+"""What to try next (thesis 7.3): the stored per-point choice the runtime answers NEXT from
+in constant time, and the expected information gain of a trial.
+
+**What the choice ranks by.** ``next_compact`` takes the per-(object, action) score it
+chooses from as ``gain``: the build hands it the trial's *value*
+(:mod:`graspaff.compiler.infer.trial_value`: the expected drop of the query-weighted
+held-out log loss over the parent sets' posterior, settings ``choice = "loss"``); the
+information gain below (``gain_compact``) is what it falls back to on a schema whose grid is
+too large for the value (``choice = "gain"``), and what tables built before the value
+stored. Both in bits, stored in units of :data:`GAIN_UNIT`.
 
 **The gain of a trial.** A label of the trial (object ``o``, action ``a``) observes every
 effect. Under the BDeu posterior the CPT rows are independent Dirichlets (parameter

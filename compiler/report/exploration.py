@@ -62,14 +62,19 @@ def exploration_figure(results: dict, path: str | Path) -> None:
                      fontsize=9)
         ax.set_xlabel("trials")
         ax.set_ylabel("held-out log loss (bits)")
-        lo_y = summ["entropy_floor"] - 0.02
-        hi_y = max(np.percentile([c[0][1] for c in run["curves"]["round_robin"]], 90), summ["target"])
-        ax.set_ylim(lo_y, hi_y + 0.05)
+        # from the floor to the medians at the first budget point: the early spikes of a
+        # few labels would flatten what the budgets compare
+        first = summ["budgets"][0]
+        tops = [float(np.median([dict(map(tuple, c))[first] for c in cs]))
+                for cs in run["curves"].values()]
+        span = max(tops + [summ["target"]]) - summ["entropy_floor"]
+        ax.set_ylim(summ["entropy_floor"] - 0.05 * span, summ["entropy_floor"] + 1.15 * span)
         ax.legend(loc="upper right", fontsize=7)
     for ax in axes[len(runs):]:
         ax.set_visible(False)
-    fig.suptitle("Choosing the trials: held-out log loss, median and 10-90 % over seeds; "
-                 "titles: median trials saved to reach round-robin's design-length loss")
+    fig.suptitle("Choosing the trials: held-out log loss, median and 10-90 % over seeds\n"
+                 "titles: median trials saved to reach round-robin's design-length loss",
+                 fontsize=10)
     save_figure(fig, path)
 
 

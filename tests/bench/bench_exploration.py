@@ -187,51 +187,87 @@ def _wilcoxon(a, b) -> float | None:
     return float(wilcoxon(a, b, alternative="less").pvalue)
 
 
-def summarise(world, structure, seeds, n_design, curves, floor, check) -> dict:
-    budgets = [max(1, round(b * n_design)) for b in BUDGETS]
-    target = float(np.mean([_at(c, n_design) for c in curves["round_robin"]]))
-    out = {"schema": world.name, "structure": structure, "seeds": seeds,
-           "design_length": n_design, "target": target, "entropy_floor": floor,
-           "budgets": budgets, "policies": {}}
-    loss = {p: np.array([[_at(c, n) for n in budgets] for c in cs]) for p, cs in curves.items()}
-    for pol, cs in curves.items():
-        ns = [reach(c, target, check) for c in cs]
-        sv = [None if n is None else 1 - n / n_design for n in ns]
-        ok = [s for s in sv if s is not None]
-        entry = {"saving_median": float(np.median([-math.inf if s is None else s for s in sv])),
-                 "saving_worst": (min(ok) if len(ok) == len(sv) else None) if ok else None,
-                 "never": sum(s is None for s in sv), "savings": sv,
-                 "loss_median": {f"{b:.0%}": float(np.median(loss[pol][:, k]))
-                                 for k, b in enumerate(BUDGETS)}}
-        if pol != "random":
-            entry["at_or_below_random"] = {f"{b:.0%}": float(np.mean(loss[pol][:, k] <= loss["random"][:, k]))
-                                           for k, b in enumerate(BUDGETS)}
-        if pol != "round_robin":
-            entry["below_round_robin"] = {f"{b:.0%}": float(np.mean(loss[pol][:, k] < loss["round_robin"][:, k]))
-                                          for k, b in enumerate(BUDGETS)}
-            entry["at_or_below_round_robin"] = {
-                f"{b:.0%}": float(np.mean(loss[pol][:, k] <= loss["round_robin"][:, k]))
-                for k, b in enumerate(BUDGETS)}
-        if np.isinf(entry["saving_median"]):
-            entry["saving_median"] = None
-        out["policies"][pol] = entry
-    if "choice" in loss:
-        out["wilcoxon_p"] = {
-            against: {f"{b:.0%}": _wilcoxon(loss["choice"][:, k], loss[against][:, k])
-                      for k, b in enumerate(BUDGETS)}
-            for against in ("round_robin", "random") if against in loss}
-    if "oracle" in loss and "choice" in loss:
-        rr_b = out["policies"]["round_robin"]["saving_median"] or 0.0
-        o, c = out["policies"]["oracle"]["saving_median"], out["policies"]["choice"]["saving_median"]
-        out["gap_closed"] = (None if o is None or c is None or o <= rr_b
-                             else (c - rr_b) / (o - rr_b))
-        # the same at equal trial counts: the share of the round-robin-to-oracle loss gap closed
-        gap = loss["round_robin"] - loss["oracle"]
-        out["loss_gap_closed"] = {f"{b:.0%}": (float(np.median(gap[:, k])) and
-                                              float((np.median(loss["round_robin"][:, k]) - np.median(loss["choice"][:, k]))
-                                                    / np.median(gap[:, k])))
-                                  for k, b in enumerate(BUDGETS)}
+def stays(curve, target: float, check: int) -> int | None:
+    """The first checked count from which the curve stays at or below ``target`` to its end
+    (the robust twin of :func:`reach`: a noisy dip does not count)."""
+    pts = [(n, ll) for n, ll in curve if n % check == 0]
+    out = None
+    for n, ll in reversed(pts):
+        if ll > target + 1e-12:
+            break
+        out = n
     return out
+
+
+def _savings(ns, n_design):
+    sv = [None if n is None else 1 - n / n_design for n in ns]
+    ok = [x for x in sv if x is not None]
+    med = float(np.median([-math.inf if x is None else x for x in sv]))
+    return {"median": None if math.isinf(med) else med,
+            "worst": (min(ok) if len(ok) == len(sv) else None) if ok else None,
+            "best": max(ok) if ok else None, "never": sum(x is None for x in sv), "per_seed": sv}
+
+
+def summarise(name, structure, seeds, n_design, curves, floor, check) -> dict:
+    """The metrics of the module docstring for one schema x structure."""
+    budgets = [max(1, round(b * n_design)) for b in BUDGETS]
+    keys = [f"{b:.0%}" for b in BUDGETS]
+    target = float(np.mean([_at(c, n_design) for c in curves["round_robin"]]))
+    out = {"schema": name, "structure": structure, "seeds": seeds, "design_length": n_design,
+           "target": target, "entropy_floor": floor, "budgets": budgets, "policies": {}}
+    loss = {p: np.array([[_at(c, n) for n in budgets] for c in cs]) for p, cs in curves.items()}
+    rr_first = [reach(c, target, check) for c in curves["round_robin"]]
+    for pol, cs in curves.items():
+        first = [reach(c, target, check) for c in cs]
+        stay = [stays(c, target, check) for c in cs]
+        f, st = _savings(first, n_design), _savings(stay, n_design)
+        # paired: 1 - n_policy / n_round_robin, seed by seed (first crossings)
+        paired = [None if a is None or b is None else 1 - a / b for a, b in zip(first, rr_first)]
+        ok = [x for x in paired if x is not None]
+        entry = {"saving_median": f["median"], "saving_worst": f["worst"], "never": f["never"],
+                 "savings": f["per_seed"], "saving_stays_median": st["median"],
+                 "saving_stays_worst": st["worst"], "never_stays": st["never"],
+                 "saving_vs_round_robin_median": float(np.median(ok)) if ok else None,
+                 "loss_median": {k: float(np.median(loss[pol][:, j])) for j, k in enumerate(keys)},
+                 "loss_worst": {k: float(np.max(loss[pol][:, j])) for j, k in enumerate(keys)}}
+        if pol != "random":
+            entry["at_or_below_random"] = {k: float(np.mean(loss[pol][:, j] <= loss["random"][:, j]))
+                                           for j, k in enumerate(keys)}
+        if pol != "round_robin":
+            entry["below_round_robin"] = {k: float(np.mean(loss[pol][:, j] < loss["round_robin"][:, j]))
+                                          for j, k in enumerate(keys)}
+            entry["at_or_below_round_robin"] = {
+                k: float(np.mean(loss[pol][:, j] <= loss["round_robin"][:, j])) for j, k in enumerate(keys)}
+        out["policies"][pol] = entry
+    # the metric's own bias: round-robin against its own averaged target should save 0
+    out["bias_on_round_robin"] = {"first": out["policies"]["round_robin"]["saving_median"],
+                                  "stays": out["policies"]["round_robin"]["saving_stays_median"]}
+    out["wilcoxon_p"] = {f"{pol}<{against}": {k: _wilcoxon(loss[pol][:, j], loss[against][:, j])
+                                              for j, k in enumerate(keys)}
+                         for pol in ("choice", "oracle") if pol in loss
+                         for against in ("round_robin", "random")}
+    if "oracle" in loss and "choice" in loss:
+        def gap(metric):
+            rr_b = out["policies"]["round_robin"][metric] or 0.0
+            o, c = out["policies"]["oracle"][metric], out["policies"]["choice"][metric]
+            return None if o is None or c is None or o <= rr_b else (c - rr_b) / (o - rr_b)
+        out["gap_closed"] = gap("saving_median")
+        out["gap_closed_stays"] = gap("saving_stays_median")
+        # at equal trial counts: the share of the round-robin-to-oracle loss gap closed
+        out["loss_gap_closed"] = {}
+        for j, k in enumerate(keys):
+            g = np.median(loss["round_robin"][:, j]) - np.median(loss["oracle"][:, j])
+            c = np.median(loss["round_robin"][:, j]) - np.median(loss["choice"][:, j])
+            out["loss_gap_closed"][k] = float(c / g) if g > 0 else None
+    return out
+
+
+def _line(summ: dict) -> dict:
+    """The last stdout line of a schema x structure: the summary without per-seed lists."""
+    line = dict(summ)
+    line["policies"] = {p: {k: v for k, v in e.items() if k != "savings"}
+                        for p, e in summ["policies"].items()}
+    return line
 
 
 def main(argv=None) -> int:
@@ -250,7 +286,27 @@ def main(argv=None) -> int:
                          "empty row)")
     ap.add_argument("--out", default="exploration.json")
     ap.add_argument("--figure", default=None)
+    ap.add_argument("--merge", default=None,
+                    help="comma list of --out files of earlier runs: write their runs as one "
+                         "--out (and --figure), run nothing")
     args = ap.parse_args(argv)
+    if args.merge:
+        parts = [json.loads(Path(f).read_text()) for f in args.merge.split(",")]
+        merged = {"settings": [p["settings"] for p in parts], "runs": []}
+        for part in parts:       # the summaries recomputed from the curves (this code's metrics)
+            for r in part["runs"]:
+                s0 = r["summary"]
+                r["summary"] = summarise(s0["schema"], s0["structure"], s0["seeds"],
+                                         s0["design_length"], r["curves"], s0["entropy_floor"],
+                                         part["settings"]["check"])
+                merged["runs"].append(r)
+        Path(args.out).write_text(json.dumps(merged))
+        for r in merged["runs"]:
+            print(json.dumps(_line(r["summary"])))
+        if args.figure:
+            from graspaff.compiler.report.exploration import exploration_figure
+            exploration_figure(merged, args.figure)
+        return 0
     pols = [p for p in args.policies.split(",") if p]
     OPTIONS["oracle"] = args.oracle
     for need in ("round_robin", "random"):
@@ -258,7 +314,6 @@ def main(argv=None) -> int:
             ap.error(f"--policies must include {need} (the baselines the metrics compare to)")
     results = {"settings": vars(args), "runs": []}
     t0 = time.perf_counter()
-    lines = []
     for spec in args.schemas.split(","):
         world = S.world_of(spec)
         truth = world.true_goal()
@@ -277,15 +332,11 @@ def main(argv=None) -> int:
                 print(f"{world.name}/{structure} seed {seed}: loss at {n_design} trials "
                       + ", ".join(f"{p} {v:.4f}" for p, v in at.items())
                       + f" ({time.perf_counter() - t0:.0f} s)", flush=True)
-            summ = summarise(world, structure, seeds, n_design, curves, floor, args.check)
+            summ = summarise(world.name, structure, seeds, n_design, curves, floor, args.check)
             results["runs"].append({"summary": summ, "curves": curves,
                                     "objects": len(world.objects), "actions": len(world.actions)})
             Path(args.out).write_text(json.dumps(results))
-            line = {k: v for k, v in summ.items()}
-            line["policies"] = {p: {k: v for k, v in e.items() if k != "savings"}
-                                for p, e in summ["policies"].items()}
-            lines.append(line)
-            print(json.dumps(line), flush=True)
+            print(json.dumps(_line(summ)), flush=True)
     if args.figure:
         from graspaff.compiler.report.exploration import exploration_figure
         exploration_figure(results, args.figure)

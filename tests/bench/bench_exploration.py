@@ -3,7 +3,9 @@ for the stored next-trial choice and its baselines, paired over data seeds.
 
     python tests/bench/bench_exploration.py [--first 0] [--seeds 20]
         [--schemas grasp,gen:3,gen:11] [--structures k2,dp] [--every 50]
+        [--policies design,round_robin,random,choice,oracle] [--oracle fluid|exact]
         [--out exploration.json] [--figure exploration.png]
+    python tests/bench/bench_exploration.py --merge a.json,b.json --out all.json --figure f.png
 
 Setup (``exploration_sim.py``), the same for every policy — only the choice differs:
 
@@ -24,11 +26,14 @@ Setup (``exploration_sim.py``), the same for every policy — only the choice di
   pairs, repeated; ``random`` — uniform; ``choice`` — the stored choice
   (:mod:`graspaff.compiler.infer.trial_value`: the expected reduction of the
   query-weighted held-out log loss averaged over the parent sets' posterior, a balanced
-  fraction mixed in, the learner's prior; quantised to the table's gain unit, lowest index
-  on ties, exactly what NEXT_SET answers over every candidate); ``oracle`` — knows the true
-  network and picks, greedily, the trial whose label most reduces the learner's expected
-  held-out loss (expectation under the truth, the learner's structure and prior) — the best
-  one-step policy by this criterion.
+  share, the structure evidence, the learner's prior; computed by the table's own
+  pipeline, ``trial_table``, quantised to the table's gain unit, lowest index on ties:
+  what NEXT_SET answers over every candidate); ``oracle`` — knows the true network and
+  picks, greedily, the trial whose label most reduces the learner's held-out loss against
+  the truth, under the learner's current structure and prior, the label entered as its
+  expected counts under the truth (``--oracle exact``: the exact one-step expectation over
+  the label — myopic, it never labels an empty row because a row's first label sharpens it
+  more than it teaches; on grasp with the true structure it stalls at 0.88 bits).
 
 **Metrics.** The design length ``N`` (758 on grasp). Primary: the loss at equal trial counts
 on the budget grid 25/50/100/150 % of ``N``, paired over seeds (Wilcoxon signed-rank,

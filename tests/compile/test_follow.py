@@ -153,19 +153,29 @@ def test_follow_and_serve_follow_refuse_bad_input_with_one_line(tmp_path, capsys
 
 
 def test_the_report_draws_the_exploration_figure_only_with_the_bench_data(tmp_path):
+    """The bench's --out (its own summarise on a made-up run) draws the report's figure;
+    the format of the bench before its baselines existed draws nothing."""
     import json
+    import sys
+    from pathlib import Path
 
     from graspaff.compiler.report.exploration import DATA_NAME, report_figures
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from bench_exploration import summarise
     assert report_figures(tmp_path) == []
-    curve = [[10, 1.2], [20, 1.0], [30, 0.9]]
-    seeds = [{"n_plan": 30, "target": 0.9, "explore": 20, "random": None}] * 2
-    data = {"settings": {"structure": "truth"}, "schemas": {"stir": {
-        "summary": {"objects": 5, "actions": 12, "entropy_floor": 0.8, "seeds": seeds,
-                    "saved": [1 / 3, 1 / 3], "saved_median": 1 / 3, "never_reached": 0},
-        "curves": {p: [curve, curve] for p in ("plan", "random", "explore")}}}}
-    (tmp_path / DATA_NAME).write_text(json.dumps(data))
+    (tmp_path / DATA_NAME).write_text(json.dumps({"settings": {}, "schemas": {}}))
+    assert report_figures(tmp_path) == []
+    ns = range(1, 46)                       # the budget points 8, 15, 30, 45 among them
+    curves = {p: [[[n, 1.0 + k / n + 0.01 * s] for n in ns] for s in range(6)]
+              for k, p in enumerate(("design", "round_robin", "random", "choice", "oracle"))}
+    curves["choice"] = [[[n, 0.9 + 0.5 / n] for n in ns] for _ in range(6)]
+    summ = summarise("stir", "k2", list(range(6)), 30, curves, 0.8, 5)
+    assert summ["policies"]["choice"]["never"] == 0
+    assert summ["policies"]["choice"]["at_or_below_round_robin"]["50%"] == 1.0
+    (tmp_path / DATA_NAME).write_text(json.dumps({"settings": {}, "runs": [
+        {"summary": summ, "curves": curves, "objects": 5, "actions": 12}]}))
     (cap, rel), = report_figures(tmp_path)
-    assert "stir 33%" in cap and (tmp_path / rel).stat().st_size > 1000
+    assert "stir/k2 choice" in cap and (tmp_path / rel).stat().st_size > 1000
 
 
 def test_follow_relearns_on_sigusr1_and_stops_on_sigterm_and_ctrl_c(store, tmp_path):

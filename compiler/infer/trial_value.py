@@ -36,6 +36,15 @@ over the effects ``e`` that are the goal or its ancestors; ``S`` runs over paren
   learner uses (10 % of the trials unless set), the same BDeu pseudo-counts ``fit_network``
   adds.
 
+* **Structure evidence** (:func:`evidence_values`, weight ``evidence`` per query point):
+  the expected weight of evidence a label brings for each one-parent extension of the
+  current family against it (Box & Hill 1967) — large exactly where a missing parent would
+  show.
+* **A bias term** (:func:`fluid_values` under :func:`plugin_labels`, weight ``plugin``,
+  off by default: measured worse on the benchmark and 3× slower): the drop of the loss
+  against a fixed-ESS estimate of the truth when the label enters as its expected counts.
+  The benchmark's oracle is the same computation with the true network.
+
 Everything is closed form: one count of the trials per kept family, no sampling. Units:
 bits of held-out log loss summed over the query points.
 """
@@ -48,8 +57,10 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["DEFAULT_BALANCE", "DEFAULT_TOP", "ChoiceSettings", "family_alternatives",
-           "predictive_gain", "trial_values"]
+__all__ = ["DEFAULT_BALANCE", "DEFAULT_EVIDENCE", "DEFAULT_TOP", "ChoiceSettings",
+           "choice_candidates", "choice_families", "configurations", "evidence_values",
+           "family_alternatives", "fluid_values", "goal_marginal", "plugin_labels",
+           "predict_goal", "predictive_gain", "relevant_effects", "trial_values"]
 
 DEFAULT_BALANCE = 0.25     # share of each family's weight on the saturated parent set
 DEFAULT_TOP = 8            # parent sets kept per effect (largest posterior)

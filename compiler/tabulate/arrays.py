@@ -9,7 +9,9 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.emit.tables import NetworkArrays, as_compact, quantize
 from graspaff.compiler.infer import misfit as misfit_flags   # by module: a test chooses the flagged points
 from graspaff.compiler.infer.inference import Compact, stability_compact, support_compact
-from graspaff.compiler.infer.next_trial import next_compact, settings as next_settings
+from graspaff.compiler.infer.next_trial import ROW, next_compact, settings as next_settings
+from graspaff.compiler.infer.trial_table import MAX_POINTS, grid_size, value_compact
+from graspaff.compiler.infer.trial_value import ChoiceSettings
 from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
 from graspaff.compiler.infer.unknowns import (DEFAULT_UNKNOWN, TrialCatalog, answers,
                                               catalog_stability, resolve_pea_prior)
@@ -61,8 +63,15 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     if next_trial and _has_posteriors(model):
         # exploit must agree with BEST, which reads the stored PDA: hand over that one
         pda = as_compact(ans.pda, "pda", data.schema)
-        nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support)
-        settings["next"] = next_settings()
+        # the stored choice: the trial's value (compiler/infer/trial_value.py) where the
+        # schema's grid allows it, else the information gain
+        choice = ChoiceSettings() if grid_size(data.schema) <= MAX_POINTS else None
+        gain = None if choice is None else value_compact(
+            model, data.values, choice, max_points=_next_points_budget(
+                [ans.stability, support, ans.pda, ans.pea, interval]))
+        nxt = next_compact(model, Compact(pda.axes, quantize(pda.values), pda.n_axes), support,
+                           gain=gain)
+        settings["next"] = next_settings(None if choice is None else choice.record())
     return NetworkArrays(name=name, method=getattr(model, "method", name), stability=ans.stability,
                          support=support, pda=ans.pda, pea=ans.pea,
                          structure=structure or {}, settings=settings, interval=interval,
@@ -79,6 +88,21 @@ def interval_hierarchy(model, data: Dataset):
         return None
     sat = saturated_network(data, base, ess=base.settings.get("ess"))
     return fit_hierarchy(data, base, sat)
+
+
+# a network's blocks together stay below this (the size target, tests/compile/test_build.py)
+_NETWORK_BYTES = 60 * 1024
+
+
+def _next_points_budget(blocks) -> int:
+    """Extended object points the next block may span so that the network, its other blocks
+    stored as u16, stays within :data:`_NETWORK_BYTES` (at least 64 points)."""
+    used = 0
+    for b in blocks:
+        vals = getattr(b, "values", b)
+        if vals is not None:
+            used += 2 * int(np.asarray(vals).size)
+    return max(64, (_NETWORK_BYTES - used) // (2 * ROW))
 
 
 def _has_posteriors(model) -> bool:

@@ -279,16 +279,24 @@ def test_protocol_md_next_examples_are_the_shipped_tables_answers(table):
 
 
 def test_a_goal_without_parents_still_gets_a_choice(stir):
-    """No axes at all (the gain is one number): every object gets the same row."""
+    """No axes for the answers at all, yet the choice differs by object: the value keeps the
+    features along which the balanced share and the structure evidence vary (a DAG without
+    parents does not make every object look learned), within the size budget."""
     from graspaff.compiler.tabulate import build_table, network_arrays
+    from graspaff.compiler.infer.trial_table import value_compact
     from graspaff.compiler.learn.params import fit_network
     data = stir[2]
     net = fit_network(data, ((),) * data.schema.n, name="empty", method="en")
     arr = network_arrays("empty", net, data)
+    assert arr.settings["next"]["choice"] == "loss"
     res = build_table(data, [arr], default="empty", seed=0, params={}, built_at=0)
     t = res.table
     rows = {t.next_raw(o, 0) for o in range(t.n_object_points)}
-    assert len(rows) == 1 and t.block_axes("stability") == ()
+    n_obj = len(data.schema.object_vars)
+    value = value_compact(net, data.values)
+    assert t.block_axes("stability") == ()
+    assert [a for a in value.axes if a < n_obj] == list(range(n_obj))   # every feature kept
+    assert len(rows) > 1 and all(r[4] < data.schema.n_actions() for r in rows)
 
 
 def test_an_announcement_says_when_the_robot_chose_the_trial_by_next(table):

@@ -56,6 +56,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from graspaff.compiler.learn.bdeu import score_families
 
 __all__ = ["DEFAULT_BALANCE", "DEFAULT_EVIDENCE", "DEFAULT_TOP", "ChoiceSettings",
            "choice_candidates", "choice_families", "configurations", "evidence_values",
@@ -119,7 +120,6 @@ def family_alternatives(values: np.ndarray, cards: Sequence[int], child: int,
     """Posterior of the parent sets of ``child`` among ``candidates`` (≤ ``max_parents``):
     ``[(parents, weight)]``, the ``top`` most probable, weights renormalised, best first.
     BDeu with ``structure_ess`` and a uniform prior over parent sets."""
-    from graspaff.compiler.learn.bdeu import score_families
     cands = sorted(int(c) for c in candidates)
     sets, scores = [], []
     for k in range(0, min(max_parents, len(cands)) + 1):

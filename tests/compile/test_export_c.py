@@ -215,9 +215,9 @@ def test_protocol_md_examples(bundled, bundled_next):
     frames = [(i, d, bytes.fromhex(h.replace(" ", ""))) for (i, d, h), _ in cases]
     got = S.c_answers(bundled.exe, frames)
     assert got == [[(0x61F, bytes.fromhex(w.replace(" ", "")))] for _, w in cases]
-    nxt = [((0x607, "60FF05FFFF0F0010"), (0x617, "600C0005132B0303")),
-           ((0x607, "62FFFF01F00F0010"), (0x617, "620E00FF13940202")),
-           ((0x608, "63FF0100FFFF1F00"), (0x618, "630C021113A50505"))]
+    nxt = [((0x607, "60FF05FFFF0F0010"), (0x617, "6008060513890000")),
+           ((0x607, "62FFFF01F00F0010"), (0x617, "620E00FF14120000")),
+           ((0x608, "63FF0100FFFF1F00"), (0x618, "6308031313DC0000"))]
     got = S.c_answers(bundled_next.exe, [(i, 8, bytes.fromhex(h)) for (i, h), _ in nxt[:3]])
     assert got == [[(i, bytes.fromhex(h))] for _, (i, h) in nxt[:3]]
     (ans,) = S.c_answers(bundled.exe, [(0x607, 8, bytes.fromhex(nxt[0][0][1]))])

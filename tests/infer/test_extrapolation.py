@@ -2,7 +2,7 @@
 answer as its prior (compiler/infer/extrapolation.py), the population prior of trial-less
 goal rows and their shared draws (compiler/infer/uncertainty.py). Checked against
 independent computations (scipy's beta-binomial, counts by hand), never against the code
-itself; the coverage they buy is measured in tests/bench/bench_intervals.py."""
+itself; the coverage they buy is measured in tests/bench/infer/bench_intervals.py."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ unknown commands, deep nesting, malicious counts, a peer that resets. Each gets 
 Bottle or a closed connection; the port keeps answering its other clients, and the socket
 server's TCP frames beside it are unaffected. No YARP installation needed: the clients here
 speak the tcp and text carriers themselves (graspaff's own :class:`YarpRpcClient` and raw
-sockets). Durations are the benchmark's (tests/bench/bench_yarp.py); each test checks what
+sockets). Durations are the benchmark's (tests/bench/serve/bench_yarp.py); each test checks what
 happened, with timeouts only as a safety net.
 """
 

@@ -46,7 +46,7 @@ each, 600 trials; their per-schema figures also pool the entries of every seed
 conformance suite's short chains (2 × 300 samples, no convergence rounds): minutes less per
 seed, so a sweep fits a shared machine; the other networks are unchanged by it.
 
-Run: ``.venv/bin/python tests/bench/bench_intervals.py [--seeds 12] [--first 101]
+Run: ``.venv/bin/python tests/bench/infer/bench_intervals.py [--seeds 12] [--first 101]
 [--generated 3] [--fast-mcmc] [-v | --json]``.
 """
 
@@ -62,8 +62,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # tests/, for conformance
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # tests/, for conformance
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
 
 KINDS = ("catalog", "novel", "unknown")
 TRUE = "true parents"

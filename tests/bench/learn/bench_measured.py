@@ -1,6 +1,6 @@
 """Learned cut points against the truth's own thresholds and four peers, on the same data.
 
-    nice -n 10 .venv/bin/python tests/bench/bench_measured.py [--seeds 10] [--sizes 300,800,1500]
+    nice -n 10 .venv/bin/python tests/bench/learn/bench_measured.py [--seeds 10] [--sizes 300,800,1500]
                                                               [--build-time]
 
 For each schema (two, below: one and two measured features), size and seed: a hidden truth
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT))
 
 from graspaff.compiler.measure.cuts import learn_cuts  # noqa: E402

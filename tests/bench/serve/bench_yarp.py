@@ -11,7 +11,7 @@ that serves the bundled table over both transports (``--tcp`` and ``--yarp``):
    commands), against the 100 ms bound.
 
 Needs the real ``yarpserver`` (tests/support/build_yarp.sh). Run under ``nice``:
-``nice -n 10 .venv/bin/python tests/bench/bench_yarp.py [--quick]``.
+``nice -n 10 .venv/bin/python tests/bench/serve/bench_yarp.py [--quick]``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
 
 from yarp_peer import YarpWorld, yarp_tools  # noqa: E402
 

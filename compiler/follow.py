@@ -23,11 +23,25 @@ over a file, the interface the two already share.
 Staleness bound (docs/follow.md): a label committed at time t is in the answers by
 ``t + poll + update + reload_interval + load``; measured by ``tests/bench/bench_follow.py``.
 The structure may lag by up to ``structure_every`` labels plus one structure learning.
+
+The store is a SQLite file or a PostgreSQL URL (several stations). On PostgreSQL two
+transactions can commit their trial ids out of order (id 105 visible before 104), so each
+look re-reads the ids of the last ``RECHECK`` seconds too and keeps those it had not seen:
+a late commit is never skipped. While the database is away the follower keeps the last
+table, says so once, and goes on when it is back.
+
+Next to the table the follower keeps ``TABLE.follow.json`` (:data:`STATUS_SUFFIX`), written at
+every look: the store's newest label against the last label in the table written, and
+whether the store was reachable. ``graspaff serve`` puts it, with the served table's own
+last label and the follower's supervision, into its INFO answer; ``graspaff query --info``
+prints it (docs/follow.md).
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -38,9 +52,17 @@ from graspaff.compiler.build import (BuildError, build_table, built_at_from,
                                      learn_models, network_arrays, write_table)
 from graspaff.compiler.dataset import Dataset
 
-__all__ = ["Follower", "FollowSettings", "Update"]
+__all__ = ["Follower", "FollowSettings", "RECHECK", "STATUS_SUFFIX", "Update", "status_path"]
 
 _LOG = logging.getLogger("graspaff.follow")
+
+RECHECK = 30.0               # seconds of trial ids re-read for late commits (PostgreSQL)
+STATUS_SUFFIX = ".follow.json"
+
+
+def status_path(table: str | Path) -> Path:
+    """The follower's status file next to ``table`` (``TABLE.follow.json``)."""
+    return Path(str(table) + STATUS_SUFFIX)
 
 
 @dataclass(frozen=True)
@@ -85,8 +107,11 @@ class Follower:
     def __init__(self, store: str | Path, table: str | Path, settings: FollowSettings = FollowSettings(),
                  *, on_update: Callable[[Update], None] | None = None,
                  logger: logging.Logger | None = None):
-        from graspaff.store import TrialStore
-        self.store_path, self.table_path = Path(store), Path(table)
+        from graspaff.store import TrialStore, is_url, shown
+        # a URL stays a string (Path would fold its '//'); messages name it masked
+        self.store_path = str(store) if is_url(str(store)) else Path(store)
+        self.store_shown = shown(store)
+        self.table_path = Path(table)
         self.settings = settings
         self.on_update = on_update
         self.log = logger or _LOG
@@ -100,6 +125,10 @@ class Follower:
         self._ids: list[int] = []
         self._names: list[str] = []
         self._last_id = 0
+        self._seen: set[int] = set()
+        self._marks: list[tuple[float, int]] = []   # (monotonic time, last id then)
+        self._offline: str | None = None             # why the store is unreachable now
+        self._status_at = 0.0
         self._built_at = 0
         self._labels_at_structure = 0
         self._structure_job: threading.Thread | None = None
@@ -115,24 +144,60 @@ class Follower:
     # --- the data ---------------------------------------------------------------------------
     def _dataset(self) -> tuple[Dataset, list[str]]:
         import numpy as np
-        new = self._store.trials_after(self._last_id)
+        new = [t for t in self._store.trials_after(self._floor()) if t.trial_id not in self._seen]
         if new:
             self._rows.extend(t.codes for t in new)
             self._ids.extend(t.trial_id for t in new)
             self._names.extend(t.object for t in new)
-            self._last_id = new[-1].trial_id
+            self._seen.update(t.trial_id for t in new)
+            self._last_id = max(self._last_id, max(t.trial_id for t in new))
+            self._last_at = max([getattr(self, "_last_at", ""), *(t.recorded_at or "" for t in new)])
             self._built_at = max(self._built_at,
                                  built_at_from([t.recorded_at for t in new], self.settings.built_at))
         gone = self._store.retracted_ids()
         keep = [k for k, i in enumerate(self._ids) if i not in gone] if gone else None
         if not (self._rows if keep is None else keep):
-            raise BuildError(f"{self.store_path}: no trials to learn from")
+            raise BuildError(f"{self.store_shown}: no trials to learn from")
         vals = np.asarray(self._rows, dtype=np.int64).reshape(-1, self.schema.n)
         names = tuple(self._names)
         if keep is not None:
             vals, names = vals[keep], tuple(names[k] for k in keep)
         flags = np.array([v.intervened for v in self.schema.variables], dtype=bool)
         return Dataset(self.schema, vals, np.broadcast_to(flags, vals.shape).copy(), names), []
+
+    def _floor(self) -> int:
+        """The id to read after: the last one read (SQLite commits ids in order), or on
+        PostgreSQL the last one read :data:`RECHECK` seconds ago (a late commit of a lower
+        id is still read; ids already read are skipped)."""
+        if not self._store.multi_station:
+            return self._last_id
+        now = time.monotonic()
+        self._marks.append((now, self._last_id))
+        while len(self._marks) > 1 and self._marks[1][0] < now - RECHECK:
+            self._marks.pop(0)
+        return self._marks[0][1]
+
+    # --- the status file: how stale the table is -------------------------------------------
+    def _status(self, *, force: bool = False) -> None:
+        """Write ``TABLE.follow.json`` (at most every 0.2 s unless ``force``): the store's
+        newest label as last seen, the last label in the table written, reachability."""
+        now = time.monotonic()
+        if not force and now - self._status_at < 0.2:
+            return
+        self._status_at = now
+        d = {"pid": os.getpid(), "store": self.store_shown, "checked_at": time.time(),
+             "store_reachable": self._offline is None, "store_error": self._offline,
+             "store_newest_trial": self._last_id, "store_newest_at": getattr(self, "_last_at", None),
+             "table_last_trial": getattr(self, "_table_last", (0, None))[0],
+             "table_last_at": getattr(self, "_table_last", (0, None))[1],
+             "updates": len(self.updates)}
+        path = status_path(self.table_path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(json.dumps(d, sort_keys=True))
+            os.replace(tmp, path)
+        except OSError as exc:   # a status file is advice: never stop following for it
+            self.log.debug("status file %s not written: %s", path, exc)
 
     def _learn(self, ds: Dataset) -> dict:
         s = self.settings
@@ -144,11 +209,15 @@ class Follower:
         arrays = [network_arrays(n, m, ds, intervals=s.intervals, seed=s.seed)
                   for n, m in self._models.items()]
         update = Update(kind, ds.n_rows, changed)
+        last = (self._last_id, getattr(self, "_last_at", None))
         params = {"networks": list(s.networks), "default": s.default, "follow": True,
-                  "update": {"kind": kind, "labels": ds.n_rows, "structure_changed": changed}}
+                  "update": {"kind": kind, "labels": ds.n_rows, "structure_changed": changed,
+                             "last_trial": last[0], "last_recorded_at": last[1]}}
         result = build_table(ds, arrays, default=s.default, seed=s.seed, params=params,
                              built_at=self._built_at, verify=s.verify)
         write_table(self.table_path, result.data)
+        self._table_last = last
+        self._status(force=True)
         update.seconds = time.perf_counter() - t0
         self.updates.append(update)
         self.log.info("%s update: %d trials%s, %.0f ms", kind, ds.n_rows,
@@ -192,6 +261,7 @@ class Follower:
             return None
         self._version = version
         ds, recorded = self._dataset()
+        self._status(force=True)   # the store's newest, before the update that brings it
         changed: list[str] = []
         kind = "parameters"
         if job_done:
@@ -215,12 +285,25 @@ class Follower:
         (anything with ``is_set()`` and ``wait(timeout)``: a :class:`threading.Event`, or the
         command's :class:`~graspaff.runtime.commands.stopping.StopSignals`)."""
         end = None if duration is None else time.monotonic() + duration
+        from graspaff.errors import StoreUnavailable
         self.start()
         while not stop.is_set() and (end is None or time.monotonic() < end):
             try:
                 self.step()
+                if self._offline is not None:
+                    self.log.info("the store is reachable again: following on")
+                    self._offline = None
+                    self._status(force=True)
             except BuildError as exc:   # e.g. every trial retracted: keep the old table
                 self.log.warning("not updated: %s; the previous table keeps serving", exc)
+            except StoreUnavailable as exc:   # the database is away: keep the table, wait
+                if self._offline is None:
+                    self.log.warning("the store is unreachable (%s); the previous table keeps "
+                                     "serving until it is back", exc)
+                    self._offline = str(exc)
+                    self._status(force=True)
+                stop.wait(max(self.settings.poll, 0.25))
+            self._status()
             stop.wait(self.settings.poll)
 
 

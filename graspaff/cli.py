@@ -204,6 +204,7 @@ def import_problem(modname: str, exc: ImportError) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graspaff`` console script and ``python -m graspaff``."""
     from graspaff.errors import GraspaffError
+    _mask_secrets(sys.argv[1:] if argv is None else argv)
     parser, modules = _parser()
     args, extras = parser.parse_known_args(argv)
     if not args.command:
@@ -247,6 +248,44 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"graspaff {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+class _MaskedStream:
+    """A text stream that writes through ``stream`` with every secret replaced by ``***``:
+    the last line of defence behind :func:`graspaff.store.url.shown` (a library's own error
+    text quoting a URL, say). Everything else is the wrapped stream's."""
+
+    def __init__(self, stream, secrets: list[str]):
+        self._stream, self._secrets = stream, secrets
+
+    def write(self, text):
+        if isinstance(text, str):
+            for s in self._secrets:
+                text = text.replace(s, "***")
+        return self._stream.write(text)
+
+    def writelines(self, lines):
+        for line in lines:
+            self.write(line)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _mask_secrets(argv) -> None:
+    """Mask the passwords of the command line's URLs (any scheme, misspelt too) in all this
+    process writes to stdout and stderr (issue 35: no secret ever printed)."""
+    if not any(("@" in str(a) or "password=" in str(a).lower()) and ":" in str(a)
+               for a in argv or ()):
+        return   # nothing URL-like with a password: graspaff.store is not even imported
+    from graspaff.store.url import secrets_in
+    secrets = secrets_in(argv)
+    if not secrets:
+        return
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if stream is not None and not isinstance(stream, _MaskedStream):
+            setattr(sys, name, _MaskedStream(stream, secrets))
 
 
 def _exit_now(rc: int) -> None:

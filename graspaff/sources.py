@@ -21,7 +21,9 @@ STORE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 
 def is_store(path: str | os.PathLike | None) -> bool:
     """True when ``path`` names a trial store: by its suffix, or a ``postgresql://`` URL."""
-    from graspaff.store.url import is_url
+    from graspaff.store.url import check_location, is_url
+    if path is not None:
+        check_location(str(path))   # a misspelt URL is refused, never read as a file name
     return path is not None and (is_url(str(path)) or Path(path).suffix.lower() in STORE_SUFFIXES)
 
 

@@ -3,6 +3,7 @@
 ::
 
     graspaff follow --store trials.sqlite --table live.msgpack
+    graspaff follow --store postgresql://station@db-host/lab --table live.msgpack
     graspaff serve --store trials.sqlite --follow --tcp 127.0.0.1:7600   # runs this as a child
 
 Each new label (retraction, correction) refits the parameters of every network with its
@@ -20,7 +21,8 @@ import threading
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--store", required=True, help="the trial store (.sqlite) to follow")
+    p.add_argument("--store", required=True,
+                   help="the trial store to follow: a .sqlite file or a postgresql:// URL")
     p.add_argument("--table", required=True, help="the table file to keep current (written atomically)")
     p.add_argument("--networks", default="dp,k2,en",
                    help="comma-separated networks (default %(default)s)")
@@ -45,8 +47,10 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.follow import Follower, FollowSettings
     from graspaff.runtime.commands.stopping import StopSignals
     from graspaff.errors import InputError
-    if not Path(args.store).is_file():
-        raise InputError("--store: no such trial store", value=args.store)
+    from graspaff.store.url import check_location, is_url, shown
+    check_location(args.store)   # a misspelt URL: one line, its password masked
+    if not is_url(args.store) and not Path(args.store).is_file():
+        raise InputError("--store: no such trial store", value=shown(args.store))
     nets = tuple(n.strip() for n in args.networks.split(",") if n.strip())
     if args.structure_every < 1 or args.poll <= 0:
         raise InputError("--structure-every must be >= 1 and --poll > 0",

@@ -32,7 +32,7 @@ from graspaff.store.migrations import STORE_VERSION, statements
 from graspaff.store.plans import PlansMixin
 from graspaff.store.reads import TrialReadsMixin
 from graspaff.store.records import utc_now
-from graspaff.store.url import is_url, shown
+from graspaff.store.url import check_location, is_url, shown
 from graspaff.store.writes import TrialWritesMixin
 
 __all__ = ["TrialStore"]
@@ -51,6 +51,7 @@ class TrialStore(TrialWritesMixin, TrialReadsMixin, LabelsMixin, PlansMixin, Lea
 
     def __init__(self, path: str | Path, schema: Schema | None = None, *, create: bool = True,
                  check_same_thread: bool = True, read_only: bool = False):
+        check_location(path)
         if is_url(path):
             self.url = str(path)
             self.path = shown(path)   # what messages name: never the password
@@ -86,6 +87,7 @@ class TrialStore(TrialWritesMixin, TrialReadsMixin, LabelsMixin, PlansMixin, Lea
     def recorded_schema(path: str | Path) -> Schema | None:
         """The schema a store at ``path`` records; ``None`` when there is no store yet (no
         file or database tables, or a file another process is creating right now)."""
+        check_location(path)
         if is_url(path):
             store = TrialStore.__new__(TrialStore)
             store.url, store.path, store._db = str(path), shown(path), PostgresDB(str(path))

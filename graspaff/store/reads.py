@@ -47,13 +47,14 @@ class TrialReadsMixin:
         """A number that changes whenever a label, retraction or correction is committed,
         so a follower can poll it cheaply instead of re-reading the trials: SQLite's
         ``PRAGMA data_version`` (other connections' commits); on PostgreSQL the newest
-        trial id and the retraction count, folded into one int."""
+        trial id, the trial count and the retraction count, folded into one int (the count:
+        a lower id committed after a higher one leaves the newest id as it was)."""
         if self.url is None:
             return int(self._db.execute("PRAGMA data_version").fetchone()[0])
-        top, gone = self._db.execute(
-            "SELECT (SELECT COALESCE(MAX(id), 0) FROM trials), "
+        top, n, gone = self._db.execute(
+            "SELECT (SELECT COALESCE(MAX(id), 0) FROM trials), (SELECT COUNT(*) FROM trials), "
             "(SELECT COUNT(*) FROM retractions)").fetchone()
-        return int(top) * 1_000_003 + int(gone)
+        return hash((int(top), int(n), int(gone)))
 
     def retracted_ids(self) -> set[int]:
         return {int(r[0]) for r in self._db.execute("SELECT trial FROM retractions")}

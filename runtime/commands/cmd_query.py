@@ -162,7 +162,46 @@ def info(table) -> dict:
             "n_trials": p["n_trials"], "trials_sha256": p["trials_sha256"],
             "compiler_version": p["compiler_version"], "seed": p["seed"],
             "scale": table.scale, **table_wide, "networks": nets,
-            "catalog": sorted(table.schema.catalog)}
+            "catalog": sorted(table.schema.catalog), "follow": follow_info(table)}
+
+
+def follow_info(table) -> dict | None:
+    """A followed table's staleness (``graspaff follow`` writes TABLE.follow.json beside
+    it): the last label in this table against the store's newest as the follower last saw
+    it; ``None`` for a table nobody follows."""
+    import time
+    from graspaff.runtime.commands.supervise import read_status
+    update = (table.provenance.get("params") or {}).get("update")
+    st = read_status(table.source) if table.source else None
+    if not isinstance(update, dict) and st is None:
+        return None
+    update = update if isinstance(update, dict) else {}
+    st = st or {}
+    checked = st.get("checked_at")
+    return {"table_last_trial": update.get("last_trial"),
+            "table_last_at": update.get("last_recorded_at"),
+            "store_newest_trial": st.get("store_newest_trial"),
+            "store_newest_at": st.get("store_newest_at"),
+            "store_reachable": st.get("store_reachable"),
+            "checked_s_ago": None if checked is None else round(max(0.0, time.time() - checked), 3)}
+
+
+def follow_line(f: dict) -> str:
+    """One line on a followed table's staleness (``query --info``)."""
+    last, newest = f.get("table_last_trial"), f.get("store_newest_trial")
+    text = f"followed: last label in this table #{last} ({f.get('table_last_at') or '?'})"
+    if newest is None:
+        return text + "; no follower status beside it (is 'graspaff follow' running?)"
+    ago = f.get("checked_s_ago")
+    text += (f"; the store's newest #{newest} ({f.get('store_newest_at') or '?'}), seen "
+             f"{ago:.1f} s ago" if ago is not None else "")
+    if f.get("store_reachable") is False:
+        text += "; the store is unreachable (the table waits for it)"
+    elif last is not None and newest > last:
+        text += f"; the table is behind by {newest - last} trial id(s)"
+    else:
+        text += "; current"
+    return text
 
 
 _UNKNOWN_TEXT = {"independent": "marginalised under the network's own distribution",
@@ -196,6 +235,8 @@ def _print_info(d: dict) -> None:
         if n["unknown_fallback"]:
             print(f"{n['name']}: {n['unknown_fallback']}; answers with unknown = independent")
     print("catalog: " + " ".join(d["catalog"]))
+    if d.get("follow"):
+        print(follow_line(d["follow"]))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -54,7 +54,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     f.add_argument("--follow", action="store_true",
                    help="run 'graspaff follow' as a child process (needs the [compiler] extra; "
                         "this process stays numpy-free): each label refits the parameters and "
-                        "the table is hot-reloaded; --table defaults to STORE with .msgpack")
+                        "the table is hot-reloaded; --table defaults to STORE with .msgpack (a "
+                        "URL: the table location rule's user table); the follower is "
+                        "supervised: restarted with backoff when it exits")
     f.add_argument("--structure-every", type=int, default=100, metavar="N",
                    help="with --follow: re-learn the structures every N labels (default 100)")
     p.add_argument("--reload-interval", type=float, default=1.0,
@@ -109,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         raise InputError(f"{where}: cannot serve this table over CAN or sockets: {problem}")
     log.info("serving %s: %s; schema %s", where, t, schema_of(t))
+    if follower is not None:   # INFO says how stale the served table is (supervise.py)
+        holder.follow_status = lambda: follower.status(holder.table)
     holder.on_swap = lambda new: log.info("reloaded %s: %s; schema %s%s", path, new, schema_of(new),
                                           _update_note(new))
     stop = StopSignals().install()
@@ -159,43 +163,41 @@ def run(args: argparse.Namespace) -> int:
         if bridge:
             bridge.stop()
         if follower is not None:   # our own child, by its handle
-            follower.terminate()
-            try:
-                follower.wait(timeout=10)
-            except Exception:
-                follower.kill()
+            follower.stop()
     return rc
 
 
 def _start_follower(args):
-    """``graspaff follow`` as a child process; returns it and the table path once the first
-    table is written (the structures are learned first: seconds)."""
-    import subprocess
+    """``graspaff follow`` as a supervised child process (:mod:`.supervise`); returns the
+    supervisor and the table path once the first table is written (the structures are
+    learned first: seconds)."""
     import sys
     from pathlib import Path
     from graspaff.cli import require_extra
     from graspaff.errors import InputError
+    from graspaff.runtime.commands.supervise import Supervisor
+    from graspaff.store.url import check_location, is_url, shown
     if not (args.follow and args.store):
         raise InputError("--store and --follow go together: serve --store S --follow")
     require_extra("serve --follow", "compiler")
-    store = Path(args.store)
-    if not store.is_file():
-        raise InputError("--store: no such trial store", value=str(store))
-    table = Path(args.table) if args.table else store.with_suffix(".msgpack")
-    before = table.stat().st_mtime_ns if table.exists() else None
-    cmd = [sys.executable, "-m", "graspaff", "follow", "--store", str(store), "--table", str(table),
-           "--structure-every", str(args.structure_every)]
-    child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
-    deadline = time.monotonic() + 600
-    while time.monotonic() < deadline:
-        if table.exists() and table.stat().st_mtime_ns != before:
-            return child, str(table)
-        if child.poll() is not None:
-            raise InputError(f"the follower stopped (exit {child.returncode}) before its first "
-                             f"table", value=" ".join(cmd[2:]))
-        time.sleep(0.05)
-    child.terminate()
-    raise InputError("the follower wrote no table within 600 s", value=str(table))
+    check_location(args.store)   # a misspelt URL: one line, its password masked
+    url = is_url(args.store)
+    if not url and not Path(args.store).is_file():
+        raise InputError("--store: no such trial store", value=shown(args.store))
+    if url:   # a database has no file name to put the table beside: the location rule's
+        from graspaff.runtime.table.location import table_for_writing
+        table = Path(table_for_writing(args.table).path)
+    else:
+        table = Path(args.table) if args.table else Path(args.store).with_suffix(".msgpack")
+    cmd = [sys.executable, "-m", "graspaff", "follow", "--store", str(args.store),
+           "--table", str(table), "--structure-every", str(args.structure_every)]
+    sup = Supervisor(cmd, table, shown=f"follow --store {shown(args.store)} --table {table}",
+                     logger=logging.getLogger("graspaff.serve"))
+    try:
+        sup.start_first(timeout=600)
+    except (RuntimeError, TimeoutError) as exc:
+        raise InputError(str(exc), value=sup.shown) from None
+    return sup, str(table)
 
 
 def _update_note(table) -> str:

@@ -316,6 +316,18 @@ def _finite_float(text: str) -> float:
     return x
 
 
+def _follow_status(responder) -> dict | None:
+    """A followed table's staleness (``serve --follow``: the holder's ``follow_status``),
+    or ``None`` for a table that is not followed."""
+    status = getattr(getattr(responder, "_source", None), "follow_status", None)
+    if status is None:
+        return None
+    try:
+        return status()
+    except Exception:  # noqa: BLE001 — advice for INFO: never fail the answer for it
+        return None
+
+
 def handle_json_line(line: bytes, responder) -> bytes:
     """Answer one JSON request line with one JSON answer line (never raises).
 
@@ -343,6 +355,10 @@ def handle_json_line(line: bytes, responder) -> bytes:
             out = {"ok": False, "error": "schema_mismatch", "message": mismatch}
         else:
             out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
+            if out.get("q") == "info" and out.get("ok"):
+                follow = _follow_status(responder)
+                if follow is not None:
+                    out["follow"] = follow
     if ident is not None:
         out = {"id": ident, **out}
     try:

@@ -32,6 +32,11 @@ def store(tmp_path):
     return path
 
 
+def other_at(path, trial_id):
+    with TrialStore.open(path) as s:
+        return next(t.recorded_at for t in s.all_trials() if t.trial_id == trial_id)
+
+
 def _stability(responder, table, obj, action):
     layout = responder.layout
     req = P.StabilityRequest(seq=1, object_id=layout.catalog_id(obj), action=action)
@@ -67,7 +72,10 @@ def test_a_label_reaches_the_served_answers(store, tmp_path):
         assert holder.table.provenance["n_trials"] == 201
         assert after.probs != before.probs
         update = holder.table.provenance["params"]["update"]
-        assert update == {"kind": "parameters", "labels": 201, "structure_changed": []}
+        last_at = update.pop("last_recorded_at")
+        assert update == {"kind": "parameters", "labels": 201, "structure_changed": [],
+                          "last_trial": 201}
+        assert last_at == other_at(store, 201)
         assert f.step() is None                      # nothing new: nothing written
     finally:
         f.close()

@@ -167,6 +167,8 @@ def _open_session(args: argparse.Namespace):
 def _where(store: str):
     """A store argument as TrialStore takes it (a URL stays a string: Path would mangle it)."""
     from graspaff.store import is_url
+    from graspaff.store.url import check_location
+    check_location(store)   # before Path() folds a misspelt URL's '//' (and prints it whole)
     return store if is_url(store) else Path(store)
 
 

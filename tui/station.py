@@ -8,11 +8,16 @@
 * **Heartbeat.** :meth:`tick` (called every second or so by the UI) renews the lease every
   ``beat`` seconds; a killed terminal's lease lapses after ``ttl`` and the next start
   needs no ``--take-over``.
-* **Plan items** (shared stores): :meth:`take_item` leases the first free item of the
-  session's preference list, so no item is offered to two stations at once.
+* **Plan items** (shared stores): :meth:`take_item` leases the first ``ahead`` free items of
+  the session's preference list (:data:`~graspaff.store.leases.AHEAD` = 3: the item on
+  screen and two ahead), so no item is offered to two stations at once — offline neither.
 * **Outages** (shared stores with a journal): a label the database cannot take goes into
   the local journal (:class:`graspaff.store.journal.Journal`) under its uid and counts as
-  recorded; :meth:`tick` uploads the journal exactly once when the database is back.
+  recorded. Offline, the station offers only the items it holds; once they are labelled it
+  says so and waits (:attr:`waiting`), rather than label an item another station holds.
+  :meth:`tick` uploads the journal exactly once when the database is back; a journaled
+  label whose item somebody else labelled meanwhile (its lease had lapsed) is kept as an
+  extra trial, unlinked, and :attr:`unlinked` / the tick's line say which.
 
 Plain Python, no Textual; the session and the tests drive it.
 """
@@ -26,9 +31,22 @@ from typing import Callable, Sequence
 from graspaff.errors import LeaseLost, StoreError, StoreUnavailable
 from graspaff.store import StationInfo, TrialStore, utc_now
 from graspaff.store.journal import Journal
-from graspaff.store.leases import DEFAULT_TTL
+from graspaff.store.leases import AHEAD, DEFAULT_TTL
 
-__all__ = ["Station"]
+__all__ = ["Station", "Unlinked"]
+
+
+class Unlinked:
+    """A journaled label kept as an extra trial on upload: its plan item was labelled by
+    another station meanwhile (or is held by one)."""
+
+    __slots__ = ("trial_id", "item", "object")
+
+    def __init__(self, trial_id: int, item: int, object: str):
+        self.trial_id, self.item, self.object = trial_id, item, object
+
+    def __repr__(self) -> str:
+        return f"#{self.trial_id} ({self.object}, plan item {self.item})"
 
 
 class Station:
@@ -37,7 +55,8 @@ class Station:
     def __init__(self, store: TrialStore, *, name: str = "", holder: str = "",
                  take_over: bool = False, journal: str | None = None,
                  ttl: float = DEFAULT_TTL, beat: float | None = None,
-                 clock: Callable[[], float] = time.monotonic, host: str = "", pid: int = 0):
+                 clock: Callable[[], float] = time.monotonic, host: str = "", pid: int = 0,
+                 ahead: int = AHEAD):
         self.store, self.name, self.ttl = store, name.strip(), float(ttl)
         self.beat = float(beat if beat is not None else ttl / 5)
         self.clock = clock
@@ -49,6 +68,10 @@ class Station:
         self.recorded = 0                 # labels acknowledged here (store or journal)
         self.uploaded = 0                 # journaled labels uploaded so far
         self.item: int | None = None      # plan item leased now (shared stores)
+        self.ahead = max(1, int(ahead))
+        self.held: list[int] = []         # items this station holds, best first (shared)
+        self.unlinked: list[Unlinked] = []  # journaled labels kept unlinked on upload
+        self.reconnects = 0               # outages ended (the session re-reads the store)
         self.beats = 0                    # heartbeats that reached the database
         self.next_uid = uuid.uuid4().hex  # the id the next label will carry
         self.resolved: dict[int, int] = {}  # journal id (negative) → trial id once uploaded
@@ -93,13 +116,21 @@ class Station:
                 self.recorded += 1
                 if item is not None and item == self.item:
                     self.item = None
+                self._drop_held(plan_item)
                 return tid, item
         seq = self.journal.add(uid, {"codes": [int(c) for c in codes], "object": object,
                                      "operator": operator, "note": note, "plan_item": plan_item,
                                      "warning": warning, "station": self.name,
                                      "recorded_at": utc_now()})
         self.recorded += 1
+        self._drop_held(plan_item)
         return -seq, plan_item
+
+    def _drop_held(self, item: int | None) -> None:
+        if item is not None and item in self.held:
+            self.held.remove(item)
+        if item is not None and item == self.item:
+            self.item = None
 
     def writable(self, what: str) -> None:
         """Raise :class:`StoreError` if ``what`` (undo, a note, …) cannot be written now."""
@@ -115,19 +146,33 @@ class Station:
 
     # --- plan items ----------------------------------------------------------------------
     def take_item(self, plan: int, preferred: Sequence[int]) -> int | None:
-        """The first of ``preferred`` this station may offer: leased on a shared store (or
-        the first one as it is while the database is away)."""
-        if not self.shared or self.offline or self.lost:
+        """The first of ``preferred`` this station may offer. On a shared store: leased,
+        with ``ahead - 1`` more held behind it; while the database is away, only an item
+        it holds (``None`` once they are all labelled: :attr:`waiting`)."""
+        if not self.shared or self.lost:
             return preferred[0] if preferred else None
-        try:
-            self.item = self.store.lease_item(plan, self.lease, preferred, self.ttl)
-        except LeaseLost as exc:
-            self.lost = str(exc)
-            return None
-        except StoreUnavailable as exc:
-            self.offline = str(exc)
-            return preferred[0] if preferred else None
+        if not self.offline:
+            try:
+                self.held = self.store.lease_items(plan, self.lease, preferred, self.ahead,
+                                                   self.ttl)
+                self.item = self.held[0] if self.held else None
+                return self.item
+            except LeaseLost as exc:
+                self.lost = str(exc)
+                return None
+            except StoreUnavailable as exc:
+                self.offline = str(exc)
+        pending = set(preferred)
+        self.held = [i for i in self.held if i in pending]
+        order = {i: k for k, i in enumerate(preferred)}
+        self.item = min(self.held, key=order.__getitem__) if self.held else None
         return self.item
+
+    @property
+    def waiting(self) -> bool:
+        """Offline on a shared store with every item it held labelled: it waits for the
+        database rather than label what other stations hold."""
+        return bool(self.shared and self.offline and not self.held)
 
     # --- heartbeat -------------------------------------------------------------------------
     def tick(self, force: bool = False) -> str | None:
@@ -149,18 +194,28 @@ class Station:
         said = []
         if self.offline:
             self.offline = None
+            self.reconnects += 1
             said.append("the database is back")
         if self.journal is not None and len(self.journal):
+            before = len(self.unlinked)
             n = self._upload()
             if n:
                 said.append(f"uploaded {n} journaled label{'s' * (n != 1)}")
+            kept = self.unlinked[before:]
+            if kept:
+                said.append(f"{len(kept)} kept as extra trial{'s' * (len(kept) != 1)}, not "
+                            f"linked (another station labelled the item first): "
+                            + ", ".join(map(repr, kept)))
         return "; ".join(said) or None
 
     def _upload(self) -> int:
-        def done(seq: int, tid: int, item: int | None) -> None:
+        def done(seq: int, tid: int, item: int | None, lab: dict) -> None:
             self.resolved[-seq] = tid
+            meant = lab.get("plan_item")
+            if meant is not None and item is None:
+                self.unlinked.append(Unlinked(tid, int(meant), lab.get("object", "")))
         try:
-            n = self.journal.upload(self.store, done)
+            n = self.journal.upload(self.store, done, holder_token=self.lease.token)
         except StoreUnavailable as exc:
             self.offline = str(exc)
             return 0
@@ -173,12 +228,20 @@ class Station:
             return f"NOT RECORDING: {self.lost}"
         if self.offline:
             n = len(self.journal) if self.journal is not None else 0
-            return (f"DATABASE UNREACHABLE: labels go to the local journal ({n} waiting), "
+            text = (f"DATABASE UNREACHABLE: labels go to the local journal ({n} waiting), "
                     f"uploaded once it is back")
+            if self.shared and self.held:
+                text += (f"; offering only the {len(self.held)} item"
+                         f"{'s' * (len(self.held) != 1)} this station holds")
+            elif self.shared:
+                text += ("; the items this station held are labelled: waiting for the "
+                         "database (the others hold the rest)")
+            return text
         if not self.shared:
             return "this terminal holds the store's writer lease"
         return f"station {self.name} holds its lease" + (
-            f" · plan item {self.item} leased" if self.shared and self.item is not None else "")
+            f" · plan item {self.item} leased" if self.shared and self.item is not None else "") + (
+            f" (+{len(self.held) - 1} ahead)" if self.shared and len(self.held) > 1 else "")
 
     def overview(self, plan: int) -> list[StationInfo]:
         """Every station of the store (empty while the database is away)."""

@@ -27,6 +27,7 @@ class SqliteDB:
     kind = "sqlite"
     multi_station = False          # one writer per store (issue: one TUI at a time)
     now = "((julianday('now') - 2440587.5) * 86400.0)"   # the lease clock, seconds
+    up_since = "0"                 # when the server started (one process: never restarts)
     lock = ""                      # BEGIN IMMEDIATE already serialises every writer
     skip_locked = ""
     types = {"id": "INTEGER PRIMARY KEY", "int": "INTEGER", "real": "REAL"}
@@ -94,6 +95,9 @@ class PostgresDB:
     kind = "postgresql"
     multi_station = True
     now = "extract(epoch from clock_timestamp())::double precision"
+    # A restarted server's clock ran on while nobody could heartbeat: item leases get a
+    # grace after it (graspaff.store.leases), so stations reconnect before they lapse.
+    up_since = "extract(epoch from pg_postmaster_start_time())::double precision"
     lock = " FOR UPDATE"
     skip_locked = " FOR UPDATE SKIP LOCKED"
     types = {"id": "BIGSERIAL PRIMARY KEY", "int": "BIGINT", "real": "DOUBLE PRECISION"}

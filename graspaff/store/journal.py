@@ -54,23 +54,28 @@ class Journal:
     def __len__(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM pending").fetchone()[0])
 
-    def upload(self, store, on_row: Callable[[int, int, int | None], None] | None = None) -> int:
+    def upload(self, store, on_row: Callable[[int, int, int | None, dict], None] | None = None,
+               *, holder_token: str | None = None) -> int:
         """Record every pending label in ``store``, oldest first; returns how many went up.
 
         Stops at the first failure (the exception propagates: :class:`StoreUnavailable`
         when the database went away again); what was uploaded before stays uploaded.
-        ``on_row(seq, trial id, plan item)`` is called after each row is committed."""
+        A label links its plan item only if nobody labelled it first and no other live
+        station holds it (``holder_token``: the uploading station's own lease, under which
+        it held the items it labelled offline); otherwise it is kept as an extra trial,
+        unlinked — never linked twice. ``on_row(seq, trial id, linked plan item or None,
+        label)`` is called after each row is committed."""
         n = 0
         for seq, uid, lab in self.pending():
             tid, item = store.record_label(
                 lab["codes"], object=lab.get("object", ""), operator=lab.get("operator", ""),
                 note=lab.get("note", ""), plan_item=lab.get("plan_item"),
                 warning=lab.get("warning"), uid=uid, station=lab.get("station", ""),
-                recorded_at=lab.get("recorded_at"))
+                recorded_at=lab.get("recorded_at"), holder_token=holder_token)
             self._db.execute("DELETE FROM pending WHERE seq = ?", (seq,))
             n += 1
             if on_row is not None:
-                on_row(seq, tid, item)
+                on_row(seq, tid, item, lab)
         return n
 
     def close(self) -> None:

@@ -133,7 +133,8 @@ class LabelsMixin:
                      note: str = "", plan_item: int | None = None, warning: str | None = None,
                      plan_state: tuple[int, dict] | None = None, uid: str | None = None,
                      lease: Lease | None = None, station: str | None = None,
-                     recorded_at: str | None = None) -> tuple[int, int | None]:
+                     recorded_at: str | None = None,
+                     holder_token: str | None = None) -> tuple[int, int | None]:
         """Record a label once; returns (trial id, plan item it labels or ``None``).
 
         ``uid`` is the label's client-generated id: recording the same uid again (a commit
@@ -142,6 +143,8 @@ class LabelsMixin:
         holds it. The plan item is linked only if no effective label has it and no other
         live station holds it, checked under the item's row lock: no item is labelled
         twice, and a label that lost its item is still recorded, unlinked.
+        ``holder_token`` (a station's journal upload, which is not a lease check) is the
+        lease token the item may be held under by the uploading station itself.
         """
         self._need_current()
         cj = self._codes_json(codes)
@@ -154,7 +157,8 @@ class LabelsMixin:
                                    (uid,)).fetchone()
             if old is not None:
                 return int(old[0]), None if old[1] is None else int(old[1])
-            item = None if plan_item is None else self._linkable(int(plan_item), lease)
+            mine = holder_token or (None if lease is None else lease.token)
+            item = None if plan_item is None else self._linkable(int(plan_item), mine)
             # trials before objects, as an import locks them: two writers never wait on
             # each other in opposite orders (PostgreSQL would abort one: a deadlock)
             tid = self._db.insert(
@@ -174,14 +178,15 @@ class LabelsMixin:
             self._state_row(plan_state, self._state_key(lease))
         return int(tid), item
 
-    def _linkable(self, item: int, lease: Lease | None) -> int | None:
-        """``item`` if a label may link it now (inside the write transaction, row locked)."""
+    def _linkable(self, item: int, token: str | None) -> int | None:
+        """``item`` if a label may link it now (inside the write transaction, row locked):
+        not done, and free or held under ``token`` or lapsed (see the leases' grace)."""
         row = self._db.execute(
-            f"SELECT lease_token, lease_expires < {self._db.now} FROM plan_items WHERE id = ?"
+            f"SELECT lease_token, {self._lapsed()} FROM plan_items WHERE id = ?"
             f"{self._db.lock}", (item,)).fetchone()
         if row is None:
             return None
-        mine = lease is not None and row[0] == lease.token
+        mine = token is not None and row[0] == token
         if row[0] is not None and not mine and not row[1]:
             return None  # another station holds it and is alive
         done = self._db.execute(f"SELECT 1 FROM trials t WHERE t.plan_item = ? AND {EFFECTIVE} "

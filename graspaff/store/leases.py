@@ -8,10 +8,18 @@ One mechanism for both cases:
   ``take_over``; the taken-over terminal's next write or heartbeat raises
   :class:`LeaseLost`. A heartbeat moves ``expires`` on; a killed terminal's lease lapses
   after ``ttl`` seconds and the next claim succeeds without ``take_over``.
-* **Item leases** (columns ``plan_items.lease_*``): :meth:`LeasesMixin.lease_item` takes the
-  first free item of a preference list under ``SELECT … FOR UPDATE SKIP LOCKED``, so two
-  stations are never offered the same item; a label releases its item in the transaction
-  that records it; the heartbeat extends it; a dead station's item lapses with its lease.
+* **Item leases** (columns ``plan_items.lease_*``): :meth:`LeasesMixin.lease_items` takes the
+  first ``n`` free items of a preference list under ``SELECT … FOR UPDATE SKIP LOCKED``, so
+  two stations are never offered the same item; the station labels the first and holds the
+  others *ahead* (:data:`AHEAD`): while the database is away it offers only what it holds,
+  so offline stations never label each other's items. A label releases its item in the
+  transaction that records it; the heartbeat extends every item the station holds; a dead
+  station's items lapse with its lease; a station that starts again under its name
+  inherits the items its dead predecessor held (its journal links to them).
+* **After a server restart** the lease clock ran on while nobody could heartbeat: the item
+  lease of a station that has not heartbeated since the restart does not lapse before
+  :data:`RESTART_GRACE` seconds after the server started, so the stations reconnect and
+  upload what they labelled offline before anyone else may take it.
 
 Times are the database's clock (seconds since the epoch), so the stations' clocks do not
 matter.
@@ -26,9 +34,11 @@ from typing import Sequence
 from graspaff.errors import LeaseLost, StoreError
 from graspaff.store.records import EFFECTIVE, Lease, StationInfo, utc_now
 
-__all__ = ["LeasesMixin", "DEFAULT_TTL"]
+__all__ = ["AHEAD", "DEFAULT_TTL", "LeasesMixin", "RESTART_GRACE"]
 
 DEFAULT_TTL = 15.0  # seconds a lease outlives its last heartbeat
+AHEAD = 3           # plan items a station holds: the one on screen and two ahead
+RESTART_GRACE = 20.0  # seconds after a server (re)start before an unrenewed item lease lapses
 
 
 def _alive(pid: int) -> bool:
@@ -87,6 +97,13 @@ class LeasesMixin:
                 f"UPDATE stations SET token = ?, holder = ?, since = ?, heartbeat = {self._db.now}, "
                 f"expires = {self._db.now} + ?, host = ?, pid = ? WHERE name = ?",
                 (token, holder, since, float(ttl), host, int(pid), key))
+            if row[0] and self.multi_station:
+                # the station's items pass to its new lease (a restarted station labels
+                # what it held, and its journal of them links); a SQLite store has one
+                # writer and no item leases to pass on
+                self._db.execute(f"UPDATE plan_items SET lease_token = ?, lease_expires = "
+                                 f"{self._db.now} + ? WHERE lease_token = ?",
+                                 (token, float(ttl), row[0]))
         return Lease(key, station, token, holder, since)
 
     def _lost(self, lease: Lease) -> LeaseLost:
@@ -132,25 +149,44 @@ class LeasesMixin:
                                "FROM stations WHERE name = ?", (self._lease_key(station),)).fetchone()
         return None if row is None or not row[0] else (row[0], row[1], bool(row[2]))
 
+    def _lapsed(self) -> str:
+        """SQL on a ``plan_items`` row: its item lease has lapsed — the expiry passed, and
+        either the server has been up :data:`RESTART_GRACE` seconds or the holder renewed
+        a lease since the server started (one that did not get the grace to reconnect)."""
+        now, up = self._db.now, self._db.up_since
+        return (f"(lease_expires < {now} AND ({up} < {now} - {RESTART_GRACE!r} OR EXISTS ("
+                f"SELECT 1 FROM stations s WHERE s.token = lease_token AND s.heartbeat > {up})))")
+
     def lease_item(self, plan: int, lease: Lease, preferred: Sequence[int],
                    ttl: float = DEFAULT_TTL) -> int | None:
         """Lease the first of ``preferred`` (item ids, best first) that is pending and not
-        held by another live station; this station's other item lease is released. Returns
-        the item, or ``None`` when none of them is free."""
+        held by another live station; this station's other item leases are released.
+        Returns the item, or ``None`` when none of them is free."""
+        got = self.lease_items(plan, lease, preferred, 1, ttl)
+        return got[0] if got else None
+
+    def lease_items(self, plan: int, lease: Lease, preferred: Sequence[int], n: int = AHEAD,
+                    ttl: float = DEFAULT_TTL) -> list[int]:
+        """Hold the first ``n`` of ``preferred`` (item ids, best first) that are pending and
+        not held by another live station (those this station holds already count as free);
+        the station's other item leases are released. Returns the items held, best first
+        (the first is the one to label now; the others are what it may label offline)."""
         ids = [int(i) for i in preferred][:64]
         now = self._db.now
         with self._tx():
             self._check_lease(lease)
-            self._db.execute("UPDATE plan_items SET lease_token = NULL, lease_station = NULL, "
-                             "lease_expires = NULL WHERE lease_token = ?", (lease.token,))
+            held = {int(r[0]) for r in self._db.execute(
+                "SELECT id FROM plan_items WHERE lease_token = ?", (lease.token,))}
             if not ids:
-                return None
+                self._release_items(lease, held)
+                return []
             marks = ", ".join("?" * len(ids))
             order = "CASE id " + " ".join(f"WHEN ? THEN {k}" for k in range(len(ids))) + " END"
-            free = (f"(lease_token IS NULL OR lease_token = ? OR lease_expires < {now}) AND NOT "
+            free = (f"(lease_token IS NULL OR lease_token = ? OR {self._lapsed()}) AND NOT "
                     f"EXISTS (SELECT 1 FROM trials t WHERE t.plan_item = p.id AND {EFFECTIVE})")
-            pick, passed = None, set()
-            while pick is None and len(passed) < len(ids):
+            picks: list[int] = []
+            passed: set[int] = set()
+            while len(picks) < n and len(passed) < len(ids):
                 # The queue pattern: the best free row, skipping rows another station is
                 # locking right now (never waiting for them), and only that row locked.
                 skip = "".join(f" AND id <> {int(i)}" for i in passed)
@@ -163,13 +199,20 @@ class LeasesMixin:
                 # A fresh read after the lock: a lease or label committed meanwhile is seen.
                 if self._db.execute(f"SELECT 1 FROM plan_items p WHERE id = ? AND {free}",
                                     (int(row[0]), lease.token)).fetchone():
-                    pick = int(row[0])
+                    picks.append(int(row[0]))
                 passed.add(int(row[0]))
-            if pick is not None:
+            self._release_items(lease, held - set(picks))
+            for pick in picks:
                 self._db.execute(f"UPDATE plan_items SET lease_token = ?, lease_station = ?, "
                                  f"lease_expires = {now} + ? WHERE id = ?",
                                  (lease.token, lease.station, float(ttl), pick))
-        return pick
+        return picks
+
+    def _release_items(self, lease: Lease, items) -> None:
+        for item in sorted(items):
+            self._db.execute("UPDATE plan_items SET lease_token = NULL, lease_station = NULL, "
+                             "lease_expires = NULL WHERE id = ? AND lease_token = ?",
+                             (int(item), lease.token))
 
     def release_item(self, lease: Lease) -> None:
         """Give back the plan item ``lease`` holds (the station moved off the plan)."""
@@ -178,10 +221,14 @@ class LeasesMixin:
                              "lease_expires = NULL WHERE lease_token = ?", (lease.token,))
 
     def leased_items(self, plan: int) -> dict[int, str]:
-        """Items of ``plan`` held by a live lease now: item id → station."""
-        return {int(i): str(s) for i, s in self._db.execute(
-            f"SELECT id, lease_station FROM plan_items WHERE plan = ? AND lease_token IS NOT NULL "
-            f"AND lease_expires > {self._db.now}", (plan,))}
+        """Items of ``plan`` held by a live lease now: item id → station (the first, best
+        item of a station that holds several)."""
+        out: dict[int, str] = {}
+        for i, s in self._db.execute(
+                f"SELECT id, lease_station FROM plan_items WHERE plan = ? AND lease_token IS NOT "
+                f"NULL AND NOT {self._lapsed()} ORDER BY position DESC", (plan,)):
+            out[int(i)] = str(s)
+        return out
 
     def stations_overview(self, plan: int) -> list[StationInfo]:
         """Every station that ever held a lease: holder, since, alive, held item, and its

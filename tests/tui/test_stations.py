@@ -103,7 +103,11 @@ def test_two_stations_never_share_a_plan_item(schema, pg_cluster):
                     for k, s in enumerate(stores)]
         held = [x.current.plan_item for x in sessions]
         assert len(set(held)) == 3 and None not in held
-        assert stores[0].leased_items(plan.id) == {held[k]: f"S{k}" for k in range(3)}
+        from graspaff.store.leases import AHEAD
+        leased = stores[0].leased_items(plan.id)
+        for k, x in enumerate(sessions):   # the item on screen and AHEAD - 1 more, disjoint
+            mine = {i for i, st in leased.items() if st == f"S{k}"}
+            assert held[k] in mine and mine == set(x.station.held) and len(mine) == AHEAD
         labelled = []
         while any(x.current is not None for x in sessions):
             for x in sessions:
@@ -285,3 +289,75 @@ def test_a_killed_holder_that_is_not_reaped_yet_counts_as_dead():
     finally:
         p.wait()
     assert not _alive(p.pid) and _alive(os.getpid())
+
+
+def test_offline_stations_label_only_what_they_hold_and_progress_is_the_stores(schema, pg_cluster,
+                                                                              tmp_path):
+    """Two stations, the database away longer than their leases: each labels only the items
+    it holds (disjoint), then says it waits; back online every journaled label links (the
+    restart grace), no item twice, and each session's progress is the store's again."""
+    from graspaff.store.leases import AHEAD
+    url = pg_cluster.new_db()
+    stores = [TrialStore(url, schema) for _ in range(2)]
+    try:
+        plan = _plan(stores[0], objects=("cup", "dvd", "pump"), reps=1)
+        xs = [Session(s, Plan.load(s, plan.id), operator=f"op{k}",
+                      station=Station(s, name=f"S{k}", holder=f"op{k}", ttl=1.0, beat=0,
+                                      journal=str(tmp_path / f"j{k}.sqlite")))
+              for k, s in enumerate(stores)]
+        for x in xs:
+            x.label(0)
+        held = [set(x.station.held) for x in xs]
+        assert not held[0] & held[1] and all(len(h) == AHEAD for h in held)
+        pg_cluster.stop()
+        offline: list[list[int]] = [[], []]
+        try:
+            time.sleep(2.5)      # longer than the ttl: every lease has expired by the clock
+            for k, x in enumerate(xs):
+                while x.current is not None:
+                    offline[k].append(x.label(1).plan_item)
+                assert x.station.waiting and "Waiting for the database" in x.idle_text()
+                assert "waiting for the database" in x.station_status()
+                with pytest.raises(StoreError, match="waiting for the database"):
+                    x.label(0)
+            assert set(offline[0]) == held[0] and set(offline[1]) == held[1]
+        finally:
+            pg_cluster.start()
+        for x in xs:
+            said = x.tick()
+            assert said.startswith("the database is back; uploaded 3 journaled labels"), said
+            assert "kept as extra" not in said
+        labels = stores[0].plan_item_labels(plan.id)
+        assert all(n == 1 for n in labels.values()) and len(labels) == 2 + 2 * AHEAD
+        for x in xs:
+            x.tick()
+            assert x.progress.done == len(stores[0].done_items(plan.id))
+            assert x.current is not None and x.current.plan_item not in labels
+    finally:
+        for s in stores:
+            s.close()
+
+
+def test_a_journaled_label_whose_item_was_labelled_elsewhere_is_kept_unlinked_and_named(
+        schema, pg_cluster, tmp_path):
+    from graspaff.tui.session.summary import summary_lines
+    url = pg_cluster.new_db()
+    with TrialStore(url, schema) as a, TrialStore(url) as b:
+        plan = _plan(a, objects=("cup", "dvd"), reps=1)
+        st = Station(a, name="A", holder="a", ttl=0.5, beat=0, journal=str(tmp_path / "j.sqlite"))
+        x = Session(a, Plan.load(a, plan.id), operator="a", station=st)
+        item = x.current.plan_item
+        # A's label is journaled (as if its network were away), and its lease lapses
+        st.offline = "test: the network is away"
+        rec = x.label(0)
+        assert rec.trial_id < 0 and x.progress.done == 1
+        time.sleep(1.0)
+        other = Station(b, name="B", holder="b")
+        assert other.take_item(plan.id, [item]) == item
+        b.record_label((1,) * schema.n, object="cup", plan_item=item, uid="b1", lease=other.lease)
+        said = x.tick()
+        assert "1 kept as extra trial, not linked" in said and f"plan item {item}" in said
+        assert x.progress.done == len(a.done_items(plan.id)) == 1
+        assert a.plan_item_labels(plan.id) == {item: 1}
+        assert any("kept as extra trials" in ln and f"plan item {item}" in ln
+                   for ln in summary_lines(x))

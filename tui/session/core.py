@@ -76,6 +76,7 @@ class Session(Words, Predictions, Resume, History):
         self.station = station      # graspaff.tui.station.Station: lease, heartbeat, journal
         self.stations: list = []    # other stations of a shared store (refreshed by tick)
         self._beats = -1
+        self._synced: tuple | None = None   # (reconnects, uploaded) at the last re-read
         self.goal = self.schema.variables[self.schema.goal_index]
         self.pending_note = ""
         self._note_for: tuple | None = None
@@ -121,24 +122,66 @@ class Session(Words, Predictions, Resume, History):
         the other stations have done. Returns a line for the operator, or ``None``."""
         if self.station is None:
             return None
-        said = self.station.tick()
-        if self._shared and self.station.beats != self._beats and not self.station.offline:
-            self._beats = self.station.beats
+        st = self.station
+        seen = (st.reconnects, st.uploaded)
+        said = st.tick()
+        if st.offline or st.lost:
+            return said
+        if seen != (st.reconnects, st.uploaded) or self._synced is None:
+            # an outage ended or journaled labels went up: progress and counts are the
+            # store's again (a journaled label kept unlinked no longer counts as done)
+            try:
+                self._resync()
+            except StoreError:
+                return said
+        if self._shared and st.beats != self._beats:
+            self._beats = st.beats
             try:
                 self._refresh_done()
                 self.stations = self.store.stations_overview(self.plan.id)
             except StoreError:
                 return said
-            if self.current is None:   # waiting for items the others held: look again
+            cur = self.current
+            if cur is None or (cur.plan_item is not None and cur.plan_item in self.done
+                               and self.done[cur.plan_item] >= 0 and self.mode == "plan"):
+                # waiting for items the others held, or ours was labelled elsewhere
                 self._set_current(self._choose(), "an item became free")
         return said
 
+    def _journaled(self) -> list[dict]:
+        """Labels of this station still in its journal (not in the store yet)."""
+        j = None if self.station is None else self.station.journal
+        return [] if j is None else [lab for _, _, lab in j.pending()]
+
     def _refresh_done(self) -> None:
         """Done items as the store has them (other stations' labels), plus ours that are
-        still in the journal."""
+        still in the journal (an uploaded one counts only as the store linked it)."""
         fresh = self.store.done_items(self.plan.id)
-        mine = {i: t for i, t in self.done.items() if t < 0}
+        waiting = {int(lab["plan_item"]) for lab in self._journaled()
+                   if lab.get("plan_item") is not None}
+        mine = {i: t for i, t in self.done.items() if t < 0 and i in waiting}
         self.done = {**fresh, **mine}
+
+    def _resync(self) -> None:
+        """Re-read plan progress, counts and the latest labels from the store (after a
+        reconnect or an upload), plus what is still journaled here."""
+        self._refresh_done()
+        self.counts.load(self.store)
+        for lab in self._journaled():
+            self.counts.add(lab.get("object", ""), tuple(lab["codes"]), +1)
+        self.refresh_latest()
+        self._synced = self.station.reconnects, self.station.uploaded
+
+    def idle_text(self) -> str:
+        """What the screen says when there is nothing to label: the plan is complete, or
+        (offline, shared store) the items this station held are labelled and it waits."""
+        st = self.station
+        if st is not None and st.waiting:
+            return ("Waiting for the database: the items this station held are labelled "
+                    "(the other stations hold the rest; labelling goes on when it is back).")
+        if self._shared and not self.progress.complete:
+            return "Waiting: the other stations hold every pending item of the plan."
+        return "The plan is complete. Press m for suggestions or q to quit."
 
     def station_status(self) -> str:
         """The station's line for the screen ('' without a station)."""
@@ -360,7 +403,7 @@ class Session(Words, Predictions, Resume, History):
         No debounce here (:meth:`refuse_key` is the screen's check before calling this)."""
         spec = self.current
         if spec is None:
-            raise StoreError("nothing to label: the plan is complete")
+            raise StoreError("nothing to label: " + self.idle_text().split(". Press")[0].lower())
         if not 0 <= state < self.goal.card:
             raise StoreError(f"{self.goal.name}: state {state} out of range 0..{self.goal.card - 1}")
         pred = self.prediction(spec)
@@ -378,6 +421,9 @@ class Session(Words, Predictions, Resume, History):
         """Why label key ``key`` pressed at monotonic time ``at`` is not recorded, or ``None``
         (the guard's rules: :meth:`KeyGuard.check`)."""
         if self.current is None:
+            if self.station is not None and (self.station.waiting or (
+                    self._shared and not self.progress.complete)):
+                return "nothing to label: " + self.idle_text()
             return "nothing to label: the plan is complete (m: suggestions)"
         return self.guard.check(key, at)
 

@@ -43,6 +43,11 @@ def summary_lines(session) -> list[str]:
         out.append(f"⚠ {len(left)} announced trial(s) left unlabelled (the robot announced "
                    f"the next one first):")
         out += [f"  {u.text} — replaced by {u.replaced_by} ({u.spec.reason})" for u in left]
+    kept = getattr(session.station, "unlinked", None) or []
+    if kept:
+        out.append(f"⚠ {len(kept)} label(s) taken while the database was away were kept as "
+                   f"extra trials, not linked to their plan item (another station labelled "
+                   f"it first): " + ", ".join(map(repr, kept)))
     if t.note_dropped_at_quit:
         out.append(f"note \"{t.note_dropped_at_quit}\" was typed but no label took it: "
                    f"not saved")

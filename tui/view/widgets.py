@@ -99,8 +99,9 @@ class TrialPanel(Static):
     def show(self, session: Session, spec: TrialSpec | None, pred: Prediction | None) -> None:
         if spec is None:
             self.border_title = "Trial"
-            self.update(Text("The plan is complete. Press m for suggestions or q to quit.",
-                             style="bold green"))
+            idle = session.idle_text()   # complete, or a station waiting for its database
+            self.update(Text(idle, style="bold green" if idle.startswith("The plan is complete")
+                             else "bold yellow"))
             return
         if self._shown is None or self._shown.key != spec.key:
             self._previous, self._shown = self._shown, spec

@@ -1,0 +1,148 @@
+"""The follower of ``serve --follow`` is supervised (runtime/commands/supervise.py): a
+SIGKILLed follower is noticed at once, logged in one line, reaped and restarted; one that
+keeps failing is reported and retried with backoff, not in a tight loop; INFO says how
+stale the served table is. Then the real thing: ``serve --store URL --follow`` on
+PostgreSQL, its follower killed, every byte it printed free of the password."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from graspaff.runtime.commands.supervise import Supervisor
+
+CHILD = ("import os, sys, time, pathlib; p = pathlib.Path(sys.argv[1]); "
+         "p.write_bytes(os.urandom(8)); time.sleep(600)")
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rsplit(b")", 1)[1].split()[0] == b"Z"
+    except OSError:
+        return False
+
+
+def test_a_killed_follower_is_noticed_at_once_reaped_and_restarted(tmp_path, caplog):
+    table = tmp_path / "t.msgpack"
+    sup = Supervisor([sys.executable, "-c", CHILD, str(table)], table, backoff=0.2)
+    caplog.set_level(logging.INFO, logger="graspaff.serve")
+    sup.start_first(timeout=30)
+    try:
+        first = sup.child.pid
+        t0 = time.monotonic()
+        os.kill(first, signal.SIGKILL)
+        while not any("stopped" in r.getMessage() for r in caplog.records):
+            assert time.monotonic() - t0 < 2, "the exit was not noticed"
+            time.sleep(0.01)
+        noticed = time.monotonic() - t0
+        assert noticed < 0.5
+        lines = [r.getMessage() for r in caplog.records if "stopped" in r.getMessage()]
+        assert lines == [lines[0]] and "killed by SIGKILL" in lines[0]
+        assert not _zombie(first)
+        while sup.child.pid == first or sup.state != "running":
+            assert time.monotonic() - t0 < 5, "never restarted"
+            time.sleep(0.02)
+        assert sup.restarts == 1 and sup.status()["last_exit"] == "killed by SIGKILL"
+    finally:
+        sup.stop()
+    assert sup.child.poll() is not None and not _zombie(sup.child.pid)
+
+
+def test_a_follower_that_keeps_failing_is_reported_and_not_restarted_in_a_tight_loop(tmp_path, caplog):
+    table = tmp_path / "t.msgpack"
+    starts = tmp_path / "starts"
+    # the first run writes the table and dies; every later one dies at once
+    code = ("import sys, pathlib; s = pathlib.Path(sys.argv[2]); n = len(s.read_text()) "
+            "if s.exists() else 0; s.write_text('x' * (n + 1)); "
+            "pathlib.Path(sys.argv[1]).write_bytes(b'x') if n == 0 else None; "
+            "import time; time.sleep(0.3 if n == 0 else 0); sys.exit(3)")
+    sup = Supervisor([sys.executable, "-c", code, str(table), str(starts)], table,
+                     backoff=0.05, max_backoff=1.5, give_up=3)
+    caplog.set_level(logging.INFO, logger="graspaff.serve")
+    sup.start_first(timeout=30)
+    try:
+        t0 = time.monotonic()
+        while sup.state != "failing":
+            assert time.monotonic() - t0 < 10
+            time.sleep(0.02)
+        assert sup.status()["follower"] == "failing"
+        errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+        assert errors and "keeps failing" in errors[0] and "exit 3" in errors[0]
+        n = len(starts.read_text())
+        time.sleep(1.0)   # within max_backoff of the report: no new start
+        assert len(starts.read_text()) == n
+    finally:
+        sup.stop()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ask(port: int, obj: dict) -> dict:
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as c:
+        c.sendall((json.dumps(obj) + "\n").encode())
+        buf = b""
+        while not buf.endswith(b"\n"):
+            chunk = c.recv(65536)
+            if not chunk:
+                break
+            buf += chunk
+    return json.loads(buf)
+
+
+def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, tmp_path):
+    from graspaff.schema import default_schema
+    from graspaff.sources import bundled_trials_path
+    from graspaff.store import TrialStore
+    from graspaff.trials import read_trials_csv
+    url = pg_cluster.new_db()
+    schema = default_schema()
+    trials = read_trials_csv(bundled_trials_path(), schema)
+    with TrialStore(url, schema) as s:
+        s.add_trials(trials[:300])
+    port, table = _free_port(), tmp_path / "live.msgpack"
+    out, err = tmp_path / "out", tmp_path / "err"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--store", url, "--follow",
+                             "--table", str(table), "--tcp", f"127.0.0.1:{port}"],
+                            stdout=open(out, "w"), stderr=open(err, "w"), env=env)
+    try:
+        t0 = time.monotonic()
+        while "listening" not in out.read_text():
+            assert proc.poll() is None and time.monotonic() - t0 < 120, err.read_text()
+            time.sleep(0.1)
+        info = _ask(port, {"q": "info"})["follow"]
+        assert info["follower"] == "running" and info["served_last_trial"] == 300
+        os.kill(info["pid"], signal.SIGKILL)
+        with TrialStore.open(url) as s:
+            s.add_trial(trials[300].codes, object=trials[300].object)
+        while True:
+            info = _ask(port, {"q": "info"})["follow"]
+            if info["served_last_trial"] == 301 and info["current"]:
+                break
+            assert time.monotonic() - t0 < 180, info
+            time.sleep(0.2)
+        assert info["restarts"] == 1 and info["last_exit"] == "killed by SIGKILL"
+        assert info["store_newest_trial"] == 301 and info["store_reachable"] is True
+        q = subprocess.run([sys.executable, "-m", "graspaff", "query", "--info", "--table",
+                            str(table)], capture_output=True, text=True, timeout=60)
+        assert "followed: last label in this table #301" in q.stdout
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    printed = out.read_text() + err.read_text()
+    assert "follower stopped (killed by SIGKILL" in printed
+    assert pg_cluster.url().split(":")[2].split("@")[0] not in printed   # the password

@@ -11,8 +11,10 @@ the interval; status bit 2, so its ``tie`` is always false). ``next`` takes
 ``"mode"`` (exploit, explore or mix; default exploit) and an ``object`` that may also be a
 list of catalog names (the candidates, within 32 consecutive catalog ids: NEXT_SET). ``object`` is a catalog name or
 a map feature -> state name (a missing or null feature is unknown); action variables are
-top-level keys (or an ``"action"`` map), state names or null (unknown). ``network`` is an
-index or a network name, null or absent for the default. ``id`` (any JSON scalar) is echoed.
+top-level keys (or an ``"action"`` map), state names or null (unknown). ``network`` is a
+network name, a number **from 1** (1 = the first, as on the command line and in ``graspaff
+query --info``; only the binary frame's byte counts from 0), null or absent for the default;
+the info answer's ``default_network`` counts from 1 too. ``id`` (any JSON scalar) is echoed.
 ``schema`` (optional, any request): the schema the client speaks, by name or by a prefix of
 its sha256 (8+ hex digits); a request for another schema than the table's is refused
 (``schema_mismatch``) — the JSON form of the schema check (PROTOCOL.md).
@@ -113,15 +115,24 @@ def _object(spec, layout: Layout) -> dict:
 
 
 def _network(obj: dict, networks: tuple[str, ...]) -> int | None:
+    """The request's network as the frame's 0-based byte: ``"network"`` is a name, a
+    number **from 1** (as on the command line and in ``graspaff query --info``), or null."""
     net = obj.get("network")
     if isinstance(net, str):
-        if net not in networks:
+        i = match_name(networks, net)
+        if i is None:
             raise _refuse(f"unknown network {net!r}; networks: {', '.join(networks)}",
                           ErrorCode.UNKNOWN_NETWORK)
-        net = networks.index(net)
-    if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
-        raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
-    return net
+        return i
+    if net is None:
+        return None
+    top = len(networks) if networks else 255
+    if not isinstance(net, int) or isinstance(net, bool) or not 1 <= net <= top:
+        listed = (f"1..{len(networks)}: " + ", ".join(f"{k + 1} {n}" for k, n in enumerate(networks))
+                  if networks else "1..255")
+        raise _refuse(f"network = {net!r}; allowed: a name, a number from 1 as on the command "
+                      f"line ({listed}), or null for the default", ErrorCode.UNKNOWN_NETWORK)
+    return net - 1
 
 
 def _next_set(obj: dict, layout: Layout, networks: tuple[str, ...], mode: int) -> NextSetRequest:
@@ -163,16 +174,7 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
             return _next_set(obj, layout, networks, NEXT_MODES.index(mode))
     kw = _object(obj.get("object"), layout)
     if cls is not Announce:
-        net = obj.get("network")
-        if isinstance(net, str):
-            i = match_name(networks, net)
-            if i is None:
-                raise _refuse(f"unknown network {net!r}; networks: {', '.join(networks)}",
-                              ErrorCode.UNKNOWN_NETWORK)
-            net = i
-        if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
-            raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
-        kw["network"] = net
+        kw["network"] = _network(obj, networks)
     if cls is NextRequest:
         kw["mode"] = NEXT_MODES.index(obj.get("mode", NEXT_MODES[0]))
     if cls in (StabilityRequest, IntervalRequest, Announce):
@@ -227,8 +229,9 @@ def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
     elif isinstance(first, (InfoResponse, InfoIdentity)):
         info, ident = answer.info, answer.identity
         if info is not None:
+            # numbered from 1, as every other surface (the frame's byte counts from 0)
             out.update(format_version=info.format_version, n_networks=info.n_networks,
-                       default_network=info.default_network, built_at=info.built_at)
+                       default_network=info.default_network + 1, built_at=info.built_at)
         if ident is not None:
             out.update(checksum=ident.table_hex, schema_digest=ident.schema_hex,
                        intervals=bool(ident.flags & InfoFlag.INTERVALS),

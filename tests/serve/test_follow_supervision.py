@@ -146,3 +146,28 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
     printed = out.read_text() + err.read_text()
     assert "follower stopped (killed by SIGKILL" in printed
     assert pg_cluster.url().split(":")[2].split("@")[0] not in printed   # the password
+
+
+def test_json_lines_number_networks_from_1_like_the_command_line(tmp_path):
+    """One convention: "network": 1 is the first network, as `query --network 1`; the info
+    answer's default_network counts from 1; 0 is refused naming what is allowed."""
+    from graspaff.runtime.protocol.jsonlines import handle_json_line
+    from graspaff.runtime.protocol.responder import Responder
+    from graspaff.runtime.table.location import table_for_reading
+    from graspaff.runtime.table.lookup import load_table
+    table = load_table(table_for_reading(None).path)
+    r = Responder(table)
+
+    def ask(obj):
+        return json.loads(handle_json_line(json.dumps(obj).encode() + b"\n", r))
+    first = table.networks[0]
+    by_number = ask({"q": "pda", "object": "dvd", "network": 1})
+    by_name = ask({"q": "pda", "object": "dvd", "network": first})
+    assert by_number["ok"] and by_number["raw"] == by_name["raw"]
+    assert by_number["raw"] == list(table.pda_raw(table.object_index("dvd"), 0))
+    zero = ask({"q": "pda", "object": "dvd", "network": 0})
+    assert zero["error"] == "unknown_network" and "from 1" in zero["message"]
+    assert f"1 {first}" in zero["message"]
+    info = ask({"q": "info"})
+    assert info["default_network"] == table.default_network + 1
+    assert info["networks"][info["default_network"] - 1] == table.networks[table.default_network]

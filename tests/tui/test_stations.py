@@ -186,16 +186,21 @@ def test_station_role_cannot_drop_tables(schema, pg_cluster):
     from pathlib import Path
 
     import psycopg
-    url = pg_cluster.new_db("roles")
-    TrialStore(url, schema).close()
-    db = url.rsplit("/", 1)[1]
+    db = f"lab_{time.time_ns() % 10**9}"
     doc = (Path(__file__).resolve().parents[2] / "docs" / "stations.md").read_text()
-    sql = re.search(r"```sql\n(.*?)```", doc, re.S).group(1)
-    sql = sql.replace("graspaff_lab", db).replace("change-me-station", "st-pw")
-    with psycopg.connect(url, autocommit=True) as c:
-        c.execute("DROP ROLE IF EXISTS graspaff_station")
-        for stmt in [x for x in sql.split(";") if x.strip()]:
-            c.execute(stmt)
+    as_superuser, as_owner = (b.replace("graspaff_lab", db).replace("change-me-station", "st-pw")
+                              .replace("change-me-owner", "ow-pw")
+                              for b in re.findall(r"```sql\n(.*?)```", doc, re.S)[:2])
+
+    def run(url, sql):
+        with psycopg.connect(url, autocommit=True) as c:
+            for stmt in [x for x in sql.split(";") if x.strip()]:
+                c.execute(stmt)
+    run(pg_cluster.url(), "DROP ROLE IF EXISTS graspaff_station; DROP ROLE IF EXISTS graspaff_owner")
+    run(pg_cluster.url(), as_superuser)                       # the first block: the superuser
+    url = pg_cluster.url(db, "graspaff_owner", "ow-pw")
+    TrialStore(url, schema).close()                           # the owner creates the tables
+    run(url, as_owner)                                        # the second block: the owner
     station = pg_cluster.url(db, "graspaff_station", "st-pw")
     with TrialStore.open(station) as s:
         s.check_usable()

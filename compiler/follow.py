@@ -30,6 +30,13 @@ look re-reads the ids of the last ``RECHECK`` seconds too and keeps those it had
 a late commit is never skipped. While the database is away the follower keeps the last
 table, says so once, and goes on when it is back.
 
+A restarted follower does not learn the structures again: with every structure it writes
+``TABLE.follow-structures.json`` (:data:`STRUCTURES_SUFFIX`: each network's DAG, or an
+ensemble's weighted DAGs, for this schema and these networks) and :meth:`Follower.start`
+refits the parameters on those when they match — its first table comes in the time of one
+parameter update, not of a structure learning, so a follower killed and restarted by
+``serve --follow`` keeps labels reaching the answers within about a second.
+
 Next to the table the follower keeps ``TABLE.follow.json`` (:data:`STATUS_SUFFIX`), written at
 every look: the store's newest label against the last label in the table written, and
 whether the store was reachable. ``graspaff serve`` puts it, with the served table's own
@@ -58,6 +65,7 @@ _LOG = logging.getLogger("graspaff.follow")
 
 RECHECK = 30.0               # seconds of trial ids re-read for late commits (PostgreSQL)
 STATUS_SUFFIX = ".follow.json"
+STRUCTURES_SUFFIX = ".follow-structures.json"
 
 
 def status_path(table: str | Path) -> Path:
@@ -229,13 +237,74 @@ class Follower:
         return update
 
     def start(self) -> Update:
-        """Learn the structures and write the first table."""
+        """Learn the structures (or take those a previous follower of this table saved)
+        and write the first table."""
         t0 = time.perf_counter()
         self._version = self._store.data_version()
         ds, recorded = self._dataset()
+        kept = self._saved_structures(ds)
+        if kept is not None:
+            self._models = kept
+            self._labels_at_structure = ds.n_rows
+            self.log.info("structures of the previous follower kept (%s): parameters refitted",
+                          ", ".join(kept))
+            return self._write(ds, recorded, "parameters", [], t0)
         self._models = self._learn(ds)
         self._labels_at_structure = ds.n_rows
+        self._save_structures()
         return self._write(ds, recorded, "structure", list(self._models), t0)
+
+    # --- the structures a restarted follower takes over -------------------------------------
+    def _structures_path(self) -> Path:
+        return Path(str(self.table_path) + STRUCTURES_SUFFIX)
+
+    def _save_structures(self) -> None:
+        """Write the current structures beside the table (atomically; advice only)."""
+        def one(m):
+            return {"name": m.name, "method": m.method, "parents": [list(p) for p in m.parents],
+                    "counts": (m.settings or {}).get("counts", "design")}
+        nets = {}
+        for n, m in self._models.items():
+            if hasattr(m, "members"):
+                nets[n] = {"name": m.name, "method": m.method, "settings": m.settings,
+                           "members": [[w, one(x)] for w, x in m.members]}
+            else:
+                nets[n] = one(m)
+        d = {"schema_sha256": self.schema.sha256(), "networks": list(self.settings.networks),
+             "seed": self.settings.seed, "models": nets}
+        path = self._structures_path()
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(json.dumps(d, sort_keys=True, default=str))
+            os.replace(tmp, path)
+        except (OSError, TypeError, ValueError) as exc:
+            self.log.debug("structures not saved beside the table: %s", exc)
+
+    def _saved_structures(self, ds: Dataset) -> dict | None:
+        """The saved structures refitted on ``ds``, or ``None`` (none saved, another schema,
+        other networks or seed, unreadable)."""
+        from graspaff.compiler.learn.params import Ensemble, fit_network
+        try:
+            d = json.loads(self._structures_path().read_text())
+            if (d.get("schema_sha256") != self.schema.sha256() or d.get("seed") != self.settings.seed
+                    or d.get("networks") != list(self.settings.networks)):
+                return None
+
+            def fit(x):
+                return fit_network(ds, [tuple(int(i) for i in p) for p in x["parents"]],
+                                   name=x["name"], method=x["method"], counts=x["counts"])
+            out = {}
+            for n in self.settings.networks:
+                x = d["models"][n]
+                if "members" in x:
+                    out[n] = Ensemble(name=x["name"], method=x["method"], schema=self.schema,
+                                      members=tuple((float(w), fit(m)) for w, m in x["members"]),
+                                      settings=dict(x["settings"]))
+                else:
+                    out[n] = fit(x)
+            return out
+        except (OSError, ValueError, KeyError, TypeError, IndexError):
+            return None
 
     def request_structure(self) -> None:
         """Re-learn the structures in the background now (the next :meth:`step` starts it)."""
@@ -271,6 +340,7 @@ class Follower:
                 changed = [n for n in new if _structure(new[n]) != _structure(self._models[n])]
                 self._models = new
                 kind = "structure"
+                self._save_structures()
         busy = self._structure_job is not None
         if not busy and (self._want_structure
                          or ds.n_rows - self._labels_at_structure >= self.settings.structure_every):

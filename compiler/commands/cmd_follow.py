@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
                               poll=args.poll, verify=args.verify)
     follower = Follower(args.store, args.table, settings)
     stop = StopSignals().install(sigint=False)   # Ctrl-C interrupts learning at once
+    _watch_parent(stop)
     if threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGUSR1"):
         signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
     try:
@@ -72,3 +73,24 @@ def run(args: argparse.Namespace) -> int:
         stop.restore()
         follower.close()
     return stop.exit_status()
+
+
+def _watch_parent(stop) -> None:
+    """Under ``serve --follow`` (``GRASPAFF_FOLLOW_PARENT`` = the server's pid): stop when
+    the server is gone — a SIGKILLed server must not leave an orphan follower writing the
+    table beside its successor's."""
+    import os
+    import time
+    parent = os.environ.get("GRASPAFF_FOLLOW_PARENT", "")
+    if not parent.isdigit():
+        return
+
+    def watch():
+        while not stop.is_set():
+            if os.getppid() != int(parent):
+                logging.getLogger("graspaff.follow").warning(
+                    "the server (pid %s) is gone: the follower stops", parent)
+                stop.set()
+                return
+            time.sleep(0.2)
+    threading.Thread(target=watch, name="graspaff-parent-watch", daemon=True).start()

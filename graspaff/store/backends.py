@@ -124,9 +124,11 @@ class PostgresDB:
 
     def _connect(self) -> None:
         try:
+            # the URL's own application_name (a station's name, for pg_stat_activity) wins
+            named = "application_name=" in self.url
             self.conn = self._pg.connect(self.url, autocommit=True,
                                          connect_timeout=max(1, int(self.connect_timeout)),
-                                         application_name="graspaff")
+                                         **({} if named else {"application_name": "graspaff"}))
         except self._pg.OperationalError as exc:
             self.conn = None
             raise StoreUnavailable(f"{self.where}: the database cannot be reached "

@@ -81,7 +81,10 @@ class Supervisor:
 
     # --- the child -------------------------------------------------------------------------
     def _spawn(self) -> subprocess.Popen:
-        child = self._popen(self.cmd, stdin=subprocess.DEVNULL)
+        # the follower ends itself when this process dies (a SIGKILLed server leaves no
+        # orphan writing the table beside the next server's follower): cmd_follow watches
+        env = {**os.environ, "GRASPAFF_FOLLOW_PARENT": str(os.getpid())}
+        child = self._popen(self.cmd, stdin=subprocess.DEVNULL, env=env)
         with self._lock:
             self.child, self.state, self._started = child, "running", time.monotonic()
         return child
@@ -158,6 +161,8 @@ class Supervisor:
         update = {}
         if served is not None:
             update = (getattr(served, "provenance", {}).get("params") or {}).get("update") or {}
+        out["served_trials"] = (getattr(served, "provenance", {}) or {}).get("n_trials") \
+            if served is not None else None
         out["served_last_trial"] = update.get("last_trial")
         out["served_last_at"] = update.get("last_recorded_at")
         st = read_status(self.table) or {}

@@ -1,6 +1,13 @@
 """The station fault sweep over several seeds: worst case and spread of what it checks.
 
     .venv/bin/python tests/bench/bench_station_faults.py [--seeds 10] [--reps 6] [--faults 3]
+    .venv/bin/python tests/bench/bench_station_faults.py --judged [--seeds 3]   # issue 35
+
+``--judged`` runs the judged sweep of tests/support/stations_sweep.py instead: 4 stations and
+an importer, ``serve --store URL --follow`` throughout, two 30 s outages, 12 SIGKILLs
+(stations, the follower twice, the server twice), every station's backend terminated once;
+it prints per seed and over the seeds the label checks, progress-to-SQL after reconnects,
+the follower's restarts, commit → served latency and the password grep.
 
 Each seed: 4 station processes and an importer on one PostgreSQL (tests/support/stations_faults.py),
 ``--faults`` faults at random moments (SIGKILLs and server restarts, the last one an
@@ -27,7 +34,11 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=6, help="plan: 3 objects × actions × reps")
     ap.add_argument("--faults", type=int, default=3)
     ap.add_argument("--outage", type=float, default=2.0)
+    ap.add_argument("--judged", action="store_true", help="the issue-35 sweep (see the module)")
+    ap.add_argument("--pause", type=float, default=0.3, help="--judged: seconds between labels")
     a = ap.parse_args()
+    if a.judged:
+        return judged(a)
     from graspaff.schema import default_schema
     schema = default_schema()
     if pg_cluster.missing():
@@ -56,6 +67,56 @@ def main() -> int:
           f"{sum(len(r.count_mismatch) for r in rows)}, imports wrong "
           f"{sum(not r.import_ok for r in rows)}; journaled per seed "
           f"{min(r.journaled_acks for r in rows)}–{max(r.journaled_acks for r in rows)}")
+    return 0
+
+
+
+def judged(a) -> int:
+    from graspaff.schema import default_schema
+    from stations_sweep import judged_sweep, quantiles
+    if pg_cluster.missing():
+        print(f"skipped: {pg_cluster.missing()}")
+        return 0
+    schema = default_schema()
+    cluster = pg_cluster.Cluster()
+    rows = []
+    try:
+        cluster.admin("ALTER SYSTEM SET track_commit_timestamp = on")  # commit → served times
+        cluster.restart()
+        for seed in range(a.seeds):
+            with tempfile.TemporaryDirectory() as d:
+                r = judged_sweep(cluster, Path(d), schema, seed=seed, reps=a.reps,
+                                 outage_s=a.outage, pause=a.pause)
+            rows.append(r)
+            print(f"seed {seed}: {r.labels} labels ({r.acked} acknowledged, {r.journaled} "
+                  f"journaled offline, {r.extra_trials} extra trials), lost {r.lost}, "
+                  f"duplicate uids {r.duplicates}, items linked twice {r.double_linked}, items "
+                  f"labelled by two stations {r.two_stations}; waits offline {r.waits}; "
+                  f"progress = SQL after {len(r.syncs)} reconnects, worst "
+                  f"{max(r.syncs, default=0):.2f} s, failed {r.sync_fail}; follower killed "
+                  f"{r.follower_kills}, back (serving) after each: "
+                  f"{', '.join(f'{x:.1f} s' for x in r.follower_back)}; faults {dict(r.faults)}; "
+                  f"password found in {r.leaks or 'nothing'}; {r.seconds:.0f} s", flush=True)
+            print(f"  commit → served, all: {quantiles(r.lag)}", flush=True)
+            print(f"  commit → served, the database up: {quantiles(r.lag_db_up)}", flush=True)
+            print(f"  commit → served, the database and the server up: {quantiles(r.lag_up)}",
+                  flush=True)
+    finally:
+        cluster.close()
+    allsync = [x for r in rows for x in r.syncs]
+    print(f"\nover {len(rows)} seeds: lost {sum(r.lost for r in rows)}, duplicate uids "
+          f"{sum(r.duplicates for r in rows)}, items linked twice "
+          f"{sum(r.double_linked for r in rows)}, items labelled by two stations "
+          f"{sum(r.two_stations for r in rows)}, extra trials {sum(r.extra_trials for r in rows)}; "
+          f"progress = SQL within {max(allsync, default=0):.2f} s of every reconnect "
+          f"({len(allsync)}), failures {sum(r.sync_fail for r in rows)}; follower kills "
+          f"{sum(r.follower_kills for r in rows)}, each restarted (worst back after "
+          f"{max((x for r in rows for x in r.follower_back), default=0):.1f} s); "
+          f"password leaks {sum(len(r.leaks) for r in rows)}")
+    print(f"commit → served (the database up): {quantiles([x for r in rows for x in r.lag_db_up])}")
+    print(f"commit → served (the database and the server up): "
+          f"{quantiles([x for r in rows for x in r.lag_up])}")
+    print(f"commit → served (all): {quantiles([x for r in rows for x in r.lag])}")
     return 0
 
 

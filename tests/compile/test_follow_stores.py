@@ -123,3 +123,32 @@ def test_follow_refuses_a_misspelt_url_in_one_line_without_its_password(bad, tmp
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "did you mean postgresql://" in lines[0] and "***" in lines[0]
     assert not (tmp_path / "t.msgpack").exists()
+
+
+def test_a_restarted_follower_keeps_the_structures_and_answers_alike(tmp_path, caplog):
+    """A follower started again on its table refits the saved structures instead of
+    learning them (seconds): its first table answers exactly as a fresh learning's."""
+    import logging
+
+    from graspaff.runtime.table.lookup import load_table
+    where = tmp_path / "s.sqlite"
+    _fill(where, n=150)
+    table = tmp_path / "live.msgpack"
+    settings = FollowSettings(networks=("k2", "en"), default="k2", structure_every=10_000)
+    f = Follower(where, table, settings)
+    try:
+        assert f.start().kind == "structure"
+    finally:
+        f.close()
+    fresh = load_table(table)
+    caplog.set_level(logging.INFO, logger="graspaff.follow")
+    g = Follower(where, table, settings)
+    try:
+        assert g.start().kind == "parameters"
+    finally:
+        g.close()
+    assert any("structures of the previous follower kept" in r.getMessage() for r in caplog.records)
+    again = load_table(table)
+    for net in range(len(fresh.networks)):
+        for o in range(fresh.n_object_points):
+            assert again.pda_raw(o, net) == fresh.pda_raw(o, net)

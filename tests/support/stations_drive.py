@@ -54,32 +54,64 @@ def open_station(url: str, name: str, journal: str, *, beat: float = 0.5, ttl: f
                                   mode="plan"))
 
 
+def _synced(s, f, since: float, limit: float = 5.0) -> None:
+    """After a reconnect: tick until this session's done items are the store's (other
+    stations label meanwhile, so compare again until equal); log how long it took, or
+    that it did not within ``limit`` seconds."""
+    from graspaff.errors import StoreError
+    while True:
+        try:
+            s.tick()
+            if s.station.offline is None:
+                sql = set(s.store.done_items(s.plan.id))
+                mine = set(s.done)
+                if mine == sql:
+                    _log(f, f"sync ok {time.monotonic() - since:.3f} {len(sql)}")
+                    return
+        except StoreError:
+            pass
+        if time.monotonic() - since > limit:
+            _log(f, f"sync FAIL {time.monotonic() - since:.3f} tui {s.progress.done} "
+                    f"sql {len(s.store.done_items(s.plan.id)) if s.station.offline is None else '?'}")
+            return
+        time.sleep(0.1)
+
+
 def station(url: str, name: str, journal: str, log: str, pause: float = 0.0) -> int:
     rng = random.Random(f"{name}-{os.getpid()}")
     s = open_station(url, name, journal)
     g = s.schema.variables[s.schema.goal_index].card
     with open(log, "a") as f:
         _log(f, f"start {os.getpid()}")
+        reconnects = s.station.reconnects
         while True:
             s.tick()
+            if s.station.reconnects != reconnects:   # an outage ended: progress = SQL?
+                reconnects = s.station.reconnects
+                _synced(s, f, time.monotonic())
             if s.current is None:  # the others hold what is left, or the plan is done
                 if s.station.offline is None and s.progress.complete:
                     break
+                if s.station.waiting:
+                    _log(f, "waiting")
                 time.sleep(0.2)
                 s.advance()
                 continue
             uid = s.station.next_uid
-            _log(f, f"try {uid}")
+            item = s.current.plan_item
+            _log(f, f"try {uid} {item}")
             rec = s.label(rng.randrange(g))
-            _log(f, f"ack {uid} {time.time():.6f}")
+            _log(f, f"ack {uid} {time.time():.6f} {item}")
             if rec.trial_id < 0:
-                _log(f, f"journal {uid}")
+                _log(f, f"journal {uid} {item}")
             if pause:
                 time.sleep(pause)
         # The plan is done as far as this station knows: upload what is journaled.
         while s.station.offline or (s.station.journal is not None and len(s.station.journal)):
             s.station.tick(force=True)
             time.sleep(0.3)
+        for u in s.station.unlinked:
+            _log(f, f"unlinked {u.trial_id} {u.item}")
         _log(f, "done")
     return 0
 

@@ -1,0 +1,390 @@
+"""The judged station sweep (issue 35): 4 stations and an importer on one PostgreSQL, with
+``graspaff serve --store URL --follow`` running throughout, through two long outages,
+SIGKILLs of stations, of the follower and of the server, and ``pg_terminate_backend`` of
+every station's backend once; then every guarantee checked against SQL and every byte the
+processes printed searched for the password. Used by tests/bench/bench_station_faults.py
+(``--judged``); too long for the test suite.
+
+What it measures:
+
+* labels: acknowledged but lost, uids stored twice, plan items with two effective labels,
+  and plan items that two stations labelled (their acknowledged labels, linked or kept as
+  extra trials, online or offline — from each station's log of the item it labelled);
+* progress: after every reconnect, how long until the station's done items equal SQL's
+  (the station logs it, limit 5 s);
+* the follower: restarted after each kill (the server's INFO), and for every trial the
+  time from its commit (``pg_xact_commit_timestamp``: the cluster runs with
+  ``track_commit_timestamp``) to the first INFO answer whose served table holds it;
+* secrets: for each bad URL form, the commands' output, and every log, grepped for the
+  password.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+DRIVE = str(Path(__file__).parent / "stations_drive.py")
+
+
+@dataclass
+class Judged:
+    seed: int = 0
+    labels: int = 0
+    acked: int = 0
+    journaled: int = 0
+    lost: int = 0
+    duplicates: int = 0
+    double_linked: int = 0
+    two_stations: int = 0
+    extra_trials: int = 0
+    syncs: list = field(default_factory=list)          # seconds to SQL-equal progress
+    sync_fail: int = 0
+    faults: Counter = field(default_factory=Counter)
+    follower_restarts: int = 0
+    follower_kills: int = 0
+    lag: list = field(default_factory=list)             # commit → served, seconds
+    lag_db_up: list = field(default_factory=list)       # … committed while the database was up
+    lag_up: list = field(default_factory=list)          # … and the server too (not restarting)
+    follower_back: list = field(default_factory=list)   # kill → restarted follower's next table, s
+    mixed: int = 0
+    leaks: list = field(default_factory=list)
+    waits: int = 0
+    seconds: float = 0.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ask(port: int, obj: dict, timeout: float = 2.0) -> dict | None:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=timeout) as c:
+            c.sendall((json.dumps(obj) + "\n").encode())
+            buf = b""
+            while not buf.endswith(b"\n"):
+                chunk = c.recv(65536)
+                if not chunk:
+                    return None
+                buf += chunk
+        return json.loads(buf)
+    except (OSError, ValueError):
+        return None
+
+
+class Server:
+    """``graspaff serve --store URL --follow`` as a process, restartable."""
+
+    def __init__(self, url: str, tmp: Path):
+        self.url, self.tmp = url, tmp
+        self.port = _free_port()
+        self.table = tmp / "live.msgpack"
+        self.proc = None
+        self.starts = 0
+
+    def start(self, timeout: float = 300.0) -> None:
+        self.starts += 1
+        out = open(self.tmp / f"serve-{self.starts}.out", "w")
+        err = open(self.tmp / f"serve-{self.starts}.err", "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "graspaff", "serve", "--store", self.url, "--follow",
+             "--table", str(self.table), "--tcp", f"127.0.0.1:{self.port}",
+             "--structure-every", "1000000"],
+            stdout=out, stderr=err, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        t0 = time.monotonic()
+        while _ask(self.port, {"q": "info"}, 0.5) is None:
+            if self.proc.poll() is not None or time.monotonic() - t0 > timeout:
+                raise AssertionError(f"serve did not start: {(self.tmp / f'serve-{self.starts}.err').read_text()[-2000:]}")
+            time.sleep(0.2)
+
+    def kill(self) -> None:
+        os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait()
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class Prober(threading.Thread):
+    """Asks INFO every ``every`` seconds: (time, served trials, table checksum, follow)."""
+
+    def __init__(self, server: Server, every: float = 0.05):
+        super().__init__(daemon=True)
+        self.server, self.every = server, every
+        self.seen: list[tuple[float, int, str]] = []
+        self.pids: set[int] = set()
+        self.restarts = 0
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            a = _ask(self.server.port, {"q": "info"}, 1.0)
+            t = time.time()
+            if a and a.get("ok") and isinstance(a.get("follow"), dict):
+                f = a["follow"]
+                if f.get("served_trials") is not None:
+                    self.seen.append((t, int(f["served_trials"]), a.get("sha256", "")))
+                if f.get("pid"):
+                    self.pids.add(int(f["pid"]))
+                self.restarts = max(self.restarts, int(f.get("restarts") or 0))
+            self.stop.wait(self.every)
+
+
+def read_status_pid(table: Path):
+    """The pid of the follower that last wrote the table's status file (its first look)."""
+    try:
+        return json.loads(Path(str(table) + ".follow.json").read_text()).get("pid")
+    except (OSError, ValueError):
+        return None
+
+
+def _spawn(args, log):
+    return subprocess.Popen([sys.executable, DRIVE, *args], stdout=open(str(log) + ".out", "a"),
+                            stderr=open(str(log) + ".err", "a"))
+
+
+def _bad_urls(cluster, tmp: Path, password: str) -> list[tuple[str, str]]:
+    """Every command that takes a store, with each bad URL form; (form, output file)."""
+    host = f"127.0.0.1:{cluster.port}"
+    forms = {"misspelt scheme": f"postgresq://graspaff_admin:{password}@{host}/postgres",
+             "one slash": f"postgresql:/graspaff_admin:{password}@{host}/postgres",
+             "no slashes": f"postgres:graspaff_admin:{password}@{host}/postgres",
+             "wrong password": f"postgresql://graspaff_admin:{password}-x@{host}/postgres",
+             "nobody listens": f"postgresql://graspaff_admin:{password}@127.0.0.1:1/postgres"}
+    out = []
+    for form, url in forms.items():
+        path = tmp / f"badurl-{form.replace(' ', '-')}.txt"
+        with open(path, "w") as f:
+            csv = str(tmp / "import.csv")
+            for cmd in (["store", "info", url], ["store", "import", csv, "--store", url],
+                        ["build", "--store", url, "--out", str(tmp / "x.msgpack")],
+                        ["follow", "--store", url, "--table", str(tmp / "x.msgpack")],
+                        ["serve", "--store", url, "--follow", "--table", str(tmp / "x.msgpack"),
+                         "--tcp", "127.0.0.1:0", "--duration", "1"],
+                        ["tui", "--store", url, "--station", "x"]):
+                r = subprocess.run([sys.executable, "-m", "graspaff", *cmd], capture_output=True,
+                                   text=True, timeout=120, stdin=subprocess.DEVNULL)
+                f.write(f"$ graspaff {' '.join(cmd[:2])} … (exit {r.returncode})\n{r.stdout}{r.stderr}")
+        out.append((form, str(path)))
+    return out
+
+
+def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, stations: int = 4,
+                 outages: int = 2, outage_s: float = 30.0, kills: int = 12,
+                 pause: float = 0.15, gap: tuple[float, float] = (2.0, 5.0)) -> Judged:
+    from dataclasses import replace
+
+    from graspaff.sources import bundled_trials_path
+    from graspaff.store import TrialStore
+    from graspaff.trials import read_trials_csv, write_trials_csv
+    from graspaff.tui.plan import Plan, PlanSettings
+    import pg_cluster
+
+    res = Judged(seed=seed)
+    t_start = time.monotonic()
+    rng = random.Random(seed)
+    url = cluster.new_db("judged")
+    catalog = tuple(o.name for o in schema.catalog)
+    with TrialStore(url, schema) as s:
+        plan = Plan.create(s, PlanSettings(catalog, reps, reps, seed=seed))
+        s.add_trials(read_trials_csv(bundled_trials_path(), schema)[:200])   # the first table
+    imported = [replace(t, trial_id=10_000_000 + t.trial_id)
+                for t in read_trials_csv(bundled_trials_path(), schema)]
+    csv = tmp / "import.csv"
+    write_trials_csv(csv, imported, schema, extra=("trial", "object", "operator", "recorded_at", "note"))
+
+    server = Server(url, tmp)
+    server.start()
+    prober = Prober(server)
+    prober.start()
+    names = [f"S{k + 1}" for k in range(stations)]
+    logs = {n: tmp / f"{n}.log" for n in names}
+    args = {n: ["station", f"{url}?application_name=graspaff-{n}", n,
+                str(tmp / f"journal-{n}.sqlite"), str(logs[n]), str(pause)] for n in names}
+    procs = {n: _spawn(args[n], logs[n]) for n in names}
+    imp = None
+    down: list[tuple[float, float]] = []     # (from, to) wall times: the database down
+    server_down: list[tuple[float, float]] = []   # … the server killed until it answers again
+
+    def live(n):
+        return procs[n].poll() is None
+    try:
+        t0 = time.monotonic()
+        while not all(logs[n].exists() and logs[n].read_text().count("\nack ") >= 3 for n in names):
+            assert time.monotonic() - t0 < 180, "the stations never started labelling"
+            time.sleep(0.2)
+        # The faults: `kills` SIGKILLs (stations, 2 of the follower, 2 of the server), each
+        # station's backend terminated once, `outages` outages; shuffled, the importer in between.
+        killed = ["follower", "follower", "server", "server"]
+        killed += ["station"] * (kills - len(killed))
+        faults = [("kill", k) for k in killed] + [("terminate", n) for n in names]
+        rng.shuffle(faults)
+        step = max(1, len(faults) // (outages + 1))
+        for k in range(outages):
+            faults.insert((k + 1) * step + k, ("outage", ""))
+        faults.insert(len(faults) // 3, ("import", ""))
+        for kind, what in faults:
+            time.sleep(rng.uniform(*gap))
+            now = time.time()
+            if kind == "outage":
+                cluster.stop("immediate")
+                time.sleep(outage_s)
+                cluster.start()
+                down.append((now, time.time()))
+            elif kind == "import":
+                imp = _spawn(["importer", url, str(csv), str(tmp / "importer.log")], tmp / "importer.log")
+            elif kind == "terminate":
+                cluster.admin("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE "
+                              f"application_name = 'graspaff-{what}'")
+            elif what == "station":
+                alive = [n for n in names if live(n)]
+                if not alive:
+                    continue
+                n = rng.choice(alive)
+                os.kill(procs[n].pid, signal.SIGKILL)
+                procs[n].wait()
+                procs[n] = _spawn(args[n], logs[n])
+            elif what == "follower":
+                info = _ask(server.port, {"q": "info"})
+                pid = (info or {}).get("follow", {}).get("pid")
+                if not pid:
+                    continue
+                os.kill(int(pid), signal.SIGKILL)
+                res.follower_kills += 1
+                t_kill = time.time()
+                while True:   # until the restarted follower serves again
+                    f = (_ask(server.port, {"q": "info"}) or {}).get("follow") or {}
+                    if f.get("follower") == "running" and f.get("pid") != pid and \
+                            read_status_pid(server.table) not in (None, pid):
+                        break
+                    if time.time() - t_kill > 120:
+                        raise AssertionError("the follower was not restarted")
+                    time.sleep(0.05)
+                res.follower_back.append(time.time() - t_kill)
+            else:   # the server
+                t_kill = time.time()
+                server.kill()
+                server.start()
+                server_down.append((t_kill, time.time()))
+            res.faults[f"{kind} {what}".strip()] += 1
+        for n in names:
+            procs[n].wait(timeout=900)
+        if imp is not None:
+            imp.wait(timeout=300)
+        # the follower catches up: its served table holds every trial
+        with TrialStore.open(url) as s:
+            total = s.count()["effective"]
+        t0 = time.monotonic()
+        while not prober.seen or prober.seen[-1][1] < total:
+            assert time.monotonic() - t0 < 120, f"served {prober.seen[-1:]} of {total}"
+            time.sleep(0.2)
+        time.sleep(0.3)
+    finally:
+        prober.stop.set()
+        prober.join(timeout=5)
+        for p in [*procs.values(), *([imp] if imp else [])]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        info = _ask(server.port, {"q": "info"}) or {}
+        server.stop()
+    res.follower_restarts = int((info.get("follow") or {}).get("restarts") or 0)
+    res.seconds = time.monotonic() - t_start
+
+    # --- the checks -------------------------------------------------------------------------
+    acked: dict[str, dict[str, int | None]] = {n: {} for n in names}
+    tried: dict[str, dict[str, int | None]] = {n: {} for n in names}
+    for n in names:
+        for line in logs[n].read_text().splitlines():
+            parts = line.split(" ")
+            if parts[0] == "try":
+                tried[n][parts[1]] = None if parts[2] == "None" else int(parts[2])
+            elif parts[0] == "ack":
+                acked[n][parts[1]] = None if parts[3] == "None" else int(parts[3])
+            elif parts[0] == "journal":
+                res.journaled += 1
+            elif parts[0] == "sync":
+                if parts[1] == "ok":
+                    res.syncs.append(float(parts[2]))
+                else:
+                    res.sync_fail += 1
+            elif parts[0] == "waiting":
+                res.waits += 1
+    with TrialStore.open(url) as s:
+        rows = s.connection.execute(
+            "SELECT uid, station, plan_item FROM trials WHERE uid IS NOT NULL").fetchall()
+        stored = Counter(u for u, _, _ in rows)
+        linked_of = {u: item for u, _, item in rows}
+        res.labels = len(rows)
+        res.acked = sum(len(a) for a in acked.values())
+        res.lost = sum(1 for n in names for u in acked[n] if u not in stored)
+        res.duplicates = sum(c - 1 for c in stored.values())
+        res.double_linked = sum(1 for c in s.plan_item_labels(plan.id).values() if c > 1)
+        res.extra_trials = sum(1 for n in names for u, item in tried[n].items()
+                               if item is not None and u in stored and linked_of[u] is None)
+        # every label a station made of a plan item — acknowledged, or committed just before
+        # a SIGKILL took the acknowledgement — linked or kept as an extra trial
+        by_item: dict[int, set] = defaultdict(set)
+        for n in names:
+            for u, item in tried[n].items():
+                if item is not None and (u in acked[n] or u in stored):
+                    by_item[item].add(n)
+        res.two_stations = sum(1 for v in by_item.values() if len(v) > 1)
+        commits = [float(r[0]) for r in s.connection.execute(
+            "SELECT extract(epoch from pg_xact_commit_timestamp(xmin)) FROM trials "
+            "ORDER BY 1")]
+    # commit → served: trial k (in commit order) is served once the table holds k+1 trials
+    seen = prober.seen
+    j = 0
+    for k, c in enumerate(commits):
+        if c < seen[0][0]:
+            continue   # before the prober's first look (the first table)
+        while j < len(seen) and seen[j][1] < k + 1:
+            j += 1
+        if j == len(seen):
+            break
+        lag = max(0.0, seen[j][0] - c)
+        res.lag.append(lag)
+        if not any(a - 1.0 <= c <= b for a, b in down):
+            res.lag_db_up.append(lag)
+            if not any(a - 1.0 <= c <= b for a, b in server_down):
+                res.lag_up.append(lag)
+    password = pg_cluster.ADMIN_PW
+    printed = []
+    for form, path in _bad_urls(cluster, tmp, password):
+        text = Path(path).read_text()
+        printed.append(path)
+        if password in text:
+            res.leaks.append(form)
+    for p in tmp.iterdir():
+        if p.suffix in (".out", ".err", ".log") or p.name.endswith((".log.err", ".log.out")):
+            if password in p.read_text(errors="replace"):
+                res.leaks.append(p.name)
+    return res
+
+
+def quantiles(xs) -> str:
+    if not xs:
+        return "none"
+    xs = sorted(xs)
+    return (f"median {statistics.median(xs) * 1e3:.0f} ms, p90 {xs[int(0.9 * (len(xs) - 1))] * 1e3:.0f} ms, "
+            f"worst {xs[-1] * 1e3:.0f} ms (n={len(xs)})")

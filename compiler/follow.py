@@ -114,12 +114,14 @@ class Follower:
 
     def __init__(self, store: str | Path, table: str | Path, settings: FollowSettings = FollowSettings(),
                  *, on_update: Callable[[Update], None] | None = None,
-                 logger: logging.Logger | None = None):
+                 logger: logging.Logger | None = None, structures: str | Path | None = None):
         from graspaff.store import TrialStore, is_url, shown
         # a URL stays a string (Path would fold its '//'); messages name it masked
         self.store_path = str(store) if is_url(str(store)) else Path(store)
         self.store_shown = shown(store)
         self.table_path = Path(table)
+        # where the structures are kept for a successor (default: beside the table)
+        self.structures_path = Path(structures) if structures else Path(str(table) + STRUCTURES_SUFFIX)
         self.settings = settings
         self.on_update = on_update
         self.log = logger or _LOG
@@ -255,9 +257,6 @@ class Follower:
         return self._write(ds, recorded, "structure", list(self._models), t0)
 
     # --- the structures a restarted follower takes over -------------------------------------
-    def _structures_path(self) -> Path:
-        return Path(str(self.table_path) + STRUCTURES_SUFFIX)
-
     def _save_structures(self) -> None:
         """Write the current structures beside the table (atomically; advice only)."""
         def one(m):
@@ -272,7 +271,7 @@ class Follower:
                 nets[n] = one(m)
         d = {"schema_sha256": self.schema.sha256(), "networks": list(self.settings.networks),
              "seed": self.settings.seed, "models": nets}
-        path = self._structures_path()
+        path = self.structures_path
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
             tmp.write_text(json.dumps(d, sort_keys=True, default=str))
@@ -285,7 +284,7 @@ class Follower:
         other networks or seed, unreadable)."""
         from graspaff.compiler.learn.params import Ensemble, fit_network
         try:
-            d = json.loads(self._structures_path().read_text())
+            d = json.loads(self.structures_path.read_text())
             if (d.get("schema_sha256") != self.schema.sha256() or d.get("seed") != self.settings.seed
                     or d.get("networks") != list(self.settings.networks)):
                 return None

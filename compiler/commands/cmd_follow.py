@@ -38,6 +38,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="seconds between looks at the store (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="structure learning seed (default %(default)s)")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: run until SIGTERM or Ctrl-C)")
+    p.add_argument("--standby", action="store_true",
+                   help="load everything, then wait for a line on stdin before following (how "
+                        "'serve --follow' keeps a warm follower ready to replace one that died); "
+                        "end of input stops it")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,
                               structure_every=args.structure_every, intervals=args.intervals,
                               poll=args.poll, verify=args.verify)
+    if args.standby and not _wait_for_turn(args, settings):
+        return 0
     follower = Follower(args.store, args.table, settings)
     stop = StopSignals().install(sigint=False)   # Ctrl-C interrupts learning at once
     _watch_parent(stop)
@@ -94,3 +100,42 @@ def _watch_parent(stop) -> None:
                 return
             time.sleep(0.2)
     threading.Thread(target=watch, name="graspaff-parent-watch", daemon=True).start()
+
+
+def _wait_for_turn(args, settings) -> bool:
+    """A standby follower: warm up, then wait for the supervisor's line on stdin. ``False``
+    at end of input (the server is gone or does not need it).
+
+    Warming up is one parameter update of the store's trials on the structures the active
+    follower saved, written to a scratch file beside the table and removed: every module
+    and first-call cost of an update is paid now, not when the standby takes over. Without
+    saved structures (the first follower is still learning them), or with the database
+    away, only the modules are imported: the standby must never fail for its warm-up."""
+    import os
+    import sys
+    from pathlib import Path
+
+    from graspaff.compiler.follow import STRUCTURES_SUFFIX, Follower, status_path
+    import graspaff.compiler.build  # noqa: F401
+    import graspaff.compiler.learn.params  # noqa: F401
+    saved = Path(str(args.table) + STRUCTURES_SUFFIX)
+    scratch = Path(args.table).with_name(f".{Path(args.table).name}.standby-{os.getpid()}")
+    if saved.exists():
+        try:
+            f = Follower(args.store, scratch, settings, structures=saved,
+                         logger=logging.getLogger("graspaff.follow.standby"))
+            try:
+                logging.getLogger("graspaff.follow.standby").setLevel(logging.WARNING)
+                f.start()
+            finally:
+                f.close()
+        except Exception:  # noqa: BLE001 — a warm-up that fails costs only time later
+            pass
+        finally:
+            for p in (scratch, status_path(scratch)):
+                try:
+                    p.unlink()
+                except OSError:
+                    pass
+    line = sys.stdin.readline()
+    return bool(line.strip())

@@ -4,10 +4,17 @@
 ``wait()`` on it, so its exit — a crash, a SIGKILL, an OOM kill — is noticed the moment it
 happens: one log line (how it ended, after how long), the child reaped (never a zombie),
 and a new one started after a backoff that doubles with every exit in a row (``backoff``
-seconds at first, at most ``max_backoff``); a follower that ran ``healthy`` seconds starts
+seconds at first — 0.2 s — at most ``max_backoff``); a follower that ran ``healthy`` seconds starts
 the count again. A follower that keeps failing (``give_up`` exits in a row, each before it
 ran ``healthy`` seconds) is *reported* — an ERROR line, and ``state`` = ``"failing"`` in
 INFO — and tried again only every ``max_backoff`` seconds, never in a tight loop.
+
+A restart costs a process start plus the imports of numpy, scipy and the learners
+(seconds on a loaded controller PC), so the supervisor keeps a **standby**: a second
+follower started with ``--standby``, loaded and waiting on its stdin. When the follower
+exits the standby is told to go at once (one line on its stdin) after the backoff, and a
+new standby is started behind it; the new follower's first table then takes one parameter
+update (it refits the structures its predecessor saved). A standby that died is replaced.
 
 Meanwhile the server keeps answering from the last table it loaded. :meth:`status` is what
 INFO and the logs say about staleness: the supervision (state, restarts, last exit) and the
@@ -60,9 +67,9 @@ class Supervisor:
     ``shown`` the same as it may be logged (the store's password masked)."""
 
     def __init__(self, cmd: Sequence[str], table: str | os.PathLike, *, shown: str = "",
-                 logger: logging.Logger | None = None, backoff: float = 0.5,
+                 logger: logging.Logger | None = None, backoff: float = 0.2,
                  max_backoff: float = 30.0, healthy: float = 60.0, give_up: int = 5,
-                 popen: Callable = subprocess.Popen):
+                 popen: Callable = subprocess.Popen, standby: bool = True):
         self.cmd, self.table, self.shown = list(cmd), Path(table), shown or "graspaff follow"
         self.log = logger or logging.getLogger("graspaff.serve")
         self.backoff, self.max_backoff = float(backoff), float(max_backoff)
@@ -78,16 +85,44 @@ class Supervisor:
         self.last_exit_at: float | None = None
         self.next_try_at: float | None = None
         self._thread: threading.Thread | None = None
+        self.standby: subprocess.Popen | None = None
+        self.use_standby = standby   # a warm follower ready (``cmd`` takes --standby)
 
     # --- the child -------------------------------------------------------------------------
-    def _spawn(self) -> subprocess.Popen:
+    def _env(self) -> dict:
         # the follower ends itself when this process dies (a SIGKILLed server leaves no
         # orphan writing the table beside the next server's follower): cmd_follow watches
-        env = {**os.environ, "GRASPAFF_FOLLOW_PARENT": str(os.getpid())}
-        child = self._popen(self.cmd, stdin=subprocess.DEVNULL, env=env)
+        return {**os.environ, "GRASPAFF_FOLLOW_PARENT": str(os.getpid())}
+
+    def _spawn(self) -> subprocess.Popen:
+        sb, self.standby = self.standby, None
+        if sb is not None and sb.poll() is None:
+            try:   # the warm standby takes over: one line on its stdin
+                sb.stdin.write(b"go\n")
+                sb.stdin.flush()
+                sb.stdin.close()
+                child = sb
+            except OSError:
+                child = None
+        else:
+            child = None
+        if child is None:
+            child = self._popen(self.cmd, stdin=subprocess.DEVNULL, env=self._env())
         with self._lock:
             self.child, self.state, self._started = child, "running", time.monotonic()
+        self._spawn_standby()
         return child
+
+    def _spawn_standby(self) -> None:
+        """Start a standby follower (loaded, waiting on its stdin); advice only."""
+        if not self.use_standby or self._stop.is_set():
+            return
+        try:
+            self.standby = self._popen([*self.cmd, "--standby"], stdin=subprocess.PIPE,
+                                       env=self._env())
+        except OSError as exc:
+            self.log.warning("no standby follower: %s", exc)
+            self.standby = None
 
     def start_first(self, timeout: float = 600.0) -> None:
         """Start the follower and wait for its first table (the structures are learned
@@ -177,8 +212,20 @@ class Supervisor:
         return out
 
     def stop(self, timeout: float = 10.0) -> None:
-        """Stop supervising and end the child (SIGTERM, then SIGKILL), reaped."""
+        """Stop supervising and end the child (SIGTERM, then SIGKILL), reaped; a standby
+        is told there is nothing to do (end of its input) and reaped too."""
         self._stop.set()
+        sb, self.standby = self.standby, None
+        if sb is not None:
+            try:
+                sb.stdin.close()
+            except (OSError, AttributeError):
+                pass
+            try:
+                sb.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                sb.kill()
+                sb.wait()
         child = self.child
         if child is not None and child.poll() is None:
             child.terminate()

@@ -34,7 +34,7 @@ def _zombie(pid: int) -> bool:
 
 def test_a_killed_follower_is_noticed_at_once_reaped_and_restarted(tmp_path, caplog):
     table = tmp_path / "t.msgpack"
-    sup = Supervisor([sys.executable, "-c", CHILD, str(table)], table, backoff=0.2)
+    sup = Supervisor([sys.executable, "-c", CHILD, str(table)], table, backoff=0.2, standby=False)
     caplog.set_level(logging.INFO, logger="graspaff.serve")
     sup.start_first(timeout=30)
     try:
@@ -67,7 +67,7 @@ def test_a_follower_that_keeps_failing_is_reported_and_not_restarted_in_a_tight_
             "pathlib.Path(sys.argv[1]).write_bytes(b'x') if n == 0 else None; "
             "import time; time.sleep(0.3 if n == 0 else 0); sys.exit(3)")
     sup = Supervisor([sys.executable, "-c", code, str(table), str(starts)], table,
-                     backoff=0.05, max_backoff=1.5, give_up=3)
+                     backoff=0.05, max_backoff=1.5, give_up=3, standby=False)
     caplog.set_level(logging.INFO, logger="graspaff.serve")
     sup.start_first(timeout=30)
     try:
@@ -126,7 +126,9 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
             time.sleep(0.1)
         info = _ask(port, {"q": "info"})["follow"]
         assert info["follower"] == "running" and info["served_last_trial"] == 300
+        time.sleep(3)   # the standby follower loads meanwhile
         os.kill(info["pid"], signal.SIGKILL)
+        killed = time.monotonic()
         with TrialStore.open(url) as s:
             s.add_trial(trials[300].codes, object=trials[300].object)
         while True:
@@ -136,6 +138,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
             assert time.monotonic() - t0 < 180, info
             time.sleep(0.2)
         assert info["restarts"] == 1 and info["last_exit"] == "killed by SIGKILL"
+        back = time.monotonic() - killed
         assert info["store_newest_trial"] == 301 and info["store_reachable"] is True
         q = subprocess.run([sys.executable, "-m", "graspaff", "query", "--info", "--table",
                             str(table)], capture_output=True, text=True, timeout=60)

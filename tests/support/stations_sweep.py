@@ -224,6 +224,7 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
     imp = None
     down: list[tuple[float, float]] = []     # (from, to) wall times: the database down
     server_down: list[tuple[float, float]] = []   # … the server killed until it answers again
+    events: list[tuple[float, str, float]] = []   # (start, fault, end)
 
     def live(n):
         return procs[n].poll() is None
@@ -286,6 +287,7 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
                 server.start()
                 server_down.append((t_kill, time.time()))
             res.faults[f"{kind} {what}".strip()] += 1
+            events.append((now, f"{kind} {what}".strip(), time.time()))
         for n in names:
             procs[n].wait(timeout=900)
         if imp is not None:
@@ -368,6 +370,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             res.lag_db_up.append(lag)
             if not any(a - 1.0 <= c <= b for a, b in server_down):
                 res.lag_up.append(lag)
+    (tmp / "lags.json").write_text(json.dumps({"commits": commits, "seen": seen, "down": down,
+                                               "server_down": server_down, "events": events}))
     password = pg_cluster.ADMIN_PW
     printed = []
     for form, path in _bad_urls(cluster, tmp, password):

@@ -193,11 +193,24 @@ def _start_follower(args):
            "--table", str(table), "--structure-every", str(args.structure_every)]
     sup = Supervisor(cmd, table, shown=f"follow --store {shown(args.store)} --table {table}",
                      logger=logging.getLogger("graspaff.serve"))
+    # A table already there (a restarted server) is served at once, the follower's first
+    # table swapped in when it comes; a first start waits for the follower's first table.
+    ready = _servable(table)
     try:
-        sup.start_first(timeout=600)
+        sup.start_first(timeout=600, wait=not ready)
     except (RuntimeError, TimeoutError) as exc:
         raise InputError(str(exc), value=sup.shown) from None
     return sup, str(table)
+
+
+def _servable(path) -> bool:
+    """Whether ``path`` holds a table that loads (a corrupt one: wait for the follower's)."""
+    from graspaff.runtime.table.lookup import load_table
+    try:
+        load_table(path)
+    except Exception:  # noqa: BLE001 — any refusal: not servable, the follower writes one
+        return False
+    return True
 
 
 def _update_note(table) -> str:

@@ -124,15 +124,16 @@ class Supervisor:
             self.log.warning("no standby follower: %s", exc)
             self.standby = None
 
-    def start_first(self, timeout: float = 600.0) -> None:
-        """Start the follower and wait for its first table (the structures are learned
-        first: seconds); raises :class:`RuntimeError` naming how it ended if it stopped
-        before, and :class:`TimeoutError` after ``timeout``. Then supervision starts."""
+    def start_first(self, timeout: float = 600.0, *, wait: bool = True) -> None:
+        """Start the follower and (``wait``) wait for its first table (the structures are
+        learned first: seconds); raises :class:`RuntimeError` naming how it ended if it
+        stopped before, and :class:`TimeoutError` after ``timeout``. Then supervision
+        starts. Without ``wait`` (a table is there to serve meanwhile) it starts at once."""
         before = self.table.stat().st_mtime_ns if self.table.exists() else None
         child = self._spawn()
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if self.table.exists() and self.table.stat().st_mtime_ns != before:
+            if not wait or (self.table.exists() and self.table.stat().st_mtime_ns != before):
                 self._thread = threading.Thread(target=self._watch, name="graspaff-supervisor",
                                                 daemon=True)
                 self._thread.start()

@@ -95,7 +95,9 @@ def judged(a) -> int:
                   f"progress = SQL after {len(r.syncs)} reconnects, worst "
                   f"{max(r.syncs, default=0):.2f} s, failed {r.sync_fail}; follower killed "
                   f"{r.follower_kills}, back (serving) after each: "
-                  f"{', '.join(f'{x:.1f} s' for x in r.follower_back)}; faults {dict(r.faults)}; "
+                  f"{', '.join(f'{x:.1f} s' for x in r.follower_back)}; server killed and back "
+                  f"(its follower's first table) after {', '.join(f'{x:.1f} s' for x in r.server_back)}; "
+                  f"faults {dict(r.faults)}; "
                   f"password found in {r.leaks or 'nothing'}; {r.seconds:.0f} s", flush=True)
             print(f"  commit → served, all: {quantiles(r.lag)}", flush=True)
             print(f"  commit → served, the database up: {quantiles(r.lag_db_up)}", flush=True)

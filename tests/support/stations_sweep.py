@@ -58,6 +58,7 @@ class Judged:
     lag_db_up: list = field(default_factory=list)       # … committed while the database was up
     lag_up: list = field(default_factory=list)          # … and the server too (not restarting)
     follower_back: list = field(default_factory=list)   # kill → restarted follower's next table, s
+    server_back: list = field(default_factory=list)     # kill → new server's follower's table, s
     mixed: int = 0
     leaks: list = field(default_factory=list)
     waits: int = 0
@@ -283,9 +284,14 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
                 res.follower_back.append(time.time() - t_kill)
             else:   # the server
                 t_kill = time.time()
+                old = read_status_pid(server.table)
                 server.kill()
                 server.start()
+                while read_status_pid(server.table) in (None, old):   # its follower's first look
+                    assert time.time() - t_kill < 300, "the new server's follower never wrote"
+                    time.sleep(0.05)
                 server_down.append((t_kill, time.time()))
+                res.server_back.append(time.time() - t_kill)
             res.faults[f"{kind} {what}".strip()] += 1
             events.append((now, f"{kind} {what}".strip(), time.time()))
         for n in names:

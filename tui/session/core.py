@@ -356,6 +356,11 @@ class Session(Words, Predictions, Resume, History):
         if item is None:
             found = self.plan.pending_item_for(spec.object, spec.action, self.done)
             item = found.id if found else None
+        if (item is not None and self._shared and self.station.offline
+                and item not in self.station.held):
+            # offline, a label links only an item this station holds (a suggestion or an
+            # announced trial may name one another station holds): recorded, not linked
+            item = None
         # The state after the label is chosen first, so that both commit together; on a
         # failed write the in-memory bookkeeping is put back as it was.
         saved = (dict(self._deferrals), set(self._skipped), self.suggestion)

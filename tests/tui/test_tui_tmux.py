@@ -175,3 +175,40 @@ def test_sigkill_at_random_moments_loses_nothing_and_resumes_exactly(term, tmp_p
         b = banner(screen)
         expect_banner = b if settled and b and "Undo another" not in screen else None
     assert len(shown) >= kills // 3 and compared >= kills // 6, (len(shown), compared)
+
+
+def test_a_station_on_postgresql_never_shows_its_password(term, tmp_path, pg_cluster):
+    """Issue 35: every byte in the pane — the station screen, an outage, a misspelt URL's
+    refusal — is free of the password."""
+    import sys
+
+    from pg_cluster import ADMIN_PW
+    url = pg_cluster.new_db()
+    base = [sys.executable, "-m", "graspaff", "tui", "--objects", "cup,dvd", "--reps-min", "1",
+            "--reps-max", "1", "--table", str(tmp_path / "t.msgpack"), "--operator", "tmux",
+            "--journal", str(tmp_path / "j.sqlite")]
+    term.run([*base, "--store", url, "--station", "cell-1"])
+    term.wait_for(r"station cell-1 holds its lease")
+    time.sleep(GAP)
+    term.keys("1")
+    term.wait_for(r"recorded #1\b")
+    pg_cluster.stop("immediate")
+    try:
+        time.sleep(GAP)
+        term.keys("2")
+        term.wait_for(r"DATABASE UNREACHABLE")
+        screens = [term.screen()]
+    finally:
+        pg_cluster.start()
+    term.wait_for(r"uploaded 1 journaled", timeout=60)
+    screens.append(term.screen())
+    term.keys("q")
+    term.exit_status()
+    screens.append(term.screen())
+    bad = url.replace("postgresql://", "postgresq://")
+    term.run([*base, "--store", bad, "--station", "cell-1"])
+    assert term.exit_status() == 2
+    screens.append(term.screen())
+    assert "did you mean postgresql://" in screens[-1]
+    for s in screens:
+        assert ADMIN_PW not in s

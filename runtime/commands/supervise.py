@@ -114,12 +114,32 @@ class Supervisor:
         return child
 
     def _spawn_standby(self) -> None:
-        """Start a standby follower (loaded, waiting on its stdin); advice only."""
+        """Start a standby follower (loaded, waiting on its stdin) once the running one has
+        written its first table — never competing with its start for the CPU; advice only."""
         if not self.use_standby or self._stop.is_set():
             return
+        child = self.child
+        threading.Thread(target=self._standby_after, args=(child,), name="graspaff-standby",
+                         daemon=True).start()
+
+    def _standby_after(self, child) -> None:
+        deadline = time.monotonic() + 60
+        while not self._stop.is_set() and self.child is child and child.poll() is None:
+            if (read_status(self.table) or {}).get("pid") == child.pid or time.monotonic() > deadline:
+                break
+            self._stop.wait(0.1)
+        if self._stop.is_set() or self.child is not child or child.poll() is not None:
+            return
         try:
-            self.standby = self._popen([*self.cmd, "--standby"], stdin=subprocess.PIPE,
-                                       env=self._env())
+            sb = self._popen([*self.cmd, "--standby"], stdin=subprocess.PIPE, env=self._env())
+            with self._lock:
+                if self._stop.is_set() or self.standby is not None:
+                    extra = sb
+                else:
+                    self.standby, extra = sb, None
+            if extra is not None:   # stopped meanwhile: nothing to stand by for
+                extra.stdin.close()
+                extra.wait()
         except OSError as exc:
             self.log.warning("no standby follower: %s", exc)
             self.standby = None

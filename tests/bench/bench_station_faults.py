@@ -98,7 +98,8 @@ def judged(a) -> int:
                   f"{', '.join(f'{x:.1f} s' for x in r.follower_back)}; server killed and back "
                   f"(its follower's first table) after {', '.join(f'{x:.1f} s' for x in r.server_back)}; "
                   f"faults {dict(r.faults)}; "
-                  f"password found in {r.leaks or 'nothing'}; {r.seconds:.0f} s", flush=True)
+                  f"password found in {r.leaks or 'nothing'}; station crashes {r.crashes or 'none'}; "
+                  f"{r.seconds:.0f} s", flush=True)
             print(f"  commit → served, all: {quantiles(r.lag)}", flush=True)
             print(f"  commit → served, the database up: {quantiles(r.lag_db_up)}", flush=True)
             print(f"  commit → served, the database and the server up: {quantiles(r.lag_up)}",

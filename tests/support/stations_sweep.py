@@ -61,6 +61,7 @@ class Judged:
     server_back: list = field(default_factory=list)     # kill → new server's follower's table, s
     mixed: int = 0
     leaks: list = field(default_factory=list)
+    crashes: list = field(default_factory=list)         # (station, exit status, its last error)
     waits: int = 0
     seconds: float = 0.0
 
@@ -229,6 +230,15 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
 
     def live(n):
         return procs[n].poll() is None
+
+    def reaped(n):
+        """A station that ended by itself with an error: recorded, and started again."""
+        code = procs[n].poll()
+        if code not in (None, 0):
+            err = (Path(str(logs[n]) + ".err").read_text(errors="replace").strip().splitlines()
+                   or ["?"])[-1]
+            res.crashes.append((n, code, err[:300]))
+            procs[n] = _spawn(args[n], logs[n])
     try:
         t0 = time.monotonic()
         while not all(logs[n].exists() and logs[n].read_text().count("\nack ") >= 3 for n in names):
@@ -246,6 +256,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
         faults.insert(len(faults) // 3, ("import", ""))
         for kind, what in faults:
             time.sleep(rng.uniform(*gap))
+            for n in names:
+                reaped(n)
             now = time.time()
             if kind == "outage":
                 cluster.stop("immediate")
@@ -294,8 +306,12 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
                 res.server_back.append(time.time() - t_kill)
             res.faults[f"{kind} {what}".strip()] += 1
             events.append((now, f"{kind} {what}".strip(), time.time()))
-        for n in names:
-            procs[n].wait(timeout=900)
+        end = time.monotonic() + 900
+        while any(live(n) or procs[n].returncode not in (0,) for n in names):
+            for n in names:
+                reaped(n)
+            assert time.monotonic() < end, "the stations did not finish"
+            time.sleep(0.5)
         if imp is not None:
             imp.wait(timeout=300)
         # the follower catches up: its served table holds every trial

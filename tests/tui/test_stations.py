@@ -366,3 +366,32 @@ def test_a_journaled_label_whose_item_was_labelled_elsewhere_is_kept_unlinked_an
         assert a.plan_item_labels(plan.id) == {item: 1}
         assert any("kept as extra trials" in ln and f"plan item {item}" in ln
                    for ln in summary_lines(x))
+
+
+def test_items_given_back_are_free_at_once_and_a_restarted_station_inherits_its_own(schema,
+                                                                                   pg_cluster):
+    """Moving off items, releasing them and a restart under the same name (TEST-SURVIVORS:
+    leases.py): what is given back is free for another station at once, not after the ttl;
+    a station whose process is gone on this host is free at once and its successor holds
+    the same items (its journal links to them)."""
+    import socket
+    url = pg_cluster.new_db()
+    with TrialStore(url, schema) as a, TrialStore(url) as b:
+        plan = _plan(a, objects=("cup", "dvd"), reps=1)
+        ids = [it.id for it in plan.items]
+        host = socket.gethostname()
+        dead = Station(a, name="A", holder="a", host=host, pid=2**22 + 12345)   # no such pid
+        first = dead.take_item(plan.id, ids)
+        held = list(dead.held)
+        assert first == ids[0] and held == ids[:3]
+        moved = dead.take_item(plan.id, ids[5:])          # a new preference: the old go back
+        assert moved == ids[5] and set(a.leased_items(plan.id)) == set(ids[5:8])
+        other = Station(b, name="B", holder="b")
+        assert other.take_item(plan.id, ids[:1]) == ids[0]  # at once, not after the ttl
+        other.store.release_item(other.lease)
+        assert ids[0] not in a.leased_items(plan.id)
+        again = Station(a, name="A", holder="a2", host=host, pid=os.getpid())   # no take-over
+        tokens = {r[0] for r in a.connection.execute(
+            "SELECT lease_token FROM plan_items WHERE id IN (%s, %s, %s)" % tuple(ids[5:8]))}
+        assert tokens == {again.lease.token}
+        assert again.take_item(plan.id, ids[5:]) == ids[5]

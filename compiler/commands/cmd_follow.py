@@ -16,6 +16,7 @@ See docs/follow.md for the staleness bound.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import threading
 
@@ -68,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     follower = Follower(args.store, args.table, settings)
     stop = StopSignals().install(sigint=False)   # Ctrl-C interrupts learning at once
-    _watch_parent(stop)
+    _watch_parent(stop, args.table)
     if threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGUSR1"):
         signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
     try:
@@ -81,24 +82,44 @@ def run(args: argparse.Namespace) -> int:
     return stop.exit_status()
 
 
-def _watch_parent(stop) -> None:
-    """Under ``serve --follow`` (``GRASPAFF_FOLLOW_PARENT`` = the server's pid): stop when
-    the server is gone — a SIGKILLed server must not leave an orphan follower writing the
-    table beside its successor's."""
+ORPHAN_GRACE = 60.0   # seconds a follower whose server died keeps the table current
+
+
+def _watch_parent(stop, table) -> None:
+    """Under ``serve --follow`` (``GRASPAFF_FOLLOW_PARENT`` = the server's pid): when the
+    server is gone (a SIGKILL), keep the table current until a successor's follower writes
+    its first look at the store (the status file names another pid) — a restarted server
+    serves the table that is there at once, so its answers keep following meanwhile — and
+    stop then, or after :data:`ORPHAN_GRACE` seconds: never two followers for long."""
     import os
     import time
+
+    from graspaff.compiler.follow import status_path
     parent = os.environ.get("GRASPAFF_FOLLOW_PARENT", "")
     if not parent.isdigit():
         return
+    log = logging.getLogger("graspaff.follow")
+
+    def successor() -> bool:
+        try:
+            pid = json.loads(status_path(table).read_text()).get("pid")
+        except (OSError, ValueError, AttributeError):
+            return False
+        return pid is not None and pid != os.getpid()
 
     def watch():
-        while not stop.is_set():
-            if os.getppid() != int(parent):
-                logging.getLogger("graspaff.follow").warning(
-                    "the server (pid %s) is gone: the follower stops", parent)
-                stop.set()
-                return
+        while not stop.is_set() and os.getppid() == int(parent):
             time.sleep(0.2)
+        if stop.is_set():
+            return
+        log.warning("the server (pid %s) is gone: the follower keeps the table current until "
+                    "a successor's follower takes over (at most %.0f s)", parent, ORPHAN_GRACE)
+        end = time.monotonic() + ORPHAN_GRACE
+        while not stop.is_set() and not successor() and time.monotonic() < end:
+            time.sleep(0.05)
+        log.warning("the follower stops (%s)", "a successor took over" if successor()
+                    else "no successor came")
+        stop.set()
     threading.Thread(target=watch, name="graspaff-parent-watch", daemon=True).start()
 
 

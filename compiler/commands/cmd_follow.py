@@ -3,6 +3,7 @@
 ::
 
     graspaff follow --store trials.sqlite --table live.msgpack
+    graspaff follow --store postgresql://station@db-host/lab --table live.msgpack
     graspaff serve --store trials.sqlite --follow --tcp 127.0.0.1:7600   # runs this as a child
 
 Each new label (retraction, correction) refits the parameters of every network with its
@@ -15,6 +16,7 @@ See docs/follow.md for the staleness bound.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import threading
 
@@ -22,7 +24,8 @@ from graspaff.argtypes import Number, Whole
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--store", required=True, help="the trial store (.sqlite) to follow")
+    p.add_argument("--store", required=True,
+                   help="the trial store to follow: a .sqlite file or a postgresql:// URL")
     p.add_argument("--table", required=True, help="the table file to keep current (written atomically)")
     p.add_argument("--networks", default="dp,k2,en",
                    help="comma-separated networks (default %(default)s)")
@@ -38,6 +41,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="seconds between looks at the store (default %(default)s)")
     p.add_argument("--seed", type=Whole(0), default=0, help="structure learning seed (default %(default)s)")
     p.add_argument("--duration", type=Number(0), help="stop after this many seconds (default: run until SIGTERM or Ctrl-C)")
+    p.add_argument("--standby", action="store_true",
+                   help="load everything, then wait for a line on stdin before following (how "
+                        "'serve --follow' keeps a warm follower ready to replace one that died); "
+                        "end of input stops it")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,8 +54,10 @@ def run(args: argparse.Namespace) -> int:
     from graspaff.compiler.follow import Follower, FollowSettings
     from graspaff.runtime.commands.stopping import StopSignals
     from graspaff.errors import InputError
-    if not Path(args.store).is_file():
-        raise InputError("--store: no such trial store", value=args.store)
+    from graspaff.store.url import check_location, is_url, shown
+    check_location(args.store)   # a misspelt URL: one line, its password masked
+    if not is_url(args.store) and not Path(args.store).is_file():
+        raise InputError("--store: no such trial store", value=shown(args.store))
     nets = tuple(n.strip() for n in args.networks.split(",") if n.strip())
     if args.structure_every < 1 or args.poll <= 0:
         raise InputError("--structure-every must be >= 1 and --poll > 0",
@@ -58,8 +67,11 @@ def run(args: argparse.Namespace) -> int:
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,
                               structure_every=args.structure_every, intervals=args.intervals,
                               poll=args.poll, verify=args.verify)
+    if args.standby and not _wait_for_turn(args, settings):
+        return 0
     follower = Follower(args.store, args.table, settings)
     stop = StopSignals().install(sigint=False)   # Ctrl-C interrupts learning at once
+    _watch_parent(stop, args.table)
     if threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGUSR1"):
         signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
     try:
@@ -70,3 +82,83 @@ def run(args: argparse.Namespace) -> int:
         stop.restore()
         follower.close()
     return stop.exit_status()
+
+
+ORPHAN_GRACE = 60.0   # seconds a follower whose server died keeps the table current
+
+
+def _watch_parent(stop, table) -> None:
+    """Under ``serve --follow`` (``GRASPAFF_FOLLOW_PARENT`` = the server's pid): when the
+    server is gone (a SIGKILL), keep the table current until a successor's follower writes
+    its first look at the store (the status file names another pid) — a restarted server
+    serves the table that is there at once, so its answers keep following meanwhile — and
+    stop then, or after :data:`ORPHAN_GRACE` seconds: never two followers for long."""
+    import os
+    import time
+
+    from graspaff.compiler.follow import status_path
+    parent = os.environ.get("GRASPAFF_FOLLOW_PARENT", "")
+    if not parent.isdigit():
+        return
+    log = logging.getLogger("graspaff.follow")
+
+    def successor() -> bool:
+        try:
+            pid = json.loads(status_path(table).read_text()).get("pid")
+        except (OSError, ValueError, AttributeError):
+            return False
+        return pid is not None and pid != os.getpid()
+
+    def watch():
+        while not stop.is_set() and os.getppid() == int(parent):
+            time.sleep(0.2)
+        if stop.is_set():
+            return
+        log.warning("the server (pid %s) is gone: the follower keeps the table current until "
+                    "a successor's follower takes over (at most %.0f s)", parent, ORPHAN_GRACE)
+        end = time.monotonic() + ORPHAN_GRACE
+        while not stop.is_set() and not successor() and time.monotonic() < end:
+            time.sleep(0.05)
+        log.warning("the follower stops (%s)", "a successor took over" if successor()
+                    else "no successor came")
+        stop.set()
+    threading.Thread(target=watch, name="graspaff-parent-watch", daemon=True).start()
+
+
+def _wait_for_turn(args, settings) -> bool:
+    """A standby follower: warm up, then wait for the supervisor's line on stdin. ``False``
+    at end of input (the server is gone or does not need it).
+
+    Warming up is one parameter update of the store's trials on the structures the active
+    follower saved, written to a scratch file beside the table and removed: every module
+    and first-call cost of an update is paid now, not when the standby takes over. Without
+    saved structures (the first follower is still learning them), or with the database
+    away, only the modules are imported: the standby must never fail for its warm-up."""
+    import os
+    import sys
+    from pathlib import Path
+
+    from graspaff.compiler.follow import STRUCTURES_SUFFIX, Follower, status_path
+    import graspaff.compiler.build  # noqa: F401
+    import graspaff.compiler.learn.params  # noqa: F401
+    saved = Path(str(args.table) + STRUCTURES_SUFFIX)
+    scratch = Path(args.table).with_name(f".{Path(args.table).name}.standby-{os.getpid()}")
+    if saved.exists():
+        try:
+            f = Follower(args.store, scratch, settings, structures=saved,
+                         logger=logging.getLogger("graspaff.follow.standby"))
+            try:
+                logging.getLogger("graspaff.follow.standby").setLevel(logging.WARNING)
+                f.start()
+            finally:
+                f.close()
+        except Exception:  # noqa: BLE001 — a warm-up that fails costs only time later
+            pass
+        finally:
+            for p in (scratch, status_path(scratch)):
+                try:
+                    p.unlink()
+                except OSError:
+                    pass
+    line = sys.stdin.readline()
+    return bool(line.strip())

@@ -11,8 +11,10 @@ the interval; status bit 2, so its ``tie`` is always false). ``next`` takes
 ``"mode"`` (exploit, explore or mix; default exploit) and an ``object`` that may also be a
 list of catalog names (the candidates, within 32 consecutive catalog ids: NEXT_SET). ``object`` is a catalog name or
 a map feature -> state name (a missing or null feature is unknown); action variables are
-top-level keys (or an ``"action"`` map), state names or null (unknown). ``network`` is an
-index or a network name, null or absent for the default. ``id`` (any JSON scalar) is echoed.
+top-level keys (or an ``"action"`` map), state names or null (unknown). ``network`` is a
+network name, a number **from 1** (1 = the first, as on the command line and in ``graspaff
+query --info``; only the binary frame's byte counts from 0), null or absent for the default;
+the info answer's ``default_network`` counts from 1 too. ``id`` (any JSON scalar) is echoed.
 ``schema`` (optional, any request): the schema the client speaks, by name or by a prefix of
 its sha256 (8+ hex digits); a request for another schema than the table's is refused
 (``schema_mismatch``) — the JSON form of the schema check (PROTOCOL.md).
@@ -114,15 +116,24 @@ def _object(spec, layout: Layout) -> dict:
 
 
 def _network(obj: dict, networks: tuple[str, ...]) -> int | None:
+    """The request's network as the frame's 0-based byte: ``"network"`` is a name, a
+    number **from 1** (as on the command line and in ``graspaff query --info``), or null."""
     net = obj.get("network")
     if isinstance(net, str):
-        if net not in networks:
+        i = match_name(networks, net)
+        if i is None:
             raise _refuse(f"unknown network {net!r}; networks: {', '.join(networks)}",
                           ErrorCode.UNKNOWN_NETWORK)
-        net = networks.index(net)
-    if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
-        raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
-    return net
+        return i
+    if net is None:
+        return None
+    top = len(networks) if networks else 255
+    if not isinstance(net, int) or isinstance(net, bool) or not 1 <= net <= top:
+        listed = (f"1..{len(networks)}: " + ", ".join(f"{k + 1} {n}" for k, n in enumerate(networks))
+                  if networks else "1..255")
+        raise _refuse(f"network = {net!r}; allowed: a name, a number from 1 as on the command "
+                      f"line ({listed}), or null for the default", ErrorCode.UNKNOWN_NETWORK)
+    return net - 1
 
 
 def _next_set(obj: dict, layout: Layout, networks: tuple[str, ...], mode: int) -> NextSetRequest:
@@ -164,16 +175,7 @@ def request_from_json(obj: dict, layout: Layout, networks: tuple[str, ...] = ())
             return _next_set(obj, layout, networks, NEXT_MODES.index(mode))
     kw = _object(obj.get("object"), layout)
     if cls is not Announce:
-        net = obj.get("network")
-        if isinstance(net, str):
-            i = match_name(networks, net)
-            if i is None:
-                raise _refuse(f"unknown network {net!r}; networks: {', '.join(networks)}",
-                              ErrorCode.UNKNOWN_NETWORK)
-            net = i
-        if net is not None and (not isinstance(net, int) or isinstance(net, bool) or not 0 <= net <= 254):
-            raise _refuse(f"network = {net!r}; allowed: an index, a name or null", ErrorCode.UNKNOWN_NETWORK)
-        kw["network"] = net
+        kw["network"] = _network(obj, networks)
     if cls is NextRequest:
         kw["mode"] = NEXT_MODES.index(obj.get("mode", NEXT_MODES[0]))
     if cls in (StabilityRequest, IntervalRequest, Announce):
@@ -228,8 +230,9 @@ def answer_to_json(answer: Answer, layout: Layout, table=None) -> dict:
     elif isinstance(first, (InfoResponse, InfoIdentity)):
         info, ident = answer.info, answer.identity
         if info is not None:
+            # numbered from 1, as every other surface (the frame's byte counts from 0)
             out.update(format_version=info.format_version, n_networks=info.n_networks,
-                       default_network=info.default_network, built_at=info.built_at)
+                       default_network=info.default_network + 1, built_at=info.built_at)
         if ident is not None:
             out.update(checksum=ident.table_hex, schema_digest=ident.schema_hex,
                        intervals=bool(ident.flags & InfoFlag.INTERVALS),
@@ -319,6 +322,18 @@ def _finite_float(text: str) -> float:
     return x
 
 
+def _follow_status(responder) -> dict | None:
+    """A followed table's staleness (``serve --follow``: the holder's ``follow_status``),
+    or ``None`` for a table that is not followed."""
+    status = getattr(getattr(responder, "_source", None), "follow_status", None)
+    if status is None:
+        return None
+    try:
+        return status()
+    except Exception:  # noqa: BLE001 — advice for INFO: never fail the answer for it
+        return None
+
+
 def _bin_measured(obj: dict, table) -> dict:
     """A request whose object gives a number for a measured feature, with that number binned
     by the table's cut points (a state name, or null = unknown for a value outside the
@@ -346,7 +361,12 @@ def answer_object(obj, responder) -> dict:
         return {"ok": False, "error": code, "message": str(exc)[:300]}
     if req is None:
         return {"ok": False, "error": "schema_mismatch", "message": mismatch}
-    return answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
+    out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
+    if out.get("q") == "info" and out.get("ok"):
+        follow = _follow_status(responder)
+        if follow is not None:
+            out["follow"] = follow
+    return out
 
 
 def handle_json_line(line: bytes, responder) -> bytes:
@@ -366,6 +386,16 @@ def handle_json_line(line: bytes, responder) -> bytes:
         code = "bad_encoding" if isinstance(exc, _BadEncoding) else "bad_json"
         out = {"ok": False, "error": code, "message": str(exc)[:300]}
     else:
+        if req is None:
+            out = {"ok": False, "error": "schema_mismatch", "message": mismatch}
+        else:
+            out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
+            if out.get("q") == "info" and out.get("ok"):
+                follow = _follow_status(responder)
+                if follow is not None:
+                    out["follow"] = follow
+
+
         out = answer_object(obj, responder)
     if ident is not None:
         out = {"id": ident, **out}

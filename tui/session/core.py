@@ -39,6 +39,7 @@ from graspaff.tui.session.history import History
 from graspaff.tui.session.predict import Predictions
 from graspaff.tui.session.records import LabelRow, Recorded, TrialSpec
 from graspaff.tui.session.resume import Resume
+from graspaff.tui.session.shared import SharedStore
 from graspaff.tui.session.summary import Tally, Unlabelled
 from graspaff.tui.session.words import Words
 from graspaff.tui.suggest import Candidate, Suggestion, suggest, suggest_from_table
@@ -48,7 +49,7 @@ __all__ = ["MODES", "Session"]
 MODES = ("plan", "suggest")
 
 
-class Session(Words, Predictions, Resume, History):
+class Session(Words, Predictions, Resume, History, SharedStore):
     """One operator's labelling session on a store and its active plan.
 
     ``table`` is anything with ``stability(obj, action, network)`` returning an object with
@@ -76,6 +77,7 @@ class Session(Words, Predictions, Resume, History):
         self.station = station      # graspaff.tui.station.Station: lease, heartbeat, journal
         self.stations: list = []    # other stations of a shared store (refreshed by tick)
         self._beats = -1
+        self._synced: tuple | None = None   # (reconnects, uploaded) at the last re-read
         self.goal = self.schema.variables[self.schema.goal_index]
         self.pending_note = ""
         self._note_for: tuple | None = None
@@ -101,48 +103,6 @@ class Session(Words, Predictions, Resume, History):
         if not self.resumed:
             self._set_current(self._choose(), "start")
         self.guard.changed("resumed" if self.resumed else "start")
-
-    # --- the station: lease, shared plan, outages (graspaff.tui.station) ------------------
-    @property
-    def _state_key(self) -> str:
-        return self.station.state_key if self.station is not None else ""
-
-    @property
-    def _shared(self) -> bool:
-        return self.station is not None and self.station.shared
-
-    @property
-    def _lease(self):
-        return None if self.station is None else self.station.lease
-
-    def tick(self) -> str | None:
-        """Heartbeat of the station (call about once a second): renews the lease, uploads
-        the journal when the database is back, and on a shared store re-reads which items
-        the other stations have done. Returns a line for the operator, or ``None``."""
-        if self.station is None:
-            return None
-        said = self.station.tick()
-        if self._shared and self.station.beats != self._beats and not self.station.offline:
-            self._beats = self.station.beats
-            try:
-                self._refresh_done()
-                self.stations = self.store.stations_overview(self.plan.id)
-            except StoreError:
-                return said
-            if self.current is None:   # waiting for items the others held: look again
-                self._set_current(self._choose(), "an item became free")
-        return said
-
-    def _refresh_done(self) -> None:
-        """Done items as the store has them (other stations' labels), plus ours that are
-        still in the journal."""
-        fresh = self.store.done_items(self.plan.id)
-        mine = {i: t for i, t in self.done.items() if t < 0}
-        self.done = {**fresh, **mine}
-
-    def station_status(self) -> str:
-        """The station's line for the screen ('' without a station)."""
-        return "" if self.station is None else self.station.status()
 
     # --- reading the store (once) and keeping it current ----------------------------------
     def _load_counts(self) -> None:
@@ -319,6 +279,11 @@ class Session(Words, Predictions, Resume, History):
         if item is None:
             found = self.plan.pending_item_for(spec.object, spec.action, self.done)
             item = found.id if found else None
+        if (item is not None and self._shared and self.station.offline
+                and item not in self.station.held):
+            # offline, a label links only an item this station holds (a suggestion or an
+            # announced trial may name one another station holds): recorded, not linked
+            item = None
         # The state after the label is chosen first, so that both commit together; on a
         # failed write the in-memory bookkeeping is put back as it was.
         saved = (dict(self._deferrals), set(self._skipped), self.suggestion)
@@ -366,7 +331,7 @@ class Session(Words, Predictions, Resume, History):
         No debounce here (:meth:`refuse_key` is the screen's check before calling this)."""
         spec = self.current
         if spec is None:
-            raise StoreError("nothing to label: the plan is complete")
+            raise StoreError("nothing to label: " + self.idle_text().split(". Press")[0].lower())
         if not 0 <= state < self.goal.card:
             raise StoreError(f"{self.goal.name}: state {state} out of range 0..{self.goal.card - 1}")
         pred = self.prediction(spec)
@@ -384,6 +349,9 @@ class Session(Words, Predictions, Resume, History):
         """Why label key ``key`` pressed at monotonic time ``at`` is not recorded, or ``None``
         (the guard's rules: :meth:`KeyGuard.check`)."""
         if self.current is None:
+            if self.station is not None and (self.station.waiting or (
+                    self._shared and not self.progress.complete)):
+                return "nothing to label: " + self.idle_text()
             return "nothing to label: the plan is complete (m: suggestions)"
         return self.guard.check(key, at)
 

@@ -62,6 +62,8 @@ from graspaff.store import TrialStore, is_url, shown
 from graspaff.compiler.learn.params import refit
 from graspaff.compiler.measure import MeasuredError, resolve_measured
 from graspaff.runtime.table.bins import bin_value
+from graspaff.compiler.learn.params import Ensemble, fit_network
+from graspaff.errors import StoreUnavailable
 
 __all__ = ["Follower", "FollowSettings", "RECHECK", "STATUS_SUFFIX", "Update", "status_path"]
 
@@ -316,7 +318,6 @@ class Follower:
     def _saved_structures(self, ds: Dataset) -> dict | None:
         """The saved structures refitted on ``ds``, or ``None`` (none saved, another schema,
         other networks or seed, unreadable)."""
-        from graspaff.compiler.learn.params import Ensemble, fit_network
         try:
             d = json.loads(self.structures_path.read_text())
             if (d.get("schema_sha256") != self.schema.sha256() or d.get("seed") != self.settings.seed
@@ -387,7 +388,6 @@ class Follower:
         (anything with ``is_set()`` and ``wait(timeout)``: a :class:`threading.Event`, or the
         command's :class:`~graspaff.runtime.commands.stopping.StopSignals`)."""
         end = None if duration is None else time.monotonic() + duration
-        from graspaff.errors import StoreUnavailable
         self.start()
         while not stop.is_set() and (end is None or time.monotonic() < end):
             try:

@@ -32,6 +32,8 @@ import graspaff
 from graspaff import __version__
 from graspaff.console import LOG_LEVELS, setup_logging
 from graspaff.errors import GraspaffError, MissingExtraError
+from graspaff.errors import GraspaffError
+from graspaff.store.url import secrets_in
 
 __all__ = ["COMMANDS", "EXAMPLES", "EXTRAS", "main"]
 
@@ -212,7 +214,6 @@ def import_problem(modname: str, exc: ImportError) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graspaff`` console script and ``python -m graspaff``."""
-    from graspaff.errors import GraspaffError
     _mask_secrets(sys.argv[1:] if argv is None else argv)
     parser, modules = _parser()
     args, extras = parser.parse_known_args(argv)
@@ -292,7 +293,6 @@ def _mask_secrets(argv) -> None:
     if not any(("@" in str(a) or "password=" in str(a).lower()) and ":" in str(a)
                for a in argv or ()):
         return   # nothing URL-like with a password: graspaff.store is not even imported
-    from graspaff.store.url import secrets_in
     secrets = secrets_in(argv)
     if not secrets:
         return

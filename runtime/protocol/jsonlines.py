@@ -386,16 +386,6 @@ def handle_json_line(line: bytes, responder) -> bytes:
         code = "bad_encoding" if isinstance(exc, _BadEncoding) else "bad_json"
         out = {"ok": False, "error": code, "message": str(exc)[:300]}
     else:
-        if req is None:
-            out = {"ok": False, "error": "schema_mismatch", "message": mismatch}
-        else:
-            out = answer_to_json(Answer(req, tuple(responder.answer(req))), layout, table)
-            if out.get("q") == "info" and out.get("ok"):
-                follow = _follow_status(responder)
-                if follow is not None:
-                    out["follow"] = follow
-
-
         out = answer_object(obj, responder)
     if ident is not None:
         out = {"id": ident, **out}

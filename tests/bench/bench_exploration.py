@@ -116,28 +116,93 @@ class Oracle:
         return int(np.argmax(v))
 
     def _pick_exact(self) -> int:
+        return int(np.argmin(exact_losses(self.learner, self.points, self.codes, self.prob,
+                                          self.truth)))
+
+
+def exact_losses(L: S.Learner, points: np.ndarray, codes: np.ndarray, prob: np.ndarray,
+                 truth: np.ndarray) -> np.ndarray:
+    """Per candidate: the learner's held-out loss against ``truth`` after one more label of
+    it, in expectation over the label (``codes`` (P, J, n), ``prob`` (P, J): the labels and
+    their probabilities under the network taken as true); the exact oracle's criterion."""
+    sch = L.world.schema
+    keys = np.stack([S._keys(codes, L.parents[e], sch.cards) for e in L.order], -1)
+    flat = keys.reshape(keys.shape[0], -1)
+    sig, inv = np.unique(flat, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    n1 = L.n + 1
+    exp_loss = np.zeros(len(points))
+    for s in range(len(sig)):
+        members = np.flatnonzero(inv == s)
+        p0 = members[0]
+        for j in range(codes.shape[1]):
+            w = prob[members, j]
+            if not (w > 0).any():
+                continue
+            ov = {}
+            for e in L.order:
+                c = L.counts[e].copy()
+                c[keys[p0, j, L.order.index(e)], codes[p0, j, e]] += 1.0
+                ov[e] = c
+            loss = S.log_loss(L.predict(points, ov, n1), truth)
+            exp_loss[members] += w * loss
+    return exp_loss
+
+
+class Posterior:
+    """The exact oracle without the truth: ``draws`` networks drawn from the learner's
+    posterior — per effect (every effect, in the schema's order) a parent set from its
+    exact modular BDeu posterior (``family_alternatives``: structure ESS 10, ≤ 3 parents,
+    the ``top`` kept; candidates as the layering allows), then every CPT row from its
+    Dirichlet posterior under the learner's own prior (counts + ESS / (q · r), ESS = 10 %
+    of the trials) — and the trial of least expected held-out loss against the drawn
+    truth, the learner's structure and prior kept as they are (the exact oracle's
+    criterion). ``draws`` = 1: Thompson sampling of the oracle; more: the expected loss
+    averaged over the draws (an expected value of information under the posterior). The
+    random stream is seeded from the trials' codes, so the pick is a function of the data.
+    """
+
+    def __init__(self, world: S.World, learner: S.Learner, draws: int, top: int = 32):
+        self.world, self.learner, self.draws, self.top = world, learner, draws, top
+        self.points = world.points()
+
+    def _draw(self, rng: np.random.Generator):
+        from graspaff.compiler.infer.trial_value import family_alternatives, goal_marginal
         L, sch = self.learner, self.world.schema
-        keys = np.stack([S._keys(self.codes, L.parents[e], sch.cards) for e in L.order], -1)
-        flat = keys.reshape(keys.shape[0], -1)
-        sig, inv = np.unique(flat, axis=0, return_inverse=True)
-        inv = inv.ravel()
-        n1 = L.n + 1
-        exp_loss = np.zeros(len(self.points))
-        for s in range(len(sig)):
-            members = np.flatnonzero(inv == s)
-            p0 = members[0]
-            for j in range(self.codes.shape[1]):
-                w = self.prob[members, j]
-                if not (w > 0).any():
-                    continue
-                ov = {}
-                for e in L.order:
-                    c = L.counts[e].copy()
-                    c[keys[p0, j, L.order.index(e)], self.codes[p0, j, e]] += 1.0
-                    ov[e] = c
-                loss = S.log_loss(L.predict(self.points, ov, n1), self.truth)
-                exp_loss[members] += w * loss
-        return int(np.argmin(exp_loss))
+        cards, data = sch.cards, L.data
+        roots = sorted(set(sch.object_vars) | set(sch.action_vars))
+        effects = list(sch.effect_vars)
+        parents = [()] * sch.n
+        cpts = {}
+        for pos, e in enumerate(effects):
+            cands = [j for j in roots + effects[:pos] if L.allowed[j, e]]
+            alts = family_alternatives(data, cards, e, cands, structure_ess=10.0,
+                                       max_parents=3, top=self.top)
+            w = np.array([x for _, x in alts])
+            pa = alts[int(rng.choice(len(alts), p=w / w.sum()))][0]
+            parents[e] = pa
+            q = int(np.prod([cards[p] for p in pa], dtype=np.int64))
+            r = int(cards[e])
+            c = np.zeros((q, r))
+            if L.n:
+                np.add.at(c, (S._keys(data, pa, cards), data[:, e]), 1.0)
+            g = rng.gamma(c + L.ess() / (q * r))
+            g = np.maximum(g, 1e-300)
+            cpts[e] = (g / g.sum(axis=1, keepdims=True)).reshape(
+                tuple(cards[p] for p in pa) + (r,))
+        from graspaff.compiler.infer.trial_value import configurations
+        codes, prob = configurations(cards, effects, parents, lambda e: cpts[e], self.points)
+        return codes, prob, goal_marginal(codes, prob, sch.goal_index, cards[sch.goal_index])
+
+    def pick(self) -> int:
+        import zlib
+        L = self.learner
+        rng = np.random.default_rng([zlib.crc32(np.ascontiguousarray(L.data).tobytes()), L.n])
+        total = np.zeros(len(self.points))
+        for _ in range(self.draws):
+            codes, prob, truth = self._draw(rng)
+            total += exact_losses(L, self.points, codes, prob, truth)
+        return int(np.argmin(total))
 
 
 def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_design: int,
@@ -151,6 +216,8 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
     rr = list(range(pairs))
     rng.shuffle(rr)
     chooser = Chooser(world, learner) if policy == "choice" else None
+    if policy in ("thompson", "evoi"):
+        chooser = Posterior(world, learner, 1 if policy == "thompson" else OPTIONS.get("draws", 8))
     oracle = Oracle(world, learner, truth, exact=OPTIONS.get("oracle") == "exact") \
         if policy == "oracle" else None
     points = world.points()
@@ -249,8 +316,9 @@ def summarise(name, structure, seeds, n_design, curves, floor, check) -> dict:
                                   "stays": out["policies"]["round_robin"]["saving_stays_median"]}
     out["wilcoxon_p"] = {f"{pol}<{against}": {k: _wilcoxon(loss[pol][:, j], loss[against][:, j])
                                               for j, k in enumerate(keys)}
-                         for pol in ("choice", "oracle") if pol in loss
-                         for against in ("round_robin", "random")}
+                         for pol in ("choice", "oracle") + S.EXTRA_POLICIES if pol in loss
+                         for against in ("round_robin", "random", "choice")
+                         if against in loss and against != pol}
     if "oracle" in loss and "choice" in loss:
         def gap(metric):
             rr_b = out["policies"]["round_robin"][metric] or 0.0
@@ -289,6 +357,8 @@ def main(argv=None) -> int:
                     help="fluid: the label entered as its expected counts (default); exact: the "
                          "exact one-step expectation over the label (myopic: never labels an "
                          "empty row)")
+    ap.add_argument("--draws", type=int, default=8,
+                    help="posterior draws the evoi policy averages over (thompson: 1)")
     ap.add_argument("--out", default="exploration.json")
     ap.add_argument("--figure", default=None)
     ap.add_argument("--merge", default=None,
@@ -314,6 +384,11 @@ def main(argv=None) -> int:
         return 0
     pols = [p for p in args.policies.split(",") if p]
     OPTIONS["oracle"] = args.oracle
+    OPTIONS["draws"] = args.draws
+    for p in pols:
+        if p not in S.POLICIES + S.EXTRA_POLICIES:
+            ap.error(f"--policies: unknown policy {p!r} (allowed: "
+                     f"{', '.join(S.POLICIES + S.EXTRA_POLICIES)})")
     for need in ("round_robin", "random"):
         if need not in pols:
             ap.error(f"--policies must include {need} (the baselines the metrics compare to)")

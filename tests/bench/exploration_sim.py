@@ -24,6 +24,8 @@ for _p in (ROOT / "tests", ROOT / "tests" / "support"):
         sys.path.insert(0, str(_p))
 
 POLICIES = ("design", "round_robin", "random", "choice", "oracle")
+# measured, not run by default: posterior sampling of the exact oracle (bench_exploration.Posterior)
+EXTRA_POLICIES = ("thompson", "evoi")
 
 
 @dataclass

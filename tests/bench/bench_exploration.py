@@ -162,9 +162,12 @@ class Posterior:
     random stream is seeded from the trials' codes, so the pick is a function of the data.
     """
 
-    def __init__(self, world: S.World, learner: S.Learner, draws: int, top: int = 32):
+    def __init__(self, world: S.World, learner: S.Learner, draws: int, top: int = 32,
+                 saturated: float = 0.0):
         self.world, self.learner, self.draws, self.top = world, learner, draws, top
+        self.saturated = saturated
         self.points = world.points()
+        self.tried = np.zeros(len(self.points))
 
     def _draw(self, rng: np.random.Generator):
         from graspaff.compiler.infer.trial_value import family_alternatives, goal_marginal
@@ -180,6 +183,8 @@ class Posterior:
                                        max_parents=3, top=self.top)
             w = np.array([x for _, x in alts])
             pa = alts[int(rng.choice(len(alts), p=w / w.sum()))][0]
+            if self.saturated > 0 and rng.random() < self.saturated:
+                pa = tuple(j for j in roots if L.allowed[j, e])     # every root: per-point rows
             parents[e] = pa
             q = int(np.prod([cards[p] for p in pa], dtype=np.int64))
             r = int(cards[e])
@@ -202,7 +207,13 @@ class Posterior:
         for _ in range(self.draws):
             codes, prob, truth = self._draw(rng)
             total += exact_losses(L, self.points, codes, prob, truth)
-        return int(np.argmin(total))
+        # near-ties (a drawn truth without parents makes every pair alike): the least-tried
+        # pair, then the seeded stream — the lowest index would repeat one pair
+        near = np.flatnonzero(total <= total.min() + 1e-9 * max(1.0, abs(total.min())))
+        near = near[self.tried[near] == self.tried[near].min()]
+        p = int(near[rng.integers(len(near))])
+        self.tried[p] += 1
+        return p
 
 
 def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_design: int,
@@ -216,8 +227,10 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
     rr = list(range(pairs))
     rng.shuffle(rr)
     chooser = Chooser(world, learner) if policy == "choice" else None
-    if policy in ("thompson", "evoi"):
-        chooser = Posterior(world, learner, 1 if policy == "thompson" else OPTIONS.get("draws", 8))
+    if policy.split("_")[0] in ("thompson", "evoi"):
+        chooser = Posterior(world, learner,
+                            1 if policy.startswith("thompson") else OPTIONS.get("draws", 8),
+                            saturated=0.25 if policy.endswith("_mix") else 0.0)
     oracle = Oracle(world, learner, truth, exact=OPTIONS.get("oracle") == "exact") \
         if policy == "oracle" else None
     points = world.points()
@@ -232,6 +245,8 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
             p = rng.randrange(pairs)
         elif t == 0:
             p = rr[0]                  # no data: every choice is a tie
+            if isinstance(chooser, Posterior):
+                chooser.tried[p] += 1
         else:
             p = (chooser or oracle).pick()
         learner.add(labels.draw(p))

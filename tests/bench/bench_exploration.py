@@ -4,6 +4,7 @@ for the stored next-trial choice and its baselines, paired over data seeds.
     python tests/bench/bench_exploration.py [--first 0] [--seeds 20]
         [--schemas grasp,gen:3,gen:11] [--structures k2,dp] [--every 50]
         [--policies design,round_robin,random,choice,oracle] [--oracle fluid|exact]
+        [--draws 8]    (extra policies: thompson, evoi, thompson_mix, evoi_mix)
         [--out exploration.json] [--figure exploration.png]
     python tests/bench/bench_exploration.py --merge a.json,b.json --out all.json --figure f.png
 
@@ -34,6 +35,14 @@ Setup (``exploration_sim.py``), the same for every policy — only the choice di
   expected counts under the truth (``--oracle exact``: the exact one-step expectation over
   the label — myopic, it never labels an empty row because a row's first label sharpens it
   more than it teaches; on grasp with the true structure it stalls at 0.88 bits).
+
+**Measured, not in the default run** (docs/follow.md §3, a negative result): ``thompson``
+— the exact oracle's pick under one network drawn from the learner's posterior (parent
+sets from their exact modular BDeu posterior, CPT rows from their Dirichlet posterior under
+the learner's prior; :class:`Posterior`), seeded from the trials' codes; ``evoi`` — the
+exact oracle's expected loss averaged over ``--draws`` such draws; ``*_mix`` — the same
+with the saturated parent set drawn with probability 0.25 (per-pair rows: the pairs'
+outcomes differ in the drawn truth even when the data show no parent yet).
 
 **Metrics.** The design length ``N`` (758 on grasp). Primary: the loss at equal trial counts
 on the budget grid 25/50/100/150 % of ``N``, paired over seeds (Wilcoxon signed-rank,

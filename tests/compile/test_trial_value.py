@@ -161,3 +161,59 @@ def test_fluid_values_closed_form_equals_the_loss_recomputed_per_candidate():
     fast, slow = fluid_values(*args), fluid_values(*args, closed_form=False)
     assert learner.order == [w.schema.goal_index]
     assert np.allclose(fast, slow, rtol=1e-9, atol=1e-9) and np.ptp(fast) > 0
+
+
+def _bench():
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import bench_exploration as B
+    import exploration_sim as S
+    return B, S
+
+
+def test_exact_oracle_losses_equal_a_per_label_recount():
+    """bench_exploration.exact_losses (labels grouped by the rows they reach, counts
+    overridden) against adding each label to a copy of the learner and recomputing the
+    held-out loss, on gen:3 whose goal has an effect parent."""
+    import copy
+    B, S = _bench()
+    w = S.world_of("gen:3")
+    labels = S.Labels(w, 2)
+    learner = S.Learner(w, "truth", 50, 200)
+    n_pairs = len(w.objects) * len(w.actions)
+    for t in range(60):
+        learner.add(labels.draw(t * 3 % n_pairs))
+    pts, truth = w.points(), w.true_goal()
+    codes, prob = w.outcomes()
+    got = B.exact_losses(learner, pts, codes, prob, truth)
+    for p in (0, 7, n_pairs - 1):
+        want = 0.0
+        for j in np.flatnonzero(prob[p] > 0):
+            other = copy.deepcopy(learner)
+            other.add(codes[p, j])
+            want += prob[p, j] * S.log_loss(other.predict(pts), truth)
+        assert got[p] == pytest.approx(want, rel=1e-10)
+
+
+def test_posterior_draws_are_a_function_of_the_data_and_approach_the_truth():
+    """The posterior policy: the same data give the same pick; with many balanced labels
+    its drawn network's P(goal | o, a) is close to the truth (the draw is a posterior
+    draw, not the learner's own answer)."""
+    B, S = _bench()
+    w = S.world_of("gen:11")
+    labels = S.Labels(w, 3)
+    n_pairs = len(w.objects) * len(w.actions)
+    learner = S.Learner(w, "truth", 50, 3000)
+    for t in range(3000):             # ~56 labels per pair
+        learner.add(labels.draw(t % n_pairs))
+    a, b = B.Posterior(w, learner, 2), B.Posterior(w, learner, 2)
+    assert a.pick() == b.pick()
+    rng = np.random.default_rng(0)
+    _, _, drawn = a._draw(rng)
+    truth = w.true_goal()
+    # as close as the learner's own answer, up to the draw's spread (the learner shrinks
+    # with ESS 10 % of the trials, so neither is exact)
+    err_learner = np.abs(learner.predict(w.points()) - truth).mean()
+    assert np.abs(drawn - truth).mean() < 1.5 * err_learner
+    assert S.log_loss(drawn, truth) - S.entropy_floor(truth) < 0.05

@@ -36,7 +36,7 @@ Setup (``exploration_sim.py``), the same for every policy — only the choice di
   the label — myopic, it never labels an empty row because a row's first label sharpens it
   more than it teaches; on grasp with the true structure it stalls at 0.88 bits).
 
-**Measured, not in the default run** (docs/follow.md §3, a negative result): ``thompson``
+**Measured, not in the default run** (docs/follow.md §3: no better than round-robin): ``thompson``
 — the exact oracle's pick under one network drawn from the learner's posterior (parent
 sets from their exact modular BDeu posterior, CPT rows from their Dirichlet posterior under
 the learner's prior; :class:`Posterior`), seeded from the trials' codes; ``evoi`` — the

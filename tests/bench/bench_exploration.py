@@ -42,7 +42,9 @@ sets from their exact modular BDeu posterior, CPT rows from their Dirichlet post
 the learner's prior; :class:`Posterior`), seeded from the trials' codes; ``evoi`` — the
 exact oracle's expected loss averaged over ``--draws`` such draws; ``*_mix`` — the same
 with the saturated parent set drawn with probability 0.25 (per-pair rows: the pairs'
-outcomes differ in the drawn truth even when the data show no parent yet).
+outcomes differ in the drawn truth even when the data show no parent yet); ``*_hot`` —
+the structure posterior's log-scores divided by 10 (optimism: larger parent sets drawn
+long before the data support them).
 
 **Metrics.** The design length ``N`` (758 on grasp). Primary: the loss at equal trial counts
 on the budget grid 25/50/100/150 % of ``N``, paired over seeds (Wilcoxon signed-rank,
@@ -172,9 +174,9 @@ class Posterior:
     """
 
     def __init__(self, world: S.World, learner: S.Learner, draws: int, top: int = 32,
-                 saturated: float = 0.0):
+                 saturated: float = 0.0, temperature: float = 1.0):
         self.world, self.learner, self.draws, self.top = world, learner, draws, top
-        self.saturated = saturated
+        self.saturated, self.temperature = saturated, temperature
         self.points = world.points()
         self.tried = np.zeros(len(self.points))
 
@@ -189,7 +191,8 @@ class Posterior:
         for pos, e in enumerate(effects):
             cands = [j for j in roots + effects[:pos] if L.allowed[j, e]]
             alts = family_alternatives(data, cards, e, cands, structure_ess=10.0,
-                                       max_parents=3, top=self.top)
+                                       max_parents=3, top=self.top,
+                                       temperature=self.temperature)
             w = np.array([x for _, x in alts])
             pa = alts[int(rng.choice(len(alts), p=w / w.sum()))][0]
             if self.saturated > 0 and rng.random() < self.saturated:
@@ -239,7 +242,8 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
     if policy.split("_")[0] in ("thompson", "evoi"):
         chooser = Posterior(world, learner,
                             1 if policy.startswith("thompson") else OPTIONS.get("draws", 8),
-                            saturated=0.25 if policy.endswith("_mix") else 0.0)
+                            saturated=0.25 if policy.endswith("_mix") else 0.0,
+                            temperature=10.0 if policy.endswith("_hot") else 1.0)
     oracle = Oracle(world, learner, truth, exact=OPTIONS.get("oracle") == "exact") \
         if policy == "oracle" else None
     points = world.points()

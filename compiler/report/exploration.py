@@ -2,7 +2,7 @@
 next-trial choice and its baselines (the thesis-sized design, round-robin, random, the
 oracle), one panel per schema × structure learner, median and 10–90 % band over seeds.
 
-The data come from ``tests/bench/bench_exploration.py`` (its ``--out`` JSON). The report
+The data come from ``tests/bench/learn/bench_exploration.py`` (its ``--out`` JSON). The report
 includes the figure only if that file sits in the report folder as ``exploration.json``
 (:func:`report_figures`); the bench can also draw it alone (``--figure``).
 """

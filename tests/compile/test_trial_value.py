@@ -84,11 +84,11 @@ def test_relevant_effects_are_the_goal_and_its_effect_ancestors_in_order():
 
 @pytest.mark.parametrize("spec", ["grasp", "gen:3", "gen:11"])
 def test_the_benchs_cheap_learner_answers_as_fit_network(spec):
-    """tests/bench/exploration_sim.py's incremental learner (counts per label, closed-form
+    """tests/bench/learn/exploration_sim.py's incremental learner (counts per label, closed-form
     BDeu) against fit_network + the compiler's variable elimination, on a learned DAG."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
     import exploration_sim as S
     from graspaff.compiler.dataset import Dataset
     from graspaff.compiler.infer.inference import stability_compact
@@ -115,7 +115,7 @@ def test_the_table_stores_the_value_the_bench_chooses_by():
     fitted Network) equals the bench's (exploration_sim's counts) at every catalog point."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
     import bench_exploration as B
     import exploration_sim as S
     from graspaff.compiler.dataset import Dataset
@@ -146,7 +146,7 @@ def test_fluid_values_closed_form_equals_the_loss_recomputed_per_candidate():
     loss with each candidate's expected counts (the general path)."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
     import exploration_sim as S
     from graspaff.compiler.infer.trial_value import fluid_values
     w = S.world_of("grasp")
@@ -166,7 +166,7 @@ def test_fluid_values_closed_form_equals_the_loss_recomputed_per_candidate():
 def _bench():
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
     import bench_exploration as B
     import exploration_sim as S
     return B, S

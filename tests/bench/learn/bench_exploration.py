@@ -1,12 +1,12 @@
 """Does choosing the trials save robot time? Held-out log loss against the number of trials
 for the stored next-trial choice and its baselines, paired over data seeds.
 
-    python tests/bench/bench_exploration.py [--first 0] [--seeds 20]
+    python tests/bench/learn/bench_exploration.py [--first 0] [--seeds 20]
         [--schemas grasp,gen:3,gen:11] [--structures k2,dp] [--every 50]
         [--policies design,round_robin,random,choice,oracle] [--oracle fluid|exact]
         [--draws 8]    (extra policies: thompson, evoi, thompson_mix, evoi_mix)
         [--out exploration.json] [--figure exploration.png]
-    python tests/bench/bench_exploration.py --merge a.json,b.json --out all.json --figure f.png
+    python tests/bench/learn/bench_exploration.py --merge a.json,b.json --out all.json --figure f.png
 
 Setup (``exploration_sim.py``), the same for every policy — only the choice differs:
 

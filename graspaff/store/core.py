@@ -23,7 +23,7 @@ import json
 import sqlite3
 from pathlib import Path
 
-from graspaff.errors import StoreError
+from graspaff.errors import StoreError, StoreUnavailable
 from graspaff.schema import Schema, parse_schema
 from graspaff.store.backends import PostgresDB, SqliteDB
 from graspaff.store.labels import LabelsMixin
@@ -130,6 +130,8 @@ class TrialStore(TrialWritesMixin, TrialReadsMixin, LabelsMixin, PlansMixin, Lea
     def _init(self, schema: Schema | None, create: bool = True) -> Schema:
         try:
             tables = self._db.tables()
+        except StoreUnavailable:   # the server went away mid-open: a reason to retry, not a bad store
+            raise
         except self._errors() as exc:
             raise StoreError(f"{self.path}: not a usable trial store ({exc})") from None
         if "meta" not in tables:
@@ -150,10 +152,14 @@ class TrialStore(TrialWritesMixin, TrialReadsMixin, LabelsMixin, PlansMixin, Lea
                                 "schema_json": json.dumps(schema.to_dict(), sort_keys=True),
                                 "schema_toml": schema.source, "created_at": utc_now()}
                         self._db.executemany("INSERT INTO meta VALUES (?, ?)", list(meta.items()))
+            except StoreUnavailable:
+                raise
             except self._errors() as exc:
                 raise StoreError(f"{self.path}: cannot create the trial store ({exc})") from None
         try:
             meta = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+        except StoreUnavailable:
+            raise
         except self._errors() as exc:
             raise StoreError(f"{self.path}: not a usable trial store ({exc})") from None
         if "schema_json" not in meta:

@@ -79,3 +79,21 @@ def test_the_cli_masks_a_password_a_library_message_would_quote(capsys):
         sys.stdout, sys.stderr = old
     out, err = capsys.readouterr()
     assert PW not in out + err and "password *** rejected" in out
+
+
+def test_a_server_gone_while_opening_is_unavailable_not_a_bad_store(pg_cluster, schema, monkeypatch):
+    """A connection the server closes between connect and the first query (a restart at
+    that moment) is a reason to retry: StoreUnavailable, which the stations and the
+    follower wait out, never 'not a usable trial store' (which they give up on)."""
+    from graspaff.errors import StoreUnavailable
+    from graspaff.store import TrialStore
+    from graspaff.store.backends import PostgresDB
+    url = pg_cluster.new_db()
+    TrialStore(url, schema).close()
+
+    def gone(self):
+        raise StoreUnavailable("postgresql://…: the database cannot be reached (server closed "
+                               "the connection unexpectedly)")
+    monkeypatch.setattr(PostgresDB, "tables", gone)
+    with pytest.raises(StoreUnavailable):
+        TrialStore.open(url)

@@ -49,7 +49,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "help": ("[COMMAND]", "the commands, or one command's arguments"),
 }
 OPTIONS = ("network", "schema", "mode")
-OPTION_HELP = ("options, at the end as (key value): (network N) an index or a name, default the "
+OPTION_HELP = ("options, at the end as (key value): (network N) a number from 1 or a name, default the "
                "table's default; (schema S) the schema's name or 8+ hex digits of its sha256: "
                "refused (code 8) if the table is for another schema; (mode M) for next")
 # the binary protocol's codes, then the YARP port's own

@@ -191,16 +191,20 @@ def simulate_trials(schema: Schema, *, seed: int = DEFAULT_SEED, n_trials: int =
                 codes[i] = c
             for i, c in zip(schema.action_vars, action):
                 codes[i] = c
-            dist = truth.cpt[tuple(codes[i] for i in pidx)]
-            u, acc, state = rng.random(), 0.0, len(dist) - 1
-            for k, p in enumerate(dist):
-                acc += p
-                if u < acc:
-                    state = k
-                    break
-            codes[effect] = state
+            codes[effect] = draw_state(rng, truth.cpt[tuple(codes[i] for i in pidx)])
             trials.append(Trial(codes=tuple(codes), object=obj.name, trial_id=len(trials) + 1))
     return trials
+
+
+def draw_state(rng: random.Random, dist) -> int:
+    """One state drawn from ``dist`` with one ``rng.random()`` (the last state when rounding
+    leaves the cumulative sum short of the uniform draw)."""
+    u, acc = rng.random(), 0.0
+    for k, p in enumerate(dist):
+        acc += p
+        if u < acc:
+            return k
+    return len(dist) - 1
 
 
 def _action_codes(schema: Schema) -> list[tuple[int, ...]]:

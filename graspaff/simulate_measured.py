@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from graspaff.errors import GraspaffError
 from graspaff.runtime.table.bins import bin_value
 from graspaff.schema import Schema
+from graspaff.simulate import draw_state
 from graspaff.trials import Trial
 
 __all__ = ["MeasuredTruth", "fresh_objects", "measured_truth", "simulate_measured"]
@@ -197,14 +198,7 @@ def simulate_measured(truth: MeasuredTruth, *, seed: int, n_trials: int) -> list
                 discrete[i] = dcodes[k]
         for i, c in zip(s.action_vars, action):
             codes[i] = c
-        dist = truth.distribution(levels, discrete, action)
-        u, acc, state = rng.random(), 0.0, len(dist) - 1
-        for g, p in enumerate(dist):
-            acc += p
-            if u < acc:
-                state = g
-                break
-        codes[goal] = state
+        codes[goal] = draw_state(rng, truth.distribution(levels, discrete, action))
         trials.append(Trial(codes=tuple(codes), object=name, trial_id=t + 1,
                             values=tuple(values)))
     return trials

@@ -41,7 +41,8 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.infer.inference import Compact, query_axes, stability_compact, support_compact
 from graspaff.compiler.learn.params import Network, fit_network
 from graspaff.compiler.infer.misfit import own_cells
-from graspaff.compiler.infer.uncertainty import _exact_axes, _interval_posterior
+from graspaff.compiler.infer.posterior_draws import _interval_posterior
+from graspaff.compiler.infer.uncertainty import _exact_axes
 
 __all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "fit_hierarchy"]
 

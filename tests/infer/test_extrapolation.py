@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from graspaff.compiler.infer import uncertainty as U
+from graspaff.compiler.infer import posterior_draws as U
 from graspaff.compiler.infer.extrapolation import STRENGTH_GRID, fit_hierarchy
 from graspaff.compiler.learn.bootstrap import saturated_network
 from graspaff.compiler.learn.params import fit_network

@@ -15,7 +15,7 @@ the candidate (object, action) whose cell has the largest EIG, with a sentence s
 
 **With a table that stores the next-trial choice** (:func:`suggest_from_table`, what the
 session uses): the suggestion is the table's own — NEXT_SET's explore answer over the
-candidates' objects, the value of :mod:`graspaff.compiler.infer.trial_value` (the expected
+candidates' objects, the value of :mod:`graspaff.compiler.infer.choice.trial_value` (the expected
 drop of the query-weighted held-out loss over the structures the data allow, a balanced
 share, the structure evidence, the learner's prior) — so the operator, NEXT on the wire and
 ``follow`` ask for the same trial. The per-cell gain below is the fallback without such a
@@ -40,7 +40,7 @@ __all__ = ["Candidate", "Suggestion", "digamma", "dirichlet_entropy",
            "suggest", "suggest_from_table"]
 
 _EXPLORE = 1                # the explore mode's place in a stored next-trial row
-_GAIN_UNIT = 1e-4           # bits per unit of a stored gain (compiler/infer/next_trial.py)
+_GAIN_UNIT = 1e-4           # bits per unit of a stored gain (compiler/infer/choice/next_trial.py)
 
 
 def digamma(x: float) -> float:

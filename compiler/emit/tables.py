@@ -278,7 +278,7 @@ def table_payload(schema: Schema, networks: Sequence[NetworkArrays], *, default:
         if "interval" in c:
             refs["interval"] = add(_block("interval", c["interval"],
                                           quantize_interval(c["interval"].values)))
-        if "next" in c:   # already integers (compiler/infer/next_trial.py)
+        if "next" in c:   # already integers (compiler/infer/choice/next_trial.py)
             refs["next"] = add(_block("next", c["next"], np.asarray(c["next"].values, np.int64)))
         if net.misfit is not None:
             if "interval" not in c:

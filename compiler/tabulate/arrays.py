@@ -9,9 +9,9 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.emit.tables import NetworkArrays, as_compact, quantize
 from graspaff.compiler.infer import misfit as misfit_flags   # by module: a test chooses the flagged points
 from graspaff.compiler.infer.inference import Compact, stability_compact, support_compact
-from graspaff.compiler.infer.next_trial import ROW, next_compact, settings as next_settings
-from graspaff.compiler.infer.trial_table import MAX_POINTS, grid_size, value_compact
-from graspaff.compiler.infer.trial_value import ChoiceSettings
+from graspaff.compiler.infer.choice.next_trial import ROW, next_compact, settings as next_settings
+from graspaff.compiler.infer.choice.trial_table import MAX_POINTS, grid_size, value_compact
+from graspaff.compiler.infer.choice.trial_value import ChoiceSettings
 from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
 from graspaff.compiler.infer.unknowns import (DEFAULT_UNKNOWN, TrialCatalog, answers,
                                               catalog_stability, resolve_pea_prior)
@@ -35,7 +35,7 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     ``unknown`` and ``pea_prior`` as in :func:`rebuild`; what was built is recorded in the
     network's settings (``unknown``: the meaning, its fallback reason if any, the PEA prior).
     With ``next_trial`` (and a model with Dirichlet posteriors) also the stored next-trial
-    choice (:mod:`graspaff.compiler.infer.next_trial`, the NEXT message).
+    choice (:mod:`graspaff.compiler.infer.choice.next_trial`, the NEXT message).
     """
 
     ans = answers(model, data, unknown=unknown or DEFAULT_UNKNOWN,
@@ -63,7 +63,7 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     if next_trial and _has_posteriors(model):
         # exploit must agree with BEST, which reads the stored PDA: hand over that one
         pda = as_compact(ans.pda, "pda", data.schema)
-        # the stored choice: the trial's value (compiler/infer/trial_value.py) where the
+        # the stored choice: the trial's value (compiler/infer/choice/trial_value.py) where the
         # schema's grid allows it, else the information gain
         choice = ChoiceSettings() if grid_size(data.schema) <= MAX_POINTS else None
         gain = None if choice is None else value_compact(

@@ -1,4 +1,4 @@
-"""The stored choice's value (compiler/infer/trial_value.py) against brute force."""
+"""The stored choice's value (compiler/infer/choice/trial_value.py) against brute force."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from graspaff.compiler.infer.trial_value import (family_alternatives, predictive_gain,
+from graspaff.compiler.infer.choice.trial_value import (family_alternatives, predictive_gain,
                                                  relevant_effects, trial_values)
 
 
@@ -119,7 +119,7 @@ def test_the_table_stores_the_value_the_bench_chooses_by():
     import bench_exploration as B
     import exploration_sim as S
     from graspaff.compiler.dataset import Dataset
-    from graspaff.compiler.infer.trial_table import value_compact
+    from graspaff.compiler.infer.choice.trial_table import value_compact
     from graspaff.compiler.learn.params import fit_network
     w = S.world_of("grasp")
     labels = S.Labels(w, 1)
@@ -148,7 +148,7 @@ def test_fluid_values_closed_form_equals_the_loss_recomputed_per_candidate():
     from pathlib import Path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
     import exploration_sim as S
-    from graspaff.compiler.infer.trial_value import fluid_values
+    from graspaff.compiler.infer.choice.trial_value import fluid_values
     w = S.world_of("grasp")
     truth = w.true_goal()
     labels = S.Labels(w, 2)

@@ -234,7 +234,7 @@ def test_gain_matches_an_independent_dirichlet_formula(stir):
     from itertools import product
 
     from graspaff.compiler.infer.inference import joint
-    from graspaff.compiler.infer.next_trial import gain_compact
+    from graspaff.compiler.infer.choice.next_trial import gain_compact
     from graspaff.tui.suggest import expected_information_gain
     net = stir[1]["true"]
     sch = net.schema
@@ -283,7 +283,7 @@ def test_a_goal_without_parents_still_gets_a_choice(stir):
     features along which the balanced share and the structure evidence vary (a DAG without
     parents does not make every object look learned), within the size budget."""
     from graspaff.compiler.tabulate import build_table, network_arrays
-    from graspaff.compiler.infer.trial_table import value_compact
+    from graspaff.compiler.infer.choice.trial_table import value_compact
     from graspaff.compiler.learn.params import fit_network
     data = stir[2]
     net = fit_network(data, ((),) * data.schema.n, name="empty", method="en")

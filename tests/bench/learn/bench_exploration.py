@@ -25,7 +25,7 @@ Setup (``exploration_sim.py``), the same for every policy — only the choice di
   simulate`` draws it (3..10 repetitions per pair summing to 758 on grasp, the same
   repetitions per pair elsewhere), shuffled; ``round_robin`` — one shuffled order of all
   pairs, repeated; ``random`` — uniform; ``choice`` — the stored choice
-  (:mod:`graspaff.compiler.infer.trial_value`: the expected reduction of the
+  (:mod:`graspaff.compiler.infer.choice.trial_value`: the expected reduction of the
   query-weighted held-out log loss averaged over the parent sets' posterior, a balanced
   share, the structure evidence, the learner's prior; computed by the table's own
   pipeline, ``trial_table``, quantised to the table's gain unit, lowest index on ties:
@@ -83,7 +83,7 @@ class Chooser:
     learner's current counts; the queries are the bench's held-out points."""
 
     def __init__(self, world: S.World, learner: S.Learner):
-        from graspaff.compiler.infer.trial_value import ChoiceSettings
+        from graspaff.compiler.infer.choice.trial_value import ChoiceSettings
         self.world, self.learner = world, learner
         self.settings = SETTINGS or ChoiceSettings()
         self.points = world.points()
@@ -93,13 +93,13 @@ class Chooser:
                    for p in self.points]
 
     def pick(self) -> int:
-        from graspaff.compiler.infer.next_trial import GAIN_UNIT
+        from graspaff.compiler.infer.choice.next_trial import GAIN_UNIT
         q = np.minimum(65535, np.round(self.values() / GAIN_UNIT))
         return int(np.argmax(q))
 
     def values(self) -> np.ndarray:
         """``V`` at every candidate (bits), as the table stores it."""
-        from graspaff.compiler.infer.trial_table import network_values, stored_values
+        from graspaff.compiler.infer.choice.trial_table import network_values, stored_values
         L, sch = self.learner, self.world.schema
         grid, keep = network_values(sch, L.data, L.parents, L.cpt, L.ess(), self.settings,
                                     counts=L.counts, queries=self.queries)
@@ -120,7 +120,7 @@ class Oracle:
     def pick(self) -> int:
         if self.exact:
             return self._pick_exact()
-        from graspaff.compiler.infer.trial_value import fluid_values
+        from graspaff.compiler.infer.choice.trial_value import fluid_values
         L, sch = self.learner, self.world.schema
         v = fluid_values(L.counts, L.parents, L.order, sch.cards, L.ess(L.n + 1), sch.goal_index,
                          self.codes, self.prob, self.points, self.truth)
@@ -181,7 +181,7 @@ class Posterior:
         self.tried = np.zeros(len(self.points))
 
     def _draw(self, rng: np.random.Generator):
-        from graspaff.compiler.infer.trial_value import family_alternatives, goal_marginal
+        from graspaff.compiler.infer.choice.trial_value import family_alternatives, goal_marginal
         L, sch = self.learner, self.world.schema
         cards, data = sch.cards, L.data
         roots = sorted(set(sch.object_vars) | set(sch.action_vars))
@@ -207,7 +207,7 @@ class Posterior:
             g = np.maximum(g, 1e-300)
             cpts[e] = (g / g.sum(axis=1, keepdims=True)).reshape(
                 tuple(cards[p] for p in pa) + (r,))
-        from graspaff.compiler.infer.trial_value import configurations
+        from graspaff.compiler.infer.choice.trial_value import configurations
         codes, prob = configurations(cards, effects, parents, lambda e: cpts[e], self.points)
         return codes, prob, goal_marginal(codes, prob, sch.goal_index, cards[sch.goal_index])
 

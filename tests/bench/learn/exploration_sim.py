@@ -60,7 +60,7 @@ class World:
 
     def outcomes(self) -> tuple[np.ndarray, np.ndarray]:
         """Every full label of every pair: codes (P, J, n) and true probabilities (P, J)."""
-        from graspaff.compiler.infer.trial_value import configurations
+        from graspaff.compiler.infer.choice.trial_value import configurations
         sch = self.schema
         pa = [tuple(self.parents.get(i, ())) for i in range(sch.n)]
         return configurations(sch.cards, self.order, pa, self.cpt_array, self.points())
@@ -146,7 +146,7 @@ class Learner:
         return self.values[:self.n]
 
     def _recount(self) -> None:
-        from graspaff.compiler.infer.trial_value import relevant_effects
+        from graspaff.compiler.infer.choice.trial_value import relevant_effects
         sch = self.world.schema
         self.order = relevant_effects(self.effects, sch.goal_index, self.parents)
         self.counts = {}
@@ -191,7 +191,7 @@ class Learner:
     def predict(self, points: np.ndarray, override: dict | None = None, n: int | None = None
                 ) -> np.ndarray:
         """P(goal | point) for ``points`` (P, n); ``override``: effect -> counts to use."""
-        from graspaff.compiler.infer.trial_value import configurations
+        from graspaff.compiler.infer.choice.trial_value import configurations
         sch = self.world.schema
         g = sch.goal_index
         ov = override or {}
@@ -204,7 +204,7 @@ class Learner:
 
 
 def _keys(codes, parents, cards):
-    from graspaff.compiler.infer.trial_value import _keys as k
+    from graspaff.compiler.infer.choice.trial_value import _keys as k
     return k(np.asarray(codes), parents, cards)
 
 

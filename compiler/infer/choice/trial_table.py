@@ -1,5 +1,5 @@
 """The stored choice's values for a table: :mod:`trial_value`'s ``V`` at every extended
-(object point, action), as the ``gain`` :func:`~graspaff.compiler.infer.next_trial.next_compact`
+(object point, action), as the ``gain`` :func:`~graspaff.compiler.infer.choice.next_trial.next_compact`
 quantises and chooses from.
 
 * Candidates: every known object point × every known action (dense over the object and
@@ -10,7 +10,7 @@ quantises and chooses from.
   no catalog, the object points seen in the trials × every action (the whole grid while
   there are none).
 * Structures: a single network's families are averaged over the parent sets' posterior
-  (:func:`~graspaff.compiler.infer.trial_value.choice_families`, under the schema's
+  (:func:`~graspaff.compiler.infer.choice.trial_value.choice_families`, under the schema's
   layering); an ensemble (``bma``, ``dpmcmc``: DAGs drawn from the posterior) averages its
   members' values with their weights, each member doing the same.
 * Prior: the network's own parameter ESS (``settings["ess"]``); its counts are its
@@ -28,7 +28,7 @@ import itertools
 import numpy as np
 
 from graspaff.compiler.infer.inference import Compact, query_axes
-from graspaff.compiler.infer.trial_value import (ChoiceSettings, choice_candidates,
+from graspaff.compiler.infer.choice.trial_value import (ChoiceSettings, choice_candidates,
                                                  choice_families, configurations,
                                                  evidence_values, fluid_values, goal_marginal,
                                                  plugin_labels, relevant_effects, trial_values)

@@ -3,7 +3,7 @@ in constant time, and the expected information gain of a trial.
 
 **What the choice ranks by.** ``next_compact`` takes the per-(object, action) score it
 chooses from as ``gain``: the build hands it the trial's *value*
-(:mod:`graspaff.compiler.infer.trial_value`: the expected drop of the query-weighted
+(:mod:`graspaff.compiler.infer.choice.trial_value`: the expected drop of the query-weighted
 held-out log loss over the parent sets' posterior, settings ``choice = "loss"``); the
 information gain below (``gain_compact``) is what it falls back to on a schema whose grid is
 too large for the value (``choice = "gain"``), and what tables built before the value
@@ -130,7 +130,7 @@ def settings(choice: dict | None = None) -> dict:
     """What a table's ``next`` block means (recorded in each network's settings).
 
     ``choice`` — the settings of the value the block stores as its gain
-    (:mod:`graspaff.compiler.infer.trial_value`); ``None``: the information gain of this
+    (:mod:`graspaff.compiler.infer.choice.trial_value`); ``None``: the information gain of this
     module (a schema too large for the value's grid)."""
     out = {"modes": list(MODES), "gain_unit_bits": GAIN_UNIT, "learned_bits": LEARNED_BITS,
            "mix": "argmax (PDA/max PDA + gain/max gain) / 2"}

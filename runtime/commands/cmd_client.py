@@ -19,6 +19,16 @@ object (NEXT), ``next-set [OBJECT ...]`` which of several catalog objects, with 
 (NEXT_SET; none named: the whole catalog, asked 32 ids at a time and the answers' scores
 compared as runtime/PROTOCOL.md says). OBJECT is a catalog name, 1-based codes (``2,1,2,1,3``, ``?`` = unknown) or
 ``feature=state`` pairs; action variables are state names, 1-based codes or ``?``.
+
+A measured feature (a table with cut points, FORMAT.md "Measured features") takes a number
+instead, with or without its unit (``61.5,smooth`` or ``height=61.5mm``), as ``graspaff
+query`` does: the client bins it before it sends the frame (frames carry codes), with the
+runtime's own rule (:mod:`graspaff.runtime.table.bins`: a value on a cut point is the state
+above it; NaN, ±inf or outside the declared range is unknown) and the cut points of the
+served table: ``--table FILE`` (the file the server serves; its digest is checked against
+the server's INFO), else the server's JSON-lines INFO (TCP/UDP), else — cut points the
+schema itself gives — the schema's (the INFO check has shown it is the server's). For a
+measured feature any number is a measurement; its states are given by name.
 """
 
 from __future__ import annotations
@@ -46,6 +56,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--schema", metavar="FILE",
                    help="schema TOML the server's table uses (default: the bundled grasp schema; "
                         "the client says so when the server's is another)")
+    p.add_argument("--table", metavar="FILE",
+                   help="the compiled table the server serves: its measured features' cut "
+                        "points bin a number given for one (default: the server's JSON-lines "
+                        "INFO over TCP/UDP; no location rule: the served table is the server's); "
+                        "also its schema when --schema is not given")
     p.add_argument("--network", help="1-based network index, as 'graspaff query --info' lists "
                                      "them (default: the table's default)")
     p.add_argument("--by-id", action="store_true", help="send catalog objects by catalog id")
@@ -68,22 +83,58 @@ def configure(p: argparse.ArgumentParser) -> None:
                                              "interval, announce); next-set: more catalog names")
 
 
-def _code(token: str, var: str, states, *, field: str):
+class Measured:
+    """The measured object features the client bins a number for: name → the table's
+    :class:`~graspaff.runtime.table.bins.Bins`, and name → unit for those whose cut points
+    it could not have (a number for one is refused with what to pass); ``binned`` records
+    name → (value, code) of what it binned, for the output."""
+
+    def __init__(self, bins=None, unknown_cuts=None, source: str = ""):
+        self.bins = dict(bins or {})
+        self.unknown_cuts = dict(unknown_cuts or {})
+        self.source = source
+        self.binned: dict = {}
+
+    def __bool__(self) -> bool:
+        return bool(self.bins or self.unknown_cuts)
+
+
+def _code(token: str, var: str, states, *, field: str, measured: Measured | None = None):
     from graspaff.errors import InputError
     t = token.strip()
     if t in ("?", "", "unknown"):
         return None
+    b = measured.bins.get(var) if measured else None
+    unit = b.unit if b is not None else (measured.unknown_cuts.get(var) if measured else None)
+    if unit is not None:   # a measured feature: a number is a measurement (unit optional)
+        from graspaff.runtime.table.bins import parse_measurement
+        value = parse_measurement(t, unit)
+        if value is not None:
+            if b is None:
+                raise InputError(f"{var} is measured, and this client has no cut points to bin "
+                                 f"the number with", column=field, value=token,
+                                 allowed="--table FILE (the table the server serves), a server "
+                                 "with JSON lines on over --tcp/--udp, or a state name: "
+                                 + ", ".join(states) + " or ?")
+            code = b.code(value)   # NaN, ±inf, outside the range: unknown (bins.py)
+            measured.binned[var] = (value, code)
+            return code
     if t.isdigit() and 1 <= int(t) <= len(states):
         return int(t) - 1
     for i, s in enumerate(states):
         if s.lower() == t.lower():
             return i
-    raise InputError(f"not a state of {var}", column=field, value=token,
-                     allowed=f"1..{len(states)}, {', '.join(states)} or ?")
+    if b is not None:
+        allowed = f"a number in {b.unit} ({b.lo:g}..{b.hi:g}), {', '.join(states)} or ?"
+    else:
+        allowed = f"1..{len(states)}, {', '.join(states)} or ?"
+    raise InputError(f"not a state of {var}", column=field, value=token, allowed=allowed)
 
 
-def parse_object(text: str | None, layout, *, by_id: bool = False) -> dict:
-    """``{"object_id": k}`` or ``{"features": codes}`` from the command line's OBJECT."""
+def parse_object(text: str | None, layout, *, by_id: bool = False,
+                 measured: Measured | None = None) -> dict:
+    """``{"object_id": k}`` or ``{"features": codes}`` from the command line's OBJECT; a
+    number for a feature of ``measured`` is binned with its cut points."""
     from graspaff.errors import InputError
     if not text:
         raise InputError("this query needs an OBJECT", allowed="a catalog name, codes or feature=state pairs")
@@ -100,7 +151,8 @@ def parse_object(text: str | None, layout, *, by_id: bool = False) -> dict:
                 raise InputError("unknown object feature", column="object", value=var,
                                  allowed=", ".join(layout.object_names))
             i = layout.object_names.index(var)
-            feats[i] = _code(val, var, layout.object_states[i], field=f"object.{var}")
+            feats[i] = _code(val, var, layout.object_states[i], field=f"object.{var}",
+                             measured=measured)
         return {"features": tuple(feats)}
     parts = text.split(",")
     if len(parts) != len(layout.object_names):
@@ -109,8 +161,8 @@ def parse_object(text: str | None, layout, *, by_id: bool = False) -> dict:
         raise InputError("not a catalog object, and not one code per feature"
                          + (f"; {hint}" if hint else ""), column="object",
                          value=text, allowed="catalog: " + ", ".join(names))
-    return {"features": tuple(_code(t, n, s, field=f"object.{n}") for t, n, s in
-                              zip(parts, layout.object_names, layout.object_states))}
+    return {"features": tuple(_code(t, n, s, field=f"object.{n}", measured=measured)
+                              for t, n, s in zip(parts, layout.object_names, layout.object_states))}
 
 
 def next_set_requests(names: list[str], layout, *, mode: int = 0,
@@ -159,9 +211,11 @@ def pick_next_set(answers: list, mode: int):
 
 
 def build_request(query: str, obj: str | None, action: list[str], layout, *,
-                  network: int | None = None, by_id: bool = False, mode: int = 0):
+                  network: int | None = None, by_id: bool = False, mode: int = 0,
+                  measured: Measured | None = None):
     """The request message the command line asks for (seq 0; the client numbers it);
-    ``next-set`` gives a list of them (:func:`next_set_requests`)."""
+    ``next-set`` gives a list of them (:func:`next_set_requests`). ``measured``: the
+    features whose numbers are binned (:class:`Measured`)."""
     from graspaff.errors import InputError
     from graspaff.runtime.protocol import codec as P
     if query == "info":
@@ -169,7 +223,7 @@ def build_request(query: str, obj: str | None, action: list[str], layout, *,
     if query == "next-set":
         return next_set_requests([x for x in (obj, *action) if x], layout, mode=mode,
                                  network=network)
-    kw = parse_object(obj, layout, by_id=by_id)
+    kw = parse_object(obj, layout, by_id=by_id, measured=measured)
     if query == "next":
         if action:
             raise InputError("next takes one OBJECT and no action", column="action",
@@ -205,9 +259,22 @@ def run(args: argparse.Namespace) -> int:
     if len(chosen) != 1:
         raise InputError("choose one transport", allowed="--tcp HOST:PORT, --udp HOST:PORT or "
                          "--can-interface/--can-channel (or --can)")
+    table = None
+    if args.table:
+        from graspaff.runtime.table.lookup import load_table
+        from graspaff.runtime.errors import TableError
+        try:
+            table = load_table(args.table)
+        except (OSError, TableError) as exc:
+            raise InputError(f"cannot read the table: {exc}", column="--table",
+                             value=args.table, allowed="a compiled table (graspaff build)") from None
+    schema = None
     if args.schema:
         from graspaff.schema import load_schema
-        layout = Layout.for_protocol(load_schema(args.schema))
+        schema = load_schema(args.schema)
+        layout = Layout.for_protocol(schema)
+    elif table is not None:
+        layout = Layout.for_protocol(table.schema)
     else:
         layout = Layout.default()
     check = not args.no_check
@@ -244,12 +311,15 @@ def run(args: argparse.Namespace) -> int:
     client.known_schemas = {Layout.default().schema_sha256: Layout.default().schema_name}
     try:
         # the schema first (before OBJECT is read with a catalog that may not be the server's)
-        if check:
-            _check_server(client, args, network)
+        ident = _check_server(client, args, network) if check else None
         from graspaff.runtime.protocol.wire import NEXT_MODES
         mode = NEXT_MODES.index(args.mode)
+        measured = None
+        if args.object and args.query not in ("info", "next-set"):
+            measured = measured_features(layout, schema, table, client, ident,
+                                         table_path=args.table, checked=check)
         req = build_request(args.query, args.object, args.action, layout, network=network,
-                            by_id=args.by_id, mode=mode)
+                            by_id=args.by_id, mode=mode, measured=measured)
         reqs = req if isinstance(req, list) else [req]
         t0 = time.perf_counter()
         if args.tcp and args.pipeline > 1:
@@ -278,13 +348,21 @@ def run(args: argparse.Namespace) -> int:
         elif hasattr(client, "close"):
             client.close()
     last = answers[-1]
+    binned = _binned_text(measured, layout) if measured else {}
     if args.json:
-        print(json.dumps(answer_to_json(last, layout)))
+        out = answer_to_json(last, layout)
+        if binned:
+            out["measured"] = binned
+        print(json.dumps(out))
     else:
         what = " ".join(x for x in (args.query, args.object, *args.action) if x)
         if args.query in ("next", "next-set"):
             what += f" ({args.mode})"
         print(f"{what}: {describe_answer(last, layout)}")
+        for name, m in binned.items():
+            print(f"  measured {name} {m['value']:g} {m['unit']} -> {m['state'] or 'unknown'} "
+                  f"(cut points {', '.join(f'{c:g}' for c in m['cuts']) or 'none'}; "
+                  f"{m['cuts_from']})")
     if args.count > 1:
         rtts = [a.rtt * 1e6 for a in answers]
         print(f"{args.count} answers in {elapsed:.3f} s: {args.count / elapsed:,.0f} answers/s; "
@@ -293,14 +371,78 @@ def run(args: argparse.Namespace) -> int:
     return 1 if last.error is not None else 0
 
 
-def _check_server(client, args, network: int | None) -> None:
+def measured_features(layout, schema, table, client, ident, *, table_path=None,
+                      checked: bool = True) -> Measured:
+    """The cut points the client bins a measured feature's number with (module docstring):
+    ``table``'s (``--table``; refused when its digest is not the one the server's INFO
+    ``ident`` gives), else the server's JSON-lines INFO, else — after a passed schema check
+    (``checked``) — the cut points ``schema`` gives; features left without are named in
+    :attr:`Measured.unknown_cuts` (a number for one is refused)."""
+    from graspaff.errors import InputError
+    from graspaff.runtime.table.bins import Bins
+    objects = set(layout.object_names)
+    if table is not None:
+        mine = bytes(table.checksum)[:2].hex()
+        if ident is not None and ident.table_hex != mine:
+            raise InputError(f"--table {table_path} is not the table this server serves (its "
+                             f"sha256 begins {mine}, the server's {ident.table_hex})",
+                             column="--table", value=table_path,
+                             allowed="the file the server was started with, or no --table "
+                                     "(the cut points then come from the server's INFO)")
+        return Measured({n: b for n, b in table.measured.items() if n in objects},
+                        source=f"--table {table_path}")
+    if schema is None:
+        from graspaff.schema import default_schema   # lazy (start-up): only with an OBJECT
+        schema = default_schema()
+    want = {schema.names[i]: schema.variables[i].measure for i in schema.measured_vars
+            if schema.names[i] in objects}
+    if not want:
+        return Measured()
+    bins, source = {}, ""
+    info = client.server_json_info() if hasattr(client, "server_json_info") else None
+    if info is not None and isinstance(info.get("measured"), dict):
+        sha = str(info.get("sha256", ""))
+        if ident is not None and sha and not sha.startswith(ident.table_hex):
+            raise InputError("the server's table changed between its binary and its JSON INFO "
+                             "(reloaded?): ask again")
+        try:
+            bins = {n: Bins.from_dict(d) for n, d in info["measured"].items() if n in want}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"the server's INFO has unreadable cut points: {exc}") from None
+        source = "the server's INFO"
+    unknown = {}
+    for name, m in want.items():
+        if name in bins:
+            continue
+        if m.cuts is not None and checked:   # given by the schema the check matched
+            bins[name] = Bins(unit=m.unit, lo=m.lo, hi=m.hi, cuts=tuple(m.cuts))
+            source = source or "the schema"
+        else:
+            unknown[name] = m.unit
+    return Measured(bins, unknown, source=source)
+
+
+def _binned_text(measured: Measured, layout) -> dict:
+    """name → value, state, cut points and their source, of each number the client binned."""
+    out = {}
+    for name, (value, code) in measured.binned.items():
+        b = measured.bins[name]
+        states = layout.object_states[layout.object_names.index(name)]
+        out[name] = {"value": value, "unit": b.unit, "code": None if code is None else code + 1,
+                     "state": None if code is None else states[code], "cuts": list(b.cuts),
+                     "cuts_from": measured.source}
+    return out
+
+
+def _check_server(client, args, network: int | None):
     """INFO once: the server's schema must be the one this client encodes with (else one
-    line naming the server's schema and what to pass), and ``--network`` one it has."""
+    line naming the server's schema and what to pass), and ``--network`` one it has; the
+    server's identity (None: no table)."""
     from graspaff.errors import InputError
     from graspaff.runtime.errors import SchemaMismatch
     from graspaff.runtime.protocol import codec as P
     try:
-        client.verify_schema()
+        ident = client.verify_schema()
     except SchemaMismatch as exc:
         name = _server_schema_name(args.tcp, args.timeout) if args.tcp else None
         theirs = f"{name!r} ({exc.theirs})" if name and name not in exc.theirs else exc.theirs
@@ -313,6 +455,7 @@ def _check_server(client, args, network: int | None) -> None:
             raise InputError(f"the server's table has {info.n_networks} network(s)",
                              column="--network", value=network + 1,
                              allowed=f"1..{info.n_networks} ('graspaff query --info' lists them)")
+    return ident
 
 
 def _server_schema_name(hostport: str, timeout: float) -> str | None:

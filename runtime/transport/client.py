@@ -125,6 +125,21 @@ class SchemaCheck:
         """The server's schema name, which the binary INFO answer does not carry (only a
         digest prefix): asked once over JSON lines, for the mismatch message only. None if
         the server does not answer JSON (``--no-json``) or the transport has none (CAN)."""
+        data = self._json_info_bytes()
+        return None if data is None else self._schema_of_json_info(data)
+
+    def server_json_info(self) -> dict | None:
+        """The server's JSON-lines INFO answer (schema name, table sha256, the measured
+        features' cut points: PROTOCOL.md), asked on a connection of its own; None if the
+        server does not answer JSON (``--no-json``) or the transport has none (CAN)."""
+        data = self._json_info_bytes()
+        try:
+            out = json.loads(data.decode("utf-8")) if data is not None else None
+        except (ValueError, UnicodeDecodeError):
+            return None
+        return out if isinstance(out, dict) else None
+
+    def _json_info_bytes(self) -> bytes | None:
         return None
 
     @staticmethod
@@ -173,7 +188,7 @@ class TcpClient(_SocketClient):
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._dec = StreamDecoder()
 
-    def _server_schema_name(self) -> str | None:
+    def _json_info_bytes(self) -> bytes | None:
         try:
             with socket.create_connection(self.sock.getpeername()[:2],
                                           timeout=min(self.timeout, 1.0)) as s:
@@ -186,7 +201,7 @@ class TcpClient(_SocketClient):
                     buf += chunk
         except OSError:
             return None
-        return self._schema_of_json_info(buf)
+        return buf
 
     def _recv_answers(self) -> list[Answer]:
         data = self.sock.recv(65536)
@@ -249,7 +264,7 @@ class UdpClient(_SocketClient):
         self._ensure_checked()
         return self._ask_one(req)
 
-    def _server_schema_name(self) -> str | None:
+    def _json_info_bytes(self) -> bytes | None:
         try:
             with socket.socket(self.sock.family, socket.SOCK_DGRAM) as s:
                 s.settimeout(min(self.timeout, 1.0))
@@ -257,7 +272,7 @@ class UdpClient(_SocketClient):
                 data, _ = s.recvfrom(65536)
         except OSError:
             return None
-        return self._schema_of_json_info(data)
+        return data
 
     def _ask_one(self, req: Request) -> Answer:
         req, off, payload = self.corr.prepare(req)

@@ -28,7 +28,7 @@ import math
 import numpy as np
 from scipy.special import gammaln
 
-__all__ = ["MAX_CANDIDATES", "bdeu_cuts", "candidates", "equal_frequency_cuts",
+__all__ = ["MAX_CANDIDATES", "bdeu_cuts", "bdeu_partitions", "candidates", "equal_frequency_cuts",
            "equal_width_cuts", "learn_cuts", "mdlp_cuts", "segment_scores"]
 
 #: candidate boundaries per feature: the segment scores cost G² · configs · goal states
@@ -112,19 +112,18 @@ def segment_scores(y_sorted: np.ndarray, z_sorted: np.ndarray, bounds: np.ndarra
     return out
 
 
-def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: float,
-              groups=None) -> tuple[float, ...]:
-    """The cut points (at most ``max_states - 1``) of the best BDeu partition; see the module
-    docstring. ``n_states`` is the variable's number of states (the score's q counts all of
-    them, used or not, so partitions with fewer bins compare on the same footing).
-    ``groups``: the object of each row; with named objects the candidates lie between
-    objects (:func:`object_candidates`)."""
+def bdeu_partitions(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: float,
+                    groups=None) -> tuple[list[tuple[float, ...]], int]:
+    """The BDeu-best partition into k bins for every k = 1..max_states (as many as the
+    candidates allow: a list of cut tuples, entry k-1 has k-1 cuts), and the index of the
+    one the score itself prefers (with the uniform prior over cut sets). See
+    :func:`bdeu_cuts`."""
     x = np.asarray(x, dtype=np.float64)
     order = np.argsort(x, kind="stable")
     found = object_candidates(x, groups) if groups is not None else None
     mids, pos = found if found is not None else candidates(x)
     if len(mids) == 0:
-        return ()
+        return [()], 0
     bounds = np.concatenate([[0], pos, [len(x)]])
     S = segment_scores(np.asarray(y)[order], np.asarray(z)[order], bounds, r, q0, n_states, ess)
     g = len(bounds)
@@ -145,13 +144,28 @@ def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: 
     total = [best[k, g - 1] - (math.lgamma(n_cand + 1) - math.lgamma(k)
                                 - math.lgamma(n_cand - k + 2))
              for k in range(1, kmax + 1)]
-    k = 1 + int(np.argmax(total))
-    cuts, b = [], g - 1
-    while k > 1:
-        j = int(back[k, b])
-        cuts.append(float(mids[j - 1]))
-        b, k = j, k - 1
-    return tuple(sorted(cuts))
+    out = []
+    for k_bins in range(1, kmax + 1):
+        cuts, b, k = [], g - 1, k_bins
+        while k > 1:
+            j = int(back[k, b])
+            cuts.append(float(mids[j - 1]))
+            b, k = j, k - 1
+        out.append(tuple(sorted(cuts)))
+    return out, int(np.argmax(total))
+
+
+def bdeu_cuts(x, y, z, *, r: int, q0: int, n_states: int, max_states: int, ess: float,
+              groups=None) -> tuple[float, ...]:
+    """The cut points (at most ``max_states - 1``) of the best BDeu partition; see the module
+    docstring. ``n_states`` is the variable's number of states (the score's q counts all of
+    them, used or not, so partitions with fewer bins compare on the same footing).
+    ``groups``: the object of each row; with named objects the candidates lie between
+    objects (:func:`object_candidates`). The number of bins by the score alone (the build
+    chooses it by held-out loss instead: :mod:`.select`)."""
+    parts, chosen = bdeu_partitions(x, y, z, r=r, q0=q0, n_states=n_states,
+                                    max_states=max_states, ess=ess, groups=groups)
+    return parts[chosen]
 
 
 def equal_width_cuts(x, y=None, z=None, *, max_states: int, **_) -> tuple[float, ...]:

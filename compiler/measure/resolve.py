@@ -28,6 +28,7 @@ from graspaff.schema import Schema
 from graspaff.trials import Trial
 
 from graspaff.compiler.measure.cuts import learn_cuts
+from graspaff.compiler.measure.select import cv_cuts
 
 __all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "resolve_measured"]
 
@@ -36,6 +37,9 @@ __all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "re
 _CELLS_PER_ROW = 1.0
 SWEEPS = 2
 OBJECT_CANDIDATES = True
+# "bdeu": the number of bins chosen by held-out loss (:mod:`.select`); False: by the BDeu
+# score alone (the benchmark's ablation, and the method before held-out selection)
+SELECT_BY_HELD_OUT = True
 
 
 class MeasuredError(GraspaffError):
@@ -71,6 +75,17 @@ def conditioning(schema: Schema, var: int, n_rows: int) -> list[int]:
         out.append(i)
         cells *= c
     return out
+
+
+def _family(schema: Schema, var: int, codes: np.ndarray) -> tuple[np.ndarray, float]:
+    """The rows' configuration of the goal's other parents in the engineered network (every
+    object feature but ``var``, every action) as compact codes, and how many
+    configurations there are: what the held-out loss of :mod:`.select` conditions on."""
+    others = [j for j in (*schema.object_vars, *schema.action_vars) if j != var]
+    if not others:
+        return np.zeros(len(codes), dtype=np.int64), 1.0
+    _, zf = np.unique(codes[:, others], axis=0, return_inverse=True)
+    return zf.reshape(-1).astype(np.int64), float(np.prod([schema.variables[j].card for j in others]))
 
 
 def _digest(values: np.ndarray, y: np.ndarray) -> str:
@@ -132,15 +147,24 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
                 z = z * schema.variables[j].card + codes[:, j]
                 q0 *= schema.variables[j].card
             max_states = v.measure.max_states or v.card
-            found = learn_cuts(method, raw[i], y, z, r=r, q0=q0, n_states=v.card,
-                               max_states=max_states, ess=ess,
-                               groups=[t.object for t in trials] if OBJECT_CANDIDATES else None)
+            groups = [t.object for t in trials] if OBJECT_CANDIDATES else None
+            chosen = None
+            if method == "bdeu" and SELECT_BY_HELD_OUT:
+                zf, q_other = _family(schema, i, codes)
+                found, chosen = cv_cuts(raw[i], y, z, zf, r=r, q0=q0, n_states=v.card,
+                                        max_states=max_states, ess=ess, q_other=q_other,
+                                        groups=groups)
+            else:
+                found = learn_cuts(method, raw[i], y, z, r=r, q0=q0, n_states=v.card,
+                                   max_states=max_states, ess=ess, groups=groups)
             # learned cuts lie strictly inside the declared range (training values do)
             cuts[i] = tuple(c for c in found if v.measure.lo < c < v.measure.hi)
             recode(i)
             info[i] = {"method": method, "n_trials": len(trials),
                        "values_sha256": _digest(raw[i], y),
                        "conditioned_on": [schema.names[j] for j in par], "ess": float(ess)}
+            if chosen is not None:
+                info[i]["bins_by_held_out_loss"] = {"folds": chosen["folds"], "bins": chosen["bins"]}
     out = {}
     for i in measured:
         v = schema.variables[i]

@@ -184,10 +184,16 @@ def _learned(method, trials, schema, cuts0):
     return out
 
 
-def _ours(trials, schema):
-    """Ours exactly as the build runs it (both sweeps): compiler.measure.resolve."""
-    from graspaff.compiler.measure import resolve_measured
-    return resolve_measured(trials, schema, ess=10.0).cuts
+def _ours(trials, schema, select=True):
+    """Ours exactly as the build runs it (both sweeps): compiler.measure.resolve;
+    ``select`` False: the ablation that picks the number of bins by the BDeu score alone."""
+    from graspaff.compiler.measure import resolve
+    keep = resolve.SELECT_BY_HELD_OUT
+    resolve.SELECT_BY_HELD_OUT = select
+    try:
+        return resolve.resolve_measured(trials, schema, ess=10.0).cuts
+    finally:
+        resolve.SELECT_BY_HELD_OUT = keep
 
 
 def run_losses(seeds, sizes):
@@ -200,8 +206,9 @@ def run_losses(seeds, sizes):
     for text in (ONE, TWO):
         schema = parse_schema(text)
         for n in sizes:
-            ratios = {m: [] for m in ("bdeu",) + peers}
-            wins = {m: 0 for m in peers}
+            ratios = {m: [] for m in ("bdeu", "bdeu-score-only") + peers}
+            wins = {m: 0 for m in ("bdeu-score-only",) + peers}
+            ties = {m: 0 for m in wins}
             t_ours = 0.0
             for seed in seeds:
                 truth = measured_truth(schema, seed=seed)
@@ -215,13 +222,17 @@ def run_losses(seeds, sizes):
                 t_ours += time.perf_counter() - t0
                 loss = {"bdeu": _logloss(_codes(train, schema, ours_cuts),
                                          _codes(test, schema, ours_cuts), schema)}
+                score_cuts = _ours(train, schema, select=False)
+                loss["bdeu-score-only"] = _logloss(_codes(train, schema, score_cuts),
+                                                   _codes(test, schema, score_cuts), schema)
                 for m in peers:
                     c = _learned(m, train, schema, cuts0)
                     loss[m] = _logloss(_codes(train, schema, c), _codes(test, schema, c), schema)
                 for m, v in loss.items():
                     ratios[m].append(v / base)
-                for m in peers:
+                for m in wins:
                     wins[m] += loss["bdeu"] < loss[m]
+                    ties[m] += loss["bdeu"] == loss[m]
             print(f"\n{schema.name}, {n} trials, {len(seeds)} seeds: held-out log loss / loss "
                   f"with the truth's thresholds (median, worst, min..max); ours took "
                   f"{t_ours / len(seeds) * 1000:.0f} ms a build")
@@ -229,7 +240,8 @@ def run_losses(seeds, sizes):
                 line = (f"  {m:16s} median {statistics.median(rs):.4f}  worst {max(rs):.4f}  "
                         f"spread {min(rs):.4f}..{max(rs):.4f}")
                 if m in wins:
-                    line += f"  ours better in {wins[m]}/{len(seeds)} seeds"
+                    line += (f"  ours better in {wins[m]}/{len(seeds)} seeds"
+                             f" (equal in {ties[m]})")
                 print(line)
 
 
@@ -270,10 +282,11 @@ def run_build_time(sizes, seeds):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first", type=int, default=0, help="first seed (default %(default)s)")
     ap.add_argument("--sizes", default="300,800,1500")
     ap.add_argument("--build-time", action="store_true")
     args = ap.parse_args(argv)
-    seeds = list(range(args.seeds))
+    seeds = list(range(args.first, args.first + args.seeds))
     sizes = [int(s) for s in args.sizes.split(",")]
     if args.build_time:
         run_build_time(sizes, seeds[:3])

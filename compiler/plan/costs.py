@@ -94,13 +94,15 @@ _CUT_S_PER_ROW = 0.2e-6
 
 
 def cuts_cost(n_rows: int, candidates: int, configs: int, goal_states: int, max_states: int,
-              sweeps: int) -> Cost:
+              sweeps: int, folds: int = 0) -> Cost:
     """One measured feature's cut search: ``candidates`` boundaries, the goal's ``configs``
-    other-parent configurations, ``goal_states``, ``sweeps`` passes."""
+    other-parent configurations, ``goal_states``, ``sweeps`` passes; ``folds`` held-out
+    folds choosing the number of bins (one more DP each, and a held-out loss per bin count:
+    compiler/measure/select.py)."""
     g = candidates + 2
     cells = g * g / 2 * configs * goal_states
-    seconds = sweeps * (cells * _CUT_S_PER_CELL + max_states * g * _CUT_S_PER_STEP
-                        + n_rows * _CUT_S_PER_ROW)
+    one = cells * _CUT_S_PER_CELL + max_states * g * _CUT_S_PER_STEP + n_rows * _CUT_S_PER_ROW
+    seconds = sweeps * (one * (1 + folds) + folds * max_states * n_rows * _CUT_S_PER_ROW)
     return Cost(seconds, int(g * g * 8 + 3 * g * configs * goal_states * 8 + n_rows * 48))
 
 

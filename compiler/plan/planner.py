@@ -36,7 +36,7 @@ from graspaff.compiler.infer.relevance import pea_object_vars, stability_vars
 from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP, saturated_parents
 from graspaff.compiler.learn.structure import DP_MAX_VARS, default_max_parents
 from graspaff.compiler.measure.cuts import MAX_CANDIDATES
-from graspaff.compiler.measure.resolve import SWEEPS, conditioning
+from graspaff.compiler.measure.resolve import SELECT_BY_HELD_OUT, SWEEPS, conditioning
 from graspaff.compiler.plan import costs
 from graspaff.compiler.plan.costs import Cost
 from graspaff.compiler.plan.stages import BuildPlan, Stage, _fmt_s, fmt_bytes
@@ -275,10 +275,15 @@ def _cut_stages(schema, networks: Sequence[str], n_rows: int) -> list[Stage]:
         q0 = int(np.prod([schema.variables[j].card for j in par])) if par else 1
         g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
         sweeps = SWEEPS if len(learn) > 1 else 1
+        # bdeu: the number of bins by held-out loss, one fold per object (at most one per
+        # candidate boundary + 1: the candidates lie between objects; unnamed: 10 folds)
+        folds = min(g + 1, n_rows) if v.measure.learn == "bdeu" and SELECT_BY_HELD_OUT else 0
         out.append(Stage(tuple(networks), f"cut points of {v.name}",
-                         costs.cuts_cost(n_rows, g, q0, r, v.measure.max_states or v.card, sweeps),
+                         costs.cuts_cost(n_rows, g, q0, r, v.measure.max_states or v.card, sweeps,
+                                         folds),
                          f"{v.measure.learn}: at most {g} candidates × {q0} configurations of "
-                         f"{', '.join(schema.names[j] for j in par) or 'nothing'}, {sweeps} sweep(s)"))
+                         f"{', '.join(schema.names[j] for j in par) or 'nothing'}, {sweeps} sweep(s)"
+                         + (f", bins chosen over at most {folds} held-out folds" if folds else "")))
     return out
 
 

@@ -22,7 +22,8 @@ optbinning``; never a dependency of graspaff) — a line says so when it is not.
 ``--build-time``: ``graspaff build`` (default networks) of a measured schema with learned
 cut points against the same schema with the feature declared as a plain discrete variable
 and the trials pre-binned with the very cut points the first build learned: the ratio of
-the two wall-clock times, at each size.
+the two wall-clock times (the fastest of 2 interleaved builds each: the machine may be
+shared), at each size.
 """
 
 from __future__ import annotations
@@ -245,6 +246,9 @@ def run_losses(seeds, sizes):
                 print(line)
 
 
+REPEATS = 2
+
+
 def run_build_time(sizes, seeds):
     """Wall-clock of `graspaff build` with learned cuts against the pre-binned schema."""
     from graspaff.compiler.tabulate import BuildSettings, rebuild
@@ -262,21 +266,29 @@ def run_build_time(sizes, seeds):
                 with tempfile.TemporaryDirectory() as d:
                     d = Path(d)
                     write_trials_csv(d / "m.csv", trials, schema)
-                    t0 = time.perf_counter()
                     res, _ = rebuild(d / "m.msgpack", BuildSettings(built_at=0), data=d / "m.csv",
                                      schema=schema)
-                    tm = time.perf_counter() - t0
                     coded = [Trial(codes=tuple(int(c) for c in row), trial_id=t.trial_id,
                                    object=t.object)
                              for t, row in zip(trials, _codes(trials, schema, {
                                  k: tuple(v["cuts"]) for k, v in res.payload["measured"].items()}))]
                     write_trials_csv(d / "p.csv", coded, plain)
-                    t0 = time.perf_counter()
-                    rebuild(d / "p.msgpack", BuildSettings(built_at=0), data=d / "p.csv", schema=plain)
-                    tp = time.perf_counter() - t0
+                    # interleaved repeats, the fastest of each: the machine is shared, and a
+                    # neighbour's burst must not land on one side of the ratio only
+                    tm = tp = math.inf
+                    for _ in range(REPEATS):
+                        t0 = time.perf_counter()
+                        rebuild(d / "m.msgpack", BuildSettings(built_at=0), data=d / "m.csv",
+                                schema=schema)
+                        tm = min(tm, time.perf_counter() - t0)
+                        t0 = time.perf_counter()
+                        rebuild(d / "p.msgpack", BuildSettings(built_at=0), data=d / "p.csv",
+                                schema=plain)
+                        tp = min(tp, time.perf_counter() - t0)
                 rs.append(tm / tp)
             print(f"  {schema.name}, {n} trials: ratio median {statistics.median(rs):.3f}, "
-                  f"worst {max(rs):.3f} over {len(seeds)} seeds")
+                  f"worst {max(rs):.3f} over {len(seeds)} seeds (fastest of {REPEATS} "
+                  f"interleaved builds each)", flush=True)
 
 
 def main(argv=None) -> int:

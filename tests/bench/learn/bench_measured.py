@@ -12,7 +12,8 @@ rule), and the goal's family P(goal | object features, actions) — the EN netwo
 is fitted as the build fits it (BDeu posterior mean, ESS 10 % of the trials). The figure is
 the held-out log loss (nats per trial), printed as a ratio to the loss with the truth's own
 thresholds ("truth"), per method: median, worst case and spread over the seeds, and how
-many seeds ours (``bdeu``) beats each peer (paired, same data).
+many seeds ours (``bdeu``) beats each peer (paired, same data) with the paired ratio
+ours / peer (median and worst over the seeds).
 
 Peers: equal-width and equal-frequency bins (as many as the states), MDLP (Fayyad & Irani,
 written here: compiler/measure/cuts.py), and ``optbinning``'s ``MulticlassOptimalBinning``
@@ -210,6 +211,7 @@ def run_losses(seeds, sizes):
             ratios = {m: [] for m in ("bdeu", "bdeu-score-only") + peers}
             wins = {m: 0 for m in ("bdeu-score-only",) + peers}
             ties = {m: 0 for m in wins}
+            paired = {m: [] for m in wins}
             t_ours = 0.0
             for seed in seeds:
                 truth = measured_truth(schema, seed=seed)
@@ -232,6 +234,7 @@ def run_losses(seeds, sizes):
                 for m, v in loss.items():
                     ratios[m].append(v / base)
                 for m in wins:
+                    paired[m].append(loss["bdeu"] / loss[m])
                     wins[m] += loss["bdeu"] < loss[m]
                     ties[m] += loss["bdeu"] == loss[m]
             print(f"\n{schema.name}, {n} trials, {len(seeds)} seeds: held-out log loss / loss "
@@ -242,7 +245,8 @@ def run_losses(seeds, sizes):
                         f"spread {min(rs):.4f}..{max(rs):.4f}")
                 if m in wins:
                     line += (f"  ours better in {wins[m]}/{len(seeds)} seeds"
-                             f" (equal in {ties[m]})")
+                             f" (equal in {ties[m]}); ours/it median "
+                             f"{statistics.median(paired[m]):.4f} worst {max(paired[m]):.4f}")
                 print(line)
 
 

@@ -228,6 +228,41 @@ class Posterior:
         return p
 
 
+class Plugin:
+    """The exact oracle's criterion without the truth: the one-step expected held-out loss
+    (:func:`exact_losses`) against a *plug-in* truth estimated from the data — per pair, the
+    learner's answer shrunk toward the pair's own labels, ``(N_p(k) + m · P_L(k | p)) /
+    (N_p + m)`` (a per-pair saturated estimate with the learner's structure-based answer as
+    its prior, ``m`` labels' worth); the labels' effects as the learner's network draws
+    them. The learner's structure and prior are kept as they are (one step)."""
+
+    def __init__(self, world: S.World, learner: S.Learner, m: float = 2.0):
+        self.world, self.learner, self.m = world, learner, m
+        self.points = world.points()
+        sch = world.schema
+        self.pair_of = None
+        self.K = sch.cards[sch.goal_index]
+        self.goal_counts = np.zeros((len(self.points), self.K))
+
+    def label(self, p: int, codes: np.ndarray) -> None:
+        self.goal_counts[p, codes[self.world.schema.goal_index]] += 1.0
+
+    def pick(self) -> int:
+        from graspaff.compiler.infer.choice.trial_value import configurations
+        L, sch = self.learner, self.world.schema
+        g, K = sch.goal_index, self.K
+        pred = L.predict(self.points)                                   # (P, K)
+        n_p = self.goal_counts.sum(axis=1, keepdims=True)
+        truth = (self.goal_counts + self.m * pred) / (n_p + self.m)
+        mids = [e for e in L.order if e != g]
+        codes, prob = configurations(sch.cards, mids, L.parents, L.cpt, self.points)
+        P, J, n = codes.shape
+        codes2 = np.repeat(codes, K, axis=1)
+        codes2[:, :, g] = np.tile(np.arange(K), J)[None, :]
+        prob2 = (prob[:, :, None] * truth[:, None, :]).reshape(P, J * K)
+        return int(np.argmin(exact_losses(L, self.points, codes2, prob2, truth)))
+
+
 def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_design: int,
         check: int, design: list[int], truth: np.ndarray) -> dict:
     """One learning curve: loss at every ``check`` trials (and at the budget points)."""
@@ -238,7 +273,10 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
     learner = S.Learner(world, structure, every, n_max)
     rr = list(range(pairs))
     rng.shuffle(rr)
-    chooser = Chooser(world, learner) if policy == "choice" else None
+    chooser = Chooser(world, learner) if policy in ("choice", "choice_pass") else None
+    if policy == "plugin":
+        chooser = Plugin(world, learner, OPTIONS.get("plugin_m", 2.0))
+    tried = np.zeros(pairs, dtype=bool)
     if policy.split("_")[0] in ("thompson", "evoi"):
         chooser = Posterior(world, learner,
                             1 if policy.startswith("thompson") else OPTIONS.get("draws", 8),
@@ -260,9 +298,22 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
             p = rr[0]                  # no data: every choice is a tie
             if isinstance(chooser, Posterior):
                 chooser.tried[p] += 1
+        elif policy in ("choice_pass", "plugin") and not tried.all():
+            # the early schedule: the balanced share at 1 until every pair has one label
+            # (the untried pair of largest value; the plug-in's value needs a label per pair)
+            if isinstance(chooser, Chooser):
+                v = chooser.values()
+                v[tried] = -np.inf
+                p = int(np.argmax(v))
+            else:
+                p = int(np.flatnonzero(~tried)[0])
         else:
             p = (chooser or oracle).pick()
-        learner.add(labels.draw(p))
+        tried[p] = True
+        lab = labels.draw(p)
+        if isinstance(chooser, Plugin):
+            chooser.label(p, lab)
+        learner.add(lab)
         if t + 1 in marks:
             curve.append((t + 1, S.log_loss(learner.predict(points), truth)))
     return {"curve": curve}

@@ -294,6 +294,10 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
             p = rr[t % pairs]
         elif policy == "random":
             p = rng.randrange(pairs)
+        elif policy == "deep":
+            # a diagnostic, not a candidate: round-robin's order, each pair ``--depth`` times
+            # in a row (what the exact oracle's concentration looks like without the truth)
+            p = rr[(t // OPTIONS.get("depth", 20)) % pairs]
         elif t == 0:
             p = rr[0]                  # no data: every choice is a tie
             if isinstance(chooser, Posterior):
@@ -438,6 +442,10 @@ def main(argv=None) -> int:
                          "empty row)")
     ap.add_argument("--draws", type=int, default=8,
                     help="posterior draws the evoi policy averages over (thompson: 1)")
+    ap.add_argument("--depth", type=int, default=20,
+                    help="labels per pair in a row for the diagnostic policy deep")
+    ap.add_argument("--plugin-m", type=float, default=2.0,
+                    help="the plugin policy's shrinkage: labels' worth of the learner's answer")
     ap.add_argument("--out", default="exploration.json")
     ap.add_argument("--figure", default=None)
     ap.add_argument("--merge", default=None,
@@ -464,6 +472,8 @@ def main(argv=None) -> int:
     pols = [p for p in args.policies.split(",") if p]
     OPTIONS["oracle"] = args.oracle
     OPTIONS["draws"] = args.draws
+    OPTIONS["depth"] = args.depth
+    OPTIONS["plugin_m"] = args.plugin_m
     for p in pols:
         if p not in S.POLICIES + S.EXTRA_POLICIES:
             ap.error(f"--policies: unknown policy {p!r} (allowed: "

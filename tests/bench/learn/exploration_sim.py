@@ -26,7 +26,7 @@ for _p in (ROOT / "tests", ROOT / "tests" / "support"):
 POLICIES = ("design", "round_robin", "random", "choice", "oracle")
 # measured, not run by default: posterior sampling of the exact oracle (bench_exploration.Posterior)
 EXTRA_POLICIES = ("thompson", "evoi", "thompson_mix", "evoi_mix", "thompson_hot",
-                  "choice_pass", "plugin")
+                  "choice_pass", "plugin", "deep")
 
 
 @dataclass

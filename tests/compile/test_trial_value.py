@@ -217,3 +217,34 @@ def test_posterior_draws_are_a_function_of_the_data_and_approach_the_truth():
     err_learner = np.abs(learner.predict(w.points()) - truth).mean()
     assert np.abs(drawn - truth).mean() < 1.5 * err_learner
     assert S.log_loss(drawn, truth) - S.entropy_floor(truth) < 0.05
+
+
+def test_the_plugin_policy_scores_against_the_shrunk_per_pair_frequencies():
+    """bench_exploration.Plugin: its plug-in truth is each pair's goal frequencies (recounted
+    here from the learner's data) shrunk toward the learner's answer with ``m`` labels'
+    weight; its labels carry that goal distribution; its pick is the exact criterion's
+    argmin under it."""
+    B, S = _bench()
+    w = S.world_of("gen:3")
+    labels = S.Labels(w, 4)
+    pts = w.points()
+    n_pairs = len(pts)
+    learner = S.Learner(w, "k2", 50, 200)
+    plug = B.Plugin(w, learner, m=3.0)
+    for t in range(120):
+        p = (t * 7) % n_pairs if t < 80 else t % 5
+        lab = labels.draw(p)
+        plug.label(p, lab)
+        learner.add(lab)
+    codes, prob, truth = plug.plugin()
+    sch = w.schema
+    g, cols = sch.goal_index, list(sch.object_vars) + list(sch.action_vars)
+    pred = learner.predict(pts)
+    for p in (0, 3, 11, n_pairs - 1):
+        rows = learner.data[(learner.data[:, cols] == pts[p, cols]).all(axis=1)]
+        freq = np.bincount(rows[:, g], minlength=truth.shape[1])
+        assert truth[p] == pytest.approx((freq + 3.0 * pred[p]) / (len(rows) + 3.0), abs=1e-12)
+    assert prob.sum(axis=1) == pytest.approx(np.ones(n_pairs), abs=1e-12)
+    for k in range(truth.shape[1]):
+        assert (prob * (codes[:, :, g] == k)).sum(axis=1) == pytest.approx(truth[:, k], abs=1e-12)
+    assert plug.pick() == int(np.argmin(B.exact_losses(learner, pts, codes, prob, truth)))

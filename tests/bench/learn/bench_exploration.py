@@ -240,14 +240,15 @@ class Plugin:
         self.world, self.learner, self.m = world, learner, m
         self.points = world.points()
         sch = world.schema
-        self.pair_of = None
         self.K = sch.cards[sch.goal_index]
         self.goal_counts = np.zeros((len(self.points), self.K))
 
     def label(self, p: int, codes: np.ndarray) -> None:
         self.goal_counts[p, codes[self.world.schema.goal_index]] += 1.0
 
-    def pick(self) -> int:
+    def plugin(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plug-in truth: every full label of every pair (codes (P, J·K, n), their
+        probabilities) and its goal distribution (P, K)."""
         from graspaff.compiler.infer.choice.trial_value import configurations
         L, sch = self.learner, self.world.schema
         g, K = sch.goal_index, self.K
@@ -256,11 +257,15 @@ class Plugin:
         truth = (self.goal_counts + self.m * pred) / (n_p + self.m)
         mids = [e for e in L.order if e != g]
         codes, prob = configurations(sch.cards, mids, L.parents, L.cpt, self.points)
-        P, J, n = codes.shape
+        P, J, _ = codes.shape
         codes2 = np.repeat(codes, K, axis=1)
         codes2[:, :, g] = np.tile(np.arange(K), J)[None, :]
         prob2 = (prob[:, :, None] * truth[:, None, :]).reshape(P, J * K)
-        return int(np.argmin(exact_losses(L, self.points, codes2, prob2, truth)))
+        return codes2, prob2, truth
+
+    def pick(self) -> int:
+        codes, prob, truth = self.plugin()
+        return int(np.argmin(exact_losses(self.learner, self.points, codes, prob, truth)))
 
 
 def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_design: int,

@@ -4,7 +4,8 @@ for the stored next-trial choice and its baselines, paired over data seeds.
     python tests/bench/learn/bench_exploration.py [--first 0] [--seeds 20]
         [--schemas grasp,gen:3,gen:11] [--structures k2,dp] [--every 50]
         [--policies design,round_robin,random,choice,oracle] [--oracle fluid|exact]
-        [--draws 8]    (extra policies: thompson, evoi, thompson_mix, evoi_mix)
+        [--draws 8]    (extra policies: thompson, evoi, thompson_mix, evoi_mix, thompson_hot,
+                        choice_pass, plugin [--plugin-m 2], deep [--depth 20])
         [--out exploration.json] [--figure exploration.png]
     python tests/bench/learn/bench_exploration.py --merge a.json,b.json --out all.json --figure f.png
 
@@ -45,6 +46,13 @@ with the saturated parent set drawn with probability 0.25 (per-pair rows: the pa
 outcomes differ in the drawn truth even when the data show no parent yet); ``*_hot`` —
 the structure posterior's log-scores divided by 10 (optimism: larger parent sets drawn
 long before the data support them).
+
+Also measured and not better (docs/follow.md §3): ``choice_pass`` — the stored choice
+restricted to the untried pairs until every pair has a label (an early schedule);
+``plugin`` — the exact oracle's criterion against a plug-in truth (:class:`Plugin`: per
+pair the learner's answer shrunk toward the pair's goal frequencies), after one label per
+pair; ``deep`` — a diagnostic, not a candidate: round-robin's order with ``--depth``
+labels per pair in a row (the exact oracle's concentration without its knowledge).
 
 **Metrics.** The design length ``N`` (758 on grasp). Primary: the loss at equal trial counts
 on the budget grid 25/50/100/150 % of ``N``, paired over seeds (Wilcoxon signed-rank,

@@ -4,7 +4,8 @@ for the stored next-trial choice and its baselines, paired over data seeds.
     python tests/bench/learn/bench_exploration.py [--first 0] [--seeds 20]
         [--schemas grasp,gen:3,gen:11] [--structures k2,dp] [--every 50]
         [--policies design,round_robin,random,choice,oracle] [--oracle fluid|exact]
-        [--draws 8]    (extra policies: thompson, evoi, thompson_mix, evoi_mix)
+        [--draws 8]    (extra policies: thompson, evoi, thompson_mix, evoi_mix, thompson_hot,
+                        choice_pass, plugin [--plugin-m 2], deep [--depth 20])
         [--out exploration.json] [--figure exploration.png]
     python tests/bench/learn/bench_exploration.py --merge a.json,b.json --out all.json --figure f.png
 
@@ -45,6 +46,13 @@ with the saturated parent set drawn with probability 0.25 (per-pair rows: the pa
 outcomes differ in the drawn truth even when the data show no parent yet); ``*_hot`` —
 the structure posterior's log-scores divided by 10 (optimism: larger parent sets drawn
 long before the data support them).
+
+Also measured and not better (docs/follow.md §3): ``choice_pass`` — the stored choice
+restricted to the untried pairs until every pair has a label (an early schedule);
+``plugin`` — the exact oracle's criterion against a plug-in truth (:class:`Plugin`: per
+pair the learner's answer shrunk toward the pair's goal frequencies), after one label per
+pair; ``deep`` — a diagnostic, not a candidate: round-robin's order with ``--depth``
+labels per pair in a row (the exact oracle's concentration without its knowledge).
 
 **Metrics.** The design length ``N`` (758 on grasp). Primary: the loss at equal trial counts
 on the budget grid 25/50/100/150 % of ``N``, paired over seeds (Wilcoxon signed-rank,
@@ -228,6 +236,46 @@ class Posterior:
         return p
 
 
+class Plugin:
+    """The exact oracle's criterion without the truth: the one-step expected held-out loss
+    (:func:`exact_losses`) against a *plug-in* truth estimated from the data — per pair, the
+    learner's answer shrunk toward the pair's own labels, ``(N_p(k) + m · P_L(k | p)) /
+    (N_p + m)`` (a per-pair saturated estimate with the learner's structure-based answer as
+    its prior, ``m`` labels' worth); the labels' effects as the learner's network draws
+    them. The learner's structure and prior are kept as they are (one step)."""
+
+    def __init__(self, world: S.World, learner: S.Learner, m: float = 2.0):
+        self.world, self.learner, self.m = world, learner, m
+        self.points = world.points()
+        sch = world.schema
+        self.K = sch.cards[sch.goal_index]
+        self.goal_counts = np.zeros((len(self.points), self.K))
+
+    def label(self, p: int, codes: np.ndarray) -> None:
+        self.goal_counts[p, codes[self.world.schema.goal_index]] += 1.0
+
+    def plugin(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plug-in truth: every full label of every pair (codes (P, J·K, n), their
+        probabilities) and its goal distribution (P, K)."""
+        from graspaff.compiler.infer.choice.trial_value import configurations
+        L, sch = self.learner, self.world.schema
+        g, K = sch.goal_index, self.K
+        pred = L.predict(self.points)                                   # (P, K)
+        n_p = self.goal_counts.sum(axis=1, keepdims=True)
+        truth = (self.goal_counts + self.m * pred) / (n_p + self.m)
+        mids = [e for e in L.order if e != g]
+        codes, prob = configurations(sch.cards, mids, L.parents, L.cpt, self.points)
+        P, J, _ = codes.shape
+        codes2 = np.repeat(codes, K, axis=1)
+        codes2[:, :, g] = np.tile(np.arange(K), J)[None, :]
+        prob2 = (prob[:, :, None] * truth[:, None, :]).reshape(P, J * K)
+        return codes2, prob2, truth
+
+    def pick(self) -> int:
+        codes, prob, truth = self.plugin()
+        return int(np.argmin(exact_losses(self.learner, self.points, codes, prob, truth)))
+
+
 def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_design: int,
         check: int, design: list[int], truth: np.ndarray) -> dict:
     """One learning curve: loss at every ``check`` trials (and at the budget points)."""
@@ -238,7 +286,10 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
     learner = S.Learner(world, structure, every, n_max)
     rr = list(range(pairs))
     rng.shuffle(rr)
-    chooser = Chooser(world, learner) if policy == "choice" else None
+    chooser = Chooser(world, learner) if policy in ("choice", "choice_pass") else None
+    if policy == "plugin":
+        chooser = Plugin(world, learner, OPTIONS.get("plugin_m", 2.0))
+    tried = np.zeros(pairs, dtype=bool)
     if policy.split("_")[0] in ("thompson", "evoi"):
         chooser = Posterior(world, learner,
                             1 if policy.startswith("thompson") else OPTIONS.get("draws", 8),
@@ -256,13 +307,30 @@ def run(world: S.World, policy: str, seed: int, structure: str, every: int, n_de
             p = rr[t % pairs]
         elif policy == "random":
             p = rng.randrange(pairs)
+        elif policy == "deep":
+            # a diagnostic, not a candidate: round-robin's order, each pair ``--depth`` times
+            # in a row (what the exact oracle's concentration looks like without the truth)
+            p = rr[(t // OPTIONS.get("depth", 20)) % pairs]
         elif t == 0:
             p = rr[0]                  # no data: every choice is a tie
             if isinstance(chooser, Posterior):
                 chooser.tried[p] += 1
+        elif policy in ("choice_pass", "plugin") and not tried.all():
+            # the early schedule: the balanced share at 1 until every pair has one label
+            # (the untried pair of largest value; the plug-in's value needs a label per pair)
+            if isinstance(chooser, Chooser):
+                v = chooser.values()
+                v[tried] = -np.inf
+                p = int(np.argmax(v))
+            else:
+                p = int(np.flatnonzero(~tried)[0])
         else:
             p = (chooser or oracle).pick()
-        learner.add(labels.draw(p))
+        tried[p] = True
+        lab = labels.draw(p)
+        if isinstance(chooser, Plugin):
+            chooser.label(p, lab)
+        learner.add(lab)
         if t + 1 in marks:
             curve.append((t + 1, S.log_loss(learner.predict(points), truth)))
     return {"curve": curve}
@@ -387,6 +455,10 @@ def main(argv=None) -> int:
                          "empty row)")
     ap.add_argument("--draws", type=int, default=8,
                     help="posterior draws the evoi policy averages over (thompson: 1)")
+    ap.add_argument("--depth", type=int, default=20,
+                    help="labels per pair in a row for the diagnostic policy deep")
+    ap.add_argument("--plugin-m", type=float, default=2.0,
+                    help="the plugin policy's shrinkage: labels' worth of the learner's answer")
     ap.add_argument("--out", default="exploration.json")
     ap.add_argument("--figure", default=None)
     ap.add_argument("--merge", default=None,
@@ -413,6 +485,8 @@ def main(argv=None) -> int:
     pols = [p for p in args.policies.split(",") if p]
     OPTIONS["oracle"] = args.oracle
     OPTIONS["draws"] = args.draws
+    OPTIONS["depth"] = args.depth
+    OPTIONS["plugin_m"] = args.plugin_m
     for p in pols:
         if p not in S.POLICIES + S.EXTRA_POLICIES:
             ap.error(f"--policies: unknown policy {p!r} (allowed: "

@@ -41,10 +41,11 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.infer.inference import Compact, query_axes, stability_compact, support_compact
 from graspaff.compiler.learn.params import Network, fit_network
 from graspaff.compiler.infer.misfit import own_cells
-from graspaff.compiler.infer.posterior_draws import _interval_posterior
+from graspaff.compiler.infer.posterior_draws import _interval_posterior, _population_prior
 from graspaff.compiler.infer.uncertainty import _exact_axes
 
-__all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "fit_hierarchy"]
+__all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "fit_hierarchies", "fit_hierarchy",
+           "hierarchy_settings"]
 
 # The strengths m (pseudo-trials) the posterior is over: log-spaced from "the DAG says
 # little" to "the DAG is the answer" (beyond ~10^4 the intervals no longer change).
@@ -62,6 +63,11 @@ class Hierarchy:
             trials (its goal counts are the cells' own trials).
         strengths: the grid of ``m``; ``weights``: its posterior (sums to 1).
         held_out: objects held out; ``cells``: their (object, action) cells scored.
+        untried_weights: the posterior of ``m`` at the cells whose structure row has no
+            trials (the structure's answer there is the population prior of such rows),
+            fitted on the held-out cells whose row had no other object's trials; ``untried``:
+            which saturated cells those are for this structure (saturated goal parents' axes,
+            :meth:`prior_axes` order). ``None``: every cell uses ``weights``.
     """
 
     saturated: Network
@@ -69,14 +75,11 @@ class Hierarchy:
     weights: np.ndarray
     held_out: int
     cells: int
+    untried_weights: np.ndarray | None = None
+    untried: np.ndarray | None = None
 
     def settings(self) -> dict:
-        lo, mid, hi = np.interp([0.05, 0.5, 0.95], np.cumsum(self.weights),
-                                np.log(self.strengths))
-        return {"rule": "each cell Dir(m * structure's answer + own trials), m by "
-                        "leave-one-object-out", "held_out": self.held_out, "cells": self.cells,
-                "strength_median": round(float(np.exp(mid)), 3),
-                "strength_90": [round(float(np.exp(lo)), 3), round(float(np.exp(hi)), 3)]}
+        return hierarchy_settings([(1.0, self)])
 
     def goal_counts(self) -> np.ndarray:
         """The saturated goal CPT's own counts (BDeu's α taken out), CPT axes."""
@@ -98,6 +101,9 @@ class Hierarchy:
         g = sat.schema.goal_index
         m = float(self.strengths[rng.choice(self.strengths.size, p=self.weights)])
         p = _on_parents(structure_answer, self.prior_axes(), sat)
+        if self.untried is not None and self.untried.any():
+            m_u = float(self.strengths[rng.choice(self.strengths.size, p=self.untried_weights)])
+            m = np.where(self.untried, m_u, m)[..., None]
         alpha = np.maximum(m * p + counts, 1e-12)
         gam = rng.standard_gamma(alpha)
         tot = gam.sum(axis=-1, keepdims=True)
@@ -108,6 +114,25 @@ class Hierarchy:
         cpts[g] = theta
         return Network(name=sat.name, method=sat.method, schema=sat.schema, parents=sat.parents,
                        cpts=tuple(cpts), settings=sat.settings)
+
+
+def hierarchy_settings(members: list[tuple[float, Hierarchy]]) -> dict:
+    """What the table records of the strengths the draws use: the (weight, hierarchy) of
+    each drawn structure mixed by weight (median and 90 % range of ``m``), the objects held
+    out and cells scored for the network's own structure (the first), and how many distinct
+    structures had ``m`` fitted."""
+    first = members[0][1]
+    mix = sum(w * h.weights for w, h in members)
+    lo, mid, hi = np.interp([0.05, 0.5, 0.95], np.cumsum(mix / mix.sum()),
+                            np.log(first.strengths))
+    out = {"rule": "each cell Dir(m * structure's answer + own trials), m per structure by "
+                   "leave-one-object-out", "held_out": first.held_out, "cells": first.cells,
+           "strength_median": round(float(np.exp(mid)), 3),
+           "strength_90": [round(float(np.exp(lo)), 3), round(float(np.exp(hi)), 3)]}
+    distinct = len({id(h) for _, h in members})
+    if distinct > 1:
+        out["structures"] = distinct
+    return out
 
 
 def _on_parents(comp: Compact, axes: tuple[int, ...], sat: Network) -> np.ndarray:
@@ -139,9 +164,12 @@ def _held_out_objects(data: Dataset) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _loo_cells(data: Dataset, base: Network, prior_count: float):
-    """``(n, k, p, v)`` per held-out (object, action) cell with support left: its own trials,
-    the DAG's answer fitted without the object and that answer's posterior variance (the
-    fitted goal row's, where the answer is one row; else 0)."""
+    """``(n, k, p, v, untried)`` per held-out (object, action) cell: its own trials, the
+    DAG's answer fitted without the object and that answer's variance. With support left
+    (``untried`` 0): the fitted goal row's mean and posterior variance (0 where the answer
+    is not one row). Without (``untried`` 1, only where the answer is one row): what the
+    draws give such a row, the population prior of the rows without trials (its mean and
+    variance, :func:`~graspaff.compiler.infer.posterior_draws._population_prior`)."""
     schema = data.schema
     g, s = schema.goal_index, schema.goal_state
     q = query_axes(schema)
@@ -161,9 +189,13 @@ def _loo_cells(data: Dataset, base: Network, prior_count: float):
         mine = np.flatnonzero((pts[:, :n_obj] == obj).all(axis=1))
         pa_axes = _exact_axes(net)
         post = _interval_posterior(net, g, prior_count) if pa_axes is not None else None
+        pop = _population_prior(net, prior_count).get(g) if post is not None else None
         for c in mine:
             pt = pts[c]
             if sup.at(pt) <= 0:
+                if pop is not None:
+                    mu, tot = pop[s] / pop.sum(), pop.sum()
+                    out.append((n[c], k[c], mu, mu * (1 - mu) / (tot + 1.0), 1.0))
                 continue
             p = float(stab.at(pt)[s])
             v = 0.0
@@ -171,8 +203,8 @@ def _loo_cells(data: Dataset, base: Network, prior_count: float):
                 row = post[tuple(int(pt[q.index(pa)]) for pa in net.parents[g])]
                 a, tot = row[s], row.sum()
                 v = a * (tot - a) / (tot * tot * (tot + 1.0))
-            out.append((n[c], k[c], p, v))
-    return np.array(out, dtype=np.float64).reshape(-1, 4)
+            out.append((n[c], k[c], p, v, 0.0))
+    return np.array(out, dtype=np.float64).reshape(-1, 5)
 
 
 def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
@@ -180,14 +212,36 @@ def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
     """The hierarchy of ``base`` over ``saturated`` (``None`` when there is none: no
     saturated family, or one whose goal parents are not all object/action variables — an
     engineered topology with an effect between). Without a held-out cell with support left
-    to fit ``m`` on, every strength on the grid is equally likely."""
-    from scipy.special import betaln, gammaln
+    to fit ``m`` on, every strength on the grid is equally likely. The cells whose row of
+    ``base`` has no trials get their own ``m`` (``untried_weights``), fitted on the held-out
+    cells whose row no other object tried: whether such a row is like the tried rows'
+    population is a claim of its own, checked on the trials like the structure's."""
     if saturated is None or base.posteriors is None or saturated.prior_alphas is None:
         return None
     q = query_axes(data.schema)
     if any(p not in q for p in saturated.parents[data.schema.goal_index]):
         return None       # engineered goal parents beyond the object/action variables
-    cells = _loo_cells(data, base, prior_count)
+    every = _loo_cells(data, base, prior_count)
+    cells, untried = every[every[:, 4] == 0], every[every[:, 4] == 1]
+    w = _strength_posterior(cells)
+    mask = _untried_cells(data, base, saturated)
+    return Hierarchy(saturated, STRENGTH_GRID, w, int(len(_held_out_objects(data)[0])),
+                     int(len(cells)), untried_weights=_strength_posterior(untried),
+                     untried=mask if mask.any() else None)
+
+
+def _untried_cells(data: Dataset, base: Network, saturated: Network) -> np.ndarray:
+    """The saturated cells whose ``base`` goal row has no trials (its support is 0)."""
+    sup = support_compact(base, data)
+    comp = Compact(sup.axes, sup.values[..., None], sup.n_axes)
+    h = Hierarchy(saturated, STRENGTH_GRID, np.ones(1), 0, 0)
+    return _on_parents(comp, h.prior_axes(), saturated)[..., 0] <= 0
+
+
+def _strength_posterior(cells: np.ndarray) -> np.ndarray:
+    """The posterior of ``m`` on :data:`STRENGTH_GRID` (uniform in log m) from held-out
+    cells ``(n, k, p, v, ...)``; uniform without cells."""
+    from scipy.special import betaln, gammaln
     grid = STRENGTH_GRID
     logw = np.zeros(grid.size)
     if len(cells):
@@ -203,5 +257,31 @@ def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
               + betaln(k + a, n - k + b) - betaln(a, b))
         logw = ll.sum(axis=0)
     w = np.exp(logw - logw.max())
-    return Hierarchy(saturated, grid, w / w.sum(), int(len(_held_out_objects(data)[0])),
-                     int(len(cells)))
+    return w / w.sum()
+
+
+def fit_hierarchies(data: Dataset, members, saturated: Network | None, *,
+                    prior_count: float = 0.5, cache: dict | None = None) -> list[Hierarchy] | None:
+    """One :func:`fit_hierarchy` per drawn structure (``members``: (weight, network) pairs,
+    the structures the intervals average over), aligned with ``members``; ``None`` where
+    there is no hierarchy. Each structure gets its *own* ``m``: a bootstrap DAG that has the
+    parent the network dropped extrapolates well and keeps its answer (large ``m``), while
+    the network's own structure leans on the cells' trials (small ``m``) — one ``m`` fitted
+    on the network's structure alone would widen every draw as if all were wrong. ``cache``
+    (goal family's parents, ESS, counts → hierarchy) shares fits between the networks of a
+    build, whose bootstrap DAGs coincide; only ``m``'s posterior is shared, each network
+    keeps its own saturated family)."""
+    cache = {} if cache is None else cache
+    out, mine = [], {}
+    for _, net in members:
+        key = (tuple(tuple(sorted(pa)) for pa in net.parents), net.settings.get("ess"),
+               net.settings.get("counts", "design"), prior_count)
+        if key not in mine:
+            if key not in cache:
+                cache[key] = fit_hierarchy(data, net, saturated, prior_count=prior_count)
+            h = cache[key]
+            mine[key] = None if h is None else (h if h.saturated is saturated else Hierarchy(
+                saturated, h.strengths, h.weights, h.held_out, h.cells, h.untried_weights,
+                h.untried))
+        out.append(mine[key])
+    return None if any(h is None for h in out) else out

@@ -271,7 +271,7 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
                      structures: Sequence[tuple[float, Network]] | None = None,
                      answer: Callable[[Network], Compact] | None = None,
                      unknown: str = "independent", chunk_bytes: int = CHUNK_BYTES,
-                     hierarchy: Hierarchy | None = None) -> Interval:
+                     hierarchy: Hierarchy | Sequence[Hierarchy] | None = None) -> Interval:
     """The ``level`` credible interval of ``P(goal = goal_state | a, o)`` for every extended
     point, over the axes the answer depends on (rows ``(lo, hi)``).
 
@@ -281,7 +281,9 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     passes its own, and names itself in ``unknown``); ``mean`` adds its axes to the output.
     ``hierarchy``: each draw's structure answers only as the prior mean of the saturated goal
     family's cells (:mod:`graspaff.compiler.infer.extrapolation`), whose drawn network then
-    answers; every entry is by Monte Carlo then.
+    answers; every entry is by Monte Carlo then. One hierarchy serves every structure; a
+    sequence gives each structure (aligned with ``structures``, or the model's members) its
+    own fitted strength.
     """
     if not 0 < level < 1:
         raise ValueError(f"the credible level must be in (0, 1), got {level}")
@@ -292,7 +294,14 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     s = schema.goal_state
     members = _members(model, structures)
     axes, sizes = _target_axes(schema, members, answer)
+    hierarchies = None
     if hierarchy is not None:
+        from graspaff.compiler.infer.extrapolation import hierarchy_settings  # lazy (cycle)
+        hierarchies = (list(hierarchy) if isinstance(hierarchy, (list, tuple))
+                       else [hierarchy] * len(members))
+        if len(hierarchies) != len(members):
+            raise ValueError(f"{len(hierarchies)} hierarchies for {len(members)} structures")
+        hierarchy = hierarchies[0]
         sat_axes, sat_size = _target_axes(schema, [(1.0, hierarchy.saturated)], answer)
         axes, sizes = tuple(sorted(set(axes) | set(sat_axes))), sat_size * len(members)
     if mean is not None:
@@ -367,8 +376,8 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
             gen.bit_generator.state = starts[d]
         net = _draw_network(members[k][1], gen, nodes[k], prior_count, empty=populations[k])
         if hierarchy is not None:
-            net = hierarchy.draw(stability_compact(net), gen, sat_counts, sat_nodes,
-                                 prior_count, _draw_network)
+            net = hierarchies[k].draw(stability_compact(net), gen, sat_counts, sat_nodes,
+                                      prior_count, _draw_network)
         comp = answer(net)
         column = (tuple(comp.axes), np.ascontiguousarray(comp.values[..., s]))
         if keep[k]:
@@ -383,4 +392,5 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     method = "monte-carlo" if not exact_mask.any() else "exact+monte-carlo"
     return Interval(Compact(axes, out, len(q)), level, method, draws, prior_count=prior_count,
                     structures=len(members), chunks=len(chunks), unknown=unknown,
-                    hierarchy=None if hierarchy is None else hierarchy.settings())
+                    hierarchy=None if hierarchies is None else hierarchy_settings(
+                        [(w, h) for (w, _), h in zip(members, hierarchies)]))

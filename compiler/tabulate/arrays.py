@@ -15,7 +15,7 @@ from graspaff.compiler.infer.choice.trial_value import ChoiceSettings
 from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
 from graspaff.compiler.infer.unknowns import (DEFAULT_UNKNOWN, TrialCatalog, answers,
                                               catalog_stability, resolve_pea_prior)
-from graspaff.compiler.infer.extrapolation import fit_hierarchy
+from graspaff.compiler.infer.extrapolation import fit_hierarchies
 from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, bootstrap_parents,
                                                bootstrap_structures, saturated_network)
 from graspaff.compiler.learn.params import Ensemble
@@ -25,7 +25,8 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                    settings: dict | None = None, unknown: str | None = None,
                    pea_prior: str | None = None, intervals: bool = False,
                    interval_level: float = 0.9, interval_draws: int | None = None,
-                   seed: int = 0, next_trial: bool = True, structures=None) -> NetworkArrays:
+                   seed: int = 0, next_trial: bool = True, structures=None,
+                   hierarchy_cache: dict | None = None) -> NetworkArrays:
     """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
     with ``intervals`` also the credible interval of the desired goal state
     (:mod:`graspaff.compiler.infer.uncertainty`; under the ``independent`` meaning of unknown).
@@ -36,6 +37,7 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     network's settings (``unknown``: the meaning, its fallback reason if any, the PEA prior).
     With ``next_trial`` (and a model with Dirichlet posteriors) also the stored next-trial
     choice (:mod:`graspaff.compiler.infer.choice.next_trial`, the NEXT message).
+    ``hierarchy_cache``: shared by the networks of one build (:func:`interval_hierarchy`).
     """
 
     ans = answers(model, data, unknown=unknown or DEFAULT_UNKNOWN,
@@ -52,7 +54,8 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
         iv = interval_compact(model, level=interval_level, seed=seed, mean=ans.stability,
                               draws=DEFAULT_DRAWS if interval_draws is None else interval_draws,
                               structures=structures, answer=answer, unknown=meaning,
-                              hierarchy=interval_hierarchy(model, data))
+                              hierarchy=interval_hierarchy(model, data, structures,
+                                                           cache=hierarchy_cache))
         interval = _hull(iv.compact, ans.stability, data.schema.goal_state)
         settings["interval"] = iv.settings()
         # which entries' own trials contradict the stored point (INTERVAL's misfit flag)
@@ -78,16 +81,23 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                          misfit=misfit, next=nxt)
 
 
-def interval_hierarchy(model, data: Dataset):
-    """The saturated goal family with ``model``'s answer as its prior, its strength fitted by
-    leave-one-object-out (:mod:`graspaff.compiler.infer.extrapolation`); ``None`` where the
-    goal's parents already are the saturated ones (EN) or the family is too large
+def interval_hierarchy(model, data: Dataset, structures=None, *, cache: dict | None = None):
+    """The saturated goal family with each drawn structure's answer as its prior (the
+    ``structures`` the intervals average over, else the model's own members), every
+    structure's strength fitted by leave-one-object-out
+    (:func:`~graspaff.compiler.infer.extrapolation.fit_hierarchies`; ``cache`` shares the
+    fits between networks); ``None`` where the goal's parents already are the saturated
+    ones (EN) or the family is too large
     (:data:`~graspaff.compiler.learn.bootstrap.MAX_SATURATED_ROWS`)."""
     base = model.members[0][1] if isinstance(model, Ensemble) else model
     if getattr(base, "posteriors", None) is None:
         return None
     sat = saturated_network(data, base, ess=base.settings.get("ess"))
-    return fit_hierarchy(data, base, sat)
+    members = (list(structures) if structures else
+               list(model.members) if isinstance(model, Ensemble) else [(1.0, model)])
+    if any(getattr(m, "posteriors", None) is None for _, m in members):
+        return None
+    return fit_hierarchies(data, members, sat, cache=cache)
 
 
 # a network's blocks together stay below this (the size target, tests/compile/test_build.py)

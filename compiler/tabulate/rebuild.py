@@ -239,10 +239,11 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
             say(f"structure bootstrap for the intervals: {n_boot} resamples (the resampled "
                 f"DAGs learned: {first[0]} would take ~{first[1]:,.0f} s, over the "
                 f"{limits['max_seconds']:g} s limit; --interval-bootstrap sets it)")
+    held_out: dict = {}          # the intervals' strength fits, shared by the networks
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
                              interval_level=interval_level, seed=seed, next_trial=next_trial,
-                             structures=structures.get(n))
+                             structures=structures.get(n), hierarchy_cache=held_out)
               for n, (m, st, se) in models.items()]
     fallbacks = [f"{a.settings['unknown']['fallback']}; it answers with unknown = independent"
                  for a in arrays if "fallback" in a.settings["unknown"]]

@@ -56,16 +56,22 @@ def test_the_strength_posterior_is_the_beta_binomial_likelihood_of_the_held_out_
     net = _net(data, "rigidity", "grasp")
     h = fit_hierarchy(data, net, saturated_network(data, net))
     from graspaff.compiler.infer.extrapolation import _loo_cells
-    cells = _loo_cells(data, net, 0.5)
+    every = _loo_cells(data, net, 0.5)
+    cells = every[every[:, 4] == 0]
     assert len(cells) == h.cells
-    ll = np.zeros(STRENGTH_GRID.size)
-    for n, k, p, v in cells:
-        mu = min(max(p, 1e-4), 1 - 1e-4)
-        for j, m in enumerate(STRENGTH_GRID):
-            eff = max(mu * (1 - mu) / (mu * (1 - mu) / (m + 1) + v) - 1, 0.1)
-            ll[j] += stats.betabinom.logpmf(int(k), int(n), mu * eff, (1 - mu) * eff)
-    w = np.exp(ll - ll.max())
-    np.testing.assert_allclose(h.weights, w / w.sum(), rtol=1e-6, atol=1e-12)
+
+    def posterior(cells):
+        ll = np.zeros(STRENGTH_GRID.size)
+        for n, k, p, v, _ in cells:
+            mu = min(max(p, 1e-4), 1 - 1e-4)
+            for j, m in enumerate(STRENGTH_GRID):
+                eff = max(mu * (1 - mu) / (mu * (1 - mu) / (m + 1) + v) - 1, 0.1)
+                ll[j] += stats.betabinom.logpmf(int(k), int(n), mu * eff, (1 - mu) * eff)
+        w = np.exp(ll - ll.max())
+        return w / w.sum()
+    np.testing.assert_allclose(h.weights, posterior(cells), rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(h.untried_weights, posterior(every[every[:, 4] == 1]),
+                               rtol=1e-6, atol=1e-12)
     # the held-out answer of one cell, refitted by hand without its object
     obj = data.values[0, list(s.object_vars)]
     keep = np.flatnonzero((data.values[:, list(s.object_vars)] != obj).any(axis=1))
@@ -83,7 +89,7 @@ def test_the_strength_posterior_is_the_beta_binomial_likelihood_of_the_held_out_
     p_by_hand = (counts[s.goal_state] + alpha) / (counts.sum() + r_goal * alpha)
     acts = list(s.action_vars)       # the cell: the object with row 0's action
     n_cell = int((mine & (v[:, acts] == v[0, acts]).all(axis=1)).sum())
-    assert any(np.isclose(p, p_by_hand) and int(n) == n_cell for n, k, p, _ in cells)
+    assert any(np.isclose(p, p_by_hand) and int(n) == n_cell for n, k, p, _, _ in cells)
 
 
 def test_no_hierarchy_where_the_goal_already_has_the_saturated_parents(bundled_dataset):
@@ -140,3 +146,45 @@ def test_trial_less_rows_share_one_draw_in_about_half_of_the_draws(bundled_datas
         assert same or len({tuple(np.round(r, 12)) for r in cpt}) == len(cpt)
         shared += same
     assert 60 < shared < 140
+
+
+def test_rows_no_other_object_tried_are_scored_under_the_population_prior(bundled_dataset):
+    """A held-out cell whose row of the structure only its own object tried is scored under
+    what the draws give such a row: the population prior of the fit without the object
+    (its mean μ and variance μ(1 − μ)/(c + 1), recomputed here with scipy's MLE over the
+    grid); and the saturated cells marked untried are exactly the rows without trials."""
+    data = bundled_dataset
+    s = data.schema
+    net = _net(data, "height", "rigidity", "texture", "grasp")
+    from graspaff.compiler.infer.extrapolation import _loo_cells
+    every = _loo_cells(data, net, 0.5)
+    untried = every[every[:, 4] == 1]
+    assert len(untried) > 0
+    mus = np.unique(np.round(untried[:, 2], 12))
+    assert ((mus > 0.05) & (mus < 0.95)).all()
+    h = fit_hierarchy(data, net, saturated_network(data, net))
+    cols = [s.index(n) for n in ("height", "rigidity", "texture", "grasp")]
+    tried_rows = {tuple(r) for r in data.values[:, cols]}
+    sat_pa = h.saturated.parents[s.goal_index]
+    import itertools
+    for cell in itertools.product(*[range(s.cards[p]) for p in sat_pa]):
+        row = tuple(cell[sat_pa.index(c)] for c in cols)
+        marked = h.untried is not None and bool(h.untried[cell])
+        assert marked == (row not in tried_rows)
+
+
+def test_every_structure_gets_its_own_strength_and_fits_are_shared(bundled_dataset):
+    """fit_hierarchies: aligned with the structures, one fit per distinct structure (the
+    cache is filled once), the right structure's m above the wrong one's."""
+    data = bundled_dataset
+    from graspaff.compiler.infer.extrapolation import fit_hierarchies
+    right = _net(data, "height", "rigidity", "texture", "grasp")
+    wrong = _net(data, "rigidity", "texture")
+    sat = saturated_network(data, wrong)
+    cache = {}
+    hs = fit_hierarchies(data, [(0.5, wrong), (0.3, right), (0.2, wrong)], sat, cache=cache)
+    assert len(hs) == 3 and len(cache) == 2 and hs[0] is hs[2]
+    assert all(h.saturated is sat for h in hs)
+    assert _median(hs[1]) > 5 > 1.5 > _median(hs[0])
+    again = fit_hierarchies(data, [(1.0, right)], sat, cache=cache)
+    assert len(cache) == 2 and np.array_equal(again[0].weights, hs[1].weights)

@@ -44,8 +44,8 @@ from graspaff.compiler.infer.misfit import own_cells
 from graspaff.compiler.infer.posterior_draws import _interval_posterior, _population_prior
 from graspaff.compiler.infer.uncertainty import _exact_axes
 
-__all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "fit_hierarchies", "fit_hierarchy",
-           "hierarchy_settings"]
+__all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "evidence_weights", "fit_hierarchies",
+           "fit_hierarchy", "hierarchy_settings"]
 
 # The strengths m (pseudo-trials) the posterior is over: log-spaced from "the DAG says
 # little" to "the DAG is the answer" (beyond ~10^4 the intervals no longer change).
@@ -68,6 +68,9 @@ class Hierarchy:
             fitted on the held-out cells whose row had no other object's trials; ``untried``:
             which saturated cells those are for this structure (saturated goal parents' axes,
             :meth:`prior_axes` order). ``None``: every cell uses ``weights``.
+        evidence: the log marginal likelihood of every held-out cell scored (both kinds,
+            ``m`` integrated over its prior), ``scored`` of them: how well the structure
+            predicts objects it was not fitted on (:func:`evidence_weights`).
     """
 
     saturated: Network
@@ -77,6 +80,8 @@ class Hierarchy:
     cells: int
     untried_weights: np.ndarray | None = None
     untried: np.ndarray | None = None
+    evidence: float = 0.0
+    scored: int = 0
 
     def settings(self) -> dict:
         return hierarchy_settings([(1.0, self)])
@@ -133,6 +138,21 @@ def hierarchy_settings(members: list[tuple[float, Hierarchy]]) -> dict:
     if distinct > 1:
         out["structures"] = distinct
     return out
+
+
+def evidence_weights(members, hierarchies: list[Hierarchy]) -> list[float]:
+    """The drawn structures' weights (``members``: (weight, network)) times each one's
+    held-out evidence (:attr:`Hierarchy.evidence`), normalised: a pseudo-Bayes factor of
+    how well each predicts the objects it was not fitted on, so a bootstrap DAG that keeps
+    the parent the network's own structure dropped is drawn in proportion to how much
+    better it predicts, not to how often the resamples found it. The weights unchanged
+    where the structures did not score the same cells."""
+    w = np.array([float(x) for x, _ in members])
+    if len({h.scored for h in hierarchies}) != 1 or hierarchies[0].scored == 0:
+        return (w / w.sum()).tolist()
+    e = np.array([h.evidence for h in hierarchies])
+    w = w * np.exp(e - e.max())
+    return (w / w.sum()).tolist()
 
 
 def _on_parents(comp: Compact, axes: tuple[int, ...], sat: Network) -> np.ndarray:
@@ -223,11 +243,12 @@ def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
         return None       # engineered goal parents beyond the object/action variables
     every = _loo_cells(data, base, prior_count)
     cells, untried = every[every[:, 4] == 0], every[every[:, 4] == 1]
-    w = _strength_posterior(cells)
+    w, ev = _strength_posterior(cells)
+    w_u, ev_u = _strength_posterior(untried)
     mask = _untried_cells(data, base, saturated)
     return Hierarchy(saturated, STRENGTH_GRID, w, int(len(_held_out_objects(data)[0])),
-                     int(len(cells)), untried_weights=_strength_posterior(untried),
-                     untried=mask if mask.any() else None)
+                     int(len(cells)), untried_weights=w_u, untried=mask if mask.any() else None,
+                     evidence=ev + ev_u, scored=int(len(every)))
 
 
 def _untried_cells(data: Dataset, base: Network, saturated: Network) -> np.ndarray:
@@ -238,9 +259,10 @@ def _untried_cells(data: Dataset, base: Network, saturated: Network) -> np.ndarr
     return _on_parents(comp, h.prior_axes(), saturated)[..., 0] <= 0
 
 
-def _strength_posterior(cells: np.ndarray) -> np.ndarray:
+def _strength_posterior(cells: np.ndarray) -> tuple[np.ndarray, float]:
     """The posterior of ``m`` on :data:`STRENGTH_GRID` (uniform in log m) from held-out
-    cells ``(n, k, p, v, ...)``; uniform without cells."""
+    cells ``(n, k, p, v, ...)`` (uniform without cells), and the cells' log marginal
+    likelihood under that prior."""
     from scipy.special import betaln, gammaln
     grid = STRENGTH_GRID
     logw = np.zeros(grid.size)
@@ -257,7 +279,7 @@ def _strength_posterior(cells: np.ndarray) -> np.ndarray:
               + betaln(k + a, n - k + b) - betaln(a, b))
         logw = ll.sum(axis=0)
     w = np.exp(logw - logw.max())
-    return w / w.sum()
+    return w / w.sum(), float(logw.max() + np.log(w.mean()))
 
 
 def fit_hierarchies(data: Dataset, members, saturated: Network | None, *,
@@ -282,6 +304,6 @@ def fit_hierarchies(data: Dataset, members, saturated: Network | None, *,
             h = cache[key]
             mine[key] = None if h is None else (h if h.saturated is saturated else Hierarchy(
                 saturated, h.strengths, h.weights, h.held_out, h.cells, h.untried_weights,
-                h.untried))
+                h.untried, h.evidence, h.scored))
         out.append(mine[key])
     return None if any(h is None for h in out) else out

@@ -15,7 +15,7 @@ from graspaff.compiler.infer.choice.trial_value import ChoiceSettings
 from graspaff.compiler.infer.uncertainty import DEFAULT_DRAWS, interval_compact
 from graspaff.compiler.infer.unknowns import (DEFAULT_UNKNOWN, TrialCatalog, answers,
                                               catalog_stability, resolve_pea_prior)
-from graspaff.compiler.infer.extrapolation import fit_hierarchies
+from graspaff.compiler.infer.extrapolation import evidence_weights, fit_hierarchies
 from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, bootstrap_parents,
                                                bootstrap_structures, saturated_network)
 from graspaff.compiler.learn.params import Ensemble
@@ -51,11 +51,11 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
 
             def answer(net):
                 return catalog_stability(net, catalog, stability_compact(net))
+        drawn, hierarchy = interval_hierarchy(model, data, structures, cache=hierarchy_cache)
         iv = interval_compact(model, level=interval_level, seed=seed, mean=ans.stability,
                               draws=DEFAULT_DRAWS if interval_draws is None else interval_draws,
-                              structures=structures, answer=answer, unknown=meaning,
-                              hierarchy=interval_hierarchy(model, data, structures,
-                                                           cache=hierarchy_cache))
+                              structures=drawn, answer=answer, unknown=meaning,
+                              hierarchy=hierarchy)
         interval = _hull(iv.compact, ans.stability, data.schema.goal_state)
         settings["interval"] = iv.settings()
         # which entries' own trials contradict the stored point (INTERVAL's misfit flag)
@@ -88,16 +88,24 @@ def interval_hierarchy(model, data: Dataset, structures=None, *, cache: dict | N
     (:func:`~graspaff.compiler.infer.extrapolation.fit_hierarchies`; ``cache`` shares the
     fits between networks); ``None`` where the goal's parents already are the saturated
     ones (EN) or the family is too large
-    (:data:`~graspaff.compiler.learn.bootstrap.MAX_SATURATED_ROWS`)."""
+    (:data:`~graspaff.compiler.learn.bootstrap.MAX_SATURATED_ROWS`).
+
+    Returns ``(structures, hierarchies)``: with a hierarchy the structures are reweighted
+    by their held-out evidence (:func:`~graspaff.compiler.infer.extrapolation.evidence_weights`);
+    without one, ``structures`` as given and ``None``."""
     base = model.members[0][1] if isinstance(model, Ensemble) else model
     if getattr(base, "posteriors", None) is None:
-        return None
+        return structures, None
     sat = saturated_network(data, base, ess=base.settings.get("ess"))
     members = (list(structures) if structures else
                list(model.members) if isinstance(model, Ensemble) else [(1.0, model)])
     if any(getattr(m, "posteriors", None) is None for _, m in members):
-        return None
-    return fit_hierarchies(data, members, sat, cache=cache)
+        return structures, None
+    hierarchies = fit_hierarchies(data, members, sat, cache=cache)
+    if hierarchies is None:
+        return structures, None
+    weights = evidence_weights(members, hierarchies)
+    return [(w, m) for w, (_, m) in zip(weights, members)], hierarchies
 
 
 # a network's blocks together stay below this (the size target, tests/compile/test_build.py)

@@ -188,3 +188,37 @@ def test_every_structure_gets_its_own_strength_and_fits_are_shared(bundled_datas
     assert _median(hs[1]) > 5 > 1.5 > _median(hs[0])
     again = fit_hierarchies(data, [(1.0, right)], sat, cache=cache)
     assert len(cache) == 2 and np.array_equal(again[0].weights, hs[1].weights)
+
+
+def test_structures_are_reweighted_by_their_held_out_evidence(bundled_dataset):
+    """evidence_weights: the prior weights times exp(evidence), the evidence recomputed here
+    as the log of the mean over the grid of the held-out cells' beta-binomial likelihood
+    (scipy); the right structure outweighs the wrong one even at a tenth of its prior."""
+    data = bundled_dataset
+    from graspaff.compiler.infer.extrapolation import (_loo_cells, evidence_weights,
+                                                       fit_hierarchies)
+    from scipy.special import logsumexp
+    right = _net(data, "height", "rigidity", "texture", "grasp")
+    wrong = _net(data, "rigidity", "texture")
+    sat = saturated_network(data, wrong)
+    members = [(0.9, wrong), (0.1, right)]
+    hs = fit_hierarchies(data, members, sat)
+    assert hs[0].scored == hs[1].scored > 50
+
+    def evidence(net):
+        every = _loo_cells(data, net, 0.5)
+        total = 0.0
+        for kind in (0, 1):
+            ll = np.zeros(STRENGTH_GRID.size)
+            for n, k, p, v, _ in every[every[:, 4] == kind]:
+                mu = min(max(p, 1e-4), 1 - 1e-4)
+                eff = np.maximum(mu * (1 - mu) / (mu * (1 - mu) / (STRENGTH_GRID + 1) + v) - 1,
+                                 0.1)
+                ll += stats.betabinom.logpmf(int(k), int(n), mu * eff, (1 - mu) * eff)
+            total += logsumexp(ll) - np.log(STRENGTH_GRID.size)
+        return total
+    e = np.array([evidence(wrong), evidence(right)])
+    np.testing.assert_allclose([h.evidence for h in hs], e, rtol=1e-9)
+    want = np.array([0.9, 0.1]) * np.exp(e - e.max())
+    np.testing.assert_allclose(evidence_weights(members, hs), want / want.sum(), rtol=1e-9)
+    assert evidence_weights(members, hs)[1] > 0.9

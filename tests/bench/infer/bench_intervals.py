@@ -41,13 +41,14 @@ seed, seeds ``--first`` .. ``--first + --seeds − 1`` (default 101–112: not t
 method was developed on, 1–12; docs/method.md quotes a run with ``--first 901``), and
 ``--generated N`` schemas of the conformance generator (``tests/conformance/generate.py``,
 the first N with a catalog of ≥ 4 objects) with their random truths, ``--gen-seeds`` seeds
-each, 600 trials; their per-schema figures also pool the entries of every seed
+each from ``--gen-first`` (default 1: a judged run picks fresh ones), 600 trials; their
+per-schema figures also pool the entries of every seed
 (``pooled_coverage``). ``--fast-mcmc`` builds DP+MCMC (and BMA, its average) with the
 conformance suite's short chains (2 × 300 samples, no convergence rounds): minutes less per
 seed, so a sweep fits a shared machine; the other networks are unchanged by it.
 
 Run: ``.venv/bin/python tests/bench/infer/bench_intervals.py [--seeds 12] [--first 101]
-[--generated 3] [--fast-mcmc] [-v | --json]``.
+[--generated 3] [--gen-first 1] [--fast-mcmc] [-v | --json]``.
 """
 
 from __future__ import annotations
@@ -290,6 +291,8 @@ def main() -> int:
                     help="--interval-bootstrap of the builds (default: the build's default)")
     ap.add_argument("--generated", type=int, default=3, help="generated schemas (0: none)")
     ap.add_argument("--gen-seeds", type=int, default=12)
+    ap.add_argument("--gen-first", type=int, default=1,
+                    help="the first data seed of each generated schema (default 1)")
     ap.add_argument("--no-grasp", action="store_true", help="only the generated schemas")
     ap.add_argument("--fast-mcmc", action="store_true",
                     help="DP+MCMC with the conformance suite's short chains (2 x 300 samples) "
@@ -344,7 +347,7 @@ def main() -> int:
                 continue
             found += 1
             per_g: dict = {}
-            gseeds = range(1, args.gen_seeds + 1)
+            gseeds = range(args.gen_first, args.gen_first + args.gen_seeds)
             for s in gseeds:
                 tr = random_truth(gs, s)
                 trials = random_trials(gs, s, 600, truth=tr, off_catalog=0.2)

@@ -27,8 +27,15 @@ calibration needs); where it is wrong ``m`` is small and every cell leans on its
 the novel ones on a wide prior. This is empirical Bayes with the structure's own answer as
 the prior mean (docs/method.md, "How sure: credible intervals").
 
-Cost: one parameter fit and one answer of the DAG per tried object (not a structure search),
-capped at :data:`MAX_HELD_OUT` objects.
+Every drawn structure (bootstrap DAG, BMA member) gets its own ``m``
+(:func:`fit_hierarchies`): a resample that kept the parent the network dropped extrapolates
+well and keeps its answer. The cells whose structure row has no trials — where the
+structure's answer is the population prior of such rows — get a second ``m`` of their own,
+fitted on the held-out cells whose row only their object tried. And the structures are
+drawn in proportion to their weight times their held-out evidence (:func:`evidence_weights`).
+
+Cost: one parameter fit and one answer of the DAG per tried object and distinct structure
+(not a structure search), capped at :data:`MAX_HELD_OUT` objects.
 """
 
 from __future__ import annotations
@@ -293,6 +300,8 @@ def fit_hierarchies(data: Dataset, members, saturated: Network | None, *,
     (goal family's parents, ESS, counts → hierarchy) shares fits between the networks of a
     build, whose bootstrap DAGs coincide; only ``m``'s posterior is shared, each network
     keeps its own saturated family)."""
+    if saturated is None:           # no hierarchy for this network (nor a cached fit for it)
+        return None
     cache = {} if cache is None else cache
     out, mine = [], {}
     for _, net in members:

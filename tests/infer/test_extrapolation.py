@@ -222,3 +222,18 @@ def test_structures_are_reweighted_by_their_held_out_evidence(bundled_dataset):
     want = np.array([0.9, 0.1]) * np.exp(e - e.max())
     np.testing.assert_allclose(evidence_weights(members, hs), want / want.sum(), rtol=1e-9)
     assert evidence_weights(members, hs)[1] > 0.9
+
+
+def test_a_network_without_a_saturated_family_gets_no_hierarchy_from_the_shared_cache(bundled_dataset):
+    """The cache is shared by the networks of a build: one whose goal already has the
+    saturated parents (no saturated family) gets None, and does not spoil the fit of
+    another network with the same structure among its draws."""
+    data = bundled_dataset
+    from graspaff.compiler.infer.extrapolation import fit_hierarchies
+    right = _net(data, "height", "rigidity", "texture", "grasp")
+    cache = {}
+    assert fit_hierarchies(data, [(1.0, right)], None, cache=cache) is None
+    sat = saturated_network(data, right)
+    hs = fit_hierarchies(data, [(1.0, right)], sat, cache=cache)
+    assert hs is not None and hs[0].saturated is sat
+    assert fit_hierarchies(data, [(1.0, right)], None, cache=cache) is None

@@ -127,7 +127,8 @@ def _seed(name: str, seed: int) -> int:
     return zlib.crc32(f"{name}:{seed}".encode())
 
 
-def _draws_interval(samples: np.ndarray, level: float) -> np.ndarray:
+def _draws_interval(samples: np.ndarray, level: float,
+                    point: np.ndarray | None = None) -> np.ndarray:
     """Per entry (axis 0 = draws): the equal-tailed ``level`` interval of the draws, with an
     end at the support's bound (0 or 1) where the draws' density rises towards it — the Monte
     Carlo image of :func:`_beta_interval`'s rule for a Beta with no trial on one side.
@@ -137,7 +138,15 @@ def _draws_interval(samples: np.ndarray, level: float) -> np.ndarray:
     is within :data:`WINDOW_SLACK` of the shortest's width (the shortest of ~40 windows is
     itself noisy). Without it a probability of exactly 1 — a grasp that never failed — was
     never covered: every draw lies below it. ``samples`` is sorted in place (no second
-    chunk-sized array: the chunk can be twice as large in the same memory)."""
+    chunk-sized array: the chunk can be twice as large in the same memory).
+
+    ``point`` (per entry, the stored answer): where it lies outside that interval, the
+    ``level`` window of the draws that starts (ends) at it instead — still ``level`` of the
+    draws, now with the point as its end. Widening the equal-tailed interval to the point
+    (what the build's hull does) holds more than ``level`` of them: where a structure's
+    point is off its own draws (its structure outweighed by one that predicts better), the
+    hull covered nearly every catalog entry (grasp seeds 4000–4011: 99–100 % on the seeds
+    where DP's own structure dropped a parent)."""
     d = samples.shape[0]
     k = max(1, int(np.ceil(level * d)))
     samples.sort(axis=0)
@@ -149,6 +158,16 @@ def _draws_interval(samples: np.ndarray, level: float) -> np.ndarray:
     top, bottom = widths[-1] <= best, widths[0] <= best   # both: nearly flat, two-sided
     lo = np.where(bottom & ~top, 0.0, lo)
     hi = np.where(top & ~bottom, 1.0, hi)
+    if point is not None:
+        below, above = point < lo, point > hi
+        if below.any() or above.any():
+            cols = np.arange(srt.shape[1])
+            under = (srt < point).sum(axis=0)          # draws below the point
+            over = (srt > point).sum(axis=0)
+            hi_b = srt[np.minimum(under + k - 1, d - 1), cols]
+            lo_a = srt[np.maximum(d - over - k, 0), cols]
+            lo = np.where(below, point, np.where(above, np.maximum(lo, lo_a), lo))
+            hi = np.where(above, point, np.where(below, np.minimum(hi, hi_b), hi))
     return np.stack([lo, hi], axis=-1)
 
 
@@ -278,7 +297,8 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
     ``structures``: (weight, network) pairs to average over instead of the model's own
     structure(s); ``answer``: how a drawn network answers (default
     :func:`~graspaff.compiler.infer.inference.stability_compact`; the catalog meaning
-    passes its own, and names itself in ``unknown``); ``mean`` adds its axes to the output.
+    passes its own, and names itself in ``unknown``); ``mean`` adds its axes to the output
+    and is the point each Monte Carlo interval holds (:func:`_draws_interval`).
     ``hierarchy``: each draw's structure answers only as the prior mean of the saturated goal
     family's cells (:mod:`graspaff.compiler.infer.extrapolation`), whose drawn network then
     answers; every entry is by Monte Carlo then. One hierarchy serves every structure; a
@@ -383,12 +403,15 @@ def interval_compact(model: Network | Ensemble, *, level: float = DEFAULT_LEVEL,
         if keep[k]:
             kept[d] = column
         return column
+    point = None if mean is None else (tuple(mean.axes),
+                                       np.ascontiguousarray(mean.values[..., s]))
     for chunk in chunks:
         read = _Reader(chunk, axes, shape)
         samples = np.empty((draws, chunk.size))
         for d in range(draws):
             samples[d] = read(*drawn(d, int(picks[d])))
-        flat_out[chunk] = _draws_interval(samples, level)
+        flat_out[chunk] = _draws_interval(samples, level,
+                                          None if point is None else read(*point))
     method = "monte-carlo" if not exact_mask.any() else "exact+monte-carlo"
     return Interval(Compact(axes, out, len(q)), level, method, draws, prior_count=prior_count,
                     structures=len(members), chunks=len(chunks), unknown=unknown,

@@ -237,3 +237,29 @@ def test_a_network_without_a_saturated_family_gets_no_hierarchy_from_the_shared_
     hs = fit_hierarchies(data, [(1.0, right)], sat, cache=cache)
     assert hs is not None and hs[0].saturated is sat
     assert fit_hierarchies(data, [(1.0, right)], None, cache=cache) is None
+
+
+def test_a_point_outside_the_draws_interval_ends_a_window_of_as_many_draws():
+    """_draws_interval with the stored point: inside the equal-tailed interval, unchanged;
+    below (above) it, the interval starts (ends) at the point and holds ceil(level · d) of
+    the draws — counted here directly — never more than the hull's."""
+    rng = np.random.default_rng(3)
+    d = 400
+    draws = rng.beta(8, 4, size=(d, 3))
+    plain = U_draws(draws.copy(), None)
+    point = np.array([np.median(draws[:, 0]), 0.05, 0.999])
+    held = U_draws(draws.copy(), point)
+    np.testing.assert_allclose(held[0], plain[0])
+    k = int(np.ceil(0.9 * d))
+    for j in (1, 2):
+        lo, hi = held[j]
+        assert lo <= point[j] <= hi
+        assert ((draws[:, j] >= lo) & (draws[:, j] <= hi)).sum() == k
+        assert plain[j, 0] - 1e-12 <= hi if j == 1 else lo <= plain[j, 1] + 1e-12
+        hull = (min(plain[j, 0], point[j]), max(plain[j, 1], point[j]))
+        assert hull[0] <= lo and hi <= hull[1]
+
+
+def U_draws(samples, point):
+    from graspaff.compiler.infer.uncertainty import _draws_interval
+    return _draws_interval(samples, 0.9, point)

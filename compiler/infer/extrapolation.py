@@ -20,8 +20,8 @@ object in turn is removed, the DAG's parameters are fitted on the other objects,
 removed object's own counts ``k`` of ``n`` per action are scored under the beta-binomial
 that the model predicts for an object it has not seen (mean ``p_{-o}``, strength ``m``, the
 fitted row's own posterior variance added). The posterior over a log-spaced grid of ``m``
-(uniform in log m) is kept and every draw of the intervals picks its ``m`` from it, so the
-uncertainty about ``m`` itself is in the interval too. Where the DAG is right the held-out
+(uniform in log m) is kept; the intervals use its mode (type-II maximum likelihood,
+:meth:`Hierarchy.strength`). Where the DAG is right the held-out
 objects agree with it, ``m`` is large and the intervals are the DAG's own (no wider than
 calibration needs); where it is wrong ``m`` is small and every cell leans on its own trials,
 the novel ones on a wide prior. This is empirical Bayes with the structure's own answer as
@@ -93,6 +93,16 @@ class Hierarchy:
     def settings(self) -> dict:
         return hierarchy_settings([(1.0, self)])
 
+    def strength(self) -> float:
+        """The ``m`` of the cells whose structure row has trials: its posterior mode (type-II
+        maximum likelihood, as the population prior's concentration). Where the structure
+        is right the held-out likelihood is flat from some ``m`` on and the posterior's
+        upper part is only the grid's end, so a drawn ``m`` widened every interval by an
+        amount the grid chose (grasp seeds 4000–4011: catalog 96.8–97.3 % drawn, 95.3–96.5 %
+        at the mode); where it is wrong the posterior is narrow and the mode is its
+        centre. The untried rows' ``m`` stays drawn (:meth:`draw`)."""
+        return float(self.strengths[int(np.argmax(self.weights))])
+
     def goal_counts(self) -> np.ndarray:
         """The saturated goal CPT's own counts (BDeu's α taken out), CPT axes."""
         g = self.saturated.schema.goal_index
@@ -106,12 +116,16 @@ class Hierarchy:
 
     def draw(self, structure_answer: Compact, rng: np.random.Generator, counts: np.ndarray,
              nodes, prior_count: float, draw_network) -> Network:
-        """One draw of the saturated network: ``m`` from its posterior, the goal's cells from
-        ``Dir(m · answer + counts)`` (``structure_answer``: the drawn structure's
-        :func:`stability_compact`), the other ancestral ``nodes`` from their posteriors."""
+        """One draw of the saturated network: the goal's cells from ``Dir(m · answer +
+        counts)`` (``structure_answer``: the drawn structure's :func:`stability_compact`),
+        ``m`` at :meth:`strength` where the structure's row has trials and drawn from the
+        untried rows' posterior where it has none (whether the population of tried rows
+        extends to a row no object tried is checked only on the few rows one object tried,
+        a selected set: with that ``m`` at its mode too, k2's novel entries covered 86.5 %),
+        the other ancestral ``nodes`` from their posteriors."""
         sat = self.saturated
         g = sat.schema.goal_index
-        m = float(self.strengths[rng.choice(self.strengths.size, p=self.weights)])
+        m = self.strength()
         p = _on_parents(structure_answer, self.prior_axes(), sat)
         if self.untried is not None and self.untried.any():
             m_u = float(self.strengths[rng.choice(self.strengths.size, p=self.untried_weights)])
@@ -129,16 +143,19 @@ class Hierarchy:
 
 
 def hierarchy_settings(members: list[tuple[float, Hierarchy]]) -> dict:
-    """What the table records of the strengths the draws use: the (weight, hierarchy) of
-    each drawn structure mixed by weight (median and 90 % range of ``m``), the objects held
-    out and cells scored for the network's own structure (the first), and how many distinct
+    """What the table records of the strengths: ``strength``, the ``m`` the heaviest drawn
+    structure uses (:meth:`Hierarchy.strength`); the posteriors of the (weight, hierarchy) of
+    each drawn structure mixed by weight (median and 90 % range of ``m``); the objects held
+    out and cells scored for the network's own structure (the first); and how many distinct
     structures had ``m`` fitted."""
     first = members[0][1]
     mix = sum(w * h.weights for w, h in members)
     lo, mid, hi = np.interp([0.05, 0.5, 0.95], np.cumsum(mix / mix.sum()),
                             np.log(first.strengths))
+    top = max(members, key=lambda wh: wh[0])[1]
     out = {"rule": "each cell Dir(m * structure's answer + own trials), m per structure by "
                    "leave-one-object-out", "held_out": first.held_out, "cells": first.cells,
+           "strength": round(top.strength(), 3),
            "strength_median": round(float(np.exp(mid)), 3),
            "strength_90": [round(float(np.exp(lo)), 3), round(float(np.exp(hi)), 3)]}
     distinct = len({id(h) for _, h in members})

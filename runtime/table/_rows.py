@@ -21,7 +21,7 @@ from __future__ import annotations
 import struct
 from typing import Sequence
 
-from graspaff.runtime.table._format_layout import PackedRows
+from graspaff.runtime.table.format.layout import PackedRows
 
 __all__ = ["TUPLE_BUDGET", "as_tuples", "packed_best", "tuple_blocks", "tuple_cost"]
 

@@ -163,7 +163,7 @@ def test_large_support_counts_switch_to_u32(schema):
 
 
 def test_format_md_matches_the_module():
-    text = (Path(fmt.__file__).parents[1] / "FORMAT.md").read_text()
+    text = (Path(fmt.__file__).parents[2] / "FORMAT.md").read_text()
     assert f"`{fmt.FORMAT_NAME}`" in text and f"version {fmt.FORMAT_VERSION}" in text
     assert str(fmt.SCALE) in text and fmt.PROB_DTYPE in text
     for kind in fmt.BLOCK_KINDS:

@@ -407,7 +407,7 @@ def test_packed_and_tuple_rows_answer_alike(monkeypatch):
     stored entry against the decoded file."""
     from graspaff.runtime.table import _rows
     from graspaff.runtime.table import lookup as Lk
-    from graspaff.runtime.table._format_layout import PackedRows
+    from graspaff.runtime.table.format.layout import PackedRows
     blob = Lk.default_table_path().read_bytes()
     small = Lk.loads_table(blob)
     monkeypatch.setattr(_rows, "TUPLE_BUDGET", 0)

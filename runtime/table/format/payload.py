@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from graspaff.runtime.table._format_layout import (_DTYPES, BLOCK_KINDS, DEFAULT_LIMITS,
+from graspaff.runtime.table.format.layout import (_DTYPES, BLOCK_KINDS, DEFAULT_LIMITS,
                                              NETWORK_BLOCKS, NEXT_MODES, NEXT_REASONS,
                                              NEXT_ROW, NEXT_TIE, OPTIONAL_BLOCKS, PROB_DTYPE,
                                              ROLES, SPARSE_DOMAIN, Limits, c_strides,

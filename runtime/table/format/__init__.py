@@ -1,8 +1,8 @@
 """The compiled-table file format: the one public module that knows it (see FORMAT.md).
 
 Its vocabulary (constants, :class:`Limits`, strides, the row codec) lives in
-:mod:`graspaff.runtime.table._format_layout` and the payload's validation in
-:mod:`graspaff.runtime.table._format_payload`; both are private and re-exported here, so the
+:mod:`graspaff.runtime.table.format.layout` and the payload's validation in
+:mod:`graspaff.runtime.table.format.payload`; both are private and re-exported here, so the
 writer and the loader import the format from this module alone.
 
 The compiler's writer (:mod:`graspaff.compiler.emit.tables`) and the runtime's loader
@@ -39,14 +39,14 @@ import msgpack
 
 # The format's vocabulary and the payload's validation live in two private modules; this
 # one is the public face that the writer and the loader import (FORMAT.md, "Modules").
-from graspaff.runtime.table._format_layout import (BLOCK_KINDS, DEFAULT_LIMITS, FORMAT_NAME,
+from graspaff.runtime.table.format.layout import (BLOCK_KINDS, DEFAULT_LIMITS, FORMAT_NAME,
                                              FORMAT_VERSION, NETWORK_BLOCKS, NEXT_MODES,
                                              NEXT_REASONS, NEXT_ROW, NEXT_TIE, OPTIONAL_BLOCKS,
                                              PACK_OPTIONS,
                                              PROB_DTYPE, ROLES, SCALE, SPARSE_DOMAIN, Limits,
                                              c_strides, decode_keys, decode_rows, encode_rows,
                                              misfit_dtype)
-from graspaff.runtime.table._format_payload import validate_payload
+from graspaff.runtime.table.format.payload import validate_payload
 from graspaff.runtime.errors import (ChecksumError, CorruptTableError, MissingBlockError,
                                      NotATableError, TableLimitError, TableVersionError,
                                      TruncatedTableError)

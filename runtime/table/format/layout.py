@@ -2,7 +2,7 @@
 loader limits, strides and the row codec (FORMAT.md).
 
 Private: import these through :mod:`graspaff.runtime.table.format`, the one public module of the
-format; this module and :mod:`graspaff.runtime.table._format_payload` are its implementation,
+format; this module and :mod:`graspaff.runtime.table.format.payload` are its implementation,
 split so that the payload's validation reads apart from the container.
 
 Standard library only.

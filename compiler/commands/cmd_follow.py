@@ -139,7 +139,7 @@ def _wait_for_turn(args, settings) -> bool:
     from pathlib import Path
 
     from graspaff.compiler.follow import STRUCTURES_SUFFIX, Follower, status_path
-    import graspaff.compiler.build  # noqa: F401
+    import graspaff.compiler.tabulate  # noqa: F401
     import graspaff.compiler.learn.params  # noqa: F401
     saved = Path(str(args.table) + STRUCTURES_SUFFIX)
     scratch = Path(args.table).with_name(f".{Path(args.table).name}.standby-{os.getpid()}")

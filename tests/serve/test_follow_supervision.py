@@ -103,6 +103,29 @@ def _ask(port: int, obj: dict) -> dict:
     return json.loads(buf)
 
 
+def _standby_of(parent: int, deadline: float) -> int:
+    """The pid of ``parent``'s standby follower, alive on two looks 2 s apart (it must not
+    die while it warms up: its imports once named a module that had been renamed)."""
+    def standbys():
+        out = set()
+        for d in Path("/proc").iterdir():
+            try:
+                stat = (d / "stat").read_bytes().rsplit(b")", 1)[1].split()
+                cmd = (d / "cmdline").read_bytes().split(b"\0")
+            except (OSError, IndexError):
+                continue
+            if int(stat[1]) == parent and b"--standby" in cmd and stat[0] != b"Z":
+                out.add(int(d.name))
+        return out
+    while time.monotonic() < deadline:
+        first = standbys()
+        time.sleep(2)
+        kept = first & standbys()
+        if kept:
+            return kept.pop()
+    raise AssertionError("no standby follower stayed up")
+
+
 def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, tmp_path):
     from graspaff.schema import default_schema
     from graspaff.sources import bundled_trials_path
@@ -126,7 +149,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
             time.sleep(0.1)
         info = _ask(port, {"q": "info"})["follow"]
         assert info["follower"] == "running" and info["served_last_trial"] == 300
-        time.sleep(3)   # the standby follower loads meanwhile
+        standby = _standby_of(proc.pid, deadline=time.monotonic() + 60)   # warm, waiting
         os.kill(info["pid"], signal.SIGKILL)
         killed = time.monotonic()
         with TrialStore.open(url) as s:
@@ -138,6 +161,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
             assert time.monotonic() - t0 < 180, info
             time.sleep(0.2)
         assert info["restarts"] == 1 and info["last_exit"] == "killed by SIGKILL"
+        assert info["pid"] == standby   # the warm standby took over, not a cold start
         back = time.monotonic() - killed
         assert info["store_newest_trial"] == 301 and info["store_reachable"] is True
         q = subprocess.run([sys.executable, "-m", "graspaff", "query", "--info", "--table",

@@ -283,6 +283,13 @@ class Follower:
         kept = self._saved_structures(ds)
         if kept is not None:
             self._models = kept
+            # labels committed while this process started (a restarted server's follower
+            # takes seconds on a busy PC): refitted in too, so that its first table is not
+            # older than the one a predecessor still following wrote meanwhile
+            seen = len(self._ids)
+            ds, recorded = self._dataset()
+            if len(self._ids) != seen:
+                self._models = {n: refit(m, ds) for n, m in self._models.items()}
             self._labels_at_structure = ds.n_rows
             self.log.info("structures of the previous follower kept (%s): parameters refitted",
                           ", ".join(kept))

@@ -145,7 +145,12 @@ def unrecognized(parser: argparse.ArgumentParser, extras: Sequence[str]) -> str:
     return f"unexpected argument {word!r}" + (f" (and {len(extras) - 1} more)" if len(extras) > 1 else "")
 
 
-def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def _parser(only: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The command line's parser and each command's module (or its ImportError). With
+    ``only`` (the command about to run) the other commands' modules are neither imported
+    nor configured — their subparsers are there with their help line only: importing and
+    configuring every command costs ~0.3 s of CPU, most of a ``graspaff serve``'s start
+    (a restarted server answers that much sooner; issue 35)."""
     p = Parser(prog="graspaff", description=(
         "Learn which grasp fits which object from robot trials (Bayesian networks), compile "
         "the answers into small tables, and serve them to a robot in constant time."),
@@ -166,6 +171,8 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
         epilog = f"example:\n  {EXAMPLES[name]}" if name in EXAMPLES else None
         sp = sub.add_parser(name, help=help_, description=help_, epilog=epilog,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
+        if only is not None and name != only:
+            continue
         try:
             mod = importlib.import_module(modname)
         except ImportError as exc:   # said when the command is used, never swallowed
@@ -199,6 +206,24 @@ def _add_global_flags(sp: argparse.ArgumentParser, *, nested: bool = False) -> N
                         help="warnings and progress off (also before the command)")
 
 
+def _command_in(argv) -> str | None:
+    """The command ``argv`` names (its first word that is not a global option or the value
+    of ``--log-level``), or ``None`` when there is none or it is not a command (the full
+    parser then says what is wrong)."""
+    argv = [str(a) for a in argv or ()]
+    k = 0
+    while k < len(argv):
+        a = argv[k]
+        if a == "--log-level":
+            k += 2
+            continue
+        if a.startswith("-"):
+            k += 1
+            continue
+        return a if a in COMMANDS else None
+    return None
+
+
 def import_problem(modname: str, exc: ImportError) -> str:
     """Why a subcommand's module did not import, in one line, with what to do."""
     import os
@@ -215,7 +240,7 @@ def import_problem(modname: str, exc: ImportError) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graspaff`` console script and ``python -m graspaff``."""
     _mask_secrets(sys.argv[1:] if argv is None else argv)
-    parser, modules = _parser()
+    parser, modules = _parser(_command_in(sys.argv[1:] if argv is None else argv))
     args, extras = parser.parse_known_args(argv)
     if not args.command and extras:      # 'graspaff --nope': name the option, not the usage
         parser.error(unrecognized(parser, extras))

@@ -21,10 +21,24 @@ answer the same API:
 The standard library only on the SQLite path: the TUI's data layer and the compiler use it.
 """
 
-from graspaff.store.core import TrialStore
-from graspaff.store.migrations import STORE_VERSION
-from graspaff.store.records import ImportResult, LabelRecord, Lease, StationInfo, utc_now
 from graspaff.store.url import is_url, shown
+
+# The store's classes are loaded on first use (PEP 562): importing graspaff.store.url (every
+# command does, to mask passwords) must not load the store, its schema and its SQL with it —
+# about 90 ms of every start-up, ``graspaff serve``'s too.
+_LAZY = {"TrialStore": "core", "STORE_VERSION": "migrations", "ImportResult": "records",
+         "LabelRecord": "records", "Lease": "records", "StationInfo": "records",
+         "utc_now": "records"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib   # lazy (start-up): see _LAZY
+        value = getattr(importlib.import_module(f"graspaff.store.{_LAZY[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'graspaff.store' has no attribute {name!r}")
+
 
 __all__ = ["ImportResult", "LabelRecord", "Lease", "STORE_VERSION", "StationInfo", "TrialStore",
            "is_url", "shown", "utc_now"]

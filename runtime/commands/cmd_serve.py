@@ -102,9 +102,9 @@ def run(args: argparse.Namespace) -> int:
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
-    follower = None
+    follower, later = None, False
     if args.follow or args.store:
-        follower, args.table = _start_follower(args)
+        follower, args.table, later = _start_follower(args)
         args.reload_interval = min(args.reload_interval, 0.02) if args.reload_interval > 0 else 0.02
     from graspaff.runtime.table.location import table_for_reading
     where = table_for_reading(args.table)
@@ -161,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
                      "ask over --tcp/--udp" if (args.can_interface or "").lower() == "virtual"
                      else ""), flush=True)
         print(f"table: {where}", flush=True)  # after the addresses: scripts read those first
+        if later:   # serving the table that is there: now the follower may have the CPU
+            follower.start_first(wait=False)
         _reload_loop(holder, stop, args.reload_interval, args.duration)
         rc = stop.exit_status()
     except KeyboardInterrupt:   # off the main thread, where no handler could be installed
@@ -181,8 +183,15 @@ def run(args: argparse.Namespace) -> int:
 
 def _start_follower(args):
     """``graspaff follow`` as a supervised child process (:mod:`.supervise`); returns the
-    supervisor and the table path once the first table is written (the structures are
-    learned first: seconds)."""
+    supervisor, the table path and whether the follower is still to be started.
+
+    Without a servable table the follower is started and its first table awaited (the
+    structures are learned first: seconds). With one (a restarted server) nothing is
+    started yet: the server serves that table and listens first, then starts the follower
+    (``start_first(wait=False)``) — a follower's start (numpy, scipy, the store's trials)
+    costs a second or more of CPU that would otherwise delay the first answer on a busy
+    controller PC, and meanwhile the previous server's follower, if it is still there,
+    keeps the table current (cmd_follow's parent watch)."""
     import sys
     from pathlib import Path
     from graspaff.cli import require_extra
@@ -207,12 +216,13 @@ def _start_follower(args):
                      logger=logging.getLogger("graspaff.serve"))
     # A table already there (a restarted server) is served at once, the follower's first
     # table swapped in when it comes; a first start waits for the follower's first table.
-    ready = _servable(table)
+    if _servable(table):
+        return sup, str(table), True
     try:
-        sup.start_first(timeout=600, wait=not ready)
+        sup.start_first(timeout=600)
     except (RuntimeError, TimeoutError) as exc:
         raise InputError(str(exc), value=sup.shown) from None
-    return sup, str(table)
+    return sup, str(table), False
 
 
 def _servable(path) -> bool:

@@ -198,3 +198,31 @@ def test_json_lines_number_networks_from_1_like_the_command_line(tmp_path):
     info = ask({"q": "info"})
     assert info["default_network"] == table.default_network + 1
     assert info["networks"][info["default_network"] - 1] == table.networks[table.default_network]
+
+
+def test_a_restarted_server_answers_from_the_table_there_before_it_starts_its_follower(
+        tmp_path, capsys, monkeypatch):
+    """A table already beside the store (a server restarted): the server listens first and
+    only then starts the follower, whose start (numpy, scipy, the trials) would otherwise
+    take the CPU from the server's first answer; a first start waits for the follower."""
+    import shutil
+
+    from graspaff.cli import main
+    from graspaff.schema import default_schema
+    from graspaff.store import TrialStore
+    store, table = tmp_path / "t.sqlite", tmp_path / "t.msgpack"
+    TrialStore(store, default_schema()).close()
+    shutil.copy(Path(__file__).resolve().parents[2] / "tables" / "grasp.msgpack", table)
+    calls = []
+
+    def start_first(self, timeout=600.0, *, wait=True):
+        calls.append((wait, "listening" in capsys.readouterr().out))
+    monkeypatch.setattr(Supervisor, "start_first", start_first)
+    assert main(["serve", "--store", str(store), "--follow", "--table", str(table),
+                 "--tcp", "127.0.0.1:0", "--duration", "0.1"]) == 0
+    assert calls == [(False, True)]
+    table.unlink()    # no table: the follower first, and its first table awaited
+    calls.clear()
+    assert main(["serve", "--store", str(store), "--follow", "--table", str(table),
+                 "--tcp", "127.0.0.1:0", "--duration", "0.1"]) == 2   # (the patched one wrote none)
+    assert calls == [(True, False)] and "cannot open the table" in capsys.readouterr().err

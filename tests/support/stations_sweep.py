@@ -14,7 +14,10 @@ What it measures:
   (the station logs it, limit 5 s);
 * the follower: restarted after each kill (the server's INFO), and for every trial the
   time from its commit (``pg_xact_commit_timestamp``: the cluster runs with
-  ``track_commit_timestamp``) to the first INFO answer whose served table holds it;
+  ``track_commit_timestamp``) to the first INFO answer whose served table holds it
+  (:func:`served_lags`; the judged figure counts from the commit, or from the database's
+  return when an outage came between the commit and the answer — a label committed while
+  the *server* is down or restarting counts from its commit: no excuse for a restart);
 * secrets: for each bad URL form, the commands' output, and every log, grepped for the
   password.
 """
@@ -55,10 +58,12 @@ class Judged:
     follower_restarts: int = 0
     follower_kills: int = 0
     lag: list = field(default_factory=list)             # commit → served, seconds
-    lag_db_up: list = field(default_factory=list)       # … committed while the database was up
-    lag_up: list = field(default_factory=list)          # … and the server too (not restarting)
+    lag_db_up: list = field(default_factory=list)       # judged: from commit or the database's return
+    lag_restart: list = field(default_factory=list)     # … of labels committed around a server restart
+    lag_up: list = field(default_factory=list)          # … of the others
     follower_back: list = field(default_factory=list)   # kill → restarted follower's next table, s
     server_back: list = field(default_factory=list)     # kill → new server's follower's table, s
+    server_answer: list = field(default_factory=list)   # kill → the new server's first INFO, s
     mixed: int = 0
     leaks: list = field(default_factory=list)
     crashes: list = field(default_factory=list)         # (station, exit status, its last error)
@@ -298,7 +303,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
                 t_kill = time.time()
                 old = read_status_pid(server.table)
                 server.kill()
-                server.start()
+                server.start()          # issued the moment the kill is reaped
+                res.server_answer.append(time.time() - t_kill)
                 while read_status_pid(server.table) in (None, old):   # its follower's first look
                     assert time.time() - t_kill < 300, "the new server's follower never wrote"
                     time.sleep(0.05)
@@ -376,23 +382,17 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
         commits = [float(r[0]) for r in s.connection.execute(
             "SELECT extract(epoch from pg_xact_commit_timestamp(xmin)) FROM trials "
             "ORDER BY 1")]
-    # commit → served: trial k (in commit order) is served once the table holds k+1 trials
-    seen = prober.seen
-    j = 0
-    for k, c in enumerate(commits):
-        if c < seen[0][0]:
-            continue   # before the prober's first look (the first table)
-        while j < len(seen) and seen[j][1] < k + 1:
-            j += 1
-        if j == len(seen):
-            break
-        lag = max(0.0, seen[j][0] - c)
-        res.lag.append(lag)
-        if not any(a - 1.0 <= c <= b for a, b in down):
-            res.lag_db_up.append(lag)
-            if not any(a - 1.0 <= c <= b for a, b in server_down):
-                res.lag_up.append(lag)
-    (tmp / "lags.json").write_text(json.dumps({"commits": commits, "seen": seen, "down": down,
+    for c, served in served_lags(commits, prober.seen):
+        res.lag.append(max(0.0, served - c))
+        # the database down between the commit and the answer: from its return
+        start = max([c, *(b for a, b in down if a <= served and b >= c)])
+        lag = max(0.0, served - start)
+        res.lag_db_up.append(lag)
+        if any(a - 1.0 <= c <= b for a, b in server_down):
+            res.lag_restart.append(lag)
+        else:
+            res.lag_up.append(lag)
+    (tmp / "lags.json").write_text(json.dumps({"commits": commits, "seen": prober.seen, "down": down,
                                                "server_down": server_down, "events": events}))
     password = pg_cluster.ADMIN_PW
     printed = []
@@ -406,6 +406,23 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             if password in p.read_text(errors="replace"):
                 res.leaks.append(p.name)
     return res
+
+
+def served_lags(commits, seen):
+    """``(commit time, first time served)`` of every trial committed after the prober's
+    first look: trial k in commit order is served once an INFO answer's table holds k+1
+    trials (the tables are built from the store's trials in commit-order prefixes: a late
+    commit of a lower id is read in the follower's next look, RECHECK)."""
+    j, out = 0, []
+    for k, c in enumerate(commits):
+        if not seen or c < seen[0][0]:
+            continue   # before the prober's first look (the first table)
+        while j < len(seen) and seen[j][1] < k + 1:
+            j += 1
+        if j == len(seen):
+            break
+        out.append((c, seen[j][0]))
+    return out
 
 
 def quantiles(xs) -> str:

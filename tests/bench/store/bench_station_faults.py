@@ -36,6 +36,8 @@ def main() -> int:
     ap.add_argument("--outage", type=float, default=2.0)
     ap.add_argument("--judged", action="store_true", help="the issue-35 sweep (see the module)")
     ap.add_argument("--pause", type=float, default=0.3, help="--judged: seconds between labels")
+    ap.add_argument("--first-seed", type=int, default=0, help="--judged: the first seed")
+    ap.add_argument("--keep", help="--judged: keep each seed's logs in KEEP/seed-N")
     a = ap.parse_args()
     if a.judged:
         return judged(a)
@@ -83,9 +85,11 @@ def judged(a) -> int:
     try:
         cluster.admin("ALTER SYSTEM SET track_commit_timestamp = on")  # commit → served times
         cluster.restart()
-        for seed in range(a.seeds):
-            with tempfile.TemporaryDirectory() as d:
-                r = judged_sweep(cluster, Path(d), schema, seed=seed, reps=a.reps,
+        for seed in range(a.first_seed, a.first_seed + a.seeds):
+            with tempfile.TemporaryDirectory(dir=a.keep) as d:
+                where = Path(d) if not a.keep else Path(a.keep) / f"seed-{seed}"
+                where.mkdir(exist_ok=True)
+                r = judged_sweep(cluster, where, schema, seed=seed, reps=a.reps,
                                  outage_s=a.outage, pause=a.pause)
             rows.append(r)
             print(f"seed {seed}: {r.labels} labels ({r.acked} acknowledged, {r.journaled} "
@@ -95,15 +99,18 @@ def judged(a) -> int:
                   f"progress = SQL after {len(r.syncs)} reconnects, worst "
                   f"{max(r.syncs, default=0):.2f} s, failed {r.sync_fail}; follower killed "
                   f"{r.follower_kills}, back (serving) after each: "
-                  f"{', '.join(f'{x:.1f} s' for x in r.follower_back)}; server killed and back "
-                  f"(its follower's first table) after {', '.join(f'{x:.1f} s' for x in r.server_back)}; "
+                  f"{', '.join(f'{x:.1f} s' for x in r.follower_back)}; server killed, answering "
+                  f"again after {', '.join(f'{x:.2f} s' for x in r.server_answer)}, its follower's "
+                  f"first table after {', '.join(f'{x:.1f} s' for x in r.server_back)}; "
                   f"faults {dict(r.faults)}; "
                   f"password found in {r.leaks or 'nothing'}; station crashes {r.crashes or 'none'}; "
                   f"{r.seconds:.0f} s", flush=True)
-            print(f"  commit → served, all: {quantiles(r.lag)}", flush=True)
-            print(f"  commit → served, the database up: {quantiles(r.lag_db_up)}", flush=True)
-            print(f"  commit → served, the database and the server up: {quantiles(r.lag_up)}",
+            print(f"  commit → served, raw (outages included): {quantiles(r.lag)}", flush=True)
+            print(f"  JUDGED commit (or the database's return) → served: {quantiles(r.lag_db_up)}",
                   flush=True)
+            print(f"    … committed from 1 s before a server kill to its new follower's first "
+                  f"table: {quantiles(r.lag_restart)}", flush=True)
+            print(f"    … the others: {quantiles(r.lag_up)}", flush=True)
     finally:
         cluster.close()
     allsync = [x for r in rows for x in r.syncs]
@@ -116,10 +123,14 @@ def judged(a) -> int:
           f"{sum(r.follower_kills for r in rows)}, each restarted (worst back after "
           f"{max((x for r in rows for x in r.follower_back), default=0):.1f} s); "
           f"password leaks {sum(len(r.leaks) for r in rows)}")
-    print(f"commit → served (the database up): {quantiles([x for r in rows for x in r.lag_db_up])}")
-    print(f"commit → served (the database and the server up): "
-          f"{quantiles([x for r in rows for x in r.lag_up])}")
-    print(f"commit → served (all): {quantiles([x for r in rows for x in r.lag])}")
+    print(f"JUDGED commit (or the database's return) → served: "
+          f"{quantiles([x for r in rows for x in r.lag_db_up])}; per seed worst "
+          f"{', '.join(f'{max(r.lag_db_up, default=0):.2f} s' for r in rows)}")
+    print(f"  … around server restarts: {quantiles([x for r in rows for x in r.lag_restart])}; "
+          f"the server answering again after a kill: worst "
+          f"{max((x for r in rows for x in r.server_answer), default=0):.2f} s")
+    print(f"  … the others: {quantiles([x for r in rows for x in r.lag_up])}")
+    print(f"commit → served, raw (outages included): {quantiles([x for r in rows for x in r.lag])}")
     return 0
 
 

@@ -92,7 +92,13 @@ def _watch_parent(stop, table) -> None:
     server is gone (a SIGKILL), keep the table current until a successor's follower writes
     its first look at the store (the status file names another pid) — a restarted server
     serves the table that is there at once, so its answers keep following meanwhile — and
-    stop then, or after :data:`ORPHAN_GRACE` seconds: never two followers for long."""
+    stop then, or after :data:`ORPHAN_GRACE` seconds: never two followers for long.
+
+    Meanwhile this process also *answers* on the server's TCP listener, which it inherited
+    (``GRASPAFF_FOLLOW_LISTEN``, :func:`_answer_meanwhile`): the clients' questions are
+    not left waiting for the successor server's start (a Python start, a second or more on
+    a busy PC); the successor binds the same port (SO_REUSEPORT), both answer from the same
+    file until this one stops."""
     import os
     import time
 
@@ -111,18 +117,51 @@ def _watch_parent(stop, table) -> None:
 
     def watch():
         while not stop.is_set() and os.getppid() == int(parent):
-            time.sleep(0.2)
+            time.sleep(0.05)
         if stop.is_set():
             return
-        log.warning("the server (pid %s) is gone: the follower keeps the table current until "
-                    "a successor's follower takes over (at most %.0f s)", parent, ORPHAN_GRACE)
+        answering = _answer_meanwhile(table, log)
+        log.warning("the server (pid %s) is gone: the follower keeps the table current%s until "
+                    "a successor's follower takes over (at most %.0f s)", parent,
+                    " and answers on its socket" if answering else "", ORPHAN_GRACE)
         end = time.monotonic() + ORPHAN_GRACE
         while not stop.is_set() and not successor() and time.monotonic() < end:
-            time.sleep(0.05)
+            if answering:
+                answering[1].maybe_reload()
+            time.sleep(0.02)
+        if answering:
+            answering[0].stop()
         log.warning("the follower stops (%s)", "a successor took over" if successor()
                     else "no successor came")
         stop.set()
     threading.Thread(target=watch, name="graspaff-parent-watch", daemon=True).start()
+
+
+def _answer_meanwhile(table, log):
+    """Answer on the dead server's inherited TCP listener from ``table`` (TCP only: a CAN
+    bus, UDP or YARP port waits for the new server); ``(server thread, holder)`` or
+    ``None`` (no listener inherited, or it cannot be used)."""
+    import os
+    import socket
+
+    from graspaff.runtime.commands.supervise import LISTEN_ENV, staleness
+    from graspaff.runtime.table.reload import TableHolder
+    from graspaff.runtime.transport.server import ServerThread, SocketServer
+    fd = os.environ.get(LISTEN_ENV, "")
+    if not fd.isdigit():
+        return None
+    try:
+        sock = socket.socket(fileno=int(fd))
+        holder = TableHolder(table, logger=logging.getLogger("graspaff.follow.reload"))
+        holder.follow_status = lambda: {"follower": "running", "server": "gone", "restarts": None,
+                                        "last_exit": None, "pid": os.getpid(),
+                                        **staleness(table, holder.table)}
+        server = ServerThread(SocketServer(holder, logger=logging.getLogger("graspaff.server"),
+                                           listener=sock)).start()
+    except Exception as exc:  # noqa: BLE001 — answering meanwhile is a bonus, never a failure
+        log.warning("cannot answer on the server's socket: %s", exc)
+        return None
+    return server, holder
 
 
 def _wait_for_turn(args, settings) -> bool:

@@ -102,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
-    follower, later = None, False
+    follower, later, listener = None, False, None
     if args.follow or args.store:
-        follower, args.table, later = _start_follower(args)
+        if tcp:   # bound first: every follower inherits it (supervise.py, cmd_follow)
+            listener = _listen_early(tcp)
+        follower, args.table, later = _start_follower(args, listener)
         args.reload_interval = min(args.reload_interval, 0.02) if args.reload_interval > 0 else 0.02
     from graspaff.runtime.table.location import table_for_reading
     where = table_for_reading(args.table)
@@ -145,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
                                connect_rate=args.connect_rate or None,
                                frame_timeout=args.frame_timeout, json_lines=not args.no_json)
             try:
-                server = ServerThread(SocketServer(holder, cfg, logger=logging.getLogger("graspaff.server"))).start()
+                server = ServerThread(SocketServer(holder, cfg, logger=logging.getLogger("graspaff.server"),
+                                                   listener=listener)).start()
             except OSError as exc:
                 raise InputError(f"cannot listen: {exc.strerror or exc}", value=f"{tcp or udp}") from None
             s = server.server
@@ -181,7 +184,24 @@ def run(args: argparse.Namespace) -> int:
     return rc
 
 
-def _start_follower(args):
+def _listen_early(tcp):
+    """The TCP listener of ``serve --follow``, bound before the follower starts so that
+    every follower inherits it: when this server dies (a SIGKILL) its follower answers on
+    it from the table it keeps current until a successor server's follower takes over —
+    the answers do not wait for the new server's Python start (cmd_follow). SO_REUSEPORT:
+    the successor binds the same port while the old socket is still open."""
+    from graspaff.errors import InputError
+    from graspaff.runtime.transport.server import ServerConfig
+    from graspaff.runtime.transport.slots import listen_socket
+    cfg = ServerConfig()
+    try:
+        return listen_socket(tcp[0], tcp[1], backlog=cfg.listen_backlog,
+                             recv_buffer=cfg.kernel_recv_buffer, reuse_port=True)
+    except OSError as exc:
+        raise InputError(f"cannot listen: {exc.strerror or exc}", value=f"{tcp}") from None
+
+
+def _start_follower(args, listener=None):
     """``graspaff follow`` as a supervised child process (:mod:`.supervise`); returns the
     supervisor, the table path and whether the follower is still to be started.
 
@@ -213,7 +233,8 @@ def _start_follower(args):
     cmd = [sys.executable, "-m", "graspaff", "follow", "--store", str(args.store),
            "--table", str(table), "--structure-every", str(args.structure_every)]
     sup = Supervisor(cmd, table, shown=f"follow --store {shown(args.store)} --table {table}",
-                     logger=logging.getLogger("graspaff.serve"))
+                     logger=logging.getLogger("graspaff.serve"),
+                     listener=None if listener is None else listener.fileno())
     # A table already there (a restarted server) is served at once, the follower's first
     # table swapped in when it comes; a first start waits for the follower's first table.
     if _servable(table):

@@ -16,7 +16,10 @@ exits the standby is told to go at once (one line on its stdin) after the backof
 new standby is started behind it; the new follower's first table then takes one parameter
 update (it refits the structures its predecessor saved). A standby that died is replaced.
 
-Meanwhile the server keeps answering from the last table it loaded. :meth:`status` is what
+Meanwhile the server keeps answering from the last table it loaded. With ``listener``
+(the server's TCP listening socket, by fd) every follower inherits that socket
+(:data:`LISTEN_ENV`): one whose server died answers on it until a successor takes over
+(cmd_follow), so a server's crash does not stop the answers. :meth:`status` is what
 INFO and the logs say about staleness: the supervision (state, restarts, last exit) and the
 follower's status file (:data:`STATUS_SUFFIX`, written by :mod:`graspaff.compiler.follow`:
 the store's newest label as the follower last saw it, whether the store was reachable).
@@ -36,9 +39,10 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
-__all__ = ["STATUS_SUFFIX", "Supervisor", "exit_text", "read_status"]
+__all__ = ["LISTEN_ENV", "STATUS_SUFFIX", "Supervisor", "exit_text", "read_status", "staleness"]
 
 STATUS_SUFFIX = ".follow.json"   # the same name as graspaff.compiler.follow.STATUS_SUFFIX
+LISTEN_ENV = "GRASPAFF_FOLLOW_LISTEN"   # the inherited listening socket's fd (cmd_follow)
 
 
 def exit_text(code: int | None) -> str:
@@ -69,7 +73,8 @@ class Supervisor:
     def __init__(self, cmd: Sequence[str], table: str | os.PathLike, *, shown: str = "",
                  logger: logging.Logger | None = None, backoff: float = 0.2,
                  max_backoff: float = 30.0, healthy: float = 60.0, give_up: int = 5,
-                 popen: Callable = subprocess.Popen, standby: bool = True):
+                 popen: Callable = subprocess.Popen, standby: bool = True,
+                 listener: int | None = None):
         self.cmd, self.table, self.shown = list(cmd), Path(table), shown or "graspaff follow"
         self.log = logger or logging.getLogger("graspaff.serve")
         self.backoff, self.max_backoff = float(backoff), float(max_backoff)
@@ -87,12 +92,22 @@ class Supervisor:
         self._thread: threading.Thread | None = None
         self.standby: subprocess.Popen | None = None
         self.use_standby = standby   # a warm follower ready (``cmd`` takes --standby)
+        # the server's listening socket (its fd), inherited by every follower: one whose
+        # server died answers on it until a successor takes over (cmd_follow)
+        self.listener = listener
 
     # --- the child -------------------------------------------------------------------------
     def _env(self) -> dict:
         # the follower ends itself when this process dies (a SIGKILLed server leaves no
         # orphan writing the table beside the next server's follower): cmd_follow watches
-        return {**os.environ, "GRASPAFF_FOLLOW_PARENT": str(os.getpid())}
+        env = {**os.environ, "GRASPAFF_FOLLOW_PARENT": str(os.getpid())}
+        if self.listener is not None:
+            env[LISTEN_ENV] = str(self.listener)
+        return env
+
+    def _start(self, cmd, stdin):
+        extra = {} if self.listener is None else {"pass_fds": (self.listener,)}
+        return self._popen(cmd, stdin=stdin, env=self._env(), **extra)
 
     def _spawn(self) -> subprocess.Popen:
         sb, self.standby = self.standby, None
@@ -107,7 +122,7 @@ class Supervisor:
         else:
             child = None
         if child is None:
-            child = self._popen(self.cmd, stdin=subprocess.DEVNULL, env=self._env())
+            child = self._start(self.cmd, subprocess.DEVNULL)
         with self._lock:
             self.child, self.state, self._started = child, "running", time.monotonic()
         self._spawn_standby()
@@ -131,7 +146,7 @@ class Supervisor:
         if self._stop.is_set() or self.child is not child or child.poll() is not None:
             return
         try:
-            sb = self._popen([*self.cmd, "--standby"], stdin=subprocess.PIPE, env=self._env())
+            sb = self._start([*self.cmd, "--standby"], subprocess.PIPE)
             with self._lock:
                 if self._stop.is_set() or self.standby is not None:
                     extra = sb
@@ -214,22 +229,8 @@ class Supervisor:
             out = {"follower": self.state, "restarts": self.restarts,
                    "last_exit": self.last_exit,
                    "pid": None if self.child is None or self.state != "running" else self.child.pid}
-        update = {}
-        if served is not None:
-            update = (getattr(served, "provenance", {}).get("params") or {}).get("update") or {}
-        out["served_trials"] = (getattr(served, "provenance", {}) or {}).get("n_trials") \
-            if served is not None else None
-        out["served_last_trial"] = update.get("last_trial")
-        out["served_last_at"] = update.get("last_recorded_at")
-        st = read_status(self.table) or {}
-        out["store_newest_trial"] = st.get("store_newest_trial")
-        out["store_newest_at"] = st.get("store_newest_at")
-        out["store_reachable"] = st.get("store_reachable")
-        checked = st.get("checked_at")
-        out["checked_s_ago"] = None if checked is None else round(max(0.0, time.time() - checked), 3)
-        newest, served_id = out["store_newest_trial"], out["served_last_trial"]
-        out["current"] = (newest is not None and served_id is not None and served_id >= newest
-                          and self.state == "running")
+        out.update(staleness(self.table, served))
+        out["current"] = out["current"] and self.state == "running"
         return out
 
     def stop(self, timeout: float = 10.0) -> None:
@@ -258,6 +259,28 @@ class Supervisor:
         self.state = "stopped"
         if self._thread is not None:
             self._thread.join(timeout=2)
+
+
+def staleness(table, served) -> dict:
+    """How stale ``served`` (the table served now: its provenance names the last label it
+    holds) is against the follower's status file beside ``table``: the INFO fields
+    ``served_*``, ``store_*``, ``checked_s_ago`` and ``current``."""
+    update, out = {}, {}
+    if served is not None:
+        update = (getattr(served, "provenance", {}).get("params") or {}).get("update") or {}
+    out["served_trials"] = (getattr(served, "provenance", {}) or {}).get("n_trials") \
+        if served is not None else None
+    out["served_last_trial"] = update.get("last_trial")
+    out["served_last_at"] = update.get("last_recorded_at")
+    st = read_status(table) or {}
+    out["store_newest_trial"] = st.get("store_newest_trial")
+    out["store_newest_at"] = st.get("store_newest_at")
+    out["store_reachable"] = st.get("store_reachable")
+    checked = st.get("checked_at")
+    out["checked_s_ago"] = None if checked is None else round(max(0.0, time.time() - checked), 3)
+    newest, served_id = out["store_newest_trial"], out["served_last_trial"]
+    out["current"] = newest is not None and served_id is not None and served_id >= newest
+    return out
 
 
 class _Exited:

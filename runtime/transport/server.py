@@ -120,6 +120,7 @@ class ServerConfig:
     log_interval: float = 10.0      # the client log's interval
     kernel_send_buffer: int | None = None  # SO_SNDBUF per connection (None: the OS default)
     kernel_recv_buffer: int | None = 256 * 1024  # SO_RCVBUF per connection (None: autotuned)
+    reuse_port: bool = False        # SO_REUSEPORT on the TCP listener (serve --follow: slots.py)
 
 
 @dataclass
@@ -145,7 +146,10 @@ class SocketServer(SlotKeeper):
 
     def __init__(self, source=None, config: ServerConfig | None = None, *,
                  responder: Responder | None = None, logger: logging.Logger | None = None,
-                 on_announce=None):
+                 on_announce=None, listener: socket.socket | None = None):
+        # ``listener``: a TCP socket already listening, accepted on instead of binding one
+        # (serve --follow binds before its follower starts, which inherits it; cmd_follow)
+        self._adopted = listener
         self.config = config or ServerConfig()
         self.log = logger or _LOG
         self.responder = responder or Responder(source, on_announce=on_announce, logger=self.log)
@@ -186,8 +190,10 @@ class SocketServer(SlotKeeper):
     async def start(self) -> "SocketServer":
         self.loop = asyncio.get_running_loop()
         cfg = self.config
-        if cfg.tcp_port is not None:
-            self._listener = self._listen(cfg.host, cfg.tcp_port)
+        if self._adopted is not None or cfg.tcp_port is not None:
+            if self._adopted is not None:
+                self._adopted.setblocking(False)
+            self._listener = self._adopted or self._listen(cfg.host, cfg.tcp_port)
             self.tcp_address = self._listener.getsockname()[:2]
             self.loop.add_reader(self._listener, self._accept_ready)
             self.log.info("TCP server on %s:%d", *self.tcp_address)

@@ -15,7 +15,33 @@ import time
 
 from graspaff.runtime.transport.connection import TcpConnection
 
-__all__ = ["SlotKeeper"]
+__all__ = ["SlotKeeper", "listen_socket"]
+
+
+def listen_socket(host: str, port: int, *, backlog: int = 4096, recv_buffer: int | None = None,
+                  reuse_port: bool = False) -> socket.socket:
+    """A non-blocking TCP socket listening on ``host:port``. ``reuse_port`` (SO_REUSEPORT,
+    where the OS has it): another socket of this user may listen on the same port while this
+    one is open — how ``serve --follow`` restarted after a crash binds its port while the old
+    server's follower still answers on the old socket (cmd_follow: the answers never stop)."""
+    family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                                                      flags=socket.AI_PASSIVE)[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if reuse_port and hasattr(socket, "SO_REUSEPORT"):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        if recv_buffer:
+            # inherited by every accepted socket: what the kernel may hold for one
+            # connection whose reading is paused (otherwise autotuned up to MiBs each)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer)
+        sock.bind(addr)
+        sock.listen(backlog)
+        sock.setblocking(False)
+    except OSError:
+        sock.close()
+        raise
+    return sock
 
 
 def _reset(sock: socket.socket) -> None:
@@ -41,22 +67,9 @@ class SlotKeeper:
     # address's rate under pressure, or past a limit with nobody to evict) is reset on the
     # bare socket, before any transport exists.
     def _listen(self, host: str, port: int) -> socket.socket:
-        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
-                                                          flags=socket.AI_PASSIVE)[0]
-        sock = socket.socket(family, kind, proto)
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            if self.config.kernel_recv_buffer:
-                # inherited by every accepted socket: what the kernel may hold for one
-                # connection whose reading is paused (otherwise autotuned up to MiBs each)
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.config.kernel_recv_buffer)
-            sock.bind(addr)
-            sock.listen(self.config.listen_backlog)
-            sock.setblocking(False)
-        except OSError:
-            sock.close()
-            raise
-        return sock
+        cfg = self.config
+        return listen_socket(host, port, backlog=cfg.listen_backlog,
+                             recv_buffer=cfg.kernel_recv_buffer, reuse_port=cfg.reuse_port)
 
     def _accept_ready(self) -> None:
         # Drain the accept queue (up to accept_budget, for at most accept_time): a queue

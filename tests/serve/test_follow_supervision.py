@@ -226,3 +226,60 @@ def test_a_restarted_server_answers_from_the_table_there_before_it_starts_its_fo
     assert main(["serve", "--store", str(store), "--follow", "--table", str(table),
                  "--tcp", "127.0.0.1:0", "--duration", "0.1"]) == 2   # (the patched one wrote none)
     assert calls == [(True, False)] and "cannot open the table" in capsys.readouterr().err
+
+
+def test_a_killed_servers_follower_answers_on_its_socket_until_a_successor_takes_over(tmp_path):
+    """serve --follow SIGKILLed: its follower, which inherited the listening socket, answers
+    on it at once (labels still reach the answers) without waiting for a new server's
+    start; a new server binds the same port meanwhile, and the old follower stops once the
+    new one's follower took over."""
+    from graspaff.schema import default_schema
+    from graspaff.sources import bundled_trials_path
+    from graspaff.store import TrialStore
+    from graspaff.trials import read_trials_csv
+    schema = default_schema()
+    trials = read_trials_csv(bundled_trials_path(), schema)
+    store, table, port = tmp_path / "t.sqlite", tmp_path / "t.msgpack", _free_port()
+    with TrialStore(store, schema) as s:
+        s.add_trials(trials[:150])
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+    def serve(k):
+        out = tmp_path / f"out{k}"
+        p = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--store", str(store),
+                              "--follow", "--tcp", f"127.0.0.1:{port}"],
+                             stdout=open(out, "w"), stderr=open(tmp_path / f"err{k}", "w"), env=env)
+        t0 = time.monotonic()
+        while "listening" not in out.read_text():
+            assert p.poll() is None and time.monotonic() - t0 < 120, (tmp_path / f"err{k}").read_text()
+            time.sleep(0.05)
+        return p
+
+    first = serve(1)
+    second = None
+    try:
+        old = _ask(port, {"q": "info"})["follow"]["pid"]
+        first.kill()
+        first.wait()
+        info = _ask(port, {"q": "info"})     # nobody restarted the server yet
+        assert info["ok"] and info["follow"]["server"] == "gone" and info["follow"]["pid"] == old
+        with TrialStore.open(store) as s:
+            s.add_trial(trials[150].codes, object=trials[150].object)
+        t0 = time.monotonic()
+        while _ask(port, {"q": "info"})["follow"]["served_last_trial"] != 151:
+            assert time.monotonic() - t0 < 60
+            time.sleep(0.1)
+        second = serve(2)                   # binds the port the old follower answers on
+        t0 = time.monotonic()
+        while Path(f"/proc/{old}").exists() and not _zombie(old):
+            assert time.monotonic() - t0 < 90, "the old follower did not stop"
+            time.sleep(0.1)
+        info = _ask(port, {"q": "info"})["follow"]
+        assert info.get("server") is None and info["served_last_trial"] == 151
+    finally:
+        for p in (first, second):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(timeout=30)
+    err = (tmp_path / "err1").read_text()
+    assert "answers on its socket" in err and "a successor took over" in err

@@ -112,10 +112,12 @@ class Server:
              "--structure-every", "1000000"],
             stdout=out, stderr=err, env={**os.environ, "PYTHONUNBUFFERED": "1"})
         t0 = time.monotonic()
-        while _ask(self.port, {"q": "info"}, 0.5) is None:
+        # this process listening (a killed server's follower may be answering meanwhile)
+        while "listening" not in (self.tmp / f"serve-{self.starts}.out").read_text() or \
+                _ask(self.port, {"q": "info"}, 0.5) is None:
             if self.proc.poll() is not None or time.monotonic() - t0 > timeout:
                 raise AssertionError(f"serve did not start: {(self.tmp / f'serve-{self.starts}.err').read_text()[-2000:]}")
-            time.sleep(0.2)
+            time.sleep(0.02)
 
     def kill(self) -> None:
         os.kill(self.proc.pid, signal.SIGKILL)

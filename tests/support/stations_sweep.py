@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import socket
 import statistics
@@ -199,7 +200,10 @@ def _bad_urls(cluster, tmp: Path, password: str) -> list[tuple[str, str]]:
 
 def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, stations: int = 4,
                  outages: int = 2, outage_s: float = 30.0, kills: int = 12,
-                 pause: float = 0.15, gap: tuple[float, float] = (2.0, 5.0)) -> Judged:
+                 pause: float = 0.15, gap: tuple[float, float] = (2.0, 5.0),
+                 tmux: bool = False) -> Judged:
+    """The sweep (see the module); ``tmux``: the stations are real TUIs in tmux windows
+    (stations_tmux.py: keys in, progress and acknowledgements read from the screen)."""
     from dataclasses import replace
 
     from graspaff.sources import bundled_trials_path
@@ -229,17 +233,35 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
     logs = {n: tmp / f"{n}.log" for n in names}
     args = {n: ["station", f"{url}?application_name=graspaff-{n}", n,
                 str(tmp / f"journal-{n}.sqlite"), str(logs[n]), str(pause)] for n in names}
-    procs = {n: _spawn(args[n], logs[n]) for n in names}
+    fleet = None
+    if tmux:
+        from stations_tmux import TuiFleet
+
+        def sql_done():
+            with TrialStore.open(url) as s:
+                return len(s.done_items(plan.id))
+        fleet = TuiFleet(tmp, lambda n: f"{url}?application_name=graspaff-{n}", names, sql_done,
+                         pause=pause)
+        procs = {}
+    else:
+        procs = {n: _spawn(args[n], logs[n]) for n in names}
     imp = None
     down: list[tuple[float, float]] = []     # (from, to) wall times: the database down
     server_down: list[tuple[float, float]] = []   # … the server killed until it answers again
     events: list[tuple[float, str, float]] = []   # (start, fault, end)
 
     def live(n):
-        return procs[n].poll() is None
+        return fleet.live(n) if fleet else procs[n].poll() is None
 
     def reaped(n):
         """A station that ended by itself with an error: recorded, and started again."""
+        if fleet:   # a TUI that ended by itself: its pane's exit status file
+            ex = tmp / f"{n}.exit"
+            codes = ex.read_text().split() if ex.exists() else []
+            bad = [c for c in codes if c not in ("0", "137")]   # 137: our SIGKILL
+            if len(bad) > sum(1 for c in res.crashes if c[0] == n):
+                res.crashes.append((n, bad[-1], "tui exited"))
+            return
         code = procs[n].poll()
         if code not in (None, 0):
             err = (Path(str(logs[n]) + ".err").read_text(errors="replace").strip().splitlines()
@@ -248,7 +270,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             procs[n] = _spawn(args[n], logs[n])
     try:
         t0 = time.monotonic()
-        while not all(logs[n].exists() and logs[n].read_text().count("\nack ") >= 3 for n in names):
+        while not all(logs[n].exists() and len(re.findall(r"\nack", logs[n].read_text())) >= 3
+                      for n in names):
             assert time.monotonic() - t0 < 180, "the stations never started labelling"
             time.sleep(0.2)
         # The faults: `kills` SIGKILLs (stations, 2 of the follower, 2 of the server), each
@@ -281,9 +304,13 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
                 if not alive:
                     continue
                 n = rng.choice(alive)
-                os.kill(procs[n].pid, signal.SIGKILL)
-                procs[n].wait()
-                procs[n] = _spawn(args[n], logs[n])
+                if fleet:
+                    if not fleet.kill(n):
+                        continue
+                else:
+                    os.kill(procs[n].pid, signal.SIGKILL)
+                    procs[n].wait()
+                    procs[n] = _spawn(args[n], logs[n])
             elif what == "follower":
                 info = _ask(server.port, {"q": "info"})
                 pid = (info or {}).get("follow", {}).get("pid")
@@ -315,7 +342,7 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             res.faults[f"{kind} {what}".strip()] += 1
             events.append((now, f"{kind} {what}".strip(), time.time()))
         end = time.monotonic() + 900
-        while any(live(n) or procs[n].returncode not in (0,) for n in names):
+        while any(live(n) or (not fleet and procs[n].returncode not in (0,)) for n in names):
             for n in names:
                 reaped(n)
             assert time.monotonic() < end, "the stations did not finish"
@@ -333,6 +360,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
     finally:
         prober.stop.set()
         prober.join(timeout=5)
+        if fleet:
+            fleet.close()
         for p in [*procs.values(), *([imp] if imp else [])]:
             if p.poll() is None:
                 p.kill()
@@ -362,13 +391,19 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             elif parts[0] == "waiting":
                 res.waits += 1
     with TrialStore.open(url) as s:
+        lost_unseen = 0
+        if fleet:   # the TUIs' screens read back (stations_tmux.read_tui_logs)
+            from stations_tmux import read_tui_logs
+            acked, tried, got = read_tui_logs(logs, s, plan)
+            res.journaled, res.syncs, res.sync_fail = got["journaled"], got["syncs"], got["sync_fail"]
+            res.waits, lost_unseen = got["waits"], got["lost"]
         rows = s.connection.execute(
             "SELECT uid, station, plan_item FROM trials WHERE uid IS NOT NULL").fetchall()
         stored = Counter(u for u, _, _ in rows)
         linked_of = {u: item for u, _, item in rows}
         res.labels = len(rows)
         res.acked = sum(len(a) for a in acked.values())
-        res.lost = sum(1 for n in names for u in acked[n] if u not in stored)
+        res.lost = lost_unseen + sum(1 for n in names for u in acked[n] if u not in stored)
         res.duplicates = sum(c - 1 for c in stored.values())
         res.double_linked = sum(1 for c in s.plan_item_labels(plan.id).values() if c > 1)
         res.extra_trials = sum(1 for n in names for u, item in tried[n].items()
@@ -404,7 +439,7 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
         if password in text:
             res.leaks.append(form)
     for p in tmp.iterdir():
-        if p.suffix in (".out", ".err", ".log") or p.name.endswith((".log.err", ".log.out")):
+        if p.suffix in (".out", ".err", ".log", ".pane") or p.name.endswith((".log.err", ".log.out")):
             if password in p.read_text(errors="replace"):
                 res.leaks.append(p.name)
     return res

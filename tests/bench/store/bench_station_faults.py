@@ -7,7 +7,19 @@
 an importer, ``serve --store URL --follow`` throughout, two 30 s outages, 12 SIGKILLs
 (stations, the follower twice, the server twice), every station's backend terminated once;
 it prints per seed and over the seeds the label checks, progress-to-SQL after reconnects,
-the follower's restarts, commit → served latency and the password grep.
+the follower's restarts, commit → served latency and the password grep. ``--tmux``: the 4
+stations are real TUIs in tmux windows (tests/support/stations_tmux.py), their progress and
+acknowledgements read from the screens, the screens grepped for the password too.
+
+Commit → served, the judged figure: for every trial, from its commit
+(``pg_xact_commit_timestamp``) to the first INFO answer (asked every 50 ms) whose served
+table holds it; when the database was down between the commit and that answer (a label
+committed just before ``pg_ctl stop``), from the database's return instead. A label
+committed while the *server* is killed and restarting counts from its commit: the sweep
+issues the restart the moment the killed server is reaped, so "the later of the commit and
+the restart being issued" is the commit for every such label — the strict measure, no
+window excused. Printed also split into the labels committed from 1 s before a server kill
+to its new follower's first table, and the others.
 
 Each seed: 4 station processes and an importer on one PostgreSQL (tests/support/stations_faults.py),
 ``--faults`` faults at random moments (SIGKILLs and server restarts, the last one an
@@ -38,6 +50,8 @@ def main() -> int:
     ap.add_argument("--pause", type=float, default=0.3, help="--judged: seconds between labels")
     ap.add_argument("--first-seed", type=int, default=0, help="--judged: the first seed")
     ap.add_argument("--keep", help="--judged: keep each seed's logs in KEEP/seed-N")
+    ap.add_argument("--tmux", action="store_true",
+                    help="--judged: the stations are TUIs in tmux (tests/support/stations_tmux.py)")
     a = ap.parse_args()
     if a.judged:
         return judged(a)
@@ -90,7 +104,7 @@ def judged(a) -> int:
                 where = Path(d) if not a.keep else Path(a.keep) / f"seed-{seed}"
                 where.mkdir(exist_ok=True)
                 r = judged_sweep(cluster, where, schema, seed=seed, reps=a.reps,
-                                 outage_s=a.outage, pause=a.pause)
+                                 outage_s=a.outage, pause=a.pause, tmux=a.tmux)
             rows.append(r)
             print(f"seed {seed}: {r.labels} labels ({r.acked} acknowledged, {r.journaled} "
                   f"journaled offline, {r.extra_trials} extra trials), lost {r.lost}, "

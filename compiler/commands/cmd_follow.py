@@ -107,6 +107,10 @@ def _watch_parent(stop, table) -> None:
     if not parent.isdigit():
         return
     log = logging.getLogger("graspaff.follow")
+    from graspaff.runtime.commands.supervise import LISTEN_ENV
+    if os.environ.get(LISTEN_ENV):   # imported now, not when the server has just died
+        import graspaff.runtime.table.reload  # noqa: F401
+        import graspaff.runtime.transport.server  # noqa: F401
 
     def successor() -> bool:
         try:

@@ -390,12 +390,30 @@ class Follower:
         self._models = {n: refit(m, ds) for n, m in self._models.items()}
         return self._write(ds, recorded, kind, changed, t0)
 
-    def run(self, stop, duration: float | None = None) -> None:
-        """:meth:`start`, then :meth:`step` every ``poll`` seconds until ``stop`` is set
-        (anything with ``is_set()`` and ``wait(timeout)``: a :class:`threading.Event`, or the
-        command's :class:`~graspaff.runtime.commands.stopping.StopSignals`)."""
+    def take_over(self, table: str | Path) -> Update:
+        """A warm standby (started on a scratch table) becomes the follower of ``table``:
+        it reads only the trials committed since it warmed up, takes the structures saved
+        beside ``table`` now (its predecessor may have re-learned them meanwhile; else it
+        keeps its own) and writes the table — one parameter update, not a start that reads
+        every trial again (seconds over a busy database)."""
+        t0 = time.perf_counter()
+        self.table_path = Path(table)
+        self.structures_path = Path(str(table) + STRUCTURES_SUFFIX)
+        self._version = self._store.data_version()
+        ds, recorded = self._dataset()
+        kept = self._saved_structures(ds)
+        self._models = kept if kept is not None else {n: refit(m, ds) for n, m in self._models.items()}
+        self._labels_at_structure = ds.n_rows
+        return self._write(ds, recorded, "parameters", [], t0)
+
+    def run(self, stop, duration: float | None = None, *, started: bool = False) -> None:
+        """:meth:`start` (unless ``started``: :meth:`take_over` wrote the first table), then
+        :meth:`step` every ``poll`` seconds until ``stop`` is set (anything with ``is_set()``
+        and ``wait(timeout)``: a :class:`threading.Event`, or the command's
+        :class:`~graspaff.runtime.commands.stopping.StopSignals`)."""
         end = None if duration is None else time.monotonic() + duration
-        self.start()
+        if not started:
+            self.start()
         while not stop.is_set() and (end is None or time.monotonic() < end):
             try:
                 self.step()

@@ -67,15 +67,28 @@ def run(args: argparse.Namespace) -> int:
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,
                               structure_every=args.structure_every, intervals=args.intervals,
                               poll=args.poll, verify=args.verify)
-    if args.standby and not _wait_for_turn(args, settings):
-        return 0
-    follower = Follower(args.store, args.table, settings)
+    follower = None
+    if args.standby:
+        go, warm = _wait_for_turn(args, settings)
+        if not go:
+            return 0
+        if warm is not None:   # the warm standby's trials and models carry on: no start
+            try:
+                warm.log = logging.getLogger("graspaff.follow")
+                warm.take_over(args.table)
+                follower = warm
+            except Exception as exc:  # noqa: BLE001 — the database away, say: start afresh
+                logging.getLogger("graspaff.follow").info("the standby starts afresh (%s)", exc)
+                warm.close()
+    started = follower is not None
+    if follower is None:
+        follower = Follower(args.store, args.table, settings)
     stop = StopSignals().install(sigint=False)   # Ctrl-C interrupts learning at once
     _watch_parent(stop, args.table)
     if threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGUSR1"):
         signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
     try:
-        follower.run(stop, args.duration)
+        follower.run(stop, args.duration, started=started)
     except KeyboardInterrupt:
         return 130
     finally:
@@ -168,15 +181,18 @@ def _answer_meanwhile(table, log):
     return server, holder
 
 
-def _wait_for_turn(args, settings) -> bool:
-    """A standby follower: warm up, then wait for the supervisor's line on stdin. ``False``
-    at end of input (the server is gone or does not need it).
+def _wait_for_turn(args, settings):
+    """A standby follower: warm up, then wait for the supervisor's line on stdin.
+    ``(go, warm)``: ``go`` is ``False`` at end of input (the server is gone or does not
+    need it); ``warm`` the warmed-up :class:`Follower` or ``None``.
 
     Warming up is one parameter update of the store's trials on the structures the active
     follower saved, written to a scratch file beside the table and removed: every module
-    and first-call cost of an update is paid now, not when the standby takes over. Without
-    saved structures (the first follower is still learning them), or with the database
-    away, only the modules are imported: the standby must never fail for its warm-up."""
+    and first-call cost of an update is paid now, and the trials read and the models fitted
+    are kept — told to go, the standby takes over (:meth:`Follower.take_over`: the trials
+    committed since, one update). Without saved structures (the first follower is still
+    learning them), or with the database away, only the modules are imported: the standby
+    must never fail for its warm-up."""
     import os
     import sys
     from pathlib import Path
@@ -186,6 +202,7 @@ def _wait_for_turn(args, settings) -> bool:
     import graspaff.compiler.learn.params  # noqa: F401
     saved = Path(str(args.table) + STRUCTURES_SUFFIX)
     scratch = Path(args.table).with_name(f".{Path(args.table).name}.standby-{os.getpid()}")
+    warm = None
     if saved.exists():
         try:
             f = Follower(args.store, scratch, settings, structures=saved,
@@ -193,8 +210,10 @@ def _wait_for_turn(args, settings) -> bool:
             try:
                 logging.getLogger("graspaff.follow.standby").setLevel(logging.WARNING)
                 f.start()
+                warm, f = f, None
             finally:
-                f.close()
+                if f is not None:
+                    f.close()
         except Exception:  # noqa: BLE001 — a warm-up that fails costs only time later
             pass
         finally:
@@ -204,4 +223,7 @@ def _wait_for_turn(args, settings) -> bool:
                 except OSError:
                     pass
     line = sys.stdin.readline()
-    return bool(line.strip())
+    if not line.strip() and warm is not None:
+        warm.close()
+        warm = None
+    return bool(line.strip()), warm

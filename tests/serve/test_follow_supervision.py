@@ -172,6 +172,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
         proc.wait(timeout=30)
     printed = out.read_text() + err.read_text()
     assert "follower stopped (killed by SIGKILL" in printed
+    assert "starts afresh" not in printed   # the standby took over its warm trials and models
     assert pg_cluster.url().split(":")[2].split("@")[0] not in printed   # the password
 
 

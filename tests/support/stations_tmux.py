@@ -83,7 +83,7 @@ class TuiFleet:
     def _cmd(self, n: str) -> str:
         argv = [sys.executable, "-m", "graspaff", "tui", "--store", self.url_of(n), "--station", n,
                 "--journal", str(self.tmp / f"journal-{n}.sqlite"), "--operator", n,
-                "--debounce", "0"]
+                "--debounce", "0", "--repeat", "0"]
         status = self.tmp / f"{n}.exit"
         return (f"cd {shlex.quote(str(self.tmp))} && env -u COLUMNS -u LINES {shlex.join(argv)}; "
                 f"echo $? >> {shlex.quote(str(status))}")

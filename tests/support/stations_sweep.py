@@ -374,7 +374,7 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
     # --- the checks -------------------------------------------------------------------------
     acked: dict[str, dict[str, int | None]] = {n: {} for n in names}
     tried: dict[str, dict[str, int | None]] = {n: {} for n in names}
-    for n in names:
+    for n in ([] if fleet else names):   # (the TUIs' logs: read_tui_logs below)
         for line in logs[n].read_text().splitlines():
             parts = line.split(" ")
             if parts[0] == "try":

@@ -9,7 +9,11 @@ A driver thread per station looks at its pane every ``look`` seconds (``capture-
   ``journaled jN`` (the uid read from the station's journal file at once: ``ackj N UID P``);
 * ``DATABASE UNREACHABLE`` then gone: a reconnect — it logs how long until the pane's
   ``plan D/N`` equals SQL's count of done items (``sync ok S D`` or ``sync FAIL …``, limit
-  5 s), pressing nothing meanwhile;
+  5 s), pressing nothing meanwhile. The other stations go on labelling (~4 items a second)
+  and a TUI re-reads the done items at its heartbeat (every ``ttl/5`` = 3 s, its screen
+  ticks every second), so "equal" is: D equals SQL's count as sampled (every 0.1 s) at some
+  moment of the last :data:`FRESH` seconds — the pane shows the database's progress, at
+  most one heartbeat old, not a count of its own that SQL never had;
 * ``Waiting for the database`` is logged ``waiting``; ``The plan is complete`` with the
   database reachable and nothing journaled ends the TUI (``q``) and the driver (``done``).
 
@@ -32,6 +36,7 @@ import threading
 import time
 from pathlib import Path
 
+FRESH = 4.0   # seconds: one TUI heartbeat (3 s) and one screen tick (1 s)
 _ITEM = re.compile(r"TRIAL item (\d+)/(\d+)")
 _PLAN = re.compile(r"plan (\d+)/(\d+)")
 _ACK = re.compile(r"recorded #(\d+)|journaled j(\d+)")
@@ -61,6 +66,7 @@ class TuiFleet:
         self.logs = {n: tmp / f"{n}.log" for n in names}
         self.stop = threading.Event()
         self.finished: set[str] = set()
+        self.respawned: set[str] = set()    # killed and started again: not a reconnect
         self.kills = 0
         self._lock = threading.Lock()
         self._tmux("new-session", "-d", "-s", "sweep", "-n", "idle", "-x", str(width),
@@ -112,6 +118,7 @@ class TuiFleet:
             os.kill(pid, signal.SIGKILL)
             time.sleep(0.05)
             self._tmux("respawn-pane", "-k", "-t", f"sweep:{n}", self._cmd(n))
+            self.respawned.add(n)
             self.kills += 1
             return True
 
@@ -146,6 +153,9 @@ class TuiFleet:
             with self._lock:
                 s = look()
             down = "DATABASE UNREACHABLE" in s
+            if n in self.respawned:   # a new TUI: it reads the store at its start
+                self.respawned.discard(n)
+                offline = down = False
             if offline and not down:   # reconnected: the pane's progress against SQL
                 self._synced(n, look, say)
             offline = down
@@ -198,14 +208,18 @@ class TuiFleet:
     def _synced(self, n, look, say, limit: float = 5.0) -> None:
         """After a reconnect: how long until the pane's plan progress equals SQL's."""
         since = time.monotonic()
+        samples: list[tuple[float, int]] = []
+        m = sql = None
         while time.monotonic() - since <= limit:
             m = _PLAN.search(look())
             try:
                 sql = self.done_items()
+                samples.append((time.monotonic(), sql))
             except Exception:  # noqa: BLE001 — the database away again: look again
                 sql = None
-            if m and sql is not None and int(m.group(1)) == sql:
-                say(f"sync ok {time.monotonic() - since:.3f} {sql}")
+            fresh = {v for t, v in samples if t >= time.monotonic() - FRESH}
+            if m and int(m.group(1)) in fresh:
+                say(f"sync ok {time.monotonic() - since:.3f} {m.group(1)}")
                 return
             time.sleep(0.1)
         say(f"sync FAIL {time.monotonic() - since:.3f} pane {m.group(1) if m else '?'} sql {sql}")

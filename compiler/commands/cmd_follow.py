@@ -67,15 +67,28 @@ def run(args: argparse.Namespace) -> int:
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,
                               structure_every=args.structure_every, intervals=args.intervals,
                               poll=args.poll, verify=args.verify)
-    if args.standby and not _wait_for_turn(args, settings):
-        return 0
-    follower = Follower(args.store, args.table, settings)
+    follower = None
+    if args.standby:
+        go, warm = _wait_for_turn(args, settings)
+        if not go:
+            return 0
+        if warm is not None:   # the warm standby's trials and models carry on: no start
+            try:
+                warm.log = logging.getLogger("graspaff.follow")
+                warm.take_over(args.table)
+                follower = warm
+            except Exception as exc:  # noqa: BLE001 — the database away, say: start afresh
+                logging.getLogger("graspaff.follow").info("the standby starts afresh (%s)", exc)
+                warm.close()
+    started = follower is not None
+    if follower is None:
+        follower = Follower(args.store, args.table, settings)
     stop = StopSignals().install(sigint=False)   # Ctrl-C interrupts learning at once
     _watch_parent(stop, args.table)
     if threading.current_thread() is threading.main_thread() and hasattr(signal, "SIGUSR1"):
         signal.signal(signal.SIGUSR1, lambda *_: follower.request_structure())
     try:
-        follower.run(stop, args.duration)
+        follower.run(stop, args.duration, started=started)
     except KeyboardInterrupt:
         return 130
     finally:
@@ -92,7 +105,13 @@ def _watch_parent(stop, table) -> None:
     server is gone (a SIGKILL), keep the table current until a successor's follower writes
     its first look at the store (the status file names another pid) — a restarted server
     serves the table that is there at once, so its answers keep following meanwhile — and
-    stop then, or after :data:`ORPHAN_GRACE` seconds: never two followers for long."""
+    stop then, or after :data:`ORPHAN_GRACE` seconds: never two followers for long.
+
+    Meanwhile this process also *answers* on the server's TCP listener, which it inherited
+    (``GRASPAFF_FOLLOW_LISTEN``, :func:`_answer_meanwhile`): the clients' questions are
+    not left waiting for the successor server's start (a Python start, a second or more on
+    a busy PC); the successor binds the same port (SO_REUSEPORT), both answer from the same
+    file until this one stops."""
     import os
     import time
 
@@ -101,6 +120,10 @@ def _watch_parent(stop, table) -> None:
     if not parent.isdigit():
         return
     log = logging.getLogger("graspaff.follow")
+    from graspaff.runtime.commands.supervise import LISTEN_ENV
+    if os.environ.get(LISTEN_ENV):   # imported now, not when the server has just died
+        import graspaff.runtime.table.reload  # noqa: F401
+        import graspaff.runtime.transport.server  # noqa: F401
 
     def successor() -> bool:
         try:
@@ -111,38 +134,75 @@ def _watch_parent(stop, table) -> None:
 
     def watch():
         while not stop.is_set() and os.getppid() == int(parent):
-            time.sleep(0.2)
+            time.sleep(0.05)
         if stop.is_set():
             return
-        log.warning("the server (pid %s) is gone: the follower keeps the table current until "
-                    "a successor's follower takes over (at most %.0f s)", parent, ORPHAN_GRACE)
+        answering = _answer_meanwhile(table, log)
+        log.warning("the server (pid %s) is gone: the follower keeps the table current%s until "
+                    "a successor's follower takes over (at most %.0f s)", parent,
+                    " and answers on its socket" if answering else "", ORPHAN_GRACE)
         end = time.monotonic() + ORPHAN_GRACE
         while not stop.is_set() and not successor() and time.monotonic() < end:
-            time.sleep(0.05)
+            if answering:
+                answering[1].maybe_reload()
+            time.sleep(0.02)
+        if answering:
+            answering[0].stop()
         log.warning("the follower stops (%s)", "a successor took over" if successor()
                     else "no successor came")
         stop.set()
     threading.Thread(target=watch, name="graspaff-parent-watch", daemon=True).start()
 
 
-def _wait_for_turn(args, settings) -> bool:
-    """A standby follower: warm up, then wait for the supervisor's line on stdin. ``False``
-    at end of input (the server is gone or does not need it).
+def _answer_meanwhile(table, log):
+    """Answer on the dead server's inherited TCP listener from ``table`` (TCP only: a CAN
+    bus, UDP or YARP port waits for the new server); ``(server thread, holder)`` or
+    ``None`` (no listener inherited, or it cannot be used)."""
+    import os
+    import socket
+
+    from graspaff.runtime.commands.supervise import LISTEN_ENV, staleness
+    from graspaff.runtime.table.reload import TableHolder
+    from graspaff.runtime.transport.server import ServerThread, SocketServer
+    fd = os.environ.get(LISTEN_ENV, "")
+    if not fd.isdigit():
+        return None
+    try:
+        sock = socket.socket(fileno=int(fd))
+        holder = TableHolder(table, logger=logging.getLogger("graspaff.follow.reload"))
+        holder.follow_status = lambda: {"follower": "running", "server": "gone", "restarts": None,
+                                        "last_exit": None, "pid": os.getpid(),
+                                        **staleness(table, holder.table)}
+        server = ServerThread(SocketServer(holder, logger=logging.getLogger("graspaff.server"),
+                                           listener=sock)).start()
+    except Exception as exc:  # noqa: BLE001 — answering meanwhile is a bonus, never a failure
+        log.warning("cannot answer on the server's socket: %s", exc)
+        return None
+    return server, holder
+
+
+def _wait_for_turn(args, settings):
+    """A standby follower: warm up, then wait for the supervisor's line on stdin.
+    ``(go, warm)``: ``go`` is ``False`` at end of input (the server is gone or does not
+    need it); ``warm`` the warmed-up :class:`Follower` or ``None``.
 
     Warming up is one parameter update of the store's trials on the structures the active
     follower saved, written to a scratch file beside the table and removed: every module
-    and first-call cost of an update is paid now, not when the standby takes over. Without
-    saved structures (the first follower is still learning them), or with the database
-    away, only the modules are imported: the standby must never fail for its warm-up."""
+    and first-call cost of an update is paid now, and the trials read and the models fitted
+    are kept — told to go, the standby takes over (:meth:`Follower.take_over`: the trials
+    committed since, one update). Without saved structures (the first follower is still
+    learning them), or with the database away, only the modules are imported: the standby
+    must never fail for its warm-up."""
     import os
     import sys
     from pathlib import Path
 
     from graspaff.compiler.follow import STRUCTURES_SUFFIX, Follower, status_path
-    import graspaff.compiler.build  # noqa: F401
+    import graspaff.compiler.tabulate  # noqa: F401
     import graspaff.compiler.learn.params  # noqa: F401
     saved = Path(str(args.table) + STRUCTURES_SUFFIX)
     scratch = Path(args.table).with_name(f".{Path(args.table).name}.standby-{os.getpid()}")
+    warm = None
     if saved.exists():
         try:
             f = Follower(args.store, scratch, settings, structures=saved,
@@ -150,8 +210,10 @@ def _wait_for_turn(args, settings) -> bool:
             try:
                 logging.getLogger("graspaff.follow.standby").setLevel(logging.WARNING)
                 f.start()
+                warm, f = f, None
             finally:
-                f.close()
+                if f is not None:
+                    f.close()
         except Exception:  # noqa: BLE001 — a warm-up that fails costs only time later
             pass
         finally:
@@ -161,4 +223,7 @@ def _wait_for_turn(args, settings) -> bool:
                 except OSError:
                     pass
     line = sys.stdin.readline()
-    return bool(line.strip())
+    if not line.strip() and warm is not None:
+        warm.close()
+        warm = None
+    return bool(line.strip()), warm

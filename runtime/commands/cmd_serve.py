@@ -102,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
-    follower = None
+    follower, later, listener = None, False, None
     if args.follow or args.store:
-        follower, args.table = _start_follower(args)
+        if tcp:   # bound first: every follower inherits it (supervise.py, cmd_follow)
+            listener = _listen_early(tcp)
+        follower, args.table, later = _start_follower(args, listener)
         args.reload_interval = min(args.reload_interval, 0.02) if args.reload_interval > 0 else 0.02
     from graspaff.runtime.table.location import table_for_reading
     where = table_for_reading(args.table)
@@ -145,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
                                connect_rate=args.connect_rate or None,
                                frame_timeout=args.frame_timeout, json_lines=not args.no_json)
             try:
-                server = ServerThread(SocketServer(holder, cfg, logger=logging.getLogger("graspaff.server"))).start()
+                server = ServerThread(SocketServer(holder, cfg, logger=logging.getLogger("graspaff.server"),
+                                                   listener=listener)).start()
             except OSError as exc:
                 raise InputError(f"cannot listen: {exc.strerror or exc}", value=f"{tcp or udp}") from None
             s = server.server
@@ -161,6 +164,8 @@ def run(args: argparse.Namespace) -> int:
                      "ask over --tcp/--udp" if (args.can_interface or "").lower() == "virtual"
                      else ""), flush=True)
         print(f"table: {where}", flush=True)  # after the addresses: scripts read those first
+        if later:   # serving the table that is there: now the follower may have the CPU
+            follower.start_first(wait=False)
         _reload_loop(holder, stop, args.reload_interval, args.duration)
         rc = stop.exit_status()
     except KeyboardInterrupt:   # off the main thread, where no handler could be installed
@@ -179,10 +184,34 @@ def run(args: argparse.Namespace) -> int:
     return rc
 
 
-def _start_follower(args):
+def _listen_early(tcp):
+    """The TCP listener of ``serve --follow``, bound before the follower starts so that
+    every follower inherits it: when this server dies (a SIGKILL) its follower answers on
+    it from the table it keeps current until a successor server's follower takes over —
+    the answers do not wait for the new server's Python start (cmd_follow). SO_REUSEPORT:
+    the successor binds the same port while the old socket is still open."""
+    from graspaff.errors import InputError
+    from graspaff.runtime.transport.server import ServerConfig
+    from graspaff.runtime.transport.slots import listen_socket
+    cfg = ServerConfig()
+    try:
+        return listen_socket(tcp[0], tcp[1], backlog=cfg.listen_backlog,
+                             recv_buffer=cfg.kernel_recv_buffer, reuse_port=True)
+    except OSError as exc:
+        raise InputError(f"cannot listen: {exc.strerror or exc}", value=f"{tcp}") from None
+
+
+def _start_follower(args, listener=None):
     """``graspaff follow`` as a supervised child process (:mod:`.supervise`); returns the
-    supervisor and the table path once the first table is written (the structures are
-    learned first: seconds)."""
+    supervisor, the table path and whether the follower is still to be started.
+
+    Without a servable table the follower is started and its first table awaited (the
+    structures are learned first: seconds). With one (a restarted server) nothing is
+    started yet: the server serves that table and listens first, then starts the follower
+    (``start_first(wait=False)``) — a follower's start (numpy, scipy, the store's trials)
+    costs a second or more of CPU that would otherwise delay the first answer on a busy
+    controller PC, and meanwhile the previous server's follower, if it is still there,
+    keeps the table current (cmd_follow's parent watch)."""
     import sys
     from pathlib import Path
     from graspaff.cli import require_extra
@@ -204,15 +233,17 @@ def _start_follower(args):
     cmd = [sys.executable, "-m", "graspaff", "follow", "--store", str(args.store),
            "--table", str(table), "--structure-every", str(args.structure_every)]
     sup = Supervisor(cmd, table, shown=f"follow --store {shown(args.store)} --table {table}",
-                     logger=logging.getLogger("graspaff.serve"))
+                     logger=logging.getLogger("graspaff.serve"),
+                     listener=None if listener is None else listener.fileno())
     # A table already there (a restarted server) is served at once, the follower's first
     # table swapped in when it comes; a first start waits for the follower's first table.
-    ready = _servable(table)
+    if _servable(table):
+        return sup, str(table), True
     try:
-        sup.start_first(timeout=600, wait=not ready)
+        sup.start_first(timeout=600)
     except (RuntimeError, TimeoutError) as exc:
         raise InputError(str(exc), value=sup.shown) from None
-    return sup, str(table)
+    return sup, str(table), False
 
 
 def _servable(path) -> bool:

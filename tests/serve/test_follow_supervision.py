@@ -103,6 +103,29 @@ def _ask(port: int, obj: dict) -> dict:
     return json.loads(buf)
 
 
+def _standby_of(parent: int, deadline: float) -> int:
+    """The pid of ``parent``'s standby follower, alive on two looks 2 s apart (it must not
+    die while it warms up: its imports once named a module that had been renamed)."""
+    def standbys():
+        out = set()
+        for d in Path("/proc").iterdir():
+            try:
+                stat = (d / "stat").read_bytes().rsplit(b")", 1)[1].split()
+                cmd = (d / "cmdline").read_bytes().split(b"\0")
+            except (OSError, IndexError):
+                continue
+            if int(stat[1]) == parent and b"--standby" in cmd and stat[0] != b"Z":
+                out.add(int(d.name))
+        return out
+    while time.monotonic() < deadline:
+        first = standbys()
+        time.sleep(2)
+        kept = first & standbys()
+        if kept:
+            return kept.pop()
+    raise AssertionError("no standby follower stayed up")
+
+
 def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, tmp_path):
     from graspaff.schema import default_schema
     from graspaff.sources import bundled_trials_path
@@ -126,7 +149,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
             time.sleep(0.1)
         info = _ask(port, {"q": "info"})["follow"]
         assert info["follower"] == "running" and info["served_last_trial"] == 300
-        time.sleep(3)   # the standby follower loads meanwhile
+        standby = _standby_of(proc.pid, deadline=time.monotonic() + 60)   # warm, waiting
         os.kill(info["pid"], signal.SIGKILL)
         killed = time.monotonic()
         with TrialStore.open(url) as s:
@@ -138,6 +161,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
             assert time.monotonic() - t0 < 180, info
             time.sleep(0.2)
         assert info["restarts"] == 1 and info["last_exit"] == "killed by SIGKILL"
+        assert info["pid"] == standby   # the warm standby took over, not a cold start
         back = time.monotonic() - killed
         assert info["store_newest_trial"] == 301 and info["store_reachable"] is True
         q = subprocess.run([sys.executable, "-m", "graspaff", "query", "--info", "--table",
@@ -148,6 +172,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
         proc.wait(timeout=30)
     printed = out.read_text() + err.read_text()
     assert "follower stopped (killed by SIGKILL" in printed
+    assert "starts afresh" not in printed   # the standby took over its warm trials and models
     assert pg_cluster.url().split(":")[2].split("@")[0] not in printed   # the password
 
 
@@ -174,3 +199,88 @@ def test_json_lines_number_networks_from_1_like_the_command_line(tmp_path):
     info = ask({"q": "info"})
     assert info["default_network"] == table.default_network + 1
     assert info["networks"][info["default_network"] - 1] == table.networks[table.default_network]
+
+
+def test_a_restarted_server_answers_from_the_table_there_before_it_starts_its_follower(
+        tmp_path, capsys, monkeypatch):
+    """A table already beside the store (a server restarted): the server listens first and
+    only then starts the follower, whose start (numpy, scipy, the trials) would otherwise
+    take the CPU from the server's first answer; a first start waits for the follower."""
+    import shutil
+
+    from graspaff.cli import main
+    from graspaff.schema import default_schema
+    from graspaff.store import TrialStore
+    store, table = tmp_path / "t.sqlite", tmp_path / "t.msgpack"
+    TrialStore(store, default_schema()).close()
+    shutil.copy(Path(__file__).resolve().parents[2] / "tables" / "grasp.msgpack", table)
+    calls = []
+
+    def start_first(self, timeout=600.0, *, wait=True):
+        calls.append((wait, "listening" in capsys.readouterr().out))
+    monkeypatch.setattr(Supervisor, "start_first", start_first)
+    assert main(["serve", "--store", str(store), "--follow", "--table", str(table),
+                 "--tcp", "127.0.0.1:0", "--duration", "0.1"]) == 0
+    assert calls == [(False, True)]
+    table.unlink()    # no table: the follower first, and its first table awaited
+    calls.clear()
+    assert main(["serve", "--store", str(store), "--follow", "--table", str(table),
+                 "--tcp", "127.0.0.1:0", "--duration", "0.1"]) == 2   # (the patched one wrote none)
+    assert calls == [(True, False)] and "cannot open the table" in capsys.readouterr().err
+
+
+def test_a_killed_servers_follower_answers_on_its_socket_until_a_successor_takes_over(tmp_path):
+    """serve --follow SIGKILLed: its follower, which inherited the listening socket, answers
+    on it at once (labels still reach the answers) without waiting for a new server's
+    start; a new server binds the same port meanwhile, and the old follower stops once the
+    new one's follower took over."""
+    from graspaff.schema import default_schema
+    from graspaff.sources import bundled_trials_path
+    from graspaff.store import TrialStore
+    from graspaff.trials import read_trials_csv
+    schema = default_schema()
+    trials = read_trials_csv(bundled_trials_path(), schema)
+    store, table, port = tmp_path / "t.sqlite", tmp_path / "t.msgpack", _free_port()
+    with TrialStore(store, schema) as s:
+        s.add_trials(trials[:150])
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+    def serve(k):
+        out = tmp_path / f"out{k}"
+        p = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--store", str(store),
+                              "--follow", "--tcp", f"127.0.0.1:{port}"],
+                             stdout=open(out, "w"), stderr=open(tmp_path / f"err{k}", "w"), env=env)
+        t0 = time.monotonic()
+        while "listening" not in out.read_text():
+            assert p.poll() is None and time.monotonic() - t0 < 120, (tmp_path / f"err{k}").read_text()
+            time.sleep(0.05)
+        return p
+
+    first = serve(1)
+    second = None
+    try:
+        old = _ask(port, {"q": "info"})["follow"]["pid"]
+        first.kill()
+        first.wait()
+        info = _ask(port, {"q": "info"})     # nobody restarted the server yet
+        assert info["ok"] and info["follow"]["server"] == "gone" and info["follow"]["pid"] == old
+        with TrialStore.open(store) as s:
+            s.add_trial(trials[150].codes, object=trials[150].object)
+        t0 = time.monotonic()
+        while _ask(port, {"q": "info"})["follow"]["served_last_trial"] != 151:
+            assert time.monotonic() - t0 < 60
+            time.sleep(0.1)
+        second = serve(2)                   # binds the port the old follower answers on
+        t0 = time.monotonic()
+        while Path(f"/proc/{old}").exists() and not _zombie(old):
+            assert time.monotonic() - t0 < 90, "the old follower did not stop"
+            time.sleep(0.1)
+        info = _ask(port, {"q": "info"})["follow"]
+        assert info.get("server") is None and info["served_last_trial"] == 151
+    finally:
+        for p in (first, second):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(timeout=30)
+    err = (tmp_path / "err1").read_text()
+    assert "answers on its socket" in err and "a successor took over" in err

@@ -14,7 +14,10 @@ What it measures:
   (the station logs it, limit 5 s);
 * the follower: restarted after each kill (the server's INFO), and for every trial the
   time from its commit (``pg_xact_commit_timestamp``: the cluster runs with
-  ``track_commit_timestamp``) to the first INFO answer whose served table holds it;
+  ``track_commit_timestamp``) to the first INFO answer whose served table holds it
+  (:func:`served_lags`; the judged figure counts from the commit, or from the database's
+  return when an outage came between the commit and the answer — a label committed while
+  the *server* is down or restarting counts from its commit: no excuse for a restart);
 * secrets: for each bad URL form, the commands' output, and every log, grepped for the
   password.
 """
@@ -24,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import socket
 import statistics
@@ -55,10 +59,12 @@ class Judged:
     follower_restarts: int = 0
     follower_kills: int = 0
     lag: list = field(default_factory=list)             # commit → served, seconds
-    lag_db_up: list = field(default_factory=list)       # … committed while the database was up
-    lag_up: list = field(default_factory=list)          # … and the server too (not restarting)
+    lag_db_up: list = field(default_factory=list)       # judged: from commit or the database's return
+    lag_restart: list = field(default_factory=list)     # … of labels committed around a server restart
+    lag_up: list = field(default_factory=list)          # … of the others
     follower_back: list = field(default_factory=list)   # kill → restarted follower's next table, s
     server_back: list = field(default_factory=list)     # kill → new server's follower's table, s
+    server_answer: list = field(default_factory=list)   # kill → the new server's first INFO, s
     mixed: int = 0
     leaks: list = field(default_factory=list)
     crashes: list = field(default_factory=list)         # (station, exit status, its last error)
@@ -107,10 +113,12 @@ class Server:
              "--structure-every", "1000000"],
             stdout=out, stderr=err, env={**os.environ, "PYTHONUNBUFFERED": "1"})
         t0 = time.monotonic()
-        while _ask(self.port, {"q": "info"}, 0.5) is None:
+        # this process listening (a killed server's follower may be answering meanwhile)
+        while "listening" not in (self.tmp / f"serve-{self.starts}.out").read_text() or \
+                _ask(self.port, {"q": "info"}, 0.5) is None:
             if self.proc.poll() is not None or time.monotonic() - t0 > timeout:
                 raise AssertionError(f"serve did not start: {(self.tmp / f'serve-{self.starts}.err').read_text()[-2000:]}")
-            time.sleep(0.2)
+            time.sleep(0.02)
 
     def kill(self) -> None:
         os.kill(self.proc.pid, signal.SIGKILL)
@@ -192,7 +200,10 @@ def _bad_urls(cluster, tmp: Path, password: str) -> list[tuple[str, str]]:
 
 def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, stations: int = 4,
                  outages: int = 2, outage_s: float = 30.0, kills: int = 12,
-                 pause: float = 0.15, gap: tuple[float, float] = (2.0, 5.0)) -> Judged:
+                 pause: float = 0.15, gap: tuple[float, float] = (2.0, 5.0),
+                 tmux: bool = False) -> Judged:
+    """The sweep (see the module); ``tmux``: the stations are real TUIs in tmux windows
+    (stations_tmux.py: keys in, progress and acknowledgements read from the screen)."""
     from dataclasses import replace
 
     from graspaff.sources import bundled_trials_path
@@ -222,17 +233,35 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
     logs = {n: tmp / f"{n}.log" for n in names}
     args = {n: ["station", f"{url}?application_name=graspaff-{n}", n,
                 str(tmp / f"journal-{n}.sqlite"), str(logs[n]), str(pause)] for n in names}
-    procs = {n: _spawn(args[n], logs[n]) for n in names}
+    fleet = None
+    if tmux:
+        from stations_tmux import TuiFleet
+
+        def sql_done():
+            with TrialStore.open(url) as s:
+                return len(s.done_items(plan.id))
+        fleet = TuiFleet(tmp, lambda n: f"{url}?application_name=graspaff-{n}", names, sql_done,
+                         pause=pause)
+        procs = {}
+    else:
+        procs = {n: _spawn(args[n], logs[n]) for n in names}
     imp = None
     down: list[tuple[float, float]] = []     # (from, to) wall times: the database down
     server_down: list[tuple[float, float]] = []   # … the server killed until it answers again
     events: list[tuple[float, str, float]] = []   # (start, fault, end)
 
     def live(n):
-        return procs[n].poll() is None
+        return fleet.live(n) if fleet else procs[n].poll() is None
 
     def reaped(n):
         """A station that ended by itself with an error: recorded, and started again."""
+        if fleet:   # a TUI that ended by itself: its pane's exit status file
+            ex = tmp / f"{n}.exit"
+            codes = ex.read_text().split() if ex.exists() else []
+            bad = [c for c in codes if c not in ("0", "137")]   # 137: our SIGKILL
+            if len(bad) > sum(1 for c in res.crashes if c[0] == n):
+                res.crashes.append((n, bad[-1], "tui exited"))
+            return
         code = procs[n].poll()
         if code not in (None, 0):
             err = (Path(str(logs[n]) + ".err").read_text(errors="replace").strip().splitlines()
@@ -241,7 +270,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             procs[n] = _spawn(args[n], logs[n])
     try:
         t0 = time.monotonic()
-        while not all(logs[n].exists() and logs[n].read_text().count("\nack ") >= 3 for n in names):
+        while not all(logs[n].exists() and len(re.findall(r"\nack", logs[n].read_text())) >= 3
+                      for n in names):
             assert time.monotonic() - t0 < 180, "the stations never started labelling"
             time.sleep(0.2)
         # The faults: `kills` SIGKILLs (stations, 2 of the follower, 2 of the server), each
@@ -274,9 +304,13 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
                 if not alive:
                     continue
                 n = rng.choice(alive)
-                os.kill(procs[n].pid, signal.SIGKILL)
-                procs[n].wait()
-                procs[n] = _spawn(args[n], logs[n])
+                if fleet:
+                    if not fleet.kill(n):
+                        continue
+                else:
+                    os.kill(procs[n].pid, signal.SIGKILL)
+                    procs[n].wait()
+                    procs[n] = _spawn(args[n], logs[n])
             elif what == "follower":
                 info = _ask(server.port, {"q": "info"})
                 pid = (info or {}).get("follow", {}).get("pid")
@@ -298,7 +332,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
                 t_kill = time.time()
                 old = read_status_pid(server.table)
                 server.kill()
-                server.start()
+                server.start()          # issued the moment the kill is reaped
+                res.server_answer.append(time.time() - t_kill)
                 while read_status_pid(server.table) in (None, old):   # its follower's first look
                     assert time.time() - t_kill < 300, "the new server's follower never wrote"
                     time.sleep(0.05)
@@ -307,7 +342,7 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             res.faults[f"{kind} {what}".strip()] += 1
             events.append((now, f"{kind} {what}".strip(), time.time()))
         end = time.monotonic() + 900
-        while any(live(n) or procs[n].returncode not in (0,) for n in names):
+        while any(live(n) or (not fleet and procs[n].returncode not in (0,)) for n in names):
             for n in names:
                 reaped(n)
             assert time.monotonic() < end, "the stations did not finish"
@@ -325,6 +360,8 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
     finally:
         prober.stop.set()
         prober.join(timeout=5)
+        if fleet:
+            fleet.close()
         for p in [*procs.values(), *([imp] if imp else [])]:
             if p.poll() is None:
                 p.kill()
@@ -337,7 +374,7 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
     # --- the checks -------------------------------------------------------------------------
     acked: dict[str, dict[str, int | None]] = {n: {} for n in names}
     tried: dict[str, dict[str, int | None]] = {n: {} for n in names}
-    for n in names:
+    for n in ([] if fleet else names):   # (the TUIs' logs: read_tui_logs below)
         for line in logs[n].read_text().splitlines():
             parts = line.split(" ")
             if parts[0] == "try":
@@ -354,13 +391,19 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
             elif parts[0] == "waiting":
                 res.waits += 1
     with TrialStore.open(url) as s:
+        lost_unseen = 0
+        if fleet:   # the TUIs' screens read back (stations_tmux.read_tui_logs)
+            from stations_tmux import read_tui_logs
+            acked, tried, got = read_tui_logs(logs, s, plan)
+            res.journaled, res.syncs, res.sync_fail = got["journaled"], got["syncs"], got["sync_fail"]
+            res.waits, lost_unseen = got["waits"], got["lost"]
         rows = s.connection.execute(
             "SELECT uid, station, plan_item FROM trials WHERE uid IS NOT NULL").fetchall()
         stored = Counter(u for u, _, _ in rows)
         linked_of = {u: item for u, _, item in rows}
         res.labels = len(rows)
         res.acked = sum(len(a) for a in acked.values())
-        res.lost = sum(1 for n in names for u in acked[n] if u not in stored)
+        res.lost = lost_unseen + sum(1 for n in names for u in acked[n] if u not in stored)
         res.duplicates = sum(c - 1 for c in stored.values())
         res.double_linked = sum(1 for c in s.plan_item_labels(plan.id).values() if c > 1)
         res.extra_trials = sum(1 for n in names for u, item in tried[n].items()
@@ -376,23 +419,17 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
         commits = [float(r[0]) for r in s.connection.execute(
             "SELECT extract(epoch from pg_xact_commit_timestamp(xmin)) FROM trials "
             "ORDER BY 1")]
-    # commit → served: trial k (in commit order) is served once the table holds k+1 trials
-    seen = prober.seen
-    j = 0
-    for k, c in enumerate(commits):
-        if c < seen[0][0]:
-            continue   # before the prober's first look (the first table)
-        while j < len(seen) and seen[j][1] < k + 1:
-            j += 1
-        if j == len(seen):
-            break
-        lag = max(0.0, seen[j][0] - c)
-        res.lag.append(lag)
-        if not any(a - 1.0 <= c <= b for a, b in down):
-            res.lag_db_up.append(lag)
-            if not any(a - 1.0 <= c <= b for a, b in server_down):
-                res.lag_up.append(lag)
-    (tmp / "lags.json").write_text(json.dumps({"commits": commits, "seen": seen, "down": down,
+    for c, served in served_lags(commits, prober.seen):
+        res.lag.append(max(0.0, served - c))
+        # the database down between the commit and the answer: from its return
+        start = max([c, *(b for a, b in down if a <= served and b >= c)])
+        lag = max(0.0, served - start)
+        res.lag_db_up.append(lag)
+        if any(a - 1.0 <= c <= b for a, b in server_down):
+            res.lag_restart.append(lag)
+        else:
+            res.lag_up.append(lag)
+    (tmp / "lags.json").write_text(json.dumps({"commits": commits, "seen": prober.seen, "down": down,
                                                "server_down": server_down, "events": events}))
     password = pg_cluster.ADMIN_PW
     printed = []
@@ -402,10 +439,27 @@ def judged_sweep(cluster, tmp: Path, schema, *, seed: int, reps: int = 4, statio
         if password in text:
             res.leaks.append(form)
     for p in tmp.iterdir():
-        if p.suffix in (".out", ".err", ".log") or p.name.endswith((".log.err", ".log.out")):
+        if p.suffix in (".out", ".err", ".log", ".pane") or p.name.endswith((".log.err", ".log.out")):
             if password in p.read_text(errors="replace"):
                 res.leaks.append(p.name)
     return res
+
+
+def served_lags(commits, seen):
+    """``(commit time, first time served)`` of every trial committed after the prober's
+    first look: trial k in commit order is served once an INFO answer's table holds k+1
+    trials (the tables are built from the store's trials in commit-order prefixes: a late
+    commit of a lower id is read in the follower's next look, RECHECK)."""
+    j, out = 0, []
+    for k, c in enumerate(commits):
+        if not seen or c < seen[0][0]:
+            continue   # before the prober's first look (the first table)
+        while j < len(seen) and seen[j][1] < k + 1:
+            j += 1
+        if j == len(seen):
+            break
+        out.append((c, seen[j][0]))
+    return out
 
 
 def quantiles(xs) -> str:

@@ -114,6 +114,19 @@ def _keys(codes: np.ndarray, parents: Sequence[int], cards: Sequence[int]) -> np
     return key
 
 
+def _row_counts(values: np.ndarray, cards: Sequence[int], e: int, parents: Sequence[int],
+                need: np.ndarray) -> np.ndarray:
+    """``(len(need), r_e)`` counts of ``e``'s states in the trials at the sorted row keys
+    ``need`` of ``parents`` (trials in other rows are not counted)."""
+    counts = np.zeros((len(need), int(cards[e])))
+    if len(values):
+        kd = _keys(values, parents, cards)
+        pos = np.minimum(np.searchsorted(need, kd), len(need) - 1)
+        hit = need[pos] == kd
+        np.add.at(counts, (pos[hit], values[hit, e]), 1.0)
+    return counts
+
+
 def family_alternatives(values: np.ndarray, cards: Sequence[int], child: int,
                         candidates: Sequence[int], *, structure_ess: float, max_parents: int,
                         top: int, temperature: float = 1.0) -> list[tuple[tuple[int, ...], float]]:
@@ -153,7 +166,6 @@ def trial_values(values: np.ndarray, cards: Sequence[int],
         query_codes, query_prob: the same for the query points; ``query_weight`` ``(Q,)``
             (default 1 each).
     """
-    n_rows = len(values)
     out = np.zeros(cand_codes.shape[0])
     qw = np.ones(query_codes.shape[0]) if query_weight is None else np.asarray(query_weight, float)
     for e, alts in families.items():
@@ -166,13 +178,7 @@ def trial_values(values: np.ndarray, cards: Sequence[int],
             a_cell = ess / (q * r)
             kc, kq = _keys(cand_codes, parents, cards), _keys(query_codes, parents, cards)
             need = np.unique(np.concatenate([kc.ravel(), kq.ravel()]))
-            counts = np.zeros((len(need), r))
-            if n_rows:
-                kd = _keys(values, parents, cards)
-                pos = np.minimum(np.searchsorted(need, kd), len(need) - 1)
-                hit = need[pos] == kd
-                np.add.at(counts, (pos[hit], values[hit, e]), 1.0)
-            g = predictive_gain(counts + a_cell)
+            g = predictive_gain(_row_counts(values, cards, e, parents, need) + a_cell)
             reach = np.zeros(len(need))
             np.add.at(reach, np.searchsorted(need, kq).ravel(),
                       (qw[:, None] * query_prob).ravel())
@@ -225,12 +231,12 @@ def choice_families(values: np.ndarray, cards: Sequence[int], *, goal: int,
     """Per relevant effect (the goal and its effect ancestors under ``parents``), the
     parent sets the value averages over with their weights: the posterior's ``top``
     (× 1 − balance) and the saturated set (× balance). ``allowed[j, i]``: j → i may exist."""
-    order = relevant_effects(effect_vars, goal, parents)
     roots = tuple(sorted(set(object_vars) | set(action_vars)))
-    allowed = np.asarray(allowed, dtype=bool)
+    candidates = choice_candidates(cards, goal=goal, object_vars=object_vars,
+                                   action_vars=action_vars, effect_vars=effect_vars,
+                                   parents=parents, allowed=allowed)
     out = {}
-    for pos, e in enumerate(order):
-        cands = [j for j in roots if allowed[j, e]] + [j for j in order[:pos] if allowed[j, e]]
+    for e, cands in candidates.items():
         alts = family_alternatives(values, cards, e, cands, structure_ess=settings.structure_ess,
                                    max_parents=settings.max_parents, top=settings.top,
                                    temperature=settings.temperature)
@@ -246,13 +252,7 @@ def _predictive(values, cards, e, parents, ess, keys_c):
     r = int(cards[e])
     q = float(np.prod([cards[p] for p in parents])) if parents else 1.0
     need, inv = np.unique(keys_c.ravel(), return_inverse=True)
-    counts = np.zeros((len(need), r))
-    if len(values):
-        kd = _keys(values, parents, cards)
-        pos = np.minimum(np.searchsorted(need, kd), len(need) - 1)
-        hit = need[pos] == kd
-        np.add.at(counts, (pos[hit], values[hit, e]), 1.0)
-    post = counts + ess / (q * r)
+    post = _row_counts(values, cards, e, parents, need) + ess / (q * r)
     return (post / post.sum(axis=1, keepdims=True))[inv.reshape(keys_c.shape)]
 
 
@@ -290,15 +290,19 @@ def choice_candidates(cards, *, goal, object_vars, action_vars, effect_vars, par
             for pos, e in enumerate(order)}
 
 
+def _bdeu_cpt(c: np.ndarray, ess: float) -> np.ndarray:
+    """The BDeu posterior mean of a family's counts ``c`` ``(q, r)``: ``ESS / (q · r)`` per cell."""
+    post = c + ess / c.size
+    return post / post.sum(axis=1, keepdims=True)
+
+
 def predict_goal(counts: dict, parents, order: Sequence[int], cards: Sequence[int], ess: float,
                  goal: int, points: np.ndarray) -> np.ndarray:
     """The learner's ``P(goal | point)`` ``(Q, r_goal)`` from its family counts
     (``counts[e]``: ``(q_e, r_e)`` over ``parents[e]``, mixed-radix rows) and BDeu prior
     ``ESS / (q_e · r_e)`` — what ``fit_network`` + variable elimination answer."""
     def cpt(e):
-        c = counts[e]
-        post = c + ess / c.size
-        return post / post.sum(axis=1, keepdims=True)
+        return _bdeu_cpt(counts[e], ess)
     mids = [e for e in order if e != goal]
     codes, prob = configurations(cards, mids, parents, cpt, points)
     pg = cpt(goal)[_keys(codes, parents[goal], cards)]
@@ -369,9 +373,7 @@ def plugin_labels(values: np.ndarray, counts: dict, parents, order: Sequence[int
     learner's structure with the fixed ``ess`` (the learner's grows with the trials). Where a point has trials this sees what the
     learner's prior (ESS growing with the trials) and its structure smooth away."""
     def cpt(e):
-        c = counts[e]
-        post = c + ess / c.size
-        return post / post.sum(axis=1, keepdims=True)
+        return _bdeu_cpt(counts[e], ess)
     codes, prob = configurations(cards, list(order), parents, cpt, points)
     if m is None:                      # the structure's estimate alone
         return codes, prob

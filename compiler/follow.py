@@ -140,6 +140,8 @@ class Follower:
         self._ids: list[int] = []
         self._names: list[str] = []
         self._last_id = 0
+        self._last_at: str | None = None             # the newest label's recorded_at read
+        self._table_last: tuple = (0, None)          # (last id, its time) in the table written
         self._seen: set[int] = set()
         self._marks: list[tuple[float, int]] = []   # (monotonic time, last id then)
         self._offline: str | None = None             # why the store is unreachable now
@@ -156,7 +158,6 @@ class Follower:
         # store's trials) bin every later label's raw value; a `graspaff build` learns anew
         self._cuts: dict[int, tuple] = {}
         self._measured: dict = {}
-        self._values: list = []
 
     def _init_measured(self) -> None:
         if not self.schema.measured_vars:
@@ -168,16 +169,20 @@ class Follower:
         self._measured = res.measured
         self._cuts = {i: res.cuts[self.schema.names[i]] for i in self.schema.measured_vars}
 
-    def _recode(self, vals):
-        """The measured columns binned again with the start's cut points (rows with a raw
-        value; a row that gave a state keeps its code)."""
+    def _codes(self, trial) -> tuple:
+        """The trial's codes, its measured columns binned with the start's cut points (a
+        column with a raw value; one that gave a state keeps its code). The cut points do
+        not change while following, so each trial is binned once, when it is read."""
+        row = trial.values
+        if not self._cuts or not row:
+            return trial.codes
+        codes = list(trial.codes)
         for i, cuts in self._cuts.items():
-            m = self.schema.variables[i].measure
-            for k, row in enumerate(self._values):
-                if row and row[i] is not None:
-                    code = bin_value(float(row[i]), cuts, m.lo, m.hi)
-                    vals[k, i] = 0 if code is None else code
-        return vals
+            if row[i] is not None:
+                m = self.schema.variables[i].measure
+                code = bin_value(float(row[i]), cuts, m.lo, m.hi)
+                codes[i] = 0 if code is None else code
+        return tuple(codes)
 
     def close(self) -> None:
         self._store.close()
@@ -187,13 +192,12 @@ class Follower:
         import numpy as np
         new = [t for t in self._store.trials_after(self._floor()) if t.trial_id not in self._seen]
         if new:
-            self._rows.extend(t.codes for t in new)
+            self._rows.extend(self._codes(t) for t in new)
             self._ids.extend(t.trial_id for t in new)
             self._names.extend(t.object for t in new)
-            self._values.extend(t.values for t in new)
             self._seen.update(t.trial_id for t in new)
             self._last_id = max(self._last_id, max(t.trial_id for t in new))
-            self._last_at = max([getattr(self, "_last_at", ""), *(t.recorded_at or "" for t in new)])
+            self._last_at = max([self._last_at or "", *(t.recorded_at or "" for t in new)])
             self._built_at = max(self._built_at,
                                  built_at_from([t.recorded_at for t in new], self.settings.built_at))
         gone = self._store.retracted_ids()
@@ -201,8 +205,6 @@ class Follower:
         if not (self._rows if keep is None else keep):
             raise BuildError(f"{self.store_shown}: no trials to learn from")
         vals = np.asarray(self._rows, dtype=np.int64).reshape(-1, self.schema.n)
-        if self._cuts:
-            vals = self._recode(vals.copy())
         names = tuple(self._names)
         if keep is not None:
             vals, names = vals[keep], tuple(names[k] for k in keep)
@@ -231,9 +233,8 @@ class Follower:
         self._status_at = now
         d = {"pid": os.getpid(), "store": self.store_shown, "checked_at": time.time(),
              "store_reachable": self._offline is None, "store_error": self._offline,
-             "store_newest_trial": self._last_id, "store_newest_at": getattr(self, "_last_at", None),
-             "table_last_trial": getattr(self, "_table_last", (0, None))[0],
-             "table_last_at": getattr(self, "_table_last", (0, None))[1],
+             "store_newest_trial": self._last_id, "store_newest_at": self._last_at,
+             "table_last_trial": self._table_last[0], "table_last_at": self._table_last[1],
              "updates": len(self.updates)}
         path = status_path(self.table_path)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -253,7 +254,7 @@ class Follower:
         arrays = [network_arrays(n, m, ds, intervals=s.intervals, seed=s.seed)
                   for n, m in self._models.items()]
         update = Update(kind, ds.n_rows, changed)
-        last = (self._last_id, getattr(self, "_last_at", None))
+        last = (self._last_id, self._last_at)
         params = {"networks": list(s.networks), "default": s.default, "follow": True,
                   "update": {"kind": kind, "labels": ds.n_rows, "structure_changed": changed,
                              "last_trial": last[0], "last_recorded_at": last[1]}}

@@ -111,8 +111,7 @@ class Hierarchy:
 
     def prior_axes(self) -> tuple[int, ...]:
         """Query axes of the saturated goal parents, in the CPT's (parents') order."""
-        q = query_axes(self.saturated.schema)
-        return tuple(q.index(p) for p in self.saturated.parents[self.saturated.schema.goal_index])
+        return _prior_axes(self.saturated)
 
     def draw(self, structure_answer: Compact, rng: np.random.Generator, counts: np.ndarray,
              nodes, prior_count: float, draw_network) -> Network:
@@ -177,6 +176,12 @@ def evidence_weights(members, hierarchies: list[Hierarchy]) -> list[float]:
     e = np.array([h.evidence for h in hierarchies])
     w = w * np.exp(e - e.max())
     return (w / w.sum()).tolist()
+
+
+def _prior_axes(sat: Network) -> tuple[int, ...]:
+    """Query axes of ``sat``'s goal parents, in the CPT's (parents') order."""
+    q = query_axes(sat.schema)
+    return tuple(q.index(p) for p in sat.parents[sat.schema.goal_index])
 
 
 def _on_parents(comp: Compact, axes: tuple[int, ...], sat: Network) -> np.ndarray:
@@ -279,8 +284,7 @@ def _untried_cells(data: Dataset, base: Network, saturated: Network) -> np.ndarr
     """The saturated cells whose ``base`` goal row has no trials (its support is 0)."""
     sup = support_compact(base, data)
     comp = Compact(sup.axes, sup.values[..., None], sup.n_axes)
-    h = Hierarchy(saturated, STRENGTH_GRID, np.ones(1), 0, 0)
-    return _on_parents(comp, h.prior_axes(), saturated)[..., 0] <= 0
+    return _on_parents(comp, _prior_axes(saturated), saturated)[..., 0] <= 0
 
 
 def _strength_posterior(cells: np.ndarray) -> tuple[np.ndarray, float]:

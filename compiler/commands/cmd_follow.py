@@ -59,9 +59,6 @@ def run(args: argparse.Namespace) -> int:
     if not is_url(args.store) and not Path(args.store).is_file():
         raise InputError("--store: no such trial store", value=shown(args.store))
     nets = tuple(n.strip() for n in args.networks.split(",") if n.strip())
-    if args.structure_every < 1 or args.poll <= 0:
-        raise InputError("--structure-every must be >= 1 and --poll > 0",
-                         value=f"{args.structure_every} / {args.poll}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger().setLevel(logging.INFO)   # also when the CLI set up logging first
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,

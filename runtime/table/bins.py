@@ -116,13 +116,15 @@ def states_for_numbers(spec: Mapping, schema, match=None) -> dict:
 
     ``schema`` is the table's :class:`~graspaff.runtime.table.spec.TableSchema`; ``match``
     (name list, key) → index resolves a key as the transport does (default: exact names)."""
-    names = list(schema.names)
-    out = {}
+    names, out = schema.names, {}
     for key, value in spec.items():
-        i = match(names, key) if match is not None else (names.index(key) if key in names else None)
-        b = schema.bins[i] if i is not None and schema.bins else None
-        if b is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
-            code = b.code(float(value))
-            value = None if code is None else schema.states[i][code]
+        # only a number can be a measurement: a state name or null passes unmatched (the
+        # codec matches every key once anyway), so a query naming states pays no lookup here
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            i = match(names, key) if match is not None else (names.index(key) if key in names else None)
+            b = schema.bins[i] if i is not None and schema.bins else None
+            if b is not None:
+                code = b.code(float(value))
+                value = None if code is None else schema.states[i][code]
         out[key] = value
     return out

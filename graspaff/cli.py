@@ -32,7 +32,6 @@ import graspaff
 from graspaff import __version__
 from graspaff.console import LOG_LEVELS, setup_logging
 from graspaff.errors import GraspaffError, MissingExtraError
-from graspaff.errors import GraspaffError
 from graspaff.store.url import secrets_in
 
 __all__ = ["COMMANDS", "EXAMPLES", "EXTRAS", "main"]
@@ -317,7 +316,7 @@ def _mask_secrets(argv) -> None:
     process writes to stdout and stderr (issue 35: no secret ever printed)."""
     if not any(("@" in str(a) or "password=" in str(a).lower()) and ":" in str(a)
                for a in argv or ()):
-        return   # nothing URL-like with a password: graspaff.store is not even imported
+        return   # nothing URL-like with a password: no stream wrapped, no secret searched
     secrets = secrets_in(argv)
     if not secrets:
         return

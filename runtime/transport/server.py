@@ -120,7 +120,6 @@ class ServerConfig:
     log_interval: float = 10.0      # the client log's interval
     kernel_send_buffer: int | None = None  # SO_SNDBUF per connection (None: the OS default)
     kernel_recv_buffer: int | None = 256 * 1024  # SO_RCVBUF per connection (None: autotuned)
-    reuse_port: bool = False        # SO_REUSEPORT on the TCP listener (serve --follow: slots.py)
 
 
 @dataclass

@@ -69,7 +69,7 @@ class SlotKeeper:
     def _listen(self, host: str, port: int) -> socket.socket:
         cfg = self.config
         return listen_socket(host, port, backlog=cfg.listen_backlog,
-                             recv_buffer=cfg.kernel_recv_buffer, reuse_port=cfg.reuse_port)
+                             recv_buffer=cfg.kernel_recv_buffer)
 
     def _accept_ready(self) -> None:
         # Drain the accept queue (up to accept_budget, for at most accept_time): a queue

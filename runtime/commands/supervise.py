@@ -265,11 +265,9 @@ def staleness(table, served) -> dict:
     """How stale ``served`` (the table served now: its provenance names the last label it
     holds) is against the follower's status file beside ``table``: the INFO fields
     ``served_*``, ``store_*``, ``checked_s_ago`` and ``current``."""
-    update, out = {}, {}
-    if served is not None:
-        update = (getattr(served, "provenance", {}).get("params") or {}).get("update") or {}
-    out["served_trials"] = (getattr(served, "provenance", {}) or {}).get("n_trials") \
-        if served is not None else None
+    prov = getattr(served, "provenance", None) or {}
+    update = (prov.get("params") or {}).get("update") or {}
+    out = {"served_trials": prov.get("n_trials")}
     out["served_last_trial"] = update.get("last_trial")
     out["served_last_at"] = update.get("last_recorded_at")
     st = read_status(table) or {}

@@ -111,8 +111,9 @@ class Bins:
 
 def states_for_numbers(spec: Mapping, schema, match=None) -> dict:
     """An object given as feature → value, with every number for a measured feature replaced
-    by its state name (``None`` = unknown), binned by the table's cut points: what a text
-    transport (JSON lines, YARP Bottles) does before it reads the object as states.
+    by its state name (``None`` = unknown), binned by the table's cut points: what JSON lines
+    does before it reads the object as states (``answer_object``; a YARP Bottle's values
+    are states, codes or ``?`` by then — yarp/commands.py refuses a float before).
 
     ``schema`` is the table's :class:`~graspaff.runtime.table.spec.TableSchema`; ``match``
     (name list, key) → index resolves a key as the transport does (default: exact names)."""

@@ -262,6 +262,7 @@ def help_bottle(items: list) -> list:
 
 _INFO: list = [None, None]   # [table, its info reply]: a controller asks INFO often (start-up,
                              # every table change), and its answer changes only with the table
+                             # (unless it is followed: answer_bottle)
 
 
 def answer_bottle(items: list | None, responder, error: BottleError | None = None) -> list:
@@ -280,7 +281,10 @@ def answer_bottle(items: list | None, responder, error: BottleError | None = Non
         return error_bottle("bad_bottle", "bottle nested too deeply")
     if obj is None:
         return help_bottle(items)
-    reply = to_bottle(answer_object(obj, responder))
-    if plain_info and table is not None and reply[0] == OK:
+    answer = answer_object(obj, responder)
+    reply = to_bottle(answer)
+    # a followed table's INFO carries the follower's state and staleness (serve --follow),
+    # which change while the table does not: that reply is never reused
+    if plain_info and table is not None and reply[0] == OK and "follow" not in answer:
         _INFO[:] = [table, reply]
     return reply

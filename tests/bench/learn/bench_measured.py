@@ -3,7 +3,7 @@
     nice -n 10 .venv/bin/python tests/bench/learn/bench_measured.py [--seeds 10] [--sizes 300,800,1500]
                                                               [--build-time]
 
-For each schema (two, below: one and two measured features), size and seed: a hidden truth
+For each schema (two: one and two measured features), size and seed: a hidden truth
 (:mod:`graspaff.simulate_measured`, 30 training objects), ``size`` training trials, and 3000
 held-out trials of 60 *new* objects of the same world. Every method bins the training
 values (the learned ones from the training trials alone), the held-out values are binned
@@ -47,30 +47,10 @@ from graspaff.compiler.measure.resolve import conditioning  # noqa: E402
 from graspaff.runtime.table.bins import bin_value  # noqa: E402
 from graspaff.schema import parse_schema  # noqa: E402
 from graspaff.simulate_measured import fresh_objects, measured_truth, simulate_measured  # noqa: E402
+from tests.measured.schemas import LEARNED  # noqa: E402
 
-ONE = """
-[schema]
-name = "bench-one-measured"
-[[variable]]
-name = "height"
-role = "object"
-states = ["short", "normal", "tall"]
-unit = "mm"
-range = [0.0, 200.0]
-learn = { method = "bdeu" }
-[[variable]]
-name = "texture"
-role = "object"
-states = ["smooth", "rough"]
-[[variable]]
-name = "grip"
-role = "action"
-states = ["pinch", "wrap"]
-[[variable]]
-name = "outcome"
-role = "effect"
-states = ["held", "dropped"]
-"""
+# the one-feature schema is the tests' own (tests/measured/schemas.py): one place to change it
+ONE = LEARNED
 
 TWO = """
 [schema]

@@ -23,7 +23,7 @@ from graspaff.runtime.transport.clientlog import ClientLog
 from graspaff.runtime.protocol.codec import Layout
 from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
-from proto_support import synthetic_table
+from proto_support import drain_in_background, synthetic_table
 
 L = Layout.default()
 
@@ -77,19 +77,7 @@ def test_a_burst_on_one_connection_does_not_delay_another(table):
     n = 200_000
     burst = _frames(n)
     hog = socket.create_connection(s.server.tcp_address)
-    got = [0]
-
-    def drain():
-        try:
-            while got[0] < 10 * n:
-                chunk = hog.recv(1 << 20)
-                if not chunk:
-                    return
-                got[0] += len(chunk)
-        except OSError:
-            pass
-    reader = threading.Thread(target=drain, daemon=True)
-    reader.start()
+    reader, got = drain_in_background(hog, limit=10 * n)
     try:
         hog.sendall(burst[:1 << 20])               # the server is busy with these now
         assert _wait(lambda: s.server.stats.frames > 1000)

@@ -28,6 +28,8 @@ from graspaff.runtime.transport.yarp.client import YarpRpcClient
 from graspaff.runtime.transport.yarp.commands import answer_bottle
 from graspaff.runtime.transport.yarp.ports import YarpPort, yarp_config
 
+from proto_support import drain_in_background
+
 I32 = struct.Struct("<i")
 
 
@@ -179,19 +181,7 @@ def test_pipelined_questions_from_two_clients_are_answered_in_order(ports):
     _hello(s)
     n = 2000
     burst = _message(B.encode(["pda", "cube"])) * n
-    got = [0]
-
-    def drain():
-        try:
-            while True:
-                chunk = s.recv(1 << 20)
-                if not chunk:
-                    return
-                got[0] += len(chunk)
-        except OSError:
-            pass
-    reader = threading.Thread(target=drain, daemon=True)
-    reader.start()
+    drain_in_background(s)
     threading.Thread(target=lambda: s.sendall(burst), daemon=True).start()
     try:
         deadline = time.monotonic() + 10

@@ -76,3 +76,23 @@ def replace_synthetic_table(holder, seed: int, **kw) -> bool:
     """Rewrite ``holder``'s file with the synthetic table of ``seed``; whether it reloaded."""
     write_synthetic_table(Path(holder.path), seed, **kw)
     return holder.maybe_reload()
+
+
+def drain_in_background(sock, limit: float = float("inf")):
+    """Read ``sock`` in a daemon thread until it closes, fails or ``limit`` bytes came, so
+    that a pipelining client never stalls the server on a full send buffer. Returns the
+    thread and a one-item list holding the bytes read so far."""
+    got = [0]
+
+    def drain():
+        try:
+            while got[0] < limit:
+                chunk = sock.recv(1 << 20)
+                if not chunk:
+                    return
+                got[0] += len(chunk)
+        except OSError:
+            pass
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    return reader, got

@@ -380,8 +380,6 @@ def test_the_tui_follows_announcements_written_to_its_yarp_port(world, monkeypat
     assert got[1][1] == (2, 0, 1, 0, None)
     assert any("nosuchthing" in r for r in rejected)
     assert world.yarp("name", "query", "/gtest/tui:i").returncode != 0   # closed: unregistered
-    with pytest.raises(Exception, match="one of --follow-udp"):
-        make_follower(default_schema(), udp="7601", yarp="/x")
 
 
 def test_the_docs_cpp_rpc_client_compiles_against_yarp_and_reads_the_reply(world, bundled, tmp_path):

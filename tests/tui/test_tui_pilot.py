@@ -257,6 +257,14 @@ async def test_help_palette_and_counts(store):
         await wait_for(pilot, lambda: isinstance(app.screen, CountsScreen))
 
 
+def test_two_follow_links_are_refused_in_one_line(schema):
+    """--follow-udp with --follow-yarp: the TUI's own error (not any exception), naming both."""
+    from graspaff.tui.errors import LinkError
+    from graspaff.tui.link import make_follower
+    with pytest.raises(LinkError, match="one of --follow-udp"):
+        make_follower(schema, udp="7601", yarp="/x")
+
+
 async def test_follow_the_robot_over_udp(schema, store):
     import socket
 

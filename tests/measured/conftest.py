@@ -3,7 +3,7 @@
 import pytest
 
 from graspaff.compiler.tabulate import BuildSettings, rebuild
-from graspaff.simulate_measured import measured_truth, simulate_measured
+from graspaff.simulate_measured import DEFAULT_OBJECTS, measured_truth, simulate_measured
 from graspaff.trials import write_trials_csv
 
 from tests.measured.schemas import given, learned
@@ -11,8 +11,10 @@ from tests.measured.schemas import given, learned
 FAST = BuildSettings(networks=("en", "dp"), intervals=False, next_trial=False, built_at=0)
 
 
-def build(schema, tmp, n=400, seed=3, settings=FAST):
-    truth = measured_truth(schema, seed=seed)
+def build(schema, tmp, n=400, seed=3, settings=FAST, n_objects=DEFAULT_OBJECTS):
+    """Simulate ``n`` trials of ``seed``'s truth (``n_objects`` objects), write them and
+    build ``tmp/<schema>.msgpack``."""
+    truth = measured_truth(schema, seed=seed, n_objects=n_objects)
     trials = simulate_measured(truth, seed=seed, n_trials=n)
     csv = tmp / f"{schema.name}.csv"
     write_trials_csv(csv, trials, schema)

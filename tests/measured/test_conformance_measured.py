@@ -7,13 +7,12 @@ import random
 
 import pytest
 
-from graspaff.compiler.tabulate import BuildSettings, rebuild
+from graspaff.compiler.tabulate import BuildSettings
 from graspaff.runtime.table.lookup import load_table
 from graspaff.schema import parse_schema
-from graspaff.simulate_measured import measured_truth, simulate_measured
-from graspaff.trials import write_trials_csv
 
 from tests.conformance.generate import random_schema, random_schema_toml
+from tests.measured.conftest import build
 
 
 def measured_variant(seed: int, learn: bool) -> str:
@@ -37,13 +36,10 @@ def measured_variant(seed: int, learn: bool) -> str:
 @pytest.mark.parametrize("seed", range(6))
 def test_generated_schema_with_a_measured_feature(seed, tmp_path):
     schema = parse_schema(measured_variant(seed, learn=seed % 2 == 1))
-    truth = measured_truth(schema, seed=seed, n_objects=12)
-    trials = simulate_measured(truth, seed=seed, n_trials=240)
-    write_trials_csv(tmp_path / "t.csv", trials, schema)
-    rebuild(tmp_path / "t.msgpack", BuildSettings(networks=("en", "k2"), intervals=False,
-                                                  next_trial=False, built_at=0, protocol=False),
-            data=tmp_path / "t.csv", schema=schema)
-    t = load_table(tmp_path / "t.msgpack")
+    out, _, _, _ = build(schema, tmp_path, n=240, seed=seed, n_objects=12,
+                         settings=BuildSettings(networks=("en", "k2"), intervals=False,
+                                                next_trial=False, built_at=0, protocol=False))
+    t = load_table(out)
     i = schema.object_vars[0]
     name = schema.names[i]
     b = t.measured[name]

@@ -10,7 +10,6 @@ import json
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -19,6 +18,8 @@ from pathlib import Path
 import pytest
 
 from graspaff.runtime.commands.supervise import Supervisor
+
+from proto_support import ask_json_line, free_tcp_port
 
 CHILD = ("import os, sys, time, pathlib; p = pathlib.Path(sys.argv[1]); "
          "p.write_bytes(os.urandom(8)); time.sleep(600)")
@@ -85,24 +86,6 @@ def test_a_follower_that_keeps_failing_is_reported_and_not_restarted_in_a_tight_
         sup.stop()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _ask(port: int, obj: dict) -> dict:
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as c:
-        c.sendall((json.dumps(obj) + "\n").encode())
-        buf = b""
-        while not buf.endswith(b"\n"):
-            chunk = c.recv(65536)
-            if not chunk:
-                break
-            buf += chunk
-    return json.loads(buf)
-
-
 def _standby_of(parent: int, deadline: float) -> int:
     """The pid of ``parent``'s standby follower, alive on two looks 2 s apart (it must not
     die while it warms up: its imports once named a module that had been renamed)."""
@@ -136,7 +119,7 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
     trials = read_trials_csv(bundled_trials_path(), schema)
     with TrialStore(url, schema) as s:
         s.add_trials(trials[:300])
-    port, table = _free_port(), tmp_path / "live.msgpack"
+    port, table = free_tcp_port(), tmp_path / "live.msgpack"
     out, err = tmp_path / "out", tmp_path / "err"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "graspaff", "serve", "--store", url, "--follow",
@@ -147,22 +130,20 @@ def test_serve_follows_a_postgresql_store_through_a_killed_follower(pg_cluster, 
         while "listening" not in out.read_text():
             assert proc.poll() is None and time.monotonic() - t0 < 120, err.read_text()
             time.sleep(0.1)
-        info = _ask(port, {"q": "info"})["follow"]
+        info = ask_json_line(port, {"q": "info"})["follow"]
         assert info["follower"] == "running" and info["served_last_trial"] == 300
         standby = _standby_of(proc.pid, deadline=time.monotonic() + 60)   # warm, waiting
         os.kill(info["pid"], signal.SIGKILL)
-        killed = time.monotonic()
         with TrialStore.open(url) as s:
             s.add_trial(trials[300].codes, object=trials[300].object)
         while True:
-            info = _ask(port, {"q": "info"})["follow"]
+            info = ask_json_line(port, {"q": "info"})["follow"]
             if info["served_last_trial"] == 301 and info["current"]:
                 break
             assert time.monotonic() - t0 < 180, info
             time.sleep(0.2)
         assert info["restarts"] == 1 and info["last_exit"] == "killed by SIGKILL"
         assert info["pid"] == standby   # the warm standby took over, not a cold start
-        back = time.monotonic() - killed
         assert info["store_newest_trial"] == 301 and info["store_reachable"] is True
         q = subprocess.run([sys.executable, "-m", "graspaff", "query", "--info", "--table",
                             str(table)], capture_output=True, text=True, timeout=60)
@@ -240,7 +221,7 @@ def test_a_killed_servers_follower_answers_on_its_socket_until_a_successor_takes
     from graspaff.trials import read_trials_csv
     schema = default_schema()
     trials = read_trials_csv(bundled_trials_path(), schema)
-    store, table, port = tmp_path / "t.sqlite", tmp_path / "t.msgpack", _free_port()
+    store, table, port = tmp_path / "t.sqlite", tmp_path / "t.msgpack", free_tcp_port()
     with TrialStore(store, schema) as s:
         s.add_trials(trials[:150])
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -259,15 +240,15 @@ def test_a_killed_servers_follower_answers_on_its_socket_until_a_successor_takes
     first = serve(1)
     second = None
     try:
-        old = _ask(port, {"q": "info"})["follow"]["pid"]
+        old = ask_json_line(port, {"q": "info"})["follow"]["pid"]
         first.kill()
         first.wait()
-        info = _ask(port, {"q": "info"})     # nobody restarted the server yet
+        info = ask_json_line(port, {"q": "info"})     # nobody restarted the server yet
         assert info["ok"] and info["follow"]["server"] == "gone" and info["follow"]["pid"] == old
         with TrialStore.open(store) as s:
             s.add_trial(trials[150].codes, object=trials[150].object)
         t0 = time.monotonic()
-        while _ask(port, {"q": "info"})["follow"]["served_last_trial"] != 151:
+        while ask_json_line(port, {"q": "info"})["follow"]["served_last_trial"] != 151:
             assert time.monotonic() - t0 < 60
             time.sleep(0.1)
         second = serve(2)                   # binds the port the old follower answers on
@@ -275,7 +256,7 @@ def test_a_killed_servers_follower_answers_on_its_socket_until_a_successor_takes
         while Path(f"/proc/{old}").exists() and not _zombie(old):
             assert time.monotonic() - t0 < 90, "the old follower did not stop"
             time.sleep(0.1)
-        info = _ask(port, {"q": "info"})["follow"]
+        info = ask_json_line(port, {"q": "info"})["follow"]
         assert info.get("server") is None and info["served_last_trial"] == 151
     finally:
         for p in (first, second):

@@ -9,7 +9,9 @@ uniform (ties), over two networks. It exercises every status flag without learni
 from __future__ import annotations
 
 import itertools
+import json
 import os
+import socket
 import threading
 from pathlib import Path
 
@@ -96,3 +98,24 @@ def drain_in_background(sock, limit: float = float("inf")):
     reader = threading.Thread(target=drain, daemon=True)
     reader.start()
     return reader, got
+
+
+def free_tcp_port() -> int:
+    """A loopback TCP port free at the moment of asking."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def ask_json_line(port: int, obj: dict, timeout: float = 10.0) -> dict:
+    """One JSON-lines question to a server on loopback ``port``, its answer parsed (an
+    OSError or ValueError when there is none)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as c:
+        c.sendall((json.dumps(obj) + "\n").encode())
+        buf = b""
+        while not buf.endswith(b"\n"):
+            chunk = c.recv(65536)
+            if not chunk:
+                break
+            buf += chunk
+    return json.loads(buf)

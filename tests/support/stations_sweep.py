@@ -29,7 +29,6 @@ import os
 import random
 import re
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -38,6 +37,8 @@ import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from proto_support import ask_json_line, free_tcp_port
 
 DRIVE = str(Path(__file__).parent / "stations_drive.py")
 
@@ -72,23 +73,10 @@ class Judged:
     seconds: float = 0.0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _ask(port: int, obj: dict, timeout: float = 2.0) -> dict | None:
+    """The server's answer, or None while it is down or restarting."""
     try:
-        with socket.create_connection(("127.0.0.1", port), timeout=timeout) as c:
-            c.sendall((json.dumps(obj) + "\n").encode())
-            buf = b""
-            while not buf.endswith(b"\n"):
-                chunk = c.recv(65536)
-                if not chunk:
-                    return None
-                buf += chunk
-        return json.loads(buf)
+        return ask_json_line(port, obj, timeout)
     except (OSError, ValueError):
         return None
 
@@ -98,7 +86,7 @@ class Server:
 
     def __init__(self, url: str, tmp: Path):
         self.url, self.tmp = url, tmp
-        self.port = _free_port()
+        self.port = free_tcp_port()
         self.table = tmp / "live.msgpack"
         self.proc = None
         self.starts = 0

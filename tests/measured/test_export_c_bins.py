@@ -4,7 +4,6 @@ warnings), answering — through the C's own binning and lookups — exactly wha
 runtime answers for the raw number, at 100,000 probe values (cut points, their neighbouring
 doubles, the range's ends, NaN, ±inf, beyond the range), integer only."""
 
-import math
 import re
 import shutil
 import struct

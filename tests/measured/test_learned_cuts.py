@@ -4,14 +4,12 @@ the data they came from), the peers' cut points, the simulator's hidden truth, t
 import numpy as np
 import pytest
 
-from graspaff.compiler.tabulate import BuildSettings, rebuild
 from graspaff.compiler.measure.cuts import (bdeu_cuts, candidates, equal_frequency_cuts,
                                             equal_width_cuts, mdlp_cuts)
 from graspaff.compiler.plan import plan_build
 from graspaff.simulate_measured import fresh_objects, measured_truth, simulate_measured
-from graspaff.trials import write_trials_csv
 
-from tests.measured.conftest import FAST, build
+from tests.measured.conftest import build
 from tests.measured.schemas import LEARNED, learned
 
 

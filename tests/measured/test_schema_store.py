@@ -12,7 +12,7 @@ from graspaff.schema import Schema, default_schema, parse_schema
 from graspaff.store import STORE_VERSION, TrialStore
 from graspaff.trials import parse_trials_csv, read_trials_csv
 
-from tests.measured.schemas import GIVEN, LEARNED, given, learned
+from tests.measured.schemas import GIVEN, given, learned
 
 CSV = ("trial,height,texture,grip,outcome\n1,61.5,smooth,pinch,held\n2,40mm,2,wrap,dropped\n"
        "3,tall,1,1,1\n4,39.999,rough,pinch,held\n5,200 mm,rough,wrap,held\n")

@@ -9,7 +9,9 @@ uniform (ties), over two networks. It exercises every status flag without learni
 from __future__ import annotations
 
 import itertools
+import json
 import os
+import socket
 import threading
 from pathlib import Path
 
@@ -76,3 +78,44 @@ def replace_synthetic_table(holder, seed: int, **kw) -> bool:
     """Rewrite ``holder``'s file with the synthetic table of ``seed``; whether it reloaded."""
     write_synthetic_table(Path(holder.path), seed, **kw)
     return holder.maybe_reload()
+
+
+def drain_in_background(sock, limit: float = float("inf")):
+    """Read ``sock`` in a daemon thread until it closes, fails or ``limit`` bytes came, so
+    that a pipelining client never stalls the server on a full send buffer. Returns the
+    thread and a one-item list holding the bytes read so far."""
+    got = [0]
+
+    def drain():
+        try:
+            while got[0] < limit:
+                chunk = sock.recv(1 << 20)
+                if not chunk:
+                    return
+                got[0] += len(chunk)
+        except OSError:
+            pass
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    return reader, got
+
+
+def free_tcp_port() -> int:
+    """A loopback TCP port free at the moment of asking."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def ask_json_line(port: int, obj: dict, timeout: float = 10.0) -> dict:
+    """One JSON-lines question to a server on loopback ``port``, its answer parsed (an
+    OSError or ValueError when there is none)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout) as c:
+        c.sendall((json.dumps(obj) + "\n").encode())
+        buf = b""
+        while not buf.endswith(b"\n"):
+            chunk = c.recv(65536)
+            if not chunk:
+                break
+            buf += chunk
+    return json.loads(buf)

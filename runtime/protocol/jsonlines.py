@@ -322,10 +322,20 @@ def _finite_float(text: str) -> float:
     return x
 
 
+def _follow_source(responder):
+    """The holder's ``follow_status`` callable (set by ``serve --follow``), or ``None``."""
+    return getattr(getattr(responder, "_source", None), "follow_status", None)
+
+
+def is_followed(responder) -> bool:
+    """Whether the responder's table is followed (its INFO then changes without the table)."""
+    return _follow_source(responder) is not None
+
+
 def _follow_status(responder) -> dict | None:
     """A followed table's staleness (``serve --follow``: the holder's ``follow_status``),
     or ``None`` for a table that is not followed."""
-    status = getattr(getattr(responder, "_source", None), "follow_status", None)
+    status = _follow_source(responder)
     if status is None:
         return None
     try:

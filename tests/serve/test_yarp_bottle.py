@@ -110,3 +110,23 @@ def test_the_text_carrier_and_what_is_not_yarp():
     big.next_event(buf)
     refusal = big.next_event(buf)
     assert isinstance(refusal, Close) and b"bad_bottle" in refusal.reply
+
+
+def test_info_of_a_followed_table_is_asked_afresh_each_time_and_a_plain_tables_is_reused():
+    """INFO's reply is cached per table, except while the table is followed (serve --follow):
+    then it carries the follower's state, which changes while the table does not."""
+    from graspaff.runtime.protocol.responder import Responder
+    from graspaff.runtime.table.location import table_for_reading
+    from graspaff.runtime.table.reload import TableHolder
+    from graspaff.runtime.transport.yarp.commands import answer_bottle
+
+    holder = TableHolder(str(table_for_reading(None).path))
+    responder = Responder(holder)
+    plain = [answer_bottle(["info"], responder) for _ in range(2)]
+    assert plain[0] is plain[1]                     # the unfollowed table's reply reused
+    restarts = iter(range(1, 10))
+    holder.follow_status = lambda: {"state": "running", "restarts": next(restarts)}
+    first, second = (answer_bottle(["info"], responder) for _ in range(2))
+    assert first is not second
+    text = [B.to_text(b) for b in (first, second)]
+    assert "restarts" in text[0] and text[0] != text[1]

@@ -20,7 +20,7 @@ protocol's error code (1..7), 8 for ``schema_mismatch``, 9 for ``bad_bottle``.
 
 from __future__ import annotations
 
-from graspaff.runtime.protocol.jsonlines import answer_object, match_name
+from graspaff.runtime.protocol.jsonlines import answer_object, is_followed, match_name
 from graspaff.runtime.protocol.wire import ErrorCode, Layout
 from graspaff.runtime.transport.yarp.bottle import BottleError, Vocab
 
@@ -270,7 +270,10 @@ def answer_bottle(items: list | None, responder, error: BottleError | None = Non
     if error is not None or items is None:
         return error_bottle("bad_bottle", str(error or "no bottle"))
     table, layout, _ = responder.current()
-    plain_info = len(items) == 1 and isinstance(items[0], str) and items[0].casefold() == "info"
+    # a followed table's INFO carries the follower's state and staleness (serve --follow),
+    # which change while the table does not: only an unfollowed table's reply is reused
+    plain_info = (len(items) == 1 and isinstance(items[0], str) and items[0].casefold() == "info"
+                  and not is_followed(responder))
     if plain_info and table is not None and _INFO[0] is table:
         return _INFO[1]
     try:
@@ -281,10 +284,7 @@ def answer_bottle(items: list | None, responder, error: BottleError | None = Non
         return error_bottle("bad_bottle", "bottle nested too deeply")
     if obj is None:
         return help_bottle(items)
-    answer = answer_object(obj, responder)
-    reply = to_bottle(answer)
-    # a followed table's INFO carries the follower's state and staleness (serve --follow),
-    # which change while the table does not: that reply is never reused
-    if plain_info and table is not None and reply[0] == OK and "follow" not in answer:
+    reply = to_bottle(answer_object(obj, responder))
+    if plain_info and table is not None and reply[0] == OK:
         _INFO[:] = [table, reply]
     return reply

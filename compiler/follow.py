@@ -62,6 +62,7 @@ from graspaff.store import TrialStore, is_url, shown
 from graspaff.compiler.learn.params import refit
 from graspaff.compiler.measure import MeasuredError, resolve_measured
 from graspaff.runtime.table.bins import bin_value
+from graspaff.trials import outside_range
 from graspaff.compiler.learn.params import Ensemble, fit_network
 from graspaff.errors import StoreUnavailable
 
@@ -181,7 +182,9 @@ class Follower:
             if row[i] is not None:
                 m = self.schema.variables[i].measure
                 code = bin_value(float(row[i]), cuts, m.lo, m.hi)
-                codes[i] = 0 if code is None else code
+                if code is None:
+                    raise BuildError(outside_range(trial, self.schema, i, float(row[i])))
+                codes[i] = code
         return tuple(codes)
 
     def close(self) -> None:

@@ -21,8 +21,8 @@ from graspaff.schema import RESERVED_COLUMNS, Schema
 from graspaff.runtime.commands.humane import did_you_mean
 from graspaff.runtime.table.bins import parse_measurement
 
-__all__ = ["Trial", "catalog_warnings", "format_trials_csv", "parse_trials_csv", "read_trials_csv",
-           "write_trials_csv"]
+__all__ = ["Trial", "catalog_warnings", "format_trials_csv", "outside_range", "parse_trials_csv",
+           "read_trials_csv", "write_trials_csv"]
 
 
 @dataclass(frozen=True)
@@ -65,6 +65,16 @@ def measured_code(var, token: str) -> tuple[int | None, float | None, str | None
     if code is None:
         return None, None, f"outside the declared range [{m.lo:g}, {m.hi:g}] {m.unit}"
     return code, value, None
+
+
+def outside_range(trial: Trial, schema: Schema, var: int, value: float) -> str:
+    """The one line for a stored raw value the schema's declared range no longer holds (the
+    store admits only values that bin, so the range was changed after the trial was stored)."""
+    m = schema.variables[var].measure
+    who = f"trial {trial.trial_id}" if trial.trial_id is not None else "a trial"
+    return (f"{who}: {schema.names[var]} = {value:g} {m.unit} is outside the declared range "
+            f"[{m.lo:g}, {m.hi:g}] {m.unit} (was the schema's range changed after it was "
+            f"stored?); widen the range in the schema or retract the trial")
 
 
 def measured_allowed(var) -> str:

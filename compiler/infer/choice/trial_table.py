@@ -170,8 +170,9 @@ def value_compact(model, values: np.ndarray, settings: ChoiceSettings = ChoiceSe
     members = model.members if hasattr(model, "members") else ((1.0, model),)
     grids = []
     for w, net in members:
+        # the family counts feed only the plug-in term (a bench policy, off by default)
         counts = {e: (np.asarray(net.posteriors[e], float) - net.prior_alphas[e]).reshape(
-                  -1, schema.cards[e]) for e in schema.effect_vars}
+                  -1, schema.cards[e]) for e in schema.effect_vars} if settings.plugin > 0 else None
         ess = float(net.settings.get("ess", 0.1 * max(len(values), 1)))
         grid, keep = network_values(schema, values, net.parents, lambda e, n=net: n.cpts[e], ess,
                                     settings, counts=counts)

@@ -201,22 +201,17 @@ def info(table) -> dict:
 def follow_info(table) -> dict | None:
     """A followed table's staleness (``graspaff follow`` writes TABLE.follow.json beside
     it): the last label in this table against the store's newest as the follower last saw
-    it; ``None`` for a table nobody follows."""
-    import time
-    from graspaff.runtime.commands.supervise import read_status
-    update = (table.provenance.get("params") or {}).get("update")
-    st = read_status(table.source) if table.source else None
-    if not isinstance(update, dict) and st is None:
+    it; ``None`` for a table nobody follows. The figures are the server's INFO staleness
+    (:func:`.supervise.staleness`) under this command's names: the table is the one read."""
+    from graspaff.runtime.commands.supervise import staleness
+    s = staleness(table.source, table)
+    seen = ("store_newest_trial", "store_newest_at", "store_reachable", "checked_s_ago")
+    if not isinstance((table.provenance.get("params") or {}).get("update"), dict) and all(
+            s[k] is None for k in seen):
         return None
-    update = update if isinstance(update, dict) else {}
-    st = st or {}
-    checked = st.get("checked_at")
-    return {"table_last_trial": update.get("last_trial"),
-            "table_last_at": update.get("last_recorded_at"),
-            "store_newest_trial": st.get("store_newest_trial"),
-            "store_newest_at": st.get("store_newest_at"),
-            "store_reachable": st.get("store_reachable"),
-            "checked_s_ago": None if checked is None else round(max(0.0, time.time() - checked), 3)}
+    return {"table_last_trial": s["served_last_trial"], "table_last_at": s["served_last_at"],
+            **{k: s[k] for k in ("store_newest_trial", "store_newest_at", "store_reachable",
+                                 "checked_s_ago")}}
 
 
 def follow_line(f: dict) -> str:

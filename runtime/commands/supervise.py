@@ -263,14 +263,14 @@ class Supervisor:
 
 def staleness(table, served) -> dict:
     """How stale ``served`` (the table served now: its provenance names the last label it
-    holds) is against the follower's status file beside ``table``: the INFO fields
+    holds) is against the follower's status file beside ``table`` (``None``: none): the INFO fields
     ``served_*``, ``store_*``, ``checked_s_ago`` and ``current``."""
     prov = getattr(served, "provenance", None) or {}
     update = (prov.get("params") or {}).get("update") or {}
     out = {"served_trials": prov.get("n_trials")}
     out["served_last_trial"] = update.get("last_trial")
     out["served_last_at"] = update.get("last_recorded_at")
-    st = read_status(table) or {}
+    st = (read_status(table) if table else None) or {}
     out["store_newest_trial"] = st.get("store_newest_trial")
     out["store_newest_at"] = st.get("store_newest_at")
     out["store_reachable"] = st.get("store_reachable")

@@ -5,6 +5,7 @@ status file says how stale the table is, and the database going away keeps the t
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import threading
 import time
 
@@ -50,8 +51,23 @@ def test_a_label_reaches_the_table_on_either_backend(store_where, tmp_path):
         assert st["store_newest_trial"] == st["table_last_trial"] == 121
         assert st["store_reachable"] is True
         assert "password" not in json.dumps(st) and "s3cret" not in json.dumps(st)
+        # `query --info`'s view of it is the server's INFO staleness under its own names
+        from graspaff.runtime.commands.cmd_query import follow_info
+        from graspaff.runtime.table.lookup import load_table
+        fi = follow_info(load_table(table))
+        assert fi["table_last_trial"] == fi["store_newest_trial"] == 121
+        assert fi["store_reachable"] is True and 0 <= fi["checked_s_ago"] < 60
     finally:
         f.close()
+
+
+def test_an_unfollowed_table_has_no_follow_info(tmp_path, monkeypatch):
+    from graspaff.runtime.commands.cmd_query import follow_info
+    from graspaff.runtime.table.lookup import load_table
+    monkeypatch.chdir(tmp_path)
+    t = load_table(Path(__file__).resolve().parents[2] / "tables" / "grasp.msgpack")
+    assert follow_info(t) is None
+    assert list(tmp_path.iterdir()) == []             # and nothing was written
 
 
 def test_a_lower_id_committed_late_is_not_skipped_on_postgresql(pg_cluster, tmp_path):

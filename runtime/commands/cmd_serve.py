@@ -102,17 +102,19 @@ def run(args: argparse.Namespace) -> int:
         tcp = ("127.0.0.1", 7600)
     if tcp and udp and tcp[0] != udp[0]:
         raise InputError("--tcp and --udp must use the same host", value=f"{tcp[0]} / {udp[0]}")
-    follower, later, listener = None, False, None
+    follower, later, listener, holder = None, False, None, None
     if args.follow or args.store:
         if tcp:   # bound first: every follower inherits it (supervise.py, cmd_follow)
             listener = _listen_early(tcp)
-        follower, args.table, later = _start_follower(args, listener)
+        follower, args.table, later, holder = _start_follower(args, listener)
         args.reload_interval = min(args.reload_interval, 0.02) if args.reload_interval > 0 else 0.02
     from graspaff.runtime.table.location import table_for_reading
     where = table_for_reading(args.table)
     path = str(where.path)
-    holder = TableHolder(path, logger=logging.getLogger("graspaff.reload"),
-                         accept=None if args.allow_schema_change else _same_schema)
+    if holder is None:   # a restarted server's table was loaded once, when it was checked
+        holder = TableHolder(path)
+    holder.log = logging.getLogger("graspaff.reload")
+    holder.accept = None if args.allow_schema_change else _same_schema
     t = holder.table
     problem = protocol_problem(t)
     if problem:
@@ -203,7 +205,8 @@ def _listen_early(tcp):
 
 def _start_follower(args, listener=None):
     """``graspaff follow`` as a supervised child process (:mod:`.supervise`); returns the
-    supervisor, the table path and whether the follower is still to be started.
+    supervisor, the table path, whether the follower is still to be started, and the
+    holder of the table already there (``None`` when there was none to serve).
 
     Without a servable table the follower is started and its first table awaited (the
     structures are learned first: seconds). With one (a restarted server) nothing is
@@ -237,23 +240,24 @@ def _start_follower(args, listener=None):
                      listener=None if listener is None else listener.fileno())
     # A table already there (a restarted server) is served at once, the follower's first
     # table swapped in when it comes; a first start waits for the follower's first table.
-    if _servable(table):
-        return sup, str(table), True
+    holder = _servable(table)
+    if holder is not None:
+        return sup, str(table), True, holder
     try:
         sup.start_first(timeout=600)
     except (RuntimeError, TimeoutError) as exc:
         raise InputError(str(exc), value=sup.shown) from None
-    return sup, str(table), False
+    return sup, str(table), False, None
 
 
-def _servable(path) -> bool:
-    """Whether ``path`` holds a table that loads (a corrupt one: wait for the follower's)."""
-    from graspaff.runtime.table.lookup import load_table
+def _servable(path):
+    """A holder of the table at ``path`` if it loads, else ``None`` (a corrupt one: wait for
+    the follower's). The holder is the server's: the table is loaded once."""
+    from graspaff.runtime.table.reload import TableHolder
     try:
-        load_table(path)
+        return TableHolder(path)
     except Exception:  # noqa: BLE001 — any refusal: not servable, the follower writes one
-        return False
-    return True
+        return None
 
 
 def _update_note(table) -> str:

@@ -23,7 +23,7 @@ from graspaff.runtime.transport.clientlog import ClientLog
 from graspaff.runtime.protocol.codec import Layout
 from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
-from proto_support import drain_in_background, synthetic_table
+from proto_support import drain_in_background, synthetic_table, wait_until
 
 L = Layout.default()
 
@@ -41,13 +41,6 @@ def _frames(n: int) -> bytes:
     one = b"".join(P.stream_frame(*P.encode_request(
         P.StabilityRequest(seq=k, object_id=k % 21, action=L.action_codes(k % 8)), L)) for k in range(256))
     return (one * (n // 256 + 1))[:10 * n]
-
-
-def _wait(cond, timeout=10.0):
-    end = time.monotonic() + timeout
-    while not cond() and time.monotonic() < end:
-        time.sleep(0.005)
-    return cond()
 
 
 def _connect_from(addr, source: str, timeout=5.0) -> socket.socket:
@@ -80,7 +73,7 @@ def test_a_burst_on_one_connection_does_not_delay_another(table):
     reader, got = drain_in_background(hog, limit=10 * n)
     try:
         hog.sendall(burst[:1 << 20])               # the server is busy with these now
-        assert _wait(lambda: s.server.stats.frames > 1000)
+        assert wait_until(lambda: s.server.stats.frames > 1000)
         threading.Thread(target=lambda: hog.sendall(burst[1 << 20:]), daemon=True).start()
         with TcpClient(*s.server.tcp_address, L, check_schema=False) as good:
             a = good.ask(P.StabilityRequest(seq=0, object_id=8, action=(0, 0)))
@@ -105,7 +98,7 @@ def test_a_reset_connection_is_not_answered_and_nothing_floods_the_log(table, ca
             sent += 26_000
             c.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
             c.close()                              # ... and a reset
-        assert _wait(lambda: s.server.stats.connections == 0)
+        assert wait_until(lambda: s.server.stats.connections == 0)
         time.sleep(0.2)
         assert s.server.stats.frames < sent // 4   # it stopped answering the dead connections
         with TcpClient(*s.server.tcp_address, L, check_schema=False) as good:
@@ -161,7 +154,7 @@ def test_per_peer_limit_and_eviction_of_connections_that_never_asked(table):
     addr = s.server.tcp_address
     try:
         silent = [_connect_from(addr, "127.0.0.2") for _ in range(2)]   # take slots, ask nothing
-        assert _wait(lambda: s.server.stats.connections == 2)
+        assert wait_until(lambda: s.server.stats.connections == 2)
         time.sleep(0.05)
         with socket.create_connection(addr) as other:   # another peer is not limited by them
             other.sendall(P.stream_frame(*P.encode_request(P.InfoRequest(seq=1), L)))
@@ -180,7 +173,7 @@ def test_per_peer_limit_and_eviction_of_connections_that_never_asked(table):
             third.close()
         except ConnectionResetError:
             pass
-        assert _wait(lambda: s.server.stats.rejected == 1) and s.server.stats.evicted == 2
+        assert wait_until(lambda: s.server.stats.rejected == 1) and s.server.stats.evicted == 2
         for c in silent + [asker, asker2]:
             c.close()
     finally:
@@ -197,7 +190,7 @@ def test_slow_drip_clients_cannot_hold_every_slot(table):
             d = _connect_from(addr, f"127.0.0.{10 + k}")
             d.sendall(b"\x09")
             drips.append(d)
-        assert _wait(lambda: s.server.stats.connections == 40)
+        assert wait_until(lambda: s.server.stats.connections == 40)
         time.sleep(0.05)
         served = 0
         for k in range(20):
@@ -218,7 +211,7 @@ def test_shutdown_with_busy_connections_leaves_nothing_pending(table, caplog):
         c = socket.create_connection(s.server.tcp_address)
         c.sendall(_frames(20_000))                # answers pile up: nobody reads them
         socks.append(c)
-    assert _wait(lambda: s.server.stats.frames > 10_000)
+    assert wait_until(lambda: s.server.stats.frames > 10_000)
     s.stop(timeout=10)
     assert not s._thread.is_alive()
     for c in socks:

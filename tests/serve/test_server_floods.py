@@ -23,7 +23,7 @@ from graspaff.runtime.transport.client import TcpClient, UdpClient
 from graspaff.runtime.transport.connection import TcpConnection
 from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
-from proto_support import synthetic_table
+from proto_support import synthetic_table, wait_until
 
 L = Layout.default()
 
@@ -35,13 +35,6 @@ def table():
 
 def _serve(table, **cfg):
     return ServerThread(SocketServer(table, ServerConfig(**{"tcp_port": 0, "udp_port": 0, **cfg}))).start()
-
-
-def _wait(cond, timeout=10.0):
-    end = time.monotonic() + timeout
-    while not cond() and time.monotonic() < end:
-        time.sleep(0.005)
-    return cond()
 
 
 # --- one turn of a JSON-lines connection ------------------------------------------------------
@@ -161,7 +154,7 @@ def test_a_valid_udp_flood_gets_its_share_and_the_others_are_answered(table):
         with UdpClient(*s.server.udp_address, L, timeout=5, retries=0) as good:   # 127.0.0.1
             for k in range(15):                     # + its INFO: within its own burst of 30
                 assert good.ask(P.StabilityRequest(seq=0, object_id=k, action=(0, 1))).error is None
-        assert _wait(lambda: s.server.stats.datagrams >= 1000)
+        assert wait_until(lambda: s.server.stats.datagrams >= 1000)
         got = _drain(flood)
         elapsed = time.monotonic() - t0
         assert 30 <= got <= 30 + 50 * elapsed + 2   # its burst, then its rate: no more
@@ -193,7 +186,7 @@ def test_a_spoofer_on_the_victims_address_cannot_silence_it(table):
             with UdpClient(*addr, L, timeout=5, retries=0) as late:   # a new source, mid-attack
                 assert late.ask(P.StabilityRequest(seq=0, object_id=3, action=(0, 0))).error is None
                 assert late.ask(P.InfoRequest(seq=0)).error is None
-            assert _wait(lambda: s.server.stats.datagrams >= 2000)
+            assert wait_until(lambda: s.server.stats.datagrams >= 2000)
             answered = _drain(spoof[0]) + sum(_drain(x, 0) for x in spoof[1:])
             elapsed = time.monotonic() - t0
             # refusals cost 4 tokens from the one address bucket of the non-good sources
@@ -302,7 +295,7 @@ def test_the_connect_rate_applies_per_address_under_pressure(table):
             except ConnectionResetError:
                 pass
             c.close()
-        assert _wait(lambda: s.server.stats.accepted + s.server.stats.rejected == 6)
+        assert wait_until(lambda: s.server.stats.accepted + s.server.stats.rejected == 6)
         assert (s.server.stats.accepted, s.server.stats.rejected) == (3, 3)
         with TcpClient(*addr, L, check_schema=False) as other:   # another address: served
             assert other.ask(P.InfoRequest(seq=0)).error is None
@@ -341,7 +334,7 @@ def test_shutdown_under_a_blank_line_flood(table, caplog):
         threads.append(threading.Thread(target=flood, args=(c,), daemon=True))
         threads[-1].start()
     try:
-        assert _wait(lambda: s.server.stats.json_lines >= 20)
+        assert wait_until(lambda: s.server.stats.json_lines >= 20)
         s.stop(timeout=10)
         assert not s._thread.is_alive()
     finally:

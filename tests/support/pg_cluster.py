@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import tempfile
 import time
 from pathlib import Path
+
+from proto_support import free_tcp_port  # tests/support is on the path wherever this is
+
 
 def _bin() -> Path:
     """PostgreSQL 15's server binaries (Debian's layout), else the newest installed."""
@@ -43,19 +45,13 @@ def missing() -> str | None:
     return None
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class Cluster:
     """One server; :meth:`url` gives a database URL; :meth:`stop`/:meth:`start` for faults."""
 
     def __init__(self):
         self.dir = Path(tempfile.mkdtemp(prefix="graspaff-pg-"))
         self.data = self.dir / "data"
-        self.port = _free_port()
+        self.port = free_tcp_port()
         self._as = []
         if os.geteuid() == 0:
             self._as = ["runuser", "-u", "nobody", "--"]

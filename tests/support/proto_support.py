@@ -13,6 +13,7 @@ import json
 import os
 import socket
 import threading
+import time
 from pathlib import Path
 
 from graspaff.schema import default_schema
@@ -105,6 +106,21 @@ def free_tcp_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def free_udp_port() -> int:
+    """A loopback UDP port free at the moment of asking."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(cond, timeout: float = 10.0) -> bool:
+    """Poll ``cond`` every 5 ms until it holds or ``timeout`` seconds pass; its last value."""
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        time.sleep(0.005)
+    return cond()
 
 
 def ask_json_line(port: int, obj: dict, timeout: float = 10.0) -> dict:

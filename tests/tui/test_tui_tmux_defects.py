@@ -14,6 +14,7 @@ from graspaff.schema import default_schema
 from graspaff.store import TrialStore
 
 from tmux_term import term, Terminal, banner, needs_tmux, tui_argv  # noqa: F401 (term: fixture)
+from proto_support import free_udp_port
 
 pytestmark = [*needs_tmux, pytest.mark.skipif(pytest.importorskip("textual") is None,
                                               reason="textual missing")]
@@ -179,16 +180,10 @@ def test_5b_rebuild_failed_dialog(term, tmp_path):
     assert _effective(store) == []
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_6_invalid_announcements_are_shown_and_never_retarget_a_key(term, tmp_path):
     from graspaff.runtime.protocol.codec import ANNOUNCE, Announce, Layout, encode_request
     layout = Layout.from_schema(default_schema())
-    port = _free_port()
+    port = free_udp_port()
     store = tmp_path / "s.sqlite"
     # A 2 s debounce: the test must hold on a busy machine (the rule is the same at 0.4 s).
     _start(term, store, "--follow-udp", f"127.0.0.1:{port}", "--debounce", "2")

@@ -14,6 +14,7 @@ from graspaff.schema import default_schema
 from graspaff.store import TrialStore
 
 from tmux_term import term, needs_tmux, tui_argv  # noqa: F401 (term: fixture)
+from proto_support import free_udp_port
 
 pytestmark = [*needs_tmux, pytest.mark.slow,
               pytest.mark.skipif(pytest.importorskip("textual") is None, reason="textual missing")]
@@ -36,12 +37,6 @@ def busy():
 def _effective(path) -> list[tuple[int, str]]:
     with TrialStore.open(path) as s:
         return [(t.trial_id, t.object) for t in s.effective_trials()]
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Robot:
@@ -67,7 +62,7 @@ def _start(term, store, *extra):
 
 @pytest.mark.parametrize("cover", ["help", "counts", "note", "too-small"])
 def test_2_a_trial_announced_under_a_cover_takes_no_key_until_seen(term, tmp_path, cover):
-    port = _free_port()
+    port = free_udp_port()
     store = tmp_path / "s.sqlite"
     _start(term, store, "--follow-udp", f"127.0.0.1:{port}")
     robot = Robot(port)
@@ -97,7 +92,7 @@ def test_2_a_trial_announced_under_a_cover_takes_no_key_until_seen(term, tmp_pat
 
 
 def test_5_an_unlabelled_announcement_is_kept_on_screen_and_in_the_summary(term, tmp_path):
-    port = _free_port()
+    port = free_udp_port()
     store = tmp_path / "s.sqlite"
     _start(term, store, "--follow-udp", f"127.0.0.1:{port}")
     robot = Robot(port)

@@ -34,8 +34,18 @@ structure's answer is the population prior of such rows — get a second ``m`` o
 fitted on the held-out cells whose row only their object tried. And the structures are
 drawn in proportion to their weight times their held-out evidence (:func:`evidence_weights`).
 
-Cost: one parameter fit and one answer of the DAG per tried object and distinct structure
-(not a structure search), capped at :data:`MAX_HELD_OUT` objects.
+A structure's own folds flatter it: it was chosen on every object, the held-out one
+included (:mod:`graspaff.compiler.infer.held_out`). The cells with no trials of their own —
+novel objects, all extrapolation — therefore take the smaller ``m`` of the structure's own
+folds and of *nested* folds, in which the goal's parents are re-chosen without the held-out
+object (:meth:`Hierarchy.novel_strength`); cells with trials of their own keep the
+structure's ``m`` (their own counts check it). In half the draws those cells share one
+quantile (:func:`comonotone_rows`), so an entry that averages them over an unknown feature
+keeps their error instead of averaging it away.
+
+Cost: one parameter fit and one answer of the DAG per tried object and distinct structure,
+plus one exact search of the goal's family and one fit per tried object for the nested
+folds (once per build), capped at :data:`MAX_HELD_OUT` objects.
 """
 
 from __future__ import annotations
@@ -45,20 +55,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspaff.compiler.dataset import Dataset
-from graspaff.compiler.infer.inference import Compact, query_axes, stability_compact, support_compact
-from graspaff.compiler.learn.params import Network, fit_network
-from graspaff.compiler.infer.misfit import own_cells
-from graspaff.compiler.infer.posterior_draws import _interval_posterior, _population_prior
-from graspaff.compiler.infer.uncertainty import _exact_axes
+from graspaff.compiler.infer.held_out import (MAX_HELD_OUT, NESTED_MAX_PARENTS, STRENGTH_GRID,
+                                              held_out_objects, loo_cells, median_index,
+                                              nested_cells, strength_posterior)
+from graspaff.compiler.infer.inference import Compact, query_axes, support_compact
+from graspaff.compiler.infer.posterior_draws import SHARED_SHARE
+from graspaff.compiler.learn.params import Network
+from graspaff.compiler.settings import DEFAULT_SETTINGS
 
-__all__ = ["Hierarchy", "MAX_HELD_OUT", "STRENGTH_GRID", "evidence_weights", "fit_hierarchies",
-           "fit_hierarchy", "hierarchy_settings"]
+__all__ = ["Hierarchy", "MAX_HELD_OUT", "NESTED_MAX_PARENTS", "STRENGTH_GRID", "comonotone_rows",
+           "evidence_weights", "fit_hierarchies", "fit_hierarchy", "hierarchy_settings"]
 
-# The strengths m (pseudo-trials) the posterior is over: log-spaced from "the DAG says
-# little" to "the DAG is the answer" (beyond ~10^4 the intervals no longer change).
-STRENGTH_GRID = np.geomspace(0.25, 16384.0, 33)
-# At most this many tried objects are held out (evenly spread over them, deterministic).
-MAX_HELD_OUT = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,6 +85,9 @@ class Hierarchy:
         evidence: the log marginal likelihood of every held-out cell scored (both kinds,
             ``m`` integrated over its prior), ``scored`` of them: how well the structure
             predicts objects it was not fitted on (:func:`evidence_weights`).
+        novel_weights: the posterior of ``m`` at the cells with no trials of their own whose
+            structure row has trials (novel objects): ``weights``, or the nested folds' where
+            those give the smaller ``m`` (:func:`fit_hierarchy`). ``None``: ``weights``.
     """
 
     saturated: Network
@@ -89,6 +99,7 @@ class Hierarchy:
     untried: np.ndarray | None = None
     evidence: float = 0.0
     scored: int = 0
+    novel_weights: np.ndarray | None = None
 
     def settings(self) -> dict:
         return hierarchy_settings([(1.0, self)])
@@ -102,6 +113,14 @@ class Hierarchy:
         at the mode); where it is wrong the posterior is narrow and the mode is its
         centre. The untried rows' ``m`` stays drawn (:meth:`draw`)."""
         return float(self.strengths[int(np.argmax(self.weights))])
+
+    def novel_strength(self) -> float:
+        """The ``m`` of the cells with no trials of their own (whose structure row has
+        trials): the mode of :attr:`novel_weights`. Such a cell is all extrapolation, and
+        the structure's own folds cannot say how far it carries: it was chosen on the same
+        objects."""
+        w = self.weights if self.novel_weights is None else self.novel_weights
+        return float(self.strengths[int(np.argmax(w))])
 
     def goal_counts(self) -> np.ndarray:
         """The saturated goal CPT's own counts (BDeu's α taken out), CPT axes."""
@@ -117,23 +136,37 @@ class Hierarchy:
              nodes, prior_count: float, draw_network) -> Network:
         """One draw of the saturated network: the goal's cells from ``Dir(m · answer +
         counts)`` (``structure_answer``: the drawn structure's :func:`stability_compact`),
-        ``m`` at :meth:`strength` where the structure's row has trials and drawn from the
+        ``m`` at :meth:`strength` where the structure's row has trials (at
+        :meth:`novel_strength` in its cells without trials of their own) and drawn from the
         untried rows' posterior where it has none (whether the population of tried rows
         extends to a row no object tried is checked only on the few rows one object tried,
         a selected set: with that ``m`` at its mode too, k2's novel entries covered 86.5 %),
-        the other ancestral ``nodes`` from their posteriors."""
+        the other ancestral ``nodes`` from their posteriors.
+
+        In :data:`~graspaff.compiler.infer.posterior_draws.SHARED_SHARE` of the draws the
+        cells without trials of their own share one quantile (:func:`comonotone_rows`):
+        each keeps its own marginal, but they err together. An entry with an unknown
+        feature averages such cells; where that feature does not matter their truths are
+        one value, and independent draws averaged the error away (gen3 seeds 5000–5011:
+        unknown-feature entries 81–82 % independent, 84–85 % half shared)."""
         sat = self.saturated
         g = sat.schema.goal_index
         m = self.strength()
         p = _on_parents(structure_answer, self.prior_axes(), sat)
+        own = counts.sum(axis=-1) > 0
+        if self.novel_weights is not None:
+            m = np.where(own, m, self.novel_strength())
         if self.untried is not None and self.untried.any():
             m_u = float(self.strengths[rng.choice(self.strengths.size, p=self.untried_weights)])
-            m = np.where(self.untried, m_u, m)[..., None]
-        alpha = np.maximum(m * p + counts, 1e-12)
+            m = np.where(self.untried, m_u, m)
+        m = np.asarray(m, dtype=np.float64)
+        alpha = np.maximum((m[..., None] if m.ndim else m) * p + counts, 1e-12)
         gam = rng.standard_gamma(alpha)
         tot = gam.sum(axis=-1, keepdims=True)
         mean = alpha / alpha.sum(axis=-1, keepdims=True)
         theta = np.where(tot > 0, gam / np.where(tot > 0, tot, 1.0), mean)
+        if not own.all() and rng.random() < SHARED_SHARE:
+            theta[~own] = comonotone_rows(alpha[~own], sat.schema.goal_state, rng.random())
         net = draw_network(sat, rng, [i for i in nodes if i != g], prior_count)
         cpts = list(net.cpts)
         cpts[g] = theta
@@ -141,12 +174,29 @@ class Hierarchy:
                        cpts=tuple(cpts), settings=sat.settings)
 
 
+def comonotone_rows(alpha: np.ndarray, state: int, u: float) -> np.ndarray:
+    """Rows ``(R, K)`` of probabilities, row ``r`` with ``P(state)`` at the ``u`` quantile of
+    its Dirichlet ``alpha[r]``'s marginal, ``Beta(α_state, Σα − α_state)`` (aggregation), the
+    other states sharing the rest in proportion to their α: one uniform for every row, so
+    each row's ``P(state)`` has its own Dirichlet's marginal and all move together."""
+    from scipy.special import betaincinv
+    a_s = np.maximum(alpha[:, state], 1e-12)
+    a_r = np.maximum(alpha.sum(axis=-1) - alpha[:, state], 1e-12)
+    th = betaincinv(a_s, a_r, u)
+    rest = alpha.sum(axis=-1) - alpha[:, state]
+    out = alpha / np.where(rest > 0, rest, 1.0)[:, None] * (1.0 - th)[:, None]
+    out[:, state] = th
+    return out
+
+
 def hierarchy_settings(members: list[tuple[float, Hierarchy]]) -> dict:
     """What the table records of the strengths: ``strength``, the ``m`` the heaviest drawn
     structure uses (:meth:`Hierarchy.strength`); the posteriors of the (weight, hierarchy) of
     each drawn structure mixed by weight (median and 90 % range of ``m``); the objects held
-    out and cells scored for the network's own structure (the first); and how many distinct
-    structures had ``m`` fitted."""
+    out and cells scored for the network's own structure (the first); how many distinct
+    structures had ``m`` fitted; and ``strength_novel``, the heaviest structure's ``m`` at
+    the cells without trials of their own (:meth:`Hierarchy.novel_strength`) where the
+    nested folds were scored."""
     first = members[0][1]
     mix = sum(w * h.weights for w, h in members)
     lo, mid, hi = np.interp([0.05, 0.5, 0.95], np.cumsum(mix / mix.sum()),
@@ -160,6 +210,8 @@ def hierarchy_settings(members: list[tuple[float, Hierarchy]]) -> dict:
     distinct = len({id(h) for _, h in members})
     if distinct > 1:
         out["structures"] = distinct
+    if top.novel_weights is not None:
+        out["strength_novel"] = round(top.novel_strength(), 3)
     return out
 
 
@@ -202,82 +254,44 @@ def _on_parents(comp: Compact, axes: tuple[int, ...], sat: Network) -> np.ndarra
     return np.transpose(full, perm + [len(axes)])
 
 
-def _held_out_objects(data: Dataset) -> tuple[np.ndarray, np.ndarray]:
-    objs = data.values[:, list(data.schema.object_vars)]
-    uniq, group = np.unique(objs, axis=0, return_inverse=True)
-    group = np.asarray(group).ravel()
-    pick = np.arange(len(uniq))
-    if len(pick) > MAX_HELD_OUT:
-        pick = np.unique(np.linspace(0, len(uniq) - 1, MAX_HELD_OUT).round().astype(int))
-    return pick, group
-
-
-def _loo_cells(data: Dataset, base: Network, prior_count: float):
-    """``(n, k, p, v, untried)`` per held-out (object, action) cell: its own trials, the
-    DAG's answer fitted without the object and that answer's variance. With support left
-    (``untried`` 0): the fitted goal row's mean and posterior variance (0 where the answer
-    is not one row). Without (``untried`` 1, only where the answer is one row): what the
-    draws give such a row, the population prior of the rows without trials (its mean and
-    variance, :func:`~graspaff.compiler.infer.posterior_draws._population_prior`)."""
-    schema = data.schema
-    g, s = schema.goal_index, schema.goal_state
-    q = query_axes(schema)
-    n_obj = len(schema.object_vars)
-    pts, n, k = own_cells(data)
-    pick, group = _held_out_objects(data)
-    out = []
-    for o in pick:
-        keep = np.flatnonzero(group != o)
-        if keep.size == 0:
-            continue
-        rest = data.subset(keep)
-        net = fit_network(rest, base.parents, name=base.name, method=base.method,
-                          ess=base.settings.get("ess"), counts=base.settings.get("counts", "design"))
-        stab, sup = stability_compact(net), support_compact(net, rest)
-        obj = data.values[np.flatnonzero(group == o)[0], list(schema.object_vars)]
-        mine = np.flatnonzero((pts[:, :n_obj] == obj).all(axis=1))
-        pa_axes = _exact_axes(net)
-        post = _interval_posterior(net, g, prior_count) if pa_axes is not None else None
-        pop = _population_prior(net, prior_count).get(g) if post is not None else None
-        for c in mine:
-            pt = pts[c]
-            if sup.at(pt) <= 0:
-                if pop is not None:
-                    mu, tot = pop[s] / pop.sum(), pop.sum()
-                    out.append((n[c], k[c], mu, mu * (1 - mu) / (tot + 1.0), 1.0))
-                continue
-            p = float(stab.at(pt)[s])
-            v = 0.0
-            if post is not None:
-                row = post[tuple(int(pt[q.index(pa)]) for pa in net.parents[g])]
-                a, tot = row[s], row.sum()
-                v = a * (tot - a) / (tot * tot * (tot + 1.0))
-            out.append((n[c], k[c], p, v, 0.0))
-    return np.array(out, dtype=np.float64).reshape(-1, 5)
-
-
 def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
-                  prior_count: float = 0.5) -> Hierarchy | None:
+                  prior_count: float = 0.5, nested: np.ndarray | None = None) -> Hierarchy | None:
     """The hierarchy of ``base`` over ``saturated`` (``None`` when there is none: no
     saturated family, or one whose goal parents are not all object/action variables — an
     engineered topology with an effect between). Without a held-out cell with support left
     to fit ``m`` on, every strength on the grid is equally likely. The cells whose row of
     ``base`` has no trials get their own ``m`` (``untried_weights``), fitted on the held-out
     cells whose row no other object tried: whether such a row is like the tried rows'
-    population is a claim of its own, checked on the trials like the structure's."""
+    population is a claim of its own, checked on the trials like the structure's.
+
+    ``nested`` (:func:`nested_cells`, the same for every structure of a build): held-out
+    cells scored under a goal family re-chosen without the held-out object. ``base`` was
+    chosen on every object, the held-out one included, so its own folds flatter it (the
+    structure won because the objects agree under it); of the two posteriors of ``m`` the
+    one with the smaller ``m`` is kept, per kind of cell — the mode for the tried rows (the
+    ``m`` :meth:`Hierarchy.strength` uses), the median for the untried ones (drawn). A
+    structure whose choice does not hinge on single objects keeps its own ``m``; one
+    chosen by the few objects it fits gets the honest one."""
     if saturated is None or base.posteriors is None or saturated.prior_alphas is None:
         return None
     q = query_axes(data.schema)
     if any(p not in q for p in saturated.parents[data.schema.goal_index]):
         return None       # engineered goal parents beyond the object/action variables
-    every = _loo_cells(data, base, prior_count)
+    every = loo_cells(data, base, prior_count)
     cells, untried = every[every[:, 4] == 0], every[every[:, 4] == 1]
-    w, ev = _strength_posterior(cells)
-    w_u, ev_u = _strength_posterior(untried)
+    w, ev = strength_posterior(cells)
+    w_u, ev_u = strength_posterior(untried)
+    w_novel = None
+    if nested is not None:
+        w_n, _ = strength_posterior(nested[nested[:, 4] == 0])
+        w_novel = w_n if np.argmax(w_n) < np.argmax(w) else w
+        wu_n, _ = strength_posterior(nested[nested[:, 4] == 1])
+        if median_index(wu_n) < median_index(w_u):
+            w_u = wu_n
     mask = _untried_cells(data, base, saturated)
-    return Hierarchy(saturated, STRENGTH_GRID, w, int(len(_held_out_objects(data)[0])),
+    return Hierarchy(saturated, STRENGTH_GRID, w, int(len(held_out_objects(data)[0])),
                      int(len(cells)), untried_weights=w_u, untried=mask if mask.any() else None,
-                     evidence=ev + ev_u, scored=int(len(every)))
+                     evidence=ev + ev_u, scored=int(len(every)), novel_weights=w_novel)
 
 
 def _untried_cells(data: Dataset, base: Network, saturated: Network) -> np.ndarray:
@@ -287,31 +301,29 @@ def _untried_cells(data: Dataset, base: Network, saturated: Network) -> np.ndarr
     return _on_parents(comp, _prior_axes(saturated), saturated)[..., 0] <= 0
 
 
-def _strength_posterior(cells: np.ndarray) -> tuple[np.ndarray, float]:
-    """The posterior of ``m`` on :data:`STRENGTH_GRID` (uniform in log m) from held-out
-    cells ``(n, k, p, v, ...)`` (uniform without cells), and the cells' log marginal
-    likelihood under that prior."""
-    from scipy.special import betaln, gammaln
-    grid = STRENGTH_GRID
-    logw = np.zeros(grid.size)
-    if len(cells):
-        n, k, p, v = (cells[:, j][:, None] for j in range(4))
-        mu = np.clip(p, 1e-4, 1 - 1e-4)
-        var = mu * (1 - mu) / (grid[None, :] + 1.0) + v
-        # the strength whose beta has the held-out cell's whole variance (its own m plus the
-        # fitted row's uncertainty), at least a tenth of a pseudo-trial
-        eff = np.maximum(mu * (1 - mu) / var - 1.0, 0.1)
-        a, b = mu * eff, (1 - mu) * eff
-        # beta-binomial log pmf of k of n
-        ll = (gammaln(n + 1) - gammaln(k + 1) - gammaln(n - k + 1)
-              + betaln(k + a, n - k + b) - betaln(a, b))
-        logw = ll.sum(axis=0)
-    w = np.exp(logw - logw.max())
-    return w / w.sum(), float(logw.max() + np.log(w.mean()))
+def _shared_nested(data, base, saturated, prior_count, structure_ess, cache):
+    """:func:`~graspaff.compiler.infer.held_out.nested_cells` once per (saturated goal
+    parents, the base's goal parents between, settings) in ``cache``; ``None`` where there
+    is no hierarchy."""
+    if base.posteriors is None or saturated.prior_alphas is None or any(
+            p not in query_axes(data.schema) for p in saturated.parents[data.schema.goal_index]):
+        return None
+    g = data.schema.goal_index
+    q = query_axes(data.schema)
+    # the goal's parents beyond the object/action variables (effects between) are candidates
+    # too, and their own families (the base's) then move the answer
+    between = tuple(p for p in base.parents[g] if p not in q)
+    key = ("nested", tuple(saturated.parents[g]), between,
+           tuple(base.parents) if between else None, base.settings.get("ess"),
+           base.settings.get("counts", "design"), prior_count, structure_ess)
+    if key not in cache:
+        cache[key] = nested_cells(data, base, saturated, prior_count, structure_ess)
+    return cache[key]
 
 
 def fit_hierarchies(data: Dataset, members, saturated: Network | None, *,
-                    prior_count: float = 0.5, cache: dict | None = None) -> list[Hierarchy] | None:
+                    prior_count: float = 0.5, cache: dict | None = None,
+                    structure_ess: float = DEFAULT_SETTINGS.structure_ess) -> list[Hierarchy] | None:
     """One :func:`fit_hierarchy` per drawn structure (``members``: (weight, network) pairs,
     the structures the intervals average over), aligned with ``members``; ``None`` where
     there is no hierarchy. Each structure gets its *own* ``m``: a bootstrap DAG that has the
@@ -320,20 +332,24 @@ def fit_hierarchies(data: Dataset, members, saturated: Network | None, *,
     on the network's structure alone would widen every draw as if all were wrong. ``cache``
     (goal family's parents, ESS, counts → hierarchy) shares fits between the networks of a
     build, whose bootstrap DAGs coincide; only ``m``'s posterior is shared, each network
-    keeps its own saturated family)."""
+    keeps its own saturated family). The nested folds
+    (:func:`~graspaff.compiler.infer.held_out.nested_cells`, the goal's family re-chosen by
+    BDeu at ``structure_ess``) are scored once per build and shared by the structures."""
     if saturated is None:           # no hierarchy for this network (nor a cached fit for it)
         return None
     cache = {} if cache is None else cache
     out, mine = [], {}
     for _, net in members:
         key = (tuple(tuple(sorted(pa)) for pa in net.parents), net.settings.get("ess"),
-               net.settings.get("counts", "design"), prior_count)
+               net.settings.get("counts", "design"), prior_count, structure_ess)
         if key not in mine:
             if key not in cache:
-                cache[key] = fit_hierarchy(data, net, saturated, prior_count=prior_count)
+                cache[key] = fit_hierarchy(data, net, saturated, prior_count=prior_count,
+                                           nested=_shared_nested(data, net, saturated, prior_count,
+                                                                 structure_ess, cache))
             h = cache[key]
             mine[key] = None if h is None else (h if h.saturated is saturated else Hierarchy(
                 saturated, h.strengths, h.weights, h.held_out, h.cells, h.untried_weights,
-                h.untried, h.evidence, h.scored))
+                h.untried, h.evidence, h.scored, h.novel_weights))
         out.append(mine[key])
     return None if any(h is None for h in out) else out

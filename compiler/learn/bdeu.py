@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import gammaln
 
-__all__ = ["FamilyTable", "bdeu_local", "build_family_table", "compress", "expand", "family_count",
-           "popcount", "score_families"]
+__all__ = ["FamilyTable", "bdeu_local", "best_family", "build_family_table", "compress", "expand",
+           "family_count", "popcount", "score_families"]
 
 # One counting batch holds at most this many (family, row) key cells; bounds memory.
 _BATCH_CELLS = 1 << 22
@@ -126,6 +126,24 @@ def bdeu_local(values: np.ndarray, cards, child: int, parents, ess: float,
     p = np.asarray([sorted(parents)], dtype=np.int64).reshape(1, len(parents))
     rows = values if use is None else values[np.asarray(use, dtype=bool)]
     return float(score_families(rows, tuple(cards), child, p, ess)[0])
+
+
+def best_family(values: np.ndarray, cards, child: int, candidates, ess: float,
+                max_parents: int) -> tuple[int, ...]:
+    """The highest-BDeu parent set of ``child`` among the subsets of ``candidates`` with at
+    most ``max_parents`` members (``values``: the rows that count for ``child``): the exact
+    search restricted to one family. Ties go to the smaller set, then the first in
+    :func:`itertools.combinations` order (deterministic)."""
+    cand = sorted(int(c) for c in candidates)
+    best, best_score = (), -np.inf
+    for size in range(min(max_parents, len(cand)) + 1):
+        combos = list(itertools.combinations(cand, size))
+        sets = np.array(combos, dtype=np.int64).reshape(len(combos), size)
+        scores = score_families(values, tuple(cards), child, sets, ess)
+        j = int(np.argmax(scores))
+        if scores[j] > best_score + 1e-9:
+            best, best_score = tuple(int(v) for v in sets[j]), float(scores[j])
+    return best
 
 
 def score_families(values: np.ndarray, cards: tuple[int, ...], child: int,

@@ -19,6 +19,7 @@ from graspaff.compiler.infer.extrapolation import evidence_weights, fit_hierarch
 from graspaff.compiler.learn.bootstrap import (BOOTSTRAP_METHODS, bootstrap_parents,
                                                bootstrap_structures, saturated_network)
 from graspaff.compiler.learn.params import Ensemble
+from graspaff.compiler.settings import DEFAULT_SETTINGS
 from graspaff.compiler.tabulate.base import NETWORK_METHODS, Progress, _plain
 
 def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = None,
@@ -26,7 +27,8 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                    pea_prior: str | None = None, intervals: bool = False,
                    interval_level: float = 0.9, interval_draws: int | None = None,
                    seed: int = 0, next_trial: bool = True, structures=None,
-                   hierarchy_cache: dict | None = None) -> NetworkArrays:
+                   hierarchy_cache: dict | None = None,
+                   structure_ess: float = DEFAULT_SETTINGS.structure_ess) -> NetworkArrays:
     """Exact answers of ``model``, each over the axes it depends on, ready for the writer;
     with ``intervals`` also the credible interval of the desired goal state
     (:mod:`graspaff.compiler.infer.uncertainty`; under the ``independent`` meaning of unknown).
@@ -37,7 +39,9 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
     network's settings (``unknown``: the meaning, its fallback reason if any, the PEA prior).
     With ``next_trial`` (and a model with Dirichlet posteriors) also the stored next-trial
     choice (:mod:`graspaff.compiler.infer.choice.next_trial`, the NEXT message).
-    ``hierarchy_cache``: shared by the networks of one build (:func:`interval_hierarchy`).
+    ``hierarchy_cache``: shared by the networks of one build (:func:`interval_hierarchy`);
+    ``structure_ess``: the build's BDeu ESS, which the intervals' nested folds re-choose the
+    goal's parents with.
     """
 
     ans = answers(model, data, unknown=unknown or DEFAULT_UNKNOWN,
@@ -51,7 +55,8 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
 
             def answer(net):
                 return catalog_stability(net, catalog, stability_compact(net))
-        drawn, hierarchy = interval_hierarchy(model, data, structures, cache=hierarchy_cache)
+        drawn, hierarchy = interval_hierarchy(model, data, structures, cache=hierarchy_cache,
+                                              structure_ess=structure_ess)
         iv = interval_compact(model, level=interval_level, seed=seed, mean=ans.stability,
                               draws=DEFAULT_DRAWS if interval_draws is None else interval_draws,
                               structures=drawn, answer=answer, unknown=meaning,
@@ -81,12 +86,13 @@ def network_arrays(name: str, model, data: Dataset, *, structure: dict | None = 
                          misfit=misfit, next=nxt)
 
 
-def interval_hierarchy(model, data: Dataset, structures=None, *, cache: dict | None = None):
+def interval_hierarchy(model, data: Dataset, structures=None, *, cache: dict | None = None,
+                       structure_ess: float = DEFAULT_SETTINGS.structure_ess):
     """The saturated goal family with each drawn structure's answer as its prior (the
     ``structures`` the intervals average over, else the model's own members), every
     structure's strength fitted by leave-one-object-out
     (:func:`~graspaff.compiler.infer.extrapolation.fit_hierarchies`; ``cache`` shares the
-    fits between networks); ``None`` where the goal's parents already are the saturated
+    fits between networks; ``structure_ess``: the nested folds' BDeu ESS); ``None`` where the goal's parents already are the saturated
     ones (EN) or the family is too large
     (:data:`~graspaff.compiler.learn.bootstrap.MAX_SATURATED_ROWS`).
 
@@ -101,7 +107,7 @@ def interval_hierarchy(model, data: Dataset, structures=None, *, cache: dict | N
                list(model.members) if isinstance(model, Ensemble) else [(1.0, model)])
     if any(getattr(m, "posteriors", None) is None for _, m in members):
         return structures, None
-    hierarchies = fit_hierarchies(data, members, sat, cache=cache)
+    hierarchies = fit_hierarchies(data, members, sat, cache=cache, structure_ess=structure_ess)
     if hierarchies is None:
         return structures, None
     weights = evidence_weights(members, hierarchies)

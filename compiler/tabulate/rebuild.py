@@ -243,7 +243,8 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
     arrays = [network_arrays(n, m, ds, structure=st, settings=se, unknown=unknown,
                              pea_prior=pea_prior, intervals=intervals,
                              interval_level=interval_level, seed=seed, next_trial=next_trial,
-                             structures=structures.get(n), hierarchy_cache=held_out)
+                             structures=structures.get(n), hierarchy_cache=held_out,
+                             structure_ess=structure_ess)
               for n, (m, st, se) in models.items()]
     fallbacks = [f"{a.settings['unknown']['fallback']}; it answers with unknown = independent"
                  for a in arrays if "fallback" in a.settings["unknown"]]

@@ -55,14 +55,14 @@ def test_the_strength_posterior_is_the_beta_binomial_likelihood_of_the_held_out_
     s = data.schema
     net = _net(data, "rigidity", "grasp")
     h = fit_hierarchy(data, net, saturated_network(data, net))
-    from graspaff.compiler.infer.extrapolation import _loo_cells
+    from graspaff.compiler.infer.held_out import loo_cells as _loo_cells
     every = _loo_cells(data, net, 0.5)
     cells = every[every[:, 4] == 0]
     assert len(cells) == h.cells
 
     def posterior(cells):
         ll = np.zeros(STRENGTH_GRID.size)
-        for n, k, p, v, _ in cells:
+        for n, k, p, v, *_ in cells:
             mu = min(max(p, 1e-4), 1 - 1e-4)
             for j, m in enumerate(STRENGTH_GRID):
                 eff = max(mu * (1 - mu) / (mu * (1 - mu) / (m + 1) + v) - 1, 0.1)
@@ -89,7 +89,7 @@ def test_the_strength_posterior_is_the_beta_binomial_likelihood_of_the_held_out_
     p_by_hand = (counts[s.goal_state] + alpha) / (counts.sum() + r_goal * alpha)
     acts = list(s.action_vars)       # the cell: the object with row 0's action
     n_cell = int((mine & (v[:, acts] == v[0, acts]).all(axis=1)).sum())
-    assert any(np.isclose(p, p_by_hand) and int(n) == n_cell for n, k, p, _, _ in cells)
+    assert any(np.isclose(p, p_by_hand) and int(n) == n_cell for n, k, p, *_ in cells)
 
 
 def test_no_hierarchy_where_the_goal_already_has_the_saturated_parents(bundled_dataset):
@@ -156,7 +156,7 @@ def test_rows_no_other_object_tried_are_scored_under_the_population_prior(bundle
     data = bundled_dataset
     s = data.schema
     net = _net(data, "height", "rigidity", "texture", "grasp")
-    from graspaff.compiler.infer.extrapolation import _loo_cells
+    from graspaff.compiler.infer.held_out import loo_cells as _loo_cells
     every = _loo_cells(data, net, 0.5)
     untried = every[every[:, 4] == 1]
     assert len(untried) > 0
@@ -175,7 +175,8 @@ def test_rows_no_other_object_tried_are_scored_under_the_population_prior(bundle
 
 def test_every_structure_gets_its_own_strength_and_fits_are_shared(bundled_dataset):
     """fit_hierarchies: aligned with the structures, one fit per distinct structure (the
-    cache is filled once), the right structure's m above the wrong one's."""
+    cache is filled once, and the nested folds once for both), the right structure's m above
+    the wrong one's."""
     data = bundled_dataset
     from graspaff.compiler.infer.extrapolation import fit_hierarchies
     right = _net(data, "height", "rigidity", "texture", "grasp")
@@ -183,11 +184,12 @@ def test_every_structure_gets_its_own_strength_and_fits_are_shared(bundled_datas
     sat = saturated_network(data, wrong)
     cache = {}
     hs = fit_hierarchies(data, [(0.5, wrong), (0.3, right), (0.2, wrong)], sat, cache=cache)
-    assert len(hs) == 3 and len(cache) == 2 and hs[0] is hs[2]
+    nested = [k for k in cache if k[0] == "nested"]
+    assert len(hs) == 3 and len(cache) == 3 and len(nested) == 1 and hs[0] is hs[2]
     assert all(h.saturated is sat for h in hs)
     assert _median(hs[1]) > 5 > 1.5 > _median(hs[0])
     again = fit_hierarchies(data, [(1.0, right)], sat, cache=cache)
-    assert len(cache) == 2 and np.array_equal(again[0].weights, hs[1].weights)
+    assert len(cache) == 3 and np.array_equal(again[0].weights, hs[1].weights)
 
 
 def test_structures_are_reweighted_by_their_held_out_evidence(bundled_dataset):
@@ -195,8 +197,8 @@ def test_structures_are_reweighted_by_their_held_out_evidence(bundled_dataset):
     as the log of the mean over the grid of the held-out cells' beta-binomial likelihood
     (scipy); the right structure outweighs the wrong one even at a tenth of its prior."""
     data = bundled_dataset
-    from graspaff.compiler.infer.extrapolation import (_loo_cells, evidence_weights,
-                                                       fit_hierarchies)
+    from graspaff.compiler.infer.extrapolation import evidence_weights, fit_hierarchies
+    from graspaff.compiler.infer.held_out import loo_cells as _loo_cells
     from scipy.special import logsumexp
     right = _net(data, "height", "rigidity", "texture", "grasp")
     wrong = _net(data, "rigidity", "texture")
@@ -210,7 +212,7 @@ def test_structures_are_reweighted_by_their_held_out_evidence(bundled_dataset):
         total = 0.0
         for kind in (0, 1):
             ll = np.zeros(STRENGTH_GRID.size)
-            for n, k, p, v, _ in every[every[:, 4] == kind]:
+            for n, k, p, v, *_ in every[every[:, 4] == kind]:
                 mu = min(max(p, 1e-4), 1 - 1e-4)
                 eff = np.maximum(mu * (1 - mu) / (mu * (1 - mu) / (STRENGTH_GRID + 1) + v) - 1,
                                  0.1)

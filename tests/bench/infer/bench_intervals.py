@@ -294,6 +294,8 @@ def main() -> int:
     ap.add_argument("--gen-first", type=int, default=1,
                     help="the first data seed of each generated schema (default 1)")
     ap.add_argument("--no-grasp", action="store_true", help="only the generated schemas")
+    ap.add_argument("--gen-only", type=int, nargs="+", default=None, metavar="N",
+                    help="of the --generated schemas, only genN (e.g. --gen-only 3)")
     ap.add_argument("--fast-mcmc", action="store_true",
                     help="DP+MCMC with the conformance suite's short chains (2 x 300 samples) "
                          "instead of the build's convergence rule")
@@ -346,6 +348,8 @@ def main() -> int:
             if not gs.catalog or len(gs.catalog) < 4:
                 continue
             found += 1
+            if args.gen_only and gseed not in args.gen_only:
+                continue
             per_g: dict = {}
             gseeds = range(args.gen_first, args.gen_first + args.gen_seeds)
             for s in gseeds:

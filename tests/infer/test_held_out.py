@@ -1,0 +1,166 @@
+"""The nested leave-one-object-out folds and the shared-quantile draws of the intervals
+(issue 33; compiler/infer/held_out.py, compiler/infer/extrapolation.py,
+compiler/learn/bdeu.py's best_family). Checked against independent computations — the BDeu
+formula by hand (scipy's gammaln), an exhaustive search written here, scipy's Beta
+quantiles and moments — never against the code itself; the coverage they buy is measured
+in tests/bench/infer/bench_intervals.py."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy import stats
+from scipy.special import gammaln
+
+from graspaff.compiler.infer.extrapolation import comonotone_rows, fit_hierarchy
+from graspaff.compiler.infer.held_out import NESTED_MAX_PARENTS, held_out_objects, nested_cells
+from graspaff.compiler.infer.inference import stability_compact
+from graspaff.compiler.learn.bdeu import best_family
+from graspaff.compiler.learn.bootstrap import saturated_network
+from graspaff.compiler.learn.params import fit_network
+
+TRUE = ("height", "rigidity", "texture", "grasp")
+
+
+def _bdeu_by_hand(values, cards, child, parents, ess):
+    """The BDeu log marginal likelihood of one family, from its formula (module docstring
+    of compiler/learn/bdeu.py), counting with a dict."""
+    r = cards[child]
+    q = int(np.prod([cards[p] for p in parents])) if parents else 1
+    counts: dict = {}
+    for row in values:
+        key = tuple(int(row[p]) for p in parents)
+        counts.setdefault(key, np.zeros(r))[int(row[child])] += 1
+    a_j, a_jk = ess / q, ess / (q * r)
+    total = 0.0
+    for n_jk in counts.values():
+        total += gammaln(a_j) - gammaln(a_j + n_jk.sum())
+        total += float(np.sum(gammaln(a_jk + n_jk) - gammaln(a_jk)))
+    return total
+
+
+def _search_by_hand(values, cards, child, candidates, ess, max_parents):
+    scored = [(_bdeu_by_hand(values, cards, child, s, ess), -len(s), s)
+              for k in range(min(max_parents, len(candidates)) + 1)
+              for s in itertools.combinations(sorted(candidates), k)]
+    best = max(x[0] for x in scored)
+    # ties (within rounding) to the smaller set, then the first in combinations order
+    return next(s for sc, _, s in scored if sc > best - 1e-9)
+
+
+@pytest.mark.parametrize("max_parents", [1, 2, 3])
+def test_best_family_is_the_exhaustive_bdeu_search(max_parents):
+    """A child that depends on variables 0 and 2 (3 candidates and a noise variable): the
+    family found equals the exhaustive search over every subset scored by hand."""
+    rng = np.random.default_rng(3)
+    cards = (3, 2, 2, 2, 2)
+    n = 400
+    x = np.stack([rng.integers(0, c, n) for c in cards[:4]], axis=1)
+    p = 0.15 + 0.35 * x[:, 0] / 2 + 0.4 * x[:, 2]
+    y = (rng.random(n) < p).astype(int)
+    values = np.concatenate([x, y[:, None]], axis=1)
+    for ess in (1.0, 10.0):
+        got = best_family(values, cards, 4, (0, 1, 2, 3), ess, max_parents)
+        assert got == _search_by_hand(values, cards, 4, (0, 1, 2, 3), ess, max_parents)
+    assert best_family(values, cards, 4, (0, 1, 2, 3), 10.0, 3) == (0, 2)
+
+
+def test_comonotone_rows_keep_each_rows_beta_marginal():
+    """P(state) of every row is its Dirichlet's Beta(α_s, Σα − α_s) quantile at u (scipy),
+    the other states share the rest by α, and all rows move up together with u."""
+    alpha = np.array([[0.3, 1.2, 4.0], [5.0, 0.5, 0.5], [2.0, 2.0, 2.0], [0.05, 0.9, 0.05]])
+    prev = None
+    for u in (0.02, 0.3, 0.5, 0.77, 0.99):
+        out = comonotone_rows(alpha, 1, u)
+        want = stats.beta.ppf(u, alpha[:, 1], alpha.sum(axis=1) - alpha[:, 1])
+        np.testing.assert_allclose(out[:, 1], want, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(out.sum(axis=1), 1.0)
+        np.testing.assert_allclose(out[:, 0] * alpha[:, 2], out[:, 2] * alpha[:, 0], atol=1e-15)
+        if prev is not None:
+            assert (out[:, 1] >= prev).all()
+        prev = out[:, 1]
+
+
+def test_nested_folds_re_choose_the_goal_family_without_the_held_out_object(bundled_dataset):
+    """Each fold's structure is the exhaustive search (by hand) on the trials of the other
+    objects; on the bundled trials it leaves the true parents in some folds, so the novel
+    cells' strength comes out below the true parents' own (their own folds flatter them)."""
+    data = bundled_dataset
+    s = data.schema
+    g = s.goal_index
+    parents = [()] * s.n
+    parents[g] = tuple(sorted(s.index(n) for n in TRUE))
+    net = fit_network(data, parents, name="t", method="hand")
+    sat = saturated_network(data, net)
+    pick, group = held_out_objects(data)
+    cands = tuple(sorted(set(sat.parents[g]) | set(parents[g])))
+    chosen = []
+    for o in pick:
+        rest = data.values[group != o]
+        chosen.append(_search_by_hand(rest, s.cards, g, cands, 10.0, NESTED_MAX_PARENTS))
+    assert len(set(chosen)) > 1 and any(c != parents[g] for c in chosen)
+    # the held-out answers are those of the hand-chosen structure fitted without the object
+    cells = nested_cells(data, net, sat, 0.5, 10.0)
+    o = int(pick[[c != parents[g] for c in chosen].index(True)])
+    rest = data.subset(np.flatnonzero(group != o))
+    pa = list(parents)
+    pa[g] = chosen[list(pick).index(o)]
+    fold = fit_network(rest, tuple(pa), name="t", method="hand",
+                       ess=net.settings.get("ess"), counts=net.settings.get("counts", "design"))
+    mine = cells[cells[:, 5] == o]
+    obj = data.values[np.flatnonzero(group == o)[0], list(s.object_vars)]
+    answer = stability_compact(fold)
+    acts = [tuple(a) for a in np.unique(data.values[group == o][:, list(s.action_vars)], axis=0)]
+    want = {round(float(answer.at(tuple(obj) + a)[s.goal_state]), 9) for a in acts}
+    got = set(np.round(mine[mine[:, 4] == 0, 2], 9).tolist())
+    assert got and got <= want
+    own = fit_hierarchy(data, net, sat)
+    both = fit_hierarchy(data, net, sat, nested=cells)
+    assert both.strength() == own.strength()          # cells with trials keep their own m
+    assert both.novel_strength() < own.strength()
+
+
+def test_cells_without_trials_draw_at_the_novel_strength_and_share_a_quantile(bundled_dataset):
+    """Over many draws a cell with no trials of its own (its structure row tried) is
+    Beta(m·p, m·(1 − p)) with m the novel strength (scipy's moments; the shared-quantile
+    draws keep that marginal), and two such cells sit at the same quantile of their own
+    Beta (scipy's cdf) in about half of the draws."""
+    data = bundled_dataset
+    s = data.schema
+    g = s.goal_index
+    parents = [()] * s.n
+    parents[g] = tuple(sorted(s.index(n) for n in TRUE))
+    net = fit_network(data, parents, name="t", method="hand")
+    sat = saturated_network(data, net)
+    h = fit_hierarchy(data, net, sat, nested=nested_cells(data, net, sat, 0.5, 10.0))
+    counts = h.goal_counts()
+    free = (counts.sum(axis=-1) == 0)
+    if h.untried is not None:
+        free &= ~h.untried
+    answer = stability_compact(net)
+    from graspaff.compiler.infer.extrapolation import _on_parents
+    from graspaff.compiler.infer.posterior_draws import _draw_network
+    p = _on_parents(answer, h.prior_axes(), sat)
+    mid = free & (p[..., s.goal_state] > 0.2) & (p[..., s.goal_state] < 0.8)
+    cells = np.argwhere(mid)[:2]
+    assert len(cells) == 2
+    rng = np.random.default_rng(11)
+    draws = []
+    for _ in range(2000):
+        theta = h.draw(answer, rng, counts, [g], 0.5, _draw_network).cpts[g]
+        draws.append([theta[tuple(c)][s.goal_state] for c in cells])
+    draws = np.array(draws)
+    m = h.novel_strength()
+    u = np.empty_like(draws)
+    for j, c in enumerate(cells):
+        mu = p[tuple(c)][s.goal_state]
+        a, b = m * mu, m * (1 - mu)
+        assert draws[:, j].mean() == pytest.approx(stats.beta.mean(a, b), abs=0.02)
+        assert draws[:, j].std() == pytest.approx(stats.beta.std(a, b), rel=0.1)
+        u[:, j] = stats.beta.cdf(draws[:, j], a, b)
+    # a shared draw puts both cells at one quantile of their own Beta; an independent one
+    # almost never does
+    shared = np.abs(u[:, 0] - u[:, 1]) < 1e-6
+    assert 0.4 < shared.mean() < 0.6

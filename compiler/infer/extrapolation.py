@@ -144,11 +144,13 @@ class Hierarchy:
         the other ancestral ``nodes`` from their posteriors.
 
         In :data:`~graspaff.compiler.infer.posterior_draws.SHARED_SHARE` of the draws the
-        cells without trials of their own share one quantile (:func:`comonotone_rows`):
-        each keeps its own marginal, but they err together. An entry with an unknown
-        feature averages such cells; where that feature does not matter their truths are
-        one value, and independent draws averaged the error away (gen3 seeds 5000–5011:
-        unknown-feature entries 81–82 % independent, 84–85 % half shared)."""
+        cells without trials of their own that the structure pools into one row share one
+        quantile (:func:`comonotone_rows`; one uniform per row): each keeps its own
+        marginal, but they err together. An entry with an unknown feature the structure
+        does not use averages such cells; their truths differ by what the structure left
+        out, often nothing, and independent draws averaged that error away (gen3 seeds
+        5000–5011: unknown-feature entries 80–82 % independent, 84–85 % with every such
+        cell at one quantile; that also over-covered the grasp schema's, 97.4 %)."""
         sat = self.saturated
         g = sat.schema.goal_index
         m = self.strength()
@@ -166,7 +168,11 @@ class Hierarchy:
         mean = alpha / alpha.sum(axis=-1, keepdims=True)
         theta = np.where(tot > 0, gam / np.where(tot > 0, tot, 1.0), mean)
         if not own.all() and rng.random() < SHARED_SHARE:
-            theta[~own] = comonotone_rows(alpha[~own], sat.schema.goal_state, rng.random())
+            # one quantile per row of the structure: the cells it pools err together
+            _, row = np.unique(p[~own], axis=0, return_inverse=True)
+            u = rng.random(int(row.max()) + 1)
+            theta[~own] = comonotone_rows(alpha[~own], sat.schema.goal_state,
+                                          u[np.asarray(row).ravel()])
         net = draw_network(sat, rng, [i for i in nodes if i != g], prior_count)
         cpts = list(net.cpts)
         cpts[g] = theta
@@ -174,11 +180,12 @@ class Hierarchy:
                        cpts=tuple(cpts), settings=sat.settings)
 
 
-def comonotone_rows(alpha: np.ndarray, state: int, u: float) -> np.ndarray:
-    """Rows ``(R, K)`` of probabilities, row ``r`` with ``P(state)`` at the ``u`` quantile of
-    its Dirichlet ``alpha[r]``'s marginal, ``Beta(α_state, Σα − α_state)`` (aggregation), the
-    other states sharing the rest in proportion to their α: one uniform for every row, so
-    each row's ``P(state)`` has its own Dirichlet's marginal and all move together."""
+def comonotone_rows(alpha: np.ndarray, state: int, u) -> np.ndarray:
+    """Rows ``(R, K)`` of probabilities, row ``r`` with ``P(state)`` at the ``u`` (or
+    ``u[r]``) quantile of its Dirichlet ``alpha[r]``'s marginal, ``Beta(α_state, Σα −
+    α_state)`` (aggregation), the other states sharing the rest in proportion to their α:
+    with ``u`` uniform, each row's ``P(state)`` has its own Dirichlet's marginal, and the
+    rows given one ``u`` move together."""
     from scipy.special import betaincinv
     a_s = np.maximum(alpha[:, state], 1e-12)
     a_r = np.maximum(alpha.sum(axis=-1) - alpha[:, state], 1e-12)

@@ -125,8 +125,9 @@ def test_nested_folds_re_choose_the_goal_family_without_the_held_out_object(bund
 def test_cells_without_trials_draw_at_the_novel_strength_and_share_a_quantile(bundled_dataset):
     """Over many draws a cell with no trials of its own (its structure row tried) is
     Beta(m·p, m·(1 − p)) with m the novel strength (scipy's moments; the shared-quantile
-    draws keep that marginal), and two such cells sit at the same quantile of their own
-    Beta (scipy's cdf) in about half of the draws."""
+    draws keep that marginal), and two such cells that the structure pools into one row sit
+    at the same quantile of their own Beta (scipy's cdf) in about half of the draws, two of
+    different rows almost never."""
     data = bundled_dataset
     s = data.schema
     g = s.goal_index
@@ -144,23 +145,28 @@ def test_cells_without_trials_draw_at_the_novel_strength_and_share_a_quantile(bu
     from graspaff.compiler.infer.posterior_draws import _draw_network
     p = _on_parents(answer, h.prior_axes(), sat)
     mid = free & (p[..., s.goal_state] > 0.2) & (p[..., s.goal_state] < 0.8)
-    cells = np.argwhere(mid)[:2]
-    assert len(cells) == 2
+    # two cells the structure pools into one row (same answer), one from another row
+    idx = [tuple(c) for c in np.argwhere(mid)]
+    first = idx[0]
+    same = next(c for c in idx[1:] if np.array_equal(p[c], p[first]))
+    other = next(c for c in idx[1:] if not np.allclose(p[c], p[first]))
+    cells = [first, same, other]
     rng = np.random.default_rng(11)
     draws = []
     for _ in range(2000):
         theta = h.draw(answer, rng, counts, [g], 0.5, _draw_network).cpts[g]
-        draws.append([theta[tuple(c)][s.goal_state] for c in cells])
+        draws.append([theta[c][s.goal_state] for c in cells])
     draws = np.array(draws)
     m = h.novel_strength()
     u = np.empty_like(draws)
     for j, c in enumerate(cells):
-        mu = p[tuple(c)][s.goal_state]
+        mu = p[c][s.goal_state]
         a, b = m * mu, m * (1 - mu)
         assert draws[:, j].mean() == pytest.approx(stats.beta.mean(a, b), abs=0.02)
         assert draws[:, j].std() == pytest.approx(stats.beta.std(a, b), rel=0.1)
         u[:, j] = stats.beta.cdf(draws[:, j], a, b)
-    # a shared draw puts both cells at one quantile of their own Beta; an independent one
-    # almost never does
+    # a shared draw puts the cells of one structure row at one quantile of their own
+    # Beta; cells of different rows, or an independent draw, almost never
     shared = np.abs(u[:, 0] - u[:, 1]) < 1e-6
     assert 0.4 < shared.mean() < 0.6
+    assert (np.abs(u[:, 0] - u[:, 2]) < 1e-6).mean() < 0.01

@@ -35,11 +35,12 @@ fitted on the held-out cells whose row only their object tried. And the structur
 drawn in proportion to their weight times their held-out evidence (:func:`evidence_weights`).
 
 A structure's own folds flatter it: it was chosen on every object, the held-out one
-included (:mod:`graspaff.compiler.infer.held_out`). The cells with no trials of their own —
-novel objects, all extrapolation — therefore take the smaller ``m`` of the structure's own
-folds and of *nested* folds, in which the goal's parents are re-chosen without the held-out
-object (:meth:`Hierarchy.novel_strength`); cells with trials of their own keep the
-structure's ``m`` (their own counts check it). In half the draws those cells share one
+included (:mod:`graspaff.compiler.infer.held_out`). *Nested* folds re-choose the goal's
+parents without the held-out object; where they keep the structure in fewer than
+:data:`NESTED_KEPT` of the folds (its choice hinges on single objects), its cells with no
+trials of their own — novel objects, all extrapolation — take the smaller ``m`` of its own
+and the nested folds (:meth:`Hierarchy.novel_strength`); cells with trials of their own keep
+the structure's ``m`` (their own counts check it). In half the draws those cells share one
 quantile (:func:`comonotone_rows`), so an entry that averages them over an unknown feature
 keeps their error instead of averaging it away.
 
@@ -63,9 +64,14 @@ from graspaff.compiler.infer.posterior_draws import SHARED_SHARE
 from graspaff.compiler.learn.params import Network
 from graspaff.compiler.settings import DEFAULT_SETTINGS
 
-__all__ = ["Hierarchy", "MAX_HELD_OUT", "NESTED_MAX_PARENTS", "STRENGTH_GRID", "comonotone_rows",
+__all__ = ["Hierarchy", "MAX_HELD_OUT", "NESTED_KEPT", "NESTED_MAX_PARENTS", "STRENGTH_GRID", "comonotone_rows",
            "evidence_weights", "fit_hierarchies", "fit_hierarchy", "hierarchy_settings"]
 
+
+
+# A structure the nested search re-chooses in at least this share of the folds (its choice
+# does not hinge on single objects) keeps its own m at its novel cells.
+NESTED_KEPT = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,7 +93,8 @@ class Hierarchy:
             predicts objects it was not fitted on (:func:`evidence_weights`).
         novel_weights: the posterior of ``m`` at the cells with no trials of their own whose
             structure row has trials (novel objects): ``weights``, or the nested folds' where
-            those give the smaller ``m`` (:func:`fit_hierarchy`). ``None``: ``weights``.
+            the structure's choice hinges on single objects and those give the smaller ``m``
+            (:func:`fit_hierarchy`). ``None`` (no nested folds scored): ``weights``.
     """
 
     saturated: Network
@@ -117,8 +124,8 @@ class Hierarchy:
     def novel_strength(self) -> float:
         """The ``m`` of the cells with no trials of their own (whose structure row has
         trials): the mode of :attr:`novel_weights`. Such a cell is all extrapolation, and
-        the structure's own folds cannot say how far it carries: it was chosen on the same
-        objects."""
+        where the structure's choice hinges on single objects its own folds cannot say how
+        far it carries: it was chosen on the same objects."""
         w = self.weights if self.novel_weights is None else self.novel_weights
         return float(self.strengths[int(np.argmax(w))])
 
@@ -262,7 +269,7 @@ def _on_parents(comp: Compact, axes: tuple[int, ...], sat: Network) -> np.ndarra
 
 
 def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
-                  prior_count: float = 0.5, nested: np.ndarray | None = None) -> Hierarchy | None:
+                  prior_count: float = 0.5, nested=None) -> Hierarchy | None:
     """The hierarchy of ``base`` over ``saturated`` (``None`` when there is none: no
     saturated family, or one whose goal parents are not all object/action variables — an
     engineered topology with an effect between). Without a held-out cell with support left
@@ -271,14 +278,14 @@ def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
     cells whose row no other object tried: whether such a row is like the tried rows'
     population is a claim of its own, checked on the trials like the structure's.
 
-    ``nested`` (:func:`nested_cells`, the same for every structure of a build): held-out
-    cells scored under a goal family re-chosen without the held-out object. ``base`` was
-    chosen on every object, the held-out one included, so its own folds flatter it (the
-    structure won because the objects agree under it); of the two posteriors of ``m`` the
-    one with the smaller ``m`` is kept, per kind of cell — the mode for the tried rows (the
-    ``m`` :meth:`Hierarchy.strength` uses), the median for the untried ones (drawn). A
-    structure whose choice does not hinge on single objects keeps its own ``m``; one
-    chosen by the few objects it fits gets the honest one."""
+    ``nested`` (``(cells, chosen)`` of :func:`nested_cells`, the same for every structure of
+    a build): held-out cells scored under a goal family re-chosen without the held-out
+    object. ``base`` was chosen on every object, the held-out one included, so its own
+    folds flatter it (the structure won because the objects agree under it). Where the
+    folds re-choose ``base``'s goal parents in fewer than :data:`NESTED_KEPT` of them, the
+    novel cells (no trials of their own) take the posterior of ``m`` with the smaller mode
+    (``novel_weights``) and the untried rows the one with the smaller median; a structure
+    whose choice does not hinge on single objects keeps its own ``m`` everywhere."""
     if saturated is None or base.posteriors is None or saturated.prior_alphas is None:
         return None
     q = query_axes(data.schema)
@@ -290,11 +297,16 @@ def fit_hierarchy(data: Dataset, base: Network, saturated: Network | None, *,
     w_u, ev_u = strength_posterior(untried)
     w_novel = None
     if nested is not None:
-        w_n, _ = strength_posterior(nested[nested[:, 4] == 0])
-        w_novel = w_n if np.argmax(w_n) < np.argmax(w) else w
-        wu_n, _ = strength_posterior(nested[nested[:, 4] == 1])
-        if median_index(wu_n) < median_index(w_u):
-            w_u = wu_n
+        nested, chosen = nested
+        mine = tuple(sorted(base.parents[data.schema.goal_index]))
+        kept = np.mean([tuple(c) == mine for c in chosen]) if chosen else 0.0
+        w_novel = w
+        if kept < NESTED_KEPT:
+            w_n, _ = strength_posterior(nested[nested[:, 4] == 0])
+            w_novel = w_n if np.argmax(w_n) < np.argmax(w) else w
+            wu_n, _ = strength_posterior(nested[nested[:, 4] == 1])
+            if median_index(wu_n) < median_index(w_u):
+                w_u = wu_n
     mask = _untried_cells(data, base, saturated)
     return Hierarchy(saturated, STRENGTH_GRID, w, int(len(held_out_objects(data)[0])),
                      int(len(cells)), untried_weights=w_u, untried=mask if mask.any() else None,

@@ -104,22 +104,26 @@ def loo_cells(data: Dataset, base: Network, prior_count: float, parents_for=None
 
 
 def nested_cells(data: Dataset, base: Network, saturated: Network, prior_count: float,
-                  structure_ess: float) -> np.ndarray:
-    """:func:`loo_cells` with the goal's parents re-chosen in every fold, on the fold's
-    trials alone (:func:`~graspaff.compiler.learn.bdeu.best_family` over the saturated goal
-    parents, at most :data:`NESTED_MAX_PARENTS`, BDeu at ``structure_ess``): what the held-out
-    object meets from a structure whose choice never saw it. The same for every structure of
-    a build (only the goal's family is re-chosen; the other nodes do not move its answer)."""
+                 structure_ess: float) -> tuple[np.ndarray, list[tuple[int, ...]]]:
+    """``(cells, chosen)``: :func:`loo_cells` with the goal's parents re-chosen in every
+    fold, on the fold's trials alone (:func:`~graspaff.compiler.learn.bdeu.best_family`
+    over the saturated goal parents and the base's own, at most
+    :data:`NESTED_MAX_PARENTS`, BDeu at ``structure_ess``): what the held-out object meets
+    from a structure whose choice never saw it; ``chosen``: the goal parents each fold
+    chose. The other nodes keep the base's parents (they do not move the goal's answer
+    unless they are its parents between, which the caller's cache key then holds)."""
     schema = data.schema
     g = schema.goal_index
     cands = tuple(sorted(set(saturated.parents[g]) | set(base.parents[g])))
+    chosen: list[tuple[int, ...]] = []
 
     def parents_for(rest: Dataset):
         rows = rest.values[~rest.intervened[:, g]]
         pa = list(base.parents)
         pa[g] = best_family(rows, schema.cards, g, cands, structure_ess, NESTED_MAX_PARENTS)
+        chosen.append(pa[g])
         return tuple(pa)
-    return loo_cells(data, base, prior_count, parents_for)
+    return loo_cells(data, base, prior_count, parents_for), chosen
 
 
 def strength_posterior(cells: np.ndarray) -> tuple[np.ndarray, float]:

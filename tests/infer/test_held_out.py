@@ -14,6 +14,7 @@ import pytest
 from scipy import stats
 from scipy.special import gammaln
 
+from graspaff.compiler.infer import extrapolation as X
 from graspaff.compiler.infer.extrapolation import comonotone_rows, fit_hierarchy
 from graspaff.compiler.infer.held_out import NESTED_MAX_PARENTS, held_out_objects, nested_cells
 from graspaff.compiler.infer.inference import stability_compact
@@ -83,10 +84,12 @@ def test_comonotone_rows_keep_each_rows_beta_marginal():
         prev = out[:, 1]
 
 
-def test_nested_folds_re_choose_the_goal_family_without_the_held_out_object(bundled_dataset):
+def test_nested_folds_re_choose_the_goal_family_without_the_held_out_object(bundled_dataset,
+                                                                           monkeypatch):
     """Each fold's structure is the exhaustive search (by hand) on the trials of the other
-    objects; on the bundled trials it leaves the true parents in some folds, so the novel
-    cells' strength comes out below the true parents' own (their own folds flatter them)."""
+    objects; on the bundled trials it leaves the true parents in a few folds but keeps them
+    in most, so their novel cells keep their own strength; a structure kept in fewer folds
+    than NESTED_KEPT takes the nested folds' smaller one."""
     data = bundled_dataset
     s = data.schema
     g = s.goal_index
@@ -102,7 +105,8 @@ def test_nested_folds_re_choose_the_goal_family_without_the_held_out_object(bund
         chosen.append(_search_by_hand(rest, s.cards, g, cands, 10.0, NESTED_MAX_PARENTS))
     assert len(set(chosen)) > 1 and any(c != parents[g] for c in chosen)
     # the held-out answers are those of the hand-chosen structure fitted without the object
-    cells = nested_cells(data, net, sat, 0.5, 10.0)
+    cells, folds = nested_cells(data, net, sat, 0.5, 10.0)
+    assert folds == chosen
     o = int(pick[[c != parents[g] for c in chosen].index(True)])
     rest = data.subset(np.flatnonzero(group != o))
     pa = list(parents)
@@ -117,9 +121,17 @@ def test_nested_folds_re_choose_the_goal_family_without_the_held_out_object(bund
     got = set(np.round(mine[mine[:, 4] == 0, 2], 9).tolist())
     assert got and got <= want
     own = fit_hierarchy(data, net, sat)
-    both = fit_hierarchy(data, net, sat, nested=cells)
+    both = fit_hierarchy(data, net, sat, nested=(cells, folds))
     assert both.strength() == own.strength()          # cells with trials keep their own m
-    assert both.novel_strength() < own.strength()
+    # the search keeps the true parents in most folds (hand count): their choice does not
+    # hinge on single objects, and their novel cells keep their own m ...
+    kept = np.mean([c == parents[g] for c in chosen])
+    assert kept >= X.NESTED_KEPT
+    assert both.novel_strength() == own.strength()
+    # ... which the folds that left them would have cut
+    monkeypatch.setattr(X, "NESTED_KEPT", 1.01)
+    strict = fit_hierarchy(data, net, sat, nested=(cells, folds))
+    assert strict.novel_strength() < own.strength() == strict.strength()
 
 
 def test_cells_without_trials_draw_at_the_novel_strength_and_share_a_quantile(bundled_dataset):

@@ -41,14 +41,16 @@ seed, seeds ``--first`` .. ``--first + --seeds − 1`` (default 101–112: not t
 method was developed on, 1–12; docs/method.md quotes a run with ``--first 901``), and
 ``--generated N`` schemas of the conformance generator (``tests/conformance/generate.py``,
 the first N with a catalog of ≥ 4 objects) with their random truths, ``--gen-seeds`` seeds
-each from ``--gen-first`` (default 1: a judged run picks fresh ones), 600 trials; their
+each from ``--gen-first`` (default 1: a judged run picks fresh ones; ``--gen-only 1 3 8``
+keeps only those of them, e.g. gen3 alone for a fast loop), 600 trials; their
 per-schema figures also pool the entries of every seed
 (``pooled_coverage``). ``--fast-mcmc`` builds DP+MCMC (and BMA, its average) with the
 conformance suite's short chains (2 × 300 samples, no convergence rounds): minutes less per
 seed, so a sweep fits a shared machine; the other networks are unchanged by it.
 
 Run: ``.venv/bin/python tests/bench/infer/bench_intervals.py [--seeds 12] [--first 101]
-[--generated 3] [--gen-first 1] [--fast-mcmc] [-v | --json]``.
+[--generated 3] [--gen-first 1] [--gen-only N ...] [--no-grasp] [--fast-mcmc] [-v | --json]``
+(issue 33's judged run: ``--first 6000 --generated 8 --gen-only 1 3 8 --gen-first 6000``).
 """
 
 from __future__ import annotations
@@ -294,6 +296,8 @@ def main() -> int:
     ap.add_argument("--gen-first", type=int, default=1,
                     help="the first data seed of each generated schema (default 1)")
     ap.add_argument("--no-grasp", action="store_true", help="only the generated schemas")
+    ap.add_argument("--gen-only", type=int, nargs="+", default=None, metavar="N",
+                    help="of the --generated schemas, only genN (e.g. --gen-only 3)")
     ap.add_argument("--fast-mcmc", action="store_true",
                     help="DP+MCMC with the conformance suite's short chains (2 x 300 samples) "
                          "instead of the build's convergence rule")
@@ -346,6 +350,8 @@ def main() -> int:
             if not gs.catalog or len(gs.catalog) < 4:
                 continue
             found += 1
+            if args.gen_only and gseed not in args.gen_only:
+                continue
             per_g: dict = {}
             gseeds = range(args.gen_first, args.gen_first + args.gen_seeds)
             for s in gseeds:

@@ -24,22 +24,26 @@ import numpy as np
 
 from graspaff.errors import GraspaffError
 from graspaff.runtime.table.bins import bin_value
-from graspaff.schema import Schema
+from graspaff.schema import LEARN_METHODS, Schema
 from graspaff.trials import Trial
 
 from graspaff.compiler.measure.cuts import learn_cuts
-from graspaff.compiler.measure.select import cv_cuts
+from graspaff.compiler.measure.held_out import held_out_cuts
+from graspaff.compiler.measure.select import PARAM_ESS_SHARE, cv_cuts
 
 __all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "resolve_measured"]
 
 # Conditioning parents are added while configs · states · goal states stays at most the
 # number of rows this many times over (past that the counts are too thin to steer a cut).
 _CELLS_PER_ROW = 1.0
-SWEEPS = 2
+#: sweeps of coordinate ascent after the first pass (several learned features), at most
+SWEEPS = 4
 OBJECT_CANDIDATES = True
 # "bdeu": the number of bins chosen by held-out loss (:mod:`.select`); False: by the BDeu
 # score alone (the benchmark's ablation, and the method before held-out selection)
 SELECT_BY_HELD_OUT = True
+#: objects per object cell below which the placement leaves a feature out (:func:`placement`)
+OBJECTS_PER_CELL = 5
 
 
 class MeasuredError(GraspaffError):
@@ -77,11 +81,36 @@ def conditioning(schema: Schema, var: int, n_rows: int) -> list[int]:
     return out
 
 
-def _family(schema: Schema, var: int, codes: np.ndarray) -> tuple[np.ndarray, float]:
-    """The rows' configuration of the goal's other parents in the engineered network (every
-    object feature but ``var``, every action) as compact codes, and how many
-    configurations there are: what the held-out loss of :mod:`.select` conditions on."""
-    others = [j for j in (*schema.object_vars, *schema.action_vars) if j != var]
+def placement(schema: Schema, var: int, groups, leave_out: Sequence[int] = ()) -> list[int]:
+    """The parents the held-out search places the cut points of ``var`` with: the actions,
+    then the other object features in schema order while every object cell (the
+    feature's states × theirs) holds at least :data:`OBJECTS_PER_CELL` of the named objects
+    on average — below that, a held-out object's cell is often empty of others, and the
+    placement would chase which training objects happen to share cells (docs/method.md)."""
+    out = list(schema.action_vars)
+    n_obj = len(set(groups)) if groups is not None else 0
+    cells = schema.variables[var].card
+    for j in schema.object_vars:
+        if j == var or j in leave_out:
+            continue
+        c = schema.variables[j].card
+        if cells * c * OBJECTS_PER_CELL > n_obj:
+            continue
+        out.append(j)
+        cells *= c
+    return out
+
+
+def _family_vars(schema: Schema, var: int, leave_out: Sequence[int]) -> list[int]:
+    """The goal's other parents in the engineered network: every object feature but ``var``
+    (and ``leave_out``), every action."""
+    return [j for j in (*schema.object_vars, *schema.action_vars)
+            if j != var and j not in leave_out]
+
+
+def _family(schema: Schema, others: Sequence[int], codes: np.ndarray) -> tuple[np.ndarray, float]:
+    """The rows' configuration of ``others`` as compact codes, and how many configurations
+    there are: what the held-out loss conditions on."""
     if not others:
         return np.zeros(len(codes), dtype=np.int64), 1.0
     _, zf = np.unique(codes[:, others], axis=0, return_inverse=True)
@@ -136,35 +165,72 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         recode(i)
     y = codes[:, goal]
     info: dict[int, dict] = {}
-    for _ in range(SWEEPS if len(learned) > 1 else 1):
-        for i in learned:
-            v = schema.variables[i]
-            method = methods.get(v.name, v.measure.learn or "bdeu")
+
+    def learn(i: int, leave_out: Sequence[int]) -> tuple[float, ...]:
+        v = schema.variables[i]
+        method = methods.get(v.name, v.measure.learn or LEARN_METHODS[0])
+        max_states = v.measure.max_states or v.card
+        groups = [t.object for t in trials] if OBJECT_CANDIDATES else None
+        chosen = None
+        if method == "held-out":
+            fam = _family_vars(schema, i, leave_out)
+            zf, q_other = _family(schema, fam, codes)
+            # placed given the actions alone, the number of bins by the whole family
+            # (compiler/measure/held_out.py says why)
+            placed = placement(schema, i, groups, leave_out)
+            place = _family(schema, placed, codes)
+            found, chosen = held_out_cuts(raw[i], y, zf, r=r, n_states=v.card, q_other=q_other,
+                                          max_states=max_states, groups=groups, place=place)
+            par, ess_used = fam, PARAM_ESS_SHARE * len(trials)
+        else:
             par = conditioning(schema, i, len(trials))
             z = np.zeros(len(trials), dtype=np.int64)
             q0 = 1
             for j in par:
                 z = z * schema.variables[j].card + codes[:, j]
                 q0 *= schema.variables[j].card
-            max_states = v.measure.max_states or v.card
-            groups = [t.object for t in trials] if OBJECT_CANDIDATES else None
-            chosen = None
+            ess_used = ess
             if method == "bdeu" and SELECT_BY_HELD_OUT:
-                zf, q_other = _family(schema, i, codes)
+                zf, q_other = _family(schema, _family_vars(schema, i, ()), codes)
                 found, chosen = cv_cuts(raw[i], y, z, zf, r=r, q0=q0, n_states=v.card,
                                         max_states=max_states, ess=ess, q_other=q_other,
                                         groups=groups)
             else:
                 found = learn_cuts(method, raw[i], y, z, r=r, q0=q0, n_states=v.card,
                                    max_states=max_states, ess=ess, groups=groups)
-            # learned cuts lie strictly inside the declared range (training values do)
-            cuts[i] = tuple(c for c in found if v.measure.lo < c < v.measure.hi)
+        info[i] = {"method": method, "n_trials": len(trials),
+                   "values_sha256": _digest(raw[i], y),
+                   "conditioned_on": [schema.names[j] for j in par], "ess": float(ess_used)}
+        if chosen is not None and method == "held-out":
+            info[i]["cuts_by_held_out_loss"] = {
+                **{k: chosen[k] for k in ("folds", "bins", "candidates")},
+                "placed_on": [schema.names[j] for j in placed]}
+        elif chosen is not None:
+            info[i]["bins_by_held_out_loss"] = {"folds": chosen["folds"], "bins": chosen["bins"]}
+        # learned cuts lie strictly inside the declared range (training values do)
+        return tuple(c for c in found if v.measure.lo < c < v.measure.hi)
+
+    # coordinate ascent: first each feature alone (the held-out method leaves the other
+    # learned features out of the family; the others see their provisional codes), then
+    # sweeps in schema order with the others' current codes until no cut point changes
+    first = {i: learn(i, [j for j in learned if j != i]) for i in learned}
+    for i, c in first.items():
+        cuts[i] = c
+        recode(i)
+    sweeps = 0
+    while len(learned) > 1 and sweeps < SWEEPS:
+        sweeps += 1
+        changed = False
+        for i in learned:
+            c = learn(i, ())
+            changed |= c != cuts[i]
+            cuts[i] = c
             recode(i)
-            info[i] = {"method": method, "n_trials": len(trials),
-                       "values_sha256": _digest(raw[i], y),
-                       "conditioned_on": [schema.names[j] for j in par], "ess": float(ess)}
-            if chosen is not None:
-                info[i]["bins_by_held_out_loss"] = {"folds": chosen["folds"], "bins": chosen["bins"]}
+        if not changed:
+            break
+    for i in learned:
+        if "cuts_by_held_out_loss" in info[i]:
+            info[i]["cuts_by_held_out_loss"]["sweeps"] = sweeps
     out = {}
     for i in measured:
         v = schema.variables[i]

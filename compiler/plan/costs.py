@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from graspaff.compiler.infer import uncertainty   # by module: what a test sets there, the cost model sees
 
-__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "cuts_cost", "dp_cost",
+__all__ = ["BASE_BYTES", "BASE_SECONDS", "Cost", "Member", "answers_cost", "cuts_cost", "dp_cost", "held_out_cuts_cost",
            "encode_cost", "interval_cost", "k2_cost", "mcmc_cost", "mcmc_step_seconds",
            "scores_cost", "verify_cost"]
 
@@ -91,6 +91,22 @@ class Cost:
 _CUT_S_PER_CELL = 0.2e-6
 _CUT_S_PER_STEP = 8e-6
 _CUT_S_PER_ROW = 0.2e-6
+# The held-out search: per (segment, atom) ~6 gathered differences and two logs (measured
+# below in tests/measured/test_held_out_cuts.py's stage test and `bench_measured.py`),
+# per row the sorts and uniques.
+_HELD_OUT_S_PER_ATOM = 0.04e-6
+_HELD_OUT_S_PER_ROW = 2e-6
+
+
+def held_out_cuts_cost(n_rows: int, candidates: int, max_states: int, passes: int) -> Cost:
+    """One measured feature's cut search by held-out loss (compiler/measure/held_out.py):
+    per pass G²/2 segments × at most ``n_rows`` (fold, cell, goal state) atoms, each a few
+    gathers and two logs, and a Python DP of K · G argmins; memory: four cumulated count
+    arrays of G × atoms and one segment's gathers."""
+    g = candidates + 2
+    one = (g * g / 2 * n_rows * _HELD_OUT_S_PER_ATOM + max_states * g * _CUT_S_PER_STEP
+           + n_rows * _HELD_OUT_S_PER_ROW)
+    return Cost(passes * one, int(6 * g * n_rows * 8 + g * g * 8 + n_rows * 64))
 
 
 def cuts_cost(n_rows: int, candidates: int, configs: int, goal_states: int, max_states: int,

@@ -271,16 +271,26 @@ def _cut_stages(schema, networks: Sequence[str], n_rows: int) -> list[Stage]:
     r = schema.variables[schema.goal_index].card
     for i in learn:
         v = schema.variables[i]
+        k = v.measure.max_states or v.card
+        if v.measure.learn == "held-out":
+            # candidates between objects (at most one per row); the first pass and at most
+            # SWEEPS more when several features are learned (compiler/measure/resolve.py)
+            g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
+            passes = 1 + (SWEEPS if len(learn) > 1 else 0)
+            out.append(Stage(tuple(networks), f"cut points of {v.name}",
+                             costs.held_out_cuts_cost(n_rows, g, k, passes),
+                             f"held-out: at most {g} candidates × {n_rows} rows, exact DP "
+                             f"over segments, at most {passes} pass(es)"))
+            continue
         par = conditioning(schema, i, n_rows)
         q0 = int(np.prod([schema.variables[j].card for j in par])) if par else 1
         g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
-        sweeps = SWEEPS if len(learn) > 1 else 1
+        sweeps = 1 + (SWEEPS if len(learn) > 1 else 0)
         # bdeu: the number of bins by held-out loss, one fold per object (at most one per
         # candidate boundary + 1: the candidates lie between objects; unnamed: 10 folds)
         folds = min(g + 1, n_rows) if v.measure.learn == "bdeu" and SELECT_BY_HELD_OUT else 0
         out.append(Stage(tuple(networks), f"cut points of {v.name}",
-                         costs.cuts_cost(n_rows, g, q0, r, v.measure.max_states or v.card, sweeps,
-                                         folds),
+                         costs.cuts_cost(n_rows, g, q0, r, k, sweeps, folds),
                          f"{v.measure.learn}: at most {g} candidates × {q0} configurations of "
                          f"{', '.join(schema.names[j] for j in par) or 'nothing'}, {sweeps} sweep(s)"
                          + (f", bins chosen over at most {folds} held-out folds" if folds else "")))

@@ -41,7 +41,7 @@ class State:
 
 
 #: how a measured variable's cut points may be learned at build (docs/method.md)
-LEARN_METHODS = ("bdeu", "equal-width", "equal-frequency", "mdlp")
+LEARN_METHODS = ("held-out", "bdeu", "equal-width", "equal-frequency", "mdlp")
 
 
 @dataclass(frozen=True)

@@ -124,7 +124,7 @@ def _measure(src: str, where: str, rv: dict, role: str, n_states: int) -> Measur
         learn = {"method": learn}
     if not isinstance(learn, dict):
         _fail(src, f"{where}.learn", "learn must be a method name or a table", learn,
-              "learn = { method = \"bdeu\", max_states = 4 }")
+              "learn = { method = \"held-out\", max_states = 4 }")
     bad = set(learn) - {"method", "max_states"}
     if bad:
         _fail(src, f"{where}.learn", f"unknown key {sorted(bad)[0]!r}", allowed="method, max_states")

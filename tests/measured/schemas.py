@@ -33,7 +33,7 @@ states = ["held", "dropped"]
 """
 
 GIVEN = _HEAD.format(name="measured-given", height="cuts = [40.0, 80.0]")
-LEARNED = _HEAD.format(name="measured-learned", height='learn = { method = "bdeu", max_states = 3 }')
+LEARNED = _HEAD.format(name="measured-learned", height='learn = { method = "held-out", max_states = 3 }')
 
 
 def given():

@@ -21,7 +21,7 @@ def measured_variant(seed: int, learn: bool) -> str:
     text = random_schema_toml(seed)
     s = random_schema(seed)
     first = s.variables[s.object_vars[0]]
-    keys = ('learn = { method = "bdeu" }' if learn else
+    keys = ('learn = { method = "held-out" }' if learn else
             "cuts = [" + ", ".join(f"{100.0 * k / first.card!r}" for k in range(1, first.card)) + "]")
     lines, out, done = text.splitlines(), [], False
     for k, line in enumerate(lines):

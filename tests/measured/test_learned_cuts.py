@@ -51,8 +51,9 @@ def test_learned_build_is_byte_identical_and_records_its_data(tmp_path):
     b = build(learned(), tmp_path / "b", n=300, seed=5)
     assert a[0].read_bytes() == b[0].read_bytes()
     meta = a[1].payload["measured"]["height"]
-    assert meta["origin"] == "learned:bdeu" and meta["learned_on"]["method"] == "bdeu"
-    assert meta["learned_on"]["conditioned_on"][0] == "grip"
+    assert meta["origin"] == "learned:held-out" and meta["learned_on"]["method"] == "held-out"
+    assert meta["learned_on"]["conditioned_on"] == ["texture", "grip"]
+    assert meta["learned_on"]["cuts_by_held_out_loss"]["folds"] == 30
 
 
 def test_learned_cuts_refuse_trials_without_values(tmp_path, capsys):
@@ -98,7 +99,7 @@ def test_simulator_hides_its_thresholds_and_measures_with_noise(tmp_path, capsys
 def test_plan_prices_the_cut_search():
     plan = plan_build(learned(), ["en"], 1500)
     stage = [st for st in plan.stages if st.name.startswith("cut points")]
-    assert len(stage) == 1 and "bdeu" in stage[0].detail and stage[0].cost.seconds > 0
+    assert len(stage) == 1 and "held-out" in stage[0].detail and stage[0].cost.seconds > 0
     assert not [st for st in plan_build(learned().__class__.from_dict(
         {**learned().to_dict(), "variables": [
             {k: v for k, v in var.items() if k != "measured"} for var in learned().to_dict()["variables"]]}),
@@ -120,7 +121,7 @@ def test_follow_serves_the_cut_points_and_bins_new_labels(tmp_path):
         f.start()
         t = load_table(tmp_path / "t.msgpack")
         cuts = t.measured["height"].cuts
-        assert t.measured_meta["height"]["origin"] == "learned:bdeu"
+        assert t.measured_meta["height"]["origin"] == "learned:held-out"
         x = 199.0
         with TrialStore(tmp_path / "s.sqlite") as store:
             v = s.variables[0]

@@ -46,7 +46,7 @@ def test_table_records_cut_points_and_origin(given_table, learned_table):
     assert t.measured_meta["height"]["origin"] == "schema"
     lt = load_table(learned_table[0])
     meta = lt.measured_meta["height"]
-    assert meta["origin"] == "learned:bdeu" and meta["learned_on"]["n_trials"] == 400
+    assert meta["origin"] == "learned:held-out" and meta["learned_on"]["n_trials"] == 400
     assert len(meta["learned_on"]["values_sha256"]) == 64
     assert 1 <= len(meta["cuts"]) <= 2
 

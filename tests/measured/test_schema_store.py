@@ -39,7 +39,7 @@ def test_schema_keys_roundtrip_and_digest_of_unmeasured_schemas_unchanged():
     assert s.variables[0].states[0].label == "short (< 40 mm)"
     assert Schema.from_dict(s.to_dict()) == s
     l = learned().variables[0].measure
-    assert (l.learn, l.max_states, l.cuts) == ("bdeu", 3, None)
+    assert (l.learn, l.max_states, l.cuts) == ("held-out", 3, None)
     assert s.measured_vars == (0,) and default_schema().measured_vars == ()
     # the grasp schema's dict has no measured key: its digest (and tables) are as before
     assert all("measured" not in v for v in default_schema().to_dict()["variables"])

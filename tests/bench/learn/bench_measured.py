@@ -61,14 +61,14 @@ role = "object"
 states = ["narrow", "medium", "wide", "huge"]
 unit = "mm"
 range = [10.0, 150.0]
-learn = { method = "bdeu" }
+learn = { method = "held-out" }
 [[variable]]
 name = "mass"
 role = "object"
 states = ["light", "medium", "heavy"]
 unit = "g"
 range = [0.0, 1000.0]
-learn = { method = "bdeu" }
+learn = { method = "held-out" }
 [[variable]]
 name = "rigidity"
 role = "object"
@@ -87,7 +87,7 @@ role = "effect"
 states = ["stable", "unstable", "lost"]
 """
 
-METHODS = ("bdeu", "equal-width", "equal-frequency", "mdlp")
+METHODS = ("equal-width", "equal-frequency", "mdlp")
 
 
 def _optbinning_cuts(x, y, max_states, r):
@@ -166,30 +166,28 @@ def _learned(method, trials, schema, cuts0):
     return out
 
 
-def _ours(trials, schema, select=True):
-    """Ours exactly as the build runs it (both sweeps): compiler.measure.resolve;
-    ``select`` False: the ablation that picks the number of bins by the BDeu score alone."""
+def _ours(trials, schema, method=None):
+    """Ours exactly as the build runs it (coordinate ascent included):
+    compiler.measure.resolve with the schema's method (``held-out``); ``method`` overrides
+    it for every measured feature (the ablation ``bdeu``: the BDeu segment DP's partitions,
+    the number of bins by held-out loss — the method before this one)."""
     from graspaff.compiler.measure import resolve
-    keep = resolve.SELECT_BY_HELD_OUT
-    resolve.SELECT_BY_HELD_OUT = select
-    try:
-        return resolve.resolve_measured(trials, schema, ess=10.0).cuts
-    finally:
-        resolve.SELECT_BY_HELD_OUT = keep
+    methods = {schema.names[i]: method for i in schema.measured_vars} if method else None
+    return resolve.resolve_measured(trials, schema, ess=10.0, methods=methods).cuts
 
 
 def run_losses(seeds, sizes):
     try:
         import optbinning  # noqa: F401
-        peers = METHODS[1:] + ("optbinning",)
+        peers = METHODS + ("optbinning",)
     except ImportError:
         print("optbinning is not installed (pip install optbinning): its column is left out")
-        peers = METHODS[1:]
+        peers = METHODS
     for text in (ONE, TWO):
         schema = parse_schema(text)
         for n in sizes:
-            ratios = {m: [] for m in ("bdeu", "bdeu-score-only") + peers}
-            wins = {m: 0 for m in ("bdeu-score-only",) + peers}
+            ratios = {m: [] for m in ("ours", "bdeu") + peers}
+            wins = {m: 0 for m in ("bdeu",) + peers}
             ties = {m: 0 for m in wins}
             paired = {m: [] for m in wins}
             t_ours = 0.0
@@ -203,20 +201,20 @@ def run_losses(seeds, sizes):
                 t0 = time.perf_counter()
                 ours_cuts = _ours(train, schema)
                 t_ours += time.perf_counter() - t0
-                loss = {"bdeu": _logloss(_codes(train, schema, ours_cuts),
+                loss = {"ours": _logloss(_codes(train, schema, ours_cuts),
                                          _codes(test, schema, ours_cuts), schema)}
-                score_cuts = _ours(train, schema, select=False)
-                loss["bdeu-score-only"] = _logloss(_codes(train, schema, score_cuts),
-                                                   _codes(test, schema, score_cuts), schema)
+                bdeu_cuts = _ours(train, schema, "bdeu")
+                loss["bdeu"] = _logloss(_codes(train, schema, bdeu_cuts),
+                                        _codes(test, schema, bdeu_cuts), schema)
                 for m in peers:
                     c = _learned(m, train, schema, cuts0)
                     loss[m] = _logloss(_codes(train, schema, c), _codes(test, schema, c), schema)
                 for m, v in loss.items():
                     ratios[m].append(v / base)
                 for m in wins:
-                    paired[m].append(loss["bdeu"] / loss[m])
-                    wins[m] += loss["bdeu"] < loss[m]
-                    ties[m] += loss["bdeu"] == loss[m]
+                    paired[m].append(loss["ours"] / loss[m])
+                    wins[m] += loss["ours"] < loss[m]
+                    ties[m] += loss["ours"] == loss[m]
             print(f"\n{schema.name}, {n} trials, {len(seeds)} seeds: held-out log loss / loss "
                   f"with the truth's thresholds (median, worst, min..max); ours took "
                   f"{t_ours / len(seeds) * 1000:.0f} ms a build")

@@ -1,0 +1,129 @@
+"""Cut points of least held-out loss (compiler/measure/held_out.py) against independent
+references: the closed-form leave-one-fold-out segment losses against an explicit refit per
+fold (dictionaries of counts, one row at a time), the DP's optimum against brute force over
+every placement of the cuts on the candidates, and the method on worlds whose answer is
+known (a step: a cut at the step; no effect: mostly no cut)."""
+
+import itertools
+import math
+
+import numpy as np
+
+from graspaff.compiler.measure.cuts import candidates, object_candidates
+from graspaff.compiler.measure.held_out import held_out_cuts
+from graspaff.compiler.measure.select import folds_of_rows
+
+
+def _refit_loss(cuts, x, y, zf, fold, r, n_states, q_other):
+    """Independent: for each fold, count the other folds' rows cell by cell, then score the
+    fold's rows; prior ESS 10 % of the training rows over n_states · q_other · r cells."""
+    total = 0.0
+    for f in sorted(set(fold.tolist())):
+        train = [i for i in range(len(x)) if fold[i] != f]
+        alpha = 0.1 * len(train) / (n_states * q_other * r)
+        counts = {}
+        for i in train:
+            cell = (sum(1 for c in cuts if c <= x[i]), int(zf[i]))
+            counts.setdefault(cell, [0] * r)[int(y[i])] += 1
+        for i in range(len(x)):
+            if fold[i] == f:
+                n = counts.get((sum(1 for c in cuts if c <= x[i]), int(zf[i])), [0] * r)
+                total -= math.log((n[int(y[i])] + alpha) / (sum(n) + alpha * r))
+    return total
+
+
+def _world(step: bool, seed=0, n_obj=10, per=6, r=3, noise=2.0):
+    rng = np.random.default_rng(seed)
+    true = rng.uniform(0, 100, n_obj)
+    x, y, z, g = [], [], [], []
+    for k, v in enumerate(true):
+        for _ in range(per):
+            a = int(rng.integers(3))
+            hit = (v > 40) == bool(a % 2) if step else rng.random() < 0.5
+            x.append(v + rng.normal(0, noise))
+            y.append(0 if (hit and rng.random() < 0.85) else int(rng.integers(1, r)))
+            z.append(a)
+            g.append(f"o{k:02d}")
+    return np.array(x), np.array(y), np.array(z), g
+
+
+def test_dp_equals_brute_force_over_every_placement_and_the_refit_loss():
+    for seed, named in ((0, True), (1, True), (2, False)):
+        x, y, z, g = _world(True, seed=seed)
+        groups = g if named else None
+        kw = dict(r=3, n_states=4, q_other=3.0)
+        cuts, info = held_out_cuts(x, y, z, max_states=4, groups=groups, **kw)
+        mids = (object_candidates(x, g) if named else candidates(x))[0]
+        fold, n_folds = folds_of_rows(x, groups)
+        assert n_folds == (10 if named else 10) and info["candidates"] == len(mids)
+        if not named:                      # brute force over 3 of ~60 value midpoints: too many
+            mids = mids[::6]
+            cuts, info = _on_candidates(x, y, z, mids, fold, kw)
+        for k in range(1, 5):
+            brute = min(_refit_loss(tuple(mids[list(s)]), x, y, z, fold, **kw)
+                        for s in itertools.combinations(range(len(mids)), k - 1))
+            assert math.isclose(info["loss"][k - 1], brute, rel_tol=1e-6, abs_tol=1e-5), (seed, k)
+        # the chosen cuts' own refit loss is the least of all k
+        assert math.isclose(_refit_loss(cuts, x, y, z, fold, **kw), min(info["loss"]),
+                            rel_tol=1e-6, abs_tol=1e-5)
+
+
+def _on_candidates(x, y, z, mids, fold, kw):
+    """The DP restricted to given candidates (same code path: segment_losses + DP)."""
+    from graspaff.compiler.measure.held_out import best_partitions, segment_losses
+    order = np.argsort(x, kind="stable")
+    pos = np.searchsorted(np.sort(x), mids, side="left")
+    bounds = np.concatenate([[0], pos, [len(x)]])
+    n_fold = np.bincount(fold)
+    alpha = 0.1 * (len(x) - n_fold) / (kw["n_states"] * kw["q_other"] * kw["r"])
+    L = segment_losses(fold[order], z[order], y[order], bounds, alpha, kw["r"])
+    parts, losses = best_partitions(L, 4)
+    k = int(np.argmin(losses))
+    return tuple(float(mids[j - 1]) for j in parts[k]), {"loss": losses}
+
+
+def test_a_step_gets_a_cut_and_a_useless_features_cuts_cost_little_on_fresh_objects():
+    kw = dict(r=3, n_states=3, q_other=3.0)
+    for seed in range(3, 9):
+        x, y, z, g = _world(True, seed=seed, n_obj=20, per=10, noise=0.5)
+        cuts, info = held_out_cuts(x, y, z, groups=g, max_states=3, **kw)
+        below = np.sort(np.unique(np.round(x[x < 40], 6)))
+        above = np.sort(np.unique(np.round(x[x > 40], 6)))
+        # a cut in the gap between the objects either side of the step
+        assert any(below.max() - 1 < c < above.min() + 1 for c in cuts), (seed, cuts)
+        assert held_out_cuts(x, y, z, groups=g, max_states=3, **kw) == (cuts, info)
+        # no effect: the least held-out loss has no complexity penalty, so a spurious cut may
+        # win — by little (< 2.5 % of the loss), and on 40 fresh objects of the same world
+        # it costs < 5 % against no cut
+        x, y, z, g = _world(False, seed=seed, n_obj=20, per=10, noise=0.5)
+        cuts, info = held_out_cuts(x, y, z, groups=g, max_states=3, **kw)
+        assert min(info["loss"]) > 0.975 * info["loss"][0]
+        x2, y2, z2, _ = _world(False, seed=seed + 100, n_obj=40, per=10, noise=0.5)
+        X, Y, Z = (np.concatenate(p) for p in ((x, x2), (y, y2), (z, z2)))
+        train = np.arange(len(X)) < len(x)
+        fresh = [_fixed_fit_loss(c, X, Y, Z, train, kw) for c in (cuts, ())]
+        assert fresh[0] < 1.05 * fresh[1], (seed, cuts, fresh)
+
+
+def _fixed_fit_loss(cuts, x, y, z, train, kw):
+    """Loss on the rows not in ``train`` of the family fitted on ``train`` (one fold: the
+    refit reference with a fold for the training rows that is never scored)."""
+    fold = np.where(train, 1, 0)
+    r, n_states, q_other = kw["r"], kw["n_states"], kw["q_other"]
+    alpha = 0.1 * int(train.sum()) / (n_states * q_other * r)
+    counts = {}
+    for xi, yi, zi in zip(x[train], y[train], z[train]):
+        counts.setdefault((sum(c <= xi for c in cuts), zi), [0] * r)[yi] += 1
+    total = 0.0
+    for xi, yi, zi in zip(x[fold == 0], y[fold == 0], z[fold == 0]):
+        n = counts.get((sum(c <= xi for c in cuts), zi), [0] * r)
+        total -= math.log((n[yi] + alpha) / (sum(n) + alpha * r))
+    return total
+
+
+def test_one_value_or_one_object_gives_no_cut():
+    x = np.full(30, 5.0)
+    y = np.arange(30) % 2
+    cuts, info = held_out_cuts(x, y, np.zeros(30, dtype=int), r=2, n_states=3, q_other=1.0,
+                               max_states=3, groups=["a"] * 30)
+    assert cuts == () and info["bins"] == 1

@@ -1,4 +1,5 @@
-"""Measured features at build: cut points given or learned (:mod:`.cuts`), and the trials
+"""Measured features at build: cut points given or learned (:mod:`.held_out`, the default
+method; :mod:`.cuts`, the others), and the trials
 binned with them (:mod:`.resolve`); the binning rule itself is the runtime's
 (:mod:`graspaff.runtime.table.bins`)."""
 

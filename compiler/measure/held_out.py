@@ -16,7 +16,10 @@ probability depends only on the counts of its own bin's cells, and those are the
 the bin's rows minus the held-out fold's own. So the total held-out loss is a sum over the
 bins of a term that depends on the bin's rows alone (:func:`segment_losses`), and the
 least-loss partition over the candidate boundaries into k bins is a dynamic programme over
-segments, for every k at once (:func:`best_partitions`). Candidates: midpoints between
+segments, for every k at once (:func:`best_partitions`). The build scores the
+*placement* with fewer parents than the whole family (``place``: the actions and the object
+features that keep cells populated, :func:`.resolve.placement`) and the number of bins with
+the whole family; docs/method.md says why. Candidates: midpoints between
 adjacent objects' median measurements (:func:`.cuts.object_candidates`), else between
 values (:func:`.cuts.candidates`). The number of bins is the k of least loss (ties, to
 rounding, go to fewer bins). Deterministic: no random split, no seed, ties to the lower

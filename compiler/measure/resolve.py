@@ -1,16 +1,17 @@
 """A build's measured features: the cut points it uses and the codes they give the trials.
 
 :func:`resolve_measured` is the build's first step for a schema with measured features. For
-each one it takes the schema's cut points, or learns them (:mod:`.cuts`) from the trials'
-raw values, supervised by the goal and conditioned on the goal's other parents; then it bins
+each one it takes the schema's cut points, or learns them from the trials' raw values,
+supervised by the goal (:mod:`.held_out`, the default; the other methods :mod:`.cuts`); then it bins
 every raw value again with :func:`graspaff.runtime.table.bins.bin_value` — the rule the
 runtime and the C export use — so the learner, the table and the robot cannot disagree.
 What it returns goes into the table (``measured``, FORMAT.md): per feature the unit, range,
 cut points, their origin and, when learned, the data they were learned on.
 
-Several learned features: each is learned with the others' provisional codes among the
-conditioning parents, then once more with the others' learned codes (two sweeps of
-coordinate ascent, in schema order: deterministic).
+Several learned features, coordinate ascent: first each alone (``held-out`` leaves the
+other learned features out of its family; the other methods see their provisional codes),
+then sweeps in schema order with the others' current codes until no cut point changes (at
+most :data:`SWEEPS`): deterministic.
 """
 
 from __future__ import annotations

@@ -12,8 +12,10 @@ rule), and the goal's family P(goal | object features, actions) — the EN netwo
 is fitted as the build fits it (BDeu posterior mean, ESS 10 % of the trials). The figure is
 the held-out log loss (nats per trial), printed as a ratio to the loss with the truth's own
 thresholds ("truth"), per method: median, worst case and spread over the seeds, and how
-many seeds ours (``bdeu``) beats each peer (paired, same data) with the paired ratio
-ours / peer (median and worst over the seeds).
+many seeds ours (``held-out``, as the build runs it) beats each peer (paired, same data)
+with the paired ratio ours / peer (median and worst over the seeds). ``bdeu`` is the
+ablation: the BDeu segment DP's partitions with the number of bins by held-out loss (the
+method before ``held-out``, still a schema method).
 
 Peers: equal-width and equal-frequency bins (as many as the states), MDLP (Fayyad & Irani,
 written here: compiler/measure/cuts.py), and ``optbinning``'s ``MulticlassOptimalBinning``

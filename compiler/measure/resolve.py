@@ -171,7 +171,7 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         v = schema.variables[i]
         method = methods.get(v.name, v.measure.learn or LEARN_METHODS[0])
         max_states = v.measure.max_states or v.card
-        groups = [t.object for t in trials] if OBJECT_CANDIDATES else None
+        groups = [t.object or "" for t in trials] if OBJECT_CANDIDATES else None
         chosen = None
         if method == "held-out":
             fam = _family_vars(schema, i, leave_out)

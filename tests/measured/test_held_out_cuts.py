@@ -127,3 +127,21 @@ def test_one_value_or_one_object_gives_no_cut():
     cuts, info = held_out_cuts(x, y, np.zeros(30, dtype=int), r=2, n_states=3, q_other=1.0,
                                max_states=3, groups=["a"] * 30)
     assert cuts == () and info["bins"] == 1
+
+
+def test_a_build_without_object_names_uses_row_folds_and_records_the_search():
+    from dataclasses import replace
+
+    from graspaff.compiler.measure.resolve import resolve_measured
+    from graspaff.simulate_measured import measured_truth, simulate_measured
+    from tests.measured.schemas import learned
+    s = learned()
+    trials = simulate_measured(measured_truth(s, seed=4), seed=4, n_trials=300)
+    named = resolve_measured(trials, s).measured["height"]["learned_on"]
+    assert named["cuts_by_held_out_loss"]["folds"] == 30
+    assert named["conditioned_on"] == ["texture", "grip"]
+    # 3 height states × 2 textures keep 5 of 30 objects a cell: texture joins the placement
+    assert named["cuts_by_held_out_loss"]["placed_on"] == ["grip", "texture"]
+    bare = [replace(t, object="") for t in trials]
+    got = resolve_measured(bare, s).measured["height"]["learned_on"]["cuts_by_held_out_loss"]
+    assert got["folds"] == 10 and got["placed_on"] == ["grip"]

@@ -126,7 +126,7 @@ def _digest(values: np.ndarray, y: np.ndarray) -> str:
 
 
 def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10.0,
-                     methods: dict[str, str] | None = None) -> Resolved:
+                     methods: dict[str, str] | None = None, _start=None) -> Resolved:
     """Cut points and codes for the measured features of ``schema`` (see the module
     docstring). ``ess``: the BDeu equivalent sample size of the cut search (the structure
     learner's). ``methods``: feature name → learning method, overriding the schema's
@@ -180,8 +180,12 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
             # (compiler/measure/held_out.py says why)
             placed = placement(schema, i, groups, leave_out)
             place = _family(schema, placed, codes)
+            rest = [j for j in schema.object_vars if j != i and j not in leave_out
+                    and j not in placed]
+            offset = _family(schema, rest, codes) if rest else None
             found, chosen = held_out_cuts(raw[i], y, zf, r=r, n_states=v.card, q_other=q_other,
-                                          max_states=max_states, groups=groups, place=place)
+                                          max_states=max_states, groups=groups, place=place,
+                                          offset=offset)
             par, ess_used = fam, PARAM_ESS_SHARE * len(trials)
         else:
             par = conditioning(schema, i, len(trials))
@@ -205,7 +209,8 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         if chosen is not None and method == "held-out":
             info[i]["cuts_by_held_out_loss"] = {
                 **{k: chosen[k] for k in ("folds", "bins", "candidates")},
-                "placed_on": [schema.names[j] for j in placed]}
+                "placed_on": [schema.names[j] for j in placed],
+                "weighed_on": [schema.names[j] for j in rest] if chosen["weighed"] else []}
         elif chosen is not None:
             info[i]["bins_by_held_out_loss"] = {"folds": chosen["folds"], "bins": chosen["bins"]}
         # learned cuts lie strictly inside the declared range (training values do)
@@ -214,7 +219,10 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
     # coordinate ascent: first each feature alone (the held-out method leaves the other
     # learned features out of the family; the others see their provisional codes), then
     # sweeps in schema order with the others' current codes until no cut point changes
-    first = {i: learn(i, [j for j in learned if j != i]) for i in learned}
+    if _start is not None:
+        first = {i: tuple(_start[schema.names[i]]) for i in learned}
+    else:
+        first = {i: learn(i, [j for j in learned if j != i]) for i in learned}
     for i, c in first.items():
         cuts[i] = c
         recode(i)

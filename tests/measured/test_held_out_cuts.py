@@ -8,6 +8,7 @@ import itertools
 import math
 
 import numpy as np
+import pytest
 
 from graspaff.compiler.measure.cuts import candidates, object_candidates
 from graspaff.compiler.measure.held_out import held_out_cuts
@@ -142,6 +143,62 @@ def test_a_build_without_object_names_uses_row_folds_and_records_the_search():
     assert named["conditioned_on"] == ["texture", "grip"]
     # 3 height states × 2 textures keep 5 of 30 objects a cell: texture joins the placement
     assert named["cuts_by_held_out_loss"]["placed_on"] == ["grip", "texture"]
+    assert named["cuts_by_held_out_loss"]["weighed_on"] == []      # nothing left out
     bare = [replace(t, object="") for t in trials]
     got = resolve_measured(bare, s).measured["height"]["learned_on"]["cuts_by_held_out_loss"]
     assert got["folds"] == 10 and got["placed_on"] == ["grip"]
+
+
+def test_weighted_segment_losses_equal_a_refit_per_row_with_the_others_ratio():
+    """The placement's loss with the left-out features as a fixed factor
+    (``segment_losses_weighted``) against a loop: per segment and held-out row, the bin's
+    counts of the other folds' rows in the row's cell, times the ratio P(t | b, c) / P(t | c)
+    counted from the other folds' rows (``other_ratios`` against its own loop too)."""
+    from graspaff.compiler.measure.held_out import other_ratios, segment_losses_weighted
+    rng = np.random.default_rng(1)
+    n, r, nf = 120, 3, 7
+    fold = rng.integers(0, nf, n)
+    zc, zo, y = rng.integers(0, 3, n), rng.integers(0, 4, n), rng.integers(0, r, n)
+    zb = zo * 3 + zc
+    bounds = np.array([0, 10, 30, 55, 80, 100, 120])
+    alpha = rng.uniform(0.1, 0.5, nf)
+    w = other_ratios(fold, zb, y, r, nf, zc)
+    for f in range(nf):
+        tr = fold != f
+        nt = int(tr.sum())
+        for b in range(12):
+            c = b % 3
+            cb = np.array([((zb == b) & tr & (y == t)).sum() for t in range(r)])
+            c0 = np.array([((zc == c) & tr & (y == t)).sum() for t in range(r)])
+            ab, a0 = 0.1 * nt / (12 * r), 0.1 * nt / (3 * r)
+            ref = ((cb + ab) / (cb.sum() + r * ab)) / ((c0 + a0) / (c0.sum() + r * a0))
+            assert np.allclose(ref, w[f, b])
+    L = segment_losses_weighted(fold, zc, zb, y, bounds, alpha, r, w)
+    for a in range(len(bounds) - 1):
+        for b in range(a + 1, len(bounds)):
+            rows = range(bounds[a], bounds[b])
+            total = 0.0
+            for i in rows:
+                cnt = np.zeros(r)
+                for j in rows:
+                    if fold[j] != fold[i] and zc[j] == zc[i]:
+                        cnt[y[j]] += 1
+                m = (cnt + alpha[fold[i]]) * w[fold[i], zb[i]]
+                total -= math.log(m[y[i]] / m.sum())
+            assert L[a, b] == pytest.approx(total, rel=1e-9)
+
+
+def test_the_placement_weighs_the_left_out_features_only_with_enough_trials():
+    """A world where the outcome follows a discrete feature the placement cannot afford
+    (too few objects per cell) and not the measured one: with enough trials per cell of
+    the factor, the placement weighs it in (recorded); with few, it does not."""
+    from graspaff.compiler.measure import held_out
+    x, y, z, g = _world(False, seed=3, n_obj=10, per=60)
+    other = np.array([int(name[1:]) % 2 for name in g])
+    kw = dict(r=3, n_states=3, q_other=6.0, max_states=3, groups=g, place=(z, 3.0))
+    assert len(x) >= held_out.OFFSET_ROWS_PER_CELL * 2 * 3 * 3 > 60
+    _, many = held_out_cuts(x, y, z * 2 + other, offset=(other, 2.0), **kw)
+    assert many["weighed"] is True
+    _, none = held_out_cuts(x[:60], y[:60], (z * 2 + other)[:60], offset=(other[:60], 2.0),
+                            **{**kw, "groups": g[:60], "place": (z[:60], 3.0)})
+    assert none["weighed"] is False

@@ -126,7 +126,7 @@ def _digest(values: np.ndarray, y: np.ndarray) -> str:
 
 
 def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10.0,
-                     methods: dict[str, str] | None = None, _start=None) -> Resolved:
+                     methods: dict[str, str] | None = None) -> Resolved:
     """Cut points and codes for the measured features of ``schema`` (see the module
     docstring). ``ess``: the BDeu equivalent sample size of the cut search (the structure
     learner's). ``methods``: feature name → learning method, overriding the schema's
@@ -219,10 +219,7 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
     # coordinate ascent: first each feature alone (the held-out method leaves the other
     # learned features out of the family; the others see their provisional codes), then
     # sweeps in schema order with the others' current codes until no cut point changes
-    if _start is not None:
-        first = {i: tuple(_start[schema.names[i]]) for i in learned}
-    else:
-        first = {i: learn(i, [j for j in learned if j != i]) for i in learned}
+    first = {i: learn(i, [j for j in learned if j != i]) for i in learned}
     for i, c in first.items():
         cuts[i] = c
         recode(i)

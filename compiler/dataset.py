@@ -18,6 +18,7 @@ import numpy as np
 
 from graspaff.errors import StoreError
 from graspaff.schema import Schema
+from graspaff.schema.compare import mismatch
 from graspaff.sources import is_store
 from graspaff.store import TrialStore
 from graspaff.trials import Trial, read_trials_csv
@@ -102,8 +103,7 @@ def load_dataset(path: str | Path, schema: Schema, *, transform=None) -> Dataset
     if is_store(path):
         with TrialStore.open(p, read_only=True) as store:
             if store.schema.sha256() != schema.sha256():
-                raise StoreError(f"{p}: the store's schema {store.schema.name!r} is not the "
-                                 f"schema given ({schema.name!r})")
+                raise StoreError(mismatch(str(p), store.schema, schema))
             trials = store.effective_trials()
     else:
         trials = read_trials_csv(p, schema)

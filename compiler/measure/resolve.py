@@ -26,7 +26,7 @@ import numpy as np
 from graspaff.errors import GraspaffError
 from graspaff.runtime.table.bins import bin_value
 from graspaff.schema import LEARN_METHODS, Schema
-from graspaff.trials import Trial
+from graspaff.trials import Trial, outside_range
 
 from graspaff.compiler.measure.cuts import learn_cuts
 from graspaff.compiler.measure.held_out import held_out_cuts
@@ -152,6 +152,12 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
                 f"trials give a state instead of a number); learned cut points need the raw "
                 f"value of every trial: give the schema cuts = [...] or import the values")
         raw[i] = np.array([math.nan if v is None else float(v) for v in col])
+        # the store admits only values that bin; one outside the range was stored under a
+        # wider one (the schema changed since): name it rather than bin it to unknown
+        m = schema.variables[i].measure
+        for t, v in zip(trials, col):
+            if v is not None and not math.isnan(float(v)) and not m.lo <= float(v) <= m.hi:
+                raise MeasuredError(outside_range(t, schema, i, float(v)))
     cuts: dict[int, tuple[float, ...]] = {}
     for i in measured:
         m = schema.variables[i].measure

@@ -20,6 +20,7 @@ from graspaff.compiler.tabulate.base import (DEFAULT_BUILD, NETWORK_METHODS, Bui
 from graspaff.compiler.tabulate.encode import build_table, built_at_from, write_table
 from graspaff.errors import StoreError
 from graspaff.schema import Schema, default_schema
+from graspaff.schema.compare import mismatch
 from graspaff.sources import is_store
 from graspaff.store import TrialStore
 from graspaff.trials import read_trials_csv
@@ -38,8 +39,7 @@ def load_trials(path: str | os.PathLike | None, schema: Schema | None):
         with TrialStore.open(path, read_only=True) as store:
             p = store.path  # a URL without its password
             if schema is not None and schema.sha256() != store.schema.sha256():
-                raise StoreError(f"{p}: the store's schema {store.schema.name!r} is not the "
-                                 f"schema given ({schema.name!r})")
+                raise StoreError(mismatch(str(p), store.schema, schema))
             return store.effective_trials(), store.schema
     schema = schema or default_schema()
     return read_trials_csv(Path(path), schema), schema

@@ -70,3 +70,50 @@ def test_learned_build_of_state_only_trials_is_one_line(tmp_path, capsys):
                "--table", str(tmp_path / "t.msgpack")])
     err = capsys.readouterr().err
     assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+
+@pytest.mark.parametrize("schema", [GIVEN, LEARNED], ids=["given", "learned"])
+def test_build_of_a_store_with_a_narrowed_range_is_one_line(schema, tmp_path, capsys):
+    """Trials stored under range [0, 200] mm, built with the schema narrowed to [0, 100]:
+    one line naming the field that differs and both values (the names alone are equal)."""
+    (tmp_path / "wide.toml").write_text(schema)
+    (tmp_path / "narrow.toml").write_text(schema.replace("range = [0.0, 200.0]",
+                                                         "range = [0.0, 100.0]"))
+    rows = [(30, "smooth", "pinch", "held"), (60, "rough", "wrap", "dropped"),
+            (90, "smooth", "wrap", "held"), (150.5, "rough", "pinch", "dropped")] * 5
+    (tmp_path / "t.csv").write_text("object,height,texture,grip,outcome\n" + "".join(
+        f"o{i % 4},{h},{t},{g},{o}\n" for i, (h, t, g, o) in enumerate(rows)))
+    store = str(tmp_path / "s.sqlite")
+    assert main(["store", "import", str(tmp_path / "t.csv"), "--store", store,
+                 "--schema", str(tmp_path / "wide.toml")]) == 0
+    capsys.readouterr()
+    for argv in (["build", "--store", store, "--networks", "en"],
+                 ["learn", "--data", store, "--method", "k2"]):
+        rc = main(argv[:1] + ["--schema", str(tmp_path / "narrow.toml")] + argv[1:]
+                  + (["--table", str(tmp_path / "t.msgpack")] if argv[0] == "build" else []))
+        err = capsys.readouterr().err
+        assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+        assert "variables[0] (height).measured.range: [0.0, 200.0] stored, [0.0, 100.0] given" \
+            in err, err
+    assert not (tmp_path / "t.msgpack").exists()
+
+
+def test_resolving_a_value_outside_the_range_names_trial_and_range():
+    """A trial handed to the build with a value its schema's range does not hold (the API:
+    the store and the CSV admit only values that bin) is one line, not a failed bin."""
+    from dataclasses import replace
+
+    from graspaff.compiler.measure import MeasuredError, resolve_measured
+    from graspaff.simulate_measured import measured_truth, simulate_measured
+    from tests.measured.schemas import given, learned
+
+    for s in (given(), learned()):
+        trials = simulate_measured(measured_truth(s, seed=4), seed=4, n_trials=120)
+        bad = replace(trials[7], trial_id=77, values=(250.0, *trials[7].values[1:]))
+        with pytest.raises(MeasuredError) as e:
+            resolve_measured(trials[:7] + [bad] + trials[8:], s)
+        msg = str(e.value)
+        assert "\n" not in msg and "trial 77" in msg
+        assert "height = 250 mm is outside the declared range [0, 200] mm" in msg
+        resolve_measured(trials, s)                 # the same trials in range resolve

@@ -10,7 +10,7 @@ never a traceback later (``client --count -5``), never a silent acceptance
     p.add_argument("--base-id", type=Whole(0, 0x7E0, base=0, what="a CAN id"), default=0x600)
 
 Each instance keeps its bounds (``lo``, ``hi``) and says which values lie just outside
-them (:meth:`outside`): ``tests/core/test_cli_ranges.py`` walks every subparser and feeds
+them (:meth:`outside`): ``tests/core/cli/test_cli_ranges.py`` walks every subparser and feeds
 each numeric option those values. Standard library only (the runtime's commands use it).
 """
 

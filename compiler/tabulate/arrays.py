@@ -114,7 +114,7 @@ def interval_hierarchy(model, data: Dataset, structures=None, *, cache: dict | N
     return [(w, m) for w, (_, m) in zip(weights, members)], hierarchies
 
 
-# a network's blocks together stay below this (the size target, tests/compile/test_build.py)
+# a network's blocks together stay below this (the size target, tests/compile/table/test_build.py)
 _NETWORK_BYTES = 60 * 1024
 
 

@@ -161,7 +161,7 @@ def test_cli_dpmcmc_json_is_one_object_and_quiet_off_a_terminal(bundled_csv, cap
     # 4 chains of 300 samples after 1000 burn-in steps; the layered posterior is one DAG,
     # so the chains agree at once and sampling stops after the first round. (With 30
     # burn-in steps a chain started at a random DAG is still on its way: not converged.)
-    assert cap.err == ""  # the progress bar needs a terminal (tests/core/test_console.py)
+    assert cap.err == ""  # the progress bar needs a terminal (tests/core/cli/test_console.py)
     assert sum(x["count"] for x in doc["samples"]) == 4 * 300
     assert doc["settings"]["converged"] is True and max(map(max, doc["spread"])) < 0.01
     assert doc["settings"]["seed"] == 3 and doc["settings"]["layering"] is True

@@ -1,6 +1,6 @@
 """The fault sweep: N station processes and one importer against one PostgreSQL, faults at
 random moments (SIGKILL of a station, restart of the server, an outage), then every
-guarantee checked against SQL. Used by tests/tui/test_stations_faults.py and the benchmark."""
+guarantee checked against SQL. Used by tests/tui/stations/test_stations_faults.py and the benchmark."""
 
 from __future__ import annotations
 

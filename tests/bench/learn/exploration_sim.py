@@ -5,7 +5,7 @@ The learner: the structure re-learned every ``every`` labels by the project's ow
 ``learn_structure`` (K2 or DP, layering on, the structure score's ESS 10, as ``graspaff
 build`` and ``follow``), the BDeu parameters after every label with ESS = 10 % of the trials
 (``fit_network``'s default); the answers ``P(goal | o, a)`` exactly, by summing over the
-effects between the actions and the goal. ``tests/compile/test_trial_value.py`` checks
+effects between the actions and the goal. ``tests/compile/follow/test_trial_value.py`` checks
 the answers against ``fit_network`` + the compiler's variable elimination.
 """
 

@@ -2,7 +2,7 @@
 
 * The new runtime gives exactly the answers of the previous one (format 1, per-point
   expansion) on the bundled table, every network, every extended point — pinned by digests
-  the old runtime computed (``tests/compile/data/golden_answers_v1.json``), and the new compiler
+  the old runtime computed (``tests/compile/table/data/golden_answers_v1.json``), and the new compiler
   rebuilds those very answers.
 * Relevance: the axes an answer depends on, checked against the dense joint (brute force):
   constant along every other axis, and really varying along the kept ones.

@@ -131,7 +131,7 @@ def test_every_documented_limit_is_the_enforced_one():
     from graspaff.compiler.learn.structure import DP_MAX_VARS, FAMILY_BUDGET
     from graspaff.compiler.plan import DEFAULT_MAX_MEMORY, DEFAULT_MAX_SECONDS
     from graspaff.runtime.table.format import DEFAULT_LIMITS
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "schema.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "schema.md").read_text()
     limits = doc[doc.index("## Limits"):doc.index("## The trial CSV")]
     sup = str.maketrans("0123456789", "⁰¹²³⁴⁵⁶⁷⁸⁹")
     assert f"at most {DEFAULT_LIMITS.max_variables} in a table" in limits

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 # Names of things outside the repository that must never be referred to. Spelled in pieces
 # so that this file, which must name them, does not itself refer to them.

@@ -194,7 +194,7 @@ def test_dbc_command_prints_the_shipped_dbc(tmp_path, capsys):
 
 def test_docs_command_finds_every_page(capsys):
     from pathlib import Path
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     assert main(["docs"]) == 0
     out = capsys.readouterr().out
     for page in sorted((root / "docs").glob("*.md")):
@@ -208,7 +208,7 @@ def test_docs_command_finds_every_page(capsys):
 def test_the_wheel_ships_docs_and_the_licence():
     import tomllib
     from pathlib import Path
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     cfg = tomllib.loads((root / "pyproject.toml").read_text())
     st = cfg["tool"]["setuptools"]
     assert st["package-dir"]["graspaff.docs"] == "docs" and "graspaff.docs" in st["packages"]

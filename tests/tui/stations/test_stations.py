@@ -187,7 +187,7 @@ def test_station_role_cannot_drop_tables(schema, pg_cluster):
 
     import psycopg
     db = f"lab_{time.time_ns() % 10**9}"
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "stations.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "stations.md").read_text()
     as_superuser, as_owner = (b.replace("graspaff_lab", db).replace("change-me-station", "st-pw")
                               .replace("change-me-owner", "ow-pw")
                               for b in re.findall(r"```sql\n(.*?)```", doc, re.S)[:2])

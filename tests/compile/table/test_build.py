@@ -39,7 +39,7 @@ def test_two_builds_are_byte_identical(tmp_path, capsys, monkeypatch, cli_defaul
     b = tmp_path / "b.msgpack"
     code, out, err = run(capsys, "--out", str(b))
     assert code == 0 and b.read_bytes() == cli_default_table
-    assert err == ""  # progress is shown on a terminal only (tests/core/test_console.py)
+    assert err == ""  # progress is shown on a terminal only (tests/core/cli/test_console.py)
     assert "new table: sha256" in out and "bytes per network" in out
 
 

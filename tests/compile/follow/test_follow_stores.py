@@ -65,7 +65,7 @@ def test_an_unfollowed_table_has_no_follow_info(tmp_path, monkeypatch):
     from graspaff.runtime.commands.cmd_query import follow_info
     from graspaff.runtime.table.lookup import load_table
     monkeypatch.chdir(tmp_path)
-    t = load_table(Path(__file__).resolve().parents[2] / "tables" / "grasp.msgpack")
+    t = load_table(Path(__file__).resolve().parents[3] / "tables" / "grasp.msgpack")
     assert follow_info(t) is None
     assert list(tmp_path.iterdir()) == []             # and nothing was written
 

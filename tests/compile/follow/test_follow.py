@@ -168,7 +168,7 @@ def test_the_report_draws_the_exploration_figure_only_with_the_bench_data(tmp_pa
     from pathlib import Path
 
     from graspaff.compiler.report.exploration import DATA_NAME, report_figures
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "learn"))
     from bench_exploration import summarise
     assert report_figures(tmp_path) == []
     (tmp_path / DATA_NAME).write_text(json.dumps({"settings": {}, "schemas": {}}))

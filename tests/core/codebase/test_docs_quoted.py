@@ -16,7 +16,7 @@ import pytest
 
 from graspaff.cli import COMMANDS, _parser, main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "runtime" / "PROTOCOL.md",
          ROOT / "runtime" / "FORMAT.md"]
 SPAN = re.compile(r"`([^`]+)`")

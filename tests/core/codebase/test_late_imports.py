@@ -14,7 +14,7 @@ import ast
 import re
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 FOLDERS = ("graspaff", "compiler", "runtime", "tui", "tables")
 REASON = re.compile(r"#.*\blazy \((start-up|cycle)\)")
 

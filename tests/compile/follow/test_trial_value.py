@@ -88,7 +88,7 @@ def test_the_benchs_cheap_learner_answers_as_fit_network(spec):
     BDeu) against fit_network + the compiler's variable elimination, on a learned DAG."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "learn"))
     import exploration_sim as S
     from graspaff.compiler.dataset import Dataset
     from graspaff.compiler.infer.inference import stability_compact
@@ -115,7 +115,7 @@ def test_the_table_stores_the_value_the_bench_chooses_by():
     fitted Network) equals the bench's (exploration_sim's counts) at every catalog point."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "learn"))
     import bench_exploration as B
     import exploration_sim as S
     from graspaff.compiler.dataset import Dataset
@@ -146,7 +146,7 @@ def test_fluid_values_closed_form_equals_the_loss_recomputed_per_candidate():
     loss with each candidate's expected counts (the general path)."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "learn"))
     import exploration_sim as S
     from graspaff.compiler.infer.choice.trial_value import fluid_values
     w = S.world_of("grasp")
@@ -166,7 +166,7 @@ def test_fluid_values_closed_form_equals_the_loss_recomputed_per_candidate():
 def _bench():
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench" / "learn"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "learn"))
     import bench_exploration as B
     import exploration_sim as S
     return B, S

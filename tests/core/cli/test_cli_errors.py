@@ -20,7 +20,7 @@ import pytest
 
 from graspaff.cli import main
 
-TRIALS = Path(__file__).resolve().parents[2] / "graspaff" / "data" / "trials.csv"
+TRIALS = Path(__file__).resolve().parents[3] / "graspaff" / "data" / "trials.csv"
 
 
 @pytest.fixture()

@@ -1,7 +1,8 @@
 """Shared fixtures: the bundled schema and trials, and small helpers for tests.
 
 The tests are grouped by what they exercise (``core/``, ``learn/``, ``infer/``, ``compile/``,
-``runtime/``, ``serve/``, ``tui/``, ``conformance/``); the modules they share (``helpers``,
+``runtime/``, ``serve/``, ``tui/``, ``conformance/``; the larger groups by seam in subfolders,
+``core/cli/``, ``compile/table/``, ``tui/pilot/``, ...); the modules they share (``helpers``,
 ``proto_support``, ``pg_cluster``, ...) live in ``support/``. This file puts ``support/`` and
 every group on ``sys.path``, so that a test imports a shared module — or another group's
 test module, e.g. ``from test_schema import OTHER`` — by name whichever tests are selected
@@ -17,7 +18,11 @@ from pathlib import Path
 
 _HERE = Path(__file__).resolve().parent
 for _group in ("core", "learn", "infer", "compile", "runtime", "serve", "tui", "support"):
-    sys.path.insert(0, str(_HERE / _group))
+    # a group of more than a dozen files is split by seam into subfolders (core/cli, ...):
+    # those are on the path too
+    for _dir in [_HERE / _group, *sorted((_HERE / _group).glob("*/"))]:
+        if _dir.is_dir() and any(_dir.glob("*.py")):
+            sys.path.insert(0, str(_dir))
 
 import pytest
 

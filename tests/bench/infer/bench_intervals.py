@@ -38,19 +38,22 @@ miss rate.
 
 Data: the grasp schema with its documented truth (``graspaff.simulate``), 758 trials per
 seed, seeds ``--first`` .. ``--first + --seeds − 1`` (default 101–112: not the seeds the
-method was developed on, 1–12; docs/method.md quotes a run with ``--first 901``), and
+method was developed on, 1–12; docs/method.md quotes a run with ``--first 8000``), and
 ``--generated N`` schemas of the conformance generator (``tests/conformance/generate.py``,
 the first N with a catalog of ≥ 4 objects) with their random truths, ``--gen-seeds`` seeds
 each from ``--gen-first`` (default 1: a judged run picks fresh ones; ``--gen-only 1 3 8``
 keeps only those of them, e.g. gen3 alone for a fast loop), 600 trials; their
 per-schema figures also pool the entries of every seed
 (``pooled_coverage``). ``--fast-mcmc`` builds DP+MCMC (and BMA, its average) with the
-conformance suite's short chains (2 × 300 samples, no convergence rounds): minutes less per
-seed, so a sweep fits a shared machine; the other networks are unchanged by it.
+conformance suite's short chains (2 × 300 samples, no convergence rounds): less time where
+the chains need more rounds (seeds 8000–8011: grasp builds 4–24 s by default, 4–6 s with it;
+DP+MCMC's coverage the same to the seed there, BMA's members and figures not), so a sweep
+fits a shared machine; the other networks are unchanged by it.
 
 Run: ``.venv/bin/python tests/bench/infer/bench_intervals.py [--seeds 12] [--first 101]
 [--generated 3] [--gen-first 1] [--gen-only N ...] [--no-grasp] [--fast-mcmc] [-v | --json]``
-(issue 33's judged run: ``--first 6000 --generated 8 --gen-only 1 3 8 --gen-first 6000``).
+(docs/method.md's run: ``--first 8000 --generated 8 --gen-only 1 3 8 --gen-first 8000``; a
+judged run picks seeds nobody has used).
 """
 
 from __future__ import annotations

@@ -195,7 +195,9 @@ def plan_build(schema, networks: Sequence[str], n_rows: int, *,
     schema does not intervene, else 0); ``mcmc``: the DP+MCMC options (chains, samples,
     max_samples, burn_in); ``mcmc_max_given``: ``max_samples`` came from the user (never
     lowered then, only checked). ``learned``: name → parents of networks already learned
-    (their answer stages then follow their structure, not the guess).
+    (their answer stages then follow their structure, not the guess). ``searched``: name →
+    (candidates, passes) of a held-out cut search already run on these trials (priced by
+    those instead of the bounds: at most 96 candidates and 1 + SWEEPS passes).
 
     ``interval_bootstrap``: the resamples whose structures the intervals average over, each
     one structure search of DP (for dp, dpmcmc, bma) and of K2; strict when given (the plan
@@ -263,9 +265,12 @@ def _fresh_refusal(schema, networks, n_rows, b, kw) -> str | None:
     return _fresh(schema, networks, n_rows, b, kw).refusal()
 
 
-def _cut_stages(schema, networks: Sequence[str], n_rows: int) -> list[Stage]:
+def _cut_stages(schema, networks: Sequence[str], n_rows: int,
+                searched: dict | None = None) -> list[Stage]:
     """The cut search of each measured feature whose cut points are learned (before any
-    network: every network learns from the codes it gives)."""
+    network: every network learns from the codes it gives). ``searched``: name →
+    (candidates, passes) of a search already run on these trials (``graspaff build`` bins
+    the trials before it plans): those, not the bounds, price it."""
     learn = [i for i in schema.measured_vars if schema.variables[i].measure.cuts is None]
     out = []
     r = schema.variables[schema.goal_index].card
@@ -277,10 +282,16 @@ def _cut_stages(schema, networks: Sequence[str], n_rows: int) -> list[Stage]:
             # SWEEPS more when several features are learned (compiler/measure/resolve.py)
             g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
             passes = 1 + (SWEEPS if len(learn) > 1 else 0)
+            done = (searched or {}).get(v.name)
+            if done is not None:
+                g, passes = min(g, int(done[0])), min(passes, int(done[1]))
+            how = (f"{g} candidates × {n_rows} rows, exact DP over segments, {passes} pass(es)"
+                   if done is not None else
+                   f"at most {g} candidates × {n_rows} rows, exact DP over segments, at most "
+                   f"{passes} pass(es)")
             out.append(Stage(tuple(networks), f"cut points of {v.name}",
                              costs.held_out_cuts_cost(n_rows, g, k, passes),
-                             f"held-out: at most {g} candidates × {n_rows} rows, exact DP "
-                             f"over segments, at most {passes} pass(es)"))
+                             f"held-out: {how}"))
             continue
         par = conditioning(schema, i, n_rows)
         q0 = int(np.prod([schema.variables[j].card for j in par])) if par else 1
@@ -301,7 +312,8 @@ def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_pe
                 layering: bool = True, max_parents: int | None = None, mcmc: dict | None = None,
                 mcmc_max_given: bool = False, mcmc_budget: float | None = None,
                 intervals: bool = True, draws: int = 400, max_bytes: int = DEFAULT_MAX_MEMORY,
-                max_seconds: float = DEFAULT_MAX_SECONDS, learned: dict | None = None) -> BuildPlan:
+                max_seconds: float = DEFAULT_MAX_SECONDS, learned: dict | None = None,
+                searched: dict | None = None) -> BuildPlan:
     """The plan with ``b`` bootstrap resamples for the intervals (see :func:`plan_build`)."""
     n = schema.n
     mcmc = {**DEFAULT_SETTINGS.mcmc_options(), **(mcmc or {})}
@@ -326,7 +338,7 @@ def _plan_build(schema, networks: Sequence[str], n_rows: int, *, b: int, rows_pe
         stages.append(Stage(tuple(networks), "table format", Cost(0.0, 0),
                             problem="; ".join(fmt_problems),
                             fix="fewer variables or states in the schema"))
-    stages += _cut_stages(schema, networks, n_rows)
+    stages += _cut_stages(schema, networks, n_rows, searched)
     dp_nets = tuple(x for x in _DP_NETS if x in networks)
     fams = sum(costs.families(int(c), k) for c in cand)
     fam_rows = sum(costs.families(int(c), k) * int(rw) for c, rw in zip(cand, rows_per_node))

@@ -136,6 +136,11 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
         except MeasuredError as exc:
             raise BuildError(str(exc)) from None
         trials, measured = list(res.trials), res.measured
+    # the held-out cut search has run: the plan prices the candidates and passes it took
+    searched = {name: (e["learned_on"]["cuts_by_held_out_loss"]["candidates"],
+                       1 + e["learned_on"]["cuts_by_held_out_loss"]["sweeps"])
+                for name, e in measured.items()
+                if "cuts_by_held_out_loss" in e.get("learned_on", {})}
     ds = Dataset.from_trials(trials, schema)
     limits = dict(max_bytes=DEFAULT_MAX_MEMORY if max_bytes is None else int(max_bytes),
                   max_seconds=DEFAULT_MAX_SECONDS if max_seconds is None else float(max_seconds))
@@ -143,7 +148,8 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
                       rows_per_node=[int(x) for x in (~ds.intervened).sum(axis=0)],
                       layering=layering, max_parents=max_parents, mcmc=mcmc,
                       mcmc_max_given=mcmc_max_given, mcmc_budget=mcmc_budget,
-                      intervals=intervals, interval_bootstrap=interval_bootstrap, **limits)
+                      intervals=intervals, interval_bootstrap=interval_bootstrap,
+                      searched=searched, **limits)
     refusal = plan.refusal()
     if problem and protocol:
         plan.notes.append(f"the schema cannot be served over CAN or sockets ({problem}): "
@@ -188,7 +194,8 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
                        layering=layering, max_parents=max_parents, mcmc=mc_run,
                        mcmc_max_given=True, mcmc_budget=mcmc_budget, intervals=intervals,
                        interval_bootstrap=None if auto_boot else n_boot,
-                       bootstrap_cap=n_boot, learned=learned_parents(models), **limits)
+                       bootstrap_cap=n_boot, learned=learned_parents(models),
+                       searched=searched, **limits)
     line = again.refusal()
     if line:
         raise BuildError(line.replace("refused before learning", "refused after learning"))

@@ -106,6 +106,35 @@ def test_plan_prices_the_cut_search():
         ["en"], 1500).stages if st.name.startswith("cut points")]
 
 
+
+def test_plan_prices_the_search_the_build_ran():
+    """build bins the trials before it plans: the plan prices the candidates and passes the
+    search took (29 between 30 objects), not the bounds (96, 1 + SWEEPS), which refused a
+    50 000-trial build that takes seconds."""
+    def stage(**kw):
+        plan = plan_build(learned(), ["en"], 50000, **kw)
+        return plan, next(st for st in plan.stages if st.name.startswith("cut points"))
+    _, bound = stage()
+    plan, ran = stage(searched={"height": (29, 1)})
+    assert "29 candidates" in ran.detail and "at most" not in ran.detail
+    assert ran.cost.seconds < bound.cost.seconds / 5 and plan.refusal() is None
+    # the recorded search never prices above the bounds
+    _, over = stage(searched={"height": (500, 9)})
+    assert over.cost.seconds == bound.cost.seconds
+
+
+def test_build_plans_with_its_own_cut_search(tmp_path):
+    from graspaff.compiler.tabulate import BuildSettings, rebuild
+    from graspaff.schema import parse_schema
+    from graspaff.trials import write_trials_csv
+    schema = parse_schema(LEARNED)
+    trials = simulate_measured(measured_truth(schema, seed=3), seed=3, n_trials=400)
+    write_trials_csv(tmp_path / "m.csv", trials, schema)
+    plan = rebuild(tmp_path / "t.msgpack", BuildSettings(built_at=0, networks=("en",)),
+                   data=tmp_path / "m.csv", schema=schema, plan_only=True)
+    st = next(s for s in plan.stages if s.name.startswith("cut points"))
+    assert "at most" not in st.detail and " 1 pass(es)" in st.detail
+
 def test_follow_serves_the_cut_points_and_bins_new_labels(tmp_path):
     from graspaff.compiler.follow import Follower, FollowSettings
     from graspaff.runtime.table.lookup import load_table

@@ -22,24 +22,40 @@ import numpy as np
 
 from graspaff.compiler.measure.cuts import bdeu_partitions
 
-__all__ = ["MIN_OBJECTS", "PARAM_ESS_SHARE", "ROW_FOLDS", "cv_cuts", "family_loss", "folds_of_rows"]
+__all__ = ["MAX_OBJECT_FOLDS", "MIN_OBJECTS", "PARAM_ESS_SHARE", "ROW_FOLDS", "cv_cuts", "family_loss", "folds_of_rows"]
 
 #: fewer named objects than this: folds of rows instead of one per object
 MIN_OBJECTS = 5
 #: folds of rows when the trials name too few objects
 ROW_FOLDS = 10
+#: more named objects than this: they are dealt into this many folds (an object's rows
+#: still never straddle a fold). The search's cost grows with folds × cells, and beyond a
+#: few dozen folds a held-out estimate gains nothing a robot lab could see
+MAX_OBJECT_FOLDS = 48
 #: the parameter prior's ESS as a share of the training rows (the build's ``param_ess``)
 PARAM_ESS_SHARE = 0.1
 
 
 def folds_of_rows(x: np.ndarray, groups=None) -> tuple[np.ndarray, int]:
-    """(the fold of every row, the number of folds): one fold per named object, else
-    :data:`ROW_FOLDS` folds dealt round-robin over the rows in order of value."""
+    """(the fold of every row, the number of folds): one fold per named object (more than
+    :data:`MAX_OBJECT_FOLDS` objects: that many folds, the objects dealt round-robin in
+    order of their median value), else :data:`ROW_FOLDS` folds dealt round-robin over the
+    rows in order of value."""
     x = np.asarray(x, dtype=np.float64)
     if groups is not None:
         names, inv = np.unique(np.asarray(groups), return_inverse=True)
+        inv = inv.reshape(-1).astype(np.int64)
         if len(names) >= MIN_OBJECTS and not (names == "").any():
-            return inv.reshape(-1).astype(np.int64), len(names)
+            if len(names) <= MAX_OBJECT_FOLDS:
+                return inv, len(names)
+            # objects dealt round-robin in order of their median value (as the rows are
+            # without names): every fold spans the range, and no seed is needed
+            order = np.lexsort((x, inv))
+            starts = np.searchsorted(inv[order], np.arange(len(names)))
+            med = np.array([np.median(part) for part in np.split(x[order], starts[1:])])
+            rank = np.empty(len(names), dtype=np.int64)
+            rank[np.lexsort((np.arange(len(names)), med))] = np.arange(len(names))
+            return rank[inv] % MAX_OBJECT_FOLDS, MAX_OBJECT_FOLDS
     rank = np.empty(len(x), dtype=np.int64)
     rank[np.argsort(x, kind="stable")] = np.arange(len(x))
     return rank % ROW_FOLDS, ROW_FOLDS

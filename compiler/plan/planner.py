@@ -37,6 +37,7 @@ from graspaff.compiler.learn.bootstrap import DEFAULT_BOOTSTRAP, saturated_paren
 from graspaff.compiler.learn.structure import DP_MAX_VARS, default_max_parents
 from graspaff.compiler.measure.cuts import MAX_CANDIDATES
 from graspaff.compiler.measure.resolve import SELECT_BY_HELD_OUT, SWEEPS, conditioning
+from graspaff.compiler.measure.select import MAX_OBJECT_FOLDS
 from graspaff.compiler.plan import costs
 from graspaff.compiler.plan.costs import Cost
 from graspaff.compiler.plan.stages import BuildPlan, Stage, _fmt_s, fmt_bytes
@@ -298,8 +299,10 @@ def _cut_stages(schema, networks: Sequence[str], n_rows: int,
         g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
         sweeps = 1 + (SWEEPS if len(learn) > 1 else 0)
         # bdeu: the number of bins by held-out loss, one fold per object (at most one per
-        # candidate boundary + 1: the candidates lie between objects; unnamed: 10 folds)
-        folds = min(g + 1, n_rows) if v.measure.learn == "bdeu" and SELECT_BY_HELD_OUT else 0
+        # candidate boundary + 1: the candidates lie between objects; at most
+        # MAX_OBJECT_FOLDS; unnamed: 10 folds)
+        folds = (min(g + 1, n_rows, MAX_OBJECT_FOLDS)
+                 if v.measure.learn == "bdeu" and SELECT_BY_HELD_OUT else 0)
         out.append(Stage(tuple(networks), f"cut points of {v.name}",
                          costs.cuts_cost(n_rows, g, q0, r, k, sweeps, folds),
                          f"{v.measure.learn}: at most {g} candidates × {q0} configurations of "

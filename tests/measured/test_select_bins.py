@@ -68,3 +68,31 @@ def test_held_out_choice_finds_the_step_and_mostly_drops_a_useless_feature():
     assert null_cuts <= 2
     cuts, info = cv_cuts(x, y, z, z, groups=None, **kw)                # no object names
     assert info["folds"] == 10
+
+
+def test_many_objects_are_dealt_into_at_most_max_object_folds():
+    """Beyond MAX_OBJECT_FOLDS named objects: that many folds, every object's rows in one
+    fold, the objects dealt round-robin by median value (each fold spans the range), the
+    same folds whatever order the rows come in; at or below it, one fold per object."""
+    from graspaff.compiler.measure.select import MAX_OBJECT_FOLDS
+    rng = np.random.default_rng(5)
+    n_obj = 3 * MAX_OBJECT_FOLDS + 7
+    value = rng.uniform(0, 100, n_obj)
+    obj = rng.integers(n_obj, size=20 * n_obj)
+    x = value[obj] + rng.normal(0, 0.1, len(obj))
+    g = [f"o{k:04d}" for k in obj]
+    fold, n = folds_of_rows(x, g)
+    assert n == MAX_OBJECT_FOLDS and fold.max() == MAX_OBJECT_FOLDS - 1
+    seen = {}
+    for k, f in zip(obj, fold):
+        assert seen.setdefault(k, f) == f                      # an object never straddles
+    present = np.array(sorted(seen))                           # by hand: medians, ranked
+    med = np.array([np.median(x[obj == k]) for k in present])
+    by_rank = np.argsort(med, kind="stable")
+    assert [seen[present[i]] for i in by_rank] == [i % MAX_OBJECT_FOLDS for i in range(len(present))]
+    perm = rng.permutation(len(x))
+    fold2, _ = folds_of_rows(x[perm], [g[i] for i in perm])
+    assert (fold2 == fold[perm]).all()
+    few = obj < MAX_OBJECT_FOLDS
+    fold3, n3 = folds_of_rows(x[few], [g[i] for i in np.flatnonzero(few)])
+    assert n3 == len(set(obj[few]))

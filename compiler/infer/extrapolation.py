@@ -32,7 +32,8 @@ Every drawn structure (bootstrap DAG, BMA member) gets its own ``m``
 well and keeps its answer. The cells whose structure row has no trials — where the
 structure's answer is the population prior of such rows — get a second ``m`` of their own,
 fitted on the held-out cells whose row only their object tried. And the structures are
-drawn in proportion to their weight times their held-out evidence (:func:`evidence_weights`).
+drawn in proportion to their weight times the marginal likelihood of their goal family with
+each row uniform a priori (:func:`family_evidence`, :func:`evidence_weights`).
 
 A structure's own folds flatter it: it was chosen on every object, the held-out one
 included (:mod:`graspaff.compiler.infer.held_out`). *Nested* folds re-choose the goal's
@@ -65,7 +66,7 @@ from graspaff.compiler.learn.params import Network
 from graspaff.compiler.settings import DEFAULT_SETTINGS
 
 __all__ = ["Hierarchy", "MAX_HELD_OUT", "NESTED_KEPT", "NESTED_MAX_PARENTS", "STRENGTH_GRID", "comonotone_rows",
-           "evidence_weights", "fit_hierarchies", "fit_hierarchy", "hierarchy_settings"]
+           "evidence_weights", "family_evidence", "fit_hierarchies", "fit_hierarchy", "hierarchy_settings"]
 
 
 
@@ -90,7 +91,8 @@ class Hierarchy:
             :meth:`prior_axes` order). ``None``: every cell uses ``weights``.
         evidence: the log marginal likelihood of every held-out cell scored (both kinds,
             ``m`` integrated over its prior), ``scored`` of them: how well the structure
-            predicts objects it was not fitted on (:func:`evidence_weights`).
+            predicts objects it was not fitted on (:func:`evidence_weights` uses it where a
+            structure's goal family is not inside the saturated one).
         novel_weights: the posterior of ``m`` at the cells with no trials of their own whose
             structure row has trials (novel objects): ``weights``, or the nested folds' where
             the structure's choice hinges on single objects and those give the smaller ``m``
@@ -229,17 +231,45 @@ def hierarchy_settings(members: list[tuple[float, Hierarchy]]) -> dict:
     return out
 
 
+def family_evidence(h: Hierarchy, net: Network) -> float | None:
+    """The log marginal likelihood of ``net``'s goal family on the trials with every row's
+    goal distribution uniform a priori (Dirichlet(1, …, 1) per row, Cooper and Herskovits'
+    K2 metric), from the counts of ``h``'s saturated family summed over the parents ``net``
+    leaves out; ``None`` where ``net``'s goal has a parent outside the saturated family (an
+    effect between). The goal's parents here are intervened object and action variables, so
+    the score need not be likelihood-equivalent, and with a uniform prior per row a family's
+    rows are not made near-deterministic a priori as its rows multiply (BDeu at a fixed ESS
+    gives each of ``q`` rows ``ESS / q``)."""
+    from scipy.special import gammaln
+    g = h.saturated.schema.goal_index
+    sat = list(h.saturated.parents[g])
+    if any(p not in sat for p in net.parents[g]):
+        return None
+    counts = h.goal_counts()
+    drop = tuple(i for i, p in enumerate(sat) if p not in net.parents[g])
+    rows = (counts.sum(axis=drop) if drop else counts).reshape(-1, counts.shape[-1])
+    k = rows.shape[1]
+    return float((gammaln(k) - gammaln(k + rows.sum(axis=1))
+                  + gammaln(1.0 + rows).sum(axis=1)).sum())
+
+
 def evidence_weights(members, hierarchies: list[Hierarchy]) -> list[float]:
-    """The drawn structures' weights (``members``: (weight, network)) times each one's
-    held-out evidence (:attr:`Hierarchy.evidence`), normalised: a pseudo-Bayes factor of
-    how well each predicts the objects it was not fitted on, so a bootstrap DAG that keeps
-    the parent the network's own structure dropped is drawn in proportion to how much
-    better it predicts, not to how often the resamples found it. The weights unchanged
-    where the structures did not score the same cells."""
+    """The drawn structures' weights (``members``: (weight, network)) times the marginal
+    likelihood of each one's goal family (:func:`family_evidence`), normalised: a Bayes
+    factor, so a bootstrap DAG that keeps the parent the network's own structure dropped is
+    drawn in proportion to how much better it explains the trials, not to how often the
+    resamples found it. Where a structure's goal family is not inside the saturated one,
+    its held-out evidence (:attr:`Hierarchy.evidence`, a pseudo-Bayes factor of how well it
+    predicts objects it was not fitted on) instead; the weights unchanged where the
+    structures did not score the same cells either."""
     w = np.array([float(x) for x, _ in members])
-    if len({h.scored for h in hierarchies}) != 1 or hierarchies[0].scored == 0:
+    fam = [family_evidence(h, net) for h, (_, net) in zip(hierarchies, members)]
+    if all(f is not None for f in fam):
+        e = np.array(fam)
+    elif len({h.scored for h in hierarchies}) != 1 or hierarchies[0].scored == 0:
         return (w / w.sum()).tolist()
-    e = np.array([h.evidence for h in hierarchies])
+    else:
+        e = np.array([h.evidence for h in hierarchies])
     w = w * np.exp(e - e.max())
     return (w / w.sum()).tolist()
 

@@ -97,7 +97,7 @@ def interval_hierarchy(model, data: Dataset, structures=None, *, cache: dict | N
     (:data:`~graspaff.compiler.learn.bootstrap.MAX_SATURATED_ROWS`).
 
     Returns ``(structures, hierarchies)``: with a hierarchy the structures are reweighted
-    by their held-out evidence (:func:`~graspaff.compiler.infer.extrapolation.evidence_weights`);
+    by their goal family's marginal likelihood (:func:`~graspaff.compiler.infer.extrapolation.evidence_weights`);
     without one, ``structures`` as given and ``None``."""
     base = model.members[0][1] if isinstance(model, Ensemble) else model
     if getattr(base, "posteriors", None) is None:

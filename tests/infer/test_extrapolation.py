@@ -192,10 +192,12 @@ def test_every_structure_gets_its_own_strength_and_fits_are_shared(bundled_datas
     assert len(cache) == 3 and np.array_equal(again[0].weights, hs[1].weights)
 
 
-def test_structures_are_reweighted_by_their_held_out_evidence(bundled_dataset):
-    """evidence_weights: the prior weights times exp(evidence), the evidence recomputed here
-    as the log of the mean over the grid of the held-out cells' beta-binomial likelihood
-    (scipy); the right structure outweighs the wrong one even at a tenth of its prior."""
+def test_structures_are_reweighted_by_their_goal_familys_marginal_likelihood(bundled_dataset):
+    """evidence_weights: the prior weights times the K2 marginal likelihood of each goal
+    family (every row Dirichlet(1, ..., 1)), recomputed here from the trials' own counts
+    (scipy); the held-out evidence recorded beside it is the log of the mean over the grid of
+    the held-out cells' beta-binomial likelihood (scipy); the right structure outweighs the
+    wrong one even at a tenth of its prior."""
     data = bundled_dataset
     from graspaff.compiler.infer.extrapolation import evidence_weights, fit_hierarchies
     from graspaff.compiler.infer.held_out import loo_cells as _loo_cells
@@ -221,7 +223,21 @@ def test_structures_are_reweighted_by_their_held_out_evidence(bundled_dataset):
         return total
     e = np.array([evidence(wrong), evidence(right)])
     np.testing.assert_allclose([h.evidence for h in hs], e, rtol=1e-9)
-    want = np.array([0.9, 0.1]) * np.exp(e - e.max())
+    from graspaff.compiler.learn.params import rows_for_node
+    from scipy.special import gammaln
+    g = data.schema.goal_index
+
+    def k2(net):
+        v = data.values[rows_for_node(data, g)]
+        card = data.schema.cards[g]
+        total = 0.0
+        for key in {tuple(r) for r in v[:, list(net.parents[g])]}:
+            y = v[(v[:, list(net.parents[g])] == key).all(axis=1), g]
+            c = np.bincount(y, minlength=card)
+            total += gammaln(card) - gammaln(card + c.sum()) + gammaln(1 + c).sum()
+        return total
+    f = np.array([k2(wrong), k2(right)])
+    want = np.array([0.9, 0.1]) * np.exp(f - f.max())
     np.testing.assert_allclose(evidence_weights(members, hs), want / want.sum(), rtol=1e-9)
     assert evidence_weights(members, hs)[1] > 0.9
 

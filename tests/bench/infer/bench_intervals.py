@@ -38,7 +38,7 @@ miss rate.
 
 Data: the grasp schema with its documented truth (``graspaff.simulate``), 758 trials per
 seed, seeds ``--first`` .. ``--first + --seeds − 1`` (default 101–112: not the seeds the
-method was developed on, 1–12; docs/method.md quotes a run with ``--first 8000``), and
+method was developed on, 1–12; docs/method.md quotes a run with ``--first 9000``), and
 ``--generated N`` schemas of the conformance generator (``tests/conformance/generate.py``,
 the first N with a catalog of ≥ 4 objects) with their random truths, ``--gen-seeds`` seeds
 each from ``--gen-first`` (default 1: a judged run picks fresh ones; ``--gen-only 1 3 8``
@@ -52,7 +52,7 @@ fits a shared machine; the other networks are unchanged by it.
 
 Run: ``.venv/bin/python tests/bench/infer/bench_intervals.py [--seeds 12] [--first 101]
 [--generated 3] [--gen-first 1] [--gen-only N ...] [--no-grasp] [--fast-mcmc] [-v | --json]``
-(docs/method.md's run: ``--first 8000 --generated 8 --gen-only 1 3 8 --gen-first 8000``; a
+(docs/method.md's run: ``--first 9000 --generated 8 --gen-only 1 3 8 --gen-first 9000``; a
 judged run picks seeds nobody has used).
 """
 

@@ -209,6 +209,7 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         if chosen is not None and method == "held-out":
             info[i]["cuts_by_held_out_loss"] = {
                 **{k: chosen[k] for k in ("folds", "bins", "candidates")},
+                "bins_by": "nested" if "nested_loss" in chosen else "plain",
                 "placed_on": [schema.names[j] for j in placed],
                 "weighed_on": [schema.names[j] for j in rest] if chosen["weighed"] else []}
         elif chosen is not None:

@@ -202,3 +202,64 @@ def test_the_placement_weighs_the_left_out_features_only_with_enough_trials():
     _, none = held_out_cuts(x[:60], y[:60], (z * 2 + other)[:60], offset=(other[:60], 2.0),
                             **{**kw, "groups": g[:60], "place": (z[:60], 3.0)})
     assert none["weighed"] is False
+
+
+def _refit_fold_losses(cuts, x, y, zf, fold, r, n_states, q_other):
+    """Independent, per fold: each fold's rows scored by the family refitted on the other
+    folds (:func:`_refit_loss`'s terms, fold by fold)."""
+    out = {}
+    for f in sorted(set(fold.tolist())):
+        train = [i for i in range(len(x)) if fold[i] != f]
+        alpha = 0.1 * len(train) / (n_states * q_other * r)
+        counts = {}
+        for i in train:
+            cell = (sum(1 for c in cuts if c <= x[i]), int(zf[i]))
+            counts.setdefault(cell, [0] * r)[int(y[i])] += 1
+        out[f] = 0.0
+        for i in np.flatnonzero(fold == f):
+            n = counts.get((sum(1 for c in cuts if c <= x[i]), int(zf[i])), [0] * r)
+            out[f] -= math.log((n[int(y[i])] + alpha) / (sum(n) + alpha * r))
+    return out
+
+
+def test_the_nested_loss_equals_brute_force_with_a_refit_per_fold():
+    """nested_losses against an independent reference: for every fold o and k, the
+    placement of least refit held-out loss over the *other* folds (brute force over every
+    placement), scored by fold o's refit loss; summed over the folds."""
+    x, y, z, g = _world(True, seed=5)
+    kw = dict(r=3, n_states=3, q_other=3.0)
+    cuts, info = held_out_cuts(x, y, z, max_states=3, groups=g, **kw)
+    mids = object_candidates(x, g)[0]
+    fold, _ = folds_of_rows(x, g)
+    per = {s: _refit_fold_losses(tuple(mids[list(s)]), x, y, z, fold, **kw)
+           for k in range(3) for s in itertools.combinations(range(len(mids)), k)}
+    for k in range(3):
+        want = 0.0
+        for o in sorted(set(fold.tolist())):
+            pick = min((s for s in per if len(s) == k),
+                       key=lambda s: sum(v for f, v in per[s].items() if f != o))
+            want += per[pick][o]
+        assert info["nested_loss"][k] == pytest.approx(want, rel=1e-6, abs=1e-5), k
+    assert info["nested_loss"][0] == info["loss"][0]          # one bin: nothing to place
+    assert info["bins"] == 1 + int(np.argmin(info["nested_loss"]))
+
+
+def test_the_number_of_bins_is_chosen_by_the_nested_loss(monkeypatch):
+    """A feature without effect: the plain held-out loss of the placement it picked favours
+    more bins (the placement fitted the held-out objects' own noise) and keeps a spurious
+    cut in most worlds; the nested loss, each object scored under cuts placed without it,
+    keeps none in most, and never more bins than the plain loss. A step still gets its
+    cut (test_a_step_gets_a_cut...)."""
+    from graspaff.compiler.measure import held_out
+    kw = dict(r=3, n_states=3, q_other=3.0, max_states=3)
+    bins = {True: [], False: []}
+    for nested in (True, False):
+        monkeypatch.setattr(held_out, "NESTED_BINS", nested)
+        for seed in range(30):
+            x, y, z, g = _world(False, seed=seed, n_obj=20, per=10, noise=0.5)
+            _, info = held_out_cuts(x, y, z, groups=g, **kw)
+            bins[nested].append(info["bins"])
+            assert ("nested_loss" in info) is nested
+    assert sum(b == 1 for b in bins[True]) >= 15          # 16 of 30 (plain: 4)
+    assert sum(b == 1 for b in bins[False]) <= 5
+    assert all(a <= b for a, b in zip(bins[True], bins[False]))

@@ -13,9 +13,11 @@ is fitted as the build fits it (BDeu posterior mean, ESS 10 % of the trials). Th
 the held-out log loss (nats per trial), printed as a ratio to the loss with the truth's own
 thresholds ("truth"), per method: median, worst case and spread over the seeds, and how
 many seeds ours (``held-out``, as the build runs it) beats each peer (paired, same data)
-with the paired ratio ours / peer (median and worst over the seeds). ``bdeu`` is the
-ablation: the BDeu segment DP's partitions with the number of bins by held-out loss (the
-method before ``held-out``, still a schema method).
+with the paired ratio ours / peer (median and worst over the seeds). ``plain-k`` is the
+ablation of the nested loss: ours with the number of bins by the plain held-out loss
+(``held_out.NESTED_BINS`` off). ``bdeu`` is the other ablation: the BDeu segment DP's
+partitions with the number of bins by held-out loss (the method before ``held-out``, still
+a schema method).
 
 Peers: equal-width and equal-frequency bins (as many as the states), MDLP (Fayyad & Irani,
 written here: compiler/measure/cuts.py), and ``optbinning``'s ``MulticlassOptimalBinning``
@@ -178,6 +180,19 @@ def _ours(trials, schema, method=None):
     return resolve.resolve_measured(trials, schema, ess=10.0, methods=methods).cuts
 
 
+def _plain_k_loss(train, test, schema):
+    """The ablation ``plain-k``: ours with the number of bins by the plain
+    leave-one-object-out loss of each k's placement (held_out.NESTED_BINS off, the method
+    before the nested loss)."""
+    from graspaff.compiler.measure import held_out
+    held_out.NESTED_BINS = False
+    try:
+        c = _ours(train, schema)
+    finally:
+        held_out.NESTED_BINS = True
+    return _logloss(_codes(train, schema, c), _codes(test, schema, c), schema)
+
+
 def run_losses(seeds, sizes):
     try:
         import optbinning  # noqa: F401
@@ -188,8 +203,8 @@ def run_losses(seeds, sizes):
     for text in (ONE, TWO):
         schema = parse_schema(text)
         for n in sizes:
-            ratios = {m: [] for m in ("ours", "bdeu") + peers}
-            wins = {m: 0 for m in ("bdeu",) + peers}
+            ratios = {m: [] for m in ("ours", "plain-k", "bdeu") + peers}
+            wins = {m: 0 for m in ("plain-k", "bdeu") + peers}
             ties = {m: 0 for m in wins}
             paired = {m: [] for m in wins}
             t_ours = 0.0
@@ -205,6 +220,7 @@ def run_losses(seeds, sizes):
                 t_ours += time.perf_counter() - t0
                 loss = {"ours": _logloss(_codes(train, schema, ours_cuts),
                                          _codes(test, schema, ours_cuts), schema)}
+                loss["plain-k"] = _plain_k_loss(train, test, schema)
                 bdeu_cuts = _ours(train, schema, "bdeu")
                 loss["bdeu"] = _logloss(_codes(train, schema, bdeu_cuts),
                                         _codes(test, schema, bdeu_cuts), schema)

@@ -119,6 +119,28 @@ async def test_2_a_trial_announced_under_a_cover_waits_until_seen(store, cover):
         assert labels(store) == [(1, "dvd", 1)]
 
 
+
+async def test_2b_time_seen_before_a_cover_counts_and_time_under_it_does_not(store):
+    """The same trial, seen 250 ms, then covered by help for 3 s: after the help closes it
+    needs 150 ms more, not 400 ms and not none (the seen time is carried across the cover;
+    the covered time is not counted)."""
+    clock = Clock()
+    app = make_app(store, clock)
+    async with app.run_test(size=SIZE) as pilot:
+        await started(pilot, clock)
+        await press(pilot, clock, 0, "1")            # trial 1 labelled: the next one is drawn
+        assert labels(store) == [(1, "cup", 0)]
+        await press(pilot, clock, 0.25, "question_mark")
+        assert isinstance(app.screen, HelpScreen)
+        clock.t += 3
+        await pilot.press("escape")
+        await pilot.pause()
+        assert abs(app.session.guard.seen_for() - 0.25) < 1e-9
+        await press(pilot, clock, 0.1, "2")          # 350 ms seen in all
+        assert "key 2 NOT recorded: the trial has been on screen only 350 ms" in text(app, "#status")
+        await press(pilot, clock, 0.1, "3")          # 450 ms
+        assert labels(store) == [(1, "cup", 0), (2, "cup", 2)]
+
 async def test_3_no_store_key_acts_on_the_too_small_screen(store):
     clock = Clock()
     app = make_app(store, clock)

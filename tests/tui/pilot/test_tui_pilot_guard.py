@@ -133,6 +133,7 @@ async def test_2b_time_seen_before_a_cover_counts_and_time_under_it_does_not(sto
         await press(pilot, clock, 0.25, "question_mark")
         assert isinstance(app.screen, HelpScreen)
         clock.t += 3
+        assert app.session.guard.seen_for() == 0.0       # not visible while covered
         await pilot.press("escape")
         await pilot.pause()
         assert abs(app.session.guard.seen_for() - 0.25) < 1e-9

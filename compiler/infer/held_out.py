@@ -22,14 +22,15 @@ from __future__ import annotations
 import numpy as np
 
 from graspaff.compiler.dataset import Dataset
+from graspaff.compiler.infer.elimination import ancestral_closure
 from graspaff.compiler.infer.inference import query_axes, stability_compact, support_compact
 from graspaff.compiler.infer.misfit import own_cells
-from graspaff.compiler.infer.posterior_draws import _interval_posterior, _population_prior
+from graspaff.compiler.infer.posterior_draws import _draw_network, _interval_posterior, _population_prior
 from graspaff.compiler.infer.uncertainty import _exact_axes
 from graspaff.compiler.learn.bdeu import best_family
 from graspaff.compiler.learn.params import Network, fit_network
 
-__all__ = ["MAX_HELD_OUT", "NESTED_MAX_PARENTS", "STRENGTH_GRID", "held_out_objects", "loo_cells",
+__all__ = ["ANSWER_DRAWS", "MAX_HELD_OUT", "NESTED_MAX_PARENTS", "STRENGTH_GRID", "held_out_objects", "loo_cells",
            "median_index", "nested_cells", "strength_posterior"]
 
 # The strengths m (pseudo-trials) the posterior is over: log-spaced from "the DAG says
@@ -61,9 +62,10 @@ def loo_cells(data: Dataset, base: Network, prior_count: float, parents_for=None
     the DAG's answer fitted without the object, that answer's variance and which held-out
     object it is. ``parents_for(rest)``: the structure to fit in each fold (default: the
     base's own, chosen on every object — :func:`nested_cells` passes a re-chosen one). With
-    support left (``untried`` 0): the fitted goal row's mean and posterior variance (0 where the answer
-    is not one row). Without (``untried`` 1, only where the answer is one row): what the
-    draws give such a row, the population prior of the rows without trials (its mean and
+    support left (``untried`` 0): the fitted goal row's mean and posterior variance (where
+    the answer is not one row, the goal given an effect: the answer and the variance of
+    :func:`_drawn_answers`). Without (``untried`` 1, only where the answer is one row): what
+    the draws give such a row, the population prior of the rows without trials (its mean and
     variance, :func:`~graspaff.compiler.infer.posterior_draws._population_prior`)."""
     schema = data.schema
     g, s = schema.goal_index, schema.goal_state
@@ -86,6 +88,7 @@ def loo_cells(data: Dataset, base: Network, prior_count: float, parents_for=None
         pa_axes = _exact_axes(net)
         post = _interval_posterior(net, g, prior_count) if pa_axes is not None else None
         pop = _population_prior(net, prior_count).get(g) if post is not None else None
+        drawn = _drawn_answers(net, prior_count, int(o)) if post is None else None
         for c in mine:
             pt = pts[c]
             if sup.at(pt) <= 0:
@@ -95,12 +98,33 @@ def loo_cells(data: Dataset, base: Network, prior_count: float, parents_for=None
                 continue
             p = float(stab.at(pt)[s])
             v = 0.0
-            if post is not None:
+            if drawn is not None:
+                v = float(np.var([d.at(pt)[s] for d in drawn]))
+            elif post is not None:
                 row = post[tuple(int(pt[q.index(pa)]) for pa in net.parents[g])]
                 a, tot = row[s], row.sum()
                 v = a * (tot - a) / (tot * tot * (tot + 1.0))
             out.append((n[c], k[c], p, v, 0.0, o))
     return np.array(out, dtype=np.float64).reshape(-1, 6)
+
+
+# Posterior draws per fold for the variance of an answer that is not one goal row.
+ANSWER_DRAWS = 64
+
+
+def _drawn_answers(net: Network, prior_count: float, seed: int):
+    """:data:`ANSWER_DRAWS` answers (:func:`stability_compact`) of posterior draws of
+    ``net``'s goal and its ancestors beyond the object/action variables (effects between),
+    each from its interval posterior: where the goal's parents include an effect the answer
+    sums over that effect's rows and is not one goal row, and its fitted uncertainty is
+    there all the same (gen8 seed 5010: with it left out, the rows' sampling error was read
+    as objects disagreeing, m = 32 on the true parents). Deterministic per fold (``seed``)."""
+    schema = net.schema
+    q = set(query_axes(schema))
+    nodes = sorted(i for i in ancestral_closure(net.parents, (schema.goal_index,)) if i not in q)
+    rng = np.random.default_rng([33, seed])
+    return [stability_compact(_draw_network(net, rng, nodes, prior_count))
+            for _ in range(ANSWER_DRAWS)]
 
 
 def nested_cells(data: Dataset, base: Network, saturated: Network, prior_count: float,

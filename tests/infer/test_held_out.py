@@ -182,3 +182,60 @@ def test_cells_without_trials_draw_at_the_novel_strength_and_share_a_quantile(bu
     shared = np.abs(u[:, 0] - u[:, 1]) < 1e-6
     assert 0.4 < shared.mean() < 0.6
     assert (np.abs(u[:, 0] - u[:, 2]) < 1e-6).mean() < 0.01
+
+
+def test_held_out_answers_through_an_effect_carry_their_fitted_variance(tmp_path):
+    """Where the goal's parents include an effect, the answer at an object sums over that
+    effect's rows and is not one goal row; the held-out cells still carry the fitted
+    answer's posterior variance (gen8 seed 5010, the true parents: goal given the action
+    and an effect of one feature), checked against the exact variance of ``Σ_e q_e r_e``
+    with ``q`` the effect's Dirichlet row and ``r_e`` the goal rows' Beta marginals (scipy),
+    independent of one another: within the Monte Carlo error of the draws."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "support"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from conformance.generate import random_schema, random_trials, random_truth
+    from graspaff.compiler.dataset import load_dataset
+    from graspaff.compiler.infer.held_out import ANSWER_DRAWS, loo_cells
+    from graspaff.compiler.infer.posterior_draws import _interval_posterior
+    from graspaff.trials import write_trials_csv
+    gs = random_schema(8, objects=(2, 4), actions=(1, 2), max_object_points=120, max_actions=12)
+    tr = random_truth(gs, 5010)
+    trials = random_trials(gs, 5010, 600, truth=tr, off_catalog=0.2)
+    csv = tmp_path / "t.csv"
+    write_trials_csv(csv, trials, gs)
+    data = load_dataset(csv, gs)
+    g, st = gs.goal_index, gs.goal_state
+    parents = [tuple(tr.parents.get(i, ())) for i in range(gs.n)]
+    (eff,) = [p for p in parents[g] if p not in gs.object_vars + gs.action_vars]
+    net = fit_network(data, tuple(parents), name="t", method="hand")
+    cells = loo_cells(data, net, 0.5)
+    assert len(cells) and (cells[:, 3] > 0).all()
+    pick, group = held_out_objects(data)
+    o = int(pick[0])
+    rest = data.subset(np.flatnonzero(group != o))
+    fold = fit_network(rest, tuple(parents), name="t", method="hand",
+                       ess=net.settings.get("ess"), counts=net.settings.get("counts", "design"))
+    q_post = _interval_posterior(fold, eff, 0.5)
+    r_post = _interval_posterior(fold, g, 0.5)
+    obj = data.values[np.flatnonzero(group == o)[0]]
+    q_row = q_post[tuple(int(obj[p]) for p in parents[eff])]
+    rs = []
+    for e in range(gs.cards[eff]):
+        idx = tuple(e if p == eff else int(obj[p]) for p in parents[g])
+        row = r_post[idx]
+        rs.append(stats.beta(row[st], row.sum() - row[st]))
+    a0 = q_row.sum()
+    mq = q_row / a0
+    cov = (np.diag(mq) - np.outer(mq, mq)) / (a0 + 1.0)
+    mr = np.array([b.mean() for b in rs])
+    vr = np.array([b.var() for b in rs])
+    exact = float(mr @ cov @ mr + np.sum((cov.diagonal() + mq ** 2) * vr))
+    act = tuple(int(obj[p]) for p in gs.action_vars)
+    mine = cells[(cells[:, 5] == o) & (cells[:, 4] == 0)]
+    assert len(mine)
+    # 64 draws: the sample variance's relative SD is about sqrt(2 / 63) = 0.18
+    tol = 4 * np.sqrt(2.0 / (ANSWER_DRAWS - 1))
+    ok = [abs(v / exact - 1.0) < tol for v in mine[:, 3]]
+    assert any(ok), (mine[:, 3], exact, act)

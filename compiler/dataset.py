@@ -103,7 +103,7 @@ def load_dataset(path: str | Path, schema: Schema, *, transform=None) -> Dataset
     if is_store(path):
         with TrialStore.open(p, read_only=True) as store:
             if store.schema.sha256() != schema.sha256():
-                raise StoreError(mismatch(str(p), store.schema, schema))
+                raise StoreError(mismatch(str(store.path), store.schema, schema))   # no password
             trials = store.effective_trials()
     else:
         trials = read_trials_csv(p, schema)

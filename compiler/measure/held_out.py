@@ -59,6 +59,24 @@ def _runs(term: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return cs[:, hi] - cs[:, lo]
 
 
+def _cumulated(seg: np.ndarray, idx: np.ndarray, width: int, g: int) -> np.ndarray:
+    """``(g, width)``: row ``a`` counts, per column ``idx``, the rows in segments before
+    boundary ``a`` (``seg``: each row's segment of the ``g - 1``)."""
+    per = np.bincount(seg * width + idx, minlength=(g - 1) * width).reshape(g - 1, width)
+    return np.concatenate([np.zeros((1, width)), np.cumsum(per, axis=0, dtype=np.float64)])
+
+
+def _boundaries(back: np.ndarray, k: int, g: int) -> list[int]:
+    """The interior boundaries of the best partition into ``k`` segments, read back from
+    the DP's ``back[k, b]`` (the last boundary before ``b``)."""
+    cut, b = [], g - 1
+    while k > 1:
+        b = int(back[k, b])
+        cut.append(b)
+        k -= 1
+    return sorted(cut)
+
+
 def segment_losses(fold: np.ndarray, zf: np.ndarray, y: np.ndarray, bounds: np.ndarray,
                    alpha: np.ndarray, r: int, by_fold: int = 0):
     """``L[a, b]``: the held-out log loss (nats) of the rows between boundary ``a`` and ``b``
@@ -90,8 +108,7 @@ def segment_losses(fold: np.ndarray, zf: np.ndarray, y: np.ndarray, bounds: np.n
     a_fc[atom] = fc
 
     def cum(idx: np.ndarray, width: int) -> np.ndarray:
-        per = np.bincount(seg * width + idx, minlength=(g - 1) * width).reshape(g - 1, width)
-        return np.concatenate([np.zeros((1, width)), np.cumsum(per, axis=0, dtype=np.float64)])
+        return _cumulated(seg, idx, width, g)
 
     c_atom = cum(atom, len(uatom))
     c_cy = cum(cy, n_c * r)
@@ -145,8 +162,7 @@ def segment_losses_weighted(fold: np.ndarray, zc: np.ndarray, zb: np.ndarray, y:
     np.maximum.at(a_last, atom, seg)
 
     def cum(idx: np.ndarray, width: int) -> np.ndarray:
-        per = np.bincount(seg * width + idx, minlength=(g - 1) * width).reshape(g - 1, width)
-        return np.concatenate([np.zeros((1, width)), np.cumsum(per, axis=0, dtype=np.float64)])
+        return _cumulated(seg, idx, width, g)
 
     c_atom = cum(atom, len(uatom))
     c_cy = cum(zc * r + y, n_c * r)
@@ -216,16 +232,8 @@ def best_partitions(L: np.ndarray, kmax: int) -> tuple[list[list[int]], list[flo
             cand = best[k - 1, :b] + L[:b, b]
             j = int(np.argmin(cand))
             best[k, b], back[k, b] = cand[j], j
-    parts, losses = [], []
-    for kk in range(1, kmax + 1):
-        cut, b, k = [], g - 1, kk
-        while k > 1:
-            b = int(back[k, b])
-            cut.append(b)
-            k -= 1
-        parts.append(sorted(cut))
-        losses.append(float(best[kk, g - 1]))
-    return parts, losses
+    parts = [_boundaries(back, kk, g) for kk in range(1, kmax + 1)]
+    return parts, [float(best[kk, g - 1]) for kk in range(1, kmax + 1)]
 
 
 def nested_losses(Lp3: np.ndarray, L3: np.ndarray, n_parts: int) -> np.ndarray:
@@ -259,12 +267,7 @@ def nested_losses(Lp3: np.ndarray, L3: np.ndarray, n_parts: int) -> np.ndarray:
     out = np.zeros(n_parts)
     for o in range(n_f):
         for kk in range(1, kmax + 1):
-            cut, b, k = [], g - 1, kk
-            while k > 1:
-                b = int(back[o, k, b])
-                cut.append(b)
-                k -= 1
-            p = sorted(cut)
+            p = _boundaries(back[o], kk, g)
             out[kk - 1] += sum(L3[a, b, o] for a, b in zip([0, *p], [*p, g - 1]))
     return out
 
@@ -322,7 +325,7 @@ def held_out_cuts(x, y, zf, *, r: int, n_states: int, q_other: float, max_states
             zb = np.asarray(offset[0], dtype=np.int64) * (int(zp.max()) + 1) + zp
             w = other_ratios(fold, zb, y, r, n_folds, zp)
             alpha = PARAM_ESS_SHARE * train_rows / (n_states * place[1] * r)
-            args = (fold[order], np.asarray(place[0], dtype=np.int64)[order], zb[order],
+            args = (fold[order], zp[order], zb[order],
                     y[order], bounds, alpha, r, w)
             Lp, Lp3 = (segment_losses_weighted(*args, n_folds) if nest
                        else (segment_losses_weighted(*args), None))

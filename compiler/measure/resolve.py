@@ -155,9 +155,9 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         # the store admits only values that bin; one outside the range was stored under a
         # wider one (the schema changed since): name it rather than bin it to unknown
         m = schema.variables[i].measure
-        for t, v in zip(trials, col):
-            if v is not None and not math.isnan(float(v)) and not m.lo <= float(v) <= m.hi:
-                raise MeasuredError(outside_range(t, schema, i, float(v)))
+        out = np.flatnonzero((raw[i] < m.lo) | (raw[i] > m.hi))   # NaN (a state) is neither
+        if len(out):
+            raise MeasuredError(outside_range(trials[out[0]], schema, i, float(raw[i][out[0]])))
     cuts: dict[int, tuple[float, ...]] = {}
     for i in measured:
         m = schema.variables[i].measure
@@ -182,8 +182,8 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
         if method == "held-out":
             fam = _family_vars(schema, i, leave_out)
             zf, q_other = _family(schema, fam, codes)
-            # placed given the actions alone, the number of bins by the whole family
-            # (compiler/measure/held_out.py says why)
+            # placed given the actions and the object features placement() admits, the
+            # number of bins by the whole family (compiler/measure/held_out.py says why)
             placed = placement(schema, i, groups, leave_out)
             place = _family(schema, placed, codes)
             rest = [j for j in schema.object_vars if j != i and j not in leave_out

@@ -210,8 +210,7 @@ def follow_info(table) -> dict | None:
             s[k] is None for k in seen):
         return None
     return {"table_last_trial": s["served_last_trial"], "table_last_at": s["served_last_at"],
-            **{k: s[k] for k in ("store_newest_trial", "store_newest_at", "store_reachable",
-                                 "checked_s_ago")}}
+            **{k: s[k] for k in seen}}
 
 
 def follow_line(f: dict) -> str:

@@ -25,6 +25,15 @@ from graspaff.compiler.learn.params import fit_network
 TRUE = ("height", "rigidity", "texture", "grasp")
 
 
+def _true_parents(data):
+    """The goal's true parents (TRUE) fitted on ``data``, and its saturated family."""
+    s = data.schema
+    parents = [()] * s.n
+    parents[s.goal_index] = tuple(sorted(s.index(n) for n in TRUE))
+    net = fit_network(data, parents, name="t", method="hand")
+    return net, saturated_network(data, net)
+
+
 def _bdeu_by_hand(values, cards, child, parents, ess):
     """The BDeu log marginal likelihood of one family, from its formula (module docstring
     of compiler/learn/bdeu.py), counting with a dict."""
@@ -93,10 +102,8 @@ def test_nested_folds_re_choose_the_goal_family_without_the_held_out_object(bund
     data = bundled_dataset
     s = data.schema
     g = s.goal_index
-    parents = [()] * s.n
-    parents[g] = tuple(sorted(s.index(n) for n in TRUE))
-    net = fit_network(data, parents, name="t", method="hand")
-    sat = saturated_network(data, net)
+    net, sat = _true_parents(data)
+    parents = net.parents
     pick, group = held_out_objects(data)
     cands = tuple(sorted(set(sat.parents[g]) | set(parents[g])))
     chosen = []
@@ -143,10 +150,7 @@ def test_cells_without_trials_draw_at_the_novel_strength_and_share_a_quantile(bu
     data = bundled_dataset
     s = data.schema
     g = s.goal_index
-    parents = [()] * s.n
-    parents[g] = tuple(sorted(s.index(n) for n in TRUE))
-    net = fit_network(data, parents, name="t", method="hand")
-    sat = saturated_network(data, net)
+    net, sat = _true_parents(data)
     h = fit_hierarchy(data, net, sat, nested=nested_cells(data, net, sat, 0.5, 10.0))
     counts = h.goal_counts()
     free = (counts.sum(axis=-1) == 0)

@@ -15,10 +15,10 @@ from graspaff.compiler.measure.held_out import held_out_cuts
 from graspaff.compiler.measure.select import folds_of_rows
 
 
-def _refit_loss(cuts, x, y, zf, fold, r, n_states, q_other):
-    """Independent: for each fold, count the other folds' rows cell by cell, then score the
+def _refit_fold_losses(cuts, x, y, zf, fold, r, n_states, q_other):
+    """Independent, per fold: count the other folds' rows cell by cell, then score the
     fold's rows; prior ESS 10 % of the training rows over n_states · q_other · r cells."""
-    total = 0.0
+    out = {}
     for f in sorted(set(fold.tolist())):
         train = [i for i in range(len(x)) if fold[i] != f]
         alpha = 0.1 * len(train) / (n_states * q_other * r)
@@ -26,11 +26,16 @@ def _refit_loss(cuts, x, y, zf, fold, r, n_states, q_other):
         for i in train:
             cell = (sum(1 for c in cuts if c <= x[i]), int(zf[i]))
             counts.setdefault(cell, [0] * r)[int(y[i])] += 1
-        for i in range(len(x)):
-            if fold[i] == f:
-                n = counts.get((sum(1 for c in cuts if c <= x[i]), int(zf[i])), [0] * r)
-                total -= math.log((n[int(y[i])] + alpha) / (sum(n) + alpha * r))
-    return total
+        out[f] = 0.0
+        for i in np.flatnonzero(fold == f):
+            n = counts.get((sum(1 for c in cuts if c <= x[i]), int(zf[i])), [0] * r)
+            out[f] -= math.log((n[int(y[i])] + alpha) / (sum(n) + alpha * r))
+    return out
+
+
+def _refit_loss(cuts, x, y, zf, fold, r, n_states, q_other):
+    """Independent: the total over the folds of :func:`_refit_fold_losses`."""
+    return sum(_refit_fold_losses(cuts, x, y, zf, fold, r, n_states, q_other).values())
 
 
 def _world(step: bool, seed=0, n_obj=10, per=6, r=3, noise=2.0):
@@ -202,24 +207,6 @@ def test_the_placement_weighs_the_left_out_features_only_with_enough_trials():
     _, none = held_out_cuts(x[:60], y[:60], (z * 2 + other)[:60], offset=(other[:60], 2.0),
                             **{**kw, "groups": g[:60], "place": (z[:60], 3.0)})
     assert none["weighed"] is False
-
-
-def _refit_fold_losses(cuts, x, y, zf, fold, r, n_states, q_other):
-    """Independent, per fold: each fold's rows scored by the family refitted on the other
-    folds (:func:`_refit_loss`'s terms, fold by fold)."""
-    out = {}
-    for f in sorted(set(fold.tolist())):
-        train = [i for i in range(len(x)) if fold[i] != f]
-        alpha = 0.1 * len(train) / (n_states * q_other * r)
-        counts = {}
-        for i in train:
-            cell = (sum(1 for c in cuts if c <= x[i]), int(zf[i]))
-            counts.setdefault(cell, [0] * r)[int(y[i])] += 1
-        out[f] = 0.0
-        for i in np.flatnonzero(fold == f):
-            n = counts.get((sum(1 for c in cuts if c <= x[i]), int(zf[i])), [0] * r)
-            out[f] -= math.log((n[int(y[i])] + alpha) / (sum(n) + alpha * r))
-    return out
 
 
 def test_the_nested_loss_equals_brute_force_with_a_refit_per_fold():

@@ -3,8 +3,9 @@
 The tests are grouped by what they exercise (``core/``, ``learn/``, ``infer/``, ``compile/``,
 ``runtime/``, ``serve/``, ``tui/``, ``conformance/``; the larger groups by seam in subfolders,
 ``core/cli/``, ``compile/table/``, ``tui/pilot/``, ...); the modules they share (``helpers``,
-``proto_support``, ``pg_cluster``, ...) live in ``support/``. This file puts ``support/`` and
-every group on ``sys.path``, so that a test imports a shared module — or another group's
+``proto_support``, ``pg_cluster``, ...) live in ``support/``, the stations' drivers and the
+YARP peer in ``support/stations/`` and ``support/yarp/``. This file puts ``support/``, its
+subfolders and every group on ``sys.path``, so that a test imports a shared module — or another group's
 test module, e.g. ``from test_schema import OTHER`` — by name whichever tests are selected
 (pytest alone adds a group's folder only once it collects that group). Test module names
 are unique across the groups.

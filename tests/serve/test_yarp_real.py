@@ -1,7 +1,7 @@
 """graspaff's YARP ports against the real YARP 3.5 (issue 34): ``yarp rpc`` asks, ``yarp name``
 looks them up, ``yarp read``/``yarp write``/``yarp connect`` stream, ``yarpserver`` restarts.
 
-The peer is YARP's own tools (tests/support/yarp_peer.py; skipped with the reason where they
+The peer is YARP's own tools (tests/support/yarp/yarp_peer.py; skipped with the reason where they
 are not built). The expected answers come from the runtime over JSON lines
 (``handle_json_line`` on a reference responder, ``fast_path=False``), for questions written
 twice by the test — as the text a user types into ``yarp rpc`` and as the JSON request.

@@ -17,7 +17,12 @@ with the paired ratio ours / peer (median and worst over the seeds). ``plain-k``
 ablation of the nested loss: ours with the number of bins by the plain held-out loss
 (``held_out.NESTED_BINS`` off). ``bdeu`` is the other ablation: the BDeu segment DP's
 partitions with the number of bins by held-out loss (the method before ``held-out``, still
-a schema method).
+a schema method). ``oracle-gap`` is not a method but the metric's own bias: it knows the
+truth's number of bins and which gap between adjacent training objects holds each
+threshold, and cuts at the gap's midpoint — what a learner that found every right gap would
+get; the ratio it pays over 1 comes from where inside the gaps the truth's thresholds lie,
+which no trial shows. For ours and the oracle a 95 % bootstrap interval of the median over
+the seeds is printed: at 300 trials it spans a few per cent.
 
 Peers: equal-width and equal-frequency bins (as many as the states), MDLP (Fayyad & Irani,
 written here: compiler/measure/cuts.py), and ``optbinning``'s ``MulticlassOptimalBinning``
@@ -180,6 +185,38 @@ def _ours(trials, schema, method=None):
     return resolve.resolve_measured(trials, schema, ess=10.0, methods=methods).cuts
 
 
+def _oracle_gap(trials, schema, truth):
+    """The floor of the metric itself (not a method: it knows the answer): the truth's
+    number of bins, and each of the truth's thresholds replaced by the midpoint between the
+    two training objects whose median measurements bracket it — the candidate gap a learner
+    would have to find. No learner can know where *inside* that gap the truth's threshold
+    lies (no training trial falls there), so the loss this oracle pays over the truth's own
+    thresholds is a bias of the ratio, not of the method."""
+    out = {}
+    for i, th in truth.thresholds.items():
+        by_object: dict[str, list[float]] = {}
+        for t in trials:
+            by_object.setdefault(t.object, []).append(t.values[i])
+        medians = sorted(statistics.median(v) for v in by_object.values())
+        cuts = []
+        for c in th:
+            below = [m for m in medians if m <= c]
+            above = [m for m in medians if m > c]
+            if below and above:
+                cuts.append((below[-1] + above[0]) / 2.0)
+        out[schema.names[i]] = tuple(sorted(set(cuts)))
+    return out
+
+
+def _median_interval(xs, draws=2000):
+    """A 95 % bootstrap interval of the median of ``xs`` (seeds resampled; a fixed rng, so
+    the bench prints the same figures for the same seeds)."""
+    rng = np.random.default_rng(0)
+    x = np.asarray(xs)
+    meds = np.sort(np.median(x[rng.integers(0, len(x), (draws, len(x)))], axis=1))
+    return float(meds[int(0.025 * draws)]), float(meds[int(0.975 * draws) - 1])
+
+
 def _plain_k_loss(train, test, schema):
     """The ablation ``plain-k``: ours with the number of bins by the plain
     leave-one-object-out loss of each k's placement (held_out.NESTED_BINS off, the method
@@ -203,8 +240,8 @@ def run_losses(seeds, sizes):
     for text in (ONE, TWO):
         schema = parse_schema(text)
         for n in sizes:
-            ratios = {m: [] for m in ("ours", "plain-k", "bdeu") + peers}
-            wins = {m: 0 for m in ("plain-k", "bdeu") + peers}
+            ratios = {m: [] for m in ("ours", "oracle-gap", "plain-k", "bdeu") + peers}
+            wins = {m: 0 for m in ("oracle-gap", "plain-k", "bdeu") + peers}
             ties = {m: 0 for m in wins}
             paired = {m: [] for m in wins}
             t_ours = 0.0
@@ -220,6 +257,9 @@ def run_losses(seeds, sizes):
                 t_ours += time.perf_counter() - t0
                 loss = {"ours": _logloss(_codes(train, schema, ours_cuts),
                                          _codes(test, schema, ours_cuts), schema)}
+                gap = _oracle_gap(train, schema, truth)
+                loss["oracle-gap"] = _logloss(_codes(train, schema, gap), _codes(test, schema, gap),
+                                              schema)
                 loss["plain-k"] = _plain_k_loss(train, test, schema)
                 bdeu_cuts = _ours(train, schema, "bdeu")
                 loss["bdeu"] = _logloss(_codes(train, schema, bdeu_cuts),
@@ -239,6 +279,9 @@ def run_losses(seeds, sizes):
             for m, rs in ratios.items():
                 line = (f"  {m:16s} median {statistics.median(rs):.4f}  worst {max(rs):.4f}  "
                         f"spread {min(rs):.4f}..{max(rs):.4f}")
+                if m in ("ours", "oracle-gap"):
+                    lo, hi = _median_interval(rs)
+                    line += f"  median's 95 % bootstrap interval {lo:.4f}..{hi:.4f}"
                 if m in wins:
                     line += (f"  ours better in {wins[m]}/{len(seeds)} seeds"
                              f" (equal in {ties[m]}); ours/it median "

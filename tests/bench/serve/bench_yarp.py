@@ -10,7 +10,7 @@ that serves the bundled table over both transports (``--tcp`` and ``--yarp``):
    connections, Bottles cut mid-way, a 10 MB Bottle, deep nesting, resets, unknown
    commands), against the 100 ms bound.
 
-Needs the real ``yarpserver`` (tests/support/build_yarp.sh). Run under ``nice``:
+Needs the real ``yarpserver`` (tests/support/yarp/build_yarp.sh). Run under ``nice``:
 ``nice -n 10 .venv/bin/python tests/bench/serve/bench_yarp.py [--quick]``.
 """
 
@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support" / "yarp"))
 
 from yarp_peer import YarpWorld, yarp_tools  # noqa: E402
 
@@ -200,7 +201,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     if yarp_tools() is None:
-        print("bench_yarp: the real YARP is not built (bash tests/support/build_yarp.sh)")
+        print("bench_yarp: the real YARP is not built (bash tests/support/yarp/build_yarp.sh)")
         return 1
     with tempfile.TemporaryDirectory() as tmp:
         world = YarpWorld(Path(tmp)).start()

@@ -3,12 +3,12 @@
     .venv/bin/python tests/bench/store/bench_station_faults.py [--seeds 10] [--reps 6] [--faults 3]
     .venv/bin/python tests/bench/store/bench_station_faults.py --judged [--seeds 3]   # issue 35
 
-``--judged`` runs the judged sweep of tests/support/stations_sweep.py instead: 4 stations and
+``--judged`` runs the judged sweep of tests/support/stations/stations_sweep.py instead: 4 stations and
 an importer, ``serve --store URL --follow`` throughout, two 30 s outages, 12 SIGKILLs
 (stations, the follower twice, the server twice), every station's backend terminated once;
 it prints per seed and over the seeds the label checks, progress-to-SQL after reconnects,
 the follower's restarts, commit → served latency and the password grep. ``--tmux``: the 4
-stations are real TUIs in tmux windows (tests/support/stations_tmux.py), their progress and
+stations are real TUIs in tmux windows (tests/support/stations/stations_tmux.py), their progress and
 acknowledgements read from the screens, the screens grepped for the password too.
 
 Commit → served, the judged figure: for every trial, from its commit
@@ -21,7 +21,7 @@ the restart being issued" is the commit for every such label — the strict meas
 window excused. Printed also split into the labels committed from 1 s before a server kill
 to its new follower's first table, and the others.
 
-Each seed: 4 station processes and an importer on one PostgreSQL (tests/support/stations_faults.py),
+Each seed: 4 station processes and an importer on one PostgreSQL (tests/support/stations/stations_faults.py),
 ``--faults`` faults at random moments (SIGKILLs and server restarts, the last one an
 outage of ``--outage`` seconds). Prints per seed: labels, acknowledged, journaled, lost,
 duplicates, double-labelled plan items, count mismatches; then the worst over the seeds.
@@ -35,6 +35,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support" / "stations"))
 
 import pg_cluster  # noqa: E402
 from stations_faults import sweep  # noqa: E402
@@ -51,7 +52,7 @@ def main() -> int:
     ap.add_argument("--first-seed", type=int, default=0, help="--judged: the first seed")
     ap.add_argument("--keep", help="--judged: keep each seed's logs in KEEP/seed-N")
     ap.add_argument("--tmux", action="store_true",
-                    help="--judged: the stations are TUIs in tmux (tests/support/stations_tmux.py)")
+                    help="--judged: the stations are TUIs in tmux (tests/support/stations/stations_tmux.py)")
     a = ap.parse_args()
     if a.judged:
         return judged(a)

@@ -4,7 +4,7 @@ the SQLite store, measured in the same run.
 
     .venv/bin/python tests/bench/store/bench_stations.py [--rounds 10] [--labels 100]
 
-Throughput: each round starts 4 station processes (tests/support/stations_drive.py, no pause) on a
+Throughput: each round starts 4 station processes (tests/support/stations/stations_drive.py, no pause) on a
 fresh database and plan, and counts acknowledged labels per second between the first and
 the last acknowledgement. Latency: per round, one in-process station labels ``--labels``
 plan items on PostgreSQL (over TCP on 127.0.0.1, the lease and item lease included), then
@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "support"))
 
 import pg_cluster  # noqa: E402
 
-DRIVE = str(Path(__file__).resolve().parents[2] / "support" / "stations_drive.py")
+DRIVE = str(Path(__file__).resolve().parents[2] / "support" / "stations" / "stations_drive.py")
 
 
 def throughput(cluster, schema, tmp: Path, items_per_station: int, stations: int = 4) -> float:

@@ -1,5 +1,5 @@
 """The real YARP as the test peer: its ``yarpserver`` and ``yarp`` tools, built from the
-yarp-middleware 3.5.0 sdist by ``tests/support/build_yarp.sh`` into a cache outside the
+yarp-middleware 3.5.0 sdist by ``tests/support/yarp/build_yarp.sh`` into a cache outside the
 checkout (``$GRASPAFF_YARP_CACHE``, default ``~/.cache/graspaff/yarp-3.5.0``; ``.ci/run``
 builds it when it can). Tests that need them skip with the reason when they are missing.
 
@@ -34,7 +34,7 @@ def need_yarp() -> tuple[Path, Path]:
     found = yarp_tools()
     if found is None:
         pytest.skip(f"the real YARP is not built ({BIN}/yarpserver missing; "
-                    "bash tests/support/build_yarp.sh builds it)")
+                    "bash tests/support/yarp/build_yarp.sh builds it)")
     return found
 
 

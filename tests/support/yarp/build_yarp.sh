@@ -4,7 +4,7 @@
 # use the real YARP as the peer of graspaff's YARP transport (tests/runtime/yarp/). The
 # runtime never needs YARP: only these tests do, and they skip with the reason without it.
 #
-#   bash tests/support/build_yarp.sh [CACHE]     (default $GRASPAFF_YARP_CACHE or
+#   bash tests/support/yarp/build_yarp.sh [CACHE]     (default $GRASPAFF_YARP_CACHE or
 #                                                 ~/.cache/graspaff/yarp-3.5.0)
 #
 # Leaves CACHE/bin/yarpserver and CACHE/bin/yarp; prints one line and exits 1 on failure

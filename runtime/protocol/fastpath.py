@@ -7,8 +7,8 @@ frozen, self-validating dataclasses, then :func:`~graspaff.runtime.protocol.code
 through per-field dictionaries) costs ~16 µs per STABILITY frame in CPython, twice what
 python-can's virtual bus spends moving the request and its answer (~7 µs), and it made the
 bridge's round trip 2-3x a bare echo's. An :class:`AnswerPlan` answers the same frames in ~2-3 µs
-and gives byte-identical answers (``tests/runtime/test_fastpath.py`` compares the two paths on every
-valid frame of a table and on random frames).
+and gives byte-identical answers (``tests/runtime/wire/test_fastpath.py`` compares the two
+paths on every valid frame of a table and on random frames).
 
 What it keeps from the design:
 

@@ -1,7 +1,7 @@
 """Transport benchmark, side by side in one run:
 
 0. The frame handler alone: µs per frame and message, the compiled fast path against the
-   codec's reference path (both answer identically; ``tests/runtime/test_fastpath.py``).
+   codec's reference path (both answer identically; ``tests/runtime/wire/test_fastpath.py``).
 1. CAN round trip on python-can's virtual bus: the bridge (decode, table lookup, encode)
    against a bare echo responder running the same receive/send loop on the same kind of bus
    (target: the bridge adds at most 50 %). The answer cache is off in the primary rows

@@ -96,7 +96,7 @@ def test_shipped_table_gives_the_v1_answers():
     want = json.loads(GOLDEN.read_text())
     got = answer_digests(t)
     # what the table's own settings leave as v1 built it (a catalog table changes them all;
-    # tests/runtime/test_runtime.py checks the shipped table against exact inference either way)
+    # tests/runtime/table/test_runtime.py checks the shipped table against exact inference either way)
     kinds = [] if params.get("unknown", "independent") != "independent" else \
         ["stability", "pda", "best"] + (list(_PEA_KINDS) if params.get("pea_prior", "design")
                                         == "design" else [])

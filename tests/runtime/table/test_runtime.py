@@ -403,7 +403,7 @@ def test_raw_lookups_refuse_a_network_that_is_not_an_index(net):
 def test_packed_and_tuple_rows_answer_alike(monkeypatch):
     """Memory that follows the file: with no tuple budget every block stays the file's bytes;
     every raw and API answer equals the default table's (stability blocks within the budget
-    as tuples; the shipped one, loaded both ways). tests/runtime/test_table_rows.py checks every
+    as tuples; the shipped one, loaded both ways). tests/runtime/table/test_table_rows.py checks every
     stored entry against the decoded file."""
     from graspaff.runtime.table import _rows
     from graspaff.runtime.table import lookup as Lk

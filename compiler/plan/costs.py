@@ -92,7 +92,7 @@ _CUT_S_PER_CELL = 0.2e-6
 _CUT_S_PER_STEP = 8e-6
 _CUT_S_PER_ROW = 0.2e-6
 # The held-out search: per (segment, atom) ~6 gathered differences and two logs (measured
-# below in tests/measured/test_held_out_cuts.py's stage test and `bench_measured.py`),
+# below in tests/measured/learn/test_held_out_cuts.py's stage test and `bench_measured.py`),
 # per row the sorts and uniques.
 _HELD_OUT_S_PER_ATOM = 0.04e-6
 _HELD_OUT_S_PER_ROW = 2e-6

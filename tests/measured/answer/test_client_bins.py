@@ -17,7 +17,7 @@ from graspaff.runtime.table.lookup import load_table
 from graspaff.runtime.transport.server import ServerConfig, ServerThread, SocketServer
 
 from tests.measured.schemas import GIVEN, LEARNED
-from tests.measured.test_query_bins import probe_values, reference_code
+from tests.measured.answer.test_query_bins import probe_values, reference_code
 
 
 def _token(x: float) -> str:

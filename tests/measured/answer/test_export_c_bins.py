@@ -15,7 +15,7 @@ from graspaff.compiler.emit.export_c import generate, write_export
 from graspaff.runtime.table import format as fmt
 from graspaff.runtime.table.lookup import load_table
 
-from tests.measured.test_query_bins import probe_values
+from tests.measured.answer.test_query_bins import probe_values
 
 GCC = shutil.which("gcc")
 FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion",

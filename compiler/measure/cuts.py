@@ -29,7 +29,8 @@ import numpy as np
 from scipy.special import gammaln
 
 __all__ = ["MAX_CANDIDATES", "bdeu_cuts", "bdeu_partitions", "candidates", "equal_frequency_cuts",
-           "equal_width_cuts", "learn_cuts", "mdlp_cuts", "segment_scores"]
+           "equal_width_cuts", "learn_cuts", "mdlp_cuts", "object_candidates", "object_medians",
+           "segment_scores"]
 
 #: candidate boundaries per feature: the segment scores cost G² · configs · goal states
 MAX_CANDIDATES = 96
@@ -59,6 +60,14 @@ def candidates(x: np.ndarray, max_candidates: int | None = None) -> tuple[np.nda
     return mids, change
 
 
+def object_medians(x: np.ndarray, inv: np.ndarray, n_objects: int) -> np.ndarray:
+    """Each object's median measurement (``inv``: each row's object index, 0..n−1; every
+    object has rows), indexed by object."""
+    order = np.lexsort((x, inv))                       # by object, then value: one pass
+    starts = np.searchsorted(inv[order], np.arange(n_objects))
+    return np.array([np.median(part) for part in np.split(x[order], starts[1:])])
+
+
 def object_candidates(x, groups, max_candidates: int | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """Candidates between *objects*: the midpoints between the medians of the objects'
     measurements, adjacent in value (an object has one true value; its trials differ by
@@ -71,10 +80,7 @@ def object_candidates(x, groups, max_candidates: int | None = None) -> tuple[np.
     if len(names) < 3 or (names == "").any():
         return None
     x = np.asarray(x, dtype=np.float64)
-    order = np.lexsort((x, inv))                       # by object, then value: one pass
-    starts = np.searchsorted(inv[order], np.arange(len(names)))
-    med = np.sort(np.array([np.median(part) for part in np.split(x[order], starts[1:])]))
-    med = np.unique(med)
+    med = np.unique(object_medians(x, inv.reshape(-1), len(names)))   # sorted, distinct
     mids = (med[1:] + med[:-1]) / 2.0
     xs = np.sort(x)
     pos = np.searchsorted(xs, mids, side="left")        # rows below the cut

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspaff.compiler.measure.cuts import bdeu_partitions
+from graspaff.compiler.measure.cuts import bdeu_partitions, object_medians
 
 __all__ = ["MAX_OBJECT_FOLDS", "MIN_OBJECTS", "PARAM_ESS_SHARE", "ROW_FOLDS", "cv_cuts", "family_loss", "folds_of_rows"]
 
@@ -50,9 +50,7 @@ def folds_of_rows(x: np.ndarray, groups=None) -> tuple[np.ndarray, int]:
                 return inv, len(names)
             # objects dealt round-robin in order of their median value (as the rows are
             # without names): every fold spans the range, and no seed is needed
-            order = np.lexsort((x, inv))
-            starts = np.searchsorted(inv[order], np.arange(len(names)))
-            med = np.array([np.median(part) for part in np.split(x[order], starts[1:])])
+            med = object_medians(x, inv, len(names))
             rank = np.empty(len(names), dtype=np.int64)
             rank[np.lexsort((np.arange(len(names)), med))] = np.arange(len(names))
             return rank[inv] % MAX_OBJECT_FOLDS, MAX_OBJECT_FOLDS

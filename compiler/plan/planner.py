@@ -278,10 +278,10 @@ def _cut_stages(schema, networks: Sequence[str], n_rows: int,
     for i in learn:
         v = schema.variables[i]
         k = v.measure.max_states or v.card
+        g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
         if v.measure.learn == "held-out":
             # candidates between objects (at most one per row); the first pass and at most
             # SWEEPS more when several features are learned (compiler/measure/resolve.py)
-            g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
             passes = 1 + (SWEEPS if len(learn) > 1 else 0)
             done = (searched or {}).get(v.name)
             if done is not None:
@@ -296,7 +296,6 @@ def _cut_stages(schema, networks: Sequence[str], n_rows: int,
             continue
         par = conditioning(schema, i, n_rows)
         q0 = int(np.prod([schema.variables[j].card for j in par])) if par else 1
-        g = min(MAX_CANDIDATES, max(n_rows - 1, 0))
         sweeps = 1 + (SWEEPS if len(learn) > 1 else 0)
         # bdeu: the number of bins by held-out loss, one fold per object (at most one per
         # candidate boundary + 1: the candidates lie between objects; at most

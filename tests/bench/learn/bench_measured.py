@@ -51,7 +51,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT))
 
-from graspaff.compiler.measure.cuts import learn_cuts  # noqa: E402
+from graspaff.compiler.measure.cuts import learn_cuts, object_medians  # noqa: E402
 from graspaff.compiler.measure.resolve import conditioning  # noqa: E402
 from graspaff.runtime.table.bins import bin_value  # noqa: E402
 from graspaff.schema import parse_schema  # noqa: E402
@@ -192,19 +192,14 @@ def _oracle_gap(trials, schema, truth):
     would have to find. No learner can know where *inside* that gap the truth's threshold
     lies (no training trial falls there), so the loss this oracle pays over the truth's own
     thresholds is a bias of the ratio, not of the method."""
+    names, inv = np.unique([t.object for t in trials], return_inverse=True)
     out = {}
     for i, th in truth.thresholds.items():
-        by_object: dict[str, list[float]] = {}
-        for t in trials:
-            by_object.setdefault(t.object, []).append(t.values[i])
-        medians = sorted(statistics.median(v) for v in by_object.values())
-        cuts = []
-        for c in th:
-            below = [m for m in medians if m <= c]
-            above = [m for m in medians if m > c]
-            if below and above:
-                cuts.append((below[-1] + above[0]) / 2.0)
-        out[schema.names[i]] = tuple(sorted(set(cuts)))
+        x = np.asarray([t.values[i] for t in trials], dtype=np.float64)
+        medians = np.sort(object_medians(x, inv.reshape(-1), len(names)))
+        at = np.searchsorted(medians, th, side="right")   # objects at or below each threshold
+        cuts = {float((medians[j - 1] + medians[j]) / 2.0) for j in at if 0 < j < len(medians)}
+        out[schema.names[i]] = tuple(sorted(cuts))
     return out
 
 

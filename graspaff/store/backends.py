@@ -13,12 +13,35 @@ from __future__ import annotations
 
 import os
 import sqlite3
+import time
 from pathlib import Path
 
 from graspaff.errors import StoreError, StoreUnavailable
 from graspaff.store.url import scrub, shown
 
 __all__ = ["PostgresDB", "SqliteDB"]
+
+#: seconds a SQLite connection waits for another's lock (connect, busy_timeout, WAL switch)
+_SQLITE_WAIT = 30.0
+
+
+def _switch_to_wal(conn: sqlite3.Connection) -> None:
+    """``PRAGMA journal_mode=WAL``, retried while another connection holds the lock it needs.
+    On a store several processes are creating at once, the switch must upgrade a shared
+    lock that another process also holds; SQLite then refuses at once rather than wait in
+    the busy handler (that wait could deadlock), so the timeout does not cover it (8
+    processes opening one new file: 6 of 1 200 opens failed "database is locked")."""
+    deadline = time.monotonic() + _SQLITE_WAIT
+    pause = 0.005
+    while True:
+        try:
+            conn.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() >= deadline:
+                raise
+        time.sleep(pause)
+        pause = min(2 * pause, 0.2)
 
 
 class SqliteDB:
@@ -41,7 +64,7 @@ class SqliteDB:
         if read_only and all(os.access(p, os.W_OK) for p in (path, Path(path).resolve().parent)):
             read_only = False
         target = Path(path).resolve().as_uri() + "?mode=ro" if read_only else str(path)
-        self.conn = sqlite3.connect(target, timeout=30.0, isolation_level=None, uri=read_only,
+        self.conn = sqlite3.connect(target, timeout=_SQLITE_WAIT, isolation_level=None, uri=read_only,
                                     check_same_thread=check_same_thread)
         if read_only:
             try:
@@ -51,13 +74,13 @@ class SqliteDB:
                 # write it there either, so read it as an immutable file.
                 self.conn.close()
                 self.conn = sqlite3.connect(Path(path).resolve().as_uri() + "?immutable=1",
-                                            timeout=30.0, isolation_level=None, uri=True,
+                                            timeout=_SQLITE_WAIT, isolation_level=None, uri=True,
                                             check_same_thread=check_same_thread)
         else:
-            self.conn.execute("PRAGMA journal_mode=WAL")
+            _switch_to_wal(self.conn)
         self.conn.execute("PRAGMA synchronous=FULL")
         self.conn.execute("PRAGMA foreign_keys=ON")
-        self.conn.execute("PRAGMA busy_timeout=30000")
+        self.conn.execute(f"PRAGMA busy_timeout={int(_SQLITE_WAIT * 1000)}")
 
     def execute(self, sql: str, params=()):
         return self.conn.execute(sql, params)

@@ -207,3 +207,37 @@ def test_reading_commands_open_the_store_without_writing(tmp_path, capsys, monke
     capsys.readouterr()
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before
     assert len((tmp_path / "out.csv").read_text().splitlines()) == 759
+
+
+class _LockedFirst:
+    """A connection whose journal-mode switch finds the lock held ``busy`` times, as on a
+    store several processes create at once (SQLite refuses that lock upgrade at once, so
+    the busy timeout does not cover it)."""
+
+    def __init__(self, busy: int, error: str = "database is locked"):
+        self.busy, self.error, self.calls = busy, error, 0
+
+    def execute(self, sql):
+        assert sql == "PRAGMA journal_mode=WAL"
+        self.calls += 1
+        if self.calls <= self.busy:
+            raise sqlite3.OperationalError(self.error)
+
+
+def test_the_wal_switch_waits_for_a_lock_another_process_holds(monkeypatch):
+    """The race behind test_six_processes_create_one_store_at_once's rare 'database is
+    locked': the switch is retried while the lock is held, within the store's wait (30 s),
+    and any other error, or a lock held past the wait, still surfaces."""
+    from graspaff.store import backends
+    monkeypatch.setattr(backends.time, "sleep", lambda s: None)
+    conn = _LockedFirst(busy=5)
+    backends._switch_to_wal(conn)
+    assert conn.calls == 6
+    with pytest.raises(sqlite3.OperationalError, match="disk I/O"):
+        backends._switch_to_wal(_LockedFirst(busy=1, error="disk I/O error"))
+    clock = iter(range(0, 1000, 10))
+    monkeypatch.setattr(backends.time, "monotonic", lambda: float(next(clock)))
+    forever = _LockedFirst(busy=10**6)
+    with pytest.raises(sqlite3.OperationalError, match="locked"):
+        backends._switch_to_wal(forever)
+    assert forever.calls == 3       # the clock reads 30 s after the third try: given up

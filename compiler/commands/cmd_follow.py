@@ -139,14 +139,20 @@ def _watch_parent(stop, table) -> None:
                     "a successor's follower takes over (at most %.0f s)", parent,
                     " and answers on its socket" if answering else "", ORPHAN_GRACE)
         end = time.monotonic() + ORPHAN_GRACE
-        while not stop.is_set() and not successor() and time.monotonic() < end:
+        took = False
+        while not stop.is_set() and time.monotonic() < end:
+            # seen once is enough: this process's own follow loop may rewrite the status
+            # file (its own pid) right after the successor's, so it is not read again
+            took = successor()
+            if took:
+                break
             if answering:
                 answering[1].maybe_reload()
             time.sleep(0.02)
         if answering:
             answering[0].stop()
-        log.warning("the follower stops (%s)", "a successor took over" if successor()
-                    else "no successor came")
+        log.warning("the follower stops (%s)", "a successor took over" if took
+                    else "asked to stop" if stop.is_set() else "no successor came")
         stop.set()
     threading.Thread(target=watch, name="graspaff-parent-watch", daemon=True).start()
 

@@ -100,21 +100,30 @@ class TrialStore(TrialWritesMixin, TrialReadsMixin, LabelsMixin, PlansMixin, Lea
         p = Path(path)
         if not p.is_file():
             return None
-        try:
-            with TrialStore.open(p, read_only=True) as store:
-                return store.schema
-        except StoreError:
-            try:  # an empty file or one without meta yet is "no store yet"; a bad one is not
-                db = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=30.0)
-                try:
-                    has_meta = db.execute("SELECT 1 FROM sqlite_master WHERE name='meta'").fetchone()
-                finally:
-                    db.close()
-            except sqlite3.Error:
-                has_meta = True
-            if has_meta:
-                raise
-            return None
+        # Another process may be creating the file right now: an open that found no meta
+        # table can see it committed by the time we look again. So an error is "no store
+        # yet" while there is no meta, the store's own answer once there is one (read
+        # again), and an error only when a store with meta still does not open.
+        looks = 0
+        while True:
+            try:
+                with TrialStore.open(p, read_only=True) as store:
+                    return store.schema
+            except StoreError:
+                try:  # an empty file or one without meta yet is "no store yet"; a bad one is not
+                    db = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=30.0)
+                    try:
+                        has_meta = db.execute(
+                            "SELECT 1 FROM sqlite_master WHERE name='meta'").fetchone()
+                    finally:
+                        db.close()
+                except sqlite3.Error:
+                    has_meta = True
+                looks += 1
+                if not has_meta:
+                    return None
+                if looks == 3:
+                    raise
 
     @classmethod
     def open(cls, path: str | Path, *, read_only: bool = False, **kw) -> "TrialStore":

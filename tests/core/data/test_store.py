@@ -241,3 +241,32 @@ def test_the_wal_switch_waits_for_a_lock_another_process_holds(monkeypatch):
     with pytest.raises(sqlite3.OperationalError, match="locked"):
         backends._switch_to_wal(forever)
     assert forever.calls == 3       # the clock reads 30 s after the third try: given up
+
+
+def test_the_recorded_schema_of_a_store_committed_while_we_looked(schema, tmp_path, monkeypatch):
+    """The race behind test_six_processes_create_one_store_at_once's rare 'empty store and no
+    schema given': one process opened the file before another committed its meta table,
+    then saw the meta when it checked why. That is a store now: read it again, not an
+    error; an empty file stays "no store yet" and a broken one still raises."""
+    from graspaff.store import backends
+    path = tmp_path / "t.sqlite"
+    TrialStore(path, schema).close()
+    real, calls = backends.SqliteDB.tables, []
+
+    def first_sees_no_meta(self):
+        calls.append(1)
+        return set() if len(calls) == 1 else real(self)
+
+    monkeypatch.setattr(backends.SqliteDB, "tables", first_sees_no_meta)
+    assert TrialStore.recorded_schema(path).sha256() == schema.sha256()
+    assert len(calls) == 2
+    monkeypatch.setattr(backends.SqliteDB, "tables", real)
+    empty = tmp_path / "empty.sqlite"
+    empty.write_bytes(b"")
+    assert TrialStore.recorded_schema(empty) is None
+    broken = tmp_path / "broken.sqlite"
+    TrialStore(broken, schema).close()
+    with sqlite3.connect(broken) as db:
+        db.execute("DELETE FROM meta WHERE key = 'schema_json'")
+    with pytest.raises(StoreError, match="has no schema"):
+        TrialStore.recorded_schema(broken)

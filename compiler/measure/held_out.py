@@ -18,7 +18,8 @@ bins of a term that depends on the bin's rows alone (:func:`segment_losses`), an
 least-loss partition over the candidate boundaries into k bins is a dynamic programme over
 segments, for every k at once (:func:`best_partitions`). The build scores the
 *placement* with fewer parents than the whole family (``place``: the actions and the object
-features that keep cells populated, :func:`.resolve.placement`) and the number of bins with
+features that keep cells populated, or the actions alone when the trials can weigh all the
+others in, :func:`.resolve.placement`) and the number of bins with
 the whole family; docs/method.md says why. The features the placement leaves out enter it,
 with enough trials, as a fixed factor — their likelihood ratio P(goal | them, parents) /
 P(goal | parents), fitted without the held-out fold (:func:`segment_losses_weighted`):

@@ -29,7 +29,7 @@ from graspaff.schema import LEARN_METHODS, Schema
 from graspaff.trials import Trial, outside_range
 
 from graspaff.compiler.measure.cuts import learn_cuts
-from graspaff.compiler.measure.held_out import held_out_cuts
+from graspaff.compiler.measure.held_out import OFFSET_ROWS_PER_CELL, held_out_cuts
 from graspaff.compiler.measure.select import PARAM_ESS_SHARE, cv_cuts
 
 __all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "resolve_measured"]
@@ -45,6 +45,14 @@ OBJECT_CANDIDATES = True
 SELECT_BY_HELD_OUT = True
 #: objects per object cell below which the placement leaves a feature out (:func:`placement`)
 OBJECTS_PER_CELL = 5
+#: object features the trials can fit as the placement's fixed factor are weighed there,
+#: not placed with, while the placement's cells hold few objects (:func:`placement`);
+#: False: placed whenever their cells keep their objects (the method before; the
+#: benchmark's ablation ``placed-all``)
+WEIGH_FIRST = True
+#: objects per cell of the placement from which placing with the features is kept (there
+#: the factor's pooling buys little and its weighted loss costs ~2× the cut search)
+WEIGH_BELOW_OBJECTS_PER_CELL = 10
 
 
 class MeasuredError(GraspaffError):
@@ -82,23 +90,38 @@ def conditioning(schema: Schema, var: int, n_rows: int) -> list[int]:
     return out
 
 
-def placement(schema: Schema, var: int, groups, leave_out: Sequence[int] = ()) -> list[int]:
+def placement(schema: Schema, var: int, groups, leave_out: Sequence[int] = (),
+              n_rows: int = 0) -> list[int]:
     """The parents the held-out search places the cut points of ``var`` with: the actions,
     then the other object features in schema order while every object cell (the
     feature's states × theirs) holds at least :data:`OBJECTS_PER_CELL` of the named objects
     on average — below that, a held-out object's cell is often empty of others, and the
-    placement would chase which training objects happen to share cells (docs/method.md)."""
-    out = list(schema.action_vars)
+    placement would chase which training objects happen to share cells (docs/method.md).
+
+    Weigh first (:data:`WEIGH_FIRST`): while those cells hold fewer than
+    :data:`WEIGH_BELOW_OBJECTS_PER_CELL` objects and the ``n_rows`` trials can fit every
+    other object feature as the placement's fixed factor
+    (:data:`~.held_out.OFFSET_ROWS_PER_CELL` rows in each cell of their configurations ×
+    the actions' × goal states, the test :func:`.held_out.held_out_cuts` applies), the
+    placement takes the actions alone and leaves them all to that factor: it estimates
+    their effect once from the objects of every bin, where placing with them judges each
+    bin by the few objects that share its codes."""
+    actions = list(schema.action_vars)
+    out = list(actions)
+    others = [j for j in schema.object_vars if j != var and j not in leave_out]
     n_obj = len(set(groups)) if groups is not None else 0
     cells = schema.variables[var].card
-    for j in schema.object_vars:
-        if j == var or j in leave_out:
-            continue
+    for j in others:
         c = schema.variables[j].card
         if cells * c * OBJECTS_PER_CELL > n_obj:
             continue
         out.append(j)
         cells *= c
+    r = schema.variables[schema.goal_index].card
+    if (WEIGH_FIRST and len(out) > len(actions) and n_obj < WEIGH_BELOW_OBJECTS_PER_CELL * cells
+            and n_rows >= OFFSET_ROWS_PER_CELL * r
+            * math.prod(schema.variables[j].card for j in others + actions)):
+        return actions
     return out
 
 
@@ -184,7 +207,7 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
             zf, q_other = _family(schema, fam, codes)
             # placed given the actions and the object features placement() admits, the
             # number of bins by the whole family (compiler/measure/held_out.py says why)
-            placed = placement(schema, i, groups, leave_out)
+            placed = placement(schema, i, groups, leave_out, len(trials))
             place = _family(schema, placed, codes)
             rest = [j for j in schema.object_vars if j != i and j not in leave_out
                     and j not in placed]

@@ -15,7 +15,9 @@ thresholds ("truth"), per method: median, worst case and spread over the seeds, 
 many seeds ours (``held-out``, as the build runs it) beats each peer (paired, same data)
 with the paired ratio ours / peer (median and worst over the seeds). ``plain-k`` is the
 ablation of the nested loss: ours with the number of bins by the plain held-out loss
-(``held_out.NESTED_BINS`` off). ``bdeu`` is the other ablation: the BDeu segment DP's
+(``held_out.NESTED_BINS`` off); ``placed-all`` the ablation of weigh-first: every object
+feature whose cells keep their objects placed with, none left to the fixed factor
+(``resolve.WEIGH_FIRST`` off). ``bdeu`` is the other ablation: the BDeu segment DP's
 partitions with the number of bins by held-out loss (the method before ``held-out``, still
 a schema method). ``oracle-gap`` is not a method but the metric's own bias: it knows the
 truth's number of bins and which gap between adjacent training objects holds each
@@ -97,6 +99,7 @@ states = ["stable", "unstable", "lost"]
 """
 
 METHODS = ("equal-width", "equal-frequency", "mdlp")
+ABLATIONS = ("plain-k", "placed-all")
 
 
 def _optbinning_cuts(x, y, max_states, r):
@@ -212,16 +215,20 @@ def _median_interval(xs, draws=2000):
     return float(meds[int(0.025 * draws)]), float(meds[int(0.975 * draws) - 1])
 
 
-def _plain_k_loss(train, test, schema):
-    """The ablation ``plain-k``: ours with the number of bins by the plain
-    leave-one-object-out loss of each k's placement (held_out.NESTED_BINS off, the method
-    before the nested loss)."""
-    from graspaff.compiler.measure import held_out
-    held_out.NESTED_BINS = False
+def _ablation_loss(train, test, schema, switch):
+    """Ours with one of the method's switches off: ``plain-k`` (held_out.NESTED_BINS, the
+    number of bins by the plain leave-one-object-out loss of each k's placement: the
+    method before the nested loss) or ``placed-all`` (resolve.WEIGH_FIRST, every object
+    feature whose cells keep their objects placed with, none left to the fixed factor the
+    trials could fit: the method before weigh-first)."""
+    from graspaff.compiler.measure import held_out, resolve
+    module, attr = {"plain-k": (held_out, "NESTED_BINS"),
+                    "placed-all": (resolve, "WEIGH_FIRST")}[switch]
+    setattr(module, attr, False)
     try:
         c = _ours(train, schema)
     finally:
-        held_out.NESTED_BINS = True
+        setattr(module, attr, True)
     return _logloss(_codes(train, schema, c), _codes(test, schema, c), schema)
 
 
@@ -235,8 +242,8 @@ def run_losses(seeds, sizes):
     for text in (ONE, TWO):
         schema = parse_schema(text)
         for n in sizes:
-            ratios = {m: [] for m in ("ours", "oracle-gap", "plain-k", "bdeu") + peers}
-            wins = {m: 0 for m in ("oracle-gap", "plain-k", "bdeu") + peers}
+            ratios = {m: [] for m in ("ours", "oracle-gap") + ABLATIONS + ("bdeu",) + peers}
+            wins = {m: 0 for m in ("oracle-gap",) + ABLATIONS + ("bdeu",) + peers}
             ties = {m: 0 for m in wins}
             paired = {m: [] for m in wins}
             t_ours = 0.0
@@ -255,7 +262,8 @@ def run_losses(seeds, sizes):
                 gap = _oracle_gap(train, schema, truth)
                 loss["oracle-gap"] = _logloss(_codes(train, schema, gap), _codes(test, schema, gap),
                                               schema)
-                loss["plain-k"] = _plain_k_loss(train, test, schema)
+                for m in ABLATIONS:
+                    loss[m] = _ablation_loss(train, test, schema, m)
                 bdeu_cuts = _ours(train, schema, "bdeu")
                 loss["bdeu"] = _logloss(_codes(train, schema, bdeu_cuts),
                                         _codes(test, schema, bdeu_cuts), schema)

@@ -146,12 +146,51 @@ def test_a_build_without_object_names_uses_row_folds_and_records_the_search():
     named = resolve_measured(trials, s).measured["height"]["learned_on"]
     assert named["cuts_by_held_out_loss"]["folds"] == 30
     assert named["conditioned_on"] == ["texture", "grip"]
-    # 3 height states × 2 textures keep 5 of 30 objects a cell: texture joins the placement
-    assert named["cuts_by_held_out_loss"]["placed_on"] == ["grip", "texture"]
-    assert named["cuts_by_held_out_loss"]["weighed_on"] == []      # nothing left out
+    # 3 height states × 2 textures keep 5 of 30 objects a cell, but 300 trials fit
+    # texture's factor (10 rows in each of 2 textures × 2 grips × 2 outcomes): weighed there
+    assert named["cuts_by_held_out_loss"]["placed_on"] == ["grip"]
+    assert named["cuts_by_held_out_loss"]["weighed_on"] == ["texture"]
     bare = [replace(t, object="") for t in trials]
     got = resolve_measured(bare, s).measured["height"]["learned_on"]["cuts_by_held_out_loss"]
     assert got["folds"] == 10 and got["placed_on"] == ["grip"]
+
+
+def test_a_feature_the_trials_can_weigh_is_weighed_not_placed(monkeypatch):
+    """placement(): object features whose cells keep their objects are placed with unless
+    those cells hold fewer than WEIGH_BELOW_OBJECTS_PER_CELL objects and the trials fit
+    every other object feature as the fixed factor (OFFSET_ROWS_PER_CELL rows in each cell
+    of their configurations × the actions' × goal states): then the actions alone, all of
+    them weighed."""
+    from graspaff.compiler.measure import resolve
+    from graspaff.schema import parse_schema
+    from tests.measured.schemas import learned
+    s = learned()
+    height, texture, grip = (s.names.index(n) for n in ("height", "texture", "grip"))
+    objects = [f"o{k}" for k in range(30)]
+    need = resolve.OFFSET_ROWS_PER_CELL * 2 * 2 * 2          # texture × grip × outcome
+    assert resolve.placement(s, height, objects, (), int(need)) == [grip]
+    assert resolve.placement(s, height, objects, (), int(need) - 1) == [grip, texture]
+    assert resolve.placement(s, height, objects[:29], (), int(need) - 1) == [grip]  # 29 < 3·2·5
+    # 60 objects keep 10 a cell with texture: placed with, the factor's pooling not needed
+    sixty = [f"o{k}" for k in range(60)]
+    assert resolve.placement(s, height, sixty, (), 10_000) == [grip, texture]
+    assert resolve.placement(s, height, sixty[:59], (), 10_000) == [grip]
+    monkeypatch.setattr(resolve, "WEIGH_FIRST", False)
+    assert resolve.placement(s, height, objects, (), 10_000) == [grip, texture]
+    monkeypatch.setattr(resolve, "WEIGH_FIRST", True)
+    # two placeable features: the factor over both needs 2·3 × 2 × 2 × 10 = 240 rows
+    two = parse_schema(s.source.replace('[[variable]]\nname = "grip"', '[[variable]]\n'
+                                        'name = "colour"\nrole = "object"\n'
+                                        'states = ["red", "green", "blue"]\n\n'
+                                        '[[variable]]\nname = "grip"'))
+    colour, grip = two.names.index("colour"), two.names.index("grip")
+    many = [f"o{k}" for k in range(90)]                    # 3 · 2 · 3 · 5 objects
+    assert resolve.placement(two, height, many, (), 240) == [grip]
+    assert resolve.placement(two, height, many, (), 239) == [grip, texture, colour]
+    # colour learned later (left out of this pass): texture's factor alone is enough, while
+    # height × texture cells hold fewer than 10 objects (90 objects: 15 a cell, placed)
+    assert resolve.placement(two, height, many[:59], (colour,), 80) == [grip]
+    assert resolve.placement(two, height, many, (colour,), 10_000) == [grip, texture]
 
 
 def test_weighted_segment_losses_equal_a_refit_per_row_with_the_others_ratio():

@@ -340,8 +340,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"table: {where}")
     print(f"{args.object} — network {table.networks[net]} (goal {s.goal})")
     for name, b in binned.items():
-        print(f"  {name}: {b['state'] or 'unknown'} (cut points {b['cuts']} {b['unit']}, "
-              f"{b['origin']})")
+        # no cut point learned: one state for every value (not "cut points none mm")
+        cuts = (f"cut points {b['cuts']} {b['unit']}" if b["cuts"] != "none"
+                else "no cut points: every value in one state")
+        print(f"  {name}: {b['state'] or 'unknown'} ({cuts}, {b['origin']})")
     from graspaff.console import print_table
     # the note column only when it says something
     novel = any(r["novel"] or r["misfit"] for r in rows)

@@ -87,6 +87,21 @@ def test_cli_query_takes_numbers(given_table, capsys):
         assert "Traceback" not in err and "height" in err and "a number in mm" in err
 
 
+def test_cli_query_names_the_cut_points_it_binned_with(given_table, tmp_path, capsys):
+    """The human answer names the state, the cut points and their origin; a feature whose
+    learned cuts are none (seed 5, 758 trials: one bin predicts best) says so in words."""
+    from graspaff.cli import main
+    from tests.measured.conftest import FAST, build
+    from tests.measured.schemas import learned
+    assert main(["query", "61.5,smooth", "--table", str(given_table[0])]) == 0
+    assert "height: normal (cut points 40, 80 mm, schema)" in capsys.readouterr().out
+    none, *_ = build(learned(), tmp_path, n=758, seed=5, settings=FAST)
+    assert main(["query", "61.5,smooth", "--table", str(none)]) == 0
+    out = capsys.readouterr().out
+    assert "height: short (no cut points: every value in one state, learned:held-out)" in out
+    assert "none mm" not in out
+
+
 def test_json_lines_take_numbers(given_table):
     t = load_table(given_table[0])
     r = Responder(t)

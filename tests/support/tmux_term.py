@@ -63,6 +63,11 @@ class Terminal:
         """The visible text; ``joined``: lines the terminal wrapped are joined again."""
         return "\n".join(self.pane.capture_pane(join_wrapped=joined)) + "\n"
 
+    def history(self, lines: int = 200) -> str:
+        """The visible text and up to ``lines`` lines scrolled above it, wrapped lines joined
+        (what a program printed before it exited, if the screen since filled)."""
+        return "\n".join(self.pane.capture_pane(start=-lines, join_wrapped=True)) + "\n"
+
     def keys(self, *keys: str) -> None:
         for k in keys:  # one at a time: an Escape followed by a key would read as alt+key
             self.pane.send_keys(k, enter=False)

@@ -162,5 +162,5 @@ def test_7_the_palette_runs_no_store_command_and_says_not_recorded(term, tmp_pat
 def test_blank_operator_is_one_line_and_exit_2(term, tmp_path):
     term.run(tui_argv(tmp_path / "s.sqlite", operator="   "))
     assert term.exit_status() == 2
-    out = term._tmux("capture-pane", "-p", "-J", "-S", "-200", "-t", term.name)  # + history
+    out = term.history(200)
     assert "--operator '   ': a name is needed" in out and "Traceback" not in out

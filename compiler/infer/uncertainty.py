@@ -268,7 +268,9 @@ class _Reader:
     axes (no array the size of every entry per draw); indices cached per axes."""
 
     def __init__(self, chunk: np.ndarray, axes: Sequence[int], shape: Sequence[int]):
-        self.coords = np.unravel_index(chunk, tuple(shape))
+        # an answer over no axes at all (the goal's family reaches no query axis) is one
+        # entry: nothing to unravel (numpy refuses indices into a 0-d shape)
+        self.coords = np.unravel_index(chunk, tuple(shape)) if len(shape) else ()
         self.axes, self.size = tuple(axes), chunk.size
         self.cache: dict[tuple, np.ndarray] = {}
 

@@ -155,3 +155,26 @@ def test_interval_cost_replays_only_the_structures_it_cannot_keep():
     assert alone < both < heavy
     # measured 39 s CPU for this mixture (gen12 seed 6, 5 resamples); within 2x either way
     assert 20 < both < 80
+
+
+def test_an_answer_over_no_axes_is_read_without_unravelling():
+    """An interval chunk over no axes (one entry) is read as that entry: the reader used to
+    unravel its indices into the 0-d shape, which numpy refuses ("multiple indices are not
+    supported for 0d arrays": a generated schema's build raised it in the long conformance
+    sweep, seed 144, on a loaded machine)."""
+    from graspaff.compiler.infer.uncertainty import _Reader
+    read = _Reader(np.array([0]), (), ())
+    assert read((), np.array(0.25)).tolist() == [0.25]
+
+
+def test_a_goal_without_parents_gets_one_interval_round_its_share(bundled_dataset):
+    """A goal with no parents answers the same everywhere: one interval, holding the share
+    of the goal state in the trials."""
+    from graspaff.compiler.infer.inference import stability_compact
+    data = bundled_dataset
+    net = fit_network(data, [()] * data.schema.n, name="t", method="hand")
+    iv = interval_compact(net, draws=200, mean=stability_compact(net))
+    g = data.schema.goal_index
+    share = float(np.mean(data.values[:, g] == data.schema.goal_state))
+    lo, hi = np.asarray(iv.compact.values).reshape(-1, 2)[0]
+    assert 0.0 < lo < share < hi < 1.0

@@ -5,6 +5,11 @@ A :class:`Dataset` holds ``values`` (N × n, int, 0-based codes in schema order)
 the row is left out of the variable's family counts — perfect interventions, Cooper & Yoo).
 By default the schema's ``intervened`` flags apply to every row; ``observational()`` gives
 the same data with no interventions (thesis 4.3.4).
+
+``reach`` (optional) says, per variable, how many of its states the data *can* hold: a
+measured feature whose cut points make fewer bins than it has states
+(:func:`graspaff.compiler.measure.reach`) never takes its top states, so the parameter fit
+gives them probability 0 (structural zeros) instead of a share of the prior.
 """
 
 from __future__ import annotations
@@ -35,12 +40,16 @@ class Dataset:
         values: ``(N, n)`` int64, 0-based codes, columns in schema order.
         intervened: ``(N, n)`` bool, True where the variable was set by the experimenter.
         objects: ``(N,)`` object names ('' when the trial named none).
+        reach: per variable, the number of its states (the first ones) a row can take;
+            ``None``: every state. The states past it are structural zeros of the
+            variable's own CPT (:func:`graspaff.compiler.learn.params.fit_network`).
     """
 
     schema: Schema
     values: np.ndarray
     intervened: np.ndarray
     objects: tuple[str, ...]
+    reach: tuple[int, ...] | None = None
 
     def __post_init__(self):
         n = self.schema.n
@@ -53,13 +62,35 @@ class Dataset:
         cards = np.asarray(self.schema.cards)
         if self.values.size and ((self.values < 0) | (self.values >= cards)).any():
             raise ValueError("a code is out of range for its variable")
+        if self.reach is not None:
+            if len(self.reach) != n or any(not 1 <= k <= c for k, c in zip(self.reach, cards)):
+                raise ValueError(f"reach must give 1..card states for each of {n} variables")
+            if self.values.size and (self.values >= np.asarray(self.reach)).any():
+                raise ValueError("a code lies past its variable's reach")
+
+    @staticmethod
+    def reach_of(values: np.ndarray, reach: Sequence[int] | None,
+                 cards: Sequence[int]) -> tuple[int, ...] | None:
+        """``reach`` widened to every state ``values`` holds (a trial that gave a state by
+        name rather than a number is data, not a structural zero); ``None`` when it leaves
+        no state out."""
+        if reach is None:
+            return None
+        seen = (values.max(axis=0) + 1).tolist() if values.size else [0] * len(cards)
+        out = tuple(max(int(k), int(s)) for k, s in zip(reach, seen))
+        return None if out == tuple(cards) else out
 
     @classmethod
-    def from_trials(cls, trials: Sequence[Trial], schema: Schema) -> "Dataset":
+    def from_trials(cls, trials: Sequence[Trial], schema: Schema,
+                    reach: Sequence[int] | None = None) -> "Dataset":
+        """The trials' codes, the schema's intervention flags on every row; ``reach``: the
+        states a row can take per variable (:attr:`reach`; widened to the states the
+        trials hold)."""
         vals = np.array([t.codes for t in trials], dtype=np.int64).reshape(len(trials), schema.n)
         flags = np.array([v.intervened for v in schema.variables], dtype=bool)
         inter = np.broadcast_to(flags, vals.shape).copy()
-        return cls(schema, vals, inter, tuple(t.object for t in trials))
+        return cls(schema, vals, inter, tuple(t.object for t in trials),
+                   cls.reach_of(vals, reach, schema.cards))
 
     @property
     def n_rows(self) -> int:
@@ -75,12 +106,13 @@ class Dataset:
 
     def observational(self) -> "Dataset":
         """The same rows with every variable treated as observed (no interventions)."""
-        return Dataset(self.schema, self.values, np.zeros_like(self.intervened), self.objects)
+        return Dataset(self.schema, self.values, np.zeros_like(self.intervened), self.objects,
+                       self.reach)
 
     def subset(self, rows: np.ndarray) -> "Dataset":
         """Rows selected by a boolean mask or index array (e.g. leave one object out)."""
         return Dataset(self.schema, self.values[rows], self.intervened[rows],
-                       tuple(np.asarray(self.objects, dtype=object)[rows]))
+                       tuple(np.asarray(self.objects, dtype=object)[rows]), self.reach)
 
     def sha256(self) -> str:
         """Digest of the rows and their interventions (table provenance)."""

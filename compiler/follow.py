@@ -61,6 +61,7 @@ from graspaff.compiler.dataset import Dataset
 from graspaff.store import TrialStore, is_url, shown
 from graspaff.compiler.learn.params import refit
 from graspaff.compiler.measure import MeasuredError, resolve_measured
+from graspaff.compiler.measure import reach as measured_reach
 from graspaff.runtime.table.bins import bin_value
 from graspaff.trials import outside_range
 from graspaff.compiler.learn.params import Ensemble, fit_network
@@ -159,6 +160,7 @@ class Follower:
         # store's trials) bin every later label's raw value; a `graspaff build` learns anew
         self._cuts: dict[int, tuple] = {}
         self._measured: dict = {}
+        self._reach: tuple[int, ...] | None = None    # the states the cut points reach
 
     def _init_measured(self) -> None:
         if not self.schema.measured_vars:
@@ -169,6 +171,7 @@ class Follower:
             raise BuildError(str(exc)) from None
         self._measured = res.measured
         self._cuts = {i: res.cuts[self.schema.names[i]] for i in self.schema.measured_vars}
+        self._reach = measured_reach(self.schema, res.cuts)
 
     def _codes(self, trial) -> tuple:
         """The trial's codes, its measured columns binned with the start's cut points (a
@@ -212,7 +215,8 @@ class Follower:
         if keep is not None:
             vals, names = vals[keep], tuple(names[k] for k in keep)
         flags = np.array([v.intervened for v in self.schema.variables], dtype=bool)
-        return Dataset(self.schema, vals, np.broadcast_to(flags, vals.shape).copy(), names), []
+        return Dataset(self.schema, vals, np.broadcast_to(flags, vals.shape).copy(), names,
+                       Dataset.reach_of(vals, self._reach, self.schema.cards)), []
 
     def _floor(self) -> int:
         """The id to read after: the last one read (SQLite commits ids in order), or on

@@ -186,7 +186,7 @@ class Hierarchy:
         cpts = list(net.cpts)
         cpts[g] = theta
         return Network(name=sat.name, method=sat.method, schema=sat.schema, parents=sat.parents,
-                       cpts=tuple(cpts), settings=sat.settings)
+                       cpts=tuple(cpts), settings=sat.settings, reach=sat.reach)
 
 
 def comonotone_rows(alpha: np.ndarray, state: int, u) -> np.ndarray:

@@ -41,9 +41,24 @@ def _interval_posterior(net: Network, i: int, prior_count: float) -> np.ndarray:
     post = np.asarray(net.posteriors[i], dtype=np.float64)
     pseudo = _pseudo_counts(net, i, prior_count)
     if net.prior_alphas is None:
-        return np.maximum(post, pseudo)
-    # the counts may be fractional (design weighting), never negative: clip rounding only
-    return np.maximum(post - net.prior_alphas[i], 0.0) + pseudo
+        out = np.maximum(post, pseudo)
+    else:
+        # the counts may be fractional (design weighting), never negative: clip rounding only
+        out = np.maximum(post - net.prior_alphas[i], 0.0) + pseudo
+    return _zeroed(net, i, out)
+
+
+def _zeroed(net: Network, i: int, cells: np.ndarray) -> np.ndarray:
+    """``cells`` (node ``i``'s, child last) with the node's structural zeros set to 0: a
+    state no row can take (:attr:`Network.reach`) gets no pseudo-count in any draw."""
+    k = net.schema.cards[i] if net.reach is None else net.reach[i]
+    if k >= net.schema.cards[i]:
+        return cells
+    out = np.array(np.broadcast_to(cells, np.broadcast_shapes(np.shape(cells),
+                                                              (net.schema.cards[i],))),
+                   dtype=np.float64)
+    out[..., k:] = 0.0
+    return out
 
 
 def _population_prior(net: Network, prior_count: float) -> dict[int, np.ndarray]:
@@ -95,7 +110,8 @@ def _draw_network(net: Network, rng: np.random.Generator, nodes, prior_count: fl
     cpts = list(net.cpts)
     for i in nodes:
         post = _interval_posterior(net, i, prior_count)
-        pseudo = np.broadcast_to(_pseudo_counts(net, i, prior_count), post.shape[-1:])
+        pseudo = _zeroed(net, i, np.broadcast_to(_pseudo_counts(net, i, prior_count),
+                                                 post.shape[-1:]))
         is_empty = np.all(post <= pseudo + 1e-12, axis=-1)
         prior = (empty or {}).get(i)
         if prior is not None and is_empty.any():
@@ -112,4 +128,4 @@ def _draw_network(net: Network, rng: np.random.Generator, nodes, prior_count: fl
         mean = post / post.sum(axis=-1, keepdims=True)
         cpts[i] = np.where(ok, g / np.where(ok, tot, 1.0), mean)
     return Network(name=net.name, method=net.method, schema=net.schema, parents=net.parents,
-                   cpts=tuple(cpts), settings=net.settings)
+                   cpts=tuple(cpts), settings=net.settings, reach=net.reach)

@@ -8,7 +8,11 @@ CPT, observed or not, because the shape comes from the schema, never from the da
 
 The estimate is the BDeu posterior mean (thesis 4.4, docs/method.md):
 ``θ_ijk = (N_ijk + α_ijk) / (N_ij + α_ij)`` with ``α_ijk = ESS / (q_i·r_i)`` and
-``α_ij = ESS / q_i``; ESS defaults to 10 % of the rows.
+``α_ij = ESS / q_i``; ESS defaults to 10 % of the rows. A variable whose data cannot reach
+its top states (:attr:`~graspaff.compiler.dataset.Dataset.reach`: a measured feature binned
+into fewer bins than it has states) has structural zeros there: ``α_ijk = 0`` for those
+states and ``ESS / (q_i · reach_i)`` for the others, so its own CPT gives an unreachable
+state probability 0 — an unknown value is then averaged over the reachable states only.
 
 Which rows count for node i (``counts=`` of :func:`fit_network`):
 
@@ -67,6 +71,10 @@ class Network:
         posteriors: the Dirichlet posterior of every CPT row, ``N_ijk + α_ijk``, same shapes
             as ``cpts`` (``cpts`` is its mean); ``None`` for a hand-made network. The
             credible intervals (:mod:`graspaff.compiler.infer.uncertainty`) sample from it.
+        prior_alphas: the BDeu ``α_ijk`` of each node (of its reachable states).
+        reach: per variable, how many of its first states can occur (the data's
+            :attr:`~graspaff.compiler.dataset.Dataset.reach`); the rest are structural
+            zeros of its CPT and posterior. ``None``: every state.
     """
 
     name: str
@@ -79,6 +87,9 @@ class Network:
     # the BDeu pseudo-count α_ijk of every node (constant within a node), so that the
     # intervals can tell the prior part of a posterior from the counts
     prior_alphas: tuple[float, ...] | None = None
+    # per variable, how many of its states (the first ones) can occur; the others are
+    # structural zeros of its CPT (posterior 0 too); None: every state
+    reach: tuple[int, ...] | None = None
 
     def __post_init__(self):
         cards = self.schema.cards
@@ -219,16 +230,21 @@ def fit_network(data: Dataset, parents: Sequence[Sequence[int]], *, name: str, m
         eff = effective_parents(data, i, pa[i], counts)
         n_ijk = family_counts(data, i, eff, rows_for_node(data, i, counts)).astype(np.float64)
         q = int(np.prod([schema.cards[p] for p in eff], dtype=np.int64))
-        alpha = ess_val / (q * schema.cards[i])
+        k = schema.cards[i] if data.reach is None else data.reach[i]
+        alpha = ess_val / (q * k)
         alphas.append(float(alpha))
         post = n_ijk + alpha
+        post[..., k:] = 0.0      # structural zeros: no row can take these states (no counts)
         cpts.append(_broadcast_parents(post / post.sum(axis=-1, keepdims=True), eff, pa[i],
                                        schema.cards, schema.cards[i]))
         posts.append(_broadcast_parents(post, eff, pa[i], schema.cards, schema.cards[i]))
     settings = {"ess": ess_val, "counts": counts, "n_rows": data.n_rows,
                 "data_sha256": data.sha256()}
+    if data.reach is not None:
+        settings["reach"] = list(data.reach)
     return Network(name=name, method=method, schema=schema, parents=pa, cpts=tuple(cpts),
-                   settings=settings, posteriors=tuple(posts), prior_alphas=tuple(alphas))
+                   settings=settings, posteriors=tuple(posts), prior_alphas=tuple(alphas),
+                   reach=data.reach)
 
 
 def fit_ensemble(data: Dataset, samples: Sequence[tuple[Sequence[Sequence[int]], int]], *,

@@ -5,7 +5,7 @@ binned with them (:mod:`.resolve`); the binning rule itself is the runtime's
 
 from graspaff.compiler.measure.cuts import (bdeu_cuts, equal_frequency_cuts, equal_width_cuts,
                                             learn_cuts, mdlp_cuts)
-from graspaff.compiler.measure.resolve import MeasuredError, Resolved, resolve_measured
+from graspaff.compiler.measure.resolve import MeasuredError, Resolved, reach, resolve_measured
 
 __all__ = ["MeasuredError", "Resolved", "bdeu_cuts", "equal_frequency_cuts", "equal_width_cuts",
-           "learn_cuts", "mdlp_cuts", "resolve_measured"]
+           "learn_cuts", "mdlp_cuts", "reach", "resolve_measured"]

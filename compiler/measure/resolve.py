@@ -32,7 +32,8 @@ from graspaff.compiler.measure.cuts import learn_cuts
 from graspaff.compiler.measure.held_out import OFFSET_ROWS_PER_CELL, held_out_cuts
 from graspaff.compiler.measure.select import PARAM_ESS_SHARE, cv_cuts
 
-__all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "resolve_measured"]
+__all__ = ["SWEEPS", "MeasuredError", "Resolved", "binning", "conditioning", "reach",
+           "resolve_measured"]
 
 # Conditioning parents are added while configs · states · goal states stays at most the
 # number of rows this many times over (past that the counts are too thin to steer a cut).
@@ -280,6 +281,20 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
                       operator=t.operator, recorded_at=t.recorded_at, note=t.note,
                       values=t.values) for t, row in zip(trials, codes.tolist()))
     return Resolved(new, out, {schema.names[i]: cuts[i] for i in measured})
+
+
+def reach(schema: Schema, cuts: dict[str, Sequence[float]]) -> tuple[int, ...]:
+    """Per variable, how many of its states a value can reach: ``len(cuts) + 1`` for a
+    measured feature binned with ``cuts`` (name → cut points, :attr:`Resolved.cuts`), every
+    state for the others. A measured feature whose cut points use fewer bins than it has
+    states (a learned number of bins, or a schema that gives fewer cuts) leaves its top
+    states to no measurement: the networks fit them as structural zeros
+    (:class:`~graspaff.compiler.dataset.Dataset`, docs/method.md)."""
+    out = list(schema.cards)
+    for i in schema.measured_vars:
+        if schema.names[i] in cuts:
+            out[i] = min(out[i], len(cuts[schema.names[i]]) + 1)
+    return tuple(out)
 
 
 def binning(schema: Schema):

@@ -25,6 +25,7 @@ from graspaff.sources import is_store
 from graspaff.store import TrialStore
 from graspaff.trials import read_trials_csv
 from graspaff.compiler.measure import MeasuredError, resolve_measured
+from graspaff.compiler.measure import reach as measured_reach
 
 def load_trials(path: str | os.PathLike | None, schema: Schema | None):
     """Trials and schema from a CSV (default: the bundled trials) or a ``.sqlite`` store.
@@ -129,19 +130,20 @@ def rebuild(out: str | os.PathLike, settings: BuildSettings = DEFAULT_BUILD, *,
         raise BuildError(f"unknown network {unknown_nets[0]!r}; allowed: {', '.join(NETWORK_METHODS)}")
     if interval_bootstrap is not None and int(interval_bootstrap) < 0:
         raise BuildError(f"--interval-bootstrap {interval_bootstrap}: a number of resamples is >= 0")
-    measured = {}
+    measured, reach = {}, None
     if schema.measured_vars:   # cut points given or learned, every raw value binned again
         try:
             res = resolve_measured(trials, schema, ess=structure_ess)
         except MeasuredError as exc:
             raise BuildError(str(exc)) from None
         trials, measured = list(res.trials), res.measured
+        reach = measured_reach(schema, res.cuts)   # the top states no bin reaches: zeros
     # the held-out cut search has run: the plan prices the candidates and passes it took
     searched = {name: (e["learned_on"]["cuts_by_held_out_loss"]["candidates"],
                        1 + e["learned_on"]["cuts_by_held_out_loss"]["sweeps"])
                 for name, e in measured.items()
                 if "cuts_by_held_out_loss" in e.get("learned_on", {})}
-    ds = Dataset.from_trials(trials, schema)
+    ds = Dataset.from_trials(trials, schema, reach)
     limits = dict(max_bytes=DEFAULT_MAX_MEMORY if max_bytes is None else int(max_bytes),
                   max_seconds=DEFAULT_MAX_SECONDS if max_seconds is None else float(max_seconds))
     plan = plan_build(schema, networks, ds.n_rows,

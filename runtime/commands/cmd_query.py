@@ -123,7 +123,10 @@ def _binned(table, obj) -> dict:
         if b is not None:
             out[s.names[i]] = {"state": None if obj[k] is None else s.states[i][obj[k]],
                                "cuts": ", ".join(f"{c:g}" for c in b.cuts) or "none",
-                               "unit": b.unit, "origin": b.origin}
+                               "unit": b.unit, "origin": b.origin,
+                               # a state past the last bin: given as a code, never measured
+                               "reached": obj[k] is None or obj[k] <= len(b.cuts),
+                               "bins": len(b.cuts) + 1, "states": len(s.states[i])}
     return out
 
 
@@ -344,6 +347,9 @@ def run(args: argparse.Namespace) -> int:
         cuts = (f"cut points {b['cuts']} {b['unit']}" if b["cuts"] != "none"
                 else "no cut points: every value in one state")
         print(f"  {name}: {b['state'] or 'unknown'} ({cuts}, {b['origin']})")
+        if not b["reached"]:
+            print(f"  {name}: no measured value falls in {b['state']}: the cut points use "
+                  f"{b['bins']} of its {b['states']} states, and this answer is the prior's")
     from graspaff.console import print_table
     # the note column only when it says something
     novel = any(r["novel"] or r["misfit"] for r in rows)

@@ -99,7 +99,17 @@ def test_cli_query_names_the_cut_points_it_binned_with(given_table, tmp_path, ca
     assert main(["query", "61.5,smooth", "--table", str(none)]) == 0
     out = capsys.readouterr().out
     assert "height: short (no cut points: every value in one state, learned:held-out)" in out
-    assert "none mm" not in out
+    assert "none mm" not in out and "no measured value falls" not in out
+    # a state past the last bin, asked by name: said to be the prior's, in text and JSON
+    assert main(["query", "tall,smooth", "--table", str(none)]) == 0
+    out = capsys.readouterr().out
+    assert ("height: no measured value falls in tall: the cut points use 1 of its 3 states, "
+            "and this answer is the prior's") in out
+    assert main(["query", "tall,smooth", "--table", str(none), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)["measured"]["height"]
+    assert got["reached"] is False and (got["bins"], got["states"]) == (1, 3)
+    assert main(["query", "?,smooth", "--table", str(none), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["measured"]["height"]["reached"] is True
 
 
 def test_json_lines_take_numbers(given_table):

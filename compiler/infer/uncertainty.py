@@ -80,6 +80,9 @@ DEFAULT_DRAWS = 400
 # A window of the draws that reaches the smallest or largest draw and is at most this much
 # wider than the shortest one says the density rises to that end (see _draws_interval).
 WINDOW_SLACK = 0.05
+# ... and only where the draws reach that end: the smallest draw within this share of the
+# shortest window's width of 0 (the largest of 1). None: the window alone (the rule before)
+BOUND_NEAR = 0.1
 # Pseudo-counts of every cell in the interval's Dirichlet posterior, in place of BDeu's α
 # (see above): Jeffreys' prior.
 DEFAULT_PRIOR_COUNT = 0.5
@@ -136,8 +139,14 @@ def _draws_interval(samples: np.ndarray, level: float,
     "Rises towards the end" is read off the sorted draws: the shortest window holding
     ``level`` of them starts at the smallest (ends at the largest) draw, or a window that does
     is within :data:`WINDOW_SLACK` of the shortest's width (the shortest of ~40 windows is
-    itself noisy). Without it a probability of exactly 1 — a grasp that never failed — was
-    never covered: every draw lies below it. ``samples`` is sorted in place (no second
+    itself noisy), *and* the draws reach that end — the smallest draw lies within
+    :data:`BOUND_NEAR` of the shortest window's width of 0 (the largest of 1). Without the
+    window rule a probability of exactly 1 — a grasp that never failed — was never covered:
+    every draw lies below it. Without the reach, the slack alone put the lower end at 0 for
+    draws that never come near it (400 draws of Beta(11.5, 234.5), 11 of 245 trials held:
+    in 3–6 % of entries, Beta(6, 234.5) in 22 %, Beta(4, ·) in 28–51 %; the exact rule,
+    :func:`_beta_interval`, does it for a ≤ 1 only): with it Beta(≤ 2, ·) still always
+    reaches 0, Beta(6, ·) and above never. ``samples`` is sorted in place (no second
     chunk-sized array: the chunk can be twice as large in the same memory).
 
     ``point`` (per entry, the stored answer): where it lies outside that interval, the
@@ -154,8 +163,12 @@ def _draws_interval(samples: np.ndarray, level: float,
     tail = (1.0 - level) / 2.0
     lo, hi = (_sorted_quantile(srt, q) for q in (tail, 1.0 - tail))
     widths = srt[k - 1:] - srt[:d - k + 1]
-    best = widths.min(axis=0) * (1.0 + WINDOW_SLACK)
+    shortest = widths.min(axis=0)
+    best = shortest * (1.0 + WINDOW_SLACK)
     top, bottom = widths[-1] <= best, widths[0] <= best   # both: nearly flat, two-sided
+    if BOUND_NEAR is not None:
+        near = BOUND_NEAR * shortest
+        top, bottom = top & (1.0 - srt[-1] <= near), bottom & (srt[0] <= near)
     lo = np.where(bottom & ~top, 0.0, lo)
     hi = np.where(top & ~bottom, 1.0, hi)
     if point is not None:

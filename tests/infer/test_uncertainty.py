@@ -74,6 +74,25 @@ def test_monte_carlo_interval_is_equal_tailed_and_reaches_a_bound_the_draws_rise
                                     [q(0.05, 3, 3), q(0.95, 3, 3)]])
 
 
+def test_draws_that_never_come_near_a_bound_do_not_reach_it():
+    """The window rule's slack alone put the lower end at 0 for draws of a well-supported
+    small probability (11 of 245 trials: 3–6 % of entries at 400 draws, 4 of 240: ~half):
+    an end goes to the bound only where the draws reach it, as the exact rule's a <= 1 does;
+    densities that rise to the bound still get it, mirrored at 1."""
+    from graspaff.compiler.infer.uncertainty import _draws_interval
+    rng = np.random.default_rng(7)
+    far = rng.beta(11.5, 234.5, (400, 300))
+    iv = _draws_interval(far.copy(), 0.9)
+    assert (iv[:, 0] > 0).all() and (iv[:, 1] < 1).all()
+    np.testing.assert_allclose(iv[:, 0], np.quantile(far, 0.05, axis=0))
+    mirrored = _draws_interval(1.0 - far, 0.9)
+    assert (mirrored[:, 1] < 1).all()
+    for a in (0.6, 1.0, 1.5):                      # rising to (or flat at) the bound: reached
+        near = rng.beta(a, 234.5, (400, 300))
+        assert (_draws_interval(near.copy(), 0.9)[:, 0] == 0).all()
+        assert (_draws_interval(1.0 - near, 0.9)[:, 1] == 1).all()
+
+
 OTHER = schema_toml("chain", [
     ("f1", "object", ["a", "b", "c"]), ("f2", "object", ["x", "y"]),
     ("act", "action", ["push", "pull", "lift"]),

@@ -128,8 +128,9 @@ def load_dataset(path: str | Path, schema: Schema, *, transform=None) -> Dataset
     """A trial CSV or a trial store (``.sqlite`` / ``.db`` / ``postgresql://``) as a :class:`Dataset`.
 
     A store yields its effective trials (retracted ones removed). ``transform``: trials →
-    trials before they become arrays (the commands bin measured features with it, as the
-    build does: :func:`graspaff.compiler.measure.resolve_measured`).
+    trials before they become arrays, or trials → the :class:`Dataset` itself (the commands
+    bin measured features with :func:`graspaff.compiler.measure.resolve.binning`, as the
+    build does, its reach included).
     """
     p = str(path) if is_store(path) else Path(path)
     if is_store(path):
@@ -141,4 +142,6 @@ def load_dataset(path: str | Path, schema: Schema, *, transform=None) -> Dataset
         trials = read_trials_csv(p, schema)
     if transform is not None:
         trials = transform(trials)
+        if isinstance(trials, Dataset):
+            return trials
     return Dataset.from_trials(trials, schema)

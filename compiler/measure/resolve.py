@@ -28,6 +28,7 @@ from graspaff.runtime.table.bins import bin_value
 from graspaff.schema import LEARN_METHODS, Schema
 from graspaff.trials import Trial, outside_range
 
+from graspaff.compiler.dataset import Dataset
 from graspaff.compiler.measure.cuts import learn_cuts
 from graspaff.compiler.measure.held_out import OFFSET_ROWS_PER_CELL, held_out_cuts
 from graspaff.compiler.measure.select import PARAM_ESS_SHARE, cv_cuts
@@ -298,9 +299,14 @@ def reach(schema: Schema, cuts: dict[str, Sequence[float]]) -> tuple[int, ...]:
 
 
 def binning(schema: Schema):
-    """``None`` for a schema without measured features, else the trials → trials function
-    that bins them as ``graspaff build`` does (for ``learn`` and ``report``, so every
-    command sees the codes the table's cut points give)."""
+    """``None`` for a schema without measured features, else the trials → :class:`Dataset`
+    function that bins them as ``graspaff build`` does, the states no bin reaches as
+    structural zeros (:func:`reach`; for ``learn`` and ``report``, so every command sees the
+    codes the table's cut points give and fits as the build fits)."""
     if not schema.measured_vars:
         return None
-    return lambda trials: list(resolve_measured(trials, schema).trials)
+
+    def binned(trials: Sequence[Trial]) -> Dataset:
+        res = resolve_measured(trials, schema)
+        return Dataset.from_trials(res.trials, schema, reach(schema, res.cuts))
+    return binned

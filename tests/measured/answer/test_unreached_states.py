@@ -143,3 +143,16 @@ def test_a_follower_fits_the_same_structural_zeros(tmp_path):
             assert t.stability([None, 0], a).raw == t.stability([120.0, 0], a).raw
     finally:
         f.close()
+
+
+def test_learn_and_report_load_the_same_reach(tmp_path):
+    """`learn` and `report` load through resolve.binning: the codes and the reach of the build."""
+    from graspaff.compiler.dataset import load_dataset
+    from graspaff.compiler.measure.resolve import binning
+    from graspaff.trials import write_trials_csv
+    schema, trials = _trials(5, 758)
+    write_trials_csv(tmp_path / "t.csv", trials, schema)
+    ds = load_dataset(tmp_path / "t.csv", schema, transform=binning(schema))
+    assert ds.reach == (1, 2, 2, 2) and (ds.values[:, 0] == 0).all()
+    net = fit_network(ds, _en_parents(schema), name="EN", method="en")
+    assert net.cpts[schema.names.index("height")].tolist() == [1.0, 0.0, 0.0]

@@ -69,7 +69,8 @@ def write_figures(ctx, out: Path, progress=None) -> None:
         if progress:
             progress("figures", k, jobs)
     for m, num in (("DP", "17"), ("EN", "18"), ("BMA", None)):
-        if m not in ctx.networks:
+        # one panel per catalog object: a schema without a catalog has none to draw
+        if m not in ctx.networks or not schema.catalog:
             continue
         fn = (f"fig{num}_" if num else "fig_") + f"affordances_{FILE_TAG[m]}.png"
         cap = (f"Figure {num}: " if num else "") + f"P(A | o) predicted by the {m} network (PDA, all data)"

@@ -109,6 +109,9 @@ def affordances_section(ctx) -> str:
             md_table(["", "Mean", "Std", "objects", *(["thesis mean / std"] if thesis else []),
                       "mean PEA", "baseline"], rows)]
     out += [f"![{c}]({p})" for c, p in ctx.figures if "affordances" in p]
+    if not s.catalog:
+        out.append(f"No affordance figures: schema {s.name!r} names no catalog objects "
+                   "(its `[objects]` table), and the figures draw one panel per object.")
     return "\n\n".join(out)
 
 

@@ -40,6 +40,29 @@ def test_non_grasp_schema_report_speaks_its_own_language(tmp_path, checked_figur
         assert "NOT converged" in md
 
 
+def test_a_schema_without_a_catalog_reports_without_affordance_figures(tmp_path):
+    """A lab's schema need not name catalog objects (the measured test schema names none):
+    the per-object affordance figures are left out and the report says why — before, the
+    figure's grid of zero rows raised from matplotlib."""
+    from graspaff.compiler.measure.resolve import binning
+    from graspaff.compiler.report.assemble import build_report
+    from graspaff.compiler.report.robustness import RobustnessPlan
+    from graspaff.compiler.settings import DEFAULT_SETTINGS
+    from graspaff.simulate_measured import measured_truth, simulate_measured
+    from tests.measured.schemas import learned
+    schema = learned()
+    assert not schema.catalog
+    data = binning(schema)(simulate_measured(measured_truth(schema, seed=3), seed=3,
+                                             n_trials=240))
+    build_report(data, tmp_path, data_label="measured", samples=200, burn_in=50,
+                 settings=DEFAULT_SETTINGS.replace(mcmc_max_samples=400),
+                 sensitivity_grid=(10.0,),
+                 robustness=RobustnessPlan(replicates=1, structure_ess=(10.0,), param_ess=(None,)))
+    md = (tmp_path / "report.md").read_text()
+    assert "No affordance figures: schema 'measured-learned' names no catalog objects" in md
+    assert not list((tmp_path / "figures").glob("*affordances*"))
+
+
 @pytest.mark.parametrize("n_objects", [2, 4, 40])
 def test_catalogs_of_2_to_40_objects_lay_out(tmp_path, checked_figures, n_objects):
     from graspaff.compiler.report import figures

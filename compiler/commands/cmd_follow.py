@@ -29,7 +29,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--table", required=True, help="the table file to keep current (written atomically)")
     p.add_argument("--networks", default="dp,k2,en",
                    help="comma-separated networks (default %(default)s)")
-    p.add_argument("--default", default="dp", help="default network (default %(default)s)")
+    p.add_argument("--default", default=None, metavar="NETWORK",
+                   help="the network queries use by default: a name or a 1-based index into "
+                        "--networks (default: the first of --networks, as build's)")
     p.add_argument("--structure-every", type=Whole(1), default=100, metavar="N",
                    help="re-learn the structures in the background every N labels (default %(default)s)")
     p.add_argument("--intervals", action="store_true",
@@ -58,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     check_location(args.store)   # a misspelt URL: one line, its password masked
     if not is_url(args.store) and not Path(args.store).is_file():
         raise InputError("--store: no such trial store", value=shown(args.store))
-    nets = tuple(n.strip() for n in args.networks.split(",") if n.strip())
+    from graspaff.compiler.commands.cmd_build import parse_networks
+    nets = tuple(parse_networks(args))     # build's rules: names checked, --default resolved
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger().setLevel(logging.INFO)   # also when the CLI set up logging first
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,

@@ -217,3 +217,27 @@ def test_follow_relearns_on_sigusr1_and_stops_on_sigterm_and_ctrl_c(store, tmp_p
         if stop_with == signal.SIGTERM:
             assert err.count("structure update") >= 2, err   # the first table, then SIGUSR1's
         assert os.path.getsize(table) > 0
+
+
+def test_follow_takes_its_networks_and_default_as_build_does(store, tmp_path, capsys):
+    """`--networks en` alone: en is its own default (before: "default network 'dp' is not
+    among the networks built"); `--default` a name or a 1-based index; an unknown network
+    or index is one line naming what is allowed."""
+    from graspaff.cli import main
+    from graspaff.runtime.table.lookup import load_table
+    out = tmp_path / "t.msgpack"
+    assert main(["follow", "--store", str(store), "--table", str(out), "--networks", "en",
+                 "--duration", "0", "-q"]) == 0
+    t = load_table(out)
+    assert t.networks == ("en",) and t.networks[t.default_network] == "en"
+    assert main(["follow", "--store", str(store), "--table", str(out), "--networks", "en,k2",
+                 "--default", "2", "--duration", "0", "-q"]) == 0
+    t = load_table(out)
+    assert t.networks[t.default_network] == "k2"
+    capsys.readouterr()
+    for bad, said in ((["--networks", "en,xx"], "unknown network 'xx'; allowed: dp, dpmcmc"),
+                      (["--networks", "en", "--default", "3"], "--default 3: allowed 1..1")):
+        assert main(["follow", "--store", str(store), "--table", str(out), *bad,
+                     "--duration", "0"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and said in err[0], err

@@ -54,3 +54,23 @@ def test_generated_schema_with_a_measured_feature(seed, tmp_path):
         a = k % t.n_actions
         assert t.stability_raw(t.object_index([x, *others]), t.action_index(a), k % 2) == \
             t.stability_raw(t.object_index([code, *others]), t.action_index(a), k % 2), x
+
+
+@pytest.mark.parametrize("seed", [6, 10])
+def test_a_generated_feature_with_one_learned_bin_answers_unknown_as_that_bin(seed, tmp_path):
+    """Generated schemas whose learned cut points keep one bin of 4–6 states (seeds 6 and
+    10 at 300 trials of 15 objects): the other states are structural zeros, so an unknown
+    value answers exactly as the one bin, for every network and every known rest."""
+    import itertools
+    schema = parse_schema(measured_variant(seed, learn=True))
+    out, _, _, _ = build(schema, tmp_path, n=300, seed=seed, n_objects=15,
+                         settings=BuildSettings(networks=("en", "k2"), intervals=False,
+                                                next_trial=False, built_at=0, protocol=False))
+    t = load_table(out)
+    assert t.measured[schema.names[schema.object_vars[0]]].cuts == ()
+    rest = [range(schema.variables[i].card) for i in schema.object_vars[1:]]
+    for combo in itertools.islice(itertools.product(*rest), 100):
+        for net in range(len(t.networks)):
+            for a in range(min(t.n_actions, 6)):
+                assert (t.stability([None, *combo], a, net).raw
+                        == t.stability([0, *combo], a, net).raw), (combo, net, a)

@@ -96,7 +96,8 @@ def _run_measured(args: argparse.Namespace, schema) -> int:
     trials = simm.simulate_measured(truth, seed=args.seed, n_trials=args.trials)
     if args.out:
         write_trials_csv(args.out, trials, schema, names=args.names)
-        print(f"wrote {len(trials)} measured trials ({n_objects} objects, noise {noise:.1%}, "
+        print(f"wrote {len(trials)} measured trial{'s' * (len(trials) != 1)} ({n_objects} "
+              f"object{'s' * (n_objects != 1)}, noise {noise:.1%}, "
               f"seed {args.seed}) to {args.out}")
     if args.store:
         from graspaff.store import TrialStore

@@ -5,6 +5,7 @@ re-learn says which networks changed; on the stir schema (actions declared befor
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -241,3 +242,18 @@ def test_follow_takes_its_networks_and_default_as_build_does(store, tmp_path, ca
                      "--duration", "0"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and said in err[0], err
+
+
+def test_follow_quiet_keeps_its_update_lines_to_itself(store, tmp_path, caplog):
+    """The update lines are INFO, on by default (a follower is watched by them); `-q` turns
+    them off as it does for every command (before, `follow -q` still printed them)."""
+    from graspaff.cli import main
+    out = tmp_path / "t.msgpack"
+    args = ["follow", "--store", str(store), "--table", str(out), "--networks", "en",
+            "--duration", "0"]
+    assert main(args) == 0
+    assert any(r.name == "graspaff.follow" and r.levelno == logging.INFO
+               and "update:" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    assert main([*args, "-q"]) == 0
+    assert not [r for r in caplog.records if r.levelno < logging.WARNING]

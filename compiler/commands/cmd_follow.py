@@ -62,11 +62,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--store: no such trial store", value=shown(args.store))
     from graspaff.compiler.commands.cmd_build import parse_networks
     nets = tuple(parse_networks(args))     # build's rules: names checked, --default resolved
-    # the update lines are what a follower is watched by (INFO, also when the CLI set up
-    # logging first); -q or --log-level asks for less, and gets it
-    level = logging.INFO
-    if getattr(args, "quiet", False) or getattr(args, "log_level", None):
-        level = logging.getLogger().getEffectiveLevel()
+    # the update lines are what a follower is watched by: INFO at least (also when the CLI
+    # set up logging first), more with -v; -q or --log-level sets it as for every command
+    level = logging.getLogger().getEffectiveLevel()
+    if not (getattr(args, "quiet", False) or getattr(args, "log_level", None)):
+        level = min(level, logging.INFO)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger().setLevel(level)
     settings = FollowSettings(networks=nets, default=args.default, seed=args.seed,

@@ -54,9 +54,7 @@ def _zeroed(net: Network, i: int, cells: np.ndarray) -> np.ndarray:
     k = net.schema.cards[i] if net.reach is None else net.reach[i]
     if k >= net.schema.cards[i]:
         return cells
-    out = np.array(np.broadcast_to(cells, np.broadcast_shapes(np.shape(cells),
-                                                              (net.schema.cards[i],))),
-                   dtype=np.float64)
+    out = np.array(cells, dtype=np.float64)     # a copy: callers pass broadcast views
     out[..., k:] = 0.0
     return out
 

@@ -287,9 +287,9 @@ def resolve_measured(trials: Sequence[Trial], schema: Schema, *, ess: float = 10
 def reach(schema: Schema, cuts: dict[str, Sequence[float]]) -> tuple[int, ...]:
     """Per variable, how many of its states a value can reach: ``len(cuts) + 1`` for a
     measured feature binned with ``cuts`` (name → cut points, :attr:`Resolved.cuts`), every
-    state for the others. A measured feature whose cut points use fewer bins than it has
-    states (a learned number of bins, or a schema that gives fewer cuts) leaves its top
-    states to no measurement: the networks fit them as structural zeros
+    state for the others. A measured feature whose learned cut points use fewer bins than
+    it has states (a schema's own cuts always give every state one) leaves its top states to
+    no measurement: the networks fit them as structural zeros
     (:class:`~graspaff.compiler.dataset.Dataset`, docs/method.md)."""
     out = list(schema.cards)
     for i in schema.measured_vars:

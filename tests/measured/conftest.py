@@ -1,5 +1,7 @@
 """Tables built once per session from simulated measured trials (small: EN and DP only)."""
 
+from contextlib import contextmanager
+
 import pytest
 
 from graspaff.compiler.tabulate import BuildSettings, rebuild
@@ -21,6 +23,23 @@ def build(schema, tmp, n=400, seed=3, settings=FAST, n_objects=DEFAULT_OBJECTS):
     out = tmp / f"{schema.name}.msgpack"
     result, _ = rebuild(out, settings, data=csv, schema=schema)
     return out, result, truth, trials
+
+
+@contextmanager
+def started_follower(tmp, schema, trials):
+    """``trials`` in a new SQLite store ``tmp/s.sqlite`` and an EN follower on it, started
+    (its first table in ``tmp/t.msgpack``); closed on leaving."""
+    from graspaff.compiler.follow import Follower, FollowSettings
+    from graspaff.store import TrialStore
+    with TrialStore(tmp / "s.sqlite", schema) as store:
+        store.add_trials(trials)
+    f = Follower(tmp / "s.sqlite", tmp / "t.msgpack",
+                 FollowSettings(networks=("en",), default="en", built_at=0))
+    try:
+        f.start()
+        yield f
+    finally:
+        f.close()
 
 
 @pytest.fixture(scope="session")

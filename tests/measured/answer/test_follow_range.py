@@ -5,23 +5,17 @@ from dataclasses import replace
 
 import pytest
 
-from graspaff.compiler.follow import Follower, FollowSettings
 from graspaff.compiler.tabulate import BuildError
 from graspaff.simulate_measured import measured_truth, simulate_measured
-from graspaff.store import TrialStore
 
+from tests.measured.conftest import started_follower
 from tests.measured.schemas import learned
 
 
 def test_a_value_outside_the_range_is_one_line_not_state_zero(tmp_path):
     s = learned()
     trials = simulate_measured(measured_truth(s, seed=3), seed=3, n_trials=200)
-    with TrialStore(tmp_path / "s.sqlite", s) as store:
-        store.add_trials(trials)
-    f = Follower(tmp_path / "s.sqlite", tmp_path / "t.msgpack",
-                 FollowSettings(networks=("en",), default="en", built_at=0))
-    try:
-        f.start()
+    with started_follower(tmp_path, s, trials) as f:
         m = s.variables[0].measure
         inside = replace(trials[0], trial_id=9001, values=(m.lo, *trials[0].values[1:]))
         assert f._codes(inside)[0] == 0                     # the range's low end: state 1
@@ -32,5 +26,3 @@ def test_a_value_outside_the_range_is_one_line_not_state_zero(tmp_path):
         msg = str(e.value)
         assert "\n" not in msg and "trial 9002" in msg and s.names[0] in msg
         assert f"{far:g}" in msg and f"[{m.lo:g}, {m.hi:g}]" in msg
-    finally:
-        f.close()

@@ -15,7 +15,7 @@ from graspaff.compiler.measure import reach, resolve_measured
 from graspaff.runtime.table.lookup import load_table
 from graspaff.simulate_measured import measured_truth, simulate_measured
 
-from tests.measured.conftest import FAST, build
+from tests.measured.conftest import FAST, build, started_follower
 from tests.measured.schemas import learned
 
 FIX = 1.0 / 65535 + 1e-12          # the table's fixed point
@@ -128,21 +128,12 @@ def test_reach_is_widened_by_the_data_and_kept_by_subsets():
 def test_a_follower_fits_the_same_structural_zeros(tmp_path):
     """`graspaff follow` bins with the start's cut points and fits as the build does: its
     table's answer for an unknown height is the one reached bin's."""
-    from graspaff.compiler.follow import Follower, FollowSettings
-    from graspaff.store import TrialStore
     schema, trials = _trials(5, 758)
-    with TrialStore(tmp_path / "s.sqlite", schema) as store:
-        store.add_trials(trials)
-    f = Follower(tmp_path / "s.sqlite", tmp_path / "t.msgpack",
-                 FollowSettings(networks=("en",), default="en", built_at=0))
-    try:
-        f.start()
+    with started_follower(tmp_path, schema, trials):
         t = load_table(tmp_path / "t.msgpack")
         assert t.measured["height"].cuts == ()
         for a in range(t.n_actions):
             assert t.stability([None, 0], a).raw == t.stability([120.0, 0], a).raw
-    finally:
-        f.close()
 
 
 def test_learn_and_report_load_the_same_reach(tmp_path):

@@ -136,18 +136,13 @@ def test_build_plans_with_its_own_cut_search(tmp_path):
     assert "at most" not in st.detail and " 1 pass(es)" in st.detail
 
 def test_follow_serves_the_cut_points_and_bins_new_labels(tmp_path):
-    from graspaff.compiler.follow import Follower, FollowSettings
     from graspaff.runtime.table.lookup import load_table
     from graspaff.store import TrialStore
+    from tests.measured.conftest import started_follower
     s = learned()
     truth = measured_truth(s, seed=2)
     trials = simulate_measured(truth, seed=2, n_trials=300)
-    with TrialStore(tmp_path / "s.sqlite", s) as store:
-        store.add_trials(trials)
-    f = Follower(tmp_path / "s.sqlite", tmp_path / "t.msgpack",
-                 FollowSettings(networks=("en",), default="en", built_at=0))
-    try:
-        f.start()
+    with started_follower(tmp_path, s, trials) as f:
         t = load_table(tmp_path / "t.msgpack")
         cuts = t.measured["height"].cuts
         assert t.measured_meta["height"]["origin"] == "learned:held-out"
@@ -159,8 +154,6 @@ def test_follow_serves_the_cut_points_and_bins_new_labels(tmp_path):
         t2 = load_table(tmp_path / "t.msgpack")
         assert t2.measured["height"].cuts == cuts        # the start's cut points stay
         assert t2.provenance["n_trials"] == 301
-    finally:
-        f.close()
 
 
 def test_object_candidates_lie_between_objects():

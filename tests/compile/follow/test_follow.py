@@ -257,3 +257,9 @@ def test_follow_quiet_keeps_its_update_lines_to_itself(store, tmp_path, caplog):
     caplog.clear()
     assert main([*args, "-q"]) == 0
     assert not [r for r in caplog.records if r.levelno < logging.WARNING]
+    before = logging.getLogger().level
+    try:
+        assert main(["-vv", *args]) == 0             # -v asks for more, and keeps it
+        assert logging.getLogger().getEffectiveLevel() == logging.DEBUG
+    finally:
+        logging.getLogger().setLevel(before)
